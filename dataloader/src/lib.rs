@@ -1,0 +1,24 @@
+//! `momad-dataloader`: everything between files on disk and plain per-keyframe [`sample::Sample`]s.
+//!
+//! It owns the nuScenes v1.0 reader ([`nuscenes`], [`assemble`], [`map_vector`]), the synthetic
+//! nuScenes world ([`synth`]), dataset validation and statistics ([`check`], [`inspect`],
+//! [`turning`]), MCAP scene shards ([`shards`]), the streaming sampler ([`stream`]), the image
+//! pipeline and prefetch ([`image_pipeline`], [`prefetch`]). It knows nothing about processes, Burn
+//! or the model. Frame and unit conventions: `docs/frames.md`.
+#![warn(missing_docs)]
+
+pub mod assemble;
+pub mod check;
+pub mod classes;
+pub mod geometry;
+pub mod image_pipeline;
+pub mod inspect;
+pub mod map_vector;
+pub mod nuscenes;
+pub mod prefetch;
+pub mod sample;
+pub mod shards;
+pub mod source;
+pub mod stream;
+pub mod synth;
+pub mod turning;

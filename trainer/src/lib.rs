@@ -1,0 +1,6 @@
+//! `momad-trainer`: the coordinator side of momad — the command line, experiment configs,
+//! launching and supervising worker processes, checkpoints and resume, sweeps, evaluation metrics
+//! and reports. The binary `momad` (root package) is a thin shell around [`cli::main`].
+#![warn(missing_docs)]
+
+pub mod cli;
