@@ -145,6 +145,11 @@ pub struct Sample {
     pub frame_index: usize,
     /// Number of keyframes in the scene.
     pub scene_len: usize,
+    /// The LIDAR_TOP keyframe `sample_data` token.
+    pub lidar_token: String,
+    /// The LIDAR_TOP keyframe point cloud (`.pcd.bin`), relative to the dataroot (depth
+    /// supervision projects it into the cameras; MCAP shards carry it).
+    pub lidar_filename: String,
     /// Lidar → ego (calibrated sensor).
     pub lidar2ego: DAffine3,
     /// Ego → global at the lidar keyframe time.

@@ -532,3 +532,137 @@ fn walk_scene(sample: &Table<Sample>, sc: &Scene) -> Result<Vec<usize>, Database
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nuscenes::fixture::{SceneSpec, TreeSpec};
+
+    fn tree() -> (tempfile::TempDir, TreeSpec) {
+        let dir = tempfile::tempdir().unwrap();
+        let spec = TreeSpec::two_scenes();
+        spec.write(dir.path()).unwrap();
+        (dir, spec)
+    }
+
+    fn edit(dir: &Path, table: &str, f: impl FnOnce(&mut Vec<serde_json::Value>)) {
+        let p = dir.join("v1.0-mini").join(format!("{table}.json"));
+        let mut rows: Vec<serde_json::Value> = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+        f(&mut rows);
+        std::fs::write(&p, serde_json::to_vec(&rows).unwrap()).unwrap();
+    }
+
+    #[test]
+    fn loads_and_derives_like_the_devkit() {
+        let (dir, spec) = tree();
+        let db = Database::load(dir.path(), "v1.0-mini").unwrap();
+        assert_eq!(db.scene.len(), 2);
+        assert_eq!(db.sample.len(), 10);
+        assert_eq!(db.sensor.len(), 7);
+        // sample.data: 6 cameras + LIDAR_TOP keyframes, each pointing at a keyframe of its sample
+        for s in 0..db.sample.len() {
+            let kf = db.keyframes(s);
+            assert_eq!(kf.len(), 7);
+            for (ch, &sd) in kf {
+                assert!(db.sample_data[sd].is_key_frame);
+                assert_eq!(db.sample_data[sd].sample_token, db.sample[s].token);
+                assert_eq!(db.channel(sd), ch);
+            }
+            let lidar = db.keyframe(s, "LIDAR_TOP").unwrap();
+            assert_eq!(db.modality(lidar), Modality::Lidar);
+            assert_eq!(db.sample_data[lidar].timestamp, db.sample[s].timestamp);
+        }
+        // sample.anns in table order, category names via instance
+        let s0 = db.sample.try_index("scene-0061-sample-0").unwrap();
+        let cats: Vec<&str> = db.sample_annotations(s0).iter().map(|&a| db.category_name(a)).collect();
+        assert_eq!(cats, ["vehicle.car", "vehicle.car", "human.pedestrian.adult", "movable_object.barrier"]);
+        let s1 = db.sample.try_index("scene-0061-sample-1").unwrap();
+        assert_eq!(db.sample_annotations(s1).len(), 5, "debris appears from sample 1");
+        // scene chains
+        let sc = db.scene_index_by_name("scene-0103").unwrap();
+        let chain = db.scene_samples(sc);
+        assert_eq!(chain.len(), spec.scenes[1].n_samples);
+        for (k, &s) in chain.iter().enumerate() {
+            assert_eq!(db.frame_index(s), k);
+            assert_eq!(db.scene_of_sample(s), sc);
+        }
+        assert_eq!(db.log_of_scene(sc).location, "boston-seaport");
+        assert_eq!(db.map_of_log(db.log_index_of_scene(sc)).token, "map-boston-seaport");
+        assert_eq!(db.locations(), vec!["boston-seaport", "singapore-onenorth"]);
+    }
+
+    #[test]
+    fn wrong_version_lists_what_exists() {
+        let (dir, _) = tree();
+        let err = Database::load(dir.path(), "v1.0-trainval").unwrap_err();
+        let text = err.to_string();
+        assert!(matches!(err, DatabaseError::VersionNotFound { ref available, .. } if available == &["v1.0-mini"]));
+        assert!(text.contains("v1.0-trainval") && text.contains("found v1.0-mini"), "{text}");
+    }
+
+    #[test]
+    fn missing_table_names_the_file() {
+        let (dir, _) = tree();
+        std::fs::remove_file(dir.path().join("v1.0-mini/instance.json")).unwrap();
+        let err = Database::load(dir.path(), "v1.0-mini").unwrap_err().to_string();
+        assert!(err.contains("instance.json"), "{err}");
+    }
+
+    #[test]
+    fn dangling_token_names_table_record_field_and_token() {
+        let (dir, _) = tree();
+        edit(dir.path(), "sample_annotation", |rows| rows[3]["instance_token"] = "nope".into());
+        let err = Database::load(dir.path(), "v1.0-mini").unwrap_err();
+        match &err {
+            DatabaseError::Dangling { table, token, field, target, missing } => {
+                assert_eq!(*table, TableName::SampleAnnotation);
+                assert_eq!(token, "ann-scene-0061-lead_car-3");
+                assert_eq!(*field, "instance_token");
+                assert_eq!(*target, TableName::Instance);
+                assert_eq!(missing, "nope");
+            }
+            other => panic!("unexpected {other}"),
+        }
+    }
+
+    #[test]
+    fn uncovered_log_and_duplicate_token_fail() {
+        let (dir, _) = tree();
+        edit(dir.path(), "map", |rows| rows[0]["log_tokens"] = serde_json::json!([]));
+        let err = Database::load(dir.path(), "v1.0-mini").unwrap_err();
+        assert!(matches!(err, DatabaseError::LogWithoutMap { .. }), "{err}");
+
+        let (dir, _) = tree();
+        edit(dir.path(), "attribute", |rows| {
+            let r = rows[0].clone();
+            rows.push(r)
+        });
+        let err = Database::load(dir.path(), "v1.0-mini").unwrap_err();
+        assert!(matches!(err, DatabaseError::DuplicateToken { table: TableName::Attribute, .. }), "{err}");
+    }
+
+    #[test]
+    fn broken_scene_chain_is_reported() {
+        let (dir, _) = tree();
+        edit(dir.path(), "sample", |rows| rows[2]["prev"] = "scene-0061-sample-0".into());
+        let err = Database::load(dir.path(), "v1.0-mini").unwrap_err();
+        assert!(matches!(err, DatabaseError::BrokenSceneChain { ref sample, .. } if sample == "scene-0061-sample-2"), "{err}");
+    }
+
+    #[test]
+    fn second_keyframe_of_a_channel_replaces_the_first() {
+        let dir = tempfile::tempdir().unwrap();
+        TreeSpec::one_scene(SceneSpec::new("scene-0001", "boston-seaport", 2, 1.0, 0.0)).write(dir.path()).unwrap();
+        // Mark sample 1's CAM_FRONT keyframe as belonging to sample 0 too: the later row wins.
+        edit(dir.path(), "sample_data", |rows| {
+            for r in rows.iter_mut() {
+                if r["token"].as_str().is_some_and(|t| t.contains("CAM_FRONT-") && t.ends_with("160451")) {
+                    r["sample_token"] = "scene-0001-sample-0".into();
+                }
+            }
+        });
+        let db = Database::load(dir.path(), "v1.0-mini").unwrap();
+        let sd = db.keyframe(0, "CAM_FRONT").unwrap();
+        assert!(db.sample_data[sd].token.ends_with("160451"), "{}", db.sample_data[sd].token);
+    }
+}

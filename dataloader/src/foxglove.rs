@@ -1,0 +1,285 @@
+//! Foxglove message types (JSON encoding) for MCAP files that Foxglove opens as they are: scene
+//! shards ([`crate::shards`]) and prediction exports. Field sets follow the official schemas
+//! (`@foxglove/schemas`, every field required); the schema records we write are short JSON Schemas
+//! whose `title` is the Foxglove type name, which is what Foxglove matches on.
+
+use serde::{Deserialize, Serialize};
+
+/// `{sec, nsec}`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Time {
+    /// Seconds.
+    pub sec: u64,
+    /// Nanoseconds.
+    pub nsec: u32,
+}
+
+impl Time {
+    /// From nuScenes microseconds.
+    pub fn from_us(us: i64) -> Self {
+        let us = us.max(0) as u64;
+        Self { sec: us / 1_000_000, nsec: ((us % 1_000_000) * 1000) as u32 }
+    }
+}
+
+/// `foxglove.Vector3`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Vector3 {
+    /// x
+    pub x: f64,
+    /// y
+    pub y: f64,
+    /// z
+    pub z: f64,
+}
+
+/// `foxglove.Quaternion` (`{x, y, z, w}`; nuScenes stores `[w, x, y, z]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Quaternion {
+    /// x
+    pub x: f64,
+    /// y
+    pub y: f64,
+    /// z
+    pub z: f64,
+    /// w
+    pub w: f64,
+}
+
+impl Quaternion {
+    /// From a `glam` quaternion.
+    pub fn from_glam(q: glam::DQuat) -> Self {
+        Self { x: q.x, y: q.y, z: q.z, w: q.w }
+    }
+}
+
+/// `foxglove.Pose`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    /// Position.
+    pub position: Vector3,
+    /// Orientation.
+    pub orientation: Quaternion,
+}
+
+impl Pose {
+    /// From a rigid `glam` transform.
+    pub fn from_affine(a: &glam::DAffine3) -> Self {
+        let (_, r, t) = a.to_scale_rotation_translation();
+        Self { position: Vector3 { x: t.x, y: t.y, z: t.z }, orientation: Quaternion::from_glam(r) }
+    }
+}
+
+/// `foxglove.Color` (components in `[0, 1]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Color {
+    /// Red.
+    pub r: f64,
+    /// Green.
+    pub g: f64,
+    /// Blue.
+    pub b: f64,
+    /// Alpha.
+    pub a: f64,
+}
+
+/// `foxglove.FrameTransform`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrameTransform {
+    /// Time.
+    pub timestamp: Time,
+    /// Parent frame.
+    pub parent_frame_id: String,
+    /// Child frame.
+    pub child_frame_id: String,
+    /// Child origin in the parent frame.
+    pub translation: Vector3,
+    /// Child → parent rotation.
+    pub rotation: Quaternion,
+}
+
+/// `foxglove.CompressedImage`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CompressedImage {
+    /// Time.
+    pub timestamp: Time,
+    /// Frame of the camera.
+    pub frame_id: String,
+    /// Base64 of the compressed bytes.
+    pub data: String,
+    /// `jpeg`.
+    pub format: String,
+}
+
+/// `foxglove.CameraCalibration`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(non_snake_case)]
+pub struct CameraCalibration {
+    /// Time.
+    pub timestamp: Time,
+    /// Frame of the camera.
+    pub frame_id: String,
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// Distortion model (empty: rectified).
+    pub distortion_model: String,
+    /// Distortion coefficients.
+    pub D: Vec<f64>,
+    /// Row-major 3×3 intrinsics.
+    pub K: [f64; 9],
+    /// Row-major 3×3 rectification (identity).
+    pub R: [f64; 9],
+    /// Row-major 3×4 projection `[K | 0]`.
+    pub P: [f64; 12],
+}
+
+/// `foxglove.KeyValuePair`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct KeyValuePair {
+    /// Key.
+    pub key: String,
+    /// Value.
+    pub value: String,
+}
+
+/// `foxglove.CubePrimitive`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CubePrimitive {
+    /// Centre pose.
+    pub pose: Pose,
+    /// `{x: length, y: width, z: height}`.
+    pub size: Vector3,
+    /// Colour.
+    pub color: Color,
+}
+
+/// `foxglove.Point3`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Point3 {
+    /// x
+    pub x: f64,
+    /// y
+    pub y: f64,
+    /// z
+    pub z: f64,
+}
+
+/// `foxglove.LinePrimitive` (type 0 = line strip, 1 = line loop, 2 = line list).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LinePrimitive {
+    /// Line type.
+    #[serde(rename = "type")]
+    pub line_type: u8,
+    /// Pose of the points' frame.
+    pub pose: Pose,
+    /// Thickness.
+    pub thickness: f64,
+    /// Whether the thickness is in pixels.
+    pub scale_invariant: bool,
+    /// Points.
+    pub points: Vec<Point3>,
+    /// Colour.
+    pub color: Color,
+    /// Per-point colours (empty: use `color`).
+    pub colors: Vec<Color>,
+    /// Indices (empty: all points in order).
+    pub indices: Vec<u32>,
+}
+
+/// `foxglove.SceneEntity` with the primitive lists momad uses (the others stay empty).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneEntity {
+    /// Time.
+    pub timestamp: Time,
+    /// Frame.
+    pub frame_id: String,
+    /// Entity id.
+    pub id: String,
+    /// Lifetime (zero: until replaced).
+    pub lifetime: Time,
+    /// Whether the entity moves with its frame.
+    pub frame_locked: bool,
+    /// Metadata.
+    pub metadata: Vec<KeyValuePair>,
+    /// Arrows (unused).
+    pub arrows: Vec<serde_json::Value>,
+    /// Cubes.
+    pub cubes: Vec<CubePrimitive>,
+    /// Spheres (unused).
+    pub spheres: Vec<serde_json::Value>,
+    /// Cylinders (unused).
+    pub cylinders: Vec<serde_json::Value>,
+    /// Lines.
+    pub lines: Vec<LinePrimitive>,
+    /// Triangles (unused).
+    pub triangles: Vec<serde_json::Value>,
+    /// Texts (unused).
+    pub texts: Vec<serde_json::Value>,
+    /// Models (unused).
+    pub models: Vec<serde_json::Value>,
+}
+
+impl SceneEntity {
+    /// An empty entity.
+    pub fn new(timestamp: Time, frame_id: &str, id: String) -> Self {
+        Self {
+            timestamp,
+            frame_id: frame_id.to_string(),
+            id,
+            lifetime: Time { sec: 0, nsec: 0 },
+            frame_locked: false,
+            metadata: Vec::new(),
+            arrows: Vec::new(),
+            cubes: Vec::new(),
+            spheres: Vec::new(),
+            cylinders: Vec::new(),
+            lines: Vec::new(),
+            triangles: Vec::new(),
+            texts: Vec::new(),
+            models: Vec::new(),
+        }
+    }
+}
+
+/// `foxglove.SceneUpdate`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneUpdate {
+    /// Deletions (unused).
+    pub deletions: Vec<serde_json::Value>,
+    /// Entities.
+    pub entities: Vec<SceneEntity>,
+}
+
+/// `foxglove.PoseInFrame`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PoseInFrame {
+    /// Time.
+    pub timestamp: Time,
+    /// Frame.
+    pub frame_id: String,
+    /// Pose.
+    pub pose: Pose,
+}
+
+/// `foxglove.PosesInFrame`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PosesInFrame {
+    /// Time.
+    pub timestamp: Time,
+    /// Frame.
+    pub frame_id: String,
+    /// Poses.
+    pub poses: Vec<Pose>,
+}
+
+/// The JSON Schema record body for a Foxglove type name (`foxglove.CompressedImage`, …).
+pub fn schema(name: &str) -> Vec<u8> {
+    let extra = if name == "foxglove.CompressedImage" {
+        r#","properties":{"data":{"type":"string","contentEncoding":"base64"}}"#
+    } else {
+        ""
+    };
+    format!(r#"{{"title":"{name}","type":"object"{extra}}}"#).into_bytes()
+}

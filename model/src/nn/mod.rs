@@ -1,0 +1,7 @@
+//! Small building blocks shared by the heads.
+
+pub mod asymmetric_ffn;
+pub mod linear_relu_ln;
+
+pub use asymmetric_ffn::{AsymmetricFfn, AsymmetricFfnConfig};
+pub use linear_relu_ln::{xavier_linear, LinearReluLn, LinearReluLnConfig};

@@ -1,0 +1,909 @@
+//! [`IceoryxCollective`]: the intra-host [`Collective`] over iceoryx2 shared memory.
+//!
+//! # Design
+//! Per job and rank `r` there are four services (names carry the job id, see
+//! `job_resources.rs`):
+//! * `momad/<job>/grad/<r>`: `[f32]` samples of `n_floats`, user header = step. Rank `r`
+//!   publishes its send buffer; **every** rank subscribes, `r` included, so that `r` can read its
+//!   own buffer back after `send` consumed it (no copy, only a pointer passes).
+//! * `momad/<job>/red/<r>`: rank `r`'s reduced chunk `r`, also subscribed by every rank.
+//! * `momad/<job>/ctl/<r>`: small control messages for [`Collective::barrier`] and
+//!   [`Collective::all_gather_u64`].
+//! * `momad/<job>/wake/<r>`: an event service; rank `r` owns the one listener, every peer a
+//!   notifier. Peers notify it after each send.
+//!
+//! An all-reduce is a reduce-scatter whose result stays in shared memory ("rsshared"): the send
+//! buffer was loaned from shared memory before the caller wrote into it, so it is sent without a
+//! copy; rank `r` sums chunk `r` of all `N` buffers in rank order, reading them in place, into a
+//! loaned sample of `red/<r>`; then every rank receives the `N` reduced chunks and the caller reads
+//! them in place through [`Reduced`]. Memory traffic per rank: one read of `n_floats` and one write
+//! of `n_floats / N`; about one `memcpy` of the buffer in wall time.
+//!
+//! Flow control needs no extra messages: a rank sends its step `k+1` buffer only after it received
+//! every reduced chunk of step `k`, and every rank dropped its step-`k` inputs before publishing its
+//! chunk, so each publisher has at most two samples in flight and each subscriber queue at most one.
+//!
+//! # Waiting and failure detection
+//! A waiting rank polls its subscribers for [`JobSpec::spin`] (default 30 µs), then blocks on its
+//! listener in slices of at most [`JobSpec::liveness_interval`] (default 100 ms). At every slice
+//! boundary it lists the job's iceoryx2 nodes (`Node::list`): a peer whose node is `Dead` (iceoryx2
+//! sees the process's file lock released) fails the call with [`CollectiveError::PeerDead`], a
+//! peer whose node vanished with [`CollectiveError::PeerLeft`]. A peer that is alive but silent
+//! (SIGSTOP, a hang) fails it with [`CollectiveError::Timeout`] after [`JobSpec::timeout`].
+//! Publishers have a back-pressure handler that gives up after the same timeout, so a blocked
+//! `send` can never hang either (iceoryx2 alone would retry forever).
+//!
+//! # Threads
+//! The ports use `ipc::Service`, whose ports are `!Send` (no locking on the hot path), so an
+//! `IceoryxCollective` is `!Send`: create it on the thread that runs the training step and keep it
+//! there.
+//!
+//! # Exit
+//! Drop it before the process exits (`std::process::exit` skips `Drop`, which to iceoryx2 looks
+//! like a crash). The coordinator removes the job's files with [`cleanup_job`](super::cleanup_job)
+//! once every rank is gone.
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::identifiers::UniqueNodeId;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo, DegradationAction, DegradationCause, DegradationInfo};
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::sample_mut::SampleMut;
+use iceoryx2::service::port_factory::event::PortFactory as EventService;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubService;
+
+use super::Collective;
+use super::chunk_layout::ChunkLayout;
+use super::error::{CollectiveError, CollectiveOp};
+use super::job_resources::{STALE_JOB_GRACE, cleanup_stale_jobs, job_config, node_name, service_name};
+use super::job_spec::JobSpec;
+use super::reduce_kernel::reduce_into;
+use super::reduced::Reduced;
+
+type Ipc = ipc::Service;
+type DataService = PubSubService<Ipc, [f32], u64>;
+type DataPublisher = Publisher<Ipc, [f32], u64>;
+type DataSubscriber = Subscriber<Ipc, [f32], u64>;
+type DataSample = Sample<Ipc, [f32], u64>;
+type DataSampleMut = SampleMut<Ipc, [f32], u64>;
+type ControlService = PubSubService<Ipc, ControlMessage, ()>;
+type ControlPublisher = Publisher<Ipc, ControlMessage, ()>;
+type ControlSubscriber = Subscriber<Ipc, ControlMessage, ()>;
+
+/// Alignment of every payload (one cache line; iceoryx2's default for `[f32]` is 4 bytes).
+const PAYLOAD_ALIGNMENT: usize = 64;
+/// Samples preallocated per data publisher: two are in flight at most (see the module docs),
+/// one spare. The segment is a sparse file, so only chunks in use cost memory.
+const DATA_SAMPLES_PREALLOCATED: usize = 3;
+/// Queue depth of the data subscribers (lock-step keeps at most one sample queued).
+const DATA_QUEUE: usize = 2;
+/// Queue depth of the control subscribers (back-to-back barriers can queue two messages).
+const CONTROL_QUEUE: usize = 4;
+/// How many times a service open that iceoryx2 calls transient (a service being torn down or
+/// created by someone else) is retried, 10 ms apart.
+const OPEN_RETRIES: usize = 100;
+
+/// A barrier or all-gather message.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("MomadCollectiveControl")]
+struct ControlMessage {
+    step: u64,
+    op: u64,
+    value: u64,
+}
+
+fn op_code(op: CollectiveOp) -> u64 {
+    match op {
+        CollectiveOp::AllReduce => 0,
+        CollectiveOp::Barrier => 1,
+        CollectiveOp::AllGather => 2,
+    }
+}
+
+fn op_from_code(code: u64) -> Option<CollectiveOp> {
+    match code {
+        0 => Some(CollectiveOp::AllReduce),
+        1 => Some(CollectiveOp::Barrier),
+        2 => Some(CollectiveOp::AllGather),
+        _ => None,
+    }
+}
+
+/// The services of every rank of the job, indexed by rank.
+struct Services {
+    grad: Vec<DataService>,
+    red: Vec<DataService>,
+    ctl: Vec<ControlService>,
+    wake: Vec<EventService<Ipc>>,
+}
+
+/// The iceoryx2 implementation of [`Collective`] for the ranks of one job on one host.
+/// See the module documentation for the protocol.
+pub struct IceoryxCollective {
+    // Fields drop in declaration order: samples, then ports, then services, then the node.
+    reduced: Vec<DataSample>,
+    loaned: Option<DataSampleMut>,
+    grad_subs: Vec<DataSubscriber>,
+    red_subs: Vec<DataSubscriber>,
+    ctl_subs: Vec<ControlSubscriber>,
+    notifiers: Vec<Notifier<Ipc>>,
+    grad_pub: DataPublisher,
+    red_pub: DataPublisher,
+    ctl_pub: ControlPublisher,
+    listener: Listener<Ipc>,
+    _services: Services,
+    /// iceoryx2 node id of every rank (this one included), for the liveness check.
+    peers: Vec<UniqueNodeId>,
+    node: Node<Ipc>,
+    config: Config,
+    spec: JobSpec,
+    layout: ChunkLayout,
+    /// The message of the first failed collective; later calls fail with `Unusable`.
+    failure: Option<String>,
+    /// Step of the last collective, for error messages from `send_buffer`.
+    last_step: Option<u64>,
+}
+
+impl std::fmt::Debug for IceoryxCollective {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("IceoryxCollective")
+            .field("spec", &self.spec)
+            .field("node", &self.node.name().as_str())
+            .field("failure", &self.failure)
+            .finish_non_exhaustive()
+    }
+}
+
+impl IceoryxCollective {
+    /// Joins the job described by `spec`: creates this rank's iceoryx2 node and ports and blocks
+    /// until every rank of the job has created its own (at most `spec.connect_timeout`).
+    ///
+    /// Rank 0 first removes the leftovers of abandoned jobs under `spec.runtime_dir`
+    /// ([`cleanup_stale_jobs`](super::cleanup_stale_jobs)); the dead nodes of an earlier run with
+    /// the same job id are removed by iceoryx2 itself when the node is created.
+    ///
+    /// # Errors
+    /// [`CollectiveError::InvalidSpec`], [`CollectiveError::Setup`],
+    /// [`CollectiveError::JobInUse`] (another job with this id is running),
+    /// [`CollectiveError::ShapeMismatch`] (ranks disagree on `world_size`/`n_floats`),
+    /// [`CollectiveError::RendezvousTimeout`] naming the ranks that never appeared.
+    pub fn connect(spec: JobSpec) -> Result<Self, CollectiveError> {
+        spec.validate()?;
+        set_log_level_from_env_or(LogLevel::Error);
+        if spec.rank == 0
+            && let Err(err) = cleanup_stale_jobs(&spec.runtime_dir, STALE_JOB_GRACE)
+        {
+            tracing::warn!(%err, "could not scan for stale jobs");
+        }
+        let setup = |action: String, detail: String| CollectiveError::Setup {
+            rank: spec.rank,
+            job_id: spec.job_id.clone(),
+            action,
+            detail,
+        };
+        let root = spec.root_dir();
+        std::fs::create_dir_all(&root)
+            .map_err(|e| setup(format!("create its root directory {}", root.display()), e.to_string()))?;
+        let config = job_config(&spec.runtime_dir, &spec.job_id).map_err(|e| setup("build its config".into(), e))?;
+        let name = node_name(&spec.job_id, spec.rank);
+        let node_label = NodeName::new(&name).map_err(|e| setup(format!("name its node {name:?}"), format!("{e:?}")))?;
+        let node = NodeBuilder::new()
+            .name(&node_label)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(|e| setup(format!("create its node {name:?}"), format!("{e:?}")))?;
+
+        let layout = ChunkLayout::new(spec.n_floats, spec.world_size);
+        let opener = ServiceOpener { node: &node, spec: &spec };
+        let services = opener.open_all()?;
+        let ports = opener.create_ports(&services, &layout)?;
+        let peers = opener.rendezvous(&services)?;
+
+        Ok(Self {
+            reduced: Vec::with_capacity(spec.world_size),
+            loaned: None,
+            grad_subs: ports.grad_subs,
+            red_subs: ports.red_subs,
+            ctl_subs: ports.ctl_subs,
+            notifiers: ports.notifiers,
+            grad_pub: ports.grad_pub,
+            red_pub: ports.red_pub,
+            ctl_pub: ports.ctl_pub,
+            listener: ports.listener,
+            _services: services,
+            peers,
+            node,
+            config,
+            layout,
+            spec,
+            failure: None,
+            last_step: None,
+        })
+    }
+
+    /// The spec this rank joined with.
+    pub fn spec(&self) -> &JobSpec {
+        &self.spec
+    }
+
+    /// The chunk layout of the reduce-scatter.
+    pub fn layout(&self) -> &ChunkLayout {
+        &self.layout
+    }
+
+    fn ensure_usable(&self, op: CollectiveOp, step: u64) -> Result<(), CollectiveError> {
+        match &self.failure {
+            Some(cause) => Err(CollectiveError::Unusable { rank: self.spec.rank, step, op, cause: cause.clone() }),
+            None => Ok(()),
+        }
+    }
+
+    /// Records the first failure so later calls refuse to run.
+    fn remember<T>(&mut self, result: Result<T, CollectiveError>) -> Result<T, CollectiveError> {
+        if let Err(err) = &result
+            && self.failure.is_none()
+        {
+            self.failure = Some(err.to_string());
+        }
+        result
+    }
+
+    fn transport(&self, op: CollectiveOp, step: u64, action: &'static str, detail: impl std::fmt::Debug) -> CollectiveError {
+        CollectiveError::Transport { rank: self.spec.rank, step, op, action, detail: format!("{detail:?}") }
+    }
+
+    fn loan_send_buffer(&self, step: u64) -> Result<DataSampleMut, CollectiveError> {
+        let sample = self
+            .grad_pub
+            .loan_slice_uninit(self.spec.n_floats)
+            .map_err(|e| self.transport(CollectiveOp::AllReduce, step, "loan its send buffer", e))?;
+        // SAFETY: the payload is `f32`, for which every bit pattern is valid, and it lies in a
+        // shared-memory mapping whose bytes the OS always defines (zero-filled tmpfs pages, or
+        // floats left by an earlier step). The contents are documented as unspecified.
+        Ok(unsafe { sample.assume_init() })
+    }
+
+    /// Wakes every peer after a send. A failed notification only delays the peer by at most one
+    /// liveness interval (it re-polls on its own), so it is logged, not returned.
+    fn notify_peers(&self) {
+        for notifier in &self.notifiers {
+            if let Err(err) = notifier.notify() {
+                tracing::debug!(?err, "notify failed; the peer will poll after its wait slice");
+            }
+        }
+    }
+
+    /// Polls `poll(rank)` for every rank until each returned `Some`, spinning first and then
+    /// blocking on the listener, with liveness checks and the timeout. Returns the values in
+    /// rank order.
+    fn wait_all<T>(
+        &self,
+        op: CollectiveOp,
+        step: u64,
+        mut poll: impl FnMut(usize) -> Result<Option<T>, CollectiveError>,
+    ) -> Result<Vec<T>, CollectiveError> {
+        let world = self.spec.world_size;
+        let mut got: Vec<Option<T>> = (0..world).map(|_| None).collect();
+        let mut missing = world;
+        let start = Instant::now();
+        let deadline = start + self.spec.timeout;
+        let mut next_check = start + self.spec.liveness_interval;
+        loop {
+            for (rank, slot) in got.iter_mut().enumerate() {
+                if slot.is_none()
+                    && let Some(value) = poll(rank)?
+                {
+                    *slot = Some(value);
+                    missing -= 1;
+                }
+            }
+            if missing == 0 {
+                return Ok(got.into_iter().flatten().collect());
+            }
+            let now = Instant::now();
+            if now.duration_since(start) < self.spec.spin {
+                std::hint::spin_loop();
+                continue;
+            }
+            if now >= next_check {
+                self.check_peers(op, step)?;
+                next_check = now + self.spec.liveness_interval;
+            }
+            if now >= deadline {
+                self.check_peers(op, step)?;
+                let ranks = got.iter().enumerate().filter(|(_, v)| v.is_none()).map(|(r, _)| r).collect();
+                return Err(CollectiveError::Timeout {
+                    ranks,
+                    observer: self.spec.rank,
+                    step,
+                    op,
+                    waited: now.duration_since(start),
+                });
+            }
+            let slice = next_check.min(deadline).saturating_duration_since(now).max(Duration::from_micros(100));
+            self.listener
+                .timed_wait(|_| {}, slice)
+                .map_err(|e| self.transport(op, step, "wait on its event listener", e))?;
+        }
+    }
+
+    /// Fails with `PeerDead`/`PeerLeft` for the lowest rank whose node is dead or gone.
+    fn check_peers(&self, op: CollectiveOp, step: u64) -> Result<(), CollectiveError> {
+        let world = self.spec.world_size;
+        let mut seen = vec![false; world];
+        let mut dead = vec![false; world];
+        let listed = Node::<Ipc>::list(&self.config, |state| {
+            let id = *state.node_id();
+            if let Some(rank) = self.peers.iter().position(|p| *p == id) {
+                seen[rank] = true;
+                dead[rank] = matches!(state, NodeState::Dead(_));
+            }
+            CallbackProgression::Continue
+        });
+        if let Err(err) = listed {
+            // Cannot judge this round; the next check or the timeout decides.
+            tracing::debug!(?err, "listing the job's nodes failed");
+            return Ok(());
+        }
+        let observer = self.spec.rank;
+        if let Some(rank) = dead.iter().position(|d| *d) {
+            return Err(CollectiveError::PeerDead { rank, observer, step, op });
+        }
+        if let Some(rank) = seen.iter().position(|s| !*s) {
+            return Err(CollectiveError::PeerLeft { rank, observer, step, op });
+        }
+        Ok(())
+    }
+
+    /// Receives rank `rank`'s next data sample, checking its step and length.
+    fn receive_data(
+        &self,
+        subscriber: &DataSubscriber,
+        rank: usize,
+        step: u64,
+        expected_len: usize,
+        op: CollectiveOp,
+    ) -> Result<Option<DataSample>, CollectiveError> {
+        let sample = subscriber.receive().map_err(|e| self.transport(op, step, "receive from a peer", e))?;
+        let Some(sample) = sample else { return Ok(None) };
+        let observer = self.spec.rank;
+        let peer_step = *sample.user_header();
+        if peer_step != step {
+            return Err(CollectiveError::StepMismatch { rank, observer, step, peer_step, op });
+        }
+        let got = sample.payload().len();
+        if got != expected_len {
+            return Err(CollectiveError::LengthMismatch { rank, observer, step, op, expected: expected_len, got });
+        }
+        Ok(Some(sample))
+    }
+
+    fn all_reduce_inner(&mut self, step: u64, scale: f32) -> Result<(), CollectiveError> {
+        let op = CollectiveOp::AllReduce;
+        let rank = self.spec.rank;
+        let Some(mut mine) = self.loaned.take() else {
+            return Err(CollectiveError::NoSendBuffer { rank, step });
+        };
+        *mine.user_header_mut() = step;
+        mine.send().map_err(|e| self.transport(op, step, "send its buffer", e))?;
+        self.notify_peers();
+
+        // Reduce-scatter: sum chunk `rank` of every buffer, in place, in rank order.
+        let n_floats = self.spec.n_floats;
+        let inputs = self.wait_all(op, step, |s| self.receive_data(&self.grad_subs[s], s, step, n_floats, op))?;
+        let chunk = self.layout.chunk(rank);
+        let mut out = self
+            .red_pub
+            .loan_slice_uninit(chunk.len())
+            .map_err(|e| self.transport(op, step, "loan its reduced chunk", e))?;
+        {
+            let views: Vec<&[f32]> = inputs.iter().map(|sample| &sample.payload()[chunk.clone()]).collect();
+            reduce_into(out.payload_mut(), &views, scale);
+        }
+        // SAFETY: reduce_into wrote every element of the payload.
+        let mut out = unsafe { out.assume_init() };
+        *out.user_header_mut() = step;
+        // Release the inputs before publishing: a peer that receives this chunk may reuse its
+        // buffer sample right away.
+        drop(inputs);
+        out.send().map_err(|e| self.transport(op, step, "send its reduced chunk", e))?;
+        self.notify_peers();
+
+        // Gather: receive every reduced chunk; the caller reads them in place.
+        let reduced = self.wait_all(op, step, |s| {
+            let len = self.layout.chunk(s).len();
+            self.receive_data(&self.red_subs[s], s, step, len, op)
+        })?;
+        self.reduced = reduced;
+        Ok(())
+    }
+
+    fn exchange(&mut self, op: CollectiveOp, step: u64, value: u64) -> Result<Vec<u64>, CollectiveError> {
+        self.ensure_usable(op, step)?;
+        self.reduced.clear();
+        self.last_step = Some(step);
+        let result = self.exchange_inner(op, step, value);
+        self.remember(result)
+    }
+
+    fn exchange_inner(&mut self, op: CollectiveOp, step: u64, value: u64) -> Result<Vec<u64>, CollectiveError> {
+        let message = ControlMessage { step, op: op_code(op), value };
+        self.ctl_pub.send_copy(message).map_err(|e| self.transport(op, step, "send a control message", e))?;
+        self.notify_peers();
+        let observer = self.spec.rank;
+        self.wait_all(op, step, |s| {
+            let sample = self.ctl_subs[s].receive().map_err(|e| self.transport(op, step, "receive from a peer", e))?;
+            let Some(sample) = sample else { return Ok(None) };
+            let message = *sample.payload();
+            match op_from_code(message.op) {
+                Some(peer_op) if peer_op != op => {
+                    Err(CollectiveError::OpMismatch { rank: s, observer, step, op, peer_op, peer_step: message.step })
+                }
+                _ if message.step != step => {
+                    Err(CollectiveError::StepMismatch { rank: s, observer, step, peer_step: message.step, op })
+                }
+                Some(_) => Ok(Some(message.value)),
+                None => Err(self.transport(op, step, "decode a control message", message)),
+            }
+        })
+    }
+}
+
+impl Collective for IceoryxCollective {
+    fn rank(&self) -> usize {
+        self.spec.rank
+    }
+
+    fn world_size(&self) -> usize {
+        self.spec.world_size
+    }
+
+    fn n_floats(&self) -> usize {
+        self.spec.n_floats
+    }
+
+    fn send_buffer(&mut self) -> Result<&mut [f32], CollectiveError> {
+        let step = self.last_step.map_or(0, |s| s.wrapping_add(1));
+        self.ensure_usable(CollectiveOp::AllReduce, step)?;
+        self.reduced.clear();
+        let sample = match self.loaned.take() {
+            Some(sample) => sample,
+            None => {
+                let loaned = self.loan_send_buffer(step);
+                self.remember(loaned)?
+            }
+        };
+        Ok(self.loaned.insert(sample).payload_mut())
+    }
+
+    fn all_reduce(&mut self, step: u64, scale: f32) -> Result<Reduced<'_>, CollectiveError> {
+        self.ensure_usable(CollectiveOp::AllReduce, step)?;
+        self.reduced.clear();
+        self.last_step = Some(step);
+        let result = self.all_reduce_inner(step, scale);
+        self.remember(result)?;
+        let chunks = self
+            .reduced
+            .iter()
+            .enumerate()
+            .map(|(s, sample)| (self.layout.chunk(s).start, sample.payload()))
+            .collect();
+        Ok(Reduced::new(step, chunks))
+    }
+
+    fn barrier(&mut self, step: u64) -> Result<(), CollectiveError> {
+        self.exchange(CollectiveOp::Barrier, step, 0).map(|_| ())
+    }
+
+    fn all_gather_u64(&mut self, step: u64, value: u64) -> Result<Vec<u64>, CollectiveError> {
+        self.exchange(CollectiveOp::AllGather, step, value)
+    }
+}
+
+/// This rank's ports.
+struct Ports {
+    grad_subs: Vec<DataSubscriber>,
+    red_subs: Vec<DataSubscriber>,
+    ctl_subs: Vec<ControlSubscriber>,
+    notifiers: Vec<Notifier<Ipc>>,
+    grad_pub: DataPublisher,
+    red_pub: DataPublisher,
+    ctl_pub: ControlPublisher,
+    listener: Listener<Ipc>,
+}
+
+/// Opens the job's services and creates this rank's ports; used only by `connect`.
+struct ServiceOpener<'a> {
+    node: &'a Node<Ipc>,
+    spec: &'a JobSpec,
+}
+
+impl ServiceOpener<'_> {
+    fn setup(&self, action: String, detail: impl std::fmt::Debug) -> CollectiveError {
+        CollectiveError::Setup { rank: self.spec.rank, job_id: self.spec.job_id.clone(), action, detail: format!("{detail:?}") }
+    }
+
+    /// Classifies an iceoryx2 open/create failure of service `name`.
+    fn open_error(&self, name: &str, err: impl std::fmt::Debug) -> CollectiveError {
+        let detail = format!("{err:?}");
+        let spec = self.spec;
+        if detail.contains("Exceeds") {
+            CollectiveError::JobInUse { rank: spec.rank, job_id: spec.job_id.clone(), service: name.to_string(), detail }
+        } else if detail.contains("IncompatibleAttributes") || detail.contains("DoesNotSupportRequested") {
+            CollectiveError::ShapeMismatch {
+                rank: spec.rank,
+                job_id: spec.job_id.clone(),
+                service: name.to_string(),
+                world_size: spec.world_size,
+                n_floats: spec.n_floats,
+            }
+        } else {
+            self.setup(format!("open service {name}"), detail)
+        }
+    }
+
+    /// Retries `open` while iceoryx2 reports a transient state.
+    fn open_with_retry<T, E: std::fmt::Debug>(&self, name: &str, mut open: impl FnMut() -> Result<T, E>) -> Result<T, CollectiveError> {
+        let mut attempt = 0;
+        loop {
+            match open() {
+                Ok(service) => return Ok(service),
+                Err(err) => {
+                    let detail = format!("{err:?}");
+                    let transient = ["IsMarkedForDestruction", "SystemInFlux", "HangsInCreation", "IsBeingCreated"]
+                        .iter()
+                        .any(|k| detail.contains(k));
+                    if !transient || attempt >= OPEN_RETRIES {
+                        return Err(self.open_error(name, err));
+                    }
+                    attempt += 1;
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+            }
+        }
+    }
+
+    fn service_label(&self, name: &str) -> Result<ServiceName, CollectiveError> {
+        ServiceName::new(name).map_err(|e| self.setup(format!("name service {name:?}"), e))
+    }
+
+    fn attributes(&self) -> Result<AttributeVerifier, CollectiveError> {
+        let world = self.spec.world_size.to_string();
+        let floats = self.spec.n_floats.to_string();
+        let define = |v: AttributeVerifier, key: &str, value: &str| -> Result<AttributeVerifier, CollectiveError> {
+            let bad = |e: &dyn std::fmt::Debug| self.setup(format!("define service attribute {key}"), format!("{e:?}"));
+            let key_label = key.try_into().map_err(|e| bad(&e))?;
+            let value_label = value.try_into().map_err(|e| bad(&e))?;
+            v.require(&key_label, &value_label).map_err(|e| bad(&e))
+        };
+        let verifier = define(AttributeVerifier::new(), "momad.world_size", &world)?;
+        define(verifier, "momad.n_floats", &floats)
+    }
+
+    fn open_data(&self, kind: &str, rank: usize, verifier: &AttributeVerifier) -> Result<DataService, CollectiveError> {
+        let name = service_name(&self.spec.job_id, kind, rank);
+        let label = self.service_label(&name)?;
+        let world = self.spec.world_size;
+        let alignment = Alignment::new(PAYLOAD_ALIGNMENT)
+            .ok_or_else(|| self.setup(format!("align the payload of {name}"), PAYLOAD_ALIGNMENT))?;
+        self.open_with_retry(&name, || {
+            self.node
+                .service_builder(&label)
+                .publish_subscribe::<[f32]>()
+                .user_header::<u64>()
+                .max_publishers(1)
+                .max_subscribers(world)
+                .max_nodes(world)
+                .subscriber_max_buffer_size(DATA_QUEUE)
+                .subscriber_max_borrowed_samples(DATA_QUEUE)
+                .history_size(0)
+                .enable_safe_overflow(false)
+                .payload_alignment(alignment)
+                .open_or_create_with_attributes(verifier)
+        })
+    }
+
+    fn open_control(&self, rank: usize, verifier: &AttributeVerifier) -> Result<ControlService, CollectiveError> {
+        let name = service_name(&self.spec.job_id, "ctl", rank);
+        let label = self.service_label(&name)?;
+        let world = self.spec.world_size;
+        self.open_with_retry(&name, || {
+            self.node
+                .service_builder(&label)
+                .publish_subscribe::<ControlMessage>()
+                .max_publishers(1)
+                .max_subscribers(world)
+                .max_nodes(world)
+                .subscriber_max_buffer_size(CONTROL_QUEUE)
+                .subscriber_max_borrowed_samples(2)
+                .history_size(0)
+                .enable_safe_overflow(false)
+                .open_or_create_with_attributes(verifier)
+        })
+    }
+
+    fn open_wake(&self, rank: usize, verifier: &AttributeVerifier) -> Result<EventService<Ipc>, CollectiveError> {
+        let name = service_name(&self.spec.job_id, "wake", rank);
+        let label = self.service_label(&name)?;
+        let world = self.spec.world_size;
+        self.open_with_retry(&name, || {
+            self.node
+                .service_builder(&label)
+                .event()
+                .max_listeners(1)
+                .max_notifiers((world - 1).max(1))
+                .max_nodes(world)
+                .open_or_create_with_attributes(verifier)
+        })
+    }
+
+    fn open_all(&self) -> Result<Services, CollectiveError> {
+        let verifier = self.attributes()?;
+        let world = self.spec.world_size;
+        let mut services =
+            Services { grad: Vec::new(), red: Vec::new(), ctl: Vec::new(), wake: Vec::new() };
+        for s in 0..world {
+            services.grad.push(self.open_data("grad", s, &verifier)?);
+            services.red.push(self.open_data("red", s, &verifier)?);
+            services.ctl.push(self.open_control(s, &verifier)?);
+            services.wake.push(self.open_wake(s, &verifier)?);
+        }
+        Ok(services)
+    }
+
+    /// Creates the subscribers and notifiers first and this rank's own publishers and listener
+    /// last, so that "rank s has its publishers" implies "rank s has all its ports".
+    fn create_ports(&self, services: &Services, layout: &ChunkLayout) -> Result<Ports, CollectiveError> {
+        let world = self.spec.world_size;
+        let rank = self.spec.rank;
+        let port_err = |port: &str, kind: &str, s: usize, e: &dyn std::fmt::Debug| -> CollectiveError {
+            let name = service_name(&self.spec.job_id, kind, s);
+            self.open_error(&name, format!("creating its {port}: {e:?}"))
+        };
+        let degrade = |_: DegradationCause, _: &DegradationInfo| DegradationAction::DegradeAndFail;
+
+        let mut grad_subs = Vec::with_capacity(world);
+        let mut red_subs = Vec::with_capacity(world);
+        let mut ctl_subs = Vec::with_capacity(world);
+        let mut notifiers = Vec::with_capacity(world.saturating_sub(1));
+        for s in 0..world {
+            grad_subs.push(
+                services.grad[s]
+                    .subscriber_builder()
+                    .buffer_size(DATA_QUEUE)
+                    .set_degradation_handler(degrade)
+                    .create()
+                    .map_err(|e| port_err("subscriber", "grad", s, &e))?,
+            );
+            red_subs.push(
+                services.red[s]
+                    .subscriber_builder()
+                    .buffer_size(DATA_QUEUE)
+                    .set_degradation_handler(degrade)
+                    .create()
+                    .map_err(|e| port_err("subscriber", "red", s, &e))?,
+            );
+            ctl_subs.push(
+                services.ctl[s]
+                    .subscriber_builder()
+                    .buffer_size(CONTROL_QUEUE)
+                    .create()
+                    .map_err(|e| port_err("subscriber", "ctl", s, &e))?,
+            );
+            if s != rank {
+                notifiers.push(
+                    services.wake[s].notifier_builder().create().map_err(|e| port_err("notifier", "wake", s, &e))?,
+                );
+            }
+        }
+
+        let timeout = self.spec.timeout;
+        let give_up_after_timeout = move |info: &BackpressureInfo| {
+            if info.elapsed_time > timeout { BackpressureAction::DiscardDataAndFail } else { BackpressureAction::Retry }
+        };
+        let data_publisher = |service: &DataService, max_len: usize, kind: &str| {
+            service
+                .publisher_builder()
+                .initial_max_slice_len(max_len.max(1))
+                .allocation_strategy(AllocationStrategy::Static)
+                .max_loaned_samples(1)
+                .override_sample_preallocation(|_| DATA_SAMPLES_PREALLOCATED)
+                .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+                .set_backpressure_handler(give_up_after_timeout)
+                .set_degradation_handler(degrade)
+                .create()
+                .map_err(|e| port_err("publisher", kind, rank, &e))
+        };
+        let grad_pub = data_publisher(&services.grad[rank], self.spec.n_floats, "grad")?;
+        let red_pub = data_publisher(&services.red[rank], layout.max_chunk_len(), "red")?;
+        let ctl_pub = services.ctl[rank]
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .set_backpressure_handler(give_up_after_timeout)
+            .create()
+            .map_err(|e| port_err("publisher", "ctl", rank, &e))?;
+        let listener =
+            services.wake[rank].listener_builder().create().map_err(|e| port_err("listener", "wake", rank, &e))?;
+        Ok(Ports { grad_subs, red_subs, ctl_subs, notifiers, grad_pub, red_pub, ctl_pub, listener })
+    }
+
+    /// Waits until every rank has created its publishers and listener; returns every rank's
+    /// node id (from the publisher of its `grad` service).
+    fn rendezvous(&self, services: &Services) -> Result<Vec<UniqueNodeId>, CollectiveError> {
+        let world = self.spec.world_size;
+        let present = |s: usize| {
+            services.grad[s].dynamic_config().number_of_publishers() == 1
+                && services.red[s].dynamic_config().number_of_publishers() == 1
+                && services.ctl[s].dynamic_config().number_of_publishers() == 1
+                && services.wake[s].dynamic_config().number_of_listeners() == 1
+        };
+        let start = Instant::now();
+        let mut pause = Duration::from_micros(200);
+        loop {
+            let missing: Vec<usize> = (0..world).filter(|s| !present(*s)).collect();
+            if missing.is_empty() {
+                break;
+            }
+            let waited = start.elapsed();
+            if waited >= self.spec.connect_timeout {
+                return Err(CollectiveError::RendezvousTimeout {
+                    observer: self.spec.rank,
+                    job_id: self.spec.job_id.clone(),
+                    missing,
+                    waited,
+                });
+            }
+            std::thread::sleep(pause);
+            pause = (pause * 2).min(Duration::from_millis(10));
+        }
+        let mut peers = Vec::with_capacity(world);
+        for (s, service) in services.grad.iter().enumerate() {
+            let mut id = None;
+            service.dynamic_config().list_publishers(|details| {
+                id = Some(details.node_id);
+                CallbackProgression::Stop
+            });
+            peers.push(id.ok_or_else(|| self.setup(format!("find the node of rank {s}"), "its publisher vanished"))?);
+        }
+        Ok(peers)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unique_job(tag: &str) -> String {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        static COUNTER: AtomicUsize = AtomicUsize::new(0);
+        format!("ut-{tag}-{}-{}", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed))
+    }
+
+    fn spec(job: &str, rank: usize, world: usize, n: usize) -> JobSpec {
+        JobSpec {
+            timeout: Duration::from_secs(20),
+            connect_timeout: Duration::from_secs(20),
+            ..JobSpec::new(job, rank, world, n)
+        }
+    }
+
+    #[test]
+    fn a_single_rank_reduces_onto_itself_with_the_scale() {
+        let job = unique_job("single");
+        {
+            let mut coll = IceoryxCollective::connect(spec(&job, 0, 1, 37)).unwrap();
+            for step in 0..3u64 {
+                let buf = coll.send_buffer().unwrap();
+                for (i, x) in buf.iter_mut().enumerate() {
+                    *x = (i as f32) + step as f32;
+                }
+                let reduced = coll.all_reduce(step, 0.5).unwrap();
+                assert_eq!(reduced.len(), 37);
+                let expected: Vec<f32> = (0..37).map(|i| (i as f32 + step as f32) * 0.5).collect();
+                assert_eq!(reduced.to_vec(), expected);
+            }
+            assert_eq!(coll.all_gather_u64(3, 99).unwrap(), vec![99]);
+            coll.barrier(4).unwrap();
+        }
+        super::super::cleanup_job(&job).unwrap();
+        assert!(super::super::job_resources::list_shm_files(&job).is_empty());
+    }
+
+    #[test]
+    fn all_reduce_without_a_send_buffer_is_an_error_and_poisons() {
+        let job = unique_job("nobuf");
+        {
+            let mut coll = IceoryxCollective::connect(spec(&job, 0, 1, 4)).unwrap();
+            let err = coll.all_reduce(0, 1.0).unwrap_err();
+            assert!(matches!(err, CollectiveError::NoSendBuffer { rank: 0, step: 0 }), "{err}");
+            let err = coll.barrier(1).unwrap_err();
+            assert!(matches!(err, CollectiveError::Unusable { .. }), "{err}");
+        }
+        super::super::cleanup_job(&job).unwrap();
+    }
+
+    #[test]
+    fn three_ranks_on_threads_agree_bit_for_bit() {
+        let job = unique_job("threads");
+        let n = 1000;
+        let world = 3;
+        let input = |rank: usize, step: u64, i: usize| ((i * 7 + rank * 13 + step as usize) % 101) as f32 * 0.37 - 11.0;
+        let handles: Vec<_> = (0..world)
+            .map(|rank| {
+                let job = job.clone();
+                std::thread::spawn(move || {
+                    let mut coll = IceoryxCollective::connect(spec(&job, rank, world, n)).unwrap();
+                    let mut results = Vec::new();
+                    for step in 0..4u64 {
+                        let buf = coll.send_buffer().unwrap();
+                        for (i, x) in buf.iter_mut().enumerate() {
+                            *x = input(rank, step, i);
+                        }
+                        let reduced = coll.all_reduce(step, 0.25).unwrap();
+                        results.push(reduced.to_vec());
+                    }
+                    coll.verify_identical_u64(9, 1234).unwrap();
+                    let err = coll.verify_identical_u64(10, rank as u64 / 2).unwrap_err();
+                    assert!(matches!(&err, CollectiveError::Diverged { differing, .. } if *differing == vec![2]), "{err}");
+                    results
+                })
+            })
+            .collect();
+        let results: Vec<Vec<Vec<f32>>> = handles.into_iter().map(|h| h.join().unwrap()).collect();
+        for (step, got) in results[0].iter().enumerate() {
+            for (i, g) in got.iter().enumerate() {
+                let expected =
+                    ((input(0, step as u64, i) + input(1, step as u64, i)) + input(2, step as u64, i)) * 0.25;
+                assert_eq!(g.to_bits(), expected.to_bits(), "step {step} index {i}");
+            }
+        }
+        for other in &results[1..] {
+            let same = other.iter().flatten().map(|x| x.to_bits()).eq(results[0].iter().flatten().map(|x| x.to_bits()));
+            assert!(same, "every rank must hold the same bits");
+        }
+        super::super::cleanup_job(&job).unwrap();
+    }
+
+    #[test]
+    fn a_missing_rank_is_named_after_the_connect_timeout() {
+        let job = unique_job("missing");
+        let spec = JobSpec { connect_timeout: Duration::from_millis(300), ..spec(&job, 0, 3, 8) };
+        let err = IceoryxCollective::connect(spec).unwrap_err();
+        assert!(
+            matches!(&err, CollectiveError::RendezvousTimeout { missing, .. } if *missing == vec![1, 2]),
+            "{err}"
+        );
+        assert!(err.to_string().contains("rank(s) 1 and 2"), "{err}");
+        super::super::cleanup_job(&job).unwrap();
+    }
+
+    #[test]
+    fn ranks_with_different_buffer_lengths_are_rejected() {
+        let job = unique_job("shape");
+        let attempts: Vec<_> = [8usize, 9]
+            .into_iter()
+            .enumerate()
+            .map(|(rank, n)| {
+                let job = job.clone();
+                std::thread::spawn(move || {
+                    let spec = JobSpec { connect_timeout: Duration::from_secs(2), ..spec(&job, rank, 2, n) };
+                    IceoryxCollective::connect(spec).map(|_| ()).unwrap_err()
+                })
+            })
+            .collect();
+        let errors: Vec<CollectiveError> = attempts.into_iter().map(|h| h.join().unwrap()).collect();
+        let mismatches = errors.iter().filter(|e| matches!(e, CollectiveError::ShapeMismatch { .. })).count();
+        assert_eq!(mismatches, 1, "the later rank must see the mismatch: {errors:?}");
+        let msg = errors.iter().find(|e| matches!(e, CollectiveError::ShapeMismatch { .. })).unwrap().to_string();
+        assert!(msg.contains("created with a different world_size or buffer length"), "{msg}");
+        super::super::cleanup_job(&job).unwrap();
+    }
+}

@@ -1,0 +1,186 @@
+//! [`JobSpec`]: what a rank needs to know to join a job's collective.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use super::error::CollectiveError;
+
+/// Default directory under which every job gets its iceoryx2 root directory
+/// (`<runtime_dir>/<job_id>/`). Kept short on purpose: iceoryx2 places unix sockets there, and
+/// socket paths are limited to 107 bytes.
+pub const DEFAULT_RUNTIME_DIR: &str = "/tmp/momad-iox2";
+
+/// Longest accepted job id.
+pub const MAX_JOB_ID_LEN: usize = 48;
+
+/// Longest accepted `runtime_dir` in bytes (socket paths must stay under 108 bytes).
+pub const MAX_RUNTIME_DIR_LEN: usize = 40;
+
+/// Default timeout of one collective call ([`JobSpec::timeout`]).
+pub const DEFAULT_TIMEOUT: Duration = Duration::from_secs(60);
+/// Default timeout of the rendezvous in `connect` ([`JobSpec::connect_timeout`]).
+pub const DEFAULT_CONNECT_TIMEOUT: Duration = Duration::from_secs(60);
+/// Default busy-poll time before a rank blocks on its event listener ([`JobSpec::spin`]).
+pub const DEFAULT_SPIN: Duration = Duration::from_micros(30);
+/// Default interval of the peer liveness check while blocked ([`JobSpec::liveness_interval`]).
+pub const DEFAULT_LIVENESS_INTERVAL: Duration = Duration::from_millis(100);
+
+/// Describes one rank of a job: who it is, how many floats one all-reduce carries, and how long
+/// to wait for peers.
+///
+/// Every rank of a job must use the same `job_id`, `world_size`, `n_floats` and `runtime_dir`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct JobSpec {
+    /// The job id: 1 to [`MAX_JOB_ID_LEN`] ASCII letters, digits or `-` (no `_`, so that the
+    /// shared-memory prefix `iox2_<job_id>_` of one job is never a prefix of another job's).
+    pub job_id: String,
+    /// This rank, `0..world_size`.
+    pub rank: usize,
+    /// Number of ranks in the job.
+    pub world_size: usize,
+    /// Length of the all-reduce buffer in `f32`s, the same on every rank and every step.
+    pub n_floats: usize,
+    /// How long one collective call waits for its peers before it fails with
+    /// [`CollectiveError::Timeout`]. A peer that is dead is reported sooner, after at most about
+    /// one [`liveness_interval`](Self::liveness_interval).
+    pub timeout: Duration,
+    /// How long `connect` waits for all ranks to create their ports.
+    pub connect_timeout: Duration,
+    /// How long a waiting rank busy-polls before it blocks on its event listener.
+    pub spin: Duration,
+    /// How often a blocked rank checks that its peers' iceoryx2 nodes are alive.
+    pub liveness_interval: Duration,
+    /// Directory holding the per-job iceoryx2 root directories (default [`DEFAULT_RUNTIME_DIR`]).
+    pub runtime_dir: PathBuf,
+}
+
+impl JobSpec {
+    /// A spec with the default timeouts and runtime directory.
+    pub fn new(job_id: impl Into<String>, rank: usize, world_size: usize, n_floats: usize) -> Self {
+        Self {
+            job_id: job_id.into(),
+            rank,
+            world_size,
+            n_floats,
+            timeout: DEFAULT_TIMEOUT,
+            connect_timeout: DEFAULT_CONNECT_TIMEOUT,
+            spin: DEFAULT_SPIN,
+            liveness_interval: DEFAULT_LIVENESS_INTERVAL,
+            runtime_dir: PathBuf::from(DEFAULT_RUNTIME_DIR),
+        }
+    }
+
+    /// This job's iceoryx2 root directory, `<runtime_dir>/<job_id>/`.
+    pub fn root_dir(&self) -> PathBuf {
+        job_root_dir(&self.runtime_dir, &self.job_id)
+    }
+
+    /// Checks every field.
+    ///
+    /// # Errors
+    /// [`CollectiveError::InvalidSpec`] naming the field and its value.
+    pub fn validate(&self) -> Result<(), CollectiveError> {
+        let invalid = |reason: String| CollectiveError::InvalidSpec { rank: self.rank, reason };
+        validate_job_id(&self.job_id).map_err(invalid)?;
+        if self.world_size == 0 {
+            return Err(invalid("world_size must be at least 1, got 0".into()));
+        }
+        if self.rank >= self.world_size {
+            return Err(invalid(format!(
+                "rank must be below world_size {}, got {}",
+                self.world_size, self.rank
+            )));
+        }
+        if self.n_floats == 0 {
+            return Err(invalid("n_floats must be at least 1, got 0".into()));
+        }
+        for (name, value) in [
+            ("timeout", self.timeout),
+            ("connect_timeout", self.connect_timeout),
+            ("liveness_interval", self.liveness_interval),
+        ] {
+            if value.is_zero() {
+                return Err(invalid(format!("{name} must be positive, got 0")));
+            }
+        }
+        validate_runtime_dir(&self.runtime_dir).map_err(invalid)?;
+        Ok(())
+    }
+}
+
+/// `<runtime_dir>/<job_id>/`.
+pub(crate) fn job_root_dir(runtime_dir: &Path, job_id: &str) -> PathBuf {
+    runtime_dir.join(job_id)
+}
+
+/// Checks a job id; the error names the problem.
+pub(crate) fn validate_job_id(job_id: &str) -> Result<(), String> {
+    if job_id.is_empty() || job_id.len() > MAX_JOB_ID_LEN {
+        return Err(format!(
+            "job_id must have 1 to {MAX_JOB_ID_LEN} characters, got {} ({job_id:?})",
+            job_id.len()
+        ));
+    }
+    if let Some(bad) = job_id.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '-')) {
+        return Err(format!(
+            "job_id may contain only ASCII letters, digits and '-', got {bad:?} in {job_id:?}"
+        ));
+    }
+    Ok(())
+}
+
+/// Checks that a runtime directory is absolute, UTF-8 and short enough for socket paths.
+pub(crate) fn validate_runtime_dir(dir: &Path) -> Result<(), String> {
+    let Some(text) = dir.to_str() else {
+        return Err(format!("runtime_dir must be valid UTF-8, got {}", dir.display()));
+    };
+    if !dir.is_absolute() {
+        return Err(format!("runtime_dir must be an absolute path, got {text:?}"));
+    }
+    if text.len() > MAX_RUNTIME_DIR_LEN {
+        return Err(format!(
+            "runtime_dir must have at most {MAX_RUNTIME_DIR_LEN} bytes (iceoryx2 puts unix \
+             sockets under it), got {} ({text:?})",
+            text.len()
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_default_spec_is_valid() {
+        JobSpec::new("job-42", 1, 2, 10).validate().unwrap();
+    }
+
+    #[test]
+    fn bad_fields_are_named() {
+        let cases: Vec<(JobSpec, &str)> = vec![
+            (JobSpec::new("job_42", 0, 2, 10), "'_'"),
+            (JobSpec::new("", 0, 2, 10), "job_id must have 1 to"),
+            (JobSpec::new("a".repeat(49), 0, 2, 10), "got 49"),
+            (JobSpec::new("j", 2, 2, 10), "rank must be below world_size 2, got 2"),
+            (JobSpec::new("j", 0, 0, 10), "world_size must be at least 1"),
+            (JobSpec::new("j", 0, 1, 0), "n_floats must be at least 1"),
+            (JobSpec { timeout: Duration::ZERO, ..JobSpec::new("j", 0, 1, 1) }, "timeout must be positive"),
+            (JobSpec { runtime_dir: "rel/dir".into(), ..JobSpec::new("j", 0, 1, 1) }, "absolute"),
+            (
+                JobSpec { runtime_dir: format!("/tmp/{}", "x".repeat(40)).into(), ..JobSpec::new("j", 0, 1, 1) },
+                "at most 40 bytes",
+            ),
+        ];
+        for (spec, expected) in cases {
+            let msg = spec.validate().unwrap_err().to_string();
+            assert!(msg.contains(expected), "{msg:?} should contain {expected:?}");
+        }
+    }
+
+    #[test]
+    fn root_dir_is_under_the_runtime_dir() {
+        let spec = JobSpec::new("j7", 0, 1, 1);
+        assert_eq!(spec.root_dir(), PathBuf::from("/tmp/momad-iox2/j7"));
+    }
+}

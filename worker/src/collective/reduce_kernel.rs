@@ -1,0 +1,122 @@
+//! The summation kernel of the all-reduce: `out[i] = (in_0[i] + in_1[i] + … + in_{N-1}[i]) * scale`,
+//! always added in rank order, so the bits of the result depend only on the inputs.
+
+use std::mem::MaybeUninit;
+
+/// Floats per block in the N > 2 path: 4 KiB of accumulator, which stays in L1 while the
+/// inputs stream through.
+const BLOCK: usize = 1024;
+
+/// Writes `(inputs[0][i] + inputs[1][i] + … ) * scale` into `out[i]`, adding left to right.
+///
+/// # Shapes
+/// `inputs`: N ≥ 1 slices, each `out.len()` long.
+///
+/// # Panics
+/// If `inputs` is empty or a slice length differs from `out.len()` (callers check lengths
+/// against the job's chunk layout first).
+pub fn reduce_into(out: &mut [MaybeUninit<f32>], inputs: &[&[f32]], scale: f32) {
+    assert!(!inputs.is_empty(), "reduce_into needs at least one input");
+    for input in inputs {
+        assert_eq!(input.len(), out.len(), "reduce_into input length differs from output");
+    }
+    match inputs {
+        [a] => {
+            for (o, &x) in out.iter_mut().zip(a.iter()) {
+                o.write(x * scale);
+            }
+        }
+        [a, b] => {
+            for ((o, &x), &y) in out.iter_mut().zip(a.iter()).zip(b.iter()) {
+                o.write((x + y) * scale);
+            }
+        }
+        [a, b, rest @ ..] => {
+            let mut acc = [0.0f32; BLOCK];
+            let mut start = 0;
+            while start < out.len() {
+                let end = (start + BLOCK).min(out.len());
+                let acc = &mut acc[..end - start];
+                for ((s, &x), &y) in acc.iter_mut().zip(&a[start..end]).zip(&b[start..end]) {
+                    *s = x + y;
+                }
+                for input in rest {
+                    for (s, &x) in acc.iter_mut().zip(&input[start..end]) {
+                        *s += x;
+                    }
+                }
+                for (o, &s) in out[start..end].iter_mut().zip(acc.iter()) {
+                    o.write(s * scale);
+                }
+                start = end;
+            }
+        }
+        [] => {}
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(inputs: &[Vec<f32>], scale: f32) -> Vec<f32> {
+        let n = inputs[0].len();
+        let views: Vec<&[f32]> = inputs.iter().map(Vec::as_slice).collect();
+        let mut out = vec![MaybeUninit::uninit(); n];
+        reduce_into(&mut out, &views, scale);
+        // SAFETY: reduce_into wrote every element.
+        out.into_iter().map(|v| unsafe { v.assume_init() }).collect()
+    }
+
+    fn rank_order(inputs: &[Vec<f32>], i: usize, scale: f32) -> f32 {
+        let mut acc = inputs[0][i];
+        for input in &inputs[1..] {
+            acc += input[i];
+        }
+        acc * scale
+    }
+
+    fn pseudo_random(seed: u64, n: usize) -> Vec<f32> {
+        let mut state = seed;
+        (0..n)
+            .map(|_| {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                let mantissa = ((state >> 40) as f32) / (1u64 << 24) as f32 - 0.5;
+                let exponent = ((state >> 8) % 20) as i32 - 10;
+                mantissa * 2f32.powi(exponent)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn matches_the_rank_order_sum_bit_for_bit() {
+        for world in 1..=5 {
+            for n in [1, 7, 1023, 1024, 1025, 3000] {
+                let inputs: Vec<Vec<f32>> = (0..world).map(|r| pseudo_random(r as u64 * 31 + n as u64, n)).collect();
+                let scale = 1.0 / 3.0;
+                let got = run(&inputs, scale);
+                for (i, g) in got.iter().enumerate() {
+                    assert_eq!(g.to_bits(), rank_order(&inputs, i, scale).to_bits(), "world={world} n={n} i={i}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_order_of_addition_is_observable_and_kept() {
+        // (1e8 + 1 + -1e8) == 0 in f32, but (1e8 + -1e8 + 1) == 1: the kernel must add in rank order.
+        let inputs = vec![vec![1e8f32], vec![1.0], vec![-1e8]];
+        assert_eq!(run(&inputs, 1.0), vec![0.0]);
+        let inputs = vec![vec![1e8f32], vec![-1e8], vec![1.0]];
+        assert_eq!(run(&inputs, 1.0), vec![1.0]);
+    }
+
+    #[test]
+    fn integer_data_sums_exactly_and_scales() {
+        let inputs: Vec<Vec<f32>> = (0..3).map(|r| (0..50).map(|i| (i * (r + 1)) as f32).collect()).collect();
+        let got = run(&inputs, 0.5);
+        for (i, g) in got.iter().enumerate() {
+            assert_eq!(*g, (i * 6) as f32 * 0.5);
+        }
+    }
+}
