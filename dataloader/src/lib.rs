@@ -10,6 +10,7 @@
 pub mod assemble;
 pub mod check;
 pub mod classes;
+pub mod config;
 pub mod foxglove;
 pub mod geometry;
 pub mod image_pipeline;

@@ -11,11 +11,14 @@
 
 pub mod backbone;
 pub mod config;
+pub mod denoise;
 pub mod dfa;
 pub mod error;
 pub mod frame_meta;
+pub mod head;
 pub mod host;
 pub mod nn;
+pub mod temporal;
 
 pub use config::{DenoiseTarget, ModelConfig, NormKind, Preset};
 pub use error::{AnchorError, ConfigError, InputError};

@@ -1,1 +1,8 @@
-//! (in progress)
+//! `momad-worker`: the worker process. It owns a backend and a model replica, walks its scene
+//! streams, all-reduces gradients with its peers over iceoryx2 shared memory every step, and
+//! applies the identical optimiser step on every rank.
+#![warn(missing_docs)]
+
+pub mod batch;
+pub mod collective;
+pub mod config;

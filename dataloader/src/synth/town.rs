@@ -466,7 +466,7 @@ impl Town {
         shuffle(&mut order, rng);
         let mut removed = vec![false; edges.len()];
         for &e in &order {
-            if !rng.random_bool(0.28) {
+            if !rng.random_bool(0.22) {
                 continue;
             }
             let deg = |v: usize, removed: &[bool]| {

@@ -27,7 +27,7 @@ impl fmt::Display for CollectiveOp {
 }
 
 /// Formats a rank list as `1`, `1 and 2` or `0, 1 and 3`.
-fn ranks(list: &[usize]) -> String {
+fn rank_list(list: &[usize]) -> String {
     match list {
         [] => "none".to_string(),
         [one] => one.to_string(),
@@ -122,7 +122,7 @@ pub enum CollectiveError {
     #[error(
         "rank {observer} of job {job_id} gave up after {waited:?} waiting for rank(s) {} to \
          connect",
-        ranks(missing)
+        rank_list(missing)
     )]
     RendezvousTimeout {
         /// The rank that waited.
@@ -174,7 +174,7 @@ pub enum CollectiveError {
     #[error(
         "rank {observer} waited {waited:?} for rank(s) {} during the {op} of step {step}; they are \
          alive but sent nothing (stopped, hung, or slower than the timeout)",
-        ranks(ranks)
+        rank_list(ranks)
     )]
     Timeout {
         /// The ranks that were waited for, ascending.
@@ -303,7 +303,7 @@ pub enum CollectiveError {
     #[error(
         "ranks disagree at step {step}: rank(s) {} hold a value different from rank 0's \
          (values in rank order: {values:?})",
-        ranks(differing)
+        rank_list(differing)
     )]
     Diverged {
         /// The step of the check.
@@ -380,9 +380,9 @@ mod tests {
 
     #[test]
     fn rank_lists_are_written_out() {
-        assert_eq!(ranks(&[]), "none");
-        assert_eq!(ranks(&[3]), "3");
-        assert_eq!(ranks(&[1, 2]), "1 and 2");
-        assert_eq!(ranks(&[0, 1, 3]), "0, 1 and 3");
+        assert_eq!(rank_list(&[]), "none");
+        assert_eq!(rank_list(&[3]), "3");
+        assert_eq!(rank_list(&[1, 2]), "1 and 2");
+        assert_eq!(rank_list(&[0, 1, 3]), "0, 1 and 3");
     }
 }

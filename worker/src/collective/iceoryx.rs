@@ -814,7 +814,7 @@ mod tests {
             coll.barrier(4).unwrap();
         }
         super::super::cleanup_job(&job).unwrap();
-        assert!(super::super::job_resources::list_shm_files(&job).is_empty());
+        assert!(super::super::job_shm_files(&job).is_empty());
     }
 
     #[test]

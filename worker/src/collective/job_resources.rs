@@ -236,8 +236,9 @@ fn remove_shm_files(shm_dir: &Path, job_id: &str) -> Result<usize, CollectiveErr
     Ok(removed)
 }
 
-/// The `/dev/shm` files of a job, sorted (for tests and diagnostics).
-pub(crate) fn list_shm_files(job_id: &str) -> Vec<String> {
+/// The names of job `job_id`'s files in `/dev/shm` (`iox2_<job_id>_*`), sorted; for
+/// diagnostics (an empty list after [`cleanup_job`] means nothing leaked).
+pub fn job_shm_files(job_id: &str) -> Vec<String> {
     let prefix = shm_prefix(job_id);
     let mut names: Vec<String> = fs::read_dir(SHM_DIR)
         .map(|entries| {

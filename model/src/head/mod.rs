@@ -1,0 +1,16 @@
+//! Detection and map heads and their layers.
+
+pub mod box_encoder;
+pub mod box_refinement;
+pub mod decoupled_attention;
+pub mod polyline_encoder;
+pub mod polyline_refinement;
+pub mod positional_attention;
+pub mod temporal_keys;
+
+pub use box_encoder::{BoxAnchorEncoder, BoxAnchorEncoderConfig};
+pub use box_refinement::{BoxPrediction, BoxRefinement, BoxRefinementConfig};
+pub use decoupled_attention::{DecoupledAttention, DecoupledAttentionConfig};
+pub use polyline_encoder::{PolylineAnchorEncoder, PolylineAnchorEncoderConfig};
+pub use polyline_refinement::{PolylinePrediction, PolylineRefinement, PolylineRefinementConfig};
+pub use positional_attention::{PositionalAttention, PositionalAttentionConfig};
