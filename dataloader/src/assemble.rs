@@ -5,7 +5,8 @@
 //! - Cameras: `obtain_sensor2top` (the camera's own ego pose, through the global frame), then
 //!   `lidar2img = [K 0; 0 1] · lidar2cam`.
 //! - Boxes: `get_sample_data(LIDAR_TOP)` boxes (centre and orientation moved by the inverse ego
-//!   pose, then the inverse calibration), sizes `[l, w, h]`, yaw = `quaternion_yaw`; velocity =
+//!   pose, then the inverse calibration), sizes `[l, w, h]`, yaw = pyquaternion's
+//!   `yaw_pitch_roll[0]` ([`pyquaternion_yaw`]); velocity =
 //!   `box_velocity` (centred difference, 1.5 s `max_time_diff`, doubled when centred) with
 //!   `[vx, vy, 0]` rotated into the lidar frame; only annotations with
 //!   `num_lidar_pts + num_radar_pts > 0` (SparseDrive's `valid_flag`), every category kept.
@@ -276,15 +277,16 @@ impl<'a> SampleAssembler<'a> {
         let lidar_rot = quat_from_wxyz(db.calibration_of(lidar_sd).rotation);
         let ego_rot = quat_from_wxyz(db.ego_pose_of(lidar_sd).rotation);
         let q_lidar: DQuat = lidar_rot.inverse() * ego_rot.inverse() * quat_from_wxyz(ann.rotation);
-        let rot_lidar = DMat3::from_quat(q_lidar);
-        let yaw = yaw_of(&rot_lidar);
+        let yaw = pyquaternion_yaw(q_lidar);
+        // PredictHelper converts with `quaternion_yaw` (the heading of R·x), not the box yaw above.
+        let heading = yaw_of(&DMat3::from_quat(q_lidar));
 
         let velocity_global = self.box_velocity(a)?;
         let velocity = velocity_global.map(|v| {
             let v = global2lidar.matrix3 * DVec3::new(v[0], v[1], 0.0);
             [v.x as f32, v.y as f32]
         });
-        let future = self.agent_future(ann, center, yaw)?;
+        let future = self.agent_future(ann, center, heading)?;
         let category = db.category_name(a).to_owned();
         let attribute = match ann.attribute_tokens.first() {
             Some(t) => Some(db.attribute.try_get(t)?.name.clone()),
@@ -472,6 +474,14 @@ impl<'a> SampleAssembler<'a> {
     }
 }
 
+/// `Quaternion.yaw_pitch_roll[0]` of pyquaternion, which SparseDrive's converter stores as the
+/// lidar-frame box yaw: `atan2(2(wz − xy), 1 − 2(y² + z²))`. It equals the heading of `R·x`
+/// (`quaternion_yaw`) for rotations about z only and differs by O(tilt²) otherwise.
+pub fn pyquaternion_yaw(q: DQuat) -> f64 {
+    let q = q.normalize();
+    (2.0 * (q.w * q.z - q.x * q.y)).atan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+}
+
 fn wrap_pi(a: f64) -> f64 {
     if a > std::f64::consts::PI { a - std::f64::consts::TAU } else { a }
 }
@@ -521,6 +531,16 @@ mod tests {
 
     fn close(a: f64, b: f64, tol: f64) -> bool {
         (a - b).abs() <= tol
+    }
+
+    #[test]
+    fn pyquaternion_yaw_matches_pyquaternion() {
+        // Quaternion(axis=z, 0.7) * Quaternion(axis=x, 0.2) * Quaternion(axis=y, -0.1) in pyquaternion:
+        // yaw_pitch_roll[0] = 0.684387567899533, quaternion_yaw = 0.6800692173360859.
+        let q = quat_from_wxyz([0.9352225756077079, 0.11071571607115017, -0.01252464027206026, 0.3360712687430944]);
+        assert!(close(pyquaternion_yaw(q), 0.684387567899533, 1e-12));
+        assert!(close(yaw_of(&DMat3::from_quat(q)), 0.6800692173360859, 1e-12));
+        assert!(close(pyquaternion_yaw(quat_from_wxyz(fixture::q_yaw(-2.5))), -2.5, 1e-12));
     }
 
     #[test]

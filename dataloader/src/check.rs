@@ -6,7 +6,7 @@
 //! matching the schema, duplicate tokens); every foreign key; `prev`/`next` chains of samples,
 //! sample_data and annotations, and each scene's sample chain; one keyframe per channel per
 //! sample (and the 6 cameras + LIDAR_TOP present); sensor files (missing, JPEG decodes and matches
-//! `width`/`height`, lidar size a multiple of 5 float32); camera intrinsics; map PNGs, map
+//! `width`/`height`, lidar size a multiple of 5 float32); camera intrinsics; unit quaternions; map PNGs, map
 //! coverage of every log, the map expansion of every used location; malformed CAN bus files.
 
 use std::collections::{BTreeMap, HashMap, HashSet};
@@ -103,6 +103,12 @@ pub enum ProblemKind {
     },
     /// A camera calibration without a 3×3 `camera_intrinsic`.
     MissingIntrinsic,
+    /// A `rotation` that is not a unit quaternion (norm off by more than 1e-3; transforms would be
+    /// NaN or scaled).
+    BadRotation {
+        /// The quaternion's norm.
+        norm: f64,
+    },
     /// A map record's PNG is missing.
     MissingMapMask {
         /// The PNG path.
@@ -178,6 +184,7 @@ impl fmt::Display for Problem {
                 write!(f, "{bytes} bytes is not a whole number of 5-float32 points (20 bytes each)")
             }
             ProblemKind::MissingIntrinsic => write!(f, "camera calibration without a 3x3 camera_intrinsic"),
+            ProblemKind::BadRotation { norm } => write!(f, "rotation is not a unit [w, x, y, z] quaternion (norm {norm})"),
             ProblemKind::MissingMapMask { png } => write!(f, "map mask {png} does not exist"),
             ProblemKind::LogWithoutMap => write!(f, "log is not listed in any map.log_tokens"),
             ProblemKind::MissingMapExpansion => write!(f, "map expansion of a used location is missing"),
@@ -466,6 +473,24 @@ impl Checker<'_> {
                     self.push(file, Some(&s.token), ProblemKind::MissingKeyframe { channel: ch.to_owned() });
                 }
             }
+        }
+
+        // rotations
+        let mut rotation = |table: TableName, token: &str, q: &[f64; 4]| {
+            let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if !norm.is_finite() || (norm - 1.0).abs() > 1e-3 {
+                let file = self.table_file(table);
+                self.push(file, Some(token), ProblemKind::BadRotation { norm });
+            }
+        };
+        for r in &t.calibrated_sensor {
+            rotation(N::CalibratedSensor, &r.token, &r.rotation);
+        }
+        for r in &t.ego_pose {
+            rotation(N::EgoPose, &r.token, &r.rotation);
+        }
+        for r in &t.sample_annotation {
+            rotation(N::SampleAnnotation, &r.token, &r.rotation);
         }
 
         // camera intrinsics
@@ -786,13 +811,16 @@ mod tests {
     }
 
     #[test]
-    fn malformed_can_bus_and_missing_intrinsic() {
+    fn malformed_can_bus_missing_intrinsic_and_bad_rotation() {
         let dir = tree();
         std::fs::write(dir.path().join("can_bus/scene-0061_pose.json"), "[{\"utime\": 1}").unwrap();
         edit(dir.path(), "calibrated_sensor", |r| r[0]["camera_intrinsic"] = serde_json::json!([[1, 0], [0, 1]]));
+        edit(dir.path(), "ego_pose", |r| r[3]["rotation"] = serde_json::json!([0, 0, 0, 0]));
+        let ego = rows(dir.path(), "ego_pose")[3]["token"].as_str().unwrap().to_owned();
         let p = check(dir.path());
+        assert!(p.contains(&Problem { file: "v1.0-mini/ego_pose.json".into(), token: Some(ego), kind: ProblemKind::BadRotation { norm: 0.0 } }));
         assert!(p.iter().any(|x| x.file == Path::new("can_bus/scene-0061_pose.json") && matches!(x.kind, ProblemKind::InvalidCanBus { .. })), "{p:#?}");
         assert!(p.contains(&Problem { file: "v1.0-mini/calibrated_sensor.json".into(), token: Some("cs-scene-0061-CAM_FRONT".into()), kind: ProblemKind::MissingIntrinsic }));
-        assert_eq!(p.len(), 2, "{p:#?}");
+        assert_eq!(p.len(), 3, "{p:#?}");
     }
 }

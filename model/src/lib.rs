@@ -9,16 +9,35 @@
 //! metadata and knows nothing about processes or parallelism.
 #![warn(missing_docs)]
 
+pub mod anchor_set;
 pub mod backbone;
+pub mod bench;
+pub mod camera_rig;
 pub mod config;
 pub mod denoise;
+pub mod describe;
 pub mod dfa;
 pub mod error;
 pub mod frame_meta;
 pub mod head;
 pub mod host;
+pub mod kmeans;
+pub mod loss;
+pub mod model_input;
+pub mod momad_model;
 pub mod nn;
+pub mod perception;
+pub mod targets;
 pub mod temporal;
 
+pub use anchor_set::{AnchorSet, AnchorTensor};
+pub use bench::{bench_model, BenchConfig, BenchReport};
 pub use config::{DenoiseTarget, ModelConfig, NormKind, Preset};
+pub use describe::describe;
+pub use frame_meta::FrameMeta;
+pub use model_input::ModelInput;
+pub use momad_model::{MomadModel, MomadModelConfig, MomadOutput};
+pub use perception::{Perception, PerceptionConfig, PerceptionOutput};
+pub use targets::{DetTargets, MapTargets, NumPositives, StageOneTargets};
+pub use temporal::{InstanceBankState, SlotState};
 pub use error::{AnchorError, ConfigError, InputError};

@@ -4,5 +4,9 @@
 #![warn(missing_docs)]
 
 pub mod batch;
+pub mod checkpoint;
 pub mod collective;
 pub mod config;
+pub mod control;
+pub mod optim;
+pub mod params;

@@ -67,6 +67,19 @@ pub struct CanBusScene {
     pub steer: Vec<SteerMessage>,
 }
 
+/// Scene numbers the devkit's `NuScenesCanBus.can_blacklist` marks as having no CAN bus data.
+pub const CAN_BLACKLIST: [u32; 21] =
+    [161, 162, 163, 164, 165, 166, 167, 168, 170, 171, 172, 173, 174, 175, 176, 309, 310, 311, 312, 313, 314];
+
+/// Whether `scene_name` is `scene-NNNN` with `NNNN` in [`CAN_BLACKLIST`].
+pub fn is_blacklisted(scene_name: &str) -> bool {
+    scene_name
+        .strip_prefix("scene-")
+        .filter(|d| d.len() == 4 && d.bytes().all(|b| b.is_ascii_digit()))
+        .and_then(|d| d.parse::<u32>().ok())
+        .is_some_and(|n| CAN_BLACKLIST.contains(&n))
+}
+
 /// Path of `can_bus/<scene>_<message>.json`.
 pub fn message_path(root: &Path, scene_name: &str, message: &str) -> PathBuf {
     root.join("can_bus").join(format!("{scene_name}_{message}.json"))
@@ -80,9 +93,13 @@ fn read_messages<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<Vec<T>, Ca
 
 impl CanBusScene {
     /// Reads the pose and steering messages of `scene_name`. `Ok(None)` when either file is absent
-    /// or holds no message (the scene has no CAN bus data; nuScenes lacks it for some scenes);
-    /// an error when a file exists but is malformed.
+    /// or holds no message, or when the devkit lists the scene as having no CAN bus data
+    /// ([`CAN_BLACKLIST`]: `NuScenesCanBus` raises there and SparseDrive falls back); an error when
+    /// a file exists but is malformed.
     pub fn load(root: &Path, scene_name: &str) -> Result<Option<Self>, CanBusError> {
+        if is_blacklisted(scene_name) {
+            return Ok(None);
+        }
         let pose_path = message_path(root, scene_name, "pose");
         let steer_path = message_path(root, scene_name, "steeranglefeedback");
         if !pose_path.is_file() || !steer_path.is_file() {
@@ -172,6 +189,11 @@ mod tests {
         let s = can.ego_status(180);
         assert_eq!(s, [0.3, 0.4, 9.8, 0.0, 0.0, 0.07, 6.0, 0.5, 0.0, -0.25]);
         assert!(CanBusScene::load(dir.path(), "scene-0002").unwrap().is_none());
+        for f in ["pose", "steeranglefeedback"] {
+            std::fs::copy(message_path(dir.path(), "scene-0001", f), message_path(dir.path(), "scene-0161", f)).unwrap();
+        }
+        assert!(CanBusScene::load(dir.path(), "scene-0161").unwrap().is_none(), "blacklisted like the devkit");
+        assert!(!is_blacklisted("scene-0169") && is_blacklisted("scene-0314") && !is_blacklisted("scene-314"));
     }
 
     #[test]

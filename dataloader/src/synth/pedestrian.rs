@@ -86,15 +86,21 @@ impl Walker {
     }
 }
 
+/// Distance over which a walker's lateral offset fades out towards the network nodes (m), so that
+/// the path stays continuous where edges meet at an angle.
+const TAPER: f64 = 1.5;
+
 /// Position and walking heading at distance `s` along `edge` walked in direction `forward`, shifted
-/// `lateral` metres to the right.
+/// `lateral` metres to the right (fading to the centreline at both nodes).
 pub fn pose_on(town: &Town, edge: usize, forward: bool, s: f64, lateral: f64) -> (DVec2, f64) {
     let path = &town.ped_edges[edge].path;
     let len = path.length();
-    let (p, h) = path.at(if forward { s } else { len - s });
+    let (p, h) = path.at_smooth(if forward { s } else { len - s });
     let h = if forward { h } else { wrap_angle(h + std::f64::consts::PI) };
     let right = DVec2::new(h.sin(), -h.cos());
-    (p + right * lateral, h)
+    let fade = (s / TAPER).min((len - s) / TAPER).clamp(0.0, 1.0);
+    let fade = fade * fade * (3.0 - 2.0 * fade);
+    (p + right * lateral * fade, h)
 }
 
 /// Heading change between the end of one walked edge and the start of the next (rad, absolute).

@@ -56,6 +56,33 @@ impl Polyline {
         }
     }
 
+    /// Position and a smooth heading at arc length `s`: the tangent is interpolated along each piece
+    /// between the vertex tangents (the mean of the adjacent piece directions), so a curve offset
+    /// sideways along this heading has no jumps at the vertices.
+    pub fn at_smooth(&self, s: f64) -> (DVec2, f64) {
+        let n = self.pts.len();
+        if n < 3 {
+            return self.at(s);
+        }
+        let s = s.clamp(0.0, self.length());
+        let i = self.cum.partition_point(|&c| c <= s).clamp(1, n - 1) - 1;
+        let dir = |k: usize| (self.pts[k + 1] - self.pts[k]).normalize_or_zero();
+        let tangent = |v: usize| {
+            if v == 0 {
+                dir(0)
+            } else if v == n - 1 {
+                dir(n - 2)
+            } else {
+                (dir(v - 1) + dir(v)).normalize_or(dir(v))
+            }
+        };
+        let seg = self.cum[i + 1] - self.cum[i];
+        let t = if seg > 0.0 { (s - self.cum[i]) / seg } else { 0.0 };
+        let p = self.pts[i] + (self.pts[i + 1] - self.pts[i]) * t;
+        let h = (tangent(i) * (1.0 - t) + tangent(i + 1) * t).normalize_or(dir(i));
+        (p, h.y.atan2(h.x))
+    }
+
     /// The same polyline traversed the other way.
     pub fn reversed(&self) -> Self {
         Self::new(self.pts.iter().rev().copied().collect())

@@ -126,6 +126,7 @@ impl Spawner<'_> {
         let len = town.lanes[lane].center.length();
         let s = match (turn_focused, town.lanes[lane].stop) {
             (true, Some(st)) => (st.s - self.rng.random_range(8.0..40.0)).max(2.0),
+            (_, Some(st)) => self.rng.random_range(2.0..(st.s - 6.0).max(2.5)),
             _ => self.rng.random_range(2.0..(len - 8.0)),
         };
         let v = self.rng.random_range(3.0..8.5);
@@ -166,14 +167,21 @@ impl Spawner<'_> {
             if len < spec.size[0] + 8.0 {
                 continue;
             }
-            let s = self.rng.random_range((half + 2.0)..(len - half - 2.0));
+            // Never between the stop line and the junction.
+            let end = town.lanes[lane].stop.map_or(len, |st| st.s - 1.0);
+            if end - half - 2.0 <= half + 2.0 {
+                continue;
+            }
+            let s = self.rng.random_range((half + 2.0)..(end - half - 2.0));
             if !self.lane_free(lane, s - half - 6.0, s + half + 6.0) {
                 continue;
             }
             self.taken[lane].push((s - half, s + half));
             let driver = Driver::for_kind(kind, &mut self.rng);
             let v0 = (town.lanes[lane].speed_limit * driver.speed_factor).min(driver.max_speed);
-            let v = v0 * self.rng.random_range(0.3..0.85);
+            // Slow enough to stop comfortably before the stop line ahead.
+            let room = (end - s - half - 1.0).max(0.0);
+            let v = (v0 * self.rng.random_range(0.3..0.85)).min((2.0 * 1.5 * room).sqrt());
             let seed = self.rng.random();
             self.setup.vehicles.push(VehicleSetup { spec, driver, lane, s, v, seed, turn_bias: 0.5 });
         }
@@ -539,14 +547,16 @@ mod tests {
             let mut max_a: f64 = 0.0;
             let mut max_lat: f64 = 0.0;
             let mut hard = 0usize;
-            for e in &s.sim.ego {
+            // The logged window: what the CAN bus and the keyframes cover.
+            let logged: Vec<_> = s.sim.ego.iter().enumerate().filter(|(i, _)| s.sim.t_begin + *i as f64 * SIM_DT >= -1.0).map(|(_, e)| *e).collect();
+            for e in &logged {
                 assert!(e.v >= 0.0 && e.v < 15.0, "ego speed {}", e.v);
                 max_a = max_a.max(e.a.abs());
                 max_lat = max_lat.max(e.lateral_accel().abs());
                 hard += usize::from(e.a.abs() > 3.0);
             }
             assert!(max_a <= 4.0 + 1e-9, "ego |a| {max_a}");
-            assert!((hard as f64) < 0.02 * s.sim.ego.len() as f64, "{hard} steps above 3 m/s²");
+            assert!((hard as f64) < 0.02 * logged.len() as f64, "{hard} steps above 3 m/s²");
             assert!(max_lat < 3.2, "ego lateral acceleration {max_lat}");
             for a in s.sim.agents.iter().filter(|a| !a.is_static()) {
                 check_agent(a, s.sim.t_begin);

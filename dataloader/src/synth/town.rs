@@ -500,7 +500,8 @@ impl Town {
             .map(|_| {
                 let lanes_per_dir = if rng.random_bool(0.35) { 2 } else { 1 };
                 let shoulder = if rng.random_bool(0.55) { SHOULDER_WIDTH } else { 0.0 };
-                let speed_limit = [8.33, 11.11, 13.89][rng.random_range(0..3usize)];
+                let r: f64 = rng.random();
+                let speed_limit = if r < 0.2 { 8.33 } else if r < 0.65 { 11.11 } else { 13.89 };
                 let parking = [shoulder > 0.0 && rng.random_bool(0.75), shoulder > 0.0 && rng.random_bool(0.75)];
                 RoadPlan { lanes_per_dir, shoulder, speed_limit, parking }
             })

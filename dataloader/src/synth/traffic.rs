@@ -198,11 +198,12 @@ fn idm(d: &Driver, v: f64, v0: f64, gap: f64, v_lead: f64) -> f64 {
 /// deceleration profile that ends 0.5 m before the obstacle.
 fn stop_accel(d: &Driver, v: f64, gap: f64) -> f64 {
     let g = gap - 0.5;
-    if g <= 0.05 {
-        return if v < 0.05 { 0.0 } else { -8.0 };
+    if g <= 1e-3 {
+        // At the obstacle: stop within this step.
+        return -(v / SIM_DT).min(8.0);
     }
     let need = v * v / (2.0 * g);
-    -d.decel * (need / d.decel).powi(2)
+    if need < d.decel { -d.decel * (need / d.decel).powi(2) } else { -need }
 }
 
 struct Sim<'a> {

@@ -3,6 +3,8 @@
 pub mod box_encoder;
 pub mod box_refinement;
 pub mod decoupled_attention;
+pub mod det_head;
+pub mod map_head;
 pub mod polyline_encoder;
 pub mod polyline_refinement;
 pub mod positional_attention;
@@ -14,3 +16,5 @@ pub use decoupled_attention::{DecoupledAttention, DecoupledAttentionConfig};
 pub use polyline_encoder::{PolylineAnchorEncoder, PolylineAnchorEncoderConfig};
 pub use polyline_refinement::{PolylinePrediction, PolylineRefinement, PolylineRefinementConfig};
 pub use positional_attention::{PositionalAttention, PositionalAttentionConfig};
+pub use det_head::{DetHead, DetHeadConfig, DetHeadInput, DetHeadOutput, DetLayer};
+pub use map_head::{MapHead, MapHeadConfig, MapHeadInput, MapHeadOutput, MapLayer};

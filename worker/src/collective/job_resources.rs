@@ -35,9 +35,9 @@ pub(crate) fn service_name(job_id: &str, kind: &str, rank: usize) -> String {
     format!("momad/{job_id}/{kind}/{rank}")
 }
 
-/// The iceoryx2 config that isolates one job: its own file prefix and root directory, default
+/// The iceoryx2 config that isolates one job: its own file prefix and root directory, and
 /// dead-node cleanup on node creation and service open (so restarting a crashed job under the
-/// same id needs no manual step).
+/// same id needs no manual step) but not on node destruction.
 pub(crate) fn job_config(runtime_dir: &Path, job_id: &str) -> Result<Config, String> {
     let mut config = Config::default();
     let prefix = shm_prefix(job_id);
@@ -47,6 +47,10 @@ pub(crate) fn job_config(runtime_dir: &Path, job_id: &str) -> Result<Config, Str
     let root_path = iceoryx2::prelude::Path::new(root.as_bytes())
         .map_err(|e| format!("invalid iceoryx2 root path {root:?}: {e:?}"))?;
     config.global.set_root_path(&root_path);
+    // A rank that exits must not remove the nodes of dead peers: the survivors would then see
+    // the dead rank as gone instead of dead. Dead nodes are removed when a node of the job is
+    // created (a restart) and by `cleanup_job`.
+    config.global.node.cleanup_dead_nodes_on_destruction = false;
     Ok(config)
 }
 

@@ -1,0 +1,125 @@
+//! Human-readable model summary (for `momad model info`): the module tree with trainable
+//! parameter counts per module, and the total.
+
+use std::fmt::Write;
+
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::prelude::*;
+
+use crate::config::ModelConfig;
+use crate::momad_model::MomadModelConfig;
+use crate::perception::PerceptionConfig;
+
+/// Deepest module level printed by [`describe`].
+pub const DESCRIBE_DEPTH: usize = 4;
+
+struct Node {
+    name: String,
+    kind: String,
+    depth: usize,
+    params: usize,
+    buffers: usize,
+}
+
+struct TreeVisitor {
+    nodes: Vec<Node>,
+    stack: Vec<usize>,
+    total: usize,
+    buffers: usize,
+}
+
+impl ModuleVisitor for TreeVisitor {
+    fn enter_module(&mut self, name: &str, container_type: &str) {
+        let depth = self.stack.len();
+        self.nodes.push(Node { name: name.to_string(), kind: container_type.to_string(), depth, params: 0, buffers: 0 });
+        self.stack.push(self.nodes.len() - 1);
+    }
+
+    fn exit_module(&mut self, _name: &str, _container_type: &str) {
+        self.stack.pop();
+    }
+
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let n = param.lazy_shape().num_elements();
+        let trainable = param.is_require_grad();
+        for &i in &self.stack {
+            if trainable {
+                self.nodes[i].params += n;
+            } else {
+                self.nodes[i].buffers += n;
+            }
+        }
+        if trainable {
+            self.total += n;
+        } else {
+            self.buffers += n;
+        }
+    }
+}
+
+/// Trainable parameters of a module (BatchNorm running statistics excluded).
+pub fn count_trainable<M: Module>(module: &M) -> usize {
+    let mut v = TreeVisitor { nodes: Vec::new(), stack: Vec::new(), total: 0, buffers: 0 };
+    module.visit(&mut v);
+    v.total
+}
+
+/// The module tree of the model a config builds (on the CPU backend, default anchors), with
+/// trainable parameter counts, down to [`DESCRIBE_DEPTH`] levels, and the totals.
+pub fn describe(config: &ModelConfig) -> String {
+    let device = Device::flex();
+    let perception = match PerceptionConfig::new(config.clone(), None) {
+        Ok(p) => p,
+        Err(e) => unreachable!("default anchors always fit their config: {e}"),
+    };
+    let model = MomadModelConfig { perception }.init(&device);
+    let mut v = TreeVisitor { nodes: Vec::new(), stack: Vec::new(), total: 0, buffers: 0 };
+    model.visit(&mut v);
+    let mut out = String::new();
+    let _ = writeln!(out, "{:<58} {:>12}", "module", "parameters");
+    for node in v.nodes.iter().filter(|n| n.depth < DESCRIBE_DEPTH && n.params + n.buffers > 0) {
+        let label = format!("{}{} ({})", "  ".repeat(node.depth), node.name, node.kind.trim_start_matches("Struct:").trim_start_matches("Enum:"));
+        let _ = writeln!(out, "{label:<58} {:>12}", group_digits(node.params));
+    }
+    let _ = writeln!(out, "{:<58} {:>12}", "total trainable", group_digits(v.total));
+    if v.buffers > 0 {
+        let _ = writeln!(out, "{:<58} {:>12}", "non-trainable buffers (BatchNorm statistics)", group_digits(v.buffers));
+    }
+    out
+}
+
+fn group_digits(n: usize) -> String {
+    let s = n.to_string();
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Preset;
+
+    #[test]
+    fn tree_counts_add_up() {
+        let cfg = ModelConfig::preset(Preset::Tiny);
+        let text = describe(&cfg);
+        assert!(text.contains("backbone"), "{text}");
+        assert!(text.contains("det") && text.contains("map"));
+        let device = Device::flex();
+        let model = MomadModelConfig { perception: PerceptionConfig::new(cfg, None).unwrap() }.init(&device);
+        let total = count_trainable(&model);
+        assert!(text.contains(&format!("{:>12}", group_digits(total))));
+        let backbone = count_trainable(&model.perception.backbone);
+        let neck = count_trainable(&model.perception.neck);
+        let det = count_trainable(&model.perception.det);
+        let map = count_trainable(&model.perception.map);
+        assert_eq!(total, backbone + neck + det + map);
+        assert_eq!(group_digits(1234567), "1,234,567");
+    }
+}

@@ -1,0 +1,10 @@
+//! Matching and losses.
+
+pub mod det_loss;
+pub mod focal;
+pub mod hungarian;
+pub mod map_loss;
+pub mod stage_one_loss;
+
+pub use hungarian::assign_min_cost;
+pub use stage_one_loss::{stage_one_loss, LossTerm, StageOneLossOutput};

@@ -1,0 +1,58 @@
+//! Stage-1 training targets of one batch: plain host data built by the worker from samples.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::BOX_TARGET_DIMS;
+
+/// Detection targets of one sample (boxes of the 10 classes within the GT radius).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DetTargets {
+    /// `[x, y, z, ln l, ln w, ln h, sin ψ, cos ψ, vx, vy]` per box (lidar frame; velocity 0 when
+    /// unknown).
+    pub boxes: Vec<[f32; BOX_TARGET_DIMS]>,
+    /// Class id per box (`DetClass::index`).
+    pub labels: Vec<usize>,
+    /// nuScenes instance token per box (track identity, for stage 2 and tracking eval).
+    pub instance_tokens: Vec<String>,
+}
+
+/// Map targets of one sample.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MapTargets {
+    /// Polylines resampled to the model's point count (m, lidar frame); closed shapes have their
+    /// first point repeated as the last.
+    pub polylines: Vec<Vec<[f32; 2]>>,
+    /// Class id per polyline (`MapClass::index`).
+    pub labels: Vec<usize>,
+    /// Whether each polyline is a closed ring.
+    pub closed: Vec<bool>,
+}
+
+/// Targets of a batch, one entry per slot.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageOneTargets {
+    /// Detection targets per slot.
+    pub det: Vec<DetTargets>,
+    /// Map targets per slot.
+    pub map: Vec<MapTargets>,
+}
+
+/// Positive counts used to normalise the losses (summed over all ranks for data parallelism).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct NumPositives {
+    /// Matched detection predictions per decoder layer.
+    pub det: f64,
+    /// Matched map predictions per decoder layer.
+    pub map: f64,
+}
+
+impl StageOneTargets {
+    /// Matched predictions per layer of this batch: every GT is matched unless it outnumbers the
+    /// anchors. A data-parallel caller sums these over ranks and passes the total to the loss.
+    pub fn num_positives(&self, det_anchors: usize, map_anchors: usize) -> NumPositives {
+        NumPositives {
+            det: self.det.iter().map(|t| t.labels.len().min(det_anchors)).sum::<usize>() as f64,
+            map: self.map.iter().map(|t| t.labels.len().min(map_anchors)).sum::<usize>() as f64,
+        }
+    }
+}

@@ -1,0 +1,79 @@
+//! Shared helpers of the metrics integration tests: finding the oracle Python, scratch
+//! directories, and a small devkit-loadable nuScenes tree written from Rust.
+
+#![allow(dead_code)]
+
+pub mod devkit_tree;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// The Python interpreter of the oracle venv: `MOMAD_ORACLE_PYTHON`, else
+/// `<workspace>/target/oracle-venv/bin/python`. Panics (fails the test) when neither exists.
+pub fn oracle_python() -> PathBuf {
+    if let Ok(p) = std::env::var("MOMAD_ORACLE_PYTHON") {
+        let p = PathBuf::from(p);
+        assert!(p.exists(), "MOMAD_ORACLE_PYTHON={} does not exist", p.display());
+        return p;
+    }
+    let p = workspace_root().join("target/oracle-venv/bin/python");
+    assert!(
+        p.exists(),
+        "no oracle Python: set MOMAD_ORACLE_PYTHON or create {} (a venv with nuscenes-devkit 1.2.0)",
+        p.display()
+    );
+    p
+}
+
+/// The workspace root (the trainer crate's parent).
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."))
+}
+
+/// An oracle script under `tests/oracles/`.
+pub fn oracle_script(name: &str) -> PathBuf {
+    let p = workspace_root().join("tests/oracles").join(name);
+    assert!(p.exists(), "oracle script {} is missing", p.display());
+    p
+}
+
+/// Runs `python script args…`, panicking with its stderr when it fails.
+pub fn run_oracle(script: &str, args: &[&std::ffi::OsStr]) {
+    let out = Command::new(oracle_python())
+        .arg(oracle_script(script))
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run the oracle {script}: {e}"));
+    assert!(
+        out.status.success(),
+        "oracle {script} failed ({}):\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A fresh scratch directory, removed on drop.
+pub struct ScratchDir(pub PathBuf);
+
+impl ScratchDir {
+    /// Creates `<tmp>/momad-<name>-<pid>`, emptied first.
+    pub fn new(name: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("momad-{name}-{}", std::process::id()));
+        if p.exists() {
+            std::fs::remove_dir_all(&p).unwrap_or_else(|e| panic!("cannot clear {}: {e}", p.display()));
+        }
+        std::fs::create_dir_all(&p).unwrap_or_else(|e| panic!("cannot create {}: {e}", p.display()));
+        Self(p)
+    }
+
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for ScratchDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
