@@ -365,7 +365,7 @@ mod tests {
         let e = load_weights(toy(&device, false, 5), &d.join("m.safetensors"), MissingParams::Error).unwrap_err();
         assert!(e.to_string().contains("parameter `a.bias` has shape [4] in the checkpoint but [5] in the model"), "{e}");
         let e = load_weights(toy(&device, true, 4), &d.join("m.safetensors"), MissingParams::Error).unwrap_err();
-        assert!(e.to_string().contains("`b.weight` is missing"), "{e}");
+        assert!(e.to_string().contains("`b.bias` is missing from the checkpoint"), "{e}");
         let (_, rep) = load_weights(toy(&device, true, 4), &d.join("m.safetensors"), MissingParams::KeepInitial).unwrap();
         assert_eq!(rep.missing, vec!["b.bias".to_string(), "b.weight".to_string()]);
         std::fs::write(d.join("bad.safetensors"), b"garbage").unwrap();

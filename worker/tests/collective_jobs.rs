@@ -21,7 +21,7 @@ fn rank_entry() {
 
 #[test]
 fn two_jobs_with_different_ids_run_side_by_side() {
-    let jobs = [unique_job("side-a"), unique_job("side-b")];
+    let jobs = [unique_job("sidea"), unique_job("sideb")];
     let mut procs = Vec::new();
     for (seed, job) in jobs.iter().enumerate() {
         let dir = scratch_dir(job);

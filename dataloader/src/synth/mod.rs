@@ -21,3 +21,6 @@ pub mod pedestrian;
 pub mod scenario;
 pub mod track;
 pub mod traffic;
+pub mod lidar;
+pub mod render;
+pub mod rig;

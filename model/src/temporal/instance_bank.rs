@@ -121,7 +121,12 @@ impl InstanceBankConfig {
         );
         let anchor = from_f32(self.initial_anchors.clone(), [self.num_anchors, self.anchor_dims], device);
         let instance_feature = self.learnable_features.then(|| {
-            burn::nn::Initializer::XavierUniform { gain: 1.0 }.init([self.num_anchors, self.embed_dims], device)
+            burn::nn::Initializer::XavierUniform { gain: 1.0 }.init_with(
+                [self.num_anchors, self.embed_dims],
+                Some(self.embed_dims),
+                Some(self.num_anchors),
+                device,
+            )
         });
         InstanceBank {
             anchor: Param::from_tensor(anchor),

@@ -526,13 +526,13 @@ struct ServiceOpener<'a> {
 }
 
 impl ServiceOpener<'_> {
-    fn setup(&self, action: String, detail: impl std::fmt::Debug) -> CollectiveError {
-        CollectiveError::Setup { rank: self.spec.rank, job_id: self.spec.job_id.clone(), action, detail: format!("{detail:?}") }
+    fn setup(&self, action: String, detail: String) -> CollectiveError {
+        CollectiveError::Setup { rank: self.spec.rank, job_id: self.spec.job_id.clone(), action, detail }
     }
 
-    /// Classifies an iceoryx2 open/create failure of service `name`.
-    fn open_error(&self, name: &str, err: impl std::fmt::Debug) -> CollectiveError {
-        let detail = format!("{err:?}");
+    /// Classifies an iceoryx2 failure on service `name`: a full service means another job holds
+    /// this id, incompatible attributes or limits mean the ranks disagree on the job's shape.
+    fn classify(&self, name: &str, action: String, detail: String) -> CollectiveError {
         let spec = self.spec;
         if detail.contains("Exceeds") {
             CollectiveError::JobInUse { rank: spec.rank, job_id: spec.job_id.clone(), service: name.to_string(), detail }
@@ -545,8 +545,12 @@ impl ServiceOpener<'_> {
                 n_floats: spec.n_floats,
             }
         } else {
-            self.setup(format!("open service {name}"), detail)
+            self.setup(action, detail)
         }
+    }
+
+    fn open_error(&self, name: &str, err: impl std::fmt::Debug) -> CollectiveError {
+        self.classify(name, format!("open service {name}"), format!("{err:?}"))
     }
 
     /// Retries `open` while iceoryx2 reports a transient state.
@@ -571,7 +575,7 @@ impl ServiceOpener<'_> {
     }
 
     fn service_label(&self, name: &str) -> Result<ServiceName, CollectiveError> {
-        ServiceName::new(name).map_err(|e| self.setup(format!("name service {name:?}"), e))
+        ServiceName::new(name).map_err(|e| self.setup(format!("name service {name:?}"), format!("{e:?}")))
     }
 
     fn attributes(&self) -> Result<AttributeVerifier, CollectiveError> {
@@ -592,7 +596,7 @@ impl ServiceOpener<'_> {
         let label = self.service_label(&name)?;
         let world = self.spec.world_size;
         let alignment = Alignment::new(PAYLOAD_ALIGNMENT)
-            .ok_or_else(|| self.setup(format!("align the payload of {name}"), PAYLOAD_ALIGNMENT))?;
+            .ok_or_else(|| self.setup(format!("align the payload of {name}"), format!("{PAYLOAD_ALIGNMENT} is not a power of two")))?;
         self.open_with_retry(&name, || {
             self.node
                 .service_builder(&label)
@@ -665,7 +669,7 @@ impl ServiceOpener<'_> {
         let rank = self.spec.rank;
         let port_err = |port: &str, kind: &str, s: usize, e: &dyn std::fmt::Debug| -> CollectiveError {
             let name = service_name(&self.spec.job_id, kind, s);
-            self.open_error(&name, format!("creating its {port}: {e:?}"))
+            self.classify(&name, format!("create its {port} on service {name}"), format!("{e:?}"))
         };
         let degrade = |_: DegradationCause, _: &DegradationInfo| DegradationAction::DegradeAndFail;
 
@@ -771,7 +775,7 @@ impl ServiceOpener<'_> {
                 id = Some(details.node_id);
                 CallbackProgression::Stop
             });
-            peers.push(id.ok_or_else(|| self.setup(format!("find the node of rank {s}"), "its publisher vanished"))?);
+            peers.push(id.ok_or_else(|| self.setup(format!("find the node of rank {s}"), "its publisher vanished".into()))?);
         }
         Ok(peers)
     }
@@ -784,7 +788,7 @@ mod tests {
     fn unique_job(tag: &str) -> String {
         use std::sync::atomic::{AtomicUsize, Ordering};
         static COUNTER: AtomicUsize = AtomicUsize::new(0);
-        format!("ut-{tag}-{}-{}", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed))
+        format!("u{tag}{}-{}", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed))
     }
 
     fn spec(job: &str, rank: usize, world: usize, n: usize) -> JobSpec {
@@ -797,7 +801,7 @@ mod tests {
 
     #[test]
     fn a_single_rank_reduces_onto_itself_with_the_scale() {
-        let job = unique_job("single");
+        let job = unique_job("one");
         {
             let mut coll = IceoryxCollective::connect(spec(&job, 0, 1, 37)).unwrap();
             for step in 0..3u64 {
@@ -832,7 +836,7 @@ mod tests {
 
     #[test]
     fn three_ranks_on_threads_agree_bit_for_bit() {
-        let job = unique_job("threads");
+        let job = unique_job("thr");
         let n = 1000;
         let world = 3;
         let input = |rank: usize, step: u64, i: usize| ((i * 7 + rank * 13 + step as usize) % 101) as f32 * 0.37 - 11.0;
@@ -874,7 +878,7 @@ mod tests {
 
     #[test]
     fn a_missing_rank_is_named_after_the_connect_timeout() {
-        let job = unique_job("missing");
+        let job = unique_job("miss");
         let spec = JobSpec { connect_timeout: Duration::from_millis(300), ..spec(&job, 0, 3, 8) };
         let err = IceoryxCollective::connect(spec).unwrap_err();
         assert!(

@@ -10,11 +10,21 @@ use super::error::CollectiveError;
 /// socket paths are limited to 107 bytes.
 pub const DEFAULT_RUNTIME_DIR: &str = "/tmp/momad-iox2";
 
-/// Longest accepted job id.
-pub const MAX_JOB_ID_LEN: usize = 48;
+/// Longest accepted job id. The combined limit of [`SOCKET_PATH_LIMIT`] is usually tighter:
+/// with the default runtime directory a job id may have at most 19 characters.
+pub const MAX_JOB_ID_LEN: usize = 24;
 
-/// Longest accepted `runtime_dir` in bytes (socket paths must stay under 108 bytes).
+/// Longest accepted `runtime_dir` in bytes.
 pub const MAX_RUNTIME_DIR_LEN: usize = 40;
+
+/// Longest unix socket path Linux accepts (`sun_path` is 108 bytes with the NUL). iceoryx2
+/// creates each event listener as a socket
+/// `<runtime_dir>/<job_id>/iox2_<job_id>_<listener id, up to 39 digits>.event`, so
+/// `len(runtime_dir) + 2 * len(job_id) + 53` must not exceed it.
+pub const SOCKET_PATH_LIMIT: usize = 107;
+
+/// Bytes of the longest listener socket path beyond `runtime_dir` and twice the job id.
+const SOCKET_PATH_OVERHEAD: usize = 53;
 
 /// Default timeout of one collective call ([`JobSpec::timeout`]).
 pub const DEFAULT_TIMEOUT: Duration = Duration::from_secs(60);
@@ -31,8 +41,10 @@ pub const DEFAULT_LIVENESS_INTERVAL: Duration = Duration::from_millis(100);
 /// Every rank of a job must use the same `job_id`, `world_size`, `n_floats` and `runtime_dir`.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct JobSpec {
-    /// The job id: 1 to [`MAX_JOB_ID_LEN`] ASCII letters, digits or `-` (no `_`, so that the
-    /// shared-memory prefix `iox2_<job_id>_` of one job is never a prefix of another job's).
+    /// The job id: ASCII letters, digits or `-` (no `_`, so that the shared-memory prefix
+    /// `iox2_<job_id>_` of one job is never a prefix of another job's), at most
+    /// [`MAX_JOB_ID_LEN`] and at most 19 characters with the default runtime directory (see
+    /// [`SOCKET_PATH_LIMIT`]).
     pub job_id: String,
     /// This rank, `0..world_size`.
     pub rank: usize,
@@ -104,6 +116,18 @@ impl JobSpec {
             }
         }
         validate_runtime_dir(&self.runtime_dir).map_err(invalid)?;
+        let dir_len = self.runtime_dir.as_os_str().len();
+        let socket_len = dir_len + 2 * self.job_id.len() + SOCKET_PATH_OVERHEAD;
+        if socket_len > SOCKET_PATH_LIMIT {
+            let max_id = SOCKET_PATH_LIMIT.saturating_sub(dir_len + SOCKET_PATH_OVERHEAD) / 2;
+            return Err(invalid(format!(
+                "job_id {:?} is too long for runtime_dir {:?}: iceoryx2's listener sockets would \
+                 need {socket_len} bytes of path, the limit is {SOCKET_PATH_LIMIT}; use a job id of \
+                 at most {max_id} characters or a shorter runtime_dir",
+                self.job_id,
+                self.runtime_dir.display()
+            )));
+        }
         Ok(())
     }
 }
@@ -154,6 +178,7 @@ mod tests {
     #[test]
     fn a_default_spec_is_valid() {
         JobSpec::new("job-42", 1, 2, 10).validate().unwrap();
+        JobSpec::new("a".repeat(19), 1, 2, 10).validate().unwrap();
     }
 
     #[test]
@@ -161,7 +186,8 @@ mod tests {
         let cases: Vec<(JobSpec, &str)> = vec![
             (JobSpec::new("job_42", 0, 2, 10), "'_'"),
             (JobSpec::new("", 0, 2, 10), "job_id must have 1 to"),
-            (JobSpec::new("a".repeat(49), 0, 2, 10), "got 49"),
+            (JobSpec::new("a".repeat(25), 0, 2, 10), "got 25"),
+            (JobSpec::new("a".repeat(20), 0, 2, 10), "use a job id of at most 19 characters"),
             (JobSpec::new("j", 2, 2, 10), "rank must be below world_size 2, got 2"),
             (JobSpec::new("j", 0, 0, 10), "world_size must be at least 1"),
             (JobSpec::new("j", 0, 1, 0), "n_floats must be at least 1"),

@@ -31,7 +31,7 @@ pub use job_resources::{
 };
 pub use job_spec::{
     DEFAULT_CONNECT_TIMEOUT, DEFAULT_LIVENESS_INTERVAL, DEFAULT_RUNTIME_DIR, DEFAULT_SPIN, DEFAULT_TIMEOUT,
-    JobSpec, MAX_JOB_ID_LEN, MAX_RUNTIME_DIR_LEN,
+    JobSpec, MAX_JOB_ID_LEN, MAX_RUNTIME_DIR_LEN, SOCKET_PATH_LIMIT,
 };
 pub use reduce_kernel::reduce_into;
 pub use reduced::Reduced;

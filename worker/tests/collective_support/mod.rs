@@ -27,10 +27,12 @@ const PARAMS: &str = "MOMAD_CT_PARAMS";
 /// The name of the ignored test that each collective test binary routes to [`rank_main`].
 pub const ENTRY: &str = "rank_entry";
 
-/// A unique job id for this test process.
+/// A unique job id for this test process (`tag` of at most 5 characters keeps it short enough
+/// for iceoryx2's socket paths, with room for the `-s<i>` suffix of the `exact` role).
 pub fn unique_job(tag: &str) -> String {
     static COUNTER: AtomicUsize = AtomicUsize::new(0);
-    format!("ct-{tag}-{}-{}", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed))
+    assert!(tag.len() <= 5, "job tag {tag:?} is too long");
+    format!("t{tag}{}-{}", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed))
 }
 
 /// A scratch directory for one test's output files.

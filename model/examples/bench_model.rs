@@ -1,0 +1,12 @@
+use burn::prelude::*;
+use momad_model::{bench_model, describe, BenchConfig, ModelConfig, Preset};
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let preset = if args.get(1).map(|s| s.as_str()) == Some("paper") { Preset::Paper } else { Preset::Tiny };
+    let batch: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1);
+    let reps: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(5);
+    let cfg = ModelConfig::preset(preset);
+    if args.iter().any(|a| a == "--describe") { println!("{}", describe(&cfg)); }
+    let r = bench_model(&BenchConfig { model: cfg, stage: 1, batch_size: batch, warmup: 1, reps, seed: 0 }, &Device::flex()).unwrap();
+    println!("{r:#?}");
+}
