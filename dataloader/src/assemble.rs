@@ -29,7 +29,9 @@ use crate::classes::{CAMERAS, Command, DetClass, LIDAR};
 use crate::geometry::{mat4_to_rows_f32, pose, quat_from_wxyz, viewpad, yaw_of};
 use crate::map_vector::{MapVectorConfig, vectorize};
 use crate::nuscenes::tables::SampleAnnotation;
-use crate::nuscenes::{CanBusError, CanBusScene, Database, DatabaseError, MapExpansion, MapExpansionError, SplitError, Splits};
+use crate::nuscenes::{
+    CanBusError, CanBusScene, Database, DatabaseError, MapExpansion, MapExpansionError, SplitError, Splits,
+};
 use crate::sample::{CameraInfo, FUTURE_STEPS, GlobalBox, GtBox, Sample, Trajectory};
 
 /// The devkit's `box_velocity` default `max_time_diff` (s).
@@ -150,8 +152,7 @@ impl<'a> SampleAssembler<'a> {
     /// skipped, as SparseDrive's converter filters a split to the available scenes), in timestamp
     /// order (ties by token). Scenes are assembled in parallel.
     pub fn assemble_scenes(&self, scene_names: &[String]) -> Result<Vec<Sample>, AssembleError> {
-        let mut scenes: Vec<usize> =
-            scene_names.iter().filter_map(|n| self.db.scene_index_by_name(n).ok()).collect();
+        let mut scenes: Vec<usize> = scene_names.iter().filter_map(|n| self.db.scene_index_by_name(n).ok()).collect();
         scenes.sort_unstable();
         scenes.dedup();
         let per_scene = scenes.par_iter().map(|&sc| self.assemble_scene(sc)).collect::<Result<Vec<_>, _>>()?;
@@ -343,7 +344,12 @@ impl<'a> SampleAssembler<'a> {
     }
 
     /// SparseDrive's agent future: PredictHelper's annotation walk, agent frame and back.
-    fn agent_future(&self, start: &SampleAnnotation, center: DVec3, yaw_lidar: f64) -> Result<Trajectory, AssembleError> {
+    fn agent_future(
+        &self,
+        start: &SampleAnnotation,
+        center: DVec3,
+        yaw_lidar: f64,
+    ) -> Result<Trajectory, AssembleError> {
         let db = self.db;
         let start_time = db.sample.try_get(&start.sample_token)?.timestamp;
         let with_buffer = AGENT_FUTURE_SECONDS + PREDICT_BUFFER_S;
@@ -572,14 +578,17 @@ mod tests {
         let samples = assemble_all(dir.path(), AssembleConfig::default());
         let s = &samples[0];
         let positions = s.ego_future.positions();
-        for step in 0..FUTURE_STEPS {
+        for (step, pos) in positions.iter().enumerate() {
             let t = scene.sample_time(step + 1);
             let (e, _, yaw) = scene.ego(t);
             // future lidar origin in the global frame
-            let g = [e[0] + yaw.cos() * fixture::LIDAR_TRANSLATION[0], e[1] + yaw.sin() * fixture::LIDAR_TRANSLATION[0]];
+            let g =
+                [e[0] + yaw.cos() * fixture::LIDAR_TRANSLATION[0], e[1] + yaw.sin() * fixture::LIDAR_TRANSLATION[0]];
             let want = hand_lidar(&scene, scene.t0_us, g);
-            assert!(close(positions[step][0] as f64, want[0], 1e-4), "step {step}: {:?} vs {want:?}", positions[step]);
-            assert!(close(positions[step][1] as f64, want[1], 1e-4), "step {step}: {:?} vs {want:?}", positions[step]);
+            assert!(
+                close(pos[0] as f64, want[0], 1e-4) && close(pos[1] as f64, want[1], 1e-4),
+                "step {step}: {pos:?} vs {want:?}"
+            );
         }
         assert!(s.ego_future.mask.iter().all(|m| *m));
         // turning left: lidar x (right) goes negative beyond 2 m within 3 s
@@ -600,7 +609,10 @@ mod tests {
         let s1 = samples.iter().find(|s| s.token == "scene-0061-sample-1").unwrap();
         let names: Vec<&str> = s1.boxes.iter().map(|b| b.instance_token.as_str()).collect();
         // the barrier has no points; debris (not a detection class) is kept with label None
-        assert_eq!(names, ["inst-scene-0061-lead_car", "inst-scene-0061-parked_car", "inst-scene-0061-ped", "inst-scene-0061-debris"]);
+        assert_eq!(
+            names,
+            ["inst-scene-0061-lead_car", "inst-scene-0061-parked_car", "inst-scene-0061-ped", "inst-scene-0061-debris"]
+        );
         let debris = &s1.boxes[3];
         assert_eq!(debris.label, None);
         assert_eq!(debris.category, "movable_object.debris");
@@ -684,7 +696,10 @@ mod tests {
         assert_eq!(asm.box_velocity(idx(0)).unwrap(), None, "one-sided over 2 s > 1.5 s");
         let v = asm.box_velocity(idx(4)).unwrap().unwrap();
         let yaw = 0.3f64;
-        assert!(close(v[0], 2.0 * yaw.cos(), 1e-9) && close(v[1], 2.0 * yaw.sin(), 1e-9), "centred over 2.5 s ≤ 3 s: {v:?}");
+        assert!(
+            close(v[0], 2.0 * yaw.cos(), 1e-9) && close(v[1], 2.0 * yaw.sin(), 1e-9),
+            "centred over 2.5 s ≤ 3 s: {v:?}"
+        );
     }
 
     #[test]
@@ -736,7 +751,10 @@ mod tests {
         assert!(close(mid[5] as f64, 0.3, 1e-6), "yaw rate {mid:?}");
         assert!(close(mid[1] as f64, 1.5, 0.05), "centripetal accel v·ω {mid:?}");
         assert_eq!(mid[9], 0.0);
-        let zeros = assemble_all(dir.path(), AssembleConfig { ego_status_fallback: EgoStatusFallback::Zeros, ..AssembleConfig::default() });
+        let zeros = assemble_all(
+            dir.path(),
+            AssembleConfig { ego_status_fallback: EgoStatusFallback::Zeros, ..AssembleConfig::default() },
+        );
         assert!(zeros.iter().all(|s| s.ego_status == [0.0; 10]));
     }
 
@@ -791,6 +809,9 @@ mod tests {
         assert!(matches!(asm.assemble_split("val"), Err(AssembleError::Split(SplitError::WrongVersion { .. }))));
         let one = asm.assemble("scene-0103-sample-3").unwrap();
         assert_eq!(one, val[3]);
-        assert_eq!(one.lidar_filename, db.sample_data[db.keyframe(db.sample.index_of(&one.token).unwrap(), LIDAR).unwrap()].filename);
+        assert_eq!(
+            one.lidar_filename,
+            db.sample_data[db.keyframe(db.sample.index_of(&one.token).unwrap(), LIDAR).unwrap()].filename
+        );
     }
 }

@@ -175,16 +175,16 @@ impl fmt::Display for Problem {
             ProblemKind::MissingKeyframe { channel } => write!(f, "no {channel} keyframe"),
             ProblemKind::MissingFile { channel } => write!(f, "{channel} file missing"),
             ProblemKind::CorruptImage { message } => write!(f, "image does not decode: {message}"),
-            ProblemKind::ImageSizeMismatch { recorded, actual } => write!(
-                f,
-                "sample_data says {}x{} but the image is {}x{}",
-                recorded.0, recorded.1, actual.0, actual.1
-            ),
+            ProblemKind::ImageSizeMismatch { recorded, actual } => {
+                write!(f, "sample_data says {}x{} but the image is {}x{}", recorded.0, recorded.1, actual.0, actual.1)
+            }
             ProblemKind::LidarSize { bytes } => {
                 write!(f, "{bytes} bytes is not a whole number of 5-float32 points (20 bytes each)")
             }
             ProblemKind::MissingIntrinsic => write!(f, "camera calibration without a 3x3 camera_intrinsic"),
-            ProblemKind::BadRotation { norm } => write!(f, "rotation is not a unit [w, x, y, z] quaternion (norm {norm})"),
+            ProblemKind::BadRotation { norm } => {
+                write!(f, "rotation is not a unit [w, x, y, z] quaternion (norm {norm})")
+            }
             ProblemKind::MissingMapMask { png } => write!(f, "map mask {png} does not exist"),
             ProblemKind::LogWithoutMap => write!(f, "log is not listed in any map.log_tokens"),
             ProblemKind::MissingMapExpansion => write!(f, "map expansion of a used location is missing"),
@@ -327,7 +327,16 @@ impl Checker<'_> {
 
     /// Reports `token` (field `field` of record `from` in `table`) when it is not in `target`.
     #[allow(clippy::too_many_arguments)]
-    fn fk(&mut self, table: TableName, from: &str, field: &'static str, token: &str, target: TableName, idx: &Index, optional: bool) {
+    fn fk(
+        &mut self,
+        table: TableName,
+        from: &str,
+        field: &'static str,
+        token: &str,
+        target: TableName,
+        idx: &Index,
+        optional: bool,
+    ) {
         if (optional && token.is_empty()) || idx.contains_key(token) {
             return;
         }
@@ -351,13 +360,19 @@ impl Checker<'_> {
                 let (np, _) = links(&rows[n]);
                 if np != r.token() {
                     let file = self.table_file(table);
-                    self.push(file, Some(r.token()), ProblemKind::BrokenChain {
-                        message: format!("next {next} has prev {np:?}, not this record"),
-                    });
+                    self.push(
+                        file,
+                        Some(r.token()),
+                        ProblemKind::BrokenChain { message: format!("next {next} has prev {np:?}, not this record") },
+                    );
                 }
                 if let Some(why) = same_group(r, &rows[n]) {
                     let file = self.table_file(table);
-                    self.push(file, Some(r.token()), ProblemKind::BrokenChain { message: format!("next {next} {why}") });
+                    self.push(
+                        file,
+                        Some(r.token()),
+                        ProblemKind::BrokenChain { message: format!("next {next} {why}") },
+                    );
                 }
             } else if !next.is_empty() {
                 self.fk(table, r.token(), "next", next, table, idx, true);
@@ -366,9 +381,11 @@ impl Checker<'_> {
                 let (_, pn) = links(&rows[p]);
                 if pn != r.token() {
                     let file = self.table_file(table);
-                    self.push(file, Some(r.token()), ProblemKind::BrokenChain {
-                        message: format!("prev {prev} has next {pn:?}, not this record"),
-                    });
+                    self.push(
+                        file,
+                        Some(r.token()),
+                        ProblemKind::BrokenChain { message: format!("prev {prev} has next {pn:?}, not this record") },
+                    );
                 }
             } else if !prev.is_empty() {
                 self.fk(table, r.token(), "prev", prev, table, idx, true);
@@ -398,8 +415,24 @@ impl Checker<'_> {
         }
         for r in &t.instance {
             self.fk(N::Instance, &r.token, "category_token", &r.category_token, N::Category, &category, false);
-            self.fk(N::Instance, &r.token, "first_annotation_token", &r.first_annotation_token, N::SampleAnnotation, &sample_annotation, true);
-            self.fk(N::Instance, &r.token, "last_annotation_token", &r.last_annotation_token, N::SampleAnnotation, &sample_annotation, true);
+            self.fk(
+                N::Instance,
+                &r.token,
+                "first_annotation_token",
+                &r.first_annotation_token,
+                N::SampleAnnotation,
+                &sample_annotation,
+                true,
+            );
+            self.fk(
+                N::Instance,
+                &r.token,
+                "last_annotation_token",
+                &r.last_annotation_token,
+                N::SampleAnnotation,
+                &sample_annotation,
+                true,
+            );
         }
         for r in &t.scene {
             self.fk(N::Scene, &r.token, "log_token", &r.log_token, N::Log, &log, false);
@@ -412,7 +445,15 @@ impl Checker<'_> {
         for r in &t.sample_data {
             self.fk(N::SampleData, &r.token, "sample_token", &r.sample_token, N::Sample, &sample, false);
             self.fk(N::SampleData, &r.token, "ego_pose_token", &r.ego_pose_token, N::EgoPose, &ego_pose, false);
-            self.fk(N::SampleData, &r.token, "calibrated_sensor_token", &r.calibrated_sensor_token, N::CalibratedSensor, &calibrated_sensor, false);
+            self.fk(
+                N::SampleData,
+                &r.token,
+                "calibrated_sensor_token",
+                &r.calibrated_sensor_token,
+                N::CalibratedSensor,
+                &calibrated_sensor,
+                false,
+            );
         }
         for r in &t.sample_annotation {
             self.fk(N::SampleAnnotation, &r.token, "sample_token", &r.sample_token, N::Sample, &sample, false);
@@ -420,7 +461,15 @@ impl Checker<'_> {
             for a in &r.attribute_tokens {
                 self.fk(N::SampleAnnotation, &r.token, "attribute_tokens", a, N::Attribute, &attribute, false);
             }
-            self.fk(N::SampleAnnotation, &r.token, "visibility_token", &r.visibility_token, N::Visibility, &visibility, true);
+            self.fk(
+                N::SampleAnnotation,
+                &r.token,
+                "visibility_token",
+                &r.visibility_token,
+                N::Visibility,
+                &visibility,
+                true,
+            );
         }
         for r in &t.map {
             for l in &r.log_tokens {
@@ -436,16 +485,27 @@ impl Checker<'_> {
         };
 
         // chains
-        self.chains(&t.sample, &sample, |r| (&r.prev, &r.next), |a, b| {
-            (a.scene_token != b.scene_token).then(|| format!("belongs to scene {}", b.scene_token))
-        });
-        self.chains(&t.sample_data, &sample_data, |r| (&r.prev, &r.next), |a, b| {
-            let (ca, cb) = (channel_of(a).map(|c| c.0), channel_of(b).map(|c| c.0));
-            (ca != cb).then(|| format!("is channel {}", cb.unwrap_or("?")))
-        });
-        self.chains(&t.sample_annotation, &sample_annotation, |r| (&r.prev, &r.next), |a, b| {
-            (a.instance_token != b.instance_token).then(|| format!("belongs to instance {}", b.instance_token))
-        });
+        self.chains(
+            &t.sample,
+            &sample,
+            |r| (&r.prev, &r.next),
+            |a, b| (a.scene_token != b.scene_token).then(|| format!("belongs to scene {}", b.scene_token)),
+        );
+        self.chains(
+            &t.sample_data,
+            &sample_data,
+            |r| (&r.prev, &r.next),
+            |a, b| {
+                let (ca, cb) = (channel_of(a).map(|c| c.0), channel_of(b).map(|c| c.0));
+                (ca != cb).then(|| format!("is channel {}", cb.unwrap_or("?")))
+            },
+        );
+        self.chains(
+            &t.sample_annotation,
+            &sample_annotation,
+            |r| (&r.prev, &r.next),
+            |a, b| (a.instance_token != b.instance_token).then(|| format!("belongs to instance {}", b.instance_token)),
+        );
         for sc in &t.scene {
             self.scene_chain(sc, &t.sample, &sample);
         }
@@ -460,10 +520,14 @@ impl Checker<'_> {
         for ((s, ch), sds) in &keyframes {
             if sds.len() > 1 {
                 let file = self.table_file(N::SampleData);
-                self.push(file, Some(&t.sample[*s].token), ProblemKind::DuplicateKeyframe {
-                    channel: (*ch).to_owned(),
-                    sample_data: sds.iter().map(|s| (*s).to_owned()).collect(),
-                });
+                self.push(
+                    file,
+                    Some(&t.sample[*s].token),
+                    ProblemKind::DuplicateKeyframe {
+                        channel: (*ch).to_owned(),
+                        sample_data: sds.iter().map(|s| (*s).to_owned()).collect(),
+                    },
+                );
             }
         }
         for (i, s) in t.sample.iter().enumerate() {
@@ -495,7 +559,8 @@ impl Checker<'_> {
 
         // camera intrinsics
         for cs in &t.calibrated_sensor {
-            let is_camera = sensor.get(cs.sensor_token.as_str()).is_some_and(|&s| t.sensor[s].modality == Modality::Camera);
+            let is_camera =
+                sensor.get(cs.sensor_token.as_str()).is_some_and(|&s| t.sensor[s].modality == Modality::Camera);
             if is_camera && cs.intrinsic().is_none() {
                 let file = self.table_file(N::CalibratedSensor);
                 self.push(file, Some(&cs.token), ProblemKind::MissingIntrinsic);
@@ -506,10 +571,8 @@ impl Checker<'_> {
             let jobs: Vec<(&tables::SampleData, Option<(&str, Modality)>)> =
                 t.sample_data.iter().map(|sd| (sd, channel_of(sd))).collect();
             let root = self.root;
-            let found: Vec<Vec<Problem>> = jobs
-                .par_iter()
-                .map(|(sd, ch)| check_file(root, sd, *ch, options.decode_images))
-                .collect();
+            let found: Vec<Vec<Problem>> =
+                jobs.par_iter().map(|(sd, ch)| check_file(root, sd, *ch, options.decode_images)).collect();
             self.problems.extend(found.into_iter().flatten());
         }
 
@@ -559,13 +622,21 @@ impl Checker<'_> {
         loop {
             let r = &samples[cur];
             if !seen.insert(cur) {
-                self.push(file, Some(&sc.token), ProblemKind::BrokenChain { message: format!("sample chain loops at {}", r.token) });
+                self.push(
+                    file,
+                    Some(&sc.token),
+                    ProblemKind::BrokenChain { message: format!("sample chain loops at {}", r.token) },
+                );
                 return;
             }
             if r.scene_token != sc.token {
-                self.push(file, Some(&sc.token), ProblemKind::BrokenChain {
-                    message: format!("sample {} in the chain belongs to scene {}", r.token, r.scene_token),
-                });
+                self.push(
+                    file,
+                    Some(&sc.token),
+                    ProblemKind::BrokenChain {
+                        message: format!("sample {} in the chain belongs to scene {}", r.token, r.scene_token),
+                    },
+                );
                 return;
             }
             match idx.get(r.next.as_str()) {
@@ -575,9 +646,13 @@ impl Checker<'_> {
         }
         let end = &samples[cur].token;
         if *end != sc.last_sample_token {
-            self.push(file, Some(&sc.token), ProblemKind::BrokenChain {
-                message: format!("sample chain ends at {end}, but last_sample_token is {}", sc.last_sample_token),
-            });
+            self.push(
+                file,
+                Some(&sc.token),
+                ProblemKind::BrokenChain {
+                    message: format!("sample chain ends at {end}, but last_sample_token is {}", sc.last_sample_token),
+                },
+            );
         }
     }
 }
@@ -669,7 +744,10 @@ mod tests {
         let dir = tree();
         let p = check_tree(dir.path(), "v1.0-trainval");
         assert_eq!(p.len(), 1);
-        assert_eq!(p[0].kind, ProblemKind::WrongVersion { asked: "v1.0-trainval".into(), available: vec!["v1.0-mini".into()] });
+        assert_eq!(
+            p[0].kind,
+            ProblemKind::WrongVersion { asked: "v1.0-trainval".into(), available: vec!["v1.0-mini".into()] }
+        );
         assert!(p[0].to_string().contains("this tree has v1.0-mini"), "{}", p[0]);
         let p = check_tree(&dir.path().join("nope"), "v1.0-mini");
         assert_eq!(p[0].kind, ProblemKind::MissingRoot);
@@ -688,14 +766,26 @@ mod tests {
         });
         let p = check(dir.path());
         let has = |f: &dyn Fn(&Problem) -> bool| p.iter().any(f);
-        assert!(has(&|x| x.file == Path::new("v1.0-mini/visibility.json") && x.kind == ProblemKind::MissingTable), "{p:#?}");
-        assert!(has(&|x| x.file == Path::new("v1.0-mini/sample.json")
-            && matches!(x.kind, ProblemKind::InvalidJson { line, column, .. } if line > 1 && column > 0)), "{p:#?}");
-        assert!(has(&|x| x.file == Path::new("v1.0-mini/ego_pose.json")
-            && x.token.as_deref() == Some(ego.as_str())
-            && matches!(&x.kind, ProblemKind::InvalidRecord { index: 7, message } if message.contains("rotation"))), "{p:#?}");
+        assert!(
+            has(&|x| x.file == Path::new("v1.0-mini/visibility.json") && x.kind == ProblemKind::MissingTable),
+            "{p:#?}"
+        );
+        assert!(
+            has(&|x| x.file == Path::new("v1.0-mini/sample.json")
+                && matches!(x.kind, ProblemKind::InvalidJson { line, column, .. } if line > 1 && column > 0)),
+            "{p:#?}"
+        );
+        assert!(
+            has(&|x| x.file == Path::new("v1.0-mini/ego_pose.json")
+                && x.token.as_deref() == Some(ego.as_str())
+                && matches!(&x.kind, ProblemKind::InvalidRecord { index: 7, message } if message.contains("rotation"))),
+            "{p:#?}"
+        );
         // the truncated sample table also makes every sample reference dangle: all of them are listed
-        let dangling = p.iter().filter(|x| matches!(&x.kind, ProblemKind::DanglingToken { target: TableName::Sample, .. })).count();
+        let dangling = p
+            .iter()
+            .filter(|x| matches!(&x.kind, ProblemKind::DanglingToken { target: TableName::Sample, .. }))
+            .count();
         assert!(dangling > 10, "{dangling}");
     }
 
@@ -707,16 +797,30 @@ mod tests {
         let ann = rows(dir.path(), "sample_annotation")[0]["token"].as_str().unwrap().to_owned();
         let cs = rows(dir.path(), "calibrated_sensor")[2]["token"].as_str().unwrap().to_owned();
         let p = check(dir.path());
-        assert!(p.contains(&Problem {
-            file: "v1.0-mini/sample_annotation.json".into(),
-            token: Some(ann),
-            kind: ProblemKind::DanglingToken { field: "instance_token", target: TableName::Instance, missing: "ghost-instance".into() },
-        }), "{p:#?}");
-        assert!(p.contains(&Problem {
-            file: "v1.0-mini/calibrated_sensor.json".into(),
-            token: Some(cs),
-            kind: ProblemKind::DanglingToken { field: "sensor_token", target: TableName::Sensor, missing: "ghost-sensor".into() },
-        }), "{p:#?}");
+        assert!(
+            p.contains(&Problem {
+                file: "v1.0-mini/sample_annotation.json".into(),
+                token: Some(ann),
+                kind: ProblemKind::DanglingToken {
+                    field: "instance_token",
+                    target: TableName::Instance,
+                    missing: "ghost-instance".into()
+                },
+            }),
+            "{p:#?}"
+        );
+        assert!(
+            p.contains(&Problem {
+                file: "v1.0-mini/calibrated_sensor.json".into(),
+                token: Some(cs),
+                kind: ProblemKind::DanglingToken {
+                    field: "sensor_token",
+                    target: TableName::Sensor,
+                    missing: "ghost-sensor".into()
+                },
+            }),
+            "{p:#?}"
+        );
         let text = p.iter().map(|x| x.to_string()).collect::<Vec<_>>().join("\n");
         assert!(text.contains("field instance_token refers to missing instance token \"ghost-instance\""), "{text}");
     }
@@ -728,10 +832,19 @@ mod tests {
         edit(dir.path(), "sample_annotation", |r| r[1]["next"] = r[7]["token"].clone());
         let p = check(dir.path());
         let broken: Vec<&Problem> = p.iter().filter(|x| matches!(x.kind, ProblemKind::BrokenChain { .. })).collect();
-        assert!(broken.iter().any(|x| x.file == Path::new("v1.0-mini/sample.json") && x.token.as_deref() == Some("scene-0061-sample-2")), "{broken:#?}");
-        assert!(broken.iter().any(|x| x.file == Path::new("v1.0-mini/sample_annotation.json")
-            && x.token.as_deref() == Some("ann-scene-0061-lead_car-1")
-            && matches!(&x.kind, ProblemKind::BrokenChain { message } if message.contains("belongs to instance"))), "{broken:#?}");
+        assert!(
+            broken
+                .iter()
+                .any(|x| x.file == Path::new("v1.0-mini/sample.json")
+                    && x.token.as_deref() == Some("scene-0061-sample-2")),
+            "{broken:#?}"
+        );
+        assert!(
+            broken.iter().any(|x| x.file == Path::new("v1.0-mini/sample_annotation.json")
+                && x.token.as_deref() == Some("ann-scene-0061-lead_car-1")
+                && matches!(&x.kind, ProblemKind::BrokenChain { message } if message.contains("belongs to instance"))),
+            "{broken:#?}"
+        );
     }
 
     #[test]
@@ -756,10 +869,16 @@ mod tests {
         let lidar = keyframe(dir.path(), "LIDAR_TOP");
         std::fs::write(dir.path().join(lidar["filename"].as_str().unwrap()), [0u8; 48]).unwrap();
         let p = check(dir.path());
-        let find = |tok: &serde_json::Value| p.iter().find(|x| x.token.as_deref() == tok.as_str()).unwrap_or_else(|| panic!("{tok}: {p:#?}"));
+        let find = |tok: &serde_json::Value| {
+            p.iter().find(|x| x.token.as_deref() == tok.as_str()).unwrap_or_else(|| panic!("{tok}: {p:#?}"))
+        };
         assert_eq!(find(&cam["token"]).file, Path::new(&cam_file));
         assert_eq!(find(&cam["token"]).kind, ProblemKind::MissingFile { channel: "CAM_FRONT".into() });
-        assert!(matches!(find(&back["token"]).kind, ProblemKind::CorruptImage { .. }), "truncated: {:?}", find(&back["token"]));
+        assert!(
+            matches!(find(&back["token"]).kind, ProblemKind::CorruptImage { .. }),
+            "truncated: {:?}",
+            find(&back["token"])
+        );
         assert!(matches!(find(&left["token"]).kind, ProblemKind::CorruptImage { .. }));
         assert_eq!(find(&right_token).kind, ProblemKind::ImageSizeMismatch { recorded: (1600, 18), actual: (32, 18) });
         assert_eq!(find(&lidar["token"]).kind, ProblemKind::LidarSize { bytes: 48 });
@@ -778,16 +897,30 @@ mod tests {
         edit(dir.path(), "map", |r| r[0]["log_tokens"] = serde_json::json!([]));
         let p = check(dir.path());
         let kinds: Vec<&ProblemKind> = p.iter().map(|x| &x.kind).collect();
+        assert!(
+            p.contains(&Problem {
+                file: "v1.0-mini/map.json".into(),
+                token: Some("map-boston-seaport".into()),
+                kind: ProblemKind::MissingMapMask { png: "maps/map-boston-seaport.png".into() },
+            }),
+            "{kinds:#?}"
+        );
+        assert!(p.contains(&Problem {
+            file: "maps/expansion/boston-seaport.json".into(),
+            token: None,
+            kind: ProblemKind::MissingMapExpansion
+        }));
+        assert!(
+            p.iter().any(|x| x.file == Path::new("maps/expansion/singapore-onenorth.json")
+                && matches!(&x.kind, ProblemKind::InvalidMapExpansion { message } if message.contains("walkway"))),
+            "{kinds:#?}"
+        );
+        // map[0] is boston-seaport (sorted by location): its log is no longer covered
         assert!(p.contains(&Problem {
             file: "v1.0-mini/map.json".into(),
-            token: Some("map-boston-seaport".into()),
-            kind: ProblemKind::MissingMapMask { png: "maps/map-boston-seaport.png".into() },
-        }), "{kinds:#?}");
-        assert!(p.contains(&Problem { file: "maps/expansion/boston-seaport.json".into(), token: None, kind: ProblemKind::MissingMapExpansion }));
-        assert!(p.iter().any(|x| x.file == Path::new("maps/expansion/singapore-onenorth.json")
-            && matches!(&x.kind, ProblemKind::InvalidMapExpansion { message } if message.contains("walkway"))), "{kinds:#?}");
-        // map[0] is boston-seaport (sorted by location): its log is no longer covered
-        assert!(p.contains(&Problem { file: "v1.0-mini/map.json".into(), token: Some("log-scene-0103".into()), kind: ProblemKind::LogWithoutMap }));
+            token: Some("log-scene-0103".into()),
+            kind: ProblemKind::LogWithoutMap
+        }));
         assert_eq!(p.len(), 4, "{kinds:#?}");
     }
 
@@ -798,7 +931,8 @@ mod tests {
         edit(dir.path(), "sample_data", |r| {
             for x in r.iter_mut() {
                 let f = x["filename"].as_str().unwrap();
-                if x["is_key_frame"] == true && f.contains("/CAM_FRONT/") && x["sample_token"] == "scene-0061-sample-1" {
+                if x["is_key_frame"] == true && f.contains("/CAM_FRONT/") && x["sample_token"] == "scene-0061-sample-1"
+                {
                     x["sample_token"] = "scene-0061-sample-0".into();
                 }
             }
@@ -806,8 +940,11 @@ mod tests {
         let p = check(dir.path());
         assert!(p.iter().any(|x| x.token.as_deref() == Some("scene-0061-sample-0")
             && matches!(&x.kind, ProblemKind::DuplicateKeyframe { channel, sample_data } if channel == "CAM_FRONT" && sample_data.len() == 2)), "{p:#?}");
-        assert!(p.iter().any(|x| x.token.as_deref() == Some("scene-0061-sample-1")
-            && x.kind == ProblemKind::MissingKeyframe { channel: "CAM_FRONT".into() }), "{p:#?}");
+        assert!(
+            p.iter().any(|x| x.token.as_deref() == Some("scene-0061-sample-1")
+                && x.kind == ProblemKind::MissingKeyframe { channel: "CAM_FRONT".into() }),
+            "{p:#?}"
+        );
     }
 
     #[test]
@@ -818,9 +955,21 @@ mod tests {
         edit(dir.path(), "ego_pose", |r| r[3]["rotation"] = serde_json::json!([0, 0, 0, 0]));
         let ego = rows(dir.path(), "ego_pose")[3]["token"].as_str().unwrap().to_owned();
         let p = check(dir.path());
-        assert!(p.contains(&Problem { file: "v1.0-mini/ego_pose.json".into(), token: Some(ego), kind: ProblemKind::BadRotation { norm: 0.0 } }));
-        assert!(p.iter().any(|x| x.file == Path::new("can_bus/scene-0061_pose.json") && matches!(x.kind, ProblemKind::InvalidCanBus { .. })), "{p:#?}");
-        assert!(p.contains(&Problem { file: "v1.0-mini/calibrated_sensor.json".into(), token: Some("cs-scene-0061-CAM_FRONT".into()), kind: ProblemKind::MissingIntrinsic }));
+        assert!(p.contains(&Problem {
+            file: "v1.0-mini/ego_pose.json".into(),
+            token: Some(ego),
+            kind: ProblemKind::BadRotation { norm: 0.0 }
+        }));
+        assert!(
+            p.iter().any(|x| x.file == Path::new("can_bus/scene-0061_pose.json")
+                && matches!(x.kind, ProblemKind::InvalidCanBus { .. })),
+            "{p:#?}"
+        );
+        assert!(p.contains(&Problem {
+            file: "v1.0-mini/calibrated_sensor.json".into(),
+            token: Some("cs-scene-0061-CAM_FRONT".into()),
+            kind: ProblemKind::MissingIntrinsic
+        }));
         assert_eq!(p.len(), 3, "{p:#?}");
     }
 }

@@ -129,13 +129,27 @@ impl fmt::Display for DatasetStats {
             let n = self.class_histogram[c.index()];
             writeln!(f, "{:<22} {:>8} {:>6.1}%", c.name(), n, pct(n, total_boxes))?;
         }
-        writeln!(f, "{:<22} {:>8} {:>6.1}%", "(other categories)", self.other_boxes, pct(self.other_boxes, total_boxes))?;
+        writeln!(
+            f,
+            "{:<22} {:>8} {:>6.1}%",
+            "(other categories)",
+            self.other_boxes,
+            pct(self.other_boxes, total_boxes)
+        )?;
         writeln!(f, "{:<22} {:>8}", "total", total_boxes)?;
         writeln!(f)?;
         writeln!(f, "{:<22} {:>8} {:>7} {:>8} {:>7}", "command", "3 s", "share", "6 s", "share")?;
         for c in Command::ALL {
             let (a, b) = (self.command_histogram[c.index()], self.command_6s_histogram[c.index()]);
-            writeln!(f, "{:<22} {:>8} {:>6.1}% {:>8} {:>6.1}%", c.name(), a, pct(a, self.samples), b, pct(b, self.samples))?;
+            writeln!(
+                f,
+                "{:<22} {:>8} {:>6.1}% {:>8} {:>6.1}%",
+                c.name(),
+                a,
+                pct(a, self.samples),
+                b,
+                pct(b, self.samples)
+            )?;
         }
         if self.map_histogram.iter().any(|n| *n > 0) {
             writeln!(f)?;
@@ -167,7 +181,10 @@ mod tests {
         let stats = DatasetStats::compute(&db, &samples, 2.5).unwrap();
         assert_eq!((stats.scenes, stats.samples), (2, 10));
         let split = |n: &str| stats.splits.iter().find(|s| s.name == n).unwrap().clone();
-        assert_eq!(split("mini_train"), SplitStats { name: "mini_train".into(), scenes: 1, listed_scenes: 8, samples: 5 });
+        assert_eq!(
+            split("mini_train"),
+            SplitStats { name: "mini_train".into(), scenes: 1, listed_scenes: 8, samples: 5 }
+        );
         assert_eq!(split("mini_val").samples, 5);
         assert_eq!(split("synth_all").scenes, 2);
         // scene-0061: lead car ×5, parked car ×5, pedestrian ×5, debris ×3 (barrier has no points);

@@ -18,8 +18,8 @@
 //! (ped_crossing, divider, boundary) and map-file order within a class.
 
 use geo::{
-    BooleanOps, Coord, Intersects, LineString, MultiLineString, MultiPolygon, Orient, Polygon, Rect,
-    Validation, Winding, orient::Direction, unary_union,
+    BooleanOps, Coord, Intersects, LineString, MultiLineString, MultiPolygon, Orient, Polygon, Rect, Validation,
+    Winding, orient::Direction, unary_union,
 };
 use glam::{DAffine3, DVec2};
 
@@ -119,7 +119,12 @@ pub fn vectorize(map: &MapExpansion, lidar2global: &DAffine3, config: &MapVector
 
 /// Valid polygons of `layers` near the patch, in patch-local coordinates, intersected with the
 /// patch and unioned.
-fn clipped_polygons(map: &MapExpansion, patch: &Patch, patch_poly: &Polygon<f64>, layers: &[PolygonLayer]) -> MultiPolygon<f64> {
+fn clipped_polygons(
+    map: &MapExpansion,
+    patch: &Patch,
+    patch_poly: &Polygon<f64>,
+    layers: &[PolygonLayer],
+) -> MultiPolygon<f64> {
     let mut parts: Vec<Polygon<f64>> = Vec::new();
     for &layer in layers {
         for p in map.polygons(layer).iter().filter(|p| p.bbox.intersects(&patch.search)) {
@@ -196,7 +201,8 @@ fn align_with(mut piece: Vec<Coord<f64>>, source: &LineString<f64>) -> Vec<Coord
             let s = DVec2::new(seg.start.x, seg.start.y);
             let e = DVec2::new(seg.end.x, seg.end.y);
             let d = e - s;
-            let t = if d.length_squared() > 0.0 { ((mid - s).dot(d) / d.length_squared()).clamp(0.0, 1.0) } else { 0.0 };
+            let t =
+                if d.length_squared() > 0.0 { ((mid - s).dot(d) / d.length_squared()).clamp(0.0, 1.0) } else { 0.0 };
             ((s + d * t).distance_squared(mid), d)
         })
         .min_by(|x, y| x.0.total_cmp(&y.0));

@@ -80,7 +80,8 @@ impl TurningSplit {
             e.1 += 1;
             e.2 |= t;
         }
-        let chosen: Vec<(&str, &(&str, usize, bool))> = per_scene.iter().filter(|(_, v)| v.2).map(|(k, v)| (*k, v)).collect();
+        let chosen: Vec<(&str, &(&str, usize, bool))> =
+            per_scene.iter().filter(|(_, v)| v.2).map(|(k, v)| (*k, v)).collect();
         Self {
             threshold_m,
             unit: "m".into(),

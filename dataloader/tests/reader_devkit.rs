@@ -99,7 +99,10 @@ fn write_tree(root: &Path) {
     s3.yaw0 = -0.4;
     s3.road = true;
     s3.objects = vec![
-        fixture::ObjSpec { wlh: [2.5, 7.0, 3.0], ..fixture::ObjSpec::new("truck", "vehicle.truck", [12.0, 3.5], 0.2, 3.0) },
+        fixture::ObjSpec {
+            wlh: [2.5, 7.0, 3.0],
+            ..fixture::ObjSpec::new("truck", "vehicle.truck", [12.0, 3.5], 0.2, 3.0)
+        },
         fixture::ObjSpec::new("car", "vehicle.car", [-10.0, -3.0], -0.1, 7.0),
     ];
     spec.scenes.push(s3);

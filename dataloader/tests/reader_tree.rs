@@ -38,7 +38,8 @@ fn every_version_folder_reads_identically() {
         let mut names = official.iter().map(|s| s.to_string()).collect::<Vec<_>>();
         names.push("synth_all".into());
         assert_eq!(splits.names(), names, "{version}");
-        let samples = SampleAssembler::new(&db, AssembleConfig::default()).unwrap().assemble_split("synth_all").unwrap();
+        let samples =
+            SampleAssembler::new(&db, AssembleConfig::default()).unwrap().assemble_split("synth_all").unwrap();
         assert_eq!(samples.len(), 14);
     }
 }

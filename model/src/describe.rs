@@ -15,7 +15,6 @@ pub const DESCRIBE_DEPTH: usize = 4;
 
 struct Node {
     name: String,
-    kind: String,
     depth: usize,
     params: usize,
     buffers: usize,
@@ -31,7 +30,8 @@ struct TreeVisitor {
 impl ModuleVisitor for TreeVisitor {
     fn enter_module(&mut self, name: &str, container_type: &str) {
         let depth = self.stack.len();
-        self.nodes.push(Node { name: name.to_string(), kind: container_type.to_string(), depth, params: 0, buffers: 0 });
+        let name = if container_type.ends_with("Vec") { format!("[{name}]") } else { name.to_string() };
+        self.nodes.push(Node { name, depth, params: 0, buffers: 0 });
         self.stack.push(self.nodes.len() - 1);
     }
 
@@ -57,17 +57,18 @@ impl ModuleVisitor for TreeVisitor {
     }
 }
 
-/// Trainable parameters of a module (BatchNorm running statistics excluded).
+/// Trainable parameters of a module (BatchNorm running statistics excluded). Parameters only
+/// count as trainable on an autodiff device.
 pub fn count_trainable<M: Module>(module: &M) -> usize {
     let mut v = TreeVisitor { nodes: Vec::new(), stack: Vec::new(), total: 0, buffers: 0 };
     module.visit(&mut v);
     v.total
 }
 
-/// The module tree of the model a config builds (on the CPU backend, default anchors), with
-/// trainable parameter counts, down to [`DESCRIBE_DEPTH`] levels, and the totals.
+/// The module tree of the model a config builds (on the CPU backend with autodiff, default
+/// anchors), with trainable parameter counts, down to [`DESCRIBE_DEPTH`] levels, and the totals.
 pub fn describe(config: &ModelConfig) -> String {
-    let device = Device::flex();
+    let device = Device::flex().autodiff();
     let perception = match PerceptionConfig::new(config.clone(), None) {
         Ok(p) => p,
         Err(e) => unreachable!("default anchors always fit their config: {e}"),
@@ -78,7 +79,7 @@ pub fn describe(config: &ModelConfig) -> String {
     let mut out = String::new();
     let _ = writeln!(out, "{:<58} {:>12}", "module", "parameters");
     for node in v.nodes.iter().filter(|n| n.depth < DESCRIBE_DEPTH && n.params + n.buffers > 0) {
-        let label = format!("{}{} ({})", "  ".repeat(node.depth), node.name, node.kind.trim_start_matches("Struct:").trim_start_matches("Enum:"));
+        let label = format!("{}{}", "  ".repeat(node.depth), node.name);
         let _ = writeln!(out, "{label:<58} {:>12}", group_digits(node.params));
     }
     let _ = writeln!(out, "{:<58} {:>12}", "total trainable", group_digits(v.total));
@@ -111,9 +112,11 @@ mod tests {
         let text = describe(&cfg);
         assert!(text.contains("backbone"), "{text}");
         assert!(text.contains("det") && text.contains("map"));
-        let device = Device::flex();
+        let device = Device::flex().autodiff();
         let model = MomadModelConfig { perception: PerceptionConfig::new(cfg, None).unwrap() }.init(&device);
         let total = count_trainable(&model);
+        assert!(total > 100_000, "{total}");
+        assert!(!text.contains("non-trainable"), "GroupNorm has no buffers: {text}");
         assert!(text.contains(&format!("{:>12}", group_digits(total))));
         let backbone = count_trainable(&model.perception.backbone);
         let neck = count_trainable(&model.perception.neck);
@@ -121,5 +124,11 @@ mod tests {
         let map = count_trainable(&model.perception.map);
         assert_eq!(total, backbone + neck + det + map);
         assert_eq!(group_digits(1234567), "1,234,567");
+        // BatchNorm statistics are reported as buffers, not parameters
+        let mut bn = ModelConfig::preset(Preset::Tiny);
+        bn.norm = crate::config::NormKind::BatchNorm;
+        let text = describe(&bn);
+        assert!(text.contains("non-trainable buffers"), "{text}");
+        assert!(text.contains(&format!("{:>12}", group_digits(total))), "BatchNorm has as many weights as GroupNorm");
     }
 }

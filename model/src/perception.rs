@@ -175,3 +175,118 @@ impl Perception {
         Ok((PerceptionOutput { det, map, features }, new_states))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::synthetic_batch;
+    use crate::host::to_f32;
+    use crate::loss::stage_one_loss;
+    use burn::module::{ModuleVisitor, Param};
+
+    fn small_config() -> ModelConfig {
+        let mut cfg = ModelConfig::default();
+        cfg.image_height = 32;
+        cfg.image_width = 88;
+        cfg.det.num_anchors = 24;
+        cfg.det.num_temporal = 8;
+        cfg.map.num_anchors = 8;
+        cfg.map.num_temporal = 3;
+        cfg
+    }
+
+    fn params(model: &Perception) -> Vec<f32> {
+        struct Collect(Vec<f32>);
+        impl ModuleVisitor for Collect {
+            fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+                self.0.extend(to_f32(p.val()));
+            }
+        }
+        let mut c = Collect(Vec::new());
+        model.visit(&mut c);
+        c.0
+    }
+
+    #[test]
+    fn forward_shapes_state_and_determinism() {
+        let cfg = small_config();
+        let device = Device::flex();
+        let pc = PerceptionConfig::new(cfg.clone(), None).unwrap();
+        device.seed(42);
+        let model = pc.init(&device);
+        device.seed(42);
+        let again = pc.init(&device);
+        assert_eq!(params(&model), params(&again), "seeded init must be bit-identical");
+
+        let (input, _) = synthetic_batch(&cfg, 2, 0, 1, &device);
+        let states = vec![SlotState::new_group(); 2];
+        let (out, new_states) = model.forward(&input, &states).unwrap();
+        assert_eq!(out.det.layers.len(), cfg.det.num_layers);
+        assert_eq!(out.map.layers.len(), cfg.map.num_layers);
+        assert_eq!(out.det.layers[0].cls.dims(), [2, 24, 10]);
+        assert_eq!(out.det.layers[2].boxes.dims(), [2, 24, 11]);
+        assert_eq!(out.det.layers[1].quality.dims(), [2, 24, 2]);
+        assert_eq!(out.map.layers[1].points.dims(), [2, 8, 2 * cfg.map.num_points]);
+        assert_eq!(out.det.instance_feature.dims(), [2, 24, cfg.embed_dims]);
+        assert_eq!(out.det.temporal_mask, vec![false, false]);
+        let cache = new_states[0].det_bank.cache.as_ref().unwrap();
+        assert_eq!((cache.num, cache.feature_dims, cache.anchor_dims), (8, cfg.embed_dims, 11));
+        assert_eq!(new_states[1].map_bank.cache.as_ref().unwrap().num, 3);
+
+        // same inputs and states → identical outputs (no hidden state, no global-RNG dropout)
+        let (out2, states2) = model.forward(&input, &states).unwrap();
+        assert_eq!(to_f32(out.det.layers[2].cls.clone()), to_f32(out2.det.layers[2].cls.clone()));
+        assert_eq!(new_states, states2);
+
+        // the next frame merges the cache: temporal slots come first
+        let (input1, _) = synthetic_batch(&cfg, 2, 1, 1, &device);
+        let (out1, _) = model.forward(&input1, &new_states).unwrap();
+        assert_eq!(out1.det.temporal_mask, vec![true, true]);
+        assert_eq!(out1.det.instance_ids[0][..8], cache.instance_ids[..]);
+
+        // a slot's result does not depend on its neighbour: slot 0 alone (cached) equals slot 0
+        // in a batch whose slot 1 starts a new group
+        let mixed = vec![new_states[0].clone(), SlotState::new_group()];
+        let (out_mixed, _) = model.forward(&input1, &mixed).unwrap();
+        assert_eq!(out_mixed.det.temporal_mask, vec![true, false]);
+        let a = to_f32(out1.det.layers[2].boxes.clone());
+        let b = to_f32(out_mixed.det.layers[2].boxes.clone());
+        let n = 24 * 11;
+        let diff = a[..n].iter().zip(&b[..n]).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(diff < 1e-4, "slot 0 changed by {diff} when slot 1 lost its cache");
+        assert!(a[n..].iter().zip(&b[n..]).any(|(x, y)| (x - y).abs() > 1e-4), "slot 1 should differ");
+
+        // wrong state count is an error naming both numbers
+        let e = model.forward(&input1, &new_states[..1]).unwrap_err();
+        assert_eq!(e.to_string(), "got 1 slot states for a batch of 2");
+    }
+
+    #[test]
+    fn loss_gradients_reach_every_part() {
+        let cfg = small_config();
+        let device = Device::flex().autodiff();
+        device.seed(3);
+        let model = PerceptionConfig::new(cfg.clone(), None).unwrap().init(&device);
+        let (input, targets) = synthetic_batch(&cfg, 1, 0, 5, &device);
+        let (out, _) = model.forward(&input, &[SlotState::new_group()]).unwrap();
+        let loss = stage_one_loss(&out, &targets, &cfg, None).unwrap();
+        let names: Vec<String> = loss.terms.iter().map(|t| t.name.clone()).collect();
+        assert_eq!(names.len(), 4 * cfg.det.num_layers + 2 * cfg.map.num_layers);
+        assert_eq!(names[0], "det_loss_cls_0");
+        assert_eq!(names[4 * cfg.det.num_layers - 1], format!("det_loss_yns_{}", cfg.det.num_layers - 1));
+        assert_eq!(names.last().unwrap(), &format!("map_loss_line_{}", cfg.map.num_layers - 1));
+        let values = loss.values();
+        let sum: f32 = values[1..].iter().map(|(_, v)| v).sum();
+        assert!((values[0].1 - sum).abs() < 1e-4 * sum.abs().max(1.0));
+        let grads = loss.total.backward();
+        let g = |t: Tensor<2>| -> f32 { t.grad(&grads).map(|g| g.abs().sum().into_scalar()).unwrap_or(0.0) };
+        let g4 = |t: Tensor<4>| -> f32 { t.grad(&grads).map(|g| g.abs().sum().into_scalar()).unwrap_or(0.0) };
+        assert!(g4(model.backbone.stem_conv.weight.val()) > 0.0, "backbone");
+        assert!(g(model.det.layers[0].aggregation.output_proj.weight.val()) > 0.0, "det aggregation");
+        assert!(g(model.det.layers[0].aggregation.weights_fc.weight.val()) > 0.0, "det attention weights");
+        assert!(g(model.map.bank.instance_feature.as_ref().unwrap().val()) > 0.0, "map instance features");
+        assert!(g(model.det.bank.anchor.val()) > 0.0, "det anchors");
+        let kp = model.det.layers[1].key_points.learnable_fc.as_ref().unwrap();
+        assert!(g(kp.weight.val()) > 0.0, "learnable key points (through sampling locations)");
+    }
+}

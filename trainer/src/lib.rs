@@ -5,4 +5,6 @@
 
 pub mod cli;
 pub mod config;
+pub mod coordinator;
+pub mod run_dir;
 pub mod metrics;

@@ -10,3 +10,6 @@ pub mod config;
 pub mod control;
 pub mod optim;
 pub mod params;
+pub mod plan;
+pub mod runner;
+pub mod workload;

@@ -190,7 +190,8 @@ mod tests {
         assert_eq!(s, [0.3, 0.4, 9.8, 0.0, 0.0, 0.07, 6.0, 0.5, 0.0, -0.25]);
         assert!(CanBusScene::load(dir.path(), "scene-0002").unwrap().is_none());
         for f in ["pose", "steeranglefeedback"] {
-            std::fs::copy(message_path(dir.path(), "scene-0001", f), message_path(dir.path(), "scene-0161", f)).unwrap();
+            std::fs::copy(message_path(dir.path(), "scene-0001", f), message_path(dir.path(), "scene-0161", f))
+                .unwrap();
         }
         assert!(CanBusScene::load(dir.path(), "scene-0161").unwrap().is_none(), "blacklisted like the devkit");
         assert!(!is_blacklisted("scene-0169") && is_blacklisted("scene-0314") && !is_blacklisted("scene-314"));

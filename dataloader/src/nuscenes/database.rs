@@ -283,7 +283,12 @@ impl Database {
         let mut sample_data_ego_pose = Vec::with_capacity(sample_data.len());
         let mut sample_data_calib = Vec::with_capacity(sample_data.len());
         for (i, sd) in sample_data.rows().iter().enumerate() {
-            let c = calibrated_sensor.resolve(N::SampleData, &sd.token, "calibrated_sensor_token", &sd.calibrated_sensor_token)?;
+            let c = calibrated_sensor.resolve(
+                N::SampleData,
+                &sd.token,
+                "calibrated_sensor_token",
+                &sd.calibrated_sensor_token,
+            )?;
             let e = ego_pose.resolve(N::SampleData, &sd.token, "ego_pose_token", &sd.ego_pose_token)?;
             let s = sample.resolve(N::SampleData, &sd.token, "sample_token", &sd.sample_token)?;
             sample_data.resolve_opt(N::SampleData, &sd.token, "prev", &sd.prev)?;
@@ -302,7 +307,12 @@ impl Database {
             .map(|r| category.resolve(N::Instance, &r.token, "category_token", &r.category_token))
             .collect::<Result<Vec<_>, _>>()?;
         for r in instance.rows() {
-            sample_annotation.resolve_opt(N::Instance, &r.token, "first_annotation_token", &r.first_annotation_token)?;
+            sample_annotation.resolve_opt(
+                N::Instance,
+                &r.token,
+                "first_annotation_token",
+                &r.first_annotation_token,
+            )?;
             sample_annotation.resolve_opt(N::Instance, &r.token, "last_annotation_token", &r.last_annotation_token)?;
         }
         // sample_annotation → sample, instance, attribute, visibility (+ prev/next)
@@ -522,7 +532,10 @@ fn walk_scene(sample: &Table<Sample>, sc: &Scene) -> Result<Vec<usize>, Database
         }
         let next = sample.resolve(TableName::Sample, &rec.token, "next", &rec.next)?;
         if sample[next].prev != rec.token {
-            return Err(broken(&sample[next].token, format!("prev is {:?}, expected {:?}", sample[next].prev, rec.token)));
+            return Err(broken(
+                &sample[next].token,
+                format!("prev is {:?}, expected {:?}", sample[next].prev, rec.token),
+            ));
         }
         cur = next;
     }
@@ -646,7 +659,10 @@ mod tests {
         let (dir, _) = tree();
         edit(dir.path(), "sample", |rows| rows[2]["prev"] = "scene-0061-sample-0".into());
         let err = Database::load(dir.path(), "v1.0-mini").unwrap_err();
-        assert!(matches!(err, DatabaseError::BrokenSceneChain { ref sample, .. } if sample == "scene-0061-sample-2"), "{err}");
+        assert!(
+            matches!(err, DatabaseError::BrokenSceneChain { ref sample, .. } if sample == "scene-0061-sample-2"),
+            "{err}"
+        );
     }
 
     #[test]

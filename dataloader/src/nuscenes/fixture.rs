@@ -24,7 +24,8 @@ pub const CAMERAS: [(&str, f64, [f64; 3], i64); 6] = [
 /// LIDAR_TOP mount point in the ego frame.
 pub const LIDAR_TRANSLATION: [f64; 3] = [0.943, 0.0, 1.84];
 /// The four map locations.
-pub const LOCATIONS: [&str; 4] = ["singapore-onenorth", "singapore-hollandvillage", "singapore-queenstown", "boston-seaport"];
+pub const LOCATIONS: [&str; 4] =
+    ["singapore-onenorth", "singapore-hollandvillage", "singapore-queenstown", "boston-seaport"];
 const CATEGORIES: [&str; 23] = [
     "animal",
     "human.pedestrian.adult",
@@ -183,10 +184,7 @@ impl SceneSpec {
             (self.start[0] + self.speed * t * self.yaw0.cos(), self.start[1] + self.speed * t * self.yaw0.sin())
         } else {
             let r = self.speed / self.yaw_rate;
-            (
-                self.start[0] + r * (yaw.sin() - self.yaw0.sin()),
-                self.start[1] - r * (yaw.cos() - self.yaw0.cos()),
-            )
+            (self.start[0] + r * (yaw.sin() - self.yaw0.sin()), self.start[1] - r * (yaw.cos() - self.yaw0.cos()))
         };
         ([x, y, 0.0], q_yaw(yaw), yaw)
     }
@@ -225,7 +223,10 @@ impl TreeSpec {
         s1.can_bus = true;
         s1.road = true;
         s1.objects = vec![
-            ObjSpec { attribute: Some("vehicle.moving".into()), ..ObjSpec::new("lead_car", "vehicle.car", [14.0, 0.0], 0.0, 5.5) },
+            ObjSpec {
+                attribute: Some("vehicle.moving".into()),
+                ..ObjSpec::new("lead_car", "vehicle.car", [14.0, 0.0], 0.0, 5.5)
+            },
             ObjSpec {
                 wlh: [1.8, 4.3, 1.5],
                 attribute: Some("vehicle.parked".into()),
@@ -258,10 +259,7 @@ impl TreeSpec {
         s2.can_bus = true;
         s2.road = true;
         s2.objects = vec![
-            ObjSpec {
-                wlh: [2.5, 7.0, 3.0],
-                ..ObjSpec::new("truck", "vehicle.truck", [16.0, -3.5], 0.08, 4.0)
-            },
+            ObjSpec { wlh: [2.5, 7.0, 3.0], ..ObjSpec::new("truck", "vehicle.truck", [16.0, -3.5], 0.08, 4.0) },
             ObjSpec::new("oncoming_car", "vehicle.car", [25.0, 3.5], PI, 6.0),
             ObjSpec {
                 wlh: [0.6, 1.8, 1.4],
@@ -382,7 +380,10 @@ impl<'a> Writer<'a> {
     fn write(mut self) -> std::io::Result<()> {
         std::fs::create_dir_all(self.root)?;
         for c in CATEGORIES {
-            self.push("category", json!({"token": format!("cat-{c}"), "name": c, "description": format!("fixture {c}")}));
+            self.push(
+                "category",
+                json!({"token": format!("cat-{c}"), "name": c, "description": format!("fixture {c}")}),
+            );
         }
         for a in ATTRIBUTES {
             self.push("attribute", json!({"token": format!("attr-{a}"), "name": a, "description": a}));
@@ -414,7 +415,10 @@ impl<'a> Writer<'a> {
             let img = image::GrayImage::from_pixel(8, 8, image::Luma([255u8]));
             std::fs::create_dir_all(self.root.join("maps"))?;
             img.save(self.root.join(&filename)).map_err(std::io::Error::other)?;
-            self.push("map", json!({"token": token, "log_tokens": logs, "category": "semantic_prior", "filename": filename}));
+            self.push(
+                "map",
+                json!({"token": token, "log_tokens": logs, "category": "semantic_prior", "filename": filename}),
+            );
         }
         for loc in LOCATIONS {
             let mut m = MapBuilder::default();
@@ -480,7 +484,11 @@ impl<'a> Writer<'a> {
                 entries.push((s.sample_time(k) + offset, true, k));
                 if k + 1 < n {
                     for j in 1..=sweeps {
-                        entries.push((s.sample_time(k) + offset + (j as i64 * 500_000) / (sweeps as i64 + 1), false, k + 1));
+                        entries.push((
+                            s.sample_time(k) + offset + (j as i64 * 500_000) / (sweeps as i64 + 1),
+                            false,
+                            k + 1,
+                        ));
                     }
                 }
             }

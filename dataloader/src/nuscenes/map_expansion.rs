@@ -273,7 +273,10 @@ impl MapExpansion {
         };
         let nodes: HashMap<&str, Coord<f64>> =
             raw.node.iter().map(|n| (n.token.as_str(), Coord { x: n.x, y: n.y })).collect();
-        let coords = |layer: &'static str, owner: &str, tokens: &[String]| -> Result<Vec<Coord<f64>>, MapExpansionError> {
+        let coords = |layer: &'static str,
+                      owner: &str,
+                      tokens: &[String]|
+         -> Result<Vec<Coord<f64>>, MapExpansionError> {
             tokens
                 .iter()
                 .map(|t| nodes.get(t.as_str()).copied().ok_or_else(|| bad(layer, owner, format!("missing node {t:?}"))))
@@ -305,10 +308,8 @@ impl MapExpansion {
                 .get(pt)
                 .cloned()
                 .ok_or_else(|| bad(layer.name(), owner, format!("missing polygon {pt:?}")))?;
-            let bbox = polygon
-                .exterior()
-                .bounding_rect()
-                .ok_or_else(|| bad(layer.name(), owner, "empty polygon".into()))?;
+            let bbox =
+                polygon.exterior().bounding_rect().ok_or_else(|| bad(layer.name(), owner, "empty polygon".into()))?;
             Ok(MapPolygon { token: owner.to_owned(), polygon, bbox })
         };
         let simple = |layer: PolygonLayer, recs: &[PolygonRecord]| -> Result<Vec<MapPolygon>, MapExpansionError> {
@@ -353,13 +354,7 @@ impl MapExpansion {
             line_layer(LineLayer::LaneDivider, &raw.lane_divider)?,
             line_layer(LineLayer::TrafficLight, &raw.traffic_light)?,
         ];
-        Ok(Self {
-            location: location.to_owned(),
-            version: raw.version,
-            canvas_edge: raw.canvas_edge,
-            polygons,
-            lines,
-        })
+        Ok(Self { location: location.to_owned(), version: raw.version, canvas_edge: raw.canvas_edge, polygons, lines })
     }
 
     /// The polygons of a layer, in file order.

@@ -7,6 +7,7 @@
 pub mod can_bus;
 pub mod database;
 pub mod map_expansion;
+#[rustfmt::skip] // generated data table (tests/oracles/gen_official_splits.py)
 pub mod official_splits;
 pub mod splits;
 pub mod tables;

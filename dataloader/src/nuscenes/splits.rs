@@ -16,7 +16,9 @@ use super::official_splits;
 #[derive(Debug, thiserror::Error)]
 pub enum SplitError {
     /// An official split was asked for on a version it does not belong to.
-    #[error("split {split:?} is not compatible with nuScenes version {version:?} (it needs a version ending in {needs:?})")]
+    #[error(
+        "split {split:?} is not compatible with nuScenes version {version:?} (it needs a version ending in {needs:?})"
+    )]
     WrongVersion {
         /// The split.
         split: String,
@@ -166,11 +168,17 @@ mod tests {
         assert_eq!(official_split("test").map(<[_]>::len), Some(150));
         assert_eq!(official_split("mini_train").map(<[_]>::len), Some(8));
         assert_eq!(official_split("mini_val"), Some(&["scene-0103", "scene-0916"][..]));
-        let mut all: Vec<&str> = ["train", "val", "test"].iter().flat_map(|s| official_split(s).unwrap().iter().copied()).collect();
+        let mut all: Vec<&str> =
+            ["train", "val", "test"].iter().flat_map(|s| official_split(s).unwrap().iter().copied()).collect();
         all.sort();
         all.dedup();
         assert_eq!(all.len(), 1000, "train + val + test are 1000 distinct scenes");
-        let mut td: Vec<&str> = official_split("train_detect").unwrap().iter().chain(official_split("train_track").unwrap()).copied().collect();
+        let mut td: Vec<&str> = official_split("train_detect")
+            .unwrap()
+            .iter()
+            .chain(official_split("train_track").unwrap())
+            .copied()
+            .collect();
         td.sort();
         assert_eq!(td, official_split("train").unwrap(), "train = sorted(train_detect + train_track)");
     }

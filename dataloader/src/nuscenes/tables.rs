@@ -432,11 +432,7 @@ pub fn read_table<T: Record>(path: &Path) -> Result<Vec<T>, TableError> {
         Err(e) if e.is_data() => {
             // The JSON is well formed but some record does not fit the schema: locate it.
             let (_, mut errors) = read_table_lenient::<T>(path)?;
-            if errors.is_empty() {
-                Err(json_error(path, &e))
-            } else {
-                Err(errors.swap_remove(0))
-            }
+            if errors.is_empty() { Err(json_error(path, &e)) } else { Err(errors.swap_remove(0)) }
         }
         Err(e) => Err(json_error(path, &e)),
     }
@@ -447,15 +443,17 @@ pub fn read_table<T: Record>(path: &Path) -> Result<Vec<T>, TableError> {
 /// read or is not a JSON array. Used by the tree checker, which lists every problem.
 pub fn read_table_lenient<T: Record>(path: &Path) -> Result<(Vec<T>, Vec<TableError>), TableError> {
     let file = File::open(path).map_err(|source| TableError::Io { path: path.to_path_buf(), source })?;
-    let values: Vec<serde_json::Value> = serde_json::from_reader(BufReader::with_capacity(1 << 20, file))
-        .map_err(|e| json_error(path, &e))?;
+    let values: Vec<serde_json::Value> =
+        serde_json::from_reader(BufReader::with_capacity(1 << 20, file)).map_err(|e| json_error(path, &e))?;
     let mut rows = Vec::with_capacity(values.len());
     let mut errors = Vec::new();
     for (index, value) in values.into_iter().enumerate() {
         let token = value.get("token").and_then(|t| t.as_str()).map(str::to_owned);
         match T::deserialize(value) {
             Ok(r) => rows.push(r),
-            Err(e) => errors.push(TableError::Record { path: path.to_path_buf(), index, token, message: e.to_string() }),
+            Err(e) => {
+                errors.push(TableError::Record { path: path.to_path_buf(), index, token, message: e.to_string() })
+            }
         }
     }
     Ok((rows, errors))

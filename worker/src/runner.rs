@@ -1,0 +1,340 @@
+//! The worker's step loop: stream sampler → forward/backward ([`Workload`]) → one all-reduce of
+//! gradients, loss terms and per-rank non-finite flags → skip or clip → identical AdamW step →
+//! report → periodic parameter-hash check and checkpoint. Every rank runs the same loop; they stay
+//! bit-identical because they apply the same reduced buffer in the same order.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use burn::prelude::*;
+use momad_dataloader::stream::{StreamSampler, StreamState};
+use serde::{Deserialize, Serialize};
+
+use crate::checkpoint::{self, MissingParams};
+use crate::collective::Collective;
+use crate::config::{CommConfig, TrainConfig};
+use crate::control::{Command, Heartbeat, StepReport, StepTimings, WorkerEvent, WorkerPort};
+use crate::optim::{GroupedAdamW, clip_global_norm, learning_rate};
+use crate::params::{ParamLayout, params_hash};
+use crate::plan::ShardPlan;
+use crate::workload::Workload;
+
+/// The run state stored in `state.json` of a checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunState {
+    /// Steps completed (the step the run resumes at).
+    pub step: u64,
+    /// Sampler position after those steps.
+    pub stream: StreamState,
+    /// Consecutive skipped steps at that point.
+    pub nonfinite_streak: u32,
+    /// Skipped steps so far.
+    pub skipped_total: u64,
+    /// Hash of the parameters at that point.
+    pub params_hash: u64,
+    /// Workers of the run that wrote it.
+    pub world_size: usize,
+    /// Slots per worker of that run.
+    pub batch: usize,
+    /// Training seed.
+    pub seed: u64,
+}
+
+/// How a worker ended.
+#[derive(Debug, thiserror::Error)]
+pub enum WorkerFailure {
+    /// Stopped by the coordinator (after writing a checkpoint).
+    #[error("stopped by the coordinator at step {0}")]
+    Stopped(u64),
+    /// The coordinator disappeared.
+    #[error("the coordinator is gone")]
+    CoordinatorGone,
+    /// Anything else, as a sentence naming what failed.
+    #[error("{message}")]
+    Failed {
+        /// Step it happened at (0-based index).
+        step: u64,
+        /// What happened.
+        message: String,
+    },
+}
+
+fn fail(step: u64, message: impl Into<String>) -> WorkerFailure {
+    WorkerFailure::Failed { step, message: message.into() }
+}
+
+/// Where and who this worker is.
+pub struct WorkerContext<'a> {
+    /// Run directory.
+    pub run_dir: PathBuf,
+    /// Rank.
+    pub rank: usize,
+    /// Training section.
+    pub train: &'a TrainConfig,
+    /// Communication section.
+    pub comm: &'a CommConfig,
+    /// The plan.
+    pub plan: &'a ShardPlan,
+    /// Device (autodiff).
+    pub device: Device,
+    /// Resume from the newest checkpoint.
+    pub resume: bool,
+    /// Test hook: `(step, rank)` pairs where the local loss is replaced by NaN.
+    pub inject_nonfinite: Vec<(u64, usize)>,
+}
+
+/// Number of floats after the gradients in the collective buffer: loss total, terms, one
+/// non-finite flag per rank.
+pub fn tail_len(terms: usize, world: usize) -> usize {
+    1 + terms + world
+}
+
+/// Runs the training loop to the end (or until stopped/failed).
+///
+/// `connect` is called once with the buffer length to join the collective.
+///
+/// # Errors
+/// [`WorkerFailure`]: the reason, to report to the coordinator.
+#[allow(clippy::too_many_arguments, clippy::too_many_lines)]
+pub fn run<W: Workload, C: Collective>(
+    ctx: &WorkerContext<'_>,
+    workload: &mut W,
+    mut model: W::Model,
+    term_names: &[String],
+    connect: impl FnOnce(usize) -> Result<C, String>,
+    port: &WorkerPort,
+    heartbeat: &Heartbeat,
+) -> Result<u64, WorkerFailure> {
+    let cfg = ctx.train;
+    let world = ctx.plan.world_size;
+    let rank = ctx.rank;
+    let mut sampler: StreamSampler = ctx.plan.sampler().map_err(|e| fail(0, e.to_string()))?;
+    let layout = ParamLayout::of(&model);
+    let mut optim = GroupedAdamW::new(cfg, &workload.backbone_prefixes());
+    let mut state = RunState {
+        step: 0,
+        stream: sampler.state().clone(),
+        nonfinite_streak: 0,
+        skipped_total: 0,
+        params_hash: 0,
+        world_size: world,
+        batch: ctx.plan.batch,
+        seed: cfg.seed,
+    };
+    if ctx.resume {
+        if let Some((step, dir)) = checkpoint::latest(&ctx.run_dir) {
+            let saved: RunState = checkpoint::read_json(&dir.join("state.json")).map_err(|e| fail(step, e.to_string()))?;
+            if saved.world_size * saved.batch != world * ctx.plan.batch {
+                return Err(fail(
+                    step,
+                    format!(
+                        "checkpoint {} was written by {}×{} slots but this run has {}×{}",
+                        dir.display(),
+                        saved.world_size,
+                        saved.batch,
+                        world,
+                        ctx.plan.batch
+                    ),
+                ));
+            }
+            let (m, _) = checkpoint::load_weights(model, &dir.join("model.safetensors"), MissingParams::Error)
+                .map_err(|e| fail(step, e.to_string()))?;
+            model = m;
+            let a = std::fs::read(dir.join("optimizer-backbone.bin")).map_err(|e| fail(step, format!("{}: {e}", dir.display())))?;
+            let b = std::fs::read(dir.join("optimizer-rest.bin")).map_err(|e| fail(step, format!("{}: {e}", dir.display())))?;
+            optim = optim.load_bytes(a, b).map_err(|e| fail(step, format!("checkpoint {}: optimizer state: {e}", dir.display())))?;
+            sampler.restore(saved.stream.clone()).map_err(|e| fail(step, e.to_string()))?;
+            workload.load_slots(&dir).map_err(|e| fail(step, e))?;
+            let h = params_hash(&model);
+            if h != saved.params_hash {
+                return Err(fail(step, format!("checkpoint {}: parameters do not match their recorded hash", dir.display())));
+            }
+            state = saved;
+        }
+    } else if let Some(init) = &cfg.init_from {
+        let file = resolve_init(init).map_err(|e| fail(0, e))?;
+        let (m, report) = checkpoint::load_weights(model, &file, MissingParams::KeepInitial).map_err(|e| fail(0, e.to_string()))?;
+        model = m;
+        tracing::info!(loaded = report.loaded, missing = report.missing.len(), unused = report.unused.len(), file = %file.display(), "initialised from a checkpoint");
+    }
+
+    let n_terms = term_names.len();
+    let tail = tail_len(n_terms, world);
+    let total_floats = layout.total() + tail;
+    let mut coll = connect(total_floats).map_err(|e| fail(state.step, e))?;
+    port.send(&WorkerEvent::Ready { rank, params: layout.total(), start_step: state.step })
+        .map_err(|e| fail(state.step, e.to_string()))?;
+    let startup = Duration::from_secs_f64(ctx.comm.startup_timeout_s);
+    let t_wait = Instant::now();
+    loop {
+        match port.recv_timeout(Duration::from_millis(100)) {
+            Some(Command::Start) => break,
+            Some(Command::Stop) => return Err(WorkerFailure::Stopped(state.step)),
+            None if heartbeat.coordinator_gone() => return Err(WorkerFailure::CoordinatorGone),
+            None if t_wait.elapsed() > startup => return Err(fail(state.step, "no start command from the coordinator")),
+            None => {}
+        }
+    }
+
+    let slots = ctx.plan.slots_of(rank);
+    let samples_per_step = world * ctx.plan.batch;
+    let mut flat = vec![0.0f32; layout.total()];
+    while state.step < cfg.steps {
+        let step = state.step;
+        heartbeat.set_step(step);
+        match port.try_recv() {
+            Some(Command::Stop) => {
+                write_checkpoint(ctx, &mut coll, workload, &model, &optim, &state)?;
+                return Err(WorkerFailure::Stopped(step));
+            }
+            Some(Command::Start) | None => {}
+        }
+        if heartbeat.coordinator_gone() {
+            return Err(WorkerFailure::CoordinatorGone);
+        }
+        let t_step = Instant::now();
+        let frames = sampler.next_step();
+        let mine = &frames[slots.clone()];
+        let (mut grads, loss, pass) = workload.forward_backward(&model, step, &frames, mine).map_err(|e| fail(step, e))?;
+        let t_flat = Instant::now();
+        let injected = ctx.inject_nonfinite.iter().any(|&(s, r)| s == step && r == rank);
+        {
+            let buf = coll.send_buffer().map_err(|e| fail(step, e.to_string()))?;
+            layout.flatten_into(&mut grads, &mut buf[..layout.total()]);
+            let local_bad = injected
+                || !loss.total.is_finite()
+                || loss.terms.iter().any(|(_, v)| !v.is_finite())
+                || buf[..layout.total()].iter().any(|v| !v.is_finite());
+            let t = &mut buf[layout.total()..];
+            t[0] = if injected { f32::NAN } else { loss.total as f32 };
+            for (i, (_, v)) in loss.terms.iter().enumerate().take(n_terms) {
+                t[1 + i] = *v as f32;
+            }
+            for r in 0..world {
+                t[1 + n_terms + r] = if r == rank && local_bad { 1.0 } else { 0.0 };
+            }
+        }
+        let flatten_ms = t_flat.elapsed().as_secs_f64() * 1e3;
+        let t_ar = Instant::now();
+        let reduced = coll.all_reduce(step, 1.0).map_err(|e| fail(step, e.to_string()))?;
+        let mut tail_vals = vec![0.0f32; tail];
+        reduced.copy_range_to(layout.total(), &mut tail_vals).map_err(|e| fail(step, e.to_string()))?;
+        reduced.copy_range_to(0, &mut flat).map_err(|e| fail(step, e.to_string()))?;
+        drop(reduced);
+        let allreduce_ms = t_ar.elapsed().as_secs_f64() * 1e3;
+        let t_opt = Instant::now();
+        let bad_ranks: Vec<usize> = (0..world).filter(|r| tail_vals[1 + n_terms + r] != 0.0).collect();
+        let lr = learning_rate(cfg, step);
+        let mut grad_norm = f64::NAN;
+        let skipped = !bad_ranks.is_empty() || flat.iter().any(|v| !v.is_finite());
+        if skipped {
+            state.nonfinite_streak += 1;
+            state.skipped_total += 1;
+            tracing::warn!(step, ?bad_ranks, streak = state.nonfinite_streak, "skipping a step with non-finite loss or gradients");
+            if state.nonfinite_streak >= cfg.max_consecutive_nonfinite {
+                return Err(fail(
+                    step,
+                    format!(
+                        "{} consecutive steps had a non-finite loss or gradient (last on rank(s) {:?}); lower train.lr or check the data",
+                        state.nonfinite_streak, bad_ranks
+                    ),
+                ));
+            }
+        } else {
+            state.nonfinite_streak = 0;
+            grad_norm = clip_global_norm(&mut flat, cfg.grad_clip);
+            model = optim.step(cfg, step, model, &layout, &flat, &ctx.device);
+        }
+        let optim_ms = t_opt.elapsed().as_secs_f64() * 1e3;
+        state.step = step + 1;
+        state.stream = sampler.state().clone();
+        let report = StepReport {
+            step,
+            loss: tail_vals[0] as f64,
+            terms: term_names.iter().cloned().zip(tail_vals[1..1 + n_terms].iter().map(|v| *v as f64)).collect(),
+            lr,
+            grad_norm,
+            skipped,
+            samples: samples_per_step,
+            timings: StepTimings {
+                data_wait_ms: pass.data_wait_ms,
+                forward_ms: pass.forward_ms,
+                backward_ms: pass.backward_ms + flatten_ms,
+                allreduce_ms,
+                optim_ms,
+                step_ms: t_step.elapsed().as_secs_f64() * 1e3,
+            },
+        };
+        port.send(&WorkerEvent::Step { rank, report }).map_err(|e| fail(step, e.to_string()))?;
+        if cfg.param_hash_every > 0 && state.step % cfg.param_hash_every == 0 {
+            coll.verify_identical_u64(step, params_hash(&model)).map_err(|e| fail(step, format!("parameter check: {e}")))?;
+        }
+        let last = state.step == cfg.steps;
+        if last || (cfg.checkpoint_every > 0 && state.step % cfg.checkpoint_every == 0) {
+            state.params_hash = params_hash(&model);
+            let dir = write_checkpoint(ctx, &mut coll, workload, &model, &optim, &state)?;
+            if rank == 0 {
+                port.send(&WorkerEvent::Checkpoint { step: state.step, dir: dir.display().to_string() })
+                    .map_err(|e| fail(step, e.to_string()))?;
+            }
+        }
+    }
+    let h = params_hash(&model);
+    port.send(&WorkerEvent::Done { rank, step: state.step, params_hash: h }).map_err(|e| fail(state.step, e.to_string()))?;
+    Ok(h)
+}
+
+/// `init_from` may name a run directory (its newest checkpoint), a checkpoint folder or a
+/// weights file.
+fn resolve_init(p: &Path) -> Result<PathBuf, String> {
+    if p.is_file() {
+        return Ok(p.to_path_buf());
+    }
+    if p.join("model.safetensors").is_file() {
+        return Ok(p.join("model.safetensors"));
+    }
+    if let Some((_, dir)) = checkpoint::latest(p) {
+        return Ok(dir.join("model.safetensors"));
+    }
+    Err(format!(
+        "train.init_from = {}: not a weights file, checkpoint folder or run directory with checkpoints",
+        p.display()
+    ))
+}
+
+/// Writes a checkpoint: rank 0 prepares the folder and writes weights, optimiser and run state;
+/// every rank writes its slots' temporal state; rank 0 renames the folder once all are done.
+fn write_checkpoint<W: Workload, C: Collective>(
+    ctx: &WorkerContext<'_>,
+    coll: &mut C,
+    workload: &W,
+    model: &W::Model,
+    optim: &GroupedAdamW,
+    state: &RunState,
+) -> Result<PathBuf, WorkerFailure> {
+    let step = state.step;
+    let barrier_id = |k: u64| (1u64 << 62) | (step << 2) | k;
+    if ctx.rank == 0 {
+        checkpoint::begin(&ctx.run_dir, step).map_err(|e| fail(step, e.to_string()))?;
+    }
+    coll.barrier(barrier_id(0)).map_err(|e| fail(step, e.to_string()))?;
+    let tmp = checkpoint::tmp_dir(&ctx.run_dir, step);
+    if ctx.rank == 0 {
+        checkpoint::save_weights(model, &tmp.join("model.safetensors")).map_err(|e| fail(step, e.to_string()))?;
+        let (a, b) = optim.to_bytes().map_err(|e| fail(step, format!("optimizer state: {e}")))?;
+        checkpoint::write_synced(&tmp.join("optimizer-backbone.bin"), &a).map_err(|e| fail(step, e.to_string()))?;
+        checkpoint::write_synced(&tmp.join("optimizer-rest.bin"), &b).map_err(|e| fail(step, e.to_string()))?;
+        let mut st = state.clone();
+        st.params_hash = params_hash(model);
+        checkpoint::write_json(&tmp.join("state.json"), &st).map_err(|e| fail(step, e.to_string()))?;
+    }
+    workload.save_slots(&tmp).map_err(|e| fail(step, e))?;
+    coll.barrier(barrier_id(1)).map_err(|e| fail(step, e.to_string()))?;
+    let dst = if ctx.rank == 0 {
+        checkpoint::finish(&ctx.run_dir, step, ctx.train.keep_checkpoints).map_err(|e| fail(step, e.to_string()))?
+    } else {
+        checkpoint::checkpoints_dir(&ctx.run_dir).join(checkpoint::step_dir_name(step))
+    };
+    coll.barrier(barrier_id(2)).map_err(|e| fail(step, e.to_string()))?;
+    Ok(dst)
+}
