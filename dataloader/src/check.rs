@@ -19,7 +19,7 @@ use crate::classes::{CAMERAS, LIDAR};
 use crate::nuscenes::can_bus::{CanBusError, CanBusScene};
 use crate::nuscenes::database::available_versions;
 use crate::nuscenes::map_expansion::MapExpansion;
-use crate::nuscenes::tables::{self, Modality, Record, TableError, TableName, read_table_lenient};
+use crate::nuscenes::tables::{self, Modality, Record, TableError, TableName, read_table_all};
 
 /// What is wrong.
 #[derive(Debug, Clone, PartialEq)]
@@ -275,7 +275,7 @@ impl Checker<'_> {
             self.push(rel, None, ProblemKind::MissingTable);
             return Vec::new();
         }
-        match read_table_lenient::<T>(&path) {
+        match read_table_all::<T>(&path) {
             Ok((rows, errors)) => {
                 for e in errors {
                     if let TableError::Record { index, token, message, .. } = e {

@@ -15,6 +15,7 @@ pub mod foxglove;
 pub mod geometry;
 pub mod image_pipeline;
 pub mod inspect;
+pub mod loader;
 pub mod map_vector;
 pub mod nuscenes;
 pub mod prefetch;

@@ -7,6 +7,7 @@ fn main() {
     let reps: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(5);
     let cfg = ModelConfig::preset(preset);
     if args.iter().any(|a| a == "--describe") { println!("{}", describe(&cfg)); }
-    let r = bench_model(&BenchConfig { model: cfg, stage: 1, batch_size: batch, warmup: 1, reps, seed: 0 }, &Device::flex()).unwrap();
+    let ckpt = args.iter().any(|a| a == "--ckpt");
+    let r = bench_model(&BenchConfig { model: cfg, stage: 1, batch_size: batch, warmup: 1, reps, seed: 0, gradient_checkpointing: ckpt }, &Device::flex()).unwrap();
     println!("{r:#?}");
 }

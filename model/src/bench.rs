@@ -44,6 +44,9 @@ pub struct BenchConfig {
     pub reps: usize,
     /// Seed of weights and synthetic data.
     pub seed: u64,
+    /// Use Burn's balanced gradient checkpointing (recomputes memory-bound ops such as the
+    /// feature gathers of the deformable aggregation in the backward pass).
+    pub gradient_checkpointing: bool,
 }
 
 /// Figures of one benchmark run (seconds and bytes per sample).
@@ -154,7 +157,7 @@ pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport,
         return Err(BenchError::Stage(config.stage));
     }
     config.model.validate()?;
-    let device = device.clone().autodiff();
+    let device = if config.gradient_checkpointing { device.clone().autodiff().gradient_checkpointing() } else { device.clone().autodiff() };
     device.seed(config.seed);
     let perception = match PerceptionConfig::new(config.model.clone(), None) {
         Ok(p) => p,

@@ -27,7 +27,8 @@ fn as_json(b: &BevBox) -> Value {
 #[test]
 fn collision_geometry_matches_shapely() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
-    let mut pairs: Vec<(BevBox, BevBox)> = (0..400).map(|_| (random_box(&mut rng, 0.0, 0.0, 0.5), random_box(&mut rng, 0.0, 0.0, 4.0))).collect();
+    let mut pairs: Vec<(BevBox, BevBox)> =
+        (0..400).map(|_| (random_box(&mut rng, 0.0, 0.0, 0.5), random_box(&mut rng, 0.0, 0.0, 4.0))).collect();
     // Axis-aligned boxes sharing an edge or a corner exactly, and just apart.
     let unit = |x: f64, y: f64| BevBox { center: [x, y], length: 2.0, width: 1.0, yaw: 0.0 };
     pairs.push((unit(0.0, 0.0), unit(2.0, 0.0)));
@@ -90,5 +91,8 @@ fn collision_geometry_matches_shapely() {
         collisions += want.iter().filter(|c| **c).count();
     }
     assert!(collisions > 20, "only {collisions} colliding steps");
-    eprintln!("shapely agreement: {n} box pairs ({hits} intersecting), {} trajectories ({collisions} colliding steps)", trajectories.len());
+    eprintln!(
+        "shapely agreement: {n} box pairs ({hits} intersecting), {} trajectories ({collisions} colliding steps)",
+        trajectories.len()
+    );
 }

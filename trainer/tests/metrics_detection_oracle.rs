@@ -51,7 +51,10 @@ fn copy_of(g: &momad_trainer::metrics::DetectionGtBox, score: f64) -> DetectionP
     }
 }
 
-fn with_predictions(gt: &[DetectionSample], mut f: impl FnMut(usize, &DetectionSample) -> Vec<DetectionPrediction>) -> Vec<DetectionSample> {
+fn with_predictions(
+    gt: &[DetectionSample],
+    mut f: impl FnMut(usize, &DetectionSample) -> Vec<DetectionPrediction>,
+) -> Vec<DetectionSample> {
     gt.iter().enumerate().map(|(i, s)| DetectionSample { predictions: f(i, s), ..s.clone() }).collect()
 }
 
@@ -90,7 +93,8 @@ fn noisy(gt: &[DetectionSample], seed: u64, quantise: bool, classes: &[DetClass]
             for v in &mut p.size_wlh {
                 *v *= 1.0 + 0.1 * gauss(&mut rng).clamp(-3.0, 3.0);
             }
-            let flip = if g.class == DetClass::Barrier && rng.random::<f64>() < 0.5 { std::f64::consts::PI } else { 0.0 };
+            let flip =
+                if g.class == DetClass::Barrier && rng.random::<f64>() < 0.5 { std::f64::consts::PI } else { 0.0 };
             p.rotation_wxyz = yaw_quat(yaw_of(&g.rotation_wxyz) + 0.2 * gauss(&mut rng) + flip);
             p.velocity_xy = [p.velocity_xy[0] + 0.5 * gauss(&mut rng), p.velocity_xy[1] + 0.5 * gauss(&mut rng)];
             if rng.random::<f64>() < 0.2 {
@@ -205,7 +209,11 @@ fn compare(name: &str, ours: &DetectionMetrics, devkit: &Value) -> f64 {
         }
         check(format!("mean_dist_aps.{cname}"), Some(c.mean_ap), num(&devkit["mean_dist_aps"][cname]));
         for m in ["trans_err", "scale_err", "orient_err", "vel_err", "attr_err"] {
-            check(format!("label_tp_errors.{cname}.{m}"), metric(&c.tp_errors, m), num(&devkit["label_tp_errors"][cname][m]));
+            check(
+                format!("label_tp_errors.{cname}.{m}"),
+                metric(&c.tp_errors, m),
+                num(&devkit["label_tp_errors"][cname][m]),
+            );
         }
     }
     max_dev
@@ -222,7 +230,10 @@ fn detection_metrics_match_the_nuscenes_devkit() {
     // The world exercises the filters it is meant to.
     let cfg = DetectionConfig::default();
     let bicycles = |samples: &[DetectionSample]| {
-        evaluate_detection(&perfect(samples), &cfg).expect("valid predictions").class(DetClass::Bicycle).map(|c| c.num_gt)
+        evaluate_detection(&perfect(samples), &cfg)
+            .expect("valid predictions")
+            .class(DetClass::Bicycle)
+            .map(|c| c.num_gt)
     };
     let without_racks: Vec<DetectionSample> =
         gt.iter().map(|s| DetectionSample { bicycle_racks: vec![], ..s.clone() }).collect();

@@ -7,7 +7,9 @@ use std::f64::consts::FRAC_PI_2;
 use glam::{DAffine3, DQuat, DVec3};
 use momad_dataloader::classes::{Command, DetClass};
 use momad_dataloader::sample::{GlobalBox, GtBox, Sample, Trajectory};
-use momad_trainer::metrics::{Protocol, collision_gt_from_samples, evaluate_planning_samples, planning_frames, planning_outcomes};
+use momad_trainer::metrics::{
+    Protocol, collision_gt_from_samples, evaluate_planning_samples, planning_frames, planning_outcomes,
+};
 
 /// Heading of keyframe `f`: a turn that tightens over time (non-stationary, so plans expressed in
 /// their own frames change from keyframe to keyframe).
@@ -82,6 +84,8 @@ fn scene(name: &str, n: usize) -> Vec<Sample> {
                 timestamp_us: 1_000_000 + 500_000 * f as i64,
                 frame_index: f,
                 scene_len: n,
+                lidar_token: String::new(),
+                lidar_filename: String::new(),
                 lidar2ego: lidar2ego(),
                 ego2global: ego2global(f),
                 cameras: vec![],
@@ -125,7 +129,8 @@ fn offset_plan_has_l2_one_and_gt_plans_are_consistent() {
     }
     // Away from the first sample (compared with a zero plan), the released variant still sees the
     // change of the plans in their own frames.
-    let out = planning_outcomes(&planning_frames(&samples, &plans, 6).expect("one plan per sample"), 6).expect("valid frames");
+    let out = planning_outcomes(&planning_frames(&samples, &plans, 6).expect("one plan per sample"), 6)
+        .expect("valid frames");
     assert!(out[5].tpc_released[5] > 0.1, "{:?}", out[5].tpc_released);
     assert!(out[5].tpc.iter().take(5).all(|d| d.unwrap_or(f64::NAN) < 1e-4));
     assert_eq!(m.collision.value(Protocol::RunningMean, 3), Some(0.0));

@@ -105,7 +105,7 @@ pub fn model_input(
     let (n, h, w) = (config.num_cameras, config.image_height, config.image_width);
     let b = samples.len();
     let mut pixels = Vec::with_capacity(b * n * 3 * h * w);
-    let mut projection = Vec::with_capacity(b * n * 16);
+    let mut projection: Vec<f32> = Vec::with_capacity(b * n * 16);
     for (sample, imgs) in samples.iter().zip(images) {
         for (what, got) in [("cameras", sample.cameras.len()), ("images", imgs.len())] {
             if got != n {

@@ -196,3 +196,20 @@ mod tests {
         assert!(c.validate().unwrap_err().to_string().contains("comm.heartbeat_timeout_s"));
     }
 }
+
+/// The sections a worker process needs, written by the coordinator as `worker.json` in the run
+/// directory (the full resolved config is `config.toml` next to it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorkerConfig {
+    /// `[data]`.
+    pub data: momad_dataloader::config::DataConfig,
+    /// `[model]`.
+    pub model: momad_model::ModelConfig,
+    /// `[train]`.
+    pub train: TrainConfig,
+    /// `[comm]`.
+    pub comm: CommConfig,
+}
+
+/// File name of [`WorkerConfig`] in the run directory.
+pub const WORKER_CONFIG_FILE: &str = "worker.json";

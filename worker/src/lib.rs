@@ -3,6 +3,7 @@
 //! applies the identical optimiser step on every rank.
 #![warn(missing_docs)]
 
+pub mod anchors;
 pub mod batch;
 pub mod checkpoint;
 pub mod collective;

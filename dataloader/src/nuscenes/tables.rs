@@ -421,26 +421,58 @@ impl TableError {
     }
 }
 
+/// Why the typed fast path failed.
+enum FastReadError {
+    /// Well-formed JSON, but some record does not fit the schema.
+    Data(serde_json::Error),
+    /// Anything else (I/O, syntax, truncation).
+    Other(TableError),
+}
+
+fn read_fast<T: Record>(path: &Path) -> Result<Vec<T>, FastReadError> {
+    let file =
+        File::open(path).map_err(|source| FastReadError::Other(TableError::Io { path: path.to_path_buf(), source }))?;
+    serde_json::from_reader::<_, Vec<T>>(BufReader::with_capacity(1 << 20, file)).map_err(|e| {
+        if e.is_io() {
+            FastReadError::Other(TableError::Io {
+                path: path.to_path_buf(),
+                source: std::io::Error::other(e.to_string()),
+            })
+        } else if e.is_data() {
+            FastReadError::Data(e)
+        } else {
+            FastReadError::Other(json_error(path, &e))
+        }
+    })
+}
+
 /// Reads a whole table file into typed records, failing on the first bad record.
 pub fn read_table<T: Record>(path: &Path) -> Result<Vec<T>, TableError> {
-    let file = File::open(path).map_err(|source| TableError::Io { path: path.to_path_buf(), source })?;
-    match serde_json::from_reader::<_, Vec<T>>(BufReader::with_capacity(1 << 20, file)) {
+    match read_fast(path) {
         Ok(rows) => Ok(rows),
-        Err(e) if e.is_io() => {
-            Err(TableError::Io { path: path.to_path_buf(), source: std::io::Error::other(e.to_string()) })
-        }
-        Err(e) if e.is_data() => {
+        Err(FastReadError::Other(e)) => Err(e),
+        Err(FastReadError::Data(e)) => {
             // The JSON is well formed but some record does not fit the schema: locate it.
             let (_, mut errors) = read_table_lenient::<T>(path)?;
             if errors.is_empty() { Err(json_error(path, &e)) } else { Err(errors.swap_remove(0)) }
         }
-        Err(e) => Err(json_error(path, &e)),
     }
 }
 
-/// Reads a table file, keeping every record that fits the schema and returning one
-/// [`TableError::Record`] per record that does not. Fails as a whole only when the file cannot be
-/// read or is not a JSON array. Used by the tree checker, which lists every problem.
+/// Reads a table file, keeping the records that fit the schema and returning one
+/// [`TableError::Record`] per record that does not. Typed fast path first; only a file with bad
+/// records is re-read record by record. Fails as a whole only when the file cannot be read or is
+/// not a JSON array. Used by the tree checker, which lists every problem.
+pub fn read_table_all<T: Record>(path: &Path) -> Result<(Vec<T>, Vec<TableError>), TableError> {
+    match read_fast(path) {
+        Ok(rows) => Ok((rows, Vec::new())),
+        Err(FastReadError::Other(e)) => Err(e),
+        Err(FastReadError::Data(_)) => read_table_lenient(path),
+    }
+}
+
+/// Reads a table file record by record through `serde_json::Value` (slow, for files known to hold
+/// bad records): the records that fit and one [`TableError::Record`] per record that does not.
 pub fn read_table_lenient<T: Record>(path: &Path) -> Result<(Vec<T>, Vec<TableError>), TableError> {
     let file = File::open(path).map_err(|source| TableError::Io { path: path.to_path_buf(), source })?;
     let values: Vec<serde_json::Value> =
@@ -597,6 +629,28 @@ mod tests {
         assert!(rows.is_empty());
         assert_eq!(errors.len(), 1);
         assert!(errors[0].to_string().contains("sonar"));
+    }
+
+    #[test]
+    fn read_table_all_lists_every_bad_record() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = write(
+            dir.path(),
+            "visibility.json",
+            r#"[{"token":"1","level":"v0-40"},{"token":"2"},{"token":"3","level":"v60-80"},{"level":"x"}]"#,
+        );
+        let (rows, errors) = read_table_all::<Visibility>(&p).unwrap();
+        assert_eq!(rows.iter().map(|r| r.token.as_str()).collect::<Vec<_>>(), ["1", "3"]);
+        let bad: Vec<(usize, Option<&str>)> = errors
+            .iter()
+            .map(|e| match e {
+                TableError::Record { index, token, .. } => (*index, token.as_deref()),
+                other => panic!("unexpected {other:?}"),
+            })
+            .collect();
+        assert_eq!(bad, [(1, Some("2")), (3, None)]);
+        let good = write(dir.path(), "ok.json", r#"[{"token":"1","level":"v0-40"}]"#);
+        assert_eq!(read_table_all::<Visibility>(&good).unwrap().1.len(), 0);
     }
 
     #[test]

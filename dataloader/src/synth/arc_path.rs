@@ -199,9 +199,9 @@ impl ArcPath {
         self.segs[self.seg_index(s.clamp(0.0, self.length))].kappa
     }
 
-    /// Start pose.
+    /// Start pose (exactly the first segment's start).
     pub fn start(&self) -> Pose2 {
-        self.at(0.0)
+        self.segs.first().map(|s| s.start).unwrap_or(Pose2 { x: 0.0, y: 0.0, yaw: 0.0 })
     }
 
     /// End pose.
@@ -286,11 +286,24 @@ impl ArcPath {
         out
     }
 
+    /// Points of the parallel at `d` (see [`ArcPath::sample`]) whose first and last points are
+    /// exactly `start().shifted(d)` and `end().shifted(d)`, so shapes built from the same path
+    /// share their end vertices bit for bit.
+    pub fn parallel_points(&self, d: f64, max_step: f64) -> Option<Vec<DVec2>> {
+        let mut pts = self.offset(d)?.sample(max_step);
+        let n = pts.len();
+        if n >= 2 {
+            pts[0] = self.start().shifted(d).pos();
+            pts[n - 1] = self.end().shifted(d).pos();
+        }
+        Some(pts)
+    }
+
     /// The band between the parallels at `d_right` and `d_left` (`d_right < d_left`), as a closed
     /// polygon (counter-clockwise: right side forward, left side backward). `None` when an offset fails.
     pub fn band(&self, d_right: f64, d_left: f64, max_step: f64) -> Option<Vec<DVec2>> {
-        let right = self.offset(d_right)?.sample(max_step);
-        let mut left = self.offset(d_left)?.sample(max_step);
+        let right = self.parallel_points(d_right, max_step)?;
+        let mut left = self.parallel_points(d_left, max_step)?;
         left.reverse();
         let mut poly = right;
         poly.extend(left);

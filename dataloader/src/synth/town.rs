@@ -889,20 +889,22 @@ impl Town {
         for ji in 0..junctions.len() {
             let j = &junctions[ji];
             let n = j.arms.len();
-            // The boundary runs along each kerb curve; the arm ends close it between curves.
-            let ends: Vec<(DVec2, DVec2, f64)> = j
-                .arms
-                .iter()
-                .map(|a| (j.center + a.dir * j.radius, a.dir, roads[a.road].half_width))
-                .collect();
+            // The boundary runs along each kerb curve; the arm ends close it between curves. Arm-end
+            // points come from the road reference exactly as the road bands compute them, so the
+            // polygons share those vertices bit for bit.
+            let edge_point = |a: &Arm, left: f64| {
+                let r = &roads[a.road].reference;
+                if a.road_start { r.start().shifted(left).pos() } else { r.end().shifted(-left).pos() }
+            };
             let mut poly = Vec::new();
             let mut kerbs = Vec::new();
             let mut walks = Vec::new();
             for i in 0..n {
-                let (p, u, hw) = ends[i];
-                let (q, v, hw2) = ends[(i + 1) % n];
-                let kerb = corner_curve(p + perp(u) * hw, u, q - perp(v) * hw2, v);
-                let outer = corner_curve(p + perp(u) * (hw + SIDEWALK_WIDTH), u, q - perp(v) * (hw2 + SIDEWALK_WIDTH), v);
+                let (a, b) = (&j.arms[i], &j.arms[(i + 1) % n]);
+                let (u, v) = (a.dir, b.dir);
+                let (hw, hw2) = (roads[a.road].half_width, roads[b.road].half_width);
+                let kerb = corner_curve(edge_point(a, hw), u, edge_point(b, -hw2), v);
+                let outer = corner_curve(edge_point(a, hw + SIDEWALK_WIDTH), u, edge_point(b, -(hw2 + SIDEWALK_WIDTH)), v);
                 poly.extend(kerb.iter().copied());
                 let mut w = kerb.clone();
                 w.extend(outer.iter().rev().copied());

@@ -35,6 +35,8 @@ pub struct EgoState {
     pub odometer: f64,
     /// Turn indicator: −1 right, 0 off, 1 left.
     pub indicator: i8,
+    /// Arc length of the rear axle along the ego's route (m).
+    pub route_s: f64,
 }
 
 impl EgoState {
@@ -97,6 +99,8 @@ pub struct SimOutput {
     pub agents: Vec<AgentTrack>,
     /// Junction entries forced after a vehicle overran a stop (should be 0).
     pub forced_entries: usize,
+    /// The ego's planned route (lane centrelines), one point per metre of [`EgoState::route_s`].
+    pub ego_route: Vec<[f64; 2]>,
 }
 
 fn lerp_angle(a: f64, b: f64, t: f64) -> f64 {
@@ -166,6 +170,7 @@ impl SimOutput {
             steer: l(a.steer, b.steer),
             odometer: l(a.odometer, b.odometer),
             indicator: a.indicator,
+            route_s: l(a.route_s, b.route_s),
         }
     }
 

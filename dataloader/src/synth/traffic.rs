@@ -315,7 +315,13 @@ pub fn simulate(town: &Town, setup: &SceneSetup, excluded: &BTreeSet<usize>) -> 
         agents.push(AgentTrack { spec: s.spec, states: vec![s.pose] });
     }
     agents.sort_by_key(|a| a.spec.id);
-    SimOutput { t_begin: setup.t_begin, ego: ego_states, agents, forced_entries: sim.forced }
+    let ego = &sim.veh[0];
+    let total = ego.route_len(town);
+    let ego_route = (0..=(total.floor() as usize)).map(|s| {
+        let p = ego.route_pose(town, s as f64);
+        [p.x, p.y]
+    }).collect();
+    SimOutput { t_begin: setup.t_begin, ego: ego_states, agents, forced_entries: sim.forced, ego_route }
 }
 
 impl Sim<'_> {
@@ -333,6 +339,7 @@ impl Sim<'_> {
                 steer: d.steer,
                 odometer: d.odometer,
                 indicator: self.indicator(0),
+                route_s: d.route_s,
             });
         }
         for (i, v) in self.veh.iter().enumerate().skip(1) {

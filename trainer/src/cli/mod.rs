@@ -2,6 +2,7 @@
 //! top, as `momad: {err:#}`; exit codes are 0 (ok), 1 (the run failed), 2 (usage or config error).
 
 mod data;
+mod train;
 
 use std::process::ExitCode;
 
@@ -9,7 +10,12 @@ use clap::{Parser, Subcommand};
 
 /// Train and evaluate MomAD-style end-to-end driving planners with data-parallel worker processes.
 #[derive(Debug, Parser)]
-#[command(name = "momad", version, about, propagate_version = true)]
+#[command(
+    name = "momad",
+    version,
+    about = "Train and evaluate MomAD-style end-to-end driving planners with data-parallel worker processes",
+    propagate_version = true
+)]
 pub struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -20,6 +26,8 @@ enum Command {
     /// Datasets: generate the synthetic world, inspect, validate, split, pack, k-means anchors.
     #[command(subcommand)]
     Data(data::DataCommand),
+    /// Train with data-parallel worker processes (stage 1 or 2, from the config).
+    Train(train::TrainArgs),
 }
 
 /// An error with the exit code it maps to.
@@ -66,6 +74,7 @@ pub fn main() -> ExitCode {
 fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Data(cmd) => data::run(cmd),
+        Command::Train(args) => train::run(args),
     }
 }
 

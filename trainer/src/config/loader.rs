@@ -187,6 +187,12 @@ fn check_file(path: &Path, text: &str) -> Result<toml::Table, ConfigError> {
         line: e.span().map(|s| line_of(text, s.start)).unwrap_or(1),
         message: e.message().to_string(),
     })?;
+    let has_preset = matches!(table.get("model"), Some(toml::Value::Table(m)) if m.contains_key("preset"));
+    if has_preset {
+        // The preset expands into keys the file does not spell out, so check the expanded table.
+        typed(&table).map_err(|message| ConfigError::Key { origin: path.display().to_string(), message })?;
+        return Ok(table);
+    }
     let de = toml::Deserializer::parse(text).map_err(|e| ConfigError::Syntax {
         path: path.to_path_buf(),
         line: e.span().map(|s| line_of(text, s.start)).unwrap_or(1),
@@ -203,16 +209,31 @@ fn check_file(path: &Path, text: &str) -> Result<toml::Table, ConfigError> {
 }
 
 fn typed(t: &toml::Table) -> Result<JobConfig, String> {
-    let text = toml::to_string(t).map_err(|e| e.to_string())?;
+    let t = expand_presets(t)?;
+    let text = toml::to_string(&t).map_err(|e| e.to_string())?;
     let de = toml::Deserializer::parse(&text).map_err(|e| e.message().to_string())?;
     serde_path_to_error::deserialize::<_, JobConfig>(de).map_err(|e| describe(&e.path().to_string(), e.inner().message()))
+}
+
+/// `model.preset = "tiny" | "paper"` starts the model section from that preset's numbers; the
+/// other keys of the section override them.
+fn expand_presets(t: &toml::Table) -> Result<toml::Table, String> {
+    let mut t = t.clone();
+    let Some(toml::Value::Table(model)) = t.get_mut("model") else { return Ok(t) };
+    let Some(p) = model.remove("preset") else { return Ok(t) };
+    let preset: momad_model::Preset =
+        p.clone().try_into().map_err(|_| format!("`model.preset` cannot be `{p}`; allowed values: tiny, paper"))?;
+    let base = toml::Table::try_from(momad_model::ModelConfig::preset(preset)).map_err(|e| e.to_string())?;
+    let mut merged = base;
+    merge(&mut merged, std::mem::take(model));
+    *model = merged;
+    Ok(t)
 }
 
 /// Turns serde's messages into ours: full key, "did you mean", allowed values.
 fn describe(path: &str, message: &str) -> String {
     let section = path.trim_end_matches('.').trim_start_matches('.');
     let section = if section == "." { "" } else { section };
-    let join = |k: &str| if section.is_empty() { k.to_string() } else { format!("{section}.{k}") };
     if let Some(rest) = message.strip_prefix("unknown field `") {
         let (field, tail) = rest.split_once('`').unwrap_or((rest, ""));
         // The path ends with the unknown field itself.
@@ -306,6 +327,17 @@ mod tests {
         let e = load_str("c.toml", "", &["train.steps=many".into()]).unwrap_err().to_string();
         assert!(e.contains("train.steps"), "{e}");
         assert!(matches!(load_str("c.toml", "", &["nokey".into()]), Err(ConfigError::BadSet(_))));
+    }
+
+    #[test]
+    fn model_preset_is_expanded_and_overridable() {
+        let r = load_str("c.toml", "[model]\npreset = \"paper\"\nembed_dims = 128\n", &[]).unwrap();
+        let paper = momad_model::ModelConfig::preset(momad_model::Preset::Paper);
+        assert_eq!(r.config.model.embed_dims, 128);
+        assert_eq!(r.config.model.image_width, paper.image_width);
+        assert_ne!(paper.image_width, momad_model::ModelConfig::default().image_width);
+        let e = load_str("c.toml", "", &["model.preset=huge".into()]).unwrap_err().to_string();
+        assert!(e.contains("allowed values: tiny, paper"), "{e}");
     }
 
     #[test]

@@ -171,7 +171,12 @@ mod tests {
         assert!(!a.intersects(&apart));
         assert!(a.intersects(&corner));
         // A rotated box overlapping only through its corner.
-        let diamond = BevBox { center: [1.0 + 0.5f64.sqrt() - 0.01, 0.0], length: 1.0, width: 1.0, yaw: 0.25 * std::f64::consts::PI };
+        let diamond = BevBox {
+            center: [1.0 + 0.5f64.sqrt() - 0.01, 0.0],
+            length: 1.0,
+            width: 1.0,
+            yaw: 0.25 * std::f64::consts::PI,
+        };
         assert!(a.intersects(&diamond));
         let diamond_out = BevBox { center: [1.0 + 0.5f64.sqrt() + 0.01, 0.0], ..diamond };
         assert!(!a.intersects(&diamond_out));

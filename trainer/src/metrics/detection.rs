@@ -286,7 +286,13 @@ pub struct TpErrors {
 impl TpErrors {
     fn from_array(v: [f64; TP_METRIC_COUNT]) -> Self {
         let o = |x: f64| if x.is_nan() { None } else { Some(x) };
-        Self { trans_err: o(v[TRANS]), scale_err: o(v[SCALE]), orient_err: o(v[ORIENT]), vel_err: o(v[VEL]), attr_err: o(v[ATTR]) }
+        Self {
+            trans_err: o(v[TRANS]),
+            scale_err: o(v[SCALE]),
+            orient_err: o(v[ORIENT]),
+            vel_err: o(v[VEL]),
+            attr_err: o(v[ATTR]),
+        }
     }
 
     fn to_array(self) -> [f64; TP_METRIC_COUNT] {
@@ -423,7 +429,8 @@ fn validate_attribute(token: &str, name: &str) -> Result<(), MetricsError> {
 }
 
 fn validate_gt(token: &str, g: &DetectionGtBox) -> Result<(), MetricsError> {
-    for (field, vals) in [("translation", &g.translation[..]), ("size", &g.size_wlh[..]), ("rotation", &g.rotation_wxyz[..])]
+    for (field, vals) in
+        [("translation", &g.translation[..]), ("size", &g.size_wlh[..]), ("rotation", &g.rotation_wxyz[..])]
     {
         if let Some(&value) = vals.iter().find(|v| !v.is_finite()) {
             return Err(MetricsError::NonFinite { token: token.to_string(), field, value });
@@ -488,7 +495,10 @@ struct FilteredSample<'a> {
 /// A duplicated sample token, more than `max_boxes_per_sample` predictions in a sample, a
 /// non-finite translation/size/rotation or NaN score, a non-positive size, or an unknown attribute
 /// name (all of which the devkit asserts on).
-pub fn evaluate_detection(samples: &[DetectionSample], cfg: &DetectionConfig) -> Result<DetectionMetrics, MetricsError> {
+pub fn evaluate_detection(
+    samples: &[DetectionSample],
+    cfg: &DetectionConfig,
+) -> Result<DetectionMetrics, MetricsError> {
     let mut seen = BTreeSet::new();
     for s in samples {
         if !seen.insert(s.token.as_str()) {
@@ -523,7 +533,7 @@ pub fn evaluate_detection(samples: &[DetectionSample], cfg: &DetectionConfig) ->
             preds: s
                 .predictions
                 .iter()
-                .filter(|p| ego_distance(&p.translation, &s.ego_translation) < range(p.class))
+                .filter(|p| ego_distance(&p.translation, &s.ego_translation) <= range(p.class))
                 .filter(|p| !in_bicycle_rack(p.class, &p.translation, &s.bicycle_racks))
                 .collect(),
         })
@@ -561,7 +571,10 @@ pub fn evaluate_detection(samples: &[DetectionSample], cfg: &DetectionConfig) ->
         let ap: Vec<ThresholdAp> = cfg
             .dist_ths
             .iter()
-            .map(|&th| ThresholdAp { dist_th: th, ap: curve_at(th).average_precision(cfg.min_recall, cfg.min_precision) })
+            .map(|&th| ThresholdAp {
+                dist_th: th,
+                ap: curve_at(th).average_precision(cfg.min_recall, cfg.min_precision),
+            })
             .collect();
         let tp_curve = curve_at(cfg.dist_th_tp);
         let mut errs = [0.0; TP_METRIC_COUNT];
@@ -674,7 +687,11 @@ mod tests {
     #[test]
     fn bicycle_in_rack_is_filtered() {
         let mut s = sample("a", vec![gt(DetClass::Bicycle, 5.0, 5.0)], vec![pred(DetClass::Bicycle, 5.0, 5.0, 0.9)]);
-        s.bicycle_racks.push(BicycleRack { translation: [5.0, 5.0, 1.0], size_wlh: [3.0, 3.0, 3.0], rotation_wxyz: [1.0, 0.0, 0.0, 0.0] });
+        s.bicycle_racks.push(BicycleRack {
+            translation: [5.0, 5.0, 1.0],
+            size_wlh: [3.0, 3.0, 3.0],
+            rotation_wxyz: [1.0, 0.0, 0.0, 0.0],
+        });
         let m = evaluate_detection(&[s], &DetectionConfig::default()).expect("valid input");
         let b = m.class(DetClass::Bicycle).expect("bicycle");
         assert_eq!((b.num_gt, b.num_pred), (0, 0));
@@ -709,9 +726,15 @@ mod tests {
         p.score = 0.5;
         p.attribute = "vehicle.flying".to_string();
         let s = vec![sample("tok", vec![], vec![p])];
-        assert!(matches!(evaluate_detection(&s, &DetectionConfig::default()), Err(MetricsError::UnknownAttribute { .. })));
+        assert!(matches!(
+            evaluate_detection(&s, &DetectionConfig::default()),
+            Err(MetricsError::UnknownAttribute { .. })
+        ));
         let s = vec![sample("x", vec![], vec![]), sample("x", vec![], vec![])];
-        assert!(matches!(evaluate_detection(&s, &DetectionConfig::default()), Err(MetricsError::DuplicateSample { .. })));
+        assert!(matches!(
+            evaluate_detection(&s, &DetectionConfig::default()),
+            Err(MetricsError::DuplicateSample { .. })
+        ));
     }
 
     #[test]

@@ -155,8 +155,9 @@ mod tests {
 
     #[test]
     fn writes_devkit_fields_in_sample_order() {
-        let json = detection_results_json(DetectionResultsMeta::default(), &[sample("zz", 0.1 + 0.2), sample("aa", 0.5)])
-            .expect("finite input");
+        let json =
+            detection_results_json(DetectionResultsMeta::default(), &[sample("zz", 0.1 + 0.2), sample("aa", 0.5)])
+                .expect("finite input");
         // Sample order is kept (not sorted).
         assert!(json.find("\"zz\"").unwrap_or(usize::MAX) < json.find("\"aa\"").unwrap_or(0));
         let v: serde_json::Value = serde_json::from_str(&json).expect("valid JSON");

@@ -107,8 +107,7 @@ impl DevkitCurve {
     /// The devkit's `calc_ap`.
     pub fn average_precision(&self, min_recall: f64, min_precision: f64) -> f64 {
         let first = first_index(min_recall);
-        let clipped: Vec<f64> =
-            self.precision.iter().skip(first).map(|&p| (p - min_precision).max(0.0)).collect();
+        let clipped: Vec<f64> = self.precision.iter().skip(first).map(|&p| (p - min_precision).max(0.0)).collect();
         // `prec[prec < 0] = 0` keeps NaN; `max(0.0)` would drop it, but precision is never NaN.
         mean(&clipped) / (1.0 - min_precision)
     }

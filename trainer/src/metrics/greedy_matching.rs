@@ -71,9 +71,7 @@ pub fn point_in_box(point: &[f64; 3], center: &[f64; 3], size_wlh: &[f64; 3], ro
 /// NaN (the devkit asserts it).
 pub fn score_order(scores: &[f64]) -> Vec<usize> {
     let mut idx: Vec<usize> = (0..scores.len()).collect();
-    idx.sort_by(|&a, &b| {
-        scores[b].partial_cmp(&scores[a]).unwrap_or(std::cmp::Ordering::Equal).then(b.cmp(&a))
-    });
+    idx.sort_by(|&a, &b| scores[b].partial_cmp(&scores[a]).unwrap_or(std::cmp::Ordering::Equal).then(b.cmp(&a)));
     idx
 }
 

@@ -72,7 +72,8 @@ impl HorizonSeries {
             .collect();
         let at_horizon: Vec<Option<f64>> = (1..=horizons).map(|h| per_step[h * STEPS_PER_SECOND - 1]).collect();
         let avg = |v: &[Option<f64>]| -> Option<f64> {
-            let picked: Vec<Option<f64>> = AVG_HORIZONS_S.iter().filter(|&&h| h <= v.len()).map(|&h| v[h - 1]).collect();
+            let picked: Vec<Option<f64>> =
+                AVG_HORIZONS_S.iter().filter(|&&h| h <= v.len()).map(|&h| v[h - 1]).collect();
             if picked.is_empty() || picked.iter().any(Option::is_none) {
                 None
             } else {

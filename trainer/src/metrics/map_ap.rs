@@ -211,9 +211,10 @@ fn match_sample(pred: &[(Vec<[f64; 2]>, f64)], gt: &[Vec<[f64; 2]>]) -> Vec<Vec<
     let nearest: Vec<(usize, f64)> = pred
         .iter()
         .map(|(p, _)| {
-            gt.iter().enumerate().map(|(j, g)| (j, chamfer_distance(p, g))).fold((0, f64::INFINITY), |best, cur| {
-                if cur.1 < best.1 { cur } else { best }
-            })
+            gt.iter()
+                .enumerate()
+                .map(|(j, g)| (j, chamfer_distance(p, g)))
+                .fold((0, f64::INFINITY), |best, cur| if cur.1 < best.1 { cur } else { best })
         })
         .collect();
     let mut order: Vec<usize> = (0..n_pred).collect();
@@ -239,12 +240,22 @@ fn validate(samples: &[MapSample]) -> Result<(), MetricsError> {
     for s in samples {
         for (i, g) in s.gt.iter().enumerate() {
             if g.points.len() < 2 {
-                return Err(MetricsError::MapPolyline { token: s.token.clone(), what: "ground truth", index: i, points: g.points.len() });
+                return Err(MetricsError::MapPolyline {
+                    token: s.token.clone(),
+                    what: "ground truth",
+                    index: i,
+                    points: g.points.len(),
+                });
             }
         }
         for (i, p) in s.predictions.iter().enumerate() {
             if p.points.len() < 2 {
-                return Err(MetricsError::MapPolyline { token: s.token.clone(), what: "prediction", index: i, points: p.points.len() });
+                return Err(MetricsError::MapPolyline {
+                    token: s.token.clone(),
+                    what: "prediction",
+                    index: i,
+                    points: p.points.len(),
+                });
             }
             if p.score.is_nan() {
                 return Err(MetricsError::NonFinite { token: s.token.clone(), field: "map score", value: p.score });
@@ -275,12 +286,11 @@ pub fn evaluate_map(samples: &[MapSample]) -> Result<MapMetrics, MetricsError> {
                         .filter(|p| p.class == class)
                         .map(|p| (resample_polyline(&p.points, MAP_INTERP_POINTS), p.score))
                         .collect();
-                    let gts: Vec<Vec<[f64; 2]>> = s
-                        .gt
-                        .iter()
-                        .filter(|g| g.class == class)
-                        .map(|g| resample_polyline(&g.points, MAP_INTERP_POINTS))
-                        .collect();
+                    let gts: Vec<Vec<[f64; 2]>> =
+                        s.gt.iter()
+                            .filter(|g| g.class == class)
+                            .map(|g| resample_polyline(&g.points, MAP_INTERP_POINTS))
+                            .collect();
                     let scores = preds.iter().map(|p| p.1).collect();
                     (match_sample(&preds, &gts), scores)
                 })

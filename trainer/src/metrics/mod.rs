@@ -30,6 +30,7 @@ pub mod map_ap;
 pub mod metrics_error;
 pub mod motion;
 pub mod numpy_compat;
+pub mod paper_tables;
 pub mod planning;
 pub mod tpc;
 
@@ -44,6 +45,7 @@ pub use horizon_series::{HorizonSeries, Protocol};
 pub use map_ap::{MapLine, MapMetrics, MapPrediction, MapSample, evaluate_map};
 pub use metrics_error::MetricsError;
 pub use motion::{MotionConfig, MotionGt, MotionMetrics, MotionPrediction, MotionSample, evaluate_motion};
+pub use paper_tables::{table3_header, table3_row};
 pub use planning::{
     PlanningFrame, PlanningMetrics, PlanningOutcome, evaluate_planning, evaluate_planning_samples, planning_frames,
     planning_outcomes,

@@ -385,8 +385,7 @@ pub fn evaluate_motion(samples: &[MotionSample], cfg: &MotionConfig) -> Result<M
                 traj_matched += 1;
             }
         }
-        let epa =
-            if npos == 0 { 0.0 } else { (traj_matched as f64 - 0.5 * num_fp as f64) / npos as f64 };
+        let epa = if npos == 0 { 0.0 } else { (traj_matched as f64 - 0.5 * num_fp as f64) / npos as f64 };
         classes.push(MotionClassMetrics {
             class,
             num_gt: npos,
@@ -449,8 +448,8 @@ mod tests {
             token: "a".into(),
             ego_translation: [0.0; 3],
             gt: vec![
-                gt(DetClass::Bicycle, 0.0, g.clone()),   // a "car"
-                gt(DetClass::Car, 10.0, g.clone()),      // its prediction is 2 m away: no match
+                gt(DetClass::Bicycle, 0.0, g.clone()), // a "car"
+                gt(DetClass::Car, 10.0, g.clone()),    // its prediction is 2 m away: no match
                 gt(DetClass::Pedestrian, 20.0, g.clone()),
             ],
             predictions: vec![

@@ -152,7 +152,15 @@ pub fn planning_outcomes(frames: &[PlanningFrame], steps: usize) -> Result<Vec<P
         };
         let tpc_released = released_distances(&f.plan, previous_evaluated.map(|i| frames[i].plan.as_slice()));
         previous_evaluated = Some(out.len());
-        out.push(PlanningOutcome { token: f.token.clone(), evaluated: true, l2, collision, gt_collision, tpc, tpc_released });
+        out.push(PlanningOutcome {
+            token: f.token.clone(),
+            evaluated: true,
+            l2,
+            collision,
+            gt_collision,
+            tpc,
+            tpc_released,
+        });
     }
     Ok(out)
 }
@@ -173,8 +181,9 @@ impl PlanningMetrics {
         let tpc_released =
             HorizonSeries::from_sums(&sum_f(&|o, k| o.tpc_released.get(k).copied().unwrap_or(0.0)), &all);
         let tpc_sums = sum_f(&|o, k| o.tpc.get(k).copied().flatten().unwrap_or(0.0));
-        let tpc_counts: Vec<usize> =
-            (0..steps).map(|k| evaluated.iter().filter(|o| o.tpc.get(k).copied().flatten().is_some()).count()).collect();
+        let tpc_counts: Vec<usize> = (0..steps)
+            .map(|k| evaluated.iter().filter(|o| o.tpc.get(k).copied().flatten().is_some()).count())
+            .collect();
         let tpc = HorizonSeries::from_sums(&tpc_sums, &tpc_counts);
         Self {
             steps,
@@ -220,7 +229,14 @@ impl PlanningMetrics {
 
     /// One markdown row matching [`PlanningMetrics::markdown_header`]: values with 2 decimals,
     /// collision rates in %, "–" where a value is undefined.
-    pub fn markdown_row(&self, label: &str, protocol: Protocol, tpc: TpcVariant, horizons_s: &[usize], with_avg: bool) -> String {
+    pub fn markdown_row(
+        &self,
+        label: &str,
+        protocol: Protocol,
+        tpc: TpcVariant,
+        horizons_s: &[usize],
+        with_avg: bool,
+    ) -> String {
         let mut cells = vec![label.to_string()];
         for (series, scale) in [(&self.l2, 1.0), (&self.collision, 100.0), (self.tpc_series(tpc), 1.0)] {
             for &h in horizons_s {
@@ -281,7 +297,11 @@ pub fn evaluate_planning(frames: &[PlanningFrame], steps: usize) -> Result<Plann
 ///
 /// # Errors
 /// [`MetricsError::PlanCount`] when the numbers of samples and plans differ.
-pub fn planning_frames(samples: &[Sample], plans: &[Vec<[f64; 2]>], steps: usize) -> Result<Vec<PlanningFrame>, MetricsError> {
+pub fn planning_frames(
+    samples: &[Sample],
+    plans: &[Vec<[f64; 2]>],
+    steps: usize,
+) -> Result<Vec<PlanningFrame>, MetricsError> {
     if samples.len() != plans.len() {
         return Err(MetricsError::PlanCount { samples: samples.len(), plans: plans.len() });
     }
@@ -320,7 +340,11 @@ pub fn planning_frames(samples: &[Sample], plans: &[Vec<[f64; 2]>], steps: usize
 ///
 /// # Errors
 /// As [`planning_frames`] and [`planning_outcomes`].
-pub fn evaluate_planning_samples(samples: &[Sample], plans: &[Vec<[f64; 2]>], steps: usize) -> Result<PlanningMetrics, MetricsError> {
+pub fn evaluate_planning_samples(
+    samples: &[Sample],
+    plans: &[Vec<[f64; 2]>],
+    steps: usize,
+) -> Result<PlanningMetrics, MetricsError> {
     evaluate_planning(&planning_frames(samples, plans, steps)?, steps)
 }
 

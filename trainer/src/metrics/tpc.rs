@@ -54,7 +54,11 @@ impl TpcVariant {
 /// Paper TPC distances of one pair: `d[k] = ‖current[k] − A · previous[k + 1]‖` for the overlapping
 /// steps, `None` for the rest. `previous_to_current` maps the previous lidar frame into the
 /// current one (`inv(lidar2global(t)) · lidar2global(t−1)`); plans lie in the z = 0 plane.
-pub fn paper_distances(current: &[[f64; 2]], previous: &[[f64; 2]], previous_to_current: &DAffine3) -> Vec<Option<f64>> {
+pub fn paper_distances(
+    current: &[[f64; 2]],
+    previous: &[[f64; 2]],
+    previous_to_current: &DAffine3,
+) -> Vec<Option<f64>> {
     current
         .iter()
         .enumerate()

@@ -131,10 +131,22 @@ fn attribute_for(category: &str, speed: f64, rng: &mut ChaCha8Rng) -> Option<&'s
     let pick = |r: f64, options: &[&'static str]| options[((r * options.len() as f64) as usize).min(options.len() - 1)];
     let class = DetClass::from_category(category);
     let base = match class {
-        Some(DetClass::Pedestrian) => Some(if speed > 0.3 { "pedestrian.moving" } else { pick(rng.random(), &["pedestrian.standing", "pedestrian.sitting_lying_down"]) }),
-        Some(DetClass::Bicycle | DetClass::Motorcycle) => Some(if speed > 0.5 { "cycle.with_rider" } else { pick(rng.random(), &["cycle.with_rider", "cycle.without_rider"]) }),
+        Some(DetClass::Pedestrian) => Some(if speed > 0.3 {
+            "pedestrian.moving"
+        } else {
+            pick(rng.random(), &["pedestrian.standing", "pedestrian.sitting_lying_down"])
+        }),
+        Some(DetClass::Bicycle | DetClass::Motorcycle) => Some(if speed > 0.5 {
+            "cycle.with_rider"
+        } else {
+            pick(rng.random(), &["cycle.with_rider", "cycle.without_rider"])
+        }),
         Some(DetClass::TrafficCone | DetClass::Barrier) => None,
-        Some(_) => Some(if speed > 0.5 { "vehicle.moving" } else { pick(rng.random(), &["vehicle.parked", "vehicle.stopped"]) }),
+        Some(_) => Some(if speed > 0.5 {
+            "vehicle.moving"
+        } else {
+            pick(rng.random(), &["vehicle.parked", "vehicle.stopped"])
+        }),
         None if category == "vehicle.emergency.police" => Some("vehicle.moving"),
         None => None,
     };
@@ -148,7 +160,8 @@ impl DevkitTree {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut samples = Vec::new();
         for scene in 0..SCENES {
-            let (start, yaw): ([f64; 2], f64) = if scene == 0 { ([600.25, 1200.5], 0.0) } else { ([1650.0, 2100.0], 0.7) };
+            let (start, yaw): ([f64; 2], f64) =
+                if scene == 0 { ([600.25, 1200.5], 0.0) } else { ([1650.0, 2100.0], 0.7) };
             for frame in 0..FRAMES {
                 let d = 2.5 * frame as f64;
                 samples.push(TreeSample {
@@ -200,7 +213,8 @@ impl DevkitTree {
                     let across = rng.random_range(-45.0..45.0);
                     let e = ego(scene, frames[0]);
                     let (s, c) = f64::sin_cos(heading);
-                    let start = [e[0] + c * along - s * across, e[1] + s * along + c * across, rng.random_range(0.3..1.5)];
+                    let start =
+                        [e[0] + c * along - s * across, e[1] + s * along + c * across, rng.random_range(0.3..1.5)];
                     let yaw = rng.random_range(-PI..PI);
                     let top = max_speed(category);
                     let speed = if top == 0.0 || rng.random::<f64>() < 0.3 { 0.0 } else { rng.random_range(0.0..top) };
@@ -261,7 +275,11 @@ impl DevkitTree {
                     sample: spec.scene * FRAMES + frame,
                     instance: inst,
                     category: spec.category,
-                    translation: [spec.start[0] + spec.velocity[0] * dt, spec.start[1] + spec.velocity[1] * dt, spec.start[2]],
+                    translation: [
+                        spec.start[0] + spec.velocity[0] * dt,
+                        spec.start[1] + spec.velocity[1] * dt,
+                        spec.start[2],
+                    ],
                     size_wlh: spec.size_wlh,
                     rotation_wxyz: yaw_quat(spec.yaw),
                     attribute: attribute_for(spec.category, speed, &mut rng),
@@ -290,10 +308,7 @@ impl DevkitTree {
         if dt > max_dt {
             return None;
         }
-        Some([
-            (last.translation[0] - first.translation[0]) / dt,
-            (last.translation[1] - first.translation[1]) / dt,
-        ])
+        Some([(last.translation[0] - first.translation[0]) / dt, (last.translation[1] - first.translation[1]) / dt])
     }
 
     /// The GT side of the detection evaluation, one entry per sample (no predictions yet): detection
@@ -325,7 +340,11 @@ impl DevkitTree {
                     bicycle_racks: anns
                         .iter()
                         .filter(|(_, a)| a.category == "static_object.bicycle_rack")
-                        .map(|(_, a)| BicycleRack { translation: a.translation, size_wlh: a.size_wlh, rotation_wxyz: a.rotation_wxyz })
+                        .map(|(_, a)| BicycleRack {
+                            translation: a.translation,
+                            size_wlh: a.size_wlh,
+                            rotation_wxyz: a.rotation_wxyz,
+                        })
                         .collect(),
                     predictions: vec![],
                 }
@@ -342,10 +361,22 @@ impl DevkitTree {
             let text = serde_json::to_string(&v).map_err(std::io::Error::other)?;
             std::fs::write(tables.join(format!("{name}.json")), text)
         };
-        let cat_token = |name: &str| format!("cat-{}", CATEGORIES.iter().position(|c| *c == name).unwrap_or(usize::MAX));
-        let attr_token = |name: &str| format!("attr-{}", ATTRIBUTES.iter().position(|c| *c == name).unwrap_or(usize::MAX));
-        write("category", Value::Array(CATEGORIES.iter().map(|c| json!({"token": cat_token(c), "name": c, "description": ""})).collect()))?;
-        write("attribute", Value::Array(ATTRIBUTES.iter().map(|a| json!({"token": attr_token(a), "name": a, "description": ""})).collect()))?;
+        let cat_token =
+            |name: &str| format!("cat-{}", CATEGORIES.iter().position(|c| *c == name).unwrap_or(usize::MAX));
+        let attr_token =
+            |name: &str| format!("attr-{}", ATTRIBUTES.iter().position(|c| *c == name).unwrap_or(usize::MAX));
+        write(
+            "category",
+            Value::Array(
+                CATEGORIES.iter().map(|c| json!({"token": cat_token(c), "name": c, "description": ""})).collect(),
+            ),
+        )?;
+        write(
+            "attribute",
+            Value::Array(
+                ATTRIBUTES.iter().map(|a| json!({"token": attr_token(a), "name": a, "description": ""})).collect(),
+            ),
+        )?;
         write(
             "visibility",
             Value::Array(
@@ -465,8 +496,8 @@ impl DevkitTree {
 
 /// A valid 1×1 grayscale PNG.
 const PNG_1X1: &[u8] = &[
-    0x89, 0x50, 0x4E, 0x47, 0x0D, 0x0A, 0x1A, 0x0A, 0x00, 0x00, 0x00, 0x0D, 0x49, 0x48, 0x44, 0x52, 0x00, 0x00, 0x00, 0x01,
-    0x00, 0x00, 0x00, 0x01, 0x08, 0x00, 0x00, 0x00, 0x00, 0x3A, 0x7E, 0x9B, 0x55, 0x00, 0x00, 0x00, 0x0A, 0x49, 0x44, 0x41,
-    0x54, 0x78, 0x9C, 0x63, 0x60, 0x00, 0x00, 0x00, 0x02, 0x00, 0x01, 0x48, 0xAF, 0xA4, 0x71, 0x00, 0x00, 0x00, 0x00, 0x49,
-    0x45, 0x4E, 0x44, 0xAE, 0x42, 0x60, 0x82,
+    0x89, 0x50, 0x4E, 0x47, 0x0D, 0x0A, 0x1A, 0x0A, 0x00, 0x00, 0x00, 0x0D, 0x49, 0x48, 0x44, 0x52, 0x00, 0x00, 0x00,
+    0x01, 0x00, 0x00, 0x00, 0x01, 0x08, 0x00, 0x00, 0x00, 0x00, 0x3A, 0x7E, 0x9B, 0x55, 0x00, 0x00, 0x00, 0x0A, 0x49,
+    0x44, 0x41, 0x54, 0x78, 0x9C, 0x63, 0x60, 0x00, 0x00, 0x00, 0x02, 0x00, 0x01, 0x48, 0xAF, 0xA4, 0x71, 0x00, 0x00,
+    0x00, 0x00, 0x49, 0x45, 0x4E, 0x44, 0xAE, 0x42, 0x60, 0x82,
 ];

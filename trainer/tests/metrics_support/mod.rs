@@ -44,12 +44,7 @@ pub fn run_oracle(script: &str, args: &[&std::ffi::OsStr]) {
         .args(args)
         .output()
         .unwrap_or_else(|e| panic!("cannot run the oracle {script}: {e}"));
-    assert!(
-        out.status.success(),
-        "oracle {script} failed ({}):\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "oracle {script} failed ({}):\n{}", out.status, String::from_utf8_lossy(&out.stderr));
 }
 
 /// A fresh scratch directory, removed on drop.

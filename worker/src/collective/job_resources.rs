@@ -38,7 +38,7 @@ pub(crate) fn service_name(job_id: &str, kind: &str, rank: usize) -> String {
 /// The iceoryx2 config that isolates one job: its own file prefix and root directory, and
 /// dead-node cleanup on node creation and service open (so restarting a crashed job under the
 /// same id needs no manual step) but not on node destruction.
-pub(crate) fn job_config(runtime_dir: &Path, job_id: &str) -> Result<Config, String> {
+pub fn job_config(runtime_dir: &Path, job_id: &str) -> Result<Config, String> {
     let mut config = Config::default();
     let prefix = shm_prefix(job_id);
     config.global.prefix =

@@ -27,7 +27,7 @@ pub use chunk_layout::{CHUNK_ALIGN_FLOATS, ChunkLayout};
 pub use error::{CollectiveError, CollectiveOp};
 pub use iceoryx::IceoryxCollective;
 pub use job_resources::{
-    CleanupReport, STALE_JOB_GRACE, cleanup_job, cleanup_job_in, cleanup_stale_jobs, job_shm_files,
+    CleanupReport, STALE_JOB_GRACE, cleanup_job, cleanup_job_in, cleanup_stale_jobs, job_config, job_shm_files,
 };
 pub use job_spec::{
     DEFAULT_CONNECT_TIMEOUT, DEFAULT_LIVENESS_INTERVAL, DEFAULT_RUNTIME_DIR, DEFAULT_SPIN, DEFAULT_TIMEOUT,

@@ -222,19 +222,21 @@ impl IceoryxCollective {
     }
 
     /// Polls `poll(rank)` for every rank until each returned `Some`, spinning first and then
-    /// blocking on the listener, with liveness checks and the timeout. Returns the values in
-    /// rank order.
+    /// blocking on the listener, with liveness checks, and failing with `Timeout` once
+    /// `spec.timeout` has passed since `call_start` (the start of the collective call, so one
+    /// call never waits longer than the timeout in total). Returns the values in rank order.
     fn wait_all<T>(
         &self,
         op: CollectiveOp,
         step: u64,
+        call_start: Instant,
         mut poll: impl FnMut(usize) -> Result<Option<T>, CollectiveError>,
     ) -> Result<Vec<T>, CollectiveError> {
         let world = self.spec.world_size;
         let mut got: Vec<Option<T>> = (0..world).map(|_| None).collect();
         let mut missing = world;
         let start = Instant::now();
-        let deadline = start + self.spec.timeout;
+        let deadline = call_start + self.spec.timeout;
         let mut next_check = start + self.spec.liveness_interval;
         loop {
             for (rank, slot) in got.iter_mut().enumerate() {
@@ -265,7 +267,7 @@ impl IceoryxCollective {
                     observer: self.spec.rank,
                     step,
                     op,
-                    waited: now.duration_since(start),
+                    waited: now.duration_since(call_start),
                 });
             }
             let slice = next_check.min(deadline).saturating_duration_since(now).max(Duration::from_micros(100));
@@ -327,6 +329,7 @@ impl IceoryxCollective {
     }
 
     fn all_reduce_inner(&mut self, step: u64, scale: f32) -> Result<(), CollectiveError> {
+        let call_start = Instant::now();
         let op = CollectiveOp::AllReduce;
         let rank = self.spec.rank;
         let Some(mut mine) = self.loaned.take() else {
@@ -338,7 +341,7 @@ impl IceoryxCollective {
 
         // Reduce-scatter: sum chunk `rank` of every buffer, in place, in rank order.
         let n_floats = self.spec.n_floats;
-        let inputs = self.wait_all(op, step, |s| self.receive_data(&self.grad_subs[s], s, step, n_floats, op))?;
+        let inputs = self.wait_all(op, step, call_start, |s| self.receive_data(&self.grad_subs[s], s, step, n_floats, op))?;
         let chunk = self.layout.chunk(rank);
         let mut out = self
             .red_pub
@@ -358,7 +361,7 @@ impl IceoryxCollective {
         self.notify_peers();
 
         // Gather: receive every reduced chunk; the caller reads them in place.
-        let reduced = self.wait_all(op, step, |s| {
+        let reduced = self.wait_all(op, step, call_start, |s| {
             let len = self.layout.chunk(s).len();
             self.receive_data(&self.red_subs[s], s, step, len, op)
         })?;
@@ -375,11 +378,12 @@ impl IceoryxCollective {
     }
 
     fn exchange_inner(&mut self, op: CollectiveOp, step: u64, value: u64) -> Result<Vec<u64>, CollectiveError> {
+        let call_start = Instant::now();
         let message = ControlMessage { step, op: op_code(op), value };
         self.ctl_pub.send_copy(message).map_err(|e| self.transport(op, step, "send a control message", e))?;
         self.notify_peers();
         let observer = self.spec.rank;
-        self.wait_all(op, step, |s| {
+        self.wait_all(op, step, call_start, |s| {
             let sample = self.ctl_subs[s].receive().map_err(|e| self.transport(op, step, "receive from a peer", e))?;
             let Some(sample) = sample else { return Ok(None) };
             let message = *sample.payload();

@@ -1,0 +1,137 @@
+//! `momad train`: resolve the config, prepare the data and the shard plan, launch and supervise
+//! the workers.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
+use momad_worker::config::{WORKER_CONFIG_FILE, WorkerConfig};
+use momad_worker::plan::ShardPlan;
+
+use super::CliError;
+use crate::config::{self, ResolvedConfig};
+use crate::coordinator::{self, TrainOptions, TrainOutcome};
+use crate::run_dir::RunDir;
+
+/// Arguments of `momad train`.
+#[derive(Debug, clap::Args)]
+pub struct TrainArgs {
+    /// Experiment config (TOML).
+    #[arg(long, required_unless_present = "resume")]
+    pub config: Option<PathBuf>,
+    /// Worker processes (overrides train.world_size).
+    #[arg(long)]
+    pub world_size: Option<usize>,
+    /// Run directory (default: runs/<config name>).
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// Override a config key, e.g. --set train.steps=20 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Continue the run in this directory from its newest checkpoint.
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["config", "run_dir"])]
+    pub resume: Option<PathBuf>,
+    /// Print a line every few seconds instead of a progress bar.
+    #[arg(long)]
+    pub no_progress: bool,
+}
+
+/// Resolves the config of a new or resumed run and its directory.
+pub(crate) fn resolve(args: &TrainArgs) -> Result<(ResolvedConfig, PathBuf), CliError> {
+    let mut sets = args.sets.clone();
+    if let Some(n) = args.world_size {
+        sets.push(format!("train.world_size={n}"));
+    }
+    if let Some(dir) = &args.resume {
+        let run = RunDir::new(dir);
+        let text = std::fs::read_to_string(run.config())
+            .with_context(|| format!("--resume {}: no config.toml there (is it a run directory?)", dir.display()))?;
+        let resolved = config::load_str(&run.config().display().to_string(), &text, &sets)
+            .map_err(|e| CliError::Usage(e.into()))?;
+        return Ok((resolved, dir.clone()));
+    }
+    let cfg_path = args.config.clone().unwrap_or_default();
+    let resolved = config::load(&cfg_path, &sets).map_err(|e| CliError::Usage(e.into()))?;
+    let run_dir = args.run_dir.clone().unwrap_or_else(|| {
+        let stem = cfg_path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "run".into());
+        let parent = cfg_path.parent().and_then(|p| p.file_name()).map(|s| s.to_string_lossy().to_string());
+        PathBuf::from("runs").join(match parent {
+            Some(p) if p != "configs" => format!("{p}-{stem}"),
+            _ => stem,
+        })
+    });
+    if RunDir::new(&run_dir).has_run() {
+        return Err(CliError::Usage(anyhow::anyhow!(
+            "run directory {} already holds a run; continue it with `momad train --resume {}` or start a new one with --run-dir",
+            run_dir.display(),
+            run_dir.display()
+        )));
+    }
+    Ok((resolved, run_dir))
+}
+
+/// Generates the synthetic dataset when the config asks for it and it is missing.
+pub(crate) fn ensure_data(cfg: &momad_dataloader::config::DataConfig) -> anyhow::Result<()> {
+    if cfg.root.exists() || !cfg.synth.generate_if_missing {
+        return Ok(());
+    }
+    let s = &cfg.synth;
+    eprintln!("momad: {} is missing; generating the synthetic dataset there", cfg.root.display());
+    let synth = momad_dataloader::synth::SynthConfig {
+        scenes: s.scenes,
+        frames_per_scene: s.frames_per_scene,
+        seed: s.seed,
+        image_width: s.image_width,
+        image_height: s.image_height,
+        version: cfg.version.clone(),
+        locations: s.locations,
+        ..momad_dataloader::synth::SynthConfig::default()
+    };
+    super::data::synth(&synth, &cfg.root)?;
+    Ok(())
+}
+
+/// Writes the run directory's inputs: `config.toml`, `worker.json`, `plan.json`.
+pub(crate) fn prepare_run(resolved: &ResolvedConfig, run_dir: &Path) -> anyhow::Result<ShardPlan> {
+    let cfg = &resolved.config;
+    ensure_data(&cfg.data)?;
+    let source = momad_dataloader::source::open_split(&cfg.data, &cfg.data.train_split)
+        .with_context(|| format!("cannot open training split `{}` of {}", cfg.data.train_split, cfg.data.root.display()))?;
+    let plan = ShardPlan::new(source.samples(), cfg.train.world_size, cfg.train.batch, cfg.train.seed, cfg.data.sequences_per_scene)
+        .context("cannot plan the training streams")?;
+    let run = RunDir::new(run_dir);
+    run.create().with_context(|| format!("cannot create run directory {}", run_dir.display()))?;
+    std::fs::write(run.config(), resolved.to_toml()).with_context(|| format!("cannot write {}", run.config().display()))?;
+    let wc = WorkerConfig {
+        data: cfg.data.clone(),
+        model: cfg.model.clone(),
+        train: cfg.train.clone(),
+        comm: cfg.comm.clone(),
+    };
+    momad_worker::checkpoint::write_json(&run_dir.join(WORKER_CONFIG_FILE), &wc)?;
+    plan.save(run_dir)?;
+    Ok(plan)
+}
+
+/// Runs `momad train`.
+pub fn run(args: TrainArgs) -> Result<(), CliError> {
+    let (resolved, run_dir) = resolve(&args)?;
+    let outcome = train_resolved(&resolved, &run_dir, args.resume.is_some(), !args.no_progress)?;
+    println!(
+        "trained {} steps in {} ({} restarts, {} skipped); parameters {:016x}; checkpoint {}",
+        outcome.steps,
+        run_dir.display(),
+        outcome.restarts,
+        outcome.skipped_steps,
+        outcome.params_hash,
+        outcome.checkpoint.as_deref().map(|p| p.display().to_string()).unwrap_or_else(|| "-".into())
+    );
+    Ok(())
+}
+
+/// Prepares and trains (used by `train`, `pipeline` and `sweep`).
+pub(crate) fn train_resolved(resolved: &ResolvedConfig, run_dir: &Path, resume: bool, progress: bool) -> Result<TrainOutcome, CliError> {
+    prepare_run(resolved, run_dir)?;
+    let exe = std::env::current_exe().context("cannot find the momad binary to start workers")?;
+    let opts = TrainOptions { exe, run_dir: run_dir.to_path_buf(), resume, progress };
+    coordinator::train(resolved, &opts).map_err(|e| CliError::Failed(e.into()))
+}
