@@ -226,6 +226,11 @@ async fn run_attempt(resolved: &ResolvedConfig, opts: &TrainOptions, run: &RunDi
             .stderr(Stdio::from(log))
             .kill_on_drop(true)
             .process_group(0);
+        if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+            // Workers share the machine's cores; more compute threads than cores only slows them.
+            let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+            cmd.env("RAYON_NUM_THREADS", (cores / world).max(1).to_string());
+        }
         if resume {
             cmd.arg("--resume");
         }

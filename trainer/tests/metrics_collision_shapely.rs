@@ -11,6 +11,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};
 
+/// A trajectory and the GT boxes of each of its steps.
+type TrajectoryCase = (Vec<[f64; 2]>, Vec<Vec<BevBox>>);
+
 fn random_box(rng: &mut ChaCha8Rng, cx: f64, cy: f64, spread: f64) -> BevBox {
     BevBox {
         center: [cx + rng.random_range(-spread..spread), cy + rng.random_range(-spread..spread)],
@@ -36,7 +39,7 @@ fn collision_geometry_matches_shapely() {
     pairs.push((unit(0.0, 0.0), unit(2.0, 1.0 + 1.0 / 1024.0)));
     pairs.push((unit(0.0, 0.0), unit(2.0 + 1.0 / 1024.0, 0.0)));
 
-    let trajectories: Vec<(Vec<[f64; 2]>, Vec<Vec<BevBox>>)> = (0..150)
+    let trajectories: Vec<TrajectoryCase> = (0..150)
         .map(|i| {
             // Slow trajectories (yaw fixed at π/2) now and then, curved ones otherwise.
             let speed = if i % 10 == 0 { 0.05 } else { rng.random_range(0.5..4.0) };

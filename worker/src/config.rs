@@ -46,6 +46,9 @@ pub struct TrainConfig {
     pub param_hash_every: u64,
     /// Stage-2 initialisation: a stage-1 run directory or checkpoint directory.
     pub init_from: Option<PathBuf>,
+    /// Anchor file (`momad data kmeans`); when absent, k-means anchors are computed from the
+    /// training split into the run directory.
+    pub anchors: Option<PathBuf>,
 }
 
 impl Default for TrainConfig {
@@ -69,6 +72,7 @@ impl Default for TrainConfig {
             max_consecutive_nonfinite: 5,
             param_hash_every: 10,
             init_from: None,
+            anchors: None,
         }
     }
 }

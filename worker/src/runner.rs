@@ -83,10 +83,13 @@ pub struct WorkerContext<'a> {
     pub inject_nonfinite: Vec<(u64, usize)>,
 }
 
-/// Number of floats after the gradients in the collective buffer: loss total, terms, one
-/// non-finite flag per rank.
-pub fn tail_len(terms: usize, world: usize) -> usize {
-    1 + terms + world
+/// Most named loss terms a workload may report per step.
+pub const MAX_TERMS: usize = 128;
+
+/// Number of floats after the gradients in the collective buffer: loss total, [`MAX_TERMS`]
+/// term slots, one non-finite flag per rank.
+pub fn tail_len(world: usize) -> usize {
+    1 + MAX_TERMS + world
 }
 
 /// Runs the training loop to the end (or until stopped/failed).
@@ -100,7 +103,6 @@ pub fn run<W: Workload, C: Collective>(
     ctx: &WorkerContext<'_>,
     workload: &mut W,
     mut model: W::Model,
-    term_names: &[String],
     connect: impl FnOnce(usize) -> Result<C, String>,
     port: &WorkerPort,
     heartbeat: &Heartbeat,
@@ -158,8 +160,8 @@ pub fn run<W: Workload, C: Collective>(
         tracing::info!(loaded = report.loaded, missing = report.missing.len(), unused = report.unused.len(), file = %file.display(), "initialised from a checkpoint");
     }
 
-    let n_terms = term_names.len();
-    let tail = tail_len(n_terms, world);
+    let n_terms = MAX_TERMS;
+    let tail = tail_len(world);
     let total_floats = layout.total() + tail;
     let mut coll = connect(total_floats).map_err(|e| fail(state.step, e))?;
     port.send(&WorkerEvent::Ready { rank, params: layout.total(), start_step: state.step })
@@ -176,6 +178,7 @@ pub fn run<W: Workload, C: Collective>(
         }
     }
 
+    workload.begin(&sampler);
     let slots = ctx.plan.slots_of(rank);
     let samples_per_step = world * ctx.plan.batch;
     let mut flat = vec![0.0f32; layout.total()];
@@ -196,6 +199,9 @@ pub fn run<W: Workload, C: Collective>(
         let frames = sampler.next_step();
         let mine = &frames[slots.clone()];
         let (mut grads, loss, pass) = workload.forward_backward(&model, step, &frames, mine).map_err(|e| fail(step, e))?;
+        if loss.terms.len() > MAX_TERMS {
+            return Err(fail(step, format!("the model reports {} loss terms; at most {MAX_TERMS} fit the collective", loss.terms.len())));
+        }
         let t_flat = Instant::now();
         let injected = ctx.inject_nonfinite.iter().any(|&(s, r)| s == step && r == rank);
         {
@@ -207,7 +213,8 @@ pub fn run<W: Workload, C: Collective>(
                 || buf[..layout.total()].iter().any(|v| !v.is_finite());
             let t = &mut buf[layout.total()..];
             t[0] = if injected { f32::NAN } else { loss.total as f32 };
-            for (i, (_, v)) in loss.terms.iter().enumerate().take(n_terms) {
+            t[1..1 + n_terms].fill(0.0);
+            for (i, (_, v)) in loss.terms.iter().enumerate() {
                 t[1 + i] = *v as f32;
             }
             for r in 0..world {
@@ -251,7 +258,7 @@ pub fn run<W: Workload, C: Collective>(
         let report = StepReport {
             step,
             loss: tail_vals[0] as f64,
-            terms: term_names.iter().cloned().zip(tail_vals[1..1 + n_terms].iter().map(|v| *v as f64)).collect(),
+            terms: loss.terms.iter().map(|(k, _)| k.clone()).zip(tail_vals[1..1 + n_terms].iter().map(|v| *v as f64)).collect(),
             lr,
             grad_norm,
             skipped,

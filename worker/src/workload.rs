@@ -36,6 +36,10 @@ pub trait Workload {
     /// The module being trained (on an autodiff device).
     type Model: Module + Clone;
 
+    /// Called once before the first step with the sampler at the position the run starts from
+    /// (after a resume): start background loading here.
+    fn begin(&mut self, sampler: &momad_dataloader::stream::StreamSampler);
+
     /// Parameter path prefixes trained with `train.backbone_lr_mult`.
     fn backbone_prefixes(&self) -> Vec<&'static str>;
 

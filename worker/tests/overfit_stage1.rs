@@ -3,8 +3,9 @@
 //! `SampleAssembler`, images through the image pipeline, batches from `momad_worker::batch`.
 //! The frames stream as one sequence group (temporal state carried, reset at each pass), AdamW.
 //!
-//! Asserts that the stage-1 loss falls well below its start and that the top-scoring detections
-//! land on the ground-truth boxes (right class, within 1 m in BEV) for most of them.
+//! Asserts that the stage-1 loss falls well below its start, that confident detections (class
+//! probability ≥ 0.3) land on the ground-truth boxes (right class, within 1 m in BEV) for at least
+//! 75 % of them, and that few confident detections lie away from every GT box.
 
 use std::path::PathBuf;
 
@@ -24,11 +25,11 @@ use momad_worker::batch::{model_input, stage_one_targets};
 /// Frames of the scene used for training.
 const FRAMES: usize = 3;
 /// Passes over the frames.
-const PASSES: usize = 70;
+const PASSES: usize = 100;
 /// A detection "lands" on a GT box within this BEV distance (m).
 const HIT_RADIUS_M: f64 = 1.0;
-/// Only GT boxes this close count for the hit rate (the tiny 176×64 input barely resolves farther ones).
-const EVAL_RADIUS_M: f64 = 30.0;
+/// A detection counts with at least this class probability.
+const SCORE_THRESHOLD: f32 = 0.3;
 
 struct TempDir(PathBuf);
 
@@ -62,33 +63,36 @@ fn load_images(root: &std::path::Path, sample: &Sample, pipeline: &ImagePipeline
         .collect()
 }
 
-/// Fraction of GT boxes (within [`EVAL_RADIUS_M`]) that have, among the top-`N_gt` predictions
-/// by score, one of the same class within [`HIT_RADIUS_M`].
+/// Best class and its probability of prediction `i`.
+fn best_class(cls: &[f32], i: usize) -> (usize, f32) {
+    cls[i * 10..(i + 1) * 10].iter().enumerate().fold((0, f32::MIN), |b, (c, v)| if *v > b.1 { (c, *v) } else { b })
+}
+
+fn bev_distance(boxes: &[f32], i: usize, gt: &[f32; 10]) -> f64 {
+    (boxes[i * 11] as f64 - gt[0] as f64).hypot(boxes[i * 11 + 1] as f64 - gt[1] as f64)
+}
+
+/// `(hits, GT count)` of one frame: a GT box is hit when a prediction whose best class is the GT's
+/// class, with probability ≥ [`SCORE_THRESHOLD`], lies within [`HIT_RADIUS_M`] of it.
 fn hit_rate(cls: &[f32], boxes: &[f32], anchors: usize, targets: &StageOneTargets) -> (usize, usize) {
     let t = &targets.det[0];
-    let scores: Vec<(usize, usize, f32)> = (0..anchors)
-        .map(|i| {
-            let row = &cls[i * 10..(i + 1) * 10];
-            let (c, s) = row.iter().enumerate().fold((0, f32::MIN), |b, (c, v)| if *v > b.1 { (c, *v) } else { b });
-            (i, c, s)
-        })
-        .collect();
-    let mut order = scores.clone();
-    order.sort_by(|a, b| b.2.total_cmp(&a.2));
-    let relevant: Vec<usize> = (0..t.labels.len())
-        .filter(|&j| (t.boxes[j][0] as f64).hypot(t.boxes[j][1] as f64) <= EVAL_RADIUS_M)
-        .collect();
-    let top = &order[..(2 * relevant.len()).min(anchors)];
-    let hits = relevant
-        .iter()
-        .filter(|&&j| {
-            top.iter().any(|&(i, c, _)| {
-                let d = (boxes[i * 11] as f64 - t.boxes[j][0] as f64).hypot(boxes[i * 11 + 1] as f64 - t.boxes[j][1] as f64);
-                c == t.labels[j] && d <= HIT_RADIUS_M
+    let hits = (0..t.labels.len())
+        .filter(|&j| {
+            (0..anchors).any(|i| {
+                let (c, p) = best_class(cls, i);
+                c == t.labels[j] && p >= SCORE_THRESHOLD && bev_distance(boxes, i, &t.boxes[j]) <= HIT_RADIUS_M
             })
         })
         .count();
-    (hits, relevant.len())
+    (hits, t.labels.len())
+}
+
+/// Predictions with probability ≥ [`SCORE_THRESHOLD`] farther than 2 m from every GT box.
+fn false_positive_count(cls: &[f32], boxes: &[f32], anchors: usize, targets: &StageOneTargets) -> usize {
+    let t = &targets.det[0];
+    (0..anchors)
+        .filter(|&i| best_class(cls, i).1 >= SCORE_THRESHOLD && t.boxes.iter().all(|g| bev_distance(boxes, i, g) > 2.0))
+        .count()
 }
 
 #[test]
@@ -128,9 +132,8 @@ fn tiny_stage1_overfits_synthetic_frames() {
             let out = model.forward(&input, &states).expect("forward");
             let loss = stage_one_loss(&out.perception, targets, &config, None).expect("loss");
             sum += to_f32(loss.total.clone().detach())[0];
-            if pass == PASSES - 1 && k == 0 { eprintln!("DEBUG terms {:?}", loss.values()); }
             let grads = GradientsParams::from_grads(loss.total.backward(), &model);
-            let lr = if pass < 5 { 2e-4 * (pass + 1) as f64 } else { 1e-3 };
+            let lr = if pass < 5 { 3e-4 * (pass + 1) as f64 } else { 1.5e-3 };
             model = optim.step(lr, model, grads);
             states = out.states;
         }
@@ -142,7 +145,7 @@ fn tiny_stage1_overfits_synthetic_frames() {
 
     // evaluation: no noise, the same streaming order
     let mut states = vec![SlotState::new_group()];
-    let (mut hits, mut relevant) = (0, 0);
+    let (mut hits, mut relevant, mut false_positives) = (0, 0, 0);
     for (input, targets) in &batches {
         let mut input = input.clone();
         input.noise_seeds = None;
@@ -151,11 +154,12 @@ fn tiny_stage1_overfits_synthetic_frames() {
         let cls = to_f32(sigmoid(last_layer.cls.clone()).inner());
         let boxes = to_f32(last_layer.boxes.clone().inner());
         let (h, r) = hit_rate(&cls, &boxes, config.det.num_anchors, targets);
-        for j in 0..targets.det[0].labels.len() { let t = targets.det[0].boxes[j]; let best = (0..config.det.num_anchors).map(|i| ((boxes[i*11] - t[0]).hypot(boxes[i*11+1]-t[1]), cls[i*10+targets.det[0].labels[j]], i)).fold((f32::MAX,0.0,0), |b, x| if x.0 < b.0 {x} else {b}); eprintln!("DEBUG gt {j} label {} at ({:.1},{:.1}) nearest d {:.2} score {:.3}", targets.det[0].labels[j], t[0], t[1], best.0, best.1); }
+        false_positives += false_positive_count(&cls, &boxes, config.det.num_anchors, targets);
         hits += h;
         relevant += r;
         states = out.states;
     }
-    assert!(relevant >= 3, "too few GT boxes within {EVAL_RADIUS_M} m ({relevant})");
-    assert!(hits * 10 >= relevant * 7, "only {hits}/{relevant} GT boxes have a matching top detection; losses {pass_losses:?}");
+    assert!(relevant >= 5, "too few GT boxes ({relevant})");
+    assert!(hits * 4 >= relevant * 3, "only {hits}/{relevant} GT boxes have a detection of their class within {HIT_RADIUS_M} m");
+    assert!(false_positives * 5 <= relevant, "{false_positives} confident detections far from every GT box ({relevant} GT)");
 }

@@ -15,6 +15,15 @@ const WHEEL_RADIUS: f64 = 0.31;
 /// Track width (m).
 const TRACK: f64 = 1.51;
 
+/// A float rounded to 1e-6 (keeps the files small; far below sensor noise).
+fn r6(x: f64) -> f64 {
+    (x * 1e6).round() / 1e6
+}
+
+fn r6a<const N: usize>(v: [f64; N]) -> [f64; N] {
+    v.map(r6)
+}
+
 /// The message files of one scene: `(file name, JSON bytes)`.
 ///
 /// `t0_us` is the time of the first keyframe, `t_start`/`t_end` the covered scene-time interval (s).
@@ -24,14 +33,14 @@ pub fn scene_files(scene: &str, sim: &SimOutput, t0_us: i64, t_start: f64, t_end
         let (u0, u1) = (t0_us + (t_start * 1e6).round() as i64, t0_us + (t_end * 1e6).round() as i64);
         (0..).map(|k| u0 + k * step).take_while(|&u| u <= u1).map(|u| (u, sim.ego_at((u - t0_us) as f64 * 1e-6))).collect()
     };
-    let accel = |e: &EgoState| [e.a, e.lateral_accel(), 9.81];
-    let quat = |e: &EgoState| wxyz_from_yaw(e.yaw);
+    let accel = |e: &EgoState| r6a([e.a, e.lateral_accel(), 9.81]);
+    let quat = |e: &EgoState| r6a(wxyz_from_yaw(e.yaw));
     let mut messages: Vec<(&str, Vec<Value>)> = Vec::new();
     messages.push((
         "ms_imu",
         times(100.0)
             .iter()
-            .map(|(u, e)| json!({"linear_accel": accel(e), "q": quat(e), "rotation_rate": [0.0, 0.0, e.yaw_rate()], "utime": u}))
+            .map(|(u, e)| json!({"linear_accel": accel(e), "q": quat(e), "rotation_rate": r6a([0.0, 0.0, e.yaw_rate()]), "utime": u}))
             .collect(),
     ));
     messages.push((
@@ -39,11 +48,11 @@ pub fn scene_files(scene: &str, sim: &SimOutput, t0_us: i64, t_start: f64, t_end
         times(50.0)
             .iter()
             .map(|(u, e)| {
-                json!({"accel": accel(e), "orientation": quat(e), "pos": [e.x, e.y, 0.0], "rotation_rate": [0.0, 0.0, e.yaw_rate()], "utime": u, "vel": [e.v, 0.0, 0.0]})
+                json!({"accel": accel(e), "orientation": quat(e), "pos": r6a([e.x, e.y, 0.0]), "rotation_rate": r6a([0.0, 0.0, e.yaw_rate()]), "utime": u, "vel": r6a([e.v, 0.0, 0.0])})
             })
             .collect(),
     ));
-    messages.push(("steeranglefeedback", times(100.0).iter().map(|(u, e)| json!({"utime": u, "value": e.steer * STEERING_RATIO})).collect()));
+    messages.push(("steeranglefeedback", times(100.0).iter().map(|(u, e)| json!({"utime": u, "value": r6(e.steer * STEERING_RATIO)})).collect()));
     let rpm = |v: f64| v / (std::f64::consts::TAU * WHEEL_RADIUS) * 60.0;
     let vm: Vec<Value> = times(2.0)
         .iter()
@@ -57,15 +66,15 @@ pub fn scene_files(scene: &str, sim: &SimOutput, t0_us: i64, t_start: f64, t_end
             m.insert("brake_switch".into(), json!(if braking { 2 } else { 1 }));
             m.insert("gear_position".into(), json!(7));
             m.insert("left_signal".into(), json!(i64::from(e.indicator > 0)));
-            m.insert("rear_left_rpm".into(), json!(l));
-            m.insert("rear_right_rpm".into(), json!(r));
+            m.insert("rear_left_rpm".into(), json!(r6(l)));
+            m.insert("rear_right_rpm".into(), json!(r6(r)));
             m.insert("right_signal".into(), json!(i64::from(e.indicator < 0)));
-            m.insert("steering".into(), json!((e.steer * STEERING_RATIO).to_degrees()));
+            m.insert("steering".into(), json!(r6((e.steer * STEERING_RATIO).to_degrees())));
             m.insert("steering_speed".into(), json!(0));
             m.insert("throttle".into(), json!(if e.a > 0.05 { (e.a * 200.0).round() as i64 } else { 0 }));
             m.insert("utime".into(), json!(u));
-            m.insert("vehicle_speed".into(), json!(e.v * 3.6));
-            m.insert("yaw_rate".into(), json!(e.yaw_rate().to_degrees()));
+            m.insert("vehicle_speed".into(), json!(r6(e.v * 3.6)));
+            m.insert("yaw_rate".into(), json!(r6(e.yaw_rate().to_degrees())));
             Value::Object(m)
         })
         .collect();
@@ -78,23 +87,23 @@ pub fn scene_files(scene: &str, sim: &SimOutput, t0_us: i64, t_start: f64, t_end
                 let (l, r) = (rpm(e.v * (1.0 - e.kappa * TRACK / 2.0)), rpm(e.v * (1.0 + e.kappa * TRACK / 2.0)));
                 let front = rpm(e.v * (1.0 + (e.steer.tan()).powi(2)).sqrt());
                 let mut m = Map::new();
-                m.insert("FL_wheel_speed".into(), json!(front * (l / rpm(e.v).max(1e-9)).min(2.0)));
-                m.insert("FR_wheel_speed".into(), json!(front * (r / rpm(e.v).max(1e-9)).min(2.0)));
-                m.insert("RL_wheel_speed".into(), json!(l));
-                m.insert("RR_wheel_speed".into(), json!(r));
+                m.insert("FL_wheel_speed".into(), json!(r6(front * (l / rpm(e.v).max(1e-9)).min(2.0))));
+                m.insert("FR_wheel_speed".into(), json!(r6(front * (r / rpm(e.v).max(1e-9)).min(2.0))));
+                m.insert("RL_wheel_speed".into(), json!(r6(l)));
+                m.insert("RR_wheel_speed".into(), json!(r6(r)));
                 m.insert("left_solar".into(), json!(0));
-                m.insert("longitudinal_accel".into(), json!(e.a));
-                m.insert("meanEffTorque".into(), json!(e.a.max(0.0) * 60.0));
-                m.insert("odom".into(), json!(e.odometer));
-                m.insert("odom_speed".into(), json!(e.v * 3.6));
+                m.insert("longitudinal_accel".into(), json!(r6(e.a)));
+                m.insert("meanEffTorque".into(), json!(r6(e.a.max(0.0) * 60.0)));
+                m.insert("odom".into(), json!(r6(e.odometer)));
+                m.insert("odom_speed".into(), json!(r6(e.v * 3.6)));
                 m.insert("pedal_cc".into(), json!(if e.a > 0.05 { (e.a * 200.0).round() as i64 } else { 0 }));
                 m.insert("regen".into(), json!(if e.a < -0.3 { (-e.a * 10.0).round() as i64 } else { 0 }));
-                m.insert("requestedTorqueAfterProc".into(), json!(e.a * 60.0));
+                m.insert("requestedTorqueAfterProc".into(), json!(r6(e.a * 60.0)));
                 m.insert("right_solar".into(), json!(0));
-                m.insert("steer_corrected".into(), json!((e.steer * STEERING_RATIO).to_degrees()));
+                m.insert("steer_corrected".into(), json!(r6((e.steer * STEERING_RATIO).to_degrees())));
                 m.insert("steer_offset_can".into(), json!(-12.6));
-                m.insert("steer_raw".into(), json!((e.steer * STEERING_RATIO).to_degrees() + 12.6));
-                m.insert("transversal_accel".into(), json!(e.lateral_accel()));
+                m.insert("steer_raw".into(), json!(r6((e.steer * STEERING_RATIO).to_degrees() + 12.6)));
+                m.insert("transversal_accel".into(), json!(r6(e.lateral_accel())));
                 m.insert("utime".into(), json!(u));
                 Value::Object(m)
             })
@@ -105,7 +114,7 @@ pub fn scene_files(scene: &str, sim: &SimOutput, t0_us: i64, t_start: f64, t_end
         times(800.0)
             .iter()
             .map(|(u, e)| {
-                json!({"brake_sensor": 0.17 + (-e.a).max(0.0) * 0.08, "steering_sensor": 0.5 + e.steer / (2.0 * super::ego::MAX_STEER), "throttle_sensor": 0.15 + e.a.max(0.0) * 0.1, "utime": u})
+                json!({"brake_sensor": r6(0.17 + (-e.a).max(0.0) * 0.08), "steering_sensor": r6(0.5 + e.steer / (2.0 * super::ego::MAX_STEER)), "throttle_sensor": r6(0.15 + e.a.max(0.0) * 0.1), "utime": u})
             })
             .collect(),
     ));
@@ -127,7 +136,7 @@ pub fn scene_files(scene: &str, sim: &SimOutput, t0_us: i64, t_start: f64, t_end
         .iter()
         .enumerate()
         .filter(|(i, _)| (*i as f64) >= s0 && (*i as f64) <= s1)
-        .map(|(_, p)| json!([p[0], p[1]]))
+        .map(|(_, p)| json!([r6(p[0]), r6(p[1])]))
         .collect();
     let mut files = Vec::new();
     for (name, rows) in messages {
@@ -166,8 +175,8 @@ mod tests {
         // The pose at the first keyframe is the ego's.
         let at0 = rows.iter().find(|r| r["utime"] == 1_533_000_000_000_000i64).expect("t0");
         let e = s.sim.ego_at(0.0);
-        assert!((at0["pos"][0].as_f64().unwrap_or(0.0) - e.x).abs() < 1e-9);
-        assert!((at0["vel"][0].as_f64().unwrap_or(-1.0) - e.v).abs() < 1e-9);
+        assert!((at0["pos"][0].as_f64().unwrap_or(0.0) - e.x).abs() < 1e-6);
+        assert!((at0["vel"][0].as_f64().unwrap_or(-1.0) - e.v).abs() < 1e-6);
         // Steering consistent with curvature: kappa = tan(steer) / L.
         let steer = get("steeranglefeedback");
         let v = steer.as_array().expect("list")[100]["value"].as_f64().unwrap_or(0.0);

@@ -102,7 +102,7 @@ impl<'a> GroundTexture<'a> {
                             acc[k] += c[k] * 0.25;
                         }
                     }
-                    data[y * nw + x] = acc.map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8);
+                    data[y * nw + x] = acc.map(|v| (v * 255.0 + 0.5).clamp(0.0, 255.0) as u8);
                 }
             }
             tex.mips.push((nw, nh, data.clone()));
@@ -194,7 +194,7 @@ pub struct Frame {
 }
 
 fn shade_sky(light: &Lighting, up: f64) -> [f32; 3] {
-    let e = (up.max(0.0) as f32).powf(0.55);
+    let e = (up.max(0.0) as f32).sqrt();
     std::array::from_fn(|k| light.horizon[k] + (light.zenith[k] - light.horizon[k]) * e)
 }
 
@@ -325,7 +325,7 @@ pub fn render(view: &View, ground: &GroundTexture<'_>, solids: &[Solid], light: 
     for (i, px) in color.iter().enumerate() {
         let n = (lattice_noise((i % w) as i64, (i / w) as i64, salt) - 0.5) * 0.025;
         for k in 0..3 {
-            rgb[i * 3 + k] = ((px[k] * light.exposure + n) * 255.0).round().clamp(0.0, 255.0) as u8;
+            rgb[i * 3 + k] = ((px[k] * light.exposure + n) * 255.0 + 0.5).clamp(0.0, 255.0) as u8;
         }
     }
     Frame { rgb, coverage }
@@ -415,6 +415,11 @@ const GLASS: [f32; 3] = [0.13, 0.16, 0.21];
 const TYRE: [f32; 3] = [0.05, 0.05, 0.05];
 const SKIN: [f32; 3] = [0.78, 0.6, 0.48];
 const HAIR: [f32; 3] = [0.1, 0.08, 0.06];
+
+/// `x mod p` for `p > 0`, in `[0, p)` (cheaper than `rem_euclid`).
+fn wrap(x: f64, p: f64) -> f64 {
+    x - (x / p).floor() * p
+}
 
 fn scale(c: [f32; 3], f: f32) -> [f32; 3] {
     c.map(|v| v * f)
@@ -553,7 +558,7 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
                 let r = 0.5;
                 if wheel(half.x - 2.4, r) || wheel(-half.x + 2.8, r) {
                     TYRE
-                } else if (0.44..0.86).contains(&fz) && (x + half.x).rem_euclid(1.35) > 0.14 && x < half.x - 0.4 {
+                } else if (0.44..0.86).contains(&fz) && wrap(x + half.x, 1.35) > 0.14 && x < half.x - 0.4 {
                     GLASS
                 } else if (0.16..0.24).contains(&fz) {
                     second
@@ -584,7 +589,7 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
                 if wheel(half.x - 1.2, r) || wheel(-half.x + 1.3, r) {
                     TYRE
                 } else if (0.28..0.38).contains(&fz) {
-                    if ((x + z) / 0.35).floor().rem_euclid(2.0) < 1.0 { second } else { body }
+                    if wrap(((x + z) / 0.35).floor(), 2.0) < 1.0 { second } else { body }
                 } else if fz > 0.6 && x > half.x - 2.0 {
                     GLASS
                 } else {
@@ -661,7 +666,7 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
         }
         LookStyle::Barrier => match face {
             Face::Front | Face::Back => {
-                if ((q.y + z) / 0.3).floor().rem_euclid(2.0) < 1.0 { body } else { second }
+                if wrap(((q.y + z) / 0.3).floor(), 2.0) < 1.0 { body } else { second }
             }
             Face::Top => second,
             _ => scale(second, 0.9),
@@ -688,8 +693,9 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
             Face::Bottom => [0.2, 0.2, 0.2],
             _ => {
                 let along = if side { x + half.x } else { q.y + half.y };
-                let floor = z.rem_euclid(3.2);
-                let window = floor > 1.0 && floor < 2.4 && along.rem_euclid(2.6) > 0.6 && along.rem_euclid(2.6) < 2.0 && z > 0.8;
+                let floor = wrap(z, 3.2);
+                let col = wrap(along, 2.6);
+                let window = floor > 1.0 && floor < 2.4 && col > 0.6 && col < 2.0 && z > 0.8;
                 if window {
                     second
                 } else if z < 0.8 {

@@ -137,6 +137,12 @@ impl Spawner<'_> {
     }
 
     fn place_vehicles(&mut self, count: usize, near: Option<(DVec2, f64)>) {
+        self.place_vehicles_of(count, near, None);
+    }
+
+    /// Moving vehicles on road lanes (`near`: only lanes whose middle is within a radius of a
+    /// point; `only`: force one kind; bicycles always ride in outer lanes).
+    fn place_vehicles_of(&mut self, count: usize, near: Option<(DVec2, f64)>, only: Option<AgentKind>) {
         let town = self.town;
         let lanes: Vec<usize> = self
             .road_lanes()
@@ -148,7 +154,12 @@ impl Spawner<'_> {
             let LaneKind::Road { road, index, .. } = town.lanes[lane].kind else { continue };
             let outer = index + 1 == town.roads[road].lanes_per_dir;
             let r: f64 = self.rng.random();
-            let kind = if r < 0.72 {
+            let kind = if let Some(k) = only {
+                if k == AgentKind::Bicycle && !outer {
+                    continue;
+                }
+                k
+            } else if r < 0.72 {
                 AgentKind::Car
             } else if r < 0.80 {
                 AgentKind::Truck
@@ -205,7 +216,7 @@ impl Spawner<'_> {
                 let mut s = 9.0 + self.rng.random_range(0.0..4.0);
                 while s < travel_len - 9.0 {
                     let r: f64 = self.rng.random();
-                    let kind = if r < 0.9 { AgentKind::Car } else if r < 0.96 { AgentKind::Truck } else { AgentKind::Trailer };
+                    let kind = if r < 0.86 { AgentKind::Car } else if r < 0.93 { AgentKind::Truck } else { AgentKind::Trailer };
                     let spec = self.spec(kind, true);
                     let l = spec.size[0];
                     let (lo, hi) = (s, s + l);
@@ -397,6 +408,11 @@ fn draw(town: &Town, seed: u64, scene: usize, attempt: usize, frames: usize, tur
     sp.place_vehicles(n, None);
     let extra = sp.rng.random_range(4..12usize);
     sp.place_vehicles(extra, Some((ego, 120.0)));
+    // Two-wheelers are rare in the mix; make sure some ride near the ego.
+    let bikes = sp.rng.random_range(2..6usize);
+    sp.place_vehicles_of(bikes, Some((ego, 130.0)), Some(AgentKind::Bicycle));
+    let motos = sp.rng.random_range(0..3usize);
+    sp.place_vehicles_of(motos, Some((ego, 130.0)), Some(AgentKind::Motorcycle));
     let mut avoid = Vec::new();
     if sp.rng.random_bool(0.6) {
         if let Some(zone) = sp.place_roadwork(ego) {
@@ -405,7 +421,7 @@ fn draw(town: &Town, seed: u64, scene: usize, attempt: usize, frames: usize, tur
     }
     let occupancy = sp.rng.random_range(0.25..0.75);
     sp.place_parked(occupancy, &avoid);
-    let per_km = sp.rng.random_range(18.0..40.0);
+    let per_km = sp.rng.random_range(12.0..30.0);
     sp.place_walkers(per_km);
     let standing = sp.rng.random_range(4..14usize);
     let barriers = if sp.rng.random_bool(0.35) { sp.rng.random_range(1..4usize) } else { 0 };

@@ -28,6 +28,25 @@ enum Command {
     Data(data::DataCommand),
     /// Train with data-parallel worker processes (stage 1 or 2, from the config).
     Train(train::TrainArgs),
+    /// A worker process (started by `momad train`; not for direct use).
+    #[command(hide = true)]
+    Worker {
+        /// Run directory.
+        #[arg(long)]
+        run_dir: std::path::PathBuf,
+        /// Rank.
+        #[arg(long)]
+        rank: usize,
+        /// Workers in the job.
+        #[arg(long)]
+        world_size: usize,
+        /// iceoryx2 job id.
+        #[arg(long)]
+        job_id: String,
+        /// Resume from the newest checkpoint.
+        #[arg(long)]
+        resume: bool,
+    },
 }
 
 /// An error with the exit code it maps to.
@@ -75,6 +94,14 @@ fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Data(cmd) => data::run(cmd),
         Command::Train(args) => train::run(args),
+        Command::Worker { run_dir, rank, world_size, job_id, resume } => {
+            let code = momad_worker::process::main(&momad_worker::process::WorkerArgs { run_dir, rank, world_size, job_id, resume });
+            if code == std::process::ExitCode::SUCCESS {
+                Ok(())
+            } else {
+                std::process::exit(if code == std::process::ExitCode::from(3) { 3 } else { 1 });
+            }
+        }
     }
 }
 

@@ -109,6 +109,17 @@ pub(crate) fn prepare_run(resolved: &ResolvedConfig, run_dir: &Path) -> anyhow::
     };
     momad_worker::checkpoint::write_json(&run_dir.join(WORKER_CONFIG_FILE), &wc)?;
     plan.save(run_dir)?;
+    let anchors_path = run_dir.join(momad_worker::process::ANCHORS_FILE);
+    let anchors = match &cfg.train.anchors {
+        Some(p) => momad_model::AnchorSet::read(p).with_context(|| format!("train.anchors = {}", p.display()))?,
+        None => momad_worker::anchors::compute_anchor_set(
+            source.samples(),
+            &cfg.model,
+            &momad_worker::anchors::AnchorSettings { seed: cfg.train.seed, ..Default::default() },
+        ),
+    };
+    anchors.check_fits(&cfg.model).context("the anchor set does not fit the model")?;
+    anchors.write(&anchors_path).with_context(|| format!("cannot write {}", anchors_path.display()))?;
     Ok(plan)
 }
 

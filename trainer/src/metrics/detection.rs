@@ -533,7 +533,7 @@ pub fn evaluate_detection(
             preds: s
                 .predictions
                 .iter()
-                .filter(|p| ego_distance(&p.translation, &s.ego_translation) <= range(p.class))
+                .filter(|p| ego_distance(&p.translation, &s.ego_translation) < range(p.class))
                 .filter(|p| !in_bicycle_rack(p.class, &p.translation, &s.bicycle_racks))
                 .collect(),
         })

@@ -95,7 +95,7 @@ pub struct PlanningMetrics {
 /// [`MetricsError::GtLength`] or [`MetricsError::CollisionStepCount`] when a frame is shorter than
 /// the horizon.
 pub fn planning_outcomes(frames: &[PlanningFrame], steps: usize) -> Result<Vec<PlanningOutcome>, MetricsError> {
-    if steps == 0 || steps % STEPS_PER_SECOND != 0 {
+    if steps == 0 || !steps.is_multiple_of(STEPS_PER_SECOND) {
         return Err(MetricsError::PlanningSteps { steps });
     }
     for f in frames {

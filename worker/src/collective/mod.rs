@@ -33,7 +33,7 @@ pub use job_spec::{
     DEFAULT_CONNECT_TIMEOUT, DEFAULT_LIVENESS_INTERVAL, DEFAULT_RUNTIME_DIR, DEFAULT_SPIN, DEFAULT_TIMEOUT,
     JobSpec, MAX_JOB_ID_LEN, MAX_RUNTIME_DIR_LEN, SOCKET_PATH_LIMIT,
 };
-pub use reduce_kernel::reduce_into;
+pub use reduce_kernel::{STREAMING_MIN_FLOATS, reduce_into};
 pub use reduced::Reduced;
 
 /// Collective operations among the `world_size` ranks of one job.

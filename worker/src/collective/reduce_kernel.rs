@@ -7,6 +7,11 @@ use std::mem::MaybeUninit;
 /// inputs stream through.
 const BLOCK: usize = 1024;
 
+/// Outputs of at least this many floats (4 MiB) are written with non-temporal stores on x86-64:
+/// a chunk that large does not stay in cache for its readers anyway, and bypassing the cache
+/// saves the read-for-ownership of every output line (a quarter of the kernel's memory traffic).
+pub const STREAMING_MIN_FLOATS: usize = 1 << 20;
+
 /// Writes `(inputs[0][i] + inputs[1][i] + … ) * scale` into `out[i]`, adding left to right.
 ///
 /// # Shapes
@@ -20,23 +25,15 @@ pub fn reduce_into(out: &mut [MaybeUninit<f32>], inputs: &[&[f32]], scale: f32) 
     for input in inputs {
         assert_eq!(input.len(), out.len(), "reduce_into input length differs from output");
     }
-    match inputs {
-        [a] => {
-            for (o, &x) in out.iter_mut().zip(a.iter()) {
-                o.write(x * scale);
-            }
-        }
-        [a, b] => {
-            for ((o, &x), &y) in out.iter_mut().zip(a.iter()).zip(b.iter()) {
-                o.write((x + y) * scale);
-            }
-        }
-        [a, b, rest @ ..] => {
-            let mut acc = [0.0f32; BLOCK];
-            let mut start = 0;
-            while start < out.len() {
-                let end = (start + BLOCK).min(out.len());
-                let acc = &mut acc[..end - start];
+    let streaming = out.len() >= STREAMING_MIN_FLOATS;
+    let mut acc = [0.0f32; BLOCK];
+    let mut start = 0;
+    while start < out.len() {
+        let end = (start + BLOCK).min(out.len());
+        let acc = &mut acc[..end - start];
+        match inputs {
+            [a] => acc.copy_from_slice(&a[start..end]),
+            [a, b, rest @ ..] => {
                 for ((s, &x), &y) in acc.iter_mut().zip(&a[start..end]).zip(&b[start..end]) {
                     *s = x + y;
                 }
@@ -45,13 +42,69 @@ pub fn reduce_into(out: &mut [MaybeUninit<f32>], inputs: &[&[f32]], scale: f32) 
                         *s += x;
                     }
                 }
-                for (o, &s) in out[start..end].iter_mut().zip(acc.iter()) {
-                    o.write(s * scale);
-                }
-                start = end;
             }
+            [] => {}
         }
-        [] => {}
+        store_scaled(&mut out[start..end], acc, scale, streaming);
+        start = end;
+    }
+    if streaming {
+        store_fence();
+    }
+}
+
+/// `out[i] = acc[i] * scale`, with non-temporal stores when `streaming` (x86-64 only).
+#[inline]
+fn store_scaled(out: &mut [MaybeUninit<f32>], acc: &[f32], scale: f32, streaming: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if streaming {
+        stream_scaled(out, acc, scale);
+        return;
+    }
+    let _ = streaming;
+    for (o, &s) in out.iter_mut().zip(acc) {
+        o.write(s * scale);
+    }
+}
+
+/// Non-temporal `out[i] = acc[i] * scale` (SSE, part of the x86-64 baseline).
+#[cfg(target_arch = "x86_64")]
+fn stream_scaled(out: &mut [MaybeUninit<f32>], acc: &[f32], scale: f32) {
+    use std::arch::x86_64::{_mm_loadu_ps, _mm_mul_ps, _mm_set1_ps, _mm_stream_ps};
+    let n = out.len().min(acc.len());
+    // Plain stores up to the first 16-byte boundary, then aligned streaming stores.
+    let misalignment = (out.as_ptr() as usize) % 16;
+    let head = if misalignment == 0 { 0 } else { ((16 - misalignment) / 4).min(n) };
+    for i in 0..head {
+        out[i].write(acc[i] * scale);
+    }
+    let body = head + (n - head) / 4 * 4;
+    // SAFETY: `i + 4 <= body <= n` keeps every load and store in bounds; `out.as_mut_ptr() + head`
+    // is 16-byte aligned (f32 slices are 4-byte aligned, so `head` floats reach the boundary) and
+    // `i - head` is a multiple of 4, so every `_mm_stream_ps` target is 16-byte aligned; SSE is
+    // always available on x86-64.
+    unsafe {
+        let factor = _mm_set1_ps(scale);
+        let dst = out.as_mut_ptr().cast::<f32>();
+        let mut i = head;
+        while i < body {
+            let v = _mm_loadu_ps(acc.as_ptr().add(i));
+            _mm_stream_ps(dst.add(i), _mm_mul_ps(v, factor));
+            i += 4;
+        }
+    }
+    for i in body..n {
+        out[i].write(acc[i] * scale);
+    }
+}
+
+/// Orders the non-temporal stores before the stores that publish the result.
+#[inline]
+fn store_fence() {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: `sfence` has no preconditions; SSE is part of the x86-64 baseline.
+    unsafe {
+        std::arch::x86_64::_mm_sfence();
     }
 }
 
@@ -97,6 +150,28 @@ mod tests {
                 let got = run(&inputs, scale);
                 for (i, g) in got.iter().enumerate() {
                     assert_eq!(g.to_bits(), rank_order(&inputs, i, scale).to_bits(), "world={world} n={n} i={i}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_streaming_path_matches_the_rank_order_sum_at_any_alignment() {
+        let n = STREAMING_MIN_FLOATS + 37;
+        for world in [1, 2, 3] {
+            let inputs: Vec<Vec<f32>> = (0..world).map(|r| pseudo_random(r as u64 + 99, n + 3)).collect();
+            for shift in 0..3 {
+                let views: Vec<&[f32]> = inputs.iter().map(|v| &v[shift..shift + n]).collect();
+                let mut out = vec![MaybeUninit::uninit(); n + 3];
+                reduce_into(&mut out[shift..shift + n], &views, 0.5);
+                for (i, o) in out[shift..shift + n].iter().enumerate() {
+                    // SAFETY: reduce_into wrote every element of this range.
+                    let got = unsafe { o.assume_init() };
+                    let mut acc = views[0][i];
+                    for v in &views[1..] {
+                        acc += v[i];
+                    }
+                    assert_eq!(got.to_bits(), (acc * 0.5).to_bits(), "world={world} shift={shift} i={i}");
                 }
             }
         }

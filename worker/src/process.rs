@@ -1,0 +1,173 @@
+//! The worker process (`momad worker …`, started by the coordinator): reads its inputs from the
+//! run directory, builds the model replica, joins the control plane and the collective, and runs
+//! the step loop. Exit codes: 0 finished or stopped, 1 failed (reported to the coordinator),
+//! 3 the coordinator disappeared.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::Duration;
+
+use burn::prelude::*;
+use momad_model::{AnchorSet, MomadModelConfig, PerceptionConfig};
+
+use crate::checkpoint;
+use crate::collective::{DEFAULT_RUNTIME_DIR, IceoryxCollective, JobSpec, job_config};
+use crate::config::{WORKER_CONFIG_FILE, WorkerConfig};
+use crate::control::{Heartbeat, WorkerEvent, WorkerPort};
+use crate::momad_workload::MomadWorkload;
+use crate::params::assign_deterministic_ids;
+use crate::plan::ShardPlan;
+use crate::runner::{self, WorkerContext, WorkerFailure};
+
+/// File name of the anchor set in the run directory.
+pub const ANCHORS_FILE: &str = "anchors.json";
+
+/// Command-line arguments of a worker.
+#[derive(Debug, Clone)]
+pub struct WorkerArgs {
+    /// Run directory (holds `worker.json`, `plan.json`, `anchors.json`).
+    pub run_dir: PathBuf,
+    /// Rank.
+    pub rank: usize,
+    /// Workers in the job.
+    pub world_size: usize,
+    /// iceoryx2 job id.
+    pub job_id: String,
+    /// Resume from the newest checkpoint.
+    pub resume: bool,
+}
+
+/// Test hook: `MOMAD_INJECT_NONFINITE="step:rank,step:rank"` (1-based steps) replaces the local
+/// loss of those ranks at those steps by NaN.
+fn injected_faults() -> Vec<(u64, usize)> {
+    std::env::var("MOMAD_INJECT_NONFINITE")
+        .ok()
+        .map(|v| {
+            v.split(',')
+                .filter_map(|p| {
+                    let (s, r) = p.split_once(':')?;
+                    Some((s.trim().parse::<u64>().ok()?.checked_sub(1)?, r.trim().parse().ok()?))
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Builds the model replica exactly as every rank does (seeded, deterministic parameter ids).
+///
+/// # Errors
+/// A bad anchor set.
+pub fn build_model(cfg: &WorkerConfig, anchors: Option<&AnchorSet>, device: &Device) -> Result<momad_model::MomadModel, String> {
+    device.seed(cfg.train.seed);
+    let perception = PerceptionConfig::new(cfg.model.clone(), anchors).map_err(|e| e.to_string())?;
+    Ok(assign_deterministic_ids(MomadModelConfig { perception }.init(device)))
+}
+
+fn setup(args: &WorkerArgs) -> Result<(WorkerConfig, ShardPlan, Option<AnchorSet>), String> {
+    let cfg: WorkerConfig = checkpoint::read_json(&args.run_dir.join(WORKER_CONFIG_FILE)).map_err(|e| e.to_string())?;
+    let plan = ShardPlan::load(&args.run_dir).map_err(|e| e.to_string())?;
+    if plan.world_size != args.world_size {
+        return Err(format!("plan.json is for {} workers but this job has {}", plan.world_size, args.world_size));
+    }
+    let anchors_path = args.run_dir.join(ANCHORS_FILE);
+    let anchors = if anchors_path.exists() {
+        Some(AnchorSet::read(&anchors_path).map_err(|e| format!("{}: {e}", anchors_path.display()))?)
+    } else {
+        None
+    };
+    Ok((cfg, plan, anchors))
+}
+
+/// Runs a worker to the end; returns its exit code.
+pub fn main(args: &WorkerArgs) -> ExitCode {
+    let rank = args.rank;
+    let (cfg, plan, anchors) = match setup(args) {
+        Ok(x) => x,
+        Err(e) => {
+            tracing::error!(rank, "{e}");
+            return ExitCode::from(1);
+        }
+    };
+    let runtime = Path::new(DEFAULT_RUNTIME_DIR);
+    let iox = match job_config(runtime, &args.job_id) {
+        Ok(c) => c,
+        Err(e) => {
+            tracing::error!(rank, "iceoryx2 config: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let port = match WorkerPort::open(&iox, &args.job_id, args.world_size, rank) {
+        Ok(p) => p,
+        Err(e) => {
+            tracing::error!(rank, "{e}");
+            return ExitCode::from(1);
+        }
+    };
+    let report = |step: u64, message: String| {
+        tracing::error!(rank, step = step + 1, "{message}");
+        let _ = port.send(&WorkerEvent::Failed { rank, step, message });
+        ExitCode::from(1)
+    };
+    let heartbeat = match Heartbeat::start(
+        &iox,
+        &args.job_id,
+        args.world_size,
+        rank,
+        Duration::from_secs_f64(cfg.comm.heartbeat_interval_s),
+        Duration::from_secs(5),
+    ) {
+        Ok(h) => h,
+        Err(e) => return report(0, e.to_string()),
+    };
+    let device = Device::flex().autodiff();
+    let source: Arc<dyn momad_dataloader::source::FrameSource> =
+        match momad_dataloader::source::open_split(&cfg.data, &cfg.data.train_split) {
+            Ok(s) => Arc::from(s),
+            Err(e) => return report(0, format!("cannot open the training split: {e}")),
+        };
+    if let Err(e) = plan.check_samples(source.samples()) {
+        return report(0, e);
+    }
+    let model = match build_model(&cfg, anchors.as_ref(), &device) {
+        Ok(m) => m,
+        Err(e) => return report(0, e),
+    };
+    let mut workload = MomadWorkload::new(cfg.model.clone(), &cfg.data, source, plan.slots_of(rank), device.clone(), cfg.train.seed);
+    let ctx = WorkerContext {
+        run_dir: args.run_dir.clone(),
+        rank,
+        train: &cfg.train,
+        comm: &cfg.comm,
+        plan: &plan,
+        device,
+        resume: args.resume,
+        inject_nonfinite: injected_faults(),
+    };
+    let job = args.job_id.clone();
+    let world = args.world_size;
+    let timeout = Duration::from_secs_f64(cfg.comm.collective_timeout_s);
+    let connect = move |n_floats: usize| {
+        let mut spec = JobSpec::new(job, rank, world, n_floats);
+        spec.timeout = timeout;
+        spec.connect_timeout = timeout.max(Duration::from_secs(60));
+        IceoryxCollective::connect(spec).map_err(|e| e.to_string())
+    };
+    let result = runner::run(&ctx, &mut workload, model, connect, &port, &heartbeat);
+    drop(workload);
+    match result {
+        Ok(hash) => {
+            tracing::info!(rank, params_hash = format!("{hash:016x}"), "finished");
+            ExitCode::SUCCESS
+        }
+        Err(WorkerFailure::Stopped(step)) => {
+            tracing::info!(rank, step, "stopped by the coordinator");
+            ExitCode::SUCCESS
+        }
+        Err(WorkerFailure::CoordinatorGone) => {
+            tracing::error!(rank, "the coordinator is gone; exiting");
+            ExitCode::from(3)
+        }
+        Err(WorkerFailure::Failed { step, message }) => report(step, message),
+    }
+}
