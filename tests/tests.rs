@@ -1,1 +1,17 @@
+//! End-to-end tests that run the real `momad` binary (built by `cargo test --release`).
+//!
+//! Modules:
+//! - `train`: multi-process training — determinism, world-size equivalence, run-dir contents;
+//! - `resume`: stop and resume continue bit-identically;
+//! - `faults`: dead, stopped and lost processes, restarts, concurrent jobs, non-finite steps;
+//! - `config_errors`: bad configs and arguments fail with messages naming the key;
+//! - `data`: dataset commands on good and broken trees.
 
+#[macro_use]
+mod util;
+
+mod config_errors;
+mod data;
+mod faults;
+mod resume;
+mod train;

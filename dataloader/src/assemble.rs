@@ -30,7 +30,8 @@ use crate::geometry::{mat4_to_rows_f32, pose, quat_from_wxyz, viewpad, yaw_of};
 use crate::map_vector::{MapVectorConfig, vectorize};
 use crate::nuscenes::tables::SampleAnnotation;
 use crate::nuscenes::{
-    CanBusError, CanBusScene, Database, DatabaseError, MapExpansion, MapExpansionError, SplitError, Splits,
+    CanBusError, CanBusScene, Database, DatabaseError, MapExpansion, MapExpansionError, SplitError,
+    Splits,
 };
 use crate::sample::{CameraInfo, FUTURE_STEPS, GlobalBox, GtBox, Sample, Trajectory};
 
@@ -70,7 +71,11 @@ pub struct AssembleConfig {
 
 impl Default for AssembleConfig {
     fn default() -> Self {
-        Self { map_vectors: true, map: MapVectorConfig::default(), ego_status_fallback: EgoStatusFallback::default() }
+        Self {
+            map_vectors: true,
+            map: MapVectorConfig::default(),
+            ego_status_fallback: EgoStatusFallback::default(),
+        }
     }
 }
 
@@ -145,19 +150,33 @@ impl<'a> SampleAssembler<'a> {
     /// Assembles every sample of a scene, in chain order (CAN bus read once).
     pub fn assemble_scene(&self, scene: usize) -> Result<Vec<Sample>, AssembleError> {
         let can = CanBusScene::load(self.db.root(), &self.db.scene[scene].name)?;
-        self.db.scene_samples(scene).iter().map(|&s| self.assemble_index(s, can.as_ref())).collect()
+        self.db
+            .scene_samples(scene)
+            .iter()
+            .map(|&s| self.assemble_index(s, can.as_ref()))
+            .collect()
     }
 
     /// Assembles the scenes named `scene_names` that exist in the database (names not present are
     /// skipped, as SparseDrive's converter filters a split to the available scenes), in timestamp
     /// order (ties by token). Scenes are assembled in parallel.
     pub fn assemble_scenes(&self, scene_names: &[String]) -> Result<Vec<Sample>, AssembleError> {
-        let mut scenes: Vec<usize> = scene_names.iter().filter_map(|n| self.db.scene_index_by_name(n).ok()).collect();
+        let mut scenes: Vec<usize> = scene_names
+            .iter()
+            .filter_map(|n| self.db.scene_index_by_name(n).ok())
+            .collect();
         scenes.sort_unstable();
         scenes.dedup();
-        let per_scene = scenes.par_iter().map(|&sc| self.assemble_scene(sc)).collect::<Result<Vec<_>, _>>()?;
+        let per_scene = scenes
+            .par_iter()
+            .map(|&sc| self.assemble_scene(sc))
+            .collect::<Result<Vec<_>, _>>()?;
         let mut out: Vec<Sample> = per_scene.into_iter().flatten().collect();
-        out.sort_by(|a, b| a.timestamp_us.cmp(&b.timestamp_us).then_with(|| a.token.cmp(&b.token)));
+        out.sort_by(|a, b| {
+            a.timestamp_us
+                .cmp(&b.timestamp_us)
+                .then_with(|| a.token.cmp(&b.token))
+        });
         Ok(out)
     }
 
@@ -169,15 +188,23 @@ impl<'a> SampleAssembler<'a> {
 
     /// Assembles every scene of the database in timestamp order.
     pub fn assemble_all(&self) -> Result<Vec<Sample>, AssembleError> {
-        let names: Vec<String> = self.db.scene.rows().iter().map(|s| s.name.clone()).collect();
+        let names: Vec<String> = self
+            .db
+            .scene
+            .rows()
+            .iter()
+            .map(|s| s.name.clone())
+            .collect();
         self.assemble_scenes(&names)
     }
 
     fn keyframe(&self, s: usize, channel: &str) -> Result<usize, AssembleError> {
-        self.db.keyframe(s, channel).ok_or_else(|| AssembleError::MissingKeyframe {
-            sample: self.db.sample[s].token.clone(),
-            channel: channel.to_owned(),
-        })
+        self.db
+            .keyframe(s, channel)
+            .ok_or_else(|| AssembleError::MissingKeyframe {
+                sample: self.db.sample[s].token.clone(),
+                channel: channel.to_owned(),
+            })
     }
 
     /// `ego2global · lidar2ego` of sample `s`'s LIDAR_TOP keyframe, and the two parts.
@@ -185,7 +212,11 @@ impl<'a> SampleAssembler<'a> {
         let sd = self.keyframe(s, LIDAR)?;
         let cs = self.db.calibration_of(sd);
         let ep = self.db.ego_pose_of(sd);
-        Ok((pose(cs.translation, cs.rotation), pose(ep.translation, ep.rotation), sd))
+        Ok((
+            pose(cs.translation, cs.rotation),
+            pose(ep.translation, ep.rotation),
+            sd,
+        ))
     }
 
     fn assemble_index(&self, s: usize, can: Option<&CanBusScene>) -> Result<Sample, AssembleError> {
@@ -197,7 +228,10 @@ impl<'a> SampleAssembler<'a> {
         let lidar2global = ego2global * lidar2ego;
         let global2lidar = lidar2global.inverse();
 
-        let cameras = CAMERAS.iter().map(|ch| self.camera(s, ch, &global2lidar)).collect::<Result<Vec<_>, _>>()?;
+        let cameras = CAMERAS
+            .iter()
+            .map(|ch| self.camera(s, ch, &global2lidar))
+            .collect::<Result<Vec<_>, _>>()?;
 
         let mut boxes = Vec::new();
         for &a in db.sample_annotations(s) {
@@ -242,7 +276,12 @@ impl<'a> SampleAssembler<'a> {
         })
     }
 
-    fn camera(&self, s: usize, channel: &str, global2lidar: &DAffine3) -> Result<CameraInfo, AssembleError> {
+    fn camera(
+        &self,
+        s: usize,
+        channel: &str,
+        global2lidar: &DAffine3,
+    ) -> Result<CameraInfo, AssembleError> {
         let db = self.db;
         let sd = self.keyframe(s, channel)?;
         let rec = &db.sample_data[sd];
@@ -250,7 +289,10 @@ impl<'a> SampleAssembler<'a> {
         let ep = db.ego_pose_of(sd);
         let intrinsic = cs
             .intrinsic()
-            .ok_or_else(|| AssembleError::MissingIntrinsic { token: cs.token.clone(), channel: channel.to_owned() })?;
+            .ok_or_else(|| AssembleError::MissingIntrinsic {
+                token: cs.token.clone(),
+                channel: channel.to_owned(),
+            })?;
         let cam2ego = pose(cs.translation, cs.rotation);
         let cam_ego2global = pose(ep.translation, ep.rotation);
         let cam2lidar = *global2lidar * cam_ego2global * cam2ego;
@@ -271,7 +313,12 @@ impl<'a> SampleAssembler<'a> {
         })
     }
 
-    fn gt_box(&self, a: usize, lidar_sd: usize, global2lidar: &DAffine3) -> Result<GtBox, AssembleError> {
+    fn gt_box(
+        &self,
+        a: usize,
+        lidar_sd: usize,
+        global2lidar: &DAffine3,
+    ) -> Result<GtBox, AssembleError> {
         let db = self.db;
         let ann = &db.sample_annotation[a];
         let center = global2lidar.transform_point3(DVec3::from_array(ann.translation));
@@ -328,10 +375,22 @@ impl<'a> SampleAssembler<'a> {
         if !has_prev && !has_next {
             return Ok(None);
         }
-        let first = if has_prev { db.sample_annotation.try_get(&cur.prev)? } else { cur };
-        let last = if has_next { db.sample_annotation.try_get(&cur.next)? } else { cur };
+        let first = if has_prev {
+            db.sample_annotation.try_get(&cur.prev)?
+        } else {
+            cur
+        };
+        let last = if has_next {
+            db.sample_annotation.try_get(&cur.next)?
+        } else {
+            cur
+        };
         let time_diff = self.sample_time_s(last)? - self.sample_time_s(first)?;
-        let max = if has_prev && has_next { 2.0 * MAX_TIME_DIFF_S } else { MAX_TIME_DIFF_S };
+        let max = if has_prev && has_next {
+            2.0 * MAX_TIME_DIFF_S
+        } else {
+            MAX_TIME_DIFF_S
+        };
         if time_diff > max {
             return Ok(None);
         }
@@ -340,7 +399,11 @@ impl<'a> SampleAssembler<'a> {
             (last.translation[1] - first.translation[1]) / time_diff,
             (last.translation[2] - first.translation[2]) / time_diff,
         ];
-        Ok(if v.iter().all(|x| x.is_finite()) { Some(v) } else { None })
+        Ok(if v.iter().all(|x| x.is_finite()) {
+            Some(v)
+        } else {
+            None
+        })
     }
 
     /// SparseDrive's agent future: PredictHelper's annotation walk, agent frame and back.
@@ -392,7 +455,11 @@ impl<'a> SampleAssembler<'a> {
     }
 
     /// SparseDrive's ego future and the two commands.
-    fn ego_future(&self, s: usize, global2lidar: &DAffine3) -> Result<(Trajectory, Command, Command), AssembleError> {
+    fn ego_future(
+        &self,
+        s: usize,
+        global2lidar: &DAffine3,
+    ) -> Result<(Trajectory, Command, Command), AssembleError> {
         let db = self.db;
         let mut positions = Vec::with_capacity(FUTURE_STEPS + 1);
         let mut valid = Vec::with_capacity(FUTURE_STEPS + 1);
@@ -431,7 +498,11 @@ impl<'a> SampleAssembler<'a> {
         let rec = &db.sample_data[lidar_sd];
         let state = |sd: usize| {
             let ep = db.ego_pose_of(sd);
-            (DVec3::from_array(ep.translation), quat_from_wxyz(ep.rotation), ep.timestamp as f64 * 1e-6)
+            (
+                DVec3::from_array(ep.translation),
+                quat_from_wxyz(ep.rotation),
+                ep.timestamp as f64 * 1e-6,
+            )
         };
         let here = state(lidar_sd);
         let prev = db.sample_data.index_of(&rec.prev).map(state);
@@ -489,7 +560,11 @@ pub fn pyquaternion_yaw(q: DQuat) -> f64 {
 }
 
 fn wrap_pi(a: f64) -> f64 {
-    if a > std::f64::consts::PI { a - std::f64::consts::TAU } else { a }
+    if a > std::f64::consts::PI {
+        a - std::f64::consts::TAU
+    } else {
+        a
+    }
 }
 
 /// The devkit's `make_2d_rotation_matrix` (row-major).
@@ -516,14 +591,18 @@ mod tests {
 
     fn edit(dir: &Path, table: &str, f: impl FnOnce(&mut Vec<serde_json::Value>)) {
         let p = dir.join("v1.0-mini").join(format!("{table}.json"));
-        let mut rows: Vec<serde_json::Value> = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+        let mut rows: Vec<serde_json::Value> =
+            serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
         f(&mut rows);
         std::fs::write(&p, serde_json::to_vec(&rows).unwrap()).unwrap();
     }
 
     fn assemble_all(dir: &Path, config: AssembleConfig) -> Vec<Sample> {
         let db = Database::load(dir, "v1.0-mini").unwrap();
-        SampleAssembler::new(&db, config).unwrap().assemble_all().unwrap()
+        SampleAssembler::new(&db, config)
+            .unwrap()
+            .assemble_all()
+            .unwrap()
     }
 
     /// A global point in the lidar frame of a fixture scene at `t_us`, computed by hand from the
@@ -531,8 +610,14 @@ mod tests {
     fn hand_lidar(scene: &SceneSpec, t_us: i64, p: [f64; 2]) -> [f64; 2] {
         let (e, _, yaw) = scene.ego(t_us);
         let (dx, dy) = (p[0] - e[0], p[1] - e[1]);
-        let (xe, ye) = (yaw.cos() * dx + yaw.sin() * dy, -yaw.sin() * dx + yaw.cos() * dy);
-        [-(ye - fixture::LIDAR_TRANSLATION[1]), xe - fixture::LIDAR_TRANSLATION[0]]
+        let (xe, ye) = (
+            yaw.cos() * dx + yaw.sin() * dy,
+            -yaw.sin() * dx + yaw.cos() * dy,
+        );
+        [
+            -(ye - fixture::LIDAR_TRANSLATION[1]),
+            xe - fixture::LIDAR_TRANSLATION[0],
+        ]
     }
 
     fn close(a: f64, b: f64, tol: f64) -> bool {
@@ -543,10 +628,23 @@ mod tests {
     fn pyquaternion_yaw_matches_pyquaternion() {
         // Quaternion(axis=z, 0.7) * Quaternion(axis=x, 0.2) * Quaternion(axis=y, -0.1) in pyquaternion:
         // yaw_pitch_roll[0] = 0.684387567899533, quaternion_yaw = 0.6800692173360859.
-        let q = quat_from_wxyz([0.9352225756077079, 0.11071571607115017, -0.01252464027206026, 0.3360712687430944]);
+        let q = quat_from_wxyz([
+            0.9352225756077079,
+            0.11071571607115017,
+            -0.01252464027206026,
+            0.3360712687430944,
+        ]);
         assert!(close(pyquaternion_yaw(q), 0.684387567899533, 1e-12));
-        assert!(close(yaw_of(&DMat3::from_quat(q)), 0.6800692173360859, 1e-12));
-        assert!(close(pyquaternion_yaw(quat_from_wxyz(fixture::q_yaw(-2.5))), -2.5, 1e-12));
+        assert!(close(
+            yaw_of(&DMat3::from_quat(q)),
+            0.6800692173360859,
+            1e-12
+        ));
+        assert!(close(
+            pyquaternion_yaw(quat_from_wxyz(fixture::q_yaw(-2.5))),
+            -2.5,
+            1e-12
+        ));
     }
 
     #[test]
@@ -564,7 +662,10 @@ mod tests {
                 assert_eq!(s.ego_future.mask[step], valid, "sample {k} step {step}");
                 let expect = if valid { [0.0, 2.5] } else { [0.0, 0.0] };
                 let got = s.ego_future.offsets[step];
-                assert!(close(got[0] as f64, expect[0], 1e-5) && close(got[1] as f64, expect[1], 1e-5), "{got:?}");
+                assert!(
+                    close(got[0] as f64, expect[0], 1e-5) && close(got[1] as f64, expect[1], 1e-5),
+                    "{got:?}"
+                );
             }
             assert_eq!(s.command, Command::Straight);
             assert_eq!(s.command_6s, Command::Straight);
@@ -582,8 +683,10 @@ mod tests {
             let t = scene.sample_time(step + 1);
             let (e, _, yaw) = scene.ego(t);
             // future lidar origin in the global frame
-            let g =
-                [e[0] + yaw.cos() * fixture::LIDAR_TRANSLATION[0], e[1] + yaw.sin() * fixture::LIDAR_TRANSLATION[0]];
+            let g = [
+                e[0] + yaw.cos() * fixture::LIDAR_TRANSLATION[0],
+                e[1] + yaw.sin() * fixture::LIDAR_TRANSLATION[0],
+            ];
             let want = hand_lidar(&scene, scene.t0_us, g);
             assert!(
                 close(pos[0] as f64, want[0], 1e-4) && close(pos[1] as f64, want[1], 1e-4),
@@ -606,12 +709,20 @@ mod tests {
     fn boxes_are_filtered_by_points_and_keep_all_categories() {
         let dir = write(&TreeSpec::two_scenes());
         let samples = assemble_all(dir.path(), AssembleConfig::default());
-        let s1 = samples.iter().find(|s| s.token == "scene-0061-sample-1").unwrap();
+        let s1 = samples
+            .iter()
+            .find(|s| s.token == "scene-0061-sample-1")
+            .unwrap();
         let names: Vec<&str> = s1.boxes.iter().map(|b| b.instance_token.as_str()).collect();
         // the barrier has no points; debris (not a detection class) is kept with label None
         assert_eq!(
             names,
-            ["inst-scene-0061-lead_car", "inst-scene-0061-parked_car", "inst-scene-0061-ped", "inst-scene-0061-debris"]
+            [
+                "inst-scene-0061-lead_car",
+                "inst-scene-0061-parked_car",
+                "inst-scene-0061-ped",
+                "inst-scene-0061-debris"
+            ]
         );
         let debris = &s1.boxes[3];
         assert_eq!(debris.label, None);
@@ -619,8 +730,15 @@ mod tests {
         assert_eq!(s1.boxes[0].label, Some(DetClass::Car));
         assert_eq!(s1.detection_boxes().count(), 3);
         // radar points alone are enough
-        let s2 = samples.iter().find(|s| s.token == "scene-0103-sample-0").unwrap();
-        let bike = s2.boxes.iter().find(|b| b.instance_token.ends_with("bike")).unwrap();
+        let s2 = samples
+            .iter()
+            .find(|s| s.token == "scene-0103-sample-0")
+            .unwrap();
+        let bike = s2
+            .boxes
+            .iter()
+            .find(|b| b.instance_token.ends_with("bike"))
+            .unwrap();
         assert_eq!((bike.num_lidar_pts, bike.num_radar_pts), (0, 2));
         assert_eq!(bike.global.attribute.as_deref(), Some("cycle.with_rider"));
         assert_eq!(bike.label, Some(DetClass::Bicycle));
@@ -628,44 +746,81 @@ mod tests {
 
     #[test]
     fn box_pose_velocity_and_future_in_the_lidar_frame() {
-        let spec = TreeSpec { lidar_tilt: (0.0, 0.0), ..TreeSpec::two_scenes() };
+        let spec = TreeSpec {
+            lidar_tilt: (0.0, 0.0),
+            ..TreeSpec::two_scenes()
+        };
         let scene = spec.scenes[0].clone();
         let dir = write(&spec);
         let samples = assemble_all(dir.path(), AssembleConfig::default());
         for k in 0..5 {
-            let s = samples.iter().find(|s| s.token == format!("scene-0061-sample-{k}")).unwrap();
+            let s = samples
+                .iter()
+                .find(|s| s.token == format!("scene-0061-sample-{k}"))
+                .unwrap();
             let lead = &s.boxes[0];
             let o = &scene.objects[0];
             let (c, _) = scene.object_state(o, scene.sample_time(k));
             let want = hand_lidar(&scene, scene.sample_time(k), [c[0], c[1]]);
             assert!(close(lead.center[0], want[0], 1e-9) && close(lead.center[1], want[1], 1e-9));
-            assert!(close(lead.center[2], o.wlh[2] / 2.0 - fixture::LIDAR_TRANSLATION[2], 1e-9));
+            assert!(close(
+                lead.center[2],
+                o.wlh[2] / 2.0 - fixture::LIDAR_TRANSLATION[2],
+                1e-9
+            ));
             assert_eq!(lead.size_lwh, [4.6, 1.9, 1.6]);
             // same heading as the ego: lidar yaw = +90°
-            assert!(close(lead.yaw as f64, std::f64::consts::FRAC_PI_2, 1e-6), "{}", lead.yaw);
+            assert!(
+                close(lead.yaw as f64, std::f64::consts::FRAC_PI_2, 1e-6),
+                "{}",
+                lead.yaw
+            );
             // 5.5 m/s straight ahead = lidar +y (one-sided at the ends, centred inside)
             let v = lead.velocity.unwrap();
-            assert!(close(v[0] as f64, 0.0, 1e-5) && close(v[1] as f64, 5.5, 1e-5), "{v:?}");
+            assert!(
+                close(v[0] as f64, 0.0, 1e-5) && close(v[1] as f64, 5.5, 1e-5),
+                "{v:?}"
+            );
             let gv = lead.global.velocity_xy.unwrap();
-            assert!(close(gv[0], 5.5 * scene.yaw0.cos(), 1e-9) && close(gv[1], 5.5 * scene.yaw0.sin(), 1e-9));
+            assert!(
+                close(gv[0], 5.5 * scene.yaw0.cos(), 1e-9)
+                    && close(gv[1], 5.5 * scene.yaw0.sin(), 1e-9)
+            );
             // future: 2.75 m forward per step until the scene ends
             assert_eq!(lead.future.valid_prefix(), 4 - k);
             for step in 0..4 - k {
                 let off = lead.future.offsets[step];
-                assert!(close(off[0] as f64, 0.0, 1e-5) && close(off[1] as f64, 2.75, 1e-5), "{off:?}");
+                assert!(
+                    close(off[0] as f64, 0.0, 1e-5) && close(off[1] as f64, 2.75, 1e-5),
+                    "{off:?}"
+                );
             }
             // the pedestrian crosses to the left (lidar −x) at 1.2 m/s
-            let ped = s.boxes.iter().find(|b| b.instance_token.ends_with("-ped")).unwrap();
+            let ped = s
+                .boxes
+                .iter()
+                .find(|b| b.instance_token.ends_with("-ped"))
+                .unwrap();
             if k < 4 {
                 let off = ped.future.offsets[0];
-                assert!(close(off[0] as f64, -0.6, 1e-5) && close(off[1] as f64, 0.0, 1e-5), "{off:?}");
+                assert!(
+                    close(off[0] as f64, -0.6, 1e-5) && close(off[1] as f64, 0.0, 1e-5),
+                    "{off:?}"
+                );
             }
             let parked = &s.boxes[1];
             assert_eq!(parked.velocity, Some([0.0, 0.0]));
         }
         // a single annotation has no velocity and no future
-        let s2 = samples.iter().find(|s| s.token == "scene-0103-sample-0").unwrap();
-        let ped2 = s2.boxes.iter().find(|b| b.instance_token.ends_with("ped2")).unwrap();
+        let s2 = samples
+            .iter()
+            .find(|s| s.token == "scene-0103-sample-0")
+            .unwrap();
+        let ped2 = s2
+            .boxes
+            .iter()
+            .find(|b| b.instance_token.ends_with("ped2"))
+            .unwrap();
         assert_eq!(ped2.velocity, None);
         assert_eq!(ped2.global.velocity_xy, None);
         assert_eq!(ped2.future.valid_prefix(), 0);
@@ -693,7 +848,11 @@ mod tests {
         let db = Database::load(dir.path(), "v1.0-mini").unwrap();
         let asm = SampleAssembler::new(&db, AssembleConfig::default()).unwrap();
         let idx = |k: usize| db.sample_annotation.index_of(&ann(k)).unwrap();
-        assert_eq!(asm.box_velocity(idx(0)).unwrap(), None, "one-sided over 2 s > 1.5 s");
+        assert_eq!(
+            asm.box_velocity(idx(0)).unwrap(),
+            None,
+            "one-sided over 2 s > 1.5 s"
+        );
         let v = asm.box_velocity(idx(4)).unwrap().unwrap();
         let yaw = 0.3f64;
         assert!(
@@ -704,7 +863,10 @@ mod tests {
 
     #[test]
     fn lidar2img_projects_like_the_camera_model() {
-        let spec = TreeSpec { lidar_tilt: (0.0, 0.0), ..TreeSpec::two_scenes() };
+        let spec = TreeSpec {
+            lidar_tilt: (0.0, 0.0),
+            ..TreeSpec::two_scenes()
+        };
         let scene = spec.scenes[0].clone();
         let dir = write(&spec);
         let db = Database::load(dir.path(), "v1.0-mini").unwrap();
@@ -714,7 +876,12 @@ mod tests {
         assert_eq!(cam.channel, "CAM_FRONT");
         let lead = &s.boxes[0];
         let m = cam.lidar2img;
-        let p = [lead.center[0] as f32, lead.center[1] as f32, lead.center[2] as f32, 1.0];
+        let p = [
+            lead.center[0] as f32,
+            lead.center[1] as f32,
+            lead.center[2] as f32,
+            1.0,
+        ];
         let row = |r: usize| (0..4).map(|c| m[r][c] as f64 * p[c] as f64).sum::<f64>();
         let (u, v, w) = (row(0) / row(2), row(1) / row(2), row(2));
         // by hand: the car in the ego frame at the camera's own time, then the optical frame
@@ -722,14 +889,31 @@ mod tests {
         let (c, _) = scene.object_state(&scene.objects[0], scene.sample_time(2));
         let (e, _, yaw) = scene.ego(t_cam);
         let (dx, dy) = (c[0] - e[0], c[1] - e[1]);
-        let (xe, ye, ze) = (yaw.cos() * dx + yaw.sin() * dy, -yaw.sin() * dx + yaw.cos() * dy, c[2]);
+        let (xe, ye, ze) = (
+            yaw.cos() * dx + yaw.sin() * dy,
+            -yaw.sin() * dx + yaw.cos() * dy,
+            c[2],
+        );
         let [tx, ty, tz] = fixture::CAMERAS[0].2;
         let (xc, yc, zc) = (-(ye - ty), -(ze - tz), xe - tx);
-        let (f, cx, cy) = (spec.focal, spec.image_size.0 as f64 / 2.0, spec.image_size.1 as f64 / 2.0);
+        let (f, cx, cy) = (
+            spec.focal,
+            spec.image_size.0 as f64 / 2.0,
+            spec.image_size.1 as f64 / 2.0,
+        );
         assert!(close(w, zc, 1e-3), "depth {w} vs {zc}");
-        assert!(close(u, f * xc / zc + cx, 1e-3) && close(v, f * yc / zc + cy, 1e-3), "({u}, {v})");
+        assert!(
+            close(u, f * xc / zc + cx, 1e-3) && close(v, f * yc / zc + cy, 1e-3),
+            "({u}, {v})"
+        );
         assert_eq!(s.cameras.len(), 6);
-        assert_eq!(s.cameras.iter().map(|c| c.channel.as_str()).collect::<Vec<_>>(), CAMERAS);
+        assert_eq!(
+            s.cameras
+                .iter()
+                .map(|c| c.channel.as_str())
+                .collect::<Vec<_>>(),
+            CAMERAS
+        );
         assert_eq!((cam.width, cam.height), spec.image_size);
     }
 
@@ -742,18 +926,31 @@ mod tests {
         for (k, s) in samples.iter().enumerate() {
             let e = s.ego_status;
             assert_eq!(&e[..9], &[0.0, 1.5, 9.81, 0.0, 0.0, 0.3, 5.0, 0.0, 0.0]);
-            assert!(close(e[9] as f64, 3.0 + k as f64 * 0.5e6 * 1e-9, 1e-6), "{}", e[9]);
+            assert!(
+                close(e[9] as f64, 3.0 + k as f64 * 0.5e6 * 1e-9, 1e-6),
+                "{}",
+                e[9]
+            );
         }
         std::fs::remove_dir_all(dir.path().join("can_bus")).unwrap();
         let samples = assemble_all(dir.path(), AssembleConfig::default());
         let mid = samples[2].ego_status;
-        assert!(close(mid[6] as f64, 5.0, 0.05) && close(mid[7] as f64, 0.0, 0.05), "{mid:?}");
+        assert!(
+            close(mid[6] as f64, 5.0, 0.05) && close(mid[7] as f64, 0.0, 0.05),
+            "{mid:?}"
+        );
         assert!(close(mid[5] as f64, 0.3, 1e-6), "yaw rate {mid:?}");
-        assert!(close(mid[1] as f64, 1.5, 0.05), "centripetal accel v·ω {mid:?}");
+        assert!(
+            close(mid[1] as f64, 1.5, 0.05),
+            "centripetal accel v·ω {mid:?}"
+        );
         assert_eq!(mid[9], 0.0);
         let zeros = assemble_all(
             dir.path(),
-            AssembleConfig { ego_status_fallback: EgoStatusFallback::Zeros, ..AssembleConfig::default() },
+            AssembleConfig {
+                ego_status_fallback: EgoStatusFallback::Zeros,
+                ..AssembleConfig::default()
+            },
         );
         assert!(zeros.iter().all(|s| s.ego_status == [0.0; 10]));
     }
@@ -764,34 +961,69 @@ mod tests {
         let samples = assemble_all(dir.path(), AssembleConfig::default());
         let s0 = &samples[0];
         let count = |c: MapClass| s0.map.iter().filter(|e| e.class == c).count();
-        assert_eq!((count(MapClass::PedCrossing), count(MapClass::Divider), count(MapClass::Boundary)), (1, 2, 2));
-        let off = assemble_all(dir.path(), AssembleConfig { map_vectors: false, ..AssembleConfig::default() });
+        assert_eq!(
+            (
+                count(MapClass::PedCrossing),
+                count(MapClass::Divider),
+                count(MapClass::Boundary)
+            ),
+            (1, 2, 2)
+        );
+        let off = assemble_all(
+            dir.path(),
+            AssembleConfig {
+                map_vectors: false,
+                ..AssembleConfig::default()
+            },
+        );
         assert!(off.iter().all(|s| s.map.is_empty()));
         std::fs::remove_file(dir.path().join("maps/expansion/boston-seaport.json")).unwrap();
         let db = Database::load(dir.path(), "v1.0-mini").unwrap();
-        let err = SampleAssembler::new(&db, AssembleConfig::default()).unwrap_err().to_string();
+        let err = SampleAssembler::new(&db, AssembleConfig::default())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("boston-seaport.json"), "{err}");
     }
 
     #[test]
     fn missing_intrinsic_and_keyframe_are_named() {
-        let dir = write(&TreeSpec::one_scene(SceneSpec::new("scene-0005", "boston-seaport", 2, 1.0, 0.0)));
-        edit(dir.path(), "calibrated_sensor", |rows| rows[1]["camera_intrinsic"] = serde_json::json!([]));
+        let dir = write(&TreeSpec::one_scene(SceneSpec::new(
+            "scene-0005",
+            "boston-seaport",
+            2,
+            1.0,
+            0.0,
+        )));
+        edit(dir.path(), "calibrated_sensor", |rows| {
+            rows[1]["camera_intrinsic"] = serde_json::json!([])
+        });
         let db = Database::load(dir.path(), "v1.0-mini").unwrap();
         let asm = SampleAssembler::new(&db, AssembleConfig::default()).unwrap();
         let err = asm.assemble("scene-0005-sample-0").unwrap_err().to_string();
         assert!(err.contains("cs-scene-0005-CAM_FRONT_RIGHT"), "{err}");
 
-        let dir = write(&TreeSpec::one_scene(SceneSpec::new("scene-0005", "boston-seaport", 2, 1.0, 0.0)));
+        let dir = write(&TreeSpec::one_scene(SceneSpec::new(
+            "scene-0005",
+            "boston-seaport",
+            2,
+            1.0,
+            0.0,
+        )));
         edit(dir.path(), "sample_data", |rows| {
-            for r in rows.iter_mut().filter(|r| r["token"].as_str().unwrap().contains("LIDAR_TOP")) {
+            for r in rows
+                .iter_mut()
+                .filter(|r| r["token"].as_str().unwrap().contains("LIDAR_TOP"))
+            {
                 r["is_key_frame"] = false.into();
             }
         });
         let db = Database::load(dir.path(), "v1.0-mini").unwrap();
         let asm = SampleAssembler::new(&db, AssembleConfig::default()).unwrap();
         let err = asm.assemble("scene-0005-sample-1").unwrap_err().to_string();
-        assert!(err.contains("LIDAR_TOP") && err.contains("scene-0005-sample-1"), "{err}");
+        assert!(
+            err.contains("LIDAR_TOP") && err.contains("scene-0005-sample-1"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -801,17 +1033,26 @@ mod tests {
         let asm = SampleAssembler::new(&db, AssembleConfig::default()).unwrap();
         let all = asm.assemble_split("synth_all").unwrap();
         assert_eq!(all.len(), 10);
-        assert!(all.windows(2).all(|w| w[0].timestamp_us <= w[1].timestamp_us));
+        assert!(
+            all.windows(2)
+                .all(|w| w[0].timestamp_us <= w[1].timestamp_us)
+        );
         // official mini_val = scene-0103 (+ scene-0916, absent here and skipped)
         let val = asm.assemble_split("mini_val").unwrap();
         assert_eq!(val.len(), 5);
         assert!(val.iter().all(|s| s.scene_name == "scene-0103"));
-        assert!(matches!(asm.assemble_split("val"), Err(AssembleError::Split(SplitError::WrongVersion { .. }))));
+        assert!(matches!(
+            asm.assemble_split("val"),
+            Err(AssembleError::Split(SplitError::WrongVersion { .. }))
+        ));
         let one = asm.assemble("scene-0103-sample-3").unwrap();
         assert_eq!(one, val[3]);
         assert_eq!(
             one.lidar_filename,
-            db.sample_data[db.keyframe(db.sample.index_of(&one.token).unwrap(), LIDAR).unwrap()].filename
+            db.sample_data[db
+                .keyframe(db.sample.index_of(&one.token).unwrap(), LIDAR)
+                .unwrap()]
+            .filename
         );
     }
 }

@@ -156,40 +156,80 @@ impl fmt::Display for Problem {
         match &self.kind {
             ProblemKind::MissingRoot => write!(f, "dataroot does not exist"),
             ProblemKind::WrongVersion { asked, available } if available.is_empty() => {
-                write!(f, "version folder {asked} not found (no v1.0-* folder here)")
+                write!(
+                    f,
+                    "version folder {asked} not found (no v1.0-* folder here)"
+                )
             }
             ProblemKind::WrongVersion { asked, available } => {
-                write!(f, "version folder {asked} not found; this tree has {}", available.join(", "))
+                write!(
+                    f,
+                    "version folder {asked} not found; this tree has {}",
+                    available.join(", ")
+                )
             }
             ProblemKind::MissingTable => write!(f, "required table missing"),
             ProblemKind::InvalidJson { message, .. } => write!(f, "invalid JSON: {message}"),
             ProblemKind::InvalidRecord { index, message } => write!(f, "record {index}: {message}"),
             ProblemKind::DuplicateToken => write!(f, "duplicate token"),
-            ProblemKind::DanglingToken { field, target, missing } => {
-                write!(f, "field {field} refers to missing {target} token {missing:?}")
+            ProblemKind::DanglingToken {
+                field,
+                target,
+                missing,
+            } => {
+                write!(
+                    f,
+                    "field {field} refers to missing {target} token {missing:?}"
+                )
             }
             ProblemKind::BrokenChain { message } => write!(f, "broken chain: {message}"),
-            ProblemKind::DuplicateKeyframe { channel, sample_data } => {
-                write!(f, "{} {channel} keyframes ({}); only one is allowed", sample_data.len(), sample_data.join(", "))
+            ProblemKind::DuplicateKeyframe {
+                channel,
+                sample_data,
+            } => {
+                write!(
+                    f,
+                    "{} {channel} keyframes ({}); only one is allowed",
+                    sample_data.len(),
+                    sample_data.join(", ")
+                )
             }
             ProblemKind::MissingKeyframe { channel } => write!(f, "no {channel} keyframe"),
             ProblemKind::MissingFile { channel } => write!(f, "{channel} file missing"),
             ProblemKind::CorruptImage { message } => write!(f, "image does not decode: {message}"),
             ProblemKind::ImageSizeMismatch { recorded, actual } => {
-                write!(f, "sample_data says {}x{} but the image is {}x{}", recorded.0, recorded.1, actual.0, actual.1)
+                write!(
+                    f,
+                    "sample_data says {}x{} but the image is {}x{}",
+                    recorded.0, recorded.1, actual.0, actual.1
+                )
             }
             ProblemKind::LidarSize { bytes } => {
-                write!(f, "{bytes} bytes is not a whole number of 5-float32 points (20 bytes each)")
+                write!(
+                    f,
+                    "{bytes} bytes is not a whole number of 5-float32 points (20 bytes each)"
+                )
             }
-            ProblemKind::MissingIntrinsic => write!(f, "camera calibration without a 3x3 camera_intrinsic"),
+            ProblemKind::MissingIntrinsic => {
+                write!(f, "camera calibration without a 3x3 camera_intrinsic")
+            }
             ProblemKind::BadRotation { norm } => {
-                write!(f, "rotation is not a unit [w, x, y, z] quaternion (norm {norm})")
+                write!(
+                    f,
+                    "rotation is not a unit [w, x, y, z] quaternion (norm {norm})"
+                )
             }
             ProblemKind::MissingMapMask { png } => write!(f, "map mask {png} does not exist"),
             ProblemKind::LogWithoutMap => write!(f, "log is not listed in any map.log_tokens"),
-            ProblemKind::MissingMapExpansion => write!(f, "map expansion of a used location is missing"),
-            ProblemKind::InvalidMapExpansion { message } => write!(f, "map expansion unreadable: {message}"),
-            ProblemKind::InvalidCanBus { message } => write!(f, "CAN bus file unreadable: {message}"),
+            ProblemKind::MissingMapExpansion => {
+                write!(f, "map expansion of a used location is missing")
+            }
+            ProblemKind::InvalidMapExpansion { message } => {
+                write!(f, "map expansion unreadable: {message}")
+            }
+            ProblemKind::InvalidCanBus { message } => {
+                write!(f, "CAN bus file unreadable: {message}")
+            }
         }
     }
 }
@@ -205,7 +245,10 @@ pub struct CheckOptions {
 
 impl Default for CheckOptions {
     fn default() -> Self {
-        Self { files: true, decode_images: true }
+        Self {
+            files: true,
+            decode_images: true,
+        }
     }
 }
 
@@ -216,16 +259,27 @@ pub fn check_tree(root: &Path, version: &str) -> Vec<Problem> {
 
 /// Checks `<root>/<version>` and lists every problem found, in a deterministic order.
 pub fn check_tree_with(root: &Path, version: &str, options: &CheckOptions) -> Vec<Problem> {
-    let mut c = Checker { root, version, problems: Vec::new() };
+    let mut c = Checker {
+        root,
+        version,
+        problems: Vec::new(),
+    };
     if !root.is_dir() {
-        c.problems.push(Problem { file: PathBuf::new(), token: None, kind: ProblemKind::MissingRoot });
+        c.problems.push(Problem {
+            file: PathBuf::new(),
+            token: None,
+            kind: ProblemKind::MissingRoot,
+        });
         return c.problems;
     }
     if !root.join(version).is_dir() {
         c.problems.push(Problem {
             file: PathBuf::from(version),
             token: None,
-            kind: ProblemKind::WrongVersion { asked: version.to_owned(), available: available_versions(root) },
+            kind: ProblemKind::WrongVersion {
+                asked: version.to_owned(),
+                available: available_versions(root),
+            },
         });
         return c.problems;
     }
@@ -265,7 +319,11 @@ impl Checker<'_> {
     }
 
     fn push(&mut self, file: PathBuf, token: Option<&str>, kind: ProblemKind) {
-        self.problems.push(Problem { file, token: token.map(str::to_owned), kind });
+        self.problems.push(Problem {
+            file,
+            token: token.map(str::to_owned),
+            kind,
+        });
     }
 
     fn read<T: Record>(&mut self) -> Vec<T> {
@@ -278,18 +336,49 @@ impl Checker<'_> {
         match read_table_all::<T>(&path) {
             Ok((rows, errors)) => {
                 for e in errors {
-                    if let TableError::Record { index, token, message, .. } = e {
-                        self.push(rel.clone(), token.as_deref(), ProblemKind::InvalidRecord { index, message });
+                    if let TableError::Record {
+                        index,
+                        token,
+                        message,
+                        ..
+                    } = e
+                    {
+                        self.push(
+                            rel.clone(),
+                            token.as_deref(),
+                            ProblemKind::InvalidRecord { index, message },
+                        );
                     }
                 }
                 rows
             }
-            Err(TableError::Json { line, column, message, .. }) => {
-                self.push(rel, None, ProblemKind::InvalidJson { line, column, message });
+            Err(TableError::Json {
+                line,
+                column,
+                message,
+                ..
+            }) => {
+                self.push(
+                    rel,
+                    None,
+                    ProblemKind::InvalidJson {
+                        line,
+                        column,
+                        message,
+                    },
+                );
                 Vec::new()
             }
             Err(e) => {
-                self.push(rel, None, ProblemKind::InvalidJson { line: 0, column: 0, message: e.to_string() });
+                self.push(
+                    rel,
+                    None,
+                    ProblemKind::InvalidJson {
+                        line: 0,
+                        column: 0,
+                        message: e.to_string(),
+                    },
+                );
                 Vec::new()
             }
         }
@@ -341,7 +430,15 @@ impl Checker<'_> {
             return;
         }
         let file = self.table_file(table);
-        self.push(file, Some(from), ProblemKind::DanglingToken { field, target, missing: token.to_owned() });
+        self.push(
+            file,
+            Some(from),
+            ProblemKind::DanglingToken {
+                field,
+                target,
+                missing: token.to_owned(),
+            },
+        );
     }
 
     /// Checks `prev`/`next` consistency of one table; `same_group` says whether two records may be
@@ -363,7 +460,9 @@ impl Checker<'_> {
                     self.push(
                         file,
                         Some(r.token()),
-                        ProblemKind::BrokenChain { message: format!("next {next} has prev {np:?}, not this record") },
+                        ProblemKind::BrokenChain {
+                            message: format!("next {next} has prev {np:?}, not this record"),
+                        },
                     );
                 }
                 if let Some(why) = same_group(r, &rows[n]) {
@@ -371,7 +470,9 @@ impl Checker<'_> {
                     self.push(
                         file,
                         Some(r.token()),
-                        ProblemKind::BrokenChain { message: format!("next {next} {why}") },
+                        ProblemKind::BrokenChain {
+                            message: format!("next {next} {why}"),
+                        },
                     );
                 }
             } else if !next.is_empty() {
@@ -384,7 +485,9 @@ impl Checker<'_> {
                     self.push(
                         file,
                         Some(r.token()),
-                        ProblemKind::BrokenChain { message: format!("prev {prev} has next {pn:?}, not this record") },
+                        ProblemKind::BrokenChain {
+                            message: format!("prev {prev} has next {pn:?}, not this record"),
+                        },
                     );
                 }
             } else if !prev.is_empty() {
@@ -411,10 +514,26 @@ impl Checker<'_> {
 
         // foreign keys
         for r in &t.calibrated_sensor {
-            self.fk(N::CalibratedSensor, &r.token, "sensor_token", &r.sensor_token, N::Sensor, &sensor, false);
+            self.fk(
+                N::CalibratedSensor,
+                &r.token,
+                "sensor_token",
+                &r.sensor_token,
+                N::Sensor,
+                &sensor,
+                false,
+            );
         }
         for r in &t.instance {
-            self.fk(N::Instance, &r.token, "category_token", &r.category_token, N::Category, &category, false);
+            self.fk(
+                N::Instance,
+                &r.token,
+                "category_token",
+                &r.category_token,
+                N::Category,
+                &category,
+                false,
+            );
             self.fk(
                 N::Instance,
                 &r.token,
@@ -435,16 +554,64 @@ impl Checker<'_> {
             );
         }
         for r in &t.scene {
-            self.fk(N::Scene, &r.token, "log_token", &r.log_token, N::Log, &log, false);
-            self.fk(N::Scene, &r.token, "first_sample_token", &r.first_sample_token, N::Sample, &sample, false);
-            self.fk(N::Scene, &r.token, "last_sample_token", &r.last_sample_token, N::Sample, &sample, false);
+            self.fk(
+                N::Scene,
+                &r.token,
+                "log_token",
+                &r.log_token,
+                N::Log,
+                &log,
+                false,
+            );
+            self.fk(
+                N::Scene,
+                &r.token,
+                "first_sample_token",
+                &r.first_sample_token,
+                N::Sample,
+                &sample,
+                false,
+            );
+            self.fk(
+                N::Scene,
+                &r.token,
+                "last_sample_token",
+                &r.last_sample_token,
+                N::Sample,
+                &sample,
+                false,
+            );
         }
         for r in &t.sample {
-            self.fk(N::Sample, &r.token, "scene_token", &r.scene_token, N::Scene, &scene, false);
+            self.fk(
+                N::Sample,
+                &r.token,
+                "scene_token",
+                &r.scene_token,
+                N::Scene,
+                &scene,
+                false,
+            );
         }
         for r in &t.sample_data {
-            self.fk(N::SampleData, &r.token, "sample_token", &r.sample_token, N::Sample, &sample, false);
-            self.fk(N::SampleData, &r.token, "ego_pose_token", &r.ego_pose_token, N::EgoPose, &ego_pose, false);
+            self.fk(
+                N::SampleData,
+                &r.token,
+                "sample_token",
+                &r.sample_token,
+                N::Sample,
+                &sample,
+                false,
+            );
+            self.fk(
+                N::SampleData,
+                &r.token,
+                "ego_pose_token",
+                &r.ego_pose_token,
+                N::EgoPose,
+                &ego_pose,
+                false,
+            );
             self.fk(
                 N::SampleData,
                 &r.token,
@@ -456,10 +623,34 @@ impl Checker<'_> {
             );
         }
         for r in &t.sample_annotation {
-            self.fk(N::SampleAnnotation, &r.token, "sample_token", &r.sample_token, N::Sample, &sample, false);
-            self.fk(N::SampleAnnotation, &r.token, "instance_token", &r.instance_token, N::Instance, &instance, false);
+            self.fk(
+                N::SampleAnnotation,
+                &r.token,
+                "sample_token",
+                &r.sample_token,
+                N::Sample,
+                &sample,
+                false,
+            );
+            self.fk(
+                N::SampleAnnotation,
+                &r.token,
+                "instance_token",
+                &r.instance_token,
+                N::Instance,
+                &instance,
+                false,
+            );
             for a in &r.attribute_tokens {
-                self.fk(N::SampleAnnotation, &r.token, "attribute_tokens", a, N::Attribute, &attribute, false);
+                self.fk(
+                    N::SampleAnnotation,
+                    &r.token,
+                    "attribute_tokens",
+                    a,
+                    N::Attribute,
+                    &attribute,
+                    false,
+                );
             }
             self.fk(
                 N::SampleAnnotation,
@@ -479,7 +670,8 @@ impl Checker<'_> {
 
         // channel of each sample_data, through calibrated_sensor → sensor
         let channel_of = |sd: &tables::SampleData| -> Option<(&str, Modality)> {
-            let cs = &t.calibrated_sensor[*calibrated_sensor.get(sd.calibrated_sensor_token.as_str())?];
+            let cs = &t.calibrated_sensor
+                [*calibrated_sensor.get(sd.calibrated_sensor_token.as_str())?];
             let s = &t.sensor[*sensor.get(cs.sensor_token.as_str())?];
             Some((s.channel.as_str(), s.modality))
         };
@@ -489,7 +681,10 @@ impl Checker<'_> {
             &t.sample,
             &sample,
             |r| (&r.prev, &r.next),
-            |a, b| (a.scene_token != b.scene_token).then(|| format!("belongs to scene {}", b.scene_token)),
+            |a, b| {
+                (a.scene_token != b.scene_token)
+                    .then(|| format!("belongs to scene {}", b.scene_token))
+            },
         );
         self.chains(
             &t.sample_data,
@@ -504,7 +699,10 @@ impl Checker<'_> {
             &t.sample_annotation,
             &sample_annotation,
             |r| (&r.prev, &r.next),
-            |a, b| (a.instance_token != b.instance_token).then(|| format!("belongs to instance {}", b.instance_token)),
+            |a, b| {
+                (a.instance_token != b.instance_token)
+                    .then(|| format!("belongs to instance {}", b.instance_token))
+            },
         );
         for sc in &t.scene {
             self.scene_chain(sc, &t.sample, &sample);
@@ -513,7 +711,9 @@ impl Checker<'_> {
         // keyframes per sample and channel
         let mut keyframes: BTreeMap<(usize, &str), Vec<&str>> = BTreeMap::new();
         for sd in t.sample_data.iter().filter(|sd| sd.is_key_frame) {
-            if let (Some(&s), Some((ch, _))) = (sample.get(sd.sample_token.as_str()), channel_of(sd)) {
+            if let (Some(&s), Some((ch, _))) =
+                (sample.get(sd.sample_token.as_str()), channel_of(sd))
+            {
                 keyframes.entry((s, ch)).or_default().push(&sd.token);
             }
         }
@@ -534,7 +734,13 @@ impl Checker<'_> {
             for ch in CAMERAS.iter().copied().chain([LIDAR]) {
                 if !keyframes.contains_key(&(i, ch)) {
                     let file = self.table_file(N::SampleData);
-                    self.push(file, Some(&s.token), ProblemKind::MissingKeyframe { channel: ch.to_owned() });
+                    self.push(
+                        file,
+                        Some(&s.token),
+                        ProblemKind::MissingKeyframe {
+                            channel: ch.to_owned(),
+                        },
+                    );
                 }
             }
         }
@@ -559,8 +765,9 @@ impl Checker<'_> {
 
         // camera intrinsics
         for cs in &t.calibrated_sensor {
-            let is_camera =
-                sensor.get(cs.sensor_token.as_str()).is_some_and(|&s| t.sensor[s].modality == Modality::Camera);
+            let is_camera = sensor
+                .get(cs.sensor_token.as_str())
+                .is_some_and(|&s| t.sensor[s].modality == Modality::Camera);
             if is_camera && cs.intrinsic().is_none() {
                 let file = self.table_file(N::CalibratedSensor);
                 self.push(file, Some(&cs.token), ProblemKind::MissingIntrinsic);
@@ -568,20 +775,35 @@ impl Checker<'_> {
         }
 
         if options.files {
-            let jobs: Vec<(&tables::SampleData, Option<(&str, Modality)>)> =
-                t.sample_data.iter().map(|sd| (sd, channel_of(sd))).collect();
+            let jobs: Vec<(&tables::SampleData, Option<(&str, Modality)>)> = t
+                .sample_data
+                .iter()
+                .map(|sd| (sd, channel_of(sd)))
+                .collect();
             let root = self.root;
-            let found: Vec<Vec<Problem>> =
-                jobs.par_iter().map(|(sd, ch)| check_file(root, sd, *ch, options.decode_images)).collect();
+            let found: Vec<Vec<Problem>> = jobs
+                .par_iter()
+                .map(|(sd, ch)| check_file(root, sd, *ch, options.decode_images))
+                .collect();
             self.problems.extend(found.into_iter().flatten());
         }
 
         // maps
-        let covered: HashSet<&str> = t.map.iter().flat_map(|m| m.log_tokens.iter().map(String::as_str)).collect();
+        let covered: HashSet<&str> = t
+            .map
+            .iter()
+            .flat_map(|m| m.log_tokens.iter().map(String::as_str))
+            .collect();
         for m in &t.map {
             if !self.root.join(&m.filename).is_file() {
                 let file = self.table_file(N::Map);
-                self.push(file, Some(&m.token), ProblemKind::MissingMapMask { png: m.filename.clone() });
+                self.push(
+                    file,
+                    Some(&m.token),
+                    ProblemKind::MissingMapMask {
+                        png: m.filename.clone(),
+                    },
+                );
             }
         }
         let mut locations = std::collections::BTreeSet::new();
@@ -594,11 +816,20 @@ impl Checker<'_> {
         }
         for loc in locations {
             let path = MapExpansion::path(self.root, loc);
-            let rel = path.strip_prefix(self.root).map(Path::to_path_buf).unwrap_or_else(|_| path.clone());
+            let rel = path
+                .strip_prefix(self.root)
+                .map(Path::to_path_buf)
+                .unwrap_or_else(|_| path.clone());
             if !path.is_file() {
                 self.push(rel, None, ProblemKind::MissingMapExpansion);
             } else if let Err(e) = MapExpansion::read(&path, loc) {
-                self.push(rel, None, ProblemKind::InvalidMapExpansion { message: e.to_string() });
+                self.push(
+                    rel,
+                    None,
+                    ProblemKind::InvalidMapExpansion {
+                        message: e.to_string(),
+                    },
+                );
             }
         }
 
@@ -608,14 +839,25 @@ impl Checker<'_> {
                 let path = match &e {
                     CanBusError::Io { path, .. } | CanBusError::Json { path, .. } => path.clone(),
                 };
-                let rel = path.strip_prefix(self.root).map(Path::to_path_buf).unwrap_or(path);
-                self.push(rel, Some(&sc.token), ProblemKind::InvalidCanBus { message: e.to_string() });
+                let rel = path
+                    .strip_prefix(self.root)
+                    .map(Path::to_path_buf)
+                    .unwrap_or(path);
+                self.push(
+                    rel,
+                    Some(&sc.token),
+                    ProblemKind::InvalidCanBus {
+                        message: e.to_string(),
+                    },
+                );
             }
         }
     }
 
     fn scene_chain(&mut self, sc: &tables::Scene, samples: &[tables::Sample], idx: &Index) {
-        let Some(&first) = idx.get(sc.first_sample_token.as_str()) else { return };
+        let Some(&first) = idx.get(sc.first_sample_token.as_str()) else {
+            return;
+        };
         let file = self.table_file(TableName::Scene);
         let mut seen = HashSet::new();
         let mut cur = first;
@@ -625,7 +867,9 @@ impl Checker<'_> {
                 self.push(
                     file,
                     Some(&sc.token),
-                    ProblemKind::BrokenChain { message: format!("sample chain loops at {}", r.token) },
+                    ProblemKind::BrokenChain {
+                        message: format!("sample chain loops at {}", r.token),
+                    },
                 );
                 return;
             }
@@ -634,7 +878,10 @@ impl Checker<'_> {
                     file,
                     Some(&sc.token),
                     ProblemKind::BrokenChain {
-                        message: format!("sample {} in the chain belongs to scene {}", r.token, r.scene_token),
+                        message: format!(
+                            "sample {} in the chain belongs to scene {}",
+                            r.token, r.scene_token
+                        ),
                     },
                 );
                 return;
@@ -650,7 +897,10 @@ impl Checker<'_> {
                 file,
                 Some(&sc.token),
                 ProblemKind::BrokenChain {
-                    message: format!("sample chain ends at {end}, but last_sample_token is {}", sc.last_sample_token),
+                    message: format!(
+                        "sample chain ends at {end}, but last_sample_token is {}",
+                        sc.last_sample_token
+                    ),
                 },
             );
         }
@@ -658,12 +908,21 @@ impl Checker<'_> {
 }
 
 /// Problems of one sensor file.
-fn check_file(root: &Path, sd: &tables::SampleData, channel: Option<(&str, Modality)>, decode: bool) -> Vec<Problem> {
+fn check_file(
+    root: &Path,
+    sd: &tables::SampleData,
+    channel: Option<(&str, Modality)>,
+    decode: bool,
+) -> Vec<Problem> {
     let mut out = Vec::new();
     let rel = PathBuf::from(&sd.filename);
     let path = root.join(&sd.filename);
     let ch = channel.map(|c| c.0).unwrap_or("sensor").to_owned();
-    let problem = |kind| Problem { file: rel.clone(), token: Some(sd.token.clone()), kind };
+    let problem = |kind| Problem {
+        file: rel.clone(),
+        token: Some(sd.token.clone()),
+        kind,
+    };
     let meta = match std::fs::metadata(&path) {
         Ok(m) if m.is_file() => m,
         _ => {
@@ -685,7 +944,10 @@ fn check_file(root: &Path, sd: &tables::SampleData, channel: Option<(&str, Modal
             match decoded {
                 Err(message) => out.push(problem(ProblemKind::CorruptImage { message })),
                 Ok(actual) if actual != (sd.width, sd.height) => {
-                    out.push(problem(ProblemKind::ImageSizeMismatch { recorded: (sd.width, sd.height), actual }))
+                    out.push(problem(ProblemKind::ImageSizeMismatch {
+                        recorded: (sd.width, sd.height),
+                        actual,
+                    }))
                 }
                 Ok(_) => {}
             }
@@ -711,20 +973,30 @@ mod tests {
 
     fn edit(dir: &Path, table: &str, f: impl FnOnce(&mut Vec<serde_json::Value>)) {
         let p = dir.join("v1.0-mini").join(format!("{table}.json"));
-        let mut rows: Vec<serde_json::Value> = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+        let mut rows: Vec<serde_json::Value> =
+            serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
         f(&mut rows);
         std::fs::write(&p, serde_json::to_vec_pretty(&rows).unwrap()).unwrap();
     }
 
     fn rows(dir: &Path, table: &str) -> Vec<serde_json::Value> {
-        serde_json::from_slice(&std::fs::read(dir.join("v1.0-mini").join(format!("{table}.json"))).unwrap()).unwrap()
+        serde_json::from_slice(
+            &std::fs::read(dir.join("v1.0-mini").join(format!("{table}.json"))).unwrap(),
+        )
+        .unwrap()
     }
 
     /// The first keyframe CAM_FRONT and LIDAR_TOP sample_data rows.
     fn keyframe(dir: &Path, channel: &str) -> serde_json::Value {
         rows(dir, "sample_data")
             .into_iter()
-            .find(|r| r["is_key_frame"] == true && r["filename"].as_str().unwrap().contains(&format!("/{channel}/")))
+            .find(|r| {
+                r["is_key_frame"] == true
+                    && r["filename"]
+                        .as_str()
+                        .unwrap()
+                        .contains(&format!("/{channel}/"))
+            })
             .unwrap()
     }
 
@@ -746,9 +1018,16 @@ mod tests {
         assert_eq!(p.len(), 1);
         assert_eq!(
             p[0].kind,
-            ProblemKind::WrongVersion { asked: "v1.0-trainval".into(), available: vec!["v1.0-mini".into()] }
+            ProblemKind::WrongVersion {
+                asked: "v1.0-trainval".into(),
+                available: vec!["v1.0-mini".into()]
+            }
         );
-        assert!(p[0].to_string().contains("this tree has v1.0-mini"), "{}", p[0]);
+        assert!(
+            p[0].to_string().contains("this tree has v1.0-mini"),
+            "{}",
+            p[0]
+        );
         let p = check_tree(&dir.path().join("nope"), "v1.0-mini");
         assert_eq!(p[0].kind, ProblemKind::MissingRoot);
     }
@@ -760,14 +1039,18 @@ mod tests {
         let sample = dir.path().join("v1.0-mini/sample.json");
         let text = std::fs::read_to_string(&sample).unwrap();
         std::fs::write(&sample, &text[..text.len() / 2]).unwrap();
-        let ego = rows(dir.path(), "ego_pose")[7]["token"].as_str().unwrap().to_owned();
+        let ego = rows(dir.path(), "ego_pose")[7]["token"]
+            .as_str()
+            .unwrap()
+            .to_owned();
         edit(dir.path(), "ego_pose", |r| {
             r[7].as_object_mut().unwrap().remove("rotation");
         });
         let p = check(dir.path());
         let has = |f: &dyn Fn(&Problem) -> bool| p.iter().any(f);
         assert!(
-            has(&|x| x.file == Path::new("v1.0-mini/visibility.json") && x.kind == ProblemKind::MissingTable),
+            has(&|x| x.file == Path::new("v1.0-mini/visibility.json")
+                && x.kind == ProblemKind::MissingTable),
             "{p:#?}"
         );
         assert!(
@@ -784,7 +1067,15 @@ mod tests {
         // the truncated sample table also makes every sample reference dangle: all of them are listed
         let dangling = p
             .iter()
-            .filter(|x| matches!(&x.kind, ProblemKind::DanglingToken { target: TableName::Sample, .. }))
+            .filter(|x| {
+                matches!(
+                    &x.kind,
+                    ProblemKind::DanglingToken {
+                        target: TableName::Sample,
+                        ..
+                    }
+                )
+            })
             .count();
         assert!(dangling > 10, "{dangling}");
     }
@@ -792,10 +1083,20 @@ mod tests {
     #[test]
     fn dangling_tokens_are_all_listed_with_table_record_field_and_token() {
         let dir = tree();
-        edit(dir.path(), "sample_annotation", |r| r[0]["instance_token"] = "ghost-instance".into());
-        edit(dir.path(), "calibrated_sensor", |r| r[2]["sensor_token"] = "ghost-sensor".into());
-        let ann = rows(dir.path(), "sample_annotation")[0]["token"].as_str().unwrap().to_owned();
-        let cs = rows(dir.path(), "calibrated_sensor")[2]["token"].as_str().unwrap().to_owned();
+        edit(dir.path(), "sample_annotation", |r| {
+            r[0]["instance_token"] = "ghost-instance".into()
+        });
+        edit(dir.path(), "calibrated_sensor", |r| {
+            r[2]["sensor_token"] = "ghost-sensor".into()
+        });
+        let ann = rows(dir.path(), "sample_annotation")[0]["token"]
+            .as_str()
+            .unwrap()
+            .to_owned();
+        let cs = rows(dir.path(), "calibrated_sensor")[2]["token"]
+            .as_str()
+            .unwrap()
+            .to_owned();
         let p = check(dir.path());
         assert!(
             p.contains(&Problem {
@@ -821,17 +1122,33 @@ mod tests {
             }),
             "{p:#?}"
         );
-        let text = p.iter().map(|x| x.to_string()).collect::<Vec<_>>().join("\n");
-        assert!(text.contains("field instance_token refers to missing instance token \"ghost-instance\""), "{text}");
+        let text = p
+            .iter()
+            .map(|x| x.to_string())
+            .collect::<Vec<_>>()
+            .join("\n");
+        assert!(
+            text.contains(
+                "field instance_token refers to missing instance token \"ghost-instance\""
+            ),
+            "{text}"
+        );
     }
 
     #[test]
     fn broken_chains_are_reported() {
         let dir = tree();
-        edit(dir.path(), "sample", |r| r[2]["prev"] = r[0]["token"].clone());
-        edit(dir.path(), "sample_annotation", |r| r[1]["next"] = r[7]["token"].clone());
+        edit(dir.path(), "sample", |r| {
+            r[2]["prev"] = r[0]["token"].clone()
+        });
+        edit(dir.path(), "sample_annotation", |r| {
+            r[1]["next"] = r[7]["token"].clone()
+        });
         let p = check(dir.path());
-        let broken: Vec<&Problem> = p.iter().filter(|x| matches!(x.kind, ProblemKind::BrokenChain { .. })).collect();
+        let broken: Vec<&Problem> = p
+            .iter()
+            .filter(|x| matches!(x.kind, ProblemKind::BrokenChain { .. }))
+            .collect();
         assert!(
             broken
                 .iter()
@@ -858,7 +1175,11 @@ mod tests {
         let bytes = std::fs::read(dir.path().join(&back_file)).unwrap();
         std::fs::write(dir.path().join(&back_file), &bytes[..bytes.len() / 2]).unwrap();
         let left = keyframe(dir.path(), "CAM_FRONT_LEFT");
-        std::fs::write(dir.path().join(left["filename"].as_str().unwrap()), b"not a jpeg at all").unwrap();
+        std::fs::write(
+            dir.path().join(left["filename"].as_str().unwrap()),
+            b"not a jpeg at all",
+        )
+        .unwrap();
         let right = keyframe(dir.path(), "CAM_FRONT_RIGHT");
         let right_token = right["token"].clone();
         edit(dir.path(), "sample_data", |r| {
@@ -867,21 +1188,44 @@ mod tests {
             }
         });
         let lidar = keyframe(dir.path(), "LIDAR_TOP");
-        std::fs::write(dir.path().join(lidar["filename"].as_str().unwrap()), [0u8; 48]).unwrap();
+        std::fs::write(
+            dir.path().join(lidar["filename"].as_str().unwrap()),
+            [0u8; 48],
+        )
+        .unwrap();
         let p = check(dir.path());
         let find = |tok: &serde_json::Value| {
-            p.iter().find(|x| x.token.as_deref() == tok.as_str()).unwrap_or_else(|| panic!("{tok}: {p:#?}"))
+            p.iter()
+                .find(|x| x.token.as_deref() == tok.as_str())
+                .unwrap_or_else(|| panic!("{tok}: {p:#?}"))
         };
         assert_eq!(find(&cam["token"]).file, Path::new(&cam_file));
-        assert_eq!(find(&cam["token"]).kind, ProblemKind::MissingFile { channel: "CAM_FRONT".into() });
+        assert_eq!(
+            find(&cam["token"]).kind,
+            ProblemKind::MissingFile {
+                channel: "CAM_FRONT".into()
+            }
+        );
         assert!(
             matches!(find(&back["token"]).kind, ProblemKind::CorruptImage { .. }),
             "truncated: {:?}",
             find(&back["token"])
         );
-        assert!(matches!(find(&left["token"]).kind, ProblemKind::CorruptImage { .. }));
-        assert_eq!(find(&right_token).kind, ProblemKind::ImageSizeMismatch { recorded: (1600, 18), actual: (32, 18) });
-        assert_eq!(find(&lidar["token"]).kind, ProblemKind::LidarSize { bytes: 48 });
+        assert!(matches!(
+            find(&left["token"]).kind,
+            ProblemKind::CorruptImage { .. }
+        ));
+        assert_eq!(
+            find(&right_token).kind,
+            ProblemKind::ImageSizeMismatch {
+                recorded: (1600, 18),
+                actual: (32, 18)
+            }
+        );
+        assert_eq!(
+            find(&lidar["token"]).kind,
+            ProblemKind::LidarSize { bytes: 48 }
+        );
         assert_eq!(p.len(), 5, "{p:#?}");
     }
 
@@ -891,17 +1235,22 @@ mod tests {
         std::fs::remove_file(dir.path().join("maps/map-boston-seaport.png")).unwrap();
         std::fs::remove_file(dir.path().join("maps/expansion/boston-seaport.json")).unwrap();
         let exp = dir.path().join("maps/expansion/singapore-onenorth.json");
-        let mut m: serde_json::Value = serde_json::from_slice(&std::fs::read(&exp).unwrap()).unwrap();
+        let mut m: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&exp).unwrap()).unwrap();
         m.as_object_mut().unwrap().remove("walkway");
         std::fs::write(&exp, serde_json::to_vec(&m).unwrap()).unwrap();
-        edit(dir.path(), "map", |r| r[0]["log_tokens"] = serde_json::json!([]));
+        edit(dir.path(), "map", |r| {
+            r[0]["log_tokens"] = serde_json::json!([])
+        });
         let p = check(dir.path());
         let kinds: Vec<&ProblemKind> = p.iter().map(|x| &x.kind).collect();
         assert!(
             p.contains(&Problem {
                 file: "v1.0-mini/map.json".into(),
                 token: Some("map-boston-seaport".into()),
-                kind: ProblemKind::MissingMapMask { png: "maps/map-boston-seaport.png".into() },
+                kind: ProblemKind::MissingMapMask {
+                    png: "maps/map-boston-seaport.png".into()
+                },
             }),
             "{kinds:#?}"
         );
@@ -931,7 +1280,9 @@ mod tests {
         edit(dir.path(), "sample_data", |r| {
             for x in r.iter_mut() {
                 let f = x["filename"].as_str().unwrap();
-                if x["is_key_frame"] == true && f.contains("/CAM_FRONT/") && x["sample_token"] == "scene-0061-sample-1"
+                if x["is_key_frame"] == true
+                    && f.contains("/CAM_FRONT/")
+                    && x["sample_token"] == "scene-0061-sample-1"
                 {
                     x["sample_token"] = "scene-0061-sample-0".into();
                 }
@@ -941,8 +1292,12 @@ mod tests {
         assert!(p.iter().any(|x| x.token.as_deref() == Some("scene-0061-sample-0")
             && matches!(&x.kind, ProblemKind::DuplicateKeyframe { channel, sample_data } if channel == "CAM_FRONT" && sample_data.len() == 2)), "{p:#?}");
         assert!(
-            p.iter().any(|x| x.token.as_deref() == Some("scene-0061-sample-1")
-                && x.kind == ProblemKind::MissingKeyframe { channel: "CAM_FRONT".into() }),
+            p.iter()
+                .any(|x| x.token.as_deref() == Some("scene-0061-sample-1")
+                    && x.kind
+                        == ProblemKind::MissingKeyframe {
+                            channel: "CAM_FRONT".into()
+                        }),
             "{p:#?}"
         );
     }
@@ -950,10 +1305,21 @@ mod tests {
     #[test]
     fn malformed_can_bus_missing_intrinsic_and_bad_rotation() {
         let dir = tree();
-        std::fs::write(dir.path().join("can_bus/scene-0061_pose.json"), "[{\"utime\": 1}").unwrap();
-        edit(dir.path(), "calibrated_sensor", |r| r[0]["camera_intrinsic"] = serde_json::json!([[1, 0], [0, 1]]));
-        edit(dir.path(), "ego_pose", |r| r[3]["rotation"] = serde_json::json!([0, 0, 0, 0]));
-        let ego = rows(dir.path(), "ego_pose")[3]["token"].as_str().unwrap().to_owned();
+        std::fs::write(
+            dir.path().join("can_bus/scene-0061_pose.json"),
+            "[{\"utime\": 1}",
+        )
+        .unwrap();
+        edit(dir.path(), "calibrated_sensor", |r| {
+            r[0]["camera_intrinsic"] = serde_json::json!([[1, 0], [0, 1]])
+        });
+        edit(dir.path(), "ego_pose", |r| {
+            r[3]["rotation"] = serde_json::json!([0, 0, 0, 0])
+        });
+        let ego = rows(dir.path(), "ego_pose")[3]["token"]
+            .as_str()
+            .unwrap()
+            .to_owned();
         let p = check(dir.path());
         assert!(p.contains(&Problem {
             file: "v1.0-mini/ego_pose.json".into(),
@@ -961,8 +1327,9 @@ mod tests {
             kind: ProblemKind::BadRotation { norm: 0.0 }
         }));
         assert!(
-            p.iter().any(|x| x.file == Path::new("can_bus/scene-0061_pose.json")
-                && matches!(x.kind, ProblemKind::InvalidCanBus { .. })),
+            p.iter()
+                .any(|x| x.file == Path::new("can_bus/scene-0061_pose.json")
+                    && matches!(x.kind, ProblemKind::InvalidCanBus { .. })),
             "{p:#?}"
         );
         assert!(p.contains(&Problem {

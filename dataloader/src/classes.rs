@@ -102,9 +102,11 @@ impl DetClass {
     /// Ego-distance limit of the `detection_cvpr_2019` config (m).
     pub fn eval_range(self) -> f64 {
         match self {
-            DetClass::Car | DetClass::Truck | DetClass::Bus | DetClass::Trailer | DetClass::ConstructionVehicle => {
-                50.0
-            }
+            DetClass::Car
+            | DetClass::Truck
+            | DetClass::Bus
+            | DetClass::Trailer
+            | DetClass::ConstructionVehicle => 50.0,
             DetClass::Pedestrian | DetClass::Motorcycle | DetClass::Bicycle => 40.0,
             DetClass::TrafficCone | DetClass::Barrier => 30.0,
         }
@@ -113,7 +115,9 @@ impl DetClass {
     /// mmdet3d's default attribute for a predicted box of this class (`""` when the class has none).
     pub fn default_attribute(self) -> &'static str {
         match self {
-            DetClass::Car | DetClass::Trailer | DetClass::Truck | DetClass::ConstructionVehicle => "vehicle.parked",
+            DetClass::Car | DetClass::Trailer | DetClass::Truck | DetClass::ConstructionVehicle => {
+                "vehicle.parked"
+            }
             DetClass::Bus => "vehicle.moving",
             DetClass::Pedestrian => "pedestrian.moving",
             DetClass::Motorcycle | DetClass::Bicycle => "cycle.without_rider",
@@ -242,15 +246,25 @@ pub const CATEGORIES: [&str; 23] = [
 ];
 
 /// Camera channels in the model's (SparseDrive converter's) order.
-pub const CAMERAS: [&str; 6] =
-    ["CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT"];
+pub const CAMERAS: [&str; 6] = [
+    "CAM_FRONT",
+    "CAM_FRONT_RIGHT",
+    "CAM_FRONT_LEFT",
+    "CAM_BACK",
+    "CAM_BACK_LEFT",
+    "CAM_BACK_RIGHT",
+];
 
 /// The lidar channel every sample is expressed in.
 pub const LIDAR: &str = "LIDAR_TOP";
 
 /// The four nuScenes map locations (the devkit and VAD/SparseDrive load all four).
-pub const LOCATIONS: [&str; 4] =
-    ["singapore-onenorth", "singapore-hollandvillage", "singapore-queenstown", "boston-seaport"];
+pub const LOCATIONS: [&str; 4] = [
+    "singapore-onenorth",
+    "singapore-hollandvillage",
+    "singapore-queenstown",
+    "boston-seaport",
+];
 
 #[cfg(test)]
 mod tests {
@@ -262,7 +276,10 @@ mod tests {
             assert_eq!(DetClass::from_name(c.name()), Some(c));
             assert_eq!(DetClass::from_index(c.index()), Some(c));
         }
-        assert_eq!(DetClass::from_category("vehicle.bus.rigid"), Some(DetClass::Bus));
+        assert_eq!(
+            DetClass::from_category("vehicle.bus.rigid"),
+            Some(DetClass::Bus)
+        );
         assert_eq!(DetClass::from_category("vehicle.emergency.police"), None);
         assert_eq!(DetClass::from_category("human.pedestrian.stroller"), None);
     }

@@ -112,7 +112,11 @@ pub struct ConfigValueError {
 impl ConfigValueError {
     /// A new error.
     pub fn new(key: &str, rule: &str, value: impl ToString) -> Self {
-        Self { key: key.into(), rule: rule.into(), value: value.to_string() }
+        Self {
+            key: key.into(),
+            rule: rule.into(),
+            value: value.to_string(),
+        }
     }
 }
 
@@ -124,16 +128,32 @@ impl DataConfig {
     pub fn validate(&self) -> Result<(), ConfigValueError> {
         let versions = ["v1.0-mini", "v1.0-trainval", "v1.0-test"];
         if !versions.contains(&self.version.as_str()) {
-            return Err(ConfigValueError::new("data.version", "must be one of v1.0-mini, v1.0-trainval, v1.0-test", &self.version));
+            return Err(ConfigValueError::new(
+                "data.version",
+                "must be one of v1.0-mini, v1.0-trainval, v1.0-test",
+                &self.version,
+            ));
         }
         if self.sequences_per_scene == 0 {
-            return Err(ConfigValueError::new("data.sequences_per_scene", "must be >= 1", 0));
+            return Err(ConfigValueError::new(
+                "data.sequences_per_scene",
+                "must be >= 1",
+                0,
+            ));
         }
         if !(self.turning_threshold_m > 0.0) {
-            return Err(ConfigValueError::new("data.turning_threshold_m", "must be > 0 (metres)", self.turning_threshold_m));
+            return Err(ConfigValueError::new(
+                "data.turning_threshold_m",
+                "must be > 0 (metres)",
+                self.turning_threshold_m,
+            ));
         }
         if !(self.max_box_distance_m > 0.0) {
-            return Err(ConfigValueError::new("data.max_box_distance_m", "must be > 0", self.max_box_distance_m));
+            return Err(ConfigValueError::new(
+                "data.max_box_distance_m",
+                "must be > 0",
+                self.max_box_distance_m,
+            ));
         }
         if self.prefetch == 0 {
             return Err(ConfigValueError::new("data.prefetch", "must be >= 1", 0));
@@ -146,21 +166,41 @@ impl DataConfig {
             ("data.aug.saturation", a.saturation, 1.0),
         ] {
             if !(0.0..=hi).contains(&v) {
-                return Err(ConfigValueError::new(key, &format!("must be in [0, {hi}]"), v));
+                return Err(ConfigValueError::new(
+                    key,
+                    &format!("must be in [0, {hi}]"),
+                    v,
+                ));
             }
         }
         if !(0.0..=45.0).contains(&a.rotate_deg) {
-            return Err(ConfigValueError::new("data.aug.rotate_deg", "must be in [0, 45]", a.rotate_deg));
+            return Err(ConfigValueError::new(
+                "data.aug.rotate_deg",
+                "must be in [0, 45]",
+                a.rotate_deg,
+            ));
         }
         let s = &self.synth;
         if s.scenes == 0 {
-            return Err(ConfigValueError::new("data.synth.scenes", "must be >= 1", 0));
+            return Err(ConfigValueError::new(
+                "data.synth.scenes",
+                "must be >= 1",
+                0,
+            ));
         }
         if s.frames_per_scene < 2 {
-            return Err(ConfigValueError::new("data.synth.frames_per_scene", "must be >= 2", s.frames_per_scene));
+            return Err(ConfigValueError::new(
+                "data.synth.frames_per_scene",
+                "must be >= 2",
+                s.frames_per_scene,
+            ));
         }
         if !(2..=4).contains(&s.locations) {
-            return Err(ConfigValueError::new("data.synth.locations", "must be in 2..=4", s.locations));
+            return Err(ConfigValueError::new(
+                "data.synth.locations",
+                "must be in 2..=4",
+                s.locations,
+            ));
         }
         Ok(())
     }
@@ -175,15 +215,25 @@ mod tests {
         DataConfig::default().validate().unwrap();
         let mut c = DataConfig::default();
         c.prefetch = 0;
-        assert_eq!(c.validate().unwrap_err().to_string(), "data.prefetch must be >= 1, got 0");
+        assert_eq!(
+            c.validate().unwrap_err().to_string(),
+            "data.prefetch must be >= 1, got 0"
+        );
         let mut c = DataConfig::default();
         c.version = "v2".into();
-        assert!(c.validate().unwrap_err().to_string().starts_with("data.version must be one of"));
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .starts_with("data.version must be one of")
+        );
     }
 
     #[test]
     fn unknown_keys_are_rejected() {
-        let e = toml::from_str::<DataConfig>("prefech = 3").unwrap_err().to_string();
+        let e = toml::from_str::<DataConfig>("prefech = 3")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("prefech"), "{e}");
     }
 }

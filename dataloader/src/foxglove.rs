@@ -18,7 +18,10 @@ impl Time {
     /// From nuScenes microseconds.
     pub fn from_us(us: i64) -> Self {
         let us = us.max(0) as u64;
-        Self { sec: us / 1_000_000, nsec: ((us % 1_000_000) * 1000) as u32 }
+        Self {
+            sec: us / 1_000_000,
+            nsec: ((us % 1_000_000) * 1000) as u32,
+        }
     }
 }
 
@@ -49,7 +52,12 @@ pub struct Quaternion {
 impl Quaternion {
     /// From a `glam` quaternion.
     pub fn from_glam(q: glam::DQuat) -> Self {
-        Self { x: q.x, y: q.y, z: q.z, w: q.w }
+        Self {
+            x: q.x,
+            y: q.y,
+            z: q.z,
+            w: q.w,
+        }
     }
 }
 
@@ -66,7 +74,14 @@ impl Pose {
     /// From a rigid `glam` transform.
     pub fn from_affine(a: &glam::DAffine3) -> Self {
         let (_, r, t) = a.to_scale_rotation_translation();
-        Self { position: Vector3 { x: t.x, y: t.y, z: t.z }, orientation: Quaternion::from_glam(r) }
+        Self {
+            position: Vector3 {
+                x: t.x,
+                y: t.y,
+                z: t.z,
+            },
+            orientation: Quaternion::from_glam(r),
+        }
     }
 }
 

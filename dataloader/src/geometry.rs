@@ -21,7 +21,10 @@ pub fn wxyz_from_yaw(yaw: f64) -> [f64; 4] {
 
 /// Rigid transform from a nuScenes `translation` and `rotation` (`[w, x, y, z]`).
 pub fn pose(translation: [f64; 3], rotation_wxyz: [f64; 4]) -> DAffine3 {
-    DAffine3::from_rotation_translation(quat_from_wxyz(rotation_wxyz), DVec3::from_array(translation))
+    DAffine3::from_rotation_translation(
+        quat_from_wxyz(rotation_wxyz),
+        DVec3::from_array(translation),
+    )
 }
 
 /// Yaw of a rotation as the devkit's `quaternion_yaw`: the angle of `R · [1, 0, 0]` in the xy plane.
@@ -99,7 +102,11 @@ pub fn resample_polyline(pts: &[DVec2], n: usize) -> Vec<DVec2> {
         let a = pts[seg];
         let b = pts[seg + 1];
         let len = a.distance(b);
-        let t = if len > 0.0 { ((target - seg_start) / len).clamp(0.0, 1.0) } else { 0.0 };
+        let t = if len > 0.0 {
+            ((target - seg_start) / len).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         out.push(a + (b - a) * t);
     }
     out
@@ -126,8 +133,14 @@ mod tests {
     fn wrap_angle_range() {
         for a in [-10.0, -std::f64::consts::PI, 0.0, std::f64::consts::PI, 7.5] {
             let w = wrap_angle(a);
-            assert!((-std::f64::consts::PI..std::f64::consts::PI).contains(&w), "{a} -> {w}");
-            assert!(((a - w) / std::f64::consts::TAU).fract().abs() < 1e-9 || ((a - w) / std::f64::consts::TAU).fract().abs() > 1.0 - 1e-9);
+            assert!(
+                (-std::f64::consts::PI..std::f64::consts::PI).contains(&w),
+                "{a} -> {w}"
+            );
+            assert!(
+                ((a - w) / std::f64::consts::TAU).fract().abs() < 1e-9
+                    || ((a - w) / std::f64::consts::TAU).fract().abs() > 1.0 - 1e-9
+            );
         }
     }
 
@@ -140,7 +153,11 @@ mod tests {
 
     #[test]
     fn resample_is_uniform() {
-        let pts = [DVec2::new(0.0, 0.0), DVec2::new(1.0, 0.0), DVec2::new(1.0, 3.0)];
+        let pts = [
+            DVec2::new(0.0, 0.0),
+            DVec2::new(1.0, 0.0),
+            DVec2::new(1.0, 3.0),
+        ];
         let r = resample_polyline(&pts, 5);
         assert_eq!(r.len(), 5);
         assert!((r[0] - pts[0]).length() < 1e-12);

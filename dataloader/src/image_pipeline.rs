@@ -43,14 +43,28 @@ pub struct AugConfig {
 
 impl Default for AugConfig {
     fn default() -> Self {
-        Self { resize_jitter: 0.07, rotate_deg: 5.4, flip_prob: 0.5, brightness: 32.0, contrast: 0.5, saturation: 0.5 }
+        Self {
+            resize_jitter: 0.07,
+            rotate_deg: 5.4,
+            flip_prob: 0.5,
+            brightness: 32.0,
+            contrast: 0.5,
+            saturation: 0.5,
+        }
     }
 }
 
 impl AugConfig {
     /// No augmentation.
     pub fn none() -> Self {
-        Self { resize_jitter: 0.0, rotate_deg: 0.0, flip_prob: 0.0, brightness: 0.0, contrast: 0.0, saturation: 0.0 }
+        Self {
+            resize_jitter: 0.0,
+            rotate_deg: 0.0,
+            flip_prob: 0.0,
+            brightness: 0.0,
+            contrast: 0.0,
+            saturation: 0.0,
+        }
     }
 }
 
@@ -157,7 +171,13 @@ impl ImagePipeline {
     pub fn sample_params(&self, seed: u64, src_w: u32, src_h: u32) -> AugParams {
         let a = &self.cfg.aug;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut uniform = |lo: f64, hi: f64| if hi > lo { rng.random_range(lo..hi) } else { lo };
+        let mut uniform = |lo: f64, hi: f64| {
+            if hi > lo {
+                rng.random_range(lo..hi)
+            } else {
+                lo
+            }
+        };
         let base = self.cfg.input_width as f64 / src_w as f64;
         let resize = base * uniform(1.0 - a.resize_jitter, 1.0 + a.resize_jitter);
         let new_w = src_w as f64 * resize;
@@ -169,7 +189,16 @@ impl ImagePipeline {
         let brightness = uniform(-a.brightness, a.brightness);
         let contrast = uniform(1.0 - a.contrast, 1.0 + a.contrast);
         let saturation = uniform(1.0 - a.saturation, 1.0 + a.saturation);
-        AugParams { resize, crop_x, crop_y, flip, rotate_deg, brightness, contrast, saturation }
+        AugParams {
+            resize,
+            crop_x,
+            crop_y,
+            flip,
+            rotate_deg,
+            brightness,
+            contrast,
+            saturation,
+        }
     }
 
     /// The 3×3 affine of `p`: source pixel → input pixel.
@@ -179,7 +208,11 @@ impl ImagePipeline {
         let scale = DMat3::from_diagonal(DVec3::new(p.resize, p.resize, 1.0));
         let crop = DMat3::from_translation(glam::DVec2::new(-p.crop_x, -p.crop_y));
         let flip = if p.flip {
-            DMat3::from_cols(DVec3::new(-1.0, 0.0, 0.0), DVec3::new(0.0, 1.0, 0.0), DVec3::new(w, 0.0, 1.0))
+            DMat3::from_cols(
+                DVec3::new(-1.0, 0.0, 0.0),
+                DVec3::new(0.0, 1.0, 0.0),
+                DVec3::new(w, 0.0, 1.0),
+            )
         } else {
             DMat3::IDENTITY
         };
@@ -219,7 +252,10 @@ impl ImagePipeline {
     pub fn warp_rgb(&self, width: u32, height: u32, rgb: &[u8], p: &AugParams) -> ProcessedImage {
         let a = self.affine(p);
         let inv = a.inverse();
-        let (ow, oh) = (self.cfg.input_width as usize, self.cfg.input_height as usize);
+        let (ow, oh) = (
+            self.cfg.input_width as usize,
+            self.cfg.input_height as usize,
+        );
         let (sw, sh) = (width as usize, height as usize);
         let plane = ow * oh;
         let mut chw = vec![0.0f32; 3 * plane];
@@ -249,7 +285,8 @@ impl ImagePipeline {
                 let c11 = fetch(x0 + 1, y0 + 1);
                 let mut px = [0.0f32; 3];
                 for c in 0..3 {
-                    px[c] = (c00[c] * (1.0 - wx) + c10[c] * wx) * (1.0 - wy) + (c01[c] * (1.0 - wx) + c11[c] * wx) * wy;
+                    px[c] = (c00[c] * (1.0 - wx) + c10[c] * wx) * (1.0 - wy)
+                        + (c01[c] * (1.0 - wx) + c11[c] * wx) * wy;
                 }
                 let px = photometric(px, p);
                 let o = oy * ow + ox;
@@ -321,7 +358,10 @@ mod tests {
 
     #[test]
     fn affine_maps_source_pixels_to_where_the_warp_puts_them() {
-        let p = ImagePipeline::new(ImageConfig { aug: AugConfig::default(), ..ImageConfig::new(64, 24) });
+        let p = ImagePipeline::new(ImageConfig {
+            aug: AugConfig::default(),
+            ..ImageConfig::new(64, 24)
+        });
         for seed in 0..8 {
             let params = p.sample_params(seed, 128, 72);
             let src = ramp(128, 72);
@@ -331,13 +371,21 @@ mod tests {
             let q = a * probe;
             let (ox, oy) = (q.x.floor() as usize, q.y.floor() as usize);
             if ox > 0 && ox < 63 && oy > 0 && oy < 23 {
-                let unphoto = AugParams { brightness: 0.0, contrast: 1.0, saturation: 1.0, ..params };
+                let unphoto = AugParams {
+                    brightness: 0.0,
+                    contrast: 1.0,
+                    saturation: 1.0,
+                    ..params
+                };
                 let img = p.warp_rgb(128, 72, &src, &unphoto);
                 let r = denorm(&p, &img, 0, ox, oy);
                 let g = denorm(&p, &img, 1, ox, oy);
                 // Within one pixel of the probe (the output centre is ≤ 0.5 px from q, and the
                 // resize factor is ≤ 1, so the source distance is ≤ ~1 px).
-                assert!((r - 60.0).abs() <= 1.5 && (g - 40.0).abs() <= 1.5, "seed {seed}: ({r}, {g})");
+                assert!(
+                    (r - 60.0).abs() <= 1.5 && (g - 40.0).abs() <= 1.5,
+                    "seed {seed}: ({r}, {g})"
+                );
                 assert_eq!(img.chw.len(), 3 * 64 * 24);
             } else {
                 panic!("seed {seed}: probe left the crop at ({ox}, {oy})");
@@ -347,7 +395,10 @@ mod tests {
 
     #[test]
     fn flip_mirrors_columns() {
-        let p = ImagePipeline::new(ImageConfig { aug: AugConfig::none(), ..ImageConfig::new(40, 20) });
+        let p = ImagePipeline::new(ImageConfig {
+            aug: AugConfig::none(),
+            ..ImageConfig::new(40, 20)
+        });
         let mut params = p.eval_params(40, 20);
         params.flip = true;
         let img = p.warp_rgb(40, 20, &ramp(40, 20), &params);
@@ -379,14 +430,21 @@ mod tests {
     fn corrupt_jpeg_is_an_error() {
         let p = pipeline(8, 8);
         let params = p.eval_params(8, 8);
-        assert!(matches!(p.process(b"\xff\xd8not a jpeg", &params), Err(ImageError::Decode(_))));
+        assert!(matches!(
+            p.process(b"\xff\xd8not a jpeg", &params),
+            Err(ImageError::Decode(_))
+        ));
     }
 
     #[test]
     fn decodes_a_real_jpeg() {
         let mut buf = Vec::new();
-        let img = image::RgbImage::from_fn(32, 18, |x, y| image::Rgb([(x * 8) as u8, (y * 14) as u8, 100]));
-        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, 95).encode_image(&img).unwrap();
+        let img = image::RgbImage::from_fn(32, 18, |x, y| {
+            image::Rgb([(x * 8) as u8, (y * 14) as u8, 100])
+        });
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, 95)
+            .encode_image(&img)
+            .unwrap();
         let p = pipeline(32, 18);
         let out = p.process(&buf, &p.eval_params(32, 18)).unwrap();
         assert!((denorm(&p, &out, 2, 10, 10) - 100.0).abs() < 6.0);

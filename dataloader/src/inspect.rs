@@ -50,15 +50,30 @@ pub struct DatasetStats {
 
 impl DatasetStats {
     /// Computes the statistics of `samples` (assembled from `db`) with Turning threshold `threshold_m`.
-    pub fn compute(db: &Database, samples: &[Sample], threshold_m: f64) -> Result<Self, SplitError> {
+    pub fn compute(
+        db: &Database,
+        samples: &[Sample],
+        threshold_m: f64,
+    ) -> Result<Self, SplitError> {
         let splits = Splits::load(db.root(), db.version())?;
         let present: BTreeSet<&str> = db.scene.rows().iter().map(|s| s.name.as_str()).collect();
         let mut split_stats = Vec::new();
         for name in splits.names() {
             let listed: BTreeSet<String> = splits.scenes(&name)?.into_iter().collect();
-            let scenes = listed.iter().filter(|n| present.contains(n.as_str())).count();
-            let n_samples = samples.iter().filter(|s| listed.contains(&s.scene_name)).count();
-            split_stats.push(SplitStats { name, scenes, listed_scenes: listed.len(), samples: n_samples });
+            let scenes = listed
+                .iter()
+                .filter(|n| present.contains(n.as_str()))
+                .count();
+            let n_samples = samples
+                .iter()
+                .filter(|s| listed.contains(&s.scene_name))
+                .count();
+            split_stats.push(SplitStats {
+                name,
+                scenes,
+                listed_scenes: listed.len(),
+                samples: n_samples,
+            });
         }
         let mut class_histogram = [0; DetClass::COUNT];
         let mut other_boxes = 0;
@@ -66,7 +81,11 @@ impl DatasetStats {
         let mut command_6s_histogram = [0; Command::COUNT];
         let mut map_histogram = [0; MapClass::COUNT];
         for s in samples {
-            for b in s.boxes.iter().filter(|b| b.num_lidar_pts + b.num_radar_pts > 0) {
+            for b in s
+                .boxes
+                .iter()
+                .filter(|b| b.num_lidar_pts + b.num_radar_pts > 0)
+            {
                 match b.label {
                     Some(c) => class_histogram[c.index()] += 1,
                     None => other_boxes += 1,
@@ -94,21 +113,41 @@ impl DatasetStats {
 
     /// Share of the samples that lie in Turning scenes (0 when there are no samples).
     pub fn turning_share(&self) -> f64 {
-        if self.samples == 0 { 0.0 } else { self.turning.samples as f64 / self.samples as f64 }
+        if self.samples == 0 {
+            0.0
+        } else {
+            self.turning.samples as f64 / self.samples as f64
+        }
     }
 }
 
 fn pct(n: usize, total: usize) -> f64 {
-    if total == 0 { 0.0 } else { 100.0 * n as f64 / total as f64 }
+    if total == 0 {
+        0.0
+    } else {
+        100.0 * n as f64 / total as f64
+    }
 }
 
 impl fmt::Display for DatasetStats {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "nuScenes {}: {} scenes, {} samples", self.version, self.scenes, self.samples)?;
+        writeln!(
+            f,
+            "nuScenes {}: {} scenes, {} samples",
+            self.version, self.scenes, self.samples
+        )?;
         writeln!(f)?;
-        writeln!(f, "{:<16} {:>8} {:>8} {:>8}", "split", "scenes", "listed", "samples")?;
+        writeln!(
+            f,
+            "{:<16} {:>8} {:>8} {:>8}",
+            "split", "scenes", "listed", "samples"
+        )?;
         for s in &self.splits {
-            writeln!(f, "{:<16} {:>8} {:>8} {:>8}", s.name, s.scenes, s.listed_scenes, s.samples)?;
+            writeln!(
+                f,
+                "{:<16} {:>8} {:>8} {:>8}",
+                s.name, s.scenes, s.listed_scenes, s.samples
+            )?;
         }
         writeln!(
             f,
@@ -124,7 +163,11 @@ impl fmt::Display for DatasetStats {
         )?;
         writeln!(f)?;
         let total_boxes: usize = self.class_histogram.iter().sum::<usize>() + self.other_boxes;
-        writeln!(f, "{:<22} {:>8} {:>7}", "boxes (>=1 point)", "count", "share")?;
+        writeln!(
+            f,
+            "{:<22} {:>8} {:>7}",
+            "boxes (>=1 point)", "count", "share"
+        )?;
         for c in DetClass::ALL {
             let n = self.class_histogram[c.index()];
             writeln!(f, "{:<22} {:>8} {:>6.1}%", c.name(), n, pct(n, total_boxes))?;
@@ -138,9 +181,16 @@ impl fmt::Display for DatasetStats {
         )?;
         writeln!(f, "{:<22} {:>8}", "total", total_boxes)?;
         writeln!(f)?;
-        writeln!(f, "{:<22} {:>8} {:>7} {:>8} {:>7}", "command", "3 s", "share", "6 s", "share")?;
+        writeln!(
+            f,
+            "{:<22} {:>8} {:>7} {:>8} {:>7}",
+            "command", "3 s", "share", "6 s", "share"
+        )?;
         for c in Command::ALL {
-            let (a, b) = (self.command_histogram[c.index()], self.command_6s_histogram[c.index()]);
+            let (a, b) = (
+                self.command_histogram[c.index()],
+                self.command_6s_histogram[c.index()],
+            );
             writeln!(
                 f,
                 "{:<22} {:>8} {:>6.1}% {:>8} {:>6.1}%",
@@ -153,10 +203,18 @@ impl fmt::Display for DatasetStats {
         }
         if self.map_histogram.iter().any(|n| *n > 0) {
             writeln!(f)?;
-            writeln!(f, "{:<22} {:>8} {:>10}", "map elements", "count", "per sample")?;
+            writeln!(
+                f,
+                "{:<22} {:>8} {:>10}",
+                "map elements", "count", "per sample"
+            )?;
             for c in MapClass::ALL {
                 let n = self.map_histogram[c.index()];
-                let per = if self.samples == 0 { 0.0 } else { n as f64 / self.samples as f64 };
+                let per = if self.samples == 0 {
+                    0.0
+                } else {
+                    n as f64 / self.samples as f64
+                };
                 writeln!(f, "{:<22} {:>8} {:>10.2}", c.name(), n, per)?;
             }
         }
@@ -177,13 +235,21 @@ mod tests {
         spec.scenes[1].yaw_rate = 0.35; // make scene-0103 a real turn
         spec.write(dir.path()).unwrap();
         let db = Database::load(dir.path(), "v1.0-mini").unwrap();
-        let samples = SampleAssembler::new(&db, AssembleConfig::default()).unwrap().assemble_all().unwrap();
+        let samples = SampleAssembler::new(&db, AssembleConfig::default())
+            .unwrap()
+            .assemble_all()
+            .unwrap();
         let stats = DatasetStats::compute(&db, &samples, 2.5).unwrap();
         assert_eq!((stats.scenes, stats.samples), (2, 10));
         let split = |n: &str| stats.splits.iter().find(|s| s.name == n).unwrap().clone();
         assert_eq!(
             split("mini_train"),
-            SplitStats { name: "mini_train".into(), scenes: 1, listed_scenes: 8, samples: 5 }
+            SplitStats {
+                name: "mini_train".into(),
+                scenes: 1,
+                listed_scenes: 8,
+                samples: 5
+            }
         );
         assert_eq!(split("mini_val").samples, 5);
         assert_eq!(split("synth_all").scenes, 2);
@@ -201,9 +267,19 @@ mod tests {
         assert!(stats.command_histogram[Command::Left.index()] >= 1);
         assert_eq!(stats.map_histogram, [10, 20, 20]);
         let text = stats.to_string();
-        assert!(text.contains("nuScenes v1.0-mini: 2 scenes, 10 samples"), "{text}");
+        assert!(
+            text.contains("nuScenes v1.0-mini: 2 scenes, 10 samples"),
+            "{text}"
+        );
         assert!(text.contains("mini_val"), "{text}");
-        assert!(text.contains("turning") && text.contains("50.0% of samples"), "{text}");
-        assert!(text.lines().any(|l| l.starts_with("car") && l.contains(" 15 ")), "{text}");
+        assert!(
+            text.contains("turning") && text.contains("50.0% of samples"),
+            "{text}"
+        );
+        assert!(
+            text.lines()
+                .any(|l| l.starts_with("car") && l.contains(" 15 ")),
+            "{text}"
+        );
     }
 }

@@ -66,7 +66,11 @@ pub fn load_frame(
     let sample = &source.samples()[f.frame];
     let cams = &sample.cameras;
     let (w, h) = cams.first().map(|c| (c.width, c.height)).unwrap_or((1, 1));
-    let aug = if train { pipeline.sample_params(f.aug_seed, w, h) } else { pipeline.eval_params(w, h) };
+    let aug = if train {
+        pipeline.sample_params(f.aug_seed, w, h)
+    } else {
+        pipeline.eval_params(w, h)
+    };
     let results: Vec<Result<(ProcessedImage, LoadTimes), LoadError>> = (0..cams.len())
         .into_par_iter()
         .map(|c| {
@@ -74,10 +78,21 @@ pub fn load_frame(
             let bytes = source.jpeg(f.frame, c)?;
             let read = t0.elapsed().as_secs_f64();
             let mut st = StageTimes::default();
-            let img = pipeline
-                .process_timed(&bytes, &aug, &mut st)
-                .map_err(|e| LoadError::Image { file: cams[c].filename.clone(), source: e })?;
-            Ok((img, LoadTimes { read, decode: st.decode, warp: st.warp }))
+            let img =
+                pipeline
+                    .process_timed(&bytes, &aug, &mut st)
+                    .map_err(|e| LoadError::Image {
+                        file: cams[c].filename.clone(),
+                        source: e,
+                    })?;
+            Ok((
+                img,
+                LoadTimes {
+                    read,
+                    decode: st.decode,
+                    warp: st.warp,
+                },
+            ))
         })
         .collect();
     let mut images = Vec::with_capacity(cams.len());
@@ -89,7 +104,14 @@ pub fn load_frame(
         t.warp += lt.warp;
         images.push(img);
     }
-    Ok((LoadedFrame { frame: *f, images, aug }, t))
+    Ok((
+        LoadedFrame {
+            frame: *f,
+            images,
+            aug,
+        },
+        t,
+    ))
 }
 
 /// One step's frames for a range of global slots, loaded in the background.
@@ -153,10 +175,22 @@ pub struct LoaderBench {
 ///
 /// # Errors
 /// The first frame that fails to load.
-pub fn bench_loader(source: Arc<dyn FrameSource>, pipeline: &ImagePipeline, n: usize) -> Result<LoaderBench, LoadError> {
+pub fn bench_loader(
+    source: Arc<dyn FrameSource>,
+    pipeline: &ImagePipeline,
+    n: usize,
+) -> Result<LoaderBench, LoadError> {
     let n = n.min(source.samples().len()).max(1);
     let frames: Vec<SlotFrame> = (0..n)
-        .map(|i| SlotFrame { global_slot: 0, frame: i % source.samples().len(), group: 0, epoch: 0, pos: i, new_group: i == 0, aug_seed: i as u64 })
+        .map(|i| SlotFrame {
+            global_slot: 0,
+            frame: i % source.samples().len(),
+            group: 0,
+            epoch: 0,
+            pos: i,
+            new_group: i == 0,
+            aug_seed: i as u64,
+        })
         .collect();
     // Warm up (page cache, allocator).
     load_frame(source.as_ref(), pipeline, &frames[0], true)?;
@@ -195,6 +229,9 @@ pub fn bench_loader(source: Arc<dyn FrameSource>, pipeline: &ImagePipeline, n: u
         read_ms: total.read * 1e3 / n as f64,
         decode_ms: total.decode * 1e3 / n as f64,
         warp_ms: total.warp * 1e3 / n as f64,
-        input: [pipeline.config().input_width, pipeline.config().input_height],
+        input: [
+            pipeline.config().input_width,
+            pipeline.config().input_height,
+        ],
     })
 }

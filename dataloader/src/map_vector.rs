@@ -18,8 +18,8 @@
 //! (ped_crossing, divider, boundary) and map-file order within a class.
 
 use geo::{
-    BooleanOps, Coord, Intersects, LineString, MultiLineString, MultiPolygon, Orient, Polygon, Rect, Validation,
-    Winding, orient::Direction, unary_union,
+    BooleanOps, Coord, Intersects, LineString, MultiLineString, MultiPolygon, Orient, Polygon,
+    Rect, Validation, Winding, orient::Direction, unary_union,
 };
 use glam::{DAffine3, DVec2};
 
@@ -41,7 +41,11 @@ pub struct MapVectorConfig {
 
 impl Default for MapVectorConfig {
     fn default() -> Self {
-        Self { lateral_m: 30.0, longitudinal_m: 60.0, margin_m: 0.2 }
+        Self {
+            lateral_m: 30.0,
+            longitudinal_m: 60.0,
+            margin_m: 0.2,
+        }
     }
 }
 
@@ -60,15 +64,33 @@ impl Patch {
         let angle = yaw_of(&lidar2global.matrix3);
         let half = DVec2::new(config.lateral_m / 2.0, config.longitudinal_m / 2.0);
         let r = half.length() + config.margin_m.abs() + 1e-6;
-        let search = Rect::new(Coord { x: center.x - r, y: center.y - r }, Coord { x: center.x + r, y: center.y + r });
-        Self { center, cos: angle.cos(), sin: angle.sin(), half, search }
+        let search = Rect::new(
+            Coord {
+                x: center.x - r,
+                y: center.y - r,
+            },
+            Coord {
+                x: center.x + r,
+                y: center.y + r,
+            },
+        );
+        Self {
+            center,
+            cos: angle.cos(),
+            sin: angle.sin(),
+            half,
+            search,
+        }
     }
 
     /// Global → patch-local (rotation by −angle about the centre, then translation).
     fn local(&self, c: Coord<f64>) -> Coord<f64> {
         let dx = c.x - self.center.x;
         let dy = c.y - self.center.y;
-        Coord { x: self.cos * dx + self.sin * dy, y: -self.sin * dx + self.cos * dy }
+        Coord {
+            x: self.cos * dx + self.sin * dy,
+            y: -self.sin * dx + self.cos * dy,
+        }
     }
 
     fn local_line(&self, l: &LineString<f64>) -> LineString<f64> {
@@ -76,14 +98,23 @@ impl Patch {
     }
 
     fn local_polygon(&self, p: &Polygon<f64>) -> Polygon<f64> {
-        Polygon::new(self.local_line(p.exterior()), p.interiors().iter().map(|r| self.local_line(r)).collect())
+        Polygon::new(
+            self.local_line(p.exterior()),
+            p.interiors().iter().map(|r| self.local_line(r)).collect(),
+        )
     }
 
     /// The local clip box grown by `grow` metres on every side.
     fn rect(&self, grow: f64) -> Rect<f64> {
         Rect::new(
-            Coord { x: -self.half.x - grow, y: -self.half.y - grow },
-            Coord { x: self.half.x + grow, y: self.half.y + grow },
+            Coord {
+                x: -self.half.x - grow,
+                y: -self.half.y - grow,
+            },
+            Coord {
+                x: self.half.x + grow,
+                y: self.half.y + grow,
+            },
         )
     }
 }
@@ -92,18 +123,31 @@ impl Patch {
 ///
 /// # Shapes
 /// Returns `M` elements, each a polyline of `≥ 2` points `[x, y]` (m).
-pub fn vectorize(map: &MapExpansion, lidar2global: &DAffine3, config: &MapVectorConfig) -> Vec<MapElement> {
+pub fn vectorize(
+    map: &MapExpansion,
+    lidar2global: &DAffine3,
+    config: &MapVectorConfig,
+) -> Vec<MapElement> {
     let patch = Patch::new(lidar2global, config);
     let patch_poly = patch.rect(0.0).to_polygon();
     let mut out = Vec::new();
 
     // ped_crossing
     let peds = clipped_polygons(map, &patch, &patch_poly, &[PolygonLayer::PedCrossing]);
-    push_rings(&mut out, MapClass::PedCrossing, &peds, &patch.rect(config.margin_m));
+    push_rings(
+        &mut out,
+        MapClass::PedCrossing,
+        &peds,
+        &patch.rect(config.margin_m),
+    );
 
     // divider
     for layer in [LineLayer::RoadDivider, LineLayer::LaneDivider] {
-        for l in map.lines(layer).iter().filter(|l| l.bbox.intersects(&patch.search)) {
+        for l in map
+            .lines(layer)
+            .iter()
+            .filter(|l| l.bbox.intersects(&patch.search))
+        {
             let line = patch.local_line(&l.line);
             for piece in clip_line(&line, &patch.rect(0.0)) {
                 push_element(&mut out, MapClass::Divider, piece);
@@ -112,8 +156,18 @@ pub fn vectorize(map: &MapExpansion, lidar2global: &DAffine3, config: &MapVector
     }
 
     // boundary
-    let roads = clipped_polygons(map, &patch, &patch_poly, &[PolygonLayer::RoadSegment, PolygonLayer::Lane]);
-    push_rings(&mut out, MapClass::Boundary, &roads, &patch.rect(-config.margin_m));
+    let roads = clipped_polygons(
+        map,
+        &patch,
+        &patch_poly,
+        &[PolygonLayer::RoadSegment, PolygonLayer::Lane],
+    );
+    push_rings(
+        &mut out,
+        MapClass::Boundary,
+        &roads,
+        &patch.rect(-config.margin_m),
+    );
     out
 }
 
@@ -127,7 +181,11 @@ fn clipped_polygons(
 ) -> MultiPolygon<f64> {
     let mut parts: Vec<Polygon<f64>> = Vec::new();
     for &layer in layers {
-        for p in map.polygons(layer).iter().filter(|p| p.bbox.intersects(&patch.search)) {
+        for p in map
+            .polygons(layer)
+            .iter()
+            .filter(|p| p.bbox.intersects(&patch.search))
+        {
             if !p.polygon.is_valid() {
                 continue;
             }
@@ -143,7 +201,12 @@ fn clipped_polygons(
 }
 
 /// Rings of `polys` (exterior clockwise, interiors counter-clockwise) clipped to `clip`.
-fn push_rings(out: &mut Vec<MapElement>, class: MapClass, polys: &MultiPolygon<f64>, clip: &Rect<f64>) {
+fn push_rings(
+    out: &mut Vec<MapElement>,
+    class: MapClass,
+    polys: &MultiPolygon<f64>,
+    clip: &Rect<f64>,
+) {
     for poly in polys {
         let mut ext = poly.exterior().clone();
         ext.make_cw_winding();
@@ -171,10 +234,19 @@ fn clip_line(line: &LineString<f64>, clip: &Rect<f64>) -> Vec<LineString<f64>> {
     if line.0.iter().all(|c| inside(clip, *c)) {
         return vec![line.clone()];
     }
-    let pieces = clip.to_polygon().clip(&MultiLineString::new(vec![line.clone()]), false);
-    let pieces: Vec<Vec<Coord<f64>>> =
-        pieces.0.into_iter().map(|p| align_with(dedup(p.0), line)).filter(|p| p.len() >= 2).collect();
-    merge_directed(pieces).into_iter().map(LineString::new).collect()
+    let pieces = clip
+        .to_polygon()
+        .clip(&MultiLineString::new(vec![line.clone()]), false);
+    let pieces: Vec<Vec<Coord<f64>>> = pieces
+        .0
+        .into_iter()
+        .map(|p| align_with(dedup(p.0), line))
+        .filter(|p| p.len() >= 2)
+        .collect();
+    merge_directed(pieces)
+        .into_iter()
+        .map(LineString::new)
+        .collect()
 }
 
 fn inside(r: &Rect<f64>, c: Coord<f64>) -> bool {
@@ -201,8 +273,11 @@ fn align_with(mut piece: Vec<Coord<f64>>, source: &LineString<f64>) -> Vec<Coord
             let s = DVec2::new(seg.start.x, seg.start.y);
             let e = DVec2::new(seg.end.x, seg.end.y);
             let d = e - s;
-            let t =
-                if d.length_squared() > 0.0 { ((mid - s).dot(d) / d.length_squared()).clamp(0.0, 1.0) } else { 0.0 };
+            let t = if d.length_squared() > 0.0 {
+                ((mid - s).dot(d) / d.length_squared()).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             ((s + d * t).distance_squared(mid), d)
         })
         .min_by(|x, y| x.0.total_cmp(&y.0));
@@ -248,8 +323,13 @@ fn push_element(out: &mut Vec<MapElement>, class: MapClass, line: LineString<f64
     }
     let first = pts[0];
     let last = pts[pts.len() - 1];
-    let closed = pts.len() > 2 && (first.x - last.x).abs() < 1e-9 && (first.y - last.y).abs() < 1e-9;
-    out.push(MapElement { class, points: pts.iter().map(|c| [c.x as f32, c.y as f32]).collect(), closed });
+    let closed =
+        pts.len() > 2 && (first.x - last.x).abs() < 1e-9 && (first.y - last.y).abs() < 1e-9;
+    out.push(MapElement {
+        class,
+        points: pts.iter().map(|c| [c.x as f32, c.y as f32]).collect(),
+        closed,
+    });
 }
 
 #[cfg(test)]
@@ -270,7 +350,8 @@ mod tests {
 
     /// lidar2global of an ego at `xy` heading `yaw`, lidar mounted at −90° yaw at the origin.
     fn lidar_at(xy: [f64; 2], yaw: f64) -> DAffine3 {
-        pose([xy[0], xy[1], 0.0], fixture::q_yaw(yaw)) * pose([0.0; 3], fixture::q_yaw(-std::f64::consts::FRAC_PI_2))
+        pose([xy[0], xy[1], 0.0], fixture::q_yaw(yaw))
+            * pose([0.0; 3], fixture::q_yaw(-std::f64::consts::FRAC_PI_2))
     }
 
     fn of(elems: &[MapElement], class: MapClass) -> Vec<&MapElement> {
@@ -282,14 +363,28 @@ mod tests {
         let scene = SceneSpec::new("scene-0001", "boston-seaport", 1, 0.0, 0.0);
         let map = map_of(|b| b.road(&scene));
         // Ego at the road origin heading along it: lidar x = −v (right), lidar y = u (forward).
-        let elems = vectorize(&map, &lidar_at(scene.start, scene.yaw0), &MapVectorConfig::default());
+        let elems = vectorize(
+            &map,
+            &lidar_at(scene.start, scene.yaw0),
+            &MapVectorConfig::default(),
+        );
 
         let dividers = of(&elems, MapClass::Divider);
         assert_eq!(dividers.len(), 2);
-        for (d, v) in dividers.iter().zip([fixture::ROAD_DIVIDER_V, fixture::LANE_DIVIDER_V]) {
+        for (d, v) in dividers
+            .iter()
+            .zip([fixture::ROAD_DIVIDER_V, fixture::LANE_DIVIDER_V])
+        {
             // full patch length, at lidar x = −v, running forward like the map line
-            assert!(d.points.iter().all(|p| (p[0] as f64 + v).abs() < 1e-4), "{:?}", d.points);
-            assert!((d.points[0][1] + 30.0).abs() < 1e-4 && (d.points.last().unwrap()[1] - 30.0).abs() < 1e-4);
+            assert!(
+                d.points.iter().all(|p| (p[0] as f64 + v).abs() < 1e-4),
+                "{:?}",
+                d.points
+            );
+            assert!(
+                (d.points[0][1] + 30.0).abs() < 1e-4
+                    && (d.points.last().unwrap()[1] - 30.0).abs() < 1e-4
+            );
             assert!(!d.closed);
         }
 
@@ -297,12 +392,18 @@ mod tests {
         assert_eq!(bounds.len(), 2, "{bounds:?}");
         let mut xs: Vec<f64> = bounds.iter().map(|b| b.points[0][0] as f64).collect();
         xs.sort_by(f64::total_cmp);
-        assert!((xs[0] + fixture::ROAD_HALF_WIDTH).abs() < 1e-4 && (xs[1] - fixture::ROAD_HALF_WIDTH).abs() < 1e-4);
+        assert!(
+            (xs[0] + fixture::ROAD_HALF_WIDTH).abs() < 1e-4
+                && (xs[1] - fixture::ROAD_HALF_WIDTH).abs() < 1e-4
+        );
         for b in &bounds {
             let x = b.points[0][0];
             assert!(b.points.iter().all(|p| (p[0] - x).abs() < 1e-4));
             let (y0, y1) = (b.points[0][1] as f64, b.points.last().unwrap()[1] as f64);
-            assert!((y0.abs() - 29.8).abs() < 1e-4 && (y1.abs() - 29.8).abs() < 1e-4, "clipped to the shrunk patch");
+            assert!(
+                (y0.abs() - 29.8).abs() < 1e-4 && (y1.abs() - 29.8).abs() < 1e-4,
+                "clipped to the shrunk patch"
+            );
             // clockwise exterior: the right edge (x > 0) runs backwards (−y), the left forwards
             assert_eq!(x > 0.0, y1 < y0, "direction of {:?}", b.points);
         }
@@ -313,8 +414,19 @@ mod tests {
         assert!(ring.closed);
         assert_eq!(ring.points.len(), 5);
         let ys: Vec<f32> = ring.points.iter().map(|p| p[1]).collect();
-        assert!(ys.iter().all(|y| (*y - 25.0).abs() < 1e-4 || (*y - 29.0).abs() < 1e-4));
-        let ls = LineString::new(ring.points.iter().map(|p| Coord { x: p[0] as f64, y: p[1] as f64 }).collect());
+        assert!(
+            ys.iter()
+                .all(|y| (*y - 25.0).abs() < 1e-4 || (*y - 29.0).abs() < 1e-4)
+        );
+        let ls = LineString::new(
+            ring.points
+                .iter()
+                .map(|p| Coord {
+                    x: p[0] as f64,
+                    y: p[1] as f64,
+                })
+                .collect(),
+        );
         assert!(ls.is_cw(), "exterior rings are clockwise");
     }
 
@@ -339,15 +451,29 @@ mod tests {
     fn far_away_map_gives_nothing_and_union_merges_touching_pieces() {
         let scene = SceneSpec::new("scene-0001", "boston-seaport", 1, 0.0, 0.0);
         let map = map_of(|b| b.road(&scene));
-        assert!(vectorize(&map, &lidar_at([900.0, 900.0], 0.0), &MapVectorConfig::default()).is_empty());
+        assert!(
+            vectorize(
+                &map,
+                &lidar_at([900.0, 900.0], 0.0),
+                &MapVectorConfig::default()
+            )
+            .is_empty()
+        );
 
         // Two adjacent squares (a road segment and a lane sharing an edge) union into one ring,
         // fully inside the shrunk patch: one closed boundary with 5 points (4 corners + closure).
         let map = map_of(|b| {
-            b.polygon_record("road_segment", &[[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]]);
+            b.polygon_record(
+                "road_segment",
+                &[[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]],
+            );
             b.polygon_record("lane", &[[4.0, 0.0], [8.0, 0.0], [8.0, 4.0], [4.0, 4.0]]);
         });
-        let elems = vectorize(&map, &lidar_at([4.0, 2.0], std::f64::consts::FRAC_PI_2), &MapVectorConfig::default());
+        let elems = vectorize(
+            &map,
+            &lidar_at([4.0, 2.0], std::f64::consts::FRAC_PI_2),
+            &MapVectorConfig::default(),
+        );
         let b = of(&elems, MapClass::Boundary);
         assert_eq!(b.len(), 1);
         assert!(b[0].closed);

@@ -2,9 +2,9 @@
 //! `capacity` items. Items arrive in production order, so prefetching never changes what a
 //! deterministic producer yields. Dropping the [`Prefetcher`] stops the producer.
 
-use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -47,7 +47,11 @@ impl<T: Send + 'static> Prefetcher<T> {
                 }
             })
             .ok();
-        Self { rx: Some(rx), stop, handle }
+        Self {
+            rx: Some(rx),
+            stop,
+            handle,
+        }
     }
 
     /// The next item, blocking until it is ready; `None` when the producer is done.
@@ -91,7 +95,11 @@ mod tests {
         assert_eq!(p.next(), Some(0));
         std::thread::sleep(Duration::from_millis(50));
         // One item consumed, `capacity` queued, one held by the producer waiting to send.
-        assert!(produced.load(Ordering::SeqCst) <= 1 + 2 + 1, "{}", produced.load(Ordering::SeqCst));
+        assert!(
+            produced.load(Ordering::SeqCst) <= 1 + 2 + 1,
+            "{}",
+            produced.load(Ordering::SeqCst)
+        );
         drop(p);
     }
 }

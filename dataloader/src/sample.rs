@@ -24,7 +24,10 @@ pub struct Trajectory {
 impl Trajectory {
     /// An all-invalid trajectory of `n` steps.
     pub fn empty(n: usize) -> Self {
-        Self { offsets: vec![[0.0; 2]; n], mask: vec![false; n] }
+        Self {
+            offsets: vec![[0.0; 2]; n],
+            mask: vec![false; n],
+        }
     }
 
     /// Cumulative positions (`Σ offsets[..=k]`).

@@ -23,8 +23,8 @@ use mcap::{Compression, WriteOptions};
 
 use crate::classes::CAMERAS;
 use crate::foxglove::{
-    self, CameraCalibration, Color, CompressedImage, CubePrimitive, FrameTransform, KeyValuePair, Pose, PoseInFrame,
-    Quaternion, SceneEntity, SceneUpdate, Time, Vector3,
+    self, CameraCalibration, Color, CompressedImage, CubePrimitive, FrameTransform, KeyValuePair,
+    Pose, PoseInFrame, Quaternion, SceneEntity, SceneUpdate, Time, Vector3,
 };
 use crate::sample::Sample;
 use crate::source::{FrameSource, SourceError, canonical_order};
@@ -50,7 +50,10 @@ pub struct PackSummary {
 }
 
 fn shard_err(path: &Path, reason: impl ToString) -> SourceError {
-    SourceError::Shard { path: path.to_path_buf(), reason: reason.to_string() }
+    SourceError::Shard {
+        path: path.to_path_buf(),
+        reason: reason.to_string(),
+    }
 }
 
 /// Writes one shard per scene of `source` into `out` (created if missing), plus `splits`
@@ -65,7 +68,10 @@ pub fn pack(
     out: &Path,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<PackSummary, SourceError> {
-    std::fs::create_dir_all(out).map_err(|e| SourceError::Io { path: out.to_path_buf(), source: e })?;
+    std::fs::create_dir_all(out).map_err(|e| SourceError::Io {
+        path: out.to_path_buf(),
+        source: e,
+    })?;
     let samples = source.samples();
     let mut scenes: Vec<(String, Vec<usize>)> = Vec::new();
     for (i, s) in samples.iter().enumerate() {
@@ -86,13 +92,19 @@ pub fn pack(
     }
     let splits_path = out.join(SPLITS_FILE);
     let json = serde_json::to_vec_pretty(splits).map_err(|e| shard_err(&splits_path, e))?;
-    std::fs::write(&splits_path, json).map_err(|source| SourceError::Io { path: splits_path, source })?;
+    std::fs::write(&splits_path, json).map_err(|source| SourceError::Io {
+        path: splits_path,
+        source,
+    })?;
     Ok(summary)
 }
 
 fn write_scene(source: &dyn FrameSource, idx: &[usize], path: &Path) -> Result<usize, SourceError> {
     let err = |e: mcap::McapError| shard_err(path, e);
-    let file = File::create(path).map_err(|e| SourceError::Io { path: path.to_path_buf(), source: e })?;
+    let file = File::create(path).map_err(|e| SourceError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
     let mut w = WriteOptions::new()
         .compression(Some(Compression::Zstd))
         .compression_threads(0)
@@ -102,8 +114,13 @@ fn write_scene(source: &dyn FrameSource, idx: &[usize], path: &Path) -> Result<u
         .create(BufWriter::new(file))
         .map_err(err)?;
     let none = BTreeMap::new();
-    let channel = |w: &mut mcap::Writer<BufWriter<File>>, schema: &str, topic: &str| -> Result<u16, SourceError> {
-        let sid = w.add_schema(schema, "jsonschema", &foxglove::schema(schema)).map_err(err)?;
+    let channel = |w: &mut mcap::Writer<BufWriter<File>>,
+                   schema: &str,
+                   topic: &str|
+     -> Result<u16, SourceError> {
+        let sid = w
+            .add_schema(schema, "jsonschema", &foxglove::schema(schema))
+            .map_err(err)?;
         w.add_channel(sid, topic, "json", &none).map_err(err)
     };
     let c_tf = channel(&mut w, "foxglove.FrameTransform", "/tf")?;
@@ -113,15 +130,35 @@ fn write_scene(source: &dyn FrameSource, idx: &[usize], path: &Path) -> Result<u
     let mut c_img = Vec::new();
     let mut c_info = Vec::new();
     for cam in CAMERAS {
-        c_img.push(channel(&mut w, "foxglove.CompressedImage", &format!("/{cam}/image_rect_compressed"))?);
-        c_info.push(channel(&mut w, "foxglove.CameraCalibration", &format!("/{cam}/camera_info"))?);
+        c_img.push(channel(
+            &mut w,
+            "foxglove.CompressedImage",
+            &format!("/{cam}/image_rect_compressed"),
+        )?);
+        c_info.push(channel(
+            &mut w,
+            "foxglove.CameraCalibration",
+            &format!("/{cam}/camera_info"),
+        )?);
     }
     let samples = source.samples();
     let mut seq = 0u32;
-    let mut write = |w: &mut mcap::Writer<BufWriter<File>>, ch: u16, log_us: i64, data: &[u8]| -> Result<(), SourceError> {
+    let mut write = |w: &mut mcap::Writer<BufWriter<File>>,
+                     ch: u16,
+                     log_us: i64,
+                     data: &[u8]|
+     -> Result<(), SourceError> {
         let t = log_us.max(0) as u64 * 1000;
-        w.write_to_known_channel(&MessageHeader { channel_id: ch, sequence: seq, log_time: t, publish_time: t }, data)
-            .map_err(err)?;
+        w.write_to_known_channel(
+            &MessageHeader {
+                channel_id: ch,
+                sequence: seq,
+                log_time: t,
+                publish_time: t,
+            },
+            data,
+        )
+        .map_err(err)?;
         seq += 1;
         Ok(())
     };
@@ -153,7 +190,16 @@ fn write_scene(source: &dyn FrameSource, idx: &[usize], path: &Path) -> Result<u
             rotation: ego.orientation,
         };
         write(&mut w, c_tf, t, &json(&tf)?)?;
-        write(&mut w, c_pose, t, &json(&PoseInFrame { timestamp: Time::from_us(t), frame_id: "map".into(), pose: ego })?)?;
+        write(
+            &mut w,
+            c_pose,
+            t,
+            &json(&PoseInFrame {
+                timestamp: Time::from_us(t),
+                frame_id: "map".into(),
+                pose: ego,
+            })?,
+        )?;
         for (ci, cam) in s.cameras.iter().enumerate() {
             let ch = CAMERAS.iter().position(|c| *c == cam.channel).unwrap_or(ci);
             let bytes = source.jpeg(i, ci)?;
@@ -172,9 +218,15 @@ fn write_scene(source: &dyn FrameSource, idx: &[usize], path: &Path) -> Result<u
                 height: cam.height,
                 distortion_model: String::new(),
                 D: Vec::new(),
-                K: [k3[0][0], k3[0][1], k3[0][2], k3[1][0], k3[1][1], k3[1][2], k3[2][0], k3[2][1], k3[2][2]],
+                K: [
+                    k3[0][0], k3[0][1], k3[0][2], k3[1][0], k3[1][1], k3[1][2], k3[2][0], k3[2][1],
+                    k3[2][2],
+                ],
                 R: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                P: [k3[0][0], k3[0][1], k3[0][2], 0.0, k3[1][0], k3[1][1], k3[1][2], 0.0, k3[2][0], k3[2][1], k3[2][2], 0.0],
+                P: [
+                    k3[0][0], k3[0][1], k3[0][2], 0.0, k3[1][0], k3[1][1], k3[1][2], 0.0, k3[2][0],
+                    k3[2][1], k3[2][2], 0.0,
+                ],
             };
             write(&mut w, c_info[ch], t, &json(&info)?)?;
         }
@@ -182,20 +234,46 @@ fn write_scene(source: &dyn FrameSource, idx: &[usize], path: &Path) -> Result<u
         for b in &s.boxes {
             let g = &b.global;
             let q = crate::geometry::quat_from_wxyz(g.rotation_wxyz);
-            let mut e = SceneEntity::new(Time::from_us(t), "map", b.instance_token.chars().take(8).collect());
-            e.lifetime = Time { sec: 0, nsec: 500_000_000 };
-            e.metadata.push(KeyValuePair { key: "category".into(), value: b.category.clone() });
+            let mut e = SceneEntity::new(
+                Time::from_us(t),
+                "map",
+                b.instance_token.chars().take(8).collect(),
+            );
+            e.lifetime = Time {
+                sec: 0,
+                nsec: 500_000_000,
+            };
+            e.metadata.push(KeyValuePair {
+                key: "category".into(),
+                value: b.category.clone(),
+            });
             e.cubes.push(CubePrimitive {
                 pose: Pose {
-                    position: Vector3 { x: g.translation[0], y: g.translation[1], z: g.translation[2] },
+                    position: Vector3 {
+                        x: g.translation[0],
+                        y: g.translation[1],
+                        z: g.translation[2],
+                    },
                     orientation: Quaternion::from_glam(q),
                 },
-                size: Vector3 { x: g.size_wlh[1], y: g.size_wlh[0], z: g.size_wlh[2] },
+                size: Vector3 {
+                    x: g.size_wlh[1],
+                    y: g.size_wlh[0],
+                    z: g.size_wlh[2],
+                },
                 color: category_color(&b.category),
             });
             entities.push(e);
         }
-        write(&mut w, c_ann, t, &json(&SceneUpdate { deletions: Vec::new(), entities })?)?;
+        write(
+            &mut w,
+            c_ann,
+            t,
+            &json(&SceneUpdate {
+                deletions: Vec::new(),
+                entities,
+            })?,
+        )?;
         write(&mut w, c_sample, t, &json(s)?)?;
     }
     let first = &samples[idx[0]];
@@ -257,17 +335,28 @@ impl ShardSource {
     /// A missing folder, an unreadable or malformed shard (naming the file), or a sample message
     /// that does not parse.
     pub fn open(dir: &Path, scenes: Option<&[String]>) -> Result<Self, SourceError> {
-        let rd = std::fs::read_dir(dir).map_err(|source| SourceError::Io { path: dir.to_path_buf(), source })?;
-        let mut files: Vec<PathBuf> =
-            rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|e| e == "mcap")).collect();
+        let rd = std::fs::read_dir(dir).map_err(|source| SourceError::Io {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+        let mut files: Vec<PathBuf> = rd
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+            .collect();
         files.sort();
         if files.is_empty() {
-            return Err(shard_err(dir, "no .mcap shards in this folder (write them with `momad data pack`)"));
+            return Err(shard_err(
+                dir,
+                "no .mcap shards in this folder (write them with `momad data pack`)",
+            ));
         }
         let mut samples = Vec::new();
         let mut scene_file = HashMap::new();
         for f in &files {
-            let bytes = std::fs::read(f).map_err(|source| SourceError::Io { path: f.clone(), source })?;
+            let bytes = std::fs::read(f).map_err(|source| SourceError::Io {
+                path: f.clone(),
+                source,
+            })?;
             let stream = mcap::MessageStream::new(&bytes).map_err(|e| shard_err(f, e))?;
             let mut n = 0usize;
             for m in stream {
@@ -275,7 +364,8 @@ impl ShardSource {
                 if m.channel.topic != SAMPLE_TOPIC {
                     continue;
                 }
-                let s: Sample = serde_json::from_slice(&m.data).map_err(|e| shard_err(f, format!("bad sample: {e}")))?;
+                let s: Sample = serde_json::from_slice(&m.data)
+                    .map_err(|e| shard_err(f, format!("bad sample: {e}")))?;
                 if scenes.is_none_or(|keep| keep.contains(&s.scene_name)) {
                     scene_file.insert(s.scene_name.clone(), f.clone());
                     samples.push(s);
@@ -313,16 +403,25 @@ impl ShardSource {
         {
             return Ok(imgs.clone());
         }
-        let path = self.scene_file.get(scene).ok_or_else(|| shard_err(&self.dir, format!("no shard for {scene}")))?;
-        let bytes = std::fs::read(path).map_err(|source| SourceError::Io { path: path.clone(), source })?;
+        let path = self
+            .scene_file
+            .get(scene)
+            .ok_or_else(|| shard_err(&self.dir, format!("no shard for {scene}")))?;
+        let bytes = std::fs::read(path).map_err(|source| SourceError::Io {
+            path: path.clone(),
+            source,
+        })?;
         let mut imgs = SceneImages::new();
         for m in mcap::MessageStream::new(&bytes).map_err(|e| shard_err(path, e))? {
             let m = m.map_err(|e| shard_err(path, e))?;
             if !m.channel.topic.ends_with("/image_rect_compressed") {
                 continue;
             }
-            let img: CompressedImage = serde_json::from_slice(&m.data).map_err(|e| shard_err(path, e))?;
-            let data = base64::engine::general_purpose::STANDARD.decode(img.data).map_err(|e| shard_err(path, e))?;
+            let img: CompressedImage =
+                serde_json::from_slice(&m.data).map_err(|e| shard_err(path, e))?;
+            let data = base64::engine::general_purpose::STANDARD
+                .decode(img.data)
+                .map_err(|e| shard_err(path, e))?;
             let us = img.timestamp.sec as i64 * 1_000_000 + img.timestamp.nsec as i64 / 1000;
             imgs.insert((img.frame_id, us), data);
         }
@@ -344,16 +443,26 @@ impl FrameSource for ShardSource {
 
     fn jpeg(&self, sample: usize, camera: usize) -> Result<Vec<u8>, SourceError> {
         let s = self.samples.get(sample);
-        let cam = s.and_then(|s| s.cameras.get(camera)).ok_or(SourceError::OutOfRange {
-            sample,
-            camera,
-            samples: self.samples.len(),
-        })?;
+        let cam = s
+            .and_then(|s| s.cameras.get(camera))
+            .ok_or(SourceError::OutOfRange {
+                sample,
+                camera,
+                samples: self.samples.len(),
+            })?;
         let scene = &self.samples[sample].scene_name;
         let imgs = self.scene_images(scene)?;
-        imgs.get(&(cam.channel.clone(), cam.timestamp_us)).cloned().ok_or_else(|| {
-            shard_err(&self.dir, format!("{scene}: no {} image at {} µs", cam.channel, cam.timestamp_us))
-        })
+        imgs.get(&(cam.channel.clone(), cam.timestamp_us))
+            .cloned()
+            .ok_or_else(|| {
+                shard_err(
+                    &self.dir,
+                    format!(
+                        "{scene}: no {} image at {} µs",
+                        cam.channel, cam.timestamp_us
+                    ),
+                )
+            })
     }
 
     fn describe(&self) -> String {
@@ -392,8 +501,14 @@ mod tests {
 
     fn sample(scene: usize, k: usize) -> Sample {
         let t = 1_600_000_000_000_000 + scene as i64 * 100_000_000 + k as i64 * 500_000;
-        let ego = DAffine3::from_rotation_translation(DQuat::from_rotation_z(0.3 + k as f64 * 0.01), DVec3::new(100.0 + k as f64, 50.123456789, 0.0));
-        let lidar2ego = DAffine3::from_rotation_translation(DQuat::from_rotation_z(-std::f64::consts::FRAC_PI_2), DVec3::new(0.943, 0.0, 1.84));
+        let ego = DAffine3::from_rotation_translation(
+            DQuat::from_rotation_z(0.3 + k as f64 * 0.01),
+            DVec3::new(100.0 + k as f64, 50.123456789, 0.0),
+        );
+        let lidar2ego = DAffine3::from_rotation_translation(
+            DQuat::from_rotation_z(-std::f64::consts::FRAC_PI_2),
+            DVec3::new(0.943, 0.0, 1.84),
+        );
         let cameras = CAMERAS
             .iter()
             .enumerate()
@@ -422,7 +537,10 @@ mod tests {
             velocity: if k == 0 { None } else { Some([0.5, 3.25]) },
             num_lidar_pts: 42,
             num_radar_pts: 0,
-            future: Trajectory { offsets: vec![[0.1, 1.0]; 12], mask: vec![true; 12] },
+            future: Trajectory {
+                offsets: vec![[0.1, 1.0]; 12],
+                mask: vec![true; 12],
+            },
             global: GlobalBox {
                 translation: [110.0, 60.0, 0.8],
                 size_wlh: [1.9, 4.5, 1.6],
@@ -445,17 +563,26 @@ mod tests {
             ego2global: ego,
             cameras,
             boxes: vec![b],
-            ego_future: Trajectory { offsets: vec![[0.0, 2.5]; 12], mask: (0..12).map(|i| i < 10).collect() },
+            ego_future: Trajectory {
+                offsets: vec![[0.0, 2.5]; 12],
+                mask: (0..12).map(|i| i < 10).collect(),
+            },
             command: Command::Straight,
             command_6s: Command::Left,
             ego_status: [0.1, 0.2, 9.81, 0.0, 0.0, 0.01, 5.0, 0.0, 0.0, 0.02],
-            map: vec![MapElement { class: MapClass::Divider, points: vec![[-1.75, -30.0], [-1.75, 30.0]], closed: false }],
+            map: vec![MapElement {
+                class: MapClass::Divider,
+                points: vec![[-1.75, -30.0], [-1.75, 30.0]],
+                closed: false,
+            }],
         }
     }
 
     #[test]
     fn pack_then_read_yields_identical_samples_and_jpegs() {
-        let samples: Vec<Sample> = (0..2).flat_map(|s| (0..3).map(move |k| sample(s, k))).collect();
+        let samples: Vec<Sample> = (0..2)
+            .flat_map(|s| (0..3).map(move |k| sample(s, k)))
+            .collect();
         let src = MemSource(samples.clone());
         let dir = std::env::temp_dir().join(format!("momad-shards-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
@@ -468,7 +595,11 @@ mod tests {
         assert_eq!(shards.splits(), &splits);
         for i in 0..samples.len() {
             for c in 0..6 {
-                assert_eq!(shards.jpeg(i, c).unwrap(), fake_jpeg(i, c), "sample {i} camera {c}");
+                assert_eq!(
+                    shards.jpeg(i, c).unwrap(),
+                    fake_jpeg(i, c),
+                    "sample {i} camera {c}"
+                );
             }
         }
         let only = ShardSource::open(&dir, Some(&["scene-0002".to_string()])).unwrap();
@@ -478,7 +609,11 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir2);
         pack(&src, &splits, &dir2, &mut |_, _| {}).unwrap();
         for f in ["scene-0001.mcap", "scene-0002.mcap"] {
-            assert_eq!(std::fs::read(dir.join(f)).unwrap(), std::fs::read(dir2.join(f)).unwrap(), "{f}");
+            assert_eq!(
+                std::fs::read(dir.join(f)).unwrap(),
+                std::fs::read(dir2.join(f)).unwrap(),
+                "{f}"
+            );
         }
         let _ = std::fs::remove_dir_all(&dir);
         let _ = std::fs::remove_dir_all(&dir2);

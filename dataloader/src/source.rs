@@ -49,7 +49,11 @@ pub trait FrameSource: Send + Sync {
 
 /// Sorts samples into the canonical order shared by every source.
 pub fn canonical_order(samples: &mut [Sample]) {
-    samples.sort_by(|a, b| a.scene_name.cmp(&b.scene_name).then(a.frame_index.cmp(&b.frame_index)));
+    samples.sort_by(|a, b| {
+        a.scene_name
+            .cmp(&b.scene_name)
+            .then(a.frame_index.cmp(&b.frame_index))
+    });
 }
 
 /// Samples assembled from a nuScenes tree; JPEGs are read from the dataroot.
@@ -63,7 +67,10 @@ impl TreeSource {
     /// A source over already assembled `samples` whose files live under `root`.
     pub fn new(root: &Path, mut samples: Vec<Sample>) -> Self {
         canonical_order(&mut samples);
-        Self { root: root.to_path_buf(), samples }
+        Self {
+            root: root.to_path_buf(),
+            samples,
+        }
     }
 
     /// The dataroot.
@@ -78,11 +85,15 @@ impl FrameSource for TreeSource {
     }
 
     fn jpeg(&self, sample: usize, camera: usize) -> Result<Vec<u8>, SourceError> {
-        let cam = self.samples.get(sample).and_then(|s| s.cameras.get(camera)).ok_or(SourceError::OutOfRange {
-            sample,
-            camera,
-            samples: self.samples.len(),
-        })?;
+        let cam = self
+            .samples
+            .get(sample)
+            .and_then(|s| s.cameras.get(camera))
+            .ok_or(SourceError::OutOfRange {
+                sample,
+                camera,
+                samples: self.samples.len(),
+            })?;
         let path = self.root.join(&cam.filename);
         std::fs::read(&path).map_err(|source| SourceError::Io { path, source })
     }
@@ -128,11 +139,17 @@ pub enum OpenError {
 ///
 /// # Errors
 /// See [`OpenError`]; every variant names the file, split or token.
-pub fn open_split(cfg: &crate::config::DataConfig, split: &str) -> Result<Box<dyn FrameSource>, OpenError> {
+pub fn open_split(
+    cfg: &crate::config::DataConfig,
+    split: &str,
+) -> Result<Box<dyn FrameSource>, OpenError> {
     let source: Box<dyn FrameSource> = match cfg.source {
         crate::config::SourceKind::Tree => {
             let db = crate::nuscenes::database::Database::load(&cfg.root, &cfg.version)?;
-            let assembler = crate::assemble::SampleAssembler::new(&db, crate::assemble::AssembleConfig::default())?;
+            let assembler = crate::assemble::SampleAssembler::new(
+                &db,
+                crate::assemble::AssembleConfig::default(),
+            )?;
             let samples = assembler.assemble_split(split)?;
             Box::new(TreeSource::new(&cfg.root, samples))
         }
@@ -142,14 +159,22 @@ pub fn open_split(cfg: &crate::config::DataConfig, split: &str) -> Result<Box<dy
                 return Err(OpenError::UnknownShardSplit {
                     dir: cfg.root.clone(),
                     split: split.into(),
-                    known: probe.splits().keys().cloned().collect::<Vec<_>>().join(", "),
+                    known: probe
+                        .splits()
+                        .keys()
+                        .cloned()
+                        .collect::<Vec<_>>()
+                        .join(", "),
                 });
             };
             Box::new(crate::shards::ShardSource::open(&cfg.root, Some(&scenes))?)
         }
     };
     if source.samples().is_empty() {
-        return Err(OpenError::EmptySplit { split: split.into(), root: cfg.root.clone() });
+        return Err(OpenError::EmptySplit {
+            split: split.into(),
+            root: cfg.root.clone(),
+        });
     }
     Ok(source)
 }

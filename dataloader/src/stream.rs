@@ -12,8 +12,8 @@
 //! exactly once. Augmentation parameters are drawn per group visit from `(seed, epoch, group)`, so
 //! they are constant within a group.
 
-use rand::seq::SliceRandom;
 use rand::SeedableRng;
+use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -71,7 +71,11 @@ pub fn sequence_groups(
         for p in 0..parts {
             let lo = p * frames.len() / parts;
             let hi = (p + 1) * frames.len() / parts;
-            groups.push(SequenceGroup { id: groups.len(), scene: scene.clone(), frames: frames[lo..hi].to_vec() });
+            groups.push(SequenceGroup {
+                id: groups.len(),
+                scene: scene.clone(),
+                frames: frames[lo..hi].to_vec(),
+            });
         }
     }
     Ok(groups)
@@ -134,18 +138,37 @@ impl StreamSampler {
     ///
     /// # Errors
     /// [`StreamError::TooFewGroups`] when there are fewer groups than slots.
-    pub fn new(groups: Vec<SequenceGroup>, global_slots: usize, seed: u64) -> Result<Self, StreamError> {
+    pub fn new(
+        groups: Vec<SequenceGroup>,
+        global_slots: usize,
+        seed: u64,
+    ) -> Result<Self, StreamError> {
         if groups.len() < global_slots || global_slots == 0 {
-            return Err(StreamError::TooFewGroups { groups: groups.len(), slots: global_slots });
+            return Err(StreamError::TooFewGroups {
+                groups: groups.len(),
+                slots: global_slots,
+            });
         }
         let state = StreamState {
             step: 0,
             epoch: 0,
             cursor: 0,
-            slots: vec![SlotCursor { group: None, epoch: 0, pos: 0 }; global_slots],
+            slots: vec![
+                SlotCursor {
+                    group: None,
+                    epoch: 0,
+                    pos: 0
+                };
+                global_slots
+            ],
         };
         let permutation = permutation(groups.len(), seed, 0);
-        Ok(Self { groups, seed, permutation, state })
+        Ok(Self {
+            groups,
+            seed,
+            permutation,
+            state,
+        })
     }
 
     /// The groups.
@@ -181,15 +204,23 @@ impl StreamSampler {
             )));
         }
         if state.cursor > self.groups.len() {
-            return Err(StreamError::BadState(format!("cursor {} > {} groups", state.cursor, self.groups.len())));
+            return Err(StreamError::BadState(format!(
+                "cursor {} > {} groups",
+                state.cursor,
+                self.groups.len()
+            )));
         }
         for (i, s) in state.slots.iter().enumerate() {
             if let Some(g) = s.group {
                 let Some(group) = self.groups.get(g) else {
-                    return Err(StreamError::BadState(format!("slot {i} walks group {g}, which does not exist")));
+                    return Err(StreamError::BadState(format!(
+                        "slot {i} walks group {g}, which does not exist"
+                    )));
                 };
                 if s.pos > group.frames.len() {
-                    return Err(StreamError::BadState(format!("slot {i} is past the end of group {g}")));
+                    return Err(StreamError::BadState(format!(
+                        "slot {i} is past the end of group {g}"
+                    )));
                 }
             }
         }
@@ -215,7 +246,11 @@ impl StreamSampler {
                 }
                 let g = self.permutation[self.state.cursor];
                 self.state.cursor += 1;
-                self.state.slots[slot] = SlotCursor { group: Some(g), epoch: self.state.epoch, pos: 0 };
+                self.state.slots[slot] = SlotCursor {
+                    group: Some(g),
+                    epoch: self.state.epoch,
+                    pos: 0,
+                };
             }
             let cur = &mut self.state.slots[slot];
             let g = cur.group.unwrap_or_default();
@@ -278,9 +313,15 @@ mod tests {
     fn groups_are_contiguous_halves() {
         let g = sequence_groups(&toy_scenes(&[5, 4, 1]), 2).unwrap();
         let frames: Vec<Vec<usize>> = g.iter().map(|g| g.frames.clone()).collect();
-        assert_eq!(frames, vec![vec![0, 1], vec![2, 3, 4], vec![5, 6], vec![7, 8], vec![9]]);
+        assert_eq!(
+            frames,
+            vec![vec![0, 1], vec![2, 3, 4], vec![5, 6], vec![7, 8], vec![9]]
+        );
         assert!(g.iter().enumerate().all(|(i, g)| g.id == i));
-        assert!(matches!(sequence_groups(&toy_scenes(&[3]), 0), Err(StreamError::BadSplit(0))));
+        assert!(matches!(
+            sequence_groups(&toy_scenes(&[3]), 0),
+            Err(StreamError::BadSplit(0))
+        ));
     }
 
     #[test]
@@ -297,7 +338,10 @@ mod tests {
                         assert_eq!(prev.group, f.group);
                         assert_eq!(prev.pos + 1, f.pos);
                         assert_eq!(prev.frame + 1, f.frame, "consecutive frames of one scene");
-                        assert_eq!(prev.aug_seed, f.aug_seed, "augmentation constant within a group");
+                        assert_eq!(
+                            prev.aug_seed, f.aug_seed,
+                            "augmentation constant within a group"
+                        );
                     }
                     _ => assert_eq!(f.pos, 0),
                 }
@@ -315,14 +359,21 @@ mod tests {
         let mut per_epoch: BTreeMap<u64, BTreeMap<usize, usize>> = BTreeMap::new();
         for _ in 0..200 {
             for f in s.next_step() {
-                *per_epoch.entry(f.epoch).or_default().entry(f.frame).or_default() += 1;
+                *per_epoch
+                    .entry(f.epoch)
+                    .or_default()
+                    .entry(f.frame)
+                    .or_default() += 1;
             }
         }
         // Epochs 0 and 1 are complete after 200 steps of 4 slots (800 frames, 59 per epoch).
         for e in [0u64, 1] {
             let visits = &per_epoch[&e];
             assert_eq!(visits.len(), total, "epoch {e} visits every frame");
-            assert!(visits.values().all(|&v| v == 1), "epoch {e} visits each frame once");
+            assert!(
+                visits.values().all(|&v| v == 1),
+                "epoch {e} visits each frame once"
+            );
         }
     }
 
@@ -337,8 +388,10 @@ mod tests {
             let a = rank0.next_step();
             let b = rank1.next_step();
             let c = single.next_step();
-            let ws2: Vec<SlotFrame> =
-                rank_slots(0, 1).map(|i| a[i]).chain(rank_slots(1, 1).map(|i| b[i])).collect();
+            let ws2: Vec<SlotFrame> = rank_slots(0, 1)
+                .map(|i| a[i])
+                .chain(rank_slots(1, 1).map(|i| b[i]))
+                .collect();
             let ws1: Vec<SlotFrame> = rank_slots(0, 2).map(|i| c[i]).collect();
             assert_eq!(ws2, ws1);
         }

@@ -76,12 +76,19 @@ impl TurningSplit {
         for s in samples {
             let t = is_turning(s, threshold_m);
             turning_samples += usize::from(t);
-            let e = per_scene.entry(s.scene_name.as_str()).or_insert((s.scene_token.as_str(), 0, false));
+            let e = per_scene.entry(s.scene_name.as_str()).or_insert((
+                s.scene_token.as_str(),
+                0,
+                false,
+            ));
             e.1 += 1;
             e.2 |= t;
         }
-        let chosen: Vec<(&str, &(&str, usize, bool))> =
-            per_scene.iter().filter(|(_, v)| v.2).map(|(k, v)| (*k, v)).collect();
+        let chosen: Vec<(&str, &(&str, usize, bool))> = per_scene
+            .iter()
+            .filter(|(_, v)| v.2)
+            .map(|(k, v)| (*k, v))
+            .collect();
         Self {
             threshold_m,
             unit: "m".into(),
@@ -95,7 +102,10 @@ impl TurningSplit {
 
     /// Writes the split as pretty JSON (atomically: a temporary file renamed into place).
     pub fn write(&self, path: &Path) -> Result<(), TurningWriteError> {
-        let err = |source| TurningWriteError { path: path.to_path_buf(), source };
+        let err = |source| TurningWriteError {
+            path: path.to_path_buf(),
+            source,
+        };
         let text = serde_json::to_string_pretty(self).map_err(|e| err(std::io::Error::other(e)))?;
         let tmp = path.with_extension("json.tmp");
         std::fs::write(&tmp, text + "\n").map_err(err)?;
@@ -104,9 +114,13 @@ impl TurningSplit {
 
     /// Reads a split written by [`TurningSplit::write`].
     pub fn read(path: &Path) -> Result<Self, TurningWriteError> {
-        let err = |source| TurningWriteError { path: path.to_path_buf(), source };
+        let err = |source| TurningWriteError {
+            path: path.to_path_buf(),
+            source,
+        };
         let text = std::fs::read_to_string(path).map_err(err)?;
-        serde_json::from_str(&text).map_err(|e| err(std::io::Error::new(std::io::ErrorKind::InvalidData, e)))
+        serde_json::from_str(&text)
+            .map_err(|e| err(std::io::Error::new(std::io::ErrorKind::InvalidData, e)))
     }
 }
 
@@ -119,14 +133,23 @@ mod tests {
 
     fn samples(scenes: Vec<SceneSpec>) -> Vec<Sample> {
         let dir = tempfile::tempdir().unwrap();
-        TreeSpec { scenes, ..TreeSpec::one_scene(SceneSpec::new("x", "boston-seaport", 1, 0.0, 0.0)) }
-            .write(dir.path())
-            .unwrap();
+        TreeSpec {
+            scenes,
+            ..TreeSpec::one_scene(SceneSpec::new("x", "boston-seaport", 1, 0.0, 0.0))
+        }
+        .write(dir.path())
+        .unwrap();
         let db = Database::load(dir.path(), "v1.0-mini").unwrap();
-        SampleAssembler::new(&db, AssembleConfig { map_vectors: false, ..AssembleConfig::default() })
-            .unwrap()
-            .assemble_all()
-            .unwrap()
+        SampleAssembler::new(
+            &db,
+            AssembleConfig {
+                map_vectors: false,
+                ..AssembleConfig::default()
+            },
+        )
+        .unwrap()
+        .assemble_all()
+        .unwrap()
     }
 
     #[test]
@@ -156,13 +179,20 @@ mod tests {
         assert_eq!(split.scene_tokens, vec!["scene-0002-scene"]);
         assert_eq!(split.samples, 10);
         assert_eq!(split.total_samples, 20);
-        assert!(split.turning_samples >= 1 && split.turning_samples < 10, "the last samples have no 3 s future");
-        assert!(turning_scenes(&s, 6.0).is_empty(), "a larger ε keeps nothing");
+        assert!(
+            split.turning_samples >= 1 && split.turning_samples < 10,
+            "the last samples have no 3 s future"
+        );
+        assert!(
+            turning_scenes(&s, 6.0).is_empty(),
+            "a larger ε keeps nothing"
+        );
 
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("turning.json");
         split.write(&p).unwrap();
-        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
         assert_eq!(v["threshold_m"], 2.5);
         assert_eq!(v["unit"], "m");
         assert_eq!(v["scenes"][0], "scene-0002");

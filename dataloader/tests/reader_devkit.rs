@@ -22,13 +22,20 @@ use momad_dataloader::sample::Sample;
 use serde_json::{Value, json};
 
 fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("dataloader/ has a parent").to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("dataloader/ has a parent")
+        .to_path_buf()
 }
 
 fn oracle_python() -> PathBuf {
     if let Ok(p) = std::env::var("MOMAD_ORACLE_PYTHON") {
         let p = PathBuf::from(p);
-        assert!(p.exists(), "MOMAD_ORACLE_PYTHON={} does not exist", p.display());
+        assert!(
+            p.exists(),
+            "MOMAD_ORACLE_PYTHON={} does not exist",
+            p.display()
+        );
         return p;
     }
     let p = workspace().join("target/oracle-venv/bin/python");
@@ -42,7 +49,9 @@ fn oracle_python() -> PathBuf {
 
 fn rows(a: &DAffine3) -> Vec<Vec<f64>> {
     let m = DMat4::from(*a);
-    (0..4).map(|r| (0..4).map(|c| m.col(c)[r]).collect()).collect()
+    (0..4)
+        .map(|r| (0..4).map(|c| m.col(c)[r]).collect())
+        .collect()
 }
 
 fn sample_json(s: &Sample) -> Value {
@@ -123,7 +132,10 @@ fn write_tree(root: &Path) {
     std::fs::write(&path, serde_json::to_vec(&anns).unwrap()).unwrap();
     let path = root.join("v1.0-mini/instance.json");
     let mut inst: Vec<Value> = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
-    for i in inst.iter_mut().filter(|i| i["token"] == "inst-scene-0553-truck") {
+    for i in inst
+        .iter_mut()
+        .filter(|i| i["token"] == "inst-scene-0553-truck")
+    {
         i["nbr_annotations"] = 5.into();
     }
     std::fs::write(&path, serde_json::to_vec(&inst).unwrap()).unwrap();
@@ -138,17 +150,37 @@ fn assembly_matches_the_devkit_and_sparsedrive_converter() {
 
     let db = Database::load(&root, "v1.0-mini").expect("load the fixture tree");
     // SparseDrive writes zeros when a scene has no CAN bus; compare like for like.
-    let config = AssembleConfig { ego_status_fallback: EgoStatusFallback::Zeros, ..AssembleConfig::default() };
-    let samples = SampleAssembler::new(&db, config).unwrap().assemble_all().unwrap();
+    let config = AssembleConfig {
+        ego_status_fallback: EgoStatusFallback::Zeros,
+        ..AssembleConfig::default()
+    };
+    let samples = SampleAssembler::new(&db, config)
+        .unwrap()
+        .assemble_all()
+        .unwrap();
     assert_eq!(samples.len(), 18);
     // the gap: the truck's first annotation has no velocity (2 s one-sided > 1.5 s)
-    let first = samples.iter().find(|s| s.token == "scene-0553-sample-0").unwrap();
-    let truck = first.boxes.iter().find(|b| b.instance_token == "inst-scene-0553-truck").unwrap();
+    let first = samples
+        .iter()
+        .find(|s| s.token == "scene-0553-sample-0")
+        .unwrap();
+    let truck = first
+        .boxes
+        .iter()
+        .find(|b| b.instance_token == "inst-scene-0553-truck")
+        .unwrap();
     assert_eq!(truck.velocity, None);
 
-    let ours: serde_json::Map<String, Value> = samples.iter().map(|s| (s.token.clone(), sample_json(s))).collect();
+    let ours: serde_json::Map<String, Value> = samples
+        .iter()
+        .map(|s| (s.token.clone(), sample_json(s)))
+        .collect();
     let ours_path = dir.path().join("ours.json");
-    std::fs::write(&ours_path, serde_json::to_vec(&Value::Object(ours)).unwrap()).unwrap();
+    std::fs::write(
+        &ours_path,
+        serde_json::to_vec(&Value::Object(ours)).unwrap(),
+    )
+    .unwrap();
 
     let script = workspace().join("tests/oracles/devkit_reader_check.py");
     let out = Process::new(&python)
@@ -161,7 +193,14 @@ fn assembly_matches_the_devkit_and_sparsedrive_converter() {
         .unwrap_or_else(|e| panic!("running {} {}: {e}", python.display(), script.display()));
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "devkit oracle failed ({}):\n{stdout}\n{stderr}", out.status);
-    assert!(stdout.contains("ORACLE OK"), "oracle did not confirm:\n{stdout}\n{stderr}");
+    assert!(
+        out.status.success(),
+        "devkit oracle failed ({}):\n{stdout}\n{stderr}",
+        out.status
+    );
+    assert!(
+        stdout.contains("ORACLE OK"),
+        "oracle did not confirm:\n{stdout}\n{stderr}"
+    );
     println!("{stdout}{stderr}");
 }

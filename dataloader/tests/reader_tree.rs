@@ -25,7 +25,10 @@ fn tree(version: &str) -> (tempfile::TempDir, fixture::TreeSpec) {
 fn every_version_folder_reads_identically() {
     for (version, official) in [
         ("v1.0-mini", vec!["mini_train", "mini_val"]),
-        ("v1.0-trainval", vec!["train", "val", "train_detect", "train_track"]),
+        (
+            "v1.0-trainval",
+            vec!["train", "val", "train_detect", "train_track"],
+        ),
         ("v1.0-test", vec!["test"]),
     ] {
         let (dir, _) = tree(version);
@@ -38,8 +41,10 @@ fn every_version_folder_reads_identically() {
         let mut names = official.iter().map(|s| s.to_string()).collect::<Vec<_>>();
         names.push("synth_all".into());
         assert_eq!(splits.names(), names, "{version}");
-        let samples =
-            SampleAssembler::new(&db, AssembleConfig::default()).unwrap().assemble_split("synth_all").unwrap();
+        let samples = SampleAssembler::new(&db, AssembleConfig::default())
+            .unwrap()
+            .assemble_split("synth_all")
+            .unwrap();
         assert_eq!(samples.len(), 14);
     }
 }
@@ -50,11 +55,27 @@ fn assemble_turning_and_inspect() {
     let db = Database::load(dir.path(), "v1.0-mini").unwrap();
     let asm = SampleAssembler::new(&db, AssembleConfig::default()).unwrap();
     let samples = asm.assemble_all().unwrap();
-    assert!(samples.windows(2).all(|w| w[0].timestamp_us <= w[1].timestamp_us));
-    let turn = samples.iter().find(|s| s.token == "scene-0103-sample-0").unwrap();
+    assert!(
+        samples
+            .windows(2)
+            .all(|w| w[0].timestamp_us <= w[1].timestamp_us)
+    );
+    let turn = samples
+        .iter()
+        .find(|s| s.token == "scene-0103-sample-0")
+        .unwrap();
     assert_eq!(turn.command, Command::Left);
-    assert!(samples.iter().filter(|s| s.scene_name == "scene-0061").all(|s| s.command == Command::Straight));
-    assert!(turn.map.iter().any(|e| e.class == MapClass::PedCrossing && e.closed));
+    assert!(
+        samples
+            .iter()
+            .filter(|s| s.scene_name == "scene-0061")
+            .all(|s| s.command == Command::Straight)
+    );
+    assert!(
+        turn.map
+            .iter()
+            .any(|e| e.class == MapClass::PedCrossing && e.closed)
+    );
 
     let split = TurningSplit::compute(&samples, DEFAULT_TURNING_THRESHOLD_M);
     assert_eq!(split.scenes, vec!["scene-0103"]);
@@ -62,11 +83,21 @@ fn assemble_turning_and_inspect() {
     let out = dir.path().join("turning.json");
     split.write(&out).unwrap();
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
-    assert_eq!((v["threshold_m"].as_f64(), v["unit"].as_str(), v["samples"].as_u64()), (Some(2.5), Some("m"), Some(9)));
+    assert_eq!(
+        (
+            v["threshold_m"].as_f64(),
+            v["unit"].as_str(),
+            v["samples"].as_u64()
+        ),
+        (Some(2.5), Some("m"), Some(9))
+    );
 
     let stats = DatasetStats::compute(&db, &samples, DEFAULT_TURNING_THRESHOLD_M).unwrap();
     let text = stats.to_string();
-    assert!(text.contains("nuScenes v1.0-mini: 2 scenes, 14 samples"), "{text}");
+    assert!(
+        text.contains("nuScenes v1.0-mini: 2 scenes, 14 samples"),
+        "{text}"
+    );
     assert!((stats.turning_share() - 9.0 / 14.0).abs() < 1e-12);
     assert_eq!(stats.command_histogram.iter().sum::<usize>(), 14);
 }

@@ -12,7 +12,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ModelConfig, BOX_STATE_DIMS, NUM_DET_CLASSES};
+use crate::config::{BOX_STATE_DIMS, ModelConfig, NUM_DET_CLASSES};
 use crate::error::AnchorError;
 
 /// Motion modes per class.
@@ -52,11 +52,18 @@ impl AnchorTensor {
         if self.shape.len() != rank || n != self.data.len() {
             return Err(AnchorError::Shape {
                 field,
-                message: format!("shape {:?} (rank {rank} expected) does not hold {} values", self.shape, self.data.len()),
+                message: format!(
+                    "shape {:?} (rank {rank} expected) does not hold {} values",
+                    self.shape,
+                    self.data.len()
+                ),
             });
         }
         if let Some(v) = self.data.iter().find(|v| !v.is_finite()) {
-            return Err(AnchorError::Shape { field, message: format!("non-finite value {v}") });
+            return Err(AnchorError::Shape {
+                field,
+                message: format!("non-finite value {v}"),
+            });
         }
         Ok(())
     }
@@ -87,7 +94,11 @@ pub fn box_anchor_from_centre(x: f32, y: f32, z: f32) -> [f32; BOX_STATE_DIMS] {
 pub fn polyline_anchor_from_centre(x: f32, y: f32, points: usize) -> Vec<f32> {
     (0..points)
         .flat_map(|i| {
-            let t = if points > 1 { i as f32 / (points - 1) as f32 } else { 0.5 };
+            let t = if points > 1 {
+                i as f32 / (points - 1) as f32
+            } else {
+                0.5
+            };
             [x, y + (t - 0.5) * DEFAULT_POLYLINE_LENGTH]
         })
         .collect()
@@ -97,8 +108,16 @@ pub fn polyline_anchor_from_centre(x: f32, y: f32, points: usize) -> Vec<f32> {
 fn grid(count: usize, hx: f32, hy: f32) -> Vec<[f32; 2]> {
     let cols = (count as f64).sqrt().ceil().max(1.0) as usize;
     let rows = count.div_ceil(cols);
-    let coord = |i: usize, n: usize, h: f32| if n > 1 { -h + 2.0 * h * i as f32 / (n - 1) as f32 } else { 0.0 };
-    (0..count).map(|i| [coord(i % cols, cols, hx), coord(i / cols, rows, hy)]).collect()
+    let coord = |i: usize, n: usize, h: f32| {
+        if n > 1 {
+            -h + 2.0 * h * i as f32 / (n - 1) as f32
+        } else {
+            0.0
+        }
+    };
+    (0..count)
+        .map(|i| [coord(i % cols, cols, hx), coord(i / cols, rows, hy)])
+        .collect()
 }
 
 impl AnchorSet {
@@ -106,10 +125,14 @@ impl AnchorSet {
     /// polyline anchors on a grid inside the map ROI, straight-line motion modes along the
     /// heading at 0–15 m/s, and plan modes turning right/left/going straight at 1–6 m/s.
     pub fn default_for(config: &ModelConfig) -> Self {
-        let det: Vec<f32> = grid(config.det.num_anchors, DEFAULT_BOX_EXTENT, DEFAULT_BOX_EXTENT)
-            .into_iter()
-            .flat_map(|[x, y]| box_anchor_from_centre(x, y, DEFAULT_BOX_Z))
-            .collect();
+        let det: Vec<f32> = grid(
+            config.det.num_anchors,
+            DEFAULT_BOX_EXTENT,
+            DEFAULT_BOX_EXTENT,
+        )
+        .into_iter()
+        .flat_map(|[x, y]| box_anchor_from_centre(x, y, DEFAULT_BOX_Z))
+        .collect();
         let m = config.map.num_points;
         let [rx, ry] = config.map.roi;
         let map: Vec<f32> = grid(config.map.num_anchors, (rx * 0.4) as f32, (ry * 0.4) as f32)
@@ -153,18 +176,33 @@ impl AnchorSet {
         self.motion.check("motion", 4)?;
         self.plan.check("plan", 4)?;
         if self.det.shape[1] != BOX_STATE_DIMS {
-            return Err(AnchorError::Shape { field: "det", message: format!("rows must have 11 values, got {}", self.det.shape[1]) });
+            return Err(AnchorError::Shape {
+                field: "det",
+                message: format!("rows must have 11 values, got {}", self.det.shape[1]),
+            });
         }
         if self.map.shape[1] % 2 != 0 || self.map.shape[1] < 4 {
-            return Err(AnchorError::Shape { field: "map", message: format!("rows must hold ≥ 2 xy points, got {} values", self.map.shape[1]) });
+            return Err(AnchorError::Shape {
+                field: "map",
+                message: format!(
+                    "rows must hold ≥ 2 xy points, got {} values",
+                    self.map.shape[1]
+                ),
+            });
         }
         let motion = [NUM_DET_CLASSES, MOTION_MODES, MOTION_STEPS, 2];
         if self.motion.shape != motion {
-            return Err(AnchorError::Shape { field: "motion", message: format!("shape must be {motion:?}, got {:?}", self.motion.shape) });
+            return Err(AnchorError::Shape {
+                field: "motion",
+                message: format!("shape must be {motion:?}, got {:?}", self.motion.shape),
+            });
         }
         let plan = [PLAN_COMMANDS, PLAN_MODES, PLAN_STEPS, 2];
         if self.plan.shape != plan {
-            return Err(AnchorError::Shape { field: "plan", message: format!("shape must be {plan:?}, got {:?}", self.plan.shape) });
+            return Err(AnchorError::Shape {
+                field: "plan",
+                message: format!("shape must be {plan:?}, got {:?}", self.plan.shape),
+            });
         }
         Ok(())
     }
@@ -178,10 +216,15 @@ impl AnchorSet {
         if self.det.shape[0] != config.det.num_anchors {
             return Err(AnchorError::Shape {
                 field: "det",
-                message: format!("{} anchors in the file, model.det.num_anchors = {}", self.det.shape[0], config.det.num_anchors),
+                message: format!(
+                    "{} anchors in the file, model.det.num_anchors = {}",
+                    self.det.shape[0], config.det.num_anchors
+                ),
             });
         }
-        if self.map.shape[0] != config.map.num_anchors || self.map.shape[1] != 2 * config.map.num_points {
+        if self.map.shape[0] != config.map.num_anchors
+            || self.map.shape[1] != 2 * config.map.num_points
+        {
             return Err(AnchorError::Shape {
                 field: "map",
                 message: format!(
@@ -202,8 +245,14 @@ impl AnchorSet {
     /// [`AnchorError::Io`], [`AnchorError::Parse`] or [`AnchorError::Shape`], naming the file or
     /// field.
     pub fn read(path: &Path) -> Result<Self, AnchorError> {
-        let text = std::fs::read_to_string(path).map_err(|source| AnchorError::Io { path: path.to_path_buf(), source })?;
-        let set: Self = serde_json::from_str(&text).map_err(|source| AnchorError::Parse { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| AnchorError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let set: Self = serde_json::from_str(&text).map_err(|source| AnchorError::Parse {
+            path: path.to_path_buf(),
+            source,
+        })?;
         set.validate()?;
         Ok(set)
     }
@@ -214,8 +263,14 @@ impl AnchorSet {
     /// [`AnchorError::Io`] naming the file; [`AnchorError::Shape`] if the set is invalid.
     pub fn write(&self, path: &Path) -> Result<(), AnchorError> {
         self.validate()?;
-        let io = |source| AnchorError::Io { path: path.to_path_buf(), source };
-        let text = serde_json::to_string(self).map_err(|source| AnchorError::Parse { path: path.to_path_buf(), source })?;
+        let io = |source| AnchorError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let text = serde_json::to_string(self).map_err(|source| AnchorError::Parse {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let tmp = path.with_extension("json.tmp");
         std::fs::write(&tmp, text).map_err(io)?;
         std::fs::rename(&tmp, path).map_err(io)
@@ -233,7 +288,8 @@ mod tests {
             let cfg = ModelConfig::preset(preset);
             let set = AnchorSet::default_for(&cfg);
             set.check_fits(&cfg).unwrap();
-            let dir = std::env::temp_dir().join(format!("momad-anchors-{}-{preset:?}", std::process::id()));
+            let dir = std::env::temp_dir()
+                .join(format!("momad-anchors-{}-{preset:?}", std::process::id()));
             std::fs::create_dir_all(&dir).unwrap();
             let path = dir.join("anchors.json");
             set.write(&path).unwrap();
@@ -250,9 +306,14 @@ mod tests {
         assert!(set.validate().unwrap_err().to_string().contains("`det`"));
         let mut other = cfg.clone();
         other.map.num_points = 7;
-        let e = AnchorSet::default_for(&cfg).check_fits(&other).unwrap_err().to_string();
+        let e = AnchorSet::default_for(&cfg)
+            .check_fits(&other)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("`map`") && e.contains("14"), "{e}");
-        let e = AnchorSet::read(Path::new("/nonexistent/a.json")).unwrap_err().to_string();
+        let e = AnchorSet::read(Path::new("/nonexistent/a.json"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("/nonexistent/a.json"), "{e}");
     }
 }

@@ -101,10 +101,18 @@ fn reset_peak() -> bool {
 /// A synthetic batch for frame `frame` of a drive: random normal images, the surround rig,
 /// the ego moving 2 m along lidar +y per 0.5 s, random boxes within 45 m and straight map
 /// polylines inside the ROI. Slot `b` uses its own random stream.
-pub fn synthetic_batch(config: &ModelConfig, batch: usize, frame: usize, seed: u64, device: &Device) -> (ModelInput, StageOneTargets) {
+pub fn synthetic_batch(
+    config: &ModelConfig,
+    batch: usize,
+    frame: usize,
+    seed: u64,
+    device: &Device,
+) -> (ModelInput, StageOneTargets) {
     let (n, h, w) = (config.num_cameras, config.image_height, config.image_width);
     let rig = surround_projections(n, w, h);
-    let proj: Vec<f32> = (0..batch).flat_map(|_| rig.iter().flatten().flatten().copied().collect::<Vec<_>>()).collect();
+    let proj: Vec<f32> = (0..batch)
+        .flat_map(|_| rig.iter().flatten().flatten().copied().collect::<Vec<_>>())
+        .collect();
     let images = Tensor::<5>::random([batch, n, 3, h, w], Distribution::Normal(0.0, 1.0), device);
     let projection = Tensor::<4>::from_data(TensorData::new(proj, [batch, n, 4, 4]), device);
     let frames = (0..batch)
@@ -122,9 +130,23 @@ pub fn synthetic_batch(config: &ModelConfig, batch: usize, frame: usize, seed: u
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ ((frame as u64) << 32) ^ b as u64);
         let mut t = DetTargets::default();
         for k in 0..boxes_per_sample {
-            let (r, a): (f32, f32) = (rng.random_range(3.0..45.0), rng.random_range(0.0..std::f32::consts::TAU));
+            let (r, a): (f32, f32) = (
+                rng.random_range(3.0..45.0),
+                rng.random_range(0.0..std::f32::consts::TAU),
+            );
             let yaw: f32 = rng.random_range(-3.1..3.1);
-            t.boxes.push([r * a.cos(), r * a.sin(), -1.0, 1.4, 0.6, 0.5, yaw.sin(), yaw.cos(), 0.0, 0.0]);
+            t.boxes.push([
+                r * a.cos(),
+                r * a.sin(),
+                -1.0,
+                1.4,
+                0.6,
+                0.5,
+                yaw.sin(),
+                yaw.cos(),
+                0.0,
+                0.0,
+            ]);
             t.labels.push(k % 10);
             t.instance_tokens.push(format!("synthetic-{b}-{k}"));
         }
@@ -132,14 +154,24 @@ pub fn synthetic_batch(config: &ModelConfig, batch: usize, frame: usize, seed: u
         let pts = config.map.num_points;
         for k in 0..lines_per_sample {
             let x: f32 = rng.random_range(-12.0..12.0);
-            m.polylines.push((0..pts).map(|i| [x, -25.0 + 50.0 * i as f32 / (pts - 1) as f32]).collect());
+            m.polylines.push(
+                (0..pts)
+                    .map(|i| [x, -25.0 + 50.0 * i as f32 / (pts - 1) as f32])
+                    .collect(),
+            );
             m.labels.push(k % 3);
             m.closed.push(false);
         }
         det.push(t);
         map.push(m);
     }
-    let input = ModelInput { images, projection, frames, commands: vec![2; batch], noise_seeds: Some((0..batch as u64).map(|b| seed + b).collect()) };
+    let input = ModelInput {
+        images,
+        projection,
+        frames,
+        commands: vec![2; batch],
+        noise_seeds: Some((0..batch as u64).map(|b| seed + b).collect()),
+    };
     (input, StageOneTargets { det, map })
 }
 
@@ -157,7 +189,11 @@ pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport,
         return Err(BenchError::Stage(config.stage));
     }
     config.model.validate()?;
-    let device = if config.gradient_checkpointing { device.clone().autodiff().gradient_checkpointing() } else { device.clone().autodiff() };
+    let device = if config.gradient_checkpointing {
+        device.clone().autodiff().gradient_checkpointing()
+    } else {
+        device.clone().autodiff()
+    };
     device.seed(config.seed);
     let perception = match PerceptionConfig::new(config.model.clone(), None) {
         Ok(p) => p,
@@ -168,7 +204,8 @@ pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport,
     let mut optim = AdamWConfig::new().with_weight_decay(1e-3).init();
     let b = config.batch_size.max(1);
     let mut states = vec![SlotState::new_group(); b];
-    let (mut fwd, mut loss_t, mut bwd, mut opt, mut step) = (vec![], vec![], vec![], vec![], vec![]);
+    let (mut fwd, mut loss_t, mut bwd, mut opt, mut step) =
+        (vec![], vec![], vec![], vec![], vec![]);
     let mut peak = None::<u64>;
     let mut peak_abs = None::<u64>;
     let mut losses = Vec::new();

@@ -14,21 +14,32 @@ pub fn surround_projections(num_cameras: usize, width: usize, height: usize) -> 
     (0..num_cameras)
         .map(|c| {
             let heading = HEADINGS_DEG[c % HEADINGS_DEG.len()].to_radians();
-            let fov = if c % HEADINGS_DEG.len() == 3 { 110.0f64 } else { FOV_DEG }.to_radians();
+            let fov = if c % HEADINGS_DEG.len() == 3 {
+                110.0f64
+            } else {
+                FOV_DEG
+            }
+            .to_radians();
             let f = [heading.cos(), heading.sin(), 0.0];
             let r = [heading.sin(), -heading.cos(), 0.0];
             let d = [0.0, 0.0, -1.0];
             let rot = [r, d, f];
             let pos = [0.5 * f[0], 0.5 * f[1], 0.0];
             let focal = width as f64 / (2.0 * (fov / 2.0).tan());
-            let k = [[focal, 0.0, width as f64 / 2.0], [0.0, focal, height as f64 / 2.0], [0.0, 0.0, 1.0]];
+            let k = [
+                [focal, 0.0, width as f64 / 2.0],
+                [0.0, focal, height as f64 / 2.0],
+                [0.0, 0.0, 1.0],
+            ];
             let mut m = [[0.0f32; 4]; 4];
             for i in 0..3 {
                 for j in 0..3 {
                     m[i][j] = (0..3).map(|q| k[i][q] * rot[q][j]).sum::<f64>() as f32;
                 }
                 // t = −R·pos, then K·t
-                let t: Vec<f64> = (0..3).map(|q| -(0..3).map(|j| rot[q][j] * pos[j]).sum::<f64>()).collect();
+                let t: Vec<f64> = (0..3)
+                    .map(|q| -(0..3).map(|j| rot[q][j] * pos[j]).sum::<f64>())
+                    .collect();
                 m[i][3] = (0..3).map(|q| k[i][q] * t[q]).sum::<f64>() as f32;
             }
             m[3][3] = 1.0;
@@ -42,7 +53,9 @@ mod tests {
     use super::*;
 
     fn project(m: &[[f32; 4]; 4], p: [f32; 3]) -> Option<(f32, f32)> {
-        let v: Vec<f32> = (0..3).map(|i| m[i][0] * p[0] + m[i][1] * p[1] + m[i][2] * p[2] + m[i][3]).collect();
+        let v: Vec<f32> = (0..3)
+            .map(|i| m[i][0] * p[0] + m[i][1] * p[1] + m[i][2] * p[2] + m[i][3])
+            .collect();
         (v[2] > 0.0).then(|| (v[0] / v[2], v[1] / v[2]))
     }
 

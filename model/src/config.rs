@@ -245,7 +245,10 @@ impl ModelConfig {
                 attention_dropout: 0.0,
                 norm: NormKind::GroupNorm,
                 norm_groups: 8,
-                resnet: ResNetSection { depth: 18, width_multiplier: 0.25 },
+                resnet: ResNetSection {
+                    depth: 18,
+                    width_multiplier: 0.25,
+                },
                 fpn: FpnSection { first_stage: 1 },
                 det: DetSection {
                     num_anchors: 96,
@@ -288,7 +291,10 @@ impl ModelConfig {
                 attention_dropout: 0.0,
                 norm: NormKind::BatchNorm,
                 norm_groups: 32,
-                resnet: ResNetSection { depth: 50, width_multiplier: 1.0 },
+                resnet: ResNetSection {
+                    depth: 50,
+                    width_multiplier: 1.0,
+                },
                 fpn: FpnSection { first_stage: 0 },
                 det: DetSection {
                     num_anchors: 900,
@@ -370,28 +376,58 @@ impl ModelConfig {
         if !self.embed_dims.is_multiple_of(self.num_heads) {
             return err(
                 "embed_dims",
-                format!("must be divisible by num_heads, got {} % {} ≠ 0", self.embed_dims, self.num_heads),
+                format!(
+                    "must be divisible by num_heads, got {} % {} ≠ 0",
+                    self.embed_dims, self.num_heads
+                ),
             );
         }
         if !self.embed_dims.is_multiple_of(8) {
-            return err("embed_dims", format!("must be a multiple of 8, got {}", self.embed_dims));
+            return err(
+                "embed_dims",
+                format!("must be a multiple of 8, got {}", self.embed_dims),
+            );
         }
         if !(0.0..1.0).contains(&self.attention_dropout) {
-            return err("attention_dropout", format!("must be in [0, 1), got {}", self.attention_dropout));
+            return err(
+                "attention_dropout",
+                format!("must be in [0, 1), got {}", self.attention_dropout),
+            );
         }
         if ![18, 34, 50].contains(&self.resnet.depth) {
-            return err("resnet.depth", format!("must be 18, 34 or 50, got {}", self.resnet.depth));
+            return err(
+                "resnet.depth",
+                format!("must be 18, 34 or 50, got {}", self.resnet.depth),
+            );
         }
         let w = self.resnet.width_multiplier;
         if !(w.is_finite() && w > 0.0 && w <= 4.0) || (64.0 * w).round() < 4.0 {
-            return err("resnet.width_multiplier", format!("must be in [1/16, 4], got {w}"));
+            return err(
+                "resnet.width_multiplier",
+                format!("must be in [1/16, 4], got {w}"),
+            );
         }
         if self.fpn.first_stage > 3 {
-            return err("fpn.first_stage", format!("must be in 0..=3, got {}", self.fpn.first_stage));
+            return err(
+                "fpn.first_stage",
+                format!("must be in 0..=3, got {}", self.fpn.first_stage),
+            );
         }
         for (prefix, anchors, temporal, layers, single) in [
-            ("det", self.det.num_anchors, self.det.num_temporal, self.det.num_layers, self.det.num_single_frame_layers),
-            ("map", self.map.num_anchors, self.map.num_temporal, self.map.num_layers, self.map.num_single_frame_layers),
+            (
+                "det",
+                self.det.num_anchors,
+                self.det.num_temporal,
+                self.det.num_layers,
+                self.det.num_single_frame_layers,
+            ),
+            (
+                "map",
+                self.map.num_anchors,
+                self.map.num_temporal,
+                self.map.num_layers,
+                self.map.num_single_frame_layers,
+            ),
         ] {
             if anchors < temporal {
                 return err(
@@ -424,16 +460,28 @@ impl ModelConfig {
             }
         }
         if self.map.num_points < 2 {
-            return err("map.num_points", format!("must be ≥ 2, got {}", self.map.num_points));
+            return err(
+                "map.num_points",
+                format!("must be ≥ 2, got {}", self.map.num_points),
+            );
         }
         if self.map.heights.is_empty() {
-            return err("map.heights", "must list at least one height, got []".into());
+            return err(
+                "map.heights",
+                "must list at least one height, got []".into(),
+            );
         }
         if self.map.roi.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-            return err("map.roi", format!("must be two positive extents, got {:?}", self.map.roi));
+            return err(
+                "map.roi",
+                format!("must be two positive extents, got {:?}", self.map.roi),
+            );
         }
         if !(self.denoise.noise_scale.is_finite() && self.denoise.noise_scale >= 0.0) {
-            return err("denoise.noise_scale", format!("must be ≥ 0, got {}", self.denoise.noise_scale));
+            return err(
+                "denoise.noise_scale",
+                format!("must be ≥ 0, got {}", self.denoise.noise_scale),
+            );
         }
         let l = &self.loss;
         for (key, v) in [
@@ -449,7 +497,10 @@ impl ModelConfig {
             }
         }
         if !(0.0..1.0).contains(&l.cls_threshold_to_reg) {
-            return err("loss.cls_threshold_to_reg", format!("must be in [0, 1), got {}", l.cls_threshold_to_reg));
+            return err(
+                "loss.cls_threshold_to_reg",
+                format!("must be in [0, 1), got {}", l.cls_threshold_to_reg),
+            );
         }
         Ok(())
     }
@@ -494,12 +545,23 @@ mod tests {
         cfg.det.num_anchors = 10;
         cfg.det.num_temporal = 20;
         let e = cfg.validate().unwrap_err().to_string();
-        assert_eq!(e, "model.det.num_anchors must be ≥ num_temporal, got 10 < 20");
+        assert_eq!(
+            e,
+            "model.det.num_anchors must be ≥ num_temporal, got 10 < 20"
+        );
         let mut cfg = ModelConfig::default();
         cfg.resnet.depth = 101;
-        assert_eq!(cfg.validate().unwrap_err().to_string(), "model.resnet.depth must be 18, 34 or 50, got 101");
+        assert_eq!(
+            cfg.validate().unwrap_err().to_string(),
+            "model.resnet.depth must be 18, 34 or 50, got 101"
+        );
         let mut cfg = ModelConfig::default();
         cfg.embed_dims = 66;
-        assert!(cfg.validate().unwrap_err().to_string().starts_with("model.embed_dims"));
+        assert!(
+            cfg.validate()
+                .unwrap_err()
+                .to_string()
+                .starts_with("model.embed_dims")
+        );
     }
 }

@@ -30,8 +30,17 @@ struct TreeVisitor {
 impl ModuleVisitor for TreeVisitor {
     fn enter_module(&mut self, name: &str, container_type: &str) {
         let depth = self.stack.len();
-        let name = if container_type.ends_with("Vec") { format!("[{name}]") } else { name.to_string() };
-        self.nodes.push(Node { name, depth, params: 0, buffers: 0 });
+        let name = if container_type.ends_with("Vec") {
+            format!("[{name}]")
+        } else {
+            name.to_string()
+        };
+        self.nodes.push(Node {
+            name,
+            depth,
+            params: 0,
+            buffers: 0,
+        });
         self.stack.push(self.nodes.len() - 1);
     }
 
@@ -60,7 +69,12 @@ impl ModuleVisitor for TreeVisitor {
 /// Trainable parameters of a module (BatchNorm running statistics excluded). Parameters only
 /// count as trainable on an autodiff device.
 pub fn count_trainable<M: Module>(module: &M) -> usize {
-    let mut v = TreeVisitor { nodes: Vec::new(), stack: Vec::new(), total: 0, buffers: 0 };
+    let mut v = TreeVisitor {
+        nodes: Vec::new(),
+        stack: Vec::new(),
+        total: 0,
+        buffers: 0,
+    };
     module.visit(&mut v);
     v.total
 }
@@ -74,17 +88,36 @@ pub fn describe(config: &ModelConfig) -> String {
         Err(e) => unreachable!("default anchors always fit their config: {e}"),
     };
     let model = MomadModelConfig { perception }.init(&device);
-    let mut v = TreeVisitor { nodes: Vec::new(), stack: Vec::new(), total: 0, buffers: 0 };
+    let mut v = TreeVisitor {
+        nodes: Vec::new(),
+        stack: Vec::new(),
+        total: 0,
+        buffers: 0,
+    };
     model.visit(&mut v);
     let mut out = String::new();
     let _ = writeln!(out, "{:<58} {:>12}", "module", "parameters");
-    for node in v.nodes.iter().filter(|n| n.depth < DESCRIBE_DEPTH && n.params + n.buffers > 0) {
+    for node in v
+        .nodes
+        .iter()
+        .filter(|n| n.depth < DESCRIBE_DEPTH && n.params + n.buffers > 0)
+    {
         let label = format!("{}{}", "  ".repeat(node.depth), node.name);
         let _ = writeln!(out, "{label:<58} {:>12}", group_digits(node.params));
     }
-    let _ = writeln!(out, "{:<58} {:>12}", "total trainable", group_digits(v.total));
+    let _ = writeln!(
+        out,
+        "{:<58} {:>12}",
+        "total trainable",
+        group_digits(v.total)
+    );
     if v.buffers > 0 {
-        let _ = writeln!(out, "{:<58} {:>12}", "non-trainable buffers (BatchNorm statistics)", group_digits(v.buffers));
+        let _ = writeln!(
+            out,
+            "{:<58} {:>12}",
+            "non-trainable buffers (BatchNorm statistics)",
+            group_digits(v.buffers)
+        );
     }
     out
 }
@@ -113,10 +146,16 @@ mod tests {
         assert!(text.contains("backbone"), "{text}");
         assert!(text.contains("det") && text.contains("map"));
         let device = Device::flex().autodiff();
-        let model = MomadModelConfig { perception: PerceptionConfig::new(cfg, None).unwrap() }.init(&device);
+        let model = MomadModelConfig {
+            perception: PerceptionConfig::new(cfg, None).unwrap(),
+        }
+        .init(&device);
         let total = count_trainable(&model);
         assert!(total > 100_000, "{total}");
-        assert!(!text.contains("non-trainable"), "GroupNorm has no buffers: {text}");
+        assert!(
+            !text.contains("non-trainable"),
+            "GroupNorm has no buffers: {text}"
+        );
         assert!(text.contains(&format!("{:>12}", group_digits(total))));
         let backbone = count_trainable(&model.perception.backbone);
         let neck = count_trainable(&model.perception.neck);
@@ -129,6 +168,9 @@ mod tests {
         bn.norm = crate::config::NormKind::BatchNorm;
         let text = describe(&bn);
         assert!(text.contains("non-trainable buffers"), "{text}");
-        assert!(text.contains(&format!("{:>12}", group_digits(total))), "BatchNorm has as many weights as GroupNorm");
+        assert!(
+            text.contains(&format!("{:>12}", group_digits(total))),
+            "BatchNorm has as many weights as GroupNorm"
+        );
     }
 }

@@ -18,7 +18,10 @@ impl FrameMeta {
         for (i, row) in m.iter_mut().enumerate() {
             row[i] = 1.0;
         }
-        Self { timestamp_us, lidar2global: m }
+        Self {
+            timestamp_us,
+            lidar2global: m,
+        }
     }
 }
 
@@ -58,7 +61,12 @@ mod tests {
     #[test]
     fn rigid_inverse_is_inverse() {
         let (c, s) = (0.3f64.cos(), 0.3f64.sin());
-        let m = [[c, -s, 0.0, 4.0], [s, c, 0.0, -2.0], [0.0, 0.0, 1.0, 0.5], [0.0, 0.0, 0.0, 1.0]];
+        let m = [
+            [c, -s, 0.0, 4.0],
+            [s, c, 0.0, -2.0],
+            [0.0, 0.0, 1.0, 0.5],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
         let id = mat4_mul(&rigid_inverse(&m), &m);
         for (i, row) in id.iter().enumerate() {
             for (j, v) in row.iter().enumerate() {

@@ -20,6 +20,10 @@ pub fn from_f32<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &De
 }
 
 /// Uploads host indices as an `Int` tensor of the given shape.
-pub fn from_i64<const D: usize>(values: Vec<i64>, shape: [usize; D], device: &Device) -> Tensor<D, Int> {
+pub fn from_i64<const D: usize>(
+    values: Vec<i64>,
+    shape: [usize; D],
+    device: &Device,
+) -> Tensor<D, Int> {
     Tensor::from_data(TensorData::new(values, shape), device)
 }

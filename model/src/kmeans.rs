@@ -16,7 +16,10 @@ pub struct KMeansConfig {
 }
 
 fn sq_dist(a: &[f32], b: &[f32]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (*x as f64 - *y as f64).powi(2)).sum()
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (*x as f64 - *y as f64).powi(2))
+        .sum()
 }
 
 /// Clusters `points` (row-major `[N, dims]`) into `k` centres (row-major `[k, dims]`).
@@ -78,7 +81,10 @@ pub fn kmeans(points: &[f32], dims: usize, config: KMeansConfig) -> Option<Vec<f
         let mut counts = vec![0usize; k];
         for i in 0..n {
             counts[assign[i]] += 1;
-            for (s, v) in sums[assign[i] * dims..(assign[i] + 1) * dims].iter_mut().zip(pt(i)) {
+            for (s, v) in sums[assign[i] * dims..(assign[i] + 1) * dims]
+                .iter_mut()
+                .zip(pt(i))
+            {
                 *s += *v as f64;
             }
         }
@@ -116,19 +122,32 @@ mod tests {
                 pts.push(t[1] + rng.random_range(-1.0..1.0));
             }
         }
-        let cfg = KMeansConfig { k: 3, max_iterations: 50, seed: 7 };
+        let cfg = KMeansConfig {
+            k: 3,
+            max_iterations: 50,
+            seed: 7,
+        };
         let c = kmeans(&pts, 2, cfg).unwrap();
         assert_eq!(c, kmeans(&pts, 2, cfg).unwrap());
         for t in truth {
-            let best = (0..3).map(|i| sq_dist(&c[i * 2..i * 2 + 2], &t)).fold(f64::INFINITY, f64::min);
+            let best = (0..3)
+                .map(|i| sq_dist(&c[i * 2..i * 2 + 2], &t))
+                .fold(f64::INFINITY, f64::min);
             assert!(best < 0.1, "no centre near {t:?}: {c:?}");
         }
     }
 
     #[test]
     fn few_points_and_no_points() {
-        let cfg = KMeansConfig { k: 4, max_iterations: 10, seed: 0 };
-        assert_eq!(kmeans(&[1.0, 2.0, 3.0, 4.0], 2, cfg).unwrap(), vec![1.0, 2.0, 3.0, 4.0, 1.0, 2.0, 3.0, 4.0]);
+        let cfg = KMeansConfig {
+            k: 4,
+            max_iterations: 10,
+            seed: 0,
+        };
+        assert_eq!(
+            kmeans(&[1.0, 2.0, 3.0, 4.0], 2, cfg).unwrap(),
+            vec![1.0, 2.0, 3.0, 4.0, 1.0, 2.0, 3.0, 4.0]
+        );
         assert!(kmeans(&[], 2, cfg).is_none());
     }
 }

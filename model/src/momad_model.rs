@@ -37,7 +37,9 @@ pub struct MomadOutput {
 impl MomadModelConfig {
     /// Builds the model.
     pub fn init(&self, device: &Device) -> MomadModel {
-        MomadModel { perception: self.perception.init(device) }
+        MomadModel {
+            perception: self.perception.init(device),
+        }
     }
 }
 
@@ -49,7 +51,11 @@ impl MomadModel {
     ///
     /// # Errors
     /// [`InputError`] when shapes or per-slot vectors do not fit the model.
-    pub fn forward(&self, input: &ModelInput, states: &[SlotState]) -> Result<MomadOutput, InputError> {
+    pub fn forward(
+        &self,
+        input: &ModelInput,
+        states: &[SlotState],
+    ) -> Result<MomadOutput, InputError> {
         let (perception, states) = self.perception.forward(input, states)?;
         Ok(MomadOutput { perception, states })
     }

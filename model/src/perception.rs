@@ -9,8 +9,12 @@ use crate::backbone::{Fpn, FpnConfig, ResNet, ResNetConfig};
 use crate::config::ModelConfig;
 use crate::dfa::{CameraGeometry, FeatureMaps};
 use crate::error::{AnchorError, InputError};
-use crate::head::{DetHead, DetHeadConfig, DetHeadInput, DetHeadOutput, MapHead, MapHeadConfig, MapHeadInput, MapHeadOutput};
+use crate::head::{
+    DetHead, DetHeadConfig, DetHeadInput, DetHeadOutput, MapHead, MapHeadConfig, MapHeadInput,
+    MapHeadOutput,
+};
 use crate::model_input::ModelInput;
+use crate::param_init::initialize_eagerly;
 use crate::temporal::{InstanceBankState, SlotState};
 
 /// Configuration of a [`Perception`]: the model section plus resolved initial anchors.
@@ -75,41 +79,71 @@ impl PerceptionConfig {
             .with_norm_groups(m.norm_groups)
     }
 
-    /// Builds the module.
+    /// Builds the module, with every parameter initialised eagerly from the device RNG (so
+    /// `device.seed(s)` followed by `init` gives bit-identical weights).
     pub fn init(&self, device: &Device) -> Perception {
         let m = &self.model;
         let resnet = self.resnet();
         let channels = resnet.stage_channels()[m.fpn.first_stage..].to_vec();
-        Perception {
+        let perception = Perception {
             backbone: resnet.init(device),
             neck: FpnConfig::new(channels, m.embed_dims).init(device),
-            det: DetHeadConfig { model: m.clone(), anchors: self.anchors.det.data.clone() }.init(device),
-            map: MapHeadConfig { model: m.clone(), anchors: self.anchors.map.data.clone() }.init(device),
+            det: DetHeadConfig {
+                model: m.clone(),
+                anchors: self.anchors.det.data.clone(),
+            }
+            .init(device),
+            map: MapHeadConfig {
+                model: m.clone(),
+                anchors: self.anchors.map.data.clone(),
+            }
+            .init(device),
             first_stage: m.fpn.first_stage,
             num_cameras: m.num_cameras,
             image_height: m.image_height,
             image_width: m.image_width,
-        }
+        };
+        initialize_eagerly(&perception);
+        perception
     }
 }
 
 /// Checks the input tensors and per-slot vectors against the model.
 fn check_input(p: &Perception, input: &ModelInput, states: usize) -> Result<(), InputError> {
     let [b, n, c, h, w] = input.images.dims();
-    let expected = format!("[B, {}, 3, {}, {}]", p.num_cameras, p.image_height, p.image_width);
+    let expected = format!(
+        "[B, {}, 3, {}, {}]",
+        p.num_cameras, p.image_height, p.image_width
+    );
     if n != p.num_cameras || c != 3 || h != p.image_height || w != p.image_width {
-        return Err(InputError::Shape { what: "images", expected, got: format!("{:?}", [b, n, c, h, w]) });
+        return Err(InputError::Shape {
+            what: "images",
+            expected,
+            got: format!("{:?}", [b, n, c, h, w]),
+        });
     }
     let proj = input.projection.dims();
     if proj != [b, n, 4, 4] {
-        return Err(InputError::Shape { what: "projection", expected: format!("[{b}, {n}, 4, 4]"), got: format!("{proj:?}") });
+        return Err(InputError::Shape {
+            what: "projection",
+            expected: format!("[{b}, {n}, 4, 4]"),
+            got: format!("{proj:?}"),
+        });
     }
     if input.frames.len() != b {
-        return Err(InputError::Shape { what: "frames", expected: b.to_string(), got: input.frames.len().to_string() });
+        return Err(InputError::Shape {
+            what: "frames",
+            expected: b.to_string(),
+            got: input.frames.len().to_string(),
+        });
     }
     if let Some(seeds) = &input.noise_seeds {
         if seeds.len() != b {
-            return Err(InputError::Shape { what: "noise_seeds", expected: b.to_string(), got: seeds.len().to_string() });
+            return Err(InputError::Shape {
+                what: "noise_seeds",
+                expected: b.to_string(),
+                got: seeds.len().to_string(),
+            });
         }
     }
     if states != b {
@@ -126,7 +160,9 @@ impl Perception {
     /// - output levels: `[B·N, D, H_l, W_l]`, packed
     pub fn features(&self, images: Tensor<5>) -> FeatureMaps {
         let [b, n, c, h, w] = images.dims();
-        let stages = self.backbone.forward(images.reshape([b * n, c, h, w]), self.first_stage);
+        let stages = self
+            .backbone
+            .forward(images.reshape([b * n, c, h, w]), self.first_stage);
         FeatureMaps::new(self.neck.forward(stages), b, n)
     }
 
@@ -138,15 +174,21 @@ impl Perception {
     ///
     /// # Errors
     /// [`InputError`] when shapes or per-slot vectors do not fit the model.
-    pub fn forward(&self, input: &ModelInput, states: &[SlotState]) -> Result<(PerceptionOutput, Vec<SlotState>), InputError> {
+    pub fn forward(
+        &self,
+        input: &ModelInput,
+        states: &[SlotState],
+    ) -> Result<(PerceptionOutput, Vec<SlotState>), InputError> {
         check_input(self, input, states.len())?;
         let features = self.features(input.images.clone());
         let cameras = CameraGeometry {
             projection: input.projection.clone(),
             image_wh: [self.image_width as f32, self.image_height as f32],
         };
-        let det_states: Vec<InstanceBankState> = states.iter().map(|s| s.det_bank.clone()).collect();
-        let map_states: Vec<InstanceBankState> = states.iter().map(|s| s.map_bank.clone()).collect();
+        let det_states: Vec<InstanceBankState> =
+            states.iter().map(|s| s.det_bank.clone()).collect();
+        let map_states: Vec<InstanceBankState> =
+            states.iter().map(|s| s.map_bank.clone()).collect();
         let seeds = input.noise_seeds.as_deref();
         let det = self.det.forward(DetHeadInput {
             features: &features,
@@ -216,7 +258,11 @@ mod tests {
         let model = pc.init(&device);
         device.seed(42);
         let again = pc.init(&device);
-        assert_eq!(params(&model), params(&again), "seeded init must be bit-identical");
+        assert_eq!(
+            params(&model),
+            params(&again),
+            "seeded init must be bit-identical"
+        );
 
         let (input, _) = synthetic_batch(&cfg, 2, 0, 1, &device);
         let states = vec![SlotState::new_group(); 2];
@@ -226,16 +272,25 @@ mod tests {
         assert_eq!(out.det.layers[0].cls.dims(), [2, 24, 10]);
         assert_eq!(out.det.layers[2].boxes.dims(), [2, 24, 11]);
         assert_eq!(out.det.layers[1].quality.dims(), [2, 24, 2]);
-        assert_eq!(out.map.layers[1].points.dims(), [2, 8, 2 * cfg.map.num_points]);
+        assert_eq!(
+            out.map.layers[1].points.dims(),
+            [2, 8, 2 * cfg.map.num_points]
+        );
         assert_eq!(out.det.instance_feature.dims(), [2, 24, cfg.embed_dims]);
         assert_eq!(out.det.temporal_mask, vec![false, false]);
         let cache = new_states[0].det_bank.cache.as_ref().unwrap();
-        assert_eq!((cache.num, cache.feature_dims, cache.anchor_dims), (8, cfg.embed_dims, 11));
+        assert_eq!(
+            (cache.num, cache.feature_dims, cache.anchor_dims),
+            (8, cfg.embed_dims, 11)
+        );
         assert_eq!(new_states[1].map_bank.cache.as_ref().unwrap().num, 3);
 
         // same inputs and states → identical outputs (no hidden state, no global-RNG dropout)
         let (out2, states2) = model.forward(&input, &states).unwrap();
-        assert_eq!(to_f32(out.det.layers[2].cls.clone()), to_f32(out2.det.layers[2].cls.clone()));
+        assert_eq!(
+            to_f32(out.det.layers[2].cls.clone()),
+            to_f32(out2.det.layers[2].cls.clone())
+        );
         assert_eq!(new_states, states2);
 
         // the next frame merges the cache: temporal slots come first
@@ -252,9 +307,22 @@ mod tests {
         let a = to_f32(out1.det.layers[2].boxes.clone());
         let b = to_f32(out_mixed.det.layers[2].boxes.clone());
         let n = 24 * 11;
-        let diff = a[..n].iter().zip(&b[..n]).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
-        assert!(diff < 1e-4, "slot 0 changed by {diff} when slot 1 lost its cache");
-        assert!(a[n..].iter().zip(&b[n..]).any(|(x, y)| (x - y).abs() > 1e-4), "slot 1 should differ");
+        let diff = a[..n]
+            .iter()
+            .zip(&b[..n])
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max);
+        assert!(
+            diff < 1e-4,
+            "slot 0 changed by {diff} when slot 1 lost its cache"
+        );
+        assert!(
+            a[n..]
+                .iter()
+                .zip(&b[n..])
+                .any(|(x, y)| (x - y).abs() > 1e-4),
+            "slot 1 should differ"
+        );
 
         // wrong state count is an error naming both numbers
         let e = model.forward(&input1, &new_states[..1]).unwrap_err();
@@ -266,27 +334,59 @@ mod tests {
         let cfg = small_config();
         let device = Device::flex().autodiff();
         device.seed(3);
-        let model = PerceptionConfig::new(cfg.clone(), None).unwrap().init(&device);
+        let model = PerceptionConfig::new(cfg.clone(), None)
+            .unwrap()
+            .init(&device);
         let (input, targets) = synthetic_batch(&cfg, 1, 0, 5, &device);
         let (out, _) = model.forward(&input, &[SlotState::new_group()]).unwrap();
         let loss = stage_one_loss(&out, &targets, &cfg, None).unwrap();
         let names: Vec<String> = loss.terms.iter().map(|t| t.name.clone()).collect();
         assert_eq!(names.len(), 4 * cfg.det.num_layers + 2 * cfg.map.num_layers);
         assert_eq!(names[0], "det_loss_cls_0");
-        assert_eq!(names[4 * cfg.det.num_layers - 1], format!("det_loss_yns_{}", cfg.det.num_layers - 1));
-        assert_eq!(names.last().unwrap(), &format!("map_loss_line_{}", cfg.map.num_layers - 1));
+        assert_eq!(
+            names[4 * cfg.det.num_layers - 1],
+            format!("det_loss_yns_{}", cfg.det.num_layers - 1)
+        );
+        assert_eq!(
+            names.last().unwrap(),
+            &format!("map_loss_line_{}", cfg.map.num_layers - 1)
+        );
         let values = loss.values();
         let sum: f32 = values[1..].iter().map(|(_, v)| v).sum();
         assert!((values[0].1 - sum).abs() < 1e-4 * sum.abs().max(1.0));
         let grads = loss.total.backward();
-        let g = |t: Tensor<2>| -> f32 { t.grad(&grads).map(|g| g.abs().sum().into_scalar()).unwrap_or(0.0) };
-        let g4 = |t: Tensor<4>| -> f32 { t.grad(&grads).map(|g| g.abs().sum().into_scalar()).unwrap_or(0.0) };
+        let g = |t: Tensor<2>| -> f32 {
+            t.grad(&grads)
+                .map(|g| g.abs().sum().into_scalar())
+                .unwrap_or(0.0)
+        };
+        let g4 = |t: Tensor<4>| -> f32 {
+            t.grad(&grads)
+                .map(|g| g.abs().sum().into_scalar())
+                .unwrap_or(0.0)
+        };
         assert!(g4(model.backbone.stem_conv.weight.val()) > 0.0, "backbone");
-        assert!(g(model.det.layers[0].aggregation.output_proj.weight.val()) > 0.0, "det aggregation");
-        assert!(g(model.det.layers[0].aggregation.weights_fc.weight.val()) > 0.0, "det attention weights");
-        assert!(g(model.map.bank.instance_feature.as_ref().unwrap().val()) > 0.0, "map instance features");
+        assert!(
+            g(model.det.layers[0].aggregation.output_proj.weight.val()) > 0.0,
+            "det aggregation"
+        );
+        assert!(
+            g(model.det.layers[0].aggregation.weights_fc.weight.val()) > 0.0,
+            "det attention weights"
+        );
+        assert!(
+            g(model.map.bank.instance_feature.as_ref().unwrap().val()) > 0.0,
+            "map instance features"
+        );
         assert!(g(model.det.bank.anchor.val()) > 0.0, "det anchors");
-        let kp = model.det.layers[1].key_points.learnable_fc.as_ref().unwrap();
-        assert!(g(kp.weight.val()) > 0.0, "learnable key points (through sampling locations)");
+        let kp = model.det.layers[1]
+            .key_points
+            .learnable_fc
+            .as_ref()
+            .unwrap();
+        assert!(
+            g(kp.weight.val()) > 0.0,
+            "learnable key points (through sampling locations)"
+        );
     }
 }

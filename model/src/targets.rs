@@ -51,8 +51,16 @@ impl StageOneTargets {
     /// anchors. A data-parallel caller sums these over ranks and passes the total to the loss.
     pub fn num_positives(&self, det_anchors: usize, map_anchors: usize) -> NumPositives {
         NumPositives {
-            det: self.det.iter().map(|t| t.labels.len().min(det_anchors)).sum::<usize>() as f64,
-            map: self.map.iter().map(|t| t.labels.len().min(map_anchors)).sum::<usize>() as f64,
+            det: self
+                .det
+                .iter()
+                .map(|t| t.labels.len().min(det_anchors))
+                .sum::<usize>() as f64,
+            map: self
+                .map
+                .iter()
+                .map(|t| t.labels.len().min(map_anchors))
+                .sum::<usize>() as f64,
         }
     }
 }

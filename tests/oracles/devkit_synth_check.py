@@ -290,6 +290,7 @@ def check_can(nusc, root):
 def check_eval(nusc, root):
     results = {}
     present = set()
+    hist = {}
     for s in nusc.sample:
         ep = nusc.get('ego_pose', nusc.get('sample_data', s['data']['LIDAR_TOP'])['ego_pose_token'])
         boxes = []
@@ -298,6 +299,7 @@ def check_eval(nusc, root):
             name = category_to_detection_name(a['category_name'])
             if name is None or a['num_lidar_pts'] + a['num_radar_pts'] == 0:
                 continue
+            hist[name] = hist.get(name, 0) + 1
             vel = nusc.box_velocity(at)[:2]
             vel = [0.0, 0.0] if np.any(np.isnan(vel)) else [float(x) for x in vel]
             attr = nusc.get('attribute', a['attribute_tokens'][0])['name'] if a['attribute_tokens'] else ''
@@ -323,7 +325,7 @@ def check_eval(nusc, root):
             fail(f'DetectionEval AP[{c}] = {aps[c]:.6f}, expected {want}')
     if abs(summary['mean_ap'] - len(present) / 10) > 1e-6:
         fail(f"mAP {summary['mean_ap']:.6f} != {len(present)}/10")
-    return {'mAP': summary['mean_ap'], 'NDS': summary['nd_score'], 'present_classes': sorted(present)}
+    return {'mAP': summary['mean_ap'], 'NDS': summary['nd_score'], 'present_classes': sorted(present), 'class_histogram': hist}
 
 
 def check_commands(nusc):

@@ -32,7 +32,9 @@ pub enum TrainError {
         step: u64,
     },
     /// A worker stopped sending heartbeats (stopped, hung, or too slow to start).
-    #[error("rank {rank} stopped responding: no heartbeat for {silent_s:.1} s at step {step} (is it stopped or hung?)")]
+    #[error(
+        "rank {rank} stopped responding: no heartbeat for {silent_s:.1} s at step {step} (is it stopped or hung?)"
+    )]
     Hung {
         /// Rank.
         rank: usize,
@@ -80,6 +82,8 @@ pub struct TrainOptions {
     pub resume: bool,
     /// Show a progress bar (otherwise a line every few seconds).
     pub progress: bool,
+    /// Stop with a checkpoint after this many steps (the schedule still spans `train.steps`).
+    pub stop_after: Option<u64>,
 }
 
 /// What a finished run reports.
@@ -101,14 +105,14 @@ pub struct TrainOutcome {
 #[derive(Debug, Serialize)]
 struct MetricsLine<'a> {
     step: u64,
-    loss: f64,
+    loss: Option<f64>,
     lr: f64,
-    grad_norm: f64,
+    grad_norm: Option<f64>,
     skipped: bool,
     samples: usize,
     samples_per_s: f64,
     #[serde(flatten)]
-    terms: BTreeMap<&'a str, f64>,
+    terms: BTreeMap<&'a str, Option<f64>>,
     step_ms: f64,
     data_wait_ms: f64,
     forward_ms: f64,
@@ -119,7 +123,10 @@ struct MetricsLine<'a> {
 }
 
 fn append_line(path: &Path, value: &impl Serialize) {
-    if let Ok(mut f) = std::fs::OpenOptions::new().create(true).append(true).open(path)
+    if let Ok(mut f) = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
         && let Ok(s) = serde_json::to_string(value)
     {
         let _ = writeln!(f, "{s}");
@@ -127,13 +134,23 @@ fn append_line(path: &Path, value: &impl Serialize) {
 }
 
 fn unix_s() -> f64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
 }
 
 /// A job id unique on this host: short, iceoryx2-safe.
 fn new_job_id() -> String {
-    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0);
-    format!("j{:x}{:x}", std::process::id(), (nanos as u64) & 0xffff_ffff)
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos())
+        .unwrap_or(0);
+    format!(
+        "j{:x}{:x}",
+        std::process::id(),
+        (nanos as u64) & 0xffff_ffff
+    )
 }
 
 struct Child {
@@ -155,7 +172,12 @@ enum Attempt {
 pub fn train(resolved: &ResolvedConfig, opts: &TrainOptions) -> Result<TrainOutcome, TrainError> {
     let cfg = &resolved.config;
     let run = RunDir::new(&opts.run_dir);
-    run.create().map_err(|e| TrainError::Setup(format!("cannot create run directory {}: {e}", run.root().display())))?;
+    run.create().map_err(|e| {
+        TrainError::Setup(format!(
+            "cannot create run directory {}: {e}",
+            run.root().display()
+        ))
+    })?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -167,7 +189,10 @@ pub fn train(resolved: &ResolvedConfig, opts: &TrainOptions) -> Result<TrainOutc
         match attempt {
             Attempt::Finished(mut out) => {
                 out.restarts = restarts;
-                append_line(&run.events(), &serde_json::json!({"event": "finished", "time_s": unix_s(), "outcome": &out}));
+                append_line(
+                    &run.events(),
+                    &serde_json::json!({"event": "finished", "time_s": unix_s(), "outcome": &out}),
+                );
                 return Ok(out);
             }
             Attempt::Interrupted(sig) => return Err(TrainError::Interrupted(sig)),
@@ -183,33 +208,61 @@ pub fn train(resolved: &ResolvedConfig, opts: &TrainOptions) -> Result<TrainOutc
                 let from = momad_worker::checkpoint::latest(run.root())
                     .map(|(s, _)| format!("the checkpoint of step {s}"))
                     .unwrap_or_else(|| "scratch (no checkpoint yet)".into());
-                eprintln!("momad: {e}; restarting all workers from {from} (restart {restarts} of {})", cfg.train.max_restarts);
-                append_line(&run.events(), &serde_json::json!({"event": "restart", "time_s": unix_s(), "from": from, "restart": restarts}));
+                eprintln!(
+                    "momad: {e}; restarting all workers from {from} (restart {restarts} of {})",
+                    cfg.train.max_restarts
+                );
+                append_line(
+                    &run.events(),
+                    &serde_json::json!({"event": "restart", "time_s": unix_s(), "from": from, "restart": restarts}),
+                );
                 resume = true;
             }
         }
     }
 }
 
-async fn run_attempt(resolved: &ResolvedConfig, opts: &TrainOptions, run: &RunDir, resume: bool, restarts: usize) -> Attempt {
+async fn run_attempt(
+    resolved: &ResolvedConfig,
+    opts: &TrainOptions,
+    run: &RunDir,
+    resume: bool,
+    restarts: usize,
+) -> Attempt {
     let cfg = &resolved.config;
     let world = cfg.train.world_size;
     let job = new_job_id();
     let runtime_dir = Path::new(momad_worker::collective::DEFAULT_RUNTIME_DIR);
     let iox = match momad_worker::collective::job_config(runtime_dir, &job) {
         Ok(c) => c,
-        Err(e) => return Attempt::Failed(TrainError::Setup(format!("iceoryx2 config of job {job}: {e}"))),
+        Err(e) => {
+            return Attempt::Failed(TrainError::Setup(format!(
+                "iceoryx2 config of job {job}: {e}"
+            )));
+        }
     };
     let port = match CoordinatorPort::create(&iox, &job, world) {
         Ok(p) => p,
         Err(e) => return Attempt::Failed(TrainError::Setup(e.to_string())),
     };
-    append_line(&run.events(), &serde_json::json!({"event": "launch", "time_s": unix_s(), "job": job, "world_size": world, "resume": resume, "restarts": restarts}));
+    append_line(
+        &run.events(),
+        &serde_json::json!({"event": "launch", "time_s": unix_s(), "job": job, "world_size": world, "resume": resume, "restarts": restarts}),
+    );
     let mut children = Vec::with_capacity(world);
     for rank in 0..world {
-        let log = match std::fs::OpenOptions::new().create(true).append(true).open(run.rank_log(rank)) {
+        let log = match std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(run.rank_log(rank))
+        {
             Ok(f) => f,
-            Err(e) => return Attempt::Failed(TrainError::Setup(format!("cannot open {}: {e}", run.rank_log(rank).display()))),
+            Err(e) => {
+                return Attempt::Failed(TrainError::Setup(format!(
+                    "cannot open {}: {e}",
+                    run.rank_log(rank).display()
+                )));
+            }
         };
         let mut cmd = tokio::process::Command::new(&opts.exe);
         cmd.arg("worker")
@@ -228,21 +281,41 @@ async fn run_attempt(resolved: &ResolvedConfig, opts: &TrainOptions, run: &RunDi
             .process_group(0);
         if std::env::var_os("RAYON_NUM_THREADS").is_none() {
             // Workers share the machine's cores; more compute threads than cores only slows them.
-            let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+            let cores = std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1);
             cmd.env("RAYON_NUM_THREADS", (cores / world).max(1).to_string());
         }
         if resume {
             cmd.arg("--resume");
         }
+        if let Some(n) = opts.stop_after {
+            cmd.arg("--stop-after").arg(n.to_string());
+        }
+        if std::env::var_os("MOMAD_LOG").is_none() {
+            cmd.env("MOMAD_LOG", "info");
+        }
         match cmd.spawn() {
-            Ok(proc) => children.push(Child { rank, proc, exited: None }),
+            Ok(proc) => children.push(Child {
+                rank,
+                proc,
+                exited: None,
+            }),
             Err(e) => {
                 kill_all(&mut children).await;
                 cleanup(&job);
-                return Attempt::Failed(TrainError::Setup(format!("cannot start worker {rank} ({}): {e}", opts.exe.display())));
+                return Attempt::Failed(TrainError::Setup(format!(
+                    "cannot start worker {rank} ({}): {e}",
+                    opts.exe.display()
+                )));
             }
         }
     }
+    let pids: Vec<Option<u32>> = children.iter().map(|c| c.proc.id()).collect();
+    append_line(
+        &run.events(),
+        &serde_json::json!({"event": "spawned", "time_s": unix_s(), "job": job, "pids": pids}),
+    );
     let result = supervise(cfg, opts, run, &port, &mut children).await;
     kill_all(&mut children).await;
     drop(port);
@@ -287,7 +360,9 @@ async fn supervise(
 ) -> Attempt {
     use tokio::signal::unix::{SignalKind, signal};
     let world = children.len();
-    let total = cfg.train.steps;
+    let total = opts
+        .stop_after
+        .map_or(cfg.train.steps, |s| s.min(cfg.train.steps));
     let hb_timeout = Duration::from_secs_f64(cfg.comm.heartbeat_timeout_s);
     let start_timeout = Duration::from_secs_f64(cfg.comm.startup_timeout_s);
     let launched = Instant::now();
@@ -300,7 +375,10 @@ async fn supervise(
     let mut skipped = 0u64;
     let mut last_ckpt: Option<PathBuf> = None;
     let mut stop_requested: Option<(&'static str, Instant)> = None;
-    let (Ok(mut sigint), Ok(mut sigterm)) = (signal(SignalKind::interrupt()), signal(SignalKind::terminate())) else {
+    let (Ok(mut sigint), Ok(mut sigterm)) = (
+        signal(SignalKind::interrupt()),
+        signal(SignalKind::terminate()),
+    ) else {
         return Attempt::Failed(TrainError::Setup("cannot install signal handlers".into()));
     };
     let bar = if opts.progress {
@@ -327,7 +405,11 @@ async fn supervise(
         }
         while let Some(ev) = port.try_recv() {
             match ev {
-                WorkerEvent::Ready { rank, start_step: s, .. } if rank < world => {
+                WorkerEvent::Ready {
+                    rank,
+                    start_step: s,
+                    ..
+                } if rank < world => {
                     ready[rank] = true;
                     last_seen[rank] = Instant::now();
                     start_step = s;
@@ -350,7 +432,9 @@ async fn supervise(
                         if let Some(b) = &bar {
                             b.set_position(report.step + 1);
                             b.set_message(format!("{:.4}", report.loss));
-                        } else if last_line.elapsed() > Duration::from_secs(5) || report.step + 1 == total {
+                        } else if last_line.elapsed() > Duration::from_secs(5)
+                            || report.step + 1 == total
+                        {
                             last_line = Instant::now();
                             eprintln!(
                                 "momad: step {}/{} loss {:.4} lr {:.2e} {:.1} samples/s",
@@ -364,11 +448,25 @@ async fn supervise(
                     }
                 }
                 WorkerEvent::Checkpoint { dir, .. } => last_ckpt = Some(PathBuf::from(dir)),
-                WorkerEvent::Failed { rank, step, message } => {
-                    if let Some(b) = &bar { b.abandon(); }
-                    return Attempt::Failed(TrainError::Failed { rank, step: step + 1, message });
+                WorkerEvent::Failed {
+                    rank,
+                    step,
+                    message,
+                } => {
+                    if let Some(b) = &bar {
+                        b.abandon();
+                    }
+                    return Attempt::Failed(TrainError::Failed {
+                        rank,
+                        step: step + 1,
+                        message,
+                    });
                 }
-                WorkerEvent::Done { rank, step, params_hash } if rank < world => {
+                WorkerEvent::Done {
+                    rank,
+                    step,
+                    params_hash,
+                } if rank < world => {
                     done[rank] = Some(params_hash);
                     step_of[rank] = step;
                 }
@@ -398,37 +496,58 @@ async fn supervise(
                 let finished = done[c.rank].is_some() && status.success();
                 let stopping = stop_requested.is_some() && status.success();
                 if !finished && !stopping {
-                    if let Some(b) = &bar { b.abandon(); }
+                    if let Some(b) = &bar {
+                        b.abandon();
+                    }
                     // A peer that reported a failure explains this exit better; give it a moment.
                     tokio::time::sleep(Duration::from_millis(300)).await;
                     while let Some(ev) = port.try_recv() {
-                        if let WorkerEvent::Failed { rank, step, message } = ev
+                        if let WorkerEvent::Failed {
+                            rank,
+                            step,
+                            message,
+                        } = ev
                             && rank == c.rank
                         {
-                            return Attempt::Failed(TrainError::Failed { rank, step: step + 1, message });
+                            return Attempt::Failed(TrainError::Failed {
+                                rank,
+                                step: step + 1,
+                                message,
+                            });
                         }
                     }
-                    return Attempt::Failed(TrainError::Died { rank: c.rank, cause: exit_cause(&status), step: step_of[c.rank] + 1 });
+                    return Attempt::Failed(TrainError::Died {
+                        rank: c.rank,
+                        cause: exit_cause(&status),
+                        step: step_of[c.rank] + 1,
+                    });
                 }
             }
         }
         if children.iter().all(|c| c.exited.is_some()) {
             if let Some((sig, _)) = stop_requested {
-                if let Some(b) = &bar { b.abandon(); }
+                if let Some(b) = &bar {
+                    b.abandon();
+                }
                 return Attempt::Interrupted(sig);
             }
             let hashes: Vec<u64> = done.iter().flatten().copied().collect();
-            if let Some(b) = &bar { b.finish(); }
+            if let Some(b) = &bar {
+                b.finish();
+            }
             if hashes.len() == world && hashes.iter().all(|h| *h == hashes[0]) {
                 return Attempt::Finished(TrainOutcome {
                     steps: total,
                     params_hash: hashes[0],
                     restarts: 0,
                     skipped_steps: skipped,
-                    checkpoint: last_ckpt.or_else(|| momad_worker::checkpoint::latest(run.root()).map(|(_, p)| p)),
+                    checkpoint: last_ckpt
+                        .or_else(|| momad_worker::checkpoint::latest(run.root()).map(|(_, p)| p)),
                 });
             }
-            return Attempt::Failed(TrainError::Setup(format!("ranks finished with different parameter hashes: {hashes:x?}")));
+            return Attempt::Failed(TrainError::Setup(format!(
+                "ranks finished with different parameter hashes: {hashes:x?}"
+            )));
         }
         if !started {
             if launched.elapsed() > start_timeout
@@ -442,8 +561,13 @@ async fn supervise(
             }
         } else {
             for rank in 0..world {
-                if children[rank].exited.is_none() && done[rank].is_none() && last_seen[rank].elapsed() > hb_timeout {
-                    if let Some(b) = &bar { b.abandon(); }
+                if children[rank].exited.is_none()
+                    && done[rank].is_none()
+                    && last_seen[rank].elapsed() > hb_timeout
+                {
+                    if let Some(b) = &bar {
+                        b.abandon();
+                    }
                     return Attempt::Failed(TrainError::Hung {
                         rank,
                         silent_s: last_seen[rank].elapsed().as_secs_f64(),
@@ -463,13 +587,17 @@ async fn supervise(
 fn record_step(run: &RunDir, r: &StepReport, samples_per_s: f64) {
     let line = MetricsLine {
         step: r.step + 1,
-        loss: r.loss,
+        loss: r.loss.is_finite().then_some(r.loss),
         lr: r.lr,
-        grad_norm: r.grad_norm,
+        grad_norm: r.grad_norm.is_finite().then_some(r.grad_norm),
         skipped: r.skipped,
         samples: r.samples,
         samples_per_s,
-        terms: r.terms.iter().map(|(k, v)| (k.as_str(), *v)).collect(),
+        terms: r
+            .terms
+            .iter()
+            .map(|(k, v)| (k.as_str(), v.is_finite().then_some(*v)))
+            .collect(),
         step_ms: r.timings.step_ms,
         data_wait_ms: r.timings.data_wait_ms,
         forward_ms: r.timings.forward_ms,

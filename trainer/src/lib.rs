@@ -6,5 +6,5 @@
 pub mod cli;
 pub mod config;
 pub mod coordinator;
-pub mod run_dir;
 pub mod metrics;
+pub mod run_dir;

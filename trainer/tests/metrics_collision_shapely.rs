@@ -16,7 +16,10 @@ type TrajectoryCase = (Vec<[f64; 2]>, Vec<Vec<BevBox>>);
 
 fn random_box(rng: &mut ChaCha8Rng, cx: f64, cy: f64, spread: f64) -> BevBox {
     BevBox {
-        center: [cx + rng.random_range(-spread..spread), cy + rng.random_range(-spread..spread)],
+        center: [
+            cx + rng.random_range(-spread..spread),
+            cy + rng.random_range(-spread..spread),
+        ],
         length: rng.random_range(0.3..6.0),
         width: rng.random_range(0.3..3.0),
         yaw: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
@@ -30,10 +33,21 @@ fn as_json(b: &BevBox) -> Value {
 #[test]
 fn collision_geometry_matches_shapely() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
-    let mut pairs: Vec<(BevBox, BevBox)> =
-        (0..400).map(|_| (random_box(&mut rng, 0.0, 0.0, 0.5), random_box(&mut rng, 0.0, 0.0, 4.0))).collect();
+    let mut pairs: Vec<(BevBox, BevBox)> = (0..400)
+        .map(|_| {
+            (
+                random_box(&mut rng, 0.0, 0.0, 0.5),
+                random_box(&mut rng, 0.0, 0.0, 4.0),
+            )
+        })
+        .collect();
     // Axis-aligned boxes sharing an edge or a corner exactly, and just apart.
-    let unit = |x: f64, y: f64| BevBox { center: [x, y], length: 2.0, width: 1.0, yaw: 0.0 };
+    let unit = |x: f64, y: f64| BevBox {
+        center: [x, y],
+        length: 2.0,
+        width: 1.0,
+        yaw: 0.0,
+    };
     pairs.push((unit(0.0, 0.0), unit(2.0, 0.0)));
     pairs.push((unit(0.0, 0.0), unit(2.0, 1.0)));
     pairs.push((unit(0.0, 0.0), unit(2.0, 1.0 + 1.0 / 1024.0)));
@@ -42,7 +56,11 @@ fn collision_geometry_matches_shapely() {
     let trajectories: Vec<TrajectoryCase> = (0..150)
         .map(|i| {
             // Slow trajectories (yaw fixed at π/2) now and then, curved ones otherwise.
-            let speed = if i % 10 == 0 { 0.05 } else { rng.random_range(0.5..4.0) };
+            let speed = if i % 10 == 0 {
+                0.05
+            } else {
+                rng.random_range(0.5..4.0)
+            };
             let turn = rng.random_range(-0.3..0.3);
             let mut heading = std::f64::consts::FRAC_PI_2 + rng.random_range(-0.2..0.2);
             let mut p = [0.0f64, 0.0];
@@ -55,7 +73,11 @@ fn collision_geometry_matches_shapely() {
                 .collect();
             let boxes = traj
                 .iter()
-                .map(|q| (0..rng.random_range(0..4)).map(|_| random_box(&mut rng, q[0], q[1], 4.0)).collect())
+                .map(|q| {
+                    (0..rng.random_range(0..4))
+                        .map(|_| random_box(&mut rng, q[0], q[1], 4.0))
+                        .collect()
+                })
                 .collect();
             (traj, boxes)
         })
@@ -71,23 +93,40 @@ fn collision_geometry_matches_shapely() {
     let scratch = ScratchDir::new("metrics-collision-shapely");
     let in_path = scratch.path().join("in.json");
     let out_path = scratch.path().join("out.json");
-    std::fs::write(&in_path, input.to_string()).unwrap_or_else(|e| panic!("cannot write {}: {e}", in_path.display()));
-    run_oracle("shapely_collision.py", &[in_path.as_os_str(), out_path.as_os_str()]);
-    let text = std::fs::read_to_string(&out_path).unwrap_or_else(|e| panic!("cannot read {}: {e}", out_path.display()));
-    let out: Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("bad oracle output: {e}"));
+    std::fs::write(&in_path, input.to_string())
+        .unwrap_or_else(|e| panic!("cannot write {}: {e}", in_path.display()));
+    run_oracle(
+        "shapely_collision.py",
+        &[in_path.as_os_str(), out_path.as_os_str()],
+    );
+    let text = std::fs::read_to_string(&out_path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", out_path.display()));
+    let out: Value =
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("bad oracle output: {e}"));
 
-    let expected_pairs: Vec<bool> = serde_json::from_value(out["pairs"].clone()).expect("bool list");
+    let expected_pairs: Vec<bool> =
+        serde_json::from_value(out["pairs"].clone()).expect("bool list");
     let mut hits = 0;
     for (i, ((a, b), want)) in pairs.iter().zip(&expected_pairs).enumerate() {
         assert_eq!(a.intersects(b), *want, "pair {i}: {a:?} / {b:?}");
         hits += usize::from(*want);
     }
     // Both outcomes occur often enough for the comparison to mean something.
-    assert!(hits > 50 && hits < pairs.len() - 50, "{hits} of {} pairs intersect", pairs.len());
+    assert!(
+        hits > 50 && hits < pairs.len() - 50,
+        "{hits} of {} pairs intersect",
+        pairs.len()
+    );
     let n = pairs.len();
-    assert!(expected_pairs[n - 4] && expected_pairs[n - 3] && !expected_pairs[n - 2] && !expected_pairs[n - 1]);
+    assert!(
+        expected_pairs[n - 4]
+            && expected_pairs[n - 3]
+            && !expected_pairs[n - 2]
+            && !expected_pairs[n - 1]
+    );
 
-    let expected_traj: Vec<Vec<bool>> = serde_json::from_value(out["trajectories"].clone()).expect("bool lists");
+    let expected_traj: Vec<Vec<bool>> =
+        serde_json::from_value(out["trajectories"].clone()).expect("bool lists");
     let mut collisions = 0;
     for (i, ((traj, boxes), want)) in trajectories.iter().zip(&expected_traj).enumerate() {
         assert_eq!(&trajectory_collisions(traj, boxes), want, "trajectory {i}");

@@ -8,7 +8,9 @@ use momad_dataloader::classes::{Command, DetClass, MapClass};
 use momad_dataloader::geometry::wxyz_from_yaw;
 use momad_dataloader::sample::{GlobalBox, GtBox, MapElement, Sample, Trajectory};
 use momad_trainer::metrics::greedy_matching::quaternion_yaw;
-use momad_trainer::metrics::{DetectionPrediction, DetectionSample, MapLine, MotionGt, MotionSample};
+use momad_trainer::metrics::{
+    DetectionPrediction, DetectionSample, MapLine, MotionGt, MotionSample,
+};
 
 fn sample_with(boxes: Vec<GtBox>, map: Vec<MapElement>) -> Sample {
     Sample {
@@ -21,8 +23,14 @@ fn sample_with(boxes: Vec<GtBox>, map: Vec<MapElement>) -> Sample {
         scene_len: 1,
         lidar_token: String::new(),
         lidar_filename: String::new(),
-        lidar2ego: DAffine3::from_rotation_translation(DQuat::from_rotation_z(-FRAC_PI_2), DVec3::new(0.94, 0.0, 1.84)),
-        ego2global: DAffine3::from_rotation_translation(DQuat::from_rotation_z(0.4), DVec3::new(410.0, 1170.0, 0.0)),
+        lidar2ego: DAffine3::from_rotation_translation(
+            DQuat::from_rotation_z(-FRAC_PI_2),
+            DVec3::new(0.94, 0.0, 1.84),
+        ),
+        ego2global: DAffine3::from_rotation_translation(
+            DQuat::from_rotation_z(0.4),
+            DVec3::new(410.0, 1170.0, 0.0),
+        ),
         cameras: vec![],
         boxes,
         ego_future: Trajectory::empty(12),
@@ -99,10 +107,18 @@ fn gt_sides_from_a_sample() {
     future.mask[4] = true;
     let boxes = vec![
         gt_box("vehicle.car", [1.0, 10.0, 0.5], future),
-        gt_box("static_object.bicycle_rack", [3.0, 3.0, 0.5], Trajectory::empty(12)),
+        gt_box(
+            "static_object.bicycle_rack",
+            [3.0, 3.0, 0.5],
+            Trajectory::empty(12),
+        ),
         gt_box("animal", [5.0, 5.0, 0.5], Trajectory::empty(12)),
     ];
-    let map = vec![MapElement { class: MapClass::Divider, points: vec![[0.0, 0.0], [0.0, 10.5]], closed: false }];
+    let map = vec![MapElement {
+        class: MapClass::Divider,
+        points: vec![[0.0, 0.0], [0.0, 10.5]],
+        closed: false,
+    }];
     let s = sample_with(boxes, map);
 
     let det = DetectionSample::from_sample(&s, vec![]);

@@ -15,8 +15,8 @@ use metrics_support::{ScratchDir, run_oracle};
 use momad_dataloader::classes::DetClass;
 use momad_trainer::metrics::detection::DEVKIT_CLASS_ORDER;
 use momad_trainer::metrics::{
-    DetectionConfig, DetectionMetrics, DetectionPrediction, DetectionResultsMeta, DetectionSample, evaluate_detection,
-    write_detection_results,
+    DetectionConfig, DetectionMetrics, DetectionPrediction, DetectionResultsMeta, DetectionSample,
+    evaluate_detection, write_detection_results,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -55,7 +55,13 @@ fn with_predictions(
     gt: &[DetectionSample],
     mut f: impl FnMut(usize, &DetectionSample) -> Vec<DetectionPrediction>,
 ) -> Vec<DetectionSample> {
-    gt.iter().enumerate().map(|(i, s)| DetectionSample { predictions: f(i, s), ..s.clone() }).collect()
+    gt.iter()
+        .enumerate()
+        .map(|(i, s)| DetectionSample {
+            predictions: f(i, s),
+            ..s.clone()
+        })
+        .collect()
 }
 
 /// Pred = GT, one score for all (every prediction tied).
@@ -64,12 +70,23 @@ fn perfect(gt: &[DetectionSample]) -> Vec<DetectionSample> {
 }
 
 /// A random false positive around the ego.
-fn false_positive(rng: &mut ChaCha8Rng, s: &DetectionSample, classes: &[DetClass]) -> DetectionPrediction {
+fn false_positive(
+    rng: &mut ChaCha8Rng,
+    s: &DetectionSample,
+    classes: &[DetClass],
+) -> DetectionPrediction {
     let class = classes[rng.random_range(0..classes.len())];
-    let (r, a) = (rng.random_range(0.0..55.0), rng.random_range(-std::f64::consts::PI..std::f64::consts::PI));
+    let (r, a) = (
+        rng.random_range(0.0..55.0),
+        rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+    );
     DetectionPrediction {
         class,
-        translation: [s.ego_translation[0] + r * a.cos(), s.ego_translation[1] + r * a.sin(), 1.0],
+        translation: [
+            s.ego_translation[0] + r * a.cos(),
+            s.ego_translation[1] + r * a.sin(),
+            1.0,
+        ],
         size_wlh: [1.5, 3.0, 1.5],
         rotation_wxyz: yaw_quat(a),
         velocity_xy: [gauss(rng), gauss(rng)],
@@ -79,7 +96,12 @@ fn false_positive(rng: &mut ChaCha8Rng, s: &DetectionSample, classes: &[DetClass
 }
 
 /// σ = 0.4 m centre noise, size/yaw/velocity noise, wrong attributes, misses, 2 FPs per sample.
-fn noisy(gt: &[DetectionSample], seed: u64, quantise: bool, classes: &[DetClass]) -> Vec<DetectionSample> {
+fn noisy(
+    gt: &[DetectionSample],
+    seed: u64,
+    quantise: bool,
+    classes: &[DetClass],
+) -> Vec<DetectionSample> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     with_predictions(gt, |_, s| {
         let mut out = Vec::new();
@@ -93,10 +115,16 @@ fn noisy(gt: &[DetectionSample], seed: u64, quantise: bool, classes: &[DetClass]
             for v in &mut p.size_wlh {
                 *v *= 1.0 + 0.1 * gauss(&mut rng).clamp(-3.0, 3.0);
             }
-            let flip =
-                if g.class == DetClass::Barrier && rng.random::<f64>() < 0.5 { std::f64::consts::PI } else { 0.0 };
+            let flip = if g.class == DetClass::Barrier && rng.random::<f64>() < 0.5 {
+                std::f64::consts::PI
+            } else {
+                0.0
+            };
             p.rotation_wxyz = yaw_quat(yaw_of(&g.rotation_wxyz) + 0.2 * gauss(&mut rng) + flip);
-            p.velocity_xy = [p.velocity_xy[0] + 0.5 * gauss(&mut rng), p.velocity_xy[1] + 0.5 * gauss(&mut rng)];
+            p.velocity_xy = [
+                p.velocity_xy[0] + 0.5 * gauss(&mut rng),
+                p.velocity_xy[1] + 0.5 * gauss(&mut rng),
+            ];
             if rng.random::<f64>() < 0.2 {
                 p.attribute = g.class.default_attribute().to_string();
             }
@@ -135,7 +163,11 @@ fn out_of_range(gt: &[DetectionSample]) -> Vec<DetectionSample> {
                 let d = [0.6 * r * scale, 0.8 * r * scale];
                 out.push(DetectionPrediction {
                     class,
-                    translation: [s.ego_translation[0] + d[0], s.ego_translation[1] + d[1], 1.0],
+                    translation: [
+                        s.ego_translation[0] + d[0],
+                        s.ego_translation[1] + d[1],
+                        1.0,
+                    ],
                     size_wlh: [1.0, 1.0, 1.0],
                     rotation_wxyz: [1.0, 0.0, 0.0, 0.0],
                     velocity_xy: [0.0, 0.0],
@@ -183,14 +215,25 @@ fn compare(name: &str, ours: &DetectionMetrics, devkit: &Value) -> f64 {
     let mut check = |what: String, a: Option<f64>, b: Option<f64>| match (a, b) {
         (Some(a), Some(b)) => {
             let d = (a - b).abs();
-            assert!(d <= TOLERANCE, "{name}: {what}: momad {a} vs devkit {b} (|Δ| = {d:e})");
+            assert!(
+                d <= TOLERANCE,
+                "{name}: {what}: momad {a} vs devkit {b} (|Δ| = {d:e})"
+            );
             max_dev = max_dev.max(d);
         }
         (None, None) => {}
         _ => panic!("{name}: {what}: momad {a:?} vs devkit {b:?} (NaN pattern differs)"),
     };
-    check("mean_ap".into(), Some(ours.mean_ap), num(&devkit["mean_ap"]));
-    check("nd_score".into(), Some(ours.nd_score), num(&devkit["nd_score"]));
+    check(
+        "mean_ap".into(),
+        Some(ours.mean_ap),
+        num(&devkit["mean_ap"]),
+    );
+    check(
+        "nd_score".into(),
+        Some(ours.nd_score),
+        num(&devkit["nd_score"]),
+    );
     let metric = |e: &momad_trainer::metrics::detection::TpErrors, m: &str| match m {
         "trans_err" => e.trans_err,
         "scale_err" => e.scale_err,
@@ -198,17 +241,41 @@ fn compare(name: &str, ours: &DetectionMetrics, devkit: &Value) -> f64 {
         "vel_err" => e.vel_err,
         _ => e.attr_err,
     };
-    for m in ["trans_err", "scale_err", "orient_err", "vel_err", "attr_err"] {
-        check(format!("tp_errors.{m}"), metric(&ours.tp_errors, m), num(&devkit["tp_errors"][m]));
+    for m in [
+        "trans_err",
+        "scale_err",
+        "orient_err",
+        "vel_err",
+        "attr_err",
+    ] {
+        check(
+            format!("tp_errors.{m}"),
+            metric(&ours.tp_errors, m),
+            num(&devkit["tp_errors"][m]),
+        );
     }
     for c in &ours.classes {
         let cname = c.class.name();
         for t in &c.ap {
             let key = format!("{:?}", t.dist_th);
-            check(format!("label_aps.{cname}.{key}"), Some(t.ap), num(&devkit["label_aps"][cname][&key]));
+            check(
+                format!("label_aps.{cname}.{key}"),
+                Some(t.ap),
+                num(&devkit["label_aps"][cname][&key]),
+            );
         }
-        check(format!("mean_dist_aps.{cname}"), Some(c.mean_ap), num(&devkit["mean_dist_aps"][cname]));
-        for m in ["trans_err", "scale_err", "orient_err", "vel_err", "attr_err"] {
+        check(
+            format!("mean_dist_aps.{cname}"),
+            Some(c.mean_ap),
+            num(&devkit["mean_dist_aps"][cname]),
+        );
+        for m in [
+            "trans_err",
+            "scale_err",
+            "orient_err",
+            "vel_err",
+            "attr_err",
+        ] {
             check(
                 format!("label_tp_errors.{cname}.{m}"),
                 metric(&c.tp_errors, m),
@@ -224,7 +291,8 @@ fn detection_metrics_match_the_nuscenes_devkit() {
     let scratch = ScratchDir::new("metrics-detection-oracle");
     let root = scratch.path().join("nuscenes");
     let tree = DevkitTree::generate(7);
-    tree.write(&root).unwrap_or_else(|e| panic!("cannot write the devkit tree under {}: {e}", root.display()));
+    tree.write(&root)
+        .unwrap_or_else(|e| panic!("cannot write the devkit tree under {}: {e}", root.display()));
     let gt = tree.detection_samples();
 
     // The world exercises the filters it is meant to.
@@ -235,12 +303,32 @@ fn detection_metrics_match_the_nuscenes_devkit() {
             .class(DetClass::Bicycle)
             .map(|c| c.num_gt)
     };
-    let without_racks: Vec<DetectionSample> =
-        gt.iter().map(|s| DetectionSample { bicycle_racks: vec![], ..s.clone() }).collect();
-    let (kept, unfiltered) = (bicycles(&gt).unwrap_or(0), bicycles(&without_racks).unwrap_or(0));
-    assert_eq!(unfiltered - kept, 12, "the rack filter should drop the 12 racked bicycle annotations");
-    assert!(gt.iter().flat_map(|s| &s.gt).any(|g| g.velocity_xy.is_none()), "some GT velocities must be NaN");
-    assert!(gt.iter().flat_map(|s| &s.gt).any(|g| g.num_pts == 0), "some GT boxes must have no points");
+    let without_racks: Vec<DetectionSample> = gt
+        .iter()
+        .map(|s| DetectionSample {
+            bicycle_racks: vec![],
+            ..s.clone()
+        })
+        .collect();
+    let (kept, unfiltered) = (
+        bicycles(&gt).unwrap_or(0),
+        bicycles(&without_racks).unwrap_or(0),
+    );
+    assert_eq!(
+        unfiltered - kept,
+        12,
+        "the rack filter should drop the 12 racked bicycle annotations"
+    );
+    assert!(
+        gt.iter()
+            .flat_map(|s| &s.gt)
+            .any(|g| g.velocity_xy.is_none()),
+        "some GT velocities must be NaN"
+    );
+    assert!(
+        gt.iter().flat_map(|s| &s.gt).any(|g| g.num_pts == 0),
+        "some GT boxes must have no points"
+    );
 
     let sets: Vec<(&str, Vec<DetectionSample>)> = vec![
         ("perfect", perfect(&gt)),
@@ -253,9 +341,14 @@ fn detection_metrics_match_the_nuscenes_devkit() {
     let mut paths = Vec::new();
     for (name, samples) in &sets {
         let path = scratch.path().join(format!("results_{name}.json"));
-        let file = File::create(&path).unwrap_or_else(|e| panic!("cannot create {}: {e}", path.display()));
-        write_detection_results(BufWriter::new(file), DetectionResultsMeta::default(), samples)
-            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        let file =
+            File::create(&path).unwrap_or_else(|e| panic!("cannot create {}: {e}", path.display()));
+        write_detection_results(
+            BufWriter::new(file),
+            DetectionResultsMeta::default(),
+            samples,
+        )
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
         paths.push(path);
     }
     let out = scratch.path().join("devkit.json");
@@ -274,14 +367,22 @@ fn detection_metrics_match_the_nuscenes_devkit() {
     ];
     args.extend(paths.iter().map(|p| p.as_os_str()));
     run_oracle("devkit_detection_eval.py", &args);
-    let text = std::fs::read_to_string(&out).unwrap_or_else(|e| panic!("cannot read {}: {e}", out.display()));
-    let devkit: Vec<Value> = serde_json::from_str(&text).unwrap_or_else(|e| panic!("bad oracle output: {e}"));
+    let text = std::fs::read_to_string(&out)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", out.display()));
+    let devkit: Vec<Value> =
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("bad oracle output: {e}"));
     assert_eq!(devkit.len(), sets.len());
 
     for ((name, samples), d) in sets.iter().zip(&devkit) {
         let ours = evaluate_detection(samples, &cfg).unwrap_or_else(|e| panic!("{name}: {e}"));
-        assert_eq!(ours.classes.iter().map(|c| c.class).collect::<Vec<_>>(), DEVKIT_CLASS_ORDER.to_vec());
+        assert_eq!(
+            ours.classes.iter().map(|c| c.class).collect::<Vec<_>>(),
+            DEVKIT_CLASS_ORDER.to_vec()
+        );
         let dev = compare(name, &ours, d);
-        eprintln!("{name:>16}: mAP {:.6} NDS {:.6} — max |momad − devkit| = {dev:e}", ours.mean_ap, ours.nd_score);
+        eprintln!(
+            "{name:>16}: mAP {:.6} NDS {:.6} — max |momad − devkit| = {dev:e}",
+            ours.mean_ap, ours.nd_score
+        );
     }
 }

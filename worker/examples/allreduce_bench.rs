@@ -8,7 +8,9 @@
 
 use std::process::ExitCode;
 
-use momad_worker::collective::bench::{AllReduceBenchOptions, RANK_SUBCOMMAND, bench_rank_main, run_allreduce_bench};
+use momad_worker::collective::bench::{
+    AllReduceBenchOptions, RANK_SUBCOMMAND, bench_rank_main, run_allreduce_bench,
+};
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -20,13 +22,18 @@ fn main() -> ExitCode {
     let mut it = args.iter();
     while let Some(arg) = it.next() {
         let mut number = |name: &str| -> Result<usize, String> {
-            it.next().and_then(|v| v.parse().ok()).ok_or_else(|| format!("{name} needs a number"))
+            it.next()
+                .and_then(|v| v.parse().ok())
+                .ok_or_else(|| format!("{name} needs a number"))
         };
         let parsed = match arg.as_str() {
             "--world-size" => number("--world-size").map(|v| opts.world_size = v),
             "--warmup" => number("--warmup").map(|v| opts.warmup = v),
             "--iters" => number("--iters").map(|v| opts.iterations = v),
-            other => other.parse().map(|v| sizes.push(v)).map_err(|_| format!("unexpected argument {other:?}")),
+            other => other
+                .parse()
+                .map(|v| sizes.push(v))
+                .map_err(|_| format!("unexpected argument {other:?}")),
         };
         if let Err(msg) = parsed {
             eprintln!("allreduce_bench: {msg}");

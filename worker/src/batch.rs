@@ -40,7 +40,9 @@ pub enum BatchError {
         expected: usize,
     },
     /// A processed image has the wrong size.
-    #[error("sample {token} camera {camera}: image holds {got} values, the model needs 3×{height}×{width}")]
+    #[error(
+        "sample {token} camera {camera}: image holds {got} values, the model needs 3×{height}×{width}"
+    )]
     ImageSize {
         /// Sample token.
         token: String,
@@ -68,7 +70,10 @@ pub fn rows_f64(m: &DMat4) -> [[f64; 4]; 4] {
 
 /// Time and lidar pose of a sample.
 pub fn frame_meta(sample: &Sample) -> FrameMeta {
-    FrameMeta { timestamp_us: sample.timestamp_us, lidar2global: rows_f64(&DMat4::from(sample.lidar2global())) }
+    FrameMeta {
+        timestamp_us: sample.timestamp_us,
+        lidar2global: rows_f64(&DMat4::from(sample.lidar2global())),
+    }
 }
 
 /// `A · lidar2img` with the 3×3 image affine `A` embedded as the top-left block.
@@ -81,7 +86,9 @@ pub fn augmented_projection(lidar2img: &[[f32; 4]; 4], affine: &[[f64; 3]; 3]) -
     let mut out = [[0.0f32; 4]; 4];
     for (r, row) in out.iter_mut().enumerate() {
         for (c, v) in row.iter_mut().enumerate() {
-            *v = (0..4).map(|k| a4[r][k] * lidar2img[k][c] as f64).sum::<f64>() as f32;
+            *v = (0..4)
+                .map(|k| a4[r][k] * lidar2img[k][c] as f64)
+                .sum::<f64>() as f32;
         }
     }
     out
@@ -100,7 +107,10 @@ pub fn model_input(
     device: &Device,
 ) -> Result<ModelInput, BatchError> {
     if samples.len() != images.len() {
-        return Err(BatchError::ImageSets { samples: samples.len(), images: images.len() });
+        return Err(BatchError::ImageSets {
+            samples: samples.len(),
+            images: images.len(),
+        });
     }
     let (n, h, w) = (config.num_cameras, config.image_height, config.image_width);
     let b = samples.len();
@@ -109,15 +119,30 @@ pub fn model_input(
     for (sample, imgs) in samples.iter().zip(images) {
         for (what, got) in [("cameras", sample.cameras.len()), ("images", imgs.len())] {
             if got != n {
-                return Err(BatchError::Cameras { token: sample.token.clone(), what, got, expected: n });
+                return Err(BatchError::Cameras {
+                    token: sample.token.clone(),
+                    what,
+                    got,
+                    expected: n,
+                });
             }
         }
         for (c, (cam, img)) in sample.cameras.iter().zip(imgs).enumerate() {
             if img.chw.len() != 3 * h * w {
-                return Err(BatchError::ImageSize { token: sample.token.clone(), camera: c, got: img.chw.len(), height: h, width: w });
+                return Err(BatchError::ImageSize {
+                    token: sample.token.clone(),
+                    camera: c,
+                    got: img.chw.len(),
+                    height: h,
+                    width: w,
+                });
             }
             pixels.extend_from_slice(&img.chw);
-            projection.extend(augmented_projection(&cam.lidar2img, &img.affine).iter().flatten());
+            projection.extend(
+                augmented_projection(&cam.lidar2img, &img.affine)
+                    .iter()
+                    .flatten(),
+            );
         }
     }
     Ok(ModelInput {
@@ -130,7 +155,12 @@ pub fn model_input(
 }
 
 /// The 10-d regression target of a box.
-pub fn box_target(center: [f64; 3], size_lwh: [f32; 3], yaw: f32, velocity: Option<[f32; 2]>) -> [f32; BOX_TARGET_DIMS] {
+pub fn box_target(
+    center: [f64; 3],
+    size_lwh: [f32; 3],
+    yaw: f32,
+    velocity: Option<[f32; 2]>,
+) -> [f32; BOX_TARGET_DIMS] {
     let v = velocity.unwrap_or([0.0, 0.0]);
     let ln = |s: f32| s.max(1e-3).ln();
     [
@@ -156,7 +186,8 @@ pub fn det_targets(sample: &Sample, config: &ModelConfig) -> DetTargets {
         if gt.center[0] * gt.center[0] + gt.center[1] * gt.center[1] > r2 {
             continue;
         }
-        t.boxes.push(box_target(gt.center, gt.size_lwh, gt.yaw, gt.velocity));
+        t.boxes
+            .push(box_target(gt.center, gt.size_lwh, gt.yaw, gt.velocity));
         t.labels.push(DetClass::index(label));
         t.instance_tokens.push(gt.instance_token.clone());
     }
@@ -165,7 +196,10 @@ pub fn det_targets(sample: &Sample, config: &ModelConfig) -> DetTargets {
 
 /// Resamples a polyline to `n ≥ 2` points uniformly by arc length (first and last kept).
 pub fn resample(points: &[[f32; 2]], n: usize) -> Vec<[f32; 2]> {
-    let pts: Vec<DVec2> = points.iter().map(|p| DVec2::new(p[0] as f64, p[1] as f64)).collect();
+    let pts: Vec<DVec2> = points
+        .iter()
+        .map(|p| DVec2::new(p[0] as f64, p[1] as f64))
+        .collect();
     momad_dataloader::geometry::resample_polyline(&pts, n.max(2))
         .into_iter()
         .map(|p| [p.x as f32, p.y as f32])
@@ -176,7 +210,8 @@ pub fn resample(points: &[[f32; 2]], n: usize) -> Vec<[f32; 2]> {
 pub fn map_targets(sample: &Sample, config: &ModelConfig) -> MapTargets {
     let mut t = MapTargets::default();
     for el in sample.map.iter().filter(|e| e.points.len() >= 2) {
-        t.polylines.push(resample(&el.points, config.map.num_points));
+        t.polylines
+            .push(resample(&el.points, config.map.num_points));
         t.labels.push(el.class.index());
         t.closed.push(el.closed);
     }
@@ -198,12 +233,19 @@ mod tests {
     #[test]
     fn affine_is_applied_in_pixel_space() {
         // lidar2img: pixel u' = 100·x/y + 50, v' = 100·(−z)/y + 40, w' = y
-        let l2i = [[100.0f32, 50.0, 0.0, 0.0], [0.0, 40.0, -100.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+        let l2i = [
+            [100.0f32, 50.0, 0.0, 0.0],
+            [0.0, 40.0, -100.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
         // resize by 0.5 then shift left by 10 px
         let a = [[0.5, 0.0, -10.0], [0.0, 0.5, 0.0], [0.0, 0.0, 1.0]];
         let p = augmented_projection(&l2i, &a);
         let (x, y, z) = (2.0f32, 10.0f32, -1.0f32);
-        let h: Vec<f32> = (0..3).map(|r| p[r][0] * x + p[r][1] * y + p[r][2] * z + p[r][3]).collect();
+        let h: Vec<f32> = (0..3)
+            .map(|r| p[r][0] * x + p[r][1] * y + p[r][2] * z + p[r][3])
+            .collect();
         let (u, v) = (h[0] / h[2], h[1] / h[2]);
         let (u0, v0) = (100.0 * x / y + 50.0, 100.0 * -z / y + 40.0);
         assert!((u - (0.5 * u0 - 10.0)).abs() < 1e-4, "{u}");
@@ -213,11 +255,16 @@ mod tests {
     #[test]
     fn box_targets_and_resampling() {
         let t = box_target([1.0, 2.0, -1.0], [4.0, 2.0, 1.5], 0.3, None);
-        assert!((t[3] - 4f32.ln()).abs() < 1e-6 && (t[6] - 0.3f32.sin()).abs() < 1e-6 && t[8] == 0.0);
+        assert!(
+            (t[3] - 4f32.ln()).abs() < 1e-6 && (t[6] - 0.3f32.sin()).abs() < 1e-6 && t[8] == 0.0
+        );
         let r = resample(&[[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]], 5);
         assert_eq!(r.len(), 5);
         assert!((r[2][0] - 2.0).abs() < 1e-6 && r[2][1].abs() < 1e-6);
-        let ring = resample(&[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]], 9);
+        let ring = resample(
+            &[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]],
+            9,
+        );
         assert_eq!(ring[0], ring[8]);
     }
 }

@@ -49,7 +49,10 @@ pub enum CheckpointError {
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
-    move |source| CheckpointError::Io { path: path.to_path_buf(), source }
+    move |source| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 /// Folder name of the checkpoint of `step`.
@@ -73,7 +76,9 @@ pub fn list(run: &Path) -> Vec<(u64, PathBuf)> {
     if let Ok(rd) = std::fs::read_dir(checkpoints_dir(run)) {
         for e in rd.flatten() {
             let name = e.file_name().to_string_lossy().to_string();
-            if let Some(n) = name.strip_prefix("step-").and_then(|s| s.parse::<u64>().ok())
+            if let Some(n) = name
+                .strip_prefix("step-")
+                .and_then(|s| s.parse::<u64>().ok())
                 && e.path().join("state.json").is_file()
             {
                 out.push((n, e.path()));
@@ -150,8 +155,10 @@ pub fn slot_file(dir: &Path, slot: usize) -> PathBuf {
 /// # Errors
 /// Serialisation or write errors, naming the file.
 pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<(), CheckpointError> {
-    let bytes = serde_json::to_vec(value)
-        .map_err(|e| CheckpointError::Format { path: path.to_path_buf(), reason: e.to_string() })?;
+    let bytes = serde_json::to_vec(value).map_err(|e| CheckpointError::Format {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
     write_synced(path, &bytes)
 }
 
@@ -161,14 +168,22 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<(), Che
 /// Missing, unreadable or malformed files, naming the file.
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, CheckpointError> {
     let bytes = std::fs::read(path).map_err(io(path))?;
-    serde_json::from_slice(&bytes).map_err(|e| CheckpointError::Format { path: path.to_path_buf(), reason: e.to_string() })
+    serde_json::from_slice(&bytes).map_err(|e| CheckpointError::Format {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })
 }
 
 struct Paths(Vec<String>);
 
 impl Paths {
     fn path(&self) -> String {
-        self.0.iter().filter(|s| !s.is_empty()).cloned().collect::<Vec<_>>().join(".")
+        self.0
+            .iter()
+            .filter(|s| !s.is_empty())
+            .cloned()
+            .collect::<Vec<_>>()
+            .join(".")
     }
 }
 
@@ -177,15 +192,19 @@ pub fn named_params<M: Module>(m: &M) -> BTreeMap<String, (Vec<usize>, Vec<f32>)
     struct V(Paths, BTreeMap<String, (Vec<usize>, Vec<f32>)>);
     impl ModuleVisitor for V {
         fn enter_module(&mut self, name: &str, _: &str) {
-            self.0 .0.push(name.into());
+            self.0.0.push(name.into());
         }
         fn exit_module(&mut self, _: &str, _: &str) {
-            self.0 .0.pop();
+            self.0.0.pop();
         }
         fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
             let t = p.val();
             let shape = t.dims().to_vec();
-            let v = t.into_data().convert::<f32>().try_into_vec::<f32>().unwrap_or_default();
+            let v = t
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .unwrap_or_default();
             self.1.insert(self.0.path(), (shape, v));
         }
     }
@@ -209,12 +228,17 @@ pub fn save_weights<M: Module>(m: &M, path: &Path) -> Result<(), CheckpointError
         .map(|(k, shape, b)| {
             TensorView::new(Dtype::F32, shape.clone(), b)
                 .map(|v| (k.clone(), v))
-                .map_err(|e| CheckpointError::Format { path: path.to_path_buf(), reason: e.to_string() })
+                .map_err(|e| CheckpointError::Format {
+                    path: path.to_path_buf(),
+                    reason: e.to_string(),
+                })
         })
         .collect::<Result<_, _>>()?;
     let meta = std::collections::HashMap::from([("format".to_string(), "momad".to_string())]);
-    let out = safetensors::serialize(views, Some(meta))
-        .map_err(|e| CheckpointError::Format { path: path.to_path_buf(), reason: e.to_string() })?;
+    let out = safetensors::serialize(views, Some(meta)).map_err(|e| CheckpointError::Format {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
     write_synced(path, &out)
 }
 
@@ -243,10 +267,17 @@ pub struct LoadReport {
 /// # Errors
 /// An unreadable file, a shape mismatch (naming the parameter and both shapes), or — with
 /// [`MissingParams::Error`] — a parameter the file lacks.
-pub fn load_weights<M: Module>(m: M, path: &Path, missing: MissingParams) -> Result<(M, LoadReport), CheckpointError> {
+pub fn load_weights<M: Module>(
+    m: M,
+    path: &Path,
+    missing: MissingParams,
+) -> Result<(M, LoadReport), CheckpointError> {
     let bytes = std::fs::read(path).map_err(io(path))?;
-    let st = safetensors::SafeTensors::deserialize(&bytes)
-        .map_err(|e| CheckpointError::Format { path: path.to_path_buf(), reason: e.to_string() })?;
+    let st =
+        safetensors::SafeTensors::deserialize(&bytes).map_err(|e| CheckpointError::Format {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })?;
     let mut file: BTreeMap<String, (Vec<usize>, Vec<f32>)> = BTreeMap::new();
     for (name, view) in st.tensors() {
         if view.dtype() != Dtype::F32 {
@@ -256,7 +287,11 @@ pub fn load_weights<M: Module>(m: M, path: &Path, missing: MissingParams) -> Res
                 reason: format!("is stored as {:?}, expected F32", view.dtype()),
             });
         }
-        let v: Vec<f32> = view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+        let v: Vec<f32> = view
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
         file.insert(name, (view.shape().to_vec(), v));
     }
     let model_params = named_params(&m);
@@ -266,7 +301,9 @@ pub fn load_weights<M: Module>(m: M, path: &Path, missing: MissingParams) -> Res
                 return Err(CheckpointError::Mismatch {
                     path: path.to_path_buf(),
                     param: name.clone(),
-                    reason: format!("has shape {fshape:?} in the checkpoint but {shape:?} in the model"),
+                    reason: format!(
+                        "has shape {fshape:?} in the checkpoint but {shape:?} in the model"
+                    ),
                 });
             }
             None if missing == MissingParams::Error => {
@@ -280,8 +317,16 @@ pub fn load_weights<M: Module>(m: M, path: &Path, missing: MissingParams) -> Res
         }
     }
     let mut report = LoadReport {
-        unused: file.keys().filter(|k| !model_params.contains_key(*k)).cloned().collect(),
-        missing: model_params.keys().filter(|k| !file.contains_key(*k)).cloned().collect(),
+        unused: file
+            .keys()
+            .filter(|k| !model_params.contains_key(*k))
+            .cloned()
+            .collect(),
+        missing: model_params
+            .keys()
+            .filter(|k| !file.contains_key(*k))
+            .cloned()
+            .collect(),
         loaded: 0,
     };
     struct Loader<'a> {
@@ -297,7 +342,9 @@ pub fn load_weights<M: Module>(m: M, path: &Path, missing: MissingParams) -> Res
             self.paths.0.pop();
         }
         fn map_float<const D: usize>(&mut self, p: Param<Tensor<D>>) -> Param<Tensor<D>> {
-            let Some((shape, values)) = self.file.get(&self.paths.path()) else { return p };
+            let Some((shape, values)) = self.file.get(&self.paths.path()) else {
+                return p;
+            };
             self.loaded += 1;
             let shape = shape.clone();
             let values = values.clone();
@@ -305,11 +352,19 @@ pub fn load_weights<M: Module>(m: M, path: &Path, missing: MissingParams) -> Res
                 let device = t.device();
                 let require_grad = t.is_require_grad();
                 let fresh = Tensor::<D>::from_data(TensorData::new(values, shape), &device);
-                if require_grad { fresh.require_grad() } else { fresh }
+                if require_grad {
+                    fresh.require_grad()
+                } else {
+                    fresh
+                }
             })
         }
     }
-    let mut loader = Loader { paths: Paths(Vec::new()), file: &file, loaded: 0 };
+    let mut loader = Loader {
+        paths: Paths(Vec::new()),
+        file: &file,
+        loaded: 0,
+    };
     let m = m.map(&mut loader);
     report.loaded = loader.loaded;
     Ok((m, report))
@@ -320,7 +375,7 @@ mod tests {
     use burn::nn::{Linear, LinearConfig};
 
     use super::*;
-    use crate::params::{assign_deterministic_ids, params_flat, ParamLayout};
+    use crate::params::{ParamLayout, assign_deterministic_ids, params_flat};
 
     #[derive(Module, Debug)]
     struct Toy {
@@ -329,7 +384,10 @@ mod tests {
     }
 
     fn toy(device: &Device, with_b: bool, width: usize) -> Toy {
-        Toy { a: LinearConfig::new(3, width).init(device), b: with_b.then(|| LinearConfig::new(width, 2).init(device)) }
+        Toy {
+            a: LinearConfig::new(3, width).init(device),
+            b: with_b.then(|| LinearConfig::new(width, 2).init(device)),
+        }
     }
 
     fn tmp(tag: &str) -> PathBuf {
@@ -352,9 +410,18 @@ mod tests {
         let (b, rep) = load_weights(b, &d.join("m.safetensors"), MissingParams::Error).unwrap();
         assert_eq!(params_flat(&a), params_flat(&b));
         assert_eq!(rep.loaded, 4);
-        let ids = |m: &Toy| ParamLayout::of(m).entries().iter().map(|e| e.id).collect::<Vec<_>>();
+        let ids = |m: &Toy| {
+            ParamLayout::of(m)
+                .entries()
+                .iter()
+                .map(|e| e.id)
+                .collect::<Vec<_>>()
+        };
         assert_eq!(ids(&a), ids(&b));
-        assert!(ParamLayout::of(&b).total() > 0, "loaded parameters are still trainable");
+        assert!(
+            ParamLayout::of(&b).total() > 0,
+            "loaded parameters are still trainable"
+        );
     }
 
     #[test]
@@ -362,14 +429,46 @@ mod tests {
         let device = Device::flex().autodiff();
         let d = tmp("mm");
         save_weights(&toy(&device, false, 4), &d.join("m.safetensors")).unwrap();
-        let e = load_weights(toy(&device, false, 5), &d.join("m.safetensors"), MissingParams::Error).unwrap_err();
-        assert!(e.to_string().contains("parameter `a.bias` has shape [4] in the checkpoint but [5] in the model"), "{e}");
-        let e = load_weights(toy(&device, true, 4), &d.join("m.safetensors"), MissingParams::Error).unwrap_err();
-        assert!(e.to_string().contains("`b.bias` is missing from the checkpoint"), "{e}");
-        let (_, rep) = load_weights(toy(&device, true, 4), &d.join("m.safetensors"), MissingParams::KeepInitial).unwrap();
-        assert_eq!(rep.missing, vec!["b.bias".to_string(), "b.weight".to_string()]);
+        let e = load_weights(
+            toy(&device, false, 5),
+            &d.join("m.safetensors"),
+            MissingParams::Error,
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string().contains(
+                "parameter `a.bias` has shape [4] in the checkpoint but [5] in the model"
+            ),
+            "{e}"
+        );
+        let e = load_weights(
+            toy(&device, true, 4),
+            &d.join("m.safetensors"),
+            MissingParams::Error,
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("`b.bias` is missing from the checkpoint"),
+            "{e}"
+        );
+        let (_, rep) = load_weights(
+            toy(&device, true, 4),
+            &d.join("m.safetensors"),
+            MissingParams::KeepInitial,
+        )
+        .unwrap();
+        assert_eq!(
+            rep.missing,
+            vec!["b.bias".to_string(), "b.weight".to_string()]
+        );
         std::fs::write(d.join("bad.safetensors"), b"garbage").unwrap();
-        let e = load_weights(toy(&device, false, 4), &d.join("bad.safetensors"), MissingParams::Error).unwrap_err();
+        let e = load_weights(
+            toy(&device, false, 4),
+            &d.join("bad.safetensors"),
+            MissingParams::Error,
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("bad.safetensors"), "{e}");
     }
 

@@ -89,7 +89,11 @@ impl TrainConfig {
     /// The first out-of-range value, naming its full key.
     pub fn validate(&self) -> Result<(), ConfigValueError> {
         if !(1..=2).contains(&self.stage) {
-            return Err(ConfigValueError::new("train.stage", "must be 1 or 2", self.stage));
+            return Err(ConfigValueError::new(
+                "train.stage",
+                "must be 1 or 2",
+                self.stage,
+            ));
         }
         if self.steps == 0 {
             return Err(ConfigValueError::new("train.steps", "must be >= 1", 0));
@@ -98,29 +102,55 @@ impl TrainConfig {
             return Err(ConfigValueError::new("train.batch", "must be >= 1", 0));
         }
         if !(1..=64).contains(&self.world_size) {
-            return Err(ConfigValueError::new("train.world_size", "must be in 1..=64", self.world_size));
+            return Err(ConfigValueError::new(
+                "train.world_size",
+                "must be in 1..=64",
+                self.world_size,
+            ));
         }
-        for (key, v) in [("train.lr", self.lr), ("train.backbone_lr_mult", self.backbone_lr_mult)] {
+        for (key, v) in [
+            ("train.lr", self.lr),
+            ("train.backbone_lr_mult", self.backbone_lr_mult),
+        ] {
             if !(v > 0.0 && v.is_finite()) {
                 return Err(ConfigValueError::new(key, "must be > 0", v));
             }
         }
         if !(self.weight_decay >= 0.0) {
-            return Err(ConfigValueError::new("train.weight_decay", "must be >= 0", self.weight_decay));
+            return Err(ConfigValueError::new(
+                "train.weight_decay",
+                "must be >= 0",
+                self.weight_decay,
+            ));
         }
-        for (key, v) in [("train.warmup_start_ratio", self.warmup_start_ratio), ("train.min_lr_ratio", self.min_lr_ratio)] {
+        for (key, v) in [
+            ("train.warmup_start_ratio", self.warmup_start_ratio),
+            ("train.min_lr_ratio", self.min_lr_ratio),
+        ] {
             if !(0.0..=1.0).contains(&v) {
                 return Err(ConfigValueError::new(key, "must be in [0, 1]", v));
             }
         }
         if !(self.grad_clip >= 0.0) {
-            return Err(ConfigValueError::new("train.grad_clip", "must be >= 0 (0 disables)", self.grad_clip));
+            return Err(ConfigValueError::new(
+                "train.grad_clip",
+                "must be >= 0 (0 disables)",
+                self.grad_clip,
+            ));
         }
         if self.keep_checkpoints == 0 {
-            return Err(ConfigValueError::new("train.keep_checkpoints", "must be >= 1", 0));
+            return Err(ConfigValueError::new(
+                "train.keep_checkpoints",
+                "must be >= 1",
+                0,
+            ));
         }
         if self.max_consecutive_nonfinite == 0 {
-            return Err(ConfigValueError::new("train.max_consecutive_nonfinite", "must be >= 1", 0));
+            return Err(ConfigValueError::new(
+                "train.max_consecutive_nonfinite",
+                "must be >= 1",
+                0,
+            ));
         }
         if self.stage == 2 && self.init_from.is_none() {
             return Err(ConfigValueError::new(
@@ -149,7 +179,12 @@ pub struct CommConfig {
 
 impl Default for CommConfig {
     fn default() -> Self {
-        Self { collective_timeout_s: 120.0, heartbeat_interval_s: 0.5, heartbeat_timeout_s: 10.0, startup_timeout_s: 600.0 }
+        Self {
+            collective_timeout_s: 120.0,
+            heartbeat_interval_s: 0.5,
+            heartbeat_timeout_s: 10.0,
+            startup_timeout_s: 600.0,
+        }
     }
 }
 
@@ -192,12 +227,34 @@ mod tests {
 
     #[test]
     fn errors_name_the_key_and_value() {
-        let c = TrainConfig { batch: 0, ..TrainConfig::default() };
-        assert_eq!(c.validate().unwrap_err().to_string(), "train.batch must be >= 1, got 0");
-        let c = TrainConfig { stage: 2, ..TrainConfig::default() };
-        assert!(c.validate().unwrap_err().to_string().starts_with("train.init_from must name"));
-        let c = CommConfig { heartbeat_timeout_s: 0.5, ..CommConfig::default() };
-        assert!(c.validate().unwrap_err().to_string().contains("comm.heartbeat_timeout_s"));
+        let c = TrainConfig {
+            batch: 0,
+            ..TrainConfig::default()
+        };
+        assert_eq!(
+            c.validate().unwrap_err().to_string(),
+            "train.batch must be >= 1, got 0"
+        );
+        let c = TrainConfig {
+            stage: 2,
+            ..TrainConfig::default()
+        };
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .starts_with("train.init_from must name")
+        );
+        let c = CommConfig {
+            heartbeat_timeout_s: 0.5,
+            ..CommConfig::default()
+        };
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("comm.heartbeat_timeout_s")
+        );
     }
 }
 

@@ -38,18 +38,60 @@ pub struct StepTimings {
     pub step_ms: f64,
 }
 
+/// JSON has no NaN: non-finite values travel as `null` and come back as NaN.
+mod non_finite {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() {
+            s.serialize_f64(*v)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+
+    pub mod terms {
+        use serde::ser::SerializeSeq;
+        use serde::{Deserialize, Deserializer, Serializer};
+
+        pub fn serialize<S: Serializer>(v: &[(String, f64)], s: S) -> Result<S::Ok, S::Error> {
+            let mut seq = s.serialize_seq(Some(v.len()))?;
+            for (k, x) in v {
+                seq.serialize_element(&(k, x.is_finite().then_some(*x)))?;
+            }
+            seq.end()
+        }
+
+        pub fn deserialize<'de, D: Deserializer<'de>>(
+            d: D,
+        ) -> Result<Vec<(String, f64)>, D::Error> {
+            let v = Vec::<(String, Option<f64>)>::deserialize(d)?;
+            Ok(v.into_iter()
+                .map(|(k, x)| (k, x.unwrap_or(f64::NAN)))
+                .collect())
+        }
+    }
+}
+
 /// What a worker reports after a step. Loss terms are global means (over all ranks' samples).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StepReport {
     /// 0-based step index that just finished.
     pub step: u64,
-    /// Total loss (global mean per sample).
+    /// Total loss (global mean per sample; NaN when non-finite).
+    #[serde(with = "non_finite")]
     pub loss: f64,
     /// Named loss terms (global means per sample), in the model's order.
+    #[serde(with = "non_finite::terms")]
     pub terms: Vec<(String, f64)>,
     /// Learning rate used.
     pub lr: f64,
-    /// Global gradient norm before clipping.
+    /// Global gradient norm before clipping (NaN for a skipped step).
+    #[serde(with = "non_finite")]
     pub grad_norm: f64,
     /// Whether the step was skipped because a loss or gradient was non-finite on some rank.
     pub skipped: bool,
@@ -155,7 +197,11 @@ const COMMAND_QUEUE: usize = 16;
 const SEND_TIMEOUT: Duration = Duration::from_secs(5);
 
 fn setup(job: &str, what: &str, e: impl std::fmt::Debug) -> ControlError {
-    ControlError::Setup { job: job.into(), what: what.into(), detail: format!("{e:?}") }
+    ControlError::Setup {
+        job: job.into(),
+        what: what.into(),
+        detail: format!("{e:?}"),
+    }
 }
 
 fn service_name(job: &str, kind: &str) -> String {
@@ -164,7 +210,10 @@ fn service_name(job: &str, kind: &str) -> String {
 
 fn node(config: &Config, job: &str, who: &str) -> Result<Node<Ipc>, ControlError> {
     let name = format!("momad-{job}-{who}");
-    let node_name: NodeName = name.as_str().try_into().map_err(|e| setup(job, "name the node", e))?;
+    let node_name: NodeName = name
+        .as_str()
+        .try_into()
+        .map_err(|e| setup(job, "name the node", e))?;
     NodeBuilder::new()
         .name(&node_name)
         .config(config)
@@ -175,9 +224,18 @@ fn node(config: &Config, job: &str, who: &str) -> Result<Node<Ipc>, ControlError
 
 type Service = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [u8], ()>;
 
-fn open_service(node: &Node<Ipc>, job: &str, kind: &str, world: usize, buffer: usize) -> Result<Service, ControlError> {
+fn open_service(
+    node: &Node<Ipc>,
+    job: &str,
+    kind: &str,
+    world: usize,
+    buffer: usize,
+) -> Result<Service, ControlError> {
     let name = service_name(job, kind);
-    let sname: ServiceName = name.as_str().try_into().map_err(|e| setup(job, "name a service", e))?;
+    let sname: ServiceName = name
+        .as_str()
+        .try_into()
+        .map_err(|e| setup(job, "name a service", e))?;
     node.service_builder(&sname)
         .publish_subscribe::<[u8]>()
         .max_publishers(2 * world + 1)
@@ -199,17 +257,39 @@ fn publisher(service: &Service, job: &str) -> Result<Publisher<Ipc, [u8], ()>, C
         .max_loaned_samples(1)
         .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
         .set_backpressure_handler(|info: &BackpressureInfo| {
-            if info.elapsed_time > SEND_TIMEOUT { BackpressureAction::DiscardDataAndFail } else { BackpressureAction::Retry }
+            if info.elapsed_time > SEND_TIMEOUT {
+                BackpressureAction::DiscardDataAndFail
+            } else {
+                BackpressureAction::Retry
+            }
         })
         .create()
         .map_err(|e| setup(job, "create a publisher", e))
 }
 
-fn send_json<T: Serialize>(p: &Publisher<Ipc, [u8], ()>, job: &str, what: &str, msg: &T) -> Result<(), ControlError> {
-    let bytes = serde_json::to_vec(msg).map_err(|e| ControlError::Send { job: job.into(), what: what.into(), detail: e.to_string() })?;
-    let err = |d: String| ControlError::Send { job: job.into(), what: what.into(), detail: d };
-    let sample = p.loan_slice_uninit(bytes.len()).map_err(|e| err(format!("{e:?}")))?;
-    sample.write_from_slice(&bytes).send().map_err(|e| err(format!("{e:?}")))?;
+fn send_json<T: Serialize>(
+    p: &Publisher<Ipc, [u8], ()>,
+    job: &str,
+    what: &str,
+    msg: &T,
+) -> Result<(), ControlError> {
+    let bytes = serde_json::to_vec(msg).map_err(|e| ControlError::Send {
+        job: job.into(),
+        what: what.into(),
+        detail: e.to_string(),
+    })?;
+    let err = |d: String| ControlError::Send {
+        job: job.into(),
+        what: what.into(),
+        detail: d,
+    };
+    let sample = p
+        .loan_slice_uninit(bytes.len())
+        .map_err(|e| err(format!("{e:?}")))?;
+    sample
+        .write_from_slice(&bytes)
+        .send()
+        .map_err(|e| err(format!("{e:?}")))?;
     Ok(())
 }
 
@@ -253,7 +333,14 @@ impl CoordinatorPort {
             .create()
             .map_err(|e| setup(job, "subscribe to worker events", e))?;
         let commands = publisher(&commands_svc, job)?;
-        Ok(Self { job: job.into(), _node: node, _events: events_svc, _commands: commands_svc, events, commands })
+        Ok(Self {
+            job: job.into(),
+            _node: node,
+            _events: events_svc,
+            _commands: commands_svc,
+            events,
+            commands,
+        })
     }
 
     /// The next pending worker event, if any.
@@ -290,7 +377,12 @@ impl WorkerPort {
     ///
     /// # Errors
     /// [`ControlError::Setup`] when the services do not exist or refuse another port.
-    pub fn open(config: &Config, job: &str, world: usize, rank: usize) -> Result<Self, ControlError> {
+    pub fn open(
+        config: &Config,
+        job: &str,
+        world: usize,
+        rank: usize,
+    ) -> Result<Self, ControlError> {
         let node = node(config, job, &format!("rank{rank}"))?;
         let events_svc = open_service(&node, job, "events", world, EVENT_QUEUE)?;
         let commands_svc = open_service(&node, job, "commands", world, COMMAND_QUEUE)?;
@@ -300,7 +392,14 @@ impl WorkerPort {
             .buffer_size(COMMAND_QUEUE)
             .create()
             .map_err(|e| setup(job, "subscribe to commands", e))?;
-        Ok(Self { job: job.into(), _node: node, _events: events_svc, _commands: commands_svc, events, commands })
+        Ok(Self {
+            job: job.into(),
+            _node: node,
+            _events: events_svc,
+            _commands: commands_svc,
+            events,
+            commands,
+        })
     }
 
     /// Sends an event to the coordinator.
@@ -347,7 +446,14 @@ impl Heartbeat {
     ///
     /// # Errors
     /// When its node or publisher cannot be created.
-    pub fn start(config: &Config, job: &str, world: usize, rank: usize, interval: Duration, grace: Duration) -> Result<Self, ControlError> {
+    pub fn start(
+        config: &Config,
+        job: &str,
+        world: usize,
+        rank: usize,
+        interval: Duration,
+        grace: Duration,
+    ) -> Result<Self, ControlError> {
         let stop = Arc::new(AtomicBool::new(false));
         let gone = Arc::new(AtomicBool::new(false));
         let step = Arc::new(AtomicU64::new(0));
@@ -376,7 +482,10 @@ impl Heartbeat {
                 };
                 let mut gone_since: Option<Instant> = None;
                 while !stop2.load(Ordering::Relaxed) {
-                    let ev = WorkerEvent::Heartbeat { rank, step: step2.load(Ordering::Relaxed) };
+                    let ev = WorkerEvent::Heartbeat {
+                        rank,
+                        step: step2.load(Ordering::Relaxed),
+                    };
                     let parent_alive = parent_pid() == parent && parent != 1;
                     if !parent_alive || send_json(&p, &job_s, "a heartbeat", &ev).is_err() {
                         gone2.store(true, Ordering::Relaxed);
@@ -394,7 +503,12 @@ impl Heartbeat {
             })
             .map_err(|e| setup(job, "spawn the heartbeat thread", e))?;
         match rx.recv() {
-            Ok(Ok(())) => Ok(Self { stop, gone, step, handle: Some(handle) }),
+            Ok(Ok(())) => Ok(Self {
+                stop,
+                gone,
+                step,
+                handle: Some(handle),
+            }),
             Ok(Err(e)) => Err(e),
             Err(e) => Err(setup(job, "start the heartbeat thread", e)),
         }
@@ -430,10 +544,30 @@ mod tests {
 
     #[test]
     fn messages_serialise_with_a_kind_tag() {
-        let e = WorkerEvent::Failed { rank: 1, step: 7, message: "boom".into() };
+        let e = WorkerEvent::Failed {
+            rank: 1,
+            step: 7,
+            message: "boom".into(),
+        };
         let s = serde_json::to_string(&e).unwrap();
         assert!(s.starts_with(r#"{"kind":"failed""#), "{s}");
         assert_eq!(serde_json::from_str::<WorkerEvent>(&s).unwrap(), e);
-        assert_eq!(serde_json::to_string(&Command::Stop).unwrap(), r#"{"kind":"stop"}"#);
+        assert_eq!(
+            serde_json::to_string(&Command::Stop).unwrap(),
+            r#"{"kind":"stop"}"#
+        );
+        let r = StepReport {
+            step: 3,
+            loss: f64::NAN,
+            terms: vec![("a".into(), 1.5), ("b".into(), f64::INFINITY)],
+            lr: 1e-3,
+            grad_norm: f64::NAN,
+            skipped: true,
+            samples: 2,
+            timings: StepTimings::default(),
+        };
+        let back: StepReport = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+        assert!(back.loss.is_nan() && back.grad_norm.is_nan() && back.terms[1].1.is_nan());
+        assert_eq!(back.terms[0], ("a".to_string(), 1.5));
     }
 }

@@ -14,7 +14,7 @@ use momad_dataloader::loader::StepPrefetcher;
 use momad_dataloader::source::FrameSource;
 use momad_dataloader::stream::{SlotFrame, StreamSampler};
 use momad_model::loss::stage_one_loss;
-use momad_model::{MomadModel, ModelConfig, SlotState};
+use momad_model::{ModelConfig, MomadModel, SlotState};
 
 use crate::batch;
 use crate::checkpoint;
@@ -60,7 +60,10 @@ impl MomadWorkload {
     }
 
     fn noise_seed(&self, step: u64, slot: usize) -> u64 {
-        let mut z = self.seed ^ step.rotate_left(17) ^ (slot as u64).rotate_left(41) ^ 0xd6e8_feb8_6659_fd93;
+        let mut z = self.seed
+            ^ step.rotate_left(17)
+            ^ (slot as u64).rotate_left(41)
+            ^ 0xd6e8_feb8_6659_fd93;
         z = (z ^ (z >> 31)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
         z ^ (z >> 29)
     }
@@ -93,10 +96,16 @@ impl Workload for MomadWorkload {
     ) -> Result<(GradientsParams, LocalLoss, PassTimings), String> {
         let t0 = Instant::now();
         let prefetch = self.prefetch.as_mut().ok_or("the loader was not started")?;
-        let loaded = prefetch.next().ok_or("the loader stopped early")?.map_err(|e| format!("loading step {}: {e}", step + 1))?;
+        let loaded = prefetch
+            .next()
+            .ok_or("the loader stopped early")?
+            .map_err(|e| format!("loading step {}: {e}", step + 1))?;
         for (l, f) in loaded.iter().zip(mine) {
             if l.frame != *f {
-                return Err(format!("the loader is out of step with the sampler at step {}", step + 1));
+                return Err(format!(
+                    "the loader is out of step with the sampler at step {}",
+                    step + 1
+                ));
             }
         }
         let data_wait_ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -109,15 +118,29 @@ impl Workload for MomadWorkload {
         let samples_all = self.source.samples();
         let mine_samples: Vec<_> = mine.iter().map(|f| &samples_all[f.frame]).collect();
         let images: Vec<_> = loaded.into_iter().map(|l| l.images).collect();
-        let seeds = mine.iter().map(|f| self.noise_seed(step, f.global_slot)).collect();
-        let input = batch::model_input(&mine_samples, &images, Some(seeds), &self.model_cfg, &self.device)
+        let seeds = mine
+            .iter()
+            .map(|f| self.noise_seed(step, f.global_slot))
+            .collect();
+        let input = batch::model_input(
+            &mine_samples,
+            &images,
+            Some(seeds),
+            &self.model_cfg,
+            &self.device,
+        )
+        .map_err(|e| e.to_string())?;
+        let out = model
+            .forward(&input, &self.states)
             .map_err(|e| e.to_string())?;
-        let out = model.forward(&input, &self.states).map_err(|e| e.to_string())?;
         let targets = batch::stage_one_targets(&mine_samples, &self.model_cfg);
         let all_samples: Vec<_> = all.iter().map(|f| &samples_all[f.frame]).collect();
-        let global = batch::stage_one_targets(&all_samples, &self.model_cfg)
-            .num_positives(self.model_cfg.det.num_anchors, self.model_cfg.map.num_anchors);
-        let loss = stage_one_loss(&out.perception, &targets, &self.model_cfg, Some(global)).map_err(|e| e.to_string())?;
+        let global = batch::stage_one_targets(&all_samples, &self.model_cfg).num_positives(
+            self.model_cfg.det.num_anchors,
+            self.model_cfg.map.num_anchors,
+        );
+        let loss = stage_one_loss(&out.perception, &targets, &self.model_cfg, Some(global))
+            .map_err(|e| e.to_string())?;
         let values = loss.values();
         let forward_ms = t1.elapsed().as_secs_f64() * 1e3;
         let t2 = Instant::now();
@@ -125,20 +148,34 @@ impl Workload for MomadWorkload {
         let backward_ms = t2.elapsed().as_secs_f64() * 1e3;
         self.states = out.states;
         let total = values.first().map(|(_, v)| *v as f64).unwrap_or(f64::NAN);
-        let terms = values.iter().skip(1).map(|(k, v)| (k.clone(), *v as f64)).collect();
-        Ok((grads, LocalLoss { total, terms }, PassTimings { data_wait_ms, forward_ms, backward_ms }))
+        let terms = values
+            .iter()
+            .skip(1)
+            .map(|(k, v)| (k.clone(), *v as f64))
+            .collect();
+        Ok((
+            grads,
+            LocalLoss { total, terms },
+            PassTimings {
+                data_wait_ms,
+                forward_ms,
+                backward_ms,
+            },
+        ))
     }
 
     fn save_slots(&self, dir: &Path) -> Result<(), String> {
         for (state, slot) in self.states.iter().zip(self.slots.clone()) {
-            checkpoint::write_json(&checkpoint::slot_file(dir, slot), state).map_err(|e| e.to_string())?;
+            checkpoint::write_json(&checkpoint::slot_file(dir, slot), state)
+                .map_err(|e| e.to_string())?;
         }
         Ok(())
     }
 
     fn load_slots(&mut self, dir: &Path) -> Result<(), String> {
         for (state, slot) in self.states.iter_mut().zip(self.slots.clone()) {
-            *state = checkpoint::read_json(&checkpoint::slot_file(dir, slot)).map_err(|e| e.to_string())?;
+            *state = checkpoint::read_json(&checkpoint::slot_file(dir, slot))
+                .map_err(|e| e.to_string())?;
         }
         Ok(())
     }

@@ -30,7 +30,10 @@ pub fn learning_rate(cfg: &TrainConfig, step: u64) -> f64 {
 
 /// L2 norm of `g` accumulated in `f64` in index order (identical on every rank for identical input).
 pub fn global_norm(g: &[f32]) -> f64 {
-    g.iter().map(|&x| (x as f64) * (x as f64)).sum::<f64>().sqrt()
+    g.iter()
+        .map(|&x| (x as f64) * (x as f64))
+        .sum::<f64>()
+        .sqrt()
 }
 
 /// Clips `g` in place to global norm `max_norm` (PyTorch's `clip_grad_norm_`: coefficient
@@ -78,7 +81,9 @@ impl GroupedAdamW {
 
     /// Whether `path` belongs to the backbone group.
     pub fn is_backbone(&self, path: &str) -> bool {
-        self.backbone_prefixes.iter().any(|p| path.starts_with(p.as_str()))
+        self.backbone_prefixes
+            .iter()
+            .any(|p| path.starts_with(p.as_str()))
     }
 
     /// Applies one step with the (already reduced, scaled and clipped) flat gradients.
@@ -95,7 +100,11 @@ impl GroupedAdamW {
         let inner = device.clone().inner();
         let bb = layout.unflatten(flat, &inner, |p| self.is_backbone(p));
         let rest = layout.unflatten(flat, &inner, |p| !self.is_backbone(p));
-        let model = if bb.is_empty() { model } else { self.backbone.step(lr * cfg.backbone_lr_mult, model, bb) };
+        let model = if bb.is_empty() {
+            model
+        } else {
+            self.backbone.step(lr * cfg.backbone_lr_mult, model, bb)
+        };
         self.rest.step(lr, model, rest)
     }
 
@@ -114,9 +123,19 @@ impl GroupedAdamW {
     /// # Errors
     /// When the bytes are not an optimiser record.
     pub fn load_bytes(self, backbone: Vec<u8>, rest: Vec<u8>) -> Result<Self, String> {
-        let backbone = self.backbone.from_bytes(burn::tensor::Bytes::from_bytes_vec(backbone)).map_err(|e| format!("backbone group: {e:?}"))?;
-        let rest = self.rest.from_bytes(burn::tensor::Bytes::from_bytes_vec(rest)).map_err(|e| format!("other parameters: {e:?}"))?;
-        Ok(Self { backbone_prefixes: self.backbone_prefixes, backbone, rest })
+        let backbone = self
+            .backbone
+            .from_bytes(burn::tensor::Bytes::from_bytes_vec(backbone))
+            .map_err(|e| format!("backbone group: {e:?}"))?;
+        let rest = self
+            .rest
+            .from_bytes(burn::tensor::Bytes::from_bytes_vec(rest))
+            .map_err(|e| format!("other parameters: {e:?}"))?;
+        Ok(Self {
+            backbone_prefixes: self.backbone_prefixes,
+            backbone,
+            rest,
+        })
     }
 }
 
@@ -125,14 +144,25 @@ mod tests {
     use super::*;
 
     fn cfg() -> TrainConfig {
-        TrainConfig { steps: 100, lr: 1.0, warmup_steps: 10, warmup_start_ratio: 1.0 / 3.0, min_lr_ratio: 1e-3, ..TrainConfig::default() }
+        TrainConfig {
+            steps: 100,
+            lr: 1.0,
+            warmup_steps: 10,
+            warmup_start_ratio: 1.0 / 3.0,
+            min_lr_ratio: 1e-3,
+            ..TrainConfig::default()
+        }
     }
 
     #[test]
     fn schedule_matches_mmcv_formula() {
         let c = cfg();
-        assert!((learning_rate(&c, 0) - (1.0 / 3.0) * 1.0).abs() < 1e-12, "warm-up starts at 1/3");
-        let regular5 = 1e-3 + (1.0 - 1e-3) * (1.0 + (std::f64::consts::PI * 5.0 / 100.0).cos()) / 2.0;
+        assert!(
+            (learning_rate(&c, 0) - (1.0 / 3.0) * 1.0).abs() < 1e-12,
+            "warm-up starts at 1/3"
+        );
+        let regular5 =
+            1e-3 + (1.0 - 1e-3) * (1.0 + (std::f64::consts::PI * 5.0 / 100.0).cos()) / 2.0;
         let k = (1.0 - 0.5) * (2.0 / 3.0);
         assert!((learning_rate(&c, 5) - regular5 * (1.0 - k)).abs() < 1e-12);
         let regular50 = 1e-3 + (1.0 - 1e-3) * 0.5;

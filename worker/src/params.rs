@@ -54,7 +54,13 @@ impl PathStack {
         self.0.pop();
     }
     fn leaf(&self, name: &str) -> String {
-        let mut p = self.0.iter().filter(|s| !s.is_empty()).cloned().collect::<Vec<_>>().join(".");
+        let mut p = self
+            .0
+            .iter()
+            .filter(|s| !s.is_empty())
+            .cloned()
+            .collect::<Vec<_>>()
+            .join(".");
         if !p.is_empty() {
             p.push('.');
         }
@@ -66,7 +72,13 @@ impl PathStack {
 /// Burn reports a parameter only through `visit_float`; its own name is the last `enter_module`
 /// of a leaf (the tensor field), so the path stack's top is the parameter name.
 fn current_path(stack: &PathStack) -> String {
-    stack.0.iter().filter(|s| !s.is_empty()).cloned().collect::<Vec<_>>().join(".")
+    stack
+        .0
+        .iter()
+        .filter(|s| !s.is_empty())
+        .cloned()
+        .collect::<Vec<_>>()
+        .join(".")
 }
 
 impl ParamLayout {
@@ -91,13 +103,25 @@ impl ParamLayout {
                 }
                 let shape = p.lazy_shape().to_vec();
                 let len: usize = shape.iter().product();
-                self.entries.push(ParamEntry { path: current_path(&self.stack), id: p.id, shape, offset: self.total });
+                self.entries.push(ParamEntry {
+                    path: current_path(&self.stack),
+                    id: p.id,
+                    shape,
+                    offset: self.total,
+                });
                 self.total += len;
             }
         }
-        let mut v = V { stack: PathStack(Vec::new()), entries: Vec::new(), total: 0 };
+        let mut v = V {
+            stack: PathStack(Vec::new()),
+            entries: Vec::new(),
+            total: 0,
+        };
         module.visit(&mut v);
-        Self { entries: v.entries, total: v.total }
+        Self {
+            entries: v.entries,
+            total: v.total,
+        }
     }
 
     /// Entries in visit order.
@@ -114,7 +138,12 @@ impl ParamLayout {
     /// parameters that did not take part in this step — become zeros). The gradients are removed
     /// from `grads`.
     pub fn flatten_into(&self, grads: &mut GradientsParams, out: &mut [f32]) {
-        assert!(out.len() >= self.total, "flat buffer holds {} floats, layout needs {}", out.len(), self.total);
+        assert!(
+            out.len() >= self.total,
+            "flat buffer holds {} floats, layout needs {}",
+            out.len(),
+            self.total
+        );
         for e in &self.entries {
             let dst = &mut out[e.offset..e.offset + e.len()];
             let got = match e.shape.len() {
@@ -135,10 +164,16 @@ impl ParamLayout {
 
     /// Builds gradients from a flat buffer for the parameters whose path satisfies `keep`, on the
     /// plain (non-autodiff) `device`.
-    pub fn unflatten(&self, flat: &[f32], device: &Device, keep: impl Fn(&str) -> bool) -> GradientsParams {
+    pub fn unflatten(
+        &self,
+        flat: &[f32],
+        device: &Device,
+        keep: impl Fn(&str) -> bool,
+    ) -> GradientsParams {
         let mut g = GradientsParams::new();
         for e in self.entries.iter().filter(|e| keep(&e.path)) {
-            let data = TensorData::new(flat[e.offset..e.offset + e.len()].to_vec(), e.shape.clone());
+            let data =
+                TensorData::new(flat[e.offset..e.offset + e.len()].to_vec(), e.shape.clone());
             match e.shape.len() {
                 1 => g.register::<1>(e.id, Tensor::from_data(data, device)),
                 2 => g.register::<2>(e.id, Tensor::from_data(data, device)),
@@ -212,7 +247,10 @@ pub fn assign_deterministic_ids<M: Module>(module: M) -> M {
         fn next_id(&mut self) -> ParamId {
             let path = current_path(&self.stack);
             let id = id_of(&path);
-            assert!(self.seen.insert(id), "two parameters map to the id of {path}");
+            assert!(
+                self.seen.insert(id),
+                "two parameters map to the id of {path}"
+            );
             ParamId::from(id)
         }
     }
@@ -233,14 +271,20 @@ pub fn assign_deterministic_ids<M: Module>(module: M) -> M {
             let (_, v, m) = p.consume();
             Param::from_mapped_value(id, v, m)
         }
-        fn map_bool<const D: usize>(&mut self, p: Param<Tensor<D, Bool>>) -> Param<Tensor<D, Bool>> {
+        fn map_bool<const D: usize>(
+            &mut self,
+            p: Param<Tensor<D, Bool>>,
+        ) -> Param<Tensor<D, Bool>> {
             let id = self.next_id();
             let (_, v, m) = p.consume();
             Param::from_mapped_value(id, v, m)
         }
     }
     let _ = PathStack::leaf;
-    module.map(&mut Mapper { stack: PathStack(Vec::new()), seen: Default::default() })
+    module.map(&mut Mapper {
+        stack: PathStack(Vec::new()),
+        seen: Default::default(),
+    })
 }
 
 #[cfg(test)]
@@ -266,7 +310,9 @@ mod tests {
     }
 
     fn loss(m: &Toy, x: Tensor<2>) -> Tensor<1> {
-        (m.b.forward(m.a.forward(x)) * m.scale.val().unsqueeze::<2>()).powf_scalar(2.0).mean()
+        (m.b.forward(m.a.forward(x)) * m.scale.val().unsqueeze::<2>())
+            .powf_scalar(2.0)
+            .mean()
     }
 
     #[test]
@@ -285,8 +331,16 @@ mod tests {
         let device = Device::flex().autodiff();
         let m1 = assign_deterministic_ids(toy(&device));
         let m2 = assign_deterministic_ids(toy(&device));
-        let ids1: Vec<ParamId> = ParamLayout::of(&m1).entries().iter().map(|e| e.id).collect();
-        let ids2: Vec<ParamId> = ParamLayout::of(&m2).entries().iter().map(|e| e.id).collect();
+        let ids1: Vec<ParamId> = ParamLayout::of(&m1)
+            .entries()
+            .iter()
+            .map(|e| e.id)
+            .collect();
+        let ids2: Vec<ParamId> = ParamLayout::of(&m2)
+            .entries()
+            .iter()
+            .map(|e| e.id)
+            .collect();
         assert_eq!(ids1, ids2);
         device.seed(3);
         let base = toy(&device);
@@ -318,7 +372,11 @@ mod tests {
         let back = layout.unflatten(&flat, &inner, |_| true);
         let mut opt = AdamWConfig::new().init();
         let via_flat = opt.step(1e-2, m, back);
-        assert_eq!(params_flat(&direct), params_flat(&via_flat), "bit-identical");
+        assert_eq!(
+            params_flat(&direct),
+            params_flat(&via_flat),
+            "bit-identical"
+        );
         assert_eq!(params_hash(&direct), params_hash(&via_flat));
     }
 

@@ -5,7 +5,9 @@
 use std::path::Path;
 
 use momad_dataloader::sample::Sample;
-use momad_dataloader::stream::{SequenceGroup, StreamError, StreamSampler, rank_slots, sequence_groups};
+use momad_dataloader::stream::{
+    SequenceGroup, StreamError, StreamSampler, rank_slots, sequence_groups,
+};
 use serde::{Deserialize, Serialize};
 
 /// File name of the plan inside the run directory.
@@ -85,7 +87,10 @@ impl ShardPlan {
         }
         for (i, (s, t)) in samples.iter().zip(&self.sample_tokens).enumerate() {
             if &s.token != t {
-                return Err(format!("sample {i} is {} but the plan expects {t}", s.token));
+                return Err(format!(
+                    "sample {i} is {} but the plan expects {t}",
+                    s.token
+                ));
             }
         }
         Ok(())

@@ -36,6 +36,8 @@ pub struct WorkerArgs {
     pub job_id: String,
     /// Resume from the newest checkpoint.
     pub resume: bool,
+    /// Stop (with a checkpoint) after this many steps.
+    pub stop_after: Option<u64>,
 }
 
 /// Test hook: `MOMAD_INJECT_NONFINITE="step:rank,step:rank"` (1-based steps) replaces the local
@@ -47,7 +49,10 @@ fn injected_faults() -> Vec<(u64, usize)> {
             v.split(',')
                 .filter_map(|p| {
                     let (s, r) = p.split_once(':')?;
-                    Some((s.trim().parse::<u64>().ok()?.checked_sub(1)?, r.trim().parse().ok()?))
+                    Some((
+                        s.trim().parse::<u64>().ok()?.checked_sub(1)?,
+                        r.trim().parse().ok()?,
+                    ))
                 })
                 .collect()
         })
@@ -58,21 +63,35 @@ fn injected_faults() -> Vec<(u64, usize)> {
 ///
 /// # Errors
 /// A bad anchor set.
-pub fn build_model(cfg: &WorkerConfig, anchors: Option<&AnchorSet>, device: &Device) -> Result<momad_model::MomadModel, String> {
+pub fn build_model(
+    cfg: &WorkerConfig,
+    anchors: Option<&AnchorSet>,
+    device: &Device,
+) -> Result<momad_model::MomadModel, String> {
     device.seed(cfg.train.seed);
-    let perception = PerceptionConfig::new(cfg.model.clone(), anchors).map_err(|e| e.to_string())?;
-    Ok(assign_deterministic_ids(MomadModelConfig { perception }.init(device)))
+    let perception =
+        PerceptionConfig::new(cfg.model.clone(), anchors).map_err(|e| e.to_string())?;
+    Ok(assign_deterministic_ids(
+        MomadModelConfig { perception }.init(device),
+    ))
 }
 
 fn setup(args: &WorkerArgs) -> Result<(WorkerConfig, ShardPlan, Option<AnchorSet>), String> {
-    let cfg: WorkerConfig = checkpoint::read_json(&args.run_dir.join(WORKER_CONFIG_FILE)).map_err(|e| e.to_string())?;
+    let cfg: WorkerConfig =
+        checkpoint::read_json(&args.run_dir.join(WORKER_CONFIG_FILE)).map_err(|e| e.to_string())?;
     let plan = ShardPlan::load(&args.run_dir).map_err(|e| e.to_string())?;
     if plan.world_size != args.world_size {
-        return Err(format!("plan.json is for {} workers but this job has {}", plan.world_size, args.world_size));
+        return Err(format!(
+            "plan.json is for {} workers but this job has {}",
+            plan.world_size, args.world_size
+        ));
     }
     let anchors_path = args.run_dir.join(ANCHORS_FILE);
     let anchors = if anchors_path.exists() {
-        Some(AnchorSet::read(&anchors_path).map_err(|e| format!("{}: {e}", anchors_path.display()))?)
+        Some(
+            AnchorSet::read(&anchors_path)
+                .map_err(|e| format!("{}: {e}", anchors_path.display()))?,
+        )
     } else {
         None
     };
@@ -106,7 +125,11 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
     };
     let report = |step: u64, message: String| {
         tracing::error!(rank, step = step + 1, "{message}");
-        let _ = port.send(&WorkerEvent::Failed { rank, step, message });
+        let _ = port.send(&WorkerEvent::Failed {
+            rank,
+            step,
+            message,
+        });
         ExitCode::from(1)
     };
     let heartbeat = match Heartbeat::start(
@@ -133,7 +156,14 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
         Ok(m) => m,
         Err(e) => return report(0, e),
     };
-    let mut workload = MomadWorkload::new(cfg.model.clone(), &cfg.data, source, plan.slots_of(rank), device.clone(), cfg.train.seed);
+    let mut workload = MomadWorkload::new(
+        cfg.model.clone(),
+        &cfg.data,
+        source,
+        plan.slots_of(rank),
+        device.clone(),
+        cfg.train.seed,
+    );
     let ctx = WorkerContext {
         run_dir: args.run_dir.clone(),
         rank,
@@ -143,6 +173,7 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
         device,
         resume: args.resume,
         inject_nonfinite: injected_faults(),
+        stop_after: args.stop_after,
     };
     let job = args.job_id.clone();
     let world = args.world_size;

@@ -60,7 +60,10 @@ pub enum WorkerFailure {
 }
 
 fn fail(step: u64, message: impl Into<String>) -> WorkerFailure {
-    WorkerFailure::Failed { step, message: message.into() }
+    WorkerFailure::Failed {
+        step,
+        message: message.into(),
+    }
 }
 
 /// Where and who this worker is.
@@ -81,6 +84,8 @@ pub struct WorkerContext<'a> {
     pub resume: bool,
     /// Test hook: `(step, rank)` pairs where the local loss is replaced by NaN.
     pub inject_nonfinite: Vec<(u64, usize)>,
+    /// Stop (with a checkpoint) once this many steps are done, before `train.steps`.
+    pub stop_after: Option<u64>,
 }
 
 /// Most named loss terms a workload may report per step.
@@ -125,7 +130,8 @@ pub fn run<W: Workload, C: Collective>(
     };
     if ctx.resume {
         if let Some((step, dir)) = checkpoint::latest(&ctx.run_dir) {
-            let saved: RunState = checkpoint::read_json(&dir.join("state.json")).map_err(|e| fail(step, e.to_string()))?;
+            let saved: RunState = checkpoint::read_json(&dir.join("state.json"))
+                .map_err(|e| fail(step, e.to_string()))?;
             if saved.world_size * saved.batch != world * ctx.plan.batch {
                 return Err(fail(
                     step,
@@ -139,23 +145,43 @@ pub fn run<W: Workload, C: Collective>(
                     ),
                 ));
             }
-            let (m, _) = checkpoint::load_weights(model, &dir.join("model.safetensors"), MissingParams::Error)
-                .map_err(|e| fail(step, e.to_string()))?;
+            let (m, _) = checkpoint::load_weights(
+                model,
+                &dir.join("model.safetensors"),
+                MissingParams::Error,
+            )
+            .map_err(|e| fail(step, e.to_string()))?;
             model = m;
-            let a = std::fs::read(dir.join("optimizer-backbone.bin")).map_err(|e| fail(step, format!("{}: {e}", dir.display())))?;
-            let b = std::fs::read(dir.join("optimizer-rest.bin")).map_err(|e| fail(step, format!("{}: {e}", dir.display())))?;
-            optim = optim.load_bytes(a, b).map_err(|e| fail(step, format!("checkpoint {}: optimizer state: {e}", dir.display())))?;
-            sampler.restore(saved.stream.clone()).map_err(|e| fail(step, e.to_string()))?;
+            let a = std::fs::read(dir.join("optimizer-backbone.bin"))
+                .map_err(|e| fail(step, format!("{}: {e}", dir.display())))?;
+            let b = std::fs::read(dir.join("optimizer-rest.bin"))
+                .map_err(|e| fail(step, format!("{}: {e}", dir.display())))?;
+            optim = optim.load_bytes(a, b).map_err(|e| {
+                fail(
+                    step,
+                    format!("checkpoint {}: optimizer state: {e}", dir.display()),
+                )
+            })?;
+            sampler
+                .restore(saved.stream.clone())
+                .map_err(|e| fail(step, e.to_string()))?;
             workload.load_slots(&dir).map_err(|e| fail(step, e))?;
             let h = params_hash(&model);
             if h != saved.params_hash {
-                return Err(fail(step, format!("checkpoint {}: parameters do not match their recorded hash", dir.display())));
+                return Err(fail(
+                    step,
+                    format!(
+                        "checkpoint {}: parameters do not match their recorded hash",
+                        dir.display()
+                    ),
+                ));
             }
             state = saved;
         }
     } else if let Some(init) = &cfg.init_from {
         let file = resolve_init(init).map_err(|e| fail(0, e))?;
-        let (m, report) = checkpoint::load_weights(model, &file, MissingParams::KeepInitial).map_err(|e| fail(0, e.to_string()))?;
+        let (m, report) = checkpoint::load_weights(model, &file, MissingParams::KeepInitial)
+            .map_err(|e| fail(0, e.to_string()))?;
         model = m;
         tracing::info!(loaded = report.loaded, missing = report.missing.len(), unused = report.unused.len(), file = %file.display(), "initialised from a checkpoint");
     }
@@ -164,8 +190,12 @@ pub fn run<W: Workload, C: Collective>(
     let tail = tail_len(world);
     let total_floats = layout.total() + tail;
     let mut coll = connect(total_floats).map_err(|e| fail(state.step, e))?;
-    port.send(&WorkerEvent::Ready { rank, params: layout.total(), start_step: state.step })
-        .map_err(|e| fail(state.step, e.to_string()))?;
+    port.send(&WorkerEvent::Ready {
+        rank,
+        params: layout.total(),
+        start_step: state.step,
+    })
+    .map_err(|e| fail(state.step, e.to_string()))?;
     let startup = Duration::from_secs_f64(ctx.comm.startup_timeout_s);
     let t_wait = Instant::now();
     loop {
@@ -173,7 +203,9 @@ pub fn run<W: Workload, C: Collective>(
             Some(Command::Start) => break,
             Some(Command::Stop) => return Err(WorkerFailure::Stopped(state.step)),
             None if heartbeat.coordinator_gone() => return Err(WorkerFailure::CoordinatorGone),
-            None if t_wait.elapsed() > startup => return Err(fail(state.step, "no start command from the coordinator")),
+            None if t_wait.elapsed() > startup => {
+                return Err(fail(state.step, "no start command from the coordinator"));
+            }
             None => {}
         }
     }
@@ -182,7 +214,8 @@ pub fn run<W: Workload, C: Collective>(
     let slots = ctx.plan.slots_of(rank);
     let samples_per_step = world * ctx.plan.batch;
     let mut flat = vec![0.0f32; layout.total()];
-    while state.step < cfg.steps {
+    let end = ctx.stop_after.map_or(cfg.steps, |s| s.min(cfg.steps));
+    while state.step < end {
         let step = state.step;
         heartbeat.set_step(step);
         match port.try_recv() {
@@ -198,12 +231,23 @@ pub fn run<W: Workload, C: Collective>(
         let t_step = Instant::now();
         let frames = sampler.next_step();
         let mine = &frames[slots.clone()];
-        let (mut grads, loss, pass) = workload.forward_backward(&model, step, &frames, mine).map_err(|e| fail(step, e))?;
+        let (mut grads, loss, pass) = workload
+            .forward_backward(&model, step, &frames, mine)
+            .map_err(|e| fail(step, e))?;
         if loss.terms.len() > MAX_TERMS {
-            return Err(fail(step, format!("the model reports {} loss terms; at most {MAX_TERMS} fit the collective", loss.terms.len())));
+            return Err(fail(
+                step,
+                format!(
+                    "the model reports {} loss terms; at most {MAX_TERMS} fit the collective",
+                    loss.terms.len()
+                ),
+            ));
         }
         let t_flat = Instant::now();
-        let injected = ctx.inject_nonfinite.iter().any(|&(s, r)| s == step && r == rank);
+        let injected = ctx
+            .inject_nonfinite
+            .iter()
+            .any(|&(s, r)| s == step && r == rank);
         {
             let buf = coll.send_buffer().map_err(|e| fail(step, e.to_string()))?;
             layout.flatten_into(&mut grads, &mut buf[..layout.total()]);
@@ -212,7 +256,11 @@ pub fn run<W: Workload, C: Collective>(
                 || loss.terms.iter().any(|(_, v)| !v.is_finite())
                 || buf[..layout.total()].iter().any(|v| !v.is_finite());
             let t = &mut buf[layout.total()..];
-            t[0] = if injected { f32::NAN } else { loss.total as f32 };
+            t[0] = if injected {
+                f32::NAN
+            } else {
+                loss.total as f32
+            };
             t[1..1 + n_terms].fill(0.0);
             for (i, (_, v)) in loss.terms.iter().enumerate() {
                 t[1 + i] = *v as f32;
@@ -223,21 +271,34 @@ pub fn run<W: Workload, C: Collective>(
         }
         let flatten_ms = t_flat.elapsed().as_secs_f64() * 1e3;
         let t_ar = Instant::now();
-        let reduced = coll.all_reduce(step, 1.0).map_err(|e| fail(step, e.to_string()))?;
+        let reduced = coll
+            .all_reduce(step, 1.0)
+            .map_err(|e| fail(step, e.to_string()))?;
         let mut tail_vals = vec![0.0f32; tail];
-        reduced.copy_range_to(layout.total(), &mut tail_vals).map_err(|e| fail(step, e.to_string()))?;
-        reduced.copy_range_to(0, &mut flat).map_err(|e| fail(step, e.to_string()))?;
+        reduced
+            .copy_range_to(layout.total(), &mut tail_vals)
+            .map_err(|e| fail(step, e.to_string()))?;
+        reduced
+            .copy_range_to(0, &mut flat)
+            .map_err(|e| fail(step, e.to_string()))?;
         drop(reduced);
         let allreduce_ms = t_ar.elapsed().as_secs_f64() * 1e3;
         let t_opt = Instant::now();
-        let bad_ranks: Vec<usize> = (0..world).filter(|r| tail_vals[1 + n_terms + r] != 0.0).collect();
+        let bad_ranks: Vec<usize> = (0..world)
+            .filter(|r| tail_vals[1 + n_terms + r] != 0.0)
+            .collect();
         let lr = learning_rate(cfg, step);
         let mut grad_norm = f64::NAN;
         let skipped = !bad_ranks.is_empty() || flat.iter().any(|v| !v.is_finite());
         if skipped {
             state.nonfinite_streak += 1;
             state.skipped_total += 1;
-            tracing::warn!(step, ?bad_ranks, streak = state.nonfinite_streak, "skipping a step with non-finite loss or gradients");
+            tracing::warn!(
+                step,
+                ?bad_ranks,
+                streak = state.nonfinite_streak,
+                "skipping a step with non-finite loss or gradients"
+            );
             if state.nonfinite_streak >= cfg.max_consecutive_nonfinite {
                 return Err(fail(
                     step,
@@ -258,7 +319,12 @@ pub fn run<W: Workload, C: Collective>(
         let report = StepReport {
             step,
             loss: tail_vals[0] as f64,
-            terms: loss.terms.iter().map(|(k, _)| k.clone()).zip(tail_vals[1..1 + n_terms].iter().map(|v| *v as f64)).collect(),
+            terms: loss
+                .terms
+                .iter()
+                .map(|(k, _)| k.clone())
+                .zip(tail_vals[1..1 + n_terms].iter().map(|v| *v as f64))
+                .collect(),
             lr,
             grad_norm,
             skipped,
@@ -272,22 +338,32 @@ pub fn run<W: Workload, C: Collective>(
                 step_ms: t_step.elapsed().as_secs_f64() * 1e3,
             },
         };
-        port.send(&WorkerEvent::Step { rank, report }).map_err(|e| fail(step, e.to_string()))?;
+        port.send(&WorkerEvent::Step { rank, report })
+            .map_err(|e| fail(step, e.to_string()))?;
         if cfg.param_hash_every > 0 && state.step % cfg.param_hash_every == 0 {
-            coll.verify_identical_u64(step, params_hash(&model)).map_err(|e| fail(step, format!("parameter check: {e}")))?;
+            coll.verify_identical_u64(step, params_hash(&model))
+                .map_err(|e| fail(step, format!("parameter check: {e}")))?;
         }
-        let last = state.step == cfg.steps;
+        let last = state.step == end;
         if last || (cfg.checkpoint_every > 0 && state.step % cfg.checkpoint_every == 0) {
             state.params_hash = params_hash(&model);
             let dir = write_checkpoint(ctx, &mut coll, workload, &model, &optim, &state)?;
             if rank == 0 {
-                port.send(&WorkerEvent::Checkpoint { step: state.step, dir: dir.display().to_string() })
-                    .map_err(|e| fail(step, e.to_string()))?;
+                port.send(&WorkerEvent::Checkpoint {
+                    step: state.step,
+                    dir: dir.display().to_string(),
+                })
+                .map_err(|e| fail(step, e.to_string()))?;
             }
         }
     }
     let h = params_hash(&model);
-    port.send(&WorkerEvent::Done { rank, step: state.step, params_hash: h }).map_err(|e| fail(state.step, e.to_string()))?;
+    port.send(&WorkerEvent::Done {
+        rank,
+        step: state.step,
+        params_hash: h,
+    })
+    .map_err(|e| fail(state.step, e.to_string()))?;
     Ok(h)
 }
 
@@ -324,24 +400,34 @@ fn write_checkpoint<W: Workload, C: Collective>(
     if ctx.rank == 0 {
         checkpoint::begin(&ctx.run_dir, step).map_err(|e| fail(step, e.to_string()))?;
     }
-    coll.barrier(barrier_id(0)).map_err(|e| fail(step, e.to_string()))?;
+    coll.barrier(barrier_id(0))
+        .map_err(|e| fail(step, e.to_string()))?;
     let tmp = checkpoint::tmp_dir(&ctx.run_dir, step);
     if ctx.rank == 0 {
-        checkpoint::save_weights(model, &tmp.join("model.safetensors")).map_err(|e| fail(step, e.to_string()))?;
-        let (a, b) = optim.to_bytes().map_err(|e| fail(step, format!("optimizer state: {e}")))?;
-        checkpoint::write_synced(&tmp.join("optimizer-backbone.bin"), &a).map_err(|e| fail(step, e.to_string()))?;
-        checkpoint::write_synced(&tmp.join("optimizer-rest.bin"), &b).map_err(|e| fail(step, e.to_string()))?;
+        checkpoint::save_weights(model, &tmp.join("model.safetensors"))
+            .map_err(|e| fail(step, e.to_string()))?;
+        let (a, b) = optim
+            .to_bytes()
+            .map_err(|e| fail(step, format!("optimizer state: {e}")))?;
+        checkpoint::write_synced(&tmp.join("optimizer-backbone.bin"), &a)
+            .map_err(|e| fail(step, e.to_string()))?;
+        checkpoint::write_synced(&tmp.join("optimizer-rest.bin"), &b)
+            .map_err(|e| fail(step, e.to_string()))?;
         let mut st = state.clone();
         st.params_hash = params_hash(model);
-        checkpoint::write_json(&tmp.join("state.json"), &st).map_err(|e| fail(step, e.to_string()))?;
+        checkpoint::write_json(&tmp.join("state.json"), &st)
+            .map_err(|e| fail(step, e.to_string()))?;
     }
     workload.save_slots(&tmp).map_err(|e| fail(step, e))?;
-    coll.barrier(barrier_id(1)).map_err(|e| fail(step, e.to_string()))?;
+    coll.barrier(barrier_id(1))
+        .map_err(|e| fail(step, e.to_string()))?;
     let dst = if ctx.rank == 0 {
-        checkpoint::finish(&ctx.run_dir, step, ctx.train.keep_checkpoints).map_err(|e| fail(step, e.to_string()))?
+        checkpoint::finish(&ctx.run_dir, step, ctx.train.keep_checkpoints)
+            .map_err(|e| fail(step, e.to_string()))?
     } else {
         checkpoint::checkpoints_dir(&ctx.run_dir).join(checkpoint::step_dir_name(step))
     };
-    coll.barrier(barrier_id(2)).map_err(|e| fail(step, e.to_string()))?;
+    coll.barrier(barrier_id(2))
+        .map_err(|e| fail(step, e.to_string()))?;
     Ok(dst)
 }

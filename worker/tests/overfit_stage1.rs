@@ -16,10 +16,12 @@ use momad_dataloader::assemble::{AssembleConfig, SampleAssembler};
 use momad_dataloader::image_pipeline::{AugConfig, ImageConfig, ImagePipeline, ProcessedImage};
 use momad_dataloader::nuscenes::database::Database;
 use momad_dataloader::sample::Sample;
-use momad_dataloader::synth::{generate, SynthConfig};
+use momad_dataloader::synth::{SynthConfig, generate};
 use momad_model::host::to_f32;
 use momad_model::loss::stage_one_loss;
-use momad_model::{ModelConfig, ModelInput, MomadModelConfig, PerceptionConfig, SlotState, StageOneTargets};
+use momad_model::{
+    ModelConfig, ModelInput, MomadModelConfig, PerceptionConfig, SlotState, StageOneTargets,
+};
 use momad_worker::batch::{model_input, stage_one_targets};
 
 /// Frames of the scene used for training.
@@ -42,7 +44,12 @@ impl Drop for TempDir {
 fn synthetic_frames() -> (TempDir, Vec<Sample>) {
     let dir = TempDir(std::env::temp_dir().join(format!("momad-overfit-{}", std::process::id())));
     let _ = std::fs::remove_dir_all(&dir.0);
-    let cfg = SynthConfig { scenes: 1, frames_per_scene: FRAMES + 1, seed: 3, ..SynthConfig::default() };
+    let cfg = SynthConfig {
+        scenes: 1,
+        frames_per_scene: FRAMES + 1,
+        seed: 3,
+        ..SynthConfig::default()
+    };
     generate(&cfg, &dir.0, &mut |_| {}).expect("synthetic world generates");
     let db = Database::load(&dir.0, &cfg.version).expect("the reader loads the synthetic world");
     let assembler = SampleAssembler::new(&db, AssembleConfig::default()).expect("assembler");
@@ -51,7 +58,11 @@ fn synthetic_frames() -> (TempDir, Vec<Sample>) {
     (dir, samples)
 }
 
-fn load_images(root: &std::path::Path, sample: &Sample, pipeline: &ImagePipeline) -> Vec<ProcessedImage> {
+fn load_images(
+    root: &std::path::Path,
+    sample: &Sample,
+    pipeline: &ImagePipeline,
+) -> Vec<ProcessedImage> {
     sample
         .cameras
         .iter()
@@ -65,7 +76,13 @@ fn load_images(root: &std::path::Path, sample: &Sample, pipeline: &ImagePipeline
 
 /// Best class and its probability of prediction `i`.
 fn best_class(cls: &[f32], i: usize) -> (usize, f32) {
-    cls[i * 10..(i + 1) * 10].iter().enumerate().fold((0, f32::MIN), |b, (c, v)| if *v > b.1 { (c, *v) } else { b })
+    cls[i * 10..(i + 1) * 10]
+        .iter()
+        .enumerate()
+        .fold(
+            (0, f32::MIN),
+            |b, (c, v)| if *v > b.1 { (c, *v) } else { b },
+        )
 }
 
 fn bev_distance(boxes: &[f32], i: usize, gt: &[f32; 10]) -> f64 {
@@ -74,13 +91,20 @@ fn bev_distance(boxes: &[f32], i: usize, gt: &[f32; 10]) -> f64 {
 
 /// `(hits, GT count)` of one frame: a GT box is hit when a prediction whose best class is the GT's
 /// class, with probability ≥ [`SCORE_THRESHOLD`], lies within [`HIT_RADIUS_M`] of it.
-fn hit_rate(cls: &[f32], boxes: &[f32], anchors: usize, targets: &StageOneTargets) -> (usize, usize) {
+fn hit_rate(
+    cls: &[f32],
+    boxes: &[f32],
+    anchors: usize,
+    targets: &StageOneTargets,
+) -> (usize, usize) {
     let t = &targets.det[0];
     let hits = (0..t.labels.len())
         .filter(|&j| {
             (0..anchors).any(|i| {
                 let (c, p) = best_class(cls, i);
-                c == t.labels[j] && p >= SCORE_THRESHOLD && bev_distance(boxes, i, &t.boxes[j]) <= HIT_RADIUS_M
+                c == t.labels[j]
+                    && p >= SCORE_THRESHOLD
+                    && bev_distance(boxes, i, &t.boxes[j]) <= HIT_RADIUS_M
             })
         })
         .count();
@@ -88,17 +112,29 @@ fn hit_rate(cls: &[f32], boxes: &[f32], anchors: usize, targets: &StageOneTarget
 }
 
 /// Predictions with probability ≥ [`SCORE_THRESHOLD`] farther than 2 m from every GT box.
-fn false_positive_count(cls: &[f32], boxes: &[f32], anchors: usize, targets: &StageOneTargets) -> usize {
+fn false_positive_count(
+    cls: &[f32],
+    boxes: &[f32],
+    anchors: usize,
+    targets: &StageOneTargets,
+) -> usize {
     let t = &targets.det[0];
     (0..anchors)
-        .filter(|&i| best_class(cls, i).1 >= SCORE_THRESHOLD && t.boxes.iter().all(|g| bev_distance(boxes, i, g) > 2.0))
+        .filter(|&i| {
+            best_class(cls, i).1 >= SCORE_THRESHOLD
+                && t.boxes.iter().all(|g| bev_distance(boxes, i, g) > 2.0)
+        })
         .count()
 }
 
 #[test]
 fn tiny_stage1_overfits_synthetic_frames() {
     let (dir, samples) = synthetic_frames();
-    assert_eq!(samples.len(), FRAMES, "the synthetic scene has enough frames");
+    assert_eq!(
+        samples.len(),
+        FRAMES,
+        "the synthetic scene has enough frames"
+    );
     let config = ModelConfig::default();
     config.validate().unwrap();
     let device = Device::flex().autodiff();
@@ -112,12 +148,22 @@ fn tiny_stage1_overfits_synthetic_frames() {
         .enumerate()
         .map(|(k, s)| {
             let images = load_images(&dir.0, s, &pipeline);
-            let input = model_input(&[s], &[images], Some(vec![1000 + k as u64]), &config, &device).expect("batch builds");
+            let input = model_input(
+                &[s],
+                &[images],
+                Some(vec![1000 + k as u64]),
+                &config,
+                &device,
+            )
+            .expect("batch builds");
             (input, stage_one_targets(&[s], &config))
         })
         .collect();
     let gt_total: usize = batches.iter().map(|(_, t)| t.det[0].labels.len()).sum();
-    assert!(gt_total >= 3, "the synthetic frames have detection targets ({gt_total})");
+    assert!(
+        gt_total >= 3,
+        "the synthetic frames have detection targets ({gt_total})"
+    );
 
     let perception = PerceptionConfig::new(config.clone(), None).unwrap();
     let mut model = MomadModelConfig { perception }.init(&device);
@@ -133,7 +179,11 @@ fn tiny_stage1_overfits_synthetic_frames() {
             let loss = stage_one_loss(&out.perception, targets, &config, None).expect("loss");
             sum += to_f32(loss.total.clone().detach())[0];
             let grads = GradientsParams::from_grads(loss.total.backward(), &model);
-            let lr = if pass < 5 { 3e-4 * (pass + 1) as f64 } else { 1.5e-3 };
+            let lr = if pass < 5 {
+                3e-4 * (pass + 1) as f64
+            } else {
+                1.5e-3
+            };
             model = optim.step(lr, model, grads);
             states = out.states;
         }
@@ -141,7 +191,10 @@ fn tiny_stage1_overfits_synthetic_frames() {
     }
     let first = pass_losses[0];
     let last = pass_losses[PASSES - 1];
-    assert!(last.is_finite() && last < 0.35 * first, "loss {first} → {last}: {pass_losses:?}");
+    assert!(
+        last.is_finite() && last < 0.35 * first,
+        "loss {first} → {last}: {pass_losses:?}"
+    );
 
     // evaluation: no noise, the same streaming order
     let mut states = vec![SlotState::new_group()];
@@ -160,6 +213,12 @@ fn tiny_stage1_overfits_synthetic_frames() {
         states = out.states;
     }
     assert!(relevant >= 5, "too few GT boxes ({relevant})");
-    assert!(hits * 4 >= relevant * 3, "only {hits}/{relevant} GT boxes have a detection of their class within {HIT_RADIUS_M} m");
-    assert!(false_positives * 5 <= relevant, "{false_positives} confident detections far from every GT box ({relevant} GT)");
+    assert!(
+        hits * 4 >= relevant * 3,
+        "only {hits}/{relevant} GT boxes have a detection of their class within {HIT_RADIUS_M} m"
+    );
+    assert!(
+        false_positives * 5 <= relevant,
+        "{false_positives} confident detections far from every GT box ({relevant} GT)"
+    );
 }

@@ -68,8 +68,10 @@ pub struct CanBusScene {
 }
 
 /// Scene numbers the devkit's `NuScenesCanBus.can_blacklist` marks as having no CAN bus data.
-pub const CAN_BLACKLIST: [u32; 21] =
-    [161, 162, 163, 164, 165, 166, 167, 168, 170, 171, 172, 173, 174, 175, 176, 309, 310, 311, 312, 313, 314];
+pub const CAN_BLACKLIST: [u32; 21] = [
+    161, 162, 163, 164, 165, 166, 167, 168, 170, 171, 172, 173, 174, 175, 176, 309, 310, 311, 312,
+    313, 314,
+];
 
 /// Whether `scene_name` is `scene-NNNN` with `NNNN` in [`CAN_BLACKLIST`].
 pub fn is_blacklisted(scene_name: &str) -> bool {
@@ -82,13 +84,19 @@ pub fn is_blacklisted(scene_name: &str) -> bool {
 
 /// Path of `can_bus/<scene>_<message>.json`.
 pub fn message_path(root: &Path, scene_name: &str, message: &str) -> PathBuf {
-    root.join("can_bus").join(format!("{scene_name}_{message}.json"))
+    root.join("can_bus")
+        .join(format!("{scene_name}_{message}.json"))
 }
 
 fn read_messages<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<Vec<T>, CanBusError> {
-    let file = File::open(path).map_err(|source| CanBusError::Io { path: path.to_path_buf(), source })?;
-    serde_json::from_reader(BufReader::new(file))
-        .map_err(|e| CanBusError::Json { path: path.to_path_buf(), message: e.to_string() })
+    let file = File::open(path).map_err(|source| CanBusError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    serde_json::from_reader(BufReader::new(file)).map_err(|e| CanBusError::Json {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
 }
 
 impl CanBusScene {
@@ -185,26 +193,55 @@ mod tests {
             r#"[{"utime":90,"value":0.5},{"utime":190,"value":-0.25}]"#,
         )
         .unwrap();
-        let can = CanBusScene::load(dir.path(), "scene-0001").unwrap().unwrap();
+        let can = CanBusScene::load(dir.path(), "scene-0001")
+            .unwrap()
+            .unwrap();
         let s = can.ego_status(180);
         assert_eq!(s, [0.3, 0.4, 9.8, 0.0, 0.0, 0.07, 6.0, 0.5, 0.0, -0.25]);
-        assert!(CanBusScene::load(dir.path(), "scene-0002").unwrap().is_none());
+        assert!(
+            CanBusScene::load(dir.path(), "scene-0002")
+                .unwrap()
+                .is_none()
+        );
         for f in ["pose", "steeranglefeedback"] {
-            std::fs::copy(message_path(dir.path(), "scene-0001", f), message_path(dir.path(), "scene-0161", f))
-                .unwrap();
+            std::fs::copy(
+                message_path(dir.path(), "scene-0001", f),
+                message_path(dir.path(), "scene-0161", f),
+            )
+            .unwrap();
         }
-        assert!(CanBusScene::load(dir.path(), "scene-0161").unwrap().is_none(), "blacklisted like the devkit");
-        assert!(!is_blacklisted("scene-0169") && is_blacklisted("scene-0314") && !is_blacklisted("scene-314"));
+        assert!(
+            CanBusScene::load(dir.path(), "scene-0161")
+                .unwrap()
+                .is_none(),
+            "blacklisted like the devkit"
+        );
+        assert!(
+            !is_blacklisted("scene-0169")
+                && is_blacklisted("scene-0314")
+                && !is_blacklisted("scene-314")
+        );
     }
 
     #[test]
     fn malformed_file_names_the_file() {
         let dir = tempfile::tempdir().unwrap();
         std::fs::create_dir_all(dir.path().join("can_bus")).unwrap();
-        std::fs::write(message_path(dir.path(), "scene-0001", "pose"), r#"[{"utime":1}]"#).unwrap();
-        std::fs::write(message_path(dir.path(), "scene-0001", "steeranglefeedback"), "[]").unwrap();
+        std::fs::write(
+            message_path(dir.path(), "scene-0001", "pose"),
+            r#"[{"utime":1}]"#,
+        )
+        .unwrap();
+        std::fs::write(
+            message_path(dir.path(), "scene-0001", "steeranglefeedback"),
+            "[]",
+        )
+        .unwrap();
         let err = CanBusScene::load(dir.path(), "scene-0001").unwrap_err();
         let text = err.to_string();
-        assert!(text.contains("scene-0001_pose.json") && text.contains("accel"), "{text}");
+        assert!(
+            text.contains("scene-0001_pose.json") && text.contains("accel"),
+            "{text}"
+        );
     }
 }

@@ -16,8 +16,8 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use super::tables::{
-    Attribute, CalibratedSensor, Category, EgoPose, Instance, Log, Map, Modality, Record, Sample, SampleAnnotation,
-    SampleData, Scene, Sensor, TableError, TableName, Tables, Visibility,
+    Attribute, CalibratedSensor, Category, EgoPose, Instance, Log, Map, Modality, Record, Sample,
+    SampleAnnotation, SampleData, Scene, Sensor, TableError, TableName, Tables, Visibility,
 };
 
 /// Failure to load or query the database.
@@ -49,7 +49,9 @@ pub enum DatabaseError {
         token: String,
     },
     /// A record refers to a token that does not exist.
-    #[error("{table}.json: record {token}: field {field} refers to missing {target} token {missing:?}")]
+    #[error(
+        "{table}.json: record {token}: field {field} refers to missing {target} token {missing:?}"
+    )]
     Dangling {
         /// The table of the referring record.
         table: TableName,
@@ -107,7 +109,10 @@ impl<T: Record> Table<T> {
         let mut index = HashMap::with_capacity(rows.len());
         for (i, r) in rows.iter().enumerate() {
             if index.insert(r.token().to_owned(), i).is_some() {
-                return Err(DatabaseError::DuplicateToken { table: T::TABLE, token: r.token().to_owned() });
+                return Err(DatabaseError::DuplicateToken {
+                    table: T::TABLE,
+                    token: r.token().to_owned(),
+                });
             }
         }
         Ok(Self { rows, index })
@@ -140,16 +145,29 @@ impl<T: Record> Table<T> {
 
     /// The record with `token`, or an error naming the table and token.
     pub fn try_get(&self, token: &str) -> Result<&T, DatabaseError> {
-        self.get(token).ok_or_else(|| DatabaseError::UnknownToken { table: T::TABLE, token: token.to_owned() })
+        self.get(token).ok_or_else(|| DatabaseError::UnknownToken {
+            table: T::TABLE,
+            token: token.to_owned(),
+        })
     }
 
     /// Index of the record with `token`, or an error naming the table and token.
     pub fn try_index(&self, token: &str) -> Result<usize, DatabaseError> {
-        self.index_of(token).ok_or_else(|| DatabaseError::UnknownToken { table: T::TABLE, token: token.to_owned() })
+        self.index_of(token)
+            .ok_or_else(|| DatabaseError::UnknownToken {
+                table: T::TABLE,
+                token: token.to_owned(),
+            })
     }
 
     /// Resolves a foreign key of record `from` (of table `table`, field `field`).
-    fn resolve(&self, table: TableName, from: &str, field: &'static str, token: &str) -> Result<usize, DatabaseError> {
+    fn resolve(
+        &self,
+        table: TableName,
+        from: &str,
+        field: &'static str,
+        token: &str,
+    ) -> Result<usize, DatabaseError> {
         self.index_of(token).ok_or_else(|| DatabaseError::Dangling {
             table,
             token: from.to_owned(),
@@ -167,7 +185,11 @@ impl<T: Record> Table<T> {
         field: &'static str,
         token: &str,
     ) -> Result<Option<usize>, DatabaseError> {
-        if token.is_empty() { Ok(None) } else { self.resolve(table, from, field, token).map(Some) }
+        if token.is_empty() {
+            Ok(None)
+        } else {
+            self.resolve(table, from, field, token).map(Some)
+        }
     }
 }
 
@@ -275,7 +297,14 @@ impl Database {
         let calib_sensor = calibrated_sensor
             .rows()
             .iter()
-            .map(|c| sensor.resolve(N::CalibratedSensor, &c.token, "sensor_token", &c.sensor_token))
+            .map(|c| {
+                sensor.resolve(
+                    N::CalibratedSensor,
+                    &c.token,
+                    "sensor_token",
+                    &c.sensor_token,
+                )
+            })
             .collect::<Result<Vec<_>, _>>()?;
         // sample_data → calibrated_sensor, ego_pose, sample (+ prev/next); keyframes into sample.data
         let mut sample_keyframes = vec![BTreeMap::new(); sample.len()];
@@ -289,7 +318,12 @@ impl Database {
                 "calibrated_sensor_token",
                 &sd.calibrated_sensor_token,
             )?;
-            let e = ego_pose.resolve(N::SampleData, &sd.token, "ego_pose_token", &sd.ego_pose_token)?;
+            let e = ego_pose.resolve(
+                N::SampleData,
+                &sd.token,
+                "ego_pose_token",
+                &sd.ego_pose_token,
+            )?;
             let s = sample.resolve(N::SampleData, &sd.token, "sample_token", &sd.sample_token)?;
             sample_data.resolve_opt(N::SampleData, &sd.token, "prev", &sd.prev)?;
             sample_data.resolve_opt(N::SampleData, &sd.token, "next", &sd.next)?;
@@ -313,18 +347,38 @@ impl Database {
                 "first_annotation_token",
                 &r.first_annotation_token,
             )?;
-            sample_annotation.resolve_opt(N::Instance, &r.token, "last_annotation_token", &r.last_annotation_token)?;
+            sample_annotation.resolve_opt(
+                N::Instance,
+                &r.token,
+                "last_annotation_token",
+                &r.last_annotation_token,
+            )?;
         }
         // sample_annotation → sample, instance, attribute, visibility (+ prev/next)
         let mut sample_anns = vec![Vec::new(); sample.len()];
         let mut annotation_category = Vec::with_capacity(sample_annotation.len());
         for (i, a) in sample_annotation.rows().iter().enumerate() {
-            let s = sample.resolve(N::SampleAnnotation, &a.token, "sample_token", &a.sample_token)?;
-            let inst = instance.resolve(N::SampleAnnotation, &a.token, "instance_token", &a.instance_token)?;
+            let s = sample.resolve(
+                N::SampleAnnotation,
+                &a.token,
+                "sample_token",
+                &a.sample_token,
+            )?;
+            let inst = instance.resolve(
+                N::SampleAnnotation,
+                &a.token,
+                "instance_token",
+                &a.instance_token,
+            )?;
             for at in &a.attribute_tokens {
                 attribute.resolve(N::SampleAnnotation, &a.token, "attribute_tokens", at)?;
             }
-            visibility.resolve_opt(N::SampleAnnotation, &a.token, "visibility_token", &a.visibility_token)?;
+            visibility.resolve_opt(
+                N::SampleAnnotation,
+                &a.token,
+                "visibility_token",
+                &a.visibility_token,
+            )?;
             sample_annotation.resolve_opt(N::SampleAnnotation, &a.token, "prev", &a.prev)?;
             sample_annotation.resolve_opt(N::SampleAnnotation, &a.token, "next", &a.next)?;
             sample_anns[s].push(i);
@@ -444,7 +498,10 @@ impl Database {
 
     /// Index of the scene named `name` (first one when names repeat).
     pub fn scene_index_by_name(&self, name: &str) -> Result<usize, DatabaseError> {
-        self.scene_by_name.get(name).copied().ok_or_else(|| DatabaseError::UnknownScene(name.to_owned()))
+        self.scene_by_name
+            .get(name)
+            .copied()
+            .ok_or_else(|| DatabaseError::UnknownScene(name.to_owned()))
     }
 
     /// Sensor index of `sample_data` `sd`.
@@ -516,15 +573,28 @@ fn walk_scene(sample: &Table<Sample>, sc: &Scene) -> Result<Vec<usize>, Database
     };
     let mut out = Vec::new();
     let mut seen = std::collections::HashSet::new();
-    let mut cur = sample.resolve(TableName::Scene, &sc.token, "first_sample_token", &sc.first_sample_token)?;
-    sample.resolve(TableName::Scene, &sc.token, "last_sample_token", &sc.last_sample_token)?;
+    let mut cur = sample.resolve(
+        TableName::Scene,
+        &sc.token,
+        "first_sample_token",
+        &sc.first_sample_token,
+    )?;
+    sample.resolve(
+        TableName::Scene,
+        &sc.token,
+        "last_sample_token",
+        &sc.last_sample_token,
+    )?;
     loop {
         let rec = &sample[cur];
         if !seen.insert(cur) {
             return Err(broken(&rec.token, "the chain loops".into()));
         }
         if rec.scene_token != sc.token {
-            return Err(broken(&rec.token, format!("sample belongs to scene {}", rec.scene_token)));
+            return Err(broken(
+                &rec.token,
+                format!("sample belongs to scene {}", rec.scene_token),
+            ));
         }
         out.push(cur);
         if rec.next.is_empty() {
@@ -541,7 +611,13 @@ fn walk_scene(sample: &Table<Sample>, sc: &Scene) -> Result<Vec<usize>, Database
     }
     let last = &sample[*out.last().unwrap_or(&cur)];
     if last.token != sc.last_sample_token {
-        return Err(broken(&last.token, format!("chain ends here, but last_sample_token is {}", sc.last_sample_token)));
+        return Err(broken(
+            &last.token,
+            format!(
+                "chain ends here, but last_sample_token is {}",
+                sc.last_sample_token
+            ),
+        ));
     }
     Ok(out)
 }
@@ -560,7 +636,8 @@ mod tests {
 
     fn edit(dir: &Path, table: &str, f: impl FnOnce(&mut Vec<serde_json::Value>)) {
         let p = dir.join("v1.0-mini").join(format!("{table}.json"));
-        let mut rows: Vec<serde_json::Value> = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+        let mut rows: Vec<serde_json::Value> =
+            serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
         f(&mut rows);
         std::fs::write(&p, serde_json::to_vec(&rows).unwrap()).unwrap();
     }
@@ -587,10 +664,26 @@ mod tests {
         }
         // sample.anns in table order, category names via instance
         let s0 = db.sample.try_index("scene-0061-sample-0").unwrap();
-        let cats: Vec<&str> = db.sample_annotations(s0).iter().map(|&a| db.category_name(a)).collect();
-        assert_eq!(cats, ["vehicle.car", "vehicle.car", "human.pedestrian.adult", "movable_object.barrier"]);
+        let cats: Vec<&str> = db
+            .sample_annotations(s0)
+            .iter()
+            .map(|&a| db.category_name(a))
+            .collect();
+        assert_eq!(
+            cats,
+            [
+                "vehicle.car",
+                "vehicle.car",
+                "human.pedestrian.adult",
+                "movable_object.barrier"
+            ]
+        );
         let s1 = db.sample.try_index("scene-0061-sample-1").unwrap();
-        assert_eq!(db.sample_annotations(s1).len(), 5, "debris appears from sample 1");
+        assert_eq!(
+            db.sample_annotations(s1).len(),
+            5,
+            "debris appears from sample 1"
+        );
         // scene chains
         let sc = db.scene_index_by_name("scene-0103").unwrap();
         let chain = db.scene_samples(sc);
@@ -600,7 +693,10 @@ mod tests {
             assert_eq!(db.scene_of_sample(s), sc);
         }
         assert_eq!(db.log_of_scene(sc).location, "boston-seaport");
-        assert_eq!(db.map_of_log(db.log_index_of_scene(sc)).token, "map-boston-seaport");
+        assert_eq!(
+            db.map_of_log(db.log_index_of_scene(sc)).token,
+            "map-boston-seaport"
+        );
         assert_eq!(db.locations(), vec!["boston-seaport", "singapore-onenorth"]);
     }
 
@@ -609,25 +705,40 @@ mod tests {
         let (dir, _) = tree();
         let err = Database::load(dir.path(), "v1.0-trainval").unwrap_err();
         let text = err.to_string();
-        assert!(matches!(err, DatabaseError::VersionNotFound { ref available, .. } if available == &["v1.0-mini"]));
-        assert!(text.contains("v1.0-trainval") && text.contains("found v1.0-mini"), "{text}");
+        assert!(
+            matches!(err, DatabaseError::VersionNotFound { ref available, .. } if available == &["v1.0-mini"])
+        );
+        assert!(
+            text.contains("v1.0-trainval") && text.contains("found v1.0-mini"),
+            "{text}"
+        );
     }
 
     #[test]
     fn missing_table_names_the_file() {
         let (dir, _) = tree();
         std::fs::remove_file(dir.path().join("v1.0-mini/instance.json")).unwrap();
-        let err = Database::load(dir.path(), "v1.0-mini").unwrap_err().to_string();
+        let err = Database::load(dir.path(), "v1.0-mini")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("instance.json"), "{err}");
     }
 
     #[test]
     fn dangling_token_names_table_record_field_and_token() {
         let (dir, _) = tree();
-        edit(dir.path(), "sample_annotation", |rows| rows[3]["instance_token"] = "nope".into());
+        edit(dir.path(), "sample_annotation", |rows| {
+            rows[3]["instance_token"] = "nope".into()
+        });
         let err = Database::load(dir.path(), "v1.0-mini").unwrap_err();
         match &err {
-            DatabaseError::Dangling { table, token, field, target, missing } => {
+            DatabaseError::Dangling {
+                table,
+                token,
+                field,
+                target,
+                missing,
+            } => {
                 assert_eq!(*table, TableName::SampleAnnotation);
                 assert_eq!(token, "ann-scene-0061-lead_car-3");
                 assert_eq!(*field, "instance_token");
@@ -641,7 +752,9 @@ mod tests {
     #[test]
     fn uncovered_log_and_duplicate_token_fail() {
         let (dir, _) = tree();
-        edit(dir.path(), "map", |rows| rows[0]["log_tokens"] = serde_json::json!([]));
+        edit(dir.path(), "map", |rows| {
+            rows[0]["log_tokens"] = serde_json::json!([])
+        });
         let err = Database::load(dir.path(), "v1.0-mini").unwrap_err();
         assert!(matches!(err, DatabaseError::LogWithoutMap { .. }), "{err}");
 
@@ -651,13 +764,24 @@ mod tests {
             rows.push(r)
         });
         let err = Database::load(dir.path(), "v1.0-mini").unwrap_err();
-        assert!(matches!(err, DatabaseError::DuplicateToken { table: TableName::Attribute, .. }), "{err}");
+        assert!(
+            matches!(
+                err,
+                DatabaseError::DuplicateToken {
+                    table: TableName::Attribute,
+                    ..
+                }
+            ),
+            "{err}"
+        );
     }
 
     #[test]
     fn broken_scene_chain_is_reported() {
         let (dir, _) = tree();
-        edit(dir.path(), "sample", |rows| rows[2]["prev"] = "scene-0061-sample-0".into());
+        edit(dir.path(), "sample", |rows| {
+            rows[2]["prev"] = "scene-0061-sample-0".into()
+        });
         let err = Database::load(dir.path(), "v1.0-mini").unwrap_err();
         assert!(
             matches!(err, DatabaseError::BrokenSceneChain { ref sample, .. } if sample == "scene-0061-sample-2"),
@@ -668,17 +792,26 @@ mod tests {
     #[test]
     fn second_keyframe_of_a_channel_replaces_the_first() {
         let dir = tempfile::tempdir().unwrap();
-        TreeSpec::one_scene(SceneSpec::new("scene-0001", "boston-seaport", 2, 1.0, 0.0)).write(dir.path()).unwrap();
+        TreeSpec::one_scene(SceneSpec::new("scene-0001", "boston-seaport", 2, 1.0, 0.0))
+            .write(dir.path())
+            .unwrap();
         // Mark sample 1's CAM_FRONT keyframe as belonging to sample 0 too: the later row wins.
         edit(dir.path(), "sample_data", |rows| {
             for r in rows.iter_mut() {
-                if r["token"].as_str().is_some_and(|t| t.contains("CAM_FRONT-") && t.ends_with("160451")) {
+                if r["token"]
+                    .as_str()
+                    .is_some_and(|t| t.contains("CAM_FRONT-") && t.ends_with("160451"))
+                {
                     r["sample_token"] = "scene-0001-sample-0".into();
                 }
             }
         });
         let db = Database::load(dir.path(), "v1.0-mini").unwrap();
         let sd = db.keyframe(0, "CAM_FRONT").unwrap();
-        assert!(db.sample_data[sd].token.ends_with("160451"), "{}", db.sample_data[sd].token);
+        assert!(
+            db.sample_data[sd].token.ends_with("160451"),
+            "{}",
+            db.sample_data[sd].token
+        );
     }
 }

@@ -24,8 +24,12 @@ pub const CAMERAS: [(&str, f64, [f64; 3], i64); 6] = [
 /// LIDAR_TOP mount point in the ego frame.
 pub const LIDAR_TRANSLATION: [f64; 3] = [0.943, 0.0, 1.84];
 /// The four map locations.
-pub const LOCATIONS: [&str; 4] =
-    ["singapore-onenorth", "singapore-hollandvillage", "singapore-queenstown", "boston-seaport"];
+pub const LOCATIONS: [&str; 4] = [
+    "singapore-onenorth",
+    "singapore-hollandvillage",
+    "singapore-queenstown",
+    "boston-seaport",
+];
 const CATEGORIES: [&str; 23] = [
     "animal",
     "human.pedestrian.adult",
@@ -140,7 +144,13 @@ pub struct ObjSpec {
 
 impl ObjSpec {
     /// A car-like object annotated in every sample with 10 lidar points.
-    pub fn new(name: &str, category: &str, local_xy: [f64; 2], rel_heading: f64, speed: f64) -> Self {
+    pub fn new(
+        name: &str,
+        category: &str,
+        local_xy: [f64; 2],
+        rel_heading: f64,
+        speed: f64,
+    ) -> Self {
         Self {
             name: name.into(),
             category: category.into(),
@@ -181,10 +191,16 @@ impl SceneSpec {
         let t = (t_us - self.t0_us) as f64 * 1e-6;
         let yaw = self.yaw0 + self.yaw_rate * t;
         let (x, y) = if self.yaw_rate.abs() < 1e-12 {
-            (self.start[0] + self.speed * t * self.yaw0.cos(), self.start[1] + self.speed * t * self.yaw0.sin())
+            (
+                self.start[0] + self.speed * t * self.yaw0.cos(),
+                self.start[1] + self.speed * t * self.yaw0.sin(),
+            )
         } else {
             let r = self.speed / self.yaw_rate;
-            (self.start[0] + r * (yaw.sin() - self.yaw0.sin()), self.start[1] - r * (yaw.cos() - self.yaw0.cos()))
+            (
+                self.start[0] + r * (yaw.sin() - self.yaw0.sin()),
+                self.start[1] - r * (yaw.cos() - self.yaw0.cos()),
+            )
         };
         ([x, y, 0.0], q_yaw(yaw), yaw)
     }
@@ -192,7 +208,10 @@ impl SceneSpec {
     /// Ego frame at t0 → global (2-D).
     pub fn ego0_to_global(&self, p: [f64; 2]) -> [f64; 2] {
         let (c, s) = (self.yaw0.cos(), self.yaw0.sin());
-        [self.start[0] + c * p[0] - s * p[1], self.start[1] + s * p[0] + c * p[1]]
+        [
+            self.start[0] + c * p[0] - s * p[1],
+            self.start[1] + s * p[0] + c * p[1],
+        ]
     }
 
     /// Time of sample `k`.
@@ -205,7 +224,14 @@ impl SceneSpec {
         let xy0 = self.ego0_to_global(o.local_xy);
         let h = self.yaw0 + o.rel_heading;
         let t = (t_us - self.t0_us) as f64 * 1e-6;
-        ([xy0[0] + o.speed * t * h.cos(), xy0[1] + o.speed * t * h.sin(), o.wlh[2] / 2.0], q_yaw(h))
+        (
+            [
+                xy0[0] + o.speed * t * h.cos(),
+                xy0[1] + o.speed * t * h.sin(),
+                o.wlh[2] / 2.0,
+            ],
+            q_yaw(h),
+        )
     }
 
     /// Samples in which `o` is annotated.
@@ -235,7 +261,13 @@ impl TreeSpec {
             ObjSpec {
                 wlh: [0.6, 0.7, 1.75],
                 attribute: Some("pedestrian.moving".into()),
-                ..ObjSpec::new("ped", "human.pedestrian.adult", [18.0, -6.0], FRAC_PI_2, 1.2)
+                ..ObjSpec::new(
+                    "ped",
+                    "human.pedestrian.adult",
+                    [18.0, -6.0],
+                    FRAC_PI_2,
+                    1.2,
+                )
             },
             ObjSpec {
                 wlh: [2.4, 0.5, 1.0],
@@ -259,7 +291,10 @@ impl TreeSpec {
         s2.can_bus = true;
         s2.road = true;
         s2.objects = vec![
-            ObjSpec { wlh: [2.5, 7.0, 3.0], ..ObjSpec::new("truck", "vehicle.truck", [16.0, -3.5], 0.08, 4.0) },
+            ObjSpec {
+                wlh: [2.5, 7.0, 3.0],
+                ..ObjSpec::new("truck", "vehicle.truck", [16.0, -3.5], 0.08, 4.0)
+            },
             ObjSpec::new("oncoming_car", "vehicle.car", [25.0, 3.5], PI, 6.0),
             ObjSpec {
                 wlh: [0.6, 1.8, 1.4],
@@ -301,7 +336,10 @@ impl TreeSpec {
 
     /// Rotation `[w, x, y, z]` of LIDAR_TOP → ego.
     pub fn lidar_rotation(&self) -> [f64; 4] {
-        let tilt = q_mul(q_axis([1.0, 0.0, 0.0], self.lidar_tilt.0), q_axis([0.0, 1.0, 0.0], self.lidar_tilt.1));
+        let tilt = q_mul(
+            q_axis([1.0, 0.0, 0.0], self.lidar_tilt.0),
+            q_axis([0.0, 1.0, 0.0], self.lidar_tilt.1),
+        );
         q_mul(q_yaw(-FRAC_PI_2), tilt)
     }
 
@@ -347,7 +385,10 @@ fn write_json(path: &Path, v: &Value) -> std::io::Result<()> {
     if let Some(d) = path.parent() {
         std::fs::create_dir_all(d)?;
     }
-    std::fs::write(path, serde_json::to_vec_pretty(v).map_err(std::io::Error::other)?)
+    std::fs::write(
+        path,
+        serde_json::to_vec_pretty(v).map_err(std::io::Error::other)?,
+    )
 }
 
 impl<'a> Writer<'a> {
@@ -386,16 +427,29 @@ impl<'a> Writer<'a> {
             );
         }
         for a in ATTRIBUTES {
-            self.push("attribute", json!({"token": format!("attr-{a}"), "name": a, "description": a}));
+            self.push(
+                "attribute",
+                json!({"token": format!("attr-{a}"), "name": a, "description": a}),
+            );
         }
         for (i, l) in ["v0-40", "v40-60", "v60-80", "v80-100"].iter().enumerate() {
-            self.push("visibility", json!({"token": (i + 1).to_string(), "level": l, "description": l}));
+            self.push(
+                "visibility",
+                json!({"token": (i + 1).to_string(), "level": l, "description": l}),
+            );
         }
         for (ch, ..) in CAMERAS {
-            self.push("sensor", json!({"token": format!("sensor-{ch}"), "channel": ch, "modality": "camera"}));
+            self.push(
+                "sensor",
+                json!({"token": format!("sensor-{ch}"), "channel": ch, "modality": "camera"}),
+            );
         }
-        self.push("sensor", json!({"token": "sensor-LIDAR_TOP", "channel": "LIDAR_TOP", "modality": "lidar"}));
-        let mut logs_by_location: std::collections::BTreeMap<String, Vec<String>> = Default::default();
+        self.push(
+            "sensor",
+            json!({"token": "sensor-LIDAR_TOP", "channel": "LIDAR_TOP", "modality": "lidar"}),
+        );
+        let mut logs_by_location: std::collections::BTreeMap<String, Vec<String>> =
+            Default::default();
         let scenes = self.spec.scenes.clone();
         for s in &scenes {
             let log = format!("log-{}", s.name);
@@ -403,7 +457,10 @@ impl<'a> Writer<'a> {
                 "log",
                 json!({"token": log, "logfile": s.logfile, "vehicle": "n015", "date_captured": "2018-07-24", "location": s.location}),
             );
-            logs_by_location.entry(s.location.clone()).or_default().push(log.clone());
+            logs_by_location
+                .entry(s.location.clone())
+                .or_default()
+                .push(log.clone());
             self.scene(s, &log)?;
             if s.can_bus {
                 self.can_bus(s)?;
@@ -414,7 +471,8 @@ impl<'a> Writer<'a> {
             let filename = format!("maps/{token}.png");
             let img = image::GrayImage::from_pixel(8, 8, image::Luma([255u8]));
             std::fs::create_dir_all(self.root.join("maps"))?;
-            img.save(self.root.join(&filename)).map_err(std::io::Error::other)?;
+            img.save(self.root.join(&filename))
+                .map_err(std::io::Error::other)?;
             self.push(
                 "map",
                 json!({"token": token, "log_tokens": logs, "category": "semantic_prior", "filename": filename}),
@@ -425,15 +483,24 @@ impl<'a> Writer<'a> {
             for s in scenes.iter().filter(|s| s.location == loc && s.road) {
                 m.road(s);
             }
-            write_json(&self.root.join("maps/expansion").join(format!("{loc}.json")), &m.to_json())?;
+            write_json(
+                &self.root.join("maps/expansion").join(format!("{loc}.json")),
+                &m.to_json(),
+            )?;
         }
         let version_dir = self.root.join(&self.spec.version);
         for (name, rows) in std::mem::take(&mut self.t) {
-            write_json(&version_dir.join(format!("{name}.json")), &Value::Array(rows))?;
+            write_json(
+                &version_dir.join(format!("{name}.json")),
+                &Value::Array(rows),
+            )?;
         }
         if self.spec.splits_json {
             let names: Vec<&str> = scenes.iter().map(|s| s.name.as_str()).collect();
-            write_json(&version_dir.join("splits.json"), &json!({"synth_all": names}))?;
+            write_json(
+                &version_dir.join("splits.json"),
+                &json!({"synth_all": names}),
+            )?;
         }
         Ok(())
     }
@@ -460,7 +527,11 @@ impl<'a> Writer<'a> {
         // calibrations
         for (ch, yaw_deg, trans, _) in CAMERAS {
             let q = q_mul(q_yaw(yaw_deg.to_radians()), Q_CAM0);
-            let k = [[f, 0.0, w as f64 / 2.0], [0.0, f, h as f64 / 2.0], [0.0, 0.0, 1.0]];
+            let k = [
+                [f, 0.0, w as f64 / 2.0],
+                [0.0, f, h as f64 / 2.0],
+                [0.0, 0.0, 1.0],
+            ];
             self.push(
                 "calibrated_sensor",
                 json!({"token": format!("cs-{}-{ch}", s.name), "sensor_token": format!("sensor-{ch}"),
@@ -473,11 +544,14 @@ impl<'a> Writer<'a> {
                    "translation": LIDAR_TRANSLATION, "rotation": self.spec.lidar_rotation(), "camera_intrinsic": []}),
         );
         // sample_data timelines, one chain per channel
-        let mut channels: Vec<(&str, bool, i64, usize)> = CAMERAS.iter().map(|c| (c.0, true, c.3, 1)).collect();
+        let mut channels: Vec<(&str, bool, i64, usize)> =
+            CAMERAS.iter().map(|c| (c.0, true, c.3, 1)).collect();
         channels.push(("LIDAR_TOP", false, 0, self.spec.lidar_sweeps));
         let jpeg = jpeg_bytes(w, h)?;
-        let lidar_bytes: Vec<u8> =
-            (0..20).flat_map(|i| [i as f32, 1.0, -1.0, 50.0, 3.0]).flat_map(f32::to_le_bytes).collect();
+        let lidar_bytes: Vec<u8> = (0..20)
+            .flat_map(|i| [i as f32, 1.0, -1.0, 50.0, 3.0])
+            .flat_map(f32::to_le_bytes)
+            .collect();
         for (ch, is_cam, offset, sweeps) in channels {
             let mut entries: Vec<(i64, bool, usize)> = Vec::new();
             for k in 0..n {
@@ -493,13 +567,19 @@ impl<'a> Writer<'a> {
                 }
             }
             entries.sort();
-            let toks: Vec<String> = entries.iter().map(|(ts, ..)| format!("sd-{}-{ch}-{ts}", s.name)).collect();
+            let toks: Vec<String> = entries
+                .iter()
+                .map(|(ts, ..)| format!("sd-{}-{ch}-{ts}", s.name))
+                .collect();
             for (i, &(ts, key, k)) in entries.iter().enumerate() {
                 let folder = if key { "samples" } else { "sweeps" };
                 let ext = if is_cam { "jpg" } else { "pcd.bin" };
                 let filename = format!("{folder}/{ch}/{}__{ch}__{ts}.{ext}", s.logfile);
                 let (p, q, _) = s.ego(ts);
-                self.push("ego_pose", json!({"token": toks[i], "timestamp": ts, "rotation": q, "translation": p}));
+                self.push(
+                    "ego_pose",
+                    json!({"token": toks[i], "timestamp": ts, "rotation": q, "translation": p}),
+                );
                 self.push(
                     "sample_data",
                     json!({"token": toks[i], "sample_token": sample_tok(k), "ego_pose_token": toks[i],
@@ -563,13 +643,21 @@ impl<'a> Writer<'a> {
             .map(|u| json!({"utime": u, "value": s.yaw_rate * 10.0 + (u - s.t0_us) as f64 * 1e-9}))
             .collect();
         let dir = self.root.join("can_bus");
-        write_json(&dir.join(format!("{}_pose.json", s.name)), &Value::Array(pose))?;
-        write_json(&dir.join(format!("{}_steeranglefeedback.json", s.name)), &Value::Array(steer))
+        write_json(
+            &dir.join(format!("{}_pose.json", s.name)),
+            &Value::Array(pose),
+        )?;
+        write_json(
+            &dir.join(format!("{}_steeranglefeedback.json", s.name)),
+            &Value::Array(steer),
+        )
     }
 }
 
 fn jpeg_bytes(w: u32, h: u32) -> std::io::Result<Vec<u8>> {
-    let img = image::RgbImage::from_fn(w, h, |x, y| image::Rgb([(x * 7) as u8, (y * 11) as u8, 128]));
+    let img = image::RgbImage::from_fn(w, h, |x, y| {
+        image::Rgb([(x * 7) as u8, (y * 11) as u8, 128])
+    });
     let mut out = Vec::new();
     image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90)
         .encode_image(&img)
@@ -607,7 +695,10 @@ impl MapBuilder {
 
     fn node(&mut self, p: [f64; 2]) -> String {
         let t = self.id("node");
-        self.layers.entry("node").or_default().push(json!({"token": t, "x": p[0], "y": p[1]}));
+        self.layers
+            .entry("node")
+            .or_default()
+            .push(json!({"token": t, "x": p[0], "y": p[1]}));
         t
     }
 
@@ -615,7 +706,10 @@ impl MapBuilder {
     pub fn line(&mut self, pts: &[[f64; 2]]) -> String {
         let nodes: Vec<String> = pts.iter().map(|p| self.node(*p)).collect();
         let t = self.id("line");
-        self.layers.entry("line").or_default().push(json!({"token": t, "node_tokens": nodes}));
+        self.layers
+            .entry("line")
+            .or_default()
+            .push(json!({"token": t, "node_tokens": nodes}));
         t
     }
 
@@ -623,7 +717,10 @@ impl MapBuilder {
     pub fn polygon(&mut self, pts: &[[f64; 2]]) -> String {
         let nodes: Vec<String> = pts.iter().map(|p| self.node(*p)).collect();
         let t = self.id("polygon");
-        self.layers.entry("polygon").or_default().push(json!({"token": t, "exterior_node_tokens": nodes, "holes": []}));
+        self.layers
+            .entry("polygon")
+            .or_default()
+            .push(json!({"token": t, "exterior_node_tokens": nodes, "holes": []}));
         t
     }
 
@@ -637,7 +734,8 @@ impl MapBuilder {
             rec["right_lane_divider_segments"] = json!([]);
             rec["lane_type"] = json!("CAR");
             self.arcline.insert(t.clone(), json!([]));
-            self.connectivity.insert(t.clone(), json!({"incoming": [], "outgoing": []}));
+            self.connectivity
+                .insert(t.clone(), json!({"incoming": [], "outgoing": []}));
         }
         self.layers.entry(layer).or_default().push(rec);
         t
@@ -647,7 +745,10 @@ impl MapBuilder {
     pub fn line_record(&mut self, layer: &'static str, pts: &[[f64; 2]]) -> String {
         let l = self.line(pts);
         let t = self.id(layer);
-        self.layers.entry(layer).or_default().push(json!({"token": t, "line_token": l}));
+        self.layers
+            .entry(layer)
+            .or_default()
+            .push(json!({"token": t, "line_token": l}));
         t
     }
 
@@ -655,23 +756,37 @@ impl MapBuilder {
     pub fn road(&mut self, s: &SceneSpec) {
         let (c, sn) = (s.yaw0.cos(), s.yaw0.sin());
         let g = |u: f64, v: f64| [s.start[0] + c * u - sn * v, s.start[1] + sn * u + c * v];
-        let rect = |va: f64, vb: f64, ua: f64, ub: f64| [g(ua, va), g(ub, va), g(ub, vb), g(ua, vb)];
+        let rect =
+            |va: f64, vb: f64, ua: f64, ub: f64| [g(ua, va), g(ub, va), g(ub, vb), g(ua, vb)];
         let (u0, u1) = ROAD_U;
         let w = ROAD_HALF_WIDTH;
         let road = rect(-w, w, u0, u1);
         let p = self.polygon(&road);
         let da = self.id("drivable_area");
-        self.layers.entry("drivable_area").or_default().push(json!({"token": da, "polygon_tokens": [p]}));
+        self.layers
+            .entry("drivable_area")
+            .or_default()
+            .push(json!({"token": da, "polygon_tokens": [p]}));
         let rs = self.id("road_segment");
         self.layers
             .entry("road_segment")
             .or_default()
             .push(json!({"token": rs, "polygon_token": p, "is_intersection": false, "drivable_area_token": da}));
-        for (va, vb) in [(-w, LANE_DIVIDER_V), (LANE_DIVIDER_V, ROAD_DIVIDER_V), (ROAD_DIVIDER_V, w)] {
+        for (va, vb) in [
+            (-w, LANE_DIVIDER_V),
+            (LANE_DIVIDER_V, ROAD_DIVIDER_V),
+            (ROAD_DIVIDER_V, w),
+        ] {
             self.polygon_record("lane", &rect(va, vb, u0, u1));
         }
-        self.line_record("lane_divider", &[g(u0, LANE_DIVIDER_V), g(u1, LANE_DIVIDER_V)]);
-        self.line_record("road_divider", &[g(u0, ROAD_DIVIDER_V), g(u1, ROAD_DIVIDER_V)]);
+        self.line_record(
+            "lane_divider",
+            &[g(u0, LANE_DIVIDER_V), g(u1, LANE_DIVIDER_V)],
+        );
+        self.line_record(
+            "road_divider",
+            &[g(u0, ROAD_DIVIDER_V), g(u1, ROAD_DIVIDER_V)],
+        );
         self.polygon_record("ped_crossing", &rect(-w, w, CROSSING_U.0, CROSSING_U.1));
     }
 
@@ -697,10 +812,16 @@ impl MapBuilder {
             "traffic_light",
             "lane_connector",
         ] {
-            m.insert(k.into(), Value::Array(self.layers.get(k).cloned().unwrap_or_default()));
+            m.insert(
+                k.into(),
+                Value::Array(self.layers.get(k).cloned().unwrap_or_default()),
+            );
         }
         m.insert("arcline_path_3".into(), Value::Object(self.arcline.clone()));
-        m.insert("connectivity".into(), Value::Object(self.connectivity.clone()));
+        m.insert(
+            "connectivity".into(),
+            Value::Object(self.connectivity.clone()),
+        );
         Value::Object(m)
     }
 }

@@ -80,7 +80,11 @@ pub enum LineLayer {
 
 impl LineLayer {
     /// All line layers.
-    pub const ALL: [LineLayer; 3] = [LineLayer::RoadDivider, LineLayer::LaneDivider, LineLayer::TrafficLight];
+    pub const ALL: [LineLayer; 3] = [
+        LineLayer::RoadDivider,
+        LineLayer::LaneDivider,
+        LineLayer::TrafficLight,
+    ];
 
     /// The JSON key.
     pub fn name(self) -> &'static str {
@@ -249,7 +253,9 @@ pub struct MapExpansion {
 impl MapExpansion {
     /// Path of `maps/expansion/<location>.json`.
     pub fn path(root: &Path, location: &str) -> PathBuf {
-        root.join("maps").join("expansion").join(format!("{location}.json"))
+        root.join("maps")
+            .join("expansion")
+            .join(format!("{location}.json"))
     }
 
     /// Reads `maps/expansion/<location>.json` under the dataroot.
@@ -259,42 +265,70 @@ impl MapExpansion {
 
     /// Reads a map expansion file.
     pub fn read(path: &Path, location: &str) -> Result<Self, MapExpansionError> {
-        let file = File::open(path).map_err(|source| MapExpansionError::Io { path: path.to_path_buf(), source })?;
-        let raw: RawMap = serde_json::from_reader(BufReader::with_capacity(1 << 20, file))
-            .map_err(|e| MapExpansionError::Json { path: path.to_path_buf(), message: e.to_string() })?;
-        if raw.version.as_str() < "1.3" {
-            return Err(MapExpansionError::OutdatedVersion { path: path.to_path_buf(), found: raw.version });
-        }
-        let bad = |layer: &'static str, token: &str, message: String| MapExpansionError::BadRecord {
+        let file = File::open(path).map_err(|source| MapExpansionError::Io {
             path: path.to_path_buf(),
-            layer,
-            token: token.to_owned(),
-            message,
-        };
-        let nodes: HashMap<&str, Coord<f64>> =
-            raw.node.iter().map(|n| (n.token.as_str(), Coord { x: n.x, y: n.y })).collect();
+            source,
+        })?;
+        let raw: RawMap = serde_json::from_reader(BufReader::with_capacity(1 << 20, file))
+            .map_err(|e| MapExpansionError::Json {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?;
+        if raw.version.as_str() < "1.3" {
+            return Err(MapExpansionError::OutdatedVersion {
+                path: path.to_path_buf(),
+                found: raw.version,
+            });
+        }
+        let bad =
+            |layer: &'static str, token: &str, message: String| MapExpansionError::BadRecord {
+                path: path.to_path_buf(),
+                layer,
+                token: token.to_owned(),
+                message,
+            };
+        let nodes: HashMap<&str, Coord<f64>> = raw
+            .node
+            .iter()
+            .map(|n| (n.token.as_str(), Coord { x: n.x, y: n.y }))
+            .collect();
         let coords = |layer: &'static str,
                       owner: &str,
                       tokens: &[String]|
          -> Result<Vec<Coord<f64>>, MapExpansionError> {
             tokens
                 .iter()
-                .map(|t| nodes.get(t.as_str()).copied().ok_or_else(|| bad(layer, owner, format!("missing node {t:?}"))))
+                .map(|t| {
+                    nodes
+                        .get(t.as_str())
+                        .copied()
+                        .ok_or_else(|| bad(layer, owner, format!("missing node {t:?}")))
+                })
                 .collect()
         };
-        let mut lines_by_token: HashMap<&str, LineString<f64>> = HashMap::with_capacity(raw.line.len());
+        let mut lines_by_token: HashMap<&str, LineString<f64>> =
+            HashMap::with_capacity(raw.line.len());
         for l in &raw.line {
             let c = coords("line", &l.token, &l.node_tokens)?;
             if c.len() < 2 {
-                return Err(bad("line", &l.token, format!("{} node(s), need at least 2", c.len())));
+                return Err(bad(
+                    "line",
+                    &l.token,
+                    format!("{} node(s), need at least 2", c.len()),
+                ));
             }
             lines_by_token.insert(&l.token, LineString::new(c));
         }
-        let mut polygons_by_token: HashMap<&str, Polygon<f64>> = HashMap::with_capacity(raw.polygon.len());
+        let mut polygons_by_token: HashMap<&str, Polygon<f64>> =
+            HashMap::with_capacity(raw.polygon.len());
         for p in &raw.polygon {
             let ext = coords("polygon", &p.token, &p.exterior_node_tokens)?;
             if ext.len() < 3 {
-                return Err(bad("polygon", &p.token, format!("{} exterior node(s), need at least 3", ext.len())));
+                return Err(bad(
+                    "polygon",
+                    &p.token,
+                    format!("{} exterior node(s), need at least 3", ext.len()),
+                ));
             }
             let holes = p
                 .holes
@@ -303,17 +337,28 @@ impl MapExpansion {
                 .collect::<Result<Vec<_>, _>>()?;
             polygons_by_token.insert(&p.token, Polygon::new(LineString::new(ext), holes));
         }
-        let polygon_of = |layer: PolygonLayer, owner: &str, pt: &str| -> Result<MapPolygon, MapExpansionError> {
-            let polygon = polygons_by_token
-                .get(pt)
-                .cloned()
-                .ok_or_else(|| bad(layer.name(), owner, format!("missing polygon {pt:?}")))?;
-            let bbox =
-                polygon.exterior().bounding_rect().ok_or_else(|| bad(layer.name(), owner, "empty polygon".into()))?;
-            Ok(MapPolygon { token: owner.to_owned(), polygon, bbox })
-        };
-        let simple = |layer: PolygonLayer, recs: &[PolygonRecord]| -> Result<Vec<MapPolygon>, MapExpansionError> {
-            recs.iter().map(|r| polygon_of(layer, &r.token, &r.polygon_token)).collect()
+        let polygon_of =
+            |layer: PolygonLayer, owner: &str, pt: &str| -> Result<MapPolygon, MapExpansionError> {
+                let polygon = polygons_by_token
+                    .get(pt)
+                    .cloned()
+                    .ok_or_else(|| bad(layer.name(), owner, format!("missing polygon {pt:?}")))?;
+                let bbox = polygon
+                    .exterior()
+                    .bounding_rect()
+                    .ok_or_else(|| bad(layer.name(), owner, "empty polygon".into()))?;
+                Ok(MapPolygon {
+                    token: owner.to_owned(),
+                    polygon,
+                    bbox,
+                })
+            };
+        let simple = |layer: PolygonLayer,
+                      recs: &[PolygonRecord]|
+         -> Result<Vec<MapPolygon>, MapExpansionError> {
+            recs.iter()
+                .map(|r| polygon_of(layer, &r.token, &r.polygon_token))
+                .collect()
         };
         let mut drivable = Vec::new();
         for r in &raw.drivable_area {
@@ -337,24 +382,43 @@ impl MapExpansion {
             simple(PolygonLayer::CarparkArea, &raw.carpark_area)?,
             simple(PolygonLayer::LaneConnector, &raw.lane_connector)?,
         ];
-        let line_layer = |layer: LineLayer, recs: &[LineRecord]| -> Result<Vec<MapLine>, MapExpansionError> {
-            recs.iter()
-                .map(|r| {
-                    let line = lines_by_token
-                        .get(r.line_token.as_str())
-                        .cloned()
-                        .ok_or_else(|| bad(layer.name(), &r.token, format!("missing line {:?}", r.line_token)))?;
-                    let bbox = line.bounding_rect().ok_or_else(|| bad(layer.name(), &r.token, "empty line".into()))?;
-                    Ok(MapLine { token: r.token.clone(), line, bbox })
-                })
-                .collect()
-        };
+        let line_layer =
+            |layer: LineLayer, recs: &[LineRecord]| -> Result<Vec<MapLine>, MapExpansionError> {
+                recs.iter()
+                    .map(|r| {
+                        let line = lines_by_token
+                            .get(r.line_token.as_str())
+                            .cloned()
+                            .ok_or_else(|| {
+                                bad(
+                                    layer.name(),
+                                    &r.token,
+                                    format!("missing line {:?}", r.line_token),
+                                )
+                            })?;
+                        let bbox = line
+                            .bounding_rect()
+                            .ok_or_else(|| bad(layer.name(), &r.token, "empty line".into()))?;
+                        Ok(MapLine {
+                            token: r.token.clone(),
+                            line,
+                            bbox,
+                        })
+                    })
+                    .collect()
+            };
         let lines = [
             line_layer(LineLayer::RoadDivider, &raw.road_divider)?,
             line_layer(LineLayer::LaneDivider, &raw.lane_divider)?,
             line_layer(LineLayer::TrafficLight, &raw.traffic_light)?,
         ];
-        Ok(Self { location: location.to_owned(), version: raw.version, canvas_edge: raw.canvas_edge, polygons, lines })
+        Ok(Self {
+            location: location.to_owned(),
+            version: raw.version,
+            canvas_edge: raw.canvas_edge,
+            polygons,
+            lines,
+        })
     }
 
     /// The polygons of a layer, in file order.
@@ -409,10 +473,24 @@ mod tests {
         let p = dir.path().join("m.json");
         std::fs::write(&p, minimal("").replace(r#""lane_connector":[],"#, "")).unwrap();
         let err = MapExpansion::read(&p, "m").unwrap_err().to_string();
-        assert!(err.contains("lane_connector") && err.contains("m.json"), "{err}");
-        std::fs::write(&p, minimal("").replace(r#""version":"1.3""#, r#""version":"1.2""#)).unwrap();
-        assert!(matches!(MapExpansion::read(&p, "m"), Err(MapExpansionError::OutdatedVersion { .. })));
-        std::fs::write(&p, minimal("").replace(r#""n1","n2"]}],"#, r#""n1","nX"]}],"#)).unwrap();
+        assert!(
+            err.contains("lane_connector") && err.contains("m.json"),
+            "{err}"
+        );
+        std::fs::write(
+            &p,
+            minimal("").replace(r#""version":"1.3""#, r#""version":"1.2""#),
+        )
+        .unwrap();
+        assert!(matches!(
+            MapExpansion::read(&p, "m"),
+            Err(MapExpansionError::OutdatedVersion { .. })
+        ));
+        std::fs::write(
+            &p,
+            minimal("").replace(r#""n1","n2"]}],"#, r#""n1","nX"]}],"#),
+        )
+        .unwrap();
         let err = MapExpansion::read(&p, "m").unwrap_err().to_string();
         assert!(err.contains("nX") && err.contains("l1"), "{err}");
     }

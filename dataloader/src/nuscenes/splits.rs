@@ -67,7 +67,10 @@ pub fn required_version_suffix(split: &str) -> Option<&'static str> {
 
 /// The scene names of an official split, `None` for a name that is not official.
 pub fn official_split(split: &str) -> Option<&'static [&'static str]> {
-    official_splits::ALL.iter().find(|(n, _)| *n == split).map(|(_, s)| *s)
+    official_splits::ALL
+        .iter()
+        .find(|(n, _)| *n == split)
+        .map(|(_, s)| *s)
 }
 
 /// Whether `split` is one of the seven official names.
@@ -94,15 +97,24 @@ impl Splits {
     pub fn load(root: &Path, version: &str) -> Result<Self, SplitError> {
         let path = Self::custom_path(root, version);
         let custom = if path.is_file() {
-            let text = std::fs::read_to_string(&path)
-                .map_err(|e| SplitError::InvalidFile { path: path.clone(), message: e.to_string() })?;
-            let map: BTreeMap<String, serde_json::Value> = serde_json::from_str(&text)
-                .map_err(|e| SplitError::InvalidFile { path: path.clone(), message: e.to_string() })?;
+            let text = std::fs::read_to_string(&path).map_err(|e| SplitError::InvalidFile {
+                path: path.clone(),
+                message: e.to_string(),
+            })?;
+            let map: BTreeMap<String, serde_json::Value> =
+                serde_json::from_str(&text).map_err(|e| SplitError::InvalidFile {
+                    path: path.clone(),
+                    message: e.to_string(),
+                })?;
             let mut out = BTreeMap::new();
             for (name, v) in map {
                 let scenes = v
                     .as_array()
-                    .and_then(|a| a.iter().map(|s| s.as_str().map(str::to_owned)).collect::<Option<Vec<_>>>())
+                    .and_then(|a| {
+                        a.iter()
+                            .map(|s| s.as_str().map(str::to_owned))
+                            .collect::<Option<Vec<_>>>()
+                    })
                     .ok_or_else(|| SplitError::InvalidFile {
                         path: path.clone(),
                         message: format!("custom split {name:?} must be a list of scene names"),
@@ -113,7 +125,11 @@ impl Splits {
         } else {
             None
         };
-        Ok(Self { version: version.to_owned(), path, custom })
+        Ok(Self {
+            version: version.to_owned(),
+            path,
+            custom,
+        })
     }
 
     /// The scene names of `split` (official, with the version check, or custom).
@@ -121,19 +137,29 @@ impl Splits {
         if let Some(scenes) = official_split(split) {
             let needs = required_version_suffix(split).unwrap_or_default();
             if !self.version.ends_with(needs) {
-                return Err(SplitError::WrongVersion { split: split.to_owned(), version: self.version.clone(), needs });
+                return Err(SplitError::WrongVersion {
+                    split: split.to_owned(),
+                    version: self.version.clone(),
+                    needs,
+                });
             }
             return Ok(scenes.iter().map(|s| (*s).to_owned()).collect());
         }
         let custom = self
             .custom
             .as_ref()
-            .ok_or_else(|| SplitError::NoSplitsFile { split: split.to_owned(), path: self.path.clone() })?;
-        custom.get(split).cloned().ok_or_else(|| SplitError::UnknownSplit {
-            split: split.to_owned(),
-            path: self.path.clone(),
-            available: custom.keys().cloned().collect(),
-        })
+            .ok_or_else(|| SplitError::NoSplitsFile {
+                split: split.to_owned(),
+                path: self.path.clone(),
+            })?;
+        custom
+            .get(split)
+            .cloned()
+            .ok_or_else(|| SplitError::UnknownSplit {
+                split: split.to_owned(),
+                path: self.path.clone(),
+                available: custom.keys().cloned().collect(),
+            })
     }
 
     /// The names usable with this version: the compatible official splits (devkit order), then
@@ -153,7 +179,10 @@ impl Splits {
 
     /// The custom split names (from `splits.json`), sorted.
     pub fn custom_names(&self) -> Vec<String> {
-        self.custom.as_ref().map(|c| c.keys().cloned().collect()).unwrap_or_default()
+        self.custom
+            .as_ref()
+            .map(|c| c.keys().cloned().collect())
+            .unwrap_or_default()
     }
 }
 
@@ -167,12 +196,21 @@ mod tests {
         assert_eq!(official_split("val").map(<[_]>::len), Some(150));
         assert_eq!(official_split("test").map(<[_]>::len), Some(150));
         assert_eq!(official_split("mini_train").map(<[_]>::len), Some(8));
-        assert_eq!(official_split("mini_val"), Some(&["scene-0103", "scene-0916"][..]));
-        let mut all: Vec<&str> =
-            ["train", "val", "test"].iter().flat_map(|s| official_split(s).unwrap().iter().copied()).collect();
+        assert_eq!(
+            official_split("mini_val"),
+            Some(&["scene-0103", "scene-0916"][..])
+        );
+        let mut all: Vec<&str> = ["train", "val", "test"]
+            .iter()
+            .flat_map(|s| official_split(s).unwrap().iter().copied())
+            .collect();
         all.sort();
         all.dedup();
-        assert_eq!(all.len(), 1000, "train + val + test are 1000 distinct scenes");
+        assert_eq!(
+            all.len(),
+            1000,
+            "train + val + test are 1000 distinct scenes"
+        );
         let mut td: Vec<&str> = official_split("train_detect")
             .unwrap()
             .iter()
@@ -180,7 +218,11 @@ mod tests {
             .copied()
             .collect();
         td.sort();
-        assert_eq!(td, official_split("train").unwrap(), "train = sorted(train_detect + train_track)");
+        assert_eq!(
+            td,
+            official_split("train").unwrap(),
+            "train = sorted(train_detect + train_track)"
+        );
     }
 
     #[test]
@@ -188,11 +230,26 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         std::fs::create_dir_all(dir.path().join("v1.0-mini")).unwrap();
         let s = Splits::load(dir.path(), "v1.0-mini").unwrap();
-        assert_eq!(s.scenes("mini_val").unwrap(), vec!["scene-0103", "scene-0916"]);
+        assert_eq!(
+            s.scenes("mini_val").unwrap(),
+            vec!["scene-0103", "scene-0916"]
+        );
         let err = s.scenes("val").unwrap_err();
-        assert!(matches!(err, SplitError::WrongVersion { needs: "trainval", .. }), "{err}");
+        assert!(
+            matches!(
+                err,
+                SplitError::WrongVersion {
+                    needs: "trainval",
+                    ..
+                }
+            ),
+            "{err}"
+        );
         assert_eq!(s.names(), vec!["mini_train", "mini_val"]);
-        assert!(matches!(s.scenes("synth_all"), Err(SplitError::NoSplitsFile { .. })));
+        assert!(matches!(
+            s.scenes("synth_all"),
+            Err(SplitError::NoSplitsFile { .. })
+        ));
     }
 
     #[test]
@@ -205,19 +262,29 @@ mod tests {
         )
         .unwrap();
         let s = Splits::load(dir.path(), "v1.0-trainval").unwrap();
-        assert_eq!(s.scenes("synth_all").unwrap(), vec!["scene-0061", "scene-0103"]);
+        assert_eq!(
+            s.scenes("synth_all").unwrap(),
+            vec!["scene-0061", "scene-0103"]
+        );
         // the official name wins over the custom entry of the same name
         assert_eq!(s.scenes("val").unwrap().len(), 150);
         let err = s.scenes("nope").unwrap_err();
         assert!(err.to_string().contains("synth_all"), "{err}");
-        assert_eq!(s.names(), vec!["train", "val", "train_detect", "train_track", "synth_all"]);
+        assert_eq!(
+            s.names(),
+            vec!["train", "val", "train_detect", "train_track", "synth_all"]
+        );
     }
 
     #[test]
     fn malformed_splits_json_is_an_error() {
         let dir = tempfile::tempdir().unwrap();
         std::fs::create_dir_all(dir.path().join("v1.0-mini")).unwrap();
-        std::fs::write(dir.path().join("v1.0-mini/splits.json"), r#"{"a":"scene-0001"}"#).unwrap();
+        std::fs::write(
+            dir.path().join("v1.0-mini/splits.json"),
+            r#"{"a":"scene-0001"}"#,
+        )
+        .unwrap();
         let err = Splits::load(dir.path(), "v1.0-mini").unwrap_err();
         assert!(err.to_string().contains("list of scene names"), "{err}");
     }

@@ -416,7 +416,9 @@ impl TableError {
     /// The file the error is about.
     pub fn path(&self) -> &Path {
         match self {
-            TableError::Io { path, .. } | TableError::Json { path, .. } | TableError::Record { path, .. } => path,
+            TableError::Io { path, .. }
+            | TableError::Json { path, .. }
+            | TableError::Record { path, .. } => path,
         }
     }
 }
@@ -430,8 +432,12 @@ enum FastReadError {
 }
 
 fn read_fast<T: Record>(path: &Path) -> Result<Vec<T>, FastReadError> {
-    let file =
-        File::open(path).map_err(|source| FastReadError::Other(TableError::Io { path: path.to_path_buf(), source }))?;
+    let file = File::open(path).map_err(|source| {
+        FastReadError::Other(TableError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+    })?;
     serde_json::from_reader::<_, Vec<T>>(BufReader::with_capacity(1 << 20, file)).map_err(|e| {
         if e.is_io() {
             FastReadError::Other(TableError::Io {
@@ -454,7 +460,11 @@ pub fn read_table<T: Record>(path: &Path) -> Result<Vec<T>, TableError> {
         Err(FastReadError::Data(e)) => {
             // The JSON is well formed but some record does not fit the schema: locate it.
             let (_, mut errors) = read_table_lenient::<T>(path)?;
-            if errors.is_empty() { Err(json_error(path, &e)) } else { Err(errors.swap_remove(0)) }
+            if errors.is_empty() {
+                Err(json_error(path, &e))
+            } else {
+                Err(errors.swap_remove(0))
+            }
         }
     }
 }
@@ -474,25 +484,40 @@ pub fn read_table_all<T: Record>(path: &Path) -> Result<(Vec<T>, Vec<TableError>
 /// Reads a table file record by record through `serde_json::Value` (slow, for files known to hold
 /// bad records): the records that fit and one [`TableError::Record`] per record that does not.
 pub fn read_table_lenient<T: Record>(path: &Path) -> Result<(Vec<T>, Vec<TableError>), TableError> {
-    let file = File::open(path).map_err(|source| TableError::Io { path: path.to_path_buf(), source })?;
+    let file = File::open(path).map_err(|source| TableError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     let values: Vec<serde_json::Value> =
-        serde_json::from_reader(BufReader::with_capacity(1 << 20, file)).map_err(|e| json_error(path, &e))?;
+        serde_json::from_reader(BufReader::with_capacity(1 << 20, file))
+            .map_err(|e| json_error(path, &e))?;
     let mut rows = Vec::with_capacity(values.len());
     let mut errors = Vec::new();
     for (index, value) in values.into_iter().enumerate() {
-        let token = value.get("token").and_then(|t| t.as_str()).map(str::to_owned);
+        let token = value
+            .get("token")
+            .and_then(|t| t.as_str())
+            .map(str::to_owned);
         match T::deserialize(value) {
             Ok(r) => rows.push(r),
-            Err(e) => {
-                errors.push(TableError::Record { path: path.to_path_buf(), index, token, message: e.to_string() })
-            }
+            Err(e) => errors.push(TableError::Record {
+                path: path.to_path_buf(),
+                index,
+                token,
+                message: e.to_string(),
+            }),
         }
     }
     Ok((rows, errors))
 }
 
 fn json_error(path: &Path, e: &serde_json::Error) -> TableError {
-    TableError::Json { path: path.to_path_buf(), line: e.line(), column: e.column(), message: e.to_string() }
+    TableError::Json {
+        path: path.to_path_buf(),
+        line: e.line(),
+        column: e.column(),
+        message: e.to_string(),
+    }
 }
 
 /// The 13 tables of one version folder, as read from disk (no cross-table checks yet).
@@ -532,7 +557,12 @@ impl Tables {
     pub fn read(root: &Path, version: &str) -> Result<Tables, TableError> {
         let p = |t: TableName| t.path(root, version);
         let ((sample_data, ego_pose), (sample_annotation, small)) = rayon::join(
-            || rayon::join(|| read_table(&p(TableName::SampleData)), || read_table(&p(TableName::EgoPose))),
+            || {
+                rayon::join(
+                    || read_table(&p(TableName::SampleData)),
+                    || read_table(&p(TableName::EgoPose)),
+                )
+            },
             || {
                 rayon::join(
                     || read_table(&p(TableName::SampleAnnotation)),
@@ -556,7 +586,12 @@ impl Tables {
         );
         // Report the small tables first: a missing small table usually means a wrong folder.
         let small = small?;
-        Ok(Tables { sample_data: sample_data?, ego_pose: ego_pose?, sample_annotation: sample_annotation?, ..small })
+        Ok(Tables {
+            sample_data: sample_data?,
+            ego_pose: ego_pose?,
+            sample_annotation: sample_annotation?,
+            ..small
+        })
     }
 }
 
@@ -596,7 +631,12 @@ mod tests {
         );
         let err = read_table::<EgoPose>(&p).unwrap_err();
         match &err {
-            TableError::Record { index, token, message, .. } => {
+            TableError::Record {
+                index,
+                token,
+                message,
+                ..
+            } => {
                 assert_eq!(*index, 1);
                 assert_eq!(token.as_deref(), Some("e1"));
                 assert!(message.contains("rotation"), "{message}");
@@ -604,13 +644,20 @@ mod tests {
             other => panic!("unexpected {other:?}"),
         }
         let text = err.to_string();
-        assert!(text.contains("ego_pose.json") && text.contains("e1") && text.contains("rotation"), "{text}");
+        assert!(
+            text.contains("ego_pose.json") && text.contains("e1") && text.contains("rotation"),
+            "{text}"
+        );
     }
 
     #[test]
     fn truncated_json_names_line_and_column() {
         let dir = tempfile::tempdir().unwrap();
-        let p = write(dir.path(), "sensor.json", "[\n{\"token\":\"s\",\"channel\":\"CAM_FRONT\",\n\"modality\":\"cam");
+        let p = write(
+            dir.path(),
+            "sensor.json",
+            "[\n{\"token\":\"s\",\"channel\":\"CAM_FRONT\",\n\"modality\":\"cam",
+        );
         let err = read_table::<Sensor>(&p).unwrap_err();
         match err {
             TableError::Json { line, column, .. } => {
@@ -624,7 +671,11 @@ mod tests {
     #[test]
     fn unknown_modality_is_a_record_error() {
         let dir = tempfile::tempdir().unwrap();
-        let p = write(dir.path(), "sensor.json", r#"[{"token":"s","channel":"X","modality":"sonar"}]"#);
+        let p = write(
+            dir.path(),
+            "sensor.json",
+            r#"[{"token":"s","channel":"X","modality":"sonar"}]"#,
+        );
         let (rows, errors) = read_table_lenient::<Sensor>(&p).unwrap();
         assert!(rows.is_empty());
         assert_eq!(errors.len(), 1);
@@ -640,7 +691,10 @@ mod tests {
             r#"[{"token":"1","level":"v0-40"},{"token":"2"},{"token":"3","level":"v60-80"},{"level":"x"}]"#,
         );
         let (rows, errors) = read_table_all::<Visibility>(&p).unwrap();
-        assert_eq!(rows.iter().map(|r| r.token.as_str()).collect::<Vec<_>>(), ["1", "3"]);
+        assert_eq!(
+            rows.iter().map(|r| r.token.as_str()).collect::<Vec<_>>(),
+            ["1", "3"]
+        );
         let bad: Vec<(usize, Option<&str>)> = errors
             .iter()
             .map(|e| match e {
@@ -663,7 +717,11 @@ mod tests {
             camera_intrinsic: vec![],
         };
         assert_eq!(cs.intrinsic(), None);
-        cs.camera_intrinsic = vec![vec![1.0, 0.0, 2.0], vec![0.0, 1.0, 3.0], vec![0.0, 0.0, 1.0]];
+        cs.camera_intrinsic = vec![
+            vec![1.0, 0.0, 2.0],
+            vec![0.0, 1.0, 3.0],
+            vec![0.0, 0.0, 1.0],
+        ];
         assert_eq!(cs.intrinsic().unwrap()[0][2], 2.0);
     }
 }

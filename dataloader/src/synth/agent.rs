@@ -54,7 +54,10 @@ impl AgentKind {
 
     /// Whether the kind is a pedestrian.
     pub fn is_pedestrian(self) -> bool {
-        matches!(self, AgentKind::Adult | AgentKind::Child | AgentKind::Worker)
+        matches!(
+            self,
+            AgentKind::Adult | AgentKind::Child | AgentKind::Worker
+        )
     }
 
     /// Whether the kind is a two-wheeler.
@@ -153,43 +156,108 @@ const CLOTHES: [[f32; 3]; 9] = [
     [0.30, 0.55, 0.70],
 ];
 
-const TROUSERS: [[f32; 3]; 5] = [[0.08, 0.09, 0.15], [0.12, 0.12, 0.12], [0.30, 0.28, 0.22], [0.45, 0.40, 0.30], [0.20, 0.25, 0.40]];
+const TROUSERS: [[f32; 3]; 5] = [
+    [0.08, 0.09, 0.15],
+    [0.12, 0.12, 0.12],
+    [0.30, 0.28, 0.22],
+    [0.45, 0.40, 0.30],
+    [0.20, 0.25, 0.40],
+];
 
 impl Look {
     /// A random look for an agent of `kind`.
     pub fn for_agent(kind: AgentKind, rng: &mut ChaCha8Rng) -> Self {
         let pick = |rng: &mut ChaCha8Rng, set: &[[f32; 3]]| set[rng.random_range(0..set.len())];
         match kind {
-            AgentKind::Car => Look { style: LookStyle::Car, primary: pick(rng, &CAR_COLOURS), secondary: [0.1, 0.1, 0.1] },
+            AgentKind::Car => Look {
+                style: LookStyle::Car,
+                primary: pick(rng, &CAR_COLOURS),
+                secondary: [0.1, 0.1, 0.1],
+            },
             AgentKind::Truck => Look {
                 style: LookStyle::Truck,
                 primary: pick(rng, &CAR_COLOURS),
-                secondary: pick(rng, &[[0.9, 0.9, 0.88], [0.75, 0.75, 0.78], [0.2, 0.35, 0.6], [0.55, 0.1, 0.1]]),
+                secondary: pick(
+                    rng,
+                    &[
+                        [0.9, 0.9, 0.88],
+                        [0.75, 0.75, 0.78],
+                        [0.2, 0.35, 0.6],
+                        [0.55, 0.1, 0.1],
+                    ],
+                ),
             },
             AgentKind::Bus => Look {
                 style: LookStyle::Bus,
-                primary: pick(rng, &[[0.75, 0.10, 0.10], [0.92, 0.92, 0.90], [0.15, 0.45, 0.25], [0.10, 0.30, 0.65], [0.95, 0.70, 0.10]]),
+                primary: pick(
+                    rng,
+                    &[
+                        [0.75, 0.10, 0.10],
+                        [0.92, 0.92, 0.90],
+                        [0.15, 0.45, 0.25],
+                        [0.10, 0.30, 0.65],
+                        [0.95, 0.70, 0.10],
+                    ],
+                ),
                 secondary: [0.9, 0.9, 0.9],
             },
-            AgentKind::Trailer => Look { style: LookStyle::Trailer, primary: pick(rng, &[[0.85, 0.85, 0.83], [0.6, 0.62, 0.65], [0.3, 0.4, 0.55]]), secondary: [0.1, 0.1, 0.1] },
-            AgentKind::ConstructionVehicle => Look { style: LookStyle::Construction, primary: [0.95, 0.68, 0.05], secondary: [0.08, 0.08, 0.08] },
-            AgentKind::Motorcycle | AgentKind::Bicycle => Look { style: LookStyle::Rider, primary: pick(rng, &CLOTHES), secondary: pick(rng, &TROUSERS) },
-            AgentKind::Adult | AgentKind::Child => Look { style: LookStyle::Person, primary: pick(rng, &CLOTHES), secondary: pick(rng, &TROUSERS) },
-            AgentKind::Worker => Look { style: LookStyle::Worker, primary: pick(rng, &[[1.0, 0.45, 0.0], [0.85, 0.95, 0.1]]), secondary: [0.12, 0.14, 0.25] },
+            AgentKind::Trailer => Look {
+                style: LookStyle::Trailer,
+                primary: pick(
+                    rng,
+                    &[[0.85, 0.85, 0.83], [0.6, 0.62, 0.65], [0.3, 0.4, 0.55]],
+                ),
+                secondary: [0.1, 0.1, 0.1],
+            },
+            AgentKind::ConstructionVehicle => Look {
+                style: LookStyle::Construction,
+                primary: [0.95, 0.68, 0.05],
+                secondary: [0.08, 0.08, 0.08],
+            },
+            AgentKind::Motorcycle | AgentKind::Bicycle => Look {
+                style: LookStyle::Rider,
+                primary: pick(rng, &CLOTHES),
+                secondary: pick(rng, &TROUSERS),
+            },
+            AgentKind::Adult | AgentKind::Child => Look {
+                style: LookStyle::Person,
+                primary: pick(rng, &CLOTHES),
+                secondary: pick(rng, &TROUSERS),
+            },
+            AgentKind::Worker => Look {
+                style: LookStyle::Worker,
+                primary: pick(rng, &[[1.0, 0.45, 0.0], [0.85, 0.95, 0.1]]),
+                secondary: [0.12, 0.14, 0.25],
+            },
             AgentKind::Barrier => Look {
                 style: LookStyle::Barrier,
                 primary: pick(rng, &[[0.85, 0.08, 0.08], [0.95, 0.55, 0.05]]),
                 secondary: [0.95, 0.95, 0.95],
             },
-            AgentKind::Cone => Look { style: LookStyle::Cone, primary: [1.0, 0.38, 0.02], secondary: [0.97, 0.97, 0.97] },
+            AgentKind::Cone => Look {
+                style: LookStyle::Cone,
+                primary: [1.0, 0.38, 0.02],
+                secondary: [0.97, 0.97, 0.97],
+            },
         }
     }
 
     /// The facade look of building style `style`.
     pub fn building(style: u8) -> Self {
-        let facades = [[0.72, 0.70, 0.66], [0.80, 0.76, 0.68], [0.55, 0.35, 0.28], [0.62, 0.66, 0.70], [0.88, 0.86, 0.82], [0.45, 0.47, 0.50]];
+        let facades = [
+            [0.72, 0.70, 0.66],
+            [0.80, 0.76, 0.68],
+            [0.55, 0.35, 0.28],
+            [0.62, 0.66, 0.70],
+            [0.88, 0.86, 0.82],
+            [0.45, 0.47, 0.50],
+        ];
         let f = facades[style as usize % facades.len()];
-        Look { style: LookStyle::Building, primary: f, secondary: [0.18, 0.22, 0.28] }
+        Look {
+            style: LookStyle::Building,
+            primary: f,
+            secondary: [0.18, 0.22, 0.28],
+        }
     }
 }
 
@@ -264,6 +332,15 @@ impl Driver {
 
     /// The ego driver: calm, comfort-limited.
     pub fn ego() -> Self {
-        Driver { speed_factor: 1.0, max_speed: 30.0, accel: 1.5, decel: 2.0, headway: 1.4, min_gap: 2.5, lateral_accel: 2.0, lateral: 0.0 }
+        Driver {
+            speed_factor: 1.0,
+            max_speed: 30.0,
+            accel: 1.5,
+            decel: 2.0,
+            headway: 1.4,
+            min_gap: 2.5,
+            lateral_accel: 2.0,
+            lateral: 0.0,
+        }
     }
 }

@@ -21,7 +21,11 @@ pub struct Pose2 {
 impl Pose2 {
     /// A pose from a position and a heading.
     pub fn new(p: DVec2, yaw: f64) -> Self {
-        Self { x: p.x, y: p.y, yaw: wrap_angle(yaw) }
+        Self {
+            x: p.x,
+            y: p.y,
+            yaw: wrap_angle(yaw),
+        }
     }
 
     /// Position.
@@ -68,10 +72,17 @@ impl ArcSeg {
         let (lx, ly) = if self.kappa.abs() < 1e-12 {
             (s, 0.0)
         } else {
-            (th.sin() / self.kappa, 2.0 * (th / 2.0).sin().powi(2) / self.kappa)
+            (
+                th.sin() / self.kappa,
+                2.0 * (th / 2.0).sin().powi(2) / self.kappa,
+            )
         };
         let (c, sn) = (self.start.yaw.cos(), self.start.yaw.sin());
-        Pose2 { x: self.start.x + c * lx - sn * ly, y: self.start.y + sn * lx + c * ly, yaw: wrap_angle(self.start.yaw + th) }
+        Pose2 {
+            x: self.start.x + c * lx - sn * ly,
+            y: self.start.y + sn * lx + c * ly,
+            yaw: wrap_angle(self.start.yaw + th),
+        }
     }
 
     /// Pose at the end.
@@ -93,9 +104,17 @@ impl ArcSeg {
             return None;
         }
         if phi.abs() < 1e-12 {
-            return Some(Self { start, kappa: 0.0, len: dist });
+            return Some(Self {
+                start,
+                kappa: 0.0,
+                len: dist,
+            });
         }
-        Some(Self { start, kappa: 2.0 * phi.sin() / dist, len: dist * phi / phi.sin() })
+        Some(Self {
+            start,
+            kappa: 2.0 * phi.sin() / dist,
+            len: dist * phi / phi.sin(),
+        })
     }
 }
 
@@ -117,12 +136,20 @@ impl ArcPath {
             starts.push(acc);
             acc += s.len;
         }
-        Self { segs, starts, length: acc }
+        Self {
+            segs,
+            starts,
+            length: acc,
+        }
     }
 
     /// A straight line from `start`, `len` metres long.
     pub fn straight(start: Pose2, len: f64) -> Self {
-        Self::new(vec![ArcSeg { start, kappa: 0.0, len }])
+        Self::new(vec![ArcSeg {
+            start,
+            kappa: 0.0,
+            len,
+        }])
     }
 
     /// The biarc (two tangent-continuous arcs, equal tangent lengths) from `from` to `to`, which
@@ -135,7 +162,11 @@ impl ArcPath {
             return None;
         }
         let (t0, t1) = (from.dir(), to.dir());
-        if (t0.perp_dot(v) / vl).abs() < 1e-9 && (t1.perp_dot(v) / vl).abs() < 1e-9 && t0.dot(v) > 0.0 && t1.dot(v) > 0.0 {
+        if (t0.perp_dot(v) / vl).abs() < 1e-9
+            && (t1.perp_dot(v) / vl).abs() < 1e-9
+            && t0.dot(v) > 0.0
+            && t1.dot(v) > 0.0
+        {
             return Some(Self::straight(from, vl));
         }
         let t = t0 + t1;
@@ -184,7 +215,11 @@ impl ArcPath {
     /// Pose at arc length `s`, clamped to the path.
     pub fn at(&self, s: f64) -> Pose2 {
         if self.segs.is_empty() {
-            return Pose2 { x: 0.0, y: 0.0, yaw: 0.0 };
+            return Pose2 {
+                x: 0.0,
+                y: 0.0,
+                yaw: 0.0,
+            };
         }
         let s = s.clamp(0.0, self.length);
         let i = self.seg_index(s);
@@ -201,12 +236,20 @@ impl ArcPath {
 
     /// Start pose (exactly the first segment's start).
     pub fn start(&self) -> Pose2 {
-        self.segs.first().map(|s| s.start).unwrap_or(Pose2 { x: 0.0, y: 0.0, yaw: 0.0 })
+        self.segs.first().map(|s| s.start).unwrap_or(Pose2 {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        })
     }
 
     /// End pose.
     pub fn end(&self) -> Pose2 {
-        self.segs.last().map(|s| s.end()).unwrap_or(Pose2 { x: 0.0, y: 0.0, yaw: 0.0 })
+        self.segs.last().map(|s| s.end()).unwrap_or(Pose2 {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+        })
     }
 
     /// Largest absolute curvature.
@@ -223,7 +266,11 @@ impl ArcPath {
             if f < 0.05 {
                 return None;
             }
-            segs.push(ArcSeg { start: s.start.shifted(d), kappa: s.kappa / f, len: s.len * f });
+            segs.push(ArcSeg {
+                start: s.start.shifted(d),
+                kappa: s.kappa / f,
+                len: s.len * f,
+            });
         }
         Some(Self::new(segs))
     }
@@ -247,7 +294,15 @@ impl ArcPath {
     /// The same curve traversed the other way.
     pub fn reversed(&self) -> Self {
         Self::new(
-            self.segs.iter().rev().map(|s| ArcSeg { start: s.end().reversed(), kappa: -s.kappa, len: s.len }).collect(),
+            self.segs
+                .iter()
+                .rev()
+                .map(|s| ArcSeg {
+                    start: s.end().reversed(),
+                    kappa: -s.kappa,
+                    len: s.len,
+                })
+                .collect(),
         )
     }
 
@@ -256,7 +311,11 @@ impl ArcPath {
     pub fn sample(&self, max_step: f64) -> Vec<DVec2> {
         let mut out = Vec::new();
         for seg in &self.segs {
-            let by_angle = if seg.kappa.abs() > 1e-12 { 0.05 / seg.kappa.abs() } else { f64::INFINITY };
+            let by_angle = if seg.kappa.abs() > 1e-12 {
+                0.05 / seg.kappa.abs()
+            } else {
+                f64::INFINITY
+            };
             let step = max_step.min(by_angle).max(1e-3);
             let n = (seg.len / step).ceil().max(1.0) as usize;
             if out.is_empty() {
@@ -273,7 +332,11 @@ impl ArcPath {
     pub fn sample_poses(&self, max_step: f64) -> Vec<Pose2> {
         let mut out = Vec::new();
         for seg in &self.segs {
-            let by_angle = if seg.kappa.abs() > 1e-12 { 0.05 / seg.kappa.abs() } else { f64::INFINITY };
+            let by_angle = if seg.kappa.abs() > 1e-12 {
+                0.05 / seg.kappa.abs()
+            } else {
+                f64::INFINITY
+            };
             let step = max_step.min(by_angle).max(1e-3);
             let n = (seg.len / step).ceil().max(1.0) as usize;
             if out.is_empty() {
@@ -335,19 +398,43 @@ mod tests {
 
     #[test]
     fn arc_quarter_circle() {
-        let seg = ArcSeg { start: Pose2::new(DVec2::ZERO, 0.0), kappa: 0.1, len: 10.0 * FRAC_PI_2 };
-        assert!(close(seg.end(), Pose2::new(DVec2::new(10.0, 10.0), FRAC_PI_2), 1e-9));
+        let seg = ArcSeg {
+            start: Pose2::new(DVec2::ZERO, 0.0),
+            kappa: 0.1,
+            len: 10.0 * FRAC_PI_2,
+        };
+        assert!(close(
+            seg.end(),
+            Pose2::new(DVec2::new(10.0, 10.0), FRAC_PI_2),
+            1e-9
+        ));
         let right = ArcSeg { kappa: -0.1, ..seg };
-        assert!(close(right.end(), Pose2::new(DVec2::new(10.0, -10.0), -FRAC_PI_2), 1e-9));
+        assert!(close(
+            right.end(),
+            Pose2::new(DVec2::new(10.0, -10.0), -FRAC_PI_2),
+            1e-9
+        ));
     }
 
     #[test]
     fn biarc_hits_both_poses() {
         let cases = [
-            (Pose2::new(DVec2::ZERO, 0.0), Pose2::new(DVec2::new(12.0, 12.0), FRAC_PI_2)),
-            (Pose2::new(DVec2::ZERO, 0.0), Pose2::new(DVec2::new(30.0, 4.0), 0.0)),
-            (Pose2::new(DVec2::new(3.0, 1.0), 0.3), Pose2::new(DVec2::new(40.0, -6.0), -0.4)),
-            (Pose2::new(DVec2::ZERO, 0.0), Pose2::new(DVec2::new(25.0, 0.0), 0.0)),
+            (
+                Pose2::new(DVec2::ZERO, 0.0),
+                Pose2::new(DVec2::new(12.0, 12.0), FRAC_PI_2),
+            ),
+            (
+                Pose2::new(DVec2::ZERO, 0.0),
+                Pose2::new(DVec2::new(30.0, 4.0), 0.0),
+            ),
+            (
+                Pose2::new(DVec2::new(3.0, 1.0), 0.3),
+                Pose2::new(DVec2::new(40.0, -6.0), -0.4),
+            ),
+            (
+                Pose2::new(DVec2::ZERO, 0.0),
+                Pose2::new(DVec2::new(25.0, 0.0), 0.0),
+            ),
         ];
         for (a, b) in cases {
             let p = ArcPath::biarc(a, b).expect("biarc");
@@ -369,8 +456,16 @@ mod tests {
     #[test]
     fn offset_and_reverse() {
         let p = ArcPath::new(vec![
-            ArcSeg { start: Pose2::new(DVec2::ZERO, 0.0), kappa: 0.0, len: 10.0 },
-            ArcSeg { start: Pose2::new(DVec2::new(10.0, 0.0), 0.0), kappa: 0.05, len: 20.0 * FRAC_PI_2 },
+            ArcSeg {
+                start: Pose2::new(DVec2::ZERO, 0.0),
+                kappa: 0.0,
+                len: 10.0,
+            },
+            ArcSeg {
+                start: Pose2::new(DVec2::new(10.0, 0.0), 0.0),
+                kappa: 0.05,
+                len: 20.0 * FRAC_PI_2,
+            },
         ]);
         let o = p.offset(-2.0).expect("offset");
         // The right parallel of a left turn is longer: radius 22 instead of 20.

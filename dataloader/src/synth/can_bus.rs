@@ -27,11 +27,24 @@ fn r6a<const N: usize>(v: [f64; N]) -> [f64; N] {
 /// The message files of one scene: `(file name, JSON bytes)`.
 ///
 /// `t0_us` is the time of the first keyframe, `t_start`/`t_end` the covered scene-time interval (s).
-pub fn scene_files(scene: &str, sim: &SimOutput, t0_us: i64, t_start: f64, t_end: f64) -> Result<Vec<(String, Vec<u8>)>, serde_json::Error> {
+pub fn scene_files(
+    scene: &str,
+    sim: &SimOutput,
+    t0_us: i64,
+    t_start: f64,
+    t_end: f64,
+) -> Result<Vec<(String, Vec<u8>)>, serde_json::Error> {
     let times = |hz: f64| -> Vec<(i64, EgoState)> {
         let step = (1e6 / hz).round() as i64;
-        let (u0, u1) = (t0_us + (t_start * 1e6).round() as i64, t0_us + (t_end * 1e6).round() as i64);
-        (0..).map(|k| u0 + k * step).take_while(|&u| u <= u1).map(|u| (u, sim.ego_at((u - t0_us) as f64 * 1e-6))).collect()
+        let (u0, u1) = (
+            t0_us + (t_start * 1e6).round() as i64,
+            t0_us + (t_end * 1e6).round() as i64,
+        );
+        (0..)
+            .map(|k| u0 + k * step)
+            .take_while(|&u| u <= u1)
+            .map(|u| (u, sim.ego_at((u - t0_us) as f64 * 1e-6)))
+            .collect()
     };
     let accel = |e: &EgoState| r6a([e.a, e.lateral_accel(), 9.81]);
     let quat = |e: &EgoState| r6a(wxyz_from_yaw(e.yaw));
@@ -52,26 +65,55 @@ pub fn scene_files(scene: &str, sim: &SimOutput, t0_us: i64, t_start: f64, t_end
             })
             .collect(),
     ));
-    messages.push(("steeranglefeedback", times(100.0).iter().map(|(u, e)| json!({"utime": u, "value": r6(e.steer * STEERING_RATIO)})).collect()));
+    messages.push((
+        "steeranglefeedback",
+        times(100.0)
+            .iter()
+            .map(|(u, e)| json!({"utime": u, "value": r6(e.steer * STEERING_RATIO)}))
+            .collect(),
+    ));
     let rpm = |v: f64| v / (std::f64::consts::TAU * WHEEL_RADIUS) * 60.0;
     let vm: Vec<Value> = times(2.0)
         .iter()
         .map(|(u, e)| {
             let braking = e.a < -0.3;
-            let (l, r) = (rpm(e.v * (1.0 - e.kappa * TRACK / 2.0)), rpm(e.v * (1.0 + e.kappa * TRACK / 2.0)));
+            let (l, r) = (
+                rpm(e.v * (1.0 - e.kappa * TRACK / 2.0)),
+                rpm(e.v * (1.0 + e.kappa * TRACK / 2.0)),
+            );
             let mut m = Map::new();
-            m.insert("available_distance".into(), json!((120.0 - e.odometer / 1000.0).round() as i64));
+            m.insert(
+                "available_distance".into(),
+                json!((120.0 - e.odometer / 1000.0).round() as i64),
+            );
             m.insert("battery_level".into(), json!(80));
-            m.insert("brake".into(), json!(if braking { (-e.a * 20.0).round() as i64 } else { 0 }));
+            m.insert(
+                "brake".into(),
+                json!(if braking {
+                    (-e.a * 20.0).round() as i64
+                } else {
+                    0
+                }),
+            );
             m.insert("brake_switch".into(), json!(if braking { 2 } else { 1 }));
             m.insert("gear_position".into(), json!(7));
             m.insert("left_signal".into(), json!(i64::from(e.indicator > 0)));
             m.insert("rear_left_rpm".into(), json!(r6(l)));
             m.insert("rear_right_rpm".into(), json!(r6(r)));
             m.insert("right_signal".into(), json!(i64::from(e.indicator < 0)));
-            m.insert("steering".into(), json!(r6((e.steer * STEERING_RATIO).to_degrees())));
+            m.insert(
+                "steering".into(),
+                json!(r6((e.steer * STEERING_RATIO).to_degrees())),
+            );
             m.insert("steering_speed".into(), json!(0));
-            m.insert("throttle".into(), json!(if e.a > 0.05 { (e.a * 200.0).round() as i64 } else { 0 }));
+            m.insert(
+                "throttle".into(),
+                json!(if e.a > 0.05 {
+                    (e.a * 200.0).round() as i64
+                } else {
+                    0
+                }),
+            );
             m.insert("utime".into(), json!(u));
             m.insert("vehicle_speed".into(), json!(r6(e.v * 3.6)));
             m.insert("yaw_rate".into(), json!(r6(e.yaw_rate().to_degrees())));
@@ -84,11 +126,20 @@ pub fn scene_files(scene: &str, sim: &SimOutput, t0_us: i64, t_start: f64, t_end
         times(100.0)
             .iter()
             .map(|(u, e)| {
-                let (l, r) = (rpm(e.v * (1.0 - e.kappa * TRACK / 2.0)), rpm(e.v * (1.0 + e.kappa * TRACK / 2.0)));
+                let (l, r) = (
+                    rpm(e.v * (1.0 - e.kappa * TRACK / 2.0)),
+                    rpm(e.v * (1.0 + e.kappa * TRACK / 2.0)),
+                );
                 let front = rpm(e.v * (1.0 + (e.steer.tan()).powi(2)).sqrt());
                 let mut m = Map::new();
-                m.insert("FL_wheel_speed".into(), json!(r6(front * (l / rpm(e.v).max(1e-9)).min(2.0))));
-                m.insert("FR_wheel_speed".into(), json!(r6(front * (r / rpm(e.v).max(1e-9)).min(2.0))));
+                m.insert(
+                    "FL_wheel_speed".into(),
+                    json!(r6(front * (l / rpm(e.v).max(1e-9)).min(2.0))),
+                );
+                m.insert(
+                    "FR_wheel_speed".into(),
+                    json!(r6(front * (r / rpm(e.v).max(1e-9)).min(2.0))),
+                );
                 m.insert("RL_wheel_speed".into(), json!(r6(l)));
                 m.insert("RR_wheel_speed".into(), json!(r6(r)));
                 m.insert("left_solar".into(), json!(0));
@@ -96,13 +147,33 @@ pub fn scene_files(scene: &str, sim: &SimOutput, t0_us: i64, t_start: f64, t_end
                 m.insert("meanEffTorque".into(), json!(r6(e.a.max(0.0) * 60.0)));
                 m.insert("odom".into(), json!(r6(e.odometer)));
                 m.insert("odom_speed".into(), json!(r6(e.v * 3.6)));
-                m.insert("pedal_cc".into(), json!(if e.a > 0.05 { (e.a * 200.0).round() as i64 } else { 0 }));
-                m.insert("regen".into(), json!(if e.a < -0.3 { (-e.a * 10.0).round() as i64 } else { 0 }));
+                m.insert(
+                    "pedal_cc".into(),
+                    json!(if e.a > 0.05 {
+                        (e.a * 200.0).round() as i64
+                    } else {
+                        0
+                    }),
+                );
+                m.insert(
+                    "regen".into(),
+                    json!(if e.a < -0.3 {
+                        (-e.a * 10.0).round() as i64
+                    } else {
+                        0
+                    }),
+                );
                 m.insert("requestedTorqueAfterProc".into(), json!(r6(e.a * 60.0)));
                 m.insert("right_solar".into(), json!(0));
-                m.insert("steer_corrected".into(), json!(r6((e.steer * STEERING_RATIO).to_degrees())));
+                m.insert(
+                    "steer_corrected".into(),
+                    json!(r6((e.steer * STEERING_RATIO).to_degrees())),
+                );
                 m.insert("steer_offset_can".into(), json!(-12.6));
-                m.insert("steer_raw".into(), json!(r6((e.steer * STEERING_RATIO).to_degrees() + 12.6)));
+                m.insert(
+                    "steer_raw".into(),
+                    json!(r6((e.steer * STEERING_RATIO).to_degrees() + 12.6)),
+                );
                 m.insert("transversal_accel".into(), json!(r6(e.lateral_accel())));
                 m.insert("utime".into(), json!(u));
                 Value::Object(m)
@@ -140,10 +211,19 @@ pub fn scene_files(scene: &str, sim: &SimOutput, t0_us: i64, t_start: f64, t_end
         .collect();
     let mut files = Vec::new();
     for (name, rows) in messages {
-        files.push((format!("{scene}_{name}.json"), serde_json::to_vec(&Value::Array(rows))?));
+        files.push((
+            format!("{scene}_{name}.json"),
+            serde_json::to_vec(&Value::Array(rows))?,
+        ));
     }
-    files.push((format!("{scene}_meta.json"), serde_json::to_vec(&Value::Object(meta))?));
-    files.push((format!("{scene}_route.json"), serde_json::to_vec(&Value::Array(route))?));
+    files.push((
+        format!("{scene}_meta.json"),
+        serde_json::to_vec(&Value::Object(meta))?,
+    ));
+    files.push((
+        format!("{scene}_route.json"),
+        serde_json::to_vec(&Value::Array(route))?,
+    ));
     files.sort_by(|a, b| a.0.cmp(&b.0));
     Ok(files)
 }
@@ -159,27 +239,40 @@ mod tests {
     fn messages_follow_the_ego() {
         let town = Town::build("boston-seaport", 4).expect("town");
         let s = build_scene(&town, 4, 0, "scene-0001", 12, true).expect("scene");
-        let files = scene_files("scene-0001", &s.sim, 1_533_000_000_000_000, -1.0, 6.5).expect("json");
+        let files =
+            scene_files("scene-0001", &s.sim, 1_533_000_000_000_000, -1.0, 6.5).expect("json");
         assert_eq!(files.len(), 8);
         let get = |name: &str| -> Value {
-            let (_, b) = files.iter().find(|(f, _)| f == &format!("scene-0001_{name}.json")).expect("file");
+            let (_, b) = files
+                .iter()
+                .find(|(f, _)| f == &format!("scene-0001_{name}.json"))
+                .expect("file");
             serde_json::from_slice(b).expect("parse")
         };
         let pose = get("pose");
         let rows = pose.as_array().expect("list");
-        assert!((rows.len() as i64 - 376).abs() <= 1, "{} pose messages", rows.len());
+        assert!(
+            (rows.len() as i64 - 376).abs() <= 1,
+            "{} pose messages",
+            rows.len()
+        );
         let keys: Vec<&String> = rows[0].as_object().expect("obj").keys().collect();
         let mut sorted = keys.clone();
         sorted.sort();
         assert_eq!(keys, sorted);
         // The pose at the first keyframe is the ego's.
-        let at0 = rows.iter().find(|r| r["utime"] == 1_533_000_000_000_000i64).expect("t0");
+        let at0 = rows
+            .iter()
+            .find(|r| r["utime"] == 1_533_000_000_000_000i64)
+            .expect("t0");
         let e = s.sim.ego_at(0.0);
         assert!((at0["pos"][0].as_f64().unwrap_or(0.0) - e.x).abs() < 1e-6);
         assert!((at0["vel"][0].as_f64().unwrap_or(-1.0) - e.v).abs() < 1e-6);
         // Steering consistent with curvature: kappa = tan(steer) / L.
         let steer = get("steeranglefeedback");
-        let v = steer.as_array().expect("list")[100]["value"].as_f64().unwrap_or(0.0);
+        let v = steer.as_array().expect("list")[100]["value"]
+            .as_f64()
+            .unwrap_or(0.0);
         let t = (steer[100]["utime"].as_i64().unwrap_or(0) - 1_533_000_000_000_000) as f64 * 1e-6;
         let k = s.sim.ego_at(t).kappa;
         assert!(((v / STEERING_RATIO).tan() / EGO_WHEELBASE - k).abs() < 1e-3);

@@ -56,34 +56,63 @@ impl SynthConfig {
     /// # Errors
     /// [`SynthError::InvalidConfig`] naming the first bad field.
     pub fn validate(&self) -> Result<(), SynthError> {
-        let bad = |field: &'static str, message: String| Err(SynthError::InvalidConfig { field, message });
+        let bad = |field: &'static str, message: String| {
+            Err(SynthError::InvalidConfig { field, message })
+        };
         if self.scenes == 0 || self.scenes > 9000 {
-            return bad("scenes", format!("must be in 1..=9000, got {}", self.scenes));
+            return bad(
+                "scenes",
+                format!("must be in 1..=9000, got {}", self.scenes),
+            );
         }
         if self.frames_per_scene < 2 || self.frames_per_scene > 400 {
-            return bad("frames_per_scene", format!("must be in 2..=400, got {}", self.frames_per_scene));
+            return bad(
+                "frames_per_scene",
+                format!("must be in 2..=400, got {}", self.frames_per_scene),
+            );
         }
         if self.image_width < 32 || self.image_width > 4096 {
-            return bad("image_width", format!("must be in 32..=4096, got {}", self.image_width));
+            return bad(
+                "image_width",
+                format!("must be in 32..=4096, got {}", self.image_width),
+            );
         }
         if self.image_height < 18 || self.image_height > 4096 {
-            return bad("image_height", format!("must be in 18..=4096, got {}", self.image_height));
+            return bad(
+                "image_height",
+                format!("must be in 18..=4096, got {}", self.image_height),
+            );
         }
         let v = &self.version;
         if v.is_empty() || v.contains(['/', '\\']) || v == "." || v == ".." {
-            return bad("version", format!("must be a plain folder name like v1.0-mini, got {v:?}"));
+            return bad(
+                "version",
+                format!("must be a plain folder name like v1.0-mini, got {v:?}"),
+            );
         }
         if !(2..=LOCATIONS.len()).contains(&self.locations) {
-            return bad("locations", format!("must be in 2..=4, got {}", self.locations));
+            return bad(
+                "locations",
+                format!("must be in 2..=4, got {}", self.locations),
+            );
         }
         if self.lidar_sweeps > 9 {
-            return bad("lidar_sweeps", format!("must be in 0..=9, got {}", self.lidar_sweeps));
+            return bad(
+                "lidar_sweeps",
+                format!("must be in 0..=9, got {}", self.lidar_sweeps),
+            );
         }
         if !(0.0..1.0).contains(&self.val_fraction) {
-            return bad("val_fraction", format!("must be in [0, 1), got {}", self.val_fraction));
+            return bad(
+                "val_fraction",
+                format!("must be in [0, 1), got {}", self.val_fraction),
+            );
         }
         if self.jpeg_quality == 0 || self.jpeg_quality > 100 {
-            return bad("jpeg_quality", format!("must be in 1..=100, got {}", self.jpeg_quality));
+            return bad(
+                "jpeg_quality",
+                format!("must be in 1..=100, got {}", self.jpeg_quality),
+            );
         }
         Ok(())
     }
@@ -97,13 +126,55 @@ mod tests {
     fn validation_names_the_field() {
         assert!(SynthConfig::default().validate().is_ok());
         let cases: [(SynthConfig, &str); 7] = [
-            (SynthConfig { scenes: 0, ..Default::default() }, "scenes"),
-            (SynthConfig { frames_per_scene: 1, ..Default::default() }, "frames_per_scene"),
-            (SynthConfig { image_width: 31, ..Default::default() }, "image_width"),
-            (SynthConfig { image_height: 17, ..Default::default() }, "image_height"),
-            (SynthConfig { locations: 1, ..Default::default() }, "locations"),
-            (SynthConfig { locations: 5, ..Default::default() }, "locations"),
-            (SynthConfig { val_fraction: 1.0, ..Default::default() }, "val_fraction"),
+            (
+                SynthConfig {
+                    scenes: 0,
+                    ..Default::default()
+                },
+                "scenes",
+            ),
+            (
+                SynthConfig {
+                    frames_per_scene: 1,
+                    ..Default::default()
+                },
+                "frames_per_scene",
+            ),
+            (
+                SynthConfig {
+                    image_width: 31,
+                    ..Default::default()
+                },
+                "image_width",
+            ),
+            (
+                SynthConfig {
+                    image_height: 17,
+                    ..Default::default()
+                },
+                "image_height",
+            ),
+            (
+                SynthConfig {
+                    locations: 1,
+                    ..Default::default()
+                },
+                "locations",
+            ),
+            (
+                SynthConfig {
+                    locations: 5,
+                    ..Default::default()
+                },
+                "locations",
+            ),
+            (
+                SynthConfig {
+                    val_fraction: 1.0,
+                    ..Default::default()
+                },
+                "val_fraction",
+            ),
         ];
         for (cfg, field) in cases {
             match cfg.validate() {
@@ -111,7 +182,12 @@ mod tests {
                 other => panic!("{field}: {other:?}"),
             }
         }
-        let err = SynthConfig { version: "a/b".into(), ..Default::default() }.validate().expect_err("bad version");
+        let err = SynthConfig {
+            version: "a/b".into(),
+            ..Default::default()
+        }
+        .validate()
+        .expect_err("bad version");
         assert!(err.to_string().contains("version"));
     }
 }

@@ -40,18 +40,35 @@ impl EgoDynamics {
     /// One step of `dt` seconds at speed `v` with acceleration `a` (speed stops at 0), steering
     /// towards the route point `target` (global) with a rate limit. `route` maps an arc length to
     /// a route pose (for re-projecting the axle). Returns the new speed.
-    pub fn step(&mut self, v: f64, a: f64, dt: f64, target: DVec2, route: impl Fn(f64) -> Pose2) -> f64 {
+    pub fn step(
+        &mut self,
+        v: f64,
+        a: f64,
+        dt: f64,
+        target: DVec2,
+        route: impl Fn(f64) -> Pose2,
+    ) -> f64 {
         let rel = target - self.pose.pos();
         let dist = rel.length().max(1e-3);
         let local = DVec2::new(rel.dot(self.pose.dir()), rel.dot(self.pose.left()));
         let alpha = local.y.atan2(local.x);
         let kappa_cmd = 2.0 * alpha.sin() / dist;
-        let steer_cmd = (kappa_cmd * EGO_WHEELBASE).atan().clamp(-MAX_STEER, MAX_STEER);
+        let steer_cmd = (kappa_cmd * EGO_WHEELBASE)
+            .atan()
+            .clamp(-MAX_STEER, MAX_STEER);
         let d = (steer_cmd - self.steer).clamp(-MAX_STEER_RATE * dt, MAX_STEER_RATE * dt);
         self.steer = (self.steer + d).clamp(-MAX_STEER, MAX_STEER);
-        let tau = if a < 0.0 && v + a * dt < 0.0 { -v / a } else { dt };
+        let tau = if a < 0.0 && v + a * dt < 0.0 {
+            -v / a
+        } else {
+            dt
+        };
         let ds = (v * tau + 0.5 * a * tau * tau).max(0.0);
-        let seg = ArcSeg { start: self.pose, kappa: self.kappa(), len: ds };
+        let seg = ArcSeg {
+            start: self.pose,
+            kappa: self.kappa(),
+            len: ds,
+        };
         self.pose = seg.end();
         self.odometer += ds;
         // Re-project the axle onto the route (Newton on the along-track error).
@@ -73,11 +90,28 @@ mod tests {
     #[test]
     fn pure_pursuit_tracks_a_turn() {
         // Straight 30 m, then a left quarter circle of radius 12 m, then straight.
-        let a = ArcSeg { start: Pose2::new(DVec2::ZERO, 0.0), kappa: 0.0, len: 30.0 };
-        let b = ArcSeg { start: a.end(), kappa: 1.0 / 12.0, len: 12.0 * std::f64::consts::FRAC_PI_2 };
-        let c = ArcSeg { start: b.end(), kappa: 0.0, len: 40.0 };
+        let a = ArcSeg {
+            start: Pose2::new(DVec2::ZERO, 0.0),
+            kappa: 0.0,
+            len: 30.0,
+        };
+        let b = ArcSeg {
+            start: a.end(),
+            kappa: 1.0 / 12.0,
+            len: 12.0 * std::f64::consts::FRAC_PI_2,
+        };
+        let c = ArcSeg {
+            start: b.end(),
+            kappa: 0.0,
+            len: 40.0,
+        };
         let path = ArcPath::new(vec![a, b, c]);
-        let mut e = EgoDynamics { pose: Pose2::new(DVec2::new(0.0, 0.4), 0.0), steer: 0.0, route_s: 0.0, odometer: 0.0 };
+        let mut e = EgoDynamics {
+            pose: Pose2::new(DVec2::new(0.0, 0.4), 0.0),
+            steer: 0.0,
+            route_s: 0.0,
+            odometer: 0.0,
+        };
         let v = 5.0;
         let mut worst: f64 = 0.0;
         let mut max_lat: f64 = 0.0;

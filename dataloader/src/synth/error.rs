@@ -15,7 +15,9 @@ pub enum SynthError {
         message: String,
     },
     /// The output directory exists, is not empty and was not created by this generator.
-    #[error("refusing to write into {path}: the directory is not empty and has no .momad_synth marker (choose an empty or new directory)")]
+    #[error(
+        "refusing to write into {path}: the directory is not empty and has no .momad_synth marker (choose an empty or new directory)"
+    )]
     NotEmpty {
         /// The directory.
         path: PathBuf,
@@ -68,6 +70,9 @@ pub enum SynthError {
 impl SynthError {
     /// An [`SynthError::Io`] for `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        SynthError::Io { path: path.into(), source }
+        SynthError::Io {
+            path: path.into(),
+            source,
+        }
     }
 }

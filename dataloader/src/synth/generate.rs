@@ -34,7 +34,10 @@ use crate::geometry::{quat_to_wxyz, wxyz_from_yaw};
 /// Agents within this distance of LIDAR_TOP (xy) are annotated at a keyframe (m).
 pub const ANNOTATION_RADIUS: f64 = 60.0;
 /// Scene ids the devkit's CAN bus API refuses (no CAN data) or warns about (misaligned route).
-const SKIPPED_SCENE_IDS: [u32; 21] = [161, 162, 163, 164, 165, 166, 167, 168, 169, 170, 171, 172, 173, 174, 175, 176, 309, 310, 311, 312, 313];
+const SKIPPED_SCENE_IDS: [u32; 21] = [
+    161, 162, 163, 164, 165, 166, 167, 168, 169, 170, 171, 172, 173, 174, 175, 176, 309, 310, 311,
+    312, 313,
+];
 /// Scene ids with a devkit route warning.
 const ROUTE_WARNING_IDS: [u32; 10] = [71, 73, 74, 75, 76, 85, 100, 101, 106, 107];
 
@@ -97,18 +100,40 @@ fn plan_scenes(cfg: &SynthConfig) -> Vec<Plan> {
             let location = LOCATIONS[i % cfg.locations];
             let mut rng = stream(cfg.seed, "plan", i as u64);
             let boston = location.starts_with("boston");
-            let (vehicle, tz_h, base) = if boston { ("n008", -4i64, days_from_civil(2018, 8, 1)) } else { ("n015", 8i64, days_from_civil(2018, 7, 23)) };
+            let (vehicle, tz_h, base) = if boston {
+                ("n008", -4i64, days_from_civil(2018, 8, 1))
+            } else {
+                ("n015", 8i64, days_from_civil(2018, 7, 23))
+            };
             let day = base + (i / cfg.locations) as i64;
             let (y, m, d) = civil_from_days(day);
-            let (hh, mm, ss) = (rng.random_range(8..18i64), rng.random_range(0..60i64), rng.random_range(0..60i64));
+            let (hh, mm, ss) = (
+                rng.random_range(8..18i64),
+                rng.random_range(0..60i64),
+                rng.random_range(0..60i64),
+            );
             let local_s = day * 86_400 + hh * 3600 + mm * 60 + ss;
             let t0_us = (local_s - tz_h * 3600) * 1_000_000 + rng.random_range(0..1_000_000i64);
-            let tz = if tz_h >= 0 { format!("+{:02}00", tz_h) } else { format!("-{:02}00", -tz_h) };
+            let tz = if tz_h >= 0 {
+                format!("+{:02}00", tz_h)
+            } else {
+                format!("-{:02}00", -tz_h)
+            };
             let date = format!("{y:04}-{m:02}-{d:02}");
             let logfile = format!("{vehicle}-{date}-{hh:02}-{mm:02}-{ss:02}{tz}");
             let turn_focused = sub_seed(cfg.seed, "turn-focus", i as u64) % 10 < 7;
             let lighting = Lighting::random(&mut stream(cfg.seed, "lighting", i as u64));
-            Plan { index: i, name, location, logfile, vehicle, date, t0_us, turn_focused, lighting }
+            Plan {
+                index: i,
+                name,
+                location,
+                logfile,
+                vehicle,
+                date,
+                t0_us,
+                turn_focused,
+                lighting,
+            }
         })
         .collect()
 }
@@ -137,7 +162,10 @@ enum JobResult {
 fn lidar_pose(e: &EgoState) -> (DVec3, f64) {
     let (s, c) = e.yaw.sin_cos();
     let t = LIDAR_TRANSLATION;
-    (DVec3::new(e.x + c * t[0] - s * t[1], e.y + s * t[0] + c * t[1], t[2]), e.yaw + super::rig::LIDAR_YAW_DEG.to_radians())
+    (
+        DVec3::new(e.x + c * t[0] - s * t[1], e.y + s * t[0] + c * t[1], t[2]),
+        e.yaw + super::rig::LIDAR_YAW_DEG.to_radians(),
+    )
 }
 
 fn intensity_of(kind: AgentKind) -> f32 {
@@ -159,13 +187,21 @@ fn attribute_of(track: &AgentTrack, speed: f64) -> Option<&'static str> {
     if k.is_object() {
         None
     } else if k.is_pedestrian() {
-        Some(if speed > 0.3 { "pedestrian.moving" } else { "pedestrian.standing" })
+        Some(if speed > 0.3 {
+            "pedestrian.moving"
+        } else {
+            "pedestrian.standing"
+        })
     } else if k.is_cycle() {
         Some("cycle.with_rider")
     } else if track.spec.parked {
         Some("vehicle.parked")
     } else {
-        Some(if speed > 0.5 { "vehicle.moving" } else { "vehicle.stopped" })
+        Some(if speed > 0.5 {
+            "vehicle.moving"
+        } else {
+            "vehicle.stopped"
+        })
     }
 }
 
@@ -190,16 +226,31 @@ fn visibility_token(covered: u32, visible: u32) -> &'static str {
 /// # Errors
 /// Any [`SynthError`]: invalid config (names the field), a foreign non-empty directory, or an
 /// I/O or encoding failure naming the file.
-pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthProgress)) -> Result<SynthSummary, SynthError> {
+pub fn generate(
+    cfg: &SynthConfig,
+    out: &Path,
+    progress: &mut dyn FnMut(SynthProgress),
+) -> Result<SynthSummary, SynthError> {
     cfg.validate()?;
     let output = Output::prepare(out)?;
     let frames = cfg.frames_per_scene;
     let used: Vec<&'static str> = LOCATIONS[..cfg.locations].to_vec();
 
     // --- towns (all four locations: VAD/SparseDrive load every map) ---
-    progress(SynthProgress { done: 0, total: LOCATIONS.len(), stage: "towns" });
-    let towns: Vec<Town> = LOCATIONS.par_iter().map(|loc| Town::build(loc, cfg.seed)).collect::<Result<_, _>>()?;
-    progress(SynthProgress { done: LOCATIONS.len(), total: LOCATIONS.len(), stage: "towns" });
+    progress(SynthProgress {
+        done: 0,
+        total: LOCATIONS.len(),
+        stage: "towns",
+    });
+    let towns: Vec<Town> = LOCATIONS
+        .par_iter()
+        .map(|loc| Town::build(loc, cfg.seed))
+        .collect::<Result<_, _>>()?;
+    progress(SynthProgress {
+        done: LOCATIONS.len(),
+        total: LOCATIONS.len(),
+        stage: "towns",
+    });
     let town_of = |loc: &str| LOCATIONS.iter().position(|l| *l == loc).unwrap_or(0);
 
     // --- scenes ---
@@ -209,42 +260,102 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
     for group in plans.chunks(chunk) {
         let sims: Vec<Scene> = group
             .par_iter()
-            .map(|p| scenario::build_scene(&towns[town_of(p.location)], cfg.seed, p.index, &p.name, frames, p.turn_focused))
+            .map(|p| {
+                scenario::build_scene(
+                    &towns[town_of(p.location)],
+                    cfg.seed,
+                    p.index,
+                    &p.name,
+                    frames,
+                    p.turn_focused,
+                )
+            })
             .collect::<Result<_, _>>()?;
         scenes.extend(sims);
-        progress(SynthProgress { done: scenes.len(), total: plans.len(), stage: "simulate" });
+        progress(SynthProgress {
+            done: scenes.len(),
+            total: plans.len(),
+            stage: "simulate",
+        });
     }
 
     // --- static tables ---
     let mut t = Tables::default();
     for name in ATTRIBUTES {
-        t.attribute.push(tables::Attribute { token: token(&format!("attribute/{name}")), name: name.to_string(), description: format!("synthetic {name}") });
+        t.attribute.push(tables::Attribute {
+            token: token(&format!("attribute/{name}")),
+            name: name.to_string(),
+            description: format!("synthetic {name}"),
+        });
     }
     for (tok, level, desc) in [
-        ("1", "v0-40", "visibility of whole object is between 0 and 40%"),
-        ("2", "v40-60", "visibility of whole object is between 40 and 60%"),
-        ("3", "v60-80", "visibility of whole object is between 60 and 80%"),
-        ("4", "v80-100", "visibility of whole object is between 80 and 100%"),
+        (
+            "1",
+            "v0-40",
+            "visibility of whole object is between 0 and 40%",
+        ),
+        (
+            "2",
+            "v40-60",
+            "visibility of whole object is between 40 and 60%",
+        ),
+        (
+            "3",
+            "v60-80",
+            "visibility of whole object is between 60 and 80%",
+        ),
+        (
+            "4",
+            "v80-100",
+            "visibility of whole object is between 80 and 100%",
+        ),
     ] {
-        t.visibility.push(tables::Visibility { token: tok.into(), level: level.into(), description: desc.into() });
+        t.visibility.push(tables::Visibility {
+            token: tok.into(),
+            level: level.into(),
+            description: desc.into(),
+        });
     }
     for name in CATEGORIES {
-        t.category.push(tables::Category { token: token(&format!("category/{name}")), name: name.to_string(), description: format!("synthetic {name}") });
+        t.category.push(tables::Category {
+            token: token(&format!("category/{name}")),
+            name: name.to_string(),
+            description: format!("synthetic {name}"),
+        });
     }
     for m in &CAMERAS {
-        t.sensor.push(tables::Sensor { token: token(&format!("sensor/{}", m.channel)), channel: m.channel.into(), modality: "camera".into() });
+        t.sensor.push(tables::Sensor {
+            token: token(&format!("sensor/{}", m.channel)),
+            channel: m.channel.into(),
+            modality: "camera".into(),
+        });
     }
-    t.sensor.push(tables::Sensor { token: token("sensor/LIDAR_TOP"), channel: "LIDAR_TOP".into(), modality: "lidar".into() });
+    t.sensor.push(tables::Sensor {
+        token: token("sensor/LIDAR_TOP"),
+        channel: "LIDAR_TOP".into(),
+        modality: "lidar".into(),
+    });
 
     // --- ground textures of the locations with scenes ---
     let textures: Vec<Option<GroundTexture<'_>>> = towns
         .par_iter()
-        .map(|tw| used.contains(&tw.location.as_str()).then(|| GroundTexture::new(&tw.raster, tw.yellow_centre, sub_seed(cfg.seed, "texture", 0))))
+        .map(|tw| {
+            used.contains(&tw.location.as_str()).then(|| {
+                GroundTexture::new(
+                    &tw.raster,
+                    tw.yellow_centre,
+                    sub_seed(cfg.seed, "texture", 0),
+                )
+            })
+        })
         .collect();
 
     // --- sensors and per-scene tables ---
     let (w, h) = (cfg.image_width, cfg.image_height);
-    let intrinsics: Vec<Intrinsics> = CAMERAS.iter().map(|m| Intrinsics::scaled(m.focal_full, w, h)).collect();
+    let intrinsics: Vec<Intrinsics> = CAMERAS
+        .iter()
+        .map(|m| Intrinsics::scaled(m.focal_full, w, h))
+        .collect();
     let mut logs_by_location: BTreeMap<&str, Vec<String>> = BTreeMap::new();
     let mut velocities = serde_json::Map::new();
     let mut summary_cls: BTreeMap<String, usize> = BTreeMap::new();
@@ -253,11 +364,16 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
     for (si, (plan, scene)) in plans.iter().zip(&scenes).enumerate() {
         let town = &towns[town_of(plan.location)];
         let Some(texture) = textures[town_of(plan.location)].as_ref() else {
-            return Err(SynthError::Scene { scene: plan.name.clone(), message: "no ground texture".into() });
+            return Err(SynthError::Scene {
+                scene: plan.name.clone(),
+                message: "no ground texture".into(),
+            });
         };
         let sim = &scene.sim;
         removed += scene.removed;
-        let key_us: Vec<i64> = (0..frames).map(|k| plan.t0_us + k as i64 * 500_000).collect();
+        let key_us: Vec<i64> = (0..frames)
+            .map(|k| plan.t0_us + k as i64 * 500_000)
+            .collect();
         // Division by 1e6 is exact for whole half-seconds, so keyframes land on k · 0.5 s exactly.
         let scene_t = |u: i64| (u - plan.t0_us) as f64 / 1e6;
 
@@ -274,7 +390,12 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
                         let d = (obb.center.truncate() - origin.truncate()).length();
                         (d <= ANNOTATION_RADIUS).then(|| {
                             let velocity = a.velocity_at(sim.t_begin, tk);
-                            Slot { agent: ai, obb, velocity, speed: a.at(sim.t_begin, tk).v }
+                            Slot {
+                                agent: ai,
+                                obb,
+                                velocity,
+                                speed: a.at(sim.t_begin, tk).v,
+                            }
                         })
                     })
                     .collect()
@@ -284,21 +405,44 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
         // Sensor jobs.
         let mut jobs = Vec::new();
         for k in 0..frames {
-            jobs.push(Job::Lidar { key: Some(k), t_us: key_us[k] });
+            jobs.push(Job::Lidar {
+                key: Some(k),
+                t_us: key_us[k],
+            });
             if k + 1 < frames {
                 for j in 1..=cfg.lidar_sweeps {
-                    jobs.push(Job::Lidar { key: None, t_us: key_us[k] + (j as i64 * 500_000) / (cfg.lidar_sweeps as i64 + 1) });
+                    jobs.push(Job::Lidar {
+                        key: None,
+                        t_us: key_us[k] + (j as i64 * 500_000) / (cfg.lidar_sweeps as i64 + 1),
+                    });
                 }
             }
             let mut jitter = stream(cfg.seed, "camera-jitter", (plan.index * 100_000 + k) as u64);
             for (c, m) in CAMERAS.iter().enumerate() {
-                jobs.push(Job::Camera { key: k, cam: c, t_us: key_us[k] + m.offset_us + jitter.random_range(-1500..=1500i64) });
+                jobs.push(Job::Camera {
+                    key: k,
+                    cam: c,
+                    t_us: key_us[k] + m.offset_us + jitter.random_range(-1500..=1500i64),
+                });
             }
         }
         let buildings: Vec<(Solid, Target)> = town
             .buildings
             .iter()
-            .map(|b| (Solid { obb: b.obb, look: Look::building(b.style), target: None }, Target { obb: b.obb, intensity: 25.0, annotation: None }))
+            .map(|b| {
+                (
+                    Solid {
+                        obb: b.obb,
+                        look: Look::building(b.style),
+                        target: None,
+                    },
+                    Target {
+                        obb: b.obb,
+                        intensity: 25.0,
+                        annotation: None,
+                    },
+                )
+            })
             .collect();
         let results: Vec<JobResult> = jobs
             .par_iter()
@@ -309,7 +453,9 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
                         let ego = sim.ego_at(tt);
                         let (origin, yaw) = lidar_pose(&ego);
                         let mut targets: Vec<Target> = Vec::new();
-                        let slot_of = |ai: usize| key.and_then(|k| slots[k].iter().position(|s| s.agent == ai));
+                        let slot_of = |ai: usize| {
+                            key.and_then(|k| slots[k].iter().position(|s| s.agent == ai))
+                        };
                         for (ai, a) in sim.agents.iter().enumerate() {
                             let obb = match key {
                                 Some(k) => match slot_of(ai) {
@@ -319,14 +465,36 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
                                 None => a.obb_at(sim.t_begin, tt),
                             };
                             if (obb.center - origin).truncate().length() < lidar::MAX_RANGE + 15.0 {
-                                targets.push(Target { obb, intensity: intensity_of(a.spec.kind), annotation: slot_of(ai) });
+                                targets.push(Target {
+                                    obb,
+                                    intensity: intensity_of(a.spec.kind),
+                                    annotation: slot_of(ai),
+                                });
                             }
                         }
-                        targets.extend(buildings.iter().filter(|(_, b)| (b.obb.center - origin).truncate().length() < lidar::MAX_RANGE + 40.0).map(|(_, b)| *b));
+                        targets.extend(
+                            buildings
+                                .iter()
+                                .filter(|(_, b)| {
+                                    (b.obb.center - origin).truncate().length()
+                                        < lidar::MAX_RANGE + 40.0
+                                })
+                                .map(|(_, b)| *b),
+                        );
                         let n_ann = key.map_or(0, |k| slots[k].len());
-                        let scan = lidar::scan(origin, yaw, &targets, &town.raster, n_ann, sub_seed(cfg.seed, &plan.name, t_us as u64));
+                        let scan = lidar::scan(
+                            origin,
+                            yaw,
+                            &targets,
+                            &town.raster,
+                            n_ann,
+                            sub_seed(cfg.seed, &plan.name, t_us as u64),
+                        );
                         let folder = if key.is_some() { "samples" } else { "sweeps" };
-                        output.write(&channel_path(folder, "LIDAR_TOP", &plan.logfile, t_us, "pcd.bin"), &scan.to_bytes())?;
+                        output.write(
+                            &channel_path(folder, "LIDAR_TOP", &plan.logfile, t_us, "pcd.bin"),
+                            &scan.to_bytes(),
+                        )?;
                         Ok(JobResult::Lidar(scan.counts))
                     }
                     Job::Camera { key, cam, t_us } => {
@@ -335,7 +503,8 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
                         let mount = &CAMERAS[cam];
                         let k = &intrinsics[cam];
                         let ego_rot = DMat3::from_rotation_z(ego.yaw);
-                        let center = DVec3::new(ego.x, ego.y, 0.0) + ego_rot * DVec3::from_array(mount.translation);
+                        let center = DVec3::new(ego.x, ego.y, 0.0)
+                            + ego_rot * DVec3::from_array(mount.translation);
                         let view = View {
                             fx: k.fx,
                             fy: k.fy,
@@ -351,16 +520,40 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
                             let obb = a.obb_at(sim.t_begin, tt);
                             if (obb.center - center).truncate().length() < 110.0 {
                                 let target = slots[key].iter().position(|s| s.agent == ai);
-                                solids.push(Solid { obb, look: a.spec.look, target });
+                                solids.push(Solid {
+                                    obb,
+                                    look: a.spec.look,
+                                    target,
+                                });
                             }
                         }
-                        solids.extend(buildings.iter().filter(|(b, _)| (b.obb.center - center).truncate().length() < 220.0).map(|(b, _)| *b));
-                        let frame = render::render(&view, texture, &solids, &plan.lighting, sub_seed(cfg.seed, &plan.name, t_us as u64));
-                        let path = channel_path("samples", mount.channel, &plan.logfile, t_us, "jpg");
+                        solids.extend(
+                            buildings
+                                .iter()
+                                .filter(|(b, _)| {
+                                    (b.obb.center - center).truncate().length() < 220.0
+                                })
+                                .map(|(b, _)| *b),
+                        );
+                        let frame = render::render(
+                            &view,
+                            texture,
+                            &solids,
+                            &plan.lighting,
+                            sub_seed(cfg.seed, &plan.name, t_us as u64),
+                        );
+                        let path =
+                            channel_path("samples", mount.channel, &plan.logfile, t_us, "jpg");
                         let mut jpeg = Vec::new();
-                        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, cfg.jpeg_quality)
-                            .encode(&frame.rgb, w, h, image::ExtendedColorType::Rgb8)
-                            .map_err(|e| SynthError::Image { path: out.join(&path), source: e })?;
+                        image::codecs::jpeg::JpegEncoder::new_with_quality(
+                            &mut jpeg,
+                            cfg.jpeg_quality,
+                        )
+                        .encode(&frame.rgb, w, h, image::ExtendedColorType::Rgb8)
+                        .map_err(|e| SynthError::Image {
+                            path: out.join(&path),
+                            source: e,
+                        })?;
                         output.write(&path, &jpeg)?;
                         Ok(JobResult::Camera(frame.coverage))
                     }
@@ -388,16 +581,35 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
 
         // --- tables of this scene ---
         let log_token = token(&format!("log/{}", plan.logfile));
-        t.log.push(tables::Log { token: log_token.clone(), logfile: plan.logfile.clone(), vehicle: plan.vehicle.into(), date_captured: plan.date.clone(), location: plan.location.into() });
-        logs_by_location.entry(plan.location).or_default().push(log_token.clone());
+        t.log.push(tables::Log {
+            token: log_token.clone(),
+            logfile: plan.logfile.clone(),
+            vehicle: plan.vehicle.into(),
+            date_captured: plan.date.clone(),
+            location: plan.location.into(),
+        });
+        logs_by_location
+            .entry(plan.location)
+            .or_default()
+            .push(log_token.clone());
         let scene_token = token(&format!("scene/{}", plan.name));
-        let sample_tokens: Vec<String> = (0..frames).map(|k| token(&format!("sample/{}/{k}", plan.name))).collect();
+        let sample_tokens: Vec<String> = (0..frames)
+            .map(|k| token(&format!("sample/{}/{k}", plan.name)))
+            .collect();
         for k in 0..frames {
             t.sample.push(tables::Sample {
                 token: sample_tokens[k].clone(),
                 timestamp: key_us[k],
-                prev: if k > 0 { sample_tokens[k - 1].clone() } else { String::new() },
-                next: if k + 1 < frames { sample_tokens[k + 1].clone() } else { String::new() },
+                prev: if k > 0 {
+                    sample_tokens[k - 1].clone()
+                } else {
+                    String::new()
+                },
+                next: if k + 1 < frames {
+                    sample_tokens[k + 1].clone()
+                } else {
+                    String::new()
+                },
                 scene_token: scene_token.clone(),
             });
         }
@@ -423,19 +635,34 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
         for job in &jobs {
             match *job {
                 Job::Lidar { key, t_us } => {
-                    let sample = key.unwrap_or_else(|| key_us.partition_point(|&u| u < t_us).min(frames - 1));
-                    channels.entry("LIDAR_TOP").or_default().push((t_us, key, sample));
+                    let sample = key
+                        .unwrap_or_else(|| key_us.partition_point(|&u| u < t_us).min(frames - 1));
+                    channels
+                        .entry("LIDAR_TOP")
+                        .or_default()
+                        .push((t_us, key, sample));
                 }
-                Job::Camera { key, cam, t_us } => channels.entry(CAMERAS[cam].channel).or_default().push((t_us, Some(key), key)),
+                Job::Camera { key, cam, t_us } => channels
+                    .entry(CAMERAS[cam].channel)
+                    .or_default()
+                    .push((t_us, Some(key), key)),
             }
         }
         for (ch, mut recs) in channels {
             recs.sort_by_key(|r| r.0);
             let lidar = ch == "LIDAR_TOP";
-            let toks: Vec<String> = recs.iter().map(|r| token(&format!("sample_data/{}/{ch}/{}", plan.name, r.0))).collect();
+            let toks: Vec<String> = recs
+                .iter()
+                .map(|r| token(&format!("sample_data/{}/{ch}/{}", plan.name, r.0)))
+                .collect();
             for (i, (t_us, key, sample)) in recs.iter().enumerate() {
                 let e = sim.ego_at(scene_t(*t_us));
-                t.ego_pose.push(tables::EgoPose { token: toks[i].clone(), timestamp: *t_us, rotation: wxyz_from_yaw(e.yaw), translation: [e.x, e.y, 0.0] });
+                t.ego_pose.push(tables::EgoPose {
+                    token: toks[i].clone(),
+                    timestamp: *t_us,
+                    rotation: wxyz_from_yaw(e.yaw),
+                    translation: [e.x, e.y, 0.0],
+                });
                 let folder = if key.is_some() { "samples" } else { "sweeps" };
                 t.sample_data.push(tables::SampleData {
                     token: toks[i].clone(),
@@ -447,9 +674,23 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
                     is_key_frame: key.is_some(),
                     height: if lidar { 0 } else { h },
                     width: if lidar { 0 } else { w },
-                    filename: channel_path(folder, ch, &plan.logfile, *t_us, if lidar { "pcd.bin" } else { "jpg" }),
-                    prev: if i > 0 { toks[i - 1].clone() } else { String::new() },
-                    next: if i + 1 < toks.len() { toks[i + 1].clone() } else { String::new() },
+                    filename: channel_path(
+                        folder,
+                        ch,
+                        &plan.logfile,
+                        *t_us,
+                        if lidar { "pcd.bin" } else { "jpg" },
+                    ),
+                    prev: if i > 0 {
+                        toks[i - 1].clone()
+                    } else {
+                        String::new()
+                    },
+                    next: if i + 1 < toks.len() {
+                        toks[i + 1].clone()
+                    } else {
+                        String::new()
+                    },
                 });
             }
         }
@@ -458,7 +699,10 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
         for (k, ks) in slots.iter().enumerate() {
             for (si, s) in ks.iter().enumerate() {
                 let r = runs.entry(s.agent).or_default();
-                let extend = r.last().and_then(|run| run.last()).is_some_and(|&(pk, _)| pk + 1 == k);
+                let extend = r
+                    .last()
+                    .and_then(|run| run.last())
+                    .is_some_and(|&(pk, _)| pk + 1 == k);
                 if extend {
                     if let Some(run) = r.last_mut() {
                         run.push((k, si));
@@ -473,7 +717,15 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
             let category = track.spec.kind.category();
             for (ri, run) in agent_runs.iter().enumerate() {
                 let inst = token(&format!("instance/{}/{}/{ri}", plan.name, track.spec.id));
-                let ann: Vec<String> = run.iter().map(|(k, _)| token(&format!("sample_annotation/{}/{}/{k}", plan.name, track.spec.id))).collect();
+                let ann: Vec<String> = run
+                    .iter()
+                    .map(|(k, _)| {
+                        token(&format!(
+                            "sample_annotation/{}/{}/{k}",
+                            plan.name, track.spec.id
+                        ))
+                    })
+                    .collect();
                 t.instance.push(tables::Instance {
                     token: inst.clone(),
                     category_token: token(&format!("category/{category}")),
@@ -491,12 +743,23 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
                         sample_token: sample_tokens[k].clone(),
                         instance_token: inst.clone(),
                         visibility_token: visibility_token(cov, visible).into(),
-                        attribute_tokens: attribute.map(|a| token(&format!("attribute/{a}"))).into_iter().collect(),
+                        attribute_tokens: attribute
+                            .map(|a| token(&format!("attribute/{a}")))
+                            .into_iter()
+                            .collect(),
                         translation: s.obb.center.to_array(),
                         size: [s.obb.half.y * 2.0, s.obb.half.x * 2.0, s.obb.half.z * 2.0],
                         rotation: wxyz_from_yaw(s.obb.yaw),
-                        prev: if i > 0 { ann[i - 1].clone() } else { String::new() },
-                        next: if i + 1 < ann.len() { ann[i + 1].clone() } else { String::new() },
+                        prev: if i > 0 {
+                            ann[i - 1].clone()
+                        } else {
+                            String::new()
+                        },
+                        next: if i + 1 < ann.len() {
+                            ann[i + 1].clone()
+                        } else {
+                            String::new()
+                        },
                         num_lidar_pts: n_pts,
                         num_radar_pts: 0,
                     });
@@ -520,40 +783,82 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
             name: plan.name.clone(),
             description,
         });
-        progress(SynthProgress { done: si + 1, total: plans.len(), stage: "sensors" });
+        progress(SynthProgress {
+            done: si + 1,
+            total: plans.len(),
+            stage: "sensors",
+        });
     }
     for (loc, logs) in &logs_by_location {
         if let Some(hash) = map_hash(loc) {
-            t.map.push(tables::Map { category: "semantic_prior".into(), token: hash.into(), filename: format!("maps/{hash}.png"), log_tokens: logs.clone() });
+            t.map.push(tables::Map {
+                category: "semantic_prior".into(),
+                token: hash.into(),
+                filename: format!("maps/{hash}.png"),
+                log_tokens: logs.clone(),
+            });
         }
     }
 
     // --- write tables and splits ---
-    progress(SynthProgress { done: 0, total: 1, stage: "tables" });
+    progress(SynthProgress {
+        done: 0,
+        total: 1,
+        stage: "tables",
+    });
     let version = &cfg.version;
-    for (name, bytes) in t.to_json().map_err(|(name, e)| SynthError::Json { path: out.join(version).join(format!("{name}.json")), source: e })? {
+    for (name, bytes) in t.to_json().map_err(|(name, e)| SynthError::Json {
+        path: out.join(version).join(format!("{name}.json")),
+        source: e,
+    })? {
         output.write(&format!("{version}/{name}.json"), &bytes)?;
     }
     let names: Vec<String> = plans.iter().map(|p| p.name.clone()).collect();
-    let turning: Vec<bool> = scenes.iter().map(|s| has_turning_sample(&s.sim, frames, 2.5)).collect();
+    let turning: Vec<bool> = scenes
+        .iter()
+        .map(|s| has_turning_sample(&s.sim, frames, 2.5))
+        .collect();
     let val = choose_val(cfg, &turning);
-    let train_scenes: Vec<String> = (0..names.len()).filter(|i| !val.contains(i)).map(|i| names[i].clone()).collect();
+    let train_scenes: Vec<String> = (0..names.len())
+        .filter(|i| !val.contains(i))
+        .map(|i| names[i].clone())
+        .collect();
     let val_scenes: Vec<String> = val.iter().map(|&i| names[i].clone()).collect();
     let splits = json!({"synth_all": names, "synth_train": train_scenes, "synth_val": val_scenes});
-    let bytes = serde_json::to_vec_pretty(&splits).map_err(|e| SynthError::Json { path: out.join(version).join("splits.json"), source: e })?;
+    let bytes = serde_json::to_vec_pretty(&splits).map_err(|e| SynthError::Json {
+        path: out.join(version).join("splits.json"),
+        source: e,
+    })?;
     output.write(&format!("{version}/splits.json"), &bytes)?;
-    let bytes = serde_json::to_vec(&serde_json::Value::Object(velocities)).map_err(|e| SynthError::Json { path: out.join("synth_meta/annotation_velocity.json"), source: e })?;
+    let bytes = serde_json::to_vec(&serde_json::Value::Object(velocities)).map_err(|e| {
+        SynthError::Json {
+            path: out.join("synth_meta/annotation_velocity.json"),
+            source: e,
+        }
+    })?;
     output.write("synth_meta/annotation_velocity.json", &bytes)?;
-    progress(SynthProgress { done: 1, total: 1, stage: "tables" });
+    progress(SynthProgress {
+        done: 1,
+        total: 1,
+        stage: "tables",
+    });
 
     // --- maps: expansion JSON for every location, semantic prior for those with logs, basemaps ---
-    progress(SynthProgress { done: 0, total: towns.len(), stage: "maps" });
+    progress(SynthProgress {
+        done: 0,
+        total: towns.len(),
+        stage: "maps",
+    });
     towns
         .par_iter()
         .map(|town| -> Result<(), SynthError> {
             let loc = town.location.as_str();
             let rel = format!("maps/expansion/{loc}.json");
-            let bytes = serde_json::to_vec(&expansion_json(town)).map_err(|e| SynthError::Json { path: out.join(&rel), source: e })?;
+            let bytes =
+                serde_json::to_vec(&expansion_json(town)).map_err(|e| SynthError::Json {
+                    path: out.join(&rel),
+                    source: e,
+                })?;
             output.write(&rel, &bytes)?;
             let base = format!("maps/basemap/{loc}.png");
             let png = town
@@ -565,22 +870,38 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
                     Material::Kerb => 160,
                     Material::PaintWhite | Material::PaintYellow => 255,
                 })
-                .map_err(|e| SynthError::Image { path: out.join(&base), source: e })?;
+                .map_err(|e| SynthError::Image {
+                    path: out.join(&base),
+                    source: e,
+                })?;
             output.write(&base, &png)?;
             if used.contains(&loc) {
                 if let Some(hash) = map_hash(loc) {
                     let rel = format!("maps/{hash}.png");
                     let png = town
                         .raster
-                        .to_png(|m| if m.is_drivable() || matches!(m, Material::Sidewalk | Material::Kerb) { 255 } else { 0 })
-                        .map_err(|e| SynthError::Image { path: out.join(&rel), source: e })?;
+                        .to_png(|m| {
+                            if m.is_drivable() || matches!(m, Material::Sidewalk | Material::Kerb) {
+                                255
+                            } else {
+                                0
+                            }
+                        })
+                        .map_err(|e| SynthError::Image {
+                            path: out.join(&rel),
+                            source: e,
+                        })?;
                     output.write(&rel, &png)?;
                 }
             }
             Ok(())
         })
         .collect::<Result<Vec<()>, _>>()?;
-    progress(SynthProgress { done: towns.len(), total: towns.len(), stage: "maps" });
+    progress(SynthProgress {
+        done: towns.len(),
+        total: towns.len(),
+        stage: "maps",
+    });
 
     // --- CAN bus ---
     let t_last = (frames - 1) as f64 * KEYFRAME_S;
@@ -588,18 +909,29 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
         .par_iter()
         .zip(scenes.par_iter())
         .map(|(plan, scene)| -> Result<(), SynthError> {
-            let files = can_bus::scene_files(&plan.name, &scene.sim, plan.t0_us, -1.0, t_last + 1.0)
-                .map_err(|e| SynthError::Json { path: out.join("can_bus").join(&plan.name), source: e })?;
+            let files =
+                can_bus::scene_files(&plan.name, &scene.sim, plan.t0_us, -1.0, t_last + 1.0)
+                    .map_err(|e| SynthError::Json {
+                        path: out.join("can_bus").join(&plan.name),
+                        source: e,
+                    })?;
             for (name, bytes) in files {
                 output.write(&format!("can_bus/{name}"), &bytes)?;
             }
             Ok(())
         })
         .collect::<Result<Vec<()>, _>>()?;
-    progress(SynthProgress { done: plans.len(), total: plans.len(), stage: "can_bus" });
+    progress(SynthProgress {
+        done: plans.len(),
+        total: plans.len(),
+        stage: "can_bus",
+    });
 
     // --- summary ---
-    let mut commands: BTreeMap<String, usize> = Command::ALL.iter().map(|c| (c.name().to_string(), 0)).collect();
+    let mut commands: BTreeMap<String, usize> = Command::ALL
+        .iter()
+        .map(|c| (c.name().to_string(), 0))
+        .collect();
     let mut stopped = 0usize;
     let (mut max_v, mut max_a, mut max_lat) = (0.0f64, 0.0f64, 0.0f64);
     for s in &scenes {
@@ -619,7 +951,8 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
         }
     }
     let future: usize = commands.values().sum();
-    let turning_kf = commands.get("left").copied().unwrap_or(0) + commands.get("right").copied().unwrap_or(0);
+    let turning_kf =
+        commands.get("left").copied().unwrap_or(0) + commands.get("right").copied().unwrap_or(0);
     let mut per_location: BTreeMap<String, usize> = BTreeMap::new();
     for p in &plans {
         *per_location.entry(p.location.to_string()).or_default() += 1;
@@ -634,7 +967,11 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
         annotations: t.sample_annotation.len(),
         instances: t.instance.len(),
         future_keyframes: future,
-        turning_share: if future > 0 { turning_kf as f64 / future as f64 } else { 0.0 },
+        turning_share: if future > 0 {
+            turning_kf as f64 / future as f64
+        } else {
+            0.0
+        },
         command_histogram: commands,
         class_histogram: summary_cls,
         category_histogram: summary_cat,
@@ -648,10 +985,20 @@ pub fn generate(cfg: &SynthConfig, out: &Path, progress: &mut dyn FnMut(SynthPro
         max_ego_lateral_accel: max_lat,
         ego_stopped_share: stopped as f64 / (plans.len() * frames) as f64,
     };
-    let summary_json = serde_json::to_value(&summary).map_err(|e| SynthError::Json { path: out.join(super::output::MARKER), source: e })?;
-    let config_json = serde_json::to_value(cfg).map_err(|e| SynthError::Json { path: out.join(super::output::MARKER), source: e })?;
+    let summary_json = serde_json::to_value(&summary).map_err(|e| SynthError::Json {
+        path: out.join(super::output::MARKER),
+        source: e,
+    })?;
+    let config_json = serde_json::to_value(cfg).map_err(|e| SynthError::Json {
+        path: out.join(super::output::MARKER),
+        source: e,
+    })?;
     output.finish(&config_json, &summary_json)?;
-    progress(SynthProgress { done: 1, total: 1, stage: "done" });
+    progress(SynthProgress {
+        done: 1,
+        total: 1,
+        stage: "done",
+    });
     Ok(summary)
 }
 
@@ -693,11 +1040,26 @@ fn describe(scene: &Scene, plan: &Plan, frames: usize) -> String {
     if stops {
         what.push("stop");
     }
-    if scene.sim.agents.iter().any(|a| a.spec.kind == AgentKind::Cone) {
+    if scene
+        .sim
+        .agents
+        .iter()
+        .any(|a| a.spec.kind == AgentKind::Cone)
+    {
         what.push("roadworks");
     }
     let lateral = lidar_lateral(&scene.sim, 0, frames.saturating_sub(1).min(6));
-    format!("Synthetic {} in {}: {} (lateral {:+.1} m over the first 3 s)", if plan.turn_focused { "urban drive" } else { "drive" }, plan.location, what.join(", "), lateral)
+    format!(
+        "Synthetic {} in {}: {} (lateral {:+.1} m over the first 3 s)",
+        if plan.turn_focused {
+            "urban drive"
+        } else {
+            "drive"
+        },
+        plan.location,
+        what.join(", "),
+        lateral
+    )
 }
 
 #[cfg(test)]
@@ -708,7 +1070,14 @@ mod tests {
     fn scene_names_skip_can_blacklist() {
         let names = scene_names(400);
         assert_eq!(names[0], "scene-0001");
-        for bad in ["scene-0161", "scene-0170", "scene-0176", "scene-0309", "scene-0314", "scene-0071"] {
+        for bad in [
+            "scene-0161",
+            "scene-0170",
+            "scene-0176",
+            "scene-0309",
+            "scene-0314",
+            "scene-0071",
+        ] {
             assert!(!names.contains(&bad.to_string()), "{bad}");
         }
         let unique: std::collections::BTreeSet<&String> = names.iter().collect();
@@ -728,7 +1097,10 @@ mod tests {
 
     #[test]
     fn validation_split_contains_a_turning_scene() {
-        let cfg = SynthConfig { scenes: 8, ..Default::default() };
+        let cfg = SynthConfig {
+            scenes: 8,
+            ..Default::default()
+        };
         let mut turning = vec![false; 8];
         turning[5] = true;
         let val = choose_val(&cfg, &turning);

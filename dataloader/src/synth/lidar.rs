@@ -71,7 +71,14 @@ fn ground_intensity(m: Material) -> f32 {
 
 /// Casts one sweep from a sensor at `origin` (global) whose x axis has heading `yaw` (z up).
 /// `annotations` is the number of annotated targets (the length of [`Scan::counts`]).
-pub fn scan(origin: DVec3, yaw: f64, targets: &[Target], raster: &GroundRaster, annotations: usize, salt: u64) -> Scan {
+pub fn scan(
+    origin: DVec3,
+    yaw: f64,
+    targets: &[Target],
+    raster: &GroundRaster,
+    annotations: usize,
+    salt: u64,
+) -> Scan {
     let (sy, cy) = yaw.sin_cos();
     let to_global = |v: DVec3| DVec3::new(cy * v.x - sy * v.y, sy * v.x + cy * v.y, v.z);
     let to_sensor = |v: DVec3| DVec3::new(cy * v.x + sy * v.y, -sy * v.x + cy * v.y, v.z);
@@ -98,14 +105,19 @@ pub fn scan(origin: DVec3, yaw: f64, targets: &[Target], raster: &GroundRaster, 
             lo = lo.min(d);
             hi = hi.max(d);
         }
-        let (k0, k1) = (((ac + lo - 0.01 + std::f64::consts::PI) / step).floor() as i64, ((ac + hi + 0.01 + std::f64::consts::PI) / step).floor() as i64);
+        let (k0, k1) = (
+            ((ac + lo - 0.01 + std::f64::consts::PI) / step).floor() as i64,
+            ((ac + hi + 0.01 + std::f64::consts::PI) / step).floor() as i64,
+        );
         for k in k0..=k1 {
             buckets[k.rem_euclid(AZIMUTH_STEPS as i64) as usize].push(ti);
         }
     }
     let mut points = Vec::new();
     for ring in 0..BEAMS {
-        let el = (MIN_ELEVATION_DEG + (MAX_ELEVATION_DEG - MIN_ELEVATION_DEG) * ring as f64 / (BEAMS - 1) as f64).to_radians();
+        let el = (MIN_ELEVATION_DEG
+            + (MAX_ELEVATION_DEG - MIN_ELEVATION_DEG) * ring as f64 / (BEAMS - 1) as f64)
+            .to_radians();
         for k in 0..AZIMUTH_STEPS {
             let ray_id = (ring * AZIMUTH_STEPS + k) as i64;
             if lattice_noise(ray_id, 17, salt) < 0.02 {
@@ -139,24 +151,46 @@ pub fn scan(origin: DVec3, yaw: f64, targets: &[Target], raster: &GroundRaster, 
                 let local = t.obb.to_local(origin + dg * best_t);
                 let h = t.obb.half - DVec3::splat(INSET);
                 let inside = local.clamp(-h, h);
-                (t.obb.to_global(inside), (t.intensity + 20.0 * (noise - 0.5)).clamp(1.0, 255.0))
+                (
+                    t.obb.to_global(inside),
+                    (t.intensity + 20.0 * (noise - 0.5)).clamp(1.0, 255.0),
+                )
             } else if ground {
                 let p = origin + dg * best_t;
                 let p = DVec3::new(p.x, p.y, 0.0);
-                (p, (ground_intensity(raster.at(DVec2::new(p.x, p.y))) * (0.7 + 0.6 * noise)).round().max(1.0))
+                (
+                    p,
+                    (ground_intensity(raster.at(DVec2::new(p.x, p.y))) * (0.7 + 0.6 * noise))
+                        .round()
+                        .max(1.0),
+                )
             } else {
                 continue;
             };
             let ps = to_sensor(pg - origin);
-            points.push([ps.x as f32, ps.y as f32, ps.z as f32, intensity.round(), ring as f32]);
+            points.push([
+                ps.x as f32,
+                ps.y as f32,
+                ps.z as f32,
+                intensity.round(),
+                ring as f32,
+            ]);
         }
     }
     // Count points per annotated box from the stored floats; drop ambiguous ones.
-    let annotated: Vec<(usize, &Target)> = targets.iter().filter_map(|t| t.annotation.map(|a| (a, t))).collect();
+    let annotated: Vec<(usize, &Target)> = targets
+        .iter()
+        .filter_map(|t| t.annotation.map(|a| (a, t)))
+        .collect();
     let mut counts = vec![0u32; annotations];
     let mut kept = Vec::with_capacity(points.len());
     for p in points {
-        let g = origin + to_global(DVec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])));
+        let g = origin
+            + to_global(DVec3::new(
+                f64::from(p[0]),
+                f64::from(p[1]),
+                f64::from(p[2]),
+            ));
         let mut ambiguous = false;
         let mut inside: Vec<usize> = Vec::new();
         for (a, t) in &annotated {
@@ -180,7 +214,10 @@ pub fn scan(origin: DVec3, yaw: f64, targets: &[Target], raster: &GroundRaster, 
         }
         kept.push(p);
     }
-    Scan { points: kept, counts }
+    Scan {
+        points: kept,
+        counts,
+    }
 }
 
 /// Points of `scan` inside `obb` (global frame) for a sensor at `origin` with heading `yaw`,
@@ -208,23 +245,48 @@ mod tests {
         let far = Obb::standing(DVec2::new(125.0, 100.0), 0.03, [4.5, 1.9, 1.6], 0.0);
         let side = Obb::standing(DVec2::new(100.0, 112.0), 0.03, [0.6, 0.6, 1.8], 1.0);
         let targets = [
-            Target { obb: near, intensity: 30.0, annotation: Some(0) },
-            Target { obb: far, intensity: 30.0, annotation: Some(1) },
-            Target { obb: side, intensity: 15.0, annotation: Some(2) },
+            Target {
+                obb: near,
+                intensity: 30.0,
+                annotation: Some(0),
+            },
+            Target {
+                obb: far,
+                intensity: 30.0,
+                annotation: Some(1),
+            },
+            Target {
+                obb: side,
+                intensity: 15.0,
+                annotation: Some(2),
+            },
         ];
         let origin = DVec3::new(100.0, 100.0, 1.84);
         let yaw = 0.4;
         let s = scan(origin, yaw, &targets, &raster, 3, 9);
         for (i, t) in targets.iter().enumerate() {
-            assert_eq!(s.counts[i], count_inside(&s, origin, yaw, &t.obb), "target {i}");
+            assert_eq!(
+                s.counts[i],
+                count_inside(&s, origin, yaw, &t.obb),
+                "target {i}"
+            );
         }
         assert!(s.counts[0] > 30, "near car {}", s.counts[0]);
         assert!(s.counts[2] > 3, "pedestrian {}", s.counts[2]);
         // The far car is mostly hidden behind the near one (same bearing, lower than it).
-        assert!(s.counts[1] < s.counts[0] / 2, "far {} vs near {}", s.counts[1], s.counts[0]);
+        assert!(
+            s.counts[1] < s.counts[0] / 2,
+            "far {} vs near {}",
+            s.counts[1],
+            s.counts[0]
+        );
         // Ground returns exist, all within range, 5 floats each.
         assert!(s.points.len() > 5000);
-        assert!(s.points.iter().all(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() <= MAX_RANGE as f32 + 0.01));
+        assert!(
+            s.points.iter().all(
+                |p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() <= MAX_RANGE as f32 + 0.01
+            )
+        );
         assert_eq!(s.to_bytes().len(), s.points.len() * 20);
         // No point sits within the ambiguity band of a box.
         for p in &s.points {

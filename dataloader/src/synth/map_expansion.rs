@@ -7,13 +7,16 @@ use glam::DVec2;
 use serde_json::{Map, Value, json};
 
 use super::arc_path::ArcPath;
-use super::town::{Control, LANE_WIDTH, LaneKind, StopLineKind, Town, marking_spans};
 use super::token::uuid_token;
+use super::town::{Control, LANE_WIDTH, LaneKind, StopLineKind, Town, marking_spans};
 
 /// Semantic-prior PNG names (`maps/<hash>.png`), hard-coded in the devkit's `BitMap`.
 pub const MAP_HASHES: [(&str, &str); 4] = [
     ("singapore-onenorth", "53992ee3023e5494b90c316c183be829"),
-    ("singapore-hollandvillage", "37819e65e09e5547b8a3ceaefba56bb2"),
+    (
+        "singapore-hollandvillage",
+        "37819e65e09e5547b8a3ceaefba56bb2",
+    ),
     ("singapore-queenstown", "93406b464a165eaba6d9de76ca09f5da"),
     ("boston-seaport", "36092f0b03a857c6a3403e25b4b7aab3"),
 ];
@@ -28,16 +31,31 @@ pub const CANVAS_EDGES: [(&str, [f64; 2]); 4] = [
 
 /// The semantic-prior hash of a location.
 pub fn map_hash(location: &str) -> Option<&'static str> {
-    MAP_HASHES.iter().find(|(l, _)| *l == location).map(|(_, h)| *h)
+    MAP_HASHES
+        .iter()
+        .find(|(l, _)| *l == location)
+        .map(|(_, h)| *h)
 }
 
 /// The canvas size of a location (m).
 pub fn canvas_edge(location: &str) -> Option<[f64; 2]> {
-    CANVAS_EDGES.iter().find(|(l, _)| *l == location).map(|(_, c)| *c)
+    CANVAS_EDGES
+        .iter()
+        .find(|(l, _)| *l == location)
+        .map(|(_, c)| *c)
 }
 
-const POLYGON_LAYERS: [&str; 9] =
-    ["drivable_area", "road_segment", "road_block", "lane", "ped_crossing", "walkway", "stop_line", "carpark_area", "lane_connector"];
+const POLYGON_LAYERS: [&str; 9] = [
+    "drivable_area",
+    "road_segment",
+    "road_block",
+    "lane",
+    "ped_crossing",
+    "walkway",
+    "stop_line",
+    "carpark_area",
+    "lane_connector",
+];
 const LINE_LAYERS: [&str; 3] = ["road_divider", "lane_divider", "traffic_light"];
 
 struct Builder {
@@ -92,7 +110,8 @@ impl Builder {
         }
         let nodes = self.nodes(&pts);
         let t = self.token("polygon");
-        self.polygons.push(json!({"token": t, "exterior_node_tokens": nodes, "holes": []}));
+        self.polygons
+            .push(json!({"token": t, "exterior_node_tokens": nodes, "holes": []}));
         t
     }
 
@@ -134,7 +153,14 @@ pub fn expansion_json(town: &Town) -> Value {
     for l in POLYGON_LAYERS.iter().chain(LINE_LAYERS.iter()) {
         layers.insert((*l).to_string(), Value::Array(Vec::new()));
     }
-    let mut b = Builder { location: town.location.clone(), counter: 0, nodes: Vec::new(), lines: Vec::new(), polygons: Vec::new(), layers };
+    let mut b = Builder {
+        location: town.location.clone(),
+        counter: 0,
+        nodes: Vec::new(),
+        lines: Vec::new(),
+        polygons: Vec::new(),
+        layers,
+    };
     let drivable = b.token("drivable_area");
     let mut drivable_polys = Vec::new();
     let lane_tokens: Vec<String> = (0..town.lanes.len()).map(|_| b.token("lane")).collect();
@@ -142,7 +168,10 @@ pub fn expansion_json(town: &Town) -> Value {
     let mut road_blocks: Vec<[String; 2]> = Vec::new();
 
     for road in &town.roads {
-        let band = road.reference.band(-road.half_width, road.half_width, 2.0).unwrap_or_default();
+        let band = road
+            .reference
+            .band(-road.half_width, road.half_width, 2.0)
+            .unwrap_or_default();
         let poly = b.polygon(&band);
         drivable_polys.push(poly.clone());
         let seg = b.token("road_segment");
@@ -165,18 +194,34 @@ pub fn expansion_json(town: &Town) -> Value {
         for (s0, s1) in marking_spans(road, &town.crossings) {
             let pts = |d: f64| -> Vec<DVec2> {
                 let n = ((s1 - s0) / 2.0).ceil().max(1.0) as usize;
-                (0..=n).map(|i| road.reference.at(s0 + (s1 - s0) * i as f64 / n as f64).shifted(d).pos()).collect()
+                (0..=n)
+                    .map(|i| {
+                        road.reference
+                            .at(s0 + (s1 - s0) * i as f64 / n as f64)
+                            .shifted(d)
+                            .pos()
+                    })
+                    .collect()
             };
             let line = b.line(&pts(0.0));
             let t = b.token("road_divider");
-            b.push("road_divider", json!({"token": t, "line_token": line, "road_segment_token": seg}));
+            b.push(
+                "road_divider",
+                json!({"token": t, "line_token": line, "road_segment_token": seg}),
+            );
             for k in 1..road.lanes_per_dir {
                 for side in [1.0, -1.0] {
                     let p = pts(side * k as f64 * LANE_WIDTH);
                     let (line, nodes) = b.line_nodes(&p);
                     let t = b.token("lane_divider");
-                    let segs: Vec<Value> = nodes.iter().map(|n| json!({"node_token": n, "segment_type": "DOUBLE_DASHED_WHITE"})).collect();
-                    b.push("lane_divider", json!({"token": t, "line_token": line, "lane_divider_segments": segs}));
+                    let segs: Vec<Value> = nodes
+                        .iter()
+                        .map(|n| json!({"node_token": n, "segment_type": "DOUBLE_DASHED_WHITE"}))
+                        .collect();
+                    b.push(
+                        "lane_divider",
+                        json!({"token": t, "line_token": line, "lane_divider_segments": segs}),
+                    );
                 }
             }
         }
@@ -192,7 +237,10 @@ pub fn expansion_json(town: &Town) -> Value {
             b.push("walkway", json!({"token": t, "polygon_token": poly}));
         }
     }
-    b.push("drivable_area", json!({"token": drivable, "polygon_tokens": drivable_polys}));
+    b.push(
+        "drivable_area",
+        json!({"token": drivable, "polygon_tokens": drivable_polys}),
+    );
     for (_, w) in &town.sidewalks {
         let poly = b.polygon(w);
         let t = b.token("walkway");
@@ -208,15 +256,31 @@ pub fn expansion_json(town: &Town) -> Value {
         let (band, left_edge, right_edge) = match lane.kind {
             LaneKind::Road { road, dir, index } => {
                 let travel = town.roads[road].travel_reference(dir);
-                let (dl, dr) = (-(index as f64) * LANE_WIDTH, -(index as f64 + 1.0) * LANE_WIDTH);
-                (travel.band(dr, dl, 2.0), travel.parallel_points(dl, 4.0), travel.parallel_points(dr, 4.0))
+                let (dl, dr) = (
+                    -(index as f64) * LANE_WIDTH,
+                    -(index as f64 + 1.0) * LANE_WIDTH,
+                );
+                (
+                    travel.band(dr, dl, 2.0),
+                    travel.parallel_points(dl, 4.0),
+                    travel.parallel_points(dr, 4.0),
+                )
             }
-            LaneKind::Connector { .. } => (lane.center.band(-half, half, 1.0), lane.center.parallel_points(half, 2.0), lane.center.parallel_points(-half, 2.0)),
+            LaneKind::Connector { .. } => (
+                lane.center.band(-half, half, 1.0),
+                lane.center.parallel_points(half, 2.0),
+                lane.center.parallel_points(-half, 2.0),
+            ),
         };
         let poly = b.polygon(&band.unwrap_or_default());
-        let is_connector = lane.junction().is_some_and(|j| town.junctions[j].is_intersection);
+        let is_connector = lane
+            .junction()
+            .is_some_and(|j| town.junctions[j].is_intersection);
         if is_connector {
-            b.push("lane_connector", json!({"token": token, "polygon_token": poly}));
+            b.push(
+                "lane_connector",
+                json!({"token": token, "polygon_token": poly}),
+            );
         } else {
             let s = lane.center.start();
             let e = lane.center.end();
@@ -224,15 +288,33 @@ pub fn expansion_json(town: &Town) -> Value {
             let to = b.line(&[e.shifted(half).pos(), e.shifted(-half).pos()]);
             let (lt, rt) = match lane.kind {
                 LaneKind::Road { road, index, .. } => (
-                    if index == 0 { if town.yellow_centre { "DOUBLE_SOLID_YELLOW" } else { "SINGLE_SOLID_WHITE" } } else { "DOUBLE_DASHED_WHITE" },
-                    if index + 1 < town.roads[road].lanes_per_dir { "DOUBLE_DASHED_WHITE" } else { "NIL" },
+                    if index == 0 {
+                        if town.yellow_centre {
+                            "DOUBLE_SOLID_YELLOW"
+                        } else {
+                            "SINGLE_SOLID_WHITE"
+                        }
+                    } else {
+                        "DOUBLE_DASHED_WHITE"
+                    },
+                    if index + 1 < town.roads[road].lanes_per_dir {
+                        "DOUBLE_DASHED_WHITE"
+                    } else {
+                        "NIL"
+                    },
                 ),
                 LaneKind::Connector { .. } => ("NIL", "NIL"),
             };
             let left = b.nodes(&left_edge.unwrap_or_default());
             let right = b.nodes(&right_edge.unwrap_or_default());
-            let left: Vec<Value> = left.into_iter().map(|n| json!({"node_token": n, "segment_type": lt})).collect();
-            let right: Vec<Value> = right.into_iter().map(|n| json!({"node_token": n, "segment_type": rt})).collect();
+            let left: Vec<Value> = left
+                .into_iter()
+                .map(|n| json!({"node_token": n, "segment_type": lt}))
+                .collect();
+            let right: Vec<Value> = right
+                .into_iter()
+                .map(|n| json!({"node_token": n, "segment_type": rt}))
+                .collect();
             b.push(
                 "lane",
                 json!({
@@ -247,8 +329,16 @@ pub fn expansion_json(town: &Town) -> Value {
             );
         }
         arclines.insert(token.clone(), arcline(&lane.center));
-        let incoming: Vec<Value> = lane.prev.iter().map(|&p| Value::String(lane_tokens[p].clone())).collect();
-        let outgoing: Vec<Value> = lane.next.iter().map(|&n| Value::String(lane_tokens[n].clone())).collect();
+        let incoming: Vec<Value> = lane
+            .prev
+            .iter()
+            .map(|&p| Value::String(lane_tokens[p].clone()))
+            .collect();
+        let outgoing: Vec<Value> = lane
+            .next
+            .iter()
+            .map(|&n| Value::String(lane_tokens[n].clone()))
+            .collect();
         connectivity.insert(token, json!({"incoming": incoming, "outgoing": outgoing}));
     }
 
@@ -257,7 +347,10 @@ pub fn expansion_json(town: &Town) -> Value {
     for c in &town.crossings {
         let poly = b.polygon(&c.polygon);
         let t = b.token("ped_crossing");
-        b.push("ped_crossing", json!({"token": t, "polygon_token": poly, "road_segment_token": road_segment[c.road]}));
+        b.push(
+            "ped_crossing",
+            json!({"token": t, "polygon_token": poly, "road_segment_token": road_segment[c.road]}),
+        );
         crossing_tokens.push(t);
     }
     for sl in &town.stop_lines {
@@ -273,9 +366,7 @@ pub fn expansion_json(town: &Town) -> Value {
                     let t = b.token("traffic_light");
                     let mid = (a + c) / 2.0;
                     let yaw = (c - a).y.atan2((c - a).x);
-                    let item = |color: &str, z: f64| {
-                        json!({"color": color, "shape": "CIRCLE", "rel_pos": {"tx": 0.0, "ty": 0.0, "tz": z, "rx": 0.0, "ry": 0.0, "rz": 0.0}, "to_road_block_tokens": []})
-                    };
+                    let item = |color: &str, z: f64| json!({"color": color, "shape": "CIRCLE", "rel_pos": {"tx": 0.0, "ty": 0.0, "tz": z, "rx": 0.0, "ry": 0.0, "rz": 0.0}, "to_road_block_tokens": []});
                     b.push(
                         "traffic_light",
                         json!({
@@ -296,17 +387,28 @@ pub fn expansion_json(town: &Town) -> Value {
             StopLineKind::StopSign => "STOP_SIGN",
             StopLineKind::PedCrossing => "PED_CROSSING",
         };
-        let peds: Vec<String> = sl.crossing.filter(|_| sl.kind == StopLineKind::PedCrossing).map(|c| crossing_tokens[c].clone()).into_iter().collect();
+        let peds: Vec<String> = sl
+            .crossing
+            .filter(|_| sl.kind == StopLineKind::PedCrossing)
+            .map(|c| crossing_tokens[c].clone())
+            .into_iter()
+            .collect();
         let t = b.token("stop_line");
         b.push("stop_line", json!({"token": t, "polygon_token": poly, "stop_line_type": kind, "ped_crossing_tokens": peds, "traffic_light_tokens": lights, "road_block_token": block}));
     }
 
     let mut out = Map::new();
     out.insert("version".into(), json!("1.3"));
-    out.insert("canvas_edge".into(), json!(canvas_edge(&town.location).unwrap_or([2000.0, 2000.0])));
+    out.insert(
+        "canvas_edge".into(),
+        json!(canvas_edge(&town.location).unwrap_or([2000.0, 2000.0])),
+    );
     out.insert("node".into(), Value::Array(std::mem::take(&mut b.nodes)));
     out.insert("line".into(), Value::Array(std::mem::take(&mut b.lines)));
-    out.insert("polygon".into(), Value::Array(std::mem::take(&mut b.polygons)));
+    out.insert(
+        "polygon".into(),
+        Value::Array(std::mem::take(&mut b.polygons)),
+    );
     for (k, v) in std::mem::take(&mut b.layers) {
         out.insert(k, v);
     }
@@ -323,7 +425,11 @@ mod tests {
     fn every_layer_and_every_lane_is_there() {
         let town = Town::build("singapore-hollandvillage", 2).expect("town");
         let m = expansion_json(&town);
-        for key in ["node", "line", "polygon", "arcline_path_3", "connectivity"].iter().chain(POLYGON_LAYERS.iter()).chain(LINE_LAYERS.iter()) {
+        for key in ["node", "line", "polygon", "arcline_path_3", "connectivity"]
+            .iter()
+            .chain(POLYGON_LAYERS.iter())
+            .chain(LINE_LAYERS.iter())
+        {
             assert!(m.get(*key).is_some(), "{key} missing");
         }
         assert_eq!(m["version"], "1.3");
@@ -331,14 +437,34 @@ mod tests {
         let connectors = m["lane_connector"].as_array().map_or(0, |v| v.len());
         assert_eq!(lanes + connectors, town.lanes.len());
         assert!(connectors > 0);
-        assert_eq!(m["arcline_path_3"].as_object().map_or(0, |v| v.len()), town.lanes.len());
-        assert!(m["road_segment"].as_array().is_some_and(|v| v.iter().any(|r| r["is_intersection"] == true)));
+        assert_eq!(
+            m["arcline_path_3"].as_object().map_or(0, |v| v.len()),
+            town.lanes.len()
+        );
+        assert!(
+            m["road_segment"]
+                .as_array()
+                .is_some_and(|v| v.iter().any(|r| r["is_intersection"] == true))
+        );
         for lane in m["lane"].as_array().into_iter().flatten() {
-            assert!(lane["left_lane_divider_segments"].as_array().is_some_and(|v| v.len() >= 2));
-            assert!(lane["right_lane_divider_segments"].as_array().is_some_and(|v| v.len() >= 2));
+            assert!(
+                lane["left_lane_divider_segments"]
+                    .as_array()
+                    .is_some_and(|v| v.len() >= 2)
+            );
+            assert!(
+                lane["right_lane_divider_segments"]
+                    .as_array()
+                    .is_some_and(|v| v.len() >= 2)
+            );
         }
         // Every referenced node exists.
-        let nodes: std::collections::BTreeSet<&str> = m["node"].as_array().into_iter().flatten().filter_map(|n| n["token"].as_str()).collect();
+        let nodes: std::collections::BTreeSet<&str> = m["node"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|n| n["token"].as_str())
+            .collect();
         for p in m["polygon"].as_array().into_iter().flatten() {
             let ext = p["exterior_node_tokens"].as_array().map_or(0, |v| v.len());
             assert!(ext >= 3);
@@ -349,10 +475,16 @@ mod tests {
         // Arcline end poses chain exactly like the lane geometry.
         for lane in town.lanes.iter().take(20) {
             let segs = arcline(&lane.center);
-            let last = segs.as_array().and_then(|v| v.last().cloned()).unwrap_or(Value::Null);
+            let last = segs
+                .as_array()
+                .and_then(|v| v.last().cloned())
+                .unwrap_or(Value::Null);
             let e = lane.center.end();
             assert!((last["end_pose"][0].as_f64().unwrap_or(f64::NAN) - e.x).abs() < 1e-9);
         }
-        assert_eq!(map_hash("boston-seaport"), Some("36092f0b03a857c6a3403e25b4b7aab3"));
+        assert_eq!(
+            map_hash("boston-seaport"),
+            Some("36092f0b03a857c6a3403e25b4b7aab3")
+        );
     }
 }

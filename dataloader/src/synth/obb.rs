@@ -34,7 +34,14 @@ pub enum Face {
 
 impl Face {
     /// All faces.
-    pub const ALL: [Face; 6] = [Face::Front, Face::Back, Face::Left, Face::Right, Face::Top, Face::Bottom];
+    pub const ALL: [Face; 6] = [
+        Face::Front,
+        Face::Back,
+        Face::Left,
+        Face::Right,
+        Face::Top,
+        Face::Bottom,
+    ];
 
     /// Outward normal in the box frame.
     pub fn normal(self) -> DVec3 {
@@ -64,7 +71,11 @@ impl Face {
 impl Obb {
     /// A box standing on `bottom_z` with centre `xy`, size `[l, w, h]` and heading `yaw`.
     pub fn standing(xy: DVec2, bottom_z: f64, lwh: [f64; 3], yaw: f64) -> Self {
-        Self { center: DVec3::new(xy.x, xy.y, bottom_z + lwh[2] / 2.0), half: DVec3::new(lwh[0], lwh[1], lwh[2]) / 2.0, yaw }
+        Self {
+            center: DVec3::new(xy.x, xy.y, bottom_z + lwh[2] / 2.0),
+            half: DVec3::new(lwh[0], lwh[1], lwh[2]) / 2.0,
+            yaw,
+        }
     }
 
     /// Global point → box frame.
@@ -104,12 +115,19 @@ impl Obb {
     /// Footprint corners (counter-clockwise).
     pub fn footprint(&self) -> [DVec2; 4] {
         let c = self.corners();
-        [c[0].truncate(), c[3].truncate(), c[2].truncate(), c[1].truncate()]
+        [
+            c[0].truncate(),
+            c[3].truncate(),
+            c[2].truncate(),
+            c[1].truncate(),
+        ]
     }
 
     /// Largest `|q_i| − half_i` over the axes for a box-frame point: negative inside, positive outside.
     pub fn margin_local(&self, q: DVec3) -> f64 {
-        (q.x.abs() - self.half.x).max(q.y.abs() - self.half.y).max(q.z.abs() - self.half.z)
+        (q.x.abs() - self.half.x)
+            .max(q.y.abs() - self.half.y)
+            .max(q.z.abs() - self.half.z)
     }
 
     /// First intersection of the ray `o + t·d` (t > 0) with the box surface from outside:
@@ -130,7 +148,11 @@ impl Obb {
                 continue;
             }
             let (t1, t2) = ((-ha - oa) / da, (ha - oa) / da);
-            let (ta, tb, f) = if t1 < t2 { (t1, t2, negative_face(axis)) } else { (t2, t1, positive_face(axis)) };
+            let (ta, tb, f) = if t1 < t2 {
+                (t1, t2, negative_face(axis))
+            } else {
+                (t2, t1, positive_face(axis))
+            };
             if ta > t_near {
                 t_near = ta;
                 face = f;
@@ -146,13 +168,22 @@ impl Obb {
     /// Whether the footprints of two boxes, each grown by `margin` metres on every side, overlap
     /// (separating-axis test).
     pub fn footprints_overlap(&self, other: &Obb, margin: f64) -> bool {
-        let grow = |b: &Obb| Obb { half: b.half + DVec3::new(margin, margin, 0.0), ..*b };
+        let grow = |b: &Obb| Obb {
+            half: b.half + DVec3::new(margin, margin, 0.0),
+            ..*b
+        };
         let (a, b) = (grow(self), grow(other));
         let (pa, pb) = (a.footprint(), b.footprint());
         for yaw in [a.yaw, b.yaw] {
-            for axis in [DVec2::new(yaw.cos(), yaw.sin()), DVec2::new(-yaw.sin(), yaw.cos())] {
+            for axis in [
+                DVec2::new(yaw.cos(), yaw.sin()),
+                DVec2::new(-yaw.sin(), yaw.cos()),
+            ] {
                 let proj = |pts: &[DVec2; 4]| {
-                    pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.dot(axis)), hi.max(p.dot(axis))))
+                    pts.iter()
+                        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                            (lo.min(p.dot(axis)), hi.max(p.dot(axis)))
+                        })
                 };
                 let (a0, a1) = proj(&pa);
                 let (b0, b1) = proj(&pb);
@@ -196,8 +227,13 @@ mod tests {
         assert!((t - 8.0).abs() < 1e-12);
         assert_eq!(f, Face::Back);
         assert!(b.ray_hit(DVec3::new(0.0, 5.0, 1.0), DVec3::X).is_none());
-        assert!(b.ray_hit(DVec3::new(10.0, 0.0, 1.0), DVec3::X).is_none(), "inside");
-        let (t, f) = b.ray_hit(DVec3::new(10.0, 0.0, 5.0), DVec3::NEG_Z).expect("from above");
+        assert!(
+            b.ray_hit(DVec3::new(10.0, 0.0, 1.0), DVec3::X).is_none(),
+            "inside"
+        );
+        let (t, f) = b
+            .ray_hit(DVec3::new(10.0, 0.0, 5.0), DVec3::NEG_Z)
+            .expect("from above");
         assert!((t - 3.0).abs() < 1e-12);
         assert_eq!(f, Face::Top);
     }
@@ -208,7 +244,12 @@ mod tests {
         let b = Obb::standing(DVec2::new(4.2, 0.0), 0.0, [4.0, 2.0, 1.5], 0.0);
         assert!(!a.footprints_overlap(&b, 0.0));
         assert!(a.footprints_overlap(&b, 0.15));
-        let c = Obb::standing(DVec2::new(2.5, 2.5), 0.0, [4.0, 2.0, 1.5], std::f64::consts::FRAC_PI_4);
+        let c = Obb::standing(
+            DVec2::new(2.5, 2.5),
+            0.0,
+            [4.0, 2.0, 1.5],
+            std::f64::consts::FRAC_PI_4,
+        );
         assert!(a.footprints_overlap(&c, 0.0));
         assert!(b.margin_local(b.to_local(DVec3::new(4.2, 0.0, 0.75))) < 0.0);
     }

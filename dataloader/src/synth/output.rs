@@ -55,7 +55,9 @@ impl Output {
             let mut entries = fs::read_dir(root).map_err(|e| SynthError::io(root, e))?;
             if entries.next().is_some() {
                 if marker_state(root).is_none() {
-                    return Err(SynthError::NotEmpty { path: root.to_path_buf() });
+                    return Err(SynthError::NotEmpty {
+                        path: root.to_path_buf(),
+                    });
                 }
                 for entry in fs::read_dir(root).map_err(|e| SynthError::io(root, e))? {
                     let entry = entry.map_err(|e| SynthError::io(root, e))?;
@@ -64,20 +66,32 @@ impl Output {
                         continue;
                     }
                     let kind = entry.file_type().map_err(|e| SynthError::io(&p, e))?;
-                    if kind.is_dir() { fs::remove_dir_all(&p) } else { fs::remove_file(&p) }.map_err(|e| SynthError::io(&p, e))?;
+                    if kind.is_dir() {
+                        fs::remove_dir_all(&p)
+                    } else {
+                        fs::remove_file(&p)
+                    }
+                    .map_err(|e| SynthError::io(&p, e))?;
                 }
             }
         } else {
             fs::create_dir_all(root).map_err(|e| SynthError::io(root, e))?;
         }
-        let out = Self { root: root.to_path_buf(), files: AtomicUsize::new(0), bytes: AtomicU64::new(0) };
+        let out = Self {
+            root: root.to_path_buf(),
+            files: AtomicUsize::new(0),
+            bytes: AtomicU64::new(0),
+        };
         out.write_marker(&json!({"generator": GENERATOR, "state": "writing"}))?;
         Ok(out)
     }
 
     fn write_marker(&self, v: &Value) -> Result<(), SynthError> {
         let tmp = self.root.join(format!("{MARKER}.tmp"));
-        let bytes = serde_json::to_vec_pretty(v).map_err(|e| SynthError::Json { path: tmp.clone(), source: e })?;
+        let bytes = serde_json::to_vec_pretty(v).map_err(|e| SynthError::Json {
+            path: tmp.clone(),
+            source: e,
+        })?;
         fs::write(&tmp, bytes).map_err(|e| SynthError::io(&tmp, e))?;
         let dst = self.root.join(MARKER);
         fs::rename(&tmp, &dst).map_err(|e| SynthError::io(&dst, e))
@@ -105,7 +119,10 @@ impl Output {
 
     /// Files and bytes written so far (marker excluded).
     pub fn counts(&self) -> (usize, u64) {
-        (self.files.load(Ordering::Relaxed), self.bytes.load(Ordering::Relaxed))
+        (
+            self.files.load(Ordering::Relaxed),
+            self.bytes.load(Ordering::Relaxed),
+        )
     }
 
     /// Marks the run complete, recording `summary`.
@@ -122,7 +139,8 @@ mod tests {
     use super::*;
 
     fn tmp(name: &str) -> PathBuf {
-        let p = std::env::temp_dir().join(format!("momad_synth_output_{name}_{}", std::process::id()));
+        let p =
+            std::env::temp_dir().join(format!("momad_synth_output_{name}_{}", std::process::id()));
         let _ = fs::remove_dir_all(&p);
         p
     }
@@ -132,8 +150,14 @@ mod tests {
         let foreign = tmp("foreign");
         fs::create_dir_all(&foreign).expect("mkdir");
         fs::write(foreign.join("precious.txt"), b"keep me").expect("write");
-        assert!(matches!(Output::prepare(&foreign), Err(SynthError::NotEmpty { .. })));
-        assert_eq!(fs::read(foreign.join("precious.txt")).expect("still there"), b"keep me");
+        assert!(matches!(
+            Output::prepare(&foreign),
+            Err(SynthError::NotEmpty { .. })
+        ));
+        assert_eq!(
+            fs::read(foreign.join("precious.txt")).expect("still there"),
+            b"keep me"
+        );
 
         let ours = tmp("ours");
         let out = Output::prepare(&ours).expect("fresh");

@@ -56,12 +56,25 @@ impl Walker {
     pub fn choose_next(&mut self, town: &Town) -> (usize, bool) {
         let e = &town.ped_edges[self.edge];
         let node = if self.forward { e.nodes[1] } else { e.nodes[0] };
-        let options: Vec<usize> = town.ped_nodes[node].edges.iter().copied().filter(|&x| x != self.edge).collect();
+        let options: Vec<usize> = town.ped_nodes[node]
+            .edges
+            .iter()
+            .copied()
+            .filter(|&x| x != self.edge)
+            .collect();
         let pick = if options.is_empty() {
             self.edge
         } else {
-            let crossing: Vec<usize> = options.iter().copied().filter(|&x| matches!(town.ped_edges[x].kind, PedEdgeKind::Crossing(_))).collect();
-            let other: Vec<usize> = options.iter().copied().filter(|x| !crossing.contains(x)).collect();
+            let crossing: Vec<usize> = options
+                .iter()
+                .copied()
+                .filter(|&x| matches!(town.ped_edges[x].kind, PedEdgeKind::Crossing(_)))
+                .collect();
+            let other: Vec<usize> = options
+                .iter()
+                .copied()
+                .filter(|x| !crossing.contains(x))
+                .collect();
             if !crossing.is_empty() && (other.is_empty() || self.rng.random_bool(0.45)) {
                 crossing[self.rng.random_range(0..crossing.len())]
             } else {
@@ -75,7 +88,12 @@ impl Walker {
     /// The state to record.
     pub fn state(&self, town: &Town) -> AgentState {
         let (p, _) = self.path_pose(town);
-        AgentState { x: p.x, y: p.y, yaw: self.yaw, v: self.v }
+        AgentState {
+            x: p.x,
+            y: p.y,
+            yaw: self.yaw,
+            v: self.v,
+        }
     }
 
     /// Turns the body towards the path heading.
@@ -96,7 +114,11 @@ pub fn pose_on(town: &Town, edge: usize, forward: bool, s: f64, lateral: f64) ->
     let path = &town.ped_edges[edge].path;
     let len = path.length();
     let (p, h) = path.at_smooth(if forward { s } else { len - s });
-    let h = if forward { h } else { wrap_angle(h + std::f64::consts::PI) };
+    let h = if forward {
+        h
+    } else {
+        wrap_angle(h + std::f64::consts::PI)
+    };
     let right = DVec2::new(h.sin(), -h.cos());
     let fade = (s / TAPER).min((len - s) / TAPER).clamp(0.0, 1.0);
     let fade = fade * fade * (3.0 - 2.0 * fade);

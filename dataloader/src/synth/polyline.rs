@@ -49,7 +49,11 @@ impl Polyline {
                 let i = self.cum.partition_point(|&c| c <= s).clamp(1, n - 1) - 1;
                 let (a, b) = (self.pts[i], self.pts[i + 1]);
                 let seg = self.cum[i + 1] - self.cum[i];
-                let t = if seg > 0.0 { (s - self.cum[i]) / seg } else { 0.0 };
+                let t = if seg > 0.0 {
+                    (s - self.cum[i]) / seg
+                } else {
+                    0.0
+                };
                 let d = b - a;
                 (a + d * t, d.y.atan2(d.x))
             }
@@ -77,7 +81,11 @@ impl Polyline {
             }
         };
         let seg = self.cum[i + 1] - self.cum[i];
-        let t = if seg > 0.0 { (s - self.cum[i]) / seg } else { 0.0 };
+        let t = if seg > 0.0 {
+            (s - self.cum[i]) / seg
+        } else {
+            0.0
+        };
         let p = self.pts[i] + (self.pts[i + 1] - self.pts[i]) * t;
         let h = (tangent(i) * (1.0 - t) + tangent(i + 1) * t).normalize_or(dir(i));
         (p, h.y.atan2(h.x))
@@ -119,7 +127,10 @@ pub fn line_intersection(p: DVec2, u: DVec2, q: DVec2, v: DVec2) -> Option<(f64,
 /// Signed area of a polygon (positive when counter-clockwise).
 pub fn signed_area(poly: &[DVec2]) -> f64 {
     let n = poly.len();
-    (0..n).map(|i| poly[i].perp_dot(poly[(i + 1) % n])).sum::<f64>() * 0.5
+    (0..n)
+        .map(|i| poly[i].perp_dot(poly[(i + 1) % n]))
+        .sum::<f64>()
+        * 0.5
 }
 
 /// Even-odd point-in-polygon test.
@@ -143,7 +154,12 @@ mod tests {
 
     #[test]
     fn polyline_walks_by_arc_length() {
-        let p = Polyline::new(vec![DVec2::ZERO, DVec2::new(3.0, 0.0), DVec2::new(3.0, 4.0), DVec2::new(3.0, 4.0)]);
+        let p = Polyline::new(vec![
+            DVec2::ZERO,
+            DVec2::new(3.0, 0.0),
+            DVec2::new(3.0, 4.0),
+            DVec2::new(3.0, 4.0),
+        ]);
         assert_eq!(p.points().len(), 3);
         assert!((p.length() - 7.0).abs() < 1e-12);
         let (q, h) = p.at(5.0);
@@ -155,11 +171,17 @@ mod tests {
 
     #[test]
     fn planar_helpers() {
-        let sq = [DVec2::ZERO, DVec2::new(2.0, 0.0), DVec2::new(2.0, 2.0), DVec2::new(0.0, 2.0)];
+        let sq = [
+            DVec2::ZERO,
+            DVec2::new(2.0, 0.0),
+            DVec2::new(2.0, 2.0),
+            DVec2::new(0.0, 2.0),
+        ];
         assert!((signed_area(&sq) - 4.0).abs() < 1e-12);
         assert!(point_in_polygon(DVec2::new(1.0, 1.0), &sq));
         assert!(!point_in_polygon(DVec2::new(3.0, 1.0), &sq));
-        let (t, s) = line_intersection(DVec2::ZERO, DVec2::X, DVec2::new(1.0, -1.0), DVec2::Y).expect("meet");
+        let (t, s) = line_intersection(DVec2::ZERO, DVec2::X, DVec2::new(1.0, -1.0), DVec2::Y)
+            .expect("meet");
         assert!((t - 1.0).abs() < 1e-12 && (s - 1.0).abs() < 1e-12);
         let b = quad_bezier(DVec2::ZERO, DVec2::new(1.0, 1.0), DVec2::new(2.0, 0.0), 4);
         assert_eq!(b.len(), 5);

@@ -52,7 +52,10 @@ impl Material {
 
     /// Drivable surface (road, shoulder and the paint on them).
     pub fn is_drivable(self) -> bool {
-        matches!(self, Material::Asphalt | Material::Shoulder | Material::PaintWhite | Material::PaintYellow)
+        matches!(
+            self,
+            Material::Asphalt | Material::Shoulder | Material::PaintWhite | Material::PaintYellow
+        )
     }
 }
 
@@ -69,7 +72,11 @@ impl GroundRaster {
     pub fn new(width_m: f64, height_m: f64) -> Self {
         let width = (width_m * CELLS_PER_M).ceil().max(1.0) as usize;
         let height = (height_m * CELLS_PER_M).ceil().max(1.0) as usize;
-        Self { width, height, data: vec![Material::Grass as u8; width * height] }
+        Self {
+            width,
+            height,
+            data: vec![Material::Grass as u8; width * height],
+        }
     }
 
     /// Width in cells.
@@ -103,7 +110,10 @@ impl GroundRaster {
 
     /// Material at a global point (grass outside the raster).
     pub fn at(&self, p: DVec2) -> Material {
-        Material::from_u8(self.cell((p.x * CELLS_PER_M).floor() as i64, (p.y * CELLS_PER_M).floor() as i64))
+        Material::from_u8(self.cell(
+            (p.x * CELLS_PER_M).floor() as i64,
+            (p.y * CELLS_PER_M).floor() as i64,
+        ))
     }
 
     /// Calls `f(ix, iy)` for every cell whose centre lies inside `poly` (even-odd rule).
@@ -136,7 +146,9 @@ impl GroundRaster {
             xs.sort_by(f64::total_cmp);
             for pair in xs.chunks_exact(2) {
                 let c0 = ((pair[0] * CELLS_PER_M - 0.5).ceil().max(0.0)) as usize;
-                let c1 = (pair[1] * CELLS_PER_M - 0.5).floor().min(self.width as f64 - 1.0);
+                let c1 = (pair[1] * CELLS_PER_M - 0.5)
+                    .floor()
+                    .min(self.width as f64 - 1.0);
                 if c1 < 0.0 {
                     continue;
                 }
@@ -158,7 +170,12 @@ impl GroundRaster {
     }
 
     /// Paints a polygon only over cells for which `keep(old)` is false.
-    pub fn fill_polygon_over(&mut self, poly: &[DVec2], m: Material, keep: impl Fn(Material) -> bool) {
+    pub fn fill_polygon_over(
+        &mut self,
+        poly: &[DVec2],
+        m: Material,
+        keep: impl Fn(Material) -> bool,
+    ) {
         let w = self.width;
         let mut cells = Vec::new();
         self.for_cells_in(poly, |x, y| cells.push(y * w + x));
@@ -203,7 +220,9 @@ impl GroundRaster {
         while s < total {
             let e = (s + dash).min(total);
             let k = ((e - s) / 0.5).ceil().max(1.0) as usize;
-            let piece: Vec<DVec2> = (0..=k).map(|i| line.at(s + (e - s) * i as f64 / k as f64).0).collect();
+            let piece: Vec<DVec2> = (0..=k)
+                .map(|i| line.at(s + (e - s) * i as f64 / k as f64).0)
+                .collect();
             self.stroke(&piece, width, m);
             s += dash + gap;
         }
@@ -217,7 +236,8 @@ impl GroundRaster {
         let mut buf = vec![0u8; self.width * self.height];
         for row in 0..self.height {
             let src = &self.data[row * self.width..(row + 1) * self.width];
-            let dst = &mut buf[(self.height - 1 - row) * self.width..(self.height - row) * self.width];
+            let dst =
+                &mut buf[(self.height - 1 - row) * self.width..(self.height - row) * self.width];
             for (d, s) in dst.iter_mut().zip(src) {
                 *d = lut[*s as usize];
             }
@@ -228,7 +248,12 @@ impl GroundRaster {
             image::codecs::png::CompressionType::Fast,
             image::codecs::png::FilterType::Sub,
         )
-        .write_image(&buf, self.width as u32, self.height as u32, image::ExtendedColorType::L8)?;
+        .write_image(
+            &buf,
+            self.width as u32,
+            self.height as u32,
+            image::ExtendedColorType::L8,
+        )?;
         Ok(out)
     }
 }
@@ -240,16 +265,41 @@ mod tests {
     #[test]
     fn fill_counts_cell_centres() {
         let mut r = GroundRaster::new(10.0, 10.0);
-        r.fill_polygon(&[DVec2::new(1.0, 1.0), DVec2::new(3.0, 1.0), DVec2::new(3.0, 2.0), DVec2::new(1.0, 2.0)], Material::Asphalt);
-        let n = r.cells().iter().filter(|&&c| c == Material::Asphalt as u8).count();
+        r.fill_polygon(
+            &[
+                DVec2::new(1.0, 1.0),
+                DVec2::new(3.0, 1.0),
+                DVec2::new(3.0, 2.0),
+                DVec2::new(1.0, 2.0),
+            ],
+            Material::Asphalt,
+        );
+        let n = r
+            .cells()
+            .iter()
+            .filter(|&&c| c == Material::Asphalt as u8)
+            .count();
         assert_eq!(n, 20 * 10);
         assert_eq!(r.at(DVec2::new(2.0, 1.5)), Material::Asphalt);
         assert_eq!(r.at(DVec2::new(3.5, 1.5)), Material::Grass);
-        assert!(r.all_in(&[DVec2::new(1.2, 1.2), DVec2::new(2.8, 1.2), DVec2::new(2.0, 1.8)], |m| m == Material::Asphalt));
-        r.stroke(&[DVec2::new(0.0, 5.0), DVec2::new(10.0, 5.0)], 0.2, Material::PaintWhite);
+        assert!(r.all_in(
+            &[
+                DVec2::new(1.2, 1.2),
+                DVec2::new(2.8, 1.2),
+                DVec2::new(2.0, 1.8)
+            ],
+            |m| m == Material::Asphalt
+        ));
+        r.stroke(
+            &[DVec2::new(0.0, 5.0), DVec2::new(10.0, 5.0)],
+            0.2,
+            Material::PaintWhite,
+        );
         assert_eq!(r.at(DVec2::new(5.0, 5.05)), Material::PaintWhite);
         assert_eq!(r.at(DVec2::new(5.0, 5.25)), Material::Grass);
-        let png = r.to_png(|m| if m == Material::Grass { 0 } else { 255 }).expect("png");
+        let png = r
+            .to_png(|m| if m == Material::Grass { 0 } else { 255 })
+            .expect("png");
         let img = image::load_from_memory(&png).expect("decode").to_luma8();
         assert_eq!(img.dimensions(), (100, 100));
         // Row 0 of the image is the top (largest y): the painted line at y = 5 m is row 49/50.

@@ -46,10 +46,34 @@ impl Lighting {
         let el = rng.random_range(0.35..1.2f64);
         let sun = DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
         let overcast = rng.random_bool(0.3);
-        let (ambient, diffuse) = if overcast { (rng.random_range(0.62..0.75), rng.random_range(0.15..0.3)) } else { (rng.random_range(0.42..0.55), rng.random_range(0.5..0.7)) };
-        let zenith = if overcast { [0.62, 0.64, 0.68] } else { [rng.random_range(0.22..0.35), rng.random_range(0.42..0.55), rng.random_range(0.78..0.92)] };
-        let horizon = if overcast { [0.78, 0.79, 0.8] } else { [0.72, 0.8, 0.9] };
-        Lighting { sun, ambient, diffuse, zenith, horizon, exposure: rng.random_range(0.9..1.12), fog: rng.random_range(280.0..600.0) }
+        let (ambient, diffuse) = if overcast {
+            (rng.random_range(0.62..0.75), rng.random_range(0.15..0.3))
+        } else {
+            (rng.random_range(0.42..0.55), rng.random_range(0.5..0.7))
+        };
+        let zenith = if overcast {
+            [0.62, 0.64, 0.68]
+        } else {
+            [
+                rng.random_range(0.22..0.35),
+                rng.random_range(0.42..0.55),
+                rng.random_range(0.78..0.92),
+            ]
+        };
+        let horizon = if overcast {
+            [0.78, 0.79, 0.8]
+        } else {
+            [0.72, 0.8, 0.9]
+        };
+        Lighting {
+            sun,
+            ambient,
+            diffuse,
+            zenith,
+            horizon,
+            exposure: rng.random_range(0.9..1.12),
+            fog: rng.random_range(280.0..600.0),
+        }
     }
 }
 
@@ -71,15 +95,36 @@ impl<'a> GroundTexture<'a> {
     /// Builds the texture of a town raster. `boston` picks the Boston palette.
     pub fn new(raster: &'a GroundRaster, boston: bool, salt: u64) -> Self {
         let mut palette = [[0.0f32; 3]; Material::COUNT];
-        palette[Material::Grass as usize] = rgb8(if boston { [88.0, 96.0, 62.0] } else { [60.0, 92.0, 46.0] });
-        palette[Material::Asphalt as usize] = rgb8(if boston { [64.0, 64.0, 67.0] } else { [74.0, 74.0, 77.0] });
-        palette[Material::Shoulder as usize] = rgb8(if boston { [74.0, 72.0, 70.0] } else { [84.0, 82.0, 80.0] });
-        palette[Material::Sidewalk as usize] = rgb8(if boston { [150.0, 146.0, 140.0] } else { [168.0, 162.0, 150.0] });
+        palette[Material::Grass as usize] = rgb8(if boston {
+            [88.0, 96.0, 62.0]
+        } else {
+            [60.0, 92.0, 46.0]
+        });
+        palette[Material::Asphalt as usize] = rgb8(if boston {
+            [64.0, 64.0, 67.0]
+        } else {
+            [74.0, 74.0, 77.0]
+        });
+        palette[Material::Shoulder as usize] = rgb8(if boston {
+            [74.0, 72.0, 70.0]
+        } else {
+            [84.0, 82.0, 80.0]
+        });
+        palette[Material::Sidewalk as usize] = rgb8(if boston {
+            [150.0, 146.0, 140.0]
+        } else {
+            [168.0, 162.0, 150.0]
+        });
         palette[Material::Kerb as usize] = rgb8([190.0, 190.0, 184.0]);
         palette[Material::PaintWhite as usize] = rgb8([222.0, 222.0, 216.0]);
         palette[Material::PaintYellow as usize] = rgb8([214.0, 168.0, 40.0]);
         palette[Material::Building as usize] = rgb8([70.0, 70.0, 70.0]);
-        let mut tex = Self { palette, raster, mips: Vec::new(), salt };
+        let mut tex = Self {
+            palette,
+            raster,
+            mips: Vec::new(),
+            salt,
+        };
         let (mut w, mut h) = (raster.width(), raster.height());
         let mut prev: Option<Vec<[u8; 3]>> = None;
         let mut prev_w = w;
@@ -95,7 +140,11 @@ impl<'a> GroundTexture<'a> {
                             None => tex.texel0(sx as i64, sy as i64),
                             Some(p) => {
                                 let t = p[sy * prev_w + sx];
-                                [f32::from(t[0]) / 255.0, f32::from(t[1]) / 255.0, f32::from(t[2]) / 255.0]
+                                [
+                                    f32::from(t[0]) / 255.0,
+                                    f32::from(t[1]) / 255.0,
+                                    f32::from(t[2]) / 255.0,
+                                ]
                             }
                         };
                         for k in 0..3 {
@@ -129,16 +178,30 @@ impl<'a> GroundTexture<'a> {
         let n2 = lattice_noise(ix >> 5, iy >> 5, self.salt ^ 0x5151) - 0.5;
         let f = 1.0 + fine * n1 * 2.0 + blotch * n2 * 2.0;
         // Sidewalk slabs: darker joints every metre.
-        let joint = if m == Material::Sidewalk && (ix.rem_euclid(10) == 0 || iy.rem_euclid(10) == 0) { 0.85 } else { 1.0 };
+        let joint = if m == Material::Sidewalk && (ix.rem_euclid(10) == 0 || iy.rem_euclid(10) == 0)
+        {
+            0.85
+        } else {
+            1.0
+        };
         base.map(|c| c * f * joint)
     }
 
     /// Ground colour at a global point for a pixel footprint of `footprint` metres.
     pub fn sample(&self, p: DVec2, footprint: f64) -> [f32; 3] {
         let cells = footprint * CELLS_PER_M;
-        let level = if cells <= 1.0 { 0 } else { (cells.log2().floor() as usize).min(MIP_LEVELS) };
-        let ix = (p.x * CELLS_PER_M).floor() as i64;
-        let iy = (p.y * CELLS_PER_M).floor() as i64;
+        // floor(log2(cells)) from the exponent bits (cells ≥ 1 is a normal float).
+        let level = if cells < 2.0 {
+            0
+        } else {
+            ((((cells.to_bits() >> 52) & 0x7ff) as i64 - 1023) as usize).min(MIP_LEVELS)
+        };
+        let floor = |v: f64| {
+            let t = v as i64;
+            t - i64::from((t as f64) > v)
+        };
+        let ix = floor(p.x * CELLS_PER_M);
+        let iy = floor(p.y * CELLS_PER_M);
         if level == 0 {
             return self.texel0(ix, iy);
         }
@@ -148,7 +211,11 @@ impl<'a> GroundTexture<'a> {
             return self.palette[Material::Grass as usize];
         }
         let t = data[y as usize * w + x as usize];
-        [f32::from(t[0]) / 255.0, f32::from(t[1]) / 255.0, f32::from(t[2]) / 255.0]
+        [
+            f32::from(t[0]) / 255.0,
+            f32::from(t[1]) / 255.0,
+            f32::from(t[2]) / 255.0,
+        ]
     }
 }
 
@@ -204,7 +271,13 @@ fn fog(c: [f32; 3], light: &Lighting, dist: f64) -> [f32; 3] {
 }
 
 /// Renders one image.
-pub fn render(view: &View, ground: &GroundTexture<'_>, solids: &[Solid], light: &Lighting, salt: u64) -> Frame {
+pub fn render(
+    view: &View,
+    ground: &GroundTexture<'_>,
+    solids: &[Solid],
+    light: &Lighting,
+    salt: u64,
+) -> Frame {
     let (w, h) = (view.width, view.height);
     let mut color = vec![[0.0f32; 3]; w * h];
     let mut depth = vec![f64::INFINITY; w * h];
@@ -213,53 +286,6 @@ pub fn render(view: &View, ground: &GroundTexture<'_>, solids: &[Solid], light: 
     let rt = r.transpose();
     let c = view.center;
     let ground_light = light.ambient + light.diffuse * light.sun.z.max(0.0) as f32;
-    // Ground and sky.
-    for py in 0..h {
-        for px in 0..w {
-            let dc = DVec3::new((px as f64 + 0.5 - view.cx) / view.fx, (py as f64 + 0.5 - view.cy) / view.fy, 1.0);
-            let dw = r * dc;
-            let len = dw.length();
-            let i = py * w + px;
-            if dw.z < -1e-9 {
-                let t = -c.z / dw.z;
-                let dist = t * len;
-                if dist < 3000.0 {
-                    let p = c + dw * t;
-                    let grazing = (-dw.z / len).max(0.02);
-                    let footprint = dist / view.fx.min(view.fy) / grazing.sqrt();
-                    let g = ground.sample(p.truncate(), footprint);
-                    color[i] = fog(g.map(|v| v * ground_light), light, dist);
-                    depth[i] = t;
-                    continue;
-                }
-            }
-            color[i] = shade_sky(light, dw.z / len);
-        }
-    }
-    // Soft shadows on the ground.
-    let mut shadowed = vec![false; w * h];
-    let sun_h = light.sun.truncate() / light.sun.z.max(0.25);
-    for s in solids {
-        let fp = s.obb.footprint();
-        let hgt = s.obb.half.z * 2.0;
-        let shift = -sun_h * hgt.min(25.0);
-        let mut pts: Vec<DVec2> = fp.to_vec();
-        pts.extend(fp.iter().map(|p| *p + shift));
-        let hull = convex_hull(pts);
-        let poly: Vec<DVec3> = hull.iter().map(|p| rt * (DVec3::new(p.x, p.y, 0.01) - c)).collect();
-        let clipped = clip_near(&poly);
-        if clipped.len() < 3 {
-            continue;
-        }
-        let strength = 0.45 * light.diffuse / (light.ambient + light.diffuse);
-        raster_polygon(view, &clipped, |px, py| {
-            let i = py * w + px;
-            if depth[i].is_finite() && !shadowed[i] {
-                shadowed[i] = true;
-                color[i] = color[i].map(|v| v * (1.0 - strength));
-            }
-        });
-    }
     // Solids.
     let mut silhouette: Vec<(usize, u32)> = Vec::new();
     for (si, s) in solids.iter().enumerate() {
@@ -282,9 +308,15 @@ pub fn render(view: &View, ground: &GroundTexture<'_>, solids: &[Solid], light: 
                 continue;
             }
             let plane_d = n_c.dot(clipped[0]);
-            let lit = light.ambient + light.diffuse * n_w.dot(light.sun).max(0.0) as f32 + if face == Face::Top { 0.06 } else { 0.0 };
+            let lit = light.ambient
+                + light.diffuse * n_w.dot(light.sun).max(0.0) as f32
+                + if face == Face::Top { 0.06 } else { 0.0 };
             raster_polygon(view, &clipped, |px, py| {
-                let dc = DVec3::new((px as f64 + 0.5 - view.cx) / view.fx, (py as f64 + 0.5 - view.cy) / view.fy, 1.0);
+                let dc = DVec3::new(
+                    (px as f64 + 0.5 - view.cx) / view.fx,
+                    (py as f64 + 0.5 - view.cy) / view.fy,
+                    1.0,
+                );
                 let den = n_c.dot(dc);
                 if den.abs() < 1e-12 {
                     return;
@@ -295,7 +327,9 @@ pub fn render(view: &View, ground: &GroundTexture<'_>, solids: &[Solid], light: 
                 }
                 let pw = c + r * (dc * t);
                 let local = s.obb.to_local(pw);
-                let Some(base) = paint(&s.look, face, local, s.obb.half) else { return };
+                let Some(base) = paint(&s.look, face, local, s.obb.half) else {
+                    return;
+                };
                 covered += 1;
                 let i = py * w + px;
                 if t < depth[i] {
@@ -308,6 +342,66 @@ pub fn render(view: &View, ground: &GroundTexture<'_>, solids: &[Solid], light: 
         if covered > 0 {
             silhouette.push((si, covered));
         }
+    }
+    let mut is_ground = vec![false; w * h];
+    // Ground and sky where no solid was drawn. A ray that reaches the ground has passed every
+    // solid it could meet (solids stand above the ground), so the ground never hides a solid.
+    for py in 0..h {
+        for px in 0..w {
+            let dc = DVec3::new(
+                (px as f64 + 0.5 - view.cx) / view.fx,
+                (py as f64 + 0.5 - view.cy) / view.fy,
+                1.0,
+            );
+            let dw = r * dc;
+            let len = dw.length();
+            let i = py * w + px;
+            if owner[i] != u32::MAX {
+                continue;
+            }
+            if dw.z < -1e-9 {
+                let t = -c.z / dw.z;
+                let dist = t * len;
+                if dist < 3000.0 {
+                    let p = c + dw * t;
+                    let grazing = (-dw.z / len).max(0.02);
+                    let footprint = dist / view.fx.min(view.fy) / grazing.sqrt();
+                    let g = ground.sample(p.truncate(), footprint);
+                    color[i] = fog(g.map(|v| v * ground_light), light, dist);
+                    depth[i] = t;
+                    is_ground[i] = true;
+                    continue;
+                }
+            }
+            color[i] = shade_sky(light, dw.z / len);
+        }
+    }
+    // Soft shadows on the ground.
+    let mut shadowed = vec![false; w * h];
+    let sun_h = light.sun.truncate() / light.sun.z.max(0.25);
+    for s in solids {
+        let fp = s.obb.footprint();
+        let hgt = s.obb.half.z * 2.0;
+        let shift = -sun_h * hgt.min(25.0);
+        let mut pts: Vec<DVec2> = fp.to_vec();
+        pts.extend(fp.iter().map(|p| *p + shift));
+        let hull = convex_hull(pts);
+        let poly: Vec<DVec3> = hull
+            .iter()
+            .map(|p| rt * (DVec3::new(p.x, p.y, 0.01) - c))
+            .collect();
+        let clipped = clip_near(&poly);
+        if clipped.len() < 3 {
+            continue;
+        }
+        let strength = 0.45 * light.diffuse / (light.ambient + light.diffuse);
+        raster_polygon(view, &clipped, |px, py| {
+            let i = py * w + px;
+            if is_ground[i] && !shadowed[i] {
+                shadowed[i] = true;
+                color[i] = color[i].map(|v| v * (1.0 - strength));
+            }
+        });
     }
     let mut visible = vec![0u32; solids.len()];
     for &o in &owner {
@@ -352,14 +446,22 @@ pub fn clip_near(poly: &[DVec3]) -> Vec<DVec3> {
 /// Calls `f(px, py)` for every pixel whose centre lies inside the projection of a convex
 /// polygon given in camera coordinates (all vertices at `z ≥ NEAR`). Edges are inclusive.
 fn raster_polygon(view: &View, poly: &[DVec3], mut f: impl FnMut(usize, usize)) {
-    let pts: Vec<DVec2> = poly.iter().map(|p| DVec2::new(view.fx * p.x / p.z + view.cx, view.fy * p.y / p.z + view.cy)).collect();
+    let pts: Vec<DVec2> = poly
+        .iter()
+        .map(|p| DVec2::new(view.fx * p.x / p.z + view.cx, view.fy * p.y / p.z + view.cy))
+        .collect();
     let n = pts.len();
     let area: f64 = (0..n).map(|i| pts[i].perp_dot(pts[(i + 1) % n])).sum();
     if area.abs() < 1e-12 {
         return;
     }
     let sign = area.signum();
-    let (mut x0, mut y0, mut x1, mut y1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+    let (mut x0, mut y0, mut x1, mut y1) = (
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    );
     for p in &pts {
         x0 = x0.min(p.x);
         y0 = y0.min(p.y);
@@ -373,12 +475,17 @@ fn raster_polygon(view: &View, poly: &[DVec3], mut f: impl FnMut(usize, usize)) 
     if px1 < px0 || py1 < py0 {
         return;
     }
-    let edges: Vec<(DVec2, DVec2)> = (0..n).map(|i| (pts[i], pts[(i + 1) % n] - pts[i])).collect();
+    let edges: Vec<(DVec2, DVec2)> = (0..n)
+        .map(|i| (pts[i], pts[(i + 1) % n] - pts[i]))
+        .collect();
     for py in py0..=py1 {
         let y = py as f64 + 0.5;
         for px in px0..=px1 {
             let q = DVec2::new(px as f64 + 0.5, y);
-            if edges.iter().all(|(a, e)| e.perp_dot(q - *a) * sign >= -1e-9) {
+            if edges
+                .iter()
+                .all(|(a, e)| e.perp_dot(q - *a) * sign >= -1e-9)
+            {
                 f(px as usize, py as usize);
             }
         }
@@ -438,7 +545,8 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
     let second = look.secondary;
     let side = matches!(face, Face::Left | Face::Right);
     let wheel = |wx: f64, radius: f64| (x - wx).powi(2) + (z - radius).powi(2) < radius * radius;
-    let rim = |wx: f64, radius: f64| (x - wx).powi(2) + (z - radius).powi(2) < (radius * 0.45).powi(2);
+    let rim =
+        |wx: f64, radius: f64| (x - wx).powi(2) + (z - radius).powi(2) < (radius * 0.45).powi(2);
     Some(match look.style {
         LookStyle::Car => match face {
             Face::Top => {
@@ -479,10 +587,15 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
             Face::Left | Face::Right => {
                 let (wf, wr, r) = (half.x - 0.85, -half.x + 0.8, 0.33);
                 if wheel(wf, r) || wheel(wr, r) {
-                    if rim(wf, r) || rim(wr, r) { [0.5, 0.5, 0.52] } else { TYRE }
+                    if rim(wf, r) || rim(wr, r) {
+                        [0.5, 0.5, 0.52]
+                    } else {
+                        TYRE
+                    }
                 } else if fz < 0.12 {
                     [0.08, 0.08, 0.08]
-                } else if (0.56..0.9).contains(&fz) && fx.abs() < 0.36 && (fx - 0.02).abs() > 0.025 {
+                } else if (0.56..0.9).contains(&fz) && fx.abs() < 0.36 && (fx - 0.02).abs() > 0.025
+                {
                     GLASS
                 } else {
                     body
@@ -517,7 +630,8 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
                 }
                 Face::Left | Face::Right => {
                     let r = 0.48;
-                    if wheel(half.x - 1.1, r) || wheel(-half.x + 1.3, r) || wheel(-half.x + 2.4, r) {
+                    if wheel(half.x - 1.1, r) || wheel(-half.x + 1.3, r) || wheel(-half.x + 2.4, r)
+                    {
                         TYRE
                     } else if z < 0.55 {
                         [0.1, 0.1, 0.1]
@@ -558,7 +672,10 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
                 let r = 0.5;
                 if wheel(half.x - 2.4, r) || wheel(-half.x + 2.8, r) {
                     TYRE
-                } else if (0.44..0.86).contains(&fz) && wrap(x + half.x, 1.35) > 0.14 && x < half.x - 0.4 {
+                } else if (0.44..0.86).contains(&fz)
+                    && wrap(x + half.x, 1.35) > 0.14
+                    && x < half.x - 0.4
+                {
                     GLASS
                 } else if (0.16..0.24).contains(&fz) {
                     second
@@ -581,7 +698,13 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
             }
             Face::Back if fy.abs() < 0.012 => [0.15, 0.15, 0.15],
             Face::Bottom => TYRE,
-            _ => if z < 0.9 { [0.12, 0.12, 0.12] } else { body },
+            _ => {
+                if z < 0.9 {
+                    [0.12, 0.12, 0.12]
+                } else {
+                    body
+                }
+            }
         },
         LookStyle::Construction => match face {
             Face::Left | Face::Right => {
@@ -589,7 +712,11 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
                 if wheel(half.x - 1.2, r) || wheel(-half.x + 1.3, r) {
                     TYRE
                 } else if (0.28..0.38).contains(&fz) {
-                    if wrap(((x + z) / 0.35).floor(), 2.0) < 1.0 { second } else { body }
+                    if wrap(((x + z) / 0.35).floor(), 2.0) < 1.0 {
+                        second
+                    } else {
+                        body
+                    }
                 } else if fz > 0.6 && x > half.x - 2.0 {
                     GLASS
                 } else {
@@ -613,7 +740,9 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
                 if lower {
                     if ring(wf) || ring(wr) {
                         TYRE
-                    } else if ((z - r).abs() < 0.05 && x.abs() < half.x - r) || (x.abs() < 0.08 && z < 0.42 * h) {
+                    } else if ((z - r).abs() < 0.05 && x.abs() < half.x - r)
+                        || (x.abs() < 0.08 && z < 0.42 * h)
+                    {
                         scale(second, 0.6)
                     } else {
                         return None;
@@ -628,11 +757,19 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
                     second
                 }
             } else if face == Face::Top {
-                if fx.abs() < 0.15 && fy.abs() < 0.3 { HAIR } else { return None }
+                if fx.abs() < 0.15 && fy.abs() < 0.3 {
+                    HAIR
+                } else {
+                    return None;
+                }
             } else if lower {
                 if fy.abs() < 0.12 { TYRE } else { return None }
             } else if fz > 0.86 {
-                if fy.abs() < 0.2 { if face == Face::Front { SKIN } else { HAIR } } else { return None }
+                if fy.abs() < 0.2 {
+                    if face == Face::Front { SKIN } else { HAIR }
+                } else {
+                    return None;
+                }
             } else if fz > 0.62 {
                 body
             } else if fy.abs() < 0.3 {
@@ -646,12 +783,20 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
             let lat = if side { fx } else { fy };
             let vest = look.style == LookStyle::Worker;
             if face == Face::Top {
-                if fx * fx + fy * fy < 0.09 { HAIR } else { return None }
+                if fx * fx + fy * fy < 0.09 {
+                    HAIR
+                } else {
+                    return None;
+                }
             } else if fz < 0.47 {
                 if lat.abs() > 0.4 || (!side && lat.abs() < 0.04) {
                     return None;
                 }
-                if fz < 0.04 { [0.06, 0.06, 0.06] } else { second }
+                if fz < 0.04 {
+                    [0.06, 0.06, 0.06]
+                } else {
+                    second
+                }
             } else if fz < 0.83 {
                 if vest && ((0.62..0.66).contains(&fz) || (0.72..0.76).contains(&fz)) {
                     [0.92, 0.92, 0.85]
@@ -659,26 +804,42 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
                     body
                 }
             } else if lat.abs() < 0.24 {
-                if fz > 0.93 || (face != Face::Front && fz > 0.86) { if vest { [0.95, 0.85, 0.1] } else { HAIR } } else { SKIN }
+                if fz > 0.93 || (face != Face::Front && fz > 0.86) {
+                    if vest { [0.95, 0.85, 0.1] } else { HAIR }
+                } else {
+                    SKIN
+                }
             } else {
                 return None;
             }
         }
         LookStyle::Barrier => match face {
             Face::Front | Face::Back => {
-                if wrap(((q.y + z) / 0.3).floor(), 2.0) < 1.0 { body } else { second }
+                if wrap(((q.y + z) / 0.3).floor(), 2.0) < 1.0 {
+                    body
+                } else {
+                    second
+                }
             }
             Face::Top => second,
             _ => scale(second, 0.9),
         },
         LookStyle::Cone => {
             if fz < 0.07 {
-                if face == Face::Top { return None } else { [0.08, 0.08, 0.08] }
+                if face == Face::Top {
+                    return None;
+                } else {
+                    [0.08, 0.08, 0.08]
+                }
             } else {
                 let lat = if side { fx } else { fy };
                 let radius = 0.5 * (1.0 - 0.8 * fz);
                 if face == Face::Top {
-                    if fx.abs() < 0.1 && fy.abs() < 0.1 { body } else { return None }
+                    if fx.abs() < 0.1 && fy.abs() < 0.1 {
+                        body
+                    } else {
+                        return None;
+                    }
                 } else if lat.abs() > radius {
                     return None;
                 } else if (0.45..0.62).contains(&fz) || (0.7..0.78).contains(&fz) {
@@ -716,26 +877,63 @@ mod tests {
 
     fn view_along_x() -> View {
         // Camera at (0, 0, 1.5) looking along global +x (optical z = +x, x = −y, y = −z).
-        let rot = DMat3::from_cols(DVec3::new(0.0, -1.0, 0.0), DVec3::new(0.0, 0.0, -1.0), DVec3::new(1.0, 0.0, 0.0));
-        View { fx: 100.0, fy: 100.0, cx: 80.0, cy: 45.0, width: 160, height: 90, rotation: rot, center: DVec3::new(0.0, 0.0, 1.5) }
+        let rot = DMat3::from_cols(
+            DVec3::new(0.0, -1.0, 0.0),
+            DVec3::new(0.0, 0.0, -1.0),
+            DVec3::new(1.0, 0.0, 0.0),
+        );
+        View {
+            fx: 100.0,
+            fy: 100.0,
+            cx: 80.0,
+            cy: 45.0,
+            width: 160,
+            height: 90,
+            rotation: rot,
+            center: DVec3::new(0.0, 0.0, 1.5),
+        }
     }
 
     fn raster() -> GroundRaster {
         let mut r = GroundRaster::new(60.0, 60.0);
-        r.fill_polygon(&[DVec2::new(0.0, 20.0), DVec2::new(60.0, 20.0), DVec2::new(60.0, 40.0), DVec2::new(0.0, 40.0)], Material::Asphalt);
+        r.fill_polygon(
+            &[
+                DVec2::new(0.0, 20.0),
+                DVec2::new(60.0, 20.0),
+                DVec2::new(60.0, 40.0),
+                DVec2::new(0.0, 40.0),
+            ],
+            Material::Asphalt,
+        );
         r
     }
 
     fn light() -> Lighting {
-        Lighting { sun: DVec3::new(0.3, 0.2, 0.9).normalize(), ambient: 0.5, diffuse: 0.5, zenith: [0.3, 0.5, 0.9], horizon: [0.7, 0.8, 0.9], exposure: 1.0, fog: 400.0 }
+        Lighting {
+            sun: DVec3::new(0.3, 0.2, 0.9).normalize(),
+            ambient: 0.5,
+            diffuse: 0.5,
+            zenith: [0.3, 0.5, 0.9],
+            horizon: [0.7, 0.8, 0.9],
+            exposure: 1.0,
+            fog: 400.0,
+        }
     }
 
     #[test]
     fn near_box_occludes_far_box() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let look = Look::for_agent(AgentKind::Car, &mut rng);
-        let near = Solid { obb: Obb::standing(DVec2::new(10.0, 0.0), 0.0, [4.0, 2.0, 1.6], 0.0), look, target: Some(0) };
-        let far = Solid { obb: Obb::standing(DVec2::new(20.0, 0.0), 0.0, [4.0, 2.0, 1.6], 0.0), look, target: Some(1) };
+        let near = Solid {
+            obb: Obb::standing(DVec2::new(10.0, 0.0), 0.0, [4.0, 2.0, 1.6], 0.0),
+            look,
+            target: Some(0),
+        };
+        let far = Solid {
+            obb: Obb::standing(DVec2::new(20.0, 0.0), 0.0, [4.0, 2.0, 1.6], 0.0),
+            look,
+            target: Some(1),
+        };
         let r = raster();
         let tex = GroundTexture::new(&r, false, 1);
         // Same result whatever the drawing order.
@@ -745,7 +943,10 @@ mod tests {
             let (_, n_cov, n_vis) = cov(0).expect("near covers pixels");
             assert_eq!(n_cov, n_vis, "nothing occludes the near box");
             let (_, f_cov, f_vis) = cov(1).expect("far covers pixels");
-            assert!(f_vis < f_cov, "far box must be partly hidden: {f_vis}/{f_cov}");
+            assert!(
+                f_vis < f_cov,
+                "far box must be partly hidden: {f_vis}/{f_cov}"
+            );
             // The far box is fully behind the near one in this view.
             assert_eq!(f_vis, 0);
         }
@@ -756,17 +957,38 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let look = Look::for_agent(AgentKind::Bus, &mut rng);
         // A bus from x = −4 to x = 8 beside the camera: its front half is in view.
-        let bus = Solid { obb: Obb::standing(DVec2::new(2.0, 2.5), 0.0, [12.0, 2.6, 3.2], 0.0), look, target: Some(7) };
+        let bus = Solid {
+            obb: Obb::standing(DVec2::new(2.0, 2.5), 0.0, [12.0, 2.6, 3.2], 0.0),
+            look,
+            target: Some(7),
+        };
         let r = raster();
-        let f = render(&view_along_x(), &GroundTexture::new(&r, false, 1), &[bus], &light(), 0);
-        let (_, covered, visible) = f.coverage.iter().find(|c| c.0 == 7).copied().expect("bus visible");
+        let f = render(
+            &view_along_x(),
+            &GroundTexture::new(&r, false, 1),
+            &[bus],
+            &light(),
+            0,
+        );
+        let (_, covered, visible) = f
+            .coverage
+            .iter()
+            .find(|c| c.0 == 7)
+            .copied()
+            .expect("bus visible");
         assert!(covered > 500 && visible == covered, "{covered} {visible}");
     }
 
     #[test]
     fn ground_shows_the_raster() {
         let r = raster();
-        let f = render(&view_along_x(), &GroundTexture::new(&r, false, 1), &[], &light(), 0);
+        let f = render(
+            &view_along_x(),
+            &GroundTexture::new(&r, false, 1),
+            &[],
+            &light(),
+            0,
+        );
         // Bottom centre looks at the grass in front of the camera (x ≈ 1.5…3 m, y ≈ 0), a pixel
         // slightly left of centre higher up looks at the asphalt band (y ∈ [20, 40]) … not in view;
         // top rows are sky (blue dominant).
@@ -777,6 +999,9 @@ mod tests {
         let sky = px(80, 2);
         assert!(sky[2] > sky[0], "sky {sky:?}");
         let grass = px(80, 88);
-        assert!(grass[1] > grass[0] && grass[1] > grass[2], "grass {grass:?}");
+        assert!(
+            grass[1] > grass[0] && grass[1] > grass[2],
+            "grass {grass:?}"
+        );
     }
 }

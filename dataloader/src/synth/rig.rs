@@ -21,12 +21,48 @@ pub struct CameraMount {
 
 /// The six cameras in `classes::CAMERAS` order.
 pub const CAMERAS: [CameraMount; 6] = [
-    CameraMount { channel: "CAM_FRONT", yaw_deg: 0.0, translation: [1.70, 0.016, 1.51], focal_full: 1266.4, offset_us: 12_500 },
-    CameraMount { channel: "CAM_FRONT_RIGHT", yaw_deg: -55.0, translation: [1.55, -0.493, 1.50], focal_full: 1260.8, offset_us: 20_800 },
-    CameraMount { channel: "CAM_FRONT_LEFT", yaw_deg: 55.0, translation: [1.52, 0.495, 1.51], focal_full: 1272.6, offset_us: 4_100 },
-    CameraMount { channel: "CAM_BACK", yaw_deg: 180.0, translation: [0.028, 0.003, 1.58], focal_full: 809.2, offset_us: 45_700 },
-    CameraMount { channel: "CAM_BACK_LEFT", yaw_deg: 110.0, translation: [1.04, 0.485, 1.59], focal_full: 1256.7, offset_us: -8_300 },
-    CameraMount { channel: "CAM_BACK_RIGHT", yaw_deg: -110.0, translation: [1.01, -0.481, 1.56], focal_full: 1259.5, offset_us: 37_300 },
+    CameraMount {
+        channel: "CAM_FRONT",
+        yaw_deg: 0.0,
+        translation: [1.70, 0.016, 1.51],
+        focal_full: 1266.4,
+        offset_us: 12_500,
+    },
+    CameraMount {
+        channel: "CAM_FRONT_RIGHT",
+        yaw_deg: -55.0,
+        translation: [1.55, -0.493, 1.50],
+        focal_full: 1260.8,
+        offset_us: 20_800,
+    },
+    CameraMount {
+        channel: "CAM_FRONT_LEFT",
+        yaw_deg: 55.0,
+        translation: [1.52, 0.495, 1.51],
+        focal_full: 1272.6,
+        offset_us: 4_100,
+    },
+    CameraMount {
+        channel: "CAM_BACK",
+        yaw_deg: 180.0,
+        translation: [0.028, 0.003, 1.58],
+        focal_full: 809.2,
+        offset_us: 45_700,
+    },
+    CameraMount {
+        channel: "CAM_BACK_LEFT",
+        yaw_deg: 110.0,
+        translation: [1.04, 0.485, 1.59],
+        focal_full: 1256.7,
+        offset_us: -8_300,
+    },
+    CameraMount {
+        channel: "CAM_BACK_RIGHT",
+        yaw_deg: -110.0,
+        translation: [1.01, -0.481, 1.56],
+        focal_full: 1259.5,
+        offset_us: 37_300,
+    },
 ];
 
 /// LIDAR_TOP translation in the ego frame (m).
@@ -56,23 +92,39 @@ impl Intrinsics {
     /// scaled to `width × height`.
     pub fn scaled(focal_full: f64, width: u32, height: u32) -> Self {
         let (sx, sy) = (f64::from(width) / 1600.0, f64::from(height) / 900.0);
-        Self { fx: focal_full * sx, fy: focal_full * sy, cx: 800.0 * sx, cy: 450.0 * sy, width, height }
+        Self {
+            fx: focal_full * sx,
+            fy: focal_full * sy,
+            cx: 800.0 * sx,
+            cy: 450.0 * sy,
+            width,
+            height,
+        }
     }
 
     /// Row-major 3×3 matrix `K`.
     pub fn matrix(&self) -> [[f64; 3]; 3] {
-        [[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]]
+        [
+            [self.fx, 0.0, self.cx],
+            [0.0, self.fy, self.cy],
+            [0.0, 0.0, 1.0],
+        ]
     }
 }
 
 /// Optical frame (x right, y down, z forward) → ego-aligned axes (x forward, y left, z up).
 pub fn optical_to_body() -> DMat3 {
-    DMat3::from_cols(DVec3::new(0.0, -1.0, 0.0), DVec3::new(0.0, 0.0, -1.0), DVec3::new(1.0, 0.0, 0.0))
+    DMat3::from_cols(
+        DVec3::new(0.0, -1.0, 0.0),
+        DVec3::new(0.0, 0.0, -1.0),
+        DVec3::new(1.0, 0.0, 0.0),
+    )
 }
 
 /// Camera → ego rotation of a mount.
 pub fn camera_rotation(mount: &CameraMount) -> DQuat {
-    DQuat::from_mat3(&(DMat3::from_rotation_z(mount.yaw_deg.to_radians()) * optical_to_body())).normalize()
+    DQuat::from_mat3(&(DMat3::from_rotation_z(mount.yaw_deg.to_radians()) * optical_to_body()))
+        .normalize()
 }
 
 /// LIDAR_TOP → ego rotation.
@@ -96,9 +148,16 @@ mod tests {
             assert!((q * DVec3::Y).z < -0.99, "image y must point down");
         }
         let l = lidar_rotation();
-        assert!(((l * DVec3::Y) - DVec3::X).length() < 1e-12, "lidar +y is ego forward");
+        assert!(
+            ((l * DVec3::Y) - DVec3::X).length() < 1e-12,
+            "lidar +y is ego forward"
+        );
         assert!((quat_yaw(l) + std::f64::consts::FRAC_PI_2).abs() < 1e-12);
         let k = Intrinsics::scaled(1266.4, 320, 180);
-        assert!((k.fx - 253.28).abs() < 1e-9 && (k.cx - 160.0).abs() < 1e-12 && (k.cy - 90.0).abs() < 1e-12);
+        assert!(
+            (k.fx - 253.28).abs() < 1e-9
+                && (k.cx - 160.0).abs() < 1e-12
+                && (k.cy - 90.0).abs() < 1e-12
+        );
     }
 }

@@ -58,13 +58,16 @@ pub fn lidar_lateral(sim: &SimOutput, k: usize, steps: usize) -> f64 {
 
 /// VAD commands of the keyframes that have a full 3 s future in a scene of `frames` keyframes.
 pub fn commands(sim: &SimOutput, frames: usize) -> Vec<Command> {
-    (0..frames.saturating_sub(COMMAND_STEPS)).map(|k| Command::from_lateral(lidar_lateral(sim, k, COMMAND_STEPS))).collect()
+    (0..frames.saturating_sub(COMMAND_STEPS))
+        .map(|k| Command::from_lateral(lidar_lateral(sim, k, COMMAND_STEPS)))
+        .collect()
 }
 
 /// Whether any keyframe is "turning" by the Turning-split rule of `docs/frames.md`
 /// (|X[5] − X[0]| ≥ `threshold` m).
 pub fn has_turning_sample(sim: &SimOutput, frames: usize, threshold: f64) -> bool {
-    (0..frames.saturating_sub(COMMAND_STEPS)).any(|k| (lidar_lateral(sim, k, 6) - lidar_lateral(sim, k, 1)).abs() >= threshold)
+    (0..frames.saturating_sub(COMMAND_STEPS))
+        .any(|k| (lidar_lateral(sim, k, 6) - lidar_lateral(sim, k, 1)).abs() >= threshold)
 }
 
 struct Spawner<'a> {
@@ -87,7 +90,13 @@ impl Spawner<'_> {
     fn spec(&mut self, kind: AgentKind, parked: bool) -> AgentSpec {
         let size = kind.sample_size(&mut self.rng);
         let look = Look::for_agent(kind, &mut self.rng);
-        AgentSpec { id: self.id(), kind, size, look, parked }
+        AgentSpec {
+            id: self.id(),
+            kind,
+            size,
+            look,
+            parked,
+        }
     }
 
     fn lane_free(&self, lane: usize, lo: f64, hi: f64) -> bool {
@@ -96,11 +105,15 @@ impl Spawner<'_> {
 
     fn static_free(&self, fp: &[DVec2; 4]) -> bool {
         let obb = footprint_obb(fp);
-        self.statics.iter().all(|o| !footprint_obb(o).footprints_overlap(&obb, 0.3))
+        self.statics
+            .iter()
+            .all(|o| !footprint_obb(o).footprints_overlap(&obb, 0.3))
     }
 
     fn road_lanes(&self) -> Vec<usize> {
-        (0..self.town.lanes.len()).filter(|&l| matches!(self.town.lanes[l].kind, LaneKind::Road { .. })).collect()
+        (0..self.town.lanes.len())
+            .filter(|&l| matches!(self.town.lanes[l].kind, LaneKind::Road { .. }))
+            .collect()
     }
 
     fn pick_weighted(&mut self, items: &[usize], weight: impl Fn(usize) -> f64) -> Option<usize> {
@@ -121,7 +134,11 @@ impl Spawner<'_> {
 
     fn place_ego(&mut self, turn_focused: bool) -> Option<DVec2> {
         let town = self.town;
-        let lanes: Vec<usize> = self.road_lanes().into_iter().filter(|&l| town.lanes[l].center.length() > 30.0).collect();
+        let lanes: Vec<usize> = self
+            .road_lanes()
+            .into_iter()
+            .filter(|&l| town.lanes[l].center.length() > 30.0)
+            .collect();
         let lane = self.pick_weighted(&lanes, |l| town.lanes[l].center.length())?;
         let len = town.lanes[lane].center.length();
         let s = match (turn_focused, town.lanes[lane].stop) {
@@ -132,7 +149,13 @@ impl Spawner<'_> {
         let v = self.rng.random_range(3.0..8.5);
         self.taken[lane].push((s - 12.0, s + 14.0));
         let seed = self.rng.random();
-        self.setup.ego = EgoSetup { lane, s_axle: s, v, seed, turn_bias: if turn_focused { 0.8 } else { 0.45 } };
+        self.setup.ego = EgoSetup {
+            lane,
+            s_axle: s,
+            v,
+            seed,
+            turn_bias: if turn_focused { 0.8 } else { 0.45 },
+        };
         Some(town.lane_pose(lane, s, 0.0).pos())
     }
 
@@ -142,16 +165,34 @@ impl Spawner<'_> {
 
     /// Moving vehicles on road lanes (`near`: only lanes whose middle is within a radius of a
     /// point; `only`: force one kind; bicycles always ride in outer lanes).
-    fn place_vehicles_of(&mut self, count: usize, near: Option<(DVec2, f64)>, only: Option<AgentKind>) {
+    fn place_vehicles_of(
+        &mut self,
+        count: usize,
+        near: Option<(DVec2, f64)>,
+        only: Option<AgentKind>,
+    ) {
         let town = self.town;
         let lanes: Vec<usize> = self
             .road_lanes()
             .into_iter()
-            .filter(|&l| near.is_none_or(|(p, r)| town.lanes[l].center.at(town.lanes[l].center.length() / 2.0).pos().distance(p) < r))
+            .filter(|&l| {
+                near.is_none_or(|(p, r)| {
+                    town.lanes[l]
+                        .center
+                        .at(town.lanes[l].center.length() / 2.0)
+                        .pos()
+                        .distance(p)
+                        < r
+                })
+            })
             .collect();
         for _ in 0..count {
-            let Some(lane) = self.pick_weighted(&lanes, |l| town.lanes[l].center.length()) else { return };
-            let LaneKind::Road { road, index, .. } = town.lanes[lane].kind else { continue };
+            let Some(lane) = self.pick_weighted(&lanes, |l| town.lanes[l].center.length()) else {
+                return;
+            };
+            let LaneKind::Road { road, index, .. } = town.lanes[lane].kind else {
+                continue;
+            };
             let outer = index + 1 == town.roads[road].lanes_per_dir;
             let r: f64 = self.rng.random();
             let kind = if let Some(k) = only {
@@ -194,7 +235,15 @@ impl Spawner<'_> {
             let room = (end - s - half - 1.0).max(0.0);
             let v = (v0 * self.rng.random_range(0.3..0.85)).min((2.0 * 1.5 * room).sqrt());
             let seed = self.rng.random();
-            self.setup.vehicles.push(VehicleSetup { spec, driver, lane, s, v, seed, turn_bias: 0.5 });
+            self.setup.vehicles.push(VehicleSetup {
+                spec,
+                driver,
+                lane,
+                s,
+                v,
+                seed,
+                turn_bias: 0.5,
+            });
         }
     }
 
@@ -216,22 +265,42 @@ impl Spawner<'_> {
                 let mut s = 9.0 + self.rng.random_range(0.0..4.0);
                 while s < travel_len - 9.0 {
                     let r: f64 = self.rng.random();
-                    let kind = if r < 0.86 { AgentKind::Car } else if r < 0.93 { AgentKind::Truck } else { AgentKind::Trailer };
+                    let kind = if r < 0.86 {
+                        AgentKind::Car
+                    } else if r < 0.93 {
+                        AgentKind::Truck
+                    } else {
+                        AgentKind::Trailer
+                    };
                     let spec = self.spec(kind, true);
                     let l = spec.size[0];
                     let (lo, hi) = (s, s + l);
                     let blocked = road.crossings.iter().any(|&c| {
                         let cr = &town.crossings[c];
-                        let (a, b) = (road.travel_s(dir, cr.s_ref[0]), road.travel_s(dir, cr.s_ref[1]));
+                        let (a, b) = (
+                            road.travel_s(dir, cr.s_ref[0]),
+                            road.travel_s(dir, cr.s_ref[1]),
+                        );
                         hi > a.min(b) - 7.0 && lo < a.max(b) + 4.0
-                    }) || avoid.iter().any(|&(r, d, a, b)| r == ri && d == dir && hi > a - 3.0 && lo < b + 3.0)
+                    }) || avoid
+                        .iter()
+                        .any(|&(r, d, a, b)| r == ri && d == dir && hi > a - 3.0 && lo < b + 3.0)
                         || hi > travel_len - 9.0
                         || spec.size[1] > road.shoulder - 0.2;
                     if !blocked && self.rng.random_bool(occupancy) {
-                        let mid = travel.at((lo + hi) / 2.0).shifted(lateral + self.rng.random_range(-0.1..0.1));
+                        let mid = travel
+                            .at((lo + hi) / 2.0)
+                            .shifted(lateral + self.rng.random_range(-0.1..0.1));
                         let yaw = mid.yaw + self.rng.random_range(-0.03..0.03);
-                        let pose = AgentState { x: mid.x, y: mid.y, yaw, v: 0.0 };
-                        self.statics.push(super::obb::Obb::standing(mid.pos(), 0.0, spec.size, yaw).footprint());
+                        let pose = AgentState {
+                            x: mid.x,
+                            y: mid.y,
+                            yaw,
+                            v: 0.0,
+                        };
+                        self.statics.push(
+                            super::obb::Obb::standing(mid.pos(), 0.0, spec.size, yaw).footprint(),
+                        );
                         self.setup.statics.push(StaticSetup { spec, pose });
                         s = hi + self.rng.random_range(0.8..5.0);
                     } else {
@@ -251,7 +320,14 @@ impl Spawner<'_> {
         let candidates: Vec<usize> = (0..town.roads.len())
             .filter(|&r| {
                 let road = &town.roads[r];
-                road.shoulder > 0.0 && road.reference.length() > 50.0 && road.reference.at(road.reference.length() / 2.0).pos().distance(center) < 160.0
+                road.shoulder > 0.0
+                    && road.reference.length() > 50.0
+                    && road
+                        .reference
+                        .at(road.reference.length() / 2.0)
+                        .pos()
+                        .distance(center)
+                        < 160.0
             })
             .collect();
         if candidates.is_empty() {
@@ -284,7 +360,9 @@ impl Spawner<'_> {
         }
         for _ in 0..self.rng.random_range(1..4usize) {
             let spec = self.spec(AgentKind::Worker, false);
-            let p = travel.at(self.rng.random_range(s0..s0 + zone)).shifted(-(edge + 1.45));
+            let p = travel
+                .at(self.rng.random_range(s0..s0 + zone))
+                .shifted(-(edge + 1.45));
             let yaw = self.rng.random_range(-3.1..3.1);
             self.push_static(spec, p.pos(), yaw);
         }
@@ -304,33 +382,64 @@ impl Spawner<'_> {
     fn push_static(&mut self, spec: AgentSpec, p: DVec2, yaw: f64) {
         let fp = super::obb::Obb::standing(p, 0.0, spec.size, yaw).footprint();
         self.statics.push(fp);
-        self.setup.statics.push(StaticSetup { spec, pose: AgentState { x: p.x, y: p.y, yaw, v: 0.0 } });
+        self.setup.statics.push(StaticSetup {
+            spec,
+            pose: AgentState {
+                x: p.x,
+                y: p.y,
+                yaw,
+                v: 0.0,
+            },
+        });
     }
 
     fn place_walkers(&mut self, per_km: f64) {
         let town = self.town;
-        let edges: Vec<usize> = (0..town.ped_edges.len()).filter(|&e| !matches!(town.ped_edges[e].kind, PedEdgeKind::Crossing(_))).collect();
+        let edges: Vec<usize> = (0..town.ped_edges.len())
+            .filter(|&e| !matches!(town.ped_edges[e].kind, PedEdgeKind::Crossing(_)))
+            .collect();
         let total: f64 = edges.iter().map(|&e| town.ped_edges[e].path.length()).sum();
         let count = (total / 1000.0 * per_km).round() as usize;
         let mut placed: Vec<(usize, bool, f64)> = Vec::new();
         for _ in 0..count {
-            let Some(edge) = self.pick_weighted(&edges, |e| town.ped_edges[e].path.length()) else { return };
+            let Some(edge) = self.pick_weighted(&edges, |e| town.ped_edges[e].path.length()) else {
+                return;
+            };
             let len = town.ped_edges[edge].path.length();
             if len < 2.0 {
                 continue;
             }
-            let kind = if self.rng.random_bool(0.12) { AgentKind::Child } else { AgentKind::Adult };
+            let kind = if self.rng.random_bool(0.12) {
+                AgentKind::Child
+            } else {
+                AgentKind::Adult
+            };
             let forward = self.rng.random_bool(0.5);
             let s = self.rng.random_range(0.5..(len - 0.5));
-            if placed.iter().any(|&(e, f, q)| e == edge && f == forward && (q - s).abs() < 1.6) {
+            if placed
+                .iter()
+                .any(|&(e, f, q)| e == edge && f == forward && (q - s).abs() < 1.6)
+            {
                 continue;
             }
             placed.push((edge, forward, s));
             let spec = self.spec(kind, false);
-            let speed = if kind == AgentKind::Child { self.rng.random_range(0.9..1.4) } else { self.rng.random_range(1.0..1.65) };
+            let speed = if kind == AgentKind::Child {
+                self.rng.random_range(0.9..1.4)
+            } else {
+                self.rng.random_range(1.0..1.65)
+            };
             let lateral = self.rng.random_range(0.3..0.65);
             let seed = self.rng.random();
-            self.setup.walkers.push(WalkerSetup { spec, edge, forward, s, speed, lateral, seed });
+            self.setup.walkers.push(WalkerSetup {
+                spec,
+                edge,
+                forward,
+                s,
+                speed,
+                lateral,
+                seed,
+            });
         }
     }
 
@@ -338,14 +447,19 @@ impl Spawner<'_> {
     fn place_standing(&mut self, count: usize, barriers: usize, near: DVec2) {
         let town = self.town;
         let edges: Vec<usize> = (0..town.ped_edges.len())
-            .filter(|&e| matches!(town.ped_edges[e].kind, PedEdgeKind::Sidewalk { .. }) && town.ped_edges[e].path.at(0.0).0.distance(near) < 250.0)
+            .filter(|&e| {
+                matches!(town.ped_edges[e].kind, PedEdgeKind::Sidewalk { .. })
+                    && town.ped_edges[e].path.at(0.0).0.distance(near) < 250.0
+            })
             .collect();
         if edges.is_empty() {
             return;
         }
         for k in 0..count + barriers {
             let edge = edges[self.rng.random_range(0..edges.len())];
-            let PedEdgeKind::Sidewalk { side, .. } = town.ped_edges[edge].kind else { continue };
+            let PedEdgeKind::Sidewalk { side, .. } = town.ped_edges[edge].kind else {
+                continue;
+            };
             let path = &town.ped_edges[edge].path;
             if path.length() < 4.0 {
                 continue;
@@ -354,7 +468,11 @@ impl Spawner<'_> {
             let (p, h) = path.at(s);
             let out = DVec2::new(-h.sin(), h.cos()) * f64::from(side);
             if k < count {
-                let kind = if self.rng.random_bool(0.1) { AgentKind::Child } else { AgentKind::Adult };
+                let kind = if self.rng.random_bool(0.1) {
+                    AgentKind::Child
+                } else {
+                    AgentKind::Adult
+                };
                 let spec = self.spec(kind, false);
                 let pos = p + out * 1.55;
                 let fp = super::obb::Obb::standing(pos, 0.0, spec.size, h).footprint();
@@ -365,10 +483,18 @@ impl Spawner<'_> {
                     self.next_id -= 1;
                 }
             } else {
-                let kind = if self.rng.random_bool(0.7) { AgentKind::Barrier } else { AgentKind::Cone };
+                let kind = if self.rng.random_bool(0.7) {
+                    AgentKind::Barrier
+                } else {
+                    AgentKind::Cone
+                };
                 let spec = self.spec(kind, false);
                 let pos = p + out * (SIDEWALK_WIDTH / 2.0 - 0.3);
-                let yaw = if kind == AgentKind::Barrier { h + std::f64::consts::FRAC_PI_2 } else { h };
+                let yaw = if kind == AgentKind::Barrier {
+                    h + std::f64::consts::FRAC_PI_2
+                } else {
+                    h
+                };
                 let fp = super::obb::Obb::standing(pos, 0.0, spec.size, yaw).footprint();
                 if self.static_free(&fp) {
                     self.push_static(spec, pos, yaw);
@@ -389,19 +515,39 @@ fn footprint_obb(fp: &[DVec2; 4]) -> super::obb::Obb {
 }
 
 /// Draws the agents and the ego of one scene candidate.
-fn draw(town: &Town, seed: u64, scene: usize, attempt: usize, frames: usize, turn_focused: bool) -> Option<SceneSetup> {
+fn draw(
+    town: &Town,
+    seed: u64,
+    scene: usize,
+    attempt: usize,
+    frames: usize,
+    turn_focused: bool,
+) -> Option<SceneSetup> {
     let t_last = (frames - 1) as f64 * KEYFRAME_S;
     let steps = ((WARMUP_S + t_last + TAIL_S) / SIM_DT).round() as usize + 1;
     let rng = stream(seed, "scene", (scene as u64) << 8 | attempt as u64);
     let empty = SceneSetup {
-        ego: EgoSetup { lane: 0, s_axle: 0.0, v: 0.0, seed: 0, turn_bias: 0.0 },
+        ego: EgoSetup {
+            lane: 0,
+            s_axle: 0.0,
+            v: 0.0,
+            seed: 0,
+            turn_bias: 0.0,
+        },
         vehicles: Vec::new(),
         walkers: Vec::new(),
         statics: Vec::new(),
         t_begin: -WARMUP_S,
         steps,
     };
-    let mut sp = Spawner { town, rng, next_id: 0, setup: empty, taken: vec![Vec::new(); town.lanes.len()], statics: Vec::new() };
+    let mut sp = Spawner {
+        town,
+        rng,
+        next_id: 0,
+        setup: empty,
+        taken: vec![Vec::new(); town.lanes.len()],
+        statics: Vec::new(),
+    };
     let ego = sp.place_ego(turn_focused)?;
     let density = sp.rng.random_range(6.0..13.0);
     let n = (town.road_lane_length() / 1000.0 * density).round() as usize;
@@ -424,7 +570,11 @@ fn draw(town: &Town, seed: u64, scene: usize, attempt: usize, frames: usize, tur
     let per_km = sp.rng.random_range(12.0..30.0);
     sp.place_walkers(per_km);
     let standing = sp.rng.random_range(4..14usize);
-    let barriers = if sp.rng.random_bool(0.35) { sp.rng.random_range(1..4usize) } else { 0 };
+    let barriers = if sp.rng.random_bool(0.35) {
+        sp.rng.random_range(1..4usize)
+    } else {
+        0
+    };
     sp.place_standing(standing, barriers, ego);
     Some(sp.setup)
 }
@@ -450,7 +600,8 @@ pub fn overlapping_agents(sim: &SimOutput, frames: usize) -> BTreeSet<usize> {
             .collect();
         for (id, o, _, _) in &near {
             let reach = ego.half.truncate().length() + o.half.truncate().length() + 0.3;
-            if (o.center - ego.center).truncate().length() < reach && ego.footprints_overlap(o, 0.1) {
+            if (o.center - ego.center).truncate().length() < reach && ego.footprints_overlap(o, 0.1)
+            {
                 bad.insert(*id);
             }
         }
@@ -463,7 +614,9 @@ pub fn overlapping_agents(sim: &SimOutput, frames: usize) -> BTreeSet<usize> {
                         continue;
                     }
                     let reach = oa.half.truncate().length() + ob.half.truncate().length();
-                    if (oa.center - ob.center).truncate().length() < reach && oa.footprints_overlap(ob, 0.0) {
+                    if (oa.center - ob.center).truncate().length() < reach
+                        && oa.footprints_overlap(ob, 0.0)
+                    {
                         // Drop the moving one (pedestrians before vehicles).
                         let drop = match (*ma, *mb) {
                             (true, false) => *ia,
@@ -502,22 +655,40 @@ fn simulate_clean(town: &Town, setup: &SceneSetup, frames: usize) -> (SimOutput,
 ///
 /// # Errors
 /// [`SynthError::Scene`] when no candidate could be drawn at all.
-pub fn build_scene(town: &Town, seed: u64, index: usize, name: &str, frames: usize, turn_focused: bool) -> Result<Scene, SynthError> {
+pub fn build_scene(
+    town: &Town,
+    seed: u64,
+    index: usize,
+    name: &str,
+    frames: usize,
+    turn_focused: bool,
+) -> Result<Scene, SynthError> {
     let mut best: Option<(f64, Scene)> = None;
     let max_attempts = if turn_focused { 8 } else { 1 };
     for attempt in 0..max_attempts {
-        let Some(setup) = draw(town, seed, index, attempt, frames, turn_focused) else { continue };
+        let Some(setup) = draw(town, seed, index, attempt, frames, turn_focused) else {
+            continue;
+        };
         let (sim, removed) = simulate_clean(town, &setup, frames);
         let cmds = commands(&sim, frames);
         let share = if cmds.is_empty() {
             let steps = (frames - 1).min(COMMAND_STEPS);
-            if lidar_lateral(&sim, 0, steps).abs() >= 2.0 { 1.0 } else { 0.0 }
+            if lidar_lateral(&sim, 0, steps).abs() >= 2.0 {
+                1.0
+            } else {
+                0.0
+            }
         } else {
             cmds.iter().filter(|c| **c != Command::Straight).count() as f64 / cmds.len() as f64
         };
         let moving = sim.ego.iter().any(|e| e.v > 1.0);
         let score = share + if moving { 0.0 } else { -1.0 };
-        let scene = Scene { sim, removed, attempts: attempt + 1, turn_focused };
+        let scene = Scene {
+            sim,
+            removed,
+            attempts: attempt + 1,
+            turn_focused,
+        };
         let accept = !turn_focused || share >= 0.3;
         if best.as_ref().is_none_or(|(b, _)| score > *b) {
             best = Some((score, scene));
@@ -526,7 +697,10 @@ pub fn build_scene(town: &Town, seed: u64, index: usize, name: &str, frames: usi
             break;
         }
     }
-    best.map(|(_, s)| s).ok_or_else(|| SynthError::Scene { scene: name.to_string(), message: "no lane to start the ego on".into() })
+    best.map(|(_, s)| s).ok_or_else(|| SynthError::Scene {
+        scene: name.to_string(),
+        message: "no lane to start the ego on".into(),
+    })
 }
 
 #[cfg(test)]
@@ -550,7 +724,11 @@ mod tests {
             let t = k as f64 * KEYFRAME_S;
             let ego = ego_obb(&s.sim.ego_at(t));
             for a in &s.sim.agents {
-                assert!(!ego.footprints_overlap(&a.obb_at(s.sim.t_begin, t), 0.0), "agent {} at {t}", a.spec.id);
+                assert!(
+                    !ego.footprints_overlap(&a.obb_at(s.sim.t_begin, t), 0.0),
+                    "agent {} at {t}",
+                    a.spec.id
+                );
             }
         }
         let _ = EGO_SIZE;
@@ -564,7 +742,14 @@ mod tests {
             let mut max_lat: f64 = 0.0;
             let mut hard = 0usize;
             // The logged window: what the CAN bus and the keyframes cover.
-            let logged: Vec<_> = s.sim.ego.iter().enumerate().filter(|(i, _)| s.sim.t_begin + *i as f64 * SIM_DT >= -1.0).map(|(_, e)| *e).collect();
+            let logged: Vec<_> = s
+                .sim
+                .ego
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| s.sim.t_begin + *i as f64 * SIM_DT >= -1.0)
+                .map(|(_, e)| *e)
+                .collect();
             for e in &logged {
                 assert!(e.v >= 0.0 && e.v < 15.0, "ego speed {}", e.v);
                 max_a = max_a.max(e.a.abs());
@@ -572,7 +757,10 @@ mod tests {
                 hard += usize::from(e.a.abs() > 3.0);
             }
             assert!(max_a <= 4.0 + 1e-9, "ego |a| {max_a}");
-            assert!((hard as f64) < 0.02 * logged.len() as f64, "{hard} steps above 3 m/s²");
+            assert!(
+                (hard as f64) < 0.02 * logged.len() as f64,
+                "{hard} steps above 3 m/s²"
+            );
             assert!(max_lat < 3.2, "ego lateral acceleration {max_lat}");
             for a in s.sim.agents.iter().filter(|a| !a.is_static()) {
                 check_agent(a, s.sim.t_begin);
@@ -581,13 +769,27 @@ mod tests {
     }
 
     fn check_agent(a: &AgentTrack, t_begin: f64) {
-        let vmax = if a.spec.kind.is_pedestrian() { 2.0 } else { 16.0 };
+        let vmax = if a.spec.kind.is_pedestrian() {
+            2.0
+        } else {
+            16.0
+        };
         for w in a.states.windows(3) {
             let v = (DVec2::new(w[1].x - w[0].x, w[1].y - w[0].y) / SIM_DT).length();
             let v2 = (DVec2::new(w[2].x - w[1].x, w[2].y - w[1].y) / SIM_DT).length();
-            assert!(v < vmax, "agent {} ({:?}) speed {v}", a.spec.id, a.spec.kind);
+            assert!(
+                v < vmax,
+                "agent {} ({:?}) speed {v}",
+                a.spec.id,
+                a.spec.kind
+            );
             let acc = (v2 - v) / SIM_DT;
-            assert!(acc.abs() < 8.5, "agent {} ({:?}) acceleration {acc}", a.spec.id, a.spec.kind);
+            assert!(
+                acc.abs() < 8.5,
+                "agent {} ({:?}) acceleration {acc}",
+                a.spec.id,
+                a.spec.kind
+            );
         }
         let _ = t_begin;
     }
@@ -603,7 +805,10 @@ mod tests {
             turning += c.iter().filter(|c| **c != Command::Straight).count();
             total += c.len();
         }
-        assert!(turning as f64 >= 0.2 * total as f64, "{turning}/{total} turning keyframes");
+        assert!(
+            turning as f64 >= 0.2 * total as f64,
+            "{turning}/{total} turning keyframes"
+        );
     }
 
     #[test]

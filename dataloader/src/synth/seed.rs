@@ -30,7 +30,9 @@ pub fn stream(seed: u64, name: &str, index: u64) -> ChaCha8Rng {
 
 /// Stateless noise in `[0, 1)` for integer lattice coordinates (textures, sensor noise).
 pub fn lattice_noise(x: i64, y: i64, salt: u64) -> f32 {
-    let h = mix64((x as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ mix64((y as u64) ^ salt.rotate_left(17)));
+    let h = mix64(
+        (x as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ mix64((y as u64) ^ salt.rotate_left(17)),
+    );
     (h >> 40) as f32 / (1u64 << 24) as f32
 }
 

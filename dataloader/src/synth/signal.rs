@@ -30,7 +30,10 @@ pub struct SignalPlan {
 impl SignalPlan {
     /// Cycle length (s).
     pub fn cycle(&self) -> f64 {
-        self.green.iter().map(|g| g + self.amber + self.all_red).sum()
+        self.green
+            .iter()
+            .map(|g| g + self.amber + self.all_red)
+            .sum()
     }
 
     fn phase_of(&self, arm: usize) -> Option<usize> {
@@ -39,7 +42,10 @@ impl SignalPlan {
 
     /// Start of phase `p` within the cycle.
     fn phase_start(&self, p: usize) -> f64 {
-        self.green[..p].iter().map(|g| g + self.amber + self.all_red).sum()
+        self.green[..p]
+            .iter()
+            .map(|g| g + self.amber + self.all_red)
+            .sum()
     }
 
     /// The state for `arm` at time `t` (s) and how long it lasts from `t` on. An arm outside every
@@ -72,13 +78,22 @@ mod tests {
 
     #[test]
     fn phases_alternate_and_never_overlap() {
-        let plan = SignalPlan { phases: vec![vec![0, 2], vec![1, 3]], green: vec![10.0, 8.0], amber: 3.0, all_red: 2.0, offset: 4.0 };
+        let plan = SignalPlan {
+            phases: vec![vec![0, 2], vec![1, 3]],
+            green: vec![10.0, 8.0],
+            amber: 3.0,
+            all_red: 2.0,
+            offset: 4.0,
+        };
         assert!((plan.cycle() - 28.0).abs() < 1e-12);
         let mut t = 0.0;
         while t < 60.0 {
             let a = plan.state(0, t).0;
             let b = plan.state(1, t).0;
-            assert!(!(a != SignalState::Red && b != SignalState::Red), "conflicting greens at {t}");
+            assert!(
+                !(a != SignalState::Red && b != SignalState::Red),
+                "conflicting greens at {t}"
+            );
             assert_eq!(plan.state(0, t).0, plan.state(2, t).0);
             t += 0.1;
         }

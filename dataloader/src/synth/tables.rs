@@ -243,8 +243,13 @@ pub struct Tables {
 
 impl Tables {
     /// Every table as `(file stem, JSON bytes)`, in file-name order.
-    pub fn to_json(&self) -> Result<Vec<(&'static str, Vec<u8>)>, (&'static str, serde_json::Error)> {
-        fn enc<T: Serialize>(name: &'static str, rows: &[T]) -> Result<(&'static str, Vec<u8>), (&'static str, serde_json::Error)> {
+    pub fn to_json(
+        &self,
+    ) -> Result<Vec<(&'static str, Vec<u8>)>, (&'static str, serde_json::Error)> {
+        fn enc<T: Serialize>(
+            name: &'static str,
+            rows: &[T],
+        ) -> Result<(&'static str, Vec<u8>), (&'static str, serde_json::Error)> {
             let mut out = Vec::new();
             let fmt = serde_json::ser::PrettyFormatter::with_indent(b" ");
             let mut ser = serde_json::Serializer::with_formatter(&mut out, fmt);
@@ -277,7 +282,13 @@ mod tests {
     #[test]
     fn writes_thirteen_tables_with_nuscenes_field_names() {
         let mut t = Tables::default();
-        t.sample.push(Sample { token: "a".into(), timestamp: 5, prev: String::new(), next: "b".into(), scene_token: "s".into() });
+        t.sample.push(Sample {
+            token: "a".into(),
+            timestamp: 5,
+            prev: String::new(),
+            next: "b".into(),
+            scene_token: "s".into(),
+        });
         let files = t.to_json().expect("json");
         assert_eq!(files.len(), 13);
         let (_, bytes) = files.iter().find(|(n, _)| *n == "sample").expect("sample");
@@ -285,6 +296,9 @@ mod tests {
         let row = &v[0];
         assert_eq!(row["timestamp"], 5);
         assert_eq!(row["prev"], "");
-        assert!(row.get("data").is_none() && row.get("anns").is_none(), "derived fields must not be written");
+        assert!(
+            row.get("data").is_none() && row.get("anns").is_none(),
+            "derived fields must not be written"
+        );
     }
 }

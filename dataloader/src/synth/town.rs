@@ -127,12 +127,20 @@ pub struct Road {
 impl Road {
     /// The reference line in the travel direction of `dir`.
     pub fn travel_reference(&self, dir: usize) -> ArcPath {
-        if dir == 0 { self.reference.clone() } else { self.reference.reversed() }
+        if dir == 0 {
+            self.reference.clone()
+        } else {
+            self.reference.reversed()
+        }
     }
 
     /// Arc length along the travel reference of `dir` of the point at `s_ref` on the reference.
     pub fn travel_s(&self, dir: usize, s_ref: f64) -> f64 {
-        if dir == 0 { s_ref } else { self.reference.length() - s_ref }
+        if dir == 0 {
+            s_ref
+        } else {
+            self.reference.length() - s_ref
+        }
     }
 }
 
@@ -433,7 +441,10 @@ impl Town {
                 Err(e) => last = e,
             }
         }
-        Err(SynthError::Town { location: location.to_string(), message: last })
+        Err(SynthError::Town {
+            location: location.to_string(),
+            message: last,
+        })
     }
 
     fn try_build(location: &str, rng: &mut ChaCha8Rng) -> Result<Self, String> {
@@ -446,7 +457,10 @@ impl Town {
         let mut centers = Vec::new();
         for j in 0..ny {
             for i in 0..nx {
-                let jit = DVec2::new(rng.random_range(-0.08..0.08) * sx, rng.random_range(-0.08..0.08) * sy);
+                let jit = DVec2::new(
+                    rng.random_range(-0.08..0.08) * sx,
+                    rng.random_range(-0.08..0.08) * sy,
+                );
                 centers.push(origin + DVec2::new(i as f64 * sx, j as f64 * sy) + jit);
             }
         }
@@ -455,10 +469,18 @@ impl Town {
             for i in 0..nx {
                 let v = j * nx + i;
                 if i + 1 < nx {
-                    edges.push(GraphEdge { a: v, b: v + 1, bend: [0.0; 2] });
+                    edges.push(GraphEdge {
+                        a: v,
+                        b: v + 1,
+                        bend: [0.0; 2],
+                    });
                 }
                 if j + 1 < ny {
-                    edges.push(GraphEdge { a: v, b: v + nx, bend: [0.0; 2] });
+                    edges.push(GraphEdge {
+                        a: v,
+                        b: v + nx,
+                        bend: [0.0; 2],
+                    });
                 }
             }
         }
@@ -470,7 +492,11 @@ impl Town {
                 continue;
             }
             let deg = |v: usize, removed: &[bool]| {
-                edges.iter().enumerate().filter(|(i, g)| !removed[*i] && (g.a == v || g.b == v)).count()
+                edges
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, g)| !removed[*i] && (g.a == v || g.b == v))
+                    .count()
             };
             if deg(edges[e].a, &removed) < 3 || deg(edges[e].b, &removed) < 3 {
                 continue;
@@ -479,18 +505,28 @@ impl Town {
                 .iter()
                 .enumerate()
                 .filter(|(i, _)| !removed[*i] && *i != e)
-                .map(|(_, g)| GraphEdge { a: g.a, b: g.b, bend: g.bend })
+                .map(|(_, g)| GraphEdge {
+                    a: g.a,
+                    b: g.b,
+                    bend: g.bend,
+                })
                 .collect();
             if connected(centers.len(), &live, usize::MAX) {
                 removed[e] = true;
             }
         }
-        let mut edges: Vec<GraphEdge> = edges.into_iter().enumerate().filter(|(i, _)| !removed[*i]).map(|(_, g)| g).collect();
+        let mut edges: Vec<GraphEdge> = edges
+            .into_iter()
+            .enumerate()
+            .filter(|(i, _)| !removed[*i])
+            .map(|(_, g)| g)
+            .collect();
         // Curved roads: C (symmetric) or S shapes.
         for e in edges.iter_mut() {
             let len = centers[e.a].distance(centers[e.b]);
             if len > 85.0 && rng.random_bool(0.32) {
-                let beta = rng.random_range(0.14..0.27) * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+                let beta =
+                    rng.random_range(0.14..0.27) * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
                 let s_shape = rng.random_bool(0.4);
                 e.bend = [beta, if s_shape { beta } else { -beta }];
             }
@@ -499,11 +535,29 @@ impl Town {
             .iter()
             .map(|_| {
                 let lanes_per_dir = if rng.random_bool(0.35) { 2 } else { 1 };
-                let shoulder = if rng.random_bool(0.55) { SHOULDER_WIDTH } else { 0.0 };
+                let shoulder = if rng.random_bool(0.55) {
+                    SHOULDER_WIDTH
+                } else {
+                    0.0
+                };
                 let r: f64 = rng.random();
-                let speed_limit = if r < 0.2 { 8.33 } else if r < 0.65 { 11.11 } else { 13.89 };
-                let parking = [shoulder > 0.0 && rng.random_bool(0.75), shoulder > 0.0 && rng.random_bool(0.75)];
-                RoadPlan { lanes_per_dir, shoulder, speed_limit, parking }
+                let speed_limit = if r < 0.2 {
+                    8.33
+                } else if r < 0.65 {
+                    11.11
+                } else {
+                    13.89
+                };
+                let parking = [
+                    shoulder > 0.0 && rng.random_bool(0.75),
+                    shoulder > 0.0 && rng.random_bool(0.75),
+                ];
+                RoadPlan {
+                    lanes_per_dir,
+                    shoulder,
+                    speed_limit,
+                    parking,
+                }
             })
             .collect();
 
@@ -541,7 +595,8 @@ impl Town {
             for (v, arms) in junction_arms.iter().enumerate() {
                 let n = arms.len();
                 for i in 0..n {
-                    let gap = (arms[(i + 1) % n].angle - arms[i].angle).rem_euclid(std::f64::consts::TAU);
+                    let gap =
+                        (arms[(i + 1) % n].angle - arms[i].angle).rem_euclid(std::f64::consts::TAU);
                     let gap = if n == 1 { std::f64::consts::TAU } else { gap };
                     if gap < 1.05 {
                         for r in [arms[i].road, arms[(i + 1) % n].road] {
@@ -572,7 +627,9 @@ impl Town {
                     }
                     // Where the outer sidewalk edges of the two arms meet, measured along each arm.
                     let (da, db) = (hw(a.road) + SIDEWALK_WIDTH, hw(b.road) + SIDEWALK_WIDTH);
-                    if let Some((t, s)) = line_intersection(perp(a.dir) * da, a.dir, -perp(b.dir) * db, b.dir) {
+                    if let Some((t, s)) =
+                        line_intersection(perp(a.dir) * da, a.dir, -perp(b.dir) * db, b.dir)
+                    {
                         r = r.max(t + 4.0).max(s + 4.0);
                     }
                 }
@@ -584,8 +641,14 @@ impl Town {
             references = Vec::with_capacity(edges.len());
             let mut bad = Vec::new();
             for (ri, e) in edges.iter().enumerate() {
-                let arm_a = junction_arms[e.a].iter().find(|a| a.road == ri && a.road_start).map(|a| a.dir);
-                let arm_b = junction_arms[e.b].iter().find(|a| a.road == ri && !a.road_start).map(|a| a.dir);
+                let arm_a = junction_arms[e.a]
+                    .iter()
+                    .find(|a| a.road == ri && a.road_start)
+                    .map(|a| a.dir);
+                let arm_b = junction_arms[e.b]
+                    .iter()
+                    .find(|a| a.road == ri && !a.road_start)
+                    .map(|a| a.dir);
                 let (Some(ua), Some(ub)) = (arm_a, arm_b) else {
                     return Err(format!("road {ri} lost an arm"));
                 };
@@ -593,7 +656,9 @@ impl Town {
                 let p1 = Pose2::new(centers[e.b] + ub * radii[e.b], (-ub).y.atan2(-ub.x));
                 let reach = hw(ri) + SIDEWALK_WIDTH + 26.0;
                 match ArcPath::biarc(p0, p1) {
-                    Some(p) if p.max_curvature() * reach < 0.8 && p.length() > 30.0 => references.push(p),
+                    Some(p) if p.max_curvature() * reach < 0.8 && p.length() > 30.0 => {
+                        references.push(p)
+                    }
                     _ => {
                         bad.push(ri);
                         references.push(ArcPath::straight(p0, 1.0));
@@ -605,7 +670,9 @@ impl Town {
             }
             for ri in bad {
                 if edges[ri].bend == [0.0, 0.0] {
-                    return Err(format!("road {ri} too short or too curved even when straight"));
+                    return Err(format!(
+                        "road {ri} too short or too curved even when straight"
+                    ));
                 }
                 edges[ri].bend = [0.0, 0.0];
             }
@@ -616,8 +683,14 @@ impl Town {
         let mut lanes: Vec<Lane> = Vec::new();
         for (ri, e) in edges.iter().enumerate() {
             let p = &plans[ri];
-            let arm_a = junction_arms[e.a].iter().position(|a| a.road == ri && a.road_start).unwrap_or(0);
-            let arm_b = junction_arms[e.b].iter().position(|a| a.road == ri && !a.road_start).unwrap_or(0);
+            let arm_a = junction_arms[e.a]
+                .iter()
+                .position(|a| a.road == ri && a.road_start)
+                .unwrap_or(0);
+            let arm_b = junction_arms[e.b]
+                .iter()
+                .position(|a| a.road == ri && !a.road_start)
+                .unwrap_or(0);
             let mut road = Road {
                 junctions: [e.a, e.b],
                 arms: [arm_a, arm_b],
@@ -633,10 +706,16 @@ impl Town {
             for dir in 0..2 {
                 let travel = road.travel_reference(dir);
                 for k in 0..p.lanes_per_dir {
-                    let center = travel.offset(-(k as f64 + 0.5) * LANE_WIDTH).ok_or("lane offset failed")?;
+                    let center = travel
+                        .offset(-(k as f64 + 0.5) * LANE_WIDTH)
+                        .ok_or("lane offset failed")?;
                     road.lanes[dir].push(lanes.len());
                     lanes.push(Lane {
-                        kind: LaneKind::Road { road: ri, dir, index: k },
+                        kind: LaneKind::Road {
+                            road: ri,
+                            dir,
+                            index: k,
+                        },
                         center,
                         speed_limit: p.speed_limit,
                         next: Vec::new(),
@@ -666,7 +745,9 @@ impl Town {
                     let mut best = (0, 1, f64::INFINITY);
                     for i in 0..n {
                         for j in i + 1..n {
-                            let dev = (wrap_angle(arms[i].angle - arms[j].angle).abs() - std::f64::consts::PI).abs();
+                            let dev = (wrap_angle(arms[i].angle - arms[j].angle).abs()
+                                - std::f64::consts::PI)
+                                .abs();
                             if dev < best.2 {
                                 best = (i, j, dev);
                             }
@@ -676,9 +757,18 @@ impl Town {
                     vec![vec![best.0, best.1], stem]
                 };
                 let green = phases.iter().map(|_| rng.random_range(9.0..15.0)).collect();
-                let plan = SignalPlan { phases, green, amber: 3.0, all_red: 2.0, offset: 0.0 };
+                let plan = SignalPlan {
+                    phases,
+                    green,
+                    amber: 3.0,
+                    all_red: 2.0,
+                    offset: 0.0,
+                };
                 let cycle = plan.cycle();
-                Control::Signal(SignalPlan { offset: rng.random_range(0.0..cycle), ..plan })
+                Control::Signal(SignalPlan {
+                    offset: rng.random_range(0.0..cycle),
+                    ..plan
+                })
             } else {
                 Control::AllWayStop
             };
@@ -701,7 +791,12 @@ impl Town {
         let mut mid_crossings: Vec<(usize, f64)> = Vec::new();
         let band_quad = |road: &Road, s0: f64, s1: f64, d0: f64, d1: f64| -> [DVec2; 4] {
             let (a, b) = (road.reference.at(s0), road.reference.at(s1));
-            [a.shifted(d0).pos(), b.shifted(d0).pos(), b.shifted(d1).pos(), a.shifted(d1).pos()]
+            [
+                a.shifted(d0).pos(),
+                b.shifted(d0).pos(),
+                b.shifted(d1).pos(),
+                a.shifted(d1).pos(),
+            ]
         };
         for ji in 0..junctions.len() {
             if !junctions[ji].is_intersection {
@@ -715,7 +810,10 @@ impl Town {
                 // Arc lengths measured from this arm's end into the road.
                 let along = |d: f64| if arm.road_start { d } else { len - d };
                 if has_crossing {
-                    let (s0, s1) = (along(CROSSING_OFFSET), along(CROSSING_OFFSET + CROSSING_DEPTH));
+                    let (s0, s1) = (
+                        along(CROSSING_OFFSET),
+                        along(CROSSING_OFFSET + CROSSING_DEPTH),
+                    );
                     let (lo, hi) = (s0.min(s1), s0.max(s1));
                     let id = crossings.len();
                     crossings.push(Crossing {
@@ -727,13 +825,21 @@ impl Town {
                     });
                     junctions[ji].arms[ai].crossing = Some(id);
                 }
-                let g = if has_crossing { CROSSING_OFFSET + CROSSING_DEPTH + STOP_LINE_GAP } else { STOP_LINE_GAP };
+                let g = if has_crossing {
+                    CROSSING_OFFSET + CROSSING_DEPTH + STOP_LINE_GAP
+                } else {
+                    STOP_LINE_GAP
+                };
                 let (s0, s1) = (along(g), along(g + STOP_LINE_DEPTH));
                 let (lo, hi) = (s0.min(s1), s0.max(s1));
                 // Incoming lanes run towards this junction: along the reference if the road ends here.
                 let dir_in = if arm.road_start { 1 } else { 0 };
                 let width = road.lanes_per_dir as f64 * LANE_WIDTH;
-                let (d0, d1) = if dir_in == 0 { (-width, 0.0) } else { (0.0, width) };
+                let (d0, d1) = if dir_in == 0 {
+                    (-width, 0.0)
+                } else {
+                    (0.0, width)
+                };
                 let kind = match junctions[ji].control {
                     Control::Signal(_) => StopLineKind::TrafficLight,
                     _ => StopLineKind::StopSign,
@@ -750,10 +856,19 @@ impl Town {
                 junctions[ji].arms[ai].stop_line = Some(id);
                 let stop_ref = along(g + STOP_LINE_DEPTH);
                 for &l in &roads[arm.road].lanes[dir_in] {
-                    let LaneKind::Road { index, .. } = lanes[l].kind else { continue };
+                    let LaneKind::Road { index, .. } = lanes[l].kind else {
+                        continue;
+                    };
                     let travel = roads[arm.road].travel_reference(dir_in);
-                    let s = travel.offset_length(roads[arm.road].travel_s(dir_in, stop_ref), -(index as f64 + 0.5) * LANE_WIDTH);
-                    lanes[l].stop = Some(StopPoint { s, junction: ji, arm: ai });
+                    let s = travel.offset_length(
+                        roads[arm.road].travel_s(dir_in, stop_ref),
+                        -(index as f64 + 0.5) * LANE_WIDTH,
+                    );
+                    lanes[l].stop = Some(StopPoint {
+                        s,
+                        junction: ji,
+                        arm: ai,
+                    });
                 }
             }
         }
@@ -798,12 +913,18 @@ impl Town {
             let road = &roads[c.road];
             for dir in 0..2 {
                 for &l in &road.lanes[dir] {
-                    let LaneKind::Road { index, .. } = lanes[l].kind else { continue };
+                    let LaneKind::Road { index, .. } = lanes[l].kind else {
+                        continue;
+                    };
                     let travel = road.travel_reference(dir);
                     let d = -(index as f64 + 0.5) * LANE_WIDTH;
                     let a = travel.offset_length(road.travel_s(dir, c.s_ref[0]), d);
                     let b = travel.offset_length(road.travel_s(dir, c.s_ref[1]), d);
-                    lanes[l].crossings.push(LaneCrossing { crossing: ci, s0: a.min(b), s1: a.max(b) });
+                    lanes[l].crossings.push(LaneCrossing {
+                        crossing: ci,
+                        s0: a.min(b),
+                        s1: a.max(b),
+                    });
                 }
             }
         }
@@ -825,7 +946,11 @@ impl Town {
                         continue;
                     }
                     let outs = outgoing(o);
-                    let turn = if junctions[ji].is_intersection { turn_of(in_heading, o.dir) } else { Turn::Straight };
+                    let turn = if junctions[ji].is_intersection {
+                        turn_of(in_heading, o.dir)
+                    } else {
+                        Turn::Straight
+                    };
                     let (n_in, n_out) = (ins.len(), outs.len());
                     match turn {
                         Turn::Left => moves.push((ins[0], outs[0], turn)),
@@ -845,10 +970,17 @@ impl Town {
             let mut made = Vec::new();
             for (from, to, turn) in moves {
                 let p = ArcPath::biarc(lanes[from].center.end(), lanes[to].center.start());
-                let Some(p) = p.filter(|p| p.max_curvature() < 1.0 / 3.5) else { continue };
+                let Some(p) = p.filter(|p| p.max_curvature() < 1.0 / 3.5) else {
+                    continue;
+                };
                 let id = lanes.len();
                 lanes.push(Lane {
-                    kind: LaneKind::Connector { junction: ji, from, to, turn },
+                    kind: LaneKind::Connector {
+                        junction: ji,
+                        from,
+                        to,
+                        turn,
+                    },
                     center: p,
                     speed_limit: lanes[from].speed_limit.min(lanes[to].speed_limit),
                     next: vec![to],
@@ -867,21 +999,33 @@ impl Town {
                     if a == b {
                         continue;
                     }
-                    let (LaneKind::Connector { from: fa, to: ta, .. }, LaneKind::Connector { from: fb, to: tb, .. }) =
-                        (lanes[a].kind, lanes[b].kind)
+                    let (
+                        LaneKind::Connector {
+                            from: fa, to: ta, ..
+                        },
+                        LaneKind::Connector {
+                            from: fb, to: tb, ..
+                        },
+                    ) = (lanes[a].kind, lanes[b].kind)
                     else {
                         continue;
                     };
                     if fa == fb {
                         lanes[a].siblings.push(b);
-                    } else if ta == tb || lanes[a].center.min_distance(&lanes[b].center, 0.5) < CONFLICT_DISTANCE {
+                    } else if ta == tb
+                        || lanes[a].center.min_distance(&lanes[b].center, 0.5) < CONFLICT_DISTANCE
+                    {
                         lanes[a].conflicts.push(b);
                     }
                 }
             }
             junctions[ji].connectors = made;
         }
-        if let Some((i, _)) = lanes.iter().enumerate().find(|(_, l)| l.next.is_empty() || l.prev.is_empty()) {
+        if let Some((i, _)) = lanes
+            .iter()
+            .enumerate()
+            .find(|(_, l)| l.next.is_empty() || l.prev.is_empty())
+        {
             return Err(format!("lane {i} is a dead end"));
         }
 
@@ -894,7 +1038,11 @@ impl Town {
             // polygons share those vertices bit for bit.
             let edge_point = |a: &Arm, left: f64| {
                 let r = &roads[a.road].reference;
-                if a.road_start { r.start().shifted(left).pos() } else { r.end().shifted(-left).pos() }
+                if a.road_start {
+                    r.start().shifted(left).pos()
+                } else {
+                    r.end().shifted(-left).pos()
+                }
             };
             let mut poly = Vec::new();
             let mut kerbs = Vec::new();
@@ -904,7 +1052,12 @@ impl Town {
                 let (u, v) = (a.dir, b.dir);
                 let (hw, hw2) = (roads[a.road].half_width, roads[b.road].half_width);
                 let kerb = corner_curve(edge_point(a, hw), u, edge_point(b, -hw2), v);
-                let outer = corner_curve(edge_point(a, hw + SIDEWALK_WIDTH), u, edge_point(b, -(hw2 + SIDEWALK_WIDTH)), v);
+                let outer = corner_curve(
+                    edge_point(a, hw + SIDEWALK_WIDTH),
+                    u,
+                    edge_point(b, -(hw2 + SIDEWALK_WIDTH)),
+                    v,
+                );
                 poly.extend(kerb.iter().copied());
                 let mut w = kerb.clone();
                 w.extend(outer.iter().rev().copied());
@@ -933,15 +1086,29 @@ impl Town {
                 for side in [1i8, -1] {
                     // Left of the outward direction is left of the reference only at the road start.
                     let ref_side = if a.road_start { side } else { -side };
-                    let pos = pose.shifted(f64::from(ref_side) * (road.half_width + PED_LINE)).pos();
+                    let pos = pose
+                        .shifted(f64::from(ref_side) * (road.half_width + PED_LINE))
+                        .pos();
                     arm_node.insert((ji, ai, side), ped_nodes.len());
-                    ped_nodes.push(PedNode { pos, edges: Vec::new() });
+                    ped_nodes.push(PedNode {
+                        pos,
+                        edges: Vec::new(),
+                    });
                 }
             }
         }
-        let add_edge = |nodes: &mut Vec<PedNode>, edges: &mut Vec<PedEdge>, a: usize, b: usize, pts: Vec<DVec2>, kind| {
+        let add_edge = |nodes: &mut Vec<PedNode>,
+                        edges: &mut Vec<PedEdge>,
+                        a: usize,
+                        b: usize,
+                        pts: Vec<DVec2>,
+                        kind| {
             let id = edges.len();
-            edges.push(PedEdge { path: Polyline::new(pts), nodes: [a, b], kind });
+            edges.push(PedEdge {
+                path: Polyline::new(pts),
+                nodes: [a, b],
+                kind,
+            });
             nodes[a].edges.push(id);
             nodes[b].edges.push(id);
             id
@@ -951,37 +1118,88 @@ impl Town {
             for side in [1i8, -1] {
                 let d = f64::from(side) * road.half_width;
                 let band = if side > 0 {
-                    road.reference.band(d, d + f64::from(side) * SIDEWALK_WIDTH, 2.0)
+                    road.reference
+                        .band(d, d + f64::from(side) * SIDEWALK_WIDTH, 2.0)
                 } else {
-                    road.reference.band(d + f64::from(side) * SIDEWALK_WIDTH, d, 2.0)
+                    road.reference
+                        .band(d + f64::from(side) * SIDEWALK_WIDTH, d, 2.0)
                 };
                 sidewalks.push(((ri, side), band.ok_or("sidewalk offset failed")?));
-                let line = road.reference.offset(f64::from(side) * (road.half_width + PED_LINE)).ok_or("ped offset failed")?;
+                let line = road
+                    .reference
+                    .offset(f64::from(side) * (road.half_width + PED_LINE))
+                    .ok_or("ped offset failed")?;
                 // Start node: arm at the road start, side = ref side. End node: arm at the road end, mirrored side.
-                let start = arm_node.get(&(road.junctions[0], road.arms[0], side)).copied().ok_or("missing ped node")?;
-                let end = arm_node.get(&(road.junctions[1], road.arms[1], -side)).copied().ok_or("missing ped node")?;
-                let mut cuts: Vec<f64> = mid_crossings.iter().filter(|(r, _)| *r == ri).map(|(_, s)| *s).collect();
+                let start = arm_node
+                    .get(&(road.junctions[0], road.arms[0], side))
+                    .copied()
+                    .ok_or("missing ped node")?;
+                let end = arm_node
+                    .get(&(road.junctions[1], road.arms[1], -side))
+                    .copied()
+                    .ok_or("missing ped node")?;
+                let mut cuts: Vec<f64> = mid_crossings
+                    .iter()
+                    .filter(|(r, _)| *r == ri)
+                    .map(|(_, s)| *s)
+                    .collect();
                 cuts.sort_by(f64::total_cmp);
                 let mut prev_node = start;
                 let mut prev_s = node_s;
                 for (k, &sc) in cuts.iter().enumerate() {
                     let node = ped_nodes.len();
-                    ped_nodes.push(PedNode { pos: road.reference.at(sc).shifted(f64::from(side) * (road.half_width + PED_LINE)).pos(), edges: Vec::new() });
+                    ped_nodes.push(PedNode {
+                        pos: road
+                            .reference
+                            .at(sc)
+                            .shifted(f64::from(side) * (road.half_width + PED_LINE))
+                            .pos(),
+                        edges: Vec::new(),
+                    });
                     arm_node.insert((usize::MAX - ri, k, side), node);
-                    let pts = sample_between(&line, &road.reference, prev_s, sc, f64::from(side) * (road.half_width + PED_LINE));
-                    add_edge(&mut ped_nodes, &mut ped_edges, prev_node, node, pts, PedEdgeKind::Sidewalk { road: ri, side });
+                    let pts = sample_between(
+                        &line,
+                        &road.reference,
+                        prev_s,
+                        sc,
+                        f64::from(side) * (road.half_width + PED_LINE),
+                    );
+                    add_edge(
+                        &mut ped_nodes,
+                        &mut ped_edges,
+                        prev_node,
+                        node,
+                        pts,
+                        PedEdgeKind::Sidewalk { road: ri, side },
+                    );
                     prev_node = node;
                     prev_s = sc;
                 }
-                let pts = sample_between(&line, &road.reference, prev_s, len - node_s, f64::from(side) * (road.half_width + PED_LINE));
-                add_edge(&mut ped_nodes, &mut ped_edges, prev_node, end, pts, PedEdgeKind::Sidewalk { road: ri, side });
+                let pts = sample_between(
+                    &line,
+                    &road.reference,
+                    prev_s,
+                    len - node_s,
+                    f64::from(side) * (road.half_width + PED_LINE),
+                );
+                add_edge(
+                    &mut ped_nodes,
+                    &mut ped_edges,
+                    prev_node,
+                    end,
+                    pts,
+                    PedEdgeKind::Sidewalk { road: ri, side },
+                );
             }
         }
         for (ji, j) in junctions.iter().enumerate() {
             let n = j.arms.len();
             for i in 0..n {
                 let (a, b) = (&j.arms[i], &j.arms[(i + 1) % n]);
-                let (hwa, hwb) = (roads[a.road].half_width + PED_LINE, roads[b.road].half_width + PED_LINE);
+                let (hwa, hwb) = (
+                    roads[a.road].half_width + PED_LINE,
+                    roads[b.road].half_width + PED_LINE,
+                );
                 let pa = j.center + a.dir * j.radius + perp(a.dir) * hwa;
                 let pb = j.center + b.dir * j.radius - perp(b.dir) * hwb;
                 let na = arm_node[&(ji, i, 1)];
@@ -989,27 +1207,55 @@ impl Town {
                 let mut pts = vec![ped_nodes[na].pos];
                 pts.extend(corner_curve(pa, a.dir, pb, b.dir));
                 pts.push(ped_nodes[nb].pos);
-                add_edge(&mut ped_nodes, &mut ped_edges, na, nb, pts, PedEdgeKind::Corner);
+                add_edge(
+                    &mut ped_nodes,
+                    &mut ped_edges,
+                    na,
+                    nb,
+                    pts,
+                    PedEdgeKind::Corner,
+                );
             }
             for (ai, a) in j.arms.iter().enumerate() {
                 if let Some(c) = a.crossing {
                     let (na, nb) = (arm_node[&(ji, ai, -1)], arm_node[&(ji, ai, 1)]);
                     let pts = vec![ped_nodes[na].pos, ped_nodes[nb].pos];
-                    let e = add_edge(&mut ped_nodes, &mut ped_edges, na, nb, pts, PedEdgeKind::Crossing(c));
+                    let e = add_edge(
+                        &mut ped_nodes,
+                        &mut ped_edges,
+                        na,
+                        nb,
+                        pts,
+                        PedEdgeKind::Crossing(c),
+                    );
                     crossings[c].ped_edge = e;
                 }
             }
         }
         for (ri, road) in roads.iter().enumerate() {
-            let mut cuts: Vec<(f64, usize)> =
-                road.crossings.iter().filter(|&&c| crossings[c].junction_arm.is_none()).map(|&c| (crossings[c].s_ref[0] + CROSSING_DEPTH / 2.0, c)).collect();
+            let mut cuts: Vec<(f64, usize)> = road
+                .crossings
+                .iter()
+                .filter(|&&c| crossings[c].junction_arm.is_none())
+                .map(|&c| (crossings[c].s_ref[0] + CROSSING_DEPTH / 2.0, c))
+                .collect();
             cuts.sort_by(|a, b| a.0.total_cmp(&b.0));
             for (k, (_, c)) in cuts.iter().enumerate() {
-                let (Some(&nr), Some(&nl)) = (arm_node.get(&(usize::MAX - ri, k, -1)), arm_node.get(&(usize::MAX - ri, k, 1))) else {
+                let (Some(&nr), Some(&nl)) = (
+                    arm_node.get(&(usize::MAX - ri, k, -1)),
+                    arm_node.get(&(usize::MAX - ri, k, 1)),
+                ) else {
                     return Err("mid-block crossing without nodes".into());
                 };
                 let pts = vec![ped_nodes[nr].pos, ped_nodes[nl].pos];
-                let e = add_edge(&mut ped_nodes, &mut ped_edges, nr, nl, pts, PedEdgeKind::Crossing(*c));
+                let e = add_edge(
+                    &mut ped_nodes,
+                    &mut ped_edges,
+                    nr,
+                    nl,
+                    pts,
+                    PedEdgeKind::Crossing(*c),
+                );
                 crossings[*c].ped_edge = e;
             }
         }
@@ -1062,12 +1308,18 @@ impl Town {
             }
         }
         for road in &self.roads {
-            let band = road.reference.band(-road.half_width, road.half_width, 1.0).ok_or("road band failed")?;
+            let band = road
+                .reference
+                .band(-road.half_width, road.half_width, 1.0)
+                .ok_or("road band failed")?;
             r.fill_polygon(&band, Material::Asphalt);
             if road.shoulder > 0.0 {
                 let inner = road.lanes_per_dir as f64 * LANE_WIDTH;
                 for (a, b) in [(-road.half_width, -inner), (inner, road.half_width)] {
-                    let band = road.reference.band(a, b, 1.0).ok_or("shoulder band failed")?;
+                    let band = road
+                        .reference
+                        .band(a, b, 1.0)
+                        .ok_or("shoulder band failed")?;
                     r.fill_polygon(&band, Material::Shoulder);
                 }
             }
@@ -1078,7 +1330,10 @@ impl Town {
         // Kerbs: a 25 cm band on the sidewalk side of every road edge.
         for road in &self.roads {
             for side in [1.0, -1.0] {
-                let line = road.reference.offset(side * (road.half_width + 0.125)).ok_or("kerb offset failed")?;
+                let line = road
+                    .reference
+                    .offset(side * (road.half_width + 0.125))
+                    .ok_or("kerb offset failed")?;
                 r.stroke(&line.sample(1.0), 0.25, Material::Kerb);
             }
         }
@@ -1088,7 +1343,11 @@ impl Town {
             }
         }
         // Markings stop short of the crossings and junctions.
-        let centre = if self.yellow_centre { Material::PaintYellow } else { Material::PaintWhite };
+        let centre = if self.yellow_centre {
+            Material::PaintYellow
+        } else {
+            Material::PaintWhite
+        };
         for road in &self.roads {
             for (s0, s1) in marking_spans(road, &self.crossings) {
                 let piece = sub_path(&road.reference, s0, s1);
@@ -1103,7 +1362,10 @@ impl Town {
                 }
                 for k in 1..road.lanes_per_dir {
                     for side in [1.0, -1.0] {
-                        let l = piece.iter().map(|p| p.shifted(side * k as f64 * LANE_WIDTH).pos()).collect::<Vec<_>>();
+                        let l = piece
+                            .iter()
+                            .map(|p| p.shifted(side * k as f64 * LANE_WIDTH).pos())
+                            .collect::<Vec<_>>();
                         r.dashed(&l, 0.15, 3.0, 5.0, Material::PaintWhite);
                     }
                 }
@@ -1117,8 +1379,16 @@ impl Town {
             let mut d = -road.half_width + 0.5;
             while d + 0.5 <= road.half_width - 0.25 {
                 let quad = {
-                    let (a, b) = (road.reference.at(c.s_ref[0] + 0.2), road.reference.at(c.s_ref[1] - 0.2));
-                    [a.shifted(d).pos(), b.shifted(d).pos(), b.shifted(d + 0.5).pos(), a.shifted(d + 0.5).pos()]
+                    let (a, b) = (
+                        road.reference.at(c.s_ref[0] + 0.2),
+                        road.reference.at(c.s_ref[1] - 0.2),
+                    );
+                    [
+                        a.shifted(d).pos(),
+                        b.shifted(d).pos(),
+                        b.shifted(d + 0.5).pos(),
+                        a.shifted(d + 0.5).pos(),
+                    ]
                 };
                 r.fill_polygon(&quad, Material::PaintWhite);
                 d += 1.0;
@@ -1142,17 +1412,37 @@ impl Town {
                     }
                     let depth = rng.random_range(8.0..16.0);
                     let setback = rng.random_range(1.5..5.0);
-                    let height = if rng.random_bool(0.15) { rng.random_range(22.0..34.0) } else { rng.random_range(5.0..18.0) };
+                    let height = if rng.random_bool(0.15) {
+                        rng.random_range(22.0..34.0)
+                    } else {
+                        rng.random_range(5.0..18.0)
+                    };
                     let mid = road.reference.at(s + blen / 2.0);
                     let lateral = side * (road.half_width + SIDEWALK_WIDTH + setback + depth / 2.0);
                     let center = mid.shifted(lateral).pos();
-                    let obb = Obb { center: DVec3::new(center.x, center.y, height / 2.0), half: DVec3::new(blen / 2.0, depth / 2.0, height / 2.0), yaw: mid.yaw };
-                    let grown = Obb { half: obb.half + DVec3::new(1.0, 1.0, 0.0), ..obb };
+                    let obb = Obb {
+                        center: DVec3::new(center.x, center.y, height / 2.0),
+                        half: DVec3::new(blen / 2.0, depth / 2.0, height / 2.0),
+                        yaw: mid.yaw,
+                    };
+                    let grown = Obb {
+                        half: obb.half + DVec3::new(1.0, 1.0, 0.0),
+                        ..obb
+                    };
                     let fp = grown.footprint();
-                    let inside = fp.iter().all(|p| p.x > 2.0 && p.y > 2.0 && p.x < self.raster.extent_m().x - 2.0 && p.y < self.raster.extent_m().y - 2.0);
+                    let inside = fp.iter().all(|p| {
+                        p.x > 2.0
+                            && p.y > 2.0
+                            && p.x < self.raster.extent_m().x - 2.0
+                            && p.y < self.raster.extent_m().y - 2.0
+                    });
                     if inside && self.raster.all_in(&fp, |m| m == Material::Grass) {
-                        self.raster.fill_polygon(&obb.footprint(), Material::Building);
-                        buildings.push(Building { obb, style: rng.random_range(0..6u8) });
+                        self.raster
+                            .fill_polygon(&obb.footprint(), Material::Building);
+                        buildings.push(Building {
+                            obb,
+                            style: rng.random_range(0..6u8),
+                        });
                     }
                     s += blen + rng.random_range(1.0..7.0);
                 }
@@ -1168,21 +1458,32 @@ impl Town {
 
     /// Total length of the road lanes (m).
     pub fn road_lane_length(&self) -> f64 {
-        self.lanes.iter().filter(|l| matches!(l.kind, LaneKind::Road { .. })).map(|l| l.center.length()).sum()
+        self.lanes
+            .iter()
+            .filter(|l| matches!(l.kind, LaneKind::Road { .. }))
+            .map(|l| l.center.length())
+            .sum()
     }
 }
 
 /// Points of `line` (the reference offset by `d`) between reference arc lengths `s0` and `s1`.
 fn sample_between(line: &ArcPath, reference: &ArcPath, s0: f64, s1: f64, d: f64) -> Vec<DVec2> {
-    let (a, b) = (reference.offset_length(s0, d), reference.offset_length(s1, d));
+    let (a, b) = (
+        reference.offset_length(s0, d),
+        reference.offset_length(s1, d),
+    );
     let n = ((b - a).abs() / 1.0).ceil().max(1.0) as usize;
-    (0..=n).map(|i| line.at(a + (b - a) * i as f64 / n as f64).pos()).collect()
+    (0..=n)
+        .map(|i| line.at(a + (b - a) * i as f64 / n as f64).pos())
+        .collect()
 }
 
 /// Poses along `path` between arc lengths `s0` and `s1`, about 1 m apart.
 fn sub_path(path: &ArcPath, s0: f64, s1: f64) -> Vec<Pose2> {
     let n = ((s1 - s0) / 1.0).ceil().max(1.0) as usize;
-    (0..=n).map(|i| path.at(s0 + (s1 - s0) * i as f64 / n as f64)).collect()
+    (0..=n)
+        .map(|i| path.at(s0 + (s1 - s0) * i as f64 / n as f64))
+        .collect()
 }
 
 /// Reference-line intervals of a road where lane markings are painted (between the stop lines,
@@ -1194,7 +1495,12 @@ pub fn marking_spans(road: &Road, crossings: &[Crossing]) -> Vec<(f64, f64)> {
         .crossings
         .iter()
         .filter(|&&c| crossings[c].junction_arm.is_none())
-        .map(|&c| (crossings[c].s_ref[0] - 2.0 - STOP_LINE_DEPTH, crossings[c].s_ref[1] + 2.0 + STOP_LINE_DEPTH))
+        .map(|&c| {
+            (
+                crossings[c].s_ref[0] - 2.0 - STOP_LINE_DEPTH,
+                crossings[c].s_ref[1] + 2.0 + STOP_LINE_DEPTH,
+            )
+        })
         .collect();
     cuts.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut spans = Vec::new();
@@ -1224,14 +1530,21 @@ mod tests {
         let t = town();
         let n = t.lanes.len();
         for (i, l) in t.lanes.iter().enumerate() {
-            assert!(!l.next.is_empty() && !l.prev.is_empty(), "lane {i} dead end");
+            assert!(
+                !l.next.is_empty() && !l.prev.is_empty(),
+                "lane {i} dead end"
+            );
         }
         let reach = |forward: bool| {
             let mut seen = vec![false; n];
             let mut stack = vec![0usize];
             seen[0] = true;
             while let Some(v) = stack.pop() {
-                let nb = if forward { &t.lanes[v].next } else { &t.lanes[v].prev };
+                let nb = if forward {
+                    &t.lanes[v].next
+                } else {
+                    &t.lanes[v].prev
+                };
                 for &w in nb {
                     if !seen[w] {
                         seen[w] = true;
@@ -1252,7 +1565,10 @@ mod tests {
             for &nx in &l.next {
                 let (a, b) = (l.center.end(), t.lanes[nx].center.start());
                 assert!(a.pos().distance(b.pos()) < 1e-6, "gap after lane {i}");
-                assert!(wrap_angle(a.yaw - b.yaw).abs() < 1e-6, "kink after lane {i}");
+                assert!(
+                    wrap_angle(a.yaw - b.yaw).abs() < 1e-6,
+                    "kink after lane {i}"
+                );
             }
         }
     }
@@ -1263,8 +1579,16 @@ mod tests {
         let four = t.junctions.iter().filter(|j| j.arms.len() == 4).count();
         let three = t.junctions.iter().filter(|j| j.arms.len() == 3).count();
         assert!(four > 0 && three > 0, "4-way {four}, T {three}");
-        assert!(t.roads.iter().any(|r| r.reference.max_curvature() > 0.0), "no curved road");
-        let turns = |w: Turn| t.lanes.iter().filter(|l| l.turn() == w && l.junction().is_some()).count();
+        assert!(
+            t.roads.iter().any(|r| r.reference.max_curvature() > 0.0),
+            "no curved road"
+        );
+        let turns = |w: Turn| {
+            t.lanes
+                .iter()
+                .filter(|l| l.turn() == w && l.junction().is_some())
+                .count()
+        };
         assert!(turns(Turn::Left) > 0 && turns(Turn::Right) > 0);
         assert!(!t.crossings.is_empty() && !t.stop_lines.is_empty());
         assert!(t.crossings.iter().all(|c| c.ped_edge != usize::MAX));
@@ -1305,7 +1629,11 @@ mod tests {
         // Every lane centreline lies on drivable ground.
         for l in &t.lanes {
             let p = l.center.at(l.center.length() / 2.0).pos();
-            assert!(t.raster.at(p).is_drivable(), "lane midpoint {p} not drivable: {:?}", t.raster.at(p));
+            assert!(
+                t.raster.at(p).is_drivable(),
+                "lane midpoint {p} not drivable: {:?}",
+                t.raster.at(p)
+            );
         }
     }
 }

@@ -125,7 +125,12 @@ impl AgentTrack {
         }
         let (i, f) = locate(t_begin, self.states.len(), t);
         let (a, b) = (self.states[i], self.states[i + 1]);
-        AgentState { x: a.x + (b.x - a.x) * f, y: a.y + (b.y - a.y) * f, yaw: lerp_angle(a.yaw, b.yaw, f), v: a.v + (b.v - a.v) * f }
+        AgentState {
+            x: a.x + (b.x - a.x) * f,
+            y: a.y + (b.y - a.y) * f,
+            yaw: lerp_angle(a.yaw, b.yaw, f),
+            v: a.v + (b.v - a.v) * f,
+        }
     }
 
     /// The agent's box at scene time `t`.
@@ -200,9 +205,26 @@ mod tests {
 
     #[test]
     fn interpolation_between_steps() {
-        let look = Look { style: LookStyle::Car, primary: [0.5; 3], secondary: [0.5; 3] };
-        let spec = AgentSpec { id: 0, kind: AgentKind::Car, size: [4.0, 2.0, 1.5], look, parked: false };
-        let states = (0..10).map(|i| AgentState { x: i as f64 * 0.5, y: 0.0, yaw: 0.0, v: 10.0 }).collect();
+        let look = Look {
+            style: LookStyle::Car,
+            primary: [0.5; 3],
+            secondary: [0.5; 3],
+        };
+        let spec = AgentSpec {
+            id: 0,
+            kind: AgentKind::Car,
+            size: [4.0, 2.0, 1.5],
+            look,
+            parked: false,
+        };
+        let states = (0..10)
+            .map(|i| AgentState {
+                x: i as f64 * 0.5,
+                y: 0.0,
+                yaw: 0.0,
+                v: 10.0,
+            })
+            .collect();
         let t = AgentTrack { spec, states };
         let s = t.at(-1.0, -1.0 + 0.075);
         assert!((s.x - 0.75).abs() < 1e-12);

@@ -17,7 +17,9 @@ use super::ego::EgoDynamics;
 use super::pedestrian::{Walker, turn_angle};
 use super::signal::SignalState;
 use super::town::{Control, PedEdgeKind, Town, Turn};
-use super::track::{AgentSpec, AgentState, AgentTrack, EGO_CENTER_AHEAD, EGO_SIZE, EgoState, SIM_DT, SimOutput};
+use super::track::{
+    AgentSpec, AgentState, AgentTrack, EGO_CENTER_AHEAD, EGO_SIZE, EgoState, SIM_DT, SimOutput,
+};
 
 /// How far ahead vehicles look for leaders, stops and curves (m).
 const LOOKAHEAD: f64 = 90.0;
@@ -137,7 +139,9 @@ impl Vehicle {
 
     fn extend(&mut self, town: &Town) {
         while self.route_len(town) - self.center() < LOOKAHEAD + 60.0 {
-            let Some(&last) = self.route.last() else { return };
+            let Some(&last) = self.route.last() else {
+                return;
+            };
             let next = &town.lanes[last].next;
             let pick = if next.len() == 1 {
                 next[0]
@@ -179,7 +183,9 @@ impl Vehicle {
     }
 
     fn advance(&mut self, town: &Town) {
-        while self.cur + 1 < self.route.len() && self.s > town.lanes[self.route[self.cur]].center.length() {
+        while self.cur + 1 < self.route.len()
+            && self.s > town.lanes[self.route[self.cur]].center.length()
+        {
             self.s -= town.lanes[self.route[self.cur]].center.length();
             self.cur += 1;
         }
@@ -189,7 +195,8 @@ impl Vehicle {
 /// IDM acceleration behind a leader `gap` metres ahead moving at `v_lead`.
 fn idm(d: &Driver, v: f64, v0: f64, gap: f64, v_lead: f64) -> f64 {
     let free = 1.0 - (v / v0.max(0.1)).powi(4);
-    let s_star = d.min_gap + (v * d.headway + v * (v - v_lead) / (2.0 * (d.accel * d.decel).sqrt())).max(0.0);
+    let s_star = d.min_gap
+        + (v * d.headway + v * (v - v_lead) / (2.0 * (d.accel * d.decel).sqrt())).max(0.0);
     let g = gap.max(0.05);
     d.accel * (free - (s_star / g).powi(2))
 }
@@ -203,7 +210,11 @@ fn stop_accel(d: &Driver, v: f64, gap: f64) -> f64 {
         return -(v / SIM_DT).min(8.0);
     }
     let need = v * v / (2.0 * g);
-    if need < d.decel { -d.decel * (need / d.decel).powi(2) } else { -need }
+    if need < d.decel {
+        -d.decel * (need / d.decel).powi(2)
+    } else {
+        -need
+    }
 }
 
 struct Sim<'a> {
@@ -224,7 +235,10 @@ pub fn simulate(town: &Town, setup: &SceneSetup, excluded: &BTreeSet<usize>) -> 
         id: usize::MAX,
         kind: super::agent::AgentKind::Car,
         size: EGO_SIZE,
-        look: super::agent::Look::for_agent(super::agent::AgentKind::Car, &mut ChaCha8Rng::seed_from_u64(0)),
+        look: super::agent::Look::for_agent(
+            super::agent::AgentKind::Car,
+            &mut ChaCha8Rng::seed_from_u64(0),
+        ),
         parked: false,
     };
     let e = &setup.ego;
@@ -242,9 +256,18 @@ pub fn simulate(town: &Town, setup: &SceneSetup, excluded: &BTreeSet<usize>) -> 
         wait_since: None,
         rng: ChaCha8Rng::seed_from_u64(e.seed),
         turn_bias: e.turn_bias,
-        ego: Some(EgoDynamics { pose: town.lane_pose(e.lane, e.s_axle, 0.0), steer: 0.0, route_s: e.s_axle, odometer: 0.0 }),
+        ego: Some(EgoDynamics {
+            pose: town.lane_pose(e.lane, e.s_axle, 0.0),
+            steer: 0.0,
+            route_s: e.s_axle,
+            odometer: 0.0,
+        }),
     }];
-    for v in setup.vehicles.iter().filter(|v| !excluded.contains(&v.spec.id)) {
+    for v in setup
+        .vehicles
+        .iter()
+        .filter(|v| !excluded.contains(&v.spec.id))
+    {
         veh.push(Vehicle {
             spec: v.spec,
             driver: v.driver,
@@ -298,7 +321,8 @@ pub fn simulate(town: &Town, setup: &SceneSetup, excluded: &BTreeSet<usize>) -> 
         v.extend(town);
     }
     let mut ego_states = Vec::with_capacity(setup.steps);
-    let mut tracks: Vec<Vec<AgentState>> = vec![Vec::with_capacity(setup.steps); sim.veh.len() - 1 + sim.walkers.len()];
+    let mut tracks: Vec<Vec<AgentState>> =
+        vec![Vec::with_capacity(setup.steps); sim.veh.len() - 1 + sim.walkers.len()];
     for step in 0..setup.steps {
         sim.t = setup.t_begin + step as f64 * SIM_DT;
         sim.record(&mut ego_states, &mut tracks);
@@ -308,20 +332,39 @@ pub fn simulate(town: &Town, setup: &SceneSetup, excluded: &BTreeSet<usize>) -> 
     }
     let mut agents: Vec<AgentTrack> = Vec::new();
     for (i, states) in tracks.into_iter().enumerate() {
-        let spec = if i + 1 < sim.veh.len() { sim.veh[i + 1].spec } else { sim.walkers[i + 1 - sim.veh.len()].spec };
+        let spec = if i + 1 < sim.veh.len() {
+            sim.veh[i + 1].spec
+        } else {
+            sim.walkers[i + 1 - sim.veh.len()].spec
+        };
         agents.push(AgentTrack { spec, states });
     }
-    for s in setup.statics.iter().filter(|s| !excluded.contains(&s.spec.id)) {
-        agents.push(AgentTrack { spec: s.spec, states: vec![s.pose] });
+    for s in setup
+        .statics
+        .iter()
+        .filter(|s| !excluded.contains(&s.spec.id))
+    {
+        agents.push(AgentTrack {
+            spec: s.spec,
+            states: vec![s.pose],
+        });
     }
     agents.sort_by_key(|a| a.spec.id);
     let ego = &sim.veh[0];
     let total = ego.route_len(town);
-    let ego_route = (0..=(total.floor() as usize)).map(|s| {
-        let p = ego.route_pose(town, s as f64);
-        [p.x, p.y]
-    }).collect();
-    SimOutput { t_begin: setup.t_begin, ego: ego_states, agents, forced_entries: sim.forced, ego_route }
+    let ego_route = (0..=(total.floor() as usize))
+        .map(|s| {
+            let p = ego.route_pose(town, s as f64);
+            [p.x, p.y]
+        })
+        .collect();
+    SimOutput {
+        t_begin: setup.t_begin,
+        ego: ego_states,
+        agents,
+        forced_entries: sim.forced,
+        ego_route,
+    }
 }
 
 impl Sim<'_> {
@@ -344,7 +387,12 @@ impl Sim<'_> {
         }
         for (i, v) in self.veh.iter().enumerate().skip(1) {
             let p = v.route_pose(town, v.center());
-            tracks[i - 1].push(AgentState { x: p.x, y: p.y, yaw: p.yaw, v: v.v });
+            tracks[i - 1].push(AgentState {
+                x: p.x,
+                y: p.y,
+                yaw: p.yaw,
+                v: v.v,
+            });
         }
         let base = self.veh.len() - 1;
         for (k, w) in self.walkers.iter().enumerate() {
@@ -423,7 +471,11 @@ impl Sim<'_> {
                 }
                 v.s = c - v.start[v.cur];
             } else {
-                let tau = if a < 0.0 && v.v + a * SIM_DT < 0.0 { -v.v / a } else { SIM_DT };
+                let tau = if a < 0.0 && v.v + a * SIM_DT < 0.0 {
+                    -v.v / a
+                } else {
+                    SIM_DT
+                };
                 v.s += (v.v * tau + 0.5 * a * tau * tau).max(0.0);
                 v.v = (v.v + a * SIM_DT).max(0.0);
                 v.advance(town);
@@ -432,7 +484,11 @@ impl Sim<'_> {
         }
         for (k, w) in self.walkers.iter_mut().enumerate() {
             let a = wacc[k];
-            let tau = if a < 0.0 && w.v + a * SIM_DT < 0.0 { -w.v / a } else { SIM_DT };
+            let tau = if a < 0.0 && w.v + a * SIM_DT < 0.0 {
+                -w.v / a
+            } else {
+                SIM_DT
+            };
             w.s += (w.v * tau + 0.5 * a * tau * tau).max(0.0);
             w.v = (w.v + a * SIM_DT).max(0.0);
             while w.s > w.edge_len(town) {
@@ -469,12 +525,22 @@ impl Sim<'_> {
         let mut keep = Vec::new();
         let mut dropped = Vec::new();
         for &c in &v.committed {
-            let idx = v.route.iter().enumerate().skip(v.cur.saturating_sub(3)).find(|(_, l)| **l == c).map(|(k, _)| k);
+            let idx = v
+                .route
+                .iter()
+                .enumerate()
+                .skip(v.cur.saturating_sub(3))
+                .find(|(_, l)| **l == c)
+                .map(|(k, _)| k);
             let passed = match idx {
                 Some(k) => rear > v.start[k] + town.lanes[c].center.length() + 0.5,
                 None => true,
             };
-            if passed { dropped.push(c) } else { keep.push(c) }
+            if passed {
+                dropped.push(c)
+            } else {
+                keep.push(c)
+            }
         }
         for c in dropped {
             self.reservations[c].retain(|&x| x != i);
@@ -548,7 +614,9 @@ impl Sim<'_> {
         let me = &self.veh[i];
         let c = me.route[k];
         let lane = &town.lanes[c];
-        let Some(j) = lane.junction() else { return true };
+        let Some(j) = lane.junction() else {
+            return true;
+        };
         let from = me.route[k - 1];
         let arm = town.lanes[from].stop.map(|s| s.arm);
         match &town.junctions[j].control {
@@ -557,7 +625,9 @@ impl Sim<'_> {
                 let (state, left) = plan.state(arm, self.t);
                 let can_stop = me.v * me.v / (2.0 * 3.0) < dist.max(0.0);
                 let ok = match state {
-                    SignalState::Green => left + plan.amber >= dist.max(0.0) / me.v.max(2.0) || !can_stop,
+                    SignalState::Green => {
+                        left + plan.amber >= dist.max(0.0) / me.v.max(2.0) || !can_stop
+                    }
                     SignalState::Amber => !can_stop,
                     SignalState::Red => false,
                 };
@@ -566,7 +636,9 @@ impl Sim<'_> {
                 }
             }
             Control::AllWayStop => {
-                let Some(since) = me.wait_since else { return false };
+                let Some(since) = me.wait_since else {
+                    return false;
+                };
                 if self.t - since < 1.0 {
                     return false;
                 }
@@ -606,7 +678,9 @@ impl Sim<'_> {
                         if o == i || other.committed.contains(&x) {
                             continue;
                         }
-                        let Some((ok, od)) = self.next_connector(o) else { continue };
+                        let Some((ok, od)) = self.next_connector(o) else {
+                            continue;
+                        };
                         if other.route[ok] != x || od > (other.v * 4.5).max(12.0) {
                             continue;
                         }
@@ -629,7 +703,8 @@ impl Sim<'_> {
                 }
                 let other = &self.veh[o];
                 let base = if l == c { 0.0 } else { lane.center.length() };
-                if base + s - other.len / 2.0 < me.len + 4.0 + lane.center.length() && other.v < 2.0 {
+                if base + s - other.len / 2.0 < me.len + 4.0 + lane.center.length() && other.v < 2.0
+                {
                     return false;
                 }
             }
@@ -637,7 +712,11 @@ impl Sim<'_> {
         // Nobody on the zebra crossings between the stop line and the way out.
         for &l in [from, out].iter() {
             for lc in &town.lanes[l].crossings {
-                let near = if l == from { lc.s0 > town.lanes[from].center.length() - 12.0 } else { lc.s0 < 12.0 };
+                let near = if l == from {
+                    lc.s0 > town.lanes[from].center.length() - 12.0
+                } else {
+                    lc.s0 < 12.0
+                };
                 if near && self.busy[lc.crossing] > 0 {
                     return false;
                 }
@@ -702,7 +781,11 @@ impl Sim<'_> {
             }
         }
         if v_allow.is_finite() {
-            let ac = if me.v > v_allow { -CURVE_DECEL * (me.v / v_allow).powi(2) } else { d.accel * (1.0 - (me.v / v_allow).powi(4)) };
+            let ac = if me.v > v_allow {
+                -CURVE_DECEL * (me.v / v_allow).powi(2)
+            } else {
+                d.accel * (1.0 - (me.v / v_allow).powi(4))
+            };
             a = a.min(ac);
         }
         let b_max = if me.ego.is_some() { 4.0 } else { 7.0 };
@@ -755,7 +838,9 @@ impl Sim<'_> {
             let nx = self.walkers[k].choose_next(town);
             self.walkers[k].next = Some(nx);
         }
-        let Some(next) = self.walkers[k].next else { return 0.0 };
+        let Some(next) = self.walkers[k].next else {
+            return 0.0;
+        };
         let w = &self.walkers[k];
         let remaining = len - w.s;
         let mut vt = w.v_des;
@@ -778,7 +863,9 @@ impl Sim<'_> {
         let slot = &self.ped_occ[w.edge * 2 + usize::from(w.forward)];
         if let Some(&(s, o)) = slot.iter().find(|(s, o)| *s > w.s && *o != k) {
             let gap = s - w.s - (w.spec.size[0] + self.walkers[o].spec.size[0]) / 2.0;
-            vt = vt.min(((gap - 0.4) * 1.2).max(0.0)).min(self.walkers[o].v + (gap - 0.8).max(0.0));
+            vt = vt
+                .min(((gap - 0.4) * 1.2).max(0.0))
+                .min(self.walkers[o].v + (gap - 0.8).max(0.0));
         }
         ((vt - w.v) / SIM_DT).clamp(-2.5, 1.0)
     }

@@ -2,8 +2,8 @@
 //!
 //! Dimension legend: N images, C channels, H×W spatial.
 
-use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::PaddingConfig2d;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 
@@ -57,7 +57,9 @@ impl Downsample {
                 .with_stride([stride, stride])
                 .with_bias(false)
                 .init(device),
-            norm: NormConfig::new(norm, out_channels).with_max_groups(norm_groups).init(device),
+            norm: NormConfig::new(norm, out_channels)
+                .with_max_groups(norm_groups)
+                .init(device),
         })
     }
 
@@ -80,7 +82,11 @@ pub fn conv3x3(in_channels: usize, out_channels: usize, stride: usize, device: &
 impl BasicBlockConfig {
     /// Builds the block.
     pub fn init(&self, device: &Device) -> BasicBlock {
-        let norm = |c| NormConfig::new(self.norm, c).with_max_groups(self.norm_groups).init(device);
+        let norm = |c| {
+            NormConfig::new(self.norm, c)
+                .with_max_groups(self.norm_groups)
+                .init(device)
+        };
         BasicBlock {
             conv1: conv3x3(self.in_channels, self.out_channels, self.stride, device),
             norm1: norm(self.out_channels),

@@ -7,7 +7,7 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 
-use super::basic_block::{conv3x3, Downsample};
+use super::basic_block::{Downsample, conv3x3};
 use super::norm::{Norm, NormConfig};
 use crate::config::NormKind;
 
@@ -44,14 +44,22 @@ pub struct Bottleneck {
 impl BottleneckConfig {
     /// Builds the block.
     pub fn init(&self, device: &Device) -> Bottleneck {
-        let norm = |c| NormConfig::new(self.norm, c).with_max_groups(self.norm_groups).init(device);
+        let norm = |c| {
+            NormConfig::new(self.norm, c)
+                .with_max_groups(self.norm_groups)
+                .init(device)
+        };
         let out = self.planes * BOTTLENECK_EXPANSION;
         Bottleneck {
-            conv1: Conv2dConfig::new([self.in_channels, self.planes], [1, 1]).with_bias(false).init(device),
+            conv1: Conv2dConfig::new([self.in_channels, self.planes], [1, 1])
+                .with_bias(false)
+                .init(device),
             norm1: norm(self.planes),
             conv2: conv3x3(self.planes, self.planes, self.stride, device),
             norm2: norm(self.planes),
-            conv3: Conv2dConfig::new([self.planes, out], [1, 1]).with_bias(false).init(device),
+            conv3: Conv2dConfig::new([self.planes, out], [1, 1])
+                .with_bias(false)
+                .init(device),
             norm3: norm(out),
             downsample: Downsample::maybe_new(
                 self.in_channels,

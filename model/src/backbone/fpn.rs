@@ -3,8 +3,8 @@
 //!
 //! Dimension legend: N images, C_l input channels of level l, D output channels, H_l×W_l sizes.
 
-use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::PaddingConfig2d;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::prelude::*;
 use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
@@ -54,7 +54,11 @@ impl Fpn {
     /// - inputs `l`: `[N, C_l, H_l, W_l]` (finest first)
     /// - output `l`: `[N, D, H_l, W_l]`
     pub fn forward(&self, inputs: Vec<Tensor<4>>) -> Vec<Tensor<4>> {
-        let mut lat: Vec<Tensor<4>> = inputs.into_iter().zip(&self.lateral).map(|(x, c)| c.forward(x)).collect();
+        let mut lat: Vec<Tensor<4>> = inputs
+            .into_iter()
+            .zip(&self.lateral)
+            .map(|(x, c)| c.forward(x))
+            .collect();
         for i in (1..lat.len()).rev() {
             let [_, _, h, w] = lat[i - 1].dims();
             let up = interpolate(
@@ -63,6 +67,9 @@ impl Fpn {
             );
             lat[i - 1] = lat[i - 1].clone() + up;
         }
-        lat.into_iter().zip(&self.output).map(|(x, c)| c.forward(x)).collect()
+        lat.into_iter()
+            .zip(&self.output)
+            .map(|(x, c)| c.forward(x))
+            .collect()
     }
 }

@@ -43,7 +43,10 @@ impl NormConfig {
 
 /// The largest divisor of `channels` that is at most `max_groups` (at least 1).
 pub fn group_count(channels: usize, max_groups: usize) -> usize {
-    (1..=max_groups.min(channels).max(1)).rev().find(|g| channels.is_multiple_of(*g)).unwrap_or(1)
+    (1..=max_groups.min(channels).max(1))
+        .rev()
+        .find(|g| channels.is_multiple_of(*g))
+        .unwrap_or(1)
 }
 
 impl Norm {

@@ -3,14 +3,14 @@
 //! Dimension legend: N images (B·cameras), C channels, H×W input size; stage `s` (0..4) has
 //! stride `4·2^s`.
 
+use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
-use burn::nn::PaddingConfig2d;
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 
 use super::basic_block::{BasicBlock, BasicBlockConfig};
-use super::bottleneck::{Bottleneck, BottleneckConfig, BOTTLENECK_EXPANSION};
+use super::bottleneck::{BOTTLENECK_EXPANSION, Bottleneck, BottleneckConfig};
 use super::norm::{Norm, NormConfig};
 use crate::config::NormKind;
 
@@ -90,7 +90,11 @@ impl ResNetConfig {
     /// # Panics
     /// If `depth` is not 18, 34 or 50 (validated by [`crate::ModelConfig::validate`]).
     pub fn init(&self, device: &Device) -> ResNet {
-        assert!([18, 34, 50].contains(&self.depth), "resnet depth must be 18, 34 or 50, got {}", self.depth);
+        assert!(
+            [18, 34, 50].contains(&self.depth),
+            "resnet depth must be 18, 34 or 50, got {}",
+            self.depth
+        );
         let (blocks, bottleneck) = self.layout();
         let stem = self.scaled(64);
         let mut in_c = stem;
@@ -101,11 +105,15 @@ impl ResNetConfig {
             for b in 0..n {
                 let stride = if s > 0 && b == 0 { 2 } else { 1 };
                 let block = if bottleneck {
-                    let blk = BottleneckConfig::new(in_c, planes, stride, self.norm, self.norm_groups).init(device);
+                    let blk =
+                        BottleneckConfig::new(in_c, planes, stride, self.norm, self.norm_groups)
+                            .init(device);
                     in_c = planes * BOTTLENECK_EXPANSION;
                     ResidualBlock::Bottleneck(blk)
                 } else {
-                    let blk = BasicBlockConfig::new(in_c, planes, stride, self.norm, self.norm_groups).init(device);
+                    let blk =
+                        BasicBlockConfig::new(in_c, planes, stride, self.norm, self.norm_groups)
+                            .init(device);
                     in_c = planes;
                     ResidualBlock::Basic(blk)
                 };
@@ -119,7 +127,9 @@ impl ResNetConfig {
                 .with_padding(PaddingConfig2d::Explicit(3, 3, 3, 3))
                 .with_bias(false)
                 .init(device),
-            stem_norm: NormConfig::new(self.norm, stem).with_max_groups(self.norm_groups).init(device),
+            stem_norm: NormConfig::new(self.norm, stem)
+                .with_max_groups(self.norm_groups)
+                .init(device),
             stem_pool: MaxPool2dConfig::new([3, 3])
                 .with_strides([2, 2])
                 .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
@@ -136,7 +146,9 @@ impl ResNet {
     /// - images: `[N, 3, H, W]`
     /// - output `s`: `[N, C_s, ⌈H/2^(s+2)⌉, ⌈W/2^(s+2)⌉]` for `s` in `first_stage..4`
     pub fn forward(&self, images: Tensor<4>, first_stage: usize) -> Vec<Tensor<4>> {
-        let mut x = self.stem_pool.forward(relu(self.stem_norm.forward(self.stem_conv.forward(images))));
+        let mut x = self
+            .stem_pool
+            .forward(relu(self.stem_norm.forward(self.stem_conv.forward(images))));
         let mut out = Vec::with_capacity(4 - first_stage.min(4));
         for (s, stage) in self.stages.iter().enumerate() {
             for block in stage {
@@ -157,8 +169,13 @@ mod tests {
     #[test]
     fn stage_shapes_and_channels() {
         let device = Device::flex();
-        for (depth, w, expect) in [(18, 0.25, [16, 32, 64, 128]), (50, 0.125, [32, 64, 128, 256])] {
-            let cfg = ResNetConfig::new(depth, NormKind::GroupNorm).with_width_multiplier(w).with_norm_groups(4);
+        for (depth, w, expect) in [
+            (18, 0.25, [16, 32, 64, 128]),
+            (50, 0.125, [32, 64, 128, 256]),
+        ] {
+            let cfg = ResNetConfig::new(depth, NormKind::GroupNorm)
+                .with_width_multiplier(w)
+                .with_norm_groups(4);
             assert_eq!(cfg.stage_channels(), expect);
             let net = cfg.init(&device);
             let x = Tensor::<4>::zeros([2, 3, 64, 176], &device);

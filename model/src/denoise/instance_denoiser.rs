@@ -103,7 +103,10 @@ impl InstanceDenoiser {
             Some(seeds) if self.noise_scale > 0.0 => {
                 let mut noise = Vec::with_capacity(b * a * d);
                 for &seed in seeds.iter().take(b) {
-                    noise.extend(gaussian_noise(seed ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15), a * d));
+                    noise.extend(gaussian_noise(
+                        seed ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                        a * d,
+                    ));
                 }
                 x.clone() + from_f32(noise, [b, a, d], &x.device()) * self.noise_scale
             }
@@ -133,14 +136,19 @@ mod tests {
         assert_ne!(a, gaussian_noise(8, 20_000));
         let mean = a.iter().map(|v| *v as f64).sum::<f64>() / a.len() as f64;
         let var = a.iter().map(|v| (*v as f64 - mean).powi(2)).sum::<f64>() / a.len() as f64;
-        assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05, "mean {mean} var {var}");
+        assert!(
+            mean.abs() < 0.03 && (var - 1.0).abs() < 0.05,
+            "mean {mean} var {var}"
+        );
     }
 
     #[test]
     fn eval_is_deterministic_and_noise_free() {
         let device = Device::flex();
         device.seed(1);
-        let den = InstanceDenoiserConfig::new(16).with_noise_scale(0.5).init(&device);
+        let den = InstanceDenoiserConfig::new(16)
+            .with_noise_scale(0.5)
+            .init(&device);
         let x = Tensor::<3>::random([2, 5, 16], Distribution::Normal(0.0, 1.0), &device);
         let e1 = to_f32(den.forward(x.clone(), None, 0));
         let e2 = to_f32(den.forward(x.clone(), None, 0));
@@ -150,7 +158,10 @@ mod tests {
         let k = den.key.forward(x.clone());
         let v = den.value.forward(x.clone());
         let attn = softmax(q.matmul(k.swap_dims(1, 2)) / 4.0, 2).matmul(v);
-        let y = den.dec2.forward(relu(den.dec1.forward(relu(den.enc2.forward(relu(den.enc1.forward(attn)))))));
+        let y = den.dec2.forward(relu(
+            den.dec1
+                .forward(relu(den.enc2.forward(relu(den.enc1.forward(attn))))),
+        ));
         let expect = to_f32(x.clone() + y);
         for (a, b) in e1.iter().zip(&expect) {
             assert!((a - b).abs() < 1e-6);
@@ -179,13 +190,23 @@ mod tests {
         }
         impl ModuleVisitor for Check<'_> {
             fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-                let g = p.val().grad(self.grads).expect("every denoiser parameter is in the graph");
+                let g = p
+                    .val()
+                    .grad(self.grads)
+                    .expect("every denoiser parameter is in the graph");
                 let norm: f32 = g.abs().sum().into_scalar();
-                assert!(norm > 0.0, "zero gradient for a parameter of shape {:?}", p.lazy_shape());
+                assert!(
+                    norm > 0.0,
+                    "zero gradient for a parameter of shape {:?}",
+                    p.lazy_shape()
+                );
                 self.count += 1;
             }
         }
-        let mut check = Check { grads: &grads, count: 0 };
+        let mut check = Check {
+            grads: &grads,
+            count: 0,
+        };
         den.visit(&mut check);
         assert_eq!(check.count, 14);
     }

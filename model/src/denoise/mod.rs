@@ -2,4 +2,4 @@
 
 pub mod instance_denoiser;
 
-pub use instance_denoiser::{gaussian_noise, InstanceDenoiser, InstanceDenoiserConfig};
+pub use instance_denoiser::{InstanceDenoiser, InstanceDenoiserConfig, gaussian_noise};

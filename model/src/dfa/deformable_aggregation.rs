@@ -11,7 +11,7 @@ use burn::tensor::activation::softmax;
 use super::feature_maps::FeatureMaps;
 use super::key_points::project_points;
 use super::sampling_plan::aggregate_sparse;
-use crate::nn::{xavier_linear, LinearReluLn, LinearReluLnConfig};
+use crate::nn::{LinearReluLn, LinearReluLnConfig, xavier_linear};
 
 /// Configuration of a [`DeformableAggregation`].
 #[derive(Config, Debug)]
@@ -69,9 +69,12 @@ impl DeformableAggregationConfig {
     pub fn init(&self, device: &Device) -> DeformableAggregation {
         DeformableAggregation {
             camera_encoder: LinearReluLnConfig::new(12, self.embed_dims, 1, 2).init(device),
-            weights_fc: LinearConfig::new(self.embed_dims, self.num_groups * self.num_levels * self.num_points)
-                .with_initializer(Initializer::Zeros)
-                .init(device),
+            weights_fc: LinearConfig::new(
+                self.embed_dims,
+                self.num_groups * self.num_levels * self.num_points,
+            )
+            .with_initializer(Initializer::Zeros)
+            .init(device),
             output_proj: xavier_linear(self.embed_dims, self.embed_dims, true, device),
             num_groups: self.num_groups,
             num_levels: self.num_levels,
@@ -87,15 +90,24 @@ impl DeformableAggregation {
     /// - instance_feature, anchor_embed: `[B, A, D]`
     /// - projection: `[B, N, 4, 4]`
     /// - output: `[B, A, P, N, L, G]`
-    pub fn attention_weights(&self, instance_feature: Tensor<3>, anchor_embed: Tensor<3>, projection: Tensor<4>) -> Tensor<6> {
+    pub fn attention_weights(
+        &self,
+        instance_feature: Tensor<3>,
+        anchor_embed: Tensor<3>,
+        projection: Tensor<4>,
+    ) -> Tensor<6> {
         let [b, a, _] = instance_feature.dims();
         let [_, n, _, _] = projection.dims();
         let (l, p, g) = (self.num_levels, self.num_points, self.num_groups);
-        let cam = projection.slice([0..b, 0..n, 0..3, 0..4]).reshape([b, n, 12]);
+        let cam = projection
+            .slice([0..b, 0..n, 0..3, 0..4])
+            .reshape([b, n, 12]);
         let cam = self.camera_encoder.forward(cam); // [B, N, D]
         let f = (instance_feature + anchor_embed).unsqueeze_dim::<4>(2) + cam.unsqueeze_dim::<4>(1); // [B, A, N, D]
         let logits = self.weights_fc.forward(f).reshape([b, a, n * l * p, g]);
-        softmax(logits, 2).reshape([b, a, n, l, p, g]).permute([0, 1, 4, 2, 3, 5])
+        softmax(logits, 2)
+            .reshape([b, a, n, l, p, g])
+            .permute([0, 1, 4, 2, 3, 5])
     }
 
     /// # Shapes
@@ -107,8 +119,15 @@ impl DeformableAggregation {
             input.anchor_embed,
             input.cameras.projection.clone(),
         );
-        let uv = project_points(input.key_points, input.cameras.projection.clone(), input.cameras.image_wh);
+        let uv = project_points(
+            input.key_points,
+            input.cameras.projection.clone(),
+            input.cameras.image_wh,
+        );
         let sampled = aggregate_sparse(input.features, uv, weights);
-        Tensor::cat(vec![self.output_proj.forward(sampled), input.instance_feature], 2)
+        Tensor::cat(
+            vec![self.output_proj.forward(sampled), input.instance_feature],
+            2,
+        )
     }
 }

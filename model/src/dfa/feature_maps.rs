@@ -50,7 +50,15 @@ impl FeatureMaps {
             parts.push(level.clone().reshape([bn, d, h * w]).swap_dims(1, 2));
         }
         let flat = Tensor::cat(parts, 1).reshape([batch * num_cameras * start, channels]);
-        Self { flat, levels, shapes, level_start, batch, num_cameras, channels }
+        Self {
+            flat,
+            levels,
+            shapes,
+            level_start,
+            batch,
+            num_cameras,
+            channels,
+        }
     }
 
     /// Positions per camera, S.
@@ -66,6 +74,9 @@ impl FeatureMaps {
     /// Flat row of `(b, camera, level, x, y)`.
     pub fn row(&self, b: usize, camera: usize, level: usize, x: usize, y: usize) -> usize {
         let (_, w) = self.shapes[level];
-        (b * self.num_cameras + camera) * self.positions_per_camera() + self.level_start[level] + y * w + x
+        (b * self.num_cameras + camera) * self.positions_per_camera()
+            + self.level_start[level]
+            + y * w
+            + x
     }
 }

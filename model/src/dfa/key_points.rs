@@ -68,19 +68,38 @@ impl BoxKeyPoints {
         let [b, a, _] = anchor.dims();
         let device = anchor.device();
         let fixed: Vec<f32> = FIXED_BOX_OFFSETS.iter().flatten().copied().collect();
-        let fixed = from_f32(fixed, [1, 1, FIXED_BOX_OFFSETS.len(), 3], &device).expand([b, a, FIXED_BOX_OFFSETS.len(), 3]);
+        let fixed = from_f32(fixed, [1, 1, FIXED_BOX_OFFSETS.len(), 3], &device).expand([
+            b,
+            a,
+            FIXED_BOX_OFFSETS.len(),
+            3,
+        ]);
         let offsets = match &self.learnable_fc {
             Some(fc) => {
-                let learned = sigmoid(fc.forward(instance_feature).reshape([b, a, self.num_learnable, 3])) - 0.5;
+                let learned =
+                    sigmoid(
+                        fc.forward(instance_feature)
+                            .reshape([b, a, self.num_learnable, 3]),
+                    ) - 0.5;
                 Tensor::cat(vec![fixed, learned], 2)
             }
             None => fixed,
         };
         let p = self.num_points();
-        let size = anchor.clone().slice([0..b, 0..a, 3..6]).exp().unsqueeze_dim::<4>(2); // [B, A, 1, 3]
+        let size = anchor
+            .clone()
+            .slice([0..b, 0..a, 3..6])
+            .exp()
+            .unsqueeze_dim::<4>(2); // [B, A, 1, 3]
         let local = offsets * size; // [B, A, P, 3]
-        let sin = anchor.clone().slice([0..b, 0..a, 6..7]).unsqueeze_dim::<4>(2); // [B, A, 1, 1]
-        let cos = anchor.clone().slice([0..b, 0..a, 7..8]).unsqueeze_dim::<4>(2);
+        let sin = anchor
+            .clone()
+            .slice([0..b, 0..a, 6..7])
+            .unsqueeze_dim::<4>(2); // [B, A, 1, 1]
+        let cos = anchor
+            .clone()
+            .slice([0..b, 0..a, 7..8])
+            .unsqueeze_dim::<4>(2);
         let lx = local.clone().slice([0..b, 0..a, 0..p, 0..1]);
         let ly = local.clone().slice([0..b, 0..a, 0..p, 1..2]);
         let lz = local.slice([0..b, 0..a, 0..p, 2..3]);
@@ -122,12 +141,19 @@ impl PolylineKeyPointsConfig {
     /// Builds the generator.
     pub fn init(&self, device: &Device) -> PolylineKeyPoints {
         PolylineKeyPoints {
-            learnable_fc: LinearConfig::new(self.embed_dims, self.num_points * self.num_learnable * 2)
-                .with_initializer(Initializer::XavierUniform { gain: 1.0 })
-                .init(device),
+            learnable_fc: LinearConfig::new(
+                self.embed_dims,
+                self.num_points * self.num_learnable * 2,
+            )
+            .with_initializer(Initializer::XavierUniform { gain: 1.0 })
+            .init(device),
             num_points: self.num_points,
             num_learnable: self.num_learnable,
-            heights: self.heights.iter().map(|h| h + self.ground_height).collect(),
+            heights: self
+                .heights
+                .iter()
+                .map(|h| h + self.ground_height)
+                .collect(),
         }
     }
 }
@@ -146,7 +172,10 @@ impl PolylineKeyPoints {
         let [b, a, _] = anchor.dims();
         let (m, k, h) = (self.num_points, self.num_learnable, self.heights.len());
         let device = anchor.device();
-        let offsets = self.learnable_fc.forward(instance_feature).reshape([b, a, m, k, 2]);
+        let offsets = self
+            .learnable_fc
+            .forward(instance_feature)
+            .reshape([b, a, m, k, 2]);
         let xy = offsets + anchor.reshape([b, a, m, 1, 2]); // [B, A, M, K, 2]
         let xy = xy.unsqueeze_dim::<6>(4).expand([b, a, m, k, h, 2]);
         let heights: Vec<f32> = self.heights.iter().map(|v| *v as f32).collect();
@@ -168,12 +197,19 @@ pub fn project_points(points: Tensor<4>, projection: Tensor<4>, image_wh: [f32; 
     let [_, n, _, _] = projection.dims();
     let device = points.device();
     let ones = Tensor::<4>::ones([b, a, p, 1], &device);
-    let homo = Tensor::cat(vec![points, ones], 3).reshape([b, 1, a * p, 4]).expand([b, n, a * p, 4]);
+    let homo = Tensor::cat(vec![points, ones], 3)
+        .reshape([b, 1, a * p, 4])
+        .expand([b, n, a * p, 4]);
     let uvw = homo.matmul(projection.swap_dims(2, 3)); // [B, N, A·P, 4]
-    let w = uvw.clone().slice([0..b, 0..n, 0..a * p, 2..3]).clamp_min(1e-5);
+    let w = uvw
+        .clone()
+        .slice([0..b, 0..n, 0..a * p, 2..3])
+        .clamp_min(1e-5);
     let u = uvw.clone().slice([0..b, 0..n, 0..a * p, 0..1]) / w.clone() / image_wh[0];
     let v = uvw.slice([0..b, 0..n, 0..a * p, 1..2]) / w / image_wh[1];
-    Tensor::cat(vec![u, v], 3).reshape([b, n, a, p, 2]).permute([0, 2, 3, 1, 4])
+    Tensor::cat(vec![u, v], 3)
+        .reshape([b, n, a, p, 2])
+        .permute([0, 2, 3, 1, 4])
 }
 
 #[cfg(test)]
@@ -187,15 +223,40 @@ mod tests {
         let kp = BoxKeyPointsConfig::new(8, 0).init(&device);
         let yaw = 0.5f32;
         // l = e^1, w = e^0, h = e^0.5, centre (1, 2, 3)
-        let anchor = from_f32(vec![1.0, 2.0, 3.0, 1.0, 0.0, 0.5, yaw.sin(), yaw.cos(), 0.0, 0.0, 0.0], [1, 1, 11], &device);
+        let anchor = from_f32(
+            vec![
+                1.0,
+                2.0,
+                3.0,
+                1.0,
+                0.0,
+                0.5,
+                yaw.sin(),
+                yaw.cos(),
+                0.0,
+                0.0,
+                0.0,
+            ],
+            [1, 1, 11],
+            &device,
+        );
         let pts = to_f32(kp.forward(anchor, Tensor::zeros([1, 1, 8], &device)));
         assert_eq!(pts.len(), 7 * 3);
         let (l, w, h) = (1f32.exp(), 1.0f32, 0.5f32.exp());
         for (i, off) in FIXED_BOX_OFFSETS.iter().enumerate() {
             let (lx, ly, lz) = (off[0] * l, off[1] * w, off[2] * h);
-            let ex = [1.0 + yaw.cos() * lx - yaw.sin() * ly, 2.0 + yaw.sin() * lx + yaw.cos() * ly, 3.0 + lz];
+            let ex = [
+                1.0 + yaw.cos() * lx - yaw.sin() * ly,
+                2.0 + yaw.sin() * lx + yaw.cos() * ly,
+                3.0 + lz,
+            ];
             for c in 0..3 {
-                assert!((pts[i * 3 + c] - ex[c]).abs() < 1e-5, "point {i} coord {c}: {} vs {}", pts[i * 3 + c], ex[c]);
+                assert!(
+                    (pts[i * 3 + c] - ex[c]).abs() < 1e-5,
+                    "point {i} coord {c}: {} vs {}",
+                    pts[i * 3 + c],
+                    ex[c]
+                );
             }
         }
     }

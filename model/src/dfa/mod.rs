@@ -6,7 +6,11 @@ pub mod feature_maps;
 pub mod key_points;
 pub mod sampling_plan;
 
-pub use deformable_aggregation::{CameraGeometry, DeformableAggregation, DeformableAggregationConfig, DeformableAggregationInput};
+pub use deformable_aggregation::{
+    CameraGeometry, DeformableAggregation, DeformableAggregationConfig, DeformableAggregationInput,
+};
 pub use feature_maps::FeatureMaps;
-pub use key_points::{project_points, BoxKeyPoints, BoxKeyPointsConfig, PolylineKeyPoints, PolylineKeyPointsConfig};
-pub use sampling_plan::{aggregate_dense, aggregate_sparse, SamplingPlan};
+pub use key_points::{
+    BoxKeyPoints, BoxKeyPointsConfig, PolylineKeyPoints, PolylineKeyPointsConfig, project_points,
+};
+pub use sampling_plan::{SamplingPlan, aggregate_dense, aggregate_sparse};

@@ -24,8 +24,8 @@
 //! usually visible in one or two of six cameras.
 
 use burn::prelude::*;
-use burn::tensor::ops::{GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
 use burn::tensor::IndexingUpdateOp;
+use burn::tensor::ops::{GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
 
 use super::feature_maps::FeatureMaps;
 use crate::host::{from_f32, from_i64, to_f32};
@@ -54,7 +54,13 @@ pub struct SamplingPlan {
 
 impl SamplingPlan {
     /// Builds the plan from normalised coordinates laid out as `[B, A, P, N, 2]` (row-major).
-    pub fn new(uv: &[f32], batch: usize, anchors: usize, points: usize, maps: &FeatureMaps) -> Self {
+    pub fn new(
+        uv: &[f32],
+        batch: usize,
+        anchors: usize,
+        points: usize,
+        maps: &FeatureMaps,
+    ) -> Self {
         let cams = maps.num_cameras;
         let levels = maps.num_levels();
         let total = batch * anchors * points * cams;
@@ -87,7 +93,8 @@ impl SamplingPlan {
                     let (cx, cy) = (x0 + dx, y0 + dy);
                     let inside = cx >= 0.0 && cy >= 0.0 && cx < w as f32 && cy < h as f32;
                     if inside {
-                        plan.corner_row.push(maps.row(b, cam, l, cx as usize, cy as usize) as i64);
+                        plan.corner_row
+                            .push(maps.row(b, cam, l, cx as usize, cy as usize) as i64);
                         plan.corner_inside.push(1.0);
                     } else {
                         plan.corner_row.push(0);
@@ -146,7 +153,12 @@ pub fn aggregate_sparse(maps: &FeatureMaps, uv: Tensor<5>, weights: Tensor<6>) -
     let one_x = wx.clone().neg() + 1.0;
     let one_y = wy.clone().neg() + 1.0;
     let bw = Tensor::stack::<3>(
-        vec![one_x.clone() * one_y.clone(), wx.clone() * one_y, one_x * wy.clone(), wx * wy],
+        vec![
+            one_x.clone() * one_y.clone(),
+            wx.clone() * one_y,
+            one_x * wy.clone(),
+            wx * wy,
+        ],
         2,
     ); // [E, L, 4]
     let inside = from_f32(plan.corner_inside.clone(), [e, l, CORNERS], &device);
@@ -155,10 +167,19 @@ pub fn aggregate_sparse(maps: &FeatureMaps, uv: Tensor<5>, weights: Tensor<6>) -
     let coef = coef.reshape([e * l * CORNERS, g, 1]);
 
     let rows = from_i64(plan.corner_row.clone(), [e * l * CORNERS], &device);
-    let gathered = maps.flat.clone().select(0, rows).reshape([e * l * CORNERS, g, d / g]);
-    let blended = (gathered * coef).reshape([e, l * CORNERS, d]).sum_dim(1).reshape([e, d]); // [E, D]
+    let gathered = maps
+        .flat
+        .clone()
+        .select(0, rows)
+        .reshape([e * l * CORNERS, g, d / g]);
+    let blended = (gathered * coef)
+        .reshape([e, l * CORNERS, d])
+        .sum_dim(1)
+        .reshape([e, d]); // [E, D]
     let segment = from_i64(plan.segment.clone(), [e], &device);
-    zeros.select_assign(0, segment, blended, IndexingUpdateOp::Add).reshape([b, a, d])
+    zeros
+        .select_assign(0, segment, blended, IndexingUpdateOp::Add)
+        .reshape([b, a, d])
 }
 
 /// Dense reference of [`aggregate_sparse`]: `grid_sample_2d` of every level at every point in
@@ -210,16 +231,32 @@ mod tests {
     use super::*;
     use burn::tensor::Distribution;
 
-    fn maps(device: &Device, b: usize, n: usize, d: usize, shapes: &[(usize, usize)]) -> FeatureMaps {
+    fn maps(
+        device: &Device,
+        b: usize,
+        n: usize,
+        d: usize,
+        shapes: &[(usize, usize)],
+    ) -> FeatureMaps {
         let levels = shapes
             .iter()
-            .map(|&(h, w)| Tensor::<4>::random([b * n, d, h, w], Distribution::Normal(0.0, 1.0), device))
+            .map(|&(h, w)| {
+                Tensor::<4>::random([b * n, d, h, w], Distribution::Normal(0.0, 1.0), device)
+            })
             .collect();
         FeatureMaps::new(levels, b, n)
     }
 
     /// Coordinates in (−0.3, 1.3) so that some entries are invalid and some corners fall outside.
-    fn inputs(device: &Device, b: usize, a: usize, p: usize, n: usize, l: usize, g: usize) -> (Tensor<5>, Tensor<6>) {
+    fn inputs(
+        device: &Device,
+        b: usize,
+        a: usize,
+        p: usize,
+        n: usize,
+        l: usize,
+        g: usize,
+    ) -> (Tensor<5>, Tensor<6>) {
         let uv = Tensor::<5>::random([b, a, p, n, 2], Distribution::Uniform(-0.3, 1.3), device);
         let w = Tensor::<6>::random([b, a, p, n, l, g], Distribution::Uniform(0.0, 1.0), device);
         (uv, w)
@@ -250,7 +287,13 @@ mod tests {
         let device = Device::flex();
         device.seed(4);
         let m = maps(&device, 1, 2, 4, &[(4, 4)]);
-        let uv = Tensor::<5>::from_data(TensorData::new(vec![1.5f32, 0.5, 0.5, -0.1, 0.0, 0.5, 0.5, 1.0], [1, 1, 2, 2, 2]), &device);
+        let uv = Tensor::<5>::from_data(
+            TensorData::new(
+                vec![1.5f32, 0.5, 0.5, -0.1, 0.0, 0.5, 0.5, 1.0],
+                [1, 1, 2, 2, 2],
+            ),
+            &device,
+        );
         let w = Tensor::<6>::ones([1, 1, 2, 2, 1, 1], &device);
         let out = aggregate_sparse(&m, uv, w);
         let v: f32 = out.abs().sum().into_scalar();
@@ -267,16 +310,32 @@ mod tests {
         let shapes = [(4, 6), (2, 3)];
         let levels: Vec<Tensor<4>> = shapes
             .iter()
-            .map(|&(h, w)| Tensor::<4>::random([b * n, d, h, w], Distribution::Normal(0.0, 1.0), &device).require_grad())
+            .map(|&(h, w)| {
+                Tensor::<4>::random([b * n, d, h, w], Distribution::Normal(0.0, 1.0), &device)
+                    .require_grad()
+            })
             .collect();
         // Locations well inside (0.1, 0.9) and away from pixel centres so ±eps never crosses a
         // bilinear cell boundary.
         let mut uv_host = Vec::new();
-        let vals = [0.23f32, 0.61, 0.37, 0.82, 0.44, 0.18, 0.71, 0.56, 0.29, 0.67, 0.52, 0.33, 0.78, 0.41, 0.15, 0.86];
+        let vals = [
+            0.23f32, 0.61, 0.37, 0.82, 0.44, 0.18, 0.71, 0.56, 0.29, 0.67, 0.52, 0.33, 0.78, 0.41,
+            0.15, 0.86,
+        ];
         uv_host.extend_from_slice(&vals[..b * a * p * n * 2]);
-        let uv = Tensor::<5>::from_data(TensorData::new(uv_host.clone(), [b, a, p, n, 2]), &device).require_grad();
-        let w = Tensor::<6>::random([b, a, p, n, shapes.len(), g], Distribution::Uniform(0.1, 1.0), &device).require_grad();
-        let r = Tensor::<3>::random([b, a, d], Distribution::Normal(0.0, 1.0), &device.clone().inner());
+        let uv = Tensor::<5>::from_data(TensorData::new(uv_host.clone(), [b, a, p, n, 2]), &device)
+            .require_grad();
+        let w = Tensor::<6>::random(
+            [b, a, p, n, shapes.len(), g],
+            Distribution::Uniform(0.1, 1.0),
+            &device,
+        )
+        .require_grad();
+        let r = Tensor::<3>::random(
+            [b, a, d],
+            Distribution::Normal(0.0, 1.0),
+            &device.clone().inner(),
+        );
 
         let objective = |levels: Vec<Tensor<4>>, uv: Tensor<5>, w: Tensor<6>| -> f64 {
             let m = FeatureMaps::new(levels, b, n);
@@ -293,21 +352,42 @@ mod tests {
         let plain = |t: &Tensor<4>| t.clone().inner();
         let eps = 1e-2f32;
         // d/d features: every element of level 0, a few of level 1.
-        let g0: Vec<f32> = levels[0].grad(&grads).unwrap().into_data().try_into_vec::<f32>().unwrap();
+        let g0: Vec<f32> = levels[0]
+            .grad(&grads)
+            .unwrap()
+            .into_data()
+            .try_into_vec::<f32>()
+            .unwrap();
         let base0: Vec<f32> = plain(&levels[0]).into_data().try_into_vec::<f32>().unwrap();
         for idx in (0..base0.len()).step_by(7) {
             let mut fd = [0.0f64; 2];
             for (k, sign) in [1.0f32, -1.0].iter().enumerate() {
                 let mut v = base0.clone();
                 v[idx] += sign * eps;
-                let l0 = Tensor::<4>::from_data(TensorData::new(v, levels[0].dims()), &device.clone().inner());
-                fd[k] = objective(vec![l0, plain(&levels[1])], uv.clone().inner(), w.clone().inner());
+                let l0 = Tensor::<4>::from_data(
+                    TensorData::new(v, levels[0].dims()),
+                    &device.clone().inner(),
+                );
+                fd[k] = objective(
+                    vec![l0, plain(&levels[1])],
+                    uv.clone().inner(),
+                    w.clone().inner(),
+                );
             }
             let num = (fd[0] - fd[1]) / (2.0 * eps as f64);
-            assert!((num - g0[idx] as f64).abs() < 2e-3, "feature {idx}: fd {num} vs {}", g0[idx]);
+            assert!(
+                (num - g0[idx] as f64).abs() < 2e-3,
+                "feature {idx}: fd {num} vs {}",
+                g0[idx]
+            );
         }
         // d/d uv.
-        let guv: Vec<f32> = uv.grad(&grads).unwrap().into_data().try_into_vec::<f32>().unwrap();
+        let guv: Vec<f32> = uv
+            .grad(&grads)
+            .unwrap()
+            .into_data()
+            .try_into_vec::<f32>()
+            .unwrap();
         let eps_uv = 1e-3f32;
         let mut nonzero = 0;
         for idx in 0..uv_host.len() {
@@ -315,28 +395,48 @@ mod tests {
             for (k, sign) in [1.0f32, -1.0].iter().enumerate() {
                 let mut v = uv_host.clone();
                 v[idx] += sign * eps_uv;
-                let t = Tensor::<5>::from_data(TensorData::new(v, [b, a, p, n, 2]), &device.clone().inner());
+                let t = Tensor::<5>::from_data(
+                    TensorData::new(v, [b, a, p, n, 2]),
+                    &device.clone().inner(),
+                );
                 fd[k] = objective(levels.iter().map(plain).collect(), t, w.clone().inner());
             }
             let num = (fd[0] - fd[1]) / (2.0 * eps_uv as f64);
             let tol = 2e-2 * num.abs().max(1.0);
-            assert!((num - guv[idx] as f64).abs() < tol, "uv {idx}: fd {num} vs {}", guv[idx]);
+            assert!(
+                (num - guv[idx] as f64).abs() < tol,
+                "uv {idx}: fd {num} vs {}",
+                guv[idx]
+            );
             nonzero += usize::from(num.abs() > 1e-3);
         }
-        assert!(nonzero > uv_host.len() / 2, "location gradients are mostly zero");
+        assert!(
+            nonzero > uv_host.len() / 2,
+            "location gradients are mostly zero"
+        );
         // d/d weights.
-        let gw: Vec<f32> = w.grad(&grads).unwrap().into_data().try_into_vec::<f32>().unwrap();
+        let gw: Vec<f32> = w
+            .grad(&grads)
+            .unwrap()
+            .into_data()
+            .try_into_vec::<f32>()
+            .unwrap();
         let base_w: Vec<f32> = w.clone().inner().into_data().try_into_vec::<f32>().unwrap();
         for idx in 0..base_w.len() {
             let mut fd = [0.0f64; 2];
             for (k, sign) in [1.0f32, -1.0].iter().enumerate() {
                 let mut v = base_w.clone();
                 v[idx] += sign * eps;
-                let t = Tensor::<6>::from_data(TensorData::new(v, w.dims()), &device.clone().inner());
+                let t =
+                    Tensor::<6>::from_data(TensorData::new(v, w.dims()), &device.clone().inner());
                 fd[k] = objective(levels.iter().map(plain).collect(), uv.clone().inner(), t);
             }
             let num = (fd[0] - fd[1]) / (2.0 * eps as f64);
-            assert!((num - gw[idx] as f64).abs() < 2e-3, "weight {idx}: fd {num} vs {}", gw[idx]);
+            assert!(
+                (num - gw[idx] as f64).abs() < 2e-3,
+                "weight {idx}: fd {num} vs {}",
+                gw[idx]
+            );
         }
     }
 }

@@ -32,7 +32,12 @@ impl BoxAnchorEncoderConfig {
     pub fn init(&self, device: &Device) -> BoxAnchorEncoder {
         let d = self.embed_dims;
         let branch = |input, width| LinearReluLnConfig::new(input, width, 1, 2).init(device);
-        BoxAnchorEncoder { pos: branch(3, d / 2), size: branch(3, d / 8), yaw: branch(2, d / 8), vel: branch(3, d / 4) }
+        BoxAnchorEncoder {
+            pos: branch(3, d / 2),
+            size: branch(3, d / 8),
+            yaw: branch(2, d / 8),
+            vel: branch(3, d / 4),
+        }
     }
 }
 

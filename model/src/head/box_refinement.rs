@@ -9,7 +9,7 @@ use burn::nn::Linear;
 use burn::prelude::*;
 
 use crate::config::{BOX_STATE_DIMS, NUM_DET_CLASSES};
-use crate::nn::{xavier_linear, LinearReluLn, LinearReluLnConfig};
+use crate::nn::{LinearReluLn, LinearReluLnConfig, xavier_linear};
 
 /// Classification bias for a prior probability of 0.01: `−ln((1 − 0.01)/0.01)`.
 pub const CLS_BIAS_PRIOR: f32 = -4.595_12;
@@ -54,7 +54,11 @@ pub struct BoxRefinement {
 /// A linear classifier whose bias starts at the 0.01 prior.
 pub fn prior_classifier(embed_dims: usize, classes: usize, device: &Device) -> Linear {
     let mut fc = xavier_linear(embed_dims, classes, true, device);
-    fc.bias = Some(Param::from_tensor(Tensor::full([classes], CLS_BIAS_PRIOR, device)));
+    fc.bias = Some(Param::from_tensor(Tensor::full(
+        [classes],
+        CLS_BIAS_PRIOR,
+        device,
+    )));
     fc
 }
 
@@ -83,12 +87,21 @@ impl BoxRefinement {
     /// - anchor: `[B, A, 11]`
     /// - time_interval: `[B, 1, 1]` seconds
     /// - output: see [`BoxPrediction`]
-    pub fn forward(&self, feature: Tensor<3>, anchor: Tensor<3>, anchor_embed: Tensor<3>, time_interval: Tensor<3>) -> BoxPrediction {
+    pub fn forward(
+        &self,
+        feature: Tensor<3>,
+        anchor: Tensor<3>,
+        anchor_embed: Tensor<3>,
+        time_interval: Tensor<3>,
+    ) -> BoxPrediction {
         let [b, a, _] = anchor.dims();
         let f = feature.clone() + anchor_embed;
-        let out = self.reg_fc.forward(self.reg_layers.forward(f.clone())) * self.reg_scale.val().reshape([1, 1, BOX_STATE_DIMS]);
-        let state = out.clone().slice([0..b, 0..a, 0..8]) + anchor.clone().slice([0..b, 0..a, 0..8]);
-        let vel = out.slice([0..b, 0..a, 8..11]) / time_interval + anchor.slice([0..b, 0..a, 8..11]);
+        let out = self.reg_fc.forward(self.reg_layers.forward(f.clone()))
+            * self.reg_scale.val().reshape([1, 1, BOX_STATE_DIMS]);
+        let state =
+            out.clone().slice([0..b, 0..a, 0..8]) + anchor.clone().slice([0..b, 0..a, 0..8]);
+        let vel =
+            out.slice([0..b, 0..a, 8..11]) / time_interval + anchor.slice([0..b, 0..a, 8..11]);
         BoxPrediction {
             boxes: Tensor::cat(vec![state, vel], 2),
             cls: self.cls_fc.forward(self.cls_layers.forward(feature)),

@@ -57,7 +57,10 @@ impl DecoupledAttention {
     pub fn self_attention(&self, feature: Tensor<3>, pos: Tensor<3>) -> Tensor<3> {
         let query = Tensor::cat(vec![feature.clone(), pos], 2);
         let value = self.fc_before.forward(feature);
-        let ctx = self.attention.forward(MhaInput::new(query.clone(), query.clone(), value)).context;
+        let ctx = self
+            .attention
+            .forward(MhaInput::new(query.clone(), query.clone(), value))
+            .context;
         self.fc_after.forward(query + ctx)
     }
 
@@ -76,7 +79,12 @@ impl DecoupledAttention {
         has_cache: &[bool],
     ) -> Tensor<3> {
         let query = Tensor::cat(vec![feature, pos], 2);
-        let cached = cached.map(|(f, p)| (Tensor::cat(vec![f.clone(), p], 2), self.fc_before.forward(f)));
+        let cached = cached.map(|(f, p)| {
+            (
+                Tensor::cat(vec![f.clone(), p], 2),
+                self.fc_before.forward(f),
+            )
+        });
         let keys = per_slot_keys(query.clone(), query.clone(), cached, has_cache);
         let mut input = MhaInput::new(query.clone(), keys.key, keys.value);
         if let Some(pad) = keys.padding {

@@ -15,16 +15,18 @@ use burn::prelude::*;
 use super::box_encoder::{BoxAnchorEncoder, BoxAnchorEncoderConfig};
 use super::box_refinement::{BoxPrediction, BoxRefinement, BoxRefinementConfig};
 use super::decoupled_attention::{DecoupledAttention, DecoupledAttentionConfig};
-use crate::config::{DenoiseTarget, ModelConfig, BOX_STATE_DIMS};
+use crate::config::{BOX_STATE_DIMS, DenoiseTarget, ModelConfig};
 use crate::denoise::{InstanceDenoiser, InstanceDenoiserConfig};
 use crate::dfa::{
-    BoxKeyPoints, BoxKeyPointsConfig, CameraGeometry, DeformableAggregation, DeformableAggregationConfig,
-    DeformableAggregationInput, FeatureMaps,
+    BoxKeyPoints, BoxKeyPointsConfig, CameraGeometry, DeformableAggregation,
+    DeformableAggregationConfig, DeformableAggregationInput, FeatureMaps,
 };
 use crate::error::InputError;
 use crate::frame_meta::FrameMeta;
 use crate::nn::{AsymmetricFfn, AsymmetricFfnConfig};
-use crate::temporal::{AnchorKind, InstanceBank, InstanceBankConfig, InstanceBankState, TemporalInstances};
+use crate::temporal::{
+    AnchorKind, InstanceBank, InstanceBankConfig, InstanceBankState, TemporalInstances,
+};
 
 /// Noise stream id of the detection denoiser.
 pub const DET_NOISE_STREAM: u64 = 1;
@@ -115,14 +117,25 @@ impl DetHeadConfig {
     pub fn init(&self, device: &Device) -> DetHead {
         let m = &self.model;
         let d = m.embed_dims;
-        let attention = || DecoupledAttentionConfig::new(d, m.num_heads).with_dropout(m.attention_dropout).init(device);
+        let attention = || {
+            DecoupledAttentionConfig::new(d, m.num_heads)
+                .with_dropout(m.attention_dropout)
+                .init(device)
+        };
         let layers = (0..m.det.num_layers)
             .map(|i| DetLayer {
-                temp_attention: (i >= m.det.num_single_frame_layers && m.det.num_temporal > 0).then(attention),
+                temp_attention: (i >= m.det.num_single_frame_layers && m.det.num_temporal > 0)
+                    .then(attention),
                 self_attention: (i > 0).then(attention),
                 attention_norm: (i > 0).then(|| LayerNormConfig::new(d).init(device)),
                 key_points: BoxKeyPointsConfig::new(d, m.det.num_learnable_points).init(device),
-                aggregation: DeformableAggregationConfig::new(d, m.num_heads, m.num_levels(), m.det_key_points()).init(device),
+                aggregation: DeformableAggregationConfig::new(
+                    d,
+                    m.num_heads,
+                    m.num_levels(),
+                    m.det_key_points(),
+                )
+                .init(device),
                 ffn: AsymmetricFfnConfig::new(2 * d, m.det.ffn_dims, d).init(device),
                 ffn_norm: LayerNormConfig::new(d).init(device),
                 refine: BoxRefinementConfig::new(d).init(device),
@@ -143,8 +156,13 @@ impl DetHeadConfig {
             .init(device),
             anchor_encoder: BoxAnchorEncoderConfig::new(d).init(device),
             layers,
-            denoiser: (m.denoise.enabled && m.denoise.targets.contains(&DenoiseTarget::Det))
-                .then(|| InstanceDenoiserConfig::new(d).with_noise_scale(m.denoise.noise_scale).init(device)),
+            denoiser: (m.denoise.enabled && m.denoise.targets.contains(&DenoiseTarget::Det)).then(
+                || {
+                    InstanceDenoiserConfig::new(d)
+                        .with_noise_scale(m.denoise.noise_scale)
+                        .init(device)
+                },
+            ),
             num_single_frame: m.det.num_single_frame_layers,
         }
     }
@@ -166,14 +184,22 @@ impl DetHead {
         let dt = InstanceBank::time_interval_tensor(&temporal, &device);
         let (mut feature, mut anchor) = self.bank.initial(b);
         let mut anchor_embed = self.anchor_encoder.forward(anchor.clone());
-        let mut temp_embed = temporal.anchor.clone().map(|a| self.anchor_encoder.forward(a));
+        let mut temp_embed = temporal
+            .anchor
+            .clone()
+            .map(|a| self.anchor_encoder.forward(a));
         let mut merged_ids = vec![vec![-1i64; self.bank.num_anchors()]; b];
         let mut predictions = Vec::with_capacity(self.layers.len());
         let t = self.bank.num_temporal();
         for (i, layer) in self.layers.iter().enumerate() {
             if let Some(attn) = &layer.temp_attention {
                 let cached = temporal_keys(&temporal, &temp_embed);
-                feature = attn.temporal_attention(feature, anchor_embed.clone(), cached, &temporal.has_cache);
+                feature = attn.temporal_attention(
+                    feature,
+                    anchor_embed.clone(),
+                    cached,
+                    &temporal.has_cache,
+                );
             }
             if let Some(attn) = &layer.self_attention {
                 feature = attn.self_attention(feature, anchor_embed.clone());
@@ -190,10 +216,15 @@ impl DetHead {
                 cameras: input.cameras,
             });
             feature = layer.ffn_norm.forward(layer.ffn.forward(aggregated));
-            let pred = layer.refine.forward(feature.clone(), anchor, anchor_embed.clone(), dt.clone());
+            let pred =
+                layer
+                    .refine
+                    .forward(feature.clone(), anchor, anchor_embed.clone(), dt.clone());
             anchor = pred.boxes.clone();
             if i + 1 == self.num_single_frame {
-                let (f, a, ids) = self.bank.merge(feature, anchor, pred.cls.clone(), &temporal);
+                let (f, a, ids) = self
+                    .bank
+                    .merge(feature, anchor, pred.cls.clone(), &temporal);
                 feature = f;
                 anchor = a;
                 merged_ids = ids;
@@ -211,9 +242,18 @@ impl DetHead {
             }
             predictions.push(pred);
         }
-        let last_cls = predictions.last().map(|p| p.cls.clone()).unwrap_or_else(|| Tensor::zeros([b, 1, 1], &device));
-        let (states, instance_ids) =
-            self.bank.cache(feature.clone(), anchor, last_cls, &temporal, &merged_ids, input.frames);
+        let last_cls = predictions
+            .last()
+            .map(|p| p.cls.clone())
+            .unwrap_or_else(|| Tensor::zeros([b, 1, 1], &device));
+        let (states, instance_ids) = self.bank.cache(
+            feature.clone(),
+            anchor,
+            last_cls,
+            &temporal,
+            &merged_ids,
+            input.frames,
+        );
         Ok(DetHeadOutput {
             layers: predictions,
             instance_feature: feature,
@@ -227,7 +267,10 @@ impl DetHead {
 }
 
 /// Cached features and their positional embedding for `temp_gnn`, if any slot has a cache.
-pub fn temporal_keys(temporal: &TemporalInstances, temp_embed: &Option<Tensor<3>>) -> Option<(Tensor<3>, Tensor<3>)> {
+pub fn temporal_keys(
+    temporal: &TemporalInstances,
+    temp_embed: &Option<Tensor<3>>,
+) -> Option<(Tensor<3>, Tensor<3>)> {
     match (&temporal.feature, temp_embed) {
         (Some(f), Some(e)) => Some((f.clone(), e.clone())),
         _ => None,

@@ -14,13 +14,15 @@ use burn::prelude::*;
 
 use super::det_head::temporal_keys;
 use super::polyline_encoder::{PolylineAnchorEncoder, PolylineAnchorEncoderConfig};
-use super::polyline_refinement::{PolylinePrediction, PolylineRefinement, PolylineRefinementConfig};
+use super::polyline_refinement::{
+    PolylinePrediction, PolylineRefinement, PolylineRefinementConfig,
+};
 use super::positional_attention::{PositionalAttention, PositionalAttentionConfig};
 use crate::config::{DenoiseTarget, ModelConfig};
 use crate::denoise::{InstanceDenoiser, InstanceDenoiserConfig};
 use crate::dfa::{
-    CameraGeometry, DeformableAggregation, DeformableAggregationConfig, DeformableAggregationInput, FeatureMaps,
-    PolylineKeyPoints, PolylineKeyPointsConfig,
+    CameraGeometry, DeformableAggregation, DeformableAggregationConfig, DeformableAggregationInput,
+    FeatureMaps, PolylineKeyPoints, PolylineKeyPointsConfig,
 };
 use crate::error::InputError;
 use crate::frame_meta::FrameMeta;
@@ -110,10 +112,15 @@ impl MapHeadConfig {
     pub fn init(&self, device: &Device) -> MapHead {
         let m = &self.model;
         let d = m.embed_dims;
-        let attention = || PositionalAttentionConfig::new(d, m.num_heads).with_dropout(m.attention_dropout).init(device);
+        let attention = || {
+            PositionalAttentionConfig::new(d, m.num_heads)
+                .with_dropout(m.attention_dropout)
+                .init(device)
+        };
         let layers = (0..m.map.num_layers)
             .map(|i| MapLayer {
-                temp_attention: (i >= m.map.num_single_frame_layers && m.map.num_temporal > 0).then(attention),
+                temp_attention: (i >= m.map.num_single_frame_layers && m.map.num_temporal > 0)
+                    .then(attention),
                 self_attention: attention(),
                 attention_norm: LayerNormConfig::new(d).init(device),
                 key_points: PolylineKeyPointsConfig::new(
@@ -124,7 +131,13 @@ impl MapHeadConfig {
                     m.map.ground_height,
                 )
                 .init(device),
-                aggregation: DeformableAggregationConfig::new(d, m.num_heads, m.num_levels(), m.map_key_points()).init(device),
+                aggregation: DeformableAggregationConfig::new(
+                    d,
+                    m.num_heads,
+                    m.num_levels(),
+                    m.map_key_points(),
+                )
+                .init(device),
                 ffn: AsymmetricFfnConfig::new(2 * d, m.map.ffn_dims, d).init(device),
                 ffn_norm: LayerNormConfig::new(d).init(device),
                 refine: PolylineRefinementConfig::new(d, m.map.num_points).init(device),
@@ -146,8 +159,13 @@ impl MapHeadConfig {
             .init(device),
             anchor_encoder: PolylineAnchorEncoderConfig::new(m.map.num_points, d).init(device),
             layers,
-            denoiser: (m.denoise.enabled && m.denoise.targets.contains(&DenoiseTarget::Map))
-                .then(|| InstanceDenoiserConfig::new(d).with_noise_scale(m.denoise.noise_scale).init(device)),
+            denoiser: (m.denoise.enabled && m.denoise.targets.contains(&DenoiseTarget::Map)).then(
+                || {
+                    InstanceDenoiserConfig::new(d)
+                        .with_noise_scale(m.denoise.noise_scale)
+                        .init(device)
+                },
+            ),
             num_single_frame: m.map.num_single_frame_layers,
         }
     }
@@ -168,16 +186,26 @@ impl MapHead {
         let temporal = self.bank.temporal(input.states, input.frames, &device)?;
         let (mut feature, mut anchor) = self.bank.initial(b);
         let mut anchor_embed = self.anchor_encoder.forward(anchor.clone());
-        let mut temp_embed = temporal.anchor.clone().map(|a| self.anchor_encoder.forward(a));
+        let mut temp_embed = temporal
+            .anchor
+            .clone()
+            .map(|a| self.anchor_encoder.forward(a));
         let mut merged_ids = vec![vec![-1i64; self.bank.num_anchors()]; b];
         let mut predictions = Vec::with_capacity(self.layers.len());
         let t = self.bank.num_temporal();
         for (i, layer) in self.layers.iter().enumerate() {
             if let Some(attn) = &layer.temp_attention {
                 let cached = temporal_keys(&temporal, &temp_embed);
-                feature = attn.temporal_attention(feature, anchor_embed.clone(), cached, &temporal.has_cache);
+                feature = attn.temporal_attention(
+                    feature,
+                    anchor_embed.clone(),
+                    cached,
+                    &temporal.has_cache,
+                );
             }
-            feature = layer.self_attention.self_attention(feature, anchor_embed.clone());
+            feature = layer
+                .self_attention
+                .self_attention(feature, anchor_embed.clone());
             feature = layer.attention_norm.forward(feature);
             let key_points = layer.key_points.forward(anchor.clone(), feature.clone());
             let aggregated = layer.aggregation.forward(DeformableAggregationInput {
@@ -188,10 +216,14 @@ impl MapHead {
                 cameras: input.cameras,
             });
             feature = layer.ffn_norm.forward(layer.ffn.forward(aggregated));
-            let pred = layer.refine.forward(feature.clone(), anchor, anchor_embed.clone());
+            let pred = layer
+                .refine
+                .forward(feature.clone(), anchor, anchor_embed.clone());
             anchor = pred.points.clone();
             if i + 1 == self.num_single_frame {
-                let (f, a, ids) = self.bank.merge(feature, anchor, pred.cls.clone(), &temporal);
+                let (f, a, ids) = self
+                    .bank
+                    .merge(feature, anchor, pred.cls.clone(), &temporal);
                 feature = f;
                 anchor = a;
                 merged_ids = ids;
@@ -208,8 +240,23 @@ impl MapHead {
             }
             predictions.push(pred);
         }
-        let last_cls = predictions.last().map(|p| p.cls.clone()).unwrap_or_else(|| Tensor::zeros([b, 1, 1], &device));
-        let (states, _) = self.bank.cache(feature.clone(), anchor, last_cls, &temporal, &merged_ids, input.frames);
-        Ok(MapHeadOutput { layers: predictions, instance_feature: feature, anchor_embed, states })
+        let last_cls = predictions
+            .last()
+            .map(|p| p.cls.clone())
+            .unwrap_or_else(|| Tensor::zeros([b, 1, 1], &device));
+        let (states, _) = self.bank.cache(
+            feature.clone(),
+            anchor,
+            last_cls,
+            &temporal,
+            &merged_ids,
+            input.frames,
+        );
+        Ok(MapHeadOutput {
+            layers: predictions,
+            instance_feature: feature,
+            anchor_embed,
+            states,
+        })
     }
 }

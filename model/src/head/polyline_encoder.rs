@@ -25,7 +25,9 @@ pub struct PolylineAnchorEncoder {
 impl PolylineAnchorEncoderConfig {
     /// Builds the encoder.
     pub fn init(&self, device: &Device) -> PolylineAnchorEncoder {
-        PolylineAnchorEncoder { mlp: LinearReluLnConfig::new(self.num_points * 2, self.embed_dims, 1, 2).init(device) }
+        PolylineAnchorEncoder {
+            mlp: LinearReluLnConfig::new(self.num_points * 2, self.embed_dims, 1, 2).init(device),
+        }
     }
 }
 

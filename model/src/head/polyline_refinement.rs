@@ -9,7 +9,7 @@ use burn::prelude::*;
 
 use super::box_refinement::prior_classifier;
 use crate::config::NUM_MAP_CLASSES;
-use crate::nn::{xavier_linear, LinearReluLn, LinearReluLnConfig};
+use crate::nn::{LinearReluLn, LinearReluLnConfig, xavier_linear};
 
 /// Configuration of a [`PolylineRefinement`].
 #[derive(Config, Debug)]
@@ -64,9 +64,20 @@ impl PolylineRefinement {
     /// - feature, anchor_embed: `[B, A, D]`
     /// - anchor: `[B, A, 2M]`
     /// - output: see [`PolylinePrediction`]
-    pub fn forward(&self, feature: Tensor<3>, anchor: Tensor<3>, anchor_embed: Tensor<3>) -> PolylinePrediction {
+    pub fn forward(
+        &self,
+        feature: Tensor<3>,
+        anchor: Tensor<3>,
+        anchor_embed: Tensor<3>,
+    ) -> PolylinePrediction {
         let [_, _, s] = anchor.dims();
-        let out = self.reg_fc.forward(self.reg_layers.forward(feature.clone() + anchor_embed)) * self.reg_scale.val().reshape([1, 1, s]);
-        PolylinePrediction { points: out + anchor, cls: self.cls_fc.forward(self.cls_layers.forward(feature)) }
+        let out = self
+            .reg_fc
+            .forward(self.reg_layers.forward(feature.clone() + anchor_embed))
+            * self.reg_scale.val().reshape([1, 1, s]);
+        PolylinePrediction {
+            points: out + anchor,
+            cls: self.cls_fc.forward(self.cls_layers.forward(feature)),
+        }
     }
 }

@@ -3,8 +3,8 @@
 //!
 //! Dimension legend: B batch, A instances, T cached instances, D embedding.
 
-use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::Initializer;
+use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::prelude::*;
 
 use super::temporal_keys::per_slot_keys;
@@ -47,7 +47,10 @@ impl PositionalAttention {
     /// - feature, pos: `[B, A, D]` → `[B, A, D]`
     pub fn self_attention(&self, feature: Tensor<3>, pos: Tensor<3>) -> Tensor<3> {
         let q = feature.clone() + pos;
-        let ctx = self.attention.forward(MhaInput::new(q.clone(), q, feature.clone())).context;
+        let ctx = self
+            .attention
+            .forward(MhaInput::new(q.clone(), q, feature.clone()))
+            .context;
         feature + ctx
     }
 

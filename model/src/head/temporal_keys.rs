@@ -34,13 +34,25 @@ pub fn per_slot_keys(
     has_cache: &[bool],
 ) -> AttentionKeys {
     let Some((cached_key, cached_value)) = cached else {
-        return AttentionKeys { key: self_key, value: self_value, padding: None };
+        return AttentionKeys {
+            key: self_key,
+            value: self_value,
+            padding: None,
+        };
     };
     if has_cache.iter().all(|h| *h) {
-        return AttentionKeys { key: cached_key, value: cached_value, padding: None };
+        return AttentionKeys {
+            key: cached_key,
+            value: cached_value,
+            padding: None,
+        };
     }
     if !has_cache.iter().any(|h| *h) {
-        return AttentionKeys { key: self_key, value: self_value, padding: None };
+        return AttentionKeys {
+            key: self_key,
+            value: self_value,
+            padding: None,
+        };
     }
     let [b, a, e] = self_key.dims();
     let [_, t, _] = cached_key.dims();
@@ -53,7 +65,9 @@ pub fn per_slot_keys(
         }
     };
     let flags: Vec<f32> = has_cache.iter().map(|h| f32::from(u8::from(*h))).collect();
-    let use_cache = from_f32(flags, [b, 1, 1], &device).equal_elem(1.0).expand([b, a, e]);
+    let use_cache = from_f32(flags, [b, 1, 1], &device)
+        .equal_elem(1.0)
+        .expand([b, a, e]);
     let key = self_key.mask_where(use_cache.clone(), pad(cached_key));
     let value = self_value.mask_where(use_cache, pad(cached_value));
     let mut padding = Vec::with_capacity(b * a);
@@ -61,5 +75,9 @@ pub fn per_slot_keys(
         padding.extend((0..a).map(|j| f32::from(u8::from(*h && j >= t))));
     }
     let padding = from_f32(padding, [b, a], &device).equal_elem(1.0);
-    AttentionKeys { key, value, padding: Some(padding) }
+    AttentionKeys {
+        key,
+        value,
+        padding: Some(padding),
+    }
 }

@@ -9,7 +9,7 @@ use burn::tensor::activation::sigmoid;
 
 use super::focal::{bce_with_logits, focal_cost, gaussian_focal, sigmoid_focal, sigmoid_host};
 use super::hungarian::assign_min_cost;
-use crate::config::{LossSection, BOX_STATE_DIMS, BOX_TARGET_DIMS, NUM_DET_CLASSES};
+use crate::config::{BOX_STATE_DIMS, BOX_TARGET_DIMS, LossSection, NUM_DET_CLASSES};
 use crate::head::BoxPrediction;
 use crate::host::{from_f32, from_i64, to_f32};
 use crate::targets::DetTargets;
@@ -19,9 +19,11 @@ pub const BARRIER: usize = 5;
 /// Label id of `traffic_cone` (no yaw supervision).
 pub const TRAFFIC_CONE: usize = 9;
 /// Per-dimension weights of the L1 matching cost.
-pub const MATCH_REG_WEIGHTS: [f64; BOX_TARGET_DIMS] = [2.0, 2.0, 2.0, 0.5, 0.5, 0.5, 0.0, 0.0, 0.0, 0.0];
+pub const MATCH_REG_WEIGHTS: [f64; BOX_TARGET_DIMS] =
+    [2.0, 2.0, 2.0, 0.5, 0.5, 0.5, 0.0, 0.0, 0.0, 0.0];
 /// Per-dimension weights of the L1 box loss.
-pub const LOSS_REG_WEIGHTS: [f32; BOX_TARGET_DIMS] = [2.0, 2.0, 2.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0];
+pub const LOSS_REG_WEIGHTS: [f32; BOX_TARGET_DIMS] =
+    [2.0, 2.0, 2.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0];
 /// Per-box weights of traffic cones (replacing 1 for every other class).
 pub const CONE_WEIGHTS: [f32; BOX_TARGET_DIMS] = [2.0, 2.0, 2.0, 1.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0];
 
@@ -42,11 +44,21 @@ pub struct DetLayerLoss {
 
 /// Per-box target weights: 1, or [`CONE_WEIGHTS`] for traffic cones.
 fn gt_weights(label: usize) -> [f32; BOX_TARGET_DIMS] {
-    if label == TRAFFIC_CONE { CONE_WEIGHTS } else { [1.0; BOX_TARGET_DIMS] }
+    if label == TRAFFIC_CONE {
+        CONE_WEIGHTS
+    } else {
+        [1.0; BOX_TARGET_DIMS]
+    }
 }
 
 /// Matching cost matrix `[A, M]` of one slot (host).
-pub fn det_cost(cls: &[f32], boxes: &[f32], anchors: usize, t: &DetTargets, w: &LossSection) -> Vec<f64> {
+pub fn det_cost(
+    cls: &[f32],
+    boxes: &[f32],
+    anchors: usize,
+    t: &DetTargets,
+    w: &LossSection,
+) -> Vec<f64> {
     let m = t.labels.len();
     let mut cost = Vec::with_capacity(anchors * m);
     for i in 0..anchors {
@@ -56,7 +68,11 @@ pub fn det_cost(cls: &[f32], boxes: &[f32], anchors: usize, t: &DetTargets, w: &
             let p = sigmoid_host(cls[i * NUM_DET_CLASSES + label] as f64);
             let gw = gt_weights(label);
             let l1: f64 = (0..BOX_TARGET_DIMS)
-                .map(|d| (pb[d] as f64 - t.boxes[j][d] as f64).abs() * gw[d] as f64 * MATCH_REG_WEIGHTS[d])
+                .map(|d| {
+                    (pb[d] as f64 - t.boxes[j][d] as f64).abs()
+                        * gw[d] as f64
+                        * MATCH_REG_WEIGHTS[d]
+                })
                 .sum();
             cost.push(w.det_cls_weight * focal_cost(p) + w.det_box_weight * l1);
         }
@@ -70,7 +86,12 @@ pub fn det_cost(cls: &[f32], boxes: &[f32], anchors: usize, t: &DetTargets, w: &
 /// - pred: `cls [B, A, 10]`, `boxes [B, A, 11]`, `quality [B, A, 2]`
 /// - targets: B entries
 /// - output: scalars `[1]`
-pub fn det_layer_loss(pred: &BoxPrediction, targets: &[DetTargets], num_pos: f64, w: &LossSection) -> DetLayerLoss {
+pub fn det_layer_loss(
+    pred: &BoxPrediction,
+    targets: &[DetTargets],
+    num_pos: f64,
+    w: &LossSection,
+) -> DetLayerLoss {
     let [b, a, c] = pred.cls.dims();
     let device = pred.cls.device();
     let cls = to_f32(pred.cls.clone().detach());
@@ -90,7 +111,10 @@ pub fn det_layer_loss(pred: &BoxPrediction, targets: &[DetTargets], num_pos: f64
         for &(i, j) in &pairs {
             let label = t.labels[j];
             onehot[(s * a + i) * c + label] = 1.0;
-            let max_prob = cls_s[i * c..(i + 1) * c].iter().map(|x| sigmoid_host(*x as f64)).fold(0.0, f64::max);
+            let max_prob = cls_s[i * c..(i + 1) * c]
+                .iter()
+                .map(|x| sigmoid_host(*x as f64))
+                .fold(0.0, f64::max);
             if max_prob <= w.cls_threshold_to_reg {
                 continue;
             }
@@ -98,13 +122,17 @@ pub fn det_layer_loss(pred: &BoxPrediction, targets: &[DetTargets], num_pos: f64
             let mut target = t.boxes[j];
             let cos_sim = |tg: &[f32; BOX_TARGET_DIMS]| {
                 let (ps, pc, ts, tc) = (pb[6] as f64, pb[7] as f64, tg[6] as f64, tg[7] as f64);
-                (ps * ts + pc * tc) / ((ps * ps + pc * pc).sqrt() * (ts * ts + tc * tc).sqrt()).max(1e-8)
+                (ps * ts + pc * tc)
+                    / ((ps * ps + pc * pc).sqrt() * (ts * ts + tc * tc).sqrt()).max(1e-8)
             };
             if label == BARRIER && cos_sim(&target) < 0.0 {
                 target[6] = -target[6];
                 target[7] = -target[7];
             }
-            let dist = ((0..3).map(|d| (target[d] as f64 - pb[d] as f64).powi(2)).sum::<f64>()).sqrt();
+            let dist = ((0..3)
+                .map(|d| (target[d] as f64 - pb[d] as f64).powi(2))
+                .sum::<f64>())
+            .sqrt();
             cns_targets.push((-dist).exp() as f32);
             yns_targets.push(f32::from(u8::from(cos_sim(&target) > 0.0)));
             let gw = gt_weights(label);
@@ -114,7 +142,11 @@ pub fn det_layer_loss(pred: &BoxPrediction, targets: &[DetTargets], num_pos: f64
         }
         matches.push(pairs);
     }
-    let cls_loss = sigmoid_focal(pred.cls.clone().reshape([b * a, c]), from_f32(onehot, [b * a, c], &device)).sum()
+    let cls_loss = sigmoid_focal(
+        pred.cls.clone().reshape([b * a, c]),
+        from_f32(onehot, [b * a, c], &device),
+    )
+    .sum()
         * (w.det_cls_weight / num_pos);
     let n = rows.len();
     let (bbox, cns, yns) = if n == 0 {
@@ -122,18 +154,31 @@ pub fn det_layer_loss(pred: &BoxPrediction, targets: &[DetTargets], num_pos: f64
         (z(), z(), z())
     } else {
         let idx = from_i64(rows, [n], &device);
-        let pb = pred.boxes.clone().reshape([b * a, BOX_STATE_DIMS]).select(0, idx.clone()).slice([0..n, 0..BOX_TARGET_DIMS]);
+        let pb = pred
+            .boxes
+            .clone()
+            .reshape([b * a, BOX_STATE_DIMS])
+            .select(0, idx.clone())
+            .slice([0..n, 0..BOX_TARGET_DIMS]);
         let tgt = from_f32(reg_targets, [n, BOX_TARGET_DIMS], &device);
         let wts = from_f32(reg_weights, [n, BOX_TARGET_DIMS], &device);
         let bbox = ((pb - tgt).abs() * wts).sum() * (w.det_box_weight / num_pos);
         let q = pred.quality.clone().reshape([b * a, 2]).select(0, idx);
         let cns_logit = q.clone().slice([0..n, 0..1]).reshape([n]);
         let yns_logit = q.slice([0..n, 1..2]).reshape([n]);
-        let cns = bce_with_logits(cns_logit, from_f32(cns_targets, [n], &device)).sum() * (w.det_cns_weight / num_pos);
-        let yns = gaussian_focal(sigmoid(yns_logit), from_f32(yns_targets, [n], &device)).sum() * (w.det_yns_weight / num_pos);
+        let cns = bce_with_logits(cns_logit, from_f32(cns_targets, [n], &device)).sum()
+            * (w.det_cns_weight / num_pos);
+        let yns = gaussian_focal(sigmoid(yns_logit), from_f32(yns_targets, [n], &device)).sum()
+            * (w.det_yns_weight / num_pos);
         (bbox, cns, yns)
     };
-    DetLayerLoss { cls: cls_loss, bbox, cns, yns, matches }
+    DetLayerLoss {
+        cls: cls_loss,
+        bbox,
+        cns,
+        yns,
+        matches,
+    }
 }
 
 #[cfg(test)]
@@ -141,7 +186,13 @@ mod tests {
     use super::*;
     use crate::host::to_f32;
 
-    fn pred(device: &Device, cls: Vec<f32>, boxes: Vec<f32>, quality: Vec<f32>, a: usize) -> BoxPrediction {
+    fn pred(
+        device: &Device,
+        cls: Vec<f32>,
+        boxes: Vec<f32>,
+        quality: Vec<f32>,
+        a: usize,
+    ) -> BoxPrediction {
         BoxPrediction {
             cls: from_f32(cls, [1, a, NUM_DET_CLASSES], device),
             boxes: from_f32(boxes, [1, a, BOX_STATE_DIMS], device),
@@ -163,7 +214,11 @@ mod tests {
         cls[10] = 0.0; // prediction 1: p(car) = 0.5
         let quality = vec![0.0, 0.0, 0.3, -0.2];
         let p = pred(&device, cls.clone(), boxes.clone(), quality, 2);
-        let t = DetTargets { boxes: vec![gt], labels: vec![0], instance_tokens: vec!["a".into()] };
+        let t = DetTargets {
+            boxes: vec![gt],
+            labels: vec![0],
+            instance_tokens: vec!["a".into()],
+        };
         let out = det_layer_loss(&p, std::slice::from_ref(&t), 1.0, &w);
         assert_eq!(out.matches, vec![vec![(1, 0)]]);
 
@@ -174,7 +229,12 @@ mod tests {
             let (pt, a) = if t == 1.0 { (1.0 - p, 0.25) } else { (p, 0.75) };
             ce * a * pt * pt
         };
-        let expect_cls: f64 = cls.iter().enumerate().map(|(k, x)| focal(*x as f64, f64::from(u8::from(k == 10)))).sum::<f64>() * 2.0;
+        let expect_cls: f64 = cls
+            .iter()
+            .enumerate()
+            .map(|(k, x)| focal(*x as f64, f64::from(u8::from(k == 10))))
+            .sum::<f64>()
+            * 2.0;
         assert!((to_f32(out.cls)[0] as f64 - expect_cls).abs() < 1e-5);
 
         // box: 0.25 · Σ |Δ| · [2,2,2,1,1,1,1,1,1,1]: Δx 0.5·2 + Δsin 0.6 + Δcos 0.2 + Δvx 1.0
@@ -200,7 +260,11 @@ mod tests {
         let boxes = vec![3.0f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
         let cls = vec![-4.0f32; 10]; // σ(−4) = 0.018 < 0.05
         let p = pred(&device, cls, boxes, vec![0.0, 0.0], 1);
-        let t = DetTargets { boxes: vec![gt], labels: vec![0], instance_tokens: vec!["a".into()] };
+        let t = DetTargets {
+            boxes: vec![gt],
+            labels: vec![0],
+            instance_tokens: vec!["a".into()],
+        };
         let out = det_layer_loss(&p, &[t], 1.0, &w);
         assert_eq!(out.matches, vec![vec![(0, 0)]]);
         assert_eq!(to_f32(out.bbox)[0], 0.0);
@@ -219,7 +283,11 @@ mod tests {
         let cls = vec![0.0f32; 10];
         for (label, expect) in [(BARRIER, 0.0), (0, 0.25 * 2.0), (TRAFFIC_CONE, 0.0)] {
             let p = pred(&device, cls.clone(), boxes.clone(), vec![0.0, 0.0], 1);
-            let t = DetTargets { boxes: vec![gt], labels: vec![label], instance_tokens: vec!["a".into()] };
+            let t = DetTargets {
+                boxes: vec![gt],
+                labels: vec![label],
+                instance_tokens: vec!["a".into()],
+            };
             let out = det_layer_loss(&p, &[t], 1.0, &w);
             assert!((to_f32(out.bbox)[0] - expect).abs() < 1e-6, "label {label}");
         }
@@ -229,7 +297,10 @@ mod tests {
     fn matching_picks_the_cheaper_assignment() {
         let w = LossSection::default();
         let t = DetTargets {
-            boxes: vec![[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0], [10.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0]],
+            boxes: vec![
+                [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0],
+                [10.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0],
+            ],
             labels: vec![0, 1],
             instance_tokens: vec!["a".into(), "b".into()],
         };

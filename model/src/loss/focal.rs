@@ -30,7 +30,8 @@ pub fn sigmoid_focal<const D: usize>(logits: Tensor<D>, targets: Tensor<D>) -> T
     let p = sigmoid(logits.clone());
     let one_minus_t = targets.clone().neg() + 1.0;
     let pt = (p.clone().neg() + 1.0) * targets.clone() + p * one_minus_t.clone();
-    let weight = (targets.clone() * FOCAL_ALPHA + one_minus_t * (1.0 - FOCAL_ALPHA)) * pt.powf_scalar(FOCAL_GAMMA);
+    let weight = (targets.clone() * FOCAL_ALPHA + one_minus_t * (1.0 - FOCAL_ALPHA))
+        * pt.powf_scalar(FOCAL_GAMMA);
     bce_with_logits(logits, targets) * weight
 }
 
@@ -41,8 +42,11 @@ pub fn sigmoid_focal<const D: usize>(logits: Tensor<D>, targets: Tensor<D>) -> T
 /// - probs, targets: `[…]` → `[…]`
 pub fn gaussian_focal<const D: usize>(probs: Tensor<D>, targets: Tensor<D>) -> Tensor<D> {
     let one_minus_p = probs.clone().neg() + 1.0;
-    let pos = (probs.clone() + EPS).log().neg() * one_minus_p.clone().powf_scalar(2.0) * targets.clone();
-    let neg = (one_minus_p + EPS).log().neg() * probs.powf_scalar(2.0) * (targets.neg() + 1.0).powf_scalar(4.0);
+    let pos =
+        (probs.clone() + EPS).log().neg() * one_minus_p.clone().powf_scalar(2.0) * targets.clone();
+    let neg = (one_minus_p + EPS).log().neg()
+        * probs.powf_scalar(2.0)
+        * (targets.neg() + 1.0).powf_scalar(4.0);
     pos + neg
 }
 
@@ -60,7 +64,11 @@ pub fn smooth_l1<const D: usize>(diff: Tensor<D>, beta: f64) -> Tensor<D> {
 /// Host smooth-L1 of one difference.
 pub fn smooth_l1_host(d: f64, beta: f64) -> f64 {
     let a = d.abs();
-    if a < beta { 0.5 * a * a / beta } else { a - 0.5 * beta }
+    if a < beta {
+        0.5 * a * a / beta
+    } else {
+        a - 0.5 * beta
+    }
 }
 
 /// The focal matching cost at the GT class for a probability `p` (mmdet `FocalLossCost`):
@@ -86,14 +94,25 @@ mod tests {
         let device = Device::flex();
         let x = [2.0f32, -1.0, 0.5, -3.0];
         let t = [1.0f32, 0.0, 0.0, 1.0];
-        let got = to_f32(sigmoid_focal(from_f32(x.to_vec(), [4], &device), from_f32(t.to_vec(), [4], &device)));
+        let got = to_f32(sigmoid_focal(
+            from_f32(x.to_vec(), [4], &device),
+            from_f32(t.to_vec(), [4], &device),
+        ));
         for i in 0..4 {
             let (x, t) = (x[i] as f64, t[i] as f64);
             let p = sigmoid_host(x);
-            let ce = if t == 1.0 { -(p.ln()) } else { -((1.0 - p).ln()) };
+            let ce = if t == 1.0 {
+                -(p.ln())
+            } else {
+                -((1.0 - p).ln())
+            };
             let (pt, a) = if t == 1.0 { (1.0 - p, 0.25) } else { (p, 0.75) };
             let expect = ce * a * pt * pt;
-            assert!((got[i] as f64 - expect).abs() < 1e-6, "{i}: {} vs {expect}", got[i]);
+            assert!(
+                (got[i] as f64 - expect).abs() < 1e-6,
+                "{i}: {} vs {expect}",
+                got[i]
+            );
         }
         // e.g. x = 2, t = 1: −log σ(2) · 0.25 · (1 − σ(2))² = 0.1269 · 0.25 · 0.01419 = 4.5e-4
         assert!((got[0] - 4.503e-4).abs() < 1e-6);
@@ -102,10 +121,16 @@ mod tests {
     #[test]
     fn gaussian_focal_and_smooth_l1_hand_values() {
         let device = Device::flex();
-        let g = to_f32(gaussian_focal(from_f32(vec![0.8, 0.3], [2], &device), from_f32(vec![1.0, 0.0], [2], &device)));
+        let g = to_f32(gaussian_focal(
+            from_f32(vec![0.8, 0.3], [2], &device),
+            from_f32(vec![1.0, 0.0], [2], &device),
+        ));
         assert!((g[0] as f64 - (-(0.8f64).ln() * 0.04)).abs() < 1e-6);
         assert!((g[1] as f64 - (-(0.7f64).ln() * 0.09)).abs() < 1e-6);
-        let s = to_f32(smooth_l1(from_f32(vec![0.005, -0.5, 0.0], [3], &device), 0.01));
+        let s = to_f32(smooth_l1(
+            from_f32(vec![0.005, -0.5, 0.0], [3], &device),
+            0.01,
+        ));
         assert!((s[0] - 0.00125).abs() < 1e-7);
         assert!((s[1] - 0.495).abs() < 1e-6);
         assert_eq!(s[2], 0.0);

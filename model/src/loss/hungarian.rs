@@ -20,22 +20,38 @@ pub fn assign_min_cost(cost: &[f64], rows: usize, cols: usize) -> Vec<(usize, us
     if rows == 0 || cols == 0 {
         return Vec::new();
     }
-    let clean = |c: f64| if c.is_nan() { COST_CLAMP } else { c.clamp(-COST_CLAMP, COST_CLAMP) };
-    let (min, max) = cost.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &c| {
-        let c = clean(c);
-        (lo.min(c), hi.max(c))
-    });
+    let clean = |c: f64| {
+        if c.is_nan() {
+            COST_CLAMP
+        } else {
+            c.clamp(-COST_CLAMP, COST_CLAMP)
+        }
+    };
+    let (min, max) = cost
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &c| {
+            let c = clean(c);
+            (lo.min(c), hi.max(c))
+        });
     let range = (max - min).max(1e-300);
     let n = rows.min(cols) as f64 + 1.0;
     // keep n · range · scale below 2^60
     let scale = (2f64.powi(60) / (n * range)).log2().floor().min(60.0);
     let scale = 2f64.powf(scale);
     let transposed = rows > cols;
-    let (r, c) = if transposed { (cols, rows) } else { (rows, cols) };
+    let (r, c) = if transposed {
+        (cols, rows)
+    } else {
+        (rows, cols)
+    };
     let mut data = Vec::with_capacity(r * c);
     for i in 0..r {
         for j in 0..c {
-            let v = if transposed { cost[j * cols + i] } else { cost[i * cols + j] };
+            let v = if transposed {
+                cost[j * cols + i]
+            } else {
+                cost[i * cols + j]
+            };
             data.push(((clean(v) - min) * scale).round() as i64);
         }
     }
@@ -61,8 +77,21 @@ mod tests {
 
     fn brute_force(cost: &[f64], rows: usize, cols: usize) -> f64 {
         // assign the smaller side injectively into the larger
-        fn rec(cost: &[f64], rows: usize, cols: usize, i: usize, used: &mut Vec<bool>, acc: f64, best: &mut f64, transposed: bool) {
-            let (r, c) = if transposed { (cols, rows) } else { (rows, cols) };
+        fn rec(
+            cost: &[f64],
+            rows: usize,
+            cols: usize,
+            i: usize,
+            used: &mut Vec<bool>,
+            acc: f64,
+            best: &mut f64,
+            transposed: bool,
+        ) {
+            let (r, c) = if transposed {
+                (cols, rows)
+            } else {
+                (rows, cols)
+            };
             if i == r {
                 *best = best.min(acc);
                 return;
@@ -70,7 +99,11 @@ mod tests {
             for j in 0..c {
                 if !used[j] {
                     used[j] = true;
-                    let v = if transposed { cost[j * cols + i] } else { cost[i * cols + j] };
+                    let v = if transposed {
+                        cost[j * cols + i]
+                    } else {
+                        cost[i * cols + j]
+                    };
                     rec(cost, rows, cols, i + 1, used, acc + v, best, transposed);
                     used[j] = false;
                 }
@@ -79,7 +112,16 @@ mod tests {
         let transposed = rows > cols;
         let mut best = f64::INFINITY;
         let c = if transposed { rows } else { cols };
-        rec(cost, rows, cols, 0, &mut vec![false; c], 0.0, &mut best, transposed);
+        rec(
+            cost,
+            rows,
+            cols,
+            0,
+            &mut vec![false; c],
+            0.0,
+            &mut best,
+            transposed,
+        );
         best
     }
 
@@ -107,7 +149,10 @@ mod tests {
             }
             let total: f64 = pairs.iter().map(|&(r, c)| cost[r * cols + c]).sum();
             let best = brute_force(&cost, rows, cols);
-            assert!((total - best).abs() < 1e-6 * best.abs().max(1.0), "case {case}: {total} vs optimum {best}");
+            assert!(
+                (total - best).abs() < 1e-6 * best.abs().max(1.0),
+                "case {case}: {total} vs optimum {best}"
+            );
         }
     }
 

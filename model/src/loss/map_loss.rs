@@ -32,7 +32,10 @@ pub struct MapLayerLoss {
 
 /// Normalises a point by the ROI `[x extent, y extent]`: `((x + X/2)/X, (y + Y/2)/Y)`.
 pub fn normalise(p: [f32; 2], roi: [f64; 2]) -> [f64; 2] {
-    [(p[0] as f64 + roi[0] / 2.0) / roi[0], (p[1] as f64 + roi[1] / 2.0) / roi[1]]
+    [
+        (p[0] as f64 + roi[0] / 2.0) / roi[0],
+        (p[1] as f64 + roi[1] / 2.0) / roi[1],
+    ]
 }
 
 /// All orderings of a GT polyline that describe the same shape.
@@ -45,7 +48,11 @@ pub fn permutations(points: &[[f64; 2]], closed: bool) -> Vec<Vec<[f64; 2]>> {
             for shift in 0..m - 1 {
                 let mut p: Vec<[f64; 2]> = (0..m - 1)
                     .map(|k| {
-                        let i = if dir == 0 { (shift + k) % (m - 1) } else { (shift + m - 1 - k) % (m - 1) };
+                        let i = if dir == 0 {
+                            (shift + k) % (m - 1)
+                        } else {
+                            (shift + m - 1 - k) % (m - 1)
+                        };
                         ring[i]
                     })
                     .collect();
@@ -65,7 +72,10 @@ pub fn line_cost(pred: &[f64], gt: &[[f64; 2]]) -> f64 {
     let m = gt.len();
     gt.iter()
         .enumerate()
-        .map(|(k, g)| smooth_l1_host(pred[2 * k] - g[0], LINE_BETA) + smooth_l1_host(pred[2 * k + 1] - g[1], LINE_BETA))
+        .map(|(k, g)| {
+            smooth_l1_host(pred[2 * k] - g[0], LINE_BETA)
+                + smooth_l1_host(pred[2 * k + 1] - g[1], LINE_BETA)
+        })
         .sum::<f64>()
         / m as f64
 }
@@ -76,7 +86,13 @@ pub fn line_cost(pred: &[f64], gt: &[[f64; 2]]) -> f64 {
 /// - pred: `cls [B, A, 3]`, `points [B, A, 2M]` (m)
 /// - targets: B entries, polylines of M points
 /// - output: scalars `[1]`
-pub fn map_layer_loss(pred: &PolylinePrediction, targets: &[MapTargets], num_pos: f64, roi: [f64; 2], w: &LossSection) -> MapLayerLoss {
+pub fn map_layer_loss(
+    pred: &PolylinePrediction,
+    targets: &[MapTargets],
+    num_pos: f64,
+    roi: [f64; 2],
+    w: &LossSection,
+) -> MapLayerLoss {
     let [b, a, c] = pred.cls.dims();
     let [_, _, s] = pred.points.dims();
     let m = s / 2;
@@ -93,7 +109,12 @@ pub fn map_layer_loss(pred: &PolylinePrediction, targets: &[MapTargets], num_pos
             .polylines
             .iter()
             .zip(&t.closed)
-            .map(|(pl, closed)| permutations(&pl.iter().map(|p| normalise(*p, roi)).collect::<Vec<_>>(), *closed))
+            .map(|(pl, closed)| {
+                permutations(
+                    &pl.iter().map(|p| normalise(*p, roi)).collect::<Vec<_>>(),
+                    *closed,
+                )
+            })
             .collect();
         let g = t.labels.len();
         let mut cost = Vec::with_capacity(a * g);
@@ -109,7 +130,10 @@ pub fn map_layer_loss(pred: &PolylinePrediction, targets: &[MapTargets], num_pos
                     .iter()
                     .enumerate()
                     .map(|(k, perm)| (k, line_cost(&pred_n, perm)))
-                    .fold((0, f64::INFINITY), |best, x| if x.1 < best.1 { x } else { best });
+                    .fold(
+                        (0, f64::INFINITY),
+                        |best, x| if x.1 < best.1 { x } else { best },
+                    );
                 cost.push(w.map_cls_weight * focal_cost(p) + w.map_line_weight * bc);
                 best_perm.push(bp);
             }
@@ -121,31 +145,54 @@ pub fn map_layer_loss(pred: &PolylinePrediction, targets: &[MapTargets], num_pos
             let perm = best_perm[i * g + j];
             slot_matches.push((i, j, perm));
             onehot[row * c + t.labels[j]] = 1.0;
-            let max_prob = cls[row * c..(row + 1) * c].iter().map(|x| sigmoid_host(*x as f64)).fold(0.0, f64::max);
+            let max_prob = cls[row * c..(row + 1) * c]
+                .iter()
+                .map(|x| sigmoid_host(*x as f64))
+                .fold(0.0, f64::max);
             if max_prob <= w.cls_threshold_to_reg {
                 continue;
             }
             rows.push(row as i64);
-            line_targets.extend(perms[j][perm].iter().flat_map(|p| [p[0] as f32, p[1] as f32]));
+            line_targets.extend(
+                perms[j][perm]
+                    .iter()
+                    .flat_map(|p| [p[0] as f32, p[1] as f32]),
+            );
         }
         matches.push(slot_matches);
     }
-    let cls_loss = sigmoid_focal(pred.cls.clone().reshape([b * a, c]), from_f32(onehot, [b * a, c], &device))
-        .sum()
+    let cls_loss = sigmoid_focal(
+        pred.cls.clone().reshape([b * a, c]),
+        from_f32(onehot, [b * a, c], &device),
+    )
+    .sum()
         * (w.map_cls_weight / num_pos);
     let n = rows.len();
     let line = if n == 0 {
         Tensor::<1>::zeros([1], &device)
     } else {
         let idx = from_i64(rows, [n], &device);
-        let sel = pred.points.clone().reshape([b * a, s]).select(0, idx).reshape([n, m, 2]);
-        let offset = from_f32(vec![(roi[0] / 2.0) as f32, (roi[1] / 2.0) as f32], [1, 1, 2], &device);
+        let sel = pred
+            .points
+            .clone()
+            .reshape([b * a, s])
+            .select(0, idx)
+            .reshape([n, m, 2]);
+        let offset = from_f32(
+            vec![(roi[0] / 2.0) as f32, (roi[1] / 2.0) as f32],
+            [1, 1, 2],
+            &device,
+        );
         let scale = from_f32(vec![roi[0] as f32, roi[1] as f32], [1, 1, 2], &device);
         let normed = (sel + offset) / scale;
         let target = from_f32(line_targets, [n, m, 2], &device);
         smooth_l1(normed - target, LINE_BETA).sum() * (w.map_line_weight / (num_pos * m as f64))
     };
-    MapLayerLoss { cls: cls_loss, line, matches }
+    MapLayerLoss {
+        cls: cls_loss,
+        line,
+        matches,
+    }
 }
 
 #[cfg(test)]
@@ -166,7 +213,13 @@ mod tests {
             assert_eq!(perm.len(), 5);
             assert_eq!(perm[0], perm[4]);
         }
-        assert!(p.contains(&vec![[1.0, 1.0], [1.0, 0.0], [0.0, 0.0], [0.0, 1.0], [1.0, 1.0]]));
+        assert!(p.contains(&vec![
+            [1.0, 1.0],
+            [1.0, 0.0],
+            [0.0, 0.0],
+            [0.0, 1.0],
+            [1.0, 1.0]
+        ]));
     }
 
     /// A prediction equal to the reversed GT line costs nothing in the line term and is matched
@@ -183,7 +236,11 @@ mod tests {
             points: from_f32(pts.clone(), [1, 1, 6], &device),
             cls: from_f32(vec![0.0, 2.0, 0.0], [1, 1, 3], &device),
         };
-        let t = MapTargets { polylines: vec![gt.clone()], labels: vec![1], closed: vec![false] };
+        let t = MapTargets {
+            polylines: vec![gt.clone()],
+            labels: vec![1],
+            closed: vec![false],
+        };
         let out = map_layer_loss(&p, std::slice::from_ref(&t), 1.0, roi, &w);
         assert_eq!(out.matches, vec![vec![(0, 0, 1)]]);
         // smooth-L1(0.01, β = 0.01) = 0.01 − 0.005 = 0.005; / (num_pos · M = 3) · 10
@@ -191,8 +248,13 @@ mod tests {
         let line = to_f32(out.line)[0] as f64;
         assert!((line - expect).abs() < 1e-5, "{line}");
         // the forward direction would have cost far more
-        let pred_n: Vec<f64> = pts.chunks(2).flat_map(|q| normalise([q[0], q[1]], roi)).collect();
+        let pred_n: Vec<f64> = pts
+            .chunks(2)
+            .flat_map(|q| normalise([q[0], q[1]], roi))
+            .collect();
         let gt_n: Vec<[f64; 2]> = gt.iter().map(|q| normalise(*q, roi)).collect();
-        assert!(line_cost(&pred_n, &gt_n) > 10.0 * line_cost(&pred_n, &permutations(&gt_n, false)[1]));
+        assert!(
+            line_cost(&pred_n, &gt_n) > 10.0 * line_cost(&pred_n, &permutations(&gt_n, false)[1])
+        );
     }
 }

@@ -7,4 +7,4 @@ pub mod map_loss;
 pub mod stage_one_loss;
 
 pub use hungarian::assign_min_cost;
-pub use stage_one_loss::{stage_one_loss, LossTerm, StageOneLossOutput};
+pub use stage_one_loss::{LossTerm, StageOneLossOutput, stage_one_loss};

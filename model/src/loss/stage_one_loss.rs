@@ -40,7 +40,10 @@ impl StageOneLossOutput {
         let mut parts = vec![self.total.clone()];
         parts.extend(self.terms.iter().map(|t| t.value.clone()));
         let host = to_f32(Tensor::cat(parts, 0).detach());
-        std::iter::once("loss".to_string()).chain(self.terms.iter().map(|t| t.name.clone())).zip(host).collect()
+        std::iter::once("loss".to_string())
+            .chain(self.terms.iter().map(|t| t.name.clone()))
+            .zip(host)
+            .collect()
     }
 }
 
@@ -57,28 +60,52 @@ pub fn stage_one_loss(
     num_positives: Option<NumPositives>,
 ) -> Result<StageOneLossOutput, InputError> {
     let b = output.det.instance_feature.dims()[0];
-    for (what, n) in [("det targets", targets.det.len()), ("map targets", targets.map.len())] {
+    for (what, n) in [
+        ("det targets", targets.det.len()),
+        ("map targets", targets.map.len()),
+    ] {
         if n != b {
-            return Err(InputError::Shape { what, expected: b.to_string(), got: n.to_string() });
+            return Err(InputError::Shape {
+                what,
+                expected: b.to_string(),
+                got: n.to_string(),
+            });
         }
     }
-    let npos = num_positives.unwrap_or_else(|| targets.num_positives(config.det.num_anchors, config.map.num_anchors));
+    let npos = num_positives
+        .unwrap_or_else(|| targets.num_positives(config.det.num_anchors, config.map.num_anchors));
     let w = &config.loss;
     let mut terms = Vec::new();
     let mut det_matches = Vec::new();
     for (l, pred) in output.det.layers.iter().enumerate() {
         let out = det_layer_loss(pred, &targets.det, npos.det, w);
-        for (kind, value) in [("cls", out.cls), ("box", out.bbox), ("cns", out.cns), ("yns", out.yns)] {
-            terms.push(LossTerm { name: format!("det_loss_{kind}_{l}"), value });
+        for (kind, value) in [
+            ("cls", out.cls),
+            ("box", out.bbox),
+            ("cns", out.cns),
+            ("yns", out.yns),
+        ] {
+            terms.push(LossTerm {
+                name: format!("det_loss_{kind}_{l}"),
+                value,
+            });
         }
         det_matches = out.matches;
     }
     for (l, pred) in output.map.layers.iter().enumerate() {
         let out = map_layer_loss(pred, &targets.map, npos.map, config.map.roi, w);
         for (kind, value) in [("cls", out.cls), ("line", out.line)] {
-            terms.push(LossTerm { name: format!("map_loss_{kind}_{l}"), value });
+            terms.push(LossTerm {
+                name: format!("map_loss_{kind}_{l}"),
+                value,
+            });
         }
     }
     let total = Tensor::cat(terms.iter().map(|t| t.value.clone()).collect(), 0).sum();
-    Ok(StageOneLossOutput { total, terms, num_positives: npos, det_matches })
+    Ok(StageOneLossOutput {
+        total,
+        terms,
+        num_positives: npos,
+        det_matches,
+    })
 }

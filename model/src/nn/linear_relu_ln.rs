@@ -56,7 +56,10 @@ impl LinearReluLnConfig {
                         l
                     })
                     .collect();
-                LinearReluLnGroup { linears, norm: LayerNormConfig::new(self.embed_dims).init(device) }
+                LinearReluLnGroup {
+                    linears,
+                    norm: LayerNormConfig::new(self.embed_dims).init(device),
+                }
             })
             .collect();
         LinearReluLn { groups }

@@ -15,7 +15,7 @@ use burn::prelude::*;
 
 use super::instance_bank_state::{CachedInstances, InstanceBankState};
 use crate::error::InputError;
-use crate::frame_meta::{prev_to_current, FrameMeta};
+use crate::frame_meta::{FrameMeta, prev_to_current};
 use crate::host::{from_f32, from_i64, to_f32};
 
 /// Time interval used where none is known (first frame, masked, or Δt = 0), in seconds.
@@ -119,7 +119,11 @@ impl InstanceBankConfig {
             self.num_anchors,
             self.anchor_dims
         );
-        let anchor = from_f32(self.initial_anchors.clone(), [self.num_anchors, self.anchor_dims], device);
+        let anchor = from_f32(
+            self.initial_anchors.clone(),
+            [self.num_anchors, self.anchor_dims],
+            device,
+        );
         let instance_feature = self.learnable_features.then(|| {
             burn::nn::Initializer::XavierUniform { gain: 1.0 }.init_with(
                 [self.num_anchors, self.embed_dims],
@@ -161,7 +165,10 @@ impl InstanceBank {
         let [a, s] = anchor.dims();
         let anchor = anchor.unsqueeze_dim::<3>(0).expand([batch, a, s]);
         let feature = match &self.instance_feature {
-            Some(f) => f.val().unsqueeze_dim::<3>(0).expand([batch, a, self.embed_dims]),
+            Some(f) => f
+                .val()
+                .unsqueeze_dim::<3>(0)
+                .expand([batch, a, self.embed_dims]),
             None => Tensor::zeros([batch, a, self.embed_dims], &anchor.device()),
         };
         (feature, anchor)
@@ -179,7 +186,10 @@ impl InstanceBank {
         device: &Device,
     ) -> Result<TemporalInstances, InputError> {
         if states.len() != frames.len() {
-            return Err(InputError::StateCount { batch: frames.len(), states: states.len() });
+            return Err(InputError::StateCount {
+                batch: frames.len(),
+                states: states.len(),
+            });
         }
         let b = frames.len();
         let t = self.num_temporal;
@@ -199,7 +209,11 @@ impl InstanceBank {
         let mut anchors = vec![0.0f32; b * t * s];
         for (slot, (state, frame)) in states.iter().zip(frames).enumerate() {
             let Some(cache) = &state.cache else { continue };
-            let bank = if self.kind == AnchorKind::Box { "det" } else { "map" };
+            let bank = if self.kind == AnchorKind::Box {
+                "det"
+            } else {
+                "map"
+            };
             if cache.num != t || cache.feature_dims != d || cache.anchor_dims != s {
                 return Err(InputError::BankState {
                     slot,
@@ -215,7 +229,11 @@ impl InstanceBank {
                 || cache.confidence.len() != t
                 || cache.instance_ids.len() != t
             {
-                return Err(InputError::BankState { slot, bank, message: "cache vectors do not match their sizes".into() });
+                return Err(InputError::BankState {
+                    slot,
+                    bank,
+                    message: "cache vectors do not match their sizes".into(),
+                });
             }
             out.has_cache[slot] = true;
             let dt = (frame.timestamp_us - cache.frame.timestamp_us) as f64 * 1e-6;
@@ -271,7 +289,12 @@ impl InstanceBank {
         for slot in 0..b {
             if temporal.merge[slot] {
                 let conf: Vec<f32> = (0..a)
-                    .map(|i| logits[(slot * a + i) * c..(slot * a + i + 1) * c].iter().copied().fold(f32::NEG_INFINITY, f32::max))
+                    .map(|i| {
+                        logits[(slot * a + i) * c..(slot * a + i + 1) * c]
+                            .iter()
+                            .copied()
+                            .fold(f32::NEG_INFINITY, f32::max)
+                    })
                     .collect();
                 index.extend((0..t).map(|i| i as i64));
                 index.extend(top_k(&conf, a - t).into_iter().map(|i| (t + i) as i64));
@@ -285,8 +308,10 @@ impl InstanceBank {
         }
         let device = feature.device();
         let index = from_i64(index, [b, a, 1], &device);
-        let feature = Tensor::cat(vec![temp_feature.clone(), feature], 1).gather(1, index.clone().expand([b, a, d]));
-        let anchor = Tensor::cat(vec![temp_anchor.clone(), anchor], 1).gather(1, index.expand([b, a, s]));
+        let feature = Tensor::cat(vec![temp_feature.clone(), feature], 1)
+            .gather(1, index.clone().expand([b, a, d]));
+        let anchor =
+            Tensor::cat(vec![temp_anchor.clone(), anchor], 1).gather(1, index.expand([b, a, s]));
         (feature, anchor, ids)
     }
 
@@ -330,7 +355,10 @@ impl InstanceBank {
                 .collect();
             let mut conf: Vec<f32> = (0..a)
                 .map(|i| {
-                    let m = logits[(slot * a + i) * c..(slot * a + i + 1) * c].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    let m = logits[(slot * a + i) * c..(slot * a + i + 1) * c]
+                        .iter()
+                        .copied()
+                        .fold(f32::NEG_INFINITY, f32::max);
                     1.0 / (1.0 + (-m).exp())
                 })
                 .collect();
@@ -352,12 +380,19 @@ impl InstanceBank {
             };
             for &i in &keep {
                 let row = slot * a + i;
-                cache.features.extend_from_slice(&feats[row * d..(row + 1) * d]);
-                cache.anchors.extend_from_slice(&anchors[row * s..(row + 1) * s]);
+                cache
+                    .features
+                    .extend_from_slice(&feats[row * d..(row + 1) * d]);
+                cache
+                    .anchors
+                    .extend_from_slice(&anchors[row * s..(row + 1) * s]);
                 cache.confidence.push(conf[i]);
                 cache.instance_ids.push(ids[i]);
             }
-            states.push(InstanceBankState { cache: (t > 0).then_some(cache), next_instance_id: next_id });
+            states.push(InstanceBankState {
+                cache: (t > 0).then_some(cache),
+                next_instance_id: next_id,
+            });
             all_ids.push(ids);
         }
         (states, all_ids)
@@ -389,7 +424,11 @@ pub fn project_anchor(kind: AnchorKind, src: &[f32], dst: &mut [f32], t: &[[f64;
     match kind {
         AnchorKind::Box => {
             let v = [src[8] as f64, src[9] as f64, src[10] as f64];
-            let c = [src[0] as f64 + v[0] * dt, src[1] as f64 + v[1] * dt, src[2] as f64 + v[2] * dt];
+            let c = [
+                src[0] as f64 + v[0] * dt,
+                src[1] as f64 + v[1] * dt,
+                src[2] as f64 + v[2] * dt,
+            ];
             for r in 0..3 {
                 dst[r] = (t[r][0] * c[0] + t[r][1] * c[1] + t[r][2] * c[2] + t[r][3]) as f32;
                 dst[8 + r] = (t[r][0] * v[0] + t[r][1] * v[1] + t[r][2] * v[2]) as f32;
@@ -417,13 +456,19 @@ mod tests {
 
     fn pose(x: f64, y: f64, yaw: f64) -> [[f64; 4]; 4] {
         let (c, s) = (yaw.cos(), yaw.sin());
-        [[c, -s, 0.0, x], [s, c, 0.0, y], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+        [
+            [c, -s, 0.0, x],
+            [s, c, 0.0, y],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
     }
 
     fn bank(device: &Device, a: usize, t: usize, d: usize) -> InstanceBank {
         let mut anchors = Vec::new();
         for i in 0..a {
-            anchors.extend_from_slice(&[i as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
+            anchors
+                .extend_from_slice(&[i as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
         }
         InstanceBankConfig::new(a, t, 11, d, AnchorKind::Box, anchors).init(device)
     }
@@ -439,9 +484,15 @@ mod tests {
         feature_base: f32,
     ) -> (TemporalInstances, InstanceBankState, Tensor<3>) {
         let (a, d) = (bank.num_anchors(), 4);
-        let temporal = bank.temporal(std::slice::from_ref(state), &[frame], device).unwrap();
+        let temporal = bank
+            .temporal(std::slice::from_ref(state), &[frame], device)
+            .unwrap();
         let (_, anchor) = bank.initial(1);
-        let feature = from_f32((0..a * d).map(|i| feature_base + i as f32).collect(), [1, a, d], device);
+        let feature = from_f32(
+            (0..a * d).map(|i| feature_base + i as f32).collect(),
+            [1, a, d],
+            device,
+        );
         let cls = from_f32(logits, [1, a, 1], device);
         let (feature, anchor, ids) = bank.merge(feature, anchor, cls.clone(), &temporal);
         let (states, _) = bank.cache(feature, anchor.clone(), cls, &temporal, &ids, &[frame]);
@@ -453,8 +504,18 @@ mod tests {
         let device = Device::flex();
         let b = bank(&device, 5, 2, 4);
         // frame 0 at the origin; instances 3 and 1 score highest.
-        let f0 = FrameMeta { timestamp_us: 1_000_000, lidar2global: pose(0.0, 0.0, 0.0) };
-        let (t0, s0, _) = step(&b, &device, &InstanceBankState::empty(), f0, vec![-3.0, 1.0, -2.0, 2.0, -1.0], 0.0);
+        let f0 = FrameMeta {
+            timestamp_us: 1_000_000,
+            lidar2global: pose(0.0, 0.0, 0.0),
+        };
+        let (t0, s0, _) = step(
+            &b,
+            &device,
+            &InstanceBankState::empty(),
+            f0,
+            vec![-3.0, 1.0, -2.0, 2.0, -1.0],
+            0.0,
+        );
         assert!(!t0.any());
         let cache = s0.cache.clone().unwrap();
         assert_eq!(cache.instance_ids, vec![3, 1]);
@@ -471,8 +532,13 @@ mod tests {
             c.anchors[9] = 1.0;
         }
         let yaw = std::f64::consts::FRAC_PI_2;
-        let f1 = FrameMeta { timestamp_us: 1_500_000, lidar2global: pose(2.0, 0.0, yaw) };
-        let t1 = b.temporal(std::slice::from_ref(&s0), &[f1], &device).unwrap();
+        let f1 = FrameMeta {
+            timestamp_us: 1_500_000,
+            lidar2global: pose(2.0, 0.0, yaw),
+        };
+        let t1 = b
+            .temporal(std::slice::from_ref(&s0), &[f1], &device)
+            .unwrap();
         assert_eq!(t1.merge, vec![true]);
         assert!((t1.time_interval[0] - 0.5).abs() < 1e-6);
         let moved = to_f32(t1.anchor.clone().unwrap());
@@ -486,7 +552,11 @@ mod tests {
 
         // merge: temporal slots first, then the top-3 current by logit.
         let (_, anchor) = b.initial(1);
-        let feature = from_f32((0..20).map(|i| 100.0 + i as f32).collect(), [1, 5, 4], &device);
+        let feature = from_f32(
+            (0..20).map(|i| 100.0 + i as f32).collect(),
+            [1, 5, 4],
+            &device,
+        );
         let cls = from_f32(vec![0.5, -1.0, 3.0, 0.0, 1.0], [1, 5, 1], &device);
         let (mf, ma, ids) = b.merge(feature, anchor, cls, &t1);
         let mf = to_f32(mf);
@@ -499,7 +569,8 @@ mod tests {
 
         // cache: decay 0.6 on the temporal slots; low current scores there keep the decayed value.
         let low = from_f32(vec![-9.0, -9.0, -9.0, -9.0, -9.0], [1, 5, 1], &device);
-        let (states, all_ids) = b.cache(from_f32(mf, [1, 5, 4], &device), ma, low, &t1, &ids, &[f1]);
+        let (states, all_ids) =
+            b.cache(from_f32(mf, [1, 5, 4], &device), ma, low, &t1, &ids, &[f1]);
         let c1 = states[0].cache.clone().unwrap();
         assert!((c1.confidence[0] - 0.6 * sig(2.0)).abs() < 1e-6);
         assert!((c1.confidence[1] - 0.6 * sig(1.0)).abs() < 1e-6);
@@ -513,9 +584,18 @@ mod tests {
         let device = Device::flex();
         let b = bank(&device, 4, 2, 4);
         let f0 = FrameMeta::identity(0);
-        let (_, s0, _) = step(&b, &device, &InstanceBankState::empty(), f0, vec![1.0, 2.0, 3.0, 4.0], 0.0);
+        let (_, s0, _) = step(
+            &b,
+            &device,
+            &InstanceBankState::empty(),
+            f0,
+            vec![1.0, 2.0, 3.0, 4.0],
+            0.0,
+        );
         let f1 = FrameMeta::identity(2_500_000);
-        let t1 = b.temporal(std::slice::from_ref(&s0), &[f1], &device).unwrap();
+        let t1 = b
+            .temporal(std::slice::from_ref(&s0), &[f1], &device)
+            .unwrap();
         assert!(t1.has_cache[0] && !t1.merge[0]);
         assert_eq!(t1.time_interval[0], DEFAULT_TIME_INTERVAL_S);
         assert_eq!(t1.confidence[0], vec![0.0, 0.0]);
@@ -532,8 +612,17 @@ mod tests {
         let device = Device::flex();
         let b = bank(&device, 4, 2, 4);
         let other = bank(&device, 4, 3, 4);
-        let (_, s0, _) = step(&other, &device, &InstanceBankState::empty(), FrameMeta::identity(0), vec![0.0; 4], 0.0);
-        let e = b.temporal(&[s0], &[FrameMeta::identity(1)], &device).unwrap_err();
+        let (_, s0, _) = step(
+            &other,
+            &device,
+            &InstanceBankState::empty(),
+            FrameMeta::identity(0),
+            vec![0.0; 4],
+            0.0,
+        );
+        let e = b
+            .temporal(&[s0], &[FrameMeta::identity(1)], &device)
+            .unwrap_err();
         assert!(e.to_string().contains("slot 0 det bank"), "{e}");
     }
 }

@@ -90,12 +90,22 @@ pub enum DataCommand {
     },
 }
 
-fn open_db(dir: &std::path::Path, version: &str) -> anyhow::Result<momad_dataloader::nuscenes::Database> {
-    momad_dataloader::nuscenes::Database::load(dir, version).with_context(|| format!("cannot load {} ({version})", dir.display()))
+fn open_db(
+    dir: &std::path::Path,
+    version: &str,
+) -> anyhow::Result<momad_dataloader::nuscenes::Database> {
+    momad_dataloader::nuscenes::Database::load(dir, version)
+        .with_context(|| format!("cannot load {} ({version})", dir.display()))
 }
 
-fn assemble(db: &momad_dataloader::nuscenes::Database, split: Option<&str>) -> anyhow::Result<Vec<momad_dataloader::sample::Sample>> {
-    let a = momad_dataloader::assemble::SampleAssembler::new(db, momad_dataloader::assemble::AssembleConfig::default())?;
+fn assemble(
+    db: &momad_dataloader::nuscenes::Database,
+    split: Option<&str>,
+) -> anyhow::Result<Vec<momad_dataloader::sample::Sample>> {
+    let a = momad_dataloader::assemble::SampleAssembler::new(
+        db,
+        momad_dataloader::assemble::AssembleConfig::default(),
+    )?;
     Ok(match split {
         Some(s) => a.assemble_split(s)?,
         None => a.assemble_all()?,
@@ -103,7 +113,9 @@ fn assemble(db: &momad_dataloader::nuscenes::Database, split: Option<&str>) -> a
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("expected WIDTHxHEIGHT, e.g. 320x180, got {s}"))?;
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("expected WIDTHxHEIGHT, e.g. 320x180, got {s}"))?;
     let w = w.trim().parse().map_err(|_| format!("bad width in {s}"))?;
     let h = h.trim().parse().map_err(|_| format!("bad height in {s}"))?;
     Ok((w, h))
@@ -113,9 +125,11 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
 pub(crate) fn stage_bar() -> impl FnMut(&str, usize, usize) {
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} {elapsed_precise}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
+        indicatif::ProgressStyle::with_template(
+            "{msg:>10} [{bar:40}] {pos}/{len} {elapsed_precise}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
     );
     let mut current = String::new();
     move |stage: &str, done: usize, total: usize| {
@@ -132,10 +146,15 @@ pub(crate) fn stage_bar() -> impl FnMut(&str, usize, usize) {
 }
 
 /// Generates the synthetic world (shared by `data synth` and `train`'s auto-generation).
-pub(crate) fn synth(cfg: &SynthConfig, out: &std::path::Path) -> anyhow::Result<momad_dataloader::synth::SynthSummary> {
+pub(crate) fn synth(
+    cfg: &SynthConfig,
+    out: &std::path::Path,
+) -> anyhow::Result<momad_dataloader::synth::SynthSummary> {
     let mut bar = stage_bar();
-    let summary = momad_dataloader::synth::generate(cfg, out, &mut |p: SynthProgress| bar(p.stage, p.done, p.total))
-        .with_context(|| format!("cannot generate the synthetic dataset in {}", out.display()))?;
+    let summary = momad_dataloader::synth::generate(cfg, out, &mut |p: SynthProgress| {
+        bar(p.stage, p.done, p.total)
+    })
+    .with_context(|| format!("cannot generate the synthetic dataset in {}", out.display()))?;
     bar("done", 0, 0);
     Ok(summary)
 }
@@ -143,7 +162,15 @@ pub(crate) fn synth(cfg: &SynthConfig, out: &std::path::Path) -> anyhow::Result<
 /// Runs a dataset subcommand.
 pub fn run(cmd: DataCommand) -> Result<(), CliError> {
     match cmd {
-        DataCommand::Synth { out, scenes, frames_per_scene, seed, image_size, version, locations } => {
+        DataCommand::Synth {
+            out,
+            scenes,
+            frames_per_scene,
+            seed,
+            image_size,
+            version,
+            locations,
+        } => {
             let cfg = SynthConfig {
                 scenes,
                 frames_per_scene,
@@ -168,16 +195,31 @@ pub fn run(cmd: DataCommand) -> Result<(), CliError> {
             );
             Ok(())
         }
-        DataCommand::Inspect { dir, version, turning_threshold_m } => {
+        DataCommand::Inspect {
+            dir,
+            version,
+            turning_threshold_m,
+        } => {
             let db = open_db(&dir, &version)?;
             let samples = assemble(&db, None)?;
-            let stats = momad_dataloader::inspect::DatasetStats::compute(&db, &samples, turning_threshold_m)
-                .map_err(anyhow::Error::from)?;
+            let stats = momad_dataloader::inspect::DatasetStats::compute(
+                &db,
+                &samples,
+                turning_threshold_m,
+            )
+            .map_err(anyhow::Error::from)?;
             println!("{stats}");
             Ok(())
         }
-        DataCommand::Check { dir, version, no_decode } => {
-            let opts = momad_dataloader::check::CheckOptions { decode_images: !no_decode, ..Default::default() };
+        DataCommand::Check {
+            dir,
+            version,
+            no_decode,
+        } => {
+            let opts = momad_dataloader::check::CheckOptions {
+                decode_images: !no_decode,
+                ..Default::default()
+            };
             let problems = momad_dataloader::check::check_tree_with(&dir, &version, &opts);
             for p in &problems {
                 println!("{p}");
@@ -186,10 +228,20 @@ pub fn run(cmd: DataCommand) -> Result<(), CliError> {
                 println!("{} ({version}): no problems found", dir.display());
                 Ok(())
             } else {
-                Err(CliError::Failed(anyhow::anyhow!("{} problem(s) in {}", problems.len(), dir.display())))
+                Err(CliError::Failed(anyhow::anyhow!(
+                    "{} problem(s) in {}",
+                    problems.len(),
+                    dir.display()
+                )))
             }
         }
-        DataCommand::Turning { dir, version, split, threshold_m, out } => {
+        DataCommand::Turning {
+            dir,
+            version,
+            split,
+            threshold_m,
+            out,
+        } => {
             let db = open_db(&dir, &version)?;
             let samples = assemble(&db, split.as_deref())?;
             let t = momad_dataloader::turning::TurningSplit::compute(&samples, threshold_m);
@@ -204,15 +256,25 @@ pub fn run(cmd: DataCommand) -> Result<(), CliError> {
             );
             Ok(())
         }
-        DataCommand::Pack { dir, out, version, split } => {
+        DataCommand::Pack {
+            dir,
+            out,
+            version,
+            split,
+        } => {
             let db = open_db(&dir, &version)?;
             let samples = assemble(&db, split.as_deref())?;
-            let splits = momad_dataloader::nuscenes::Splits::load(&dir, &version).map_err(anyhow::Error::from)?;
+            let splits = momad_dataloader::nuscenes::Splits::load(&dir, &version)
+                .map_err(anyhow::Error::from)?;
             let mut table = std::collections::BTreeMap::new();
-            let present: std::collections::BTreeSet<&str> = db.scene.rows().iter().map(|s| s.name.as_str()).collect();
+            let present: std::collections::BTreeSet<&str> =
+                db.scene.rows().iter().map(|s| s.name.as_str()).collect();
             for name in splits.names() {
                 if let Ok(scenes) = splits.scenes(&name) {
-                    let scenes: Vec<String> = scenes.into_iter().filter(|s| present.contains(s.as_str())).collect();
+                    let scenes: Vec<String> = scenes
+                        .into_iter()
+                        .filter(|s| present.contains(s.as_str()))
+                        .collect();
                     if !scenes.is_empty() {
                         table.insert(name, scenes);
                     }
@@ -220,8 +282,10 @@ pub fn run(cmd: DataCommand) -> Result<(), CliError> {
             }
             let source = momad_dataloader::source::TreeSource::new(&dir, samples);
             let mut bar = stage_bar();
-            let summary = momad_dataloader::shards::pack(&source, &table, &out, &mut |d, t| bar("pack", d, t))
-                .map_err(anyhow::Error::from)?;
+            let summary = momad_dataloader::shards::pack(&source, &table, &out, &mut |d, t| {
+                bar("pack", d, t)
+            })
+            .map_err(anyhow::Error::from)?;
             bar("done", 0, 0);
             println!(
                 "packed {} samples of {} scenes into {} ({} messages, {:.1} MB)",

@@ -46,6 +46,9 @@ enum Command {
         /// Resume from the newest checkpoint.
         #[arg(long)]
         resume: bool,
+        /// Stop after this many steps (with a checkpoint).
+        #[arg(long)]
+        stop_after: Option<u64>,
     },
 }
 
@@ -94,12 +97,30 @@ fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Data(cmd) => data::run(cmd),
         Command::Train(args) => train::run(args),
-        Command::Worker { run_dir, rank, world_size, job_id, resume } => {
-            let code = momad_worker::process::main(&momad_worker::process::WorkerArgs { run_dir, rank, world_size, job_id, resume });
+        Command::Worker {
+            run_dir,
+            rank,
+            world_size,
+            job_id,
+            resume,
+            stop_after,
+        } => {
+            let code = momad_worker::process::main(&momad_worker::process::WorkerArgs {
+                run_dir,
+                rank,
+                world_size,
+                job_id,
+                resume,
+                stop_after,
+            });
             if code == std::process::ExitCode::SUCCESS {
                 Ok(())
             } else {
-                std::process::exit(if code == std::process::ExitCode::from(3) { 3 } else { 1 });
+                std::process::exit(if code == std::process::ExitCode::from(3) {
+                    3
+                } else {
+                    1
+                });
             }
         }
     }
@@ -108,5 +129,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
 fn init_logging() {
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_env("MOMAD_LOG").unwrap_or_else(|_| EnvFilter::new("warn"));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
 }

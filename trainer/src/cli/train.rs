@@ -33,6 +33,10 @@ pub struct TrainArgs {
     /// Print a line every few seconds instead of a progress bar.
     #[arg(long)]
     pub no_progress: bool,
+    /// Stop with a checkpoint after this many steps (continue later with --resume); the
+    /// learning-rate schedule still spans train.steps.
+    #[arg(long, value_name = "STEPS")]
+    pub stop_after: Option<u64>,
 }
 
 /// Resolves the config of a new or resumed run and its directory.
@@ -43,8 +47,12 @@ pub(crate) fn resolve(args: &TrainArgs) -> Result<(ResolvedConfig, PathBuf), Cli
     }
     if let Some(dir) = &args.resume {
         let run = RunDir::new(dir);
-        let text = std::fs::read_to_string(run.config())
-            .with_context(|| format!("--resume {}: no config.toml there (is it a run directory?)", dir.display()))?;
+        let text = std::fs::read_to_string(run.config()).with_context(|| {
+            format!(
+                "--resume {}: no config.toml there (is it a run directory?)",
+                dir.display()
+            )
+        })?;
         let resolved = config::load_str(&run.config().display().to_string(), &text, &sets)
             .map_err(|e| CliError::Usage(e.into()))?;
         return Ok((resolved, dir.clone()));
@@ -52,8 +60,14 @@ pub(crate) fn resolve(args: &TrainArgs) -> Result<(ResolvedConfig, PathBuf), Cli
     let cfg_path = args.config.clone().unwrap_or_default();
     let resolved = config::load(&cfg_path, &sets).map_err(|e| CliError::Usage(e.into()))?;
     let run_dir = args.run_dir.clone().unwrap_or_else(|| {
-        let stem = cfg_path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "run".into());
-        let parent = cfg_path.parent().and_then(|p| p.file_name()).map(|s| s.to_string_lossy().to_string());
+        let stem = cfg_path
+            .file_stem()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_else(|| "run".into());
+        let parent = cfg_path
+            .parent()
+            .and_then(|p| p.file_name())
+            .map(|s| s.to_string_lossy().to_string());
         PathBuf::from("runs").join(match parent {
             Some(p) if p != "configs" => format!("{p}-{stem}"),
             _ => stem,
@@ -75,7 +89,10 @@ pub(crate) fn ensure_data(cfg: &momad_dataloader::config::DataConfig) -> anyhow:
         return Ok(());
     }
     let s = &cfg.synth;
-    eprintln!("momad: {} is missing; generating the synthetic dataset there", cfg.root.display());
+    eprintln!(
+        "momad: {} is missing; generating the synthetic dataset there",
+        cfg.root.display()
+    );
     let synth = momad_dataloader::synth::SynthConfig {
         scenes: s.scenes,
         frames_per_scene: s.frames_per_scene,
@@ -95,12 +112,26 @@ pub(crate) fn prepare_run(resolved: &ResolvedConfig, run_dir: &Path) -> anyhow::
     let cfg = &resolved.config;
     ensure_data(&cfg.data)?;
     let source = momad_dataloader::source::open_split(&cfg.data, &cfg.data.train_split)
-        .with_context(|| format!("cannot open training split `{}` of {}", cfg.data.train_split, cfg.data.root.display()))?;
-    let plan = ShardPlan::new(source.samples(), cfg.train.world_size, cfg.train.batch, cfg.train.seed, cfg.data.sequences_per_scene)
-        .context("cannot plan the training streams")?;
+        .with_context(|| {
+            format!(
+                "cannot open training split `{}` of {}",
+                cfg.data.train_split,
+                cfg.data.root.display()
+            )
+        })?;
+    let plan = ShardPlan::new(
+        source.samples(),
+        cfg.train.world_size,
+        cfg.train.batch,
+        cfg.train.seed,
+        cfg.data.sequences_per_scene,
+    )
+    .context("cannot plan the training streams")?;
     let run = RunDir::new(run_dir);
-    run.create().with_context(|| format!("cannot create run directory {}", run_dir.display()))?;
-    std::fs::write(run.config(), resolved.to_toml()).with_context(|| format!("cannot write {}", run.config().display()))?;
+    run.create()
+        .with_context(|| format!("cannot create run directory {}", run_dir.display()))?;
+    std::fs::write(run.config(), resolved.to_toml())
+        .with_context(|| format!("cannot write {}", run.config().display()))?;
     let wc = WorkerConfig {
         data: cfg.data.clone(),
         model: cfg.model.clone(),
@@ -111,22 +142,36 @@ pub(crate) fn prepare_run(resolved: &ResolvedConfig, run_dir: &Path) -> anyhow::
     plan.save(run_dir)?;
     let anchors_path = run_dir.join(momad_worker::process::ANCHORS_FILE);
     let anchors = match &cfg.train.anchors {
-        Some(p) => momad_model::AnchorSet::read(p).with_context(|| format!("train.anchors = {}", p.display()))?,
+        Some(p) => momad_model::AnchorSet::read(p)
+            .with_context(|| format!("train.anchors = {}", p.display()))?,
         None => momad_worker::anchors::compute_anchor_set(
             source.samples(),
             &cfg.model,
-            &momad_worker::anchors::AnchorSettings { seed: cfg.train.seed, ..Default::default() },
+            &momad_worker::anchors::AnchorSettings {
+                seed: cfg.train.seed,
+                ..Default::default()
+            },
         ),
     };
-    anchors.check_fits(&cfg.model).context("the anchor set does not fit the model")?;
-    anchors.write(&anchors_path).with_context(|| format!("cannot write {}", anchors_path.display()))?;
+    anchors
+        .check_fits(&cfg.model)
+        .context("the anchor set does not fit the model")?;
+    anchors
+        .write(&anchors_path)
+        .with_context(|| format!("cannot write {}", anchors_path.display()))?;
     Ok(plan)
 }
 
 /// Runs `momad train`.
 pub fn run(args: TrainArgs) -> Result<(), CliError> {
     let (resolved, run_dir) = resolve(&args)?;
-    let outcome = train_resolved(&resolved, &run_dir, args.resume.is_some(), !args.no_progress)?;
+    let outcome = train_resolved(
+        &resolved,
+        &run_dir,
+        args.resume.is_some(),
+        !args.no_progress,
+        args.stop_after,
+    )?;
     println!(
         "trained {} steps in {} ({} restarts, {} skipped); parameters {:016x}; checkpoint {}",
         outcome.steps,
@@ -134,15 +179,31 @@ pub fn run(args: TrainArgs) -> Result<(), CliError> {
         outcome.restarts,
         outcome.skipped_steps,
         outcome.params_hash,
-        outcome.checkpoint.as_deref().map(|p| p.display().to_string()).unwrap_or_else(|| "-".into())
+        outcome
+            .checkpoint
+            .as_deref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_else(|| "-".into())
     );
     Ok(())
 }
 
 /// Prepares and trains (used by `train`, `pipeline` and `sweep`).
-pub(crate) fn train_resolved(resolved: &ResolvedConfig, run_dir: &Path, resume: bool, progress: bool) -> Result<TrainOutcome, CliError> {
+pub(crate) fn train_resolved(
+    resolved: &ResolvedConfig,
+    run_dir: &Path,
+    resume: bool,
+    progress: bool,
+    stop_after: Option<u64>,
+) -> Result<TrainOutcome, CliError> {
     prepare_run(resolved, run_dir)?;
     let exe = std::env::current_exe().context("cannot find the momad binary to start workers")?;
-    let opts = TrainOptions { exe, run_dir: run_dir.to_path_buf(), resume, progress };
+    let opts = TrainOptions {
+        exe,
+        run_dir: run_dir.to_path_buf(),
+        resume,
+        progress,
+        stop_after,
+    };
     coordinator::train(resolved, &opts).map_err(|e| CliError::Failed(e.into()))
 }

@@ -19,7 +19,11 @@ pub struct EvalConfig {
 
 impl Default for EvalConfig {
     fn default() -> Self {
-        Self { collision_rescore: true, score_threshold: 0.2, turning: true }
+        Self {
+            collision_rescore: true,
+            score_threshold: 0.2,
+            turning: true,
+        }
     }
 }
 
@@ -30,7 +34,11 @@ impl EvalConfig {
     /// The first out-of-range value, naming its full key.
     pub fn validate(&self) -> Result<(), ConfigValueError> {
         if !(0.0..=1.0).contains(&self.score_threshold) {
-            return Err(ConfigValueError::new("eval.score_threshold", "must be in [0, 1]", self.score_threshold));
+            return Err(ConfigValueError::new(
+                "eval.score_threshold",
+                "must be in [0, 1]",
+                self.score_threshold,
+            ));
         }
         Ok(())
     }

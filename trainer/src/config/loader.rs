@@ -71,7 +71,9 @@ impl ResolvedConfig {
         for s in &self.sets {
             header.push_str(&format!("#   --set {s}\n"));
         }
-        header + &toml::to_string_pretty(&self.config).unwrap_or_else(|e| format!("# cannot serialise: {e}\n"))
+        header
+            + &toml::to_string_pretty(&self.config)
+                .unwrap_or_else(|e| format!("# cannot serialise: {e}\n"))
     }
 }
 
@@ -85,11 +87,20 @@ pub fn load(path: &Path, sets: &[String]) -> Result<ResolvedConfig, ConfigError>
     let mut next = Some(path.to_path_buf());
     while let Some(p) = next.take() {
         let canon = p.canonicalize().unwrap_or_else(|_| p.clone());
-        if chain.iter().any(|(q, _)| q.canonicalize().unwrap_or_else(|_| q.clone()) == canon) {
+        if chain
+            .iter()
+            .any(|(q, _)| q.canonicalize().unwrap_or_else(|_| q.clone()) == canon)
+        {
             let names: Vec<String> = chain.iter().map(|(q, _)| q.display().to_string()).collect();
-            return Err(ConfigError::Cycle { path: p, chain: names.join(" → ") });
+            return Err(ConfigError::Cycle {
+                path: p,
+                chain: names.join(" → "),
+            });
         }
-        let text = std::fs::read_to_string(&p).map_err(|source| ConfigError::Read { path: p.clone(), source })?;
+        let text = std::fs::read_to_string(&p).map_err(|source| ConfigError::Read {
+            path: p.clone(),
+            source,
+        })?;
         let table = check_file(&p, &text)?;
         if let Some(parent) = table.get("extends") {
             let Some(parent) = parent.as_str() else {
@@ -109,7 +120,11 @@ pub fn load(path: &Path, sets: &[String]) -> Result<ResolvedConfig, ConfigError>
         merge(&mut merged, t);
     }
     let config = finish(merged, sets)?;
-    Ok(ResolvedConfig { config, files: chain.into_iter().map(|(p, _)| p).collect(), sets: sets.to_vec() })
+    Ok(ResolvedConfig {
+        config,
+        files: chain.into_iter().map(|(p, _)| p).collect(),
+        sets: sets.to_vec(),
+    })
 }
 
 /// Like [`load`] for config text that has no `extends` (tests, `--resume` of a resolved config).
@@ -119,20 +134,36 @@ pub fn load(path: &Path, sets: &[String]) -> Result<ResolvedConfig, ConfigError>
 pub fn load_str(name: &str, text: &str, sets: &[String]) -> Result<ResolvedConfig, ConfigError> {
     let mut t = check_file(Path::new(name), text)?;
     if t.remove("extends").is_some() {
-        return Err(ConfigError::Key { origin: name.into(), message: "`extends` is not allowed here".into() });
+        return Err(ConfigError::Key {
+            origin: name.into(),
+            message: "`extends` is not allowed here".into(),
+        });
     }
     let config = finish(t, sets)?;
-    Ok(ResolvedConfig { config, files: vec![PathBuf::from(name)], sets: sets.to_vec() })
+    Ok(ResolvedConfig {
+        config,
+        files: vec![PathBuf::from(name)],
+        sets: sets.to_vec(),
+    })
 }
 
 fn finish(mut merged: toml::Table, sets: &[String]) -> Result<JobConfig, ConfigError> {
     for s in sets {
         let (key, value) = parse_set(s)?;
-        set_path(&mut merged, &key, value).map_err(|message| ConfigError::Key { origin: format!("--set {s}"), message })?;
+        set_path(&mut merged, &key, value).map_err(|message| ConfigError::Key {
+            origin: format!("--set {s}"),
+            message,
+        })?;
         // Type-check after each override so the error names the --set that broke it.
-        typed(&merged).map_err(|message| ConfigError::Key { origin: format!("--set {s}"), message })?;
+        typed(&merged).map_err(|message| ConfigError::Key {
+            origin: format!("--set {s}"),
+            message,
+        })?;
     }
-    let config = typed(&merged).map_err(|message| ConfigError::Key { origin: "config".into(), message })?;
+    let config = typed(&merged).map_err(|message| ConfigError::Key {
+        origin: "config".into(),
+        message,
+    })?;
     config.validate().map_err(ConfigError::Invalid)?;
     Ok(config)
 }
@@ -142,7 +173,9 @@ fn finish(mut merged: toml::Table, sets: &[String]) -> Result<JobConfig, ConfigE
 /// # Errors
 /// [`ConfigError::BadSet`] without `=` or with an empty key.
 pub fn parse_set(s: &str) -> Result<(String, toml::Value), ConfigError> {
-    let Some((k, v)) = s.split_once('=') else { return Err(ConfigError::BadSet(s.into())) };
+    let Some((k, v)) = s.split_once('=') else {
+        return Err(ConfigError::BadSet(s.into()));
+    };
     let k = k.trim();
     if k.is_empty() || k.split('.').any(str::is_empty) {
         return Err(ConfigError::BadSet(s.into()));
@@ -159,10 +192,17 @@ fn set_path(t: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), St
     let parts: Vec<&str> = key.split('.').collect();
     let mut cur = t;
     for (i, p) in parts[..parts.len() - 1].iter().enumerate() {
-        let entry = cur.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        let entry = cur
+            .entry(p.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
         cur = match entry {
             toml::Value::Table(t) => t,
-            _ => return Err(format!("`{}` is a value, not a section", parts[..=i].join("."))),
+            _ => {
+                return Err(format!(
+                    "`{}` is a value, not a section",
+                    parts[..=i].join(".")
+                ));
+            }
         };
     }
     cur.insert(parts[parts.len() - 1].to_string(), value);
@@ -187,10 +227,14 @@ fn check_file(path: &Path, text: &str) -> Result<toml::Table, ConfigError> {
         line: e.span().map(|s| line_of(text, s.start)).unwrap_or(1),
         message: e.message().to_string(),
     })?;
-    let has_preset = matches!(table.get("model"), Some(toml::Value::Table(m)) if m.contains_key("preset"));
+    let has_preset =
+        matches!(table.get("model"), Some(toml::Value::Table(m)) if m.contains_key("preset"));
     if has_preset {
         // The preset expands into keys the file does not spell out, so check the expanded table.
-        typed(&table).map_err(|message| ConfigError::Key { origin: path.display().to_string(), message })?;
+        typed(&table).map_err(|message| ConfigError::Key {
+            origin: path.display().to_string(),
+            message,
+        })?;
         return Ok(table);
     }
     let de = toml::Deserializer::parse(text).map_err(|e| ConfigError::Syntax {
@@ -199,7 +243,11 @@ fn check_file(path: &Path, text: &str) -> Result<toml::Table, ConfigError> {
         message: e.message().to_string(),
     })?;
     if let Err(e) = serde_path_to_error::deserialize::<_, JobConfig>(de) {
-        let line = e.inner().span().map(|s| line_of(text, s.start)).unwrap_or(1);
+        let line = e
+            .inner()
+            .span()
+            .map(|s| line_of(text, s.start))
+            .unwrap_or(1);
         return Err(ConfigError::Key {
             origin: format!("{}:{line}", path.display()),
             message: describe(&e.path().to_string(), e.inner().message()),
@@ -212,18 +260,26 @@ fn typed(t: &toml::Table) -> Result<JobConfig, String> {
     let t = expand_presets(t)?;
     let text = toml::to_string(&t).map_err(|e| e.to_string())?;
     let de = toml::Deserializer::parse(&text).map_err(|e| e.message().to_string())?;
-    serde_path_to_error::deserialize::<_, JobConfig>(de).map_err(|e| describe(&e.path().to_string(), e.inner().message()))
+    serde_path_to_error::deserialize::<_, JobConfig>(de)
+        .map_err(|e| describe(&e.path().to_string(), e.inner().message()))
 }
 
 /// `model.preset = "tiny" | "paper"` starts the model section from that preset's numbers; the
 /// other keys of the section override them.
 fn expand_presets(t: &toml::Table) -> Result<toml::Table, String> {
     let mut t = t.clone();
-    let Some(toml::Value::Table(model)) = t.get_mut("model") else { return Ok(t) };
-    let Some(p) = model.remove("preset") else { return Ok(t) };
-    let preset: momad_model::Preset =
-        p.clone().try_into().map_err(|_| format!("`model.preset` cannot be `{p}`; allowed values: tiny, paper"))?;
-    let base = toml::Table::try_from(momad_model::ModelConfig::preset(preset)).map_err(|e| e.to_string())?;
+    let Some(toml::Value::Table(model)) = t.get_mut("model") else {
+        return Ok(t);
+    };
+    let Some(p) = model.remove("preset") else {
+        return Ok(t);
+    };
+    let preset: momad_model::Preset = p
+        .clone()
+        .try_into()
+        .map_err(|_| format!("`model.preset` cannot be `{p}`; allowed values: tiny, paper"))?;
+    let base = toml::Table::try_from(momad_model::ModelConfig::preset(preset))
+        .map_err(|e| e.to_string())?;
     let mut merged = base;
     merge(&mut merged, std::mem::take(model));
     *model = merged;
@@ -237,8 +293,17 @@ fn describe(path: &str, message: &str) -> String {
     if let Some(rest) = message.strip_prefix("unknown field `") {
         let (field, tail) = rest.split_once('`').unwrap_or((rest, ""));
         // The path ends with the unknown field itself.
-        let section = section.strip_suffix(field).unwrap_or(section).trim_end_matches('.');
-        let join = |k: &str| if section.is_empty() { k.to_string() } else { format!("{section}.{k}") };
+        let section = section
+            .strip_suffix(field)
+            .unwrap_or(section)
+            .trim_end_matches('.');
+        let join = |k: &str| {
+            if section.is_empty() {
+                k.to_string()
+            } else {
+                format!("{section}.{k}")
+            }
+        };
         let allowed: Vec<&str> = tail.split('`').skip(1).step_by(2).collect();
         let key = join(field);
         let best = allowed
@@ -251,20 +316,39 @@ fn describe(path: &str, message: &str) -> String {
             msg.push_str(&format!("; did you mean `{}`?", join(b)));
         }
         if !allowed.is_empty() {
-            msg.push_str(&format!(" (allowed in {}: {})", if section.is_empty() { "the top level" } else { section }, allowed.join(", ")));
+            msg.push_str(&format!(
+                " (allowed in {}: {})",
+                if section.is_empty() {
+                    "the top level"
+                } else {
+                    section
+                },
+                allowed.join(", ")
+            ));
         }
         return msg;
     }
     if let Some(rest) = message.strip_prefix("unknown variant `") {
         let (variant, tail) = rest.split_once('`').unwrap_or((rest, ""));
         let allowed: Vec<&str> = tail.split('`').skip(1).step_by(2).collect();
-        return format!("`{section}` cannot be `{variant}`; allowed values: {}", allowed.join(", "));
+        return format!(
+            "`{section}` cannot be `{variant}`; allowed values: {}",
+            allowed.join(", ")
+        );
     }
-    if section.is_empty() { message.to_string() } else { format!("`{section}`: {message}") }
+    if section.is_empty() {
+        message.to_string()
+    } else {
+        format!("`{section}`: {message}")
+    }
 }
 
 fn line_of(text: &str, byte: usize) -> usize {
-    text[..byte.min(text.len())].bytes().filter(|b| *b == b'\n').count() + 1
+    text[..byte.min(text.len())]
+        .bytes()
+        .filter(|b| *b == b'\n')
+        .count()
+        + 1
 }
 
 #[cfg(test)]
@@ -287,13 +371,25 @@ mod tests {
     #[test]
     fn precedence_set_over_file_over_extends_over_defaults() {
         let d = tmp("prec");
-        write(&d, "base.toml", "[train]\nsteps = 7\nlr = 0.001\nbatch = 3\n");
-        let leaf = write(&d, "leaf.toml", "extends = \"base.toml\"\n[train]\nsteps = 9\n");
+        write(
+            &d,
+            "base.toml",
+            "[train]\nsteps = 7\nlr = 0.001\nbatch = 3\n",
+        );
+        let leaf = write(
+            &d,
+            "leaf.toml",
+            "extends = \"base.toml\"\n[train]\nsteps = 9\n",
+        );
         let r = load(&leaf, &["train.lr=0.5".into()]).unwrap();
         assert_eq!(r.config.train.steps, 9, "file beats extends");
         assert_eq!(r.config.train.batch, 3, "extends beats defaults");
         assert_eq!(r.config.train.lr, 0.5, "--set beats file");
-        assert_eq!(r.config.train.weight_decay, JobConfig::default().train.weight_decay, "defaults fill the rest");
+        assert_eq!(
+            r.config.train.weight_decay,
+            JobConfig::default().train.weight_decay,
+            "defaults fill the rest"
+        );
         assert_eq!(r.files.len(), 2);
         assert!(r.config.extends.is_none());
         // The resolved TOML reloads to the same config.
@@ -307,36 +403,73 @@ mod tests {
         let p = write(&d, "x.toml", "[train]\nsteps = 3\nlrr = 0.1\n");
         let e = load(&p, &[]).unwrap_err().to_string();
         assert!(e.contains("x.toml:3"), "{e}");
-        assert!(e.contains("unknown key `train.lrr`; did you mean `train.lr`?"), "{e}");
+        assert!(
+            e.contains("unknown key `train.lrr`; did you mean `train.lr`?"),
+            "{e}"
+        );
     }
 
     #[test]
     fn unknown_key_in_set_names_the_set() {
-        let e = load_str("c.toml", "", &["train.stpes=4".into()]).unwrap_err().to_string();
-        assert!(e.starts_with("--set train.stpes=4: unknown key `train.stpes`; did you mean `train.steps`?"), "{e}");
-        let e = load_str("c.toml", "", &["trian.steps=4".into()]).unwrap_err().to_string();
-        assert!(e.contains("unknown key `trian`; did you mean `train`?"), "{e}");
+        let e = load_str("c.toml", "", &["train.stpes=4".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with(
+                "--set train.stpes=4: unknown key `train.stpes`; did you mean `train.steps`?"
+            ),
+            "{e}"
+        );
+        let e = load_str("c.toml", "", &["trian.steps=4".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("unknown key `trian`; did you mean `train`?"),
+            "{e}"
+        );
     }
 
     #[test]
     fn bad_values_name_key_and_value() {
-        let e = load_str("c.toml", "", &["train.batch=0".into()]).unwrap_err().to_string();
+        let e = load_str("c.toml", "", &["train.batch=0".into()])
+            .unwrap_err()
+            .to_string();
         assert_eq!(e, "invalid config: train.batch must be >= 1, got 0");
-        let e = load_str("c.toml", "", &["data.source=ftp".into()]).unwrap_err().to_string();
-        assert!(e.contains("`data.source` cannot be `ftp`; allowed values: tree, shards"), "{e}");
-        let e = load_str("c.toml", "", &["train.steps=many".into()]).unwrap_err().to_string();
+        let e = load_str("c.toml", "", &["data.source=ftp".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("`data.source` cannot be `ftp`; allowed values: tree, shards"),
+            "{e}"
+        );
+        let e = load_str("c.toml", "", &["train.steps=many".into()])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("train.steps"), "{e}");
-        assert!(matches!(load_str("c.toml", "", &["nokey".into()]), Err(ConfigError::BadSet(_))));
+        assert!(matches!(
+            load_str("c.toml", "", &["nokey".into()]),
+            Err(ConfigError::BadSet(_))
+        ));
     }
 
     #[test]
     fn model_preset_is_expanded_and_overridable() {
-        let r = load_str("c.toml", "[model]\npreset = \"paper\"\nembed_dims = 128\n", &[]).unwrap();
+        let r = load_str(
+            "c.toml",
+            "[model]\npreset = \"paper\"\nembed_dims = 128\n",
+            &[],
+        )
+        .unwrap();
         let paper = momad_model::ModelConfig::preset(momad_model::Preset::Paper);
         assert_eq!(r.config.model.embed_dims, 128);
         assert_eq!(r.config.model.image_width, paper.image_width);
-        assert_ne!(paper.image_width, momad_model::ModelConfig::default().image_width);
-        let e = load_str("c.toml", "", &["model.preset=huge".into()]).unwrap_err().to_string();
+        assert_ne!(
+            paper.image_width,
+            momad_model::ModelConfig::default().image_width
+        );
+        let e = load_str("c.toml", "", &["model.preset=huge".into()])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("allowed values: tiny, paper"), "{e}");
     }
 
@@ -349,6 +482,9 @@ mod tests {
         let a = write(&d, "a.toml", "extends = \"b.toml\"\n");
         write(&d, "b.toml", "extends = \"a.toml\"\n");
         assert!(matches!(load(&a, &[]), Err(ConfigError::Cycle { .. })));
-        assert!(matches!(load(&d.join("missing.toml"), &[]), Err(ConfigError::Read { .. })));
+        assert!(matches!(
+            load(&d.join("missing.toml"), &[]),
+            Err(ConfigError::Read { .. })
+        ));
     }
 }

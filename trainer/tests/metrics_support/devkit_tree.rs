@@ -128,13 +128,18 @@ fn max_speed(category: &str) -> f64 {
 }
 
 fn attribute_for(category: &str, speed: f64, rng: &mut ChaCha8Rng) -> Option<&'static str> {
-    let pick = |r: f64, options: &[&'static str]| options[((r * options.len() as f64) as usize).min(options.len() - 1)];
+    let pick = |r: f64, options: &[&'static str]| {
+        options[((r * options.len() as f64) as usize).min(options.len() - 1)]
+    };
     let class = DetClass::from_category(category);
     let base = match class {
         Some(DetClass::Pedestrian) => Some(if speed > 0.3 {
             "pedestrian.moving"
         } else {
-            pick(rng.random(), &["pedestrian.standing", "pedestrian.sitting_lying_down"])
+            pick(
+                rng.random(),
+                &["pedestrian.standing", "pedestrian.sitting_lying_down"],
+            )
         }),
         Some(DetClass::Bicycle | DetClass::Motorcycle) => Some(if speed > 0.5 {
             "cycle.with_rider"
@@ -151,7 +156,11 @@ fn attribute_for(category: &str, speed: f64, rng: &mut ChaCha8Rng) -> Option<&'s
         None => None,
     };
     // Some annotations lack their attribute (about 0.4 % in the real data; more here).
-    if base.is_some() && rng.random::<f64>() < 0.1 { None } else { base }
+    if base.is_some() && rng.random::<f64>() < 0.1 {
+        None
+    } else {
+        base
+    }
 }
 
 impl DevkitTree {
@@ -160,15 +169,20 @@ impl DevkitTree {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut samples = Vec::new();
         for scene in 0..SCENES {
-            let (start, yaw): ([f64; 2], f64) =
-                if scene == 0 { ([600.25, 1200.5], 0.0) } else { ([1650.0, 2100.0], 0.7) };
+            let (start, yaw): ([f64; 2], f64) = if scene == 0 {
+                ([600.25, 1200.5], 0.0)
+            } else {
+                ([1650.0, 2100.0], 0.7)
+            };
             for frame in 0..FRAMES {
                 let d = 2.5 * frame as f64;
                 samples.push(TreeSample {
                     token: format!("sample-{scene}-{frame}"),
                     scene,
                     frame,
-                    timestamp: 1_533_000_000_000_000 + scene as i64 * 100_000_000 + frame as i64 * 500_000,
+                    timestamp: 1_533_000_000_000_000
+                        + scene as i64 * 100_000_000
+                        + frame as i64 * 500_000,
                     ego_translation: [start[0] + d * yaw.cos(), start[1] + d * yaw.sin(), 0.0],
                     ego_yaw: yaw,
                 });
@@ -213,11 +227,18 @@ impl DevkitTree {
                     let across = rng.random_range(-45.0..45.0);
                     let e = ego(scene, frames[0]);
                     let (s, c) = f64::sin_cos(heading);
-                    let start =
-                        [e[0] + c * along - s * across, e[1] + s * along + c * across, rng.random_range(0.3..1.5)];
+                    let start = [
+                        e[0] + c * along - s * across,
+                        e[1] + s * along + c * across,
+                        rng.random_range(0.3..1.5),
+                    ];
                     let yaw = rng.random_range(-PI..PI);
                     let top = max_speed(category);
-                    let speed = if top == 0.0 || rng.random::<f64>() < 0.3 { 0.0 } else { rng.random_range(0.0..top) };
+                    let speed = if top == 0.0 || rng.random::<f64>() < 0.3 {
+                        0.0
+                    } else {
+                        rng.random_range(0.0..top)
+                    };
                     specs.push(InstanceSpec {
                         category,
                         scene,
@@ -236,23 +257,39 @@ impl DevkitTree {
             let e = ego(0, frame);
             [e[0] + dx, e[1] + dy, 0.8]
         };
-        let fixed = |category: &'static str, frames: Vec<usize>, start: [f64; 3], yaw: f64| InstanceSpec {
-            category,
-            scene: 0,
-            frames,
-            start,
-            velocity: [0.0, 0.0],
-            yaw,
-            size_wlh: size_of(category),
-            fixed_points: Some((12, 0)),
-        };
+        let fixed =
+            |category: &'static str, frames: Vec<usize>, start: [f64; 3], yaw: f64| InstanceSpec {
+                category,
+                scene: 0,
+                frames,
+                start,
+                velocity: [0.0, 0.0],
+                yaw,
+                size_wlh: size_of(category),
+                fixed_points: Some((12, 0)),
+            };
         specs.push(fixed("vehicle.car", vec![2], at(2, 30.0, 40.0), 0.3)); // exactly 50 m: dropped
         specs.push(fixed("vehicle.car", vec![2], at(2, 29.75, 40.0), 1.0)); // just inside
-        specs.push(fixed("human.pedestrian.adult", vec![3], at(3, 24.0, -32.0), 0.0)); // exactly 40 m
-        specs.push(fixed("movable_object.barrier", vec![1], at(1, -18.0, 24.0), 0.5)); // exactly 30 m
+        specs.push(fixed(
+            "human.pedestrian.adult",
+            vec![3],
+            at(3, 24.0, -32.0),
+            0.0,
+        )); // exactly 40 m
+        specs.push(fixed(
+            "movable_object.barrier",
+            vec![1],
+            at(1, -18.0, 24.0),
+            0.5,
+        )); // exactly 30 m
         // A bicycle rack with two bicycles inside and a motorcycle just outside, all static.
         let all: Vec<usize> = (0..FRAMES).collect();
-        specs.push(fixed("static_object.bicycle_rack", all.clone(), at(0, 10.0, 6.0), 0.0));
+        specs.push(fixed(
+            "static_object.bicycle_rack",
+            all.clone(),
+            at(0, 10.0, 6.0),
+            0.0,
+        ));
         specs.push(fixed("vehicle.bicycle", all.clone(), at(0, 10.5, 6.2), 0.1));
         specs.push(fixed("vehicle.bicycle", all.clone(), at(0, 9.2, 5.5), -0.1));
         specs.push(fixed("vehicle.motorcycle", all, at(0, 10.0, 8.0), 0.0));
@@ -266,8 +303,16 @@ impl DevkitTree {
             for (i, &frame) in spec.frames.iter().enumerate() {
                 let dt = 0.5 * (frame - spec.frames[0]) as f64;
                 let (num_lidar_pts, num_radar_pts) = spec.fixed_points.unwrap_or_else(|| {
-                    let lidar = if rng.random::<f64>() < 0.12 { 0 } else { rng.random_range(1..60) };
-                    let radar = if rng.random::<f64>() < 0.6 { 0 } else { rng.random_range(1..10) };
+                    let lidar = if rng.random::<f64>() < 0.12 {
+                        0
+                    } else {
+                        rng.random_range(1..60)
+                    };
+                    let radar = if rng.random::<f64>() < 0.6 {
+                        0
+                    } else {
+                        rng.random_range(1..10)
+                    };
                     (lidar, radar)
                 });
                 annotations.push(TreeAnnotation {
@@ -285,12 +330,24 @@ impl DevkitTree {
                     attribute: attribute_for(spec.category, speed, &mut rng),
                     num_lidar_pts,
                     num_radar_pts,
-                    prev: if i == 0 { None } else { Some(first_ann + i - 1) },
-                    next: if i + 1 == spec.frames.len() { None } else { Some(first_ann + i + 1) },
+                    prev: if i == 0 {
+                        None
+                    } else {
+                        Some(first_ann + i - 1)
+                    },
+                    next: if i + 1 == spec.frames.len() {
+                        None
+                    } else {
+                        Some(first_ann + i + 1)
+                    },
                 });
             }
         }
-        Self { samples, annotations, instances }
+        Self {
+            samples,
+            annotations,
+            instances,
+        }
     }
 
     /// The devkit's `box_velocity(token)[:2]` of annotation `a` (`None` where it is NaN).
@@ -304,11 +361,18 @@ impl DevkitTree {
         let t_last = 1e-6 * self.samples[last.sample].timestamp as f64;
         let t_first = 1e-6 * self.samples[first.sample].timestamp as f64;
         let dt = t_last - t_first;
-        let max_dt = if cur.prev.is_some() && cur.next.is_some() { 3.0 } else { 1.5 };
+        let max_dt = if cur.prev.is_some() && cur.next.is_some() {
+            3.0
+        } else {
+            1.5
+        };
         if dt > max_dt {
             return None;
         }
-        Some([(last.translation[0] - first.translation[0]) / dt, (last.translation[1] - first.translation[1]) / dt])
+        Some([
+            (last.translation[0] - first.translation[0]) / dt,
+            (last.translation[1] - first.translation[1]) / dt,
+        ])
     }
 
     /// The GT side of the detection evaluation, one entry per sample (no predictions yet): detection
@@ -318,8 +382,12 @@ impl DevkitTree {
             .iter()
             .enumerate()
             .map(|(si, s)| {
-                let anns: Vec<(usize, &TreeAnnotation)> =
-                    self.annotations.iter().enumerate().filter(|(_, a)| a.sample == si).collect();
+                let anns: Vec<(usize, &TreeAnnotation)> = self
+                    .annotations
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, a)| a.sample == si)
+                    .collect();
                 DetectionSample {
                     token: s.token.clone(),
                     ego_translation: s.ego_translation,
@@ -361,20 +429,40 @@ impl DevkitTree {
             let text = serde_json::to_string(&v).map_err(std::io::Error::other)?;
             std::fs::write(tables.join(format!("{name}.json")), text)
         };
-        let cat_token =
-            |name: &str| format!("cat-{}", CATEGORIES.iter().position(|c| *c == name).unwrap_or(usize::MAX));
-        let attr_token =
-            |name: &str| format!("attr-{}", ATTRIBUTES.iter().position(|c| *c == name).unwrap_or(usize::MAX));
+        let cat_token = |name: &str| {
+            format!(
+                "cat-{}",
+                CATEGORIES
+                    .iter()
+                    .position(|c| *c == name)
+                    .unwrap_or(usize::MAX)
+            )
+        };
+        let attr_token = |name: &str| {
+            format!(
+                "attr-{}",
+                ATTRIBUTES
+                    .iter()
+                    .position(|c| *c == name)
+                    .unwrap_or(usize::MAX)
+            )
+        };
         write(
             "category",
             Value::Array(
-                CATEGORIES.iter().map(|c| json!({"token": cat_token(c), "name": c, "description": ""})).collect(),
+                CATEGORIES
+                    .iter()
+                    .map(|c| json!({"token": cat_token(c), "name": c, "description": ""}))
+                    .collect(),
             ),
         )?;
         write(
             "attribute",
             Value::Array(
-                ATTRIBUTES.iter().map(|a| json!({"token": attr_token(a), "name": a, "description": ""})).collect(),
+                ATTRIBUTES
+                    .iter()
+                    .map(|a| json!({"token": attr_token(a), "name": a, "description": ""}))
+                    .collect(),
             ),
         )?;
         write(
@@ -387,7 +475,10 @@ impl DevkitTree {
                     .collect(),
             ),
         )?;
-        write("sensor", json!([{"token": "sensor-lidar", "channel": "LIDAR_TOP", "modality": "lidar"}]))?;
+        write(
+            "sensor",
+            json!([{"token": "sensor-lidar", "channel": "LIDAR_TOP", "modality": "lidar"}]),
+        )?;
         let lidar_rot = yaw_quat(-PI / 2.0);
         write(
             "calibrated_sensor",
@@ -424,7 +515,11 @@ impl DevkitTree {
         )?;
         let chain = |s: &TreeSample, prefix: &str, d: isize| -> String {
             let f = s.frame as isize + d;
-            if f < 0 || f >= FRAMES as isize { String::new() } else { format!("{prefix}-{}-{f}", s.scene) }
+            if f < 0 || f >= FRAMES as isize {
+                String::new()
+            } else {
+                format!("{prefix}-{}-{f}", s.scene)
+            }
         };
         write(
             "sample",
@@ -473,7 +568,10 @@ impl DevkitTree {
                     .collect(),
             ),
         )?;
-        let tok = |i: Option<usize>| i.map(|i| self.annotations[i].token.clone()).unwrap_or_default();
+        let tok = |i: Option<usize>| {
+            i.map(|i| self.annotations[i].token.clone())
+                .unwrap_or_default()
+        };
         write(
             "sample_annotation",
             Value::Array(
@@ -496,8 +594,9 @@ impl DevkitTree {
 
 /// A valid 1×1 grayscale PNG.
 const PNG_1X1: &[u8] = &[
-    0x89, 0x50, 0x4E, 0x47, 0x0D, 0x0A, 0x1A, 0x0A, 0x00, 0x00, 0x00, 0x0D, 0x49, 0x48, 0x44, 0x52, 0x00, 0x00, 0x00,
-    0x01, 0x00, 0x00, 0x00, 0x01, 0x08, 0x00, 0x00, 0x00, 0x00, 0x3A, 0x7E, 0x9B, 0x55, 0x00, 0x00, 0x00, 0x0A, 0x49,
-    0x44, 0x41, 0x54, 0x78, 0x9C, 0x63, 0x60, 0x00, 0x00, 0x00, 0x02, 0x00, 0x01, 0x48, 0xAF, 0xA4, 0x71, 0x00, 0x00,
-    0x00, 0x00, 0x49, 0x45, 0x4E, 0x44, 0xAE, 0x42, 0x60, 0x82,
+    0x89, 0x50, 0x4E, 0x47, 0x0D, 0x0A, 0x1A, 0x0A, 0x00, 0x00, 0x00, 0x0D, 0x49, 0x48, 0x44, 0x52,
+    0x00, 0x00, 0x00, 0x01, 0x00, 0x00, 0x00, 0x01, 0x08, 0x00, 0x00, 0x00, 0x00, 0x3A, 0x7E, 0x9B,
+    0x55, 0x00, 0x00, 0x00, 0x0A, 0x49, 0x44, 0x41, 0x54, 0x78, 0x9C, 0x63, 0x60, 0x00, 0x00, 0x00,
+    0x02, 0x00, 0x01, 0x48, 0xAF, 0xA4, 0x71, 0x00, 0x00, 0x00, 0x00, 0x49, 0x45, 0x4E, 0x44, 0xAE,
+    0x42, 0x60, 0x82,
 ];

@@ -13,7 +13,11 @@ use std::process::Command;
 pub fn oracle_python() -> PathBuf {
     if let Ok(p) = std::env::var("MOMAD_ORACLE_PYTHON") {
         let p = PathBuf::from(p);
-        assert!(p.exists(), "MOMAD_ORACLE_PYTHON={} does not exist", p.display());
+        assert!(
+            p.exists(),
+            "MOMAD_ORACLE_PYTHON={} does not exist",
+            p.display()
+        );
         return p;
     }
     let p = workspace_root().join("target/oracle-venv/bin/python");
@@ -27,7 +31,10 @@ pub fn oracle_python() -> PathBuf {
 
 /// The workspace root (the trainer crate's parent).
 pub fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."))
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."))
 }
 
 /// An oracle script under `tests/oracles/`.
@@ -44,7 +51,12 @@ pub fn run_oracle(script: &str, args: &[&std::ffi::OsStr]) {
         .args(args)
         .output()
         .unwrap_or_else(|e| panic!("cannot run the oracle {script}: {e}"));
-    assert!(out.status.success(), "oracle {script} failed ({}):\n{}", out.status, String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "oracle {script} failed ({}):\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 /// A fresh scratch directory, removed on drop.
@@ -55,9 +67,11 @@ impl ScratchDir {
     pub fn new(name: &str) -> Self {
         let p = std::env::temp_dir().join(format!("momad-{name}-{}", std::process::id()));
         if p.exists() {
-            std::fs::remove_dir_all(&p).unwrap_or_else(|e| panic!("cannot clear {}: {e}", p.display()));
+            std::fs::remove_dir_all(&p)
+                .unwrap_or_else(|e| panic!("cannot clear {}: {e}", p.display()));
         }
-        std::fs::create_dir_all(&p).unwrap_or_else(|e| panic!("cannot create {}: {e}", p.display()));
+        std::fs::create_dir_all(&p)
+            .unwrap_or_else(|e| panic!("cannot create {}: {e}", p.display()));
         Self(p)
     }
 

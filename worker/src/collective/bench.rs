@@ -27,11 +27,11 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
+use super::Collective;
 use super::error::CollectiveError;
 use super::iceoryx::IceoryxCollective;
 use super::job_resources::cleanup_job_in;
 use super::job_spec::{DEFAULT_RUNTIME_DIR, JobSpec};
-use super::Collective;
 
 /// The hidden subcommand the `momad` binary routes to [`bench_rank_main`].
 pub const RANK_SUBCOMMAND: &str = "__allreduce-bench-rank";
@@ -117,7 +117,9 @@ pub enum BenchError {
         detail: String,
     },
     /// The rank processes did not finish within the watchdog timeout; they were killed.
-    #[error("the {bytes}-byte all-reduce benchmark did not finish within {timeout:?}; its ranks were killed")]
+    #[error(
+        "the {bytes}-byte all-reduce benchmark did not finish within {timeout:?}; its ranks were killed"
+    )]
     Watchdog {
         /// The buffer size being measured.
         bytes: usize,
@@ -150,7 +152,10 @@ struct RankReport {
 ///
 /// # Errors
 /// [`BenchError`]; rank processes are killed and the benchmark job cleaned up on every path.
-pub fn run_allreduce_bench(exe: &Path, opts: &AllReduceBenchOptions) -> Result<Vec<AllReduceRecord>, BenchError> {
+pub fn run_allreduce_bench(
+    exe: &Path,
+    opts: &AllReduceBenchOptions,
+) -> Result<Vec<AllReduceRecord>, BenchError> {
     validate(opts)?;
     let mut records = Vec::with_capacity(opts.sizes.len());
     for (index, &bytes) in opts.sizes.iter().enumerate() {
@@ -189,7 +194,9 @@ fn validate(opts: &AllReduceBenchOptions) -> Result<(), BenchError> {
         return invalid("at least one size is needed".into());
     }
     if let Some(bad) = opts.sizes.iter().find(|s| **s == 0 || **s % 4 != 0) {
-        return invalid(format!("sizes must be positive multiples of 4 bytes, got {bad}"));
+        return invalid(format!(
+            "sizes must be positive multiples of 4 bytes, got {bad}"
+        ));
     }
     Ok(())
 }
@@ -209,10 +216,18 @@ impl Drop for Ranks {
 }
 
 /// Spawns the ranks for one size and returns each rank's timings.
-fn run_ranks(exe: &Path, opts: &AllReduceBenchOptions, job_id: &str, n_floats: usize) -> Result<Vec<Vec<f64>>, BenchError> {
+fn run_ranks(
+    exe: &Path,
+    opts: &AllReduceBenchOptions,
+    job_id: &str,
+    n_floats: usize,
+) -> Result<Vec<Vec<f64>>, BenchError> {
     let bytes = n_floats * 4;
     let scratch = std::env::temp_dir().join(format!("momad-{job_id}"));
-    let io_err = |path: &Path, source| BenchError::Io { path: path.to_path_buf(), source };
+    let io_err = |path: &Path, source| BenchError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
     fs::create_dir_all(&scratch).map_err(|e| io_err(&scratch, e))?;
     let result = spawn_and_collect(exe, opts, job_id, n_floats, &scratch, bytes);
     fs::remove_dir_all(&scratch).ok();
@@ -227,7 +242,10 @@ fn spawn_and_collect(
     scratch: &Path,
     bytes: usize,
 ) -> Result<Vec<Vec<f64>>, BenchError> {
-    let io_err = |path: &Path, source| BenchError::Io { path: path.to_path_buf(), source };
+    let io_err = |path: &Path, source| BenchError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
     let rank_timeout = opts.timeout.min(Duration::from_secs(600));
     let mut ranks = Ranks(Vec::with_capacity(opts.world_size));
     for rank in 0..opts.world_size {
@@ -235,12 +253,23 @@ fn spawn_and_collect(
         let stderr = fs::File::create(&stderr_path).map_err(|e| io_err(&stderr_path, e))?;
         let child = Command::new(exe)
             .args(&opts.rank_argv_prefix)
-            .args(rank_args(opts, job_id, rank, n_floats, rank_timeout, &scratch.join(format!("rank{rank}.json"))))
+            .args(rank_args(
+                opts,
+                job_id,
+                rank,
+                n_floats,
+                rank_timeout,
+                &scratch.join(format!("rank{rank}.json")),
+            ))
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(stderr)
             .spawn()
-            .map_err(|source| BenchError::Spawn { rank, exe: exe.to_path_buf(), source })?;
+            .map_err(|source| BenchError::Spawn {
+                rank,
+                exe: exe.to_path_buf(),
+                source,
+            })?;
         ranks.0.push(child);
     }
 
@@ -253,7 +282,10 @@ fn spawn_and_collect(
             }
         }
         if Instant::now() >= deadline {
-            return Err(BenchError::Watchdog { bytes, timeout: opts.timeout });
+            return Err(BenchError::Watchdog {
+                bytes,
+                timeout: opts.timeout,
+            });
         }
         std::thread::sleep(Duration::from_millis(5));
     }
@@ -261,20 +293,53 @@ fn spawn_and_collect(
     let mut times = Vec::with_capacity(opts.world_size);
     for (rank, status) in statuses.into_iter().enumerate() {
         let out = scratch.join(format!("rank{rank}.json"));
-        let report: Option<RankReport> = fs::read_to_string(&out).ok().and_then(|t| serde_json::from_str(&t).ok());
-        let failed = |detail: String| BenchError::RankFailed { rank, bytes, detail };
+        let report: Option<RankReport> = fs::read_to_string(&out)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok());
+        let failed = |detail: String| BenchError::RankFailed {
+            rank,
+            bytes,
+            detail,
+        };
         match (status, report) {
-            (Some(s), Some(RankReport { error: None, times_ms, .. })) if s.success() => {
+            (
+                Some(s),
+                Some(RankReport {
+                    error: None,
+                    times_ms,
+                    ..
+                }),
+            ) if s.success() => {
                 if times_ms.len() != opts.iterations {
-                    return Err(failed(format!("reported {} timings, expected {}", times_ms.len(), opts.iterations)));
+                    return Err(failed(format!(
+                        "reported {} timings, expected {}",
+                        times_ms.len(),
+                        opts.iterations
+                    )));
                 }
                 times.push(times_ms);
             }
-            (_, Some(RankReport { error: Some(error), .. })) => return Err(failed(error)),
+            (
+                _,
+                Some(RankReport {
+                    error: Some(error), ..
+                }),
+            ) => return Err(failed(error)),
             (status, _) => {
-                let stderr = fs::read_to_string(scratch.join(format!("rank{rank}.stderr"))).unwrap_or_default();
-                let tail: String = stderr.lines().rev().take(5).collect::<Vec<_>>().into_iter().rev().collect::<Vec<_>>().join(" | ");
-                return Err(failed(format!("exited with {status:?} without a report; stderr: {tail}")));
+                let stderr = fs::read_to_string(scratch.join(format!("rank{rank}.stderr")))
+                    .unwrap_or_default();
+                let tail: String = stderr
+                    .lines()
+                    .rev()
+                    .take(5)
+                    .collect::<Vec<_>>()
+                    .into_iter()
+                    .rev()
+                    .collect::<Vec<_>>()
+                    .join(" | ");
+                return Err(failed(format!(
+                    "exited with {status:?} without a report; stderr: {tail}"
+                )));
             }
         }
     }
@@ -322,11 +387,16 @@ struct RankArgs {
 
 fn parse_rank_args(args: &[String]) -> Result<RankArgs, String> {
     let value = |key: &str| -> Result<&String, String> {
-        let pos = args.iter().position(|a| a == key).ok_or_else(|| format!("missing {key}"))?;
-        args.get(pos + 1).ok_or_else(|| format!("{key} needs a value"))
+        let pos = args
+            .iter()
+            .position(|a| a == key)
+            .ok_or_else(|| format!("missing {key}"))?;
+        args.get(pos + 1)
+            .ok_or_else(|| format!("{key} needs a value"))
     };
     fn number(key: &str, text: &str) -> Result<usize, String> {
-        text.parse().map_err(|_| format!("{key} must be a non-negative integer, got {text:?}"))
+        text.parse()
+            .map_err(|_| format!("{key} must be a non-negative integer, got {text:?}"))
     }
     let job_id = value("--job-id")?.clone();
     let rank = number("--rank", value("--rank")?)?;
@@ -338,8 +408,18 @@ fn parse_rank_args(args: &[String]) -> Result<RankArgs, String> {
     let runtime_dir = PathBuf::from(value("--runtime-dir")?);
     let out = PathBuf::from(value("--out")?);
     let timeout = Duration::from_millis(timeout_ms as u64);
-    let spec = JobSpec { timeout, connect_timeout: timeout, runtime_dir, ..JobSpec::new(job_id, rank, world_size, n_floats) };
-    Ok(RankArgs { spec, warmup, iterations, out })
+    let spec = JobSpec {
+        timeout,
+        connect_timeout: timeout,
+        runtime_dir,
+        ..JobSpec::new(job_id, rank, world_size, n_floats)
+    };
+    Ok(RankArgs {
+        spec,
+        warmup,
+        iterations,
+        out,
+    })
 }
 
 /// Entry point of one benchmark rank process (the hidden `momad __allreduce-bench-rank`
@@ -353,11 +433,21 @@ pub fn bench_rank_main(args: &[String]) -> ExitCode {
     };
     let rank = parsed.spec.rank;
     let report = match bench_rank(&parsed) {
-        Ok(times_ms) => RankReport { rank, times_ms, error: None },
-        Err(error) => RankReport { rank, times_ms: Vec::new(), error: Some(error) },
+        Ok(times_ms) => RankReport {
+            rank,
+            times_ms,
+            error: None,
+        },
+        Err(error) => RankReport {
+            rank,
+            times_ms: Vec::new(),
+            error: Some(error),
+        },
     };
     let ok = report.error.is_none();
-    let written = serde_json::to_string(&report).ok().and_then(|text| fs::write(&parsed.out, text).ok());
+    let written = serde_json::to_string(&report)
+        .ok()
+        .and_then(|text| fs::write(&parsed.out, text).ok());
     match (written, ok) {
         (Some(()), true) => ExitCode::SUCCESS,
         _ => ExitCode::from(1),
@@ -374,7 +464,9 @@ fn bench_rank(args: &RankArgs) -> Result<Vec<f64>, String> {
     for it in 0..args.warmup + args.iterations {
         let step = it as u64;
         let base = (it % 7) as f32;
-        coll.send_buffer().map_err(|e| e.to_string())?.fill(rank as f32 + 1.0 + base);
+        coll.send_buffer()
+            .map_err(|e| e.to_string())?
+            .fill(rank as f32 + 1.0 + base);
         coll.barrier(step).map_err(|e| e.to_string())?;
         let start = Instant::now();
         let reduced = coll.all_reduce(step, scale).map_err(|e| e.to_string())?;
@@ -389,7 +481,10 @@ fn bench_rank(args: &RankArgs) -> Result<Vec<f64>, String> {
             for index in [0, chunk.len() / 2, chunk.len() - 1] {
                 let got = black_box(chunk[index]);
                 if got.to_bits() != expected.to_bits() {
-                    return Err(format!("float {} of step {step} is {got}, expected {expected}", offset + index));
+                    return Err(format!(
+                        "float {} of step {step} is {got}, expected {expected}",
+                        offset + index
+                    ));
                 }
             }
         }
@@ -456,10 +551,24 @@ mod tests {
     #[test]
     fn rank_args_round_trip() {
         let opts = AllReduceBenchOptions::default();
-        let args = rank_args(&opts, "bench-1-0", 1, 256, Duration::from_secs(5), Path::new("/tmp/x.json"));
+        let args = rank_args(
+            &opts,
+            "bench-1-0",
+            1,
+            256,
+            Duration::from_secs(5),
+            Path::new("/tmp/x.json"),
+        );
         let parsed = parse_rank_args(&args).unwrap();
         assert_eq!(parsed.spec.job_id, "bench-1-0");
-        assert_eq!((parsed.spec.rank, parsed.spec.world_size, parsed.spec.n_floats), (1, 2, 256));
+        assert_eq!(
+            (
+                parsed.spec.rank,
+                parsed.spec.world_size,
+                parsed.spec.n_floats
+            ),
+            (1, 2, 256)
+        );
         assert_eq!((parsed.warmup, parsed.iterations), (3, 20));
         assert_eq!(parsed.spec.timeout, Duration::from_secs(5));
         assert_eq!(parsed.out, PathBuf::from("/tmp/x.json"));
@@ -469,9 +578,15 @@ mod tests {
 
     #[test]
     fn bad_options_are_named() {
-        let opts = AllReduceBenchOptions { sizes: vec![1 << 20, 6], ..Default::default() };
+        let opts = AllReduceBenchOptions {
+            sizes: vec![1 << 20, 6],
+            ..Default::default()
+        };
         let err = run_allreduce_bench(Path::new("/nonexistent"), &opts).unwrap_err();
-        assert!(err.to_string().contains("multiples of 4 bytes, got 6"), "{err}");
+        assert!(
+            err.to_string().contains("multiples of 4 bytes, got 6"),
+            "{err}"
+        );
     }
 
     #[test]

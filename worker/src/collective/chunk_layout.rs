@@ -24,7 +24,11 @@ impl ChunkLayout {
         let world_size = world_size.max(1);
         let per_rank = n_floats.div_ceil(world_size);
         let stride = per_rank.div_ceil(CHUNK_ALIGN_FLOATS) * CHUNK_ALIGN_FLOATS;
-        Self { n_floats, stride, world_size }
+        Self {
+            n_floats,
+            stride,
+            world_size,
+        }
     }
 
     /// The range of floats reduced by `rank`.
@@ -68,7 +72,7 @@ mod tests {
                 for r in 0..world {
                     let c = layout.chunk(r);
                     assert_eq!(c.start, next, "n={n} world={world} rank={r}");
-                    assert!(c.start % CHUNK_ALIGN_FLOATS == 0 || c.is_empty());
+                    assert!(c.start.is_multiple_of(CHUNK_ALIGN_FLOATS) || c.is_empty());
                     next = c.end;
                 }
                 assert_eq!(next, n, "n={n} world={world}");

@@ -285,7 +285,9 @@ pub enum CollectiveError {
 
     /// An earlier collective on this rank failed, so the ranks no longer agree on the protocol
     /// state. Retrying does not help; drop the collective and restart the job.
-    #[error("rank {rank} cannot run the {op} of step {step}: an earlier collective failed ({cause})")]
+    #[error(
+        "rank {rank} cannot run the {op} of step {step}: an earlier collective failed ({cause})"
+    )]
     Unusable {
         /// This rank.
         rank: usize,
@@ -358,7 +360,12 @@ mod tests {
 
     #[test]
     fn peer_dead_reads_as_a_sentence_naming_rank_and_step() {
-        let err = CollectiveError::PeerDead { rank: 1, observer: 0, step: 17, op: CollectiveOp::AllReduce };
+        let err = CollectiveError::PeerDead {
+            rank: 1,
+            observer: 0,
+            step: 17,
+            op: CollectiveOp::AllReduce,
+        };
         assert_eq!(
             err.to_string(),
             "rank 1 died (its iceoryx2 node is dead) during the all-reduce of step 17"
@@ -375,7 +382,12 @@ mod tests {
             waited: Duration::from_millis(1500),
         };
         let msg = err.to_string();
-        assert!(msg.starts_with("rank 0 waited 1.5s for rank(s) 1, 2 and 4 during the barrier of step 3"), "{msg}");
+        assert!(
+            msg.starts_with(
+                "rank 0 waited 1.5s for rank(s) 1, 2 and 4 during the barrier of step 3"
+            ),
+            "{msg}"
+        );
     }
 
     #[test]

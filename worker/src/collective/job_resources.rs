@@ -41,8 +41,8 @@ pub(crate) fn service_name(job_id: &str, kind: &str, rank: usize) -> String {
 pub fn job_config(runtime_dir: &Path, job_id: &str) -> Result<Config, String> {
     let mut config = Config::default();
     let prefix = shm_prefix(job_id);
-    config.global.prefix =
-        FileName::new(prefix.as_bytes()).map_err(|e| format!("invalid iceoryx2 prefix {prefix:?}: {e:?}"))?;
+    config.global.prefix = FileName::new(prefix.as_bytes())
+        .map_err(|e| format!("invalid iceoryx2 prefix {prefix:?}: {e:?}"))?;
     let root = format!("{}/", job_root_dir(runtime_dir, job_id).display());
     let root_path = iceoryx2::prelude::Path::new(root.as_bytes())
         .map_err(|e| format!("invalid iceoryx2 root path {root:?}: {e:?}"))?;
@@ -94,7 +94,10 @@ pub fn cleanup_job_in(runtime_dir: &Path, job_id: &str) -> Result<CleanupReport,
         let config = job_config(runtime_dir, job_id).map_err(invalid)?;
         let census = NodeCensus::take(&config);
         if !census.alive.is_empty() {
-            return Err(CollectiveError::JobStillRunning { job_id: job_id.to_string(), alive: census.alive });
+            return Err(CollectiveError::JobStillRunning {
+                job_id: job_id.to_string(),
+                alive: census.alive,
+            });
         }
         report.dead_nodes = census.dead_cleaned;
     }
@@ -104,7 +107,13 @@ pub fn cleanup_job_in(runtime_dir: &Path, job_id: &str) -> Result<CleanupReport,
     match fs::remove_dir_all(&root) {
         Ok(()) => report.root_dir_removed = true,
         Err(e) if e.kind() == io::ErrorKind::NotFound => {}
-        Err(source) => return Err(CollectiveError::Cleanup { job_id: job_id.to_string(), path: root, source }),
+        Err(source) => {
+            return Err(CollectiveError::Cleanup {
+                job_id: job_id.to_string(),
+                path: root,
+                source,
+            });
+        }
     }
     Ok(report)
 }
@@ -119,7 +128,10 @@ pub fn cleanup_job_in(runtime_dir: &Path, job_id: &str) -> Result<CleanupReport,
 ///
 /// # Errors
 /// [`CollectiveError::Cleanup`] if `runtime_dir` exists but cannot be listed.
-pub fn cleanup_stale_jobs(runtime_dir: &Path, grace: Duration) -> Result<Vec<String>, CollectiveError> {
+pub fn cleanup_stale_jobs(
+    runtime_dir: &Path,
+    grace: Duration,
+) -> Result<Vec<String>, CollectiveError> {
     let entries = match fs::read_dir(runtime_dir) {
         Ok(entries) => entries,
         Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Vec::new()),
@@ -145,13 +157,17 @@ pub fn cleanup_stale_jobs(runtime_dir: &Path, grace: Duration) -> Result<Vec<Str
         if youngest_age(&root) < grace {
             continue;
         }
-        let Ok(config) = job_config(runtime_dir, &job_id) else { continue };
+        let Ok(config) = job_config(runtime_dir, &job_id) else {
+            continue;
+        };
         if NodeCensus::take(&config).any_not_dead() {
             continue;
         }
         match cleanup_job_in(runtime_dir, &job_id) {
             Ok(_) => removed.push(job_id),
-            Err(err) => tracing::warn!(job_id, %err, "could not remove the resources of a stale job"),
+            Err(err) => {
+                tracing::warn!(job_id, %err, "could not remove the resources of a stale job")
+            }
         }
     }
     Ok(removed)
@@ -170,9 +186,14 @@ struct NodeCensus {
 impl NodeCensus {
     /// Lists the job's nodes and removes the stale resources of dead ones.
     fn take(config: &Config) -> Self {
-        let mut census = NodeCensus { alive: Vec::new(), unknown: 0, dead_cleaned: 0 };
+        let mut census = NodeCensus {
+            alive: Vec::new(),
+            unknown: 0,
+            dead_cleaned: 0,
+        };
         let node_dir = config.global.node_dir();
-        let node_dir_exists = std::str::from_utf8(node_dir.as_bytes()).is_ok_and(|dir| Path::new(dir).is_dir());
+        let node_dir_exists =
+            std::str::from_utf8(node_dir.as_bytes()).is_ok_and(|dir| Path::new(dir).is_dir());
         if !node_dir_exists {
             return census;
         }
@@ -208,18 +229,31 @@ impl NodeCensus {
 /// subdirectories (zero when unknown, so an unreadable directory is never called stale).
 fn youngest_age(root: &Path) -> Duration {
     let now = SystemTime::now();
-    [root.to_path_buf(), root.join("nodes"), root.join("services")]
-        .iter()
-        .filter_map(|p| fs::metadata(p).ok())
-        .map(|m| m.modified().ok().and_then(|t| now.duration_since(t).ok()).unwrap_or(Duration::ZERO))
-        .min()
-        .unwrap_or(Duration::ZERO)
+    [
+        root.to_path_buf(),
+        root.join("nodes"),
+        root.join("services"),
+    ]
+    .iter()
+    .filter_map(|p| fs::metadata(p).ok())
+    .map(|m| {
+        m.modified()
+            .ok()
+            .and_then(|t| now.duration_since(t).ok())
+            .unwrap_or(Duration::ZERO)
+    })
+    .min()
+    .unwrap_or(Duration::ZERO)
 }
 
 /// Removes `<shm_dir>/iox2_<job_id>_*`; returns how many files went.
 fn remove_shm_files(shm_dir: &Path, job_id: &str) -> Result<usize, CollectiveError> {
     let prefix = shm_prefix(job_id);
-    let cleanup_err = |path: PathBuf, source| CollectiveError::Cleanup { job_id: job_id.to_string(), path, source };
+    let cleanup_err = |path: PathBuf, source| CollectiveError::Cleanup {
+        job_id: job_id.to_string(),
+        path,
+        source,
+    };
     let entries = match fs::read_dir(shm_dir) {
         Ok(entries) => entries,
         Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(0),
@@ -227,7 +261,10 @@ fn remove_shm_files(shm_dir: &Path, job_id: &str) -> Result<usize, CollectiveErr
     };
     let mut removed = 0;
     for entry in entries.filter_map(Result::ok) {
-        let matches = entry.file_name().to_str().is_some_and(|name| name.starts_with(&prefix));
+        let matches = entry
+            .file_name()
+            .to_str()
+            .is_some_and(|name| name.starts_with(&prefix));
         if !matches {
             continue;
         }
@@ -272,19 +309,30 @@ mod tests {
     fn the_config_isolates_the_job() {
         let config = job_config(Path::new("/tmp/momad-iox2"), "job-7").unwrap();
         assert_eq!(config.global.prefix.as_bytes(), b"iox2_job-7_");
-        assert_eq!(config.global.root_path().as_bytes(), b"/tmp/momad-iox2/job-7/");
+        assert_eq!(
+            config.global.root_path().as_bytes(),
+            b"/tmp/momad-iox2/job-7/"
+        );
     }
 
     #[test]
     fn shm_cleanup_removes_only_the_jobs_prefix() {
         let dir = std::env::temp_dir().join(format!("momad-shm-cleanup-{}", std::process::id()));
         fs::create_dir_all(&dir).unwrap();
-        for name in ["iox2_a-1_x.data", "iox2_a-1_node.global_mgmt", "iox2_a-10_x.data", "iox2_b_x", "other"] {
+        for name in [
+            "iox2_a-1_x.data",
+            "iox2_a-1_node.global_mgmt",
+            "iox2_a-10_x.data",
+            "iox2_b_x",
+            "other",
+        ] {
             fs::write(dir.join(name), b"x").unwrap();
         }
         assert_eq!(remove_shm_files(&dir, "a-1").unwrap(), 2);
-        let mut left: Vec<String> =
-            fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        let mut left: Vec<String> = fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
         left.sort();
         assert_eq!(left, ["iox2_a-10_x.data", "iox2_b_x", "other"]);
         fs::remove_dir_all(&dir).unwrap();
@@ -301,11 +349,20 @@ mod tests {
         let runtime = PathBuf::from(format!("/tmp/momad-stale-{}", std::process::id()));
         fs::create_dir_all(runtime.join("stale-job-a").join("nodes")).unwrap();
         fs::create_dir_all(runtime.join("not_a_job")).unwrap();
-        assert_eq!(cleanup_stale_jobs(&runtime, Duration::from_secs(3600)).unwrap(), Vec::<String>::new());
+        assert_eq!(
+            cleanup_stale_jobs(&runtime, Duration::from_secs(3600)).unwrap(),
+            Vec::<String>::new()
+        );
         assert!(runtime.join("stale-job-a").is_dir());
-        assert_eq!(cleanup_stale_jobs(&runtime, Duration::ZERO).unwrap(), vec!["stale-job-a".to_string()]);
+        assert_eq!(
+            cleanup_stale_jobs(&runtime, Duration::ZERO).unwrap(),
+            vec!["stale-job-a".to_string()]
+        );
         assert!(!runtime.join("stale-job-a").exists());
-        assert!(runtime.join("not_a_job").is_dir(), "directories that are not job ids are left alone");
+        assert!(
+            runtime.join("not_a_job").is_dir(),
+            "directories that are not job ids are left alone"
+        );
         fs::remove_dir_all(&runtime).unwrap();
     }
 }

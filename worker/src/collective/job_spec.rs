@@ -92,7 +92,10 @@ impl JobSpec {
     /// # Errors
     /// [`CollectiveError::InvalidSpec`] naming the field and its value.
     pub fn validate(&self) -> Result<(), CollectiveError> {
-        let invalid = |reason: String| CollectiveError::InvalidSpec { rank: self.rank, reason };
+        let invalid = |reason: String| CollectiveError::InvalidSpec {
+            rank: self.rank,
+            reason,
+        };
         validate_job_id(&self.job_id).map_err(invalid)?;
         if self.world_size == 0 {
             return Err(invalid("world_size must be at least 1, got 0".into()));
@@ -145,7 +148,10 @@ pub(crate) fn validate_job_id(job_id: &str) -> Result<(), String> {
             job_id.len()
         ));
     }
-    if let Some(bad) = job_id.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '-')) {
+    if let Some(bad) = job_id
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || *c == '-'))
+    {
         return Err(format!(
             "job_id may contain only ASCII letters, digits and '-', got {bad:?} in {job_id:?}"
         ));
@@ -156,10 +162,15 @@ pub(crate) fn validate_job_id(job_id: &str) -> Result<(), String> {
 /// Checks that a runtime directory is absolute, UTF-8 and short enough for socket paths.
 pub(crate) fn validate_runtime_dir(dir: &Path) -> Result<(), String> {
     let Some(text) = dir.to_str() else {
-        return Err(format!("runtime_dir must be valid UTF-8, got {}", dir.display()));
+        return Err(format!(
+            "runtime_dir must be valid UTF-8, got {}",
+            dir.display()
+        ));
     };
     if !dir.is_absolute() {
-        return Err(format!("runtime_dir must be an absolute path, got {text:?}"));
+        return Err(format!(
+            "runtime_dir must be an absolute path, got {text:?}"
+        ));
     }
     if text.len() > MAX_RUNTIME_DIR_LEN {
         return Err(format!(
@@ -187,20 +198,44 @@ mod tests {
             (JobSpec::new("job_42", 0, 2, 10), "'_'"),
             (JobSpec::new("", 0, 2, 10), "job_id must have 1 to"),
             (JobSpec::new("a".repeat(25), 0, 2, 10), "got 25"),
-            (JobSpec::new("a".repeat(20), 0, 2, 10), "use a job id of at most 19 characters"),
-            (JobSpec::new("j", 2, 2, 10), "rank must be below world_size 2, got 2"),
+            (
+                JobSpec::new("a".repeat(20), 0, 2, 10),
+                "use a job id of at most 19 characters",
+            ),
+            (
+                JobSpec::new("j", 2, 2, 10),
+                "rank must be below world_size 2, got 2",
+            ),
             (JobSpec::new("j", 0, 0, 10), "world_size must be at least 1"),
             (JobSpec::new("j", 0, 1, 0), "n_floats must be at least 1"),
-            (JobSpec { timeout: Duration::ZERO, ..JobSpec::new("j", 0, 1, 1) }, "timeout must be positive"),
-            (JobSpec { runtime_dir: "rel/dir".into(), ..JobSpec::new("j", 0, 1, 1) }, "absolute"),
             (
-                JobSpec { runtime_dir: format!("/tmp/{}", "x".repeat(40)).into(), ..JobSpec::new("j", 0, 1, 1) },
+                JobSpec {
+                    timeout: Duration::ZERO,
+                    ..JobSpec::new("j", 0, 1, 1)
+                },
+                "timeout must be positive",
+            ),
+            (
+                JobSpec {
+                    runtime_dir: "rel/dir".into(),
+                    ..JobSpec::new("j", 0, 1, 1)
+                },
+                "absolute",
+            ),
+            (
+                JobSpec {
+                    runtime_dir: format!("/tmp/{}", "x".repeat(40)).into(),
+                    ..JobSpec::new("j", 0, 1, 1)
+                },
                 "at most 40 bytes",
             ),
         ];
         for (spec, expected) in cases {
             let msg = spec.validate().unwrap_err().to_string();
-            assert!(msg.contains(expected), "{msg:?} should contain {expected:?}");
+            assert!(
+                msg.contains(expected),
+                "{msg:?} should contain {expected:?}"
+            );
         }
     }
 

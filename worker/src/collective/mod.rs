@@ -27,11 +27,12 @@ pub use chunk_layout::{CHUNK_ALIGN_FLOATS, ChunkLayout};
 pub use error::{CollectiveError, CollectiveOp};
 pub use iceoryx::IceoryxCollective;
 pub use job_resources::{
-    CleanupReport, STALE_JOB_GRACE, cleanup_job, cleanup_job_in, cleanup_stale_jobs, job_config, job_shm_files,
+    CleanupReport, STALE_JOB_GRACE, cleanup_job, cleanup_job_in, cleanup_stale_jobs, job_config,
+    job_shm_files,
 };
 pub use job_spec::{
-    DEFAULT_CONNECT_TIMEOUT, DEFAULT_LIVENESS_INTERVAL, DEFAULT_RUNTIME_DIR, DEFAULT_SPIN, DEFAULT_TIMEOUT,
-    JobSpec, MAX_JOB_ID_LEN, MAX_RUNTIME_DIR_LEN, SOCKET_PATH_LIMIT,
+    DEFAULT_CONNECT_TIMEOUT, DEFAULT_LIVENESS_INTERVAL, DEFAULT_RUNTIME_DIR, DEFAULT_SPIN,
+    DEFAULT_TIMEOUT, JobSpec, MAX_JOB_ID_LEN, MAX_RUNTIME_DIR_LEN, SOCKET_PATH_LIMIT,
 };
 pub use reduce_kernel::{STREAMING_MIN_FLOATS, reduce_into};
 pub use reduced::Reduced;
@@ -94,12 +95,20 @@ pub trait Collective {
     /// error of [`all_gather_u64`](Self::all_gather_u64).
     fn verify_identical_u64(&mut self, step: u64, value: u64) -> Result<(), CollectiveError> {
         let values = self.all_gather_u64(step, value)?;
-        let differing: Vec<usize> =
-            values.iter().enumerate().filter(|(_, v)| **v != values[0]).map(|(r, _)| r).collect();
+        let differing: Vec<usize> = values
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| **v != values[0])
+            .map(|(r, _)| r)
+            .collect();
         if differing.is_empty() {
             Ok(())
         } else {
-            Err(CollectiveError::Diverged { step, differing, values })
+            Err(CollectiveError::Diverged {
+                step,
+                differing,
+                values,
+            })
         }
     }
 }

@@ -23,7 +23,11 @@ pub const STREAMING_MIN_FLOATS: usize = 1 << 20;
 pub fn reduce_into(out: &mut [MaybeUninit<f32>], inputs: &[&[f32]], scale: f32) {
     assert!(!inputs.is_empty(), "reduce_into needs at least one input");
     for input in inputs {
-        assert_eq!(input.len(), out.len(), "reduce_into input length differs from output");
+        assert_eq!(
+            input.len(),
+            out.len(),
+            "reduce_into input length differs from output"
+        );
     }
     let streaming = out.len() >= STREAMING_MIN_FLOATS;
     let mut acc = [0.0f32; BLOCK];
@@ -74,7 +78,11 @@ fn stream_scaled(out: &mut [MaybeUninit<f32>], acc: &[f32], scale: f32) {
     let n = out.len().min(acc.len());
     // Plain stores up to the first 16-byte boundary, then aligned streaming stores.
     let misalignment = (out.as_ptr() as usize) % 16;
-    let head = if misalignment == 0 { 0 } else { ((16 - misalignment) / 4).min(n) };
+    let head = if misalignment == 0 {
+        0
+    } else {
+        ((16 - misalignment) / 4).min(n)
+    };
     for i in 0..head {
         out[i].write(acc[i] * scale);
     }
@@ -118,7 +126,9 @@ mod tests {
         let mut out = vec![MaybeUninit::uninit(); n];
         reduce_into(&mut out, &views, scale);
         // SAFETY: reduce_into wrote every element.
-        out.into_iter().map(|v| unsafe { v.assume_init() }).collect()
+        out.into_iter()
+            .map(|v| unsafe { v.assume_init() })
+            .collect()
     }
 
     fn rank_order(inputs: &[Vec<f32>], i: usize, scale: f32) -> f32 {
@@ -133,7 +143,9 @@ mod tests {
         let mut state = seed;
         (0..n)
             .map(|_| {
-                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 let mantissa = ((state >> 40) as f32) / (1u64 << 24) as f32 - 0.5;
                 let exponent = ((state >> 8) % 20) as i32 - 10;
                 mantissa * 2f32.powi(exponent)
@@ -145,11 +157,17 @@ mod tests {
     fn matches_the_rank_order_sum_bit_for_bit() {
         for world in 1..=5 {
             for n in [1, 7, 1023, 1024, 1025, 3000] {
-                let inputs: Vec<Vec<f32>> = (0..world).map(|r| pseudo_random(r as u64 * 31 + n as u64, n)).collect();
+                let inputs: Vec<Vec<f32>> = (0..world)
+                    .map(|r| pseudo_random(r as u64 * 31 + n as u64, n))
+                    .collect();
                 let scale = 1.0 / 3.0;
                 let got = run(&inputs, scale);
                 for (i, g) in got.iter().enumerate() {
-                    assert_eq!(g.to_bits(), rank_order(&inputs, i, scale).to_bits(), "world={world} n={n} i={i}");
+                    assert_eq!(
+                        g.to_bits(),
+                        rank_order(&inputs, i, scale).to_bits(),
+                        "world={world} n={n} i={i}"
+                    );
                 }
             }
         }
@@ -159,7 +177,9 @@ mod tests {
     fn the_streaming_path_matches_the_rank_order_sum_at_any_alignment() {
         let n = STREAMING_MIN_FLOATS + 37;
         for world in [1, 2, 3] {
-            let inputs: Vec<Vec<f32>> = (0..world).map(|r| pseudo_random(r as u64 + 99, n + 3)).collect();
+            let inputs: Vec<Vec<f32>> = (0..world)
+                .map(|r| pseudo_random(r as u64 + 99, n + 3))
+                .collect();
             for shift in 0..3 {
                 let views: Vec<&[f32]> = inputs.iter().map(|v| &v[shift..shift + n]).collect();
                 let mut out = vec![MaybeUninit::uninit(); n + 3];
@@ -171,7 +191,11 @@ mod tests {
                     for v in &views[1..] {
                         acc += v[i];
                     }
-                    assert_eq!(got.to_bits(), (acc * 0.5).to_bits(), "world={world} shift={shift} i={i}");
+                    assert_eq!(
+                        got.to_bits(),
+                        (acc * 0.5).to_bits(),
+                        "world={world} shift={shift} i={i}"
+                    );
                 }
             }
         }
@@ -188,7 +212,9 @@ mod tests {
 
     #[test]
     fn integer_data_sums_exactly_and_scales() {
-        let inputs: Vec<Vec<f32>> = (0..3).map(|r| (0..50).map(|i| (i * (r + 1)) as f32).collect()).collect();
+        let inputs: Vec<Vec<f32>> = (0..3)
+            .map(|r| (0..50).map(|i| (i * (r + 1)) as f32).collect())
+            .collect();
         let got = run(&inputs, 0.5);
         for (i, g) in got.iter().enumerate() {
             assert_eq!(*g, (i * 6) as f32 * 0.5);

@@ -46,7 +46,10 @@ impl<'a> Reduced<'a> {
 
     /// The non-empty chunks, in order, as `(offset of the first float, floats)`.
     pub fn chunks(&self) -> impl Iterator<Item = (usize, &'a [f32])> + '_ {
-        self.chunks.iter().copied().filter(|(_, data)| !data.is_empty())
+        self.chunks
+            .iter()
+            .copied()
+            .filter(|(_, data)| !data.is_empty())
     }
 
     /// The float at `index`, or `None` past the end.
@@ -63,7 +66,12 @@ impl<'a> Reduced<'a> {
     /// [`CollectiveError::OutOfRange`] if `out.len() != self.len()`.
     pub fn copy_to(&self, out: &mut [f32]) -> Result<(), CollectiveError> {
         if out.len() != self.len {
-            return Err(CollectiveError::OutOfRange { step: self.step, len: self.len, start: 0, end: out.len() });
+            return Err(CollectiveError::OutOfRange {
+                step: self.step,
+                len: self.len,
+                start: 0,
+                end: out.len(),
+            });
         }
         self.copy_range_to(0, out)
     }
@@ -73,9 +81,15 @@ impl<'a> Reduced<'a> {
     /// # Errors
     /// [`CollectiveError::OutOfRange`] if the range does not fit the buffer.
     pub fn copy_range_to(&self, start: usize, out: &mut [f32]) -> Result<(), CollectiveError> {
-        let end = start.checked_add(out.len()).filter(|end| *end <= self.len).ok_or(
-            CollectiveError::OutOfRange { step: self.step, len: self.len, start, end: start.saturating_add(out.len()) },
-        )?;
+        let end = start
+            .checked_add(out.len())
+            .filter(|end| *end <= self.len)
+            .ok_or(CollectiveError::OutOfRange {
+                step: self.step,
+                len: self.len,
+                start,
+                end: start.saturating_add(out.len()),
+            })?;
         for (offset, data) in self.chunks() {
             let chunk_end = offset + data.len();
             let lo = start.max(offset);
@@ -102,7 +116,11 @@ mod tests {
     use super::*;
 
     fn sample() -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-        ((0..16).map(|i| i as f32).collect(), Vec::new(), (16..21).map(|i| i as f32).collect())
+        (
+            (0..16).map(|i| i as f32).collect(),
+            Vec::new(),
+            (16..21).map(|i| i as f32).collect(),
+        )
     }
 
     #[test]

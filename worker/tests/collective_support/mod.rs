@@ -15,7 +15,9 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
-use momad_worker::collective::{Collective, CollectiveError, IceoryxCollective, JobSpec, cleanup_job_in};
+use momad_worker::collective::{
+    Collective, CollectiveError, IceoryxCollective, JobSpec, cleanup_job_in,
+};
 
 const ROLE: &str = "MOMAD_CT_ROLE";
 const JOB: &str = "MOMAD_CT_JOB";
@@ -32,7 +34,11 @@ pub const ENTRY: &str = "rank_entry";
 pub fn unique_job(tag: &str) -> String {
     static COUNTER: AtomicUsize = AtomicUsize::new(0);
     assert!(tag.len() <= 5, "job tag {tag:?} is too long");
-    format!("t{tag}{}-{}", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed))
+    format!(
+        "t{tag}{}-{}",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed)
+    )
 }
 
 /// A scratch directory for one test's output files.
@@ -65,7 +71,11 @@ pub struct RankProc {
 impl RankProc {
     /// The lines the child wrote so far.
     pub fn lines(&self) -> Vec<String> {
-        fs::read_to_string(&self.out).unwrap_or_default().lines().map(str::to_string).collect()
+        fs::read_to_string(&self.out)
+            .unwrap_or_default()
+            .lines()
+            .map(str::to_string)
+            .collect()
     }
 
     fn describe(&self) -> String {
@@ -91,18 +101,33 @@ pub struct Outcome {
 impl Outcome {
     /// The first line starting with `prefix`, without the prefix.
     pub fn line(&self, prefix: &str) -> Option<String> {
-        self.lines.iter().find_map(|l| l.strip_prefix(prefix).map(str::to_string))
+        self.lines
+            .iter()
+            .find_map(|l| l.strip_prefix(prefix).map(str::to_string))
     }
 }
 
 /// Spawns rank `rank` of `job` playing `role`; `params` are `key=value` pairs for the role.
-pub fn spawn_rank(role: &str, job: &str, rank: usize, world: usize, params: &[(&str, String)], dir: &Path) -> RankProc {
+pub fn spawn_rank(
+    role: &str,
+    job: &str,
+    rank: usize,
+    world: usize,
+    params: &[(&str, String)],
+    dir: &Path,
+) -> RankProc {
     let out = dir.join(format!("{job}-r{rank}.out"));
     let stderr = dir.join(format!("{job}-r{rank}.stderr"));
     fs::write(&out, "").unwrap();
     let params: Vec<String> = params.iter().map(|(k, v)| format!("{k}={v}")).collect();
     let child = Command::new(std::env::current_exe().unwrap())
-        .args(["--ignored", "--exact", ENTRY, "--nocapture", "--test-threads=1"])
+        .args([
+            "--ignored",
+            "--exact",
+            ENTRY,
+            "--nocapture",
+            "--test-threads=1",
+        ])
         .env(ROLE, role)
         .env(JOB, job)
         .env(RANK, rank.to_string())
@@ -114,7 +139,12 @@ pub fn spawn_rank(role: &str, job: &str, rank: usize, world: usize, params: &[(&
         .stderr(fs::File::create(&stderr).unwrap())
         .spawn()
         .unwrap();
-    RankProc { rank, child, out, stderr }
+    RankProc {
+        rank,
+        child,
+        out,
+        stderr,
+    }
 }
 
 /// Kills every process still running (SIGKILL works on stopped processes too).
@@ -150,7 +180,10 @@ pub fn wait_for_line(procs: &mut [RankProc], prefix: &str, watchdog: Duration) {
         if Instant::now() >= deadline {
             let msg: Vec<String> = procs.iter().map(RankProc::describe).collect();
             kill_all(procs);
-            panic!("watchdog: not every rank wrote {prefix:?} within {watchdog:?}\n{}", msg.join("\n"));
+            panic!(
+                "watchdog: not every rank wrote {prefix:?} within {watchdog:?}\n{}",
+                msg.join("\n")
+            );
         }
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -169,21 +202,34 @@ pub fn wait_exit(procs: &mut [RankProc], watchdog: Duration) -> Vec<Outcome> {
         if Instant::now() >= deadline {
             let msg: Vec<String> = procs.iter().map(RankProc::describe).collect();
             kill_all(procs);
-            panic!("watchdog: ranks did not exit within {watchdog:?}\n{}", msg.join("\n"));
+            panic!(
+                "watchdog: ranks did not exit within {watchdog:?}\n{}",
+                msg.join("\n")
+            );
         }
         std::thread::sleep(Duration::from_millis(10));
     }
     procs
         .iter()
         .zip(statuses)
-        .map(|(p, s)| Outcome { rank: p.rank, status: s.unwrap(), lines: p.lines() })
+        .map(|(p, s)| Outcome {
+            rank: p.rank,
+            status: s.unwrap(),
+            lines: p.lines(),
+        })
         .collect()
 }
 
 /// Asserts that every outcome exited successfully, printing its output otherwise.
 pub fn assert_all_ok(procs: &[RankProc], outcomes: &[Outcome]) {
     for (p, o) in procs.iter().zip(outcomes) {
-        assert!(o.status.success() && o.line("done").is_some(), "rank {} failed ({})\n{}", o.rank, o.status, p.describe());
+        assert!(
+            o.status.success() && o.line("done").is_some(),
+            "rank {} failed ({})\n{}",
+            o.rank,
+            o.status,
+            p.describe()
+        );
     }
 }
 
@@ -214,7 +260,9 @@ pub fn kind(err: &CollectiveError) -> &'static str {
 /// The ranks an error names (the dead/silent peers), as written by children.
 pub fn culprits(err: &CollectiveError) -> Vec<usize> {
     match err {
-        CollectiveError::PeerDead { rank, .. } | CollectiveError::PeerLeft { rank, .. } => vec![*rank],
+        CollectiveError::PeerDead { rank, .. } | CollectiveError::PeerLeft { rank, .. } => {
+            vec![*rank]
+        }
         CollectiveError::Timeout { ranks, .. } => ranks.clone(),
         _ => Vec::new(),
     }
@@ -227,10 +275,12 @@ pub fn culprits(err: &CollectiveError) -> Vec<usize> {
 /// Even steps carry integers in -1000..=1000 (sums are exact), odd steps arbitrary finite floats
 /// spanning 40 binary orders of magnitude (sums round, so the order of addition shows).
 pub fn input(seed: u64, rank: usize, step: u64, i: usize) -> f32 {
-    let mut h = seed ^ (rank as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ step.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    let mut h = seed
+        ^ (rank as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ step.wrapping_mul(0xBF58_476D_1CE4_E5B9);
     h ^= (i as u64).wrapping_mul(0x94D0_49BB_1331_11EB);
     h = splitmix(h);
-    if step % 2 == 0 {
+    if step.is_multiple_of(2) {
         ((h % 2001) as i64 - 1000) as f32
     } else {
         let sign = ((h >> 63) as u32) << 31;
@@ -275,7 +325,10 @@ impl Child_ {
             .unwrap_or_default()
             .split(';')
             .filter(|kv| !kv.is_empty())
-            .filter_map(|kv| kv.split_once('=').map(|(k, v)| (k.to_string(), v.to_string())))
+            .filter_map(|kv| {
+                kv.split_once('=')
+                    .map(|(k, v)| (k.to_string(), v.to_string()))
+            })
             .collect();
         Some(Self {
             job: role_env(JOB)?,
@@ -287,11 +340,18 @@ impl Child_ {
     }
 
     fn param<T: std::str::FromStr>(&self, key: &str, default: T) -> T {
-        self.params.get(key).and_then(|v| v.parse().ok()).unwrap_or(default)
+        self.params
+            .get(key)
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(default)
     }
 
     fn write(&self, line: &str) {
-        let mut f = OpenOptions::new().append(true).create(true).open(&self.out).unwrap();
+        let mut f = OpenOptions::new()
+            .append(true)
+            .create(true)
+            .open(&self.out)
+            .unwrap();
         writeln!(f, "{line}").unwrap();
         f.sync_data().ok();
     }
@@ -316,7 +376,9 @@ impl Child_ {
 
 /// Runs the role selected by the environment; returns at once when run without one.
 pub fn rank_main() {
-    let Some(child) = Child_::from_env() else { return };
+    let Some(child) = Child_::from_env() else {
+        return;
+    };
     let role = std::env::var(ROLE).unwrap_or_default();
     let result = match role.as_str() {
         "exact" => role_exact(&child),
@@ -337,19 +399,33 @@ pub fn rank_main() {
 /// each result: integer steps against the exact sum, float steps bit for bit against the
 /// rank-order f32 sum times the scale. Writes `hash <size> <step> <hex>` per result.
 fn role_exact(child: &Child_) -> Result<(), String> {
-    let sizes: Vec<usize> = child.params.get("sizes").ok_or("no sizes")?.split(',').map(|s| s.parse().unwrap()).collect();
+    let sizes: Vec<usize> = child
+        .params
+        .get("sizes")
+        .ok_or("no sizes")?
+        .split(',')
+        .map(|s| s.parse().unwrap())
+        .collect();
     let steps: u64 = child.param("steps", 4);
     let seed: u64 = child.param("seed", 1);
     for (size_index, &n) in sizes.iter().enumerate() {
         let job = format!("{}-s{size_index}", child.job);
-        let mut coll = IceoryxCollective::connect(child.spec(&job, n)).map_err(|e| e.to_string())?;
+        let mut coll =
+            IceoryxCollective::connect(child.spec(&job, n)).map_err(|e| e.to_string())?;
         let mut expected = vec![0.0f32; n];
         let mut got = vec![0.0f32; n];
         for step in 0..steps {
-            let scale = if step % 2 == 0 { 1.0 } else { 1.0 / child.world as f32 };
+            let scale = if step.is_multiple_of(2) {
+                1.0
+            } else {
+                1.0 / child.world as f32
+            };
             let buf = coll.send_buffer().map_err(|e| e.to_string())?;
             if buf.len() != n {
-                return Err(format!("send buffer has {} floats, expected {n}", buf.len()));
+                return Err(format!(
+                    "send buffer has {} floats, expected {n}",
+                    buf.len()
+                ));
             }
             for (i, x) in buf.iter_mut().enumerate() {
                 *x = input(seed, child.rank, step, i);
@@ -359,8 +435,10 @@ fn role_exact(child: &Child_) -> Result<(), String> {
             let hash = hash_bits(reduced.chunks().flat_map(|(_, c)| c.iter().copied()));
             drop(reduced);
             for (i, e) in expected.iter_mut().enumerate() {
-                if step % 2 == 0 {
-                    let exact: f64 = (0..child.world).map(|r| input(seed, r, step, i) as f64).sum();
+                if step.is_multiple_of(2) {
+                    let exact: f64 = (0..child.world)
+                        .map(|r| input(seed, r, step, i) as f64)
+                        .sum();
                     *e = exact as f32;
                     if (*e as f64) != exact {
                         return Err(format!("test data not exact at {i}"));
@@ -374,10 +452,14 @@ fn role_exact(child: &Child_) -> Result<(), String> {
                 }
             }
             if let Some(i) = (0..n).find(|&i| got[i].to_bits() != expected[i].to_bits()) {
-                return Err(format!("n={n} step {step}: float {i} is {} but the rank-order sum is {}", got[i], expected[i]));
+                return Err(format!(
+                    "n={n} step {step}: float {i} is {} but the rank-order sum is {}",
+                    got[i], expected[i]
+                ));
             }
             child.write(&format!("hash {size_index} {step} {hash:016x}"));
-            coll.verify_identical_u64(step, hash).map_err(|e| e.to_string())?;
+            coll.verify_identical_u64(step, hash)
+                .map_err(|e| e.to_string())?;
         }
         coll.barrier(steps).map_err(|e| e.to_string())?;
     }
@@ -390,7 +472,8 @@ fn role_exact(child: &Child_) -> Result<(), String> {
 fn role_loop(child: &Child_) -> Result<(), String> {
     let n: usize = child.param("floats", 4099);
     let stop = child.params.get("stop").map(PathBuf::from);
-    let mut coll = IceoryxCollective::connect(child.spec(&child.job, n)).map_err(|e| e.to_string())?;
+    let mut coll =
+        IceoryxCollective::connect(child.spec(&child.job, n)).map_err(|e| e.to_string())?;
     let mut last_ok = Instant::now();
     for step in 0u64.. {
         match loop_step(&mut coll, child, step, stop.as_deref()) {
@@ -426,7 +509,11 @@ fn loop_step(
     }
     let world = child.world;
     let reduced = coll.all_reduce(step, 1.0)?;
-    let wrong = reduced.to_vec().iter().enumerate().position(|(i, v)| *v != (world * (world - 1) / 2 + world * (i % 3)) as f32);
+    let wrong = reduced
+        .to_vec()
+        .iter()
+        .enumerate()
+        .position(|(i, v)| *v != (world * (world - 1) / 2 + world * (i % 3)) as f32);
     drop(reduced);
     if let Some(i) = wrong {
         return Ok(Err(format!("wrong sum at float {i} of step {step}")));

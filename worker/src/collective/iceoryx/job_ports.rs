@@ -8,7 +8,9 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::port::{BackpressureAction, BackpressureInfo, DegradationAction, DegradationCause, DegradationInfo};
+use iceoryx2::port::{
+    BackpressureAction, BackpressureInfo, DegradationAction, DegradationCause, DegradationInfo,
+};
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::sample_mut::SampleMut;
@@ -98,7 +100,12 @@ pub(super) struct ServiceOpener<'a> {
 
 impl ServiceOpener<'_> {
     fn setup(&self, action: String, detail: String) -> CollectiveError {
-        CollectiveError::Setup { rank: self.spec.rank, job_id: self.spec.job_id.clone(), action, detail }
+        CollectiveError::Setup {
+            rank: self.spec.rank,
+            job_id: self.spec.job_id.clone(),
+            action,
+            detail,
+        }
     }
 
     /// Classifies an iceoryx2 failure on service `name`: a full service means another job holds
@@ -106,8 +113,15 @@ impl ServiceOpener<'_> {
     fn classify(&self, name: &str, action: String, detail: String) -> CollectiveError {
         let spec = self.spec;
         if detail.contains("Exceeds") {
-            CollectiveError::JobInUse { rank: spec.rank, job_id: spec.job_id.clone(), service: name.to_string(), detail }
-        } else if detail.contains("IncompatibleAttributes") || detail.contains("DoesNotSupportRequested") {
+            CollectiveError::JobInUse {
+                rank: spec.rank,
+                job_id: spec.job_id.clone(),
+                service: name.to_string(),
+                detail,
+            }
+        } else if detail.contains("IncompatibleAttributes")
+            || detail.contains("DoesNotSupportRequested")
+        {
             CollectiveError::ShapeMismatch {
                 rank: spec.rank,
                 job_id: spec.job_id.clone(),
@@ -125,16 +139,25 @@ impl ServiceOpener<'_> {
     }
 
     /// Retries `open` while iceoryx2 reports a transient state.
-    fn open_with_retry<T, E: std::fmt::Debug>(&self, name: &str, mut open: impl FnMut() -> Result<T, E>) -> Result<T, CollectiveError> {
+    fn open_with_retry<T, E: std::fmt::Debug>(
+        &self,
+        name: &str,
+        mut open: impl FnMut() -> Result<T, E>,
+    ) -> Result<T, CollectiveError> {
         let mut attempt = 0;
         loop {
             match open() {
                 Ok(service) => return Ok(service),
                 Err(err) => {
                     let detail = format!("{err:?}");
-                    let transient = ["IsMarkedForDestruction", "SystemInFlux", "HangsInCreation", "IsBeingCreated"]
-                        .iter()
-                        .any(|k| detail.contains(k));
+                    let transient = [
+                        "IsMarkedForDestruction",
+                        "SystemInFlux",
+                        "HangsInCreation",
+                        "IsBeingCreated",
+                    ]
+                    .iter()
+                    .any(|k| detail.contains(k));
                     if !transient || attempt >= OPEN_RETRIES {
                         return Err(self.open_error(name, err));
                     }
@@ -146,14 +169,20 @@ impl ServiceOpener<'_> {
     }
 
     fn service_label(&self, name: &str) -> Result<ServiceName, CollectiveError> {
-        ServiceName::new(name).map_err(|e| self.setup(format!("name service {name:?}"), format!("{e:?}")))
+        ServiceName::new(name)
+            .map_err(|e| self.setup(format!("name service {name:?}"), format!("{e:?}")))
     }
 
     fn attributes(&self) -> Result<AttributeVerifier, CollectiveError> {
         let world = self.spec.world_size.to_string();
         let floats = self.spec.n_floats.to_string();
-        let define = |v: AttributeVerifier, key: &str, value: &str| -> Result<AttributeVerifier, CollectiveError> {
-            let bad = |e: &dyn std::fmt::Debug| self.setup(format!("define service attribute {key}"), format!("{e:?}"));
+        let define = |v: AttributeVerifier,
+                      key: &str,
+                      value: &str|
+         -> Result<AttributeVerifier, CollectiveError> {
+            let bad = |e: &dyn std::fmt::Debug| {
+                self.setup(format!("define service attribute {key}"), format!("{e:?}"))
+            };
             let key_label = key.try_into().map_err(|e| bad(&e))?;
             let value_label = value.try_into().map_err(|e| bad(&e))?;
             v.require(&key_label, &value_label).map_err(|e| bad(&e))
@@ -162,12 +191,21 @@ impl ServiceOpener<'_> {
         define(verifier, "momad.n_floats", &floats)
     }
 
-    fn open_data(&self, kind: &str, rank: usize, verifier: &AttributeVerifier) -> Result<DataService, CollectiveError> {
+    fn open_data(
+        &self,
+        kind: &str,
+        rank: usize,
+        verifier: &AttributeVerifier,
+    ) -> Result<DataService, CollectiveError> {
         let name = service_name(&self.spec.job_id, kind, rank);
         let label = self.service_label(&name)?;
         let world = self.spec.world_size;
-        let alignment = Alignment::new(PAYLOAD_ALIGNMENT)
-            .ok_or_else(|| self.setup(format!("align the payload of {name}"), format!("{PAYLOAD_ALIGNMENT} is not a power of two")))?;
+        let alignment = Alignment::new(PAYLOAD_ALIGNMENT).ok_or_else(|| {
+            self.setup(
+                format!("align the payload of {name}"),
+                format!("{PAYLOAD_ALIGNMENT} is not a power of two"),
+            )
+        })?;
         self.open_with_retry(&name, || {
             self.node
                 .service_builder(&label)
@@ -185,7 +223,11 @@ impl ServiceOpener<'_> {
         })
     }
 
-    fn open_control(&self, rank: usize, verifier: &AttributeVerifier) -> Result<ControlService, CollectiveError> {
+    fn open_control(
+        &self,
+        rank: usize,
+        verifier: &AttributeVerifier,
+    ) -> Result<ControlService, CollectiveError> {
         let name = service_name(&self.spec.job_id, "ctl", rank);
         let label = self.service_label(&name)?;
         let world = self.spec.world_size;
@@ -204,7 +246,11 @@ impl ServiceOpener<'_> {
         })
     }
 
-    fn open_wake(&self, rank: usize, verifier: &AttributeVerifier) -> Result<EventService<Ipc>, CollectiveError> {
+    fn open_wake(
+        &self,
+        rank: usize,
+        verifier: &AttributeVerifier,
+    ) -> Result<EventService<Ipc>, CollectiveError> {
         let name = service_name(&self.spec.job_id, "wake", rank);
         let label = self.service_label(&name)?;
         let world = self.spec.world_size;
@@ -222,8 +268,12 @@ impl ServiceOpener<'_> {
     pub(super) fn open_all(&self) -> Result<JobServices, CollectiveError> {
         let verifier = self.attributes()?;
         let world = self.spec.world_size;
-        let mut services =
-            JobServices { grad: Vec::new(), red: Vec::new(), ctl: Vec::new(), wake: Vec::new() };
+        let mut services = JobServices {
+            grad: Vec::new(),
+            red: Vec::new(),
+            ctl: Vec::new(),
+            wake: Vec::new(),
+        };
         for s in 0..world {
             services.grad.push(self.open_data("grad", s, &verifier)?);
             services.red.push(self.open_data("red", s, &verifier)?);
@@ -235,13 +285,22 @@ impl ServiceOpener<'_> {
 
     /// Creates the subscribers and notifiers first and this rank's own publishers and listener
     /// last, so that "rank s has its publishers" implies "rank s has all its ports".
-    pub(super) fn create_ports(&self, services: &JobServices, layout: &ChunkLayout) -> Result<JobPorts, CollectiveError> {
+    pub(super) fn create_ports(
+        &self,
+        services: &JobServices,
+        layout: &ChunkLayout,
+    ) -> Result<JobPorts, CollectiveError> {
         let world = self.spec.world_size;
         let rank = self.spec.rank;
-        let port_err = |port: &str, kind: &str, s: usize, e: &dyn std::fmt::Debug| -> CollectiveError {
-            let name = service_name(&self.spec.job_id, kind, s);
-            self.classify(&name, format!("create its {port} on service {name}"), format!("{e:?}"))
-        };
+        let port_err =
+            |port: &str, kind: &str, s: usize, e: &dyn std::fmt::Debug| -> CollectiveError {
+                let name = service_name(&self.spec.job_id, kind, s);
+                self.classify(
+                    &name,
+                    format!("create its {port} on service {name}"),
+                    format!("{e:?}"),
+                )
+            };
         let degrade = |_: DegradationCause, _: &DegradationInfo| DegradationAction::DegradeAndFail;
 
         let mut grad_subs = Vec::with_capacity(world);
@@ -274,14 +333,21 @@ impl ServiceOpener<'_> {
             );
             if s != rank {
                 notifiers.push(
-                    services.wake[s].notifier_builder().create().map_err(|e| port_err("notifier", "wake", s, &e))?,
+                    services.wake[s]
+                        .notifier_builder()
+                        .create()
+                        .map_err(|e| port_err("notifier", "wake", s, &e))?,
                 );
             }
         }
 
         let timeout = self.spec.timeout;
         let give_up_after_timeout = move |info: &BackpressureInfo| {
-            if info.elapsed_time > timeout { BackpressureAction::DiscardDataAndFail } else { BackpressureAction::Retry }
+            if info.elapsed_time > timeout {
+                BackpressureAction::DiscardDataAndFail
+            } else {
+                BackpressureAction::Retry
+            }
         };
         let data_publisher = |service: &DataService, max_len: usize, kind: &str| {
             service
@@ -305,14 +371,28 @@ impl ServiceOpener<'_> {
             .set_backpressure_handler(give_up_after_timeout)
             .create()
             .map_err(|e| port_err("publisher", "ctl", rank, &e))?;
-        let listener =
-            services.wake[rank].listener_builder().create().map_err(|e| port_err("listener", "wake", rank, &e))?;
-        Ok(JobPorts { grad_subs, red_subs, ctl_subs, notifiers, grad_pub, red_pub, ctl_pub, listener })
+        let listener = services.wake[rank]
+            .listener_builder()
+            .create()
+            .map_err(|e| port_err("listener", "wake", rank, &e))?;
+        Ok(JobPorts {
+            grad_subs,
+            red_subs,
+            ctl_subs,
+            notifiers,
+            grad_pub,
+            red_pub,
+            ctl_pub,
+            listener,
+        })
     }
 
     /// Waits until every rank has created its publishers and listener; returns every rank's
     /// node id (from the publisher of its `grad` service).
-    pub(super) fn rendezvous(&self, services: &JobServices) -> Result<Vec<UniqueNodeId>, CollectiveError> {
+    pub(super) fn rendezvous(
+        &self,
+        services: &JobServices,
+    ) -> Result<Vec<UniqueNodeId>, CollectiveError> {
         let world = self.spec.world_size;
         let present = |s: usize| {
             services.grad[s].dynamic_config().number_of_publishers() == 1
@@ -346,7 +426,12 @@ impl ServiceOpener<'_> {
                 id = Some(details.node_id);
                 CallbackProgression::Stop
             });
-            peers.push(id.ok_or_else(|| self.setup(format!("find the node of rank {s}"), "its publisher vanished".into()))?);
+            peers.push(id.ok_or_else(|| {
+                self.setup(
+                    format!("find the node of rank {s}"),
+                    "its publisher vanished".into(),
+                )
+            })?);
         }
         Ok(peers)
     }

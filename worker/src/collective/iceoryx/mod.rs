@@ -17,7 +17,9 @@
 //! copy; rank `r` sums chunk `r` of all `N` buffers in rank order, reading them in place, into a
 //! loaned sample of `red/<r>`; then every rank receives the `N` reduced chunks and the caller reads
 //! them in place through [`Reduced`]. Memory traffic per rank: one read of `n_floats` and one write
-//! of `n_floats / N`; about one `memcpy` of the buffer in wall time.
+//! of `n_floats / N` (non-temporal stores for large chunks, see
+//! [`STREAMING_MIN_FLOATS`](super::STREAMING_MIN_FLOATS)); about one `memcpy` of the buffer in wall
+//! time when the ranks run on their own cores.
 //!
 //! Flow control needs no extra messages: a rank sends its step `k+1` buffer only after it received
 //! every reduced chunk of step `k`, and every rank dropped its step-`k` inputs before publishing its
@@ -60,8 +62,8 @@ use super::job_spec::JobSpec;
 use super::reduce_kernel::reduce_into;
 use super::reduced::Reduced;
 use job_ports::{
-    ControlMessage, ControlPublisher, ControlSubscriber, DataPublisher, DataSample, DataSampleMut, DataSubscriber, Ipc,
-    JobServices, ServiceOpener, op_code, op_from_code,
+    ControlMessage, ControlPublisher, ControlSubscriber, DataPublisher, DataSample, DataSampleMut,
+    DataSubscriber, Ipc, JobServices, ServiceOpener, op_code, op_from_code,
 };
 
 /// The iceoryx2 implementation of [`Collective`] for the ranks of one job on one host.
@@ -129,11 +131,17 @@ impl IceoryxCollective {
             detail,
         };
         let root = spec.root_dir();
-        std::fs::create_dir_all(&root)
-            .map_err(|e| setup(format!("create its root directory {}", root.display()), e.to_string()))?;
-        let config = job_config(&spec.runtime_dir, &spec.job_id).map_err(|e| setup("build its config".into(), e))?;
+        std::fs::create_dir_all(&root).map_err(|e| {
+            setup(
+                format!("create its root directory {}", root.display()),
+                e.to_string(),
+            )
+        })?;
+        let config = job_config(&spec.runtime_dir, &spec.job_id)
+            .map_err(|e| setup("build its config".into(), e))?;
         let name = node_name(&spec.job_id, spec.rank);
-        let node_label = NodeName::new(&name).map_err(|e| setup(format!("name its node {name:?}"), format!("{e:?}")))?;
+        let node_label = NodeName::new(&name)
+            .map_err(|e| setup(format!("name its node {name:?}"), format!("{e:?}")))?;
         let node = NodeBuilder::new()
             .name(&node_label)
             .config(&config)
@@ -142,7 +150,10 @@ impl IceoryxCollective {
             .map_err(|e| setup(format!("create its node {name:?}"), format!("{e:?}")))?;
 
         let layout = ChunkLayout::new(spec.n_floats, spec.world_size);
-        let opener = ServiceOpener { node: &node, spec: &spec };
+        let opener = ServiceOpener {
+            node: &node,
+            spec: &spec,
+        };
         let services = opener.open_all()?;
         let ports = opener.create_ports(&services, &layout)?;
         let peers = opener.rendezvous(&services)?;
@@ -181,7 +192,12 @@ impl IceoryxCollective {
 
     fn ensure_usable(&self, op: CollectiveOp, step: u64) -> Result<(), CollectiveError> {
         match &self.failure {
-            Some(cause) => Err(CollectiveError::Unusable { rank: self.spec.rank, step, op, cause: cause.clone() }),
+            Some(cause) => Err(CollectiveError::Unusable {
+                rank: self.spec.rank,
+                step,
+                op,
+                cause: cause.clone(),
+            }),
             None => Ok(()),
         }
     }
@@ -196,15 +212,29 @@ impl IceoryxCollective {
         result
     }
 
-    fn transport(&self, op: CollectiveOp, step: u64, action: &'static str, detail: impl std::fmt::Debug) -> CollectiveError {
-        CollectiveError::Transport { rank: self.spec.rank, step, op, action, detail: format!("{detail:?}") }
+    fn transport(
+        &self,
+        op: CollectiveOp,
+        step: u64,
+        action: &'static str,
+        detail: impl std::fmt::Debug,
+    ) -> CollectiveError {
+        CollectiveError::Transport {
+            rank: self.spec.rank,
+            step,
+            op,
+            action,
+            detail: format!("{detail:?}"),
+        }
     }
 
     fn loan_send_buffer(&self, step: u64) -> Result<DataSampleMut, CollectiveError> {
         let sample = self
             .grad_pub
             .loan_slice_uninit(self.spec.n_floats)
-            .map_err(|e| self.transport(CollectiveOp::AllReduce, step, "loan its send buffer", e))?;
+            .map_err(|e| {
+                self.transport(CollectiveOp::AllReduce, step, "loan its send buffer", e)
+            })?;
         // SAFETY: the payload is `f32`, for which every bit pattern is valid, and it lies in a
         // shared-memory mapping whose bytes the OS always defines (zero-filled tmpfs pages, or
         // floats left by an earlier step). The contents are documented as unspecified.
@@ -216,7 +246,10 @@ impl IceoryxCollective {
     fn notify_peers(&self) {
         for notifier in &self.notifiers {
             if let Err(err) = notifier.notify() {
-                tracing::debug!(?err, "notify failed; the peer will poll after its wait slice");
+                tracing::debug!(
+                    ?err,
+                    "notify failed; the peer will poll after its wait slice"
+                );
             }
         }
     }
@@ -261,7 +294,12 @@ impl IceoryxCollective {
             }
             if now >= deadline {
                 self.check_peers(op, step)?;
-                let ranks = got.iter().enumerate().filter(|(_, v)| v.is_none()).map(|(r, _)| r).collect();
+                let ranks = got
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, v)| v.is_none())
+                    .map(|(r, _)| r)
+                    .collect();
                 return Err(CollectiveError::Timeout {
                     ranks,
                     observer: self.spec.rank,
@@ -270,7 +308,10 @@ impl IceoryxCollective {
                     waited: now.duration_since(call_start),
                 });
             }
-            let slice = next_check.min(deadline).saturating_duration_since(now).max(Duration::from_micros(100));
+            let slice = next_check
+                .min(deadline)
+                .saturating_duration_since(now)
+                .max(Duration::from_micros(100));
             self.listener
                 .timed_wait(|_| {}, slice)
                 .map_err(|e| self.transport(op, step, "wait on its event listener", e))?;
@@ -297,10 +338,20 @@ impl IceoryxCollective {
         }
         let observer = self.spec.rank;
         if let Some(rank) = dead.iter().position(|d| *d) {
-            return Err(CollectiveError::PeerDead { rank, observer, step, op });
+            return Err(CollectiveError::PeerDead {
+                rank,
+                observer,
+                step,
+                op,
+            });
         }
         if let Some(rank) = seen.iter().position(|s| !*s) {
-            return Err(CollectiveError::PeerLeft { rank, observer, step, op });
+            return Err(CollectiveError::PeerLeft {
+                rank,
+                observer,
+                step,
+                op,
+            });
         }
         Ok(())
     }
@@ -314,16 +365,33 @@ impl IceoryxCollective {
         expected_len: usize,
         op: CollectiveOp,
     ) -> Result<Option<DataSample>, CollectiveError> {
-        let sample = subscriber.receive().map_err(|e| self.transport(op, step, "receive from a peer", e))?;
-        let Some(sample) = sample else { return Ok(None) };
+        let sample = subscriber
+            .receive()
+            .map_err(|e| self.transport(op, step, "receive from a peer", e))?;
+        let Some(sample) = sample else {
+            return Ok(None);
+        };
         let observer = self.spec.rank;
         let peer_step = *sample.user_header();
         if peer_step != step {
-            return Err(CollectiveError::StepMismatch { rank, observer, step, peer_step, op });
+            return Err(CollectiveError::StepMismatch {
+                rank,
+                observer,
+                step,
+                peer_step,
+                op,
+            });
         }
         let got = sample.payload().len();
         if got != expected_len {
-            return Err(CollectiveError::LengthMismatch { rank, observer, step, op, expected: expected_len, got });
+            return Err(CollectiveError::LengthMismatch {
+                rank,
+                observer,
+                step,
+                op,
+                expected: expected_len,
+                got,
+            });
         }
         Ok(Some(sample))
     }
@@ -336,19 +404,25 @@ impl IceoryxCollective {
             return Err(CollectiveError::NoSendBuffer { rank, step });
         };
         *mine.user_header_mut() = step;
-        mine.send().map_err(|e| self.transport(op, step, "send its buffer", e))?;
+        mine.send()
+            .map_err(|e| self.transport(op, step, "send its buffer", e))?;
         self.notify_peers();
 
         // Reduce-scatter: sum chunk `rank` of every buffer, in place, in rank order.
         let n_floats = self.spec.n_floats;
-        let inputs = self.wait_all(op, step, call_start, |s| self.receive_data(&self.grad_subs[s], s, step, n_floats, op))?;
+        let inputs = self.wait_all(op, step, call_start, |s| {
+            self.receive_data(&self.grad_subs[s], s, step, n_floats, op)
+        })?;
         let chunk = self.layout.chunk(rank);
         let mut out = self
             .red_pub
             .loan_slice_uninit(chunk.len())
             .map_err(|e| self.transport(op, step, "loan its reduced chunk", e))?;
         {
-            let views: Vec<&[f32]> = inputs.iter().map(|sample| &sample.payload()[chunk.clone()]).collect();
+            let views: Vec<&[f32]> = inputs
+                .iter()
+                .map(|sample| &sample.payload()[chunk.clone()])
+                .collect();
             reduce_into(out.payload_mut(), &views, scale);
         }
         // SAFETY: reduce_into wrote every element of the payload.
@@ -357,7 +431,8 @@ impl IceoryxCollective {
         // Release the inputs before publishing: a peer that receives this chunk may reuse its
         // buffer sample right away.
         drop(inputs);
-        out.send().map_err(|e| self.transport(op, step, "send its reduced chunk", e))?;
+        out.send()
+            .map_err(|e| self.transport(op, step, "send its reduced chunk", e))?;
         self.notify_peers();
 
         // Gather: receive every reduced chunk; the caller reads them in place.
@@ -369,7 +444,12 @@ impl IceoryxCollective {
         Ok(())
     }
 
-    fn exchange(&mut self, op: CollectiveOp, step: u64, value: u64) -> Result<Vec<u64>, CollectiveError> {
+    fn exchange(
+        &mut self,
+        op: CollectiveOp,
+        step: u64,
+        value: u64,
+    ) -> Result<Vec<u64>, CollectiveError> {
         self.ensure_usable(op, step)?;
         self.reduced.clear();
         self.last_step = Some(step);
@@ -377,23 +457,47 @@ impl IceoryxCollective {
         self.remember(result)
     }
 
-    fn exchange_inner(&mut self, op: CollectiveOp, step: u64, value: u64) -> Result<Vec<u64>, CollectiveError> {
+    fn exchange_inner(
+        &mut self,
+        op: CollectiveOp,
+        step: u64,
+        value: u64,
+    ) -> Result<Vec<u64>, CollectiveError> {
         let call_start = Instant::now();
-        let message = ControlMessage { step, op: op_code(op), value };
-        self.ctl_pub.send_copy(message).map_err(|e| self.transport(op, step, "send a control message", e))?;
+        let message = ControlMessage {
+            step,
+            op: op_code(op),
+            value,
+        };
+        self.ctl_pub
+            .send_copy(message)
+            .map_err(|e| self.transport(op, step, "send a control message", e))?;
         self.notify_peers();
         let observer = self.spec.rank;
         self.wait_all(op, step, call_start, |s| {
-            let sample = self.ctl_subs[s].receive().map_err(|e| self.transport(op, step, "receive from a peer", e))?;
-            let Some(sample) = sample else { return Ok(None) };
+            let sample = self.ctl_subs[s]
+                .receive()
+                .map_err(|e| self.transport(op, step, "receive from a peer", e))?;
+            let Some(sample) = sample else {
+                return Ok(None);
+            };
             let message = *sample.payload();
             match op_from_code(message.op) {
-                Some(peer_op) if peer_op != op => {
-                    Err(CollectiveError::OpMismatch { rank: s, observer, step, op, peer_op, peer_step: message.step })
-                }
-                _ if message.step != step => {
-                    Err(CollectiveError::StepMismatch { rank: s, observer, step, peer_step: message.step, op })
-                }
+                Some(peer_op) if peer_op != op => Err(CollectiveError::OpMismatch {
+                    rank: s,
+                    observer,
+                    step,
+                    op,
+                    peer_op,
+                    peer_step: message.step,
+                }),
+                _ if message.step != step => Err(CollectiveError::StepMismatch {
+                    rank: s,
+                    observer,
+                    step,
+                    peer_step: message.step,
+                    op,
+                }),
                 Some(_) => Ok(Some(message.value)),
                 None => Err(self.transport(op, step, "decode a control message", message)),
             }
@@ -459,7 +563,11 @@ mod tests {
     fn unique_job(tag: &str) -> String {
         use std::sync::atomic::{AtomicUsize, Ordering};
         static COUNTER: AtomicUsize = AtomicUsize::new(0);
-        format!("u{tag}{}-{}", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed))
+        format!(
+            "u{tag}{}-{}",
+            std::process::id(),
+            COUNTER.fetch_add(1, Ordering::Relaxed)
+        )
     }
 
     fn spec(job: &str, rank: usize, world: usize, n: usize) -> JobSpec {
@@ -498,7 +606,10 @@ mod tests {
         {
             let mut coll = IceoryxCollective::connect(spec(&job, 0, 1, 4)).unwrap();
             let err = coll.all_reduce(0, 1.0).unwrap_err();
-            assert!(matches!(err, CollectiveError::NoSendBuffer { rank: 0, step: 0 }), "{err}");
+            assert!(
+                matches!(err, CollectiveError::NoSendBuffer { rank: 0, step: 0 }),
+                "{err}"
+            );
             let err = coll.barrier(1).unwrap_err();
             assert!(matches!(err, CollectiveError::Unusable { .. }), "{err}");
         }
@@ -510,7 +621,9 @@ mod tests {
         let job = unique_job("thr");
         let n = 1000;
         let world = 3;
-        let input = |rank: usize, step: u64, i: usize| ((i * 7 + rank * 13 + step as usize) % 101) as f32 * 0.37 - 11.0;
+        let input = |rank: usize, step: u64, i: usize| {
+            ((i * 7 + rank * 13 + step as usize) % 101) as f32 * 0.37 - 11.0
+        };
         let handles: Vec<_> = (0..world)
             .map(|rank| {
                 let job = job.clone();
@@ -535,13 +648,18 @@ mod tests {
         let results: Vec<Vec<Vec<f32>>> = handles.into_iter().map(|h| h.join().unwrap()).collect();
         for (step, got) in results[0].iter().enumerate() {
             for (i, g) in got.iter().enumerate() {
-                let expected =
-                    ((input(0, step as u64, i) + input(1, step as u64, i)) + input(2, step as u64, i)) * 0.25;
+                let expected = ((input(0, step as u64, i) + input(1, step as u64, i))
+                    + input(2, step as u64, i))
+                    * 0.25;
                 assert_eq!(g.to_bits(), expected.to_bits(), "step {step} index {i}");
             }
         }
         for other in &results[1..] {
-            let same = other.iter().flatten().map(|x| x.to_bits()).eq(results[0].iter().flatten().map(|x| x.to_bits()));
+            let same = other
+                .iter()
+                .flatten()
+                .map(|x| x.to_bits())
+                .eq(results[0].iter().flatten().map(|x| x.to_bits()));
             assert!(same, "every rank must hold the same bits");
         }
         crate::collective::cleanup_job(&job).unwrap();
@@ -550,7 +668,10 @@ mod tests {
     #[test]
     fn a_missing_rank_is_named_after_the_connect_timeout() {
         let job = unique_job("miss");
-        let spec = JobSpec { connect_timeout: Duration::from_millis(300), ..spec(&job, 0, 3, 8) };
+        let spec = JobSpec {
+            connect_timeout: Duration::from_millis(300),
+            ..spec(&job, 0, 3, 8)
+        };
         let err = IceoryxCollective::connect(spec).unwrap_err();
         assert!(
             matches!(&err, CollectiveError::RendezvousTimeout { missing, .. } if *missing == vec![1, 2]),
@@ -569,16 +690,33 @@ mod tests {
             .map(|(rank, n)| {
                 let job = job.clone();
                 std::thread::spawn(move || {
-                    let spec = JobSpec { connect_timeout: Duration::from_secs(2), ..spec(&job, rank, 2, n) };
+                    let spec = JobSpec {
+                        connect_timeout: Duration::from_secs(2),
+                        ..spec(&job, rank, 2, n)
+                    };
                     IceoryxCollective::connect(spec).map(|_| ()).unwrap_err()
                 })
             })
             .collect();
-        let errors: Vec<CollectiveError> = attempts.into_iter().map(|h| h.join().unwrap()).collect();
-        let mismatches = errors.iter().filter(|e| matches!(e, CollectiveError::ShapeMismatch { .. })).count();
-        assert_eq!(mismatches, 1, "the later rank must see the mismatch: {errors:?}");
-        let msg = errors.iter().find(|e| matches!(e, CollectiveError::ShapeMismatch { .. })).unwrap().to_string();
-        assert!(msg.contains("created with a different world_size or buffer length"), "{msg}");
+        let errors: Vec<CollectiveError> =
+            attempts.into_iter().map(|h| h.join().unwrap()).collect();
+        let mismatches = errors
+            .iter()
+            .filter(|e| matches!(e, CollectiveError::ShapeMismatch { .. }))
+            .count();
+        assert_eq!(
+            mismatches, 1,
+            "the later rank must see the mismatch: {errors:?}"
+        );
+        let msg = errors
+            .iter()
+            .find(|e| matches!(e, CollectiveError::ShapeMismatch { .. }))
+            .unwrap()
+            .to_string();
+        assert!(
+            msg.contains("created with a different world_size or buffer length"),
+            "{msg}"
+        );
         crate::collective::cleanup_job(&job).unwrap();
     }
 }

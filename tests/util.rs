@@ -1,0 +1,250 @@
+//! Shared helpers: the binary, temporary run directories, a small synthetic dataset generated
+//! once per test run, and a lock that keeps training tests from competing for the two cores.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::{Mutex, MutexGuard, OnceLock};
+use std::time::{Duration, Instant};
+
+/// The `momad` binary under test.
+pub fn momad() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_momad"))
+}
+
+/// The workspace root.
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Serialises tests that train (they use every core and time out otherwise).
+pub fn heavy() -> MutexGuard<'static, ()> {
+    static LOCK: Mutex<()> = Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A fresh directory under `target/e2e/<name>`.
+pub fn tmp_dir(name: &str) -> PathBuf {
+    let d = root().join("target").join("e2e").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The small synthetic dataset shared by the training tests (6 scenes × 12 keyframes),
+/// generated on first use.
+pub fn small_data() -> PathBuf {
+    static DATA: OnceLock<PathBuf> = OnceLock::new();
+    DATA.get_or_init(|| {
+        let dir = root().join("target").join("e2e-data").join("synth-small");
+        if !dir.join(".momad_synth").exists() || !dir.join("v1.0-mini").join("sample.json").exists()
+        {
+            let _ = std::fs::remove_dir_all(&dir);
+            let out = run(&[
+                "data",
+                "synth",
+                "--out",
+                dir.to_str().unwrap(),
+                "--scenes",
+                "6",
+                "--frames-per-scene",
+                "12",
+            ]);
+            assert_success(&out, "data synth");
+        }
+        dir
+    })
+    .clone()
+}
+
+/// `--set` arguments that point a tiny synthetic config at [`small_data`], with fast supervision.
+pub fn small_sets() -> Vec<String> {
+    let data = small_data();
+    vec![
+        format!("data.root={}", data.display()),
+        "data.synth.generate_if_missing=false".into(),
+        "comm.heartbeat_timeout_s=4".into(),
+        "comm.collective_timeout_s=60".into(),
+    ]
+}
+
+/// Runs `momad args…` to completion.
+pub fn run(args: &[&str]) -> Output {
+    Command::new(momad())
+        .args(args)
+        .current_dir(root())
+        .output()
+        .expect("cannot run momad")
+}
+
+/// `momad train` on the stage-1 tiny config with `sets`, in `run_dir`.
+pub fn train(run_dir: &Path, extra: &[&str]) -> Output {
+    let mut args: Vec<String> = vec![
+        "train".into(),
+        "--config".into(),
+        "configs/synth-tiny/stage1.toml".into(),
+        "--run-dir".into(),
+        run_dir.display().to_string(),
+        "--no-progress".into(),
+    ];
+    for s in small_sets() {
+        args.push("--set".into());
+        args.push(s);
+    }
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    run(&refs)
+}
+
+/// The `train` arguments as a list (for spawning in the background).
+pub fn train_args(run_dir: &Path, extra: &[&str]) -> Vec<String> {
+    let mut args: Vec<String> = vec![
+        "train".into(),
+        "--config".into(),
+        "configs/synth-tiny/stage1.toml".into(),
+        "--run-dir".into(),
+        run_dir.display().to_string(),
+        "--no-progress".into(),
+    ];
+    for s in small_sets() {
+        args.push("--set".into());
+        args.push(s);
+    }
+    args.extend(extra.iter().map(|s| s.to_string()));
+    args
+}
+
+/// Panics with stdout and stderr unless the command succeeded.
+pub fn assert_success(out: &Output, what: &str) {
+    assert!(
+        out.status.success(),
+        "{what} failed ({:?})\n--- stdout\n{}\n--- stderr\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Stderr as text.
+pub fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).to_string()
+}
+
+/// Waits until `cond` holds or `timeout` passes; returns whether it held.
+pub fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let t = Instant::now();
+    while t.elapsed() < timeout {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    cond()
+}
+
+/// Lines of `metrics.jsonl` as JSON values.
+pub fn metrics(run_dir: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(run_dir.join("metrics.jsonl"))
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+/// Events of `events.jsonl`.
+pub fn events(run_dir: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(run_dir.join("events.jsonl"))
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+/// Worker pids and job id of the latest launch.
+pub fn latest_spawn(run_dir: &Path) -> Option<(String, Vec<u32>)> {
+    let ev = events(run_dir)
+        .into_iter()
+        .rev()
+        .find(|e| e["event"] == "spawned")?;
+    let pids = ev["pids"]
+        .as_array()?
+        .iter()
+        .filter_map(|p| p.as_u64().map(|p| p as u32))
+        .collect();
+    Some((ev["job"].as_str()?.to_string(), pids))
+}
+
+/// Whether a process exists (zombies count as gone).
+pub fn alive(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(s) => !s
+            .split(") ")
+            .nth(1)
+            .is_some_and(|rest| rest.starts_with('Z')),
+        Err(_) => false,
+    }
+}
+
+/// Sends a signal.
+pub fn kill(pid: u32, sig: &str) {
+    let _ = Command::new("kill")
+        .arg(format!("-{sig}"))
+        .arg(pid.to_string())
+        .status();
+}
+
+/// Files of a job left in `/dev/shm`.
+pub fn shm_files(job: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .map(|rd| {
+            rd.flatten()
+                .map(|e| e.file_name().to_string_lossy().to_string())
+                .filter(|n| n.starts_with(&format!("iox2_{job}_")))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The weights of the newest checkpoint of a run.
+pub fn final_weights(run_dir: &Path) -> Vec<u8> {
+    let ck = run_dir.join("checkpoints");
+    let mut steps: Vec<PathBuf> = std::fs::read_dir(&ck)
+        .unwrap_or_else(|e| panic!("{}: {e}", ck.display()))
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("step-"))
+        })
+        .collect();
+    steps.sort();
+    std::fs::read(
+        steps
+            .last()
+            .expect("no checkpoint")
+            .join("model.safetensors"),
+    )
+    .unwrap()
+}
+
+/// Parses a safetensors file into `name → values`.
+pub fn tensors(bytes: &[u8]) -> std::collections::BTreeMap<String, Vec<f32>> {
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let data = &bytes[8 + n..];
+    let mut out = std::collections::BTreeMap::new();
+    for (k, v) in header.as_object().unwrap() {
+        if k == "__metadata__" {
+            continue;
+        }
+        let s = v["data_offsets"][0].as_u64().unwrap() as usize;
+        let e = v["data_offsets"][1].as_u64().unwrap() as usize;
+        out.insert(
+            k.clone(),
+            data[s..e]
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect(),
+        );
+    }
+    out
+}
