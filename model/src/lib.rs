@@ -42,3 +42,11 @@ pub use momad_model::{MomadModel, MomadModelConfig, MomadOutput};
 pub use perception::{Perception, PerceptionConfig, PerceptionOutput};
 pub use targets::{DetTargets, MapTargets, NumPositives, StageOneTargets};
 pub use temporal::{InstanceBankState, SlotState};
+
+/// Serialises tests that seed or draw from the backend's global RNG (flex has one per process,
+/// and the test harness runs tests in parallel threads).
+#[cfg(test)]
+pub(crate) fn rng_lock() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}

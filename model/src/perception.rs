@@ -251,6 +251,7 @@ mod tests {
 
     #[test]
     fn forward_shapes_state_and_determinism() {
+        let _rng = crate::rng_lock();
         let cfg = small_config();
         let device = Device::flex();
         let pc = PerceptionConfig::new(cfg.clone(), None).unwrap();
@@ -331,6 +332,7 @@ mod tests {
 
     #[test]
     fn loss_gradients_reach_every_part() {
+        let _rng = crate::rng_lock();
         let cfg = small_config();
         let device = Device::flex().autodiff();
         device.seed(3);

@@ -131,6 +131,7 @@ mod tests {
 
     #[test]
     fn noise_is_seeded_standard_normal() {
+        let _rng = crate::rng_lock();
         let a = gaussian_noise(7, 20_000);
         assert_eq!(a, gaussian_noise(7, 20_000));
         assert_ne!(a, gaussian_noise(8, 20_000));
@@ -144,6 +145,7 @@ mod tests {
 
     #[test]
     fn eval_is_deterministic_and_noise_free() {
+        let _rng = crate::rng_lock();
         let device = Device::flex();
         device.seed(1);
         let den = InstanceDenoiserConfig::new(16)
@@ -178,6 +180,7 @@ mod tests {
 
     #[test]
     fn every_parameter_gets_a_gradient() {
+        let _rng = crate::rng_lock();
         let device = Device::flex().autodiff();
         device.seed(2);
         let den = InstanceDenoiserConfig::new(16).init(&device);

@@ -268,6 +268,7 @@ mod tests {
 
     #[test]
     fn sparse_matches_dense_reference() {
+        let _rng = crate::rng_lock();
         let device = Device::flex();
         device.seed(3);
         let (b, a, p, n, d, g) = (2, 5, 3, 3, 8, 2);
@@ -284,6 +285,7 @@ mod tests {
 
     #[test]
     fn invalid_points_contribute_nothing() {
+        let _rng = crate::rng_lock();
         let device = Device::flex();
         device.seed(4);
         let m = maps(&device, 1, 2, 4, &[(4, 4)]);
@@ -304,6 +306,7 @@ mod tests {
     /// with respect to features, sampling locations and weights.
     #[test]
     fn gradients_match_finite_differences() {
+        let _rng = crate::rng_lock();
         let device = Device::flex().autodiff();
         device.seed(5);
         let (b, a, p, n, d, g) = (1, 2, 2, 2, 4, 2);

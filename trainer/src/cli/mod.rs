@@ -1,6 +1,7 @@
 //! The `momad` command line: argument definitions and dispatch. Errors are printed once, at the
 //! top, as `momad: {err:#}`; exit codes are 0 (ok), 1 (the run failed), 2 (usage or config error).
 
+mod bench;
 mod data;
 mod train;
 
@@ -28,6 +29,12 @@ enum Command {
     Data(data::DataCommand),
     /// Train with data-parallel worker processes (stage 1 or 2, from the config).
     Train(train::TrainArgs),
+    /// Benchmarks (loader, model, all-reduce, training step).
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+    /// Model presets: module tree and parameter counts.
+    #[command(subcommand)]
+    Model(ModelCommand),
     /// A worker process (started by `momad train`; not for direct use).
     #[command(hide = true)]
     Worker {
@@ -52,6 +59,17 @@ enum Command {
     },
 }
 
+/// `momad model …`.
+#[derive(Debug, Subcommand)]
+enum ModelCommand {
+    /// Print the module tree with parameter counts.
+    Info {
+        /// `tiny` or `paper`.
+        #[arg(long, default_value = "tiny")]
+        preset: String,
+    },
+}
+
 /// An error with the exit code it maps to.
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {
@@ -71,6 +89,11 @@ impl From<anyhow::Error> for CliError {
 
 /// Parses the process arguments, runs the command and maps the outcome to an exit code.
 pub fn main() -> ExitCode {
+    let argv: Vec<String> = std::env::args().collect();
+    if argv.get(1).map(String::as_str) == Some(momad_worker::collective::bench::RANK_SUBCOMMAND) {
+        // A rank of `momad bench allreduce` (hidden; started by the benchmark itself).
+        return momad_worker::collective::bench::bench_rank_main(&argv[2..]);
+    }
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => {
@@ -97,6 +120,16 @@ fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Data(cmd) => data::run(cmd),
         Command::Train(args) => train::run(args),
+        Command::Bench(cmd) => bench::run(cmd),
+        Command::Model(ModelCommand::Info { preset }) => {
+            let cfg = match preset.as_str() {
+                "tiny" => momad_model::ModelConfig::preset(momad_model::Preset::Tiny),
+                "paper" => momad_model::ModelConfig::preset(momad_model::Preset::Paper),
+                other => return Err(CliError::Usage(anyhow::anyhow!("unknown preset `{other}`; allowed: tiny, paper"))),
+            };
+            println!("{}", momad_model::describe(&cfg));
+            Ok(())
+        }
         Command::Worker {
             run_dir,
             rank,

@@ -1,0 +1,184 @@
+//! `momad bench …`: benchmarks that print figures (medians; `--json` prints one JSON object per
+//! measurement). Nothing here runs in `cargo test`.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::Context as _;
+use clap::Subcommand;
+
+use super::CliError;
+
+/// Benchmark subcommands.
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Loader throughput (samples/s with 6 images each) and per-stage breakdown.
+    Loader {
+        /// nuScenes dataroot or shard folder.
+        dir: PathBuf,
+        /// Version folder (trees).
+        #[arg(long, default_value = "v1.0-mini")]
+        version: String,
+        /// Split to read.
+        #[arg(long, default_value = "synth_train")]
+        split: String,
+        /// Frames to load.
+        #[arg(long, default_value_t = 100)]
+        samples: usize,
+        /// Model preset whose input size to produce.
+        #[arg(long, default_value = "tiny")]
+        preset: String,
+        /// JSON output.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Forward, backward and optimiser time and peak memory per sample of one model replica.
+    Model {
+        /// `tiny` or `paper`.
+        #[arg(long, default_value = "tiny")]
+        preset: String,
+        /// Training stage (1 or 2).
+        #[arg(long, default_value_t = 1)]
+        stage: u32,
+        /// Batch size.
+        #[arg(long, default_value_t = 1)]
+        batch: usize,
+        /// Timed steps (after 1 warm-up step).
+        #[arg(long, default_value_t = 5)]
+        reps: usize,
+        /// Recompute memory-bound activations in the backward pass.
+        #[arg(long)]
+        gradient_checkpointing: bool,
+        /// JSON output.
+        #[arg(long)]
+        json: bool,
+    },
+    /// All-reduce time and bandwidth over iceoryx2 shared memory, next to a memcpy.
+    Allreduce {
+        /// Ranks (processes).
+        #[arg(long, default_value_t = 2)]
+        world_size: usize,
+        /// Buffer sizes in MiB.
+        #[arg(long, value_delimiter = ',', default_values_t = [1usize, 64, 256])]
+        mib: Vec<usize>,
+        /// Timed iterations per size.
+        #[arg(long, default_value_t = 20)]
+        iterations: usize,
+        /// JSON output.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn preset(name: &str) -> Result<momad_model::ModelConfig, CliError> {
+    match name {
+        "tiny" => Ok(momad_model::ModelConfig::preset(momad_model::Preset::Tiny)),
+        "paper" => Ok(momad_model::ModelConfig::preset(momad_model::Preset::Paper)),
+        other => Err(CliError::Usage(anyhow::anyhow!("unknown preset `{other}`; allowed: tiny, paper"))),
+    }
+}
+
+/// Runs a benchmark.
+pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
+    match cmd {
+        BenchCommand::Loader { dir, version, split, samples, preset: p, json } => {
+            let model = preset(&p)?;
+            let source_kind = if dir.join("splits.json").exists() && !dir.join(&version).exists() {
+                momad_dataloader::config::SourceKind::Shards
+            } else {
+                momad_dataloader::config::SourceKind::Tree
+            };
+            let data = momad_dataloader::config::DataConfig { root: dir.clone(), source: source_kind, version, ..Default::default() };
+            let source: Arc<dyn momad_dataloader::source::FrameSource> = Arc::from(
+                momad_dataloader::source::open_split(&data, &split).with_context(|| format!("cannot open {}", dir.display()))?,
+            );
+            let pipeline = momad_dataloader::image_pipeline::ImagePipeline::new(momad_dataloader::image_pipeline::ImageConfig::new(
+                model.image_width as u32,
+                model.image_height as u32,
+            ));
+            let r = momad_dataloader::loader::bench_loader(source, &pipeline, samples).map_err(anyhow::Error::from)?;
+            if json {
+                println!("{}", serde_json::to_string(&r).map_err(anyhow::Error::from)?);
+            } else {
+                println!(
+                    "loader ({}): {} frames × {} images → {}×{}: {:.1} samples/s sequential, {:.1} samples/s prefetched; per frame: read {:.2} ms, decode {:.2} ms, warp+normalise {:.2} ms ({} rayon threads)",
+                    source_kind_name(source_kind),
+                    r.samples,
+                    r.images_per_sample,
+                    r.input[0],
+                    r.input[1],
+                    r.samples_per_s,
+                    r.prefetched_samples_per_s,
+                    r.read_ms,
+                    r.decode_ms,
+                    r.warp_ms,
+                    rayon::current_num_threads()
+                );
+            }
+            Ok(())
+        }
+        BenchCommand::Model { preset: p, stage, batch, reps, gradient_checkpointing, json } => {
+            let model = preset(&p)?;
+            let cfg = momad_model::BenchConfig { model, stage, batch_size: batch, warmup: 1, reps, seed: 0, gradient_checkpointing };
+            let device = burn::prelude::Device::flex().autodiff();
+            let r = momad_model::bench_model(&cfg, &device).map_err(anyhow::Error::from)?;
+            if json {
+                let mut v = serde_json::to_value(&r).map_err(anyhow::Error::from)?;
+                v["bench"] = "model".into();
+                v["preset"] = p.clone().into();
+                v["stage"] = stage.into();
+                println!("{v}");
+            } else {
+                println!(
+                    "model {p} stage {stage}, batch {batch}, {} parameters: per sample forward {:.3} s, loss {:.3} s, backward {:.3} s, optimiser {:.3} s, step {:.3} s; peak memory {} per sample (RSS high-water {})",
+                    r.parameters,
+                    r.forward_s,
+                    r.loss_s,
+                    r.backward_s,
+                    r.optimizer_s,
+                    r.step_s,
+                    r.peak_bytes_per_sample.map(mib).unwrap_or_else(|| "n/a".into()),
+                    r.peak_rss_bytes.map(mib).unwrap_or_else(|| "n/a".into()),
+                );
+            }
+            Ok(())
+        }
+        BenchCommand::Allreduce { world_size, mib: sizes, iterations, json } => {
+            let exe = std::env::current_exe().context("cannot find the momad binary")?;
+            let opts = momad_worker::collective::bench::AllReduceBenchOptions {
+                world_size,
+                sizes: sizes.iter().map(|m| m << 20).collect(),
+                iterations,
+                ..Default::default()
+            };
+            let records = momad_worker::collective::bench::run_allreduce_bench(&exe, &opts).map_err(anyhow::Error::from)?;
+            for r in records {
+                if json {
+                    println!("{}", serde_json::to_string(&r).map_err(anyhow::Error::from)?);
+                } else {
+                    println!(
+                        "all-reduce {} ranks {:>8}: median {:>8.3} ms ({:.2} GB/s); memcpy {:.3} ms; ratio {:.2}×",
+                        r.world_size,
+                        mib(r.bytes),
+                        r.median_ms,
+                        r.gbps,
+                        r.memcpy_median_ms,
+                        r.median_ms / r.memcpy_median_ms
+                    );
+                }
+            }
+            Ok(())
+        }
+    }
+}
+
+fn source_kind_name(k: momad_dataloader::config::SourceKind) -> &'static str {
+    match k {
+        momad_dataloader::config::SourceKind::Tree => "tree",
+        momad_dataloader::config::SourceKind::Shards => "shards",
+    }
+}
+
+fn mib(b: u64) -> String {
+    format!("{:.1} MiB", b as f64 / (1u64 << 20) as f64)
+}
