@@ -175,6 +175,135 @@ pub fn synthetic_batch(
     (input, StageOneTargets { det, map })
 }
 
+/// Which head's aggregation [`bench_aggregation`] measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AggregationHead {
+    /// Box key points of the detection head.
+    Det,
+    /// Polyline key points of the map head.
+    Map,
+}
+
+/// Figures of one deformable-aggregation layer, forward + backward, batch 1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AggregationReport {
+    /// Valid (anchor, key point, camera) entries E.
+    pub entries: usize,
+    /// Elements of the dense `A·P·N·L·D` sampled tensor the composition avoids.
+    pub dense_elements: u64,
+    /// Elements of the gathered corner features the sparse path keeps (`E·L·4·D`).
+    pub gathered_elements: u64,
+    /// Forward time (s), median.
+    pub forward_s: f64,
+    /// Backward time (s), median.
+    pub backward_s: f64,
+    /// Largest RSS rise over one forward + backward (bytes), `None` off Linux.
+    pub peak_bytes: Option<u64>,
+    /// The same with the dense grid-sample reference (`None` unless requested).
+    pub dense_peak_bytes: Option<u64>,
+}
+
+/// Measures one deformable-aggregation layer (key points, projection, weights, sampling,
+/// projection back) of the given head at the config's sizes, with random features, the
+/// synthetic rig and the default anchors, on an autodiff version of `device`. With `dense` the
+/// dense reference is measured too (it materialises `A·P·N·L·D` values several times).
+pub fn bench_aggregation(config: &ModelConfig, head: AggregationHead, reps: usize, dense: bool, device: &Device) -> AggregationReport {
+    use crate::anchor_set::AnchorSet;
+    use crate::dfa::{
+        aggregate_dense, project_points, BoxKeyPointsConfig, CameraGeometry, DeformableAggregationConfig, FeatureMaps,
+        PolylineKeyPointsConfig,
+    };
+    let device = device.clone().autodiff();
+    device.seed(0);
+    let (n, d) = (config.num_cameras, config.embed_dims);
+    let levels: Vec<(usize, usize)> = (config.fpn.first_stage..4)
+        .map(|s| {
+            let stride = 4usize << s;
+            (config.image_height.div_ceil(stride), config.image_width.div_ceil(stride))
+        })
+        .collect();
+    let anchors = AnchorSet::default_for(config);
+    let (a, anchor, points) = match head {
+        AggregationHead::Det => (config.det.num_anchors, anchors.det.data, config.det_key_points()),
+        AggregationHead::Map => (config.map.num_anchors, anchors.map.data, config.map_key_points()),
+    };
+    let s = anchor.len() / a;
+    let rig = surround_projections(n, config.image_width, config.image_height);
+    let cameras = CameraGeometry {
+        projection: Tensor::from_data(TensorData::new(rig.iter().flatten().flatten().copied().collect::<Vec<f32>>(), [1, n, 4, 4]), &device),
+        image_wh: [config.image_width as f32, config.image_height as f32],
+    };
+    let dfa = DeformableAggregationConfig::new(d, config.num_heads, levels.len(), points).init(&device);
+    let box_kp = BoxKeyPointsConfig::new(d, config.det.num_learnable_points).init(&device);
+    let line_kp = PolylineKeyPointsConfig::new(d, config.map.num_points, config.map.num_learnable_points, config.map.heights.clone(), config.map.ground_height).init(&device);
+    let (mut fwd, mut bwd) = (Vec::new(), Vec::new());
+    let (mut peak, mut dense_peak) = (None::<u64>, None::<u64>);
+    let mut entries = 0;
+    for rep in 0..reps.max(1) + usize::from(dense) {
+        let use_dense = dense && rep == reps.max(1);
+        let maps = levels
+            .iter()
+            .map(|&(h, w)| Tensor::<4>::random([n, d, h, w], Distribution::Normal(0.0, 1.0), &device).require_grad())
+            .collect();
+        let maps = FeatureMaps::new(maps, 1, n);
+        let feature = Tensor::<3>::random([1, a, d], Distribution::Normal(0.0, 1.0), &device).require_grad();
+        let anchor_t = Tensor::<3>::from_data(TensorData::new(anchor.clone(), [1, a, s]), &device).require_grad();
+        let before = status_kib("VmRSS:");
+        let can_peak = reset_peak();
+        let t0 = Instant::now();
+        let key_points = match head {
+            AggregationHead::Det => box_kp.forward(anchor_t.clone(), feature.clone()),
+            AggregationHead::Map => line_kp.forward(anchor_t.clone(), feature.clone()),
+        };
+        let out = if use_dense {
+            let weights = dfa.attention_weights(feature.clone(), feature.clone(), cameras.projection.clone());
+            let uv = project_points(key_points, cameras.projection.clone(), cameras.image_wh);
+            aggregate_dense(&maps, uv, weights)
+        } else {
+            let uv = project_points(key_points.clone(), cameras.projection.clone(), cameras.image_wh);
+            let host = crate::host::to_f32(uv.detach());
+            entries = crate::dfa::SamplingPlan::new(&host, 1, a, points, &maps).len();
+            dfa.forward(crate::dfa::DeformableAggregationInput {
+                instance_feature: feature.clone(),
+                anchor_embed: feature.clone(),
+                key_points,
+                features: &maps,
+                cameras: &cameras,
+            })
+        };
+        let loss = out.powi_scalar(2).mean();
+        device.sync().ok();
+        let t1 = Instant::now();
+        let _grads = loss.backward();
+        device.sync().ok();
+        let t2 = Instant::now();
+        let rise = match (can_peak, status_kib("VmHWM:"), before) {
+            (true, Some(h), Some(b)) => Some(h.saturating_sub(b) * 1024),
+            _ => None,
+        };
+        if use_dense {
+            dense_peak = rise;
+        } else {
+            fwd.push(t1.duration_since(t0).as_secs_f64());
+            bwd.push(t2.duration_since(t1).as_secs_f64());
+            if let Some(r) = rise {
+                peak = Some(peak.map_or(r, |p| p.max(r)));
+            }
+        }
+    }
+    let l = levels.len() as u64;
+    AggregationReport {
+        entries,
+        dense_elements: (a * points * n * d) as u64 * l,
+        gathered_elements: entries as u64 * l * 4 * d as u64,
+        forward_s: median(&mut fwd),
+        backward_s: median(&mut bwd),
+        peak_bytes: peak,
+        dense_peak_bytes: dense_peak,
+    }
+}
+
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     if v.is_empty() { 0.0 } else { v[v.len() / 2] }

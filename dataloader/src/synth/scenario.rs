@@ -514,8 +514,8 @@ fn footprint_obb(fp: &[DVec2; 4]) -> super::obb::Obb {
     super::obb::Obb::standing(c, 0.0, [ex.length(), ey.length(), 1.0], yaw)
 }
 
-/// Draws the agents and the ego of one scene candidate.
-fn draw(
+/// Draws the agents and the ego of one scene candidate (`None` when the ego cannot be placed).
+pub fn draw(
     town: &Town,
     seed: u64,
     scene: usize,

@@ -68,6 +68,34 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Step-time breakdown (data wait, forward, backward, all-reduce, optimiser) of short real
+    /// training runs at several world sizes.
+    Train {
+        /// Experiment config.
+        #[arg(long, default_value = "configs/synth-tiny/stage1.toml")]
+        config: PathBuf,
+        /// Steps per run (the first two are not counted).
+        #[arg(long, default_value_t = 20)]
+        steps: u64,
+        /// World sizes to run.
+        #[arg(long, value_delimiter = ',', default_values_t = [1usize, 2])]
+        world_sizes: Vec<usize>,
+        /// Config overrides.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// JSON output.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { (v[n / 2 - 1] + v[n / 2]) / 2.0 }
 }
 
 fn preset(name: &str) -> Result<momad_model::ModelConfig, CliError> {
@@ -164,6 +192,59 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
                         r.gbps,
                         r.memcpy_median_ms,
                         r.median_ms / r.memcpy_median_ms
+                    );
+                }
+            }
+            Ok(())
+        }
+        BenchCommand::Train { config, steps, world_sizes, sets, json } => {
+            for ws in world_sizes {
+                let mut all = sets.clone();
+                all.extend([
+                    format!("train.world_size={ws}"),
+                    format!("train.steps={steps}"),
+                    "train.checkpoint_every=0".into(),
+                    "train.param_hash_every=0".into(),
+                ]);
+                let resolved = crate::config::load(&config, &all).map_err(|e| CliError::Usage(e.into()))?;
+                let run_dir = PathBuf::from("target").join("bench").join(format!("train-ws{ws}"));
+                let _ = std::fs::remove_dir_all(&run_dir);
+                super::train::train_resolved(&resolved, &run_dir, false, false, None)?;
+                let lines: Vec<serde_json::Value> = std::fs::read_to_string(run_dir.join("metrics.jsonl"))
+                    .map_err(anyhow::Error::from)?
+                    .lines()
+                    .filter_map(|l| serde_json::from_str(l).ok())
+                    .skip(2)
+                    .collect();
+                let col = |k: &str| median(lines.iter().filter_map(|l| l[k].as_f64()).collect());
+                let step = col("step_ms");
+                let ar = col("allreduce_ms");
+                let samples = (ws * resolved.config.train.batch) as f64;
+                let record = serde_json::json!({
+                    "bench": "train",
+                    "world_size": ws,
+                    "batch": resolved.config.train.batch,
+                    "steps": lines.len(),
+                    "step_ms": step,
+                    "data_wait_ms": col("data_wait_ms"),
+                    "forward_ms": col("forward_ms"),
+                    "backward_ms": col("backward_ms"),
+                    "allreduce_ms": ar,
+                    "optim_ms": col("optim_ms"),
+                    "allreduce_share": ar / step,
+                    "samples_per_s": samples / (step / 1e3),
+                });
+                if json {
+                    println!("{record}");
+                } else {
+                    println!(
+                        "train world_size {ws}: step {step:.1} ms (data wait {:.1}, forward {:.1}, backward {:.1}, all-reduce+sync {ar:.1} = {:.1}%, optimiser {:.1}); {:.2} samples/s",
+                        col("data_wait_ms"),
+                        col("forward_ms"),
+                        col("backward_ms"),
+                        100.0 * ar / step,
+                        col("optim_ms"),
+                        samples / (step / 1e3)
                     );
                 }
             }
