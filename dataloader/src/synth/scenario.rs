@@ -343,6 +343,15 @@ impl Spawner<'_> {
             return None;
         }
         let s0 = self.rng.random_range(12.0..(len - zone - 16.0));
+        // Keep zebra crossings (and the construction vehicle after the zone) clear.
+        let blocked = road.crossings.iter().any(|&c| {
+            let cr = &town.crossings[c];
+            let (a, b) = (road.travel_s(dir, cr.s_ref[0]), road.travel_s(dir, cr.s_ref[1]));
+            s0 + zone + 14.0 > a.min(b) - 4.0 && s0 - 3.0 < a.max(b) + 4.0
+        });
+        if blocked {
+            return None;
+        }
         let edge = road.lanes_per_dir as f64 * LANE_WIDTH;
         let mut s = s0;
         while s <= s0 + zone {
@@ -792,6 +801,22 @@ mod tests {
             );
         }
         let _ = t_begin;
+    }
+
+    #[test]
+    fn raw_simulation_keeps_everyone_apart() {
+        // Without the collision-removal safety net: IDM gaps, junction reservations, yielding and
+        // the pedestrian rules alone keep every box apart near the ego.
+        for (loc, seed) in [("boston-seaport", 9u64), ("singapore-onenorth", 9), ("singapore-hollandvillage", 21)] {
+            let town = Town::build(loc, seed).expect("town");
+            for index in 0..4 {
+                let setup = draw(&town, seed, index, 0, 40, true).expect("setup");
+                let out = simulate(&town, &setup, &BTreeSet::new());
+                let bad = overlapping_agents(&out, 40);
+                assert!(bad.is_empty(), "{loc} scene {index}: agents {bad:?} touch");
+                assert_eq!(out.forced_entries, 0);
+            }
+        }
     }
 
     #[test]

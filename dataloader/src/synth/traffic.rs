@@ -906,3 +906,57 @@ impl Sim<'_> {
         true
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A follower behind a leader that brakes to a stop, integrated with the simulation step.
+    fn follow(v_follow: f64, gap0: f64, leader_decel: f64) -> (f64, f64) {
+        let d = Driver::ego();
+        let (mut xf, mut vf) = (0.0, v_follow);
+        let (mut xl, mut vl) = (gap0, 10.0);
+        let mut min_gap = f64::INFINITY;
+        let mut max_decel: f64 = 0.0;
+        for _ in 0..1200 {
+            let a = idm(&d, vf, 12.0, xl - xf, vl).clamp(-8.0, d.accel);
+            max_decel = max_decel.max(-a);
+            xf += (vf * SIM_DT + 0.5 * a * SIM_DT * SIM_DT).max(0.0);
+            vf = (vf + a * SIM_DT).max(0.0);
+            xl += (vl * SIM_DT - 0.5 * leader_decel * SIM_DT * SIM_DT).max(0.0);
+            vl = (vl - leader_decel * SIM_DT).max(0.0);
+            min_gap = min_gap.min(xl - xf);
+        }
+        (min_gap, max_decel)
+    }
+
+    #[test]
+    fn idm_keeps_gaps_behind_braking_leaders() {
+        for (v, gap, b) in [(10.0, 30.0, 2.0), (12.0, 25.0, 3.0), (8.0, 15.0, 1.0), (12.0, 60.0, 6.0)] {
+            let (min_gap, max_decel) = follow(v, gap, b);
+            assert!(min_gap > 1.0, "v {v} gap {gap} leader -{b}: min gap {min_gap}");
+            assert!(max_decel < 6.0, "v {v} gap {gap}: decel {max_decel}");
+        }
+        // Standing still behind a stopped leader at about the standstill gap.
+        let (min_gap, _) = follow(0.0, 10.0, 100.0);
+        assert!(min_gap > Driver::ego().min_gap * 0.9);
+    }
+
+    #[test]
+    fn stop_profile_ends_at_the_line() {
+        let d = Driver::ego();
+        let (mut x, mut v) = (0.0, 10.0);
+        let line = 40.0;
+        let mut worst: f64 = 0.0;
+        for _ in 0..400 {
+            let a = stop_accel(&d, v, line - x).max(-8.0).min(d.accel);
+            worst = worst.max(-a);
+            let tau = if a < 0.0 && v + a * SIM_DT < 0.0 { -v / a } else { SIM_DT };
+            x += (v * tau + 0.5 * a * tau * tau).max(0.0);
+            v = (v + a * SIM_DT).max(0.0);
+        }
+        assert!(v < 1e-9, "still moving at {v}");
+        assert!(x <= line - 0.4 && x > line - 1.0, "stopped at {x}");
+        assert!(worst < 2.6, "peak deceleration {worst}");
+    }
+}

@@ -238,7 +238,7 @@ fn match_sample(pred: &[(Vec<[f64; 2]>, f64)], gt: &[Vec<[f64; 2]>]) -> Vec<Vec<
                 .zip(&gt_boxes)
                 .enumerate()
                 .map(|(j, (g, gb))| {
-                    (j, if box_distance(&pb, gb) > f64::INFINITY { f64::INFINITY } else { chamfer_distance(p, g) })
+                    (j, if box_distance(&pb, gb) > max_thr { f64::INFINITY } else { chamfer_distance(p, g) })
                 })
                 .fold((0, f64::INFINITY), |best, cur| if cur.1 < best.1 { cur } else { best })
         })
