@@ -129,6 +129,10 @@ pub enum LookStyle {
     Cone,
     /// Building facade with windows.
     Building,
+    /// Tree trunk.
+    Trunk,
+    /// Tree canopy (rounded, leafy).
+    Canopy,
 }
 
 const CAR_COLOURS: [[f32; 3]; 10] = [
@@ -257,6 +261,33 @@ impl Look {
             style: LookStyle::Building,
             primary: f,
             secondary: [0.18, 0.22, 0.28],
+        }
+    }
+}
+
+impl Look {
+    /// A tree trunk.
+    pub fn trunk() -> Self {
+        Look {
+            style: LookStyle::Trunk,
+            primary: [0.33, 0.24, 0.16],
+            secondary: [0.25, 0.18, 0.12],
+        }
+    }
+
+    /// A tree canopy of shade `shade`.
+    pub fn canopy(shade: u8) -> Self {
+        let greens = [
+            [0.22, 0.38, 0.16],
+            [0.28, 0.42, 0.2],
+            [0.18, 0.32, 0.18],
+            [0.32, 0.4, 0.16],
+        ];
+        let g = greens[shade as usize % greens.len()];
+        Look {
+            style: LookStyle::Canopy,
+            primary: g,
+            secondary: [g[0] * 0.7, g[1] * 0.75, g[2] * 0.7],
         }
     }
 }

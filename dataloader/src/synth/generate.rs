@@ -426,7 +426,8 @@ pub fn generate(
                 });
             }
         }
-        let buildings: Vec<(Solid, Target)> = town
+        // Scenery: buildings and trees (never annotated).
+        let mut buildings: Vec<(Solid, Target)> = town
             .buildings
             .iter()
             .map(|b| {
@@ -444,6 +445,25 @@ pub fn generate(
                 )
             })
             .collect();
+        for tree in &town.trees {
+            for (obb, look, intensity) in [
+                (tree.trunk, Look::trunk(), 18.0),
+                (tree.canopy, Look::canopy(tree.shade), 9.0),
+            ] {
+                buildings.push((
+                    Solid {
+                        obb,
+                        look,
+                        target: None,
+                    },
+                    Target {
+                        obb,
+                        intensity,
+                        annotation: None,
+                    },
+                ));
+            }
+        }
         let results: Vec<JobResult> = jobs
             .par_iter()
             .map(|job| -> Result<JobResult, SynthError> {
@@ -1093,6 +1113,107 @@ mod tests {
             let (y, m, dd) = civil_from_days(d);
             assert_eq!(days_from_civil(y, m, dd), d);
         }
+    }
+
+    fn tree(root: &Path) -> BTreeMap<String, Vec<u8>> {
+        let mut out = BTreeMap::new();
+        let mut stack = vec![root.to_path_buf()];
+        while let Some(dir) = stack.pop() {
+            for e in std::fs::read_dir(&dir).expect("read_dir") {
+                let p = e.expect("entry").path();
+                if p.is_dir() {
+                    stack.push(p);
+                } else {
+                    let rel = p
+                        .strip_prefix(root)
+                        .expect("prefix")
+                        .to_string_lossy()
+                        .into_owned();
+                    out.insert(rel, std::fs::read(&p).expect("read"));
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn output_is_byte_identical_whatever_the_thread_count() {
+        let cfg = SynthConfig {
+            scenes: 2,
+            frames_per_scene: 3,
+            image_width: 64,
+            image_height: 36,
+            lidar_sweeps: 1,
+            seed: 3,
+            ..Default::default()
+        };
+        let base =
+            std::env::temp_dir().join(format!("momad_synth_determinism_{}", std::process::id()));
+        let mut trees = Vec::new();
+        let mut summaries = Vec::new();
+        for threads in [1usize, 2] {
+            let dir = base.join(format!("t{threads}"));
+            let _ = std::fs::remove_dir_all(&dir);
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("pool");
+            let summary = pool
+                .install(|| generate(&cfg, &dir, &mut |_| {}))
+                .expect("generate");
+            trees.push(tree(&dir));
+            summaries.push(summary);
+        }
+        assert_eq!(summaries[0], summaries[1]);
+        let (a, b) = (&trees[0], &trees[1]);
+        assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+        for (name, bytes) in a {
+            assert!(bytes == &b[name], "{name} differs between 1 and 2 threads");
+        }
+        // Every file is counted in the summary (the marker aside).
+        assert_eq!(a.len() - 1, summaries[0].files);
+        assert_eq!(
+            a.iter()
+                .filter(|(n, _)| !n.ends_with(super::super::output::MARKER))
+                .map(|(_, b)| b.len() as u64)
+                .sum::<u64>(),
+            summaries[0].bytes
+        );
+        // A different seed gives a different world.
+        let other = base.join("other");
+        let _ = std::fs::remove_dir_all(&other);
+        generate(
+            &SynthConfig {
+                seed: 4,
+                ..cfg.clone()
+            },
+            &other,
+            &mut |_| {},
+        )
+        .expect("generate");
+        let c = tree(&other);
+        assert!(
+            c.keys().any(|k| k.contains("scene-0001_pose"))
+                && c.iter().any(|(k, v)| a.get(k).is_some_and(|w| w != v))
+        );
+        let _ = std::fs::remove_dir_all(&base);
+    }
+
+    #[test]
+    fn rejects_bad_config_before_touching_the_disk() {
+        let dir = std::env::temp_dir().join(format!("momad_synth_badcfg_{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let err = generate(
+            &SynthConfig {
+                image_width: 8,
+                ..Default::default()
+            },
+            &dir,
+            &mut |_| {},
+        )
+        .expect_err("bad width");
+        assert!(err.to_string().contains("image_width"), "{err}");
+        assert!(!dir.exists());
     }
 
     #[test]

@@ -849,6 +849,27 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
                 }
             }
         }
+        LookStyle::Trunk => {
+            if face == Face::Top {
+                return None;
+            }
+            let streak = wrap(if side { x } else { q.y } * 31.0 + z * 0.7, 1.0) < 0.4;
+            if streak { second } else { body }
+        }
+        LookStyle::Canopy => {
+            // A rounded crown: an ellipse in every face plane, leafy light and dark patches.
+            let (a, b) = match face {
+                Face::Top | Face::Bottom => (fx * 2.0, fy * 2.0),
+                Face::Left | Face::Right => (fx * 2.0, fz * 2.0 - 1.0),
+                Face::Front | Face::Back => (fy * 2.0, fz * 2.0 - 1.0),
+            };
+            if a * a + b * b > 1.0 {
+                return None;
+            }
+            let leaf = (((x * 5.3).sin() * (q.y * 4.7).cos() + (z * 6.1).sin()) * 0.5 + 0.5) as f32;
+            let mix = |k: usize| second[k] + (body[k] - second[k]) * leaf;
+            [mix(0), mix(1), mix(2)]
+        }
         LookStyle::Building => match face {
             Face::Top => [0.35, 0.35, 0.36],
             Face::Bottom => [0.2, 0.2, 0.2],

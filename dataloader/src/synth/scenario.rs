@@ -286,11 +286,12 @@ impl Spawner<'_> {
                         .iter()
                         .any(|&(r, d, a, b)| r == ri && d == dir && hi > a - 3.0 && lo < b + 3.0)
                         || hi > travel_len - 9.0
-                        || spec.size[1] > road.shoulder - 0.2;
+                        || spec.size[1] > road.shoulder - 0.06;
                     if !blocked && self.rng.random_bool(occupancy) {
+                        let slack = ((road.shoulder - spec.size[1]) / 2.0 - 0.02).max(0.0);
                         let mid = travel
                             .at((lo + hi) / 2.0)
-                            .shifted(lateral + self.rng.random_range(-0.1..0.1));
+                            .shifted(lateral + self.rng.random_range(-slack..=slack));
                         let yaw = mid.yaw + self.rng.random_range(-0.03..0.03);
                         let pose = AgentState {
                             x: mid.x,
@@ -346,7 +347,10 @@ impl Spawner<'_> {
         // Keep zebra crossings (and the construction vehicle after the zone) clear.
         let blocked = road.crossings.iter().any(|&c| {
             let cr = &town.crossings[c];
-            let (a, b) = (road.travel_s(dir, cr.s_ref[0]), road.travel_s(dir, cr.s_ref[1]));
+            let (a, b) = (
+                road.travel_s(dir, cr.s_ref[0]),
+                road.travel_s(dir, cr.s_ref[1]),
+            );
             s0 + zone + 14.0 > a.min(b) - 4.0 && s0 - 3.0 < a.max(b) + 4.0
         });
         if blocked {
@@ -807,7 +811,11 @@ mod tests {
     fn raw_simulation_keeps_everyone_apart() {
         // Without the collision-removal safety net: IDM gaps, junction reservations, yielding and
         // the pedestrian rules alone keep every box apart near the ego.
-        for (loc, seed) in [("boston-seaport", 9u64), ("singapore-onenorth", 9), ("singapore-hollandvillage", 21)] {
+        for (loc, seed) in [
+            ("boston-seaport", 9u64),
+            ("singapore-onenorth", 9),
+            ("singapore-hollandvillage", 21),
+        ] {
             let town = Town::build(loc, seed).expect("town");
             for index in 0..4 {
                 let setup = draw(&town, seed, index, 0, 40, true).expect("setup");

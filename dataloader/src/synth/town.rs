@@ -320,6 +320,17 @@ pub struct Building {
     pub style: u8,
 }
 
+/// A tree: a trunk and a canopy above head height (scenery: seen and hit, never annotated).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tree {
+    /// Trunk.
+    pub trunk: Obb,
+    /// Canopy (its bottom is above every pedestrian and cyclist).
+    pub canopy: Obb,
+    /// Foliage shade index.
+    pub shade: u8,
+}
+
 /// A complete town.
 #[derive(Debug, Clone)]
 pub struct Town {
@@ -343,6 +354,8 @@ pub struct Town {
     pub ped_edges: Vec<PedEdge>,
     /// Buildings.
     pub buildings: Vec<Building>,
+    /// Trees along sidewalks and on the grass.
+    pub trees: Vec<Tree>,
     /// Ground materials.
     pub raster: GroundRaster,
     /// Whether centre lines are yellow (Boston) instead of white.
@@ -1288,11 +1301,13 @@ impl Town {
             ped_nodes,
             ped_edges,
             buildings: Vec::new(),
+            trees: Vec::new(),
             raster: GroundRaster::new(extent.x, extent.y),
             yellow_centre,
         };
         town.paint()?;
         town.place_buildings(rng);
+        town.place_trees(rng);
         Ok(town)
     }
 
@@ -1449,6 +1464,84 @@ impl Town {
             }
         }
         self.buildings = buildings;
+    }
+
+    /// Street trees in the strip behind the sidewalks, and trees on open grass.
+    fn place_trees(&mut self, rng: &mut ChaCha8Rng) {
+        let mut candidates: Vec<(DVec2, f64, bool)> = Vec::new();
+        for road in &self.roads {
+            let len = road.reference.length();
+            for side in [1.0f64, -1.0] {
+                if !rng.random_bool(0.6) {
+                    continue;
+                }
+                let mut s = rng.random_range(4.0..10.0);
+                while s < len - 4.0 {
+                    let p = road
+                        .reference
+                        .at(s)
+                        .shifted(side * (road.half_width + SIDEWALK_WIDTH + 0.9))
+                        .pos();
+                    candidates.push((p, rng.random_range(1.3..1.9), true));
+                    s += rng.random_range(8.0..15.0);
+                }
+            }
+        }
+        let extent = self.raster.extent_m();
+        for _ in 0..60 {
+            let p = DVec2::new(
+                rng.random_range(5.0..extent.x - 5.0),
+                rng.random_range(5.0..extent.y - 5.0),
+            );
+            candidates.push((p, rng.random_range(1.5..3.0), false));
+        }
+        let mut trees = Vec::new();
+        for (p, r, street) in candidates {
+            let trunk_h = rng.random_range(2.3..3.2);
+            let canopy_h = rng.random_range(2.5..4.5);
+            let yaw = rng.random_range(-3.1..3.1);
+            let shade = rng.random_range(0..4u8);
+            let trunk = Obb::standing(p, 0.0, [0.35, 0.35, trunk_h + 0.3], yaw);
+            let canopy = Obb {
+                center: DVec3::new(p.x, p.y, trunk_h + canopy_h / 2.0),
+                half: DVec3::new(r, r, canopy_h / 2.0),
+                yaw,
+            };
+            let base = Obb {
+                half: trunk.half + DVec3::new(0.4, 0.4, 0.0),
+                ..trunk
+            };
+            let crown = Obb {
+                half: canopy.half
+                    + DVec3::new(
+                        if street { 0.3 } else { 1.0 },
+                        if street { 0.3 } else { 1.0 },
+                        0.0,
+                    ),
+                ..canopy
+            };
+            let ground_ok = self
+                .raster
+                .all_in(&base.footprint(), |m| m == Material::Grass);
+            let crown_ok = if street {
+                self.raster.all_in(&crown.footprint(), |m| {
+                    matches!(m, Material::Grass | Material::Sidewalk | Material::Kerb)
+                })
+            } else {
+                self.raster
+                    .all_in(&crown.footprint(), |m| m == Material::Grass)
+            };
+            if ground_ok && crown_ok {
+                self.raster
+                    .fill_polygon(&base.footprint(), Material::Building);
+                trees.push(Tree {
+                    trunk,
+                    canopy,
+                    shade,
+                });
+            }
+        }
+        self.trees = trees;
     }
 
     /// World position and heading of a point on a lane at arc length `s` with lateral offset `d`.

@@ -932,9 +932,17 @@ mod tests {
 
     #[test]
     fn idm_keeps_gaps_behind_braking_leaders() {
-        for (v, gap, b) in [(10.0, 30.0, 2.0), (12.0, 25.0, 3.0), (8.0, 15.0, 1.0), (12.0, 60.0, 6.0)] {
+        for (v, gap, b) in [
+            (10.0, 30.0, 2.0),
+            (12.0, 25.0, 3.0),
+            (8.0, 15.0, 1.0),
+            (12.0, 60.0, 6.0),
+        ] {
             let (min_gap, max_decel) = follow(v, gap, b);
-            assert!(min_gap > 1.0, "v {v} gap {gap} leader -{b}: min gap {min_gap}");
+            assert!(
+                min_gap > 1.0,
+                "v {v} gap {gap} leader -{b}: min gap {min_gap}"
+            );
             assert!(max_decel < 6.0, "v {v} gap {gap}: decel {max_decel}");
         }
         // Standing still behind a stopped leader at about the standstill gap.
@@ -951,7 +959,11 @@ mod tests {
         for _ in 0..400 {
             let a = stop_accel(&d, v, line - x).max(-8.0).min(d.accel);
             worst = worst.max(-a);
-            let tau = if a < 0.0 && v + a * SIM_DT < 0.0 { -v / a } else { SIM_DT };
+            let tau = if a < 0.0 && v + a * SIM_DT < 0.0 {
+                -v / a
+            } else {
+                SIM_DT
+            };
             x += (v * tau + 0.5 * a * tau * tau).max(0.0);
             v = (v + a * SIM_DT).max(0.0);
         }

@@ -34,67 +34,61 @@ use crate::host::{from_f32, from_i64, to_f32};
 const CORNERS: usize = 4;
 
 /// The host-side part of one sparse sampling call: which entries are valid and where their
-/// bilinear corners live in the packed features.
+/// bilinear corners live in the packed features. Per-level arrays are level-major so that each
+/// level can be gathered on its own.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SamplingPlan {
     /// Flat index into `[B·A·P·N]` of every valid entry (ascending).
     pub entries: Vec<i64>,
     /// Output row `b·A + a` of every valid entry.
     pub segment: Vec<i64>,
-    /// `floor(u·W_l − 0.5)` per (entry, level), row-major `[E, L]`.
+    /// `floor(u·W_l − 0.5)` per (level, entry), row-major `[L, E]`.
     pub x0: Vec<f32>,
-    /// `floor(v·H_l − 0.5)` per (entry, level), `[E, L]`.
+    /// `floor(v·H_l − 0.5)` per (level, entry), `[L, E]`.
     pub y0: Vec<f32>,
-    /// Packed feature row of each corner, `[E, L, 4]` (corners (x0,y0), (x0+1,y0), (x0,y0+1),
+    /// Packed feature row of each corner, `[L, E, 4]` (corners (x0,y0), (x0+1,y0), (x0,y0+1),
     /// (x0+1,y0+1)); 0 for corners outside the map.
     pub corner_row: Vec<i64>,
-    /// 1 where the corner lies inside its map, else 0, `[E, L, 4]`.
+    /// 1 where the corner lies inside its map, else 0, `[L, E, 4]`.
     pub corner_inside: Vec<f32>,
 }
 
 impl SamplingPlan {
     /// Builds the plan from normalised coordinates laid out as `[B, A, P, N, 2]` (row-major).
-    pub fn new(
-        uv: &[f32],
-        batch: usize,
-        anchors: usize,
-        points: usize,
-        maps: &FeatureMaps,
-    ) -> Self {
+    pub fn new(uv: &[f32], batch: usize, anchors: usize, points: usize, maps: &FeatureMaps) -> Self {
         let cams = maps.num_cameras;
-        let levels = maps.num_levels();
         let total = batch * anchors * points * cams;
         debug_assert_eq!(uv.len(), total * 2);
+        let valid: Vec<usize> = (0..total)
+            .filter(|&e| {
+                let (u, v) = (uv[2 * e], uv[2 * e + 1]);
+                u > 0.0 && u < 1.0 && v > 0.0 && v < 1.0
+            })
+            .collect();
+        let n = valid.len();
+        let levels = maps.num_levels();
         let mut plan = SamplingPlan {
-            entries: Vec::new(),
-            segment: Vec::new(),
-            x0: Vec::new(),
-            y0: Vec::new(),
-            corner_row: Vec::new(),
-            corner_inside: Vec::new(),
+            entries: valid.iter().map(|&e| e as i64).collect(),
+            segment: valid.iter().map(|&e| (e / (cams * points)) as i64).collect(),
+            x0: Vec::with_capacity(levels * n),
+            y0: Vec::with_capacity(levels * n),
+            corner_row: Vec::with_capacity(levels * n * CORNERS),
+            corner_inside: Vec::with_capacity(levels * n * CORNERS),
         };
-        for e in 0..total {
-            let (u, v) = (uv[2 * e], uv[2 * e + 1]);
-            if !(u > 0.0 && u < 1.0 && v > 0.0 && v < 1.0) {
-                continue;
-            }
-            let cam = e % cams;
-            let ba = e / (cams * points);
-            let b = ba / anchors;
-            plan.entries.push(e as i64);
-            plan.segment.push(ba as i64);
-            for l in 0..levels {
-                let (h, w) = maps.shapes[l];
+        for l in 0..levels {
+            let (h, w) = maps.shapes[l];
+            for &e in &valid {
+                let (u, v) = (uv[2 * e], uv[2 * e + 1]);
+                let cam = e % cams;
+                let b = e / (cams * points * anchors);
                 let x0 = (u * w as f32 - 0.5).floor();
                 let y0 = (v * h as f32 - 0.5).floor();
                 plan.x0.push(x0);
                 plan.y0.push(y0);
                 for (dx, dy) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)] {
                     let (cx, cy) = (x0 + dx, y0 + dy);
-                    let inside = cx >= 0.0 && cy >= 0.0 && cx < w as f32 && cy < h as f32;
-                    if inside {
-                        plan.corner_row
-                            .push(maps.row(b, cam, l, cx as usize, cy as usize) as i64);
+                    if cx >= 0.0 && cy >= 0.0 && cx < w as f32 && cy < h as f32 {
+                        plan.corner_row.push(maps.row(b, cam, l, cx as usize, cy as usize) as i64);
                         plan.corner_inside.push(1.0);
                     } else {
                         plan.corner_row.push(0);
@@ -117,7 +111,8 @@ impl SamplingPlan {
     }
 }
 
-/// Sparse weighted bilinear aggregation (see the module docs).
+/// Sparse weighted bilinear aggregation (see the module docs). Levels are gathered one at a
+/// time, so the backward pass's transient buffers are `E·4·D`, not `E·L·4·D`.
 ///
 /// # Shapes
 /// - maps: packed `[B·N·S, D]` features
@@ -126,7 +121,7 @@ impl SamplingPlan {
 /// - output: `[B, A, D]`
 pub fn aggregate_sparse(maps: &FeatureMaps, uv: Tensor<5>, weights: Tensor<6>) -> Tensor<3> {
     let [b, a, p, n, _] = uv.dims();
-    let [_, _, _, _, l, g] = weights.dims();
+    let [_, _, _, _, levels, g] = weights.dims();
     let d = maps.channels;
     let device = uv.device();
     let host = to_f32(uv.clone().detach());
@@ -138,48 +133,36 @@ pub fn aggregate_sparse(maps: &FeatureMaps, uv: Tensor<5>, weights: Tensor<6>) -
     let e = plan.len();
     let entries = from_i64(plan.entries.clone(), [e], &device);
     let uv_sel = uv.reshape([b * a * p * n, 2]).select(0, entries.clone()); // [E, 2]
-    let w_sel = weights.reshape([b * a * p * n, l, g]).select(0, entries); // [E, L, G]
-
-    let widths: Vec<f32> = maps.shapes.iter().map(|(_, w)| *w as f32).collect();
-    let heights: Vec<f32> = maps.shapes.iter().map(|(h, _)| *h as f32).collect();
-    let widths = from_f32(widths, [1, l], &device);
-    let heights = from_f32(heights, [1, l], &device);
-    let x0 = from_f32(plan.x0.clone(), [e, l], &device);
-    let y0 = from_f32(plan.y0.clone(), [e, l], &device);
-    let u = uv_sel.clone().slice([0..e, 0..1]); // [E, 1]
-    let v = uv_sel.slice([0..e, 1..2]);
-    let wx = u * widths - 0.5 - x0; // [E, L], fractional part
-    let wy = v * heights - 0.5 - y0;
-    let one_x = wx.clone().neg() + 1.0;
-    let one_y = wy.clone().neg() + 1.0;
-    let bw = Tensor::stack::<3>(
-        vec![
-            one_x.clone() * one_y.clone(),
-            wx.clone() * one_y,
-            one_x * wy.clone(),
-            wx * wy,
-        ],
-        2,
-    ); // [E, L, 4]
-    let inside = from_f32(plan.corner_inside.clone(), [e, l, CORNERS], &device);
-    let bw = bw * inside;
-    let coef = bw.unsqueeze_dim::<4>(3) * w_sel.unsqueeze_dim::<4>(2); // [E, L, 4, G]
-    let coef = coef.reshape([e * l * CORNERS, g, 1]);
-
-    let rows = from_i64(plan.corner_row.clone(), [e * l * CORNERS], &device);
-    let gathered = maps
-        .flat
-        .clone()
-        .select(0, rows)
-        .reshape([e * l * CORNERS, g, d / g]);
-    let blended = (gathered * coef)
-        .reshape([e, l * CORNERS, d])
-        .sum_dim(1)
-        .reshape([e, d]); // [E, D]
+    let w_sel = weights.reshape([b * a * p * n, levels, g]).select(0, entries); // [E, L, G]
+    let u = uv_sel.clone().slice([0..e, 0..1]).reshape([e]);
+    let v = uv_sel.slice([0..e, 1..2]).reshape([e]);
+    let mut blended: Option<Tensor<2>> = None;
+    for l in 0..levels {
+        let (h, w) = maps.shapes[l];
+        let x0 = from_f32(plan.x0[l * e..(l + 1) * e].to_vec(), [e], &device);
+        let y0 = from_f32(plan.y0[l * e..(l + 1) * e].to_vec(), [e], &device);
+        let wx = u.clone() * w as f64 - 0.5 - x0; // [E], fractional part
+        let wy = v.clone() * h as f64 - 0.5 - y0;
+        let one_x = wx.clone().neg() + 1.0;
+        let one_y = wy.clone().neg() + 1.0;
+        let bw = Tensor::stack::<2>(vec![one_x.clone() * one_y.clone(), wx.clone() * one_y, one_x * wy.clone(), wx * wy], 1); // [E, 4]
+        let span = l * e * CORNERS..(l + 1) * e * CORNERS;
+        let inside = from_f32(plan.corner_inside[span.clone()].to_vec(), [e, CORNERS], &device);
+        let w_l = w_sel.clone().slice([0..e, l..l + 1, 0..g]); // [E, 1, G]
+        let coef = ((bw * inside).unsqueeze_dim::<3>(2) * w_l).reshape([e * CORNERS, g, 1]); // [E·4, G, 1]
+        let rows = from_i64(plan.corner_row[span].to_vec(), [e * CORNERS], &device);
+        let gathered = maps.flat.clone().select(0, rows).reshape([e * CORNERS, g, d / g]);
+        let level = (gathered * coef).reshape([e, CORNERS, d]).sum_dim(1).reshape([e, d]); // [E, D]
+        blended = Some(match blended {
+            Some(acc) => acc + level,
+            None => level,
+        });
+    }
     let segment = from_i64(plan.segment.clone(), [e], &device);
-    zeros
-        .select_assign(0, segment, blended, IndexingUpdateOp::Add)
-        .reshape([b, a, d])
+    match blended {
+        Some(values) => zeros.select_assign(0, segment, values, IndexingUpdateOp::Add).reshape([b, a, d]),
+        None => zeros.reshape([b, a, d]),
+    }
 }
 
 /// Dense reference of [`aggregate_sparse`]: `grid_sample_2d` of every level at every point in

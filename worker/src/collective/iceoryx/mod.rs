@@ -585,7 +585,11 @@ mod tests {
             let mut coll = IceoryxCollective::connect(spec(&job, 0, 1, 37)).unwrap();
             for step in 0..3u64 {
                 let buf = coll.send_buffer().unwrap();
-                assert_eq!(buf.as_ptr() as usize % 64, 0, "send buffers are cache-line aligned");
+                assert_eq!(
+                    buf.as_ptr() as usize % 64,
+                    0,
+                    "send buffers are cache-line aligned"
+                );
                 for (i, x) in buf.iter_mut().enumerate() {
                     *x = (i as f32) + step as f32;
                 }
@@ -628,7 +632,10 @@ mod tests {
     fn ranks_in_different_steps_are_told_so() {
         let errors = on_threads("step", 2, 64, |rank, coll| {
             coll.send_buffer().unwrap().fill(1.0);
-            let err = coll.all_reduce(3 + rank as u64, 1.0).map(|_| ()).unwrap_err();
+            let err = coll
+                .all_reduce(3 + rank as u64, 1.0)
+                .map(|_| ())
+                .unwrap_err();
             err.to_string()
         });
         assert_eq!(
@@ -636,17 +643,35 @@ mod tests {
             "rank 1 sent data for step 4 while rank 0 was in the all-reduce of step 3; the ranks are out \
              of step (one skipped or repeated a collective)"
         );
-        assert!(errors[1].starts_with("rank 0 sent data for step 3 while rank 1 was in the all-reduce of step 4"));
+        assert!(errors[1].starts_with(
+            "rank 0 sent data for step 3 while rank 1 was in the all-reduce of step 4"
+        ));
     }
 
     #[test]
     fn ranks_in_different_collectives_are_told_so() {
         let errors = on_threads("op", 2, 8, |rank, coll| {
-            let result = if rank == 0 { coll.barrier(5) } else { coll.all_gather_u64(5, 7).map(|_| ()) };
+            let result = if rank == 0 {
+                coll.barrier(5)
+            } else {
+                coll.all_gather_u64(5, 7).map(|_| ())
+            };
             result.unwrap_err().to_string()
         });
-        assert!(errors[0].starts_with("rank 1 is in the all-gather of step 5 while rank 0 is in the barrier of step 5"), "{}", errors[0]);
-        assert!(errors[1].starts_with("rank 0 is in the barrier of step 5 while rank 1 is in the all-gather of step 5"), "{}", errors[1]);
+        assert!(
+            errors[0].starts_with(
+                "rank 1 is in the all-gather of step 5 while rank 0 is in the barrier of step 5"
+            ),
+            "{}",
+            errors[0]
+        );
+        assert!(
+            errors[1].starts_with(
+                "rank 0 is in the barrier of step 5 while rank 1 is in the all-gather of step 5"
+            ),
+            "{}",
+            errors[1]
+        );
     }
 
     #[test]
@@ -655,13 +680,21 @@ mod tests {
         let views = on_threads("tile", 3, n, move |rank, coll| {
             coll.send_buffer().unwrap().fill(rank as f32);
             let reduced = coll.all_reduce(0, 1.0).unwrap();
-            let chunks: Vec<(usize, usize, usize)> =
-                reduced.chunks().map(|(offset, data)| (offset, data.len(), data.as_ptr() as usize % 64)).collect();
+            let chunks: Vec<(usize, usize, usize)> = reduced
+                .chunks()
+                .map(|(offset, data)| (offset, data.len(), data.as_ptr() as usize % 64))
+                .collect();
             (chunks, reduced.to_vec())
         });
         for (chunks, values) in &views {
-            assert_eq!(chunks.iter().map(|c| (c.0, c.1)).collect::<Vec<_>>(), vec![(0, 336), (336, 336), (672, 328)]);
-            assert!(chunks.iter().all(|c| c.2 == 0), "reduced chunks are cache-line aligned: {chunks:?}");
+            assert_eq!(
+                chunks.iter().map(|c| (c.0, c.1)).collect::<Vec<_>>(),
+                vec![(0, 336), (336, 336), (672, 328)]
+            );
+            assert!(
+                chunks.iter().all(|c| c.2 == 0),
+                "reduced chunks are cache-line aligned: {chunks:?}"
+            );
             assert!(values.iter().all(|v| *v == 3.0));
         }
     }
