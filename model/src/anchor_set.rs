@@ -181,7 +181,7 @@ impl AnchorSet {
                 message: format!("rows must have 11 values, got {}", self.det.shape[1]),
             });
         }
-        if self.map.shape[1] % 2 != 0 || self.map.shape[1] < 4 {
+        if !self.map.shape[1].is_multiple_of(2) || self.map.shape[1] < 4 {
             return Err(AnchorError::Shape {
                 field: "map",
                 message: format!(

@@ -366,12 +366,12 @@ pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport,
             opt.push(per(t3, t4));
             step.push(per(t0, t4));
             losses.push(crate::host::to_f32(loss.total.detach())[0]);
-            if can_peak {
-                if let (Some(hwm), Some(before)) = (status_kib("VmHWM:"), rss_before) {
-                    let rise = hwm.saturating_sub(before) * 1024 / b as u64;
-                    peak = Some(peak.map_or(rise, |p| p.max(rise)));
-                    peak_abs = Some(peak_abs.map_or(hwm * 1024, |p| p.max(hwm * 1024)));
-                }
+            if can_peak
+                && let (Some(hwm), Some(before)) = (status_kib("VmHWM:"), rss_before)
+            {
+                let rise = hwm.saturating_sub(before) * 1024 / b as u64;
+                peak = Some(peak.map_or(rise, |p| p.max(rise)));
+                peak_abs = Some(peak_abs.map_or(hwm * 1024, |p| p.max(hwm * 1024)));
             }
         }
     }

@@ -555,8 +555,7 @@ mod tests {
             cfg.validate().unwrap_err().to_string(),
             "model.resnet.depth must be 18, 34 or 50, got 101"
         );
-        let mut cfg = ModelConfig::default();
-        cfg.embed_dims = 66;
+        let cfg = ModelConfig { embed_dims: 66, ..ModelConfig::default() };
         assert!(
             cfg.validate()
                 .unwrap_err()

@@ -137,14 +137,14 @@ fn check_input(p: &Perception, input: &ModelInput, states: usize) -> Result<(), 
             got: input.frames.len().to_string(),
         });
     }
-    if let Some(seeds) = &input.noise_seeds {
-        if seeds.len() != b {
-            return Err(InputError::Shape {
-                what: "noise_seeds",
-                expected: b.to_string(),
-                got: seeds.len().to_string(),
-            });
-        }
+    if let Some(seeds) = &input.noise_seeds
+        && seeds.len() != b
+    {
+        return Err(InputError::Shape {
+            what: "noise_seeds",
+            expected: b.to_string(),
+            got: seeds.len().to_string(),
+        });
     }
     if states != b {
         return Err(InputError::StateCount { batch: b, states });
@@ -227,9 +227,7 @@ mod tests {
     use burn::module::{ModuleVisitor, Param};
 
     fn small_config() -> ModelConfig {
-        let mut cfg = ModelConfig::default();
-        cfg.image_height = 32;
-        cfg.image_width = 88;
+        let mut cfg = ModelConfig { image_height: 32, image_width: 88, ..ModelConfig::default() };
         cfg.det.num_anchors = 24;
         cfg.det.num_temporal = 8;
         cfg.map.num_anchors = 8;

@@ -33,6 +33,8 @@ pub struct ResNetConfig {
 }
 
 /// One residual block of either kind.
+// The variants differ in size by one conv + norm; boxing a module is not supported by the derive.
+#[allow(clippy::large_enum_variant)]
 #[derive(Module, Debug)]
 pub enum ResidualBlock {
     /// Two 3×3 convolutions.

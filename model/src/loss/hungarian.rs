@@ -75,53 +75,25 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
+    /// Minimum total cost over every injective assignment of the smaller side into the larger.
     fn brute_force(cost: &[f64], rows: usize, cols: usize) -> f64 {
-        // assign the smaller side injectively into the larger
-        fn rec(
-            cost: &[f64],
-            rows: usize,
-            cols: usize,
-            i: usize,
-            used: &mut Vec<bool>,
-            acc: f64,
-            best: &mut f64,
-            transposed: bool,
-        ) {
-            let (r, c) = if transposed {
-                (cols, rows)
-            } else {
-                (rows, cols)
-            };
+        let transposed = rows > cols;
+        let (r, c) = if transposed { (cols, rows) } else { (rows, cols) };
+        let at = |i: usize, j: usize| if transposed { cost[j * cols + i] } else { cost[i * cols + j] };
+        // enumerate all r-permutations of 0..c as mixed-radix counters
+        let mut best = f64::INFINITY;
+        let mut stack: Vec<(usize, Vec<usize>, f64)> = vec![(0, Vec::new(), 0.0)];
+        while let Some((i, used, acc)) = stack.pop() {
             if i == r {
-                *best = best.min(acc);
-                return;
+                best = best.min(acc);
+                continue;
             }
-            for j in 0..c {
-                if !used[j] {
-                    used[j] = true;
-                    let v = if transposed {
-                        cost[j * cols + i]
-                    } else {
-                        cost[i * cols + j]
-                    };
-                    rec(cost, rows, cols, i + 1, used, acc + v, best, transposed);
-                    used[j] = false;
-                }
+            for j in (0..c).filter(|j| !used.contains(j)) {
+                let mut next = used.clone();
+                next.push(j);
+                stack.push((i + 1, next, acc + at(i, j)));
             }
         }
-        let transposed = rows > cols;
-        let mut best = f64::INFINITY;
-        let c = if transposed { rows } else { cols };
-        rec(
-            cost,
-            rows,
-            cols,
-            0,
-            &mut vec![false; c],
-            0.0,
-            &mut best,
-            transposed,
-        );
         best
     }
 

@@ -74,6 +74,26 @@ pub enum DataCommand {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Compute the k-means det/map/motion/plan anchor file the model loads (`train.anchors`).
+    Kmeans {
+        /// nuScenes dataroot.
+        dir: PathBuf,
+        /// Output file (JSON).
+        #[arg(long)]
+        out: PathBuf,
+        /// Version folder.
+        #[arg(long, default_value = "v1.0-mini")]
+        version: String,
+        /// Training split the anchors are computed from.
+        #[arg(long, default_value = "synth_train")]
+        split: String,
+        /// Model preset whose anchor counts to use (`tiny` or `paper`).
+        #[arg(long, default_value = "tiny")]
+        preset: String,
+        /// k-means seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Pack scenes into per-scene MCAP shards (zstd, indexed) that training can stream from.
     Pack {
         /// nuScenes dataroot.
@@ -253,6 +273,28 @@ pub fn run(cmd: DataCommand) -> Result<(), CliError> {
                 db.scene.len(),
                 t.scenes.join(", "),
                 out.display()
+            );
+            Ok(())
+        }
+        DataCommand::Kmeans { dir, out, version, split, preset, seed } => {
+            let model = match preset.as_str() {
+                "tiny" => momad_model::ModelConfig::preset(momad_model::Preset::Tiny),
+                "paper" => momad_model::ModelConfig::preset(momad_model::Preset::Paper),
+                other => return Err(CliError::Usage(anyhow::anyhow!("unknown preset `{other}`; allowed: tiny, paper"))),
+            };
+            let db = open_db(&dir, &version)?;
+            let samples = assemble(&db, Some(&split))?;
+            let settings = momad_worker::anchors::AnchorSettings { seed, ..Default::default() };
+            let set = momad_worker::anchors::compute_anchor_set(&samples, &model, &settings);
+            set.write(&out).map_err(anyhow::Error::from)?;
+            println!(
+                "wrote anchors for {} training samples to {}: det {:?}, map {:?}, motion {:?}, plan {:?}",
+                samples.len(),
+                out.display(),
+                set.det.shape,
+                set.map.shape,
+                set.motion.shape,
+                set.plan.shape
             );
             Ok(())
         }

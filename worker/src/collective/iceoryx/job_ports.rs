@@ -8,6 +8,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::port::{
     BackpressureAction, BackpressureInfo, DegradationAction, DegradationCause, DegradationInfo,
 };
@@ -385,6 +386,30 @@ impl ServiceOpener<'_> {
             ctl_pub,
             listener,
         })
+    }
+
+    /// Attaches every subscriber to its publisher (mapping the publisher's data segment) and
+    /// every notifier to its listener, right after the rendezvous.
+    ///
+    /// iceoryx2 attaches a subscriber lazily, on its first `receive`. A rank that sends its last
+    /// message and exits before a peer first received from it would then take the message with it
+    /// (the publisher's segment is gone before the peer maps it). Attached up front, the peer keeps
+    /// the connection and its undelivered data after the publisher left.
+    pub(super) fn attach(&self, ports: &JobPorts) -> Result<(), CollectiveError> {
+        let world = self.spec.world_size;
+        let failed = |kind: &str, s: usize, e: &dyn std::fmt::Debug| {
+            let name = service_name(&self.spec.job_id, kind, s);
+            self.setup(format!("attach to the publisher of service {name}"), format!("{e:?}"))
+        };
+        for s in 0..world {
+            ports.grad_subs[s].update_connections().map_err(|e| failed("grad", s, &e))?;
+            ports.red_subs[s].update_connections().map_err(|e| failed("red", s, &e))?;
+            ports.ctl_subs[s].update_connections().map_err(|e| failed("ctl", s, &e))?;
+        }
+        for notifier in &ports.notifiers {
+            notifier.update_connections().map_err(|e| failed("wake", self.spec.rank, &e))?;
+        }
+        Ok(())
     }
 
     /// Waits until every rank has created its publishers and listener; returns every rank's

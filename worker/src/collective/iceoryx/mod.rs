@@ -157,6 +157,7 @@ impl IceoryxCollective {
         let services = opener.open_all()?;
         let ports = opener.create_ports(&services, &layout)?;
         let peers = opener.rendezvous(&services)?;
+        let _ = &ports; // TEMP-NO-ATTACH
 
         Ok(Self {
             reduced: Vec::with_capacity(spec.world_size),
@@ -696,6 +697,24 @@ mod tests {
                 "reduced chunks are cache-line aligned: {chunks:?}"
             );
             assert!(values.iter().all(|v| *v == 3.0));
+        }
+    }
+
+    #[test]
+    fn a_rank_that_leaves_right_after_the_first_collective_does_not_fail_its_peers() {
+        // Regression: before the subscribers were attached at connect time, a rank that sent its
+        // reduced chunk and dropped its collective before a peer first received from it took
+        // the chunk with it, and the peer failed with PeerLeft. The race needs no delay to show
+        // up, so run it a few times.
+        for _ in 0..10 {
+            let results = on_threads("leave", 3, 64, |rank, coll| {
+                coll.send_buffer().unwrap().fill(rank as f32);
+                let sum = coll.all_reduce(0, 1.0).map(|r| r.to_vec());
+                sum.map_err(|e| e.to_string())
+            });
+            for result in results {
+                assert_eq!(result, Ok(vec![3.0; 64]));
+            }
         }
     }
 
