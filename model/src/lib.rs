@@ -28,6 +28,7 @@ pub mod momad_model;
 pub mod nn;
 pub mod param_init;
 pub mod perception;
+pub mod prediction;
 pub mod targets;
 pub mod temporal;
 

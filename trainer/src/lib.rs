@@ -6,5 +6,6 @@
 pub mod cli;
 pub mod config;
 pub mod coordinator;
+pub mod eval;
 pub mod metrics;
 pub mod run_dir;

@@ -3,7 +3,7 @@
 //! `bench_rank_main`, exactly as the `momad` binary does). Prints one JSON object per size.
 //!
 //! ```text
-//! cargo run --release -p momad-worker --example allreduce_bench -- [--world-size N] [--warmup W] [--iters N] [BYTES...]
+//! cargo run --release -p momad-worker --example allreduce_bench -- [--world-size N] [--warmup W] [--iters N] [--spin-us S] [BYTES...]
 //! ```
 
 use std::process::ExitCode;
@@ -30,6 +30,7 @@ fn main() -> ExitCode {
             "--world-size" => number("--world-size").map(|v| opts.world_size = v),
             "--warmup" => number("--warmup").map(|v| opts.warmup = v),
             "--iters" => number("--iters").map(|v| opts.iterations = v),
+            "--spin-us" => number("--spin-us").map(|v| opts.spin = std::time::Duration::from_micros(v as u64)),
             other => other
                 .parse()
                 .map(|v| sizes.push(v))

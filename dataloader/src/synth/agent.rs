@@ -340,7 +340,7 @@ impl Driver {
             },
             AgentKind::Bicycle => Driver {
                 speed_factor: 1.0,
-                max_speed: u(3.8, 6.2),
+                max_speed: u(4.2, 6.8),
                 accel: u(0.6, 1.0),
                 decel: 1.5,
                 headway: 1.2,
@@ -366,7 +366,7 @@ impl Driver {
         Driver {
             speed_factor: 1.0,
             max_speed: 30.0,
-            accel: 1.5,
+            accel: 1.8,
             decel: 2.0,
             headway: 1.4,
             min_gap: 2.5,

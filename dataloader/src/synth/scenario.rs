@@ -336,7 +336,12 @@ impl Spawner<'_> {
         }
         let ri = candidates[self.rng.random_range(0..candidates.len())];
         let road = &town.roads[ri];
-        let dir = self.rng.random_range(0..2usize);
+        // Only on a parking shoulder (free shoulders are bike lanes).
+        let dirs: Vec<usize> = (0..2).filter(|&d| road.parking[d]).collect();
+        if dirs.is_empty() {
+            return None;
+        }
+        let dir = dirs[self.rng.random_range(0..dirs.len())];
         let travel = road.travel_reference(dir);
         let len = travel.length();
         let zone = self.rng.random_range(14.0..26.0);
@@ -562,13 +567,13 @@ pub fn draw(
         statics: Vec::new(),
     };
     let ego = sp.place_ego(turn_focused)?;
-    let density = sp.rng.random_range(6.0..13.0);
+    let density = sp.rng.random_range(9.0..18.0);
     let n = (town.road_lane_length() / 1000.0 * density).round() as usize;
     sp.place_vehicles(n, None);
-    let extra = sp.rng.random_range(4..12usize);
+    let extra = sp.rng.random_range(6..16usize);
     sp.place_vehicles(extra, Some((ego, 120.0)));
     // Two-wheelers are rare in the mix; make sure some ride near the ego.
-    let bikes = sp.rng.random_range(2..6usize);
+    let bikes = sp.rng.random_range(1..5usize);
     sp.place_vehicles_of(bikes, Some((ego, 130.0)), Some(AgentKind::Bicycle));
     let motos = sp.rng.random_range(0..3usize);
     sp.place_vehicles_of(motos, Some((ego, 130.0)), Some(AgentKind::Motorcycle));

@@ -463,7 +463,7 @@ impl Town {
     fn try_build(location: &str, rng: &mut ChaCha8Rng) -> Result<Self, String> {
         // --- road graph: a jittered grid with some edges removed (T junctions, bends) ---
         let nx: usize = rng.random_range(4..=5);
-        let ny: usize = 4;
+        let ny: usize = rng.random_range(3..=4);
         let span = 360.0;
         let (sx, sy) = (span / (nx - 1) as f64, span / (ny - 1) as f64);
         let origin = DVec2::new(70.0, 70.0);

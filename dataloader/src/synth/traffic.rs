@@ -27,6 +27,29 @@ const LOOKAHEAD: f64 = 90.0;
 const PED_SAFE_DECEL: f64 = 1.2;
 /// Comfortable deceleration used to plan for curves (m/s²).
 const CURVE_DECEL: f64 = 1.5;
+/// Length over which a cyclist moves between a bike lane (free shoulder) and the lane (m).
+const BIKE_TAPER: f64 = 8.0;
+/// A cyclist is back in the lane this far before the lane's stop position (m).
+const BIKE_MERGED_BEFORE: f64 = 4.0;
+
+/// The lateral offset of the bike lane beside road lane `lane`: its free (no parking) shoulder,
+/// when the lane is the outer one.
+pub fn bike_lane(town: &Town, lane: usize) -> Option<f64> {
+    match town.lanes[lane].kind {
+        super::town::LaneKind::Road { road, dir, index } => {
+            let r = &town.roads[road];
+            (index + 1 == r.lanes_per_dir && r.shoulder > 0.0 && !r.parking[dir])
+                .then(|| -(super::town::LANE_WIDTH + r.shoulder) / 2.0)
+        }
+        super::town::LaneKind::Connector { .. } => None,
+    }
+}
+
+/// Where a cyclist on `lane` starts leaving its bike lane (lane arc length).
+fn merge_start(town: &Town, lane: usize) -> f64 {
+    let l = &town.lanes[lane];
+    l.stop.map_or(l.center.length(), |st| st.s) - BIKE_MERGED_BEFORE - BIKE_TAPER
+}
 
 /// A vehicle to place at the start of the run.
 #[derive(Debug, Clone, PartialEq)]
@@ -123,6 +146,7 @@ struct Vehicle {
     rng: ChaCha8Rng,
     turn_bias: f64,
     ego: Option<EgoDynamics>,
+    rider: bool,
 }
 
 impl Vehicle {
@@ -173,13 +197,36 @@ impl Vehicle {
         }
     }
 
+    /// Lateral offset on route piece `k` at lane arc length `s`: the driver's own offset, or for a
+    /// cyclist the bike lane with tapers at both ends.
+    fn lateral_at(&self, town: &Town, k: usize, s: f64) -> f64 {
+        let base = self.driver.lateral;
+        if !self.rider {
+            return base;
+        }
+        let lane = self.route[k];
+        let Some(off) = bike_lane(town, lane) else {
+            return base;
+        };
+        let f_in = (s / BIKE_TAPER).clamp(0.0, 1.0);
+        let f_out = ((merge_start(town, lane) + BIKE_TAPER - s) / BIKE_TAPER).clamp(0.0, 1.0);
+        let f = f_in.min(f_out);
+        base + (off - base) * f * f * (3.0 - 2.0 * f)
+    }
+
+    /// Whether the vehicle rides in a bike lane now (out of the cars' way).
+    fn in_bike_lane(&self, town: &Town) -> bool {
+        self.rider && self.lateral_at(town, self.cur, self.s) < -2.2
+    }
+
     /// Route pose at route arc length `s` of the lane centre (lateral offset applied).
     fn route_pose(&self, town: &Town, s: f64) -> Pose2 {
         let i = match self.start.partition_point(|&x| x <= s) {
             0 => 0,
             k => k - 1,
         };
-        town.lane_pose(self.route[i], s - self.start[i], self.driver.lateral)
+        let local = s - self.start[i];
+        town.lane_pose(self.route[i], local, self.lateral_at(town, i, local))
     }
 
     fn advance(&mut self, town: &Town) {
@@ -256,6 +303,7 @@ pub fn simulate(town: &Town, setup: &SceneSetup, excluded: &BTreeSet<usize>) -> 
         wait_since: None,
         rng: ChaCha8Rng::seed_from_u64(e.seed),
         turn_bias: e.turn_bias,
+        rider: false,
         ego: Some(EgoDynamics {
             pose: town.lane_pose(e.lane, e.s_axle, 0.0),
             steer: 0.0,
@@ -282,6 +330,7 @@ pub fn simulate(town: &Town, setup: &SceneSetup, excluded: &BTreeSet<usize>) -> 
             wait_since: None,
             rng: ChaCha8Rng::seed_from_u64(v.seed),
             turn_bias: v.turn_bias,
+            rider: v.spec.kind == super::agent::AgentKind::Bicycle,
             ego: None,
         });
     }
@@ -738,6 +787,24 @@ impl Sim<'_> {
         if let Some((gap, vl)) = self.leader(i) {
             a = a.min(idm(&d, me.v, v0, gap, vl));
         }
+        // A cyclist leaving its bike lane waits for a gap in the lane.
+        if me.rider {
+            if bike_lane(town, me.route[me.cur]).is_some() {
+                let ms = merge_start(town, me.route[me.cur]);
+                if me.s < ms && me.s > ms - 12.0 {
+                    let blocked = self.occ[me.route[me.cur]].iter().any(|&(so, o)| {
+                        let other = &self.veh[o];
+                        o != i
+                            && !other.rider
+                            && so > me.s - other.len / 2.0 - 9.0
+                            && so < ms + BIKE_TAPER + other.len / 2.0 + 2.0
+                    });
+                    if blocked {
+                        a = a.min(stop_accel(&d, me.v, ms - (me.s + me.len / 2.0) + 0.5));
+                    }
+                }
+            }
+        }
         // Junction entry.
         if let Some((k, dist)) = self.next_connector(i) {
             if !me.committed.contains(&me.route[k]) {
@@ -797,6 +864,7 @@ impl Sim<'_> {
         let town = self.town;
         let me = &self.veh[i];
         let center = me.center();
+        let mine_in_bike_lane = me.in_bike_lane(town);
         let mut best: Option<(f64, f64)> = None;
         for k in me.cur..me.route.len() {
             let base = me.start[k] - center;
@@ -813,6 +881,15 @@ impl Sim<'_> {
                         continue;
                     }
                     let other = &self.veh[o];
+                    // Cars pass cyclists in bike lanes; a cyclist there only follows cyclists.
+                    let beside = if mine_in_bike_lane {
+                        !other.rider
+                    } else {
+                        other.in_bike_lane(town)
+                    };
+                    if beside {
+                        continue;
+                    }
                     let gap = base + s - (me.len + other.len) / 2.0;
                     if best.is_none_or(|(g, _)| gap < g) {
                         best = Some((gap, other.v));

@@ -6,7 +6,7 @@
 //! [`run_allreduce_bench`] re-executes `exe` once per rank as
 //! ```text
 //! <exe> <rank_argv_prefix…> --job-id <id> --rank <r> --world-size <n> --floats <f>
-//!       --warmup <w> --iters <i> --timeout-ms <t> --runtime-dir <dir> --out <file>
+//!       --warmup <w> --iters <i> --timeout-ms <t> --spin-us <s> --runtime-dir <dir> --out <file>
 //! ```
 //! With the default prefix that is `momad __allreduce-bench-rank --job-id …`; the binary's hidden
 //! subcommand passes everything after its name to [`bench_rank_main`]. The rank writes its
@@ -31,7 +31,7 @@ use super::Collective;
 use super::error::CollectiveError;
 use super::iceoryx::IceoryxCollective;
 use super::job_resources::cleanup_job_in;
-use super::job_spec::{DEFAULT_RUNTIME_DIR, JobSpec};
+use super::job_spec::{DEFAULT_RUNTIME_DIR, DEFAULT_SPIN, JobSpec};
 
 /// The hidden subcommand the `momad` binary routes to [`bench_rank_main`].
 pub const RANK_SUBCOMMAND: &str = "__allreduce-bench-rank";
@@ -53,6 +53,9 @@ pub struct AllReduceBenchOptions {
     pub runtime_dir: PathBuf,
     /// Watchdog per size: rank processes still running after this are killed (default 300 s).
     pub timeout: Duration,
+    /// Busy-poll time of the ranks before they block ([`JobSpec::spin`], default
+    /// [`DEFAULT_SPIN`]).
+    pub spin: Duration,
 }
 
 impl Default for AllReduceBenchOptions {
@@ -65,6 +68,7 @@ impl Default for AllReduceBenchOptions {
             rank_argv_prefix: vec![RANK_SUBCOMMAND.to_string()],
             runtime_dir: PathBuf::from(DEFAULT_RUNTIME_DIR),
             timeout: Duration::from_secs(300),
+            spin: DEFAULT_SPIN,
         }
     }
 }
@@ -369,6 +373,8 @@ fn rank_args(
         opts.iterations.to_string(),
         "--timeout-ms".into(),
         timeout.as_millis().to_string(),
+        "--spin-us".into(),
+        opts.spin.as_micros().to_string(),
         "--runtime-dir".into(),
         opts.runtime_dir.display().to_string(),
         "--out".into(),
@@ -405,12 +411,14 @@ fn parse_rank_args(args: &[String]) -> Result<RankArgs, String> {
     let warmup = number("--warmup", value("--warmup")?)?;
     let iterations = number("--iters", value("--iters")?)?;
     let timeout_ms = number("--timeout-ms", value("--timeout-ms")?)?;
+    let spin_us = number("--spin-us", value("--spin-us")?)?;
     let runtime_dir = PathBuf::from(value("--runtime-dir")?);
     let out = PathBuf::from(value("--out")?);
     let timeout = Duration::from_millis(timeout_ms as u64);
     let spec = JobSpec {
         timeout,
         connect_timeout: timeout,
+        spin: Duration::from_micros(spin_us as u64),
         runtime_dir,
         ..JobSpec::new(job_id, rank, world_size, n_floats)
     };
@@ -571,6 +579,7 @@ mod tests {
         );
         assert_eq!((parsed.warmup, parsed.iterations), (3, 20));
         assert_eq!(parsed.spec.timeout, Duration::from_secs(5));
+        assert_eq!(parsed.spec.spin, DEFAULT_SPIN);
         assert_eq!(parsed.out, PathBuf::from("/tmp/x.json"));
         let err = parse_rank_args(&args[2..]).unwrap_err();
         assert_eq!(err, "missing --job-id");

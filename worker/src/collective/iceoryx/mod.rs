@@ -157,7 +157,7 @@ impl IceoryxCollective {
         let services = opener.open_all()?;
         let ports = opener.create_ports(&services, &layout)?;
         let peers = opener.rendezvous(&services)?;
-        let _ = &ports; // TEMP-NO-ATTACH
+        opener.attach(&ports)?;
 
         Ok(Self {
             reduced: Vec::with_capacity(spec.world_size),
