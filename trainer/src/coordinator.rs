@@ -153,6 +153,15 @@ fn new_job_id() -> String {
     )
 }
 
+/// What the launched workers do.
+#[derive(Debug, Clone)]
+enum Mode {
+    /// Train (optionally resuming).
+    Train { resume: bool },
+    /// Predict the frames of an evaluation plan (`frames` in total over all ranks).
+    Eval { plan: PathBuf, frames: usize },
+}
+
 struct Child {
     rank: usize,
     proc: tokio::process::Child,
@@ -185,7 +194,13 @@ pub fn train(resolved: &ResolvedConfig, opts: &TrainOptions) -> Result<TrainOutc
     let mut restarts = 0usize;
     let mut resume = opts.resume;
     loop {
-        let attempt = rt.block_on(run_attempt(resolved, opts, &run, resume, restarts));
+        let attempt = rt.block_on(run_attempt(
+            resolved,
+            opts,
+            &run,
+            Mode::Train { resume },
+            restarts,
+        ));
         match attempt {
             Attempt::Finished(mut out) => {
                 out.restarts = restarts;
@@ -222,11 +237,42 @@ pub fn train(resolved: &ResolvedConfig, opts: &TrainOptions) -> Result<TrainOutc
     }
 }
 
+/// Runs evaluation workers over `plan_file` (written by the caller) and waits for them.
+///
+/// # Errors
+/// [`TrainError`]: a worker that died, hung or failed, naming the rank.
+pub fn run_eval_workers(
+    resolved: &ResolvedConfig,
+    opts: &TrainOptions,
+    plan_file: &Path,
+    frames: usize,
+) -> Result<(), TrainError> {
+    let run = RunDir::new(&opts.run_dir);
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| TrainError::Setup(format!("cannot start the tokio runtime: {e}")))?;
+    match rt.block_on(run_attempt(
+        resolved,
+        opts,
+        &run,
+        Mode::Eval {
+            plan: plan_file.to_path_buf(),
+            frames,
+        },
+        0,
+    )) {
+        Attempt::Finished(_) => Ok(()),
+        Attempt::Failed(e) => Err(e),
+        Attempt::Interrupted(sig) => Err(TrainError::Interrupted(sig)),
+    }
+}
+
 async fn run_attempt(
     resolved: &ResolvedConfig,
     opts: &TrainOptions,
     run: &RunDir,
-    resume: bool,
+    mode: Mode,
     restarts: usize,
 ) -> Attempt {
     let cfg = &resolved.config;
@@ -247,7 +293,7 @@ async fn run_attempt(
     };
     append_line(
         &run.events(),
-        &serde_json::json!({"event": "launch", "time_s": unix_s(), "job": job, "world_size": world, "resume": resume, "restarts": restarts}),
+        &serde_json::json!({"event": "launch", "time_s": unix_s(), "job": job, "world_size": world, "resume": matches!(mode, Mode::Train { resume: true }), "eval": matches!(mode, Mode::Eval { .. }), "restarts": restarts}),
     );
     let mut children = Vec::with_capacity(world);
     for rank in 0..world {
@@ -286,11 +332,18 @@ async fn run_attempt(
                 .unwrap_or(1);
             cmd.env("RAYON_NUM_THREADS", (cores / world).max(1).to_string());
         }
-        if resume {
-            cmd.arg("--resume");
-        }
-        if let Some(n) = opts.stop_after {
-            cmd.arg("--stop-after").arg(n.to_string());
+        match &mode {
+            Mode::Train { resume } => {
+                if *resume {
+                    cmd.arg("--resume");
+                }
+                if let Some(n) = opts.stop_after {
+                    cmd.arg("--stop-after").arg(n.to_string());
+                }
+            }
+            Mode::Eval { plan, .. } => {
+                cmd.arg("--eval").arg(plan);
+            }
         }
         if std::env::var_os("MOMAD_LOG").is_none() {
             cmd.env("MOMAD_LOG", "info");
@@ -316,7 +369,7 @@ async fn run_attempt(
         &run.events(),
         &serde_json::json!({"event": "spawned", "time_s": unix_s(), "job": job, "pids": pids}),
     );
-    let result = supervise(cfg, opts, run, &port, &mut children).await;
+    let result = supervise(cfg, opts, run, &port, &mut children, &mode).await;
     kill_all(&mut children).await;
     drop(port);
     cleanup(&job);
@@ -357,12 +410,21 @@ async fn supervise(
     run: &RunDir,
     port: &CoordinatorPort,
     children: &mut [Child],
+    mode: &Mode,
 ) -> Attempt {
     use tokio::signal::unix::{SignalKind, signal};
     let world = children.len();
-    let total = opts
-        .stop_after
-        .map_or(cfg.train.steps, |s| s.min(cfg.train.steps));
+    let eval_frames = match mode {
+        Mode::Eval { frames, .. } => Some(*frames),
+        Mode::Train { .. } => None,
+    };
+    let total = match eval_frames {
+        Some(f) => f as u64,
+        None => opts
+            .stop_after
+            .map_or(cfg.train.steps, |s| s.min(cfg.train.steps)),
+    };
+    let mut frames_done = vec![0usize; world];
     let hb_timeout = Duration::from_secs_f64(cfg.comm.heartbeat_timeout_s);
     let start_timeout = Duration::from_secs_f64(cfg.comm.startup_timeout_s);
     let launched = Instant::now();
@@ -448,6 +510,17 @@ async fn supervise(
                     }
                 }
                 WorkerEvent::Checkpoint { dir, .. } => last_ckpt = Some(PathBuf::from(dir)),
+                WorkerEvent::Progress { rank, done: d, .. } if rank < world => {
+                    last_seen[rank] = Instant::now();
+                    frames_done[rank] = d;
+                    let sum: usize = frames_done.iter().sum();
+                    if let Some(b) = &bar {
+                        b.set_position(sum as u64);
+                    } else if last_line.elapsed() > Duration::from_secs(5) {
+                        last_line = Instant::now();
+                        eprintln!("momad: evaluated {sum}/{total} frames");
+                    }
+                }
                 WorkerEvent::Failed {
                     rank,
                     step,
@@ -534,6 +607,20 @@ async fn supervise(
             let hashes: Vec<u64> = done.iter().flatten().copied().collect();
             if let Some(b) = &bar {
                 b.finish();
+            }
+            if eval_frames.is_some() {
+                if hashes.len() == world {
+                    return Attempt::Finished(TrainOutcome {
+                        steps: total,
+                        params_hash: 0,
+                        restarts: 0,
+                        skipped_steps: 0,
+                        checkpoint: None,
+                    });
+                }
+                return Attempt::Failed(TrainError::Setup(
+                    "an evaluation worker exited without finishing".into(),
+                ));
             }
             if hashes.len() == world && hashes.iter().all(|h| *h == hashes[0]) {
                 return Attempt::Finished(TrainOutcome {

@@ -144,6 +144,15 @@ pub enum WorkerEvent {
         /// Why, as a sentence.
         message: String,
     },
+    /// Progress of an evaluation worker.
+    Progress {
+        /// Rank.
+        rank: usize,
+        /// Frames done.
+        done: usize,
+        /// Frames assigned.
+        total: usize,
+    },
     /// The worker finished all steps.
     Done {
         /// Rank.

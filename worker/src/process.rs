@@ -76,7 +76,7 @@ pub fn build_model(
     ))
 }
 
-fn setup(args: &WorkerArgs) -> Result<(WorkerConfig, ShardPlan, Option<AnchorSet>), String> {
+pub(crate) fn setup(args: &WorkerArgs) -> Result<(WorkerConfig, ShardPlan, Option<AnchorSet>), String> {
     let cfg: WorkerConfig =
         checkpoint::read_json(&args.run_dir.join(WORKER_CONFIG_FILE)).map_err(|e| e.to_string())?;
     let plan = ShardPlan::load(&args.run_dir).map_err(|e| e.to_string())?;
@@ -202,3 +202,4 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
         Err(WorkerFailure::Failed { step, message }) => report(step, message),
     }
 }
+

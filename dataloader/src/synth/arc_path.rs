@@ -181,7 +181,7 @@ impl ArcPath {
             let vt = v.dot(t);
             (-vt + (vt * vt + denom * v.length_squared()).sqrt()) / denom
         };
-        if !(d > 1e-9) {
+        if d.is_nan() || d <= 1e-9 {
             return None;
         }
         let mid = (from.pos() + t0 * d + to.pos() - t1 * d) * 0.5;

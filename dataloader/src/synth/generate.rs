@@ -147,6 +147,9 @@ struct Slot {
     speed: f64,
 }
 
+/// A sample_data record to write: timestamp, keyframe index (`None` for sweeps), sample index.
+type ChannelRecord = (i64, Option<usize>, usize);
+
 /// One sensor capture to produce.
 #[derive(Debug, Clone, Copy)]
 enum Job {
@@ -404,16 +407,16 @@ pub fn generate(
 
         // Sensor jobs.
         let mut jobs = Vec::new();
-        for k in 0..frames {
+        for (k, &t_key) in key_us.iter().enumerate() {
             jobs.push(Job::Lidar {
                 key: Some(k),
-                t_us: key_us[k],
+                t_us: t_key,
             });
             if k + 1 < frames {
                 for j in 1..=cfg.lidar_sweeps {
                     jobs.push(Job::Lidar {
                         key: None,
-                        t_us: key_us[k] + (j as i64 * 500_000) / (cfg.lidar_sweeps as i64 + 1),
+                        t_us: t_key + (j as i64 * 500_000) / (cfg.lidar_sweeps as i64 + 1),
                     });
                 }
             }
@@ -422,7 +425,7 @@ pub fn generate(
                 jobs.push(Job::Camera {
                     key: k,
                     cam: c,
-                    t_us: key_us[k] + m.offset_us + jitter.random_range(-1500..=1500i64),
+                    t_us: t_key + m.offset_us + jitter.random_range(-1500..=1500i64),
                 });
             }
         }
@@ -651,7 +654,7 @@ pub fn generate(
             camera_intrinsic: Vec::new(),
         });
         // sample_data chains per channel.
-        let mut channels: BTreeMap<&str, Vec<(i64, Option<usize>, usize)>> = BTreeMap::new();
+        let mut channels: BTreeMap<&str, Vec<ChannelRecord>> = BTreeMap::new();
         for job in &jobs {
             match *job {
                 Job::Lidar { key, t_us } => {
@@ -785,10 +788,10 @@ pub fn generate(
                     });
                     velocities.insert(ann[i].clone(), json!([s.velocity.x, s.velocity.y]));
                     *summary_cat.entry(category.to_string()).or_default() += 1;
-                    if n_pts > 0 {
-                        if let Some(c) = DetClass::from_category(category) {
-                            *summary_cls.entry(c.name().to_string()).or_default() += 1;
-                        }
+                    if n_pts > 0
+                        && let Some(c) = DetClass::from_category(category)
+                    {
+                        *summary_cls.entry(c.name().to_string()).or_default() += 1;
                     }
                 }
             }
@@ -895,24 +898,24 @@ pub fn generate(
                     source: e,
                 })?;
             output.write(&base, &png)?;
-            if used.contains(&loc) {
-                if let Some(hash) = map_hash(loc) {
-                    let rel = format!("maps/{hash}.png");
-                    let png = town
-                        .raster
-                        .to_png(|m| {
-                            if m.is_drivable() || matches!(m, Material::Sidewalk | Material::Kerb) {
-                                255
-                            } else {
-                                0
-                            }
-                        })
-                        .map_err(|e| SynthError::Image {
-                            path: out.join(&rel),
-                            source: e,
-                        })?;
-                    output.write(&rel, &png)?;
-                }
+            if used.contains(&loc)
+                && let Some(hash) = map_hash(loc)
+            {
+                let rel = format!("maps/{hash}.png");
+                let png = town
+                    .raster
+                    .to_png(|m| {
+                        if m.is_drivable() || matches!(m, Material::Sidewalk | Material::Kerb) {
+                            255
+                        } else {
+                            0
+                        }
+                    })
+                    .map_err(|e| SynthError::Image {
+                        path: out.join(&rel),
+                        source: e,
+                    })?;
+                output.write(&rel, &png)?;
             }
             Ok(())
         })
@@ -1033,10 +1036,11 @@ fn choose_val(cfg: &SynthConfig, turning: &[bool]) -> Vec<usize> {
     let mut order: Vec<usize> = (0..n).collect();
     order.sort_by_key(|&i| sub_seed(cfg.seed, "split", i as u64));
     let mut val: Vec<usize> = order[..count.min(n)].to_vec();
-    if !val.is_empty() && !val.iter().any(|&i| turning[i]) {
-        if let Some(&swap) = order[count..].iter().find(|&&i| turning[i]) {
-            val[0] = swap;
-        }
+    if !val.is_empty()
+        && !val.iter().any(|&i| turning[i])
+        && let Some(&swap) = order[count..].iter().find(|&&i| turning[i])
+    {
+        val[0] = swap;
     }
     val.sort_unstable();
     val

@@ -118,7 +118,7 @@ pub fn scan(
         let el = (MIN_ELEVATION_DEG
             + (MAX_ELEVATION_DEG - MIN_ELEVATION_DEG) * ring as f64 / (BEAMS - 1) as f64)
             .to_radians();
-        for k in 0..AZIMUTH_STEPS {
+        for (k, bucket) in buckets.iter().enumerate() {
             let ray_id = (ring * AZIMUTH_STEPS + k) as i64;
             if lattice_noise(ray_id, 17, salt) < 0.02 {
                 continue;
@@ -136,13 +136,13 @@ pub fn scan(
                     ground = true;
                 }
             }
-            for &ti in &buckets[k] {
-                if let Some((t, _)) = targets[ti].obb.ray_hit(origin, dg) {
-                    if t < best_t {
-                        best_t = t;
-                        best = Some(ti);
-                        ground = false;
-                    }
+            for &ti in bucket {
+                if let Some((t, _)) = targets[ti].obb.ray_hit(origin, dg)
+                    && t < best_t
+                {
+                    best_t = t;
+                    best = Some(ti);
+                    ground = false;
                 }
             }
             let noise = lattice_noise(ray_id, 29, salt);

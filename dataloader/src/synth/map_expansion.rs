@@ -178,7 +178,7 @@ pub fn expansion_json(town: &Town) -> Value {
         b.push("road_segment", json!({"token": seg, "polygon_token": poly, "is_intersection": false, "drivable_area_token": drivable}));
         road_segment.push(seg.clone());
         let mut blocks = [String::new(), String::new()];
-        for dir in 0..2 {
+        for (dir, block) in blocks.iter_mut().enumerate() {
             let travel = road.travel_reference(dir);
             let band = travel.band(-road.half_width, 0.0, 2.0).unwrap_or_default();
             let poly = b.polygon(&band);
@@ -187,7 +187,7 @@ pub fn expansion_json(town: &Town) -> Value {
             let to = b.line(&[e.shifted(0.0).pos(), e.shifted(-road.half_width).pos()]);
             let t = b.token("road_block");
             b.push("road_block", json!({"token": t, "polygon_token": poly, "from_edge_line_token": from, "to_edge_line_token": to, "road_segment_token": seg}));
-            blocks[dir] = t;
+            *block = t;
         }
         road_blocks.push(blocks);
         // Centre line and lane dividers where they are painted.
@@ -357,30 +357,29 @@ pub fn expansion_json(town: &Town) -> Value {
         let poly = b.polygon(&sl.polygon);
         let block = road_blocks[sl.road][sl.dir].clone();
         let mut lights = Vec::new();
-        if sl.kind == StopLineKind::TrafficLight {
-            if let Some((j, _)) = sl.junction_arm {
-                if let Control::Signal(_) = town.junctions[j].control {
-                    let a = sl.polygon[0];
-                    let c = sl.polygon[3];
-                    let line = b.line(&[a, c]);
-                    let t = b.token("traffic_light");
-                    let mid = (a + c) / 2.0;
-                    let yaw = (c - a).y.atan2((c - a).x);
-                    let item = |color: &str, z: f64| json!({"color": color, "shape": "CIRCLE", "rel_pos": {"tx": 0.0, "ty": 0.0, "tz": z, "rx": 0.0, "ry": 0.0, "rz": 0.0}, "to_road_block_tokens": []});
-                    b.push(
-                        "traffic_light",
-                        json!({
-                            "token": t,
-                            "line_token": line,
-                            "traffic_light_type": "VERTICAL",
-                            "from_road_block_token": block,
-                            "items": [item("RED", 0.6), item("YELLOW", 0.3), item("GREEN", 0.0)],
-                            "pose": {"tx": mid.x, "ty": mid.y, "tz": 2.8, "rx": 0.0, "ry": 0.0, "rz": yaw},
-                        }),
-                    );
-                    lights.push(t);
-                }
-            }
+        if sl.kind == StopLineKind::TrafficLight
+            && let Some((j, _)) = sl.junction_arm
+            && let Control::Signal(_) = town.junctions[j].control
+        {
+            let a = sl.polygon[0];
+            let c = sl.polygon[3];
+            let line = b.line(&[a, c]);
+            let t = b.token("traffic_light");
+            let mid = (a + c) / 2.0;
+            let yaw = (c - a).y.atan2((c - a).x);
+            let item = |color: &str, z: f64| json!({"color": color, "shape": "CIRCLE", "rel_pos": {"tx": 0.0, "ty": 0.0, "tz": z, "rx": 0.0, "ry": 0.0, "rz": 0.0}, "to_road_block_tokens": []});
+            b.push(
+                "traffic_light",
+                json!({
+                    "token": t,
+                    "line_token": line,
+                    "traffic_light_type": "VERTICAL",
+                    "from_road_block_token": block,
+                    "items": [item("RED", 0.6), item("YELLOW", 0.3), item("GREEN", 0.0)],
+                    "pose": {"tx": mid.x, "ty": mid.y, "tz": 2.8, "rx": 0.0, "ry": 0.0, "rz": yaw},
+                }),
+            );
+            lights.push(t);
         }
         let kind = match sl.kind {
             StopLineKind::TrafficLight => "TRAFFIC_LIGHT",

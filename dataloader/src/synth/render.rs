@@ -550,9 +550,9 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
     Some(match look.style {
         LookStyle::Car => match face {
             Face::Top => {
-                if fx > 0.22 || fx < -0.36 {
+                if !(-0.36..=0.22).contains(&fx) {
                     scale(body, 0.92)
-                } else if fx > 0.12 || fx < -0.28 {
+                } else if !(-0.28..=0.12).contains(&fx) {
                     GLASS
                 } else {
                     scale(body, 0.95)

@@ -578,10 +578,10 @@ pub fn draw(
     let motos = sp.rng.random_range(0..3usize);
     sp.place_vehicles_of(motos, Some((ego, 130.0)), Some(AgentKind::Motorcycle));
     let mut avoid = Vec::new();
-    if sp.rng.random_bool(0.6) {
-        if let Some(zone) = sp.place_roadwork(ego) {
-            avoid.push(zone);
-        }
+    if sp.rng.random_bool(0.6)
+        && let Some(zone) = sp.place_roadwork(ego)
+    {
+        avoid.push(zone);
     }
     let occupancy = sp.rng.random_range(0.25..0.75);
     sp.place_parked(occupancy, &avoid);

@@ -210,6 +210,12 @@ pub struct Instance {
     pub last_annotation_token: String,
 }
 
+/// A table file: stem (`sample`, …) and JSON bytes.
+pub type TableFile = (&'static str, Vec<u8>);
+
+/// A table that failed to serialise: its stem and the error.
+pub type TableError = (&'static str, serde_json::Error);
+
 /// All tables of a dataset.
 #[derive(Debug, Clone, Default)]
 pub struct Tables {
@@ -243,13 +249,8 @@ pub struct Tables {
 
 impl Tables {
     /// Every table as `(file stem, JSON bytes)`, in file-name order.
-    pub fn to_json(
-        &self,
-    ) -> Result<Vec<(&'static str, Vec<u8>)>, (&'static str, serde_json::Error)> {
-        fn enc<T: Serialize>(
-            name: &'static str,
-            rows: &[T],
-        ) -> Result<(&'static str, Vec<u8>), (&'static str, serde_json::Error)> {
+    pub fn to_json(&self) -> Result<Vec<TableFile>, TableError> {
+        fn enc<T: Serialize>(name: &'static str, rows: &[T]) -> Result<TableFile, TableError> {
             let mut out = Vec::new();
             let fmt = serde_json::ser::PrettyFormatter::with_indent(b" ");
             let mut ser = serde_json::Serializer::with_formatter(&mut out, fmt);

@@ -399,10 +399,12 @@ fn perp(v: DVec2) -> DVec2 {
 /// quadratic Bézier whose control point is where the two lines meet, or a straight line when they
 /// are nearly parallel.
 fn corner_curve(p: DVec2, u: DVec2, q: DVec2, v: DVec2) -> Vec<DVec2> {
-    if let Some((t, s)) = line_intersection(p, -u, q, -v) {
-        if t > 0.0 && s > 0.0 && u.perp_dot(v).abs() > 0.25 {
-            return quad_bezier(p, p - u * t, q, 14);
-        }
+    if let Some((t, s)) = line_intersection(p, -u, q, -v)
+        && t > 0.0
+        && s > 0.0
+        && u.perp_dot(v).abs() > 0.25
+    {
+        return quad_bezier(p, p - u * t, q, 14);
     }
     vec![p, q]
 }
@@ -811,6 +813,8 @@ impl Town {
                 a.shifted(d1).pos(),
             ]
         };
+        // Indexed: each junction's arms are updated while the roads and lanes are read.
+        #[allow(clippy::needless_range_loop)]
         for ji in 0..junctions.len() {
             if !junctions[ji].is_intersection {
                 continue;
@@ -921,8 +925,7 @@ impl Town {
         for (ci, c) in crossings.iter().enumerate() {
             roads[c.road].crossings.push(ci);
         }
-        for ci in 0..crossings.len() {
-            let c = &crossings[ci];
+        for (ci, c) in crossings.iter().enumerate() {
             let road = &roads[c.road];
             for dir in 0..2 {
                 for &l in &road.lanes[dir] {
@@ -946,6 +949,8 @@ impl Town {
         }
 
         // --- connectors ---
+        // Indexed: each junction is updated while the lanes and roads are read.
+        #[allow(clippy::needless_range_loop)]
         for ji in 0..junctions.len() {
             let arms = junctions[ji].arms.clone();
             let incoming = |a: &Arm| roads[a.road].lanes[if a.road_start { 1 } else { 0 }].clone();
@@ -972,8 +977,8 @@ impl Town {
                             for k in 0..n_in {
                                 moves.push((ins[k], outs[k.min(n_out - 1)], turn));
                             }
-                            for k in n_in..n_out {
-                                moves.push((ins[n_in - 1], outs[k], turn));
+                            for &o in outs.iter().skip(n_in) {
+                                moves.push((ins[n_in - 1], o, turn));
                             }
                         }
                     }
@@ -1043,8 +1048,7 @@ impl Town {
         }
 
         // --- junction polygons, kerbs, corner walkways ---
-        for ji in 0..junctions.len() {
-            let j = &junctions[ji];
+        for j in junctions.iter_mut() {
             let n = j.arms.len();
             // The boundary runs along each kerb curve; the arm ends close it between curves. Arm-end
             // points come from the road reference exactly as the road bands compute them, so the
@@ -1077,7 +1081,6 @@ impl Town {
                 walks.push(w);
                 kerbs.push(kerb);
             }
-            let j = &mut junctions[ji];
             j.polygon = poly;
             j.kerbs = kerbs;
             j.corner_walkways = walks;
@@ -1216,7 +1219,7 @@ impl Town {
                 let pa = j.center + a.dir * j.radius + perp(a.dir) * hwa;
                 let pb = j.center + b.dir * j.radius - perp(b.dir) * hwb;
                 let na = arm_node[&(ji, i, 1)];
-                let nb = arm_node[&((ji, (i + 1) % n, -1))];
+                let nb = arm_node[&(ji, (i + 1) % n, -1)];
                 let mut pts = vec![ped_nodes[na].pos];
                 pts.extend(corner_curve(pa, a.dir, pb, b.dir));
                 pts.push(ped_nodes[nb].pos);

@@ -491,17 +491,15 @@ impl Sim<'_> {
         }
 
         let n = self.veh.len();
-        let mut acc = vec![0.0; n];
+        let mut acc = Vec::with_capacity(n);
         for i in 0..n {
             self.release(i);
             self.junction_logic(i);
-            acc[i] = self.vehicle_accel(i);
+            acc.push(self.vehicle_accel(i));
         }
-        let nw = self.walkers.len();
-        let mut wacc = vec![0.0; nw];
-        for k in 0..nw {
-            wacc[k] = self.walker_accel(k);
-        }
+        let wacc: Vec<f64> = (0..self.walkers.len())
+            .map(|k| self.walker_accel(k))
+            .collect();
         // Integrate.
         for (i, v) in self.veh.iter_mut().enumerate() {
             let a = acc[i];
@@ -546,18 +544,18 @@ impl Sim<'_> {
                     Some(nx) => nx,
                     None => w.choose_next(town),
                 };
-                if let PedEdgeKind::Crossing(c) = town.ped_edges[w.edge].kind {
-                    if w.on_crossing == Some(c) {
-                        self.busy[c] = self.busy[c].saturating_sub(1);
-                        w.on_crossing = None;
-                    }
+                if let PedEdgeKind::Crossing(c) = town.ped_edges[w.edge].kind
+                    && w.on_crossing == Some(c)
+                {
+                    self.busy[c] = self.busy[c].saturating_sub(1);
+                    w.on_crossing = None;
                 }
-                if let PedEdgeKind::Crossing(c) = town.ped_edges[next.0].kind {
-                    if w.on_crossing != Some(c) {
-                        // Entered without a decision (very short approach): claim it now.
-                        self.busy[c] += 1;
-                        w.on_crossing = Some(c);
-                    }
+                if let PedEdgeKind::Crossing(c) = town.ped_edges[next.0].kind
+                    && w.on_crossing != Some(c)
+                {
+                    // Entered without a decision (very short approach): claim it now.
+                    self.busy[c] += 1;
+                    w.on_crossing = Some(c);
                 }
                 w.edge = next.0;
                 w.forward = next.1;
@@ -717,28 +715,28 @@ impl Sim<'_> {
             }
         }
         // Left turns yield to oncoming vehicles about to enter with right of way.
-        if lane.turn() == Turn::Left {
-            if let Control::Signal(plan) = &town.junctions[j].control {
-                for &x in &lane.conflicts {
-                    if town.lanes[x].turn() == Turn::Left {
+        if lane.turn() == Turn::Left
+            && let Control::Signal(plan) = &town.junctions[j].control
+        {
+            for &x in &lane.conflicts {
+                if town.lanes[x].turn() == Turn::Left {
+                    continue;
+                }
+                for (o, other) in self.veh.iter().enumerate() {
+                    if o == i || other.committed.contains(&x) {
                         continue;
                     }
-                    for (o, other) in self.veh.iter().enumerate() {
-                        if o == i || other.committed.contains(&x) {
-                            continue;
-                        }
-                        let Some((ok, od)) = self.next_connector(o) else {
-                            continue;
-                        };
-                        if other.route[ok] != x || od > (other.v * 4.5).max(12.0) {
-                            continue;
-                        }
-                        let oarm = town.lanes[other.route[ok - 1]].stop.map(|s| s.arm);
-                        if let Some(oa) = oarm {
-                            if plan.state(oa, self.t).0 != SignalState::Red {
-                                return false;
-                            }
-                        }
+                    let Some((ok, od)) = self.next_connector(o) else {
+                        continue;
+                    };
+                    if other.route[ok] != x || od > (other.v * 4.5).max(12.0) {
+                        continue;
+                    }
+                    let oarm = town.lanes[other.route[ok - 1]].stop.map(|s| s.arm);
+                    if let Some(oa) = oarm
+                        && plan.state(oa, self.t).0 != SignalState::Red
+                    {
+                        return false;
                     }
                 }
             }
@@ -788,28 +786,26 @@ impl Sim<'_> {
             a = a.min(idm(&d, me.v, v0, gap, vl));
         }
         // A cyclist leaving its bike lane waits for a gap in the lane.
-        if me.rider {
-            if bike_lane(town, me.route[me.cur]).is_some() {
-                let ms = merge_start(town, me.route[me.cur]);
-                if me.s < ms && me.s > ms - 12.0 {
-                    let blocked = self.occ[me.route[me.cur]].iter().any(|&(so, o)| {
-                        let other = &self.veh[o];
-                        o != i
-                            && !other.rider
-                            && so > me.s - other.len / 2.0 - 9.0
-                            && so < ms + BIKE_TAPER + other.len / 2.0 + 2.0
-                    });
-                    if blocked {
-                        a = a.min(stop_accel(&d, me.v, ms - (me.s + me.len / 2.0) + 0.5));
-                    }
+        if me.rider && bike_lane(town, me.route[me.cur]).is_some() {
+            let ms = merge_start(town, me.route[me.cur]);
+            if me.s < ms && me.s > ms - 12.0 {
+                let blocked = self.occ[me.route[me.cur]].iter().any(|&(so, o)| {
+                    let other = &self.veh[o];
+                    o != i
+                        && !other.rider
+                        && so > me.s - other.len / 2.0 - 9.0
+                        && so < ms + BIKE_TAPER + other.len / 2.0 + 2.0
+                });
+                if blocked {
+                    a = a.min(stop_accel(&d, me.v, ms - (me.s + me.len / 2.0) + 0.5));
                 }
             }
         }
         // Junction entry.
-        if let Some((k, dist)) = self.next_connector(i) {
-            if !me.committed.contains(&me.route[k]) {
-                a = a.min(stop_accel(&d, me.v, dist + 0.5));
-            }
+        if let Some((k, dist)) = self.next_connector(i)
+            && !me.committed.contains(&me.route[k])
+        {
+            a = a.min(stop_accel(&d, me.v, dist + 0.5));
         }
         // Zebra crossings with pedestrians.
         for k in me.cur..me.route.len() {
@@ -925,15 +921,16 @@ impl Sim<'_> {
         if remaining < 3.0 && turn_angle(town, cur, next) > 1.0 {
             vt = vt.min(0.45 + 0.5 * remaining);
         }
-        if let PedEdgeKind::Crossing(c) = town.ped_edges[next.0].kind {
-            if w.on_crossing != Some(c) && remaining < 2.0 {
-                if self.ped_may_cross(c, w.v_des) {
-                    self.busy[c] += 1;
-                    self.walkers[k].on_crossing = Some(c);
-                } else {
-                    let g = (remaining - 0.3).max(0.0);
-                    vt = vt.min((2.0 * 1.0 * g).sqrt());
-                }
+        if let PedEdgeKind::Crossing(c) = town.ped_edges[next.0].kind
+            && w.on_crossing != Some(c)
+            && remaining < 2.0
+        {
+            if self.ped_may_cross(c, w.v_des) {
+                self.busy[c] += 1;
+                self.walkers[k].on_crossing = Some(c);
+            } else {
+                let g = (remaining - 0.3).max(0.0);
+                vt = vt.min((2.0 * 1.0 * g).sqrt());
             }
         }
         let w = &self.walkers[k];
@@ -952,12 +949,12 @@ impl Sim<'_> {
         let town = self.town;
         let cr = &town.crossings[c];
         let need = town.ped_edges[cr.ped_edge].path.length() / speed.max(0.5) + 2.0;
-        if let Some((j, arm)) = cr.junction_arm {
-            if let Control::Signal(plan) = &town.junctions[j].control {
-                let (state, left) = plan.state(arm, self.t);
-                if state != SignalState::Red || left < need {
-                    return false;
-                }
+        if let Some((j, arm)) = cr.junction_arm
+            && let Control::Signal(plan) = &town.junctions[j].control
+        {
+            let (state, left) = plan.state(arm, self.t);
+            if state != SignalState::Red || left < need {
+                return false;
             }
         }
         for v in &self.veh {

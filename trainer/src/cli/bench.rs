@@ -95,38 +95,63 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { (v[n / 2 - 1] + v[n / 2]) / 2.0 }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
 }
 
 fn preset(name: &str) -> Result<momad_model::ModelConfig, CliError> {
     match name {
         "tiny" => Ok(momad_model::ModelConfig::preset(momad_model::Preset::Tiny)),
         "paper" => Ok(momad_model::ModelConfig::preset(momad_model::Preset::Paper)),
-        other => Err(CliError::Usage(anyhow::anyhow!("unknown preset `{other}`; allowed: tiny, paper"))),
+        other => Err(CliError::Usage(anyhow::anyhow!(
+            "unknown preset `{other}`; allowed: tiny, paper"
+        ))),
     }
 }
 
 /// Runs a benchmark.
 pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
     match cmd {
-        BenchCommand::Loader { dir, version, split, samples, preset: p, json } => {
+        BenchCommand::Loader {
+            dir,
+            version,
+            split,
+            samples,
+            preset: p,
+            json,
+        } => {
             let model = preset(&p)?;
             let source_kind = if dir.join("splits.json").exists() && !dir.join(&version).exists() {
                 momad_dataloader::config::SourceKind::Shards
             } else {
                 momad_dataloader::config::SourceKind::Tree
             };
-            let data = momad_dataloader::config::DataConfig { root: dir.clone(), source: source_kind, version, ..Default::default() };
+            let data = momad_dataloader::config::DataConfig {
+                root: dir.clone(),
+                source: source_kind,
+                version,
+                ..Default::default()
+            };
             let source: Arc<dyn momad_dataloader::source::FrameSource> = Arc::from(
-                momad_dataloader::source::open_split(&data, &split).with_context(|| format!("cannot open {}", dir.display()))?,
+                momad_dataloader::source::open_split(&data, &split)
+                    .with_context(|| format!("cannot open {}", dir.display()))?,
             );
-            let pipeline = momad_dataloader::image_pipeline::ImagePipeline::new(momad_dataloader::image_pipeline::ImageConfig::new(
-                model.image_width as u32,
-                model.image_height as u32,
-            ));
-            let r = momad_dataloader::loader::bench_loader(source, &pipeline, samples).map_err(anyhow::Error::from)?;
+            let pipeline = momad_dataloader::image_pipeline::ImagePipeline::new(
+                momad_dataloader::image_pipeline::ImageConfig::new(
+                    model.image_width as u32,
+                    model.image_height as u32,
+                ),
+            );
+            let r = momad_dataloader::loader::bench_loader(source, &pipeline, samples)
+                .map_err(anyhow::Error::from)?;
             if json {
-                println!("{}", serde_json::to_string(&r).map_err(anyhow::Error::from)?);
+                println!(
+                    "{}",
+                    serde_json::to_string(&r).map_err(anyhow::Error::from)?
+                );
             } else {
                 println!(
                     "loader ({}): {} frames × {} images → {}×{}: {:.1} samples/s sequential, {:.1} samples/s prefetched; per frame: read {:.2} ms, decode {:.2} ms, warp+normalise {:.2} ms ({} rayon threads)",
@@ -145,9 +170,24 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
             }
             Ok(())
         }
-        BenchCommand::Model { preset: p, stage, batch, reps, gradient_checkpointing, json } => {
+        BenchCommand::Model {
+            preset: p,
+            stage,
+            batch,
+            reps,
+            gradient_checkpointing,
+            json,
+        } => {
             let model = preset(&p)?;
-            let cfg = momad_model::BenchConfig { model, stage, batch_size: batch, warmup: 1, reps, seed: 0, gradient_checkpointing };
+            let cfg = momad_model::BenchConfig {
+                model,
+                stage,
+                batch_size: batch,
+                warmup: 1,
+                reps,
+                seed: 0,
+                gradient_checkpointing,
+            };
             let device = burn::prelude::Device::flex().autodiff();
             let r = momad_model::bench_model(&cfg, &device).map_err(anyhow::Error::from)?;
             if json {
@@ -165,13 +205,20 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
                     r.backward_s,
                     r.optimizer_s,
                     r.step_s,
-                    r.peak_bytes_per_sample.map(mib).unwrap_or_else(|| "n/a".into()),
+                    r.peak_bytes_per_sample
+                        .map(mib)
+                        .unwrap_or_else(|| "n/a".into()),
                     r.peak_rss_bytes.map(mib).unwrap_or_else(|| "n/a".into()),
                 );
             }
             Ok(())
         }
-        BenchCommand::Allreduce { world_size, mib: sizes, iterations, json } => {
+        BenchCommand::Allreduce {
+            world_size,
+            mib: sizes,
+            iterations,
+            json,
+        } => {
             let exe = std::env::current_exe().context("cannot find the momad binary")?;
             let opts = momad_worker::collective::bench::AllReduceBenchOptions {
                 world_size,
@@ -179,10 +226,14 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
                 iterations,
                 ..Default::default()
             };
-            let records = momad_worker::collective::bench::run_allreduce_bench(&exe, &opts).map_err(anyhow::Error::from)?;
+            let records = momad_worker::collective::bench::run_allreduce_bench(&exe, &opts)
+                .map_err(anyhow::Error::from)?;
             for r in records {
                 if json {
-                    println!("{}", serde_json::to_string(&r).map_err(anyhow::Error::from)?);
+                    println!(
+                        "{}",
+                        serde_json::to_string(&r).map_err(anyhow::Error::from)?
+                    );
                 } else {
                     println!(
                         "all-reduce {} ranks {:>8}: median {:>8.3} ms ({:.2} GB/s); memcpy {:.3} ms; ratio {:.2}×",
@@ -197,7 +248,13 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
             }
             Ok(())
         }
-        BenchCommand::Train { config, steps, world_sizes, sets, json } => {
+        BenchCommand::Train {
+            config,
+            steps,
+            world_sizes,
+            sets,
+            json,
+        } => {
             for ws in world_sizes {
                 let mut all = sets.clone();
                 all.extend([
@@ -206,16 +263,20 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
                     "train.checkpoint_every=0".into(),
                     "train.param_hash_every=0".into(),
                 ]);
-                let resolved = crate::config::load(&config, &all).map_err(|e| CliError::Usage(e.into()))?;
-                let run_dir = PathBuf::from("target").join("bench").join(format!("train-ws{ws}"));
+                let resolved =
+                    crate::config::load(&config, &all).map_err(|e| CliError::Usage(e.into()))?;
+                let run_dir = PathBuf::from("target")
+                    .join("bench")
+                    .join(format!("train-ws{ws}"));
                 let _ = std::fs::remove_dir_all(&run_dir);
                 super::train::train_resolved(&resolved, &run_dir, false, false, None)?;
-                let lines: Vec<serde_json::Value> = std::fs::read_to_string(run_dir.join("metrics.jsonl"))
-                    .map_err(anyhow::Error::from)?
-                    .lines()
-                    .filter_map(|l| serde_json::from_str(l).ok())
-                    .skip(2)
-                    .collect();
+                let lines: Vec<serde_json::Value> =
+                    std::fs::read_to_string(run_dir.join("metrics.jsonl"))
+                        .map_err(anyhow::Error::from)?
+                        .lines()
+                        .filter_map(|l| serde_json::from_str(l).ok())
+                        .skip(2)
+                        .collect();
                 let col = |k: &str| median(lines.iter().filter_map(|l| l[k].as_f64()).collect());
                 let step = col("step_ms");
                 let ar = col("allreduce_ms");

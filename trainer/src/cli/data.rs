@@ -276,15 +276,29 @@ pub fn run(cmd: DataCommand) -> Result<(), CliError> {
             );
             Ok(())
         }
-        DataCommand::Kmeans { dir, out, version, split, preset, seed } => {
+        DataCommand::Kmeans {
+            dir,
+            out,
+            version,
+            split,
+            preset,
+            seed,
+        } => {
             let model = match preset.as_str() {
                 "tiny" => momad_model::ModelConfig::preset(momad_model::Preset::Tiny),
                 "paper" => momad_model::ModelConfig::preset(momad_model::Preset::Paper),
-                other => return Err(CliError::Usage(anyhow::anyhow!("unknown preset `{other}`; allowed: tiny, paper"))),
+                other => {
+                    return Err(CliError::Usage(anyhow::anyhow!(
+                        "unknown preset `{other}`; allowed: tiny, paper"
+                    )));
+                }
             };
             let db = open_db(&dir, &version)?;
             let samples = assemble(&db, Some(&split))?;
-            let settings = momad_worker::anchors::AnchorSettings { seed, ..Default::default() };
+            let settings = momad_worker::anchors::AnchorSettings {
+                seed,
+                ..Default::default()
+            };
             let set = momad_worker::anchors::compute_anchor_set(&samples, &model, &settings);
             set.write(&out).map_err(anyhow::Error::from)?;
             println!(

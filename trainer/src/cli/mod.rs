@@ -125,7 +125,11 @@ fn run(cli: Cli) -> Result<(), CliError> {
             let cfg = match preset.as_str() {
                 "tiny" => momad_model::ModelConfig::preset(momad_model::Preset::Tiny),
                 "paper" => momad_model::ModelConfig::preset(momad_model::Preset::Paper),
-                other => return Err(CliError::Usage(anyhow::anyhow!("unknown preset `{other}`; allowed: tiny, paper"))),
+                other => {
+                    return Err(CliError::Usage(anyhow::anyhow!(
+                        "unknown preset `{other}`; allowed: tiny, paper"
+                    )));
+                }
             };
             println!("{}", momad_model::describe(&cfg));
             Ok(())

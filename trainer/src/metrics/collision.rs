@@ -44,7 +44,12 @@ impl BevBox {
         let hl = self.length / 2.0;
         let hw = self.width / 2.0;
         let local = [[-hl, -hw], [-hl, hw], [hl, hw], [hl, -hw]];
-        local.map(|[x, y]| [c * x - s * y + self.center[0], s * x + c * y + self.center[1]])
+        local.map(|[x, y]| {
+            [
+                c * x - s * y + self.center[0],
+                s * x + c * y + self.center[1],
+            ]
+        })
     }
 
     /// The rectangle as a `geo` polygon.
@@ -86,7 +91,11 @@ pub fn trajectory_yaw(traj: &[[f64; 2]]) -> Vec<f64> {
     let at = |i: usize| if i == 0 { [0.0, 0.0] } else { traj[i - 1] };
     (0..n)
         .map(|k| {
-            let (a, b) = if k + 1 < n { (at(k), at(k + 2)) } else { (at(k), at(k + 1)) };
+            let (a, b) = if k + 1 < n {
+                (at(k), at(k + 2))
+            } else {
+                (at(k), at(k + 1))
+            };
             (b[1] - a[1]).atan2(b[0] - a[0])
         })
         .collect()
@@ -98,7 +107,10 @@ pub fn ego_boxes(traj: &[[f64; 2]]) -> Vec<BevBox> {
         .into_iter()
         .zip(traj)
         .map(|(yaw, p)| BevBox {
-            center: [p[0] + EGO_CENTER_OFFSET_M * yaw.cos(), p[1] + EGO_CENTER_OFFSET_M * yaw.sin()],
+            center: [
+                p[0] + EGO_CENTER_OFFSET_M * yaw.cos(),
+                p[1] + EGO_CENTER_OFFSET_M * yaw.sin(),
+            ],
             length: EGO_LENGTH_M,
             width: EGO_WIDTH_M,
             yaw,
@@ -112,7 +124,11 @@ pub fn trajectory_collisions(traj: &[[f64; 2]], boxes: &[Vec<BevBox>]) -> Vec<bo
     ego_boxes(traj)
         .iter()
         .enumerate()
-        .map(|(k, ego)| boxes.get(k).is_some_and(|step| step.iter().any(|b| ego.intersects(b))))
+        .map(|(k, ego)| {
+            boxes
+                .get(k)
+                .is_some_and(|step| step.iter().any(|b| ego.intersects(b)))
+        })
         .collect()
 }
 
@@ -155,18 +171,44 @@ mod tests {
         let c = b.corners();
         let xs: Vec<f64> = c.iter().map(|p| p[0]).collect();
         let ys: Vec<f64> = c.iter().map(|p| p[1]).collect();
-        let (xmin, xmax) = (xs.iter().cloned().fold(f64::MAX, f64::min), xs.iter().cloned().fold(f64::MIN, f64::max));
-        let (ymin, ymax) = (ys.iter().cloned().fold(f64::MAX, f64::min), ys.iter().cloned().fold(f64::MIN, f64::max));
+        let (xmin, xmax) = (
+            xs.iter().cloned().fold(f64::MAX, f64::min),
+            xs.iter().cloned().fold(f64::MIN, f64::max),
+        );
+        let (ymin, ymax) = (
+            ys.iter().cloned().fold(f64::MAX, f64::min),
+            ys.iter().cloned().fold(f64::MIN, f64::max),
+        );
         assert!((xmax - xmin - EGO_WIDTH_M).abs() < 1e-9);
         assert!((ymax - ymin - EGO_LENGTH_M).abs() < 1e-9);
     }
 
     #[test]
     fn touching_counts_as_collision() {
-        let a = BevBox { center: [0.0, 0.0], length: 2.0, width: 2.0, yaw: 0.0 };
-        let touching = BevBox { center: [2.0, 0.0], length: 2.0, width: 2.0, yaw: 0.0 };
-        let apart = BevBox { center: [2.000001, 0.0], length: 2.0, width: 2.0, yaw: 0.0 };
-        let corner = BevBox { center: [2.0, 2.0], length: 2.0, width: 2.0, yaw: 0.0 };
+        let a = BevBox {
+            center: [0.0, 0.0],
+            length: 2.0,
+            width: 2.0,
+            yaw: 0.0,
+        };
+        let touching = BevBox {
+            center: [2.0, 0.0],
+            length: 2.0,
+            width: 2.0,
+            yaw: 0.0,
+        };
+        let apart = BevBox {
+            center: [2.000001, 0.0],
+            length: 2.0,
+            width: 2.0,
+            yaw: 0.0,
+        };
+        let corner = BevBox {
+            center: [2.0, 2.0],
+            length: 2.0,
+            width: 2.0,
+            yaw: 0.0,
+        };
         assert!(a.intersects(&touching));
         assert!(!a.intersects(&apart));
         assert!(a.intersects(&corner));
@@ -178,16 +220,27 @@ mod tests {
             yaw: 0.25 * std::f64::consts::PI,
         };
         assert!(a.intersects(&diamond));
-        let diamond_out = BevBox { center: [1.0 + 0.5f64.sqrt() + 0.01, 0.0], ..diamond };
+        let diamond_out = BevBox {
+            center: [1.0 + 0.5f64.sqrt() + 0.01, 0.0],
+            ..diamond
+        };
         assert!(!a.intersects(&diamond_out));
     }
 
     #[test]
     fn collisions_per_step() {
         let traj: Vec<[f64; 2]> = (1..=4).map(|k| [0.0, 2.5 * k as f64]).collect();
-        let obstacle = BevBox { center: [0.0, 8.0], length: 1.0, width: 1.0, yaw: 0.0 };
+        let obstacle = BevBox {
+            center: [0.0, 8.0],
+            length: 1.0,
+            width: 1.0,
+            yaw: 0.0,
+        };
         let boxes = vec![vec![], vec![], vec![obstacle], vec![]];
-        assert_eq!(trajectory_collisions(&traj, &boxes), vec![false, false, true, false]);
+        assert_eq!(
+            trajectory_collisions(&traj, &boxes),
+            vec![false, false, true, false]
+        );
         // Fewer box steps than trajectory steps: the missing steps never collide.
         assert_eq!(trajectory_collisions(&traj, &boxes[..2]), vec![false; 4]);
     }

@@ -44,17 +44,25 @@ pub fn transformed_boxes(sample: &Sample, transform: &DAffine3) -> Vec<BevBox> {
 /// The future samples are found by scene token and keyframe index, so `samples` may be any
 /// selection; a future keyframe that is not in `samples` leaves its step empty.
 pub fn collision_gt_from_samples(samples: &[Sample], steps: usize) -> Vec<CollisionGt> {
-    let index: BTreeMap<(&str, usize), usize> =
-        samples.iter().enumerate().map(|(i, s)| ((s.scene_token.as_str(), s.frame_index), i)).collect();
+    let index: BTreeMap<(&str, usize), usize> = samples
+        .iter()
+        .enumerate()
+        .map(|(i, s)| ((s.scene_token.as_str(), s.frame_index), i))
+        .collect();
     samples
         .iter()
         .map(|s| {
             let global2lidar = s.lidar2global().inverse();
             let steps = (0..steps)
-                .map(|k| match index.get(&(s.scene_token.as_str(), s.frame_index + k + 1)) {
-                    Some(&j) => transformed_boxes(&samples[j], &(global2lidar * samples[j].lidar2global())),
-                    None => Vec::new(),
-                })
+                .map(
+                    |k| match index.get(&(s.scene_token.as_str(), s.frame_index + k + 1)) {
+                        Some(&j) => transformed_boxes(
+                            &samples[j],
+                            &(global2lidar * samples[j].lidar2global()),
+                        ),
+                        None => Vec::new(),
+                    },
+                )
                 .collect();
             CollisionGt { steps }
         })

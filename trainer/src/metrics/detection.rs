@@ -38,7 +38,8 @@ use serde::{Deserialize, Serialize};
 
 use super::devkit_curve::{DevkitCurve, MatchRecord};
 use super::greedy_matching::{
-    MatchPred, angle_diff, center_distance, ego_distance, greedy_match, point_in_box, quaternion_yaw, score_order,
+    MatchPred, angle_diff, center_distance, ego_distance, greedy_match, point_in_box,
+    quaternion_yaw, score_order,
 };
 use super::metrics_error::MetricsError;
 use super::numpy_compat::{mean, nanmean};
@@ -185,7 +186,9 @@ impl DetectionPrediction {
         score: f64,
     ) -> Self {
         let l2g = sample.lidar2global();
-        let translation = l2g.transform_point3(glam::DVec3::from_array(center)).to_array();
+        let translation = l2g
+            .transform_point3(glam::DVec3::from_array(center))
+            .to_array();
         let rot = glam::DQuat::from_mat3(&l2g.matrix3) * glam::DQuat::from_rotation_z(yaw);
         let v = l2g.matrix3 * glam::DVec3::new(velocity[0], velocity[1], 0.0);
         let velocity_xy = [v.x, v.y];
@@ -208,7 +211,11 @@ pub fn predicted_attribute(class: DetClass, velocity_xy: [f64; 2]) -> &'static s
     let speed = (velocity_xy[0] * velocity_xy[0] + velocity_xy[1] * velocity_xy[1]).sqrt();
     let vehicle = matches!(
         class,
-        DetClass::Car | DetClass::ConstructionVehicle | DetClass::Bus | DetClass::Truck | DetClass::Trailer
+        DetClass::Car
+            | DetClass::ConstructionVehicle
+            | DetClass::Bus
+            | DetClass::Truck
+            | DetClass::Trailer
     );
     if speed > 0.2 {
         if vehicle {
@@ -252,7 +259,11 @@ impl DetectionSample {
         Self {
             token: sample.token.clone(),
             ego_translation: sample.ego2global.translation.to_array(),
-            gt: sample.boxes.iter().filter_map(DetectionGtBox::from_gt_box).collect(),
+            gt: sample
+                .boxes
+                .iter()
+                .filter_map(DetectionGtBox::from_gt_box)
+                .collect(),
             bicycle_racks: sample
                 .boxes
                 .iter()
@@ -297,7 +308,13 @@ impl TpErrors {
 
     fn to_array(self) -> [f64; TP_METRIC_COUNT] {
         let f = |x: Option<f64>| x.unwrap_or(f64::NAN);
-        [f(self.trans_err), f(self.scale_err), f(self.orient_err), f(self.vel_err), f(self.attr_err)]
+        [
+            f(self.trans_err),
+            f(self.scale_err),
+            f(self.orient_err),
+            f(self.vel_err),
+            f(self.attr_err),
+        ]
     }
 }
 
@@ -397,14 +414,19 @@ impl fmt::Display for DetectionMetrics {
 }
 
 fn fmt_opt(v: Option<f64>) -> String {
-    v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "nan".to_string())
+    v.map(|x| format!("{x:.3}"))
+        .unwrap_or_else(|| "nan".to_string())
 }
 
 /// Validates the devkit's per-box assertions on a prediction.
 fn validate_prediction(token: &str, p: &DetectionPrediction) -> Result<(), MetricsError> {
     let check = |field: &'static str, vals: &[f64]| -> Result<(), MetricsError> {
         match vals.iter().find(|v| !v.is_finite()) {
-            Some(&value) => Err(MetricsError::NonFinite { token: token.to_string(), field, value }),
+            Some(&value) => Err(MetricsError::NonFinite {
+                token: token.to_string(),
+                field,
+                value,
+            }),
             None => Ok(()),
         }
     };
@@ -412,10 +434,17 @@ fn validate_prediction(token: &str, p: &DetectionPrediction) -> Result<(), Metri
     check("size", &p.size_wlh)?;
     check("rotation", &p.rotation_wxyz)?;
     if p.score.is_nan() {
-        return Err(MetricsError::NonFinite { token: token.to_string(), field: "detection_score", value: p.score });
+        return Err(MetricsError::NonFinite {
+            token: token.to_string(),
+            field: "detection_score",
+            value: p.score,
+        });
     }
     if p.size_wlh.iter().any(|&s| s <= 0.0) {
-        return Err(MetricsError::NonPositiveSize { token: token.to_string(), size: p.size_wlh });
+        return Err(MetricsError::NonPositiveSize {
+            token: token.to_string(),
+            size: p.size_wlh,
+        });
     }
     validate_attribute(token, &p.attribute)
 }
@@ -424,20 +453,32 @@ fn validate_attribute(token: &str, name: &str) -> Result<(), MetricsError> {
     if name.is_empty() || ATTRIBUTES.contains(&name) {
         Ok(())
     } else {
-        Err(MetricsError::UnknownAttribute { token: token.to_string(), name: name.to_string() })
+        Err(MetricsError::UnknownAttribute {
+            token: token.to_string(),
+            name: name.to_string(),
+        })
     }
 }
 
 fn validate_gt(token: &str, g: &DetectionGtBox) -> Result<(), MetricsError> {
-    for (field, vals) in
-        [("translation", &g.translation[..]), ("size", &g.size_wlh[..]), ("rotation", &g.rotation_wxyz[..])]
-    {
+    for (field, vals) in [
+        ("translation", &g.translation[..]),
+        ("size", &g.size_wlh[..]),
+        ("rotation", &g.rotation_wxyz[..]),
+    ] {
         if let Some(&value) = vals.iter().find(|v| !v.is_finite()) {
-            return Err(MetricsError::NonFinite { token: token.to_string(), field, value });
+            return Err(MetricsError::NonFinite {
+                token: token.to_string(),
+                field,
+                value,
+            });
         }
     }
     if g.size_wlh.iter().any(|&s| s <= 0.0) {
-        return Err(MetricsError::NonPositiveSize { token: token.to_string(), size: g.size_wlh });
+        return Err(MetricsError::NonPositiveSize {
+            token: token.to_string(),
+            size: g.size_wlh,
+        });
     }
     validate_attribute(token, g.attribute.as_deref().unwrap_or(""))
 }
@@ -445,7 +486,9 @@ fn validate_gt(token: &str, g: &DetectionGtBox) -> Result<(), MetricsError> {
 /// True when a cycle's centre lies inside one of the racks.
 fn in_bicycle_rack(class: DetClass, translation: &[f64; 3], racks: &[BicycleRack]) -> bool {
     matches!(class, DetClass::Bicycle | DetClass::Motorcycle)
-        && racks.iter().any(|r| point_in_box(translation, &r.translation, &r.size_wlh, &r.rotation_wxyz))
+        && racks
+            .iter()
+            .any(|r| point_in_box(translation, &r.translation, &r.size_wlh, &r.rotation_wxyz))
 }
 
 /// Scale IoU of two aligned boxes (`[w, l, h]`), as the devkit's `scale_iou`.
@@ -468,8 +511,17 @@ fn match_errors(class: DetClass, gt: &DetectionGtBox, pred: &DetectionPrediction
         None => f64::NAN,
     };
     let scale = 1.0 - scale_iou(&gt.size_wlh, &pred.size_wlh);
-    let period = if class == DetClass::Barrier { std::f64::consts::PI } else { 2.0 * std::f64::consts::PI };
-    let orient = angle_diff(quaternion_yaw(&gt.rotation_wxyz), quaternion_yaw(&pred.rotation_wxyz), period).abs();
+    let period = if class == DetClass::Barrier {
+        std::f64::consts::PI
+    } else {
+        2.0 * std::f64::consts::PI
+    };
+    let orient = angle_diff(
+        quaternion_yaw(&gt.rotation_wxyz),
+        quaternion_yaw(&pred.rotation_wxyz),
+        period,
+    )
+    .abs();
     let attr = match gt.attribute.as_deref() {
         None | Some("") => f64::NAN,
         Some(a) => 1.0 - f64::from(u8::from(a == pred.attribute)),
@@ -502,7 +554,9 @@ pub fn evaluate_detection(
     let mut seen = BTreeSet::new();
     for s in samples {
         if !seen.insert(s.token.as_str()) {
-            return Err(MetricsError::DuplicateSample { token: s.token.clone() });
+            return Err(MetricsError::DuplicateSample {
+                token: s.token.clone(),
+            });
         }
         if s.predictions.len() > cfg.max_boxes_per_sample {
             return Err(MetricsError::TooManyBoxes {
@@ -542,18 +596,33 @@ pub fn evaluate_detection(
     let mut classes = Vec::with_capacity(DEVKIT_CLASS_ORDER.len());
     for class in DEVKIT_CLASS_ORDER {
         // Class-filtered views, flattened in sample order then list order.
-        let gts: Vec<Vec<&DetectionGtBox>> =
-            filtered.iter().map(|f| f.gt.iter().copied().filter(|g| g.class == class).collect()).collect();
-        let gt_xyz: Vec<Vec<[f64; 3]>> = gts.iter().map(|v| v.iter().map(|g| g.translation).collect()).collect();
+        let gts: Vec<Vec<&DetectionGtBox>> = filtered
+            .iter()
+            .map(|f| f.gt.iter().copied().filter(|g| g.class == class).collect())
+            .collect();
+        let gt_xyz: Vec<Vec<[f64; 3]>> = gts
+            .iter()
+            .map(|v| v.iter().map(|g| g.translation).collect())
+            .collect();
         let npos: usize = gts.iter().map(Vec::len).sum();
         let mut preds: Vec<(usize, &DetectionPrediction)> = Vec::new();
         for (si, f) in filtered.iter().enumerate() {
-            preds.extend(f.preds.iter().filter(|p| p.class == class).map(|p| (si, *p)));
+            preds.extend(
+                f.preds
+                    .iter()
+                    .filter(|p| p.class == class)
+                    .map(|p| (si, *p)),
+            );
         }
         let scores: Vec<f64> = preds.iter().map(|(_, p)| p.score).collect();
         let order = score_order(&scores);
-        let match_preds: Vec<MatchPred> =
-            preds.iter().map(|(si, p)| MatchPred { sample: *si, translation: p.translation }).collect();
+        let match_preds: Vec<MatchPred> = preds
+            .iter()
+            .map(|(si, p)| MatchPred {
+                sample: *si,
+                translation: p.translation,
+            })
+            .collect();
 
         let curve_at = |th: f64| -> DevkitCurve {
             let matched = greedy_match(&order, &match_preds, &gt_xyz, th);
@@ -562,7 +631,10 @@ pub fn evaluate_detection(
                 .zip(&matched)
                 .map(|(&pi, m)| {
                     let (si, pred) = preds[pi];
-                    MatchRecord { score: pred.score, errors: m.map(|gi| match_errors(class, gts[si][gi], pred)) }
+                    MatchRecord {
+                        score: pred.score,
+                        errors: m.map(|gi| match_errors(class, gts[si][gi], pred)),
+                    }
                 })
                 .collect();
             DevkitCurve::from_matches(&records, npos, TP_METRIC_COUNT)
@@ -584,7 +656,11 @@ pub fn evaluate_detection(
                 DetClass::Barrier => matches!(m, ATTR | VEL),
                 _ => false,
             };
-            *e = if forced_nan { f64::NAN } else { tp_curve.tp_error(cfg.min_recall, m) };
+            *e = if forced_nan {
+                f64::NAN
+            } else {
+                tp_curve.tp_error(cfg.min_recall, m)
+            };
         }
         let aps: Vec<f64> = ap.iter().map(|a| a.ap).collect();
         classes.push(DetectionClassMetrics {
@@ -614,7 +690,8 @@ pub fn evaluate_detection(
     for s in tp_scores {
         score_sum += s;
     }
-    let nd_score = (cfg.mean_ap_weight * mean_ap + score_sum) / (cfg.mean_ap_weight + TP_METRIC_COUNT as f64);
+    let nd_score =
+        (cfg.mean_ap_weight * mean_ap + score_sum) / (cfg.mean_ap_weight + TP_METRIC_COUNT as f64);
     Ok(DetectionMetrics {
         mean_ap,
         nd_score,
@@ -653,13 +730,27 @@ mod tests {
         }
     }
 
-    fn sample(token: &str, gt: Vec<DetectionGtBox>, predictions: Vec<DetectionPrediction>) -> DetectionSample {
-        DetectionSample { token: token.to_string(), ego_translation: [0.0; 3], gt, bicycle_racks: vec![], predictions }
+    fn sample(
+        token: &str,
+        gt: Vec<DetectionGtBox>,
+        predictions: Vec<DetectionPrediction>,
+    ) -> DetectionSample {
+        DetectionSample {
+            token: token.to_string(),
+            ego_translation: [0.0; 3],
+            gt,
+            bicycle_racks: vec![],
+            predictions,
+        }
     }
 
     #[test]
     fn perfect_cars_only_give_ap_one_for_car_and_map_one_tenth() {
-        let s = vec![sample("a", vec![gt(DetClass::Car, 10.0, 0.0)], vec![pred(DetClass::Car, 10.0, 0.0, 0.9)])];
+        let s = vec![sample(
+            "a",
+            vec![gt(DetClass::Car, 10.0, 0.0)],
+            vec![pred(DetClass::Car, 10.0, 0.0, 0.9)],
+        )];
         let m = evaluate_detection(&s, &DetectionConfig::default()).expect("valid input");
         let car = m.class(DetClass::Car).expect("car");
         assert!((car.mean_ap - 1.0).abs() < 1e-12);
@@ -676,7 +767,11 @@ mod tests {
     #[test]
     fn range_filter_is_strict() {
         // A car at exactly 50 m (30, 40) is dropped on both sides: no GT, so AP is 0.
-        let s = vec![sample("a", vec![gt(DetClass::Car, 30.0, 40.0)], vec![pred(DetClass::Car, 30.0, 40.0, 0.9)])];
+        let s = vec![sample(
+            "a",
+            vec![gt(DetClass::Car, 30.0, 40.0)],
+            vec![pred(DetClass::Car, 30.0, 40.0, 0.9)],
+        )];
         let m = evaluate_detection(&s, &DetectionConfig::default()).expect("valid input");
         let car = m.class(DetClass::Car).expect("car");
         assert_eq!(car.num_gt, 0);
@@ -686,7 +781,11 @@ mod tests {
 
     #[test]
     fn bicycle_in_rack_is_filtered() {
-        let mut s = sample("a", vec![gt(DetClass::Bicycle, 5.0, 5.0)], vec![pred(DetClass::Bicycle, 5.0, 5.0, 0.9)]);
+        let mut s = sample(
+            "a",
+            vec![gt(DetClass::Bicycle, 5.0, 5.0)],
+            vec![pred(DetClass::Bicycle, 5.0, 5.0, 0.9)],
+        );
         s.bicycle_racks.push(BicycleRack {
             translation: [5.0, 5.0, 1.0],
             size_wlh: [3.0, 3.0, 3.0],
@@ -704,15 +803,27 @@ mod tests {
         let s = vec![sample(
             "a",
             vec![gt(DetClass::Car, 10.0, 0.0), hidden],
-            vec![pred(DetClass::Car, 20.0, 0.0, 0.95), pred(DetClass::Car, 10.0, 0.0, 0.9)],
+            vec![
+                pred(DetClass::Car, 20.0, 0.0, 0.95),
+                pred(DetClass::Car, 10.0, 0.0, 0.9),
+            ],
         )];
         let m = evaluate_detection(&s, &DetectionConfig::default()).expect("valid input");
         let car = m.class(DetClass::Car).expect("car");
         assert_eq!(car.num_gt, 1);
         // FP first then TP: rec = [0, 1], prec = [0, 0.5]; interpolated precision rises linearly
         // from 0 at recall 0 to 0.5 at recall 1: p(r) = 0.5 r.
-        let expected: f64 = (11..=100).map(|i| (0.5 * (i as f64) * 0.01 - 0.1).max(0.0)).sum::<f64>() / 90.0 / 0.9;
-        assert!((car.ap[0].ap - expected).abs() < 1e-12, "{} vs {}", car.ap[0].ap, expected);
+        let expected: f64 = (11..=100)
+            .map(|i| (0.5 * (i as f64) * 0.01 - 0.1).max(0.0))
+            .sum::<f64>()
+            / 90.0
+            / 0.9;
+        assert!(
+            (car.ap[0].ap - expected).abs() < 1e-12,
+            "{} vs {}",
+            car.ap[0].ap,
+            expected
+        );
     }
 
     #[test]
@@ -721,7 +832,10 @@ mod tests {
         let s = vec![sample("tok", vec![], vec![p.clone()])];
         assert!(matches!(
             evaluate_detection(&s, &DetectionConfig::default()),
-            Err(MetricsError::NonFinite { field: "detection_score", .. })
+            Err(MetricsError::NonFinite {
+                field: "detection_score",
+                ..
+            })
         ));
         p.score = 0.5;
         p.attribute = "vehicle.flying".to_string();
@@ -739,12 +853,30 @@ mod tests {
 
     #[test]
     fn attribute_rule() {
-        assert_eq!(predicted_attribute(DetClass::Car, [1.0, 0.0]), "vehicle.moving");
-        assert_eq!(predicted_attribute(DetClass::Car, [0.1, 0.0]), "vehicle.parked");
-        assert_eq!(predicted_attribute(DetClass::Bus, [0.0, 0.0]), "vehicle.stopped");
-        assert_eq!(predicted_attribute(DetClass::Pedestrian, [0.0, 0.0]), "pedestrian.standing");
-        assert_eq!(predicted_attribute(DetClass::Pedestrian, [1.0, 0.0]), "pedestrian.moving");
-        assert_eq!(predicted_attribute(DetClass::Bicycle, [1.0, 0.0]), "cycle.with_rider");
+        assert_eq!(
+            predicted_attribute(DetClass::Car, [1.0, 0.0]),
+            "vehicle.moving"
+        );
+        assert_eq!(
+            predicted_attribute(DetClass::Car, [0.1, 0.0]),
+            "vehicle.parked"
+        );
+        assert_eq!(
+            predicted_attribute(DetClass::Bus, [0.0, 0.0]),
+            "vehicle.stopped"
+        );
+        assert_eq!(
+            predicted_attribute(DetClass::Pedestrian, [0.0, 0.0]),
+            "pedestrian.standing"
+        );
+        assert_eq!(
+            predicted_attribute(DetClass::Pedestrian, [1.0, 0.0]),
+            "pedestrian.moving"
+        );
+        assert_eq!(
+            predicted_attribute(DetClass::Bicycle, [1.0, 0.0]),
+            "cycle.with_rider"
+        );
         assert_eq!(predicted_attribute(DetClass::Barrier, [1.0, 0.0]), "");
     }
 }

@@ -31,7 +31,13 @@ pub struct DetectionResultsMeta {
 impl Default for DetectionResultsMeta {
     /// A camera-only method (momad).
     fn default() -> Self {
-        Self { use_camera: true, use_lidar: false, use_radar: false, use_map: false, use_external: false }
+        Self {
+            use_camera: true,
+            use_lidar: false,
+            use_radar: false,
+            use_map: false,
+            use_external: false,
+        }
     }
 }
 
@@ -62,8 +68,14 @@ impl Serialize for ResultMap<'_> {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         let mut map = s.serialize_map(Some(self.0.len()))?;
         for sample in self.0 {
-            let boxes: Vec<ResultBox<'_>> =
-                sample.predictions.iter().map(|pred| ResultBox { token: &sample.token, pred }).collect();
+            let boxes: Vec<ResultBox<'_>> = sample
+                .predictions
+                .iter()
+                .map(|pred| ResultBox {
+                    token: &sample.token,
+                    pred,
+                })
+                .collect();
             map.serialize_entry(&sample.token, &boxes)?;
         }
         map.end()
@@ -98,7 +110,9 @@ pub fn write_detection_results<W: Write>(
     let mut seen = std::collections::BTreeSet::new();
     for s in samples {
         if !seen.insert(s.token.as_str()) {
-            return Err(MetricsError::DuplicateSample { token: s.token.clone() });
+            return Err(MetricsError::DuplicateSample {
+                token: s.token.clone(),
+            });
         }
         for p in &s.predictions {
             let fields: [(&'static str, &[f64]); 5] = [
@@ -110,23 +124,42 @@ pub fn write_detection_results<W: Write>(
             ];
             for (field, vals) in fields {
                 if let Some(&value) = vals.iter().find(|v| !v.is_finite()) {
-                    return Err(MetricsError::NonFinite { token: s.token.clone(), field, value });
+                    return Err(MetricsError::NonFinite {
+                        token: s.token.clone(),
+                        field,
+                        value,
+                    });
                 }
             }
         }
     }
-    serde_json::to_writer(writer, &ResultFile { meta, samples: ResultMap(samples) })
-        .map_err(|e| MetricsError::Write { what: "detection results", message: e.to_string() })
+    serde_json::to_writer(
+        writer,
+        &ResultFile {
+            meta,
+            samples: ResultMap(samples),
+        },
+    )
+    .map_err(|e| MetricsError::Write {
+        what: "detection results",
+        message: e.to_string(),
+    })
 }
 
 /// [`write_detection_results`] into a string.
 ///
 /// # Errors
 /// As [`write_detection_results`].
-pub fn detection_results_json(meta: DetectionResultsMeta, samples: &[DetectionSample]) -> Result<String, MetricsError> {
+pub fn detection_results_json(
+    meta: DetectionResultsMeta,
+    samples: &[DetectionSample],
+) -> Result<String, MetricsError> {
     let mut buf = Vec::new();
     write_detection_results(&mut buf, meta, samples)?;
-    String::from_utf8(buf).map_err(|e| MetricsError::Write { what: "detection results", message: e.to_string() })
+    String::from_utf8(buf).map_err(|e| MetricsError::Write {
+        what: "detection results",
+        message: e.to_string(),
+    })
 }
 
 #[cfg(test)]
@@ -155,9 +188,11 @@ mod tests {
 
     #[test]
     fn writes_devkit_fields_in_sample_order() {
-        let json =
-            detection_results_json(DetectionResultsMeta::default(), &[sample("zz", 0.1 + 0.2), sample("aa", 0.5)])
-                .expect("finite input");
+        let json = detection_results_json(
+            DetectionResultsMeta::default(),
+            &[sample("zz", 0.1 + 0.2), sample("aa", 0.5)],
+        )
+        .expect("finite input");
         // Sample order is kept (not sorted).
         assert!(json.find("\"zz\"").unwrap_or(usize::MAX) < json.find("\"aa\"").unwrap_or(0));
         let v: serde_json::Value = serde_json::from_str(&json).expect("valid JSON");
@@ -177,7 +212,10 @@ mod tests {
         s.predictions[0].velocity_xy[1] = f64::NAN;
         assert!(matches!(
             detection_results_json(DetectionResultsMeta::default(), &[s]),
-            Err(MetricsError::NonFinite { field: "velocity", .. })
+            Err(MetricsError::NonFinite {
+                field: "velocity",
+                ..
+            })
         ));
     }
 }

@@ -78,14 +78,22 @@ impl DevkitCurve {
         let confidence = interp(&recall, &rec, &conf, conf[0], 0.0);
 
         // Match data, in match order.
-        let match_conf: Vec<f64> = records.iter().filter(|r| r.errors.is_some()).map(|r| r.score).collect();
+        let match_conf: Vec<f64> = records
+            .iter()
+            .filter(|r| r.errors.is_some())
+            .map(|r| r.score)
+            .collect();
         let match_conf_rev: Vec<f64> = match_conf.iter().rev().copied().collect();
         let conf_rev: Vec<f64> = confidence.iter().rev().copied().collect();
         let errors = (0..num_errors)
             .map(|m| {
                 let raw: Vec<f64> = records
                     .iter()
-                    .filter_map(|r| r.errors.as_ref().map(|e| e.get(m).copied().unwrap_or(f64::NAN)))
+                    .filter_map(|r| {
+                        r.errors
+                            .as_ref()
+                            .map(|e| e.get(m).copied().unwrap_or(f64::NAN))
+                    })
                     .collect();
                 let tmp = cummean(&raw);
                 let tmp_rev: Vec<f64> = tmp.iter().rev().copied().collect();
@@ -96,7 +104,12 @@ impl DevkitCurve {
                 v
             })
             .collect();
-        Self { recall, precision, confidence, errors }
+        Self {
+            recall,
+            precision,
+            confidence,
+            errors,
+        }
     }
 
     /// The devkit's `max_recall_ind`: the last index with non-zero confidence (0 if none).
@@ -107,7 +120,12 @@ impl DevkitCurve {
     /// The devkit's `calc_ap`.
     pub fn average_precision(&self, min_recall: f64, min_precision: f64) -> f64 {
         let first = first_index(min_recall);
-        let clipped: Vec<f64> = self.precision.iter().skip(first).map(|&p| (p - min_precision).max(0.0)).collect();
+        let clipped: Vec<f64> = self
+            .precision
+            .iter()
+            .skip(first)
+            .map(|&p| (p - min_precision).max(0.0))
+            .collect();
         // `prec[prec < 0] = 0` keeps NaN; `max(0.0)` would drop it, but precision is never NaN.
         mean(&clipped) / (1.0 - min_precision)
     }
@@ -136,10 +154,16 @@ mod tests {
     use super::*;
 
     fn tp(score: f64, err: f64) -> MatchRecord {
-        MatchRecord { score, errors: Some(vec![err]) }
+        MatchRecord {
+            score,
+            errors: Some(vec![err]),
+        }
     }
     fn fp(score: f64) -> MatchRecord {
-        MatchRecord { score, errors: None }
+        MatchRecord {
+            score,
+            errors: None,
+        }
     }
 
     #[test]

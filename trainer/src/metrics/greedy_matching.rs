@@ -48,11 +48,17 @@ pub fn angle_diff(x: f64, y: f64, period: f64) -> f64 {
 
 /// The devkit's `points_in_box` for one point: the box (`[w, l, h]`, centre, rotation) is
 /// spanned from its first corner and the projections are tested inclusively.
-pub fn point_in_box(point: &[f64; 3], center: &[f64; 3], size_wlh: &[f64; 3], rotation_wxyz: &[f64; 4]) -> bool {
+pub fn point_in_box(
+    point: &[f64; 3],
+    center: &[f64; 3],
+    size_wlh: &[f64; 3],
+    rotation_wxyz: &[f64; 4],
+) -> bool {
     let r = rotation_matrix(rotation_wxyz);
     let c = DVec3::from_array(*center);
     let (w, l, h) = (size_wlh[0], size_wlh[1], size_wlh[2]);
-    let corner = |sx: f64, sy: f64, sz: f64| r * DVec3::new(l / 2.0 * sx, w / 2.0 * sy, h / 2.0 * sz) + c;
+    let corner =
+        |sx: f64, sy: f64, sz: f64| r * DVec3::new(l / 2.0 * sx, w / 2.0 * sy, h / 2.0 * sz) + c;
     let p1 = corner(1.0, 1.0, 1.0);
     let p_x = corner(-1.0, 1.0, 1.0);
     let p_y = corner(1.0, -1.0, 1.0);
@@ -71,7 +77,12 @@ pub fn point_in_box(point: &[f64; 3], center: &[f64; 3], size_wlh: &[f64; 3], ro
 /// NaN (the devkit asserts it).
 pub fn score_order(scores: &[f64]) -> Vec<usize> {
     let mut idx: Vec<usize> = (0..scores.len()).collect();
-    idx.sort_by(|&a, &b| scores[b].partial_cmp(&scores[a]).unwrap_or(std::cmp::Ordering::Equal).then(b.cmp(&a)));
+    idx.sort_by(|&a, &b| {
+        scores[b]
+            .partial_cmp(&scores[a])
+            .unwrap_or(std::cmp::Ordering::Equal)
+            .then(b.cmp(&a))
+    });
     idx
 }
 
@@ -88,7 +99,12 @@ pub struct MatchPred {
 /// untaken GT of its sample (first one on equal distance) is a match when its centre distance is
 /// `< threshold` (strict). Returns, per position in `order`, the matched GT index within that
 /// sample's list in `gts`, or `None`.
-pub fn greedy_match(order: &[usize], preds: &[MatchPred], gts: &[Vec<[f64; 3]>], threshold: f64) -> Vec<Option<usize>> {
+pub fn greedy_match(
+    order: &[usize],
+    preds: &[MatchPred],
+    gts: &[Vec<[f64; 3]>],
+    threshold: f64,
+) -> Vec<Option<usize>> {
     let mut taken: Vec<Vec<bool>> = gts.iter().map(|g| vec![false; g.len()]).collect();
     order
         .iter()
@@ -131,26 +147,48 @@ mod tests {
     fn matching_is_strict_and_greedy() {
         let gts = vec![vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]];
         let preds = vec![
-            MatchPred { sample: 0, translation: [0.6, 0.0, 0.0] },
-            MatchPred { sample: 0, translation: [0.4, 0.0, 0.0] },
+            MatchPred {
+                sample: 0,
+                translation: [0.6, 0.0, 0.0],
+            },
+            MatchPred {
+                sample: 0,
+                translation: [0.4, 0.0, 0.0],
+            },
         ];
         // Pred 0 first: takes GT 1 (0.4 away); pred 1 then takes GT 0.
-        assert_eq!(greedy_match(&[0, 1], &preds, &gts, 1.0), vec![Some(1), Some(0)]);
+        assert_eq!(
+            greedy_match(&[0, 1], &preds, &gts, 1.0),
+            vec![Some(1), Some(0)]
+        );
         // At threshold 0.4 the distance 0.4 is not a match (strict).
         assert_eq!(greedy_match(&[1], &preds, &gts, 0.4), vec![None]);
         // Equal distance: the first GT wins.
-        let mid = vec![MatchPred { sample: 0, translation: [0.5, 0.0, 0.0] }];
+        let mid = vec![MatchPred {
+            sample: 0,
+            translation: [0.5, 0.0, 0.0],
+        }];
         assert_eq!(greedy_match(&[0], &mid, &gts, 1.0), vec![Some(0)]);
     }
 
     #[test]
     fn point_in_box_is_inclusive() {
         // 2 m long (x), 1 m wide, 1 m high, rotated 90° about z: spans y ∈ [−1, 1], x ∈ [−0.5, 0.5].
-        let q = [std::f64::consts::FRAC_1_SQRT_2, 0.0, 0.0, std::f64::consts::FRAC_1_SQRT_2];
+        let q = [
+            std::f64::consts::FRAC_1_SQRT_2,
+            0.0,
+            0.0,
+            std::f64::consts::FRAC_1_SQRT_2,
+        ];
         let size = [1.0, 2.0, 1.0];
         assert!(point_in_box(&[0.0, 0.9, 0.0], &[0.0; 3], &size, &q));
         assert!(!point_in_box(&[0.9, 0.0, 0.0], &[0.0; 3], &size, &q));
-        assert!(point_in_box(&[0.0, 0.0, 0.5], &[0.0; 3], &[1.0, 1.0, 1.0], &[1.0, 0.0, 0.0, 0.0]));
+        assert!(point_in_box(
+            &[0.0, 0.0, 0.5],
+            &[0.0; 3],
+            &[1.0, 1.0, 1.0],
+            &[1.0, 0.0, 0.0, 0.0]
+        ));
     }
 
     #[test]

@@ -61,19 +61,35 @@ pub struct HorizonSeries {
 impl HorizonSeries {
     /// Builds the series from per-step sums and counts (`M[k] = sums[k] / counts[k]`).
     pub fn from_sums(sums: &[f64], counts: &[usize]) -> Self {
-        let per_step: Vec<Option<f64>> =
-            sums.iter().zip(counts).map(|(&s, &c)| if c == 0 { None } else { Some(s / c as f64) }).collect();
+        let per_step: Vec<Option<f64>> = sums
+            .iter()
+            .zip(counts)
+            .map(|(&s, &c)| if c == 0 { None } else { Some(s / c as f64) })
+            .collect();
         let horizons = per_step.len() / STEPS_PER_SECOND;
         let running_mean: Vec<Option<f64>> = (1..=horizons)
             .map(|h| {
-                let defined: Vec<f64> = per_step[..h * STEPS_PER_SECOND].iter().flatten().copied().collect();
-                if defined.is_empty() { None } else { Some(defined.iter().sum::<f64>() / defined.len() as f64) }
+                let defined: Vec<f64> = per_step[..h * STEPS_PER_SECOND]
+                    .iter()
+                    .flatten()
+                    .copied()
+                    .collect();
+                if defined.is_empty() {
+                    None
+                } else {
+                    Some(defined.iter().sum::<f64>() / defined.len() as f64)
+                }
             })
             .collect();
-        let at_horizon: Vec<Option<f64>> = (1..=horizons).map(|h| per_step[h * STEPS_PER_SECOND - 1]).collect();
+        let at_horizon: Vec<Option<f64>> = (1..=horizons)
+            .map(|h| per_step[h * STEPS_PER_SECOND - 1])
+            .collect();
         let avg = |v: &[Option<f64>]| -> Option<f64> {
-            let picked: Vec<Option<f64>> =
-                AVG_HORIZONS_S.iter().filter(|&&h| h <= v.len()).map(|&h| v[h - 1]).collect();
+            let picked: Vec<Option<f64>> = AVG_HORIZONS_S
+                .iter()
+                .filter(|&&h| h <= v.len())
+                .map(|&h| v[h - 1])
+                .collect();
             if picked.is_empty() || picked.iter().any(Option::is_none) {
                 None
             } else {
@@ -101,7 +117,9 @@ impl HorizonSeries {
             Protocol::RunningMean => &self.running_mean,
             Protocol::AtHorizon => &self.at_horizon,
         };
-        horizon_s.checked_sub(1).and_then(|i| v.get(i).copied().flatten())
+        horizon_s
+            .checked_sub(1)
+            .and_then(|i| v.get(i).copied().flatten())
     }
 
     /// The "Avg" value under `protocol`.

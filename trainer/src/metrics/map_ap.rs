@@ -47,7 +47,14 @@ pub struct MapLine {
 impl MapLine {
     /// The GT line of an assembled map element.
     pub fn from_element(e: &MapElement) -> Self {
-        Self { class: e.class, points: e.points.iter().map(|p| [f64::from(p[0]), f64::from(p[1])]).collect() }
+        Self {
+            class: e.class,
+            points: e
+                .points
+                .iter()
+                .map(|p| [f64::from(p[0]), f64::from(p[1])])
+                .collect(),
+        }
     }
 }
 
@@ -112,7 +119,11 @@ impl MapMetrics {
 
     /// One row matching [`MapMetrics::markdown_header`], in % with one decimal as the paper.
     pub fn markdown_row(&self) -> String {
-        let pct = |c: MapClass| self.class_ap(c).map(|v| format!("{:.1}", 100.0 * v)).unwrap_or_else(|| "–".into());
+        let pct = |c: MapClass| {
+            self.class_ap(c)
+                .map(|v| format!("{:.1}", 100.0 * v))
+                .unwrap_or_else(|| "–".into())
+        };
         format!(
             "| {:.1} | {} | {} | {} |",
             100.0 * self.mean_ap,
@@ -136,8 +147,10 @@ pub fn resample_polyline(points: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
     let Some(&first) = points.first() else {
         return Vec::new();
     };
-    let seg_len: Vec<f64> =
-        points.windows(2).map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt()).collect();
+    let seg_len: Vec<f64> = points
+        .windows(2)
+        .map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt())
+        .collect();
     let total: f64 = seg_len.iter().sum();
     if total <= 0.0 {
         return vec![first; n];
@@ -151,7 +164,11 @@ pub fn resample_polyline(points: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
             seg += 1;
         }
         let len = seg_len[seg];
-        let t = if len > 0.0 { ((d - start) / len).clamp(0.0, 1.0) } else { 0.0 };
+        let t = if len > 0.0 {
+            ((d - start) / len).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         let (a, b) = (points[seg], points[seg + 1]);
         out.push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
     }
@@ -183,9 +200,22 @@ pub fn chamfer_distance(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
 
 /// `[xmin, ymin, xmax, ymax]` of a point set.
 fn bounding_box(points: &[[f64; 2]]) -> [f64; 4] {
-    points.iter().fold([f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY], |b, p| {
-        [b[0].min(p[0]), b[1].min(p[1]), b[2].max(p[0]), b[3].max(p[1])]
-    })
+    points.iter().fold(
+        [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ],
+        |b, p| {
+            [
+                b[0].min(p[0]),
+                b[1].min(p[1]),
+                b[2].max(p[0]),
+                b[3].max(p[1]),
+            ]
+        },
+    )
 }
 
 /// Distance between two axis-aligned boxes (0 when they overlap): a lower bound of every
@@ -238,13 +268,28 @@ fn match_sample(pred: &[(Vec<[f64; 2]>, f64)], gt: &[Vec<[f64; 2]>]) -> Vec<Vec<
                 .zip(&gt_boxes)
                 .enumerate()
                 .map(|(j, (g, gb))| {
-                    (j, if box_distance(&pb, gb) > max_thr { f64::INFINITY } else { chamfer_distance(p, g) })
+                    (
+                        j,
+                        if box_distance(&pb, gb) > max_thr {
+                            f64::INFINITY
+                        } else {
+                            chamfer_distance(p, g)
+                        },
+                    )
                 })
-                .fold((0, f64::INFINITY), |best, cur| if cur.1 < best.1 { cur } else { best })
+                .fold(
+                    (0, f64::INFINITY),
+                    |best, cur| if cur.1 < best.1 { cur } else { best },
+                )
         })
         .collect();
     let mut order: Vec<usize> = (0..n_pred).collect();
-    order.sort_by(|&a, &b| pred[b].1.partial_cmp(&pred[a].1).unwrap_or(std::cmp::Ordering::Equal));
+    order.sort_by(|&a, &b| {
+        pred[b]
+            .1
+            .partial_cmp(&pred[a].1)
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
     MAP_THRESHOLDS
         .iter()
         .map(|&thr| {
@@ -284,7 +329,11 @@ fn validate(samples: &[MapSample]) -> Result<(), MetricsError> {
                 });
             }
             if p.score.is_nan() {
-                return Err(MetricsError::NonFinite { token: s.token.clone(), field: "map score", value: p.score });
+                return Err(MetricsError::NonFinite {
+                    token: s.token.clone(),
+                    field: "map score",
+                    value: p.score,
+                });
             }
         }
     }
@@ -321,13 +370,26 @@ pub fn evaluate_map(samples: &[MapSample]) -> Result<MapMetrics, MetricsError> {
                     (match_sample(&preds, &gts), scores)
                 })
                 .collect();
-            let num_gts: usize = samples.iter().map(|s| s.gt.iter().filter(|g| g.class == class).count()).sum();
-            let scores: Vec<f64> = per_sample.iter().flat_map(|(_, sc)| sc.iter().copied()).collect();
+            let num_gts: usize = samples
+                .iter()
+                .map(|s| s.gt.iter().filter(|g| g.class == class).count())
+                .sum();
+            let scores: Vec<f64> = per_sample
+                .iter()
+                .flat_map(|(_, sc)| sc.iter().copied())
+                .collect();
             let mut order: Vec<usize> = (0..scores.len()).collect();
-            order.sort_by(|&a, &b| scores[b].partial_cmp(&scores[a]).unwrap_or(std::cmp::Ordering::Equal));
+            order.sort_by(|&a, &b| {
+                scores[b]
+                    .partial_cmp(&scores[a])
+                    .unwrap_or(std::cmp::Ordering::Equal)
+            });
             let ap_by_threshold: Vec<f64> = (0..MAP_THRESHOLDS.len())
                 .map(|t| {
-                    let flags: Vec<bool> = per_sample.iter().flat_map(|(tp, _)| tp[t].iter().copied()).collect();
+                    let flags: Vec<bool> = per_sample
+                        .iter()
+                        .flat_map(|(tp, _)| tp[t].iter().copied())
+                        .collect();
                     let (mut tp, mut fp) = (0.0f64, 0.0f64);
                     let mut recalls = Vec::with_capacity(order.len());
                     let mut precisions = Vec::with_capacity(order.len());
@@ -344,11 +406,21 @@ pub fn evaluate_map(samples: &[MapSample]) -> Result<MapMetrics, MetricsError> {
                 })
                 .collect();
             let ap = ap_by_threshold.iter().sum::<f64>() / MAP_THRESHOLDS.len() as f64;
-            MapClassAp { class, num_gts, num_preds: scores.len(), ap_by_threshold, ap }
+            MapClassAp {
+                class,
+                num_gts,
+                num_preds: scores.len(),
+                ap_by_threshold,
+                ap,
+            }
         })
         .collect();
     let mean_ap = classes.iter().map(|c| c.ap).sum::<f64>() / classes.len() as f64;
-    Ok(MapMetrics { thresholds: MAP_THRESHOLDS.to_vec(), classes, mean_ap })
+    Ok(MapMetrics {
+        thresholds: MAP_THRESHOLDS.to_vec(),
+        classes,
+        mean_ap,
+    })
 }
 
 #[cfg(test)]
@@ -369,7 +441,10 @@ mod tests {
         assert!((r[3][0] - 3.0).abs() < 1e-12 && r[3][1].abs() < 1e-12);
         assert!((r[4][1] - 1.0).abs() < 1e-12);
         // A closed 4 × 4 ring: perimeter 16, the point at arc 8 is the opposite corner.
-        let ring = resample_polyline(&[[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0], [0.0, 0.0]], 5);
+        let ring = resample_polyline(
+            &[[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0], [0.0, 0.0]],
+            5,
+        );
         assert!((ring[2][0] - 4.0).abs() < 1e-12 && (ring[2][1] - 4.0).abs() < 1e-12);
         assert!(ring[4][0].abs() < 1e-12 && ring[4][1].abs() < 1e-12);
     }
@@ -397,8 +472,15 @@ mod tests {
         // One divider GT; prediction offset by 0.7 m: FP at 0.5, TP at 1.0 and 1.5.
         let s = MapSample {
             token: "a".into(),
-            gt: vec![MapLine { class: MapClass::Divider, points: line(0.0, 0.0, 10.0) }],
-            predictions: vec![MapPrediction { class: MapClass::Divider, points: line(0.7, 0.0, 10.0), score: 0.9 }],
+            gt: vec![MapLine {
+                class: MapClass::Divider,
+                points: line(0.0, 0.0, 10.0),
+            }],
+            predictions: vec![MapPrediction {
+                class: MapClass::Divider,
+                points: line(0.7, 0.0, 10.0),
+                score: 0.9,
+            }],
         };
         let m = evaluate_map(&[s]).expect("valid input");
         let d = &m.classes[MapClass::Divider.index()];
@@ -416,12 +498,26 @@ mod tests {
         let s = MapSample {
             token: "a".into(),
             gt: vec![
-                MapLine { class: MapClass::Boundary, points: line(0.0, 0.0, 10.0) },
-                MapLine { class: MapClass::Boundary, points: line(0.8, 0.0, 10.0) },
+                MapLine {
+                    class: MapClass::Boundary,
+                    points: line(0.0, 0.0, 10.0),
+                },
+                MapLine {
+                    class: MapClass::Boundary,
+                    points: line(0.8, 0.0, 10.0),
+                },
             ],
             predictions: vec![
-                MapPrediction { class: MapClass::Boundary, points: line(0.1, 0.0, 10.0), score: 0.9 },
-                MapPrediction { class: MapClass::Boundary, points: line(0.3, 0.0, 10.0), score: 0.8 },
+                MapPrediction {
+                    class: MapClass::Boundary,
+                    points: line(0.1, 0.0, 10.0),
+                    score: 0.9,
+                },
+                MapPrediction {
+                    class: MapClass::Boundary,
+                    points: line(0.3, 0.0, 10.0),
+                    score: 0.8,
+                },
             ],
         };
         let m = evaluate_map(&[s]).expect("valid input");
@@ -436,15 +532,33 @@ mod tests {
         let s = MapSample {
             token: "a".into(),
             gt: vec![
-                MapLine { class: MapClass::Divider, points: line(20.0, 0.0, 10.0) },
-                MapLine { class: MapClass::Divider, points: line(1.2, 0.0, 10.0) },
+                MapLine {
+                    class: MapClass::Divider,
+                    points: line(20.0, 0.0, 10.0),
+                },
+                MapLine {
+                    class: MapClass::Divider,
+                    points: line(1.2, 0.0, 10.0),
+                },
             ],
-            predictions: vec![MapPrediction { class: MapClass::Divider, points: line(0.0, 0.0, 10.0), score: 0.9 }],
+            predictions: vec![MapPrediction {
+                class: MapClass::Divider,
+                points: line(0.0, 0.0, 10.0),
+                score: 0.9,
+            }],
         };
         let m = evaluate_map(&[s]).expect("valid input");
         // 1 TP out of 2 GT at 1.5 m: rec 0.5, prec 1 → AP 0.5; nothing below.
-        assert_eq!(m.classes[MapClass::Divider.index()].ap_by_threshold, vec![0.0, 0.0, 0.5]);
-        assert!(box_distance(&bounding_box(&line(20.0, 0.0, 10.0)), &bounding_box(&line(0.0, 0.0, 10.0))) > 19.0);
+        assert_eq!(
+            m.classes[MapClass::Divider.index()].ap_by_threshold,
+            vec![0.0, 0.0, 0.5]
+        );
+        assert!(
+            box_distance(
+                &bounding_box(&line(20.0, 0.0, 10.0)),
+                &bounding_box(&line(0.0, 0.0, 10.0))
+            ) > 19.0
+        );
     }
 
     #[test]
@@ -452,8 +566,15 @@ mod tests {
         let ring = vec![[0.0, 0.0], [4.0, 0.0], [4.0, 2.0], [0.0, 2.0], [0.0, 0.0]];
         let s = MapSample {
             token: "a".into(),
-            gt: vec![MapLine { class: MapClass::PedCrossing, points: ring.clone() }],
-            predictions: vec![MapPrediction { class: MapClass::PedCrossing, points: ring, score: 0.5 }],
+            gt: vec![MapLine {
+                class: MapClass::PedCrossing,
+                points: ring.clone(),
+            }],
+            predictions: vec![MapPrediction {
+                class: MapClass::PedCrossing,
+                points: ring,
+                score: 0.5,
+            }],
         };
         let m = evaluate_map(&[s]).expect("valid input");
         assert_eq!(m.class_ap(MapClass::PedCrossing), Some(1.0));
@@ -463,9 +584,15 @@ mod tests {
     fn degenerate_polyline_is_an_error() {
         let s = MapSample {
             token: "tok".into(),
-            gt: vec![MapLine { class: MapClass::Divider, points: vec![[0.0, 0.0]] }],
+            gt: vec![MapLine {
+                class: MapClass::Divider,
+                points: vec![[0.0, 0.0]],
+            }],
             predictions: vec![],
         };
-        assert!(matches!(evaluate_map(&[s]), Err(MetricsError::MapPolyline { .. })));
+        assert!(matches!(
+            evaluate_map(&[s]),
+            Err(MetricsError::MapPolyline { .. })
+        ));
     }
 }

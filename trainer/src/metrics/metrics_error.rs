@@ -8,7 +8,9 @@ use thiserror::Error;
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum MetricsError {
     /// A predicted plan does not have the configured number of steps.
-    #[error("sample {token}: the predicted plan has {got} steps, the evaluation expects {expected}")]
+    #[error(
+        "sample {token}: the predicted plan has {got} steps, the evaluation expects {expected}"
+    )]
     PlanLength {
         /// Sample token.
         token: String,
@@ -28,7 +30,9 @@ pub enum MetricsError {
         got: usize,
     },
     /// A collision GT does not have one box list per evaluated step.
-    #[error("sample {token}: the collision GT has {got} future steps, the evaluation needs {expected}")]
+    #[error(
+        "sample {token}: the collision GT has {got} future steps, the evaluation needs {expected}"
+    )]
     CollisionStepCount {
         /// Sample token.
         token: String,
@@ -46,7 +50,9 @@ pub enum MetricsError {
         plans: usize,
     },
     /// The planning horizon is not a positive even number of 0.5 s steps.
-    #[error("planning horizon of {steps} steps is not a positive multiple of 2 (whole seconds at 2 Hz)")]
+    #[error(
+        "planning horizon of {steps} steps is not a positive multiple of 2 (whole seconds at 2 Hz)"
+    )]
     PlanningSteps {
         /// Configured steps.
         steps: usize,

@@ -37,17 +37,21 @@ pub mod tpc;
 pub use collision::BevBox;
 pub use collision_gt::{CollisionGt, collision_gt_from_samples};
 pub use detection::{
-    BicycleRack, DetectionConfig, DetectionGtBox, DetectionMetrics, DetectionPrediction, DetectionSample,
-    evaluate_detection,
+    BicycleRack, DetectionConfig, DetectionGtBox, DetectionMetrics, DetectionPrediction,
+    DetectionSample, evaluate_detection,
 };
-pub use detection_results::{DetectionResultsMeta, detection_results_json, write_detection_results};
+pub use detection_results::{
+    DetectionResultsMeta, detection_results_json, write_detection_results,
+};
 pub use horizon_series::{HorizonSeries, Protocol};
 pub use map_ap::{MapLine, MapMetrics, MapPrediction, MapSample, evaluate_map};
 pub use metrics_error::MetricsError;
-pub use motion::{MotionConfig, MotionGt, MotionMetrics, MotionPrediction, MotionSample, evaluate_motion};
+pub use motion::{
+    MotionConfig, MotionGt, MotionMetrics, MotionPrediction, MotionSample, evaluate_motion,
+};
 pub use paper_tables::{table3_header, table3_row};
 pub use planning::{
-    PlanningFrame, PlanningMetrics, PlanningOutcome, evaluate_planning, evaluate_planning_samples, planning_frames,
-    planning_outcomes,
+    PlanningFrame, PlanningMetrics, PlanningOutcome, evaluate_planning, evaluate_planning_samples,
+    planning_frames, planning_outcomes,
 };
 pub use tpc::TpcVariant;

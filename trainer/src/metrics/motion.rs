@@ -111,7 +111,12 @@ impl MotionGt {
                 acc
             })
             .collect();
-        Some(Self { class, translation: b.global.translation, num_pts: b.num_lidar_pts + b.num_radar_pts, future })
+        Some(Self {
+            class,
+            translation: b.global.translation,
+            num_pts: b.num_lidar_pts + b.num_radar_pts,
+            future,
+        })
     }
 }
 
@@ -148,7 +153,11 @@ impl MotionSample {
         Self {
             token: sample.token.clone(),
             ego_translation: sample.ego2global.translation.to_array(),
-            gt: sample.boxes.iter().filter_map(MotionGt::from_gt_box).collect(),
+            gt: sample
+                .boxes
+                .iter()
+                .filter_map(MotionGt::from_gt_box)
+                .collect(),
             predictions,
         }
     }
@@ -252,7 +261,11 @@ impl fmt::Display for MotionMetrics {
 fn mode_errors(gt: &[[f64; 2]], modes: &[Vec<[f64; 2]>], valid: usize) -> Vec<Vec<f64>> {
     modes
         .iter()
-        .map(|m| (0..valid).map(|t| ((m[t][0] - gt[t][0]).powi(2) + (m[t][1] - gt[t][1]).powi(2)).sqrt()).collect())
+        .map(|m| {
+            (0..valid)
+                .map(|t| ((m[t][0] - gt[t][0]).powi(2) + (m[t][1] - gt[t][1]).powi(2)).sqrt())
+                .collect()
+        })
         .collect()
 }
 
@@ -290,7 +303,11 @@ fn validate(samples: &[MotionSample]) -> Result<(), MetricsError> {
     for s in samples {
         for (index, p) in s.predictions.iter().enumerate() {
             if p.score.is_nan() {
-                return Err(MetricsError::NonFinite { token: s.token.clone(), field: "motion score", value: p.score });
+                return Err(MetricsError::NonFinite {
+                    token: s.token.clone(),
+                    field: "motion score",
+                    value: p.score,
+                });
             }
             let detail = if p.modes.is_empty() {
                 Some("no modes".to_string())
@@ -300,7 +317,11 @@ fn validate(samples: &[MotionSample]) -> Result<(), MetricsError> {
                 None
             };
             if let Some(detail) = detail {
-                return Err(MetricsError::MotionModes { token: s.token.clone(), index, detail });
+                return Err(MetricsError::MotionModes {
+                    token: s.token.clone(),
+                    index,
+                    detail,
+                });
             }
         }
     }
@@ -312,7 +333,10 @@ fn validate(samples: &[MotionSample]) -> Result<(), MetricsError> {
 /// # Errors
 /// [`MetricsError::NonFinite`] for a NaN score, [`MetricsError::MotionModes`] for a prediction
 /// without modes or with an empty mode.
-pub fn evaluate_motion(samples: &[MotionSample], cfg: &MotionConfig) -> Result<MotionMetrics, MetricsError> {
+pub fn evaluate_motion(
+    samples: &[MotionSample],
+    cfg: &MotionConfig,
+) -> Result<MotionMetrics, MetricsError> {
     validate(samples)?;
     let mut classes = Vec::new();
     for class in MotionClass::ALL {
@@ -327,7 +351,10 @@ pub fn evaluate_motion(samples: &[MotionSample], cfg: &MotionConfig) -> Result<M
                     .collect()
             })
             .collect();
-        let gt_xyz: Vec<Vec<[f64; 3]>> = gts.iter().map(|v| v.iter().map(|g| g.translation).collect()).collect();
+        let gt_xyz: Vec<Vec<[f64; 3]>> = gts
+            .iter()
+            .map(|v| v.iter().map(|g| g.translation).collect())
+            .collect();
         let npos: usize = gts.iter().map(Vec::len).sum();
         let mut preds: Vec<(usize, &MotionPrediction)> = Vec::new();
         for (si, s) in samples.iter().enumerate() {
@@ -342,8 +369,13 @@ pub fn evaluate_motion(samples: &[MotionSample], cfg: &MotionConfig) -> Result<M
         }
         let scores: Vec<f64> = preds.iter().map(|(_, p)| p.score).collect();
         let order = score_order(&scores);
-        let match_preds: Vec<MatchPred> =
-            preds.iter().map(|(si, p)| MatchPred { sample: *si, translation: p.translation }).collect();
+        let match_preds: Vec<MatchPred> = preds
+            .iter()
+            .map(|(si, p)| MatchPred {
+                sample: *si,
+                translation: p.translation,
+            })
+            .collect();
         let matched = greedy_match(&order, &match_preds, &gt_xyz, cfg.match_distance);
         let records: Vec<MatchRecord> = order
             .iter()
@@ -352,7 +384,9 @@ pub fn evaluate_motion(samples: &[MotionSample], cfg: &MotionConfig) -> Result<M
                 let (si, pred) = preds[pi];
                 MatchRecord {
                     score: pred.score,
-                    errors: m.map(|gi| prediction_metrics(gts[si][gi], pred, cfg.miss_threshold).to_vec()),
+                    errors: m.map(|gi| {
+                        prediction_metrics(gts[si][gi], pred, cfg.miss_threshold).to_vec()
+                    }),
                 }
             })
             .collect();
@@ -385,7 +419,11 @@ pub fn evaluate_motion(samples: &[MotionSample], cfg: &MotionConfig) -> Result<M
                 traj_matched += 1;
             }
         }
-        let epa = if npos == 0 { 0.0 } else { (traj_matched as f64 - 0.5 * num_fp as f64) / npos as f64 };
+        let epa = if npos == 0 {
+            0.0
+        } else {
+            (traj_matched as f64 - 0.5 * num_fp as f64) / npos as f64
+        };
         classes.push(MotionClassMetrics {
             class,
             num_gt: npos,
@@ -409,11 +447,21 @@ mod tests {
     }
 
     fn gt(class: DetClass, x: f64, future: Vec<[f64; 2]>) -> MotionGt {
-        MotionGt { class, translation: [x, 0.0, 0.0], num_pts: 5, future }
+        MotionGt {
+            class,
+            translation: [x, 0.0, 0.0],
+            num_pts: 5,
+            future,
+        }
     }
 
     fn pred(class: DetClass, x: f64, score: f64, modes: Vec<Vec<[f64; 2]>>) -> MotionPrediction {
-        MotionPrediction { class, translation: [x, 0.0, 0.0], score, modes }
+        MotionPrediction {
+            class,
+            translation: [x, 0.0, 0.0],
+            score,
+            modes,
+        }
     }
 
     #[test]
@@ -484,7 +532,10 @@ mod tests {
         let s = MotionSample {
             token: "a".into(),
             ego_translation: [0.0; 3],
-            gt: vec![gt(DetClass::Bicycle, 45.0, g.clone()), gt(DetClass::Pedestrian, 45.0, g.clone())],
+            gt: vec![
+                gt(DetClass::Bicycle, 45.0, g.clone()),
+                gt(DetClass::Pedestrian, 45.0, g.clone()),
+            ],
             predictions: vec![],
         };
         let m = evaluate_motion(&[s], &MotionConfig::default()).expect("valid input");
@@ -500,6 +551,9 @@ mod tests {
             gt: vec![],
             predictions: vec![pred(DetClass::Car, 0.0, 0.9, vec![])],
         };
-        assert!(matches!(evaluate_motion(&[s], &MotionConfig::default()), Err(MetricsError::MotionModes { .. })));
+        assert!(matches!(
+            evaluate_motion(&[s], &MotionConfig::default()),
+            Err(MetricsError::MotionModes { .. })
+        ));
     }
 }

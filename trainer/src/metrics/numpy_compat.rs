@@ -43,7 +43,9 @@ pub fn interp_one(x: f64, xp: &[f64], fp: &[f64], left: f64, right: f64) -> f64 
 /// `np.interp(x, xp, fp, left, right)` over many query points. `left`/`right` default in numpy
 /// to `fp[0]` / `fp[-1]`; pass them explicitly.
 pub fn interp(x: &[f64], xp: &[f64], fp: &[f64], left: f64, right: f64) -> Vec<f64> {
-    x.iter().map(|&v| interp_one(v, xp, fp, left, right)).collect()
+    x.iter()
+        .map(|&v| interp_one(v, xp, fp, left, right))
+        .collect()
 }
 
 /// `np.linspace(start, stop, num)` (endpoint included): `i · step + start`, the last value set to
@@ -56,7 +58,9 @@ pub fn linspace(start: f64, stop: f64, num: usize) -> Vec<f64> {
             let div = (num - 1) as f64;
             let step = (stop - start) / div;
             let mut v: Vec<f64> = if step == 0.0 {
-                (0..num).map(|i| (i as f64) / div * (stop - start) + start).collect()
+                (0..num)
+                    .map(|i| (i as f64) / div * (stop - start) + start)
+                    .collect()
             } else {
                 (0..num).map(|i| (i as f64) * step + start).collect()
             };
@@ -111,7 +115,10 @@ pub fn mean(a: &[f64]) -> f64 {
 /// `np.nanmean`: NaNs replaced by 0 for the (pairwise) sum and left out of the count; NaN when
 /// every value is NaN.
 pub fn nanmean(a: &[f64]) -> f64 {
-    let replaced: Vec<f64> = a.iter().map(|&v| if v.is_nan() { 0.0 } else { v }).collect();
+    let replaced: Vec<f64> = a
+        .iter()
+        .map(|&v| if v.is_nan() { 0.0 } else { v })
+        .collect();
     let count = a.iter().filter(|v| !v.is_nan()).count();
     if count == 0 {
         return f64::NAN;
@@ -176,7 +183,8 @@ mod tests {
         // 10 values: 8 accumulators then a sequential tail.
         let a: Vec<f64> = (0..10).map(|i| 0.1 * i as f64).collect();
         let r: Vec<f64> = a[..8].to_vec();
-        let expected = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7])) + a[8] + a[9];
+        let expected =
+            ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7])) + a[8] + a[9];
         assert_eq!(pairwise_sum(&a), expected);
         let big: Vec<f64> = (0..300).map(|i| 1.0 / (i as f64 + 1.0)).collect();
         let plain: f64 = big.iter().sum();

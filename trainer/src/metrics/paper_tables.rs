@@ -37,10 +37,24 @@ pub fn table3_row(
         f(detection.map(|d| d.nd_score), 3),
         dash(),
         f(map.map(|m| 100.0 * m.mean_ap), 1),
-        f(map.and_then(|m| m.class_ap(MapClass::PedCrossing)).map(|v| 100.0 * v), 1),
-        f(motion.and_then(|m| m.class(MotionClass::Car)).map(|c| c.min_ade), 2),
+        f(
+            map.and_then(|m| m.class_ap(MapClass::PedCrossing))
+                .map(|v| 100.0 * v),
+            1,
+        ),
+        f(
+            motion
+                .and_then(|m| m.class(MotionClass::Car))
+                .map(|c| c.min_ade),
+            2,
+        ),
         f(planning.and_then(|p| p.l2.avg(protocol)), 2),
-        f(planning.and_then(|p| p.collision.avg(protocol)).map(|v| 100.0 * v), 2),
+        f(
+            planning
+                .and_then(|p| p.collision.avg(protocol))
+                .map(|v| 100.0 * v),
+            2,
+        ),
         f(planning.and_then(|p| p.tpc_series(tpc).avg(protocol)), 2),
     ];
     format!("| {} |", cells.join(" | "))
@@ -57,13 +71,30 @@ mod tests {
             thresholds: vec![0.5, 1.0, 1.5],
             classes: MapClass::ALL
                 .iter()
-                .map(|&class| MapClassAp { class, num_gts: 1, num_preds: 1, ap_by_threshold: vec![0.5; 3], ap: 0.5 })
+                .map(|&class| MapClassAp {
+                    class,
+                    num_gts: 1,
+                    num_preds: 1,
+                    ap_by_threshold: vec![0.5; 3],
+                    ap: 0.5,
+                })
                 .collect(),
             mean_ap: 0.559,
         };
-        let row = table3_row("MomAD", None, Some(&map), None, None, Protocol::RunningMean, TpcVariant::Released);
+        let row = table3_row(
+            "MomAD",
+            None,
+            Some(&map),
+            None,
+            None,
+            Protocol::RunningMean,
+            TpcVariant::Released,
+        );
         assert_eq!(row, "| MomAD | – | – | – | 55.9 | 50.0 | – | – | – | – |");
         let header = table3_header("Method");
-        assert_eq!(header.lines().next().map(|l| l.matches('|').count()), Some(row.matches('|').count()));
+        assert_eq!(
+            header.lines().next().map(|l| l.matches('|').count()),
+            Some(row.matches('|').count())
+        );
     }
 }

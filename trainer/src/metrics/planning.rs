@@ -94,21 +94,35 @@ pub struct PlanningMetrics {
 /// [`MetricsError::PlanningSteps`] for an odd or zero horizon; [`MetricsError::PlanLength`],
 /// [`MetricsError::GtLength`] or [`MetricsError::CollisionStepCount`] when a frame is shorter than
 /// the horizon.
-pub fn planning_outcomes(frames: &[PlanningFrame], steps: usize) -> Result<Vec<PlanningOutcome>, MetricsError> {
+pub fn planning_outcomes(
+    frames: &[PlanningFrame],
+    steps: usize,
+) -> Result<Vec<PlanningOutcome>, MetricsError> {
     if steps == 0 || !steps.is_multiple_of(STEPS_PER_SECOND) {
         return Err(MetricsError::PlanningSteps { steps });
     }
     for f in frames {
         if f.plan.len() != steps {
-            return Err(MetricsError::PlanLength { token: f.token.clone(), expected: steps, got: f.plan.len() });
+            return Err(MetricsError::PlanLength {
+                token: f.token.clone(),
+                expected: steps,
+                got: f.plan.len(),
+            });
         }
         let gt_len = f.gt.len().min(f.gt_valid.len());
         if gt_len < steps {
-            return Err(MetricsError::GtLength { token: f.token.clone(), expected: steps, got: gt_len });
+            return Err(MetricsError::GtLength {
+                token: f.token.clone(),
+                expected: steps,
+                got: gt_len,
+            });
         }
     }
-    let index: BTreeMap<(&str, usize), usize> =
-        frames.iter().enumerate().map(|(i, f)| ((f.scene_token.as_str(), f.frame_index), i)).collect();
+    let index: BTreeMap<(&str, usize), usize> = frames
+        .iter()
+        .enumerate()
+        .map(|(i, f)| ((f.scene_token.as_str(), f.frame_index), i))
+        .collect();
     let mut previous_evaluated: Option<usize> = None;
     let mut out = Vec::with_capacity(frames.len());
     for f in frames {
@@ -141,8 +155,16 @@ pub fn planning_outcomes(frames: &[PlanningFrame], steps: usize) -> Result<Vec<P
         let boxes = &f.collision_gt.steps[..steps];
         let gt_collision = trajectory_collisions(gt, boxes);
         let plan_collision = trajectory_collisions(&f.plan, boxes);
-        let collision = plan_collision.iter().zip(&gt_collision).map(|(&p, &g)| p && !g).collect();
-        let tpc = match f.frame_index.checked_sub(1).and_then(|i| index.get(&(f.scene_token.as_str(), i))) {
+        let collision = plan_collision
+            .iter()
+            .zip(&gt_collision)
+            .map(|(&p, &g)| p && !g)
+            .collect();
+        let tpc = match f
+            .frame_index
+            .checked_sub(1)
+            .and_then(|i| index.get(&(f.scene_token.as_str(), i)))
+        {
             Some(&prev) => {
                 let p = &frames[prev];
                 let previous_to_current = f.lidar2global.inverse() * p.lidar2global;
@@ -150,7 +172,10 @@ pub fn planning_outcomes(frames: &[PlanningFrame], steps: usize) -> Result<Vec<P
             }
             None => vec![None; steps],
         };
-        let tpc_released = released_distances(&f.plan, previous_evaluated.map(|i| frames[i].plan.as_slice()));
+        let tpc_released = released_distances(
+            &f.plan,
+            previous_evaluated.map(|i| frames[i].plan.as_slice()),
+        );
         previous_evaluated = Some(out.len());
         out.push(PlanningOutcome {
             token: f.token.clone(),
@@ -171,27 +196,44 @@ impl PlanningMetrics {
         let evaluated: Vec<&PlanningOutcome> = outcomes.iter().filter(|o| o.evaluated).collect();
         let n = evaluated.len();
         let sum_f = |get: &dyn Fn(&PlanningOutcome, usize) -> f64| -> Vec<f64> {
-            (0..steps).map(|k| evaluated.iter().map(|o| get(o, k)).sum()).collect()
+            (0..steps)
+                .map(|k| evaluated.iter().map(|o| get(o, k)).sum())
+                .collect()
         };
         let all = vec![n; steps];
         let flag = |v: &[bool], k: usize| {
-            if v.get(k).copied().unwrap_or(false) { 1.0 } else { 0.0 }
+            if v.get(k).copied().unwrap_or(false) {
+                1.0
+            } else {
+                0.0
+            }
         };
-        let l2 = HorizonSeries::from_sums(&sum_f(&|o, k| o.l2.get(k).copied().unwrap_or(0.0)), &all);
+        let l2 =
+            HorizonSeries::from_sums(&sum_f(&|o, k| o.l2.get(k).copied().unwrap_or(0.0)), &all);
         let collision = HorizonSeries::from_sums(&sum_f(&|o, k| flag(&o.collision, k)), &all);
         let gt_collision = HorizonSeries::from_sums(&sum_f(&|o, k| flag(&o.gt_collision, k)), &all);
-        let tpc_released =
-            HorizonSeries::from_sums(&sum_f(&|o, k| o.tpc_released.get(k).copied().unwrap_or(0.0)), &all);
+        let tpc_released = HorizonSeries::from_sums(
+            &sum_f(&|o, k| o.tpc_released.get(k).copied().unwrap_or(0.0)),
+            &all,
+        );
         let tpc_sums = sum_f(&|o, k| o.tpc.get(k).copied().flatten().unwrap_or(0.0));
         let tpc_counts: Vec<usize> = (0..steps)
-            .map(|k| evaluated.iter().filter(|o| o.tpc.get(k).copied().flatten().is_some()).count())
+            .map(|k| {
+                evaluated
+                    .iter()
+                    .filter(|o| o.tpc.get(k).copied().flatten().is_some())
+                    .count()
+            })
             .collect();
         let tpc = HorizonSeries::from_sums(&tpc_sums, &tpc_counts);
         Self {
             steps,
             n_samples: n,
             n_skipped: outcomes.len() - n,
-            n_tpc_pairs: evaluated.iter().filter(|o| o.tpc.iter().any(Option::is_some)).count(),
+            n_tpc_pairs: evaluated
+                .iter()
+                .filter(|o| o.tpc.iter().any(Option::is_some))
+                .count(),
             l2,
             collision,
             gt_collision,
@@ -240,7 +282,11 @@ impl PlanningMetrics {
         with_avg: bool,
     ) -> String {
         let mut cells = vec![label.to_string()];
-        for (series, scale) in [(&self.l2, 1.0), (&self.collision, 100.0), (self.tpc_series(tpc), 1.0)] {
+        for (series, scale) in [
+            (&self.l2, 1.0),
+            (&self.collision, 100.0),
+            (self.tpc_series(tpc), 1.0),
+        ] {
             for &h in horizons_s {
                 cells.push(fmt_cell(series.value(protocol, h), scale));
             }
@@ -263,18 +309,27 @@ impl PlanningMetrics {
 }
 
 fn fmt_cell(v: Option<f64>, scale: f64) -> String {
-    v.map(|x| format!("{:.2}", x * scale)).unwrap_or_else(|| "–".to_string())
+    v.map(|x| format!("{:.2}", x * scale))
+        .unwrap_or_else(|| "–".to_string())
 }
 
 impl fmt::Display for PlanningMetrics {
     /// A table with every horizon and "Avg", one row per protocol and TPC variant.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let horizons: Vec<usize> = (1..=self.horizons()).collect();
-        writeln!(f, "{}", Self::markdown_header("protocol / TPC", &horizons, true))?;
+        writeln!(
+            f,
+            "{}",
+            Self::markdown_header("protocol / TPC", &horizons, true)
+        )?;
         for protocol in Protocol::ALL {
             for variant in [TpcVariant::Paper, TpcVariant::Released] {
                 let label = format!("{} / {}", protocol.name(), variant.name());
-                writeln!(f, "{}", self.markdown_row(&label, protocol, variant, &horizons, true))?;
+                writeln!(
+                    f,
+                    "{}",
+                    self.markdown_row(&label, protocol, variant, &horizons, true)
+                )?;
             }
         }
         write!(
@@ -289,8 +344,14 @@ impl fmt::Display for PlanningMetrics {
 ///
 /// # Errors
 /// As [`planning_outcomes`].
-pub fn evaluate_planning(frames: &[PlanningFrame], steps: usize) -> Result<PlanningMetrics, MetricsError> {
-    Ok(PlanningMetrics::from_outcomes(&planning_outcomes(frames, steps)?, steps))
+pub fn evaluate_planning(
+    frames: &[PlanningFrame],
+    steps: usize,
+) -> Result<PlanningMetrics, MetricsError> {
+    Ok(PlanningMetrics::from_outcomes(
+        &planning_outcomes(frames, steps)?,
+        steps,
+    ))
 }
 
 /// Builds the planning frames of assembled samples (in scene/timestamp order) and their predicted
@@ -305,7 +366,10 @@ pub fn planning_frames(
     steps: usize,
 ) -> Result<Vec<PlanningFrame>, MetricsError> {
     if samples.len() != plans.len() {
-        return Err(MetricsError::PlanCount { samples: samples.len(), plans: plans.len() });
+        return Err(MetricsError::PlanCount {
+            samples: samples.len(),
+            plans: plans.len(),
+        });
     }
     let collision = collision_gt_from_samples(samples, steps);
     Ok(samples
@@ -377,7 +441,9 @@ mod tests {
                     plan: gt.clone(),
                     gt,
                     gt_valid: valid,
-                    collision_gt: CollisionGt { steps: vec![vec![]; STEPS] },
+                    collision_gt: CollisionGt {
+                        steps: vec![vec![]; STEPS],
+                    },
                 }
             })
             .collect()
@@ -416,9 +482,17 @@ mod tests {
         for p in &mut frames[2].plan {
             p[0] += 3.0;
         }
-        frames[2].collision_gt.steps[3] = vec![BevBox { center: [3.0, 10.0], length: 1.0, width: 1.0, yaw: 0.0 }];
+        frames[2].collision_gt.steps[3] = vec![BevBox {
+            center: [3.0, 10.0],
+            length: 1.0,
+            width: 1.0,
+            yaw: 0.0,
+        }];
         let out = planning_outcomes(&frames, STEPS).expect("valid frames");
-        assert_eq!(out[2].collision, vec![false, false, false, true, false, false]);
+        assert_eq!(
+            out[2].collision,
+            vec![false, false, false, true, false, false]
+        );
         assert!(out[2].gt_collision.iter().all(|c| !c));
         for (i, o) in out.iter().enumerate() {
             if i != 2 {
@@ -435,7 +509,12 @@ mod tests {
     #[test]
     fn box_hit_by_the_gt_too_is_not_a_plan_collision() {
         let mut frames = straight_scene("s", 8, 2.5);
-        frames[0].collision_gt.steps[1] = vec![BevBox { center: [0.5, 5.0], length: 1.0, width: 1.0, yaw: 0.0 }];
+        frames[0].collision_gt.steps[1] = vec![BevBox {
+            center: [0.5, 5.0],
+            length: 1.0,
+            width: 1.0,
+            yaw: 0.0,
+        }];
         let out = planning_outcomes(&frames, STEPS).expect("valid frames");
         assert_eq!(out[0].collision, vec![false; STEPS]);
         assert!(out[0].gt_collision[1]);
@@ -451,7 +530,9 @@ mod tests {
             (0..n)
                 .map(|i| {
                     let t = 0.5 * i as f64;
-                    let plan: Vec<[f64; 2]> = (1..=STEPS).map(|k| [0.0, s(t + 0.5 * k as f64) - s(t)]).collect();
+                    let plan: Vec<[f64; 2]> = (1..=STEPS)
+                        .map(|k| [0.0, s(t + 0.5 * k as f64) - s(t)])
+                        .collect();
                     PlanningFrame {
                         token: format!("{name}-{i}"),
                         scene_token: name.to_string(),
@@ -463,7 +544,9 @@ mod tests {
                         gt: plan.clone(),
                         plan,
                         gt_valid: vec![true; STEPS],
-                        collision_gt: CollisionGt { steps: vec![vec![]; STEPS] },
+                        collision_gt: CollisionGt {
+                            steps: vec![vec![]; STEPS],
+                        },
                     }
                 })
                 .collect()
@@ -507,17 +590,28 @@ mod tests {
     fn bad_lengths_are_errors() {
         let mut frames = straight_scene("s", 8, 2.5);
         frames[3].plan.pop();
-        assert!(matches!(evaluate_planning(&frames, STEPS), Err(MetricsError::PlanLength { .. })));
-        assert!(matches!(evaluate_planning(&frames, 5), Err(MetricsError::PlanningSteps { steps: 5 })));
+        assert!(matches!(
+            evaluate_planning(&frames, STEPS),
+            Err(MetricsError::PlanLength { .. })
+        ));
+        assert!(matches!(
+            evaluate_planning(&frames, 5),
+            Err(MetricsError::PlanningSteps { steps: 5 })
+        ));
     }
 
     #[test]
     fn table_rows_follow_the_paper_layout() {
         let m = evaluate_planning(&straight_scene("s", 10, 2.5), STEPS).expect("valid frames");
         let header = PlanningMetrics::markdown_header("Method", &[1, 2, 3], true);
-        assert!(header.starts_with("| Method | L2 (m) 1s | L2 (m) 2s | L2 (m) 3s | L2 (m) Avg | Col. (%) 1s"));
+        assert!(header.starts_with(
+            "| Method | L2 (m) 1s | L2 (m) 2s | L2 (m) 3s | L2 (m) Avg | Col. (%) 1s"
+        ));
         let row = m.table1_row("MomAD", Protocol::RunningMean, TpcVariant::Paper);
-        assert_eq!(row.matches('|').count(), header.lines().next().unwrap_or("").matches('|').count());
+        assert_eq!(
+            row.matches('|').count(),
+            header.lines().next().unwrap_or("").matches('|').count()
+        );
         assert!(row.starts_with("| MomAD | 0.00 | 0.00 | 0.00 | 0.00 | 0.00 |"));
         // The paper TPC at 3 s under the UniAD protocol has no overlap: "–".
         let uniad = m.table1_row("x", Protocol::AtHorizon, TpcVariant::Paper);

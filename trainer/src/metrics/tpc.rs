@@ -80,7 +80,10 @@ pub fn released_distances(current: &[[f64; 2]], previous: Option<&[[f64; 2]]>) -
         .iter()
         .enumerate()
         .map(|(k, c)| {
-            let p = previous.and_then(|prev| prev.get(k)).copied().unwrap_or([0.0, 0.0]);
+            let p = previous
+                .and_then(|prev| prev.get(k))
+                .copied()
+                .unwrap_or([0.0, 0.0]);
             let dx = c[0] - p[0];
             let dy = c[1] - p[1];
             (dx * dx + dy * dy).sqrt()
@@ -116,7 +119,11 @@ mod tests {
         }
         assert_eq!(d[3], None);
         // Index-aligned and untransformed, the same plans differ.
-        assert!(released_distances(&current, Some(&previous)).iter().all(|&v| v > 0.5));
+        assert!(
+            released_distances(&current, Some(&previous))
+                .iter()
+                .all(|&v| v > 0.5)
+        );
     }
 
     #[test]
