@@ -8,4 +8,5 @@ pub mod config;
 pub mod coordinator;
 pub mod eval;
 pub mod metrics;
+pub mod report;
 pub mod run_dir;
