@@ -22,10 +22,12 @@ use crate::config::ModelConfig;
 use crate::describe::count_trainable;
 use crate::error::InputError;
 use crate::frame_meta::FrameMeta;
-use crate::loss::stage_one_loss;
+use crate::loss::{stage_one_loss, stage_two_loss};
 use crate::model_input::ModelInput;
 use crate::momad_model::MomadModelConfig;
 use crate::perception::PerceptionConfig;
+use crate::planner::PlannerConfig;
+use crate::stage_two_targets::{AgentFutures, EgoTarget, StageTwoTargets};
 use crate::targets::{DetTargets, MapTargets, StageOneTargets};
 use crate::temporal::SlotState;
 
@@ -34,7 +36,8 @@ use crate::temporal::SlotState;
 pub struct BenchConfig {
     /// Model section.
     pub model: ModelConfig,
-    /// Training stage (only 1 exists so far).
+    /// Training stage: 1 (perception) or 2 (perception, motion and planning with the planner
+    /// preset matching the model, [`PlannerConfig::for_model`]).
     pub stage: u32,
     /// Batch size.
     pub batch_size: usize,
@@ -70,7 +73,7 @@ pub struct BenchReport {
     pub peak_bytes_per_sample: Option<u64>,
     /// Largest absolute RSS high-water mark seen (bytes).
     pub peak_rss_bytes: Option<u64>,
-    /// Stage-1 loss of every timed step (a sanity check that training moves).
+    /// Loss of every timed step (a sanity check that training moves).
     pub losses: Vec<f32>,
 }
 
@@ -78,7 +81,7 @@ pub struct BenchReport {
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
     /// The stage is not implemented.
-    #[error("bench stage {0} is not implemented (stage 1 only)")]
+    #[error("bench stage {0} does not exist (stages 1 and 2)")]
     Stage(u32),
     /// The config is invalid.
     #[error(transparent)]
@@ -173,6 +176,39 @@ pub fn synthetic_batch(
         noise_seeds: Some((0..batch as u64).map(|b| seed + b).collect()),
     };
     (input, StageOneTargets { det, map })
+}
+
+/// Stage-2 targets for a [`synthetic_batch`]: every box moves straight along its heading at
+/// 2 m per step (12 valid steps), the ego drives 2 m per step along lidar +y (all steps valid)
+/// with command straight and a forward speed of 4 m/s.
+pub fn synthetic_stage_two_targets(stage_one: StageOneTargets, planner: &PlannerConfig) -> StageTwoTargets {
+    let agents = stage_one
+        .det
+        .iter()
+        .map(|t| AgentFutures {
+            offsets: t
+                .boxes
+                .iter()
+                .map(|b| vec![[2.0 * b[7], 2.0 * b[6]]; planner.agent_future_steps])
+                .collect(),
+            masks: t.boxes.iter().map(|_| vec![true; planner.agent_future_steps]).collect(),
+        })
+        .collect();
+    let ego = stage_one
+        .det
+        .iter()
+        .map(|_| EgoTarget {
+            offsets: vec![[0.0, 2.0]; planner.ego_future_steps],
+            mask: vec![true; planner.ego_future_steps],
+            command: 2,
+            ego_status: vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 4.0, 0.0, 0.0, 0.0],
+        })
+        .collect();
+    StageTwoTargets {
+        stage_one,
+        agents,
+        ego,
+    }
 }
 
 /// Which head's aggregation [`bench_aggregation`] measures.
@@ -314,10 +350,16 @@ fn median(v: &mut [f64]) -> f64 {
 /// # Errors
 /// [`BenchError`] for an unknown stage, an invalid config, or an input the model rejects.
 pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport, BenchError> {
-    if config.stage != 1 {
-        return Err(BenchError::Stage(config.stage));
-    }
+    let planner = match config.stage {
+        1 => None,
+        2 => Some(PlannerConfig::for_model(&config.model)),
+        other => return Err(BenchError::Stage(other)),
+    };
     config.model.validate()?;
+    if let Some(p) = &planner {
+        p.validate()?;
+        p.check_fits(&config.model)?;
+    }
     let device = if config.gradient_checkpointing {
         device.clone().autodiff().gradient_checkpointing()
     } else {
@@ -328,7 +370,11 @@ pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport,
         Ok(p) => p,
         Err(e) => unreachable!("default anchors always fit their config: {e}"),
     };
-    let mut model = MomadModelConfig { perception }.init(&device);
+    let mut model = MomadModelConfig {
+        perception,
+        planner: planner.clone(),
+    }
+    .init(&device);
     let parameters = count_trainable(&model);
     let mut optim = AdamWConfig::new().with_weight_decay(1e-3).init();
     let b = config.batch_size.max(1);
@@ -347,10 +393,16 @@ pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport,
         let out = model.forward(&input, &states)?;
         device.sync().ok();
         let t1 = Instant::now();
-        let loss = stage_one_loss(&out.perception, &targets, &config.model, None)?;
+        let loss = match &planner {
+            None => stage_one_loss(&out.perception, &targets, &config.model, None)?.total,
+            Some(p) => {
+                let targets = synthetic_stage_two_targets(targets, p);
+                stage_two_loss(&out, &targets, &config.model, p, None)?.total
+            }
+        };
         device.sync().ok();
         let t2 = Instant::now();
-        let grads = loss.total.backward();
+        let grads = loss.clone().backward();
         let grads = GradientsParams::from_grads(grads, &model);
         device.sync().ok();
         let t3 = Instant::now();
@@ -365,7 +417,7 @@ pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport,
             bwd.push(per(t2, t3));
             opt.push(per(t3, t4));
             step.push(per(t0, t4));
-            losses.push(crate::host::to_f32(loss.total.detach())[0]);
+            losses.push(crate::host::to_f32(loss.detach())[0]);
             if can_peak
                 && let (Some(hwm), Some(before)) = (status_kib("VmHWM:"), rss_before)
             {

@@ -1,5 +1,6 @@
 //! Human-readable model summary (for `momad model info`): the module tree with trainable
-//! parameter counts per module, and the total.
+//! parameter counts per module, and the total. The stage-2 model is described (perception and
+//! the motion–planning head with MomAD's TTM/MPI modules).
 
 use std::fmt::Write;
 
@@ -9,6 +10,7 @@ use burn::prelude::*;
 use crate::config::ModelConfig;
 use crate::momad_model::MomadModelConfig;
 use crate::perception::PerceptionConfig;
+use crate::planner::PlannerConfig;
 
 /// Deepest module level printed by [`describe`].
 pub const DESCRIBE_DEPTH: usize = 4;
@@ -79,15 +81,26 @@ pub fn count_trainable<M: Module>(module: &M) -> usize {
     v.total
 }
 
-/// The module tree of the model a config builds (on the CPU backend with autodiff, default
-/// anchors), with trainable parameter counts, down to [`DESCRIBE_DEPTH`] levels, and the totals.
+/// The module tree of the stage-2 model of a model section, with the planner preset that
+/// matches it ([`PlannerConfig::for_model`]); see [`describe_model`].
 pub fn describe(config: &ModelConfig) -> String {
+    describe_model(config, Some(&PlannerConfig::for_model(config)))
+}
+
+/// The module tree of the model a config builds (on the CPU backend with autodiff, default
+/// anchors; `planner: None` is the stage-1 model), with trainable parameter counts, down to
+/// [`DESCRIBE_DEPTH`] levels, and the totals.
+pub fn describe_model(config: &ModelConfig, planner: Option<&PlannerConfig>) -> String {
     let device = Device::flex().autodiff();
     let perception = match PerceptionConfig::new(config.clone(), None) {
         Ok(p) => p,
         Err(e) => unreachable!("default anchors always fit their config: {e}"),
     };
-    let model = MomadModelConfig { perception }.init(&device);
+    let model = MomadModelConfig {
+        perception,
+        planner: planner.cloned(),
+    }
+    .init(&device);
     let mut v = TreeVisitor {
         nodes: Vec::new(),
         stack: Vec::new(),
@@ -148,6 +161,7 @@ mod tests {
         let device = Device::flex().autodiff();
         let model = MomadModelConfig {
             perception: PerceptionConfig::new(cfg, None).unwrap(),
+            planner: Some(PlannerConfig::default()),
         }
         .init(&device);
         let total = count_trainable(&model);
@@ -161,7 +175,18 @@ mod tests {
         let neck = count_trainable(&model.perception.neck);
         let det = count_trainable(&model.perception.det);
         let map = count_trainable(&model.perception.map);
-        assert_eq!(total, backbone + neck + det + map);
+        let head = model.motion_planning.as_ref().unwrap();
+        let planning = count_trainable(head);
+        assert_eq!(total, backbone + neck + det + map + planning);
+        // MomAD's modules are registered and counted
+        let mpi = count_trainable(head.interactor.as_ref().unwrap());
+        let refined = count_trainable(head.refined_plan_head.as_ref().unwrap());
+        assert!(mpi > 0 && refined > 0);
+        for name in ["motion_planning", "interactor", "lstm", "query_mlp", "refined_plan_head"] {
+            assert!(text.contains(name), "{name} missing from: {text}");
+        }
+        let stage_one = describe_model(&ModelConfig::preset(Preset::Tiny), None);
+        assert!(!stage_one.contains("motion_planning"));
         assert_eq!(group_digits(1234567), "1,234,567");
         // BatchNorm statistics are reported as buffers, not parameters
         let mut bn = ModelConfig::preset(Preset::Tiny);

@@ -1,7 +1,9 @@
 //! `momad-model`: the Burn modules of MomAD — sparse perception (ResNet + FPN backbone,
 //! deformable feature aggregation, detection and map heads with temporal instance banks, robust
-//! instance denoising), their losses and Hungarian matching, anchor files and k-means, and model
-//! description / benchmark helpers.
+//! instance denoising), motion prediction and momentum-aware planning (instance memory queue,
+//! Topological Trajectory Matching, Momentum Planning Interactor), their losses and Hungarian
+//! matching, prediction decoding, anchor files and k-means, and model description / benchmark
+//! helpers.
 //!
 //! Modules carry no backend type parameter (Burn 0.22): the backend is the [`burn::prelude::Device`]
 //! passed to every `FooConfig::init`. Temporal state is a value ([`SlotState`]) passed into
@@ -25,10 +27,13 @@ pub mod kmeans;
 pub mod loss;
 pub mod model_input;
 pub mod momad_model;
+pub mod motion;
 pub mod nn;
 pub mod param_init;
 pub mod perception;
+pub mod planner;
 pub mod prediction;
+pub mod stage_two_targets;
 pub mod targets;
 pub mod temporal;
 
@@ -41,8 +46,13 @@ pub use frame_meta::FrameMeta;
 pub use model_input::ModelInput;
 pub use momad_model::{MomadModel, MomadModelConfig, MomadOutput};
 pub use perception::{Perception, PerceptionConfig, PerceptionOutput};
+pub use planner::{MpiFusion, PlannerConfig, PlannerVariant, TtmDistance};
+pub use prediction::{
+    DetectedBox, FramePrediction, MapPolyline, MotionForecast, PlanPrediction, PredictOptions,
+};
+pub use stage_two_targets::{AgentFutures, EgoTarget, StageTwoCounts, StageTwoTargets};
 pub use targets::{DetTargets, MapTargets, NumPositives, StageOneTargets};
-pub use temporal::{InstanceBankState, SlotState};
+pub use temporal::{InstanceBankState, MotionQueueState, PlanMemory, SlotState};
 
 /// Serialises tests that seed or draw from the backend's global RNG (flex has one per process,
 /// and the test harness runs tests in parallel threads).

@@ -1,7 +1,41 @@
 //! What [`crate::MomadModel`] predicts for one frame, as plain data in the lidar frame of that
-//! frame (docs/frames.md): detected boxes with their motion forecasts, map polylines, and the plan.
+//! frame (docs/frames.md): detected boxes with their motion forecasts, map polylines, and the plan,
+//! and the decoding of the model's outputs into them ([`decode_frames`]).
+//!
+//! Decoding follows the reference decoders: a detection's score is class probability ×
+//! centerness probability, taken over all (instance, class) pairs, top [`PredictOptions::max_boxes`];
+//! map elements are the top [`MAP_OUTPUTS`] (element, class) probabilities; motion
+//! forecasts are the cumulative offsets of every mode plus the box centre, scored by the mode
+//! probabilities; the plan is the reported head's candidates with the selection made in the
+//! forward pass.
 
 use serde::{Deserialize, Serialize};
+
+use crate::config::{BOX_STATE_DIMS, NUM_DET_CLASSES, NUM_MAP_CLASSES};
+use crate::host::to_f32;
+use crate::momad_model::MomadOutput;
+use crate::temporal::instance_bank::top_k;
+
+/// Map elements kept per frame (the reference map decoder's `num_output`).
+pub const MAP_OUTPUTS: usize = 100;
+
+/// Options of [`crate::MomadModel::predict`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PredictOptions {
+    /// Detections kept per frame (the reference's 300).
+    pub max_boxes: usize,
+    /// SparseDrive's collision-aware rescoring of the plan selection.
+    pub collision_rescore: bool,
+}
+
+impl Default for PredictOptions {
+    fn default() -> Self {
+        Self {
+            max_boxes: 300,
+            collision_rescore: false,
+        }
+    }
+}
 
 /// A detected box.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -72,4 +106,113 @@ pub struct FramePrediction {
     pub map: Vec<MapPolyline>,
     /// Plan (stage 2 models).
     pub plan: Option<PlanPrediction>,
+}
+
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// Decodes a forward pass (any device; values are read back to the host).
+pub fn decode_frames(output: &MomadOutput, opts: &PredictOptions) -> Vec<FramePrediction> {
+    let det = &output.perception.det;
+    let map = &output.perception.map;
+    let Some(last) = det.layers.last() else {
+        return vec![FramePrediction::default(); output.states.len()];
+    };
+    let [b, a, _] = last.cls.dims();
+    let cls = to_f32(last.cls.clone().detach());
+    let quality = to_f32(last.quality.clone().detach());
+    let boxes = to_f32(last.boxes.clone().detach());
+    let motion = output.motion_planning.as_ref().map(|mp| {
+        let [_, _, m, tm, _] = mp.motion.reg.dims();
+        (
+            to_f32(mp.motion.cls.clone().detach()),
+            to_f32(mp.motion.reg.clone().detach()),
+            m,
+            tm,
+        )
+    });
+    let map_out = map.layers.last().map(|l| {
+        let [_, am, two_p] = l.points.dims();
+        (to_f32(l.cls.clone().detach()), to_f32(l.points.clone().detach()), am, two_p / 2)
+    });
+    (0..b)
+        .map(|slot| {
+            let c = NUM_DET_CLASSES;
+            let scores: Vec<f32> = (0..a * c)
+                .map(|j| {
+                    let i = j / c;
+                    sigmoid(cls[(slot * a) * c + j]) * sigmoid(quality[(slot * a + i) * 2])
+                })
+                .collect();
+            let boxes_out = top_k(&scores, opts.max_boxes.min(a * c))
+                .into_iter()
+                .map(|j| {
+                    let (i, label) = (j / c, j % c);
+                    let bx = &boxes[(slot * a + i) * BOX_STATE_DIMS..(slot * a + i + 1) * BOX_STATE_DIMS];
+                    let forecast = motion.as_ref().map(|(mc, mr, m, tm)| {
+                        let row = slot * a + i;
+                        MotionForecast {
+                            modes: (0..*m)
+                                .map(|mode| {
+                                    let base = (row * m + mode) * tm * 2;
+                                    let mut p = [bx[0], bx[1]];
+                                    (0..*tm)
+                                        .map(|t| {
+                                            p[0] += mr[base + 2 * t];
+                                            p[1] += mr[base + 2 * t + 1];
+                                            p
+                                        })
+                                        .collect()
+                                })
+                                .collect(),
+                            scores: mc[row * m..(row + 1) * m].iter().map(|x| sigmoid(*x)).collect(),
+                        }
+                    });
+                    DetectedBox {
+                        center: [bx[0], bx[1], bx[2]],
+                        size_lwh: [bx[3].exp(), bx[4].exp(), bx[5].exp()],
+                        yaw: bx[6].atan2(bx[7]),
+                        velocity: [bx[8], bx[9]],
+                        label,
+                        score: scores[j],
+                        instance_id: det
+                            .instance_ids
+                            .get(slot)
+                            .and_then(|ids| ids.get(i))
+                            .map_or(0, |id| (*id).max(0) as u64),
+                        motion: forecast,
+                    }
+                })
+                .collect();
+            let map_elements = map_out
+                .as_ref()
+                .map(|(mcls, pts, am, np)| {
+                    let c = NUM_MAP_CLASSES;
+                    let probs: Vec<f32> =
+                        mcls[slot * am * c..(slot + 1) * am * c].iter().map(|x| sigmoid(*x)).collect();
+                    top_k(&probs, MAP_OUTPUTS.min(am * c))
+                        .into_iter()
+                        .map(|j| {
+                            let i = j / c;
+                            let row = &pts[(slot * am + i) * 2 * np..(slot * am + i + 1) * 2 * np];
+                            MapPolyline {
+                                label: j % c,
+                                score: probs[j],
+                                points: row.chunks_exact(2).map(|q| [q[0], q[1]]).collect(),
+                            }
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+            FramePrediction {
+                boxes: boxes_out,
+                map: map_elements,
+                plan: output
+                    .motion_planning
+                    .as_ref()
+                    .and_then(|mp| mp.plans.get(slot).cloned()),
+            }
+        })
+        .collect()
 }

@@ -10,3 +10,4 @@ pub mod eval;
 pub mod metrics;
 pub mod report;
 pub mod run_dir;
+pub mod sweep;

@@ -1,5 +1,7 @@
 //! Turning assembled [`Sample`]s and their processed camera images into the model's inputs
-//! ([`ModelInput`]) and stage-1 targets ([`StageOneTargets`]).
+//! ([`ModelInput`]), stage-1 targets ([`StageOneTargets`]) and stage-2 targets
+//! ([`StageTwoTargets`]: agent futures aligned with the detection targets, the ego future,
+//! command and status).
 //!
 //! Conventions (docs/frames.md): the projection of camera `c` is `A_c · lidar2img_c`, where `A_c`
 //! (the image pipeline's source-pixel → input-pixel affine) is embedded as the top-left 3×3 block
@@ -12,9 +14,15 @@ use burn::prelude::*;
 use glam::{DMat4, DVec2};
 use momad_dataloader::classes::DetClass;
 use momad_dataloader::image_pipeline::ProcessedImage;
-use momad_dataloader::sample::Sample;
+use momad_dataloader::sample::{GtBox, Sample};
 use momad_model::config::BOX_TARGET_DIMS;
-use momad_model::{DetTargets, FrameMeta, MapTargets, ModelConfig, ModelInput, StageOneTargets};
+use momad_model::{
+    AgentFutures, DetTargets, EgoTarget, FrameMeta, MapTargets, ModelConfig, ModelInput,
+    PlannerConfig, StageOneTargets, StageTwoTargets,
+};
+
+/// Ego steps of the 3 s horizon.
+const STEPS_3S: usize = 6;
 
 /// Errors building a batch.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -177,15 +185,23 @@ pub fn box_target(
     ]
 }
 
+/// The boxes of a sample that are detection targets: the 10 classes within
+/// `model.det.gt_radius_m` (BEV), in sample order.
+pub fn target_boxes<'a>(
+    sample: &'a Sample,
+    config: &ModelConfig,
+) -> impl Iterator<Item = (&'a GtBox, DetClass)> {
+    let r2 = config.det.gt_radius_m * config.det.gt_radius_m;
+    sample.boxes.iter().filter_map(move |gt| {
+        let label = gt.label?;
+        (gt.center[0] * gt.center[0] + gt.center[1] * gt.center[1] <= r2).then_some((gt, label))
+    })
+}
+
 /// Detection targets of a sample: boxes of the 10 classes within `model.det.gt_radius_m`.
 pub fn det_targets(sample: &Sample, config: &ModelConfig) -> DetTargets {
-    let r2 = config.det.gt_radius_m * config.det.gt_radius_m;
     let mut t = DetTargets::default();
-    for gt in sample.boxes.iter() {
-        let Some(label) = gt.label else { continue };
-        if gt.center[0] * gt.center[0] + gt.center[1] * gt.center[1] > r2 {
-            continue;
-        }
+    for (gt, label) in target_boxes(sample, config) {
         t.boxes
             .push(box_target(gt.center, gt.size_lwh, gt.yaw, gt.velocity));
         t.labels.push(DetClass::index(label));
@@ -223,6 +239,70 @@ pub fn stage_one_targets(samples: &[&Sample], config: &ModelConfig) -> StageOneT
     StageOneTargets {
         det: samples.iter().map(|s| det_targets(s, config)).collect(),
         map: samples.iter().map(|s| map_targets(s, config)).collect(),
+    }
+}
+
+/// The driving command a planner supervises and selects for: the 3 s command
+/// (`Sample::command`) for 6-step models, the 6 s command (`Sample::command_6s`) for 12-step
+/// models (the reference's 6 s variant).
+pub fn plan_command(sample: &Sample, planner: &PlannerConfig) -> usize {
+    if planner.ego_future_steps > STEPS_3S {
+        sample.command_6s.index()
+    } else {
+        sample.command.index()
+    }
+}
+
+/// [`plan_command`] of every sample: what a stage-2 [`ModelInput::commands`] must hold.
+pub fn plan_commands(samples: &[&Sample], planner: &PlannerConfig) -> Vec<usize> {
+    samples.iter().map(|s| plan_command(s, planner)).collect()
+}
+
+/// Futures of a sample's detection targets (same boxes and order as [`det_targets`]), cut or
+/// padded (invalid) to `planner.agent_future_steps`.
+pub fn agent_futures(sample: &Sample, config: &ModelConfig, planner: &PlannerConfig) -> AgentFutures {
+    let n = planner.agent_future_steps;
+    let mut f = AgentFutures::default();
+    for (gt, _) in target_boxes(sample, config) {
+        let mut offsets = gt.future.offsets.clone();
+        let mut mask = gt.future.mask.clone();
+        offsets.resize(n, [0.0; 2]);
+        mask.resize(n, false);
+        f.offsets.push(offsets);
+        f.masks.push(mask);
+    }
+    f
+}
+
+/// The ego target of a sample: the first `planner.ego_future_steps` steps of its future, its
+/// [`plan_command`] and its ego status.
+pub fn ego_target(sample: &Sample, planner: &PlannerConfig) -> EgoTarget {
+    let n = planner.ego_future_steps;
+    let mut offsets = sample.ego_future.offsets.clone();
+    let mut mask = sample.ego_future.mask.clone();
+    offsets.resize(n, [0.0; 2]);
+    mask.resize(n, false);
+    EgoTarget {
+        offsets,
+        mask,
+        command: plan_command(sample, planner),
+        ego_status: sample.ego_status.to_vec(),
+    }
+}
+
+/// Stage-2 targets of a batch.
+pub fn stage_two_targets(
+    samples: &[&Sample],
+    config: &ModelConfig,
+    planner: &PlannerConfig,
+) -> StageTwoTargets {
+    StageTwoTargets {
+        stage_one: stage_one_targets(samples, config),
+        agents: samples
+            .iter()
+            .map(|s| agent_futures(s, config, planner))
+            .collect(),
+        ego: samples.iter().map(|s| ego_target(s, planner)).collect(),
     }
 }
 

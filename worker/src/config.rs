@@ -270,6 +270,9 @@ pub struct WorkerConfig {
     pub train: TrainConfig,
     /// `[comm]`.
     pub comm: CommConfig,
+    /// `[planner]` (read when `train.stage = 2`).
+    #[serde(default)]
+    pub planner: momad_model::PlannerConfig,
 }
 
 /// File name of [`WorkerConfig`] in the run directory.

@@ -1,7 +1,8 @@
 //! [`MomadWorkload`]: the MomAD [`Workload`] — frames from the training split, images through
 //! the background prefetcher, batches for this rank's slots, the model's forward pass and loss
-//! (normalised by the positives of the **global** batch, so the summed gradients equal one large
-//! batch), and one [`SlotState`] per local slot, reset when its slot starts a new group.
+//! (stage 1: perception; stage 2: perception, motion and planning), normalised by counts of the
+//! **global** batch (positives, matched agents, samples) so the summed gradients equal one large
+//! batch, and one [`SlotState`] per local slot, reset when its slot starts a new group.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -13,8 +14,8 @@ use momad_dataloader::image_pipeline::{ImageConfig, ImagePipeline};
 use momad_dataloader::loader::StepPrefetcher;
 use momad_dataloader::source::FrameSource;
 use momad_dataloader::stream::{SlotFrame, StreamSampler};
-use momad_model::loss::stage_one_loss;
-use momad_model::{ModelConfig, MomadModel, SlotState};
+use momad_model::loss::{stage_one_loss, stage_two_loss};
+use momad_model::{ModelConfig, MomadModel, PlannerConfig, SlotState};
 
 use crate::batch;
 use crate::checkpoint;
@@ -23,6 +24,7 @@ use crate::workload::{LocalLoss, PassTimings, Workload};
 /// The MomAD workload of one rank.
 pub struct MomadWorkload {
     model_cfg: ModelConfig,
+    planner: Option<PlannerConfig>,
     source: Arc<dyn FrameSource>,
     pipeline: ImagePipeline,
     prefetch: Option<StepPrefetcher>,
@@ -34,9 +36,11 @@ pub struct MomadWorkload {
 }
 
 impl MomadWorkload {
-    /// A workload over `source` (the training split, canonical order) for the global `slots`.
+    /// A workload over `source` (the training split, canonical order) for the global `slots`;
+    /// `planner` is `Some` for stage 2.
     pub fn new(
         model_cfg: ModelConfig,
+        planner: Option<PlannerConfig>,
         data: &momad_dataloader::config::DataConfig,
         source: Arc<dyn FrameSource>,
         slots: std::ops::Range<usize>,
@@ -48,6 +52,7 @@ impl MomadWorkload {
         let n = slots.len();
         Self {
             model_cfg,
+            planner,
             source,
             pipeline: ImagePipeline::new(img),
             prefetch: None,
@@ -122,7 +127,7 @@ impl Workload for MomadWorkload {
             .iter()
             .map(|f| self.noise_seed(step, f.global_slot))
             .collect();
-        let input = batch::model_input(
+        let mut input = batch::model_input(
             &mine_samples,
             &images,
             Some(seeds),
@@ -130,21 +135,40 @@ impl Workload for MomadWorkload {
             &self.device,
         )
         .map_err(|e| e.to_string())?;
+        if let Some(planner) = &self.planner {
+            input.commands = batch::plan_commands(&mine_samples, planner);
+        }
         let out = model
             .forward(&input, &self.states)
             .map_err(|e| e.to_string())?;
-        let targets = batch::stage_one_targets(&mine_samples, &self.model_cfg);
         let all_samples: Vec<_> = all.iter().map(|f| &samples_all[f.frame]).collect();
-        let global = batch::stage_one_targets(&all_samples, &self.model_cfg).num_positives(
-            self.model_cfg.det.num_anchors,
-            self.model_cfg.map.num_anchors,
-        );
-        let loss = stage_one_loss(&out.perception, &targets, &self.model_cfg, Some(global))
-            .map_err(|e| e.to_string())?;
-        let values = loss.values();
+        let (det_anchors, map_anchors) =
+            (self.model_cfg.det.num_anchors, self.model_cfg.map.num_anchors);
+        let (total, values) = match &self.planner {
+            None => {
+                let targets = batch::stage_one_targets(&mine_samples, &self.model_cfg);
+                let global = batch::stage_one_targets(&all_samples, &self.model_cfg)
+                    .num_positives(det_anchors, map_anchors);
+                let loss =
+                    stage_one_loss(&out.perception, &targets, &self.model_cfg, Some(global))
+                        .map_err(|e| e.to_string())?;
+                let values = loss.values();
+                (loss.total, values)
+            }
+            Some(planner) => {
+                let targets = batch::stage_two_targets(&mine_samples, &self.model_cfg, planner);
+                let global = batch::stage_two_targets(&all_samples, &self.model_cfg, planner)
+                    .counts(det_anchors, map_anchors);
+                let loss =
+                    stage_two_loss(&out, &targets, &self.model_cfg, planner, Some(global))
+                        .map_err(|e| e.to_string())?;
+                let values = loss.values();
+                (loss.total, values)
+            }
+        };
         let forward_ms = t1.elapsed().as_secs_f64() * 1e3;
         let t2 = Instant::now();
-        let grads = GradientsParams::from_grads(loss.total.backward(), model);
+        let grads = GradientsParams::from_grads(total.backward(), model);
         let backward_ms = t2.elapsed().as_secs_f64() * 1e3;
         self.states = out.states;
         let total = values.first().map(|(_, v)| *v as f64).unwrap_or(f64::NAN);

@@ -59,7 +59,9 @@ fn injected_faults() -> Vec<(u64, usize)> {
         .unwrap_or_default()
 }
 
-/// Builds the model replica exactly as every rank does (seeded, deterministic parameter ids).
+/// Builds the model replica exactly as every rank does (seeded, deterministic parameter ids):
+/// perception only for `train.stage = 1`, perception plus the motion–planning head of
+/// `[planner]` for stage 2.
 ///
 /// # Errors
 /// A bad anchor set.
@@ -71,8 +73,13 @@ pub fn build_model(
     device.seed(cfg.train.seed);
     let perception =
         PerceptionConfig::new(cfg.model.clone(), anchors).map_err(|e| e.to_string())?;
+    let planner = (cfg.train.stage == 2).then(|| cfg.planner.clone());
     Ok(assign_deterministic_ids(
-        MomadModelConfig { perception }.init(device),
+        MomadModelConfig {
+            perception,
+            planner,
+        }
+        .init(device),
     ))
 }
 
@@ -158,6 +165,7 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
     };
     let mut workload = MomadWorkload::new(
         cfg.model.clone(),
+        (cfg.train.stage == 2).then(|| cfg.planner.clone()),
         &cfg.data,
         source,
         plan.slots_of(rank),

@@ -167,7 +167,7 @@ fn tiny_stage1_overfits_synthetic_frames() {
     );
 
     let perception = PerceptionConfig::new(config.clone(), None).unwrap();
-    let mut model = MomadModelConfig { perception }.init(&device);
+    let mut model = MomadModelConfig::stage_one(perception).init(&device);
     let mut optim = AdamWConfig::new().with_weight_decay(1e-4).init();
     let mut pass_losses = Vec::with_capacity(PASSES);
     for pass in 0..PASSES {

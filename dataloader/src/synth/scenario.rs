@@ -26,6 +26,9 @@ pub const TAIL_S: f64 = 1.5;
 pub const KEYFRAME_S: f64 = 0.5;
 /// Future steps of the VAD command rule (3 s).
 pub const COMMAND_STEPS: usize = 6;
+/// Extra seconds simulated for turn-focused scenes, within which the scene's first keyframe is
+/// chosen so that the turn falls inside the scene.
+pub const MAX_SHIFT_S: f64 = 15.0;
 /// Mounting of LIDAR_TOP in the ego frame (x forward, z up).
 pub const LIDAR_MOUNT: [f64; 3] = [0.943, 0.0, 1.84];
 
@@ -45,8 +48,13 @@ pub struct Scene {
 /// Lateral offset (lidar x, right positive) of the lidar origin `steps` keyframes after keyframe
 /// `k`, in the lidar frame of keyframe `k`.
 pub fn lidar_lateral(sim: &SimOutput, k: usize, steps: usize) -> f64 {
-    let e0 = sim.ego_at(k as f64 * KEYFRAME_S);
-    let e1 = sim.ego_at((k + steps) as f64 * KEYFRAME_S);
+    lateral_between(sim, k as f64 * KEYFRAME_S, (k + steps) as f64 * KEYFRAME_S)
+}
+
+/// Lateral offset (lidar x) of the lidar origin at scene time `t1` in the lidar frame at `t0`.
+fn lateral_between(sim: &SimOutput, t0: f64, t1: f64) -> f64 {
+    let e0 = sim.ego_at(t0);
+    let e1 = sim.ego_at(t1);
     let mount = |e: &super::track::EgoState| {
         DVec2::new(e.x, e.y) + DVec2::new(e.yaw.cos(), e.yaw.sin()) * LIDAR_MOUNT[0]
     };
@@ -132,8 +140,75 @@ impl Spawner<'_> {
         items.last().copied()
     }
 
+    /// Places the ego; returns where it will be around the first keyframe. A turn-focused ego
+    /// starts far enough back that, after the warm-up, it approaches an intersection where its
+    /// route turns left or right.
     fn place_ego(&mut self, turn_focused: bool) -> Option<DVec2> {
         let town = self.town;
+        let v = self.rng.random_range(3.0..8.5);
+        let seed = self.rng.random();
+        let turn_bias = if turn_focused { 0.8 } else { 0.45 };
+        if turn_focused {
+            let turning: Vec<usize> = self
+                .road_lanes()
+                .into_iter()
+                .filter(|&l| {
+                    town.lanes[l].stop.is_some()
+                        && town.lanes[l]
+                            .next
+                            .iter()
+                            .any(|&c| town.lanes[c].turn() != super::town::Turn::Straight)
+                })
+                .collect();
+            if let Some(target) = self.pick_weighted(&turning, |l| town.lanes[l].center.length()) {
+                let turns: Vec<usize> = town.lanes[target]
+                    .next
+                    .iter()
+                    .copied()
+                    .filter(|&c| town.lanes[c].turn() != super::town::Turn::Straight)
+                    .collect();
+                let turn = turns[self.rng.random_range(0..turns.len())];
+                let stop = town.lanes[target].stop.map_or(0.0, |st| st.s);
+                // Distance to cover: the warm-up at roughly the initial speed plus a short approach.
+                let mut need =
+                    self.rng.random_range(5.0..35.0) + v * super::scenario::WARMUP_S * 0.85;
+                let mut route = vec![target, turn];
+                let mut lane = target;
+                let mut avail = stop - 2.0;
+                let mut hops = 0;
+                while need > avail {
+                    need -= avail.max(0.0);
+                    let prev = &town.lanes[lane].prev;
+                    if prev.is_empty() || hops > 6 {
+                        return None;
+                    }
+                    let conn = prev[self.rng.random_range(0..prev.len())];
+                    need = (need - town.lanes[conn].center.length()).max(0.0);
+                    let Some(&before) = town.lanes[conn].prev.first() else {
+                        return None;
+                    };
+                    route.insert(0, conn);
+                    route.insert(0, before);
+                    lane = before;
+                    avail = town.lanes[before]
+                        .stop
+                        .map_or(town.lanes[before].center.length(), |st| st.s - 1.0)
+                        - 2.0;
+                    hops += 1;
+                }
+                let s = (avail - need).max(2.0);
+                self.taken[lane].push((s - 12.0, s + 14.0));
+                self.setup.ego = EgoSetup {
+                    lane,
+                    s_axle: s,
+                    v,
+                    seed,
+                    turn_bias,
+                    route,
+                };
+                return Some(town.lane_pose(target, stop, 0.0).pos());
+            }
+        }
         let lanes: Vec<usize> = self
             .road_lanes()
             .into_iter()
@@ -141,20 +216,18 @@ impl Spawner<'_> {
             .collect();
         let lane = self.pick_weighted(&lanes, |l| town.lanes[l].center.length())?;
         let len = town.lanes[lane].center.length();
-        let s = match (turn_focused, town.lanes[lane].stop) {
-            (true, Some(st)) => (st.s - self.rng.random_range(8.0..40.0)).max(2.0),
-            (_, Some(st)) => self.rng.random_range(2.0..(st.s - 6.0).max(2.5)),
-            _ => self.rng.random_range(2.0..(len - 8.0)),
+        let s = match town.lanes[lane].stop {
+            Some(st) => self.rng.random_range(2.0..(st.s - 6.0).max(2.5)),
+            None => self.rng.random_range(2.0..(len - 8.0)),
         };
-        let v = self.rng.random_range(3.0..8.5);
         self.taken[lane].push((s - 12.0, s + 14.0));
-        let seed = self.rng.random();
         self.setup.ego = EgoSetup {
             lane,
             s_axle: s,
             v,
             seed,
-            turn_bias: if turn_focused { 0.8 } else { 0.45 },
+            turn_bias,
+            route: vec![lane],
         };
         Some(town.lane_pose(lane, s, 0.0).pos())
     }
@@ -542,7 +615,8 @@ pub fn draw(
     turn_focused: bool,
 ) -> Option<SceneSetup> {
     let t_last = (frames - 1) as f64 * KEYFRAME_S;
-    let steps = ((WARMUP_S + t_last + TAIL_S) / SIM_DT).round() as usize + 1;
+    let extra = if turn_focused { MAX_SHIFT_S } else { 0.0 };
+    let steps = ((WARMUP_S + t_last + TAIL_S + extra) / SIM_DT).round() as usize + 1;
     let rng = stream(seed, "scene", (scene as u64) << 8 | attempt as u64);
     let empty = SceneSetup {
         ego: EgoSetup {
@@ -551,6 +625,7 @@ pub fn draw(
             v: 0.0,
             seed: 0,
             turn_bias: 0.0,
+            route: Vec::new(),
         },
         vehicles: Vec::new(),
         walkers: Vec::new(),
@@ -652,24 +727,74 @@ pub fn overlapping_agents(sim: &SimOutput, frames: usize) -> BTreeSet<usize> {
     bad
 }
 
-fn simulate_clean(town: &Town, setup: &SceneSetup, frames: usize) -> (SimOutput, usize) {
+/// Share of left/right keyframes of a simulated scene whose first keyframe is at simulation
+/// scene time `shift` (scenes too short for a 3 s future count the offset over what they have).
+fn turn_share(sim: &SimOutput, frames: usize, shift: f64) -> f64 {
+    let n = frames.saturating_sub(COMMAND_STEPS);
+    let t = |k: usize| shift + k as f64 * KEYFRAME_S;
+    if n == 0 {
+        let steps = (frames - 1).min(COMMAND_STEPS);
+        return if lateral_between(sim, t(0), t(steps)).abs() >= Command::LATERAL_THRESHOLD_M {
+            1.0
+        } else {
+            0.0
+        };
+    }
+    let turning = (0..n)
+        .filter(|&k| {
+            Command::from_lateral(lateral_between(sim, t(k), t(k + COMMAND_STEPS)))
+                != Command::Straight
+        })
+        .count();
+    turning as f64 / n as f64
+}
+
+/// The scene-time shift (s, a multiple of the keyframe period) that puts the most turning
+/// keyframes inside the scene; the earliest among equals.
+fn best_shift(sim: &SimOutput, frames: usize) -> f64 {
+    let mut best = (0.0, f64::NEG_INFINITY);
+    let steps = (MAX_SHIFT_S / KEYFRAME_S).round() as usize;
+    for k in 0..=steps {
+        let shift = k as f64 * KEYFRAME_S;
+        let share = turn_share(sim, frames, shift);
+        if share > best.1 + 1e-12 {
+            best = (shift, share);
+        }
+    }
+    best.0
+}
+
+/// Simulates `setup` with the scene starting `shift` seconds later than planned, removing agents
+/// that would touch the ego (re-simulating without them).
+fn simulate_clean(
+    town: &Town,
+    setup: &SceneSetup,
+    frames: usize,
+    shift: f64,
+) -> (SimOutput, usize) {
+    let run = |excluded: &BTreeSet<usize>| {
+        let mut out = simulate(town, setup, excluded);
+        out.t_begin -= shift;
+        out
+    };
     let mut excluded = BTreeSet::new();
     for _ in 0..4 {
-        let out = simulate(town, setup, &excluded);
+        let out = run(&excluded);
         let bad = overlapping_agents(&out, frames);
         if bad.is_empty() {
             return (out, excluded.len());
         }
         excluded.extend(bad);
     }
-    let mut out = simulate(town, setup, &excluded);
+    let mut out = run(&excluded);
     let bad = overlapping_agents(&out, frames);
     out.agents.retain(|a| !bad.contains(&a.spec.id));
     (out, excluded.len() + bad.len())
 }
 
-/// Simulates scene `index` of the dataset: draws candidates until a turn-focused scene's ego
-/// turns (at most 8 draws; the best is kept).
+/// Simulates scene `index` of the dataset. A turn-focused scene is simulated a little longer and
+/// its window placed where the ego turns; candidates are drawn until one turns enough (at most
+/// 8 draws; the best is kept).
 ///
 /// # Errors
 /// [`SynthError::Scene`] when no candidate could be drawn at all.
@@ -687,18 +812,13 @@ pub fn build_scene(
         let Some(setup) = draw(town, seed, index, attempt, frames, turn_focused) else {
             continue;
         };
-        let (sim, removed) = simulate_clean(town, &setup, frames);
-        let cmds = commands(&sim, frames);
-        let share = if cmds.is_empty() {
-            let steps = (frames - 1).min(COMMAND_STEPS);
-            if lidar_lateral(&sim, 0, steps).abs() >= 2.0 {
-                1.0
-            } else {
-                0.0
-            }
+        let shift = if turn_focused {
+            best_shift(&simulate(town, &setup, &BTreeSet::new()), frames)
         } else {
-            cmds.iter().filter(|c| **c != Command::Straight).count() as f64 / cmds.len() as f64
+            0.0
         };
+        let (sim, removed) = simulate_clean(town, &setup, frames, shift);
+        let share = turn_share(&sim, frames, 0.0);
         let moving = sim.ego.iter().any(|e| e.v > 1.0);
         let score = share + if moving { 0.0 } else { -1.0 };
         let scene = Scene {

@@ -83,6 +83,8 @@ pub struct EgoSetup {
     pub seed: u64,
     /// Probability of turning at an intersection.
     pub turn_bias: f64,
+    /// The route's first lanes (starting with `lane`); later lanes are chosen while driving.
+    pub route: Vec<usize>,
 }
 
 /// A walker to place at the start of the run.
@@ -293,8 +295,27 @@ pub fn simulate(town: &Town, setup: &SceneSetup, excluded: &BTreeSet<usize>) -> 
         spec: ego_spec,
         driver: Driver::ego(),
         len: EGO_SIZE[0],
-        route: vec![e.lane],
-        start: vec![0.0],
+        route: if e.route.first() == Some(&e.lane) {
+            e.route.clone()
+        } else {
+            vec![e.lane]
+        },
+        start: {
+            let mut acc = 0.0;
+            let route = if e.route.first() == Some(&e.lane) {
+                e.route.clone()
+            } else {
+                vec![e.lane]
+            };
+            route
+                .iter()
+                .map(|&l| {
+                    let s0 = acc;
+                    acc += town.lanes[l].center.length();
+                    s0
+                })
+                .collect()
+        },
         cur: 0,
         s: e.s_axle + EGO_CENTER_AHEAD,
         v: e.v,

@@ -137,6 +137,7 @@ pub(crate) fn prepare_run(resolved: &ResolvedConfig, run_dir: &Path) -> anyhow::
         model: cfg.model.clone(),
         train: cfg.train.clone(),
         comm: cfg.comm.clone(),
+        planner: cfg.planner.clone(),
     };
     momad_worker::checkpoint::write_json(&run_dir.join(WORKER_CONFIG_FILE), &wc)?;
     plan.save(run_dir)?;

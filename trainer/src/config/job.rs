@@ -1,7 +1,7 @@
 //! [`JobConfig`]: every section of an experiment, composed from the crates that own them.
 
 use momad_dataloader::config::{ConfigValueError, DataConfig};
-use momad_model::ModelConfig;
+use momad_model::{ModelConfig, PlannerConfig};
 use momad_worker::config::{CommConfig, TrainConfig};
 use serde::{Deserialize, Serialize};
 
@@ -62,6 +62,9 @@ pub struct JobConfig {
     pub comm: CommConfig,
     /// `[eval]`.
     pub eval: EvalConfig,
+    /// `[planner]`: the motion–planning head and MomAD's variants (stage 2; stage 1 ignores
+    /// it).
+    pub planner: PlannerConfig,
 }
 
 impl JobConfig {
@@ -75,6 +78,12 @@ impl JobConfig {
         self.train.validate().map_err(|e| e.to_string())?;
         self.comm.validate().map_err(|e| e.to_string())?;
         self.eval.validate().map_err(|e| e.to_string())?;
+        self.planner.validate().map_err(|e| e.to_string())?;
+        if self.train.stage == 2 {
+            self.planner
+                .check_fits(&self.model)
+                .map_err(|e| e.to_string())?;
+        }
         Ok(())
     }
 }

@@ -305,7 +305,7 @@ pub(crate) mod tests {
     }
 
     fn resolved() -> ResolvedConfig {
-        config::load_str("test.toml", "[train]\nstage = 2\nsteps = 300\nseed = 7\n", &["model.denoise.noise_scale=0.1".into()])
+        config::load_str("test.toml", "[train]\nstage = 1\nsteps = 300\nseed = 7\n", &["model.denoise.noise_scale=0.1".into()])
             .unwrap_or_else(|e| panic!("{e}"))
     }
 
@@ -333,6 +333,7 @@ pub(crate) mod tests {
             "| planner variant | momad |",
             "| planning horizon | 6 s |",
             "| evaluated checkpoint | step 300 of 300 |",
+            "| `train.stage` | 1 |",
             "| `train.seed` | 7 |",
             "| `model.denoise.noise_scale` | 0.1 |",
             "`--set model.denoise.noise_scale=0.1`",
@@ -387,5 +388,28 @@ pub(crate) mod tests {
         let back = load_run_config(tmp.path()).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(back.config, cfg.config);
         assert!(matches!(load_run_config(&tmp.path().join("nope")), Err(ReportError::Io { .. })));
+    }
+}
+#[cfg(test)]
+mod preview_tmp {
+    #[test]
+    fn preview_tmp() {
+        let run = std::path::Path::new("/tmp/report-preview");
+        let _ = std::fs::create_dir_all(run);
+        let mut log = String::new();
+        for step in 1..=200u64 {
+            let skipped = step % 37 == 0;
+            let det = 20.0 / (1.0 + step as f64 / 10.0) + 0.3 * ((step as f64).sin());
+            let map = 6.0 / (1.0 + step as f64 / 30.0);
+            let loss = if skipped { "null".to_string() } else { format!("{}", det + map) };
+            log.push_str(&format!("{{\"step\":{step},\"loss\":{loss},\"skipped\":{skipped},\"det_loss_box_0\":{det},\"map_loss_cls_0\":{map}}}\n"));
+        }
+        std::fs::write(run.join("metrics.jsonl"), log).unwrap();
+        let r = super::tests::results("momad", 12, 1.0);
+        let cfg = crate::config::load_str("t.toml", "[train]\nstage = 1\n", &[]).unwrap();
+        super::write_report(run, &r, &cfg).unwrap();
+        let a = super::tests::results("sparsedrive", 6, 1.0);
+        let b = super::tests::results("momad", 6, 0.8);
+        std::fs::write(run.join("compare.md"), crate::report::compare(&[("SparseDrive", &a), ("MomAD", &b)])).unwrap();
     }
 }

@@ -250,7 +250,6 @@ fn spawn_and_collect(
         path: path.to_path_buf(),
         source,
     };
-    let rank_timeout = opts.timeout.min(Duration::from_secs(600));
     let mut ranks = Ranks(Vec::with_capacity(opts.world_size));
     for rank in 0..opts.world_size {
         let stderr_path = scratch.join(format!("rank{rank}.stderr"));
@@ -262,7 +261,7 @@ fn spawn_and_collect(
                 job_id,
                 rank,
                 n_floats,
-                rank_timeout,
+                opts.timeout,
                 &scratch.join(format!("rank{rank}.json")),
             ))
             .stdin(Stdio::null())

@@ -60,6 +60,16 @@ pub enum CollectiveError {
         reason: String,
     },
 
+    /// [`cleanup_job`](super::cleanup_job) was given a job id (or runtime directory) that no
+    /// job can have. Retrying does not help; pass the id the job was started with.
+    #[error("cannot clean up job {job_id:?}: {reason}")]
+    InvalidJobId {
+        /// The job id as given.
+        job_id: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+
     /// iceoryx2 refused to create or open one of this rank's resources (node, service, port),
     /// for instance because `/dev/shm` is full or not writable, or a memory limit (`ulimit -v`)
     /// stops the mapping of the shared-memory segments. Retrying helps only once the cause

@@ -237,6 +237,7 @@ pub fn assert_all_ok(procs: &[RankProc], outcomes: &[Outcome]) {
 pub fn kind(err: &CollectiveError) -> &'static str {
     match err {
         CollectiveError::InvalidSpec { .. } => "InvalidSpec",
+        CollectiveError::InvalidJobId { .. } => "InvalidJobId",
         CollectiveError::Setup { .. } => "Setup",
         CollectiveError::JobInUse { .. } => "JobInUse",
         CollectiveError::ShapeMismatch { .. } => "ShapeMismatch",

@@ -1,0 +1,640 @@
+//! The motion–planning head (spec §1.6) with MomAD's momentum-aware planning (paper §3):
+//!
+//! 1. context: the top-k detections and map elements by confidence (features not detached);
+//! 2. the ego instance: [`EgoFeatureEncoder`] on CAM_FRONT's stride-32 level; the fixed ego
+//!    anchor with the previous predicted forward speed as `vy`, embedded by the detection
+//!    head's anchor encoder;
+//! 3. the instance memory queue ([`super::instance_queue`]);
+//! 4. mode queries: the k-means motion anchors of each agent's class rotated by its heading and
+//!    the plan anchors (command-major, K = commands × modes), their endpoints through the sine
+//!    embedding and a [`ModeQueryEncoder`];
+//! 5. `num_layers` × [`MotionPlanningLayer`] over the agents and the ego;
+//! 6. refinement: motion trajectories and scores, the base plan trajectories, scores and ego
+//!    status;
+//! 7. MomAD: Topological Trajectory Matching picks `k*` among the base head's K candidates
+//!    against the previous selected plan moved into this frame; the interactor enriches the
+//!    selected query `Q*_t = plan_query[k*]` with the stored plan queries (paper Eq. 4–5); the
+//!    MPI plan head regenerates the K trajectories, scores and ego status from
+//!    `plan_query + Q̃*` (and the ego status from `ego + Q̃*`);
+//! 8. selection: the reported head's best candidate of the current command (optionally
+//!    collision-rescored); it becomes the next frame's TTM reference.
+//!
+//! Dimension legend: B batch, A agents (det anchors), N = A + 1 instances, M motion modes,
+//! Tm motion steps, K plan candidates, T ego steps, D embedding, L queue length, Kd/Km context.
+
+use burn::prelude::*;
+
+use super::ego_encoder::{EgoFeatureEncoder, EgoFeatureEncoderConfig};
+use super::instance_queue::{QueueShape, advance, gather_history, padding_mask};
+use super::mode_query_encoder::{ModeQueryEncoder, ModeQueryEncoderConfig};
+use super::motion_planning_layer::{
+    MotionPlanningContext, MotionPlanningLayer, MotionPlanningLayerConfig,
+};
+use super::motion_refinement::{MotionPrediction, MotionRefinement, MotionRefinementConfig};
+use super::sine_embedding::sine_embedding;
+use crate::config::{BOX_STATE_DIMS, ModelConfig, NUM_DET_CLASSES, NUM_MAP_CLASSES};
+use crate::dfa::FeatureMaps;
+use crate::error::InputError;
+use crate::frame_meta::FrameMeta;
+use crate::head::{BoxAnchorEncoder, DetHeadOutput, MapHeadOutput};
+use crate::host::{from_f32, from_i64, to_f32};
+use crate::planner::collision_rescore::{agent_tracks, candidate_collisions, select_candidate};
+use crate::planner::planner_config::{PlannerConfig, PlannerVariant};
+use crate::planner::ttm::{match_trajectory, to_current_frame};
+use crate::planner::{
+    MomentumPlanningInteractor, MomentumPlanningInteractorConfig, PlanHead, PlanHeadConfig,
+    PlanHeadOutput, PlanHistory,
+};
+use crate::prediction::PlanPrediction;
+use crate::temporal::instance_bank::top_k;
+use crate::temporal::{MotionQueueState, PlanMemory, PlanQueries, PreviousPlan, SlotState};
+
+/// The fixed ego anchor `[x, y, z, ln l, ln w, ln h, sin, cos, vx, vy, vz]`: at the lidar,
+/// heading +y, the reference's 4.08 × 1.73 × 1.56 m box (`vy` is set per frame).
+pub const EGO_ANCHOR: [f32; BOX_STATE_DIMS] = [
+    0.0, 0.5, -1.06, 1.406_097, 0.548_121_6, 0.444_685_8, 1.0, 0.0, 0.0, 0.0, 0.0,
+];
+/// Index of the forward speed in the ego status.
+pub const EGO_STATUS_FORWARD_SPEED: usize = 6;
+/// Index of `vy` in a box state.
+pub const BOX_VY: usize = 9;
+
+/// Configuration of a [`MotionPlanningHead`].
+#[derive(Debug, Clone)]
+pub struct MotionPlanningHeadConfig {
+    /// The model section (widths, heads, dropout, norm).
+    pub model: ModelConfig,
+    /// The planner section.
+    pub planner: PlannerConfig,
+    /// Motion anchors `[10, M, Tm, 2]` row-major (agent frame, cumulative).
+    pub motion_anchors: Vec<f32>,
+    /// Plan anchors `[commands, modes, Ta, 2]` row-major (lidar frame, cumulative); only the
+    /// endpoints enter the mode queries, so `Ta` may differ from the ego steps T.
+    pub plan_anchors: Vec<f32>,
+}
+
+#[derive(Debug, Clone)]
+struct HeadSettings {
+    planner: PlannerConfig,
+    /// Motion anchor endpoints `[10 · M]` in the agent frame.
+    motion_ends: Vec<[f32; 2]>,
+    /// Sine embedding of the plan anchor endpoints, `[K, D]`.
+    plan_embedding: Vec<f32>,
+}
+
+/// The head.
+#[derive(Module, Debug)]
+pub struct MotionPlanningHead {
+    /// Ego feature from the front camera.
+    pub ego_encoder: EgoFeatureEncoder,
+    /// Motion mode queries.
+    pub motion_query: ModeQueryEncoder,
+    /// Plan mode queries.
+    pub plan_query: ModeQueryEncoder,
+    /// Decoder layers.
+    pub layers: Vec<MotionPlanningLayer>,
+    /// Motion refinement.
+    pub motion_refine: MotionRefinement,
+    /// The base (SparseDrive) plan head.
+    pub plan_head: PlanHead,
+    /// MomAD's Momentum Planning Interactor (momad variant).
+    pub interactor: Option<MomentumPlanningInteractor>,
+    /// MomAD's plan head on the enriched query (momad variant); its output is reported.
+    pub refined_plan_head: Option<PlanHead>,
+    #[module(skip)]
+    settings: HeadSettings,
+}
+
+/// Inputs of [`MotionPlanningHead::forward`].
+#[derive(Debug, Clone)]
+pub struct MotionPlanningInput<'a> {
+    /// Detection outputs.
+    pub det: &'a DetHeadOutput,
+    /// Map outputs.
+    pub map: &'a MapHeadOutput,
+    /// Packed image features (the front camera's last level is read).
+    pub features: &'a FeatureMaps,
+    /// The detection head's anchor encoder (shared weights).
+    pub anchor_encoder: &'a BoxAnchorEncoder,
+    /// Time and pose per slot.
+    pub frames: &'a [FrameMeta],
+    /// Driving command per slot.
+    pub commands: &'a [usize],
+    /// Temporal state per slot (its queue and plan memory are read).
+    pub states: &'a [SlotState],
+    /// Collision-aware rescoring of the selection.
+    pub collision_rescore: bool,
+}
+
+/// Outputs of [`MotionPlanningHead::forward`].
+#[derive(Debug, Clone)]
+pub struct MotionPlanningOutput {
+    /// Motion predictions.
+    pub motion: MotionPrediction,
+    /// The base plan head.
+    pub plan: PlanHeadOutput,
+    /// The MPI plan head (momad variant).
+    pub refined_plan: Option<PlanHeadOutput>,
+    /// TTM's `k*` per slot (momad variant).
+    pub ttm_index: Option<Vec<usize>>,
+    /// The reported plan of every slot.
+    pub plans: Vec<PlanPrediction>,
+    /// New queue state per slot.
+    pub queues: Vec<MotionQueueState>,
+    /// New plan memory per slot.
+    pub plan_memory: Vec<PlanMemory>,
+}
+
+impl MotionPlanningOutput {
+    /// The head whose output is reported: the MPI head (momad) or the base head.
+    pub fn reported(&self) -> &PlanHeadOutput {
+        self.refined_plan.as_ref().unwrap_or(&self.plan)
+    }
+}
+
+fn endpoints(anchors: &[f32], groups: usize, steps: usize) -> Vec<[f32; 2]> {
+    (0..groups)
+        .map(|g| {
+            let i = (g * steps + steps - 1) * 2;
+            [anchors[i], anchors[i + 1]]
+        })
+        .collect()
+}
+
+impl MotionPlanningHeadConfig {
+    /// Builds the head.
+    ///
+    /// # Panics
+    /// If the anchors do not have `10 · M · Tm · 2` / `K · Ta · 2` values (the caller builds
+    /// them from a validated [`crate::AnchorSet`]).
+    pub fn init(&self, device: &Device) -> MotionPlanningHead {
+        let m = &self.model;
+        let p = &self.planner;
+        let d = m.embed_dims;
+        let k = p.num_plan_candidates();
+        let motion_groups = NUM_DET_CLASSES * p.motion_modes;
+        assert_eq!(
+            self.motion_anchors.len(),
+            motion_groups * p.agent_future_steps * 2,
+            "motion anchors"
+        );
+        assert!(
+            !self.plan_anchors.is_empty() && self.plan_anchors.len().is_multiple_of(2 * k),
+            "plan anchors"
+        );
+        let plan_steps = self.plan_anchors.len() / (2 * k);
+        let plan_ends = endpoints(&self.plan_anchors, k, plan_steps);
+        let momad = p.variant == PlannerVariant::Momad;
+        let plan_head = |groups| {
+            PlanHeadConfig::new(d, p.ego_future_steps)
+                .with_cls_groups(groups)
+                .init(device)
+        };
+        MotionPlanningHead {
+            ego_encoder: EgoFeatureEncoderConfig::new(d, m.norm)
+                .with_norm_groups(m.norm_groups)
+                .init(device),
+            motion_query: ModeQueryEncoderConfig::new(d).init(device),
+            plan_query: ModeQueryEncoderConfig::new(d).init(device),
+            layers: (0..p.num_layers)
+                .map(|_| {
+                    MotionPlanningLayerConfig::new(d, m.num_heads, p.ffn_dims)
+                        .with_dropout(m.attention_dropout)
+                        .init(device)
+                })
+                .collect(),
+            motion_refine: MotionRefinementConfig::new(d, p.agent_future_steps).init(device),
+            plan_head: plan_head(2),
+            interactor: momad.then(|| {
+                MomentumPlanningInteractorConfig::new(d, m.num_heads, p.mpi)
+                    .with_dropout(m.attention_dropout)
+                    .init(device)
+            }),
+            refined_plan_head: momad.then(|| plan_head(1)),
+            settings: HeadSettings {
+                planner: p.clone(),
+                motion_ends: endpoints(&self.motion_anchors, motion_groups, p.agent_future_steps),
+                plan_embedding: sine_embedding(&plan_ends, d),
+            },
+        }
+    }
+}
+
+/// Max-class sigmoid and argmax class of every row of `[rows, classes]` logits.
+fn confidence_and_class(logits: &[f32], classes: usize) -> (Vec<f32>, Vec<usize>) {
+    logits
+        .chunks_exact(classes)
+        .map(|row| {
+            let (c, v) = row
+                .iter()
+                .enumerate()
+                .fold((0, f32::NEG_INFINITY), |b, (i, v)| if *v > b.1 { (i, *v) } else { b });
+            (1.0 / (1.0 + (-v).exp()), c)
+        })
+        .unzip()
+}
+
+/// Cumulative positions of `[rows, steps, 2]` offsets, one trajectory per row.
+pub fn cumulative(offsets: &[f32], steps: usize) -> Vec<Vec<[f32; 2]>> {
+    offsets
+        .chunks_exact(steps * 2)
+        .map(|row| {
+            let mut p = [0.0f32; 2];
+            row.chunks_exact(2)
+                .map(|o| {
+                    p[0] += o[0];
+                    p[1] += o[1];
+                    p
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Gathers `k` rows per slot of `[B, R, D]` at host indices `[B·k]`.
+fn gather_rows(x: Tensor<3>, index: Vec<i64>, k: usize) -> Tensor<3> {
+    let [b, _, d] = x.dims();
+    let device = x.device();
+    x.gather(1, from_i64(index, [b, k, 1], &device).expand([b, k, d]))
+}
+
+impl MotionPlanningHead {
+    /// The planner section the head was built with.
+    pub fn planner(&self) -> &PlannerConfig {
+        &self.settings.planner
+    }
+
+    /// Runs the head.
+    ///
+    /// # Shapes
+    /// - input: det `instance_feature`/`anchor_embed` `[B, A, D]`, map `[B, Am, D]`
+    /// - output: motion `cls [B, A, M]`, `reg [B, A, M, Tm, 2]`; plan heads `cls [B, K]`,
+    ///   `reg [B, K, T, 2]`, `status [B, 10]`
+    ///
+    /// # Errors
+    /// [`InputError`] when commands or stored states do not fit the batch or the model.
+    #[allow(clippy::too_many_lines)]
+    pub fn forward(
+        &self,
+        input: MotionPlanningInput<'_>,
+    ) -> Result<MotionPlanningOutput, InputError> {
+        let s = &self.settings;
+        let p = &s.planner;
+        let det = input.det;
+        let b = input.frames.len();
+        let [_, a, d] = det.instance_feature.dims();
+        let n = a + 1;
+        let device = det.instance_feature.device();
+        let (k, m, tm, t) = (
+            p.num_plan_candidates(),
+            p.motion_modes,
+            p.agent_future_steps,
+            p.ego_future_steps,
+        );
+        if input.commands.len() != b || input.states.len() != b {
+            return Err(InputError::Shape {
+                what: "commands and states",
+                expected: b.to_string(),
+                got: format!("{} commands, {} states", input.commands.len(), input.states.len()),
+            });
+        }
+        if let Some(c) = input.commands.iter().find(|c| **c >= p.num_commands) {
+            return Err(InputError::Shape {
+                what: "command",
+                expected: format!("< {}", p.num_commands),
+                got: c.to_string(),
+            });
+        }
+        let (Some(last), Some(map_last)) = (det.layers.last(), input.map.layers.last()) else {
+            return Err(InputError::Shape {
+                what: "decoder layers",
+                expected: "≥ 1 det and map layer".into(),
+                got: "none".into(),
+            });
+        };
+
+        // 1. context
+        let det_cls = to_f32(last.cls.clone().detach());
+        let det_boxes = to_f32(last.boxes.clone().detach());
+        let (det_conf, det_label) = confidence_and_class(&det_cls, NUM_DET_CLASSES);
+        let kd = p.num_det_context.min(a);
+        let det_index: Vec<i64> = (0..b)
+            .flat_map(|slot| top_k(&det_conf[slot * a..(slot + 1) * a], kd))
+            .map(|i| i as i64)
+            .collect();
+        let ctx_feature = gather_rows(det.instance_feature.clone(), det_index.clone(), kd);
+        let ctx_pos = gather_rows(det.anchor_embed.clone(), det_index, kd);
+        let am = input.map.instance_feature.dims()[1];
+        let (map_conf, _) =
+            confidence_and_class(&to_f32(map_last.cls.clone().detach()), NUM_MAP_CLASSES);
+        let km = p.num_map_context.min(am);
+        let map_index: Vec<i64> = (0..b)
+            .flat_map(|slot| top_k(&map_conf[slot * am..(slot + 1) * am], km))
+            .map(|i| i as i64)
+            .collect();
+        let map_feature = gather_rows(input.map.instance_feature.clone(), map_index.clone(), km);
+        let map_pos = gather_rows(input.map.anchor_embed.clone(), map_index, km);
+
+        // 2. the ego instance
+        let Some(level) = input.features.levels.last() else {
+            return Err(InputError::Shape {
+                what: "feature levels",
+                expected: "≥ 1".into(),
+                got: "0".into(),
+            });
+        };
+        let [bn, c, h, w] = level.dims();
+        let cams = bn / b.max(1);
+        let front = level
+            .clone()
+            .reshape([b, cams, c, h, w])
+            .slice([0..b, 0..1, 0..c, 0..h, 0..w])
+            .reshape([b, c, h, w]);
+        let ego_feature = self.ego_encoder.forward(front).reshape([b, 1, d]);
+        let continues: Vec<bool> = det.temporal_mask.clone();
+        let mut ego_anchor_host = Vec::with_capacity(b * BOX_STATE_DIMS);
+        for (slot, state) in input.states.iter().enumerate() {
+            let mut anchor = EGO_ANCHOR;
+            if continues[slot]
+                && let Some(prev) = &state.plan.previous
+                && let Some(v) = prev.ego_status.get(EGO_STATUS_FORWARD_SPEED)
+            {
+                anchor[BOX_VY] = *v;
+            }
+            ego_anchor_host.extend_from_slice(&anchor);
+        }
+        let ego_anchor = from_f32(ego_anchor_host.clone(), [b, 1, BOX_STATE_DIMS], &device);
+        let ego_pos = input.anchor_encoder.forward(ego_anchor.clone());
+
+        // 3. the instance memory queue
+        let shape = QueueShape {
+            agents: a,
+            dims: d,
+            history: p.queue_length - 1,
+        };
+        let (hq, l) = (shape.history, shape.length());
+        let queue_states: Vec<Option<&MotionQueueState>> =
+            input.states.iter().map(|st| st.motion_queue.as_ref()).collect();
+        let history = gather_history(
+            &queue_states,
+            &det.instance_ids,
+            &continues,
+            input.frames,
+            shape,
+            p.tracking_threshold as f32,
+        )?;
+        let current_feature = Tensor::cat(
+            vec![det.instance_feature.clone().detach(), ego_feature.clone().detach()],
+            1,
+        );
+        let current_anchor = Tensor::cat(vec![last.boxes.clone().detach(), ego_anchor], 1);
+        let queue_feature = Tensor::cat(
+            vec![
+                from_f32(history.features.clone(), [b, n, hq, d], &device),
+                current_feature.reshape([b, n, 1, d]),
+            ],
+            2,
+        )
+        .reshape([b * n, l, d]);
+        let queue_anchor = Tensor::cat(
+            vec![
+                from_f32(history.anchors.clone(), [b, n, hq, BOX_STATE_DIMS], &device),
+                current_anchor.reshape([b, n, 1, BOX_STATE_DIMS]),
+            ],
+            2,
+        )
+        .reshape([b, n * l, BOX_STATE_DIMS]);
+        let queue_pos = input
+            .anchor_encoder
+            .forward(queue_anchor)
+            .reshape([b * n, l, d]);
+        let padding: Vec<f32> = padding_mask(&history.period, l)
+            .into_iter()
+            .map(|m| f32::from(u8::from(m)))
+            .collect();
+        let queue_padding = from_f32(padding, [b * n, l], &device).equal_elem(1.0);
+
+        // 4. the instances and their context
+        let mut feature = Tensor::cat(vec![det.instance_feature.clone(), ego_feature.clone()], 1);
+        let pos = Tensor::cat(vec![det.anchor_embed.clone(), ego_pos.clone()], 1);
+        let context = MotionPlanningContext {
+            queue_feature,
+            queue_pos,
+            queue_padding,
+            agent_feature: Tensor::cat(vec![ctx_feature, ego_feature], 1),
+            agent_pos: Tensor::cat(vec![ctx_pos, ego_pos], 1),
+            map_feature,
+            map_pos,
+        };
+        for layer in &self.layers {
+            feature = layer.forward(feature, pos.clone(), &context);
+        }
+
+        // 5. mode queries and refinement
+        let fp = feature.clone() + pos;
+        let agents_fp = fp.clone().slice([0..b, 0..a, 0..d]);
+        let ego_fp = fp.slice([0..b, a..n, 0..d]);
+        let mut motion_ends = Vec::with_capacity(b * a * m);
+        for i in 0..b * a {
+            let bx = &det_boxes[i * BOX_STATE_DIMS..(i + 1) * BOX_STATE_DIMS];
+            let yaw = bx[6].atan2(bx[7]);
+            let (cy, sy) = (yaw.cos(), yaw.sin());
+            for mode in 0..m {
+                let e = s.motion_ends[det_label[i] * m + mode];
+                motion_ends.push([cy * e[0] - sy * e[1], sy * e[0] + cy * e[1]]);
+            }
+        }
+        let motion_mode = self.motion_query.forward(from_f32(
+            sine_embedding(&motion_ends, d),
+            [b, a, m, d],
+            &device,
+        ));
+        let motion = self
+            .motion_refine
+            .forward(motion_mode + agents_fp.unsqueeze_dim::<4>(2).expand([b, a, m, d]));
+        let plan_mode = self
+            .plan_query
+            .forward(from_f32(s.plan_embedding.clone(), [1, k, d], &device));
+        let plan_query = plan_mode.expand([b, k, d]) + ego_fp.clone().expand([b, k, d]);
+        let ego_status_input = ego_fp.reshape([b, d]);
+        let plan = self
+            .plan_head
+            .forward(plan_query.clone(), ego_status_input.clone());
+
+        // 6. MomAD: TTM, then the MPI and its plan head
+        let base_cls = to_f32(plan.cls.clone().detach());
+        let base_candidates = cumulative(&to_f32(plan.reg.clone().detach()), t);
+        let plan_query_host = to_f32(plan_query.clone().detach());
+        let stored = p.stored_plan_frames();
+        let (refined_plan, ttm_index) = match (&self.interactor, &self.refined_plan_head) {
+            (Some(mpi), Some(head)) => {
+                let mut ks = Vec::with_capacity(b);
+                for (slot, state) in input.states.iter().enumerate() {
+                    let reference = match (&state.plan.previous, continues[slot]) {
+                        (Some(prev), true) => {
+                            to_current_frame(&prev.trajectory, &prev.frame, &input.frames[slot])
+                        }
+                        _ => vec![[0.0; 2]; t],
+                    };
+                    ks.push(match_trajectory(
+                        &base_candidates[slot * k..(slot + 1) * k],
+                        &reference,
+                        p.ttm_distance,
+                    ));
+                }
+                let selected = gather_rows(
+                    plan_query.clone(),
+                    ks.iter().map(|v| *v as i64).collect(),
+                    1,
+                )
+                .reshape([b, d]);
+                let frames_used = stored.max(1);
+                let mut queries = vec![0.0f32; b * frames_used * k * d];
+                let mut scores = vec![0.0f32; b * frames_used * k];
+                let mut present = vec![0.0f32; b * frames_used];
+                let mut previous_selected = vec![0.0f32; b * d];
+                for (slot, state) in input.states.iter().enumerate() {
+                    let avail: &[PlanQueries] = if continues[slot] { &state.plan.frames } else { &[] };
+                    let used = &avail[avail.len().saturating_sub(stored)..];
+                    for (j, fr) in used.iter().enumerate() {
+                        if fr.queries.len() != k * d || fr.scores.len() != k {
+                            return Err(InputError::Shape {
+                                what: "plan memory",
+                                expected: format!("slot {slot}: [{k}, {d}] queries, {k} scores"),
+                                got: format!("{} queries, {} scores", fr.queries.len(), fr.scores.len()),
+                            });
+                        }
+                        let at = frames_used - used.len() + j;
+                        let q0 = (slot * frames_used + at) * k * d;
+                        queries[q0..q0 + k * d].copy_from_slice(&fr.queries);
+                        let s0 = (slot * frames_used + at) * k;
+                        scores[s0..s0 + k].copy_from_slice(&fr.scores);
+                        present[slot * frames_used + at] = 1.0;
+                    }
+                    if let Some(newest) = used.last() {
+                        previous_selected[slot * d..(slot + 1) * d]
+                            .copy_from_slice(&newest.queries[ks[slot] * d..(ks[slot] + 1) * d]);
+                    }
+                }
+                let history = PlanHistory {
+                    queries: from_f32(queries, [b, frames_used, k, d], &device),
+                    scores: from_f32(scores, [b, frames_used, k], &device),
+                    present: from_f32(present, [b, frames_used], &device),
+                };
+                let enriched = mpi.forward(
+                    selected,
+                    &history,
+                    from_f32(previous_selected, [b, d], &device),
+                );
+                let refined_query = plan_query.clone()
+                    + enriched.clone().reshape([b, 1, d]).expand([b, k, d]);
+                let out = head.forward(refined_query, ego_status_input + enriched);
+                (Some(out), Some(ks))
+            }
+            _ => (None, None),
+        };
+
+        // 7. selection of the reported plan
+        let reported = refined_plan.as_ref().unwrap_or(&plan);
+        let (rep_cls, rep_candidates) = if refined_plan.is_some() {
+            (
+                to_f32(reported.cls.clone().detach()),
+                cumulative(&to_f32(reported.reg.clone().detach()), t),
+            )
+        } else {
+            (base_cls.clone(), base_candidates)
+        };
+        let rep_status = to_f32(reported.status.clone().detach());
+        let rescore = if input.collision_rescore {
+            Some((
+                to_f32(motion.cls.clone().detach()),
+                to_f32(motion.reg.clone().detach()),
+            ))
+        } else {
+            None
+        };
+        let refined_feature = to_f32(feature.detach());
+        let det_feature = to_f32(det.instance_feature.clone().detach());
+        let mut plans = Vec::with_capacity(b);
+        let mut queues = Vec::with_capacity(b);
+        let mut memory = Vec::with_capacity(b);
+        let status_dims = rep_status.len() / b.max(1);
+        for slot in 0..b {
+            let logits = &rep_cls[slot * k..(slot + 1) * k];
+            let candidates = rep_candidates[slot * k..(slot + 1) * k].to_vec();
+            let collisions = rescore.as_ref().map(|(mc, mr)| {
+                let tracks = agent_tracks(
+                    &det_boxes[slot * a * BOX_STATE_DIMS..(slot + 1) * a * BOX_STATE_DIMS],
+                    &det_conf[slot * a..(slot + 1) * a],
+                    &mc[slot * a * m..(slot + 1) * a * m],
+                    &mr[slot * a * m * tm * 2..(slot + 1) * a * m * tm * 2],
+                    m,
+                    tm,
+                    t,
+                );
+                candidate_collisions(&candidates, &tracks)
+            });
+            let command = input.commands[slot];
+            let mode = select_candidate(logits, command, p.plan_modes, collisions.as_deref());
+            let ego_status = rep_status[slot * status_dims..(slot + 1) * status_dims].to_vec();
+            let trajectory = candidates[mode].clone();
+            plans.push(PlanPrediction {
+                command,
+                candidates,
+                scores: logits.iter().map(|x| 1.0 / (1.0 + (-x).exp())).collect(),
+                selected_mode: mode,
+                trajectory: trajectory.clone(),
+                ttm_index: ttm_index.as_ref().map(|ks| ks[slot]),
+                ego_status: ego_status.clone(),
+            });
+
+            // the queue after this frame; the ego's newest entry is its refined feature
+            let mut cur_f = det_feature[slot * a * d..(slot + 1) * a * d].to_vec();
+            cur_f.extend_from_slice(&refined_feature[(slot * n + a) * d..(slot * n + n) * d]);
+            let mut cur_a = det_boxes[slot * a * BOX_STATE_DIMS..(slot + 1) * a * BOX_STATE_DIMS].to_vec();
+            cur_a.extend_from_slice(&ego_anchor_host[slot * BOX_STATE_DIMS..(slot + 1) * BOX_STATE_DIMS]);
+            queues.push(advance(
+                shape,
+                input.frames[slot],
+                &det.instance_ids[slot],
+                &det_conf[slot * a..(slot + 1) * a],
+                &history.features[slot * n * hq * d..(slot + 1) * n * hq * d],
+                &history.anchors[slot * n * hq * BOX_STATE_DIMS..(slot + 1) * n * hq * BOX_STATE_DIMS],
+                &history.period[slot * n..(slot + 1) * n],
+                &cur_f,
+                &cur_a,
+            ));
+
+            let mut frames: Vec<PlanQueries> = if refined_plan.is_some() && stored > 0 {
+                let state = &input.states[slot];
+                let mut f = if continues[slot] { state.plan.frames.clone() } else { Vec::new() };
+                f.push(PlanQueries {
+                    queries: plan_query_host[slot * k * d..(slot + 1) * k * d].to_vec(),
+                    scores: base_cls[slot * k..(slot + 1) * k].to_vec(),
+                });
+                f
+            } else {
+                Vec::new()
+            };
+            let excess = frames.len().saturating_sub(stored);
+            frames.drain(..excess);
+            memory.push(PlanMemory {
+                frames,
+                previous: Some(PreviousPlan {
+                    frame: input.frames[slot],
+                    trajectory,
+                    ego_status,
+                }),
+            });
+        }
+        Ok(MotionPlanningOutput {
+            motion,
+            plan,
+            refined_plan,
+            ttm_index,
+            plans,
+            queues,
+            plan_memory: memory,
+        })
+    }
+}

@@ -1,0 +1,30 @@
+//! Sweeps: a grid over any config keys, each point its own multi-process run in
+//! `<sweep root>/<point id>`, resumable, with a summary in the layout of the MomAD paper's
+//! noise-level × history-frames ablations (`<root>/summary.md`, `<root>/summary.csv`).
+//!
+//! | step | item |
+//! |---|---|
+//! | read the sweep file | [`SweepSpec::read`] (format in [`sweep_spec`]) |
+//! | resolve every point before anything runs | [`SweepPlan::resolve`] |
+//! | run: skip finished, resume interrupted, start fresh; failures recorded | [`run_sweep`] with a [`PointRunner`] |
+//! | summarise | [`SweepSummary::markdown`], [`SweepSummary::csv`], [`SweepSummary::write`] |
+//!
+//! A point is *finished* when its final checkpoint (`train.steps`) and `eval/results.json` are
+//! present, *interrupted* when it has checkpoints but not the final one, *fresh* otherwise
+//! ([`PointState`]). Nothing here prints; the CLI prints the summary.
+
+pub mod point_state;
+pub mod sweep_error;
+pub mod sweep_plan;
+pub mod sweep_runner;
+pub mod sweep_spec;
+pub mod sweep_summary;
+
+pub use point_state::{EVAL_RESULTS_FILE, PointState, eval_results_path, read_eval_results};
+pub use sweep_error::SweepError;
+pub use sweep_plan::{PlannedPoint, SweepPlan};
+pub use sweep_runner::{
+    FnRunner, Phase, PointAction, PointOutcome, PointRecord, PointRunner, SweepEvent, run_sweep, save_results,
+};
+pub use sweep_spec::{GridAxis, SweepPoint, SweepSpec};
+pub use sweep_summary::{SUMMARY_CSV_FILE, SUMMARY_MD_FILE, SweepSummary, csv_field};

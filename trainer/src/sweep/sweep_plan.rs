@@ -1,0 +1,84 @@
+//! [`SweepPlan`]: every point of a sweep resolved through the config loader, before anything runs.
+
+use std::path::{Path, PathBuf};
+
+use super::{SweepError, SweepPoint, SweepSpec};
+use crate::config::{self, ResolvedConfig};
+
+/// A point with its resolved config and run directory.
+#[derive(Debug, Clone)]
+pub struct PlannedPoint {
+    /// The grid point.
+    pub point: SweepPoint,
+    /// Its run directory, `<root>/<id>`.
+    pub dir: PathBuf,
+    /// The resolved config (base + `[set]` + grid values + extra overrides).
+    pub config: ResolvedConfig,
+}
+
+/// A sweep ready to run: the spec, the root folder and every point resolved.
+#[derive(Debug, Clone)]
+pub struct SweepPlan {
+    /// The sweep file.
+    pub spec: SweepSpec,
+    /// The sweep's run root (`<root>/<point id>` per point, `summary.md`/`.csv`).
+    pub root: PathBuf,
+    /// Points in expansion order.
+    pub points: Vec<PlannedPoint>,
+}
+
+impl SweepPlan {
+    /// Resolves every point of `spec` under `root`. `extra_sets` (`key=value`, e.g. from the
+    /// command line) are applied to every point after its own overrides.
+    ///
+    /// # Errors
+    /// [`SweepError::Point`] for the first point whose config does not resolve, naming the point
+    /// and (through the loader's error) the key and value; nothing has been run or written.
+    pub fn resolve(spec: &SweepSpec, root: &Path, extra_sets: &[String]) -> Result<Self, SweepError> {
+        let mut points = Vec::with_capacity(spec.len());
+        for point in spec.points() {
+            let sets: Vec<String> = point.sets.iter().chain(extra_sets).cloned().collect();
+            let config = config::load(&spec.base, &sets)
+                .map_err(|source| SweepError::Point { id: point.id.clone(), source })?;
+            points.push(PlannedPoint { dir: root.join(&point.id), point, config });
+        }
+        Ok(Self { spec: spec.clone(), root: root.to_path_buf(), points })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn resolves_every_point_or_names_the_bad_one() {
+        let tmp = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        let configs = tmp.path().join("configs");
+        std::fs::create_dir_all(configs.join("sweeps")).unwrap_or_else(|e| panic!("{e}"));
+        std::fs::write(configs.join("base.toml"), "[train]\nstage = 1\nsteps = 50\n").unwrap_or_else(|e| panic!("{e}"));
+        let sweep = configs.join("sweeps/ns.toml");
+        let text = "base = \"../base.toml\"\n[set]\n\"train.steps\" = 8\n[grid]\n\"model.denoise.noise_scale\" = [0.0, 0.2]\n\"train.seed\" = [1, 2]\n";
+        let spec = SweepSpec::parse(&sweep, text).unwrap_or_else(|e| panic!("{e}"));
+        let root = tmp.path().join("runs/ns");
+        let plan = SweepPlan::resolve(&spec, &root, &["train.world_size=1".into()]).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(plan.points.len(), 4);
+        let p = &plan.points[3];
+        assert_eq!(p.dir, root.join("noise_scale=0.2,seed=2"));
+        assert_eq!(p.config.config.model.denoise.noise_scale, 0.2);
+        assert_eq!(p.config.config.train.seed, 2);
+        assert_eq!(p.config.config.train.steps, 8, "[set] overrides the base");
+        assert_eq!(p.config.config.train.world_size, 1, "extra overrides apply to every point");
+        assert!(!root.exists(), "resolving writes nothing");
+
+        let bad = "base = \"../base.toml\"\n[grid]\n\"train.seed\" = [1]\n\"model.denoise.noise_scale\" = [0.1, -1.0]\n";
+        let spec = SweepSpec::parse(&sweep, bad).unwrap_or_else(|e| panic!("{e}"));
+        let e = SweepPlan::resolve(&spec, &root, &[]).err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(e.starts_with("sweep point seed=1,noise_scale=-1.0:"), "{e}");
+        assert!(e.contains("noise_scale"), "{e}");
+
+        let typo = "base = \"../base.toml\"\n[grid]\n\"train.sed\" = [1]\n";
+        let spec = SweepSpec::parse(&sweep, typo).unwrap_or_else(|e| panic!("{e}"));
+        let e = SweepPlan::resolve(&spec, &root, &[]).err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(e.contains("sweep point sed=1") && e.contains("train.sed"), "{e}");
+    }
+}

@@ -1,0 +1,370 @@
+//! [`SweepSummary`]: the results of every point side by side, in the layout of the paper's
+//! noise-level × history-frames ablations (rows = points; det mAP, NDS, map mAP, AP_ped, minADE
+//! and planning Avg L2 / Col. / TPC, per split), as Markdown (`summary.md`) and CSV
+//! (`summary.csv`).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use super::sweep_runner::{PointAction, PointOutcome, PointRecord};
+use super::sweep_spec::{GridAxis, value_label};
+use super::{SweepError, SweepSpec};
+use crate::eval::SplitResults;
+use crate::metrics::motion::MotionClass;
+use crate::metrics::{Protocol, TpcVariant};
+use momad_dataloader::classes::MapClass;
+
+/// File name of the Markdown summary in the sweep root.
+pub const SUMMARY_MD_FILE: &str = "summary.md";
+/// File name of the CSV summary in the sweep root.
+pub const SUMMARY_CSV_FILE: &str = "summary.csv";
+
+/// The metric columns: (Markdown header, CSV header, decimals in Markdown).
+pub const SUMMARY_COLUMNS: [(&str, &str, usize); 9] = [
+    ("det mAP", "det_map", 3),
+    ("NDS", "nds", 3),
+    ("map mAP", "map_map_pct", 1),
+    ("AP_ped", "ap_ped_pct", 1),
+    ("minADE", "min_ade", 2),
+    ("L2 Avg", "l2_avg", 2),
+    ("Col. Avg (%)", "col_avg_pct", 2),
+    ("TPC Avg (paper)", "tpc_avg_paper", 2),
+    ("TPC Avg (released)", "tpc_avg_released", 2),
+];
+
+/// The [`SUMMARY_COLUMNS`] values of one split: map AP and collision rates in %, minADE of cars,
+/// planning under the VAD protocol (running mean).
+pub fn summary_values(s: &SplitResults) -> [Option<f64>; 9] {
+    let p = s.planning.as_ref();
+    [
+        s.detection.as_ref().map(|d| d.mean_ap),
+        s.detection.as_ref().map(|d| d.nd_score),
+        s.map.as_ref().map(|m| 100.0 * m.mean_ap),
+        s.map.as_ref().and_then(|m| m.class_ap(MapClass::PedCrossing)).map(|v| 100.0 * v),
+        s.motion.as_ref().and_then(|m| m.class(MotionClass::Car)).map(|c| c.min_ade),
+        p.and_then(|p| p.l2.avg(Protocol::RunningMean)),
+        p.and_then(|p| p.collision.avg(Protocol::RunningMean)).map(|v| 100.0 * v),
+        p.and_then(|p| p.tpc_series(TpcVariant::Paper).avg(Protocol::RunningMean)),
+        p.and_then(|p| p.tpc_series(TpcVariant::Released).avg(Protocol::RunningMean)),
+    ]
+}
+
+/// A sweep's outcome, point by point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepSummary {
+    /// Sweep name.
+    pub name: String,
+    /// Base config.
+    pub base: PathBuf,
+    /// Sweep root.
+    pub root: PathBuf,
+    /// Grid axes (column order).
+    pub axes: Vec<GridAxis>,
+    /// One record per point, in expansion order.
+    pub records: Vec<PointRecord>,
+}
+
+/// Quotes a CSV field when it holds a comma, quote, line break or edge whitespace (RFC 4180:
+/// the field is wrapped in quotes and inner quotes are doubled).
+pub fn csv_field(s: &str) -> String {
+    let needs = s.contains([',', '"', '\n', '\r']) || s.starts_with(' ') || s.ends_with(' ');
+    if needs { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
+}
+
+fn md_cell(s: &str) -> String {
+    s.replace('|', "\\|").replace(['\n', '\r'], " ")
+}
+
+impl SweepSummary {
+    /// A summary of `records` for `spec` under `root`.
+    pub fn new(spec: &SweepSpec, root: &Path, records: Vec<PointRecord>) -> Self {
+        Self { name: spec.name.clone(), base: spec.base.clone(), root: root.to_path_buf(), axes: spec.grid.clone(), records }
+    }
+
+    /// Split names over all evaluated points, in first-seen order.
+    pub fn splits(&self) -> Vec<String> {
+        let mut out: Vec<String> = Vec::new();
+        for r in &self.records {
+            if let PointOutcome::Done(res) = &r.outcome {
+                for s in &res.splits {
+                    if !out.contains(&s.split) {
+                        out.push(s.split.clone());
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn status(r: &PointRecord) -> String {
+        match &r.outcome {
+            PointOutcome::Done(_) => match &r.action {
+                PointAction::AlreadyFinished => "done earlier".into(),
+                PointAction::Evaluated => "evaluated".into(),
+                PointAction::Resumed { from_step } => format!("resumed from step {from_step}"),
+                PointAction::Started | PointAction::NotRun => "trained".into(),
+            },
+            PointOutcome::Failed { phase, .. } => format!("**failed** ({})", phase.name()),
+            PointOutcome::Incomplete { step, steps } => {
+                format!("incomplete (step {} of {steps})", step.map(|s| s.to_string()).unwrap_or_else(|| "0".into()))
+            }
+            PointOutcome::NotRun => "not run".into(),
+        }
+    }
+
+    /// The Markdown summary: a header with counts, one table per split, the failures.
+    pub fn markdown(&self) -> String {
+        let count = |f: &dyn Fn(&PointOutcome) -> bool| self.records.iter().filter(|r| f(&r.outcome)).count();
+        let mut out = String::new();
+        let _ = writeln!(out, "# Sweep `{}`\n", self.name);
+        let _ = writeln!(
+            out,
+            "Base config `{}`; {} points: {} done, {} failed, {} incomplete, {} not run. Runs in `{}`.\n",
+            self.base.display(),
+            self.records.len(),
+            count(&|o| matches!(o, PointOutcome::Done(_))),
+            count(&|o| matches!(o, PointOutcome::Failed { .. })),
+            count(&|o| matches!(o, PointOutcome::Incomplete { .. })),
+            count(&|o| matches!(o, PointOutcome::NotRun)),
+            self.root.display()
+        );
+        let _ = writeln!(
+            out,
+            "Planning columns are the Avg of 1, 2 and 3 s under the VAD protocol (running mean), TPC as the paper \
+             defines it and as the released code computes it; map mAP and AP_ped in %; minADE of cars (m).\n"
+        );
+        let mut header = vec!["#".to_string()];
+        header.extend(self.axes.iter().map(|a| a.name.clone()));
+        header.push("status".into());
+        header.extend(SUMMARY_COLUMNS.iter().map(|c| c.0.to_string()));
+        let splits = self.splits();
+        let tables: Vec<Option<&str>> =
+            if splits.is_empty() { vec![None] } else { splits.iter().map(|s| Some(s.as_str())).collect() };
+        for split in tables {
+            match split {
+                Some(s) => {
+                    let _ = writeln!(out, "## Split `{s}`\n");
+                }
+                None => {
+                    let _ = writeln!(out, "## No point was evaluated\n");
+                }
+            }
+            let _ = writeln!(out, "| {} |", header.join(" | "));
+            let _ = writeln!(out, "|{}|", vec!["---"; header.len()].join("|"));
+            for r in &self.records {
+                let mut cells = vec![(r.index + 1).to_string()];
+                cells.extend(r.values.iter().map(|(_, v)| md_cell(&value_label(v))));
+                cells.push(Self::status(r));
+                let values = split.and_then(|s| self.split_of(r, s)).map(summary_values);
+                for (i, (_, _, digits)) in SUMMARY_COLUMNS.iter().enumerate() {
+                    let v = values.and_then(|v| v[i]);
+                    cells.push(v.map(|x| format!("{x:.digits$}")).unwrap_or_else(|| "–".into()));
+                }
+                let _ = writeln!(out, "| {} |", cells.join(" | "));
+            }
+            let _ = writeln!(out);
+        }
+        let problems: Vec<&PointRecord> = self
+            .records
+            .iter()
+            .filter(|r| matches!(r.outcome, PointOutcome::Failed { .. }) || !r.warnings.is_empty())
+            .collect();
+        if !problems.is_empty() {
+            let _ = writeln!(out, "## Problems\n");
+            for r in problems {
+                if let PointOutcome::Failed { phase, message } = &r.outcome {
+                    let _ = writeln!(out, "- point {} `{}` failed ({}): {}", r.index + 1, r.id, phase.name(), md_cell(message));
+                }
+                for w in &r.warnings {
+                    let _ = writeln!(out, "- point {} `{}`: {}", r.index + 1, r.id, md_cell(w));
+                }
+            }
+        }
+        out
+    }
+
+    fn split_of<'a>(&self, r: &'a PointRecord, split: &str) -> Option<&'a SplitResults> {
+        match &r.outcome {
+            PointOutcome::Done(res) => res.split(split),
+            _ => None,
+        }
+    }
+
+    /// The CSV summary: one row per point and split (one row per point when nothing was
+    /// evaluated), numbers at full precision, empty where undefined.
+    pub fn csv(&self) -> String {
+        let mut header: Vec<String> = vec!["index".into(), "point".into()];
+        header.extend(self.axes.iter().map(|a| a.key.clone()));
+        header.extend(["split", "status", "action"].map(String::from));
+        header.extend(SUMMARY_COLUMNS.iter().map(|c| c.1.to_string()));
+        header.push("message".into());
+        let mut out = String::new();
+        let line = |cells: Vec<String>| cells.iter().map(|c| csv_field(c)).collect::<Vec<_>>().join(",") + "\n";
+        out.push_str(&line(header));
+        let splits = self.splits();
+        let splits: Vec<Option<&str>> =
+            if splits.is_empty() { vec![None] } else { splits.iter().map(|s| Some(s.as_str())).collect() };
+        for r in &self.records {
+            for &split in &splits {
+                let mut cells = vec![(r.index + 1).to_string(), r.id.clone()];
+                cells.extend(r.values.iter().map(|(_, v)| value_label(v)));
+                cells.push(split.unwrap_or_default().to_string());
+                let (status, message) = match &r.outcome {
+                    PointOutcome::Done(_) => ("ok", r.warnings.join("; ")),
+                    PointOutcome::Failed { phase, message } => ("failed", format!("{}: {message}", phase.name())),
+                    PointOutcome::Incomplete { .. } => ("incomplete", Self::status(r)),
+                    PointOutcome::NotRun => ("not_run", String::new()),
+                };
+                cells.push(status.into());
+                cells.push(
+                    match &r.action {
+                        PointAction::AlreadyFinished => "skipped".into(),
+                        PointAction::Evaluated => "evaluated".into(),
+                        PointAction::Resumed { from_step } => format!("resumed:{from_step}"),
+                        PointAction::Started => "started".into(),
+                        PointAction::NotRun => "none".into(),
+                    },
+                );
+                let values = split.and_then(|s| self.split_of(r, s)).map(summary_values);
+                for i in 0..SUMMARY_COLUMNS.len() {
+                    cells.push(values.and_then(|v| v[i]).map(|x| x.to_string()).unwrap_or_default());
+                }
+                cells.push(message);
+                out.push_str(&line(cells));
+            }
+        }
+        out
+    }
+
+    /// Writes `<root>/summary.md` and `<root>/summary.csv` (creating the root).
+    ///
+    /// # Errors
+    /// [`SweepError::Write`] naming the file.
+    pub fn write(&self) -> Result<(PathBuf, PathBuf), SweepError> {
+        let err = |path: &Path, source| SweepError::Write { path: path.to_path_buf(), source };
+        std::fs::create_dir_all(&self.root).map_err(|e| err(&self.root, e))?;
+        let md = self.root.join(SUMMARY_MD_FILE);
+        std::fs::write(&md, self.markdown()).map_err(|e| err(&md, e))?;
+        let csv = self.root.join(SUMMARY_CSV_FILE);
+        std::fs::write(&csv, self.csv()).map_err(|e| err(&csv, e))?;
+        Ok((md, csv))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::run_report::tests::results;
+    use crate::sweep::sweep_runner::Phase;
+
+    fn summary() -> SweepSummary {
+        let text = "base = \"b.toml\"\n[grid]\n\"model.denoise.noise_scale\" = [0.0, 0.1]\n\"planner.variant\" = [\"momad\", \"a,\\\"b\\\"\"]\n";
+        let spec = SweepSpec::parse(Path::new("s/ns.toml"), text).unwrap_or_else(|e| panic!("{e}"));
+        let mut records: Vec<PointRecord> = spec
+            .points()
+            .into_iter()
+            .map(|p| PointRecord {
+                index: p.index,
+                dir: PathBuf::from("runs").join(&p.id),
+                id: p.id,
+                values: p.values,
+                action: PointAction::Started,
+                outcome: PointOutcome::Done(Box::new(results("momad", 6, 1.0 + p.index as f64 / 10.0))),
+                warnings: vec![],
+            })
+            .collect();
+        records[1].outcome = PointOutcome::Failed { phase: Phase::Train, message: "worker 1 died | at step 3\nsee logs".into() };
+        records[2].action = PointAction::Resumed { from_step: 20 };
+        records[3].action = PointAction::AlreadyFinished;
+        if let PointOutcome::Done(r) = &mut records[3].outcome {
+            r.splits.retain(|s| s.split == "val");
+        }
+        SweepSummary::new(&spec, Path::new("runs/ns"), records)
+    }
+
+    #[test]
+    fn markdown_has_a_row_per_point_per_split() {
+        let md = summary().markdown();
+        assert!(md.contains("4 points: 3 done, 1 failed, 0 incomplete, 0 not run"), "{md}");
+        assert_eq!(md.matches("| # | noise_scale | variant | status | det mAP | NDS | map mAP | AP_ped | minADE |").count(), 2);
+        let val = &md[md.find("## Split `val`").unwrap_or(0)..md.find("## Split `turning`").unwrap_or(md.len())];
+        assert_eq!(val.lines().filter(|l| l.starts_with("| ") && !l.starts_with("| #")).count(), 4, "{val}");
+        assert!(val.contains("| 1 | 0.0 | momad | trained | 0.400 | 0.500 | 55.0 | 50.0 | 0.61 |"), "{val}");
+        assert!(val.contains("| 2 | 0.0 | a,\"b\" | **failed** (train) | – |"), "{val}");
+        assert!(val.contains("| 3 | 0.1 | momad | resumed from step 20 | 0.480 |"), "{val}");
+        assert!(val.contains("| 4 | 0.1 | a,\"b\" | done earlier |"), "{val}");
+        let turning = &md[md.find("## Split `turning`").unwrap_or(0)..];
+        assert!(turning.contains("| 4 | 0.1 | a,\"b\" | done earlier | – | – |"), "no turning results: {turning}");
+        assert!(md.contains("- point 2 `noise_scale=0.0,variant=a__b_` failed (train): worker 1 died \\| at step 3 see logs"), "{md}");
+    }
+
+    #[test]
+    fn csv_is_quoted_and_complete() {
+        let csv = summary().csv();
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(
+            lines[0],
+            "index,point,model.denoise.noise_scale,planner.variant,split,status,action,det_map,nds,map_map_pct,ap_ped_pct,min_ade,l2_avg,col_avg_pct,tpc_avg_paper,tpc_avg_released,message"
+        );
+        // 4 points × 2 splits (+ header); the failure message spans two physical lines.
+        let rows = parse_csv(&csv);
+        assert_eq!(rows.len(), 1 + 8);
+        assert!(rows.iter().all(|r| r.len() == rows[0].len()), "{rows:?}");
+        assert_eq!(rows[1][1], "noise_scale=0.0,variant=momad");
+        assert_eq!(rows[1][4], "val");
+        assert_eq!(rows[1][7].parse::<f64>().ok(), Some(0.4));
+        assert_eq!(rows[3][3], "a,\"b\"");
+        assert_eq!(rows[3][5], "failed");
+        assert_eq!(rows[3][16], "train: worker 1 died | at step 3\nsee logs");
+        assert_eq!(rows[3][7], "");
+        assert_eq!(rows[5][6], "resumed:20");
+        assert_eq!(rows[8][4], "turning");
+        assert_eq!(rows[8][7], "", "point 4 has no turning results");
+    }
+
+    /// A small RFC 4180 reader to check the writer.
+    fn parse_csv(text: &str) -> Vec<Vec<String>> {
+        let mut rows = vec![];
+        let mut row = vec![];
+        let mut field = String::new();
+        let mut quoted = false;
+        let mut chars = text.chars().peekable();
+        while let Some(c) = chars.next() {
+            match (quoted, c) {
+                (true, '"') if chars.peek() == Some(&'"') => {
+                    field.push('"');
+                    chars.next();
+                }
+                (true, '"') => quoted = false,
+                (true, c) => field.push(c),
+                (false, '"') => quoted = true,
+                (false, ',') => row.push(std::mem::take(&mut field)),
+                (false, '\n') => {
+                    row.push(std::mem::take(&mut field));
+                    rows.push(std::mem::take(&mut row));
+                }
+                (false, c) => field.push(c),
+            }
+        }
+        rows
+    }
+
+    #[test]
+    fn csv_fields() {
+        assert_eq!(csv_field("plain"), "plain");
+        assert_eq!(csv_field("a,b"), "\"a,b\"");
+        assert_eq!(csv_field("say \"hi\""), "\"say \"\"hi\"\"\"");
+        assert_eq!(csv_field("two\nlines"), "\"two\nlines\"");
+        assert_eq!(csv_field(" pad"), "\" pad\"");
+    }
+
+    #[test]
+    fn writes_both_files() {
+        let tmp = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        let mut s = summary();
+        s.root = tmp.path().join("sweep");
+        let (md, csv) = s.write().unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(std::fs::read_to_string(md).unwrap_or_default(), s.markdown());
+        assert_eq!(std::fs::read_to_string(csv).unwrap_or_default(), s.csv());
+    }
+}
