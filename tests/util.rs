@@ -76,21 +76,9 @@ pub fn run(args: &[&str]) -> Output {
         .expect("cannot run momad")
 }
 
-/// `momad train` on the stage-1 tiny config with `sets`, in `run_dir`.
+/// `momad train` on the stage-1 tiny config, pointed at [`small_data`], in `run_dir`.
 pub fn train(run_dir: &Path, extra: &[&str]) -> Output {
-    let mut args: Vec<String> = vec![
-        "train".into(),
-        "--config".into(),
-        "configs/synth-tiny/stage1.toml".into(),
-        "--run-dir".into(),
-        run_dir.display().to_string(),
-        "--no-progress".into(),
-    ];
-    for s in small_sets() {
-        args.push("--set".into());
-        args.push(s);
-    }
-    args.extend(extra.iter().map(|s| s.to_string()));
+    let args = train_args(run_dir, extra);
     let refs: Vec<&str> = args.iter().map(String::as_str).collect();
     run(&refs)
 }

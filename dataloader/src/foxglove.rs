@@ -298,3 +298,31 @@ pub fn schema(name: &str) -> Vec<u8> {
     };
     format!(r#"{{"title":"{name}","type":"object"{extra}}}"#).into_bytes()
 }
+
+/// `foxglove.SceneEntityDeletion`, for [`SceneUpdate::deletions`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneEntityDeletion {
+    /// Entities of the topic with an earlier timestamp are deleted.
+    pub timestamp: Time,
+    /// 0 = the entity named `id`, 1 = every entity of the topic.
+    #[serde(rename = "type")]
+    pub deletion_type: u8,
+    /// Entity id (ignored for type 1).
+    pub id: String,
+}
+
+impl SceneEntityDeletion {
+    /// Deletes every entity of the topic older than `timestamp` (the previous frame's markers).
+    pub fn all(timestamp: Time) -> Self {
+        Self {
+            timestamp,
+            deletion_type: 1,
+            id: String::new(),
+        }
+    }
+
+    /// As the JSON value [`SceneUpdate::deletions`] holds.
+    pub fn to_value(&self) -> serde_json::Value {
+        serde_json::json!({"timestamp": self.timestamp, "type": self.deletion_type, "id": self.id})
+    }
+}

@@ -154,6 +154,7 @@ mod tests {
 
     #[test]
     fn tree_counts_add_up() {
+        let _rng = crate::rng_lock();
         let cfg = ModelConfig::preset(Preset::Tiny);
         let text = describe(&cfg);
         assert!(text.contains("backbone"), "{text}");

@@ -356,6 +356,7 @@ async fn run_attempt(
             }),
             Err(e) => {
                 kill_all(&mut children).await;
+                drop(port);
                 cleanup(&job);
                 return Attempt::Failed(TrainError::Setup(format!(
                     "cannot start worker {rank} ({}): {e}",

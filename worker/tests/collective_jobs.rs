@@ -57,6 +57,7 @@ fn two_jobs_with_different_ids_run_side_by_side() {
             assert_eq!(shm_files(&size_job), Vec::<String>::new());
             assert!(!Path::new(DEFAULT_RUNTIME_DIR).join(&size_job).exists());
         }
+        std::fs::remove_dir_all(scratch_dir(job)).ok();
     }
 }
 

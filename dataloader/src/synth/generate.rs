@@ -121,7 +121,8 @@ fn plan_scenes(cfg: &SynthConfig) -> Vec<Plan> {
             };
             let date = format!("{y:04}-{m:02}-{d:02}");
             let logfile = format!("{vehicle}-{date}-{hh:02}-{mm:02}-{ss:02}{tz}");
-            let turn_focused = sub_seed(cfg.seed, "turn-focus", i as u64) % 10 < 7;
+            // Seven scenes in ten are curated to contain a turn.
+            let turn_focused = !matches!(i % 10, 3 | 6 | 9);
             let lighting = Lighting::random(&mut stream(cfg.seed, "lighting", i as u64));
             Plan {
                 index: i,

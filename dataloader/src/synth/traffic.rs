@@ -809,16 +809,18 @@ impl Sim<'_> {
         // A cyclist leaving its bike lane waits for a gap in the lane.
         if me.rider && bike_lane(town, me.route[me.cur]).is_some() {
             let ms = merge_start(town, me.route[me.cur]);
-            if me.s < ms && me.s > ms - 12.0 {
+            let front = me.s + me.len / 2.0;
+            if front < ms && front > ms - 12.0 {
+                // Cars alongside, close behind (by time) or queued where it would merge.
                 let blocked = self.occ[me.route[me.cur]].iter().any(|&(so, o)| {
                     let other = &self.veh[o];
                     o != i
                         && !other.rider
-                        && so > me.s - other.len / 2.0 - 9.0
+                        && so > me.s - other.len / 2.0 - 9.0 - 2.5 * other.v
                         && so < ms + BIKE_TAPER + other.len / 2.0 + 2.0
                 });
                 if blocked {
-                    a = a.min(stop_accel(&d, me.v, ms - (me.s + me.len / 2.0) + 0.5));
+                    a = a.min(stop_accel(&d, me.v, ms - front + 0.5));
                 }
             }
         }

@@ -146,21 +146,25 @@ mod tests {
         let sel = Tensor::<2>::random([1, 16], Distribution::Normal(0.0, 1.0), &device);
         let zero = Tensor::<2>::zeros([1, 16], &device);
         let both = to_f32(mpi.forward(sel.clone(), &h, zero.clone()));
-        // the oldest frame missing: equals a one-frame history of the newest frame alone
+        // the oldest frame missing: its stored values do not matter (the LSTM input is zero)
         let mut h_new = h.clone();
         h_new.present = from_f32(vec![0.0, 1.0], [1, 2], &device);
         let newest_only = to_f32(mpi.forward(sel.clone(), &h_new, zero.clone()));
         let k = 18;
-        let one = PlanHistory {
-            queries: h.queries.clone().slice([0..1, 1..2, 0..k, 0..16]),
-            scores: h.scores.clone().slice([0..1, 1..2, 0..k]),
-            present: from_f32(vec![1.0], [1, 1], &device),
-        };
-        let single = to_f32(mpi.forward(sel.clone(), &one, zero.clone()));
-        for (a, b) in newest_only.iter().zip(&single) {
-            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        let other_oldest = history(&device, [0.0, 1.0]);
+        let mut h_other = h_new.clone();
+        h_other.queries = Tensor::cat(
+            vec![
+                other_oldest.queries.slice([0..1, 0..1, 0..k, 0..16]),
+                h.queries.clone().slice([0..1, 1..2, 0..k, 0..16]),
+            ],
+            1,
+        );
+        let newest_only_again = to_f32(mpi.forward(sel.clone(), &h_other, zero.clone()));
+        for (a, b) in newest_only.iter().zip(&newest_only_again) {
+            assert!((a - b).abs() < 1e-6, "{a} vs {b}");
         }
-        assert!(both.iter().zip(&single).any(|(a, b)| (a - b).abs() > 1e-4));
+        assert!(both.iter().zip(&newest_only).any(|(a, b)| (a - b).abs() > 1e-4));
         // swapping the frames changes the result (the LSTM is over time)
         let swapped = PlanHistory {
             queries: Tensor::cat(

@@ -168,9 +168,13 @@ mod tests {
             let e = euclidean_distance(&a, &b);
             assert!((e - oracle_euclidean(&a, &b)).abs() < 1e-9, "case {case}");
             // argmin over 18 candidates against the brute-force distances
-            let reference = random_traj(&mut rng, rng.random_range(1..=12));
+            let lr = rng.random_range(1..=12);
+            let reference = random_traj(&mut rng, lr);
             let cands: Vec<Vec<[f32; 2]>> = (0..18)
-                .map(|_| random_traj(&mut rng, rng.random_range(1..=12)))
+                .map(|_| {
+                    let n = rng.random_range(1..=12);
+                    random_traj(&mut rng, n)
+                })
                 .collect();
             for (kind, oracle) in [
                 (TtmDistance::Hausdorff, oracle_hausdorff as fn(&[[f32; 2]], &[[f32; 2]]) -> f64),

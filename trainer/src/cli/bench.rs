@@ -102,15 +102,6 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-fn preset(name: &str) -> Result<momad_model::ModelConfig, CliError> {
-    match name {
-        "tiny" => Ok(momad_model::ModelConfig::preset(momad_model::Preset::Tiny)),
-        "paper" => Ok(momad_model::ModelConfig::preset(momad_model::Preset::Paper)),
-        other => Err(CliError::Usage(anyhow::anyhow!(
-            "unknown preset `{other}`; allowed: tiny, paper"
-        ))),
-    }
-}
 
 /// Runs a benchmark.
 pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
@@ -123,7 +114,7 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
             preset: p,
             json,
         } => {
-            let model = preset(&p)?;
+            let model = super::model_preset(&p)?;
             let source_kind = if dir.join("splits.json").exists() && !dir.join(&version).exists() {
                 momad_dataloader::config::SourceKind::Shards
             } else {
@@ -178,7 +169,7 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
             gradient_checkpointing,
             json,
         } => {
-            let model = preset(&p)?;
+            let model = super::model_preset(&p)?;
             let cfg = momad_model::BenchConfig {
                 model,
                 stage,

@@ -284,15 +284,7 @@ pub fn run(cmd: DataCommand) -> Result<(), CliError> {
             preset,
             seed,
         } => {
-            let model = match preset.as_str() {
-                "tiny" => momad_model::ModelConfig::preset(momad_model::Preset::Tiny),
-                "paper" => momad_model::ModelConfig::preset(momad_model::Preset::Paper),
-                other => {
-                    return Err(CliError::Usage(anyhow::anyhow!(
-                        "unknown preset `{other}`; allowed: tiny, paper"
-                    )));
-                }
-            };
+            let model = super::model_preset(&preset)?;
             let db = open_db(&dir, &version)?;
             let samples = assemble(&db, Some(&split))?;
             let settings = momad_worker::anchors::AnchorSettings {

@@ -70,6 +70,15 @@ enum ModelCommand {
     },
 }
 
+/// The `[model]` numbers of a named preset (`tiny`, `paper`).
+pub(crate) fn model_preset(name: &str) -> Result<momad_model::ModelConfig, CliError> {
+    match name {
+        "tiny" => Ok(momad_model::ModelConfig::preset(momad_model::Preset::Tiny)),
+        "paper" => Ok(momad_model::ModelConfig::preset(momad_model::Preset::Paper)),
+        other => Err(CliError::Usage(anyhow::anyhow!("unknown preset `{other}`; allowed: tiny, paper"))),
+    }
+}
+
 /// An error with the exit code it maps to.
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {
@@ -122,15 +131,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
         Command::Train(args) => train::run(args),
         Command::Bench(cmd) => bench::run(cmd),
         Command::Model(ModelCommand::Info { preset }) => {
-            let cfg = match preset.as_str() {
-                "tiny" => momad_model::ModelConfig::preset(momad_model::Preset::Tiny),
-                "paper" => momad_model::ModelConfig::preset(momad_model::Preset::Paper),
-                other => {
-                    return Err(CliError::Usage(anyhow::anyhow!(
-                        "unknown preset `{other}`; allowed: tiny, paper"
-                    )));
-                }
-            };
+            let cfg = model_preset(&preset)?;
             println!("{}", momad_model::describe(&cfg));
             Ok(())
         }

@@ -1,6 +1,7 @@
 //! Evaluation: inference over the validation and Turning splits (sharded over worker processes in
 //! scene order, temporal state carried frame to frame), metrics, results files, reports.
 
+pub mod mcap_export;
 pub mod results;
 
 pub use results::{EvalResults, SplitResults};

@@ -99,7 +99,10 @@ fn render_loss_png(curve: &LossCurve, path: &Path, text: bool) -> Result<(Vec<u8
         let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1).map_err(|e| plot_err(path, e))?;
         let mut mesh = chart.configure_mesh();
         if text {
-            mesh.x_desc("step").y_desc("loss").label_style((FONT_FAMILY, 14));
+            mesh.x_desc("step")
+                .y_desc("loss")
+                .x_label_formatter(&|x| format!("{x:.0}"))
+                .label_style((FONT_FAMILY, 14));
         } else {
             mesh.x_labels(0).y_labels(0).label_style((FONT_FAMILY, 14));
         }

@@ -390,26 +390,3 @@ pub(crate) mod tests {
         assert!(matches!(load_run_config(&tmp.path().join("nope")), Err(ReportError::Io { .. })));
     }
 }
-#[cfg(test)]
-mod preview_tmp {
-    #[test]
-    fn preview_tmp() {
-        let run = std::path::Path::new("/tmp/report-preview");
-        let _ = std::fs::create_dir_all(run);
-        let mut log = String::new();
-        for step in 1..=200u64 {
-            let skipped = step % 37 == 0;
-            let det = 20.0 / (1.0 + step as f64 / 10.0) + 0.3 * ((step as f64).sin());
-            let map = 6.0 / (1.0 + step as f64 / 30.0);
-            let loss = if skipped { "null".to_string() } else { format!("{}", det + map) };
-            log.push_str(&format!("{{\"step\":{step},\"loss\":{loss},\"skipped\":{skipped},\"det_loss_box_0\":{det},\"map_loss_cls_0\":{map}}}\n"));
-        }
-        std::fs::write(run.join("metrics.jsonl"), log).unwrap();
-        let r = super::tests::results("momad", 12, 1.0);
-        let cfg = crate::config::load_str("t.toml", "[train]\nstage = 1\n", &[]).unwrap();
-        super::write_report(run, &r, &cfg).unwrap();
-        let a = super::tests::results("sparsedrive", 6, 1.0);
-        let b = super::tests::results("momad", 6, 0.8);
-        std::fs::write(run.join("compare.md"), crate::report::compare(&[("SparseDrive", &a), ("MomAD", &b)])).unwrap();
-    }
-}

@@ -84,7 +84,10 @@ pub fn cleanup_job(job_id: &str) -> Result<CleanupReport, CollectiveError> {
 /// [`CollectiveError::JobStillRunning`] if a rank of the job is still alive (stopped processes
 /// count as alive), [`CollectiveError::Cleanup`] if a file cannot be removed.
 pub fn cleanup_job_in(runtime_dir: &Path, job_id: &str) -> Result<CleanupReport, CollectiveError> {
-    let invalid = |reason: String| CollectiveError::InvalidJobId { job_id: job_id.to_string(), reason };
+    let invalid = |reason: String| CollectiveError::InvalidJobId {
+        job_id: job_id.to_string(),
+        reason,
+    };
     validate_job_id(job_id).map_err(invalid)?;
     validate_runtime_dir(runtime_dir).map_err(invalid)?;
     let root = job_root_dir(runtime_dir, job_id);

@@ -399,15 +399,26 @@ impl ServiceOpener<'_> {
         let world = self.spec.world_size;
         let failed = |kind: &str, s: usize, e: &dyn std::fmt::Debug| {
             let name = service_name(&self.spec.job_id, kind, s);
-            self.setup(format!("attach to the publisher of service {name}"), format!("{e:?}"))
+            self.setup(
+                format!("attach to the publisher of service {name}"),
+                format!("{e:?}"),
+            )
         };
         for s in 0..world {
-            ports.grad_subs[s].update_connections().map_err(|e| failed("grad", s, &e))?;
-            ports.red_subs[s].update_connections().map_err(|e| failed("red", s, &e))?;
-            ports.ctl_subs[s].update_connections().map_err(|e| failed("ctl", s, &e))?;
+            ports.grad_subs[s]
+                .update_connections()
+                .map_err(|e| failed("grad", s, &e))?;
+            ports.red_subs[s]
+                .update_connections()
+                .map_err(|e| failed("red", s, &e))?;
+            ports.ctl_subs[s]
+                .update_connections()
+                .map_err(|e| failed("ctl", s, &e))?;
         }
         for notifier in &ports.notifiers {
-            notifier.update_connections().map_err(|e| failed("wake", self.spec.rank, &e))?;
+            notifier
+                .update_connections()
+                .map_err(|e| failed("wake", self.spec.rank, &e))?;
         }
         Ok(())
     }
