@@ -112,6 +112,55 @@ fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
 }
 
+/// Box size from the regressed log-size, clamped to e^±[`MAX_LOG_SIZE`] (7 mm … 148 m) so an
+/// untrained box decodes to a finite size instead of overflowing `exp`.
+fn size(log_size: f32) -> f32 {
+    log_size.clamp(-MAX_LOG_SIZE, MAX_LOG_SIZE).exp()
+}
+
+/// Largest decoded log-size (see [`size`]).
+pub const MAX_LOG_SIZE: f32 = 5.0;
+
+impl FramePrediction {
+    /// The first non-finite value, named by where it sits (`boxes[3].center`, `plan.trajectory`…);
+    /// `None` when every value is finite.
+    pub fn first_non_finite(&self) -> Option<String> {
+        let bad = |v: &[f32]| v.iter().any(|x| !x.is_finite());
+        let bad2 = |v: &[[f32; 2]]| v.iter().any(|p| !(p[0].is_finite() && p[1].is_finite()));
+        for (i, b) in self.boxes.iter().enumerate() {
+            let fields: [(&str, bool); 5] = [
+                ("center", bad(&b.center)),
+                ("size_lwh", bad(&b.size_lwh)),
+                ("yaw", !b.yaw.is_finite()),
+                ("velocity", bad(&b.velocity)),
+                ("score", !b.score.is_finite()),
+            ];
+            if let Some((name, _)) = fields.iter().find(|f| f.1) {
+                return Some(format!("boxes[{i}].{name}"));
+            }
+            if let Some(m) = &b.motion
+                && (m.modes.iter().any(|t| bad2(t)) || bad(&m.scores))
+            {
+                return Some(format!("boxes[{i}].motion"));
+            }
+        }
+        for (i, m) in self.map.iter().enumerate() {
+            if bad2(&m.points) || !m.score.is_finite() {
+                return Some(format!("map[{i}]"));
+            }
+        }
+        if let Some(p) = &self.plan {
+            if bad2(&p.trajectory) {
+                return Some("plan.trajectory".into());
+            }
+            if p.candidates.iter().any(|t| bad2(t)) || bad(&p.scores) || bad(&p.ego_status) {
+                return Some("plan.candidates".into());
+            }
+        }
+        None
+    }
+}
+
 /// Decodes a forward pass (any device; values are read back to the host).
 pub fn decode_frames(output: &MomadOutput, opts: &PredictOptions) -> Vec<FramePrediction> {
     let det = &output.perception.det;
@@ -171,7 +220,7 @@ pub fn decode_frames(output: &MomadOutput, opts: &PredictOptions) -> Vec<FramePr
                     });
                     DetectedBox {
                         center: [bx[0], bx[1], bx[2]],
-                        size_lwh: [bx[3].exp(), bx[4].exp(), bx[5].exp()],
+                        size_lwh: [size(bx[3]), size(bx[4]), size(bx[5])],
                         yaw: bx[6].atan2(bx[7]),
                         velocity: [bx[8], bx[9]],
                         label,

@@ -8,6 +8,7 @@ pub mod config;
 pub mod coordinator;
 pub mod eval;
 pub mod metrics;
+pub mod pipeline;
 pub mod report;
 pub mod run_dir;
 pub mod sweep;

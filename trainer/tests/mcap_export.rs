@@ -11,6 +11,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use glam::{DAffine3, DQuat, DVec3};
 use momad_dataloader::assemble::{AssembleConfig, SampleAssembler};
 use momad_dataloader::classes::{CAMERAS, Command as DriveCommand};
 use momad_dataloader::nuscenes::Database;
@@ -29,12 +30,21 @@ const PLAN_MODES: usize = 6;
 const MOTION_MODES: usize = 6;
 
 fn workspace() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_default()
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default()
 }
 
 fn oracle(var: &str, default: &str, what: &str) -> PathBuf {
-    let p = std::env::var(var).map(PathBuf::from).unwrap_or_else(|_| workspace().join(default));
-    assert!(p.exists(), "{what} not found at {}: set {var} or run .ci/run's setup", p.display());
+    let p = std::env::var(var)
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| workspace().join(default));
+    assert!(
+        p.exists(),
+        "{what} not found at {}: set {var} or run .ci/run's setup",
+        p.display()
+    );
     p
 }
 
@@ -80,7 +90,9 @@ fn fabricate(samples: &[Sample], rng: &mut ChaCha8Rng) -> Vec<FramePrediction> {
                         instance_id: i as u64 + 1,
                         motion: Some(MotionForecast {
                             modes,
-                            scores: (0..MOTION_MODES).map(|m| 1.0 / (1.0 + (m as f32 - 2.5).abs())).collect(),
+                            scores: (0..MOTION_MODES)
+                                .map(|m| 1.0 / (1.0 + (m as f32 - 2.5).abs()))
+                                .collect(),
                         }),
                     }
                 })
@@ -88,7 +100,11 @@ fn fabricate(samples: &[Sample], rng: &mut ChaCha8Rng) -> Vec<FramePrediction> {
             let map = s
                 .map
                 .iter()
-                .map(|m| MapPolyline { label: m.class.index(), score: rng.random_range(0.5..0.9), points: m.points.clone() })
+                .map(|m| MapPolyline {
+                    label: m.class.index(),
+                    score: rng.random_range(0.5..0.9),
+                    points: m.points.clone(),
+                })
                 .collect();
             let gt = &s.ego_future.positions()[..PLAN_STEPS];
             let candidates: Vec<Vec<[f32; 2]>> = (0..DriveCommand::COUNT * PLAN_MODES)
@@ -98,7 +114,12 @@ fn fabricate(samples: &[Sample], rng: &mut ChaCha8Rng) -> Vec<FramePrediction> {
                     let lateral = (c as f32 - 1.0) * 0.5;
                     gt.iter()
                         .enumerate()
-                        .map(|(k, p)| [p[0] * stretch + lateral * (k + 1) as f32 / PLAN_STEPS as f32, p[1] * stretch])
+                        .map(|(k, p)| {
+                            [
+                                p[0] * stretch + lateral * (k + 1) as f32 / PLAN_STEPS as f32,
+                                p[1] * stretch,
+                            ]
+                        })
                         .collect()
                 })
                 .collect();
@@ -134,7 +155,11 @@ fn fabricate(samples: &[Sample], rng: &mut ChaCha8Rng) -> Vec<FramePrediction> {
 fn export_validates_against_the_foxglove_schemas_and_is_deterministic() {
     let tmp = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
     let tree = tmp.path().join("tree");
-    let cfg = SynthConfig { scenes: SCENES, frames_per_scene: FRAMES, ..SynthConfig::default() };
+    let cfg = SynthConfig {
+        scenes: SCENES,
+        frames_per_scene: FRAMES,
+        ..SynthConfig::default()
+    };
     generate(&cfg, &tree, &mut |_| {}).unwrap_or_else(|e| panic!("{e}"));
     let db = Database::load(&tree, &cfg.version).unwrap_or_else(|e| panic!("{e}"));
     let samples = SampleAssembler::new(&db, AssembleConfig::default())
@@ -188,18 +213,31 @@ fn export_validates_against_the_foxglove_schemas_and_is_deterministic() {
 
     // The independent reader: CRCs, summary, every message against the official schemas.
     let python = oracle("MOMAD_ORACLE_PYTHON", "target/oracle-venv/bin/python", "oracle python");
-    let schemas = oracle("MOMAD_FOXGLOVE_SCHEMAS", "target/foxglove-schemas", "Foxglove JSON schemas");
+    let schemas = oracle(
+        "MOMAD_FOXGLOVE_SCHEMAS",
+        "target/foxglove-schemas",
+        "Foxglove JSON schemas",
+    );
     let mut cmd = Command::new(python);
-    cmd.arg(workspace().join("tests/oracles/mcap_validate.py")).arg(&schemas).arg(&out);
+    cmd.arg(workspace().join("tests/oracles/mcap_validate.py"))
+        .arg(&schemas)
+        .arg(&out);
     for t in summary.topics.keys() {
         cmd.arg("--expect-topic").arg(t);
     }
     let res = cmd.output().unwrap_or_else(|e| panic!("cannot run the oracle: {e}"));
     let stdout = String::from_utf8_lossy(&res.stdout);
-    assert!(res.status.success(), "mcap validation failed:\n{stdout}\n{}", String::from_utf8_lossy(&res.stderr));
+    assert!(
+        res.status.success(),
+        "mcap validation failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
     let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"));
     assert_eq!(report["messages"].as_u64(), Some(summary.messages as u64));
-    assert_eq!(report["validated"], report["messages"], "every message is a Foxglove message and validates: {report}");
+    assert_eq!(
+        report["validated"], report["messages"],
+        "every message is a Foxglove message and validates: {report}"
+    );
     assert_eq!(report["compression"], serde_json::json!(["zstd"]));
     assert_eq!(report["metadata"], serde_json::json!(["momad-export"]));
     let topics_seen: BTreeMap<String, usize> = serde_json::from_value(report["topics"].clone()).unwrap_or_default();
@@ -210,24 +248,61 @@ fn export_validates_against_the_foxglove_schemas_and_is_deterministic() {
     let bytes = std::fs::read(&out).unwrap_or_else(|e| panic!("{e}"));
     let mut frame = 0;
     let mut candidates_seen = 0;
+    let t0 = samples[0].timestamp_us as u64 * 1000;
+    let mut tf0: BTreeMap<String, DAffine3> = BTreeMap::new();
+    let mut gt0: Vec<serde_json::Value> = Vec::new();
     for m in mcap::MessageStream::new(&bytes).unwrap_or_else(|e| panic!("{e}")) {
         let m = m.unwrap_or_else(|e| panic!("{e}"));
         let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_else(|e| panic!("{e}"));
         match m.channel.topic.as_str() {
+            t if t == topics::TF && m.log_time == t0 => {
+                let f = |x: &serde_json::Value| x.as_f64().unwrap_or(f64::NAN);
+                let (tr, q) = (&v["translation"], &v["rotation"]);
+                let a = DAffine3::from_rotation_translation(
+                    DQuat::from_xyzw(f(&q["x"]), f(&q["y"]), f(&q["z"]), f(&q["w"])),
+                    DVec3::new(f(&tr["x"]), f(&tr["y"]), f(&tr["z"])),
+                );
+                tf0.insert(
+                    format!(
+                        "{}>{}",
+                        v["parent_frame_id"].as_str().unwrap_or(""),
+                        v["child_frame_id"].as_str().unwrap_or("")
+                    ),
+                    a,
+                );
+            }
+            t if t == topics::GT_BOXES && m.log_time == t0 => {
+                gt0 = v["entities"].as_array().cloned().unwrap_or_default()
+            }
             t if t == topics::DETECTIONS => {
                 let entities = v["entities"].as_array().cloned().unwrap_or_default();
-                let expected = predictions[frame].boxes.iter().filter(|b| b.center.iter().all(|c| c.is_finite())).count();
+                let expected = predictions[frame]
+                    .boxes
+                    .iter()
+                    .filter(|b| b.center.iter().all(|c| c.is_finite()))
+                    .count();
                 assert_eq!(entities.len(), expected, "frame {frame}");
                 for e in &entities {
                     assert_eq!(e["frame_id"], "LIDAR_TOP");
-                    let keys: Vec<&str> = e["metadata"].as_array().into_iter().flatten().filter_map(|kv| kv["key"].as_str()).collect();
+                    let keys: Vec<&str> = e["metadata"]
+                        .as_array()
+                        .into_iter()
+                        .flatten()
+                        .filter_map(|kv| kv["key"].as_str())
+                        .collect();
                     assert!(keys.contains(&"score") && keys.contains(&"class"), "{keys:?}");
                 }
-                assert_eq!(v["deletions"][0]["type"], 1, "each update replaces the previous frame's markers");
+                assert_eq!(
+                    v["deletions"][0]["type"], 1,
+                    "each update replaces the previous frame's markers"
+                );
                 frame += 1;
             }
             t if t == topics::CANDIDATES => {
-                assert_eq!(v["entities"].as_array().map(Vec::len), Some(DriveCommand::COUNT * PLAN_MODES));
+                assert_eq!(
+                    v["entities"].as_array().map(Vec::len),
+                    Some(DriveCommand::COUNT * PLAN_MODES)
+                );
                 candidates_seen += 1;
             }
             t if t == topics::SELECTED => {
@@ -237,19 +312,49 @@ fn export_validates_against_the_foxglove_schemas_and_is_deterministic() {
         }
     }
     assert_eq!((frame, candidates_seen), (n, n));
+    // The transform tree puts the lidar-frame GT cubes where the global GT boxes are.
+    let lidar2map = tf0["map>base_link"] * tf0["base_link>LIDAR_TOP"];
+    assert_eq!(gt0.len(), samples[0].boxes.len());
+    assert!(!gt0.is_empty(), "frame 0 has GT boxes");
+    for (e, b) in gt0.iter().zip(&samples[0].boxes) {
+        let p = &e["cubes"][0]["pose"]["position"];
+        let f = |x: &serde_json::Value| x.as_f64().unwrap_or(f64::NAN);
+        let global = lidar2map.transform_point3(DVec3::new(f(&p["x"]), f(&p["y"]), f(&p["z"])));
+        let want = DVec3::from_array(b.global.translation);
+        assert!(
+            (global - want).length() < 1e-6,
+            "{} at {global} in map, GT at {want}",
+            b.instance_token
+        );
+    }
 
     // Identical input, identical bytes.
     let again = tmp.path().join("again.mcap");
     export_mcap(&again, &samples, &predictions, &source).unwrap_or_else(|e| panic!("{e}"));
-    assert!(std::fs::read(&again).unwrap_or_default() == bytes, "export is not byte-identical");
+    assert!(
+        std::fs::read(&again).unwrap_or_default() == bytes,
+        "export is not byte-identical"
+    );
 
     // Bad input fails before anything is written.
     let bad = tmp.path().join("bad.mcap");
     let e = export_mcap(&bad, &samples, &predictions[1..], &source).err();
-    assert!(matches!(e, Some(ExportError::Length { samples: 8, predictions: 7 })), "{e:?}");
+    assert!(
+        matches!(
+            e,
+            Some(ExportError::Length {
+                samples: 8,
+                predictions: 7
+            })
+        ),
+        "{e:?}"
+    );
     let mut stranger = samples[..1].to_vec();
     stranger[0].token = "not-a-token".into();
-    let e = export_mcap(&bad, &stranger, &predictions[..1], &source).err().map(|e| e.to_string()).unwrap_or_default();
+    let e = export_mcap(&bad, &stranger, &predictions[..1], &source)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
     assert!(e.contains("not-a-token"), "{e}");
     assert!(!bad.exists());
 }

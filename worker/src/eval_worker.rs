@@ -106,7 +106,16 @@ fn predict_frames(
         let (mut preds, mut states) =
             model.predict(&input, std::slice::from_ref(&state), &opts).map_err(|e| format!("{}: {e}", sample.token))?;
         state = states.pop().ok_or("the model returned no state")?;
-        let line = PredictionLine { token: sample.token.clone(), prediction: preds.pop().ok_or("the model returned no prediction")? };
+        let prediction = preds.pop().ok_or("the model returned no prediction")?;
+        if let Some(what) = prediction.first_non_finite() {
+            return Err(format!(
+                "sample {} (scene {}): the prediction has a non-finite value in {what}; the checkpoint {} has diverged weights",
+                sample.token,
+                sample.scene_name,
+                plan.checkpoint.display()
+            ));
+        }
+        let line = PredictionLine { token: sample.token.clone(), prediction };
         serde_json::to_writer(&mut out, &line).map_err(|e| e.to_string())?;
         out.write_all(b"\n").map_err(|e| format!("{}: {e}", tmp.display()))?;
         progress(k + 1, frames.len());
@@ -136,7 +145,7 @@ pub fn read_predictions(plan: &EvalPlan) -> Result<std::collections::HashMap<Str
 /// Runs an evaluation worker (`momad worker --eval PLAN`); returns its exit code.
 pub fn main_eval(args: &WorkerArgs, plan_file: &Path) -> ExitCode {
     let rank = args.rank;
-    let (cfg, _, anchors) = match crate::process::setup(args) {
+    let (cfg, anchors) = match crate::process::read_inputs(&args.run_dir) {
         Ok(x) => x,
         Err(e) => {
             tracing::error!(rank, "{e}");

@@ -9,6 +9,7 @@ pub mod checkpoint;
 pub mod collective;
 pub mod config;
 pub mod control;
+pub mod eval_worker;
 pub mod momad_workload;
 pub mod optim;
 pub mod params;

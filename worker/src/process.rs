@@ -84,8 +84,7 @@ pub fn build_model(
 }
 
 pub(crate) fn setup(args: &WorkerArgs) -> Result<(WorkerConfig, ShardPlan, Option<AnchorSet>), String> {
-    let cfg: WorkerConfig =
-        checkpoint::read_json(&args.run_dir.join(WORKER_CONFIG_FILE)).map_err(|e| e.to_string())?;
+    let (cfg, anchors) = read_inputs(&args.run_dir)?;
     let plan = ShardPlan::load(&args.run_dir).map_err(|e| e.to_string())?;
     if plan.world_size != args.world_size {
         return Err(format!(
@@ -93,7 +92,17 @@ pub(crate) fn setup(args: &WorkerArgs) -> Result<(WorkerConfig, ShardPlan, Optio
             plan.world_size, args.world_size
         ));
     }
-    let anchors_path = args.run_dir.join(ANCHORS_FILE);
+    Ok((cfg, plan, anchors))
+}
+
+/// Reads the run directory's `worker.json` and, when present, `anchors.json`.
+///
+/// # Errors
+/// A missing or malformed file, naming it.
+pub fn read_inputs(run_dir: &Path) -> Result<(WorkerConfig, Option<AnchorSet>), String> {
+    let cfg: WorkerConfig =
+        checkpoint::read_json(&run_dir.join(WORKER_CONFIG_FILE)).map_err(|e| e.to_string())?;
+    let anchors_path = run_dir.join(ANCHORS_FILE);
     let anchors = if anchors_path.exists() {
         Some(
             AnchorSet::read(&anchors_path)
@@ -102,7 +111,7 @@ pub(crate) fn setup(args: &WorkerArgs) -> Result<(WorkerConfig, ShardPlan, Optio
     } else {
         None
     };
-    Ok((cfg, plan, anchors))
+    Ok((cfg, anchors))
 }
 
 /// Runs a worker to the end; returns its exit code.

@@ -234,6 +234,15 @@ impl ArcPath {
         self.segs[self.seg_index(s.clamp(0.0, self.length))].kappa
     }
 
+    /// Arc length where the segment containing `s` ends.
+    pub fn segment_end(&self, s: f64) -> f64 {
+        if self.segs.is_empty() {
+            return 0.0;
+        }
+        let i = self.seg_index(s.clamp(0.0, self.length));
+        self.starts[i] + self.segs[i].len
+    }
+
     /// Start pose (exactly the first segment's start).
     pub fn start(&self) -> Pose2 {
         self.segs.first().map(|s| s.start).unwrap_or(Pose2 {

@@ -174,7 +174,9 @@ impl Spawner<'_> {
                     self.rng.random_range(5.0..35.0) + v * super::scenario::WARMUP_S * 0.85;
                 let mut route = vec![target, turn];
                 let mut lane = target;
-                let mut avail = stop - 2.0;
+                // Room to stop before the line from the initial speed.
+                let margin = 4.0 + v * v / 4.0;
+                let mut avail = stop - margin;
                 let mut hops = 0;
                 while need > avail {
                     need -= avail.max(0.0);
@@ -192,8 +194,8 @@ impl Spawner<'_> {
                     lane = before;
                     avail = town.lanes[before]
                         .stop
-                        .map_or(town.lanes[before].center.length(), |st| st.s - 1.0)
-                        - 2.0;
+                        .map_or(town.lanes[before].center.length(), |st| st.s)
+                        - margin;
                     hops += 1;
                 }
                 let s = (avail - need).max(2.0);

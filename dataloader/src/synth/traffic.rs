@@ -231,12 +231,31 @@ impl Vehicle {
         town.lane_pose(self.route[i], local, self.lateral_at(town, i, local))
     }
 
-    fn advance(&mut self, town: &Town) {
-        while self.cur + 1 < self.route.len()
-            && self.s > town.lanes[self.route[self.cur]].center.length()
-        {
-            self.s -= town.lanes[self.route[self.cur]].center.length();
-            self.cur += 1;
+    /// Moves `ground` metres along the vehicle's own (offset) path. On an arc of curvature κ a
+    /// path offset by d is (1 − κ·d) times as long as the centreline, so the centreline arc length
+    /// advances by `ground / (1 − κ·d)`, piece by piece.
+    fn drive(&mut self, town: &Town, mut ground: f64) {
+        for _ in 0..64 {
+            let lane = &town.lanes[self.route[self.cur]];
+            let len = lane.center.length();
+            let factor = (1.0
+                - lane.center.curvature_at(self.s) * self.lateral_at(town, self.cur, self.s))
+            .clamp(0.5, 2.0);
+            // Stay on one constant-curvature stretch per pass.
+            let seg_end = lane.center.segment_end(self.s).min(len);
+            let to_end = (seg_end - self.s).max(0.0) * factor;
+            if ground <= to_end || (self.cur + 1 >= self.route.len() && seg_end >= len) {
+                self.s += ground / factor;
+                return;
+            }
+            ground -= to_end;
+            self.s = seg_end;
+            if seg_end >= len - 1e-12 && self.cur + 1 < self.route.len() {
+                self.s -= len;
+                self.cur += 1;
+            } else {
+                self.s += 1e-9;
+            }
         }
     }
 }
@@ -544,9 +563,9 @@ impl Sim<'_> {
                 } else {
                     SIM_DT
                 };
-                v.s += (v.v * tau + 0.5 * a * tau * tau).max(0.0);
+                let ground = (v.v * tau + 0.5 * a * tau * tau).max(0.0);
+                v.drive(town, ground);
                 v.v = (v.v + a * SIM_DT).max(0.0);
-                v.advance(town);
             }
             v.extend(town);
         }

@@ -3,6 +3,10 @@
 
 mod bench;
 mod data;
+mod eval;
+mod pipeline;
+mod report;
+mod sweep;
 mod train;
 
 use std::process::ExitCode;
@@ -29,6 +33,15 @@ enum Command {
     Data(data::DataCommand),
     /// Train with data-parallel worker processes (stage 1 or 2, from the config).
     Train(train::TrainArgs),
+    /// Evaluate a trained run on the validation and Turning splits; writes the report.
+    Eval(eval::EvalArgs),
+    /// Stage 1, then stage-2 runs from it, each evaluated, and a comparison (resumable).
+    Pipeline(pipeline::PipelineArgs),
+    /// Run every point of a sweep file (resumable) and summarise it.
+    Sweep(sweep::SweepArgs),
+    /// Reports: compare evaluated runs side by side.
+    #[command(subcommand)]
+    Report(report::ReportCommand),
     /// Benchmarks (loader, model, all-reduce, training step).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -56,6 +69,9 @@ enum Command {
         /// Stop after this many steps (with a checkpoint).
         #[arg(long)]
         stop_after: Option<u64>,
+        /// Run an evaluation plan (`<run>/eval/plan.json`) instead of training.
+        #[arg(long)]
+        eval: Option<std::path::PathBuf>,
     },
 }
 
@@ -129,6 +145,10 @@ fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Data(cmd) => data::run(cmd),
         Command::Train(args) => train::run(args),
+        Command::Eval(args) => eval::run(args),
+        Command::Pipeline(args) => pipeline::run(args),
+        Command::Sweep(args) => sweep::run(args),
+        Command::Report(cmd) => report::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),
         Command::Model(ModelCommand::Info { preset }) => {
             let cfg = model_preset(&preset)?;
@@ -142,15 +162,20 @@ fn run(cli: Cli) -> Result<(), CliError> {
             job_id,
             resume,
             stop_after,
+            eval,
         } => {
-            let code = momad_worker::process::main(&momad_worker::process::WorkerArgs {
+            let args = momad_worker::process::WorkerArgs {
                 run_dir,
                 rank,
                 world_size,
                 job_id,
                 resume,
                 stop_after,
-            });
+            };
+            let code = match eval {
+                Some(plan) => momad_worker::eval_worker::main_eval(&args, &plan),
+                None => momad_worker::process::main(&args),
+            };
             if code == std::process::ExitCode::SUCCESS {
                 Ok(())
             } else {

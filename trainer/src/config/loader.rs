@@ -227,8 +227,9 @@ fn check_file(path: &Path, text: &str) -> Result<toml::Table, ConfigError> {
         line: e.span().map(|s| line_of(text, s.start)).unwrap_or(1),
         message: e.message().to_string(),
     })?;
-    let has_preset =
-        matches!(table.get("model"), Some(toml::Value::Table(m)) if m.contains_key("preset"));
+    let has_preset = ["model", "planner"].iter().any(
+        |sec| matches!(table.get(*sec), Some(toml::Value::Table(m)) if m.contains_key("preset")),
+    );
     if has_preset {
         // The preset expands into keys the file does not spell out, so check the expanded table.
         typed(&table).map_err(|message| ConfigError::Key {
@@ -264,25 +265,30 @@ fn typed(t: &toml::Table) -> Result<JobConfig, String> {
         .map_err(|e| describe(&e.path().to_string(), e.inner().message()))
 }
 
-/// `model.preset = "tiny" | "paper"` starts the model section from that preset's numbers; the
-/// other keys of the section override them.
+/// `model.preset` and `planner.preset` (`"tiny" | "paper"`) start their section from that
+/// preset's numbers; the other keys of the section override them.
 fn expand_presets(t: &toml::Table) -> Result<toml::Table, String> {
     let mut t = t.clone();
-    let Some(toml::Value::Table(model)) = t.get_mut("model") else {
-        return Ok(t);
-    };
-    let Some(p) = model.remove("preset") else {
-        return Ok(t);
-    };
-    let preset: momad_model::Preset = p
-        .clone()
-        .try_into()
-        .map_err(|_| format!("`model.preset` cannot be `{p}`; allowed values: tiny, paper"))?;
-    let base = toml::Table::try_from(momad_model::ModelConfig::preset(preset))
+    for section in ["model", "planner"] {
+        let Some(toml::Value::Table(table)) = t.get_mut(section) else {
+            continue;
+        };
+        let Some(p) = table.remove("preset") else {
+            continue;
+        };
+        let preset: momad_model::Preset = p.clone().try_into().map_err(|_| {
+            format!("`{section}.preset` cannot be `{p}`; allowed values: tiny, paper")
+        })?;
+        let base = if section == "model" {
+            toml::Table::try_from(momad_model::ModelConfig::preset(preset))
+        } else {
+            toml::Table::try_from(momad_model::PlannerConfig::preset(preset))
+        }
         .map_err(|e| e.to_string())?;
-    let mut merged = base;
-    merge(&mut merged, std::mem::take(model));
-    *model = merged;
+        let mut merged = base;
+        merge(&mut merged, std::mem::take(table));
+        *table = merged;
+    }
     Ok(t)
 }
 

@@ -33,8 +33,8 @@ use mcap::records::{MessageHeader, Metadata};
 use mcap::{Compression, WriteOptions};
 use momad_dataloader::classes::{CAMERAS, DetClass, MapClass};
 use momad_dataloader::foxglove::{
-    self, CameraCalibration, Color, CompressedImage, CubePrimitive, FrameTransform, KeyValuePair, LinePrimitive, Point3,
-    Pose, PoseInFrame, PosesInFrame, Quaternion, SceneEntity, SceneEntityDeletion, SceneUpdate, Time, Vector3,
+    self, CameraCalibration, Color, CompressedImage, CubePrimitive, FrameTransform, KeyValuePair, LinePrimitive,
+    Point3, Pose, PoseInFrame, PosesInFrame, Quaternion, SceneEntity, SceneEntityDeletion, SceneUpdate, Time, Vector3,
 };
 use momad_dataloader::sample::Sample;
 use momad_dataloader::source::{FrameSource, SourceError};
@@ -88,7 +88,10 @@ pub struct ExportOptions {
 
 impl Default for ExportOptions {
     fn default() -> Self {
-        Self { box_score_threshold: 0.0, map_score_threshold: 0.0 }
+        Self {
+            box_score_threshold: 0.0,
+            map_score_threshold: 0.0,
+        }
     }
 }
 
@@ -225,15 +228,29 @@ fn score_color(t: f64) -> Color {
 }
 
 fn kv(key: &str, value: impl ToString) -> KeyValuePair {
-    KeyValuePair { key: key.into(), value: value.to_string() }
+    KeyValuePair {
+        key: key.into(),
+        value: value.to_string(),
+    }
 }
 
 fn identity() -> Pose {
-    Pose { position: Vector3 { x: 0.0, y: 0.0, z: 0.0 }, orientation: Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 } }
+    Pose {
+        position: Vector3 { x: 0.0, y: 0.0, z: 0.0 },
+        orientation: Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        },
+    }
 }
 
 fn yaw_pose(x: f64, y: f64, z: f64, yaw: f64) -> Pose {
-    Pose { position: Vector3 { x, y, z }, orientation: Quaternion::from_glam(DQuat::from_rotation_z(yaw)) }
+    Pose {
+        position: Vector3 { x, y, z },
+        orientation: Quaternion::from_glam(DQuat::from_rotation_z(yaw)),
+    }
 }
 
 fn finite(values: impl IntoIterator<Item = f32>) -> bool {
@@ -288,7 +305,10 @@ struct Export<'a> {
 
 impl<'a> Export<'a> {
     fn new(path: &'a Path) -> Result<Self, ExportError> {
-        let file = File::create(path).map_err(|source| ExportError::Io { path: path.to_path_buf(), source })?;
+        let file = File::create(path).map_err(|source| ExportError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let w = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .compression_threads(0)
@@ -296,17 +316,35 @@ impl<'a> Export<'a> {
             .profile("")
             .library(concat!("momad/", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
-            .map_err(|source| ExportError::Mcap { path: path.to_path_buf(), source })?;
-        Ok(Self { w, path, channels: BTreeMap::new(), counts: BTreeMap::new(), seq: 0 })
+            .map_err(|source| ExportError::Mcap {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        Ok(Self {
+            w,
+            path,
+            channels: BTreeMap::new(),
+            counts: BTreeMap::new(),
+            seq: 0,
+        })
     }
 
     fn mcap_err(&self, source: mcap::McapError) -> ExportError {
-        ExportError::Mcap { path: self.path.to_path_buf(), source }
+        ExportError::Mcap {
+            path: self.path.to_path_buf(),
+            source,
+        }
     }
 
     fn channel(&mut self, schema: &str, topic: &str) -> Result<(), ExportError> {
-        let sid = self.w.add_schema(schema, "jsonschema", &foxglove::schema(schema)).map_err(|e| self.mcap_err(e))?;
-        let cid = self.w.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(|e| self.mcap_err(e))?;
+        let sid = self
+            .w
+            .add_schema(schema, "jsonschema", &foxglove::schema(schema))
+            .map_err(|e| self.mcap_err(e))?;
+        let cid = self
+            .w
+            .add_channel(sid, topic, "json", &BTreeMap::new())
+            .map_err(|e| self.mcap_err(e))?;
         self.channels.insert(topic.to_string(), cid);
         self.counts.insert(topic.to_string(), 0);
         Ok(())
@@ -320,8 +358,15 @@ impl<'a> Export<'a> {
         })?;
         let channel_id = self.channels.get(topic).copied().unwrap_or_default();
         let t = log_us.max(0) as u64 * 1000;
-        let header = MessageHeader { channel_id, sequence: self.seq, log_time: t, publish_time: t };
-        self.w.write_to_known_channel(&header, &data).map_err(|e| self.mcap_err(e))?;
+        let header = MessageHeader {
+            channel_id,
+            sequence: self.seq,
+            log_time: t,
+            publish_time: t,
+        };
+        self.w
+            .write_to_known_channel(&header, &data)
+            .map_err(|e| self.mcap_err(e))?;
         self.seq += 1;
         *self.counts.entry(topic.to_string()).or_default() += 1;
         Ok(())
@@ -329,7 +374,10 @@ impl<'a> Export<'a> {
 
     fn scene_update(&mut self, topic: &str, s: &Sample, entities: Vec<SceneEntity>) -> Result<(), ExportError> {
         let t = Time::from_us(s.timestamp_us);
-        let msg = SceneUpdate { deletions: vec![SceneEntityDeletion::all(t).to_value()], entities };
+        let msg = SceneUpdate {
+            deletions: vec![SceneEntityDeletion::all(t).to_value()],
+            entities,
+        };
         self.write(topic, s.timestamp_us, &msg)
     }
 }
@@ -346,21 +394,37 @@ pub fn export_mcap_with(
     opts: &ExportOptions,
 ) -> Result<ExportSummary, ExportError> {
     if samples.len() != predictions.len() {
-        return Err(ExportError::Length { samples: samples.len(), predictions: predictions.len() });
+        return Err(ExportError::Length {
+            samples: samples.len(),
+            predictions: predictions.len(),
+        });
     }
     if samples.is_empty() {
         return Err(ExportError::Empty);
     }
-    let index: BTreeMap<&str, usize> = source.samples().iter().enumerate().map(|(i, s)| (s.token.as_str(), i)).collect();
+    let index: BTreeMap<&str, usize> = source
+        .samples()
+        .iter()
+        .enumerate()
+        .map(|(i, s)| (s.token.as_str(), i))
+        .collect();
     let mut source_index = Vec::with_capacity(samples.len());
     for s in samples {
         match index.get(s.token.as_str()) {
             Some(&i) => source_index.push(i),
-            None => return Err(ExportError::UnknownSample { token: s.token.clone(), source_name: source.describe() }),
+            None => {
+                return Err(ExportError::UnknownSample {
+                    token: s.token.clone(),
+                    source_name: source.describe(),
+                });
+            }
         }
     }
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|source| ExportError::Io { path: parent.to_path_buf(), source })?;
+        std::fs::create_dir_all(parent).map_err(|source| ExportError::Io {
+            path: parent.to_path_buf(),
+            source,
+        })?;
     }
     let mut tmp_name = out.file_name().map(|n| n.to_os_string()).unwrap_or_default();
     tmp_name.push(".tmp");
@@ -373,7 +437,10 @@ pub fn export_mcap_with(
             return Err(e);
         }
     };
-    std::fs::rename(&tmp, out).map_err(|source| ExportError::Io { path: out.to_path_buf(), source })?;
+    std::fs::rename(&tmp, out).map_err(|source| ExportError::Io {
+        path: out.to_path_buf(),
+        source,
+    })?;
     summary.path = out.to_path_buf();
     summary.bytes = std::fs::metadata(out).map(|m| m.len()).unwrap_or(0);
     Ok(summary)
@@ -394,7 +461,14 @@ fn write_file(
         x.channel("foxglove.CompressedImage", &topics::image(cam))?;
         x.channel("foxglove.CameraCalibration", &topics::camera_info(cam))?;
     }
-    for topic in [topics::GT_BOXES, topics::DETECTIONS, topics::MOTION, topics::MAP_GT, topics::MAP_PRED, topics::CANDIDATES] {
+    for topic in [
+        topics::GT_BOXES,
+        topics::DETECTIONS,
+        topics::MOTION,
+        topics::MAP_GT,
+        topics::MAP_PRED,
+        topics::CANDIDATES,
+    ] {
         x.channel("foxglove.SceneUpdate", topic)?;
     }
     x.channel("foxglove.PosesInFrame", topics::SELECTED)?;
@@ -431,10 +505,22 @@ fn write_file(
             rotation: ego.orientation,
         };
         x.write(topics::TF, t_us, &tf)?;
-        x.write(topics::POSE, t_us, &PoseInFrame { timestamp: t, frame_id: "map".into(), pose: ego })?;
+        x.write(
+            topics::POSE,
+            t_us,
+            &PoseInFrame {
+                timestamp: t,
+                frame_id: "map".into(),
+                pose: ego,
+            },
+        )?;
 
         for (ci, cam) in s.cameras.iter().enumerate() {
-            let channel = if CAMERAS.contains(&cam.channel.as_str()) { cam.channel.as_str() } else { continue };
+            let channel = if CAMERAS.contains(&cam.channel.as_str()) {
+                cam.channel.as_str()
+            } else {
+                continue;
+            };
             let bytes = source.jpeg(source_index[k], ci).map_err(|source| ExportError::Image {
                 token: s.token.clone(),
                 camera: cam.channel.clone(),
@@ -456,10 +542,13 @@ fn write_file(
                 height: cam.height,
                 distortion_model: String::new(),
                 D: Vec::new(),
-                K: [k3[0][0], k3[0][1], k3[0][2], k3[1][0], k3[1][1], k3[1][2], k3[2][0], k3[2][1], k3[2][2]],
+                K: [
+                    k3[0][0], k3[0][1], k3[0][2], k3[1][0], k3[1][1], k3[1][2], k3[2][0], k3[2][1], k3[2][2],
+                ],
                 R: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
                 P: [
-                    k3[0][0], k3[0][1], k3[0][2], 0.0, k3[1][0], k3[1][1], k3[1][2], 0.0, k3[2][0], k3[2][1], k3[2][2], 0.0,
+                    k3[0][0], k3[0][1], k3[0][2], 0.0, k3[1][0], k3[1][1], k3[1][2], 0.0, k3[2][0], k3[2][1], k3[2][2],
+                    0.0,
                 ],
             };
             x.write(&topics::camera_info(channel), t_us, &info)?;
@@ -478,7 +567,11 @@ fn write_file(
                 let c = b.label.map_or(color(0.6, 0.6, 0.6, 1.0), |l| det_color(l.index()));
                 e.cubes.push(CubePrimitive {
                     pose: yaw_pose(b.center[0], b.center[1], b.center[2], f64::from(b.yaw)),
-                    size: Vector3 { x: f64::from(b.size_lwh[0]), y: f64::from(b.size_lwh[1]), z: f64::from(b.size_lwh[2]) },
+                    size: Vector3 {
+                        x: f64::from(b.size_lwh[0]),
+                        y: f64::from(b.size_lwh[1]),
+                        z: f64::from(b.size_lwh[2]),
+                    },
                     color: Color { a: 0.35, ..c },
                 });
                 e
@@ -492,7 +585,11 @@ fn write_file(
             .map(|(i, m)| {
                 let mut e = entity(format!("map-gt-{i}"));
                 e.metadata = vec![kv("class", m.class.name())];
-                e.lines.push(line_strip(path_points(None, &m.points, ground), map_color(m.class.index()), 0.15));
+                e.lines.push(line_strip(
+                    path_points(None, &m.points, ground),
+                    map_color(m.class.index()),
+                    0.15,
+                ));
                 e
             })
             .collect();
@@ -505,7 +602,13 @@ fn write_file(
             if b.score < opts.box_score_threshold {
                 continue;
             }
-            let box_ok = finite(b.center.into_iter().chain(b.size_lwh).chain([b.yaw, b.score]).chain(b.velocity));
+            let box_ok = finite(
+                b.center
+                    .into_iter()
+                    .chain(b.size_lwh)
+                    .chain([b.yaw, b.score])
+                    .chain(b.velocity),
+            );
             if !box_ok {
                 skipped += 1;
                 continue;
@@ -518,9 +621,21 @@ fn write_file(
                 kv("velocity", format!("{:.2},{:.2}", b.velocity[0], b.velocity[1])),
             ];
             e.cubes.push(CubePrimitive {
-                pose: yaw_pose(f64::from(b.center[0]), f64::from(b.center[1]), f64::from(b.center[2]), f64::from(b.yaw)),
-                size: Vector3 { x: f64::from(b.size_lwh[0]), y: f64::from(b.size_lwh[1]), z: f64::from(b.size_lwh[2]) },
-                color: Color { a: 0.25 + 0.6 * f64::from(b.score.clamp(0.0, 1.0)), ..det_color(b.label) },
+                pose: yaw_pose(
+                    f64::from(b.center[0]),
+                    f64::from(b.center[1]),
+                    f64::from(b.center[2]),
+                    f64::from(b.yaw),
+                ),
+                size: Vector3 {
+                    x: f64::from(b.size_lwh[0]),
+                    y: f64::from(b.size_lwh[1]),
+                    z: f64::from(b.size_lwh[2]),
+                },
+                color: Color {
+                    a: 0.25 + 0.6 * f64::from(b.score.clamp(0.0, 1.0)),
+                    ..det_color(b.label)
+                },
             });
             detections.push(e);
             let Some(f) = &b.motion else { continue };
@@ -535,8 +650,19 @@ fn write_file(
                     continue;
                 }
                 let top = score >= best;
-                let c = Color { a: if top { 0.95 } else { 0.2 + 0.5 * f64::from(score.clamp(0.0, 1.0)) }, ..det_color(b.label) };
-                m.lines.push(line_strip(path_points(start, pts, f64::from(b.center[2])), c, if top { 0.12 } else { 0.06 }));
+                let c = Color {
+                    a: if top {
+                        0.95
+                    } else {
+                        0.2 + 0.5 * f64::from(score.clamp(0.0, 1.0))
+                    },
+                    ..det_color(b.label)
+                };
+                m.lines.push(line_strip(
+                    path_points(start, pts, f64::from(b.center[2])),
+                    c,
+                    if top { 0.12 } else { 0.06 },
+                ));
             }
             if !m.lines.is_empty() {
                 motion.push(m);
@@ -555,7 +681,10 @@ fn write_file(
             }
             let mut e = entity(format!("map-pred-{i}"));
             e.metadata = vec![kv("class", map_name(m.label)), kv("score", format!("{:.3}", m.score))];
-            let c = Color { a: 0.25 + 0.7 * f64::from(m.score.clamp(0.0, 1.0)), ..map_color(m.label) };
+            let c = Color {
+                a: 0.25 + 0.7 * f64::from(m.score.clamp(0.0, 1.0)),
+                ..map_color(m.label)
+            };
             e.lines.push(line_strip(path_points(None, &m.points, ground), c, 0.1));
             map_pred.push(e);
         }
@@ -568,14 +697,26 @@ fn write_file(
         };
         x.scene_update(topics::CANDIDATES, s, candidates)?;
         if let Some(poses) = selected {
-            x.write(topics::SELECTED, t_us, &PosesInFrame { timestamp: t, frame_id: LIDAR_FRAME.into(), poses })?;
+            x.write(
+                topics::SELECTED,
+                t_us,
+                &PosesInFrame {
+                    timestamp: t,
+                    frame_id: LIDAR_FRAME.into(),
+                    poses,
+                },
+            )?;
         }
         let gt_future = s.ego_future.positions();
         let valid = s.ego_future.valid_prefix();
         x.write(
             topics::GT_PLAN,
             t_us,
-            &PosesInFrame { timestamp: t, frame_id: LIDAR_FRAME.into(), poses: path_poses(&gt_future[..valid], ground) },
+            &PosesInFrame {
+                timestamp: t,
+                frame_id: LIDAR_FRAME.into(),
+                poses: path_poses(&gt_future[..valid], ground),
+            },
         )?;
     }
     let meta = Metadata {
@@ -601,18 +742,35 @@ fn write_file(
 
 /// The candidate line strips (coloured by score, min–max over the frame) and the selected plan's
 /// poses (`None` when it is not finite).
-fn plan_markers(plan: &PlanPrediction, t: Time, ground: f64, skipped: &mut usize) -> (Vec<SceneEntity>, Option<Vec<Pose>>) {
+fn plan_markers(
+    plan: &PlanPrediction,
+    t: Time,
+    ground: f64,
+    skipped: &mut usize,
+) -> (Vec<SceneEntity>, Option<Vec<Pose>>) {
     let ok: Vec<bool> = plan
         .candidates
         .iter()
         .enumerate()
         .map(|(i, c)| finite(c.iter().flatten().copied().chain(plan.scores.get(i).copied())))
         .collect();
-    let scores: Vec<f64> = plan.scores.iter().zip(&ok).filter(|(_, ok)| **ok).map(|(&s, _)| f64::from(s)).collect();
-    let (lo, hi) = scores.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &s| (lo.min(s), hi.max(s)));
+    let scores: Vec<f64> = plan
+        .scores
+        .iter()
+        .zip(&ok)
+        .filter(|(_, ok)| **ok)
+        .map(|(&s, _)| f64::from(s))
+        .collect();
+    let (lo, hi) = scores.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &s| {
+        (lo.min(s), hi.max(s))
+    });
     // Candidates are command-major; an unexpected count is shown as modes of command 0.
     let commands = momad_dataloader::classes::Command::COUNT;
-    let modes = if plan.candidates.len().is_multiple_of(commands) { plan.candidates.len() / commands } else { 0 };
+    let modes = if plan.candidates.len().is_multiple_of(commands) {
+        plan.candidates.len() / commands
+    } else {
+        0
+    };
     let mut entities = Vec::new();
     for (i, c) in plan.candidates.iter().enumerate() {
         if !ok[i] {
@@ -630,7 +788,11 @@ fn plan_markers(plan: &PlanPrediction, t: Time, ground: f64, skipped: &mut usize
             kv("selected", i == plan.selected_mode),
         ];
         let thickness = if i == plan.selected_mode { 0.18 } else { 0.08 };
-        e.lines.push(line_strip(path_points(Some([0.0, 0.0]), c, ground), score_color(norm), thickness));
+        e.lines.push(line_strip(
+            path_points(Some([0.0, 0.0]), c, ground),
+            score_color(norm),
+            thickness,
+        ));
         entities.push(e);
     }
     let selected = if finite(plan.trajectory.iter().flatten().copied()) {
@@ -657,7 +819,10 @@ mod tests {
             let q = DQuat::from_xyzw(p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w);
             q.mul_vec3(DVec3::X).y.atan2(q.mul_vec3(DVec3::X).x)
         };
-        assert!((yaw(&poses[0]) - std::f64::consts::FRAC_PI_2).abs() < 1e-12, "origin faces forward (lidar +y)");
+        assert!(
+            (yaw(&poses[0]) - std::f64::consts::FRAC_PI_2).abs() < 1e-12,
+            "origin faces forward (lidar +y)"
+        );
         assert!((yaw(&poses[1]) - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
         assert!(yaw(&poses[2]).abs() < 1e-12, "second segment goes right (+x)");
         assert_eq!(poses[2].position.z, -1.8);
@@ -667,7 +832,9 @@ mod tests {
     fn candidates_are_coloured_by_score_and_non_finite_ones_dropped() {
         let plan = PlanPrediction {
             command: 2,
-            candidates: (0..6).map(|i| vec![[i as f32, 1.0], [i as f32, if i == 4 { f32::NAN } else { 2.0 }]]).collect(),
+            candidates: (0..6)
+                .map(|i| vec![[i as f32, 1.0], [i as f32, if i == 4 { f32::NAN } else { 2.0 }]])
+                .collect(),
             scores: vec![0.1, 0.5, 0.9, 0.3, 0.7, 0.2],
             selected_mode: 2,
             trajectory: vec![[2.0, 1.0], [2.0, 2.0]],
@@ -678,11 +845,21 @@ mod tests {
         let (entities, selected) = plan_markers(&plan, ZERO, 0.0, &mut skipped);
         assert_eq!(skipped, 1);
         assert_eq!(entities.len(), 5);
-        let best = entities.iter().find(|e| e.id == "candidate-2").map(|e| e.lines[0].color);
-        let worst = entities.iter().find(|e| e.id == "candidate-0").map(|e| e.lines[0].color);
+        let best = entities
+            .iter()
+            .find(|e| e.id == "candidate-2")
+            .map(|e| e.lines[0].color);
+        let worst = entities
+            .iter()
+            .find(|e| e.id == "candidate-0")
+            .map(|e| e.lines[0].color);
         assert_eq!(best, Some(score_color(1.0)), "the highest finite score is red");
         assert_eq!(worst, Some(score_color(0.0)), "the lowest is blue");
-        assert!(entities.iter().any(|e| e.metadata.iter().any(|m| m.key == "selected" && m.value == "true")));
+        assert!(
+            entities
+                .iter()
+                .any(|e| e.metadata.iter().any(|m| m.key == "selected" && m.value == "true"))
+        );
         assert_eq!(entities[0].lines[0].points.len(), 3, "lines start at the ego");
         assert_eq!(selected.map(|p| p.len()), Some(3));
     }

@@ -3,5 +3,7 @@
 
 pub mod mcap_export;
 pub mod results;
+pub mod runner;
 
 pub use results::{EvalResults, SplitResults};
+pub use runner::{EvalOptions, Evaluation, evaluate, shard_scenes};

@@ -45,6 +45,8 @@ pub fn table3_row(
         f(
             motion
                 .and_then(|m| m.class(MotionClass::Car))
+                // with no true positive the devkit-style value is its 1.0 fill, not a distance
+                .filter(|c| c.num_tp > 0)
                 .map(|c| c.min_ade),
             2,
         ),

@@ -55,7 +55,9 @@ fn register(path: &Path) -> Option<ChartFont> {
     let bytes = std::fs::read(path).ok()?;
     let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
     plotters::style::register_font(FONT_FAMILY, FontStyle::Normal, bytes).ok()?;
-    Some(ChartFont { path: path.to_path_buf() })
+    Some(ChartFont {
+        path: path.to_path_buf(),
+    })
 }
 
 #[cfg(test)]

@@ -38,17 +38,34 @@ pub fn compare(models: &[(&str, &EvalResults)]) -> String {
         let rows: Vec<(&str, Option<&SplitResults>)> = models.iter().map(|(l, r)| (*l, r.split(split))).collect();
         let samples: Vec<String> = rows
             .iter()
-            .map(|(l, s)| format!("{l}: {}", s.map(|s| format!("{} samples", s.samples)).unwrap_or_else(|| "not evaluated".into())))
+            .map(|(l, s)| {
+                format!(
+                    "{l}: {}",
+                    s.map(|s| format!("{} samples", s.samples))
+                        .unwrap_or_else(|| "not evaluated".into())
+                )
+            })
             .collect();
         let _ = writeln!(out, "### Split `{split}` ({})\n", samples.join(", "));
         for (protocol, tpc) in COMPARISON_TABLES {
             let _ = writeln!(out, "**Planning, {} · {}**\n", protocol_label(protocol), tpc_label(tpc));
-            let _ = writeln!(out, "{}", planning_table(&rows, protocol, tpc, &TABLE1_HORIZONS_S, true));
+            let _ = writeln!(
+                out,
+                "{}",
+                planning_table(&rows, protocol, tpc, &TABLE1_HORIZONS_S, true)
+            );
         }
-        let long = rows.iter().any(|(_, s)| s.and_then(|s| s.planning.as_ref()).is_some_and(|p| p.horizons() >= 6));
+        let long = rows
+            .iter()
+            .any(|(_, s)| s.and_then(|s| s.planning.as_ref()).is_some_and(|p| p.horizons() >= 6));
         if long {
             for (protocol, tpc) in COMPARISON_TABLES {
-                let _ = writeln!(out, "**Long horizon, {} · {}**\n", protocol_label(protocol), tpc_label(tpc));
+                let _ = writeln!(
+                    out,
+                    "**Long horizon, {} · {}**\n",
+                    protocol_label(protocol),
+                    tpc_label(tpc)
+                );
                 let _ = writeln!(out, "{}", planning_table(&rows, protocol, tpc, &LONG_HORIZONS_S, false));
             }
         }
@@ -98,7 +115,8 @@ fn planning_table(
     }
     if let [(a_label, a), (b_label, b)] = rows {
         let values = |s: &Option<&SplitResults>| {
-            s.and_then(|s| s.planning.as_ref()).map(|p| planning_values(p, protocol, tpc, horizons, with_avg))
+            s.and_then(|s| s.planning.as_ref())
+                .map(|p| planning_values(p, protocol, tpc, horizons, with_avg))
         };
         let cells: Vec<String> = match (values(a), values(b)) {
             (Some(va), Some(vb)) => va
@@ -127,11 +145,20 @@ mod tests {
         let mut b = results("momad", 6, 0.8);
         b.splits.retain(|s| s.split == "val");
         let md = compare(&[("SparseDrive", &a), ("MomAD", &b)]);
-        assert!(md.contains("### Split `val` (SparseDrive: 40 samples, MomAD: 40 samples)"), "{md}");
-        assert!(md.contains("### Split `turning` (SparseDrive: 40 samples, MomAD: not evaluated)"), "{md}");
+        assert!(
+            md.contains("### Split `val` (SparseDrive: 40 samples, MomAD: 40 samples)"),
+            "{md}"
+        );
+        assert!(
+            md.contains("### Split `turning` (SparseDrive: 40 samples, MomAD: not evaluated)"),
+            "{md}"
+        );
         assert_eq!(md.matches("**Planning, VAD running mean · TPC paper**").count(), 2);
         assert_eq!(md.matches("**Planning, UniAD per-horizon † · TPC paper**").count(), 2);
-        assert_eq!(md.matches("**Planning, VAD running mean · TPC released code**").count(), 2);
+        assert_eq!(
+            md.matches("**Planning, VAD running mean · TPC released code**").count(),
+            2
+        );
         assert!(!md.contains("Long horizon"));
         // L2 at 1 s (running mean): 0.15 for SparseDrive, 0.12 for MomAD → Δ −0.03.
         assert!(md.contains("| SparseDrive | 0.15 |"), "{md}");
@@ -155,7 +182,10 @@ mod tests {
         let c = results("momad-ns0", 12, 0.95);
         let md = compare(&[("A", &a), ("B", &b), ("C", &c)]);
         assert_eq!(md.matches("**Long horizon, VAD running mean · TPC paper**").count(), 2);
-        assert!(md.contains("| Method | L2 (m) 4s | L2 (m) 5s | L2 (m) 6s | Col. (%) 4s |"), "{md}");
+        assert!(
+            md.contains("| Method | L2 (m) 4s | L2 (m) 5s | L2 (m) 6s | Col. (%) 4s |"),
+            "{md}"
+        );
         assert!(!md.contains("| Δ"), "no Δ row with three models");
         assert_eq!(compare(&[]), "");
     }

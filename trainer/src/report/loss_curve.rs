@@ -58,7 +58,10 @@ impl LossCurve {
                 malformed_lines += 1;
                 continue;
             };
-            let loss = obj.get("loss").and_then(serde_json::Value::as_f64).filter(|v| v.is_finite());
+            let loss = obj
+                .get("loss")
+                .and_then(serde_json::Value::as_f64)
+                .filter(|v| v.is_finite());
             let skipped = obj.get("skipped").and_then(serde_json::Value::as_bool).unwrap_or(false);
             let mut groups: BTreeMap<String, f64> = BTreeMap::new();
             for (key, value) in &obj {
@@ -69,9 +72,20 @@ impl LossCurve {
                     *groups.entry(term_group(key).to_string()).or_insert(0.0) += v;
                 }
             }
-            by_step.insert(step, LossPoint { step, loss, skipped, groups });
+            by_step.insert(
+                step,
+                LossPoint {
+                    step,
+                    loss,
+                    skipped,
+                    groups,
+                },
+            );
         }
-        Self { points: by_step.into_values().collect(), malformed_lines }
+        Self {
+            points: by_step.into_values().collect(),
+            malformed_lines,
+        }
     }
 
     /// Reads `path`; a missing file is an empty curve.
@@ -82,7 +96,10 @@ impl LossCurve {
         match std::fs::read_to_string(path) {
             Ok(text) => Ok(Self::parse(&text)),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Self::default()),
-            Err(source) => Err(ReportError::Io { path: path.to_path_buf(), source }),
+            Err(source) => Err(ReportError::Io {
+                path: path.to_path_buf(),
+                source,
+            }),
         }
     }
 

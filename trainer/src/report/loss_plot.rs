@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
+use super::ReportError;
 use super::chart_font::{ChartFont, FONT_FAMILY};
 use super::loss_curve::LossCurve;
-use super::ReportError;
 
 /// Width of the chart (px).
 pub const LOSS_PNG_WIDTH: u32 = 960;
@@ -43,7 +43,10 @@ pub struct LossPlot {
 }
 
 fn plot_err(path: &Path, e: impl std::fmt::Display) -> ReportError {
-    ReportError::Plot { path: path.to_path_buf(), message: e.to_string() }
+    ReportError::Plot {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
 }
 
 /// Draws `curve` into `path` (PNG, [`LOSS_PNG_WIDTH`] × [`LOSS_PNG_HEIGHT`]). With `font` the
@@ -54,34 +57,54 @@ fn plot_err(path: &Path, e: impl std::fmt::Display) -> ReportError {
 /// or encoding fails; [`ReportError::Io`] when the file cannot be written.
 pub fn write_loss_png(curve: &LossCurve, path: &Path, font: Option<&ChartFont>) -> Result<LossPlot, ReportError> {
     let png = render_loss_png(curve, path, font.is_some())?;
-    std::fs::write(path, &png.0).map_err(|source| ReportError::Io { path: path.to_path_buf(), source })?;
+    std::fs::write(path, &png.0).map_err(|source| ReportError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     Ok(png.1)
 }
 
 /// Renders the PNG bytes (see [`write_loss_png`]); `path` only names the chart in errors and in
 /// the returned [`LossPlot`].
 fn render_loss_png(curve: &LossCurve, path: &Path, text: bool) -> Result<(Vec<u8>, LossPlot), ReportError> {
-    let total: Vec<(f64, f64)> = curve.points.iter().filter_map(|p| p.loss.map(|l| (p.step as f64, l))).collect();
+    let total: Vec<(f64, f64)> = curve
+        .points
+        .iter()
+        .filter_map(|p| p.loss.map(|l| (p.step as f64, l)))
+        .collect();
     if total.is_empty() {
-        return Err(ReportError::EmptyCurve { path: path.to_path_buf() });
+        return Err(ReportError::EmptyCurve {
+            path: path.to_path_buf(),
+        });
     }
     let groups = curve.group_names();
     let series: Vec<(String, Vec<(f64, f64)>)> = groups
         .iter()
         .map(|g| {
-            let pts = curve.points.iter().filter_map(|p| p.groups.get(g).map(|&v| (p.step as f64, v))).collect();
+            let pts = curve
+                .points
+                .iter()
+                .filter_map(|p| p.groups.get(g).map(|&v| (p.step as f64, v)))
+                .collect();
             (g.clone(), pts)
         })
         .collect();
     let skipped = curve.skipped_steps();
 
-    let values = total.iter().chain(series.iter().flat_map(|(_, s)| s.iter())).map(|&(_, v)| v);
+    let values = total
+        .iter()
+        .chain(series.iter().flat_map(|(_, s)| s.iter()))
+        .map(|&(_, v)| v);
     let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
     let pad = if hi > lo { 0.05 * (hi - lo) } else { 1.0 };
     let (y0, y1) = (lo.min(0.0) - pad, hi + pad);
     let steps = curve.points.iter().map(|p| p.step as f64);
     let (x_lo, x_hi) = steps.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| (lo.min(s), hi.max(s)));
-    let (x0, x1) = if x_hi > x_lo { (x_lo, x_hi) } else { (x_lo - 1.0, x_hi + 1.0) };
+    let (x0, x1) = if x_hi > x_lo {
+        (x_lo, x_hi)
+    } else {
+        (x_lo - 1.0, x_hi + 1.0)
+    };
 
     let (w, h) = (LOSS_PNG_WIDTH, LOSS_PNG_HEIGHT);
     let mut buf = vec![0u8; (w * h * 3) as usize];
@@ -96,7 +119,9 @@ fn render_loss_png(curve: &LossCurve, path: &Path, text: bool) -> Result<(Vec<u8
                 .x_label_area_size(44)
                 .y_label_area_size(64);
         }
-        let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1).map_err(|e| plot_err(path, e))?;
+        let mut chart = builder
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| plot_err(path, e))?;
         let mut mesh = chart.configure_mesh();
         if text {
             mesh.x_desc("step")
@@ -130,10 +155,16 @@ fn render_loss_png(curve: &LossCurve, path: &Path, text: bool) -> Result<(Vec<u8
         if !skipped.is_empty() {
             let marker_y = y0 + 0.5 * pad;
             let drawn = chart
-                .draw_series(skipped.iter().map(|&s| Cross::new((s as f64, marker_y), 5, SKIPPED_COLOR.stroke_width(2))))
+                .draw_series(
+                    skipped
+                        .iter()
+                        .map(|&s| Cross::new((s as f64, marker_y), 5, SKIPPED_COLOR.stroke_width(2))),
+                )
                 .map_err(|e| plot_err(path, e))?;
             if text {
-                drawn.label("skipped step").legend(|(x, y)| Cross::new((x + 9, y), 5, SKIPPED_COLOR.stroke_width(2)));
+                drawn
+                    .label("skipped step")
+                    .legend(|(x, y)| Cross::new((x + 9, y), 5, SKIPPED_COLOR.stroke_width(2)));
             }
         }
         if text {
@@ -153,7 +184,13 @@ fn render_loss_png(curve: &LossCurve, path: &Path, text: bool) -> Result<(Vec<u8
         .ok_or_else(|| plot_err(path, "pixel buffer has the wrong size"))?
         .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
         .map_err(|e| plot_err(path, e))?;
-    let plot = LossPlot { path: path.to_path_buf(), text, points: total.len(), groups, skipped: skipped.len() };
+    let plot = LossPlot {
+        path: path.to_path_buf(),
+        text,
+        points: total.len(),
+        groups,
+        skipped: skipped.len(),
+    };
     Ok((png, plot))
 }
 
@@ -212,7 +249,10 @@ mod tests {
     #[test]
     fn draws_text_with_the_system_font() {
         let Some(font) = ChartFont::system() else {
-            panic!("no system font found (install fonts-dejavu-core or set {})", super::super::chart_font::FONT_ENV);
+            panic!(
+                "no system font found (install fonts-dejavu-core or set {})",
+                super::super::chart_font::FONT_ENV
+            );
         };
         let tmp = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
         let path = tmp.path().join("loss.png");
@@ -223,12 +263,20 @@ mod tests {
         let plain = decode(&plain);
         // Text is black anti-aliased glyphs: many more dark pixels than the text-free chart.
         let dark = |img: &image::RgbImage| img.pixels().filter(|p| p.0.iter().all(|&c| c < 80)).count();
-        assert!(dark(&with_text) > dark(&plain) + 500, "{} vs {}", dark(&with_text), dark(&plain));
+        assert!(
+            dark(&with_text) > dark(&plain) + 500,
+            "{} vs {}",
+            dark(&with_text),
+            dark(&plain)
+        );
     }
 
     #[test]
     fn an_empty_curve_is_an_error() {
         let c = LossCurve::parse(r#"{"step":1,"loss":null,"skipped":true}"#);
-        assert!(matches!(render_loss_png(&c, Path::new("x.png"), false), Err(ReportError::EmptyCurve { .. })));
+        assert!(matches!(
+            render_loss_png(&c, Path::new("x.png"), false),
+            Err(ReportError::EmptyCurve { .. })
+        ));
     }
 }

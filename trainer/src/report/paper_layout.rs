@@ -114,7 +114,11 @@ pub fn planning_values(
     with_avg: bool,
 ) -> Vec<Option<f64>> {
     let mut out = Vec::new();
-    for (series, scale) in [(&planning.l2, 1.0), (&planning.collision, 100.0), (planning.tpc_series(tpc), 1.0)] {
+    for (series, scale) in [
+        (&planning.l2, 1.0),
+        (&planning.collision, 100.0),
+        (planning.tpc_series(tpc), 1.0),
+    ] {
         for &h in horizons_s {
             out.push(series.value(protocol, h).map(|v| v * scale));
         }
@@ -139,7 +143,9 @@ pub(crate) mod tests {
                 l2: (0..steps).map(|k| scale * 0.1 * (k + 1) as f64).collect(),
                 collision: (0..steps).map(|k| (i + k) % 5 == 0).collect(),
                 gt_collision: vec![false; steps],
-                tpc: (0..steps).map(|k| (i > 0 && k + 1 < steps).then(|| scale * 0.05 * (k + 1) as f64)).collect(),
+                tpc: (0..steps)
+                    .map(|k| (i > 0 && k + 1 < steps).then(|| scale * 0.05 * (k + 1) as f64))
+                    .collect(),
                 tpc_released: (0..steps).map(|k| scale * 0.07 * (k + 1) as f64).collect(),
             })
             .collect();
@@ -156,12 +162,19 @@ pub(crate) mod tests {
         assert!(lines[5].starts_with("| UniAD per-horizon † · TPC released code |"));
         // Running-mean L2 at 1 s averages the 0.1 and 0.2 steps; at-horizon takes 0.2.
         assert!(lines[2].contains("| 0.15 |"), "{}", lines[2]);
-        assert!(lines[4].starts_with("| UniAD per-horizon † · TPC paper | 0.20 |"), "{}", lines[4]);
+        assert!(
+            lines[4].starts_with("| UniAD per-horizon † · TPC paper | 0.20 |"),
+            "{}",
+            lines[4]
+        );
         let cols = lines[0].matches('|').count();
         assert!(lines.iter().all(|l| l.matches('|').count() == cols));
         assert_eq!(long_horizon_block(&p), None);
         let long = long_horizon_block(&planning(12, 1.0)).unwrap_or_default();
-        assert!(long.starts_with("| Protocol · TPC | L2 (m) 4s | L2 (m) 5s | L2 (m) 6s |"), "{long}");
+        assert!(
+            long.starts_with("| Protocol · TPC | L2 (m) 4s | L2 (m) 5s | L2 (m) 6s |"),
+            "{long}"
+        );
         assert_eq!(long.lines().count(), 6);
     }
 

@@ -3,11 +3,11 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use super::ReportError;
 use super::chart_font::ChartFont;
 use super::loss_curve::LossCurve;
 use super::loss_plot::{LossPlot, write_loss_png};
 use super::paper_layout::{PLANNING_LEGEND, long_horizon_block, table1_block, table3_block};
-use super::ReportError;
 use crate::config::{self, ResolvedConfig};
 use crate::eval::{EvalResults, SplitResults};
 use crate::run_dir::RunDir;
@@ -48,7 +48,10 @@ pub const KEY_CONFIG_VALUES: [&str; 20] = [
 /// [`ReportError::Io`] when the file cannot be read; [`ReportError::Config`] when it does not load.
 pub fn load_run_config(run_dir: &Path) -> Result<ResolvedConfig, ReportError> {
     let path = RunDir::new(run_dir).config();
-    let text = std::fs::read_to_string(&path).map_err(|source| ReportError::Io { path: path.clone(), source })?;
+    let text = std::fs::read_to_string(&path).map_err(|source| ReportError::Io {
+        path: path.clone(),
+        source,
+    })?;
     config::load_str(&path.display().to_string(), &text, &[]).map_err(|source| ReportError::Config { path, source })
 }
 
@@ -85,7 +88,10 @@ pub fn write_report(run_dir: &Path, results: &EvalResults, config: &ResolvedConf
     };
     let text = render(run_dir, results, config, &curve, &chart);
     let path = run_dir.join(REPORT_FILE);
-    std::fs::write(&path, text).map_err(|source| ReportError::Io { path: path.clone(), source })?;
+    std::fs::write(&path, text).map_err(|source| ReportError::Io {
+        path: path.clone(),
+        source,
+    })?;
     Ok(path)
 }
 
@@ -102,7 +108,10 @@ fn value_text(v: &toml::Value) -> String {
 }
 
 fn render(run_dir: &Path, r: &EvalResults, config: &ResolvedConfig, curve: &LossCurve, chart: &ChartStatus) -> String {
-    let name = run_dir.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| run_dir.display().to_string());
+    let name = run_dir
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_else(|| run_dir.display().to_string());
     let cfg = toml::Value::try_from(&config.config).unwrap_or(toml::Value::Table(toml::Table::new()));
     let mut out = String::new();
     let _ = writeln!(out, "# Run report: {name}\n");
@@ -113,7 +122,11 @@ fn render(run_dir: &Path, r: &EvalResults, config: &ResolvedConfig, curve: &Loss
     let _ = writeln!(out, "| planner variant | {} |", r.variant);
     let _ = writeln!(out, "| planning horizon | {} s |", r.horizon_s);
     let total_steps = config.config.train.steps;
-    let _ = writeln!(out, "| evaluated checkpoint | step {} of {total_steps} |", r.checkpoint_step);
+    let _ = writeln!(
+        out,
+        "| evaluated checkpoint | step {} of {total_steps} |",
+        r.checkpoint_step
+    );
     let (ws, b) = (config.config.train.world_size, config.config.train.batch);
     let _ = writeln!(out, "| workers × batch slots | {ws} × {b} (global batch {}) |", ws * b);
     for key in KEY_CONFIG_VALUES {
@@ -186,7 +199,11 @@ fn render_loss(out: &mut String, curve: &LossCurve, chart: &ChartStatus) {
         );
     }
     if curve.malformed_lines > 0 {
-        let _ = writeln!(out, "\n{} malformed lines of `metrics.jsonl` were ignored.", curve.malformed_lines);
+        let _ = writeln!(
+            out,
+            "\n{} malformed lines of `metrics.jsonl` were ignored.",
+            curve.malformed_lines
+        );
     }
 }
 
@@ -273,7 +290,13 @@ pub(crate) mod tests {
                 thresholds: vec![0.5, 1.0, 1.5],
                 classes: MapClass::ALL
                     .iter()
-                    .map(|&class| MapClassAp { class, num_gts: 3, num_preds: 5, ap_by_threshold: vec![0.5; 3], ap: 0.5 * scale })
+                    .map(|&class| MapClassAp {
+                        class,
+                        num_gts: 3,
+                        num_preds: 5,
+                        ap_by_threshold: vec![0.5; 3],
+                        ap: 0.5 * scale,
+                    })
                     .collect(),
                 mean_ap: 0.55 * scale,
             }),
@@ -305,8 +328,12 @@ pub(crate) mod tests {
     }
 
     fn resolved() -> ResolvedConfig {
-        config::load_str("test.toml", "[train]\nstage = 1\nsteps = 300\nseed = 7\n", &["model.denoise.noise_scale=0.1".into()])
-            .unwrap_or_else(|e| panic!("{e}"))
+        config::load_str(
+            "test.toml",
+            "[train]\nstage = 1\nsteps = 300\nseed = 7\n",
+            &["model.denoise.noise_scale=0.1".into()],
+        )
+        .unwrap_or_else(|e| panic!("{e}"))
     }
 
     #[test]
@@ -317,8 +344,15 @@ pub(crate) mod tests {
         let mut log = String::new();
         for step in 1..=30 {
             let skipped = step == 12;
-            let loss = if skipped { "null".to_string() } else { format!("{}", 20.0 / step as f64) };
-            let _ = writeln!(log, r#"{{"step":{step},"loss":{loss},"skipped":{skipped},"det_loss_box_0":1.0,"map_loss_cls_0":0.5}}"#);
+            let loss = if skipped {
+                "null".to_string()
+            } else {
+                format!("{}", 20.0 / step as f64)
+            };
+            let _ = writeln!(
+                log,
+                r#"{{"step":{step},"loss":{loss},"skipped":{skipped},"det_loss_box_0":1.0,"map_loss_cls_0":0.5}}"#
+            );
         }
         std::fs::write(run.join("metrics.jsonl"), log).unwrap_or_else(|e| panic!("{e}"));
         let r = results("momad", 12, 1.0);
@@ -365,7 +399,10 @@ pub(crate) mod tests {
         }
         write_report(tmp.path(), &r, &resolved()).unwrap_or_else(|e| panic!("{e}"));
         let md = std::fs::read_to_string(tmp.path().join(REPORT_FILE)).unwrap_or_else(|e| panic!("{e}"));
-        assert!(md.contains("No step with a finite loss in `metrics.jsonl`: no loss curve."), "{md}");
+        assert!(
+            md.contains("No step with a finite loss in `metrics.jsonl`: no loss curve."),
+            "{md}"
+        );
         assert!(md.contains("No planning results (stage-1 model)."));
         assert!(!md.contains("Long horizon"));
         assert!(!tmp.path().join(LOSS_PNG_FILE).exists());
@@ -374,8 +411,20 @@ pub(crate) mod tests {
     #[test]
     fn chart_without_font_is_explained() {
         let curve = LossCurve::parse(r#"{"step":1,"loss":2.0,"det_loss_a":1.0}"#);
-        let plot = LossPlot { path: "loss.png".into(), text: false, points: 1, groups: vec!["det".into()], skipped: 0 };
-        let md = render(Path::new("r"), &results("momad", 6, 1.0), &resolved(), &curve, &ChartStatus::Drawn(plot));
+        let plot = LossPlot {
+            path: "loss.png".into(),
+            text: false,
+            points: 1,
+            groups: vec!["det".into()],
+            skipped: 0,
+        };
+        let md = render(
+            Path::new("r"),
+            &results("momad", 6, 1.0),
+            &resolved(),
+            &curve,
+            &ChartStatus::Drawn(plot),
+        );
         assert!(md.contains("No TrueType font was found"), "{md}");
         assert!(md.contains("term groups (det)"));
     }
@@ -387,6 +436,9 @@ pub(crate) mod tests {
         std::fs::write(tmp.path().join("config.toml"), cfg.to_toml()).unwrap_or_else(|e| panic!("{e}"));
         let back = load_run_config(tmp.path()).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(back.config, cfg.config);
-        assert!(matches!(load_run_config(&tmp.path().join("nope")), Err(ReportError::Io { .. })));
+        assert!(matches!(
+            load_run_config(&tmp.path().join("nope")),
+            Err(ReportError::Io { .. })
+        ));
     }
 }

@@ -50,7 +50,10 @@ impl PointState {
             None => PointState::Fresh,
             Some((step, _)) if step < steps => PointState::Interrupted { step },
             Some((step, _)) => match read_eval_results(run_dir) {
-                Some(results) => PointState::Finished { step, results: Box::new(results) },
+                Some(results) => PointState::Finished {
+                    step,
+                    results: Box::new(results),
+                },
                 None => PointState::Trained { step },
             },
         }
@@ -69,7 +72,8 @@ pub(crate) mod tests {
     /// Writes a complete checkpoint of `step` into `run_dir` (as the worker does: a `step-N`
     /// folder with `state.json`).
     pub(crate) fn fake_checkpoint(run_dir: &Path, step: u64) {
-        let dir = momad_worker::checkpoint::checkpoints_dir(run_dir).join(momad_worker::checkpoint::step_dir_name(step));
+        let dir =
+            momad_worker::checkpoint::checkpoints_dir(run_dir).join(momad_worker::checkpoint::step_dir_name(step));
         std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
         std::fs::write(dir.join("state.json"), "{}").unwrap_or_else(|e| panic!("{e}"));
     }
@@ -97,9 +101,19 @@ pub(crate) mod tests {
         let path = eval_results_path(run);
         std::fs::create_dir_all(path.parent().unwrap_or(run)).unwrap_or_else(|e| panic!("{e}"));
         std::fs::write(&path, "{truncated").unwrap_or_else(|e| panic!("{e}"));
-        assert_eq!(PointState::inspect(run, 20), PointState::Trained { step: 20 }, "unreadable results: evaluate again");
+        assert_eq!(
+            PointState::inspect(run, 20),
+            PointState::Trained { step: 20 },
+            "unreadable results: evaluate again"
+        );
         let r = crate::report::run_report::tests::results("momad", 6, 1.0);
         fake_results(run, &r);
-        assert_eq!(PointState::inspect(run, 20), PointState::Finished { step: 20, results: Box::new(r) });
+        assert_eq!(
+            PointState::inspect(run, 20),
+            PointState::Finished {
+                step: 20,
+                results: Box::new(r)
+            }
+        );
     }
 }

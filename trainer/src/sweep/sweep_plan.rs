@@ -38,17 +38,46 @@ impl SweepPlan {
         let mut points = Vec::with_capacity(spec.len());
         for point in spec.points() {
             let sets: Vec<String> = point.sets.iter().chain(extra_sets).cloned().collect();
-            let config = config::load(&spec.base, &sets)
-                .map_err(|source| SweepError::Point { id: point.id.clone(), source })?;
-            points.push(PlannedPoint { dir: root.join(&point.id), point, config });
+            let config = config::load(&spec.base, &sets).map_err(|source| SweepError::Point {
+                id: point.id.clone(),
+                source,
+            })?;
+            points.push(PlannedPoint {
+                dir: root.join(&point.id),
+                point,
+                config,
+            });
         }
-        Ok(Self { spec: spec.clone(), root: root.to_path_buf(), points })
+        Ok(Self {
+            spec: spec.clone(),
+            root: root.to_path_buf(),
+            points,
+        })
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_shipped_grid_resolves_on_the_tiny_configs() {
+        // The shipped sweep's base (stage 2) is checked by its own test; here its grid and
+        // [set] keys go through the real loader on the tiny stage-1 config, so every one of the
+        // 15 points names real keys with valid values.
+        let configs = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../configs");
+        let shipped = SweepSpec::read(&configs.join("sweeps/noise-history.toml")).unwrap_or_else(|e| panic!("{e}"));
+        let spec = SweepSpec {
+            base: configs.join("synth-tiny/stage1.toml"),
+            ..shipped
+        };
+        let plan = SweepPlan::resolve(&spec, Path::new("runs/noise-history"), &[]).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(plan.points.len(), 15);
+        let p = &plan.points[14];
+        assert_eq!(p.dir, Path::new("runs/noise-history/noise_scale=0.3,history_frames=3"));
+        assert_eq!(p.config.config.model.denoise.noise_scale, 0.3);
+        assert_eq!(p.config.config.planner.history_frames, 3);
+    }
 
     #[test]
     fn resolves_every_point_or_names_the_bad_one() {
@@ -67,18 +96,28 @@ mod tests {
         assert_eq!(p.config.config.model.denoise.noise_scale, 0.2);
         assert_eq!(p.config.config.train.seed, 2);
         assert_eq!(p.config.config.train.steps, 8, "[set] overrides the base");
-        assert_eq!(p.config.config.train.world_size, 1, "extra overrides apply to every point");
+        assert_eq!(
+            p.config.config.train.world_size, 1,
+            "extra overrides apply to every point"
+        );
         assert!(!root.exists(), "resolving writes nothing");
 
-        let bad = "base = \"../base.toml\"\n[grid]\n\"train.seed\" = [1]\n\"model.denoise.noise_scale\" = [0.1, -1.0]\n";
+        let bad =
+            "base = \"../base.toml\"\n[grid]\n\"train.seed\" = [1]\n\"model.denoise.noise_scale\" = [0.1, -1.0]\n";
         let spec = SweepSpec::parse(&sweep, bad).unwrap_or_else(|e| panic!("{e}"));
-        let e = SweepPlan::resolve(&spec, &root, &[]).err().map(|e| e.to_string()).unwrap_or_default();
+        let e = SweepPlan::resolve(&spec, &root, &[])
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
         assert!(e.starts_with("sweep point seed=1,noise_scale=-1.0:"), "{e}");
         assert!(e.contains("noise_scale"), "{e}");
 
         let typo = "base = \"../base.toml\"\n[grid]\n\"train.sed\" = [1]\n";
         let spec = SweepSpec::parse(&sweep, typo).unwrap_or_else(|e| panic!("{e}"));
-        let e = SweepPlan::resolve(&spec, &root, &[]).err().map(|e| e.to_string()).unwrap_or_default();
+        let e = SweepPlan::resolve(&spec, &root, &[])
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
         assert!(e.contains("sweep point sed=1") && e.contains("train.sed"), "{e}");
     }
 }

@@ -165,7 +165,11 @@ pub enum SweepEvent<'a> {
 
 /// Runs every point of `plan` with `runner`, reporting through `progress`, and returns the
 /// summary (write it with [`SweepSummary::write`]). Never stops on a failing point.
-pub fn run_sweep(plan: &SweepPlan, runner: &mut dyn PointRunner, progress: &mut dyn FnMut(&SweepEvent)) -> SweepSummary {
+pub fn run_sweep(
+    plan: &SweepPlan,
+    runner: &mut dyn PointRunner,
+    progress: &mut dyn FnMut(&SweepEvent),
+) -> SweepSummary {
     let total = plan.points.len();
     let mut records = Vec::with_capacity(total);
     for point in &plan.points {
@@ -193,7 +197,10 @@ fn record_of(point: &PlannedPoint, action: PointAction, outcome: PointOutcome) -
 }
 
 fn failed(phase: Phase, e: impl std::fmt::Display) -> PointOutcome {
-    PointOutcome::Failed { phase, message: e.to_string() }
+    PointOutcome::Failed {
+        phase,
+        message: e.to_string(),
+    }
 }
 
 /// Whether the directory's checkpoints belong to the point's current config.
@@ -203,7 +210,11 @@ fn check_config(point: &PlannedPoint) -> Result<(), String> {
     }
     match load_run_config(&point.dir) {
         Ok(stored) if stored.config == point.config.config => Ok(()),
-        Ok(_) => Err(SweepError::ConfigChanged { id: point.point.id.clone(), dir: point.dir.clone() }.to_string()),
+        Ok(_) => Err(SweepError::ConfigChanged {
+            id: point.point.id.clone(),
+            dir: point.dir.clone(),
+        }
+        .to_string()),
         Err(e) => Err(e.to_string()),
     }
 }
@@ -225,9 +236,20 @@ fn run_point(
     if state.has_checkpoints()
         && let Err(message) = check_config(point)
     {
-        return record_of(point, PointAction::NotRun, PointOutcome::Failed { phase: Phase::Check, message });
+        return record_of(
+            point,
+            PointAction::NotRun,
+            PointOutcome::Failed {
+                phase: Phase::Check,
+                message,
+            },
+        );
     }
-    progress(&SweepEvent::Starting { point, total, action: &action });
+    progress(&SweepEvent::Starting {
+        point,
+        total,
+        action: &action,
+    });
     if let PointState::Finished { results, .. } = state {
         return record_of(point, action, PointOutcome::Done(results));
     }
@@ -239,7 +261,14 @@ fn run_point(
         match PointState::inspect(&point.dir, steps) {
             PointState::Trained { .. } | PointState::Finished { .. } => {}
             PointState::Interrupted { step } => {
-                return record_of(point, action, PointOutcome::Incomplete { step: Some(step), steps });
+                return record_of(
+                    point,
+                    action,
+                    PointOutcome::Incomplete {
+                        step: Some(step),
+                        steps,
+                    },
+                );
             }
             PointState::Fresh => return record_of(point, action, PointOutcome::Incomplete { step: None, steps }),
         }
@@ -266,7 +295,10 @@ fn run_point(
 /// [`SweepError::Write`] naming the file.
 pub fn save_results(run_dir: &Path, results: &EvalResults) -> Result<PathBuf, SweepError> {
     let path = eval_results_path(run_dir);
-    let write_err = |path: &Path, source| SweepError::Write { path: path.to_path_buf(), source };
+    let write_err = |path: &Path, source| SweepError::Write {
+        path: path.to_path_buf(),
+        source,
+    };
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent).map_err(|e| write_err(parent, e))?;
     }
@@ -284,8 +316,8 @@ mod tests {
 
     use super::*;
     use crate::report::run_report::tests::results;
-    use crate::sweep::point_state::tests::fake_checkpoint;
     use crate::sweep::SweepSpec;
+    use crate::sweep::point_state::tests::fake_checkpoint;
 
     /// A fake training/evaluation: training writes the run's config and checkpoints every
     /// `checkpoint_every` steps up to the end (or up to `crash_at` for points listed in `crash`),
@@ -300,7 +332,13 @@ mod tests {
 
     impl Fake {
         fn new() -> Self {
-            Self { calls: RefCell::new(vec![]), crash: BTreeSet::new(), crash_at: 4, eval_fail: BTreeSet::new(), stop_after_points: None }
+            Self {
+                calls: RefCell::new(vec![]),
+                crash: BTreeSet::new(),
+                crash_at: 4,
+                eval_fail: BTreeSet::new(),
+                stop_after_points: None,
+            }
         }
     }
 
@@ -312,7 +350,9 @@ mod tests {
             run.create()?;
             std::fs::write(run.config(), point.config.to_toml())?;
             let steps = point.config.config.train.steps;
-            let start = momad_worker::checkpoint::latest(&point.dir).map(|(s, _)| s).unwrap_or(0);
+            let start = momad_worker::checkpoint::latest(&point.dir)
+                .map(|(s, _)| s)
+                .unwrap_or(0);
             assert_eq!(resume, start > 0, "resume exactly when a checkpoint exists");
             let end = if self.crash.contains(id) { self.crash_at } else { steps };
             let mut step = start;
@@ -337,13 +377,15 @@ mod tests {
         }
 
         fn should_stop(&self) -> bool {
-            self.stop_after_points.is_some_and(|n| self.calls.borrow().iter().filter(|c| c.starts_with("evaluate")).count() >= n)
+            self.stop_after_points
+                .is_some_and(|n| self.calls.borrow().iter().filter(|c| c.starts_with("evaluate")).count() >= n)
         }
     }
 
     fn plan(tmp: &Path) -> SweepPlan {
         std::fs::write(tmp.join("base.toml"), "[train]\nstage = 1\nsteps = 8\n").unwrap_or_else(|e| panic!("{e}"));
-        let text = "base = \"base.toml\"\n[grid]\n\"model.denoise.noise_scale\" = [0.0, 0.1, 0.2]\n\"train.seed\" = [1, 2]\n";
+        let text =
+            "base = \"base.toml\"\n[grid]\n\"model.denoise.noise_scale\" = [0.0, 0.1, 0.2]\n\"train.seed\" = [1, 2]\n";
         let spec = SweepSpec::parse(&tmp.join("sweep.toml"), text).unwrap_or_else(|e| panic!("{e}"));
         SweepPlan::resolve(&spec, &tmp.join("runs"), &[]).unwrap_or_else(|e| panic!("{e}"))
     }
@@ -374,18 +416,32 @@ mod tests {
         assert!(r[0].dir.join("report.md").exists(), "a report per evaluated point");
         assert!(eval_results_path(&r[0].dir).exists());
         match &r[1].outcome {
-            PointOutcome::Failed { phase: Phase::Train, message } => assert!(message.contains("worker 1 died at step 5"), "{message}"),
+            PointOutcome::Failed {
+                phase: Phase::Train,
+                message,
+            } => assert!(message.contains("worker 1 died at step 5"), "{message}"),
             other => panic!("{other:?}"),
         }
         match &r[4].outcome {
-            PointOutcome::Failed { phase: Phase::Evaluate, message } => {
+            PointOutcome::Failed {
+                phase: Phase::Evaluate,
+                message,
+            } => {
                 assert_eq!(message, "cannot evaluate: no val split")
             }
             other => panic!("{other:?}"),
         }
-        assert!(r.iter().enumerate().filter(|(i, _)| ![1, 4].contains(i)).all(|(_, r)| matches!(r.outcome, PointOutcome::Done(_))));
+        assert!(
+            r.iter()
+                .enumerate()
+                .filter(|(i, _)| ![1, 4].contains(i))
+                .all(|(_, r)| matches!(r.outcome, PointOutcome::Done(_)))
+        );
         let md = summary.markdown();
-        assert!(md.contains("**failed** (train)") && md.contains("**failed** (evaluate)"), "{md}");
+        assert!(
+            md.contains("**failed** (train)") && md.contains("**failed** (evaluate)"),
+            "{md}"
+        );
 
         // Rerun: finished points are skipped, the crashed one resumes from its checkpoint, the
         // one whose evaluation failed is only evaluated.
@@ -394,13 +450,22 @@ mod tests {
         let calls = again.calls.borrow().clone();
         assert_eq!(
             calls,
-            [format!("train {} resume=true", ids(&plan, 1)), format!("evaluate {}", ids(&plan, 1)), format!("evaluate {}", ids(&plan, 4))]
+            [
+                format!("train {} resume=true", ids(&plan, 1)),
+                format!("evaluate {}", ids(&plan, 1)),
+                format!("evaluate {}", ids(&plan, 4))
+            ]
         );
         let actions: Vec<PointAction> = summary.records.iter().map(|r| r.action.clone()).collect();
         assert_eq!(actions[0], PointAction::AlreadyFinished);
         assert_eq!(actions[1], PointAction::Resumed { from_step: 4 });
         assert_eq!(actions[4], PointAction::Evaluated);
-        assert!(summary.records.iter().all(|r| matches!(r.outcome, PointOutcome::Done(_))));
+        assert!(
+            summary
+                .records
+                .iter()
+                .all(|r| matches!(r.outcome, PointOutcome::Done(_)))
+        );
         // Finished points keep their stored results.
         match &summary.records[2].outcome {
             PointOutcome::Done(r) => assert_eq!(**r, results("momad", 6, 1.1)),
@@ -427,10 +492,19 @@ mod tests {
         let mut stopper = Fake::new();
         stopper.stop_after_points = Some(2);
         let s = run_sweep(&plan, &mut stopper, &mut |_| {});
-        assert_eq!(s.records.iter().filter(|r| r.outcome == PointOutcome::NotRun).count(), 4);
+        assert_eq!(
+            s.records.iter().filter(|r| r.outcome == PointOutcome::NotRun).count(),
+            4
+        );
         assert!(s.markdown().contains("not run"));
         let s = run_sweep(&plan, &mut short, &mut |_| {});
-        assert_eq!(s.records[2].outcome, PointOutcome::Incomplete { step: Some(4), steps: 8 });
+        assert_eq!(
+            s.records[2].outcome,
+            PointOutcome::Incomplete {
+                step: Some(4),
+                steps: 8
+            }
+        );
         assert_eq!(s.records[2].action, PointAction::Started);
         assert!(matches!(s.records[0].outcome, PointOutcome::Done(_)));
 
@@ -442,7 +516,10 @@ mod tests {
         let mut fake = Fake::new();
         let s = run_sweep(&plan, &mut fake, &mut |_| {});
         match &s.records[3].outcome {
-            PointOutcome::Failed { phase: Phase::Check, message } => assert!(message.contains("different config"), "{message}"),
+            PointOutcome::Failed {
+                phase: Phase::Check,
+                message,
+            } => assert!(message.contains("different config"), "{message}"),
             other => panic!("{other:?}"),
         }
         assert!(!fake.calls.borrow().iter().any(|c| c.contains(&p.point.id)));

@@ -93,7 +93,13 @@ pub fn value_label(v: &toml::Value) -> String {
 
 fn id_safe(s: &str) -> String {
     s.chars()
-        .map(|c| if c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-' | '+') { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-' | '+') {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect()
 }
 
@@ -107,7 +113,12 @@ fn short_names(keys: &[String]) -> Vec<String> {
         .map(|(i, p)| {
             (1..=p.len())
                 .map(|n| suffix(p, n))
-                .find(|s| parts.iter().enumerate().all(|(j, q)| j == i || suffix(q, s.split('.').count()) != *s))
+                .find(|s| {
+                    parts
+                        .iter()
+                        .enumerate()
+                        .all(|(j, q)| j == i || suffix(q, s.split('.').count()) != *s)
+                })
                 .unwrap_or_else(|| keys[i].clone())
         })
         .collect()
@@ -123,7 +134,10 @@ impl SweepSpec {
     /// # Errors
     /// [`SweepError::Read`] when the file cannot be read; otherwise as [`SweepSpec::parse`].
     pub fn read(path: &Path) -> Result<Self, SweepError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SweepError::Read { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| SweepError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::parse(path, &text)
     }
 
@@ -134,12 +148,22 @@ impl SweepSpec {
     /// [`SweepError::Key`] for an empty key or axis, a non-array axis, a repeated value, a key
     /// both in `[set]` and `[grid]`; [`SweepError::DuplicateId`] when two points get the same id.
     pub fn parse(path: &Path, text: &str) -> Result<Self, SweepError> {
-        let syntax = |message: String| SweepError::Syntax { path: path.to_path_buf(), message };
-        let key_err = |key: &str, message: String| SweepError::Key { path: path.to_path_buf(), key: key.into(), message };
+        let syntax = |message: String| SweepError::Syntax {
+            path: path.to_path_buf(),
+            message,
+        };
+        let key_err = |key: &str, message: String| SweepError::Key {
+            path: path.to_path_buf(),
+            key: key.into(),
+            message,
+        };
         let file: SweepFile = toml::from_str(text).map_err(|e| syntax(e.to_string().trim_end().to_string()))?;
         let check_key = |key: &str| -> Result<(), SweepError> {
             if key.is_empty() || key.split('.').any(str::is_empty) {
-                return Err(key_err(key, "not a config key (expected dotted parts like `train.steps`)".into()));
+                return Err(key_err(
+                    key,
+                    "not a config key (expected dotted parts like `train.steps`)".into(),
+                ));
             }
             Ok(())
         };
@@ -147,7 +171,10 @@ impl SweepSpec {
             let arg = format!("{key}={}", value_text(v));
             match parse_set(&arg) {
                 Ok((_, back)) if back == *v => Ok(()),
-                _ => Err(key_err(key, format!("value {} cannot be passed as an override", value_text(v)))),
+                _ => Err(key_err(
+                    key,
+                    format!("value {} cannot be passed as an override", value_text(v)),
+                )),
             }
         };
 
@@ -158,7 +185,10 @@ impl SweepSpec {
             if v.get_ref().is_table() {
                 return Err(key_err(
                     key,
-                    format!("line {}: [set] values are plain values; quote dotted keys, e.g. `\"train.steps\" = 20`", line_of(text, v.span().start)),
+                    format!(
+                        "line {}: [set] values are plain values; quote dotted keys, e.g. `\"train.steps\" = 20`",
+                        line_of(text, v.span().start)
+                    ),
                 ));
             }
             round_trip(key, v.get_ref())?;
@@ -166,7 +196,9 @@ impl SweepSpec {
         let mut grid: Vec<(String, toml::Spanned<toml::Value>)> = file.grid.into_iter().collect();
         grid.sort_by_key(|(_, v)| v.span().start);
         if grid.is_empty() {
-            return Err(syntax("[grid] has no keys; give at least one `\"section.key\" = [values…]`".into()));
+            return Err(syntax(
+                "[grid] has no keys; give at least one `\"section.key\" = [values…]`".into(),
+            ));
         }
         let keys: Vec<String> = grid.iter().map(|(k, _)| k.clone()).collect();
         let names = short_names(&keys);
@@ -180,7 +212,9 @@ impl SweepSpec {
             let toml::Value::Array(values) = spanned.into_inner() else {
                 return Err(key_err(
                     &key,
-                    format!("line {line}: a grid axis is an array of values; quote dotted keys, e.g. `\"{key}.x\" = [1, 2]`"),
+                    format!(
+                        "line {line}: a grid axis is an array of values; quote dotted keys, e.g. `\"{key}.x\" = [1, 2]`"
+                    ),
                 ));
             };
             if values.is_empty() {
@@ -189,14 +223,20 @@ impl SweepSpec {
             for (i, v) in values.iter().enumerate() {
                 round_trip(&key, v)?;
                 if values[..i].contains(v) {
-                    return Err(key_err(&key, format!("line {line}: value {} is listed twice", value_text(v))));
+                    return Err(key_err(
+                        &key,
+                        format!("line {line}: value {} is listed twice", value_text(v)),
+                    ));
                 }
             }
             axes.push(GridAxis { key, name, values });
         }
         let name = match file.name {
             Some(n) if !n.trim().is_empty() => n,
-            _ => path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "sweep".into()),
+            _ => path
+                .file_stem()
+                .map(|s| s.to_string_lossy().to_string())
+                .unwrap_or_else(|| "sweep".into()),
         };
         let spec = Self {
             path: path.to_path_buf(),
@@ -209,14 +249,27 @@ impl SweepSpec {
         let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
         for p in &points {
             if p.id.len() > MAX_ID_BYTES {
-                return Err(syntax(format!("point id `{}` is longer than {MAX_ID_BYTES} bytes", p.id)));
+                return Err(syntax(format!(
+                    "point id `{}` is longer than {MAX_ID_BYTES} bytes",
+                    p.id
+                )));
             }
             if let Some(&first) = seen.get(p.id.as_str()) {
-                return Err(SweepError::DuplicateId { path: path.to_path_buf(), id: p.id.clone(), first, second: p.index });
+                return Err(SweepError::DuplicateId {
+                    path: path.to_path_buf(),
+                    id: p.id.clone(),
+                    first,
+                    second: p.index,
+                });
             }
             seen.insert(&p.id, p.index);
         }
         Ok(spec)
+    }
+
+    /// The default run root of the sweep: `runs/sweep-<name>`.
+    pub fn default_root(&self) -> PathBuf {
+        PathBuf::from("runs").join(format!("sweep-{}", id_safe(&self.name)))
     }
 
     /// Number of points (the product of the axis lengths).
@@ -259,7 +312,12 @@ impl SweepSpec {
                     .chain(values.iter())
                     .map(|(k, v)| format!("{k}={}", value_text(v)))
                     .collect();
-                SweepPoint { index, id, values, sets }
+                SweepPoint {
+                    index,
+                    id,
+                    values,
+                    sets,
+                }
             })
             .collect()
     }
@@ -335,17 +393,27 @@ base = "b.toml"
         let p = &spec.points()[1];
         assert_eq!(p.id, "det.num_layers=1,map.num_layers=3,variant=sparse_drive_x");
         assert_eq!(p.sets[2], r#"planner.variant="sparse drive/x""#);
-        assert_eq!(parse_set(&p.sets[2]).map(|(_, v)| v).ok(), Some(toml::Value::String("sparse drive/x".into())));
+        assert_eq!(
+            parse_set(&p.sets[2]).map(|(_, v)| v).ok(),
+            Some(toml::Value::String("sparse drive/x".into()))
+        );
     }
 
     #[test]
     fn bad_files_name_the_key() {
         let err = |text: &str| parse(text).err().map(|e| e.to_string()).unwrap_or_default();
         assert!(err("base = \"b.toml\"\n[grid]\n").contains("[grid] has no keys"));
-        assert!(err("[grid]\n\"a.b\" = [1]\n").contains("base"), "missing base: {}", err("[grid]\n\"a.b\" = [1]\n"));
+        assert!(
+            err("[grid]\n\"a.b\" = [1]\n").contains("base"),
+            "missing base: {}",
+            err("[grid]\n\"a.b\" = [1]\n")
+        );
         assert!(err("base = \"b\"\nbase2 = 1\n[grid]\n\"a.b\" = [1]\n").contains("base2"));
         let e = err("base = \"b\"\n[grid]\n\"a.b\" = 1\n");
-        assert!(e.contains("`a.b`") && e.contains("line 3") && e.contains("array"), "{e}");
+        assert!(
+            e.contains("`a.b`") && e.contains("line 3") && e.contains("array"),
+            "{e}"
+        );
         assert!(err("base = \"b\"\n[grid]\n\"a.b\" = []\n").contains("no values"));
         assert!(err("base = \"b\"\n[grid]\nmodel.x = [1]\n").contains("`model`: line 3: a grid axis is an array"));
         assert!(err("base = \"b\"\n[set]\ntrain.steps = 2\n[grid]\n\"a.b\" = [1]\n").contains("quote dotted keys"));
@@ -354,7 +422,11 @@ base = "b.toml"
         assert!(err("base = \"b\"\n[set]\n\"a.b\" = 2\n[grid]\n\"a.b\" = [1]\n").contains("both [set] and [grid]"));
         let e = err("base = \"b\"\n[grid]\n\"x.v\" = [\"a b\", \"a_b\"]\n");
         assert!(e.contains("both map to directory `v=a_b`"), "{e}");
-        assert!(err("base = \"b\"\n[grid\n").contains("line 2"), "{}", err("base = \"b\"\n[grid\n"));
+        assert!(
+            err("base = \"b\"\n[grid\n").contains("line 2"),
+            "{}",
+            err("base = \"b\"\n[grid\n")
+        );
     }
 
     #[test]
@@ -370,5 +442,6 @@ base = "b.toml"
         assert_eq!(t, [1, 2, 3]);
         assert_eq!(spec.points()[7].id, "noise_scale=0.1,history_frames=2");
         assert!(spec.base.ends_with("synth-tiny/stage2.toml"));
+        assert_eq!(spec.default_root(), Path::new("runs/sweep-noise-history"));
     }
 }

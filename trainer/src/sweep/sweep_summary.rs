@@ -40,10 +40,17 @@ pub fn summary_values(s: &SplitResults) -> [Option<f64>; 9] {
         s.detection.as_ref().map(|d| d.mean_ap),
         s.detection.as_ref().map(|d| d.nd_score),
         s.map.as_ref().map(|m| 100.0 * m.mean_ap),
-        s.map.as_ref().and_then(|m| m.class_ap(MapClass::PedCrossing)).map(|v| 100.0 * v),
-        s.motion.as_ref().and_then(|m| m.class(MotionClass::Car)).map(|c| c.min_ade),
+        s.map
+            .as_ref()
+            .and_then(|m| m.class_ap(MapClass::PedCrossing))
+            .map(|v| 100.0 * v),
+        s.motion
+            .as_ref()
+            .and_then(|m| m.class(MotionClass::Car))
+            .map(|c| c.min_ade),
         p.and_then(|p| p.l2.avg(Protocol::RunningMean)),
-        p.and_then(|p| p.collision.avg(Protocol::RunningMean)).map(|v| 100.0 * v),
+        p.and_then(|p| p.collision.avg(Protocol::RunningMean))
+            .map(|v| 100.0 * v),
         p.and_then(|p| p.tpc_series(TpcVariant::Paper).avg(Protocol::RunningMean)),
         p.and_then(|p| p.tpc_series(TpcVariant::Released).avg(Protocol::RunningMean)),
     ]
@@ -68,7 +75,11 @@ pub struct SweepSummary {
 /// the field is wrapped in quotes and inner quotes are doubled).
 pub fn csv_field(s: &str) -> String {
     let needs = s.contains([',', '"', '\n', '\r']) || s.starts_with(' ') || s.ends_with(' ');
-    if needs { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
+    if needs {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
 }
 
 fn md_cell(s: &str) -> String {
@@ -78,7 +89,13 @@ fn md_cell(s: &str) -> String {
 impl SweepSummary {
     /// A summary of `records` for `spec` under `root`.
     pub fn new(spec: &SweepSpec, root: &Path, records: Vec<PointRecord>) -> Self {
-        Self { name: spec.name.clone(), base: spec.base.clone(), root: root.to_path_buf(), axes: spec.grid.clone(), records }
+        Self {
+            name: spec.name.clone(),
+            base: spec.base.clone(),
+            root: root.to_path_buf(),
+            axes: spec.grid.clone(),
+            records,
+        }
     }
 
     /// Split names over all evaluated points, in first-seen order.
@@ -106,7 +123,10 @@ impl SweepSummary {
             },
             PointOutcome::Failed { phase, .. } => format!("**failed** ({})", phase.name()),
             PointOutcome::Incomplete { step, steps } => {
-                format!("incomplete (step {} of {steps})", step.map(|s| s.to_string()).unwrap_or_else(|| "0".into()))
+                format!(
+                    "incomplete (step {} of {steps})",
+                    step.map(|s| s.to_string()).unwrap_or_else(|| "0".into())
+                )
             }
             PointOutcome::NotRun => "not run".into(),
         }
@@ -138,8 +158,11 @@ impl SweepSummary {
         header.push("status".into());
         header.extend(SUMMARY_COLUMNS.iter().map(|c| c.0.to_string()));
         let splits = self.splits();
-        let tables: Vec<Option<&str>> =
-            if splits.is_empty() { vec![None] } else { splits.iter().map(|s| Some(s.as_str())).collect() };
+        let tables: Vec<Option<&str>> = if splits.is_empty() {
+            vec![None]
+        } else {
+            splits.iter().map(|s| Some(s.as_str())).collect()
+        };
         for split in tables {
             match split {
                 Some(s) => {
@@ -173,7 +196,14 @@ impl SweepSummary {
             let _ = writeln!(out, "## Problems\n");
             for r in problems {
                 if let PointOutcome::Failed { phase, message } = &r.outcome {
-                    let _ = writeln!(out, "- point {} `{}` failed ({}): {}", r.index + 1, r.id, phase.name(), md_cell(message));
+                    let _ = writeln!(
+                        out,
+                        "- point {} `{}` failed ({}): {}",
+                        r.index + 1,
+                        r.id,
+                        phase.name(),
+                        md_cell(message)
+                    );
                 }
                 for w in &r.warnings {
                     let _ = writeln!(out, "- point {} `{}`: {}", r.index + 1, r.id, md_cell(w));
@@ -202,8 +232,11 @@ impl SweepSummary {
         let line = |cells: Vec<String>| cells.iter().map(|c| csv_field(c)).collect::<Vec<_>>().join(",") + "\n";
         out.push_str(&line(header));
         let splits = self.splits();
-        let splits: Vec<Option<&str>> =
-            if splits.is_empty() { vec![None] } else { splits.iter().map(|s| Some(s.as_str())).collect() };
+        let splits: Vec<Option<&str>> = if splits.is_empty() {
+            vec![None]
+        } else {
+            splits.iter().map(|s| Some(s.as_str())).collect()
+        };
         for r in &self.records {
             for &split in &splits {
                 let mut cells = vec![(r.index + 1).to_string(), r.id.clone()];
@@ -216,15 +249,13 @@ impl SweepSummary {
                     PointOutcome::NotRun => ("not_run", String::new()),
                 };
                 cells.push(status.into());
-                cells.push(
-                    match &r.action {
-                        PointAction::AlreadyFinished => "skipped".into(),
-                        PointAction::Evaluated => "evaluated".into(),
-                        PointAction::Resumed { from_step } => format!("resumed:{from_step}"),
-                        PointAction::Started => "started".into(),
-                        PointAction::NotRun => "none".into(),
-                    },
-                );
+                cells.push(match &r.action {
+                    PointAction::AlreadyFinished => "skipped".into(),
+                    PointAction::Evaluated => "evaluated".into(),
+                    PointAction::Resumed { from_step } => format!("resumed:{from_step}"),
+                    PointAction::Started => "started".into(),
+                    PointAction::NotRun => "none".into(),
+                });
                 let values = split.and_then(|s| self.split_of(r, s)).map(summary_values);
                 for i in 0..SUMMARY_COLUMNS.len() {
                     cells.push(values.and_then(|v| v[i]).map(|x| x.to_string()).unwrap_or_default());
@@ -241,7 +272,10 @@ impl SweepSummary {
     /// # Errors
     /// [`SweepError::Write`] naming the file.
     pub fn write(&self) -> Result<(PathBuf, PathBuf), SweepError> {
-        let err = |path: &Path, source| SweepError::Write { path: path.to_path_buf(), source };
+        let err = |path: &Path, source| SweepError::Write {
+            path: path.to_path_buf(),
+            source,
+        };
         std::fs::create_dir_all(&self.root).map_err(|e| err(&self.root, e))?;
         let md = self.root.join(SUMMARY_MD_FILE);
         std::fs::write(&md, self.markdown()).map_err(|e| err(&md, e))?;
@@ -273,7 +307,10 @@ mod tests {
                 warnings: vec![],
             })
             .collect();
-        records[1].outcome = PointOutcome::Failed { phase: Phase::Train, message: "worker 1 died | at step 3\nsee logs".into() };
+        records[1].outcome = PointOutcome::Failed {
+            phase: Phase::Train,
+            message: "worker 1 died | at step 3\nsee logs".into(),
+        };
         records[2].action = PointAction::Resumed { from_step: 20 };
         records[3].action = PointAction::AlreadyFinished;
         if let PointOutcome::Done(r) = &mut records[3].outcome {
@@ -285,17 +322,44 @@ mod tests {
     #[test]
     fn markdown_has_a_row_per_point_per_split() {
         let md = summary().markdown();
-        assert!(md.contains("4 points: 3 done, 1 failed, 0 incomplete, 0 not run"), "{md}");
-        assert_eq!(md.matches("| # | noise_scale | variant | status | det mAP | NDS | map mAP | AP_ped | minADE |").count(), 2);
+        assert!(
+            md.contains("4 points: 3 done, 1 failed, 0 incomplete, 0 not run"),
+            "{md}"
+        );
+        assert_eq!(
+            md.matches("| # | noise_scale | variant | status | det mAP | NDS | map mAP | AP_ped | minADE |")
+                .count(),
+            2
+        );
         let val = &md[md.find("## Split `val`").unwrap_or(0)..md.find("## Split `turning`").unwrap_or(md.len())];
-        assert_eq!(val.lines().filter(|l| l.starts_with("| ") && !l.starts_with("| #")).count(), 4, "{val}");
-        assert!(val.contains("| 1 | 0.0 | momad | trained | 0.400 | 0.500 | 55.0 | 50.0 | 0.61 |"), "{val}");
+        assert_eq!(
+            val.lines()
+                .filter(|l| l.starts_with("| ") && !l.starts_with("| #"))
+                .count(),
+            4,
+            "{val}"
+        );
+        assert!(
+            val.contains("| 1 | 0.0 | momad | trained | 0.400 | 0.500 | 55.0 | 50.0 | 0.61 |"),
+            "{val}"
+        );
         assert!(val.contains("| 2 | 0.0 | a,\"b\" | **failed** (train) | – |"), "{val}");
-        assert!(val.contains("| 3 | 0.1 | momad | resumed from step 20 | 0.480 |"), "{val}");
+        assert!(
+            val.contains("| 3 | 0.1 | momad | resumed from step 20 | 0.480 |"),
+            "{val}"
+        );
         assert!(val.contains("| 4 | 0.1 | a,\"b\" | done earlier |"), "{val}");
         let turning = &md[md.find("## Split `turning`").unwrap_or(0)..];
-        assert!(turning.contains("| 4 | 0.1 | a,\"b\" | done earlier | – | – |"), "no turning results: {turning}");
-        assert!(md.contains("- point 2 `noise_scale=0.0,variant=a__b_` failed (train): worker 1 died \\| at step 3 see logs"), "{md}");
+        assert!(
+            turning.contains("| 4 | 0.1 | a,\"b\" | done earlier | – | – |"),
+            "no turning results: {turning}"
+        );
+        assert!(
+            md.contains(
+                "- point 2 `noise_scale=0.0,variant=a__b_` failed (train): worker 1 died \\| at step 3 see logs"
+            ),
+            "{md}"
+        );
     }
 
     #[test]
