@@ -5,13 +5,15 @@
 //! - `resume`: stop and resume continue bit-identically;
 //! - `faults`: dead, stopped and lost processes, restarts, concurrent jobs, non-finite steps;
 //! - `config_errors`: bad configs and arguments fail with messages naming the key;
-//! - `data`: dataset commands on good and broken trees.
+//! - `data`: dataset commands on good and broken trees;
+//! - `experiments`: pipeline, evaluation, sweeps, reports.
 
 #[macro_use]
 mod util;
 
 mod config_errors;
 mod data;
+mod experiments;
 mod faults;
 mod resume;
 mod train;

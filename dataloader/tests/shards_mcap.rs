@@ -18,12 +18,21 @@ use momad_dataloader::source::{FrameSource, TreeSource};
 use momad_dataloader::synth::{SynthConfig, generate};
 
 fn workspace() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 fn oracle(var: &str, default: &str, what: &str) -> PathBuf {
-    let p = std::env::var(var).map(PathBuf::from).unwrap_or_else(|_| workspace().join(default));
-    assert!(p.exists(), "{what} not found at {}: set {var} or run .ci/run's setup", p.display());
+    let p = std::env::var(var)
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| workspace().join(default));
+    assert!(
+        p.exists(),
+        "{what} not found at {}: set {var} or run .ci/run's setup",
+        p.display()
+    );
     p
 }
 
@@ -31,19 +40,37 @@ fn oracle(var: &str, default: &str, what: &str) -> PathBuf {
 fn shards_yield_identical_samples_and_validate_with_python_mcap() {
     let tmp = tempfile::tempdir().unwrap();
     let tree = tmp.path().join("tree");
-    let cfg = SynthConfig { scenes: 3, frames_per_scene: 5, ..SynthConfig::default() };
+    let cfg = SynthConfig {
+        scenes: 3,
+        frames_per_scene: 5,
+        ..SynthConfig::default()
+    };
     generate(&cfg, &tree, &mut |_| {}).unwrap();
     let db = Database::load(&tree, &cfg.version).unwrap();
-    let samples = SampleAssembler::new(&db, AssembleConfig::default()).unwrap().assemble_all().unwrap();
+    let samples = SampleAssembler::new(&db, AssembleConfig::default())
+        .unwrap()
+        .assemble_all()
+        .unwrap();
     let source = TreeSource::new(&tree, samples);
     let out = tmp.path().join("shards");
-    let splits = BTreeMap::from([("all".to_string(), source.samples().iter().map(|s| s.scene_name.clone()).collect())]);
+    let splits = BTreeMap::from([(
+        "all".to_string(),
+        source
+            .samples()
+            .iter()
+            .map(|s| s.scene_name.clone())
+            .collect(),
+    )]);
     let summary = shards::pack(&source, &splits, &out, &mut |_, _| {}).unwrap();
     assert_eq!(summary.files, 3);
     assert_eq!(summary.samples, 15);
 
     let read = ShardSource::open(&out, None).unwrap();
-    assert_eq!(read.samples(), source.samples(), "identical samples from tree and shards");
+    assert_eq!(
+        read.samples(),
+        source.samples(),
+        "identical samples from tree and shards"
+    );
     let pipeline = ImagePipeline::new(ImageConfig::new(176, 64));
     for i in 0..source.samples().len() {
         for c in 0..source.samples()[i].cameras.len() {
@@ -51,28 +78,63 @@ fn shards_yield_identical_samples_and_validate_with_python_mcap() {
             let b = read.jpeg(i, c).unwrap();
             assert_eq!(a, b, "sample {i} camera {c}: JPEG bytes differ");
             let p = pipeline.sample_params(i as u64, 320, 180);
-            assert_eq!(pipeline.process(&a, &p).unwrap(), pipeline.process(&b, &p).unwrap());
+            assert_eq!(
+                pipeline.process(&a, &p).unwrap(),
+                pipeline.process(&b, &p).unwrap()
+            );
         }
     }
 
-    let python = oracle("MOMAD_ORACLE_PYTHON", "target/oracle-venv/bin/python", "oracle python");
-    let schemas = oracle("MOMAD_FOXGLOVE_SCHEMAS", "target/foxglove-schemas", "Foxglove JSON schemas");
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&out).unwrap().flatten().map(|e| e.path()).filter(|p| p.extension().is_some_and(|e| e == "mcap")).collect();
+    let python = oracle(
+        "MOMAD_ORACLE_PYTHON",
+        "target/oracle-venv/bin/python",
+        "oracle python",
+    );
+    let schemas = oracle(
+        "MOMAD_FOXGLOVE_SCHEMAS",
+        "target/foxglove-schemas",
+        "Foxglove JSON schemas",
+    );
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&out)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
     files.sort();
     let mut cmd = Command::new(python);
-    cmd.arg(workspace().join("tests/oracles/mcap_validate.py")).arg(&schemas).args(&files);
-    for t in ["/tf", "/CAM_FRONT/image_rect_compressed", "/CAM_BACK_LEFT/camera_info", "/markers/annotations", "/pose", "/momad/sample"] {
+    cmd.arg(workspace().join("tests/oracles/mcap_validate.py"))
+        .arg(&schemas)
+        .args(&files);
+    for t in [
+        "/tf",
+        "/CAM_FRONT/image_rect_compressed",
+        "/CAM_BACK_LEFT/camera_info",
+        "/markers/annotations",
+        "/pose",
+        "/momad/sample",
+    ] {
         cmd.arg("--expect-topic").arg(t);
     }
     let res = cmd.output().unwrap();
     let stdout = String::from_utf8_lossy(&res.stdout);
-    assert!(res.status.success(), "mcap validation failed:\n{stdout}\n{}", String::from_utf8_lossy(&res.stderr));
-    let lines: Vec<serde_json::Value> = stdout.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(
+        res.status.success(),
+        "mcap validation failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let lines: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     assert_eq!(lines.len(), 3);
     for l in &lines {
         assert_eq!(l["compression"], serde_json::json!(["zstd"]));
         assert_eq!(l["topics"]["/momad/sample"], 5);
         assert_eq!(l["topics"]["/CAM_FRONT/image_rect_compressed"], 5);
-        assert!(l["validated"].as_u64().unwrap() > 5 * 14, "Foxglove messages validated: {l}");
+        assert!(
+            l["validated"].as_u64().unwrap() > 5 * 14,
+            "Foxglove messages validated: {l}"
+        );
     }
 }

@@ -181,7 +181,10 @@ pub fn synthetic_batch(
 /// Stage-2 targets for a [`synthetic_batch`]: every box moves straight along its heading at
 /// 2 m per step (12 valid steps), the ego drives 2 m per step along lidar +y (all steps valid)
 /// with command straight and a forward speed of 4 m/s.
-pub fn synthetic_stage_two_targets(stage_one: StageOneTargets, planner: &PlannerConfig) -> StageTwoTargets {
+pub fn synthetic_stage_two_targets(
+    stage_one: StageOneTargets,
+    planner: &PlannerConfig,
+) -> StageTwoTargets {
     let agents = stage_one
         .det
         .iter()
@@ -191,7 +194,11 @@ pub fn synthetic_stage_two_targets(stage_one: StageOneTargets, planner: &Planner
                 .iter()
                 .map(|b| vec![[2.0 * b[7], 2.0 * b[6]]; planner.agent_future_steps])
                 .collect(),
-            masks: t.boxes.iter().map(|_| vec![true; planner.agent_future_steps]).collect(),
+            masks: t
+                .boxes
+                .iter()
+                .map(|_| vec![true; planner.agent_future_steps])
+                .collect(),
         })
         .collect();
     let ego = stage_one
@@ -244,11 +251,17 @@ pub struct AggregationReport {
 /// projection back) of the given head at the config's sizes, with random features, the
 /// synthetic rig and the default anchors, on an autodiff version of `device`. With `dense` the
 /// dense reference is measured too (it materialises `A·P·N·L·D` values several times).
-pub fn bench_aggregation(config: &ModelConfig, head: AggregationHead, reps: usize, dense: bool, device: &Device) -> AggregationReport {
+pub fn bench_aggregation(
+    config: &ModelConfig,
+    head: AggregationHead,
+    reps: usize,
+    dense: bool,
+    device: &Device,
+) -> AggregationReport {
     use crate::anchor_set::AnchorSet;
     use crate::dfa::{
-        aggregate_dense, project_points, BoxKeyPointsConfig, CameraGeometry, DeformableAggregationConfig, FeatureMaps,
-        PolylineKeyPointsConfig,
+        BoxKeyPointsConfig, CameraGeometry, DeformableAggregationConfig, FeatureMaps,
+        PolylineKeyPointsConfig, aggregate_dense, project_points,
     };
     let device = device.clone().autodiff();
     device.seed(0);
@@ -256,23 +269,52 @@ pub fn bench_aggregation(config: &ModelConfig, head: AggregationHead, reps: usiz
     let levels: Vec<(usize, usize)> = (config.fpn.first_stage..4)
         .map(|s| {
             let stride = 4usize << s;
-            (config.image_height.div_ceil(stride), config.image_width.div_ceil(stride))
+            (
+                config.image_height.div_ceil(stride),
+                config.image_width.div_ceil(stride),
+            )
         })
         .collect();
     let anchors = AnchorSet::default_for(config);
     let (a, anchor, points) = match head {
-        AggregationHead::Det => (config.det.num_anchors, anchors.det.data, config.det_key_points()),
-        AggregationHead::Map => (config.map.num_anchors, anchors.map.data, config.map_key_points()),
+        AggregationHead::Det => (
+            config.det.num_anchors,
+            anchors.det.data,
+            config.det_key_points(),
+        ),
+        AggregationHead::Map => (
+            config.map.num_anchors,
+            anchors.map.data,
+            config.map_key_points(),
+        ),
     };
     let s = anchor.len() / a;
     let rig = surround_projections(n, config.image_width, config.image_height);
     let cameras = CameraGeometry {
-        projection: Tensor::from_data(TensorData::new(rig.iter().flatten().flatten().copied().collect::<Vec<f32>>(), [1, n, 4, 4]), &device),
+        projection: Tensor::from_data(
+            TensorData::new(
+                rig.iter()
+                    .flatten()
+                    .flatten()
+                    .copied()
+                    .collect::<Vec<f32>>(),
+                [1, n, 4, 4],
+            ),
+            &device,
+        ),
         image_wh: [config.image_width as f32, config.image_height as f32],
     };
-    let dfa = DeformableAggregationConfig::new(d, config.num_heads, levels.len(), points).init(&device);
+    let dfa =
+        DeformableAggregationConfig::new(d, config.num_heads, levels.len(), points).init(&device);
     let box_kp = BoxKeyPointsConfig::new(d, config.det.num_learnable_points).init(&device);
-    let line_kp = PolylineKeyPointsConfig::new(d, config.map.num_points, config.map.num_learnable_points, config.map.heights.clone(), config.map.ground_height).init(&device);
+    let line_kp = PolylineKeyPointsConfig::new(
+        d,
+        config.map.num_points,
+        config.map.num_learnable_points,
+        config.map.heights.clone(),
+        config.map.ground_height,
+    )
+    .init(&device);
     let (mut fwd, mut bwd) = (Vec::new(), Vec::new());
     let (mut peak, mut dense_peak) = (None::<u64>, None::<u64>);
     let mut entries = 0;
@@ -280,11 +322,16 @@ pub fn bench_aggregation(config: &ModelConfig, head: AggregationHead, reps: usiz
         let use_dense = dense && rep == reps.max(1);
         let maps = levels
             .iter()
-            .map(|&(h, w)| Tensor::<4>::random([n, d, h, w], Distribution::Normal(0.0, 1.0), &device).require_grad())
+            .map(|&(h, w)| {
+                Tensor::<4>::random([n, d, h, w], Distribution::Normal(0.0, 1.0), &device)
+                    .require_grad()
+            })
             .collect();
         let maps = FeatureMaps::new(maps, 1, n);
-        let feature = Tensor::<3>::random([1, a, d], Distribution::Normal(0.0, 1.0), &device).require_grad();
-        let anchor_t = Tensor::<3>::from_data(TensorData::new(anchor.clone(), [1, a, s]), &device).require_grad();
+        let feature =
+            Tensor::<3>::random([1, a, d], Distribution::Normal(0.0, 1.0), &device).require_grad();
+        let anchor_t = Tensor::<3>::from_data(TensorData::new(anchor.clone(), [1, a, s]), &device)
+            .require_grad();
         let before = status_kib("VmRSS:");
         let can_peak = reset_peak();
         let t0 = Instant::now();
@@ -293,11 +340,16 @@ pub fn bench_aggregation(config: &ModelConfig, head: AggregationHead, reps: usiz
             AggregationHead::Map => line_kp.forward(anchor_t.clone(), feature.clone()),
         };
         let out = if use_dense {
-            let weights = dfa.attention_weights(feature.clone(), feature.clone(), cameras.projection.clone());
+            let weights =
+                dfa.attention_weights(feature.clone(), feature.clone(), cameras.projection.clone());
             let uv = project_points(key_points, cameras.projection.clone(), cameras.image_wh);
             aggregate_dense(&maps, uv, weights)
         } else {
-            let uv = project_points(key_points.clone(), cameras.projection.clone(), cameras.image_wh);
+            let uv = project_points(
+                key_points.clone(),
+                cameras.projection.clone(),
+                cameras.image_wh,
+            );
             let host = crate::host::to_f32(uv.detach());
             entries = crate::dfa::SamplingPlan::new(&host, 1, a, points, &maps).len();
             dfa.forward(crate::dfa::DeformableAggregationInput {
@@ -418,9 +470,7 @@ pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport,
             opt.push(per(t3, t4));
             step.push(per(t0, t4));
             losses.push(crate::host::to_f32(loss.detach())[0]);
-            if can_peak
-                && let (Some(hwm), Some(before)) = (status_kib("VmHWM:"), rss_before)
-            {
+            if can_peak && let (Some(hwm), Some(before)) = (status_kib("VmHWM:"), rss_before) {
                 let rise = hwm.saturating_sub(before) * 1024 / b as u64;
                 peak = Some(peak.map_or(rise, |p| p.max(rise)));
                 peak_abs = Some(peak_abs.map_or(hwm * 1024, |p| p.max(hwm * 1024)));

@@ -555,7 +555,10 @@ mod tests {
             cfg.validate().unwrap_err().to_string(),
             "model.resnet.depth must be 18, 34 or 50, got 101"
         );
-        let cfg = ModelConfig { embed_dims: 66, ..ModelConfig::default() };
+        let cfg = ModelConfig {
+            embed_dims: 66,
+            ..ModelConfig::default()
+        };
         assert!(
             cfg.validate()
                 .unwrap_err()

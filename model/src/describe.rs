@@ -183,7 +183,13 @@ mod tests {
         let mpi = count_trainable(head.interactor.as_ref().unwrap());
         let refined = count_trainable(head.refined_plan_head.as_ref().unwrap());
         assert!(mpi > 0 && refined > 0);
-        for name in ["motion_planning", "interactor", "lstm", "query_mlp", "refined_plan_head"] {
+        for name in [
+            "motion_planning",
+            "interactor",
+            "lstm",
+            "query_mlp",
+            "refined_plan_head",
+        ] {
             assert!(text.contains(name), "{name} missing from: {text}");
         }
         let stage_one = describe_model(&ModelConfig::preset(Preset::Tiny), None);

@@ -38,7 +38,9 @@ pub mod targets;
 pub mod temporal;
 
 pub use anchor_set::{AnchorSet, AnchorTensor};
-pub use bench::{AggregationHead, AggregationReport, BenchConfig, BenchReport, bench_aggregation, bench_model};
+pub use bench::{
+    AggregationHead, AggregationReport, BenchConfig, BenchReport, bench_aggregation, bench_model,
+};
 pub use config::{DenoiseTarget, ModelConfig, NormKind, Preset};
 pub use describe::describe;
 pub use error::{AnchorError, ConfigError, InputError};

@@ -172,7 +172,11 @@ mod tests {
     use burn::optim::{AdamWConfig, GradientsParams};
 
     fn small() -> (ModelConfig, PlannerConfig) {
-        let mut m = ModelConfig { image_height: 32, image_width: 88, ..ModelConfig::default() };
+        let mut m = ModelConfig {
+            image_height: 32,
+            image_width: 88,
+            ..ModelConfig::default()
+        };
         m.det.num_anchors = 24;
         m.det.num_temporal = 8;
         m.map.num_anchors = 8;
@@ -199,13 +203,23 @@ mod tests {
 
     /// `frames` consecutive synthetic frames of `batch` slots (drawn once: the images come from
     /// the device RNG).
-    fn frames(m: &ModelConfig, frames: usize, batch: usize, device: &Device) -> Vec<(ModelInput, crate::targets::StageOneTargets)> {
+    fn frames(
+        m: &ModelConfig,
+        frames: usize,
+        batch: usize,
+        device: &Device,
+    ) -> Vec<(ModelInput, crate::targets::StageOneTargets)> {
         device.seed(1234);
-        (0..frames).map(|f| synthetic_batch(m, batch, f, 3, device)).collect()
+        (0..frames)
+            .map(|f| synthetic_batch(m, batch, f, 3, device))
+            .collect()
     }
 
     /// Runs the frames from a new group; returns the output and the state after each.
-    fn stream(model: &MomadModel, inputs: &[(ModelInput, crate::targets::StageOneTargets)]) -> Vec<(MomadOutput, Vec<SlotState>)> {
+    fn stream(
+        model: &MomadModel,
+        inputs: &[(ModelInput, crate::targets::StageOneTargets)],
+    ) -> Vec<(MomadOutput, Vec<SlotState>)> {
         let mut states = vec![SlotState::new_group(); inputs[0].0.batch_size()];
         let mut out = Vec::new();
         for (input, _) in inputs {
@@ -221,7 +235,10 @@ mod tests {
     }
 
     fn max_diff(a: &[f32], b: &[f32]) -> f32 {
-        a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
     }
 
     #[test]
@@ -243,7 +260,10 @@ mod tests {
         assert_eq!(refined.status.dims(), [2, 10]);
         // the queue and the plan memory are carried; periods count the tracked frames
         let q = states[0].motion_queue.as_ref().unwrap();
-        assert_eq!((q.num_agents, q.history, q.feature_dims), (24, 2, m.embed_dims));
+        assert_eq!(
+            (q.num_agents, q.history, q.feature_dims),
+            (24, 2, m.embed_dims)
+        );
         assert!(q.period.iter().all(|v| (1..=3).contains(v)));
         assert_eq!(q.period[24], 3, "the ego is tracked through all 3 frames");
         assert_eq!(states[0].plan.frames.len(), p.history_frames - 1);
@@ -254,15 +274,26 @@ mod tests {
             let plan = &mp.plans[slot];
             assert_eq!(plan.command, 2);
             let range = 12..18;
-            let best = range.clone().fold(12, |b, i| if cls[slot * k + i] > cls[slot * k + b] { i } else { b });
+            let best = range.clone().fold(12, |b, i| {
+                if cls[slot * k + i] > cls[slot * k + b] {
+                    i
+                } else {
+                    b
+                }
+            });
             assert_eq!(plan.selected_mode, best);
             assert_eq!(plan.trajectory, cands[slot * k + best]);
-            assert_eq!(states[slot].plan.previous.as_ref().unwrap().trajectory, plan.trajectory);
+            assert_eq!(
+                states[slot].plan.previous.as_ref().unwrap().trajectory,
+                plan.trajectory
+            );
             // TTM picked the base candidate closest (Hausdorff) to the previous plan moved here
             let prev = runs[1].1[slot].plan.previous.clone().unwrap();
-            let reference = to_current_frame(&prev.trajectory, &prev.frame, &inputs[2].0.frames[slot]);
+            let reference =
+                to_current_frame(&prev.trajectory, &prev.frame, &inputs[2].0.frames[slot]);
             let base = cumulative(&host(&mp.plan.reg), 6);
-            let expect = match_trajectory(&base[slot * k..(slot + 1) * k], &reference, p.ttm_distance);
+            let expect =
+                match_trajectory(&base[slot * k..(slot + 1) * k], &reference, p.ttm_distance);
             assert_eq!(plan.ttm_index, Some(expect));
         }
         // predict gives the same plan, boxes with motion, map elements; the stage-1 model no plan
@@ -276,22 +307,39 @@ mod tests {
         let nmp = noiseless.motion_planning.as_ref().unwrap();
         assert_eq!(preds[0].plan.as_ref(), Some(&nmp.plans[0]));
         assert_eq!(pstates[1].plan, noiseless.states[1].plan);
-        let (noisy, _) = model.predict(&inputs[2].0, &runs[1].1, &PredictOptions::default()).unwrap();
+        let (noisy, _) = model
+            .predict(&inputs[2].0, &runs[1].1, &PredictOptions::default())
+            .unwrap();
         assert_eq!(noisy, preds, "predict never adds training noise");
         let b0 = &preds[0].boxes;
         assert_eq!(b0.len(), 240, "24 anchors × 10 classes < 300");
         assert!(b0.windows(2).all(|w| w[0].score >= w[1].score));
         let f = b0[0].motion.as_ref().unwrap();
-        assert_eq!((f.modes.len(), f.modes[0].len(), f.scores.len()), (6, 12, 6));
+        assert_eq!(
+            (f.modes.len(), f.modes[0].len(), f.scores.len()),
+            (6, 12, 6)
+        );
         assert_eq!(preds[0].map.len(), 24);
         let s1 = build(&m, None, &device, 11);
-        let (p1, st1) = s1.predict(&input, &[SlotState::new_group(), SlotState::new_group()], &PredictOptions::default()).unwrap();
+        let (p1, st1) = s1
+            .predict(
+                &input,
+                &[SlotState::new_group(), SlotState::new_group()],
+                &PredictOptions::default(),
+            )
+            .unwrap();
         assert!(p1[0].plan.is_none() && p1[0].boxes[0].motion.is_none());
         assert!(st1[0].motion_queue.is_none());
         // commands out of range are an error
         let mut bad = input.clone();
         bad.commands = vec![3, 0];
-        assert!(model.forward(&bad, &runs[1].1).unwrap_err().to_string().contains("command"));
+        assert!(
+            model
+                .forward(&bad, &runs[1].1)
+                .unwrap_err()
+                .to_string()
+                .contains("command")
+        );
     }
 
     #[test]
@@ -308,8 +356,21 @@ mod tests {
         let input = &inputs[2].0;
         let with_history = model.forward(input, std::slice::from_ref(carried)).unwrap();
         let reset = model.forward(input, &[SlotState::new_group()]).unwrap();
-        let r = |o: &MomadOutput| host(&o.motion_planning.as_ref().unwrap().refined_plan.as_ref().unwrap().cls);
-        assert!(max_diff(&r(&with_history), &r(&reset)) > 1e-5, "history must matter");
+        let r = |o: &MomadOutput| {
+            host(
+                &o.motion_planning
+                    .as_ref()
+                    .unwrap()
+                    .refined_plan
+                    .as_ref()
+                    .unwrap()
+                    .cls,
+            )
+        };
+        assert!(
+            max_diff(&r(&with_history), &r(&reset)) > 1e-5,
+            "history must matter"
+        );
         // after a reset the queue restarts (period 1 everywhere) and the plan memory holds only
         // this frame
         let q = reset.states[0].motion_queue.as_ref().unwrap();
@@ -326,7 +387,10 @@ mod tests {
         let _rng = crate::rng_lock();
         let (m, p) = small();
         let device = Device::flex();
-        let p3 = PlannerConfig { history_frames: 3, ..p.clone() };
+        let p3 = PlannerConfig {
+            history_frames: 3,
+            ..p.clone()
+        };
         let model3 = build(&m, Some(&p3), &device, 9);
         let inputs = frames(&m, 4, 1, &device);
         let runs = stream(&model3, &inputs[..3]);
@@ -336,7 +400,10 @@ mod tests {
         let mut refined = Vec::new();
         let mut base = Vec::new();
         for t in 1..=3 {
-            let pt = PlannerConfig { history_frames: t, ..p.clone() };
+            let pt = PlannerConfig {
+                history_frames: t,
+                ..p.clone()
+            };
             let model = build(&m, Some(&pt), &device, 9);
             let o = model.forward(input, &state).unwrap();
             let mp = o.motion_planning.unwrap();
@@ -346,7 +413,12 @@ mod tests {
         }
         for (i, j) in [(0, 1), (1, 2), (0, 2)] {
             assert_eq!(base[i], base[j], "the base head does not read the history");
-            assert!(max_diff(&refined[i], &refined[j]) > 1e-5, "t = {} vs t = {}", i + 1, j + 1);
+            assert!(
+                max_diff(&refined[i], &refined[j]) > 1e-5,
+                "t = {} vs t = {}",
+                i + 1,
+                j + 1
+            );
         }
     }
 
@@ -355,7 +427,10 @@ mod tests {
         let _rng = crate::rng_lock();
         let (m, p) = small();
         let device = Device::flex();
-        let sd = PlannerConfig { variant: PlannerVariant::Sparsedrive, ..p.clone() };
+        let sd = PlannerConfig {
+            variant: PlannerVariant::Sparsedrive,
+            ..p.clone()
+        };
         let model = build(&m, Some(&sd), &device, 4);
         let head = model.motion_planning.as_ref().unwrap();
         assert!(head.interactor.is_none() && head.refined_plan_head.is_none());
@@ -370,18 +445,46 @@ mod tests {
         assert_eq!(mp.plans[0].trajectory, cands[best]);
         assert_eq!(mp.plans[0].ttm_index, None);
         // `add`: the MPI has no parameters, the history still changes the refined output
-        let add = PlannerConfig { mpi: MpiFusion::Add, ..p.clone() };
+        let add = PlannerConfig {
+            mpi: MpiFusion::Add,
+            ..p.clone()
+        };
         let model = build(&m, Some(&add), &device, 4);
-        assert!(model.motion_planning.as_ref().unwrap().interactor.as_ref().unwrap().lstm.is_none());
+        assert!(
+            model
+                .motion_planning
+                .as_ref()
+                .unwrap()
+                .interactor
+                .as_ref()
+                .unwrap()
+                .lstm
+                .is_none()
+        );
         let runs = stream(&model, &inputs[..2]);
         let a = model.forward(&inputs[2].0, &runs[1].1).unwrap();
-        let b = model.forward(&inputs[2].0, &[SlotState::new_group()]).unwrap();
-        let r = |o: &MomadOutput| host(&o.motion_planning.as_ref().unwrap().refined_plan.as_ref().unwrap().reg);
+        let b = model
+            .forward(&inputs[2].0, &[SlotState::new_group()])
+            .unwrap();
+        let r = |o: &MomadOutput| {
+            host(
+                &o.motion_planning
+                    .as_ref()
+                    .unwrap()
+                    .refined_plan
+                    .as_ref()
+                    .unwrap()
+                    .reg,
+            )
+        };
         assert!(max_diff(&r(&a), &r(&b)) > 1e-5);
     }
 
     fn grad_norm<const D: usize>(p: &Param<Tensor<D>>, grads: &burn::tensor::Gradients) -> f32 {
-        p.val().grad(grads).map(|g| g.abs().sum().into_scalar()).unwrap_or(0.0)
+        p.val()
+            .grad(grads)
+            .map(|g| g.abs().sum().into_scalar())
+            .unwrap_or(0.0)
     }
 
     struct Collect(Vec<f32>);
@@ -403,7 +506,10 @@ mod tests {
     fn mpi_parameters_receive_gradients_and_change() {
         let _rng = crate::rng_lock();
         let (m, p) = small();
-        let p = PlannerConfig { history_frames: 3, ..p };
+        let p = PlannerConfig {
+            history_frames: 3,
+            ..p
+        };
         let device = Device::flex().autodiff();
         let model = build(&m, Some(&p), &device, 21);
         let inputs = frames(&m, 3, 1, &device);
@@ -437,21 +543,69 @@ mod tests {
         let lstm = mpi.lstm.as_ref().unwrap();
         let attn = mpi.attention.as_ref().unwrap();
         let checks = [
-            ("mpi mlp", grad_norm(&mpi.query_mlp.as_ref().unwrap().weight, &grads)),
-            ("lstm input gate (input)", grad_norm(&lstm.input_gate.input_transform.weight, &grads)),
-            ("lstm cell gate (hidden)", grad_norm(&lstm.cell_gate.hidden_transform.weight, &grads)),
-            ("lstm output gate (input)", grad_norm(&lstm.output_gate.input_transform.weight, &grads)),
+            (
+                "mpi mlp",
+                grad_norm(&mpi.query_mlp.as_ref().unwrap().weight, &grads),
+            ),
+            (
+                "lstm input gate (input)",
+                grad_norm(&lstm.input_gate.input_transform.weight, &grads),
+            ),
+            (
+                "lstm cell gate (hidden)",
+                grad_norm(&lstm.cell_gate.hidden_transform.weight, &grads),
+            ),
+            (
+                "lstm output gate (input)",
+                grad_norm(&lstm.output_gate.input_transform.weight, &grads),
+            ),
             ("attention query", grad_norm(&attn.query.weight, &grads)),
             ("attention key", grad_norm(&attn.key.weight, &grads)),
             ("attention value", grad_norm(&attn.value.weight, &grads)),
             ("attention output", grad_norm(&attn.output.weight, &grads)),
-            ("refined plan reg", grad_norm(&head.refined_plan_head.as_ref().unwrap().reg.output.weight, &grads)),
-            ("refined plan cls", grad_norm(&head.refined_plan_head.as_ref().unwrap().cls_fc.weight, &grads)),
-            ("refined status", grad_norm(&head.refined_plan_head.as_ref().unwrap().status.output.weight, &grads)),
-            ("motion reg", grad_norm(&head.motion_refine.reg.output.weight, &grads)),
-            ("ego encoder", grad_norm(&head.ego_encoder.conv1.weight, &grads)),
-            ("temporal attention", grad_norm(&head.layers[0].temp_attention.fc_before.weight, &grads)),
-            ("perception det (through the context)", grad_norm(&model.perception.det.layers[0].refine.reg_fc.weight, &grads)),
+            (
+                "refined plan reg",
+                grad_norm(
+                    &head.refined_plan_head.as_ref().unwrap().reg.output.weight,
+                    &grads,
+                ),
+            ),
+            (
+                "refined plan cls",
+                grad_norm(
+                    &head.refined_plan_head.as_ref().unwrap().cls_fc.weight,
+                    &grads,
+                ),
+            ),
+            (
+                "refined status",
+                grad_norm(
+                    &head
+                        .refined_plan_head
+                        .as_ref()
+                        .unwrap()
+                        .status
+                        .output
+                        .weight,
+                    &grads,
+                ),
+            ),
+            (
+                "motion reg",
+                grad_norm(&head.motion_refine.reg.output.weight, &grads),
+            ),
+            (
+                "ego encoder",
+                grad_norm(&head.ego_encoder.conv1.weight, &grads),
+            ),
+            (
+                "temporal attention",
+                grad_norm(&head.layers[0].temp_attention.fc_before.weight, &grads),
+            ),
+            (
+                "perception det (through the context)",
+                grad_norm(&model.perception.det.layers[0].refine.reg_fc.weight, &grads),
+            ),
         ];
         for (name, g) in checks {
             assert!(g > 0.0, "{name} has no gradient");
@@ -460,10 +614,22 @@ mod tests {
         let grads = GradientsParams::from_grads(grads, &model);
         let mut optim = AdamWConfig::new().init();
         let stepped = optim.step(1e-3, model, grads);
-        let after = params(stepped.motion_planning.as_ref().unwrap().interactor.as_ref().unwrap());
+        let after = params(
+            stepped
+                .motion_planning
+                .as_ref()
+                .unwrap()
+                .interactor
+                .as_ref()
+                .unwrap(),
+        );
         assert_eq!(before.len(), after.len());
         let moved = before.iter().zip(&after).filter(|(a, b)| a != b).count();
-        assert!(moved * 10 > before.len() * 9, "only {moved}/{} MPI values changed", before.len());
+        assert!(
+            moved * 10 > before.len() * 9,
+            "only {moved}/{} MPI values changed",
+            before.len()
+        );
     }
 
     /// Data parallelism: with global counts, the loss (and so the gradient) of a batch of two
@@ -480,7 +646,9 @@ mod tests {
         assert_eq!(counts.samples, 2.0);
         let states = vec![SlotState::new_group(); 2];
         let both = model.forward(&input, &states).unwrap();
-        let whole = stage_two_loss(&both, &targets, &m, &p, Some(counts)).unwrap().values();
+        let whole = stage_two_loss(&both, &targets, &m, &p, Some(counts))
+            .unwrap()
+            .values();
         let mut parts = vec![0.0f32; whole.len()];
         for slot in 0..2 {
             let one = ModelInput {
@@ -499,13 +667,18 @@ mod tests {
                 ego: vec![targets.ego[slot].clone()],
             };
             let out = model.forward(&one, &[SlotState::new_group()]).unwrap();
-            let v = stage_two_loss(&out, &t, &m, &p, Some(counts)).unwrap().values();
+            let v = stage_two_loss(&out, &t, &m, &p, Some(counts))
+                .unwrap()
+                .values();
             for (acc, (_, x)) in parts.iter_mut().zip(v) {
                 *acc += x;
             }
         }
         for ((name, w), part) in whole.iter().zip(&parts) {
-            assert!((w - part).abs() <= 1e-4 * w.abs().max(1e-2), "{name}: {w} vs {part}");
+            assert!(
+                (w - part).abs() <= 1e-4 * w.abs().max(1e-2),
+                "{name}: {w} vs {part}"
+            );
         }
     }
 }

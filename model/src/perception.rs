@@ -227,7 +227,11 @@ mod tests {
     use burn::module::{ModuleVisitor, Param};
 
     fn small_config() -> ModelConfig {
-        let mut cfg = ModelConfig { image_height: 32, image_width: 88, ..ModelConfig::default() };
+        let mut cfg = ModelConfig {
+            image_height: 32,
+            image_width: 88,
+            ..ModelConfig::default()
+        };
         cfg.det.num_anchors = 24;
         cfg.det.num_temporal = 8;
         cfg.map.num_anchors = 8;

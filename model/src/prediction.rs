@@ -183,7 +183,12 @@ pub fn decode_frames(output: &MomadOutput, opts: &PredictOptions) -> Vec<FramePr
     });
     let map_out = map.layers.last().map(|l| {
         let [_, am, two_p] = l.points.dims();
-        (to_f32(l.cls.clone().detach()), to_f32(l.points.clone().detach()), am, two_p / 2)
+        (
+            to_f32(l.cls.clone().detach()),
+            to_f32(l.points.clone().detach()),
+            am,
+            two_p / 2,
+        )
     });
     (0..b)
         .map(|slot| {
@@ -198,7 +203,8 @@ pub fn decode_frames(output: &MomadOutput, opts: &PredictOptions) -> Vec<FramePr
                 .into_iter()
                 .map(|j| {
                     let (i, label) = (j / c, j % c);
-                    let bx = &boxes[(slot * a + i) * BOX_STATE_DIMS..(slot * a + i + 1) * BOX_STATE_DIMS];
+                    let bx = &boxes
+                        [(slot * a + i) * BOX_STATE_DIMS..(slot * a + i + 1) * BOX_STATE_DIMS];
                     let forecast = motion.as_ref().map(|(mc, mr, m, tm)| {
                         let row = slot * a + i;
                         MotionForecast {
@@ -215,7 +221,10 @@ pub fn decode_frames(output: &MomadOutput, opts: &PredictOptions) -> Vec<FramePr
                                         .collect()
                                 })
                                 .collect(),
-                            scores: mc[row * m..(row + 1) * m].iter().map(|x| sigmoid(*x)).collect(),
+                            scores: mc[row * m..(row + 1) * m]
+                                .iter()
+                                .map(|x| sigmoid(*x))
+                                .collect(),
                         }
                     });
                     DetectedBox {
@@ -238,8 +247,10 @@ pub fn decode_frames(output: &MomadOutput, opts: &PredictOptions) -> Vec<FramePr
                 .as_ref()
                 .map(|(mcls, pts, am, np)| {
                     let c = NUM_MAP_CLASSES;
-                    let probs: Vec<f32> =
-                        mcls[slot * am * c..(slot + 1) * am * c].iter().map(|x| sigmoid(*x)).collect();
+                    let probs: Vec<f32> = mcls[slot * am * c..(slot + 1) * am * c]
+                        .iter()
+                        .map(|x| sigmoid(*x))
+                        .collect();
                     top_k(&probs, MAP_OUTPUTS.min(am * c))
                         .into_iter()
                         .map(|j| {

@@ -18,7 +18,9 @@ use momad_dataloader::nuscenes::Database;
 use momad_dataloader::sample::Sample;
 use momad_dataloader::source::{FrameSource, TreeSource};
 use momad_dataloader::synth::{SynthConfig, generate};
-use momad_model::prediction::{DetectedBox, FramePrediction, MapPolyline, MotionForecast, PlanPrediction};
+use momad_model::prediction::{
+    DetectedBox, FramePrediction, MapPolyline, MotionForecast, PlanPrediction,
+};
 use momad_trainer::eval::mcap_export::{ExportError, export_mcap, topics};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -126,7 +128,11 @@ fn fabricate(samples: &[Sample], rng: &mut ChaCha8Rng) -> Vec<FramePrediction> {
             let scores: Vec<f32> = candidates
                 .iter()
                 .map(|c| {
-                    let d: f32 = c.iter().zip(gt).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).sum();
+                    let d: f32 = c
+                        .iter()
+                        .zip(gt)
+                        .map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1]))
+                        .sum();
                     (-d / PLAN_STEPS as f32).exp()
                 })
                 .collect();
@@ -184,11 +190,15 @@ fn export_validates_against_the_foxglove_schemas_and_is_deterministic() {
     });
 
     let out = tmp.path().join("export/predictions.mcap");
-    let summary = export_mcap(&out, &samples, &predictions, &source).unwrap_or_else(|e| panic!("{e}"));
+    let summary =
+        export_mcap(&out, &samples, &predictions, &source).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(summary.frames, SCENES * FRAMES);
     assert_eq!(summary.scenes, SCENES);
     assert_eq!(summary.skipped_non_finite, 1);
-    assert_eq!(summary.bytes, std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0));
+    assert_eq!(
+        summary.bytes,
+        std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0)
+    );
     let n = SCENES * FRAMES;
     for cam in CAMERAS {
         assert_eq!(summary.topics[&topics::image(cam)], n, "{cam}");
@@ -212,7 +222,11 @@ fn export_validates_against_the_foxglove_schemas_and_is_deterministic() {
     assert_eq!(summary.messages, summary.topics.values().sum::<usize>());
 
     // The independent reader: CRCs, summary, every message against the official schemas.
-    let python = oracle("MOMAD_ORACLE_PYTHON", "target/oracle-venv/bin/python", "oracle python");
+    let python = oracle(
+        "MOMAD_ORACLE_PYTHON",
+        "target/oracle-venv/bin/python",
+        "oracle python",
+    );
     let schemas = oracle(
         "MOMAD_FOXGLOVE_SCHEMAS",
         "target/foxglove-schemas",
@@ -225,14 +239,17 @@ fn export_validates_against_the_foxglove_schemas_and_is_deterministic() {
     for t in summary.topics.keys() {
         cmd.arg("--expect-topic").arg(t);
     }
-    let res = cmd.output().unwrap_or_else(|e| panic!("cannot run the oracle: {e}"));
+    let res = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run the oracle: {e}"));
     let stdout = String::from_utf8_lossy(&res.stdout);
     assert!(
         res.status.success(),
         "mcap validation failed:\n{stdout}\n{}",
         String::from_utf8_lossy(&res.stderr)
     );
-    let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"));
+    let report: serde_json::Value =
+        serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"));
     assert_eq!(report["messages"].as_u64(), Some(summary.messages as u64));
     assert_eq!(
         report["validated"], report["messages"],
@@ -240,7 +257,8 @@ fn export_validates_against_the_foxglove_schemas_and_is_deterministic() {
     );
     assert_eq!(report["compression"], serde_json::json!(["zstd"]));
     assert_eq!(report["metadata"], serde_json::json!(["momad-export"]));
-    let topics_seen: BTreeMap<String, usize> = serde_json::from_value(report["topics"].clone()).unwrap_or_default();
+    let topics_seen: BTreeMap<String, usize> =
+        serde_json::from_value(report["topics"].clone()).unwrap_or_default();
     assert_eq!(topics_seen, summary.topics);
 
     // Content: per frame one cube per finite predicted box, 18 candidates, one selected plan of
@@ -253,7 +271,8 @@ fn export_validates_against_the_foxglove_schemas_and_is_deterministic() {
     let mut gt0: Vec<serde_json::Value> = Vec::new();
     for m in mcap::MessageStream::new(&bytes).unwrap_or_else(|e| panic!("{e}")) {
         let m = m.unwrap_or_else(|e| panic!("{e}"));
-        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_else(|e| panic!("{e}"));
+        let v: serde_json::Value =
+            serde_json::from_slice(&m.data).unwrap_or_else(|e| panic!("{e}"));
         match m.channel.topic.as_str() {
             t if t == topics::TF && m.log_time == t0 => {
                 let f = |x: &serde_json::Value| x.as_f64().unwrap_or(f64::NAN);
@@ -290,7 +309,10 @@ fn export_validates_against_the_foxglove_schemas_and_is_deterministic() {
                         .flatten()
                         .filter_map(|kv| kv["key"].as_str())
                         .collect();
-                    assert!(keys.contains(&"score") && keys.contains(&"class"), "{keys:?}");
+                    assert!(
+                        keys.contains(&"score") && keys.contains(&"class"),
+                        "{keys:?}"
+                    );
                 }
                 assert_eq!(
                     v["deletions"][0]["type"], 1,

@@ -260,7 +260,11 @@ pub fn plan_commands(samples: &[&Sample], planner: &PlannerConfig) -> Vec<usize>
 
 /// Futures of a sample's detection targets (same boxes and order as [`det_targets`]), cut or
 /// padded (invalid) to `planner.agent_future_steps`.
-pub fn agent_futures(sample: &Sample, config: &ModelConfig, planner: &PlannerConfig) -> AgentFutures {
+pub fn agent_futures(
+    sample: &Sample,
+    config: &ModelConfig,
+    planner: &PlannerConfig,
+) -> AgentFutures {
     let n = planner.agent_future_steps;
     let mut f = AgentFutures::default();
     for (gt, _) in target_boxes(sample, config) {

@@ -66,15 +66,30 @@ pub fn run_eval(
     let device = Device::flex();
     let model = crate::process::build_model(cfg, anchors, &device)?;
     let weights = plan.checkpoint.join("model.safetensors");
-    let (model, _) = checkpoint::load_weights(model, &weights, MissingParams::Error).map_err(|e| e.to_string())?;
+    let (model, _) = checkpoint::load_weights(model, &weights, MissingParams::Error)
+        .map_err(|e| e.to_string())?;
     let source: Arc<dyn FrameSource> = Arc::from(
-        momad_dataloader::source::open_split(&cfg.data, &plan.split).map_err(|e| format!("cannot open split {}: {e}", plan.split))?,
+        momad_dataloader::source::open_split(&cfg.data, &plan.split)
+            .map_err(|e| format!("cannot open split {}: {e}", plan.split))?,
     );
     let mine = plan.scenes.get(rank).cloned().unwrap_or_default();
-    let frames: Vec<usize> =
-        (0..source.samples().len()).filter(|&i| mine.contains(&source.samples()[i].scene_name)).collect();
-    let out_path = plan.outputs.get(rank).ok_or_else(|| format!("no output file for rank {rank}"))?;
-    predict_frames(cfg, &model, source.as_ref(), &frames, plan, out_path, &device, &mut progress)
+    let frames: Vec<usize> = (0..source.samples().len())
+        .filter(|&i| mine.contains(&source.samples()[i].scene_name))
+        .collect();
+    let out_path = plan
+        .outputs
+        .get(rank)
+        .ok_or_else(|| format!("no output file for rank {rank}"))?;
+    predict_frames(
+        cfg,
+        &model,
+        source.as_ref(),
+        &frames,
+        plan,
+        out_path,
+        &device,
+        &mut progress,
+    )
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -88,10 +103,18 @@ fn predict_frames(
     device: &Device,
     progress: &mut impl FnMut(usize, usize),
 ) -> Result<usize, String> {
-    let pipeline = ImagePipeline::new(ImageConfig::new(cfg.model.image_width as u32, cfg.model.image_height as u32));
+    let pipeline = ImagePipeline::new(ImageConfig::new(
+        cfg.model.image_width as u32,
+        cfg.model.image_height as u32,
+    ));
     let tmp = out_path.with_extension("jsonl.partial");
-    let mut out = std::io::BufWriter::new(std::fs::File::create(&tmp).map_err(|e| format!("{}: {e}", tmp.display()))?);
-    let opts = momad_model::prediction::PredictOptions { max_boxes: plan.max_boxes, collision_rescore: plan.collision_rescore };
+    let mut out = std::io::BufWriter::new(
+        std::fs::File::create(&tmp).map_err(|e| format!("{}: {e}", tmp.display()))?,
+    );
+    let opts = momad_model::prediction::PredictOptions {
+        max_boxes: plan.max_boxes,
+        collision_rescore: plan.collision_rescore,
+    };
     let mut state = SlotState::new_group();
     let mut scene: Option<&str> = None;
     for (k, &i) in frames.iter().enumerate() {
@@ -100,11 +123,21 @@ fn predict_frames(
             state = SlotState::new_group();
             scene = Some(sample.scene_name.as_str());
         }
-        let f = SlotFrame { global_slot: 0, frame: i, group: 0, epoch: 0, pos: k, new_group: false, aug_seed: 0 };
+        let f = SlotFrame {
+            global_slot: 0,
+            frame: i,
+            group: 0,
+            epoch: 0,
+            pos: k,
+            new_group: false,
+            aug_seed: 0,
+        };
         let (loaded, _) = load_frame(source, &pipeline, &f, false).map_err(|e| e.to_string())?;
-        let input = batch::model_input(&[sample], &[loaded.images], None, &cfg.model, device).map_err(|e| e.to_string())?;
-        let (mut preds, mut states) =
-            model.predict(&input, std::slice::from_ref(&state), &opts).map_err(|e| format!("{}: {e}", sample.token))?;
+        let input = batch::model_input(&[sample], &[loaded.images], None, &cfg.model, device)
+            .map_err(|e| e.to_string())?;
+        let (mut preds, mut states) = model
+            .predict(&input, std::slice::from_ref(&state), &opts)
+            .map_err(|e| format!("{}: {e}", sample.token))?;
         state = states.pop().ok_or("the model returned no state")?;
         let prediction = preds.pop().ok_or("the model returned no prediction")?;
         if let Some(what) = prediction.first_non_finite() {
@@ -115,9 +148,13 @@ fn predict_frames(
                 plan.checkpoint.display()
             ));
         }
-        let line = PredictionLine { token: sample.token.clone(), prediction };
+        let line = PredictionLine {
+            token: sample.token.clone(),
+            prediction,
+        };
         serde_json::to_writer(&mut out, &line).map_err(|e| e.to_string())?;
-        out.write_all(b"\n").map_err(|e| format!("{}: {e}", tmp.display()))?;
+        out.write_all(b"\n")
+            .map_err(|e| format!("{}: {e}", tmp.display()))?;
         progress(k + 1, frames.len());
     }
     out.flush().map_err(|e| format!("{}: {e}", tmp.display()))?;
@@ -130,12 +167,15 @@ fn predict_frames(
 ///
 /// # Errors
 /// A missing or malformed file, naming it and the line.
-pub fn read_predictions(plan: &EvalPlan) -> Result<std::collections::HashMap<String, FramePrediction>, String> {
+pub fn read_predictions(
+    plan: &EvalPlan,
+) -> Result<std::collections::HashMap<String, FramePrediction>, String> {
     let mut out = std::collections::HashMap::new();
     for p in &plan.outputs {
         let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
         for (n, l) in text.lines().enumerate() {
-            let line: PredictionLine = serde_json::from_str(l).map_err(|e| format!("{}:{}: {e}", p.display(), n + 1))?;
+            let line: PredictionLine =
+                serde_json::from_str(l).map_err(|e| format!("{}:{}: {e}", p.display(), n + 1))?;
             out.insert(line.token, line.prediction);
         }
     }
@@ -160,36 +200,60 @@ pub fn main_eval(args: &WorkerArgs, plan_file: &Path) -> ExitCode {
         }
     };
     let runtime = Path::new(DEFAULT_RUNTIME_DIR);
-    let (iox, port) = match job_config(runtime, &args.job_id)
-        .and_then(|c| WorkerPort::open(&c, &args.job_id, args.world_size, rank).map(|p| (c, p)).map_err(|e| e.to_string()))
-    {
+    let (iox, port) = match job_config(runtime, &args.job_id).and_then(|c| {
+        WorkerPort::open(&c, &args.job_id, args.world_size, rank)
+            .map(|p| (c, p))
+            .map_err(|e| e.to_string())
+    }) {
         Ok(x) => x,
         Err(e) => {
             tracing::error!(rank, "{e}");
             return ExitCode::from(1);
         }
     };
-    let heartbeat =
-        match Heartbeat::start(&iox, &args.job_id, args.world_size, rank, Duration::from_secs_f64(cfg.comm.heartbeat_interval_s), Duration::from_secs(5)) {
-            Ok(h) => h,
-            Err(e) => {
-                let _ = port.send(&WorkerEvent::Failed { rank, step: 0, message: e.to_string() });
-                return ExitCode::from(1);
-            }
-        };
-    let _ = port.send(&WorkerEvent::Ready { rank, params: 0, start_step: 0 });
+    let heartbeat = match Heartbeat::start(
+        &iox,
+        &args.job_id,
+        args.world_size,
+        rank,
+        Duration::from_secs_f64(cfg.comm.heartbeat_interval_s),
+        Duration::from_secs(5),
+    ) {
+        Ok(h) => h,
+        Err(e) => {
+            let _ = port.send(&WorkerEvent::Failed {
+                rank,
+                step: 0,
+                message: e.to_string(),
+            });
+            return ExitCode::from(1);
+        }
+    };
+    let _ = port.send(&WorkerEvent::Ready {
+        rank,
+        params: 0,
+        start_step: 0,
+    });
     let result = run_eval(&cfg, &plan, rank, anchors.as_ref(), |done, total| {
         heartbeat.set_step(done as u64);
         let _ = port.send(&WorkerEvent::Progress { rank, done, total });
     });
     match result {
         Ok(n) => {
-            let _ = port.send(&WorkerEvent::Done { rank, step: n as u64, params_hash: 0 });
+            let _ = port.send(&WorkerEvent::Done {
+                rank,
+                step: n as u64,
+                params_hash: 0,
+            });
             ExitCode::SUCCESS
         }
         Err(message) => {
             tracing::error!(rank, "{message}");
-            let _ = port.send(&WorkerEvent::Failed { rank, step: 0, message });
+            let _ = port.send(&WorkerEvent::Failed {
+                rank,
+                step: 0,
+                message,
+            });
             ExitCode::from(1)
         }
     }

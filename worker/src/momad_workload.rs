@@ -142,16 +142,17 @@ impl Workload for MomadWorkload {
             .forward(&input, &self.states)
             .map_err(|e| e.to_string())?;
         let all_samples: Vec<_> = all.iter().map(|f| &samples_all[f.frame]).collect();
-        let (det_anchors, map_anchors) =
-            (self.model_cfg.det.num_anchors, self.model_cfg.map.num_anchors);
+        let (det_anchors, map_anchors) = (
+            self.model_cfg.det.num_anchors,
+            self.model_cfg.map.num_anchors,
+        );
         let (total, values) = match &self.planner {
             None => {
                 let targets = batch::stage_one_targets(&mine_samples, &self.model_cfg);
                 let global = batch::stage_one_targets(&all_samples, &self.model_cfg)
                     .num_positives(det_anchors, map_anchors);
-                let loss =
-                    stage_one_loss(&out.perception, &targets, &self.model_cfg, Some(global))
-                        .map_err(|e| e.to_string())?;
+                let loss = stage_one_loss(&out.perception, &targets, &self.model_cfg, Some(global))
+                    .map_err(|e| e.to_string())?;
                 let values = loss.values();
                 (loss.total, values)
             }
@@ -159,9 +160,8 @@ impl Workload for MomadWorkload {
                 let targets = batch::stage_two_targets(&mine_samples, &self.model_cfg, planner);
                 let global = batch::stage_two_targets(&all_samples, &self.model_cfg, planner)
                     .counts(det_anchors, map_anchors);
-                let loss =
-                    stage_two_loss(&out, &targets, &self.model_cfg, planner, Some(global))
-                        .map_err(|e| e.to_string())?;
+                let loss = stage_two_loss(&out, &targets, &self.model_cfg, planner, Some(global))
+                    .map_err(|e| e.to_string())?;
                 let values = loss.values();
                 (loss.total, values)
             }

@@ -83,7 +83,9 @@ pub fn build_model(
     ))
 }
 
-pub(crate) fn setup(args: &WorkerArgs) -> Result<(WorkerConfig, ShardPlan, Option<AnchorSet>), String> {
+pub(crate) fn setup(
+    args: &WorkerArgs,
+) -> Result<(WorkerConfig, ShardPlan, Option<AnchorSet>), String> {
     let (cfg, anchors) = read_inputs(&args.run_dir)?;
     let plan = ShardPlan::load(&args.run_dir).map_err(|e| e.to_string())?;
     if plan.world_size != args.world_size {
@@ -219,4 +221,3 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
         Err(WorkerFailure::Failed { step, message }) => report(step, message),
     }
 }
-

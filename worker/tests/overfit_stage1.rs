@@ -22,7 +22,7 @@ use momad_model::loss::stage_one_loss;
 use momad_model::{
     ModelConfig, ModelInput, MomadModelConfig, PerceptionConfig, SlotState, StageOneTargets,
 };
-use momad_worker::anchors::{compute_anchor_set, AnchorSettings};
+use momad_worker::anchors::{AnchorSettings, compute_anchor_set};
 use momad_worker::batch::{det_targets, model_input, stage_one_targets};
 
 /// Frames of the scene used for training.
@@ -232,9 +232,13 @@ fn anchor_set_from_synthetic_samples() {
     let config = ModelConfig::default();
     let settings = AnchorSettings::default();
     let set = compute_anchor_set(&samples, &config, &settings);
-    set.check_fits(&config).expect("anchor set fits the tiny model");
+    set.check_fits(&config)
+        .expect("anchor set fits the tiny model");
     assert_eq!(set, compute_anchor_set(&samples, &config, &settings));
-    let gts: Vec<[f32; 10]> = samples.iter().flat_map(|s| det_targets(s, &config).boxes).collect();
+    let gts: Vec<[f32; 10]> = samples
+        .iter()
+        .flat_map(|s| det_targets(s, &config).boxes)
+        .collect();
     assert!(!gts.is_empty() && gts.len() < config.det.num_anchors);
     for g in &gts {
         let nearest = set
@@ -243,12 +247,22 @@ fn anchor_set_from_synthetic_samples() {
             .chunks_exact(11)
             .map(|a| (a[0] - g[0]).hypot(a[1] - g[1]).hypot(a[2] - g[2]))
             .fold(f32::INFINITY, f32::min);
-        assert!(nearest < 1e-3, "no anchor on GT centre {:?} ({nearest} m)", &g[..3]);
+        assert!(
+            nearest < 1e-3,
+            "no anchor on GT centre {:?} ({nearest} m)",
+            &g[..3]
+        );
     }
     // map anchors are vertical segments centred on polyline means; motion/plan keep their shapes
     let m = config.map.num_points;
     for a in set.map.data.chunks_exact(2 * m) {
-        assert!((a[0] - a[2 * (m - 1)]).abs() < 1e-6, "map anchor is not vertical");
-        assert!(((a[2 * m - 1] - a[1]) - 8.0).abs() < 1e-4, "map anchor is not 8 m long");
+        assert!(
+            (a[0] - a[2 * (m - 1)]).abs() < 1e-6,
+            "map anchor is not vertical"
+        );
+        assert!(
+            ((a[2 * m - 1] - a[1]) - 8.0).abs() < 1e-4,
+            "map anchor is not 8 m long"
+        );
     }
 }

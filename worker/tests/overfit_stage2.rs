@@ -57,7 +57,11 @@ fn synthetic_frames(steps: usize) -> (TempDir, Vec<Sample>) {
     (dir, samples)
 }
 
-fn load_images(root: &std::path::Path, sample: &Sample, pipeline: &ImagePipeline) -> Vec<ProcessedImage> {
+fn load_images(
+    root: &std::path::Path,
+    sample: &Sample,
+    pipeline: &ImagePipeline,
+) -> Vec<ProcessedImage> {
     sample
         .cameras
         .iter()
@@ -115,15 +119,23 @@ fn tiny_stage2_overfits_synthetic_frames() {
         .iter()
         .map(|s| {
             let images = load_images(&dir.0, s, &pipeline);
-            let mut input = model_input(&[s], &[images], None, &config, &device).expect("batch builds");
+            let mut input =
+                model_input(&[s], &[images], None, &config, &device).expect("batch builds");
             input.commands = plan_commands(&[s], &planner);
             (input, stage_two_targets(&[s], &config, &planner))
         })
         .collect();
     for (_, t) in &batches {
-        assert!(t.ego[0].mask.iter().all(|m| *m), "every frame has a full ego future");
+        assert!(
+            t.ego[0].mask.iter().all(|m| *m),
+            "every frame has a full ego future"
+        );
     }
-    let travelled: f32 = batches[0].1.ego[0].offsets.iter().map(|o| o[0].hypot(o[1])).sum();
+    let travelled: f32 = batches[0].1.ego[0]
+        .offsets
+        .iter()
+        .map(|o| o[0].hypot(o[1]))
+        .sum();
     assert!(travelled > 2.0, "the ego moves ({travelled} m in 3 s)");
 
     let perception = PerceptionConfig::new(config.clone(), None).unwrap();
@@ -154,7 +166,11 @@ fn tiny_stage2_overfits_synthetic_frames() {
             plan_sum += term(&values, "planning_loss_reg_refined");
             motion_sum += term(&values, "motion_loss_reg");
             let grads = GradientsParams::from_grads(loss.total.backward(), &model);
-            let lr = if pass < 5 { 3e-4 * (pass + 1) as f64 } else { 1.5e-3 };
+            let lr = if pass < 5 {
+                3e-4 * (pass + 1) as f64
+            } else {
+                1.5e-3
+            };
             model = optim.step(lr, model, grads);
             states = out.states;
         }
@@ -167,6 +183,12 @@ fn tiny_stage2_overfits_synthetic_frames() {
         l2_end.is_finite() && l2_end < 0.15 * l2_start,
         "planning L2 {l2_start:.3} m → {l2_end:.3} m"
     );
-    assert!(plan_last < 0.25 * plan_first, "refined planning reg loss {plan_first} → {plan_last}: {history:?}");
-    assert!(motion_last < 0.7 * motion_first, "motion reg loss {motion_first} → {motion_last}: {history:?}");
+    assert!(
+        plan_last < 0.25 * plan_first,
+        "refined planning reg loss {plan_first} → {plan_last}: {history:?}"
+    );
+    assert!(
+        motion_last < 0.7 * motion_first,
+        "motion reg loss {motion_first} → {motion_last}: {history:?}"
+    );
 }

@@ -55,7 +55,13 @@ pub struct SamplingPlan {
 
 impl SamplingPlan {
     /// Builds the plan from normalised coordinates laid out as `[B, A, P, N, 2]` (row-major).
-    pub fn new(uv: &[f32], batch: usize, anchors: usize, points: usize, maps: &FeatureMaps) -> Self {
+    pub fn new(
+        uv: &[f32],
+        batch: usize,
+        anchors: usize,
+        points: usize,
+        maps: &FeatureMaps,
+    ) -> Self {
         let cams = maps.num_cameras;
         let total = batch * anchors * points * cams;
         debug_assert_eq!(uv.len(), total * 2);
@@ -69,7 +75,10 @@ impl SamplingPlan {
         let levels = maps.num_levels();
         let mut plan = SamplingPlan {
             entries: valid.iter().map(|&e| e as i64).collect(),
-            segment: valid.iter().map(|&e| (e / (cams * points)) as i64).collect(),
+            segment: valid
+                .iter()
+                .map(|&e| (e / (cams * points)) as i64)
+                .collect(),
             x0: Vec::with_capacity(levels * n),
             y0: Vec::with_capacity(levels * n),
             corner_row: Vec::with_capacity(levels * n * CORNERS),
@@ -88,7 +97,8 @@ impl SamplingPlan {
                 for (dx, dy) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)] {
                     let (cx, cy) = (x0 + dx, y0 + dy);
                     if cx >= 0.0 && cy >= 0.0 && cx < w as f32 && cy < h as f32 {
-                        plan.corner_row.push(maps.row(b, cam, l, cx as usize, cy as usize) as i64);
+                        plan.corner_row
+                            .push(maps.row(b, cam, l, cx as usize, cy as usize) as i64);
                         plan.corner_inside.push(1.0);
                     } else {
                         plan.corner_row.push(0);
@@ -133,7 +143,9 @@ pub fn aggregate_sparse(maps: &FeatureMaps, uv: Tensor<5>, weights: Tensor<6>) -
     let e = plan.len();
     let entries = from_i64(plan.entries.clone(), [e], &device);
     let uv_sel = uv.reshape([b * a * p * n, 2]).select(0, entries.clone()); // [E, 2]
-    let w_sel = weights.reshape([b * a * p * n, levels, g]).select(0, entries); // [E, L, G]
+    let w_sel = weights
+        .reshape([b * a * p * n, levels, g])
+        .select(0, entries); // [E, L, G]
     let u = uv_sel.clone().slice([0..e, 0..1]).reshape([e]);
     let v = uv_sel.slice([0..e, 1..2]).reshape([e]);
     let mut blended: Option<Tensor<2>> = None;
@@ -145,14 +157,33 @@ pub fn aggregate_sparse(maps: &FeatureMaps, uv: Tensor<5>, weights: Tensor<6>) -
         let wy = v.clone() * h as f64 - 0.5 - y0;
         let one_x = wx.clone().neg() + 1.0;
         let one_y = wy.clone().neg() + 1.0;
-        let bw = Tensor::stack::<2>(vec![one_x.clone() * one_y.clone(), wx.clone() * one_y, one_x * wy.clone(), wx * wy], 1); // [E, 4]
+        let bw = Tensor::stack::<2>(
+            vec![
+                one_x.clone() * one_y.clone(),
+                wx.clone() * one_y,
+                one_x * wy.clone(),
+                wx * wy,
+            ],
+            1,
+        ); // [E, 4]
         let span = l * e * CORNERS..(l + 1) * e * CORNERS;
-        let inside = from_f32(plan.corner_inside[span.clone()].to_vec(), [e, CORNERS], &device);
+        let inside = from_f32(
+            plan.corner_inside[span.clone()].to_vec(),
+            [e, CORNERS],
+            &device,
+        );
         let w_l = w_sel.clone().slice([0..e, l..l + 1, 0..g]); // [E, 1, G]
         let coef = ((bw * inside).unsqueeze_dim::<3>(2) * w_l).reshape([e * CORNERS, g, 1]); // [E·4, G, 1]
         let rows = from_i64(plan.corner_row[span].to_vec(), [e * CORNERS], &device);
-        let gathered = maps.flat.clone().select(0, rows).reshape([e * CORNERS, g, d / g]);
-        let level = (gathered * coef).reshape([e, CORNERS, d]).sum_dim(1).reshape([e, d]); // [E, D]
+        let gathered = maps
+            .flat
+            .clone()
+            .select(0, rows)
+            .reshape([e * CORNERS, g, d / g]);
+        let level = (gathered * coef)
+            .reshape([e, CORNERS, d])
+            .sum_dim(1)
+            .reshape([e, d]); // [E, D]
         blended = Some(match blended {
             Some(acc) => acc + level,
             None => level,
@@ -160,7 +191,9 @@ pub fn aggregate_sparse(maps: &FeatureMaps, uv: Tensor<5>, weights: Tensor<6>) -
     }
     let segment = from_i64(plan.segment.clone(), [e], &device);
     match blended {
-        Some(values) => zeros.select_assign(0, segment, values, IndexingUpdateOp::Add).reshape([b, a, d]),
+        Some(values) => zeros
+            .select_assign(0, segment, values, IndexingUpdateOp::Add)
+            .reshape([b, a, d]),
         None => zeros.reshape([b, a, d]),
     }
 }

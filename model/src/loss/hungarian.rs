@@ -78,8 +78,18 @@ mod tests {
     /// Minimum total cost over every injective assignment of the smaller side into the larger.
     fn brute_force(cost: &[f64], rows: usize, cols: usize) -> f64 {
         let transposed = rows > cols;
-        let (r, c) = if transposed { (cols, rows) } else { (rows, cols) };
-        let at = |i: usize, j: usize| if transposed { cost[j * cols + i] } else { cost[i * cols + j] };
+        let (r, c) = if transposed {
+            (cols, rows)
+        } else {
+            (rows, cols)
+        };
+        let at = |i: usize, j: usize| {
+            if transposed {
+                cost[j * cols + i]
+            } else {
+                cost[i * cols + j]
+            }
+        };
         // enumerate all r-permutations of 0..c as mixed-radix counters
         let mut best = f64::INFINITY;
         let mut stack: Vec<(usize, Vec<usize>, f64)> = vec![(0, Vec::new(), 0.0)];

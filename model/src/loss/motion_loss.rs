@@ -24,7 +24,13 @@ pub struct MotionLoss {
 
 /// Index of the mode whose cumulative positions are closest to `target` (mean over steps of
 /// the masked L2 distances); ties keep the lower index.
-pub fn best_mode(pred_offsets: &[f32], modes: usize, steps: usize, target_cum: &[[f32; 2]], mask: &[bool]) -> usize {
+pub fn best_mode(
+    pred_offsets: &[f32],
+    modes: usize,
+    steps: usize,
+    target_cum: &[[f32; 2]],
+    mask: &[bool],
+) -> usize {
     let mut best = (0usize, f64::INFINITY);
     for m in 0..modes {
         let mut p = [0.0f64; 2];
@@ -80,7 +86,9 @@ pub fn motion_loss(
     let mut targets = Vec::new();
     let mut masks = Vec::new();
     for (slot, pairs) in matches.iter().enumerate().take(b) {
-        let Some(fut) = agents.get(slot) else { continue };
+        let Some(fut) = agents.get(slot) else {
+            continue;
+        };
         for &(i, j) in pairs {
             let (Some(off), Some(mask)) = (fut.offsets.get(j), fut.masks.get(j)) else {
                 continue;
@@ -96,7 +104,13 @@ pub fn motion_loss(
             }
             let cum = cumsum(&off);
             let row = slot * a + i;
-            let mode = best_mode(&reg_host[row * m * tm * 2..(row + 1) * m * tm * 2], m, tm, &cum, &mask);
+            let mode = best_mode(
+                &reg_host[row * m * tm * 2..(row + 1) * m * tm * 2],
+                m,
+                tm,
+                &cum,
+                &mask,
+            );
             rows.push(row as i64);
             onehot.extend((0..m).map(|k| f32::from(u8::from(k == mode))));
             modes.push(mode as i64);
@@ -118,11 +132,14 @@ pub fn motion_loss(
         .clone()
         .reshape([b * a, m, tm * 2])
         .select(0, idx)
-        .gather(1, from_i64(modes, [e, 1, 1], &device).expand([e, 1, tm * 2]))
+        .gather(
+            1,
+            from_i64(modes, [e, 1, 1], &device).expand([e, 1, tm * 2]),
+        )
         .reshape([e, tm, 2])
         .cumsum(1);
-    let diff = (reg - from_f32(targets, [e, tm, 2], &device)).abs()
-        * from_f32(masks, [e, tm, 2], &device);
+    let diff =
+        (reg - from_f32(targets, [e, tm, 2], &device)).abs() * from_f32(masks, [e, tm, 2], &device);
     MotionLoss {
         cls: cls_loss,
         reg: diff.sum() * (w.motion_reg_weight / num_pos),
@@ -156,7 +173,11 @@ mod tests {
         // mode 1: |(1,1) − (1.5,1)| = 0.5 at step 0 (step 1 masked) → positive
         let focal = |x: f64, t: f64| {
             let p = sigmoid_host(x);
-            let (ce, pt, al) = if t == 1.0 { (-p.ln(), 1.0 - p, 0.25) } else { (-(1.0 - p).ln(), p, 0.75) };
+            let (ce, pt, al) = if t == 1.0 {
+                (-p.ln(), 1.0 - p, 0.25)
+            } else {
+                (-(1.0 - p).ln(), p, 0.75)
+            };
             ce * al * pt * pt
         };
         let expect_cls = 0.2 / 2.0 * (focal(0.5, 0.0) + focal(-0.5, 1.0));

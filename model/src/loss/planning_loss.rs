@@ -74,8 +74,9 @@ pub fn planning_loss(
         .reshape([b, k, t * 2])
         .gather(1, from_i64(best, [b, 1, 1], &device).expand([b, 1, t * 2]))
         .reshape([b, t * 2]);
-    let reg = ((reg - from_f32(gt, [b, t * 2], &device)).abs() * from_f32(mask, [b, t * 2], &device))
-        .sum()
+    let reg = ((reg - from_f32(gt, [b, t * 2], &device)).abs()
+        * from_f32(mask, [b, t * 2], &device))
+    .sum()
         * (w.plan_reg_weight / (samples * (t * 2) as f64));
     let status = (pred.status.clone() - from_f32(status, [b, s], &device))
         .abs()
@@ -116,7 +117,11 @@ mod tests {
         let out = planning_loss(&pred, &[target], 2, 4.0, &w);
         let focal = |x: f64, t: f64| {
             let p = sigmoid_host(x);
-            let (ce, pt, al) = if t == 1.0 { (-p.ln(), 1.0 - p, 0.25) } else { (-(1.0 - p).ln(), p, 0.75) };
+            let (ce, pt, al) = if t == 1.0 {
+                (-p.ln(), 1.0 - p, 0.25)
+            } else {
+                (-(1.0 - p).ln(), p, 0.75)
+            };
             ce * al * pt * pt
         };
         let expect_cls = 0.5 * (focal(1.0, 1.0) + focal(-1.0, 0.0)) / (4.0 * 2.0);

@@ -46,7 +46,11 @@ impl StageTwoLossOutput {
 }
 
 fn push_planning(terms: &mut Vec<LossTerm>, loss: PlanningLoss, suffix: &str) {
-    for (kind, value) in [("cls", loss.cls), ("reg", loss.reg), ("status", loss.status)] {
+    for (kind, value) in [
+        ("cls", loss.cls),
+        ("reg", loss.reg),
+        ("status", loss.status),
+    ] {
         terms.push(LossTerm {
             name: format!("planning_loss_{kind}{suffix}"),
             value,
@@ -76,7 +80,10 @@ pub fn stage_two_loss(
     };
     let b = output.perception.det.instance_feature.dims()[0];
     let t = planner.ego_future_steps;
-    for (what, n) in [("agent futures", targets.agents.len()), ("ego targets", targets.ego.len())] {
+    for (what, n) in [
+        ("agent futures", targets.agents.len()),
+        ("ego targets", targets.ego.len()),
+    ] {
         if n != b {
             return Err(InputError::Shape {
                 what,
@@ -85,18 +92,34 @@ pub fn stage_two_loss(
             });
         }
     }
-    if let Some(e) = targets.ego.iter().find(|e| e.offsets.len() < t || e.mask.len() < t) {
+    if let Some(e) = targets
+        .ego
+        .iter()
+        .find(|e| e.offsets.len() < t || e.mask.len() < t)
+    {
         return Err(InputError::Shape {
             what: "ego target steps",
             expected: format!("≥ {t}"),
             got: e.offsets.len().min(e.mask.len()).to_string(),
         });
     }
-    let counts = counts.unwrap_or_else(|| targets.counts(model.det.num_anchors, model.map.num_anchors));
-    let s1 = stage_one_loss(&output.perception, &targets.stage_one, model, Some(counts.positives))?;
+    let counts =
+        counts.unwrap_or_else(|| targets.counts(model.det.num_anchors, model.map.num_anchors));
+    let s1 = stage_one_loss(
+        &output.perception,
+        &targets.stage_one,
+        model,
+        Some(counts.positives),
+    )?;
     let mut terms = s1.terms;
     let w = &planner.loss;
-    let motion = motion_loss(&mp.motion, &s1.det_matches, &targets.agents, counts.motion_positives, w);
+    let motion = motion_loss(
+        &mp.motion,
+        &s1.det_matches,
+        &targets.agents,
+        counts.motion_positives,
+        w,
+    );
     terms.push(LossTerm {
         name: "motion_loss_cls".into(),
         value: motion.cls,
@@ -106,9 +129,17 @@ pub fn stage_two_loss(
         value: motion.reg,
     });
     let modes = planner.plan_modes;
-    push_planning(&mut terms, planning_loss(&mp.plan, &targets.ego, modes, counts.samples, w), "");
+    push_planning(
+        &mut terms,
+        planning_loss(&mp.plan, &targets.ego, modes, counts.samples, w),
+        "",
+    );
     if let Some(refined) = &mp.refined_plan {
-        push_planning(&mut terms, planning_loss(refined, &targets.ego, modes, counts.samples, w), "_refined");
+        push_planning(
+            &mut terms,
+            planning_loss(refined, &targets.ego, modes, counts.samples, w),
+            "_refined",
+        );
     }
     let total = Tensor::cat(terms.iter().map(|t| t.value.clone()).collect(), 0).sum();
     Ok(StageTwoLossOutput {

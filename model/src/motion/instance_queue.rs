@@ -122,7 +122,8 @@ pub fn gather_history(
             .collect();
         let mut copy_row = |dst: usize, src: usize| {
             let fd = ((slot * n) + dst) * h * d;
-            out.features[fd..fd + h * d].copy_from_slice(&state.features[src * h * d..(src + 1) * h * d]);
+            out.features[fd..fd + h * d]
+                .copy_from_slice(&state.features[src * h * d..(src + 1) * h * d]);
             for k in 0..h {
                 let sa = (src * h + k) * s;
                 let da = (((slot * n) + dst) * h + k) * s;
@@ -204,7 +205,11 @@ mod tests {
     use super::*;
 
     fn shape() -> QueueShape {
-        QueueShape { agents: 3, dims: 2, history: 2 }
+        QueueShape {
+            agents: 3,
+            dims: 2,
+            history: 2,
+        }
     }
 
     fn frame(y: f64) -> FrameMeta {
@@ -221,45 +226,102 @@ mod tests {
     fn tracked_instances_carry_their_queue_and_periods() {
         let sh = shape();
         // frame 0: no state; every row starts with period 1, only the current entry unmasked
-        let h0 = gather_history(&[None], &[vec![7, 8, 9]], &[false], &[frame(0.0)], sh, 0.2).unwrap();
+        let h0 =
+            gather_history(&[None], &[vec![7, 8, 9]], &[false], &[frame(0.0)], sh, 0.2).unwrap();
         assert_eq!(h0.period, vec![1; 4]);
         assert_eq!(padding_mask(&h0.period[..1], 3), vec![true, true, false]);
         let cur_f: Vec<f32> = (0..8).map(|i| i as f32).collect();
-        let cur_a: Vec<f32> = [box_at(1.0, 10.0), box_at(2.0, 20.0), box_at(3.0, 30.0), box_at(0.0, 0.5)]
-            .concat();
-        let s0 = advance(sh, frame(0.0), &[7, 8, 9], &[0.9, 0.1, 0.5], &h0.features, &h0.anchors, &h0.period, &cur_f, &cur_a);
+        let cur_a: Vec<f32> = [
+            box_at(1.0, 10.0),
+            box_at(2.0, 20.0),
+            box_at(3.0, 30.0),
+            box_at(0.0, 0.5),
+        ]
+        .concat();
+        let s0 = advance(
+            sh,
+            frame(0.0),
+            &[7, 8, 9],
+            &[0.9, 0.1, 0.5],
+            &h0.features,
+            &h0.anchors,
+            &h0.period,
+            &cur_f,
+            &cur_a,
+        );
         assert_eq!(s0.features.len(), 4 * 2 * 2);
         // newest entry of row 1 is its current feature, the older one zero
         assert_eq!(&s0.features[4..8], &[0.0, 0.0, 2.0, 3.0]);
 
         // frame 1, 2 m further along +y: ids 9 and 8 swap rows, id 8 is below the threshold,
         // a new id 11 appears; the ego continues.
-        let h1 = gather_history(&[Some(&s0)], &[vec![9, 8, 11]], &[true], &[frame(2.0)], sh, 0.2).unwrap();
+        let h1 = gather_history(
+            &[Some(&s0)],
+            &[vec![9, 8, 11]],
+            &[true],
+            &[frame(2.0)],
+            sh,
+            0.2,
+        )
+        .unwrap();
         assert_eq!(h1.period, vec![2, 1, 1, 2]);
         // row 0 took id 9's queue (old row 2): newest feature [4, 5]; its anchor moved by −2 m in y
         // and kept its velocity (no velocity compensation)
         assert_eq!(&h1.features[0..4], &[0.0, 0.0, 4.0, 5.0]);
         let a = &h1.anchors[11..22];
-        assert!((a[0] - 3.0).abs() < 1e-6 && (a[1] - 28.0).abs() < 1e-6 && a[8] == 5.0, "{a:?}");
+        assert!(
+            (a[0] - 3.0).abs() < 1e-6 && (a[1] - 28.0).abs() < 1e-6 && a[8] == 5.0,
+            "{a:?}"
+        );
         // row 1 (id 8, confidence 0.1) and row 2 (new) start empty
         assert!(h1.features[4..12].iter().all(|v| *v == 0.0));
-        assert_eq!(&h1.features[12..16], &[0.0, 0.0, 6.0, 7.0], "ego queue carried");
+        assert_eq!(
+            &h1.features[12..16],
+            &[0.0, 0.0, 6.0, 7.0],
+            "ego queue carried"
+        );
         assert_eq!(
             padding_mask(&h1.period, 3),
-            vec![true, false, false, true, true, false, true, true, false, true, false, false]
+            vec![
+                true, false, false, true, true, false, true, true, false, true, false, false
+            ]
         );
         // the ego resets where the det bank did not merge
-        let h1r = gather_history(&[Some(&s0)], &[vec![9, 8, 11]], &[false], &[frame(2.0)], sh, 0.2).unwrap();
+        let h1r = gather_history(
+            &[Some(&s0)],
+            &[vec![9, 8, 11]],
+            &[false],
+            &[frame(2.0)],
+            sh,
+            0.2,
+        )
+        .unwrap();
         assert_eq!(h1r.period[3], 1);
         assert!(h1r.features[12..16].iter().all(|v| *v == 0.0));
         // periods are clipped to L
         let mut s = s0.clone();
         s.period = vec![3, 3, 3, 3];
-        let h = gather_history(&[Some(&s)], &[vec![7, 8, 9]], &[true], &[frame(0.0)], sh, 0.0).unwrap();
+        let h = gather_history(
+            &[Some(&s)],
+            &[vec![7, 8, 9]],
+            &[true],
+            &[frame(0.0)],
+            sh,
+            0.0,
+        )
+        .unwrap();
         assert_eq!(h.period, vec![3, 3, 3, 3]);
         // a queue from another config is an error naming the slot
         let other = QueueShape { history: 1, ..sh };
-        let e = gather_history(&[Some(&s0)], &[vec![1, 2, 3]], &[true], &[frame(0.0)], other, 0.2).unwrap_err();
+        let e = gather_history(
+            &[Some(&s0)],
+            &[vec![1, 2, 3]],
+            &[true],
+            &[frame(0.0)],
+            other,
+            0.2,
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("slot 0"), "{e}");
     }
 }

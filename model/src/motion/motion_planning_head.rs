@@ -52,7 +52,17 @@ use crate::temporal::{MotionQueueState, PlanMemory, PlanQueries, PreviousPlan, S
 /// The fixed ego anchor `[x, y, z, ln l, ln w, ln h, sin, cos, vx, vy, vz]`: at the lidar,
 /// heading +y, the reference's 4.08 × 1.73 × 1.56 m box (`vy` is set per frame).
 pub const EGO_ANCHOR: [f32; BOX_STATE_DIMS] = [
-    0.0, 0.5, -1.06, 1.406_097, 0.548_121_6, 0.444_685_8, 1.0, 0.0, 0.0, 0.0, 0.0,
+    0.0,
+    0.5,
+    -1.06,
+    1.406_097,
+    0.548_121_6,
+    0.444_685_8,
+    1.0,
+    0.0,
+    0.0,
+    0.0,
+    0.0,
 ];
 /// Index of the forward speed in the ego status.
 pub const EGO_STATUS_FORWARD_SPEED: usize = 6;
@@ -228,7 +238,10 @@ fn confidence_and_class(logits: &[f32], classes: usize) -> (Vec<f32>, Vec<usize>
             let (c, v) = row
                 .iter()
                 .enumerate()
-                .fold((0, f32::NEG_INFINITY), |b, (i, v)| if *v > b.1 { (i, *v) } else { b });
+                .fold(
+                    (0, f32::NEG_INFINITY),
+                    |b, (i, v)| if *v > b.1 { (i, *v) } else { b },
+                );
             (1.0 / (1.0 + (-v).exp()), c)
         })
         .unzip()
@@ -295,7 +308,11 @@ impl MotionPlanningHead {
             return Err(InputError::Shape {
                 what: "commands and states",
                 expected: b.to_string(),
-                got: format!("{} commands, {} states", input.commands.len(), input.states.len()),
+                got: format!(
+                    "{} commands, {} states",
+                    input.commands.len(),
+                    input.states.len()
+                ),
             });
         }
         if let Some(c) = input.commands.iter().find(|c| **c >= p.num_commands) {
@@ -373,8 +390,11 @@ impl MotionPlanningHead {
             history: p.queue_length - 1,
         };
         let (hq, l) = (shape.history, shape.length());
-        let queue_states: Vec<Option<&MotionQueueState>> =
-            input.states.iter().map(|st| st.motion_queue.as_ref()).collect();
+        let queue_states: Vec<Option<&MotionQueueState>> = input
+            .states
+            .iter()
+            .map(|st| st.motion_queue.as_ref())
+            .collect();
         let history = gather_history(
             &queue_states,
             &det.instance_ids,
@@ -384,7 +404,10 @@ impl MotionPlanningHead {
             p.tracking_threshold as f32,
         )?;
         let current_feature = Tensor::cat(
-            vec![det.instance_feature.clone().detach(), ego_feature.clone().detach()],
+            vec![
+                det.instance_feature.clone().detach(),
+                ego_feature.clone().detach(),
+            ],
             1,
         );
         let current_anchor = Tensor::cat(vec![last.boxes.clone().detach(), ego_anchor], 1);
@@ -452,9 +475,9 @@ impl MotionPlanningHead {
         let motion = self
             .motion_refine
             .forward(motion_mode + agents_fp.unsqueeze_dim::<4>(2).expand([b, a, m, d]));
-        let plan_mode = self
-            .plan_query
-            .forward(from_f32(s.plan_embedding.clone(), [1, k, d], &device));
+        let plan_mode =
+            self.plan_query
+                .forward(from_f32(s.plan_embedding.clone(), [1, k, d], &device));
         let plan_query = plan_mode.expand([b, k, d]) + ego_fp.clone().expand([b, k, d]);
         let ego_status_input = ego_fp.reshape([b, d]);
         let plan = self
@@ -494,14 +517,22 @@ impl MotionPlanningHead {
                 let mut present = vec![0.0f32; b * frames_used];
                 let mut previous_selected = vec![0.0f32; b * d];
                 for (slot, state) in input.states.iter().enumerate() {
-                    let avail: &[PlanQueries] = if continues[slot] { &state.plan.frames } else { &[] };
+                    let avail: &[PlanQueries] = if continues[slot] {
+                        &state.plan.frames
+                    } else {
+                        &[]
+                    };
                     let used = &avail[avail.len().saturating_sub(stored)..];
                     for (j, fr) in used.iter().enumerate() {
                         if fr.queries.len() != k * d || fr.scores.len() != k {
                             return Err(InputError::Shape {
                                 what: "plan memory",
                                 expected: format!("slot {slot}: [{k}, {d}] queries, {k} scores"),
-                                got: format!("{} queries, {} scores", fr.queries.len(), fr.scores.len()),
+                                got: format!(
+                                    "{} queries, {} scores",
+                                    fr.queries.len(),
+                                    fr.scores.len()
+                                ),
                             });
                         }
                         let at = frames_used - used.len() + j;
@@ -526,8 +557,8 @@ impl MotionPlanningHead {
                     &history,
                     from_f32(previous_selected, [b, d], &device),
                 );
-                let refined_query = plan_query.clone()
-                    + enriched.clone().reshape([b, 1, d]).expand([b, k, d]);
+                let refined_query =
+                    plan_query.clone() + enriched.clone().reshape([b, 1, d]).expand([b, k, d]);
                 let out = head.forward(refined_query, ego_status_input + enriched);
                 (Some(out), Some(ks))
             }
@@ -591,15 +622,19 @@ impl MotionPlanningHead {
             // the queue after this frame; the ego's newest entry is its refined feature
             let mut cur_f = det_feature[slot * a * d..(slot + 1) * a * d].to_vec();
             cur_f.extend_from_slice(&refined_feature[(slot * n + a) * d..(slot * n + n) * d]);
-            let mut cur_a = det_boxes[slot * a * BOX_STATE_DIMS..(slot + 1) * a * BOX_STATE_DIMS].to_vec();
-            cur_a.extend_from_slice(&ego_anchor_host[slot * BOX_STATE_DIMS..(slot + 1) * BOX_STATE_DIMS]);
+            let mut cur_a =
+                det_boxes[slot * a * BOX_STATE_DIMS..(slot + 1) * a * BOX_STATE_DIMS].to_vec();
+            cur_a.extend_from_slice(
+                &ego_anchor_host[slot * BOX_STATE_DIMS..(slot + 1) * BOX_STATE_DIMS],
+            );
             queues.push(advance(
                 shape,
                 input.frames[slot],
                 &det.instance_ids[slot],
                 &det_conf[slot * a..(slot + 1) * a],
                 &history.features[slot * n * hq * d..(slot + 1) * n * hq * d],
-                &history.anchors[slot * n * hq * BOX_STATE_DIMS..(slot + 1) * n * hq * BOX_STATE_DIMS],
+                &history.anchors
+                    [slot * n * hq * BOX_STATE_DIMS..(slot + 1) * n * hq * BOX_STATE_DIMS],
                 &history.period[slot * n..(slot + 1) * n],
                 &cur_f,
                 &cur_a,
@@ -607,7 +642,11 @@ impl MotionPlanningHead {
 
             let mut frames: Vec<PlanQueries> = if refined_plan.is_some() && stored > 0 {
                 let state = &input.states[slot];
-                let mut f = if continues[slot] { state.plan.frames.clone() } else { Vec::new() };
+                let mut f = if continues[slot] {
+                    state.plan.frames.clone()
+                } else {
+                    Vec::new()
+                };
                 f.push(PlanQueries {
                     queries: plan_query_host[slot * k * d..(slot + 1) * k * d].to_vec(),
                     scores: base_cls[slot * k..(slot + 1) * k].to_vec(),

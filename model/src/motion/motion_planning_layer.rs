@@ -116,7 +116,8 @@ pub fn decoupled_cross_attention(
     if let Some(p) = padding {
         input = input.mask_pad(p);
     }
-    attn.fc_after.forward(q + attn.attention.forward(input).context)
+    attn.fc_after
+        .forward(q + attn.attention.forward(input).context)
 }
 
 impl MotionPlanningLayer {

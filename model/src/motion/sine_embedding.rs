@@ -13,7 +13,10 @@ pub const SINE_TEMPERATURE: f64 = 10_000.0;
 /// # Panics
 /// If `dims` is odd (the model validates `embed_dims` to be a multiple of 8).
 pub fn sine_embedding(points: &[[f32; 2]], dims: usize) -> Vec<f32> {
-    assert!(dims.is_multiple_of(2), "sine embedding width {dims} must be even");
+    assert!(
+        dims.is_multiple_of(2),
+        "sine embedding width {dims} must be even"
+    );
     let f = dims / 2;
     let freq: Vec<f64> = (0..f)
         .map(|i| SINE_TEMPERATURE.powf(2.0 * (i / 2) as f64 / f as f64))

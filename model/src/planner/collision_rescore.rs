@@ -53,7 +53,11 @@ pub fn headings(origin: [f32; 2], start_yaw: f32, traj: &[[f32; 2]]) -> Vec<f32>
     let pt = |i: usize| if i == 0 { origin } else { traj[i - 1] };
     (1..=n)
         .map(|i| {
-            let (a, b) = if i < n { (pt(i - 1), pt(i + 1)) } else { (pt(n - 1), pt(n)) };
+            let (a, b) = if i < n {
+                (pt(i - 1), pt(i + 1))
+            } else {
+                (pt(n - 1), pt(n))
+            };
             (b[1] - a[1]).atan2(b[0] - a[0])
         })
         .collect()
@@ -64,7 +68,10 @@ pub fn corners(center: [f32; 2], size_lw: [f32; 2], yaw: f32) -> [[f32; 2]; 4] {
     let (c, s) = (yaw.cos(), yaw.sin());
     let (hl, hw) = (size_lw[0] / 2.0, size_lw[1] / 2.0);
     let mut out = [[0.0; 2]; 4];
-    for (k, (a, b)) in [(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)].iter().enumerate() {
+    for (k, (a, b)) in [(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)]
+        .iter()
+        .enumerate()
+    {
         out[k] = [
             center[0] + a * hl * c - b * hw * s,
             center[1] + a * hl * s + b * hw * c,
@@ -83,8 +90,12 @@ fn inside(p: [f32; 2], center: [f32; 2], size_lw: [f32; 2], yaw: f32) -> bool {
 
 /// Whether two boxes overlap by the reference's test: a corner of either lies inside the other.
 pub fn boxes_collide(a: ([f32; 2], [f32; 2], f32), b: ([f32; 2], [f32; 2], f32)) -> bool {
-    corners(a.0, a.1, a.2).iter().any(|p| inside(*p, b.0, b.1, b.2))
-        || corners(b.0, b.1, b.2).iter().any(|p| inside(*p, a.0, a.1, a.2))
+    corners(a.0, a.1, a.2)
+        .iter()
+        .any(|p| inside(*p, b.0, b.1, b.2))
+        || corners(b.0, b.1, b.2)
+            .iter()
+            .any(|p| inside(*p, a.0, a.1, a.2))
 }
 
 /// Agent tracks of one slot from the last det layer and the motion head (host data):
@@ -146,7 +157,10 @@ pub fn candidate_collisions(candidates: &[Vec<[f32; 2]>], agents: &[AgentTrack])
                 ];
                 agents.iter().zip(&agent_yaws).any(|(a, ay)| {
                     t < a.trajectory.len()
-                        && boxes_collide((centre, ego_size, yaw), (a.trajectory[t], a.size_lw, ay[t]))
+                        && boxes_collide(
+                            (centre, ego_size, yaw),
+                            (a.trajectory[t], a.size_lw, ay[t]),
+                        )
                 })
             })
         })
@@ -156,7 +170,12 @@ pub fn candidate_collisions(candidates: &[Vec<[f32; 2]>], agents: &[AgentTrack])
 /// The selected candidate: the best logit among the `modes` candidates of `command`
 /// (command-major layout), colliding ones penalised unless all of them collide. Ties keep the
 /// lower index.
-pub fn select_candidate(logits: &[f32], command: usize, modes: usize, collisions: Option<&[bool]>) -> usize {
+pub fn select_candidate(
+    logits: &[f32],
+    command: usize,
+    modes: usize,
+    collisions: Option<&[bool]>,
+) -> usize {
     let range = command * modes..(command + 1) * modes;
     let all_collide = collisions.is_some_and(|c| c[range.clone()].iter().all(|v| *v));
     let score = |k: usize| {
@@ -166,7 +185,9 @@ pub fn select_candidate(logits: &[f32], command: usize, modes: usize, collisions
         };
         logits[k] + penalty
     };
-    range.clone().fold(range.start, |b, k| if score(k) > score(b) { k } else { b })
+    range
+        .clone()
+        .fold(range.start, |b, k| if score(k) > score(b) { k } else { b })
 }
 
 #[cfg(test)]
@@ -175,12 +196,19 @@ mod tests {
 
     #[test]
     fn headings_follow_the_path_and_static_paths_keep_the_start() {
-        let y = headings([0.0, 0.0], EGO_START_YAW, &[[0.0, 1.0], [1.0, 2.0], [2.0, 2.0]]);
+        let y = headings(
+            [0.0, 0.0],
+            EGO_START_YAW,
+            &[[0.0, 1.0], [1.0, 2.0], [2.0, 2.0]],
+        );
         // step 1: (1, 2) − (0, 0); step 2: (2, 2) − (0, 1); step 3: (2, 2) − (1, 2)
         assert!((y[0] - 2.0f32.atan2(1.0)).abs() < 1e-6);
         assert!((y[1] - 1.0f32.atan2(2.0)).abs() < 1e-6);
         assert!(y[2].abs() < 1e-6);
-        assert_eq!(headings([0.0, 0.0], 0.3, &[[0.1, 0.1], [0.2, 0.1]]), vec![0.3, 0.3]);
+        assert_eq!(
+            headings([0.0, 0.0], 0.3, &[[0.1, 0.1], [0.2, 0.1]]),
+            vec![0.3, 0.3]
+        );
     }
 
     #[test]
@@ -199,16 +227,35 @@ mod tests {
         // the straight candidate has the higher logit but collides
         let logits = [2.0, 1.0, 5.0, 0.0];
         assert_eq!(select_candidate(&logits, 0, 2, None), 0);
-        assert_eq!(select_candidate(&logits, 0, 2, Some(&[true, false, false, false])), 1);
+        assert_eq!(
+            select_candidate(&logits, 0, 2, Some(&[true, false, false, false])),
+            1
+        );
         // everything collides: plain argmax
-        assert_eq!(select_candidate(&logits, 0, 2, Some(&[true, true, false, false])), 0);
-        assert_eq!(select_candidate(&logits, 1, 2, Some(&[false, false, true, false])), 3);
+        assert_eq!(
+            select_candidate(&logits, 0, 2, Some(&[true, true, false, false])),
+            0
+        );
+        assert_eq!(
+            select_candidate(&logits, 1, 2, Some(&[false, false, true, false])),
+            3
+        );
         // an agent far away never collides
-        let far = AgentTrack { center: [40.0, 0.0], trajectory: vec![[40.0, 0.0]; 6], ..agent };
+        let far = AgentTrack {
+            center: [40.0, 0.0],
+            trajectory: vec![[40.0, 0.0]; 6],
+            ..agent
+        };
         assert_eq!(candidate_collisions(&[straight], &[far]), vec![false]);
         // box test: rotated overlap and clear separation
-        assert!(boxes_collide(([0.0, 0.0], [4.0, 2.0], 0.0), ([2.5, 0.0], [2.0, 2.0], 0.7)));
-        assert!(!boxes_collide(([0.0, 0.0], [4.0, 2.0], 0.0), ([0.0, 3.0], [4.0, 2.0], 0.0)));
+        assert!(boxes_collide(
+            ([0.0, 0.0], [4.0, 2.0], 0.0),
+            ([2.5, 0.0], [2.0, 2.0], 0.7)
+        ));
+        assert!(!boxes_collide(
+            ([0.0, 0.0], [4.0, 2.0], 0.0),
+            ([0.0, 3.0], [4.0, 2.0], 0.0)
+        ));
     }
 
     #[test]

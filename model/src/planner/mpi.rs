@@ -164,7 +164,11 @@ mod tests {
         for (a, b) in newest_only.iter().zip(&newest_only_again) {
             assert!((a - b).abs() < 1e-6, "{a} vs {b}");
         }
-        assert!(both.iter().zip(&newest_only).any(|(a, b)| (a - b).abs() > 1e-4));
+        assert!(
+            both.iter()
+                .zip(&newest_only)
+                .any(|(a, b)| (a - b).abs() > 1e-4)
+        );
         // swapping the frames changes the result (the LSTM is over time)
         let swapped = PlanHistory {
             queries: Tensor::cat(
@@ -186,8 +190,22 @@ mod tests {
         let sw = to_f32(mpi.forward(sel.clone(), &swapped, zero.clone()));
         assert!(both.iter().zip(&sw).any(|(a, b)| (a - b).abs() > 1e-4));
         // no history at all: the output does not depend on the stored values
-        let none_a = to_f32(mpi.forward(sel.clone(), &PlanHistory { present: from_f32(vec![0.0, 0.0], [1, 2], &device), ..h.clone() }, zero.clone()));
-        let none_b = to_f32(mpi.forward(sel.clone(), &PlanHistory { present: from_f32(vec![0.0, 0.0], [1, 2], &device), ..history(&device, [0.0, 0.0]) }, zero.clone()));
+        let none_a = to_f32(mpi.forward(
+            sel.clone(),
+            &PlanHistory {
+                present: from_f32(vec![0.0, 0.0], [1, 2], &device),
+                ..h.clone()
+            },
+            zero.clone(),
+        ));
+        let none_b = to_f32(mpi.forward(
+            sel.clone(),
+            &PlanHistory {
+                present: from_f32(vec![0.0, 0.0], [1, 2], &device),
+                ..history(&device, [0.0, 0.0])
+            },
+            zero.clone(),
+        ));
         assert_eq!(none_a, none_b);
     }
 

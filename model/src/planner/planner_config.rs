@@ -268,7 +268,10 @@ mod tests {
             c.validate().unwrap();
             c.check_fits(&ModelConfig::preset(p)).unwrap();
         }
-        assert_eq!(PlannerConfig::default(), PlannerConfig::preset(Preset::Tiny));
+        assert_eq!(
+            PlannerConfig::default(),
+            PlannerConfig::preset(Preset::Tiny)
+        );
         assert_eq!(
             PlannerConfig::for_model(&ModelConfig::preset(Preset::Paper)),
             PlannerConfig::preset(Preset::Paper)
@@ -297,23 +300,40 @@ mod tests {
 
     #[test]
     fn validate_names_key_and_value() {
-        let c = PlannerConfig { history_frames: 4, ..PlannerConfig::default() };
+        let c = PlannerConfig {
+            history_frames: 4,
+            ..PlannerConfig::default()
+        };
         assert_eq!(
             c.validate().unwrap_err().to_string(),
             "planner.history_frames must be 1, 2 or 3, got 4"
         );
-        let c = PlannerConfig { ego_future_steps: 8, ..PlannerConfig::default() };
+        let c = PlannerConfig {
+            ego_future_steps: 8,
+            ..PlannerConfig::default()
+        };
         assert_eq!(
             c.validate().unwrap_err().to_string(),
             "planner.ego_future_steps must be 6 or 12, got 8"
         );
-        let c = PlannerConfig { motion_modes: 5, ..PlannerConfig::default() };
-        assert!(c.validate().unwrap_err().to_string().starts_with("planner.motion_modes must be 6"));
+        let c = PlannerConfig {
+            motion_modes: 5,
+            ..PlannerConfig::default()
+        };
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .starts_with("planner.motion_modes must be 6")
+        );
         let mut model = ModelConfig::default();
         model.det.num_anchors = 10;
         model.det.num_temporal = 4;
         assert_eq!(
-            PlannerConfig::default().check_fits(&model).unwrap_err().to_string(),
+            PlannerConfig::default()
+                .check_fits(&model)
+                .unwrap_err()
+                .to_string(),
             "planner.num_det_context must be ≤ model.det.num_anchors (10), got 16"
         );
     }

@@ -159,7 +159,11 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         for case in 0..500 {
             let la = rng.random_range(1..=12);
-            let lb = if case % 2 == 0 { la } else { rng.random_range(1..=12) };
+            let lb = if case % 2 == 0 {
+                la
+            } else {
+                rng.random_range(1..=12)
+            };
             let a = random_traj(&mut rng, la);
             let b = random_traj(&mut rng, lb);
             let h = hausdorff_distance(&a, &b);
@@ -177,12 +181,19 @@ mod tests {
                 })
                 .collect();
             for (kind, oracle) in [
-                (TtmDistance::Hausdorff, oracle_hausdorff as fn(&[[f32; 2]], &[[f32; 2]]) -> f64),
+                (
+                    TtmDistance::Hausdorff,
+                    oracle_hausdorff as fn(&[[f32; 2]], &[[f32; 2]]) -> f64,
+                ),
                 (TtmDistance::Euclidean, oracle_euclidean),
             ] {
                 let d: Vec<f64> = cands.iter().map(|c| oracle(c, &reference)).collect();
                 let best = (0..18).fold(0, |b, k| if d[k] < d[b] { k } else { b });
-                assert_eq!(match_trajectory(&cands, &reference, kind), best, "case {case} {kind:?}");
+                assert_eq!(
+                    match_trajectory(&cands, &reference, kind),
+                    best,
+                    "case {case} {kind:?}"
+                );
             }
         }
         // an identical trajectory is at distance 0 and wins
@@ -238,7 +249,10 @@ mod tests {
             let there = to_current_frame(&plan, &a, &b);
             let back = to_current_frame(&there, &b, &a);
             for (p, q) in plan.iter().zip(&back) {
-                assert!((p[0] - q[0]).abs() < 1e-3 && (p[1] - q[1]).abs() < 1e-3, "{p:?} vs {q:?}");
+                assert!(
+                    (p[0] - q[0]).abs() < 1e-3 && (p[1] - q[1]).abs() < 1e-3,
+                    "{p:?} vs {q:?}"
+                );
             }
             // the composed transform A→B→A is the identity matrix
             let id = mat4_mul(&prev_to_current(&b, &a), &prev_to_current(&a, &b));
@@ -260,11 +274,24 @@ mod tests {
         let prev = pose(10.0, 20.0, 0.0);
         let cur = pose(10.0, 22.0, 0.0);
         let p = to_current_frame(&[[0.0, 5.0], [1.0, 2.0]], &prev, &cur);
-        assert!((p[0][0]).abs() < 1e-5 && (p[0][1] - 3.0).abs() < 1e-5, "{p:?}");
-        assert!((p[1][0] - 1.0).abs() < 1e-5 && p[1][1].abs() < 1e-5, "{p:?}");
+        assert!(
+            (p[0][0]).abs() < 1e-5 && (p[0][1] - 3.0).abs() < 1e-5,
+            "{p:?}"
+        );
+        assert!(
+            (p[1][0] - 1.0).abs() < 1e-5 && p[1][1].abs() < 1e-5,
+            "{p:?}"
+        );
         // move to (3, 0) and turn by +90°: global (4, 1) from the origin frame becomes
         // Rᵀ((4, 1) − (3, 0)) = (1, −1).
-        let p = to_current_frame(&[[4.0, 1.0]], &pose(0.0, 0.0, 0.0), &pose(3.0, 0.0, std::f64::consts::FRAC_PI_2));
-        assert!((p[0][0] - 1.0).abs() < 1e-5 && (p[0][1] + 1.0).abs() < 1e-5, "{p:?}");
+        let p = to_current_frame(
+            &[[4.0, 1.0]],
+            &pose(0.0, 0.0, 0.0),
+            &pose(3.0, 0.0, std::f64::consts::FRAC_PI_2),
+        );
+        assert!(
+            (p[0][0] - 1.0).abs() < 1e-5 && (p[0][1] + 1.0).abs() < 1e-5,
+            "{p:?}"
+        );
     }
 }

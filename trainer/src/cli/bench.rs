@@ -102,7 +102,6 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-
 /// Runs a benchmark.
 pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
     match cmd {

@@ -91,7 +91,9 @@ pub(crate) fn model_preset(name: &str) -> Result<momad_model::ModelConfig, CliEr
     match name {
         "tiny" => Ok(momad_model::ModelConfig::preset(momad_model::Preset::Tiny)),
         "paper" => Ok(momad_model::ModelConfig::preset(momad_model::Preset::Paper)),
-        other => Err(CliError::Usage(anyhow::anyhow!("unknown preset `{other}`; allowed: tiny, paper"))),
+        other => Err(CliError::Usage(anyhow::anyhow!(
+            "unknown preset `{other}`; allowed: tiny, paper"
+        ))),
     }
 }
 

@@ -50,7 +50,11 @@ pub(crate) fn ensure_trained(run: &PlannedRun, progress: bool) -> Result<(), Cli
         }
     };
     if !resume {
-        eprintln!("momad: {}: training {steps} steps in {}", run.name, run.dir.display());
+        eprintln!(
+            "momad: {}: training {steps} steps in {}",
+            run.name,
+            run.dir.display()
+        );
     }
     let outcome = train_resolved(&run.config, &run.dir, resume, progress, None)?;
     eprintln!(

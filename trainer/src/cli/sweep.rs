@@ -44,7 +44,10 @@ impl PointRunner for CliRunner {
         match train_resolved(&point.config, &point.dir, resume, self.progress, None) {
             Ok(_) => Ok(()),
             Err(CliError::Usage(e) | CliError::Failed(e)) => {
-                if matches!(e.downcast_ref::<TrainError>(), Some(TrainError::Interrupted(_))) {
+                if matches!(
+                    e.downcast_ref::<TrainError>(),
+                    Some(TrainError::Interrupted(_))
+                ) {
                     self.interrupted = true;
                 }
                 Err(e)
@@ -54,7 +57,15 @@ impl PointRunner for CliRunner {
 
     fn evaluate(&mut self, point: &PlannedPoint) -> anyhow::Result<EvalResults> {
         let splits = default_splits(&point.config);
-        evaluate_run(&point.dir, &point.config, splits, None, None, self.progress, None)
+        evaluate_run(
+            &point.dir,
+            &point.config,
+            splits,
+            None,
+            None,
+            self.progress,
+            None,
+        )
     }
 
     fn should_stop(&self) -> bool {

@@ -33,8 +33,9 @@ use mcap::records::{MessageHeader, Metadata};
 use mcap::{Compression, WriteOptions};
 use momad_dataloader::classes::{CAMERAS, DetClass, MapClass};
 use momad_dataloader::foxglove::{
-    self, CameraCalibration, Color, CompressedImage, CubePrimitive, FrameTransform, KeyValuePair, LinePrimitive,
-    Point3, Pose, PoseInFrame, PosesInFrame, Quaternion, SceneEntity, SceneEntityDeletion, SceneUpdate, Time, Vector3,
+    self, CameraCalibration, Color, CompressedImage, CubePrimitive, FrameTransform, KeyValuePair,
+    LinePrimitive, Point3, Pose, PoseInFrame, PosesInFrame, Quaternion, SceneEntity,
+    SceneEntityDeletion, SceneUpdate, Time, Vector3,
 };
 use momad_dataloader::sample::Sample;
 use momad_dataloader::source::{FrameSource, SourceError};
@@ -118,7 +119,9 @@ pub struct ExportSummary {
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
     /// Samples and predictions are not parallel.
-    #[error("{samples} samples but {predictions} predictions; export needs one prediction per sample")]
+    #[error(
+        "{samples} samples but {predictions} predictions; export needs one prediction per sample"
+    )]
     Length {
         /// Samples given.
         samples: usize,
@@ -194,9 +197,13 @@ fn color(r: f64, g: f64, b: f64, a: f64) -> Color {
 
 fn det_color(label: usize) -> Color {
     match DetClass::from_index(label) {
-        Some(DetClass::Car | DetClass::Truck | DetClass::Bus | DetClass::Trailer | DetClass::ConstructionVehicle) => {
-            color(1.0, 0.62, 0.0, 1.0)
-        }
+        Some(
+            DetClass::Car
+            | DetClass::Truck
+            | DetClass::Bus
+            | DetClass::Trailer
+            | DetClass::ConstructionVehicle,
+        ) => color(1.0, 0.62, 0.0, 1.0),
         Some(DetClass::Pedestrian) => color(0.0, 0.35, 1.0, 1.0),
         Some(DetClass::Motorcycle | DetClass::Bicycle) => color(0.86, 0.08, 0.24, 1.0),
         Some(DetClass::Barrier | DetClass::TrafficCone) => color(0.44, 0.5, 0.56, 1.0),
@@ -224,7 +231,12 @@ fn det_name(label: usize) -> &'static str {
 /// Blue (low) → red (high) for `t` in `[0, 1]`.
 fn score_color(t: f64) -> Color {
     let t = t.clamp(0.0, 1.0);
-    color(0.15 + 0.85 * t, 0.35 * (1.0 - t) + 0.15, 1.0 - 0.85 * t, 0.35 + 0.6 * t)
+    color(
+        0.15 + 0.85 * t,
+        0.35 * (1.0 - t) + 0.15,
+        1.0 - 0.85 * t,
+        0.35 + 0.6 * t,
+    )
 }
 
 fn kv(key: &str, value: impl ToString) -> KeyValuePair {
@@ -236,7 +248,11 @@ fn kv(key: &str, value: impl ToString) -> KeyValuePair {
 
 fn identity() -> Pose {
     Pose {
-        position: Vector3 { x: 0.0, y: 0.0, z: 0.0 },
+        position: Vector3 {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+        },
         orientation: Quaternion {
             x: 0.0,
             y: 0.0,
@@ -350,7 +366,12 @@ impl<'a> Export<'a> {
         Ok(())
     }
 
-    fn write(&mut self, topic: &str, log_us: i64, msg: &impl serde::Serialize) -> Result<(), ExportError> {
+    fn write(
+        &mut self,
+        topic: &str,
+        log_us: i64,
+        msg: &impl serde::Serialize,
+    ) -> Result<(), ExportError> {
         let data = serde_json::to_vec(msg).map_err(|source| ExportError::Json {
             path: self.path.to_path_buf(),
             topic: topic.to_string(),
@@ -372,7 +393,12 @@ impl<'a> Export<'a> {
         Ok(())
     }
 
-    fn scene_update(&mut self, topic: &str, s: &Sample, entities: Vec<SceneEntity>) -> Result<(), ExportError> {
+    fn scene_update(
+        &mut self,
+        topic: &str,
+        s: &Sample,
+        entities: Vec<SceneEntity>,
+    ) -> Result<(), ExportError> {
         let t = Time::from_us(s.timestamp_us);
         let msg = SceneUpdate {
             deletions: vec![SceneEntityDeletion::all(t).to_value()],
@@ -426,7 +452,10 @@ pub fn export_mcap_with(
             source,
         })?;
     }
-    let mut tmp_name = out.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+    let mut tmp_name = out
+        .file_name()
+        .map(|n| n.to_os_string())
+        .unwrap_or_default();
     tmp_name.push(".tmp");
     let tmp = out.with_file_name(tmp_name);
     let result = write_file(&tmp, samples, predictions, &source_index, source, opts);
@@ -521,11 +550,13 @@ fn write_file(
             } else {
                 continue;
             };
-            let bytes = source.jpeg(source_index[k], ci).map_err(|source| ExportError::Image {
-                token: s.token.clone(),
-                camera: cam.channel.clone(),
-                source,
-            })?;
+            let bytes = source
+                .jpeg(source_index[k], ci)
+                .map_err(|source| ExportError::Image {
+                    token: s.token.clone(),
+                    camera: cam.channel.clone(),
+                    source,
+                })?;
             let cam_t = Time::from_us(cam.timestamp_us);
             let img = CompressedImage {
                 timestamp: cam_t,
@@ -543,12 +574,13 @@ fn write_file(
                 distortion_model: String::new(),
                 D: Vec::new(),
                 K: [
-                    k3[0][0], k3[0][1], k3[0][2], k3[1][0], k3[1][1], k3[1][2], k3[2][0], k3[2][1], k3[2][2],
+                    k3[0][0], k3[0][1], k3[0][2], k3[1][0], k3[1][1], k3[1][2], k3[2][0], k3[2][1],
+                    k3[2][2],
                 ],
                 R: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
                 P: [
-                    k3[0][0], k3[0][1], k3[0][2], 0.0, k3[1][0], k3[1][1], k3[1][2], 0.0, k3[2][0], k3[2][1], k3[2][2],
-                    0.0,
+                    k3[0][0], k3[0][1], k3[0][2], 0.0, k3[1][0], k3[1][1], k3[1][2], 0.0, k3[2][0],
+                    k3[2][1], k3[2][2], 0.0,
                 ],
             };
             x.write(&topics::camera_info(channel), t_us, &info)?;
@@ -562,9 +594,17 @@ fn write_file(
             .boxes
             .iter()
             .map(|b| {
-                let mut e = entity(format!("gt-{}", b.instance_token.chars().take(8).collect::<String>()));
-                e.metadata = vec![kv("category", &b.category), kv("instance", &b.instance_token)];
-                let c = b.label.map_or(color(0.6, 0.6, 0.6, 1.0), |l| det_color(l.index()));
+                let mut e = entity(format!(
+                    "gt-{}",
+                    b.instance_token.chars().take(8).collect::<String>()
+                ));
+                e.metadata = vec![
+                    kv("category", &b.category),
+                    kv("instance", &b.instance_token),
+                ];
+                let c = b
+                    .label
+                    .map_or(color(0.6, 0.6, 0.6, 1.0), |l| det_color(l.index()));
                 e.cubes.push(CubePrimitive {
                     pose: yaw_pose(b.center[0], b.center[1], b.center[2], f64::from(b.yaw)),
                     size: Vector3 {
@@ -618,7 +658,10 @@ fn write_file(
                 kv("class", det_name(b.label)),
                 kv("score", format!("{:.3}", b.score)),
                 kv("instance_id", b.instance_id),
-                kv("velocity", format!("{:.2},{:.2}", b.velocity[0], b.velocity[1])),
+                kv(
+                    "velocity",
+                    format!("{:.2},{:.2}", b.velocity[0], b.velocity[1]),
+                ),
             ];
             e.cubes.push(CubePrimitive {
                 pose: yaw_pose(
@@ -641,7 +684,10 @@ fn write_file(
             let Some(f) = &b.motion else { continue };
             let best = f.scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
             let mut m = entity(format!("motion-{i}"));
-            m.metadata = vec![kv("class", det_name(b.label)), kv("score", format!("{:.3}", b.score))];
+            m.metadata = vec![
+                kv("class", det_name(b.label)),
+                kv("score", format!("{:.3}", b.score)),
+            ];
             let start = Some([f64::from(b.center[0]), f64::from(b.center[1])]);
             for (mode, pts) in f.modes.iter().enumerate() {
                 let score = f.scores.get(mode).copied().unwrap_or(0.0);
@@ -680,12 +726,16 @@ fn write_file(
                 continue;
             }
             let mut e = entity(format!("map-pred-{i}"));
-            e.metadata = vec![kv("class", map_name(m.label)), kv("score", format!("{:.3}", m.score))];
+            e.metadata = vec![
+                kv("class", map_name(m.label)),
+                kv("score", format!("{:.3}", m.score)),
+            ];
             let c = Color {
                 a: 0.25 + 0.7 * f64::from(m.score.clamp(0.0, 1.0)),
                 ..map_color(m.label)
             };
-            e.lines.push(line_strip(path_points(None, &m.points, ground), c, 0.1));
+            e.lines
+                .push(line_strip(path_points(None, &m.points, ground), c, 0.1));
             map_pred.push(e);
         }
         x.scene_update(topics::MAP_PRED, s, map_pred)?;
@@ -752,7 +802,14 @@ fn plan_markers(
         .candidates
         .iter()
         .enumerate()
-        .map(|(i, c)| finite(c.iter().flatten().copied().chain(plan.scores.get(i).copied())))
+        .map(|(i, c)| {
+            finite(
+                c.iter()
+                    .flatten()
+                    .copied()
+                    .chain(plan.scores.get(i).copied()),
+            )
+        })
         .collect();
     let scores: Vec<f64> = plan
         .scores
@@ -761,9 +818,11 @@ fn plan_markers(
         .filter(|(_, ok)| **ok)
         .map(|(&s, _)| f64::from(s))
         .collect();
-    let (lo, hi) = scores.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &s| {
-        (lo.min(s), hi.max(s))
-    });
+    let (lo, hi) = scores
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &s| {
+            (lo.min(s), hi.max(s))
+        });
     // Candidates are command-major; an unexpected count is shown as modes of command 0.
     let commands = momad_dataloader::classes::Command::COUNT;
     let modes = if plan.candidates.len().is_multiple_of(commands) {
@@ -778,9 +837,17 @@ fn plan_markers(
             continue;
         }
         let score = f64::from(plan.scores.get(i).copied().unwrap_or(0.0));
-        let norm = if hi > lo { (score - lo) / (hi - lo) } else { 0.5 };
+        let norm = if hi > lo {
+            (score - lo) / (hi - lo)
+        } else {
+            0.5
+        };
         let mut e = SceneEntity::new(t, LIDAR_FRAME, format!("candidate-{i}"));
-        let (command, mode) = if modes > 0 { (i / modes, i % modes) } else { (0, i) };
+        let (command, mode) = if modes > 0 {
+            (i / modes, i % modes)
+        } else {
+            (0, i)
+        };
         e.metadata = vec![
             kv("command", command),
             kv("mode", mode),
@@ -816,7 +883,12 @@ mod tests {
         let poses = path_poses(&[[0.0, 2.0], [2.0, 2.0]], -1.8);
         assert_eq!(poses.len(), 3);
         let yaw = |p: &Pose| {
-            let q = DQuat::from_xyzw(p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w);
+            let q = DQuat::from_xyzw(
+                p.orientation.x,
+                p.orientation.y,
+                p.orientation.z,
+                p.orientation.w,
+            );
             q.mul_vec3(DVec3::X).y.atan2(q.mul_vec3(DVec3::X).x)
         };
         assert!(
@@ -824,7 +896,10 @@ mod tests {
             "origin faces forward (lidar +y)"
         );
         assert!((yaw(&poses[1]) - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
-        assert!(yaw(&poses[2]).abs() < 1e-12, "second segment goes right (+x)");
+        assert!(
+            yaw(&poses[2]).abs() < 1e-12,
+            "second segment goes right (+x)"
+        );
         assert_eq!(poses[2].position.z, -1.8);
     }
 
@@ -833,7 +908,12 @@ mod tests {
         let plan = PlanPrediction {
             command: 2,
             candidates: (0..6)
-                .map(|i| vec![[i as f32, 1.0], [i as f32, if i == 4 { f32::NAN } else { 2.0 }]])
+                .map(|i| {
+                    vec![
+                        [i as f32, 1.0],
+                        [i as f32, if i == 4 { f32::NAN } else { 2.0 }],
+                    ]
+                })
                 .collect(),
             scores: vec![0.1, 0.5, 0.9, 0.3, 0.7, 0.2],
             selected_mode: 2,
@@ -853,14 +933,22 @@ mod tests {
             .iter()
             .find(|e| e.id == "candidate-0")
             .map(|e| e.lines[0].color);
-        assert_eq!(best, Some(score_color(1.0)), "the highest finite score is red");
-        assert_eq!(worst, Some(score_color(0.0)), "the lowest is blue");
-        assert!(
-            entities
-                .iter()
-                .any(|e| e.metadata.iter().any(|m| m.key == "selected" && m.value == "true"))
+        assert_eq!(
+            best,
+            Some(score_color(1.0)),
+            "the highest finite score is red"
         );
-        assert_eq!(entities[0].lines[0].points.len(), 3, "lines start at the ego");
+        assert_eq!(worst, Some(score_color(0.0)), "the lowest is blue");
+        assert!(entities.iter().any(|e| {
+            e.metadata
+                .iter()
+                .any(|m| m.key == "selected" && m.value == "true")
+        }));
+        assert_eq!(
+            entities[0].lines[0].points.len(),
+            3,
+            "lines start at the ego"
+        );
         assert_eq!(selected.map(|p| p.len()), Some(3));
     }
 }

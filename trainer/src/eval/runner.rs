@@ -15,8 +15,9 @@ use super::results::{EvalResults, SplitResults};
 use crate::config::ResolvedConfig;
 use crate::coordinator::{TrainOptions, run_eval_workers};
 use crate::metrics::{
-    DetectionConfig, DetectionPrediction, DetectionSample, MapLine, MapPrediction, MapSample, MotionConfig,
-    MotionPrediction, MotionSample, evaluate_detection, evaluate_map, evaluate_motion, evaluate_planning_samples,
+    DetectionConfig, DetectionPrediction, DetectionSample, MapLine, MapPrediction, MapSample,
+    MotionConfig, MotionPrediction, MotionSample, evaluate_detection, evaluate_map,
+    evaluate_motion, evaluate_planning_samples,
 };
 use crate::run_dir::RunDir;
 
@@ -64,13 +65,21 @@ pub fn shard_scenes(scenes: &[(String, usize)], n: usize) -> Vec<Vec<String>> {
 ///
 /// # Errors
 /// Missing checkpoints or data, worker failures, metric errors — each naming what failed.
-pub fn evaluate(run_dir: &Path, resolved: &ResolvedConfig, opts: &EvalOptions) -> anyhow::Result<Evaluation> {
+pub fn evaluate(
+    run_dir: &Path,
+    resolved: &ResolvedConfig,
+    opts: &EvalOptions,
+) -> anyhow::Result<Evaluation> {
     let cfg = &resolved.config;
     let run = RunDir::new(run_dir);
     let (step, checkpoint) = match &opts.checkpoint {
         Some(c) => (checkpoint_step(c), c.clone()),
-        None => momad_worker::checkpoint::latest(run_dir)
-            .with_context(|| format!("{} has no checkpoint to evaluate (train first)", run_dir.display()))?,
+        None => momad_worker::checkpoint::latest(run_dir).with_context(|| {
+            format!(
+                "{} has no checkpoint to evaluate (train first)",
+                run_dir.display()
+            )
+        })?,
     };
     let source = momad_dataloader::source::open_split(&cfg.data, &cfg.data.val_split)
         .with_context(|| format!("cannot open validation split `{}`", cfg.data.val_split))?;
@@ -84,12 +93,15 @@ pub fn evaluate(run_dir: &Path, resolved: &ResolvedConfig, opts: &EvalOptions) -
     }
     let world = opts.world_size.max(1).min(scenes.len().max(1));
     let eval_dir = run.eval();
-    std::fs::create_dir_all(&eval_dir).with_context(|| format!("cannot create {}", eval_dir.display()))?;
+    std::fs::create_dir_all(&eval_dir)
+        .with_context(|| format!("cannot create {}", eval_dir.display()))?;
     let plan = EvalPlan {
         split: cfg.data.val_split.clone(),
         checkpoint: checkpoint.clone(),
         scenes: shard_scenes(&scenes, world),
-        outputs: (0..world).map(|r| eval_dir.join(format!("predictions-rank{r}.jsonl"))).collect(),
+        outputs: (0..world)
+            .map(|r| eval_dir.join(format!("predictions-rank{r}.jsonl")))
+            .collect(),
         max_boxes: 300,
         collision_rescore: cfg.eval.collision_rescore,
     };
@@ -100,12 +112,23 @@ pub fn evaluate(run_dir: &Path, resolved: &ResolvedConfig, opts: &EvalOptions) -
     momad_worker::checkpoint::write_json(&plan_file, &plan)?;
     let mut eval_cfg = resolved.clone();
     eval_cfg.config.train.world_size = world;
-    let topts = TrainOptions { exe: opts.exe.clone(), run_dir: run_dir.to_path_buf(), resume: false, progress: opts.progress, stop_after: None };
+    let topts = TrainOptions {
+        exe: opts.exe.clone(),
+        run_dir: run_dir.to_path_buf(),
+        resume: false,
+        progress: opts.progress,
+        stop_after: None,
+    };
     run_eval_workers(&eval_cfg, &topts, &plan_file, samples.len()).map_err(anyhow::Error::from)?;
     let by_token = read_predictions(&plan).map_err(anyhow::Error::msg)?;
     let predictions: Vec<FramePrediction> = samples
         .iter()
-        .map(|s| by_token.get(&s.token).cloned().with_context(|| format!("no prediction for sample {}", s.token)))
+        .map(|s| {
+            by_token
+                .get(&s.token)
+                .cloned()
+                .with_context(|| format!("no prediction for sample {}", s.token))
+        })
         .collect::<anyhow::Result<_>>()?;
 
     let turning = momad_dataloader::turning::turning_scenes(&samples, cfg.data.turning_threshold_m);
@@ -113,7 +136,9 @@ pub fn evaluate(run_dir: &Path, resolved: &ResolvedConfig, opts: &EvalOptions) -
     for split in &opts.splits {
         let keep: Vec<usize> = match split.as_str() {
             "val" => (0..samples.len()).collect(),
-            "turning" => (0..samples.len()).filter(|&i| turning.contains(&samples[i].scene_name)).collect(),
+            "turning" => (0..samples.len())
+                .filter(|&i| turning.contains(&samples[i].scene_name))
+                .collect(),
             other => anyhow::bail!("unknown evaluation split `{other}`; allowed: val, turning"),
         };
         splits.push(split_metrics(split, &samples, &predictions, &keep, cfg)?);
@@ -127,7 +152,12 @@ pub fn evaluate(run_dir: &Path, resolved: &ResolvedConfig, opts: &EvalOptions) -
         splits,
     };
     momad_worker::checkpoint::write_json(&eval_dir.join("results.json"), &results)?;
-    Ok(Evaluation { results, samples, predictions, source })
+    Ok(Evaluation {
+        results,
+        samples,
+        predictions,
+        source,
+    })
 }
 
 fn checkpoint_step(dir: &Path) -> u64 {
@@ -164,15 +194,36 @@ fn split_metrics(
         v.len()
     };
     if sub.is_empty() {
-        return Ok(SplitResults { split: split.into(), scenes: 0, samples: 0, planning: None, detection: None, map: None, motion: None });
+        return Ok(SplitResults {
+            split: split.into(),
+            scenes: 0,
+            samples: 0,
+            planning: None,
+            detection: None,
+            map: None,
+            motion: None,
+        });
     }
     let planning = if preds.iter().all(|p| p.plan.is_some()) {
         let plans: Vec<Vec<[f64; 2]>> = preds
             .iter()
-            .map(|p| p.plan.as_ref().map(|pl| pl.trajectory.iter().map(|q| [q[0] as f64, q[1] as f64]).collect()).unwrap_or_default())
+            .map(|p| {
+                p.plan
+                    .as_ref()
+                    .map(|pl| {
+                        pl.trajectory
+                            .iter()
+                            .map(|q| [q[0] as f64, q[1] as f64])
+                            .collect()
+                    })
+                    .unwrap_or_default()
+            })
             .collect();
         let steps = cfg.planner.ego_future_steps;
-        Some(evaluate_planning_samples(&sub, &plans, steps).with_context(|| format!("planning metrics of split {split}"))?)
+        Some(
+            evaluate_planning_samples(&sub, &plans, steps)
+                .with_context(|| format!("planning metrics of split {split}"))?,
+        )
     } else {
         None
     };
@@ -199,7 +250,10 @@ fn split_metrics(
             DetectionSample::from_sample(s, dets)
         })
         .collect();
-    let detection = Some(evaluate_detection(&det_samples, &DetectionConfig::default()).with_context(|| format!("detection metrics of split {split}"))?);
+    let detection = Some(
+        evaluate_detection(&det_samples, &DetectionConfig::default())
+            .with_context(|| format!("detection metrics of split {split}"))?,
+    );
     let map_samples: Vec<MapSample> = sub
         .iter()
         .zip(&preds)
@@ -212,15 +266,23 @@ fn split_metrics(
                 .filter_map(|m| {
                     Some(MapPrediction {
                         class: *MapClass::ALL.get(m.label)?,
-                        points: m.points.iter().map(|q| [q[0] as f64, q[1] as f64]).collect(),
+                        points: m
+                            .points
+                            .iter()
+                            .map(|q| [q[0] as f64, q[1] as f64])
+                            .collect(),
                         score: f64::from(m.score),
                     })
                 })
                 .collect(),
         })
         .collect();
-    let map = Some(evaluate_map(&map_samples).with_context(|| format!("map metrics of split {split}"))?);
-    let motion = if preds.iter().any(|p| p.boxes.iter().any(|b| b.motion.is_some())) {
+    let map =
+        Some(evaluate_map(&map_samples).with_context(|| format!("map metrics of split {split}"))?);
+    let motion = if preds
+        .iter()
+        .any(|p| p.boxes.iter().any(|b| b.motion.is_some()))
+    {
         let ms: Vec<MotionSample> = sub
             .iter()
             .zip(&preds)
@@ -232,23 +294,44 @@ fn split_metrics(
                     .filter_map(|b| {
                         let class = DetClass::from_index(b.label)?;
                         let m = b.motion.as_ref()?;
-                        let g = l2g.transform_point3(glam::DVec3::new(b.center[0] as f64, b.center[1] as f64, b.center[2] as f64));
+                        let g = l2g.transform_point3(glam::DVec3::new(
+                            b.center[0] as f64,
+                            b.center[1] as f64,
+                            b.center[2] as f64,
+                        ));
                         Some(MotionPrediction {
                             class,
                             translation: g.to_array(),
                             score: f64::from(b.score),
-                            modes: m.modes.iter().map(|mode| mode.iter().map(|q| [q[0] as f64, q[1] as f64]).collect()).collect(),
+                            modes: m
+                                .modes
+                                .iter()
+                                .map(|mode| {
+                                    mode.iter().map(|q| [q[0] as f64, q[1] as f64]).collect()
+                                })
+                                .collect(),
                         })
                     })
                     .collect();
                 MotionSample::from_sample(s, mp)
             })
             .collect();
-        Some(evaluate_motion(&ms, &MotionConfig::default()).with_context(|| format!("motion metrics of split {split}"))?)
+        Some(
+            evaluate_motion(&ms, &MotionConfig::default())
+                .with_context(|| format!("motion metrics of split {split}"))?,
+        )
     } else {
         None
     };
-    Ok(SplitResults { split: split.into(), scenes, samples: sub.len(), planning, detection, map, motion })
+    Ok(SplitResults {
+        split: split.into(),
+        scenes,
+        samples: sub.len(),
+        planning,
+        detection,
+        map,
+        motion,
+    })
 }
 
 #[cfg(test)]

@@ -87,10 +87,18 @@ impl PipelinePlan {
             })
         };
         let shared = |own: &[String]| -> Vec<String> {
-            spec.sets.iter().chain(own).chain(extra_sets).cloned().collect()
+            spec.sets
+                .iter()
+                .chain(own)
+                .chain(extra_sets)
+                .cloned()
+                .collect()
         };
         let stage1 = run(STAGE1_DIR, &spec.stage1, shared(&[]), 1)?;
-        let init = format!("train.init_from={}", toml::Value::from(stage1_dir.display().to_string()));
+        let init = format!(
+            "train.init_from={}",
+            toml::Value::from(stage1_dir.display().to_string())
+        );
         let stage2 = spec
             .stage2
             .iter()
@@ -120,30 +128,46 @@ mod tests {
     #[test]
     fn the_quickstart_resolves_with_init_from_and_variants() {
         let spec = PipelineSpec::read(&configs_dir().join("quickstart.toml")).unwrap();
-        let plan = PipelinePlan::resolve(&spec, Path::new("runs/qs"), &["train.steps=7".into()]).unwrap();
+        let plan =
+            PipelinePlan::resolve(&spec, Path::new("runs/qs"), &["train.steps=7".into()]).unwrap();
         assert_eq!(plan.stage1.config.config.train.stage, 1);
         assert_eq!(plan.stage1.config.config.train.steps, 7);
         let names: Vec<&str> = plan.stage2.iter().map(|r| r.name.as_str()).collect();
         assert_eq!(names, ["momad", "sparsedrive"]);
         for r in &plan.stage2 {
-            assert_eq!(r.config.config.train.init_from.as_deref(), Some(Path::new("runs/qs/stage1")));
+            assert_eq!(
+                r.config.config.train.init_from.as_deref(),
+                Some(Path::new("runs/qs/stage1"))
+            );
             assert_eq!(r.config.config.train.steps, 7);
             assert_eq!(r.dir, Path::new("runs/qs").join(&r.name));
         }
-        assert_eq!(plan.stage2[0].config.config.planner.variant, momad_model::PlannerVariant::Momad);
-        assert_eq!(plan.stage2[1].config.config.planner.variant, momad_model::PlannerVariant::Sparsedrive);
+        assert_eq!(
+            plan.stage2[0].config.config.planner.variant,
+            momad_model::PlannerVariant::Momad
+        );
+        assert_eq!(
+            plan.stage2[1].config.config.planner.variant,
+            momad_model::PlannerVariant::Sparsedrive
+        );
     }
 
     #[test]
     fn a_bad_override_or_stage_fails_before_anything_runs() {
         let spec = PipelineSpec::read(&configs_dir().join("quickstart.toml")).unwrap();
-        let e = PipelinePlan::resolve(&spec, Path::new("runs/qs"), &["planner.varaint=momad".into()])
-            .unwrap_err()
-            .to_string();
+        let e = PipelinePlan::resolve(
+            &spec,
+            Path::new("runs/qs"),
+            &["planner.varaint=momad".into()],
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("planner.varaint"), "{e}");
         let mut swapped = spec.clone();
         swapped.stage1 = spec.stage2[0].config.clone();
-        let e = PipelinePlan::resolve(&swapped, Path::new("runs/qs"), &[]).unwrap_err().to_string();
+        let e = PipelinePlan::resolve(&swapped, Path::new("runs/qs"), &[])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("must be stage 1"), "{e}");
     }
 }

@@ -60,7 +60,9 @@ pub enum PipelineError {
         source: crate::config::ConfigError,
     },
     /// A run's config is not of the stage its place in the pipeline needs.
-    #[error("pipeline run `{run}` ({config}): train.stage is {found}, but this run must be stage {expected}")]
+    #[error(
+        "pipeline run `{run}` ({config}): train.stage is {found}, but this run must be stage {expected}"
+    )]
     Stage {
         /// The run name.
         run: String,
@@ -130,7 +132,10 @@ struct StageTwoFile {
 }
 
 fn sets_of(table: &BTreeMap<String, toml::Value>) -> Vec<String> {
-    table.iter().map(|(k, v)| format!("{k}={}", value_text(v))).collect()
+    table
+        .iter()
+        .map(|(k, v)| format!("{k}={}", value_text(v)))
+        .collect()
 }
 
 impl PipelineSpec {
@@ -156,16 +161,15 @@ impl PipelineSpec {
             path: path.to_path_buf(),
             message,
         };
-        let file: PipelineFile = toml::from_str(text).map_err(|e| {
-            let mut m = e.message().to_string();
-            if m.contains("missing field `stage1`") {
-                m.push_str(
-                    " (a pipeline file names its stage-1 config and its [[stage2]] runs; \
-                     to train one config use `momad train --config`)",
-                );
-            }
-            syntax(m)
-        })?;
+        let table: toml::Table = toml::from_str(text).map_err(|e| syntax(e.message().to_string()))?;
+        if !table.contains_key("stage1") {
+            return Err(syntax(
+                "no `stage1` key: a pipeline file names its stage-1 config and its [[stage2]] runs \
+                 (to train a single experiment config use `momad train --config`)"
+                    .into(),
+            ));
+        }
+        let file: PipelineFile = table.try_into().map_err(|e: toml::de::Error| syntax(e.message().to_string()))?;
         let dir = path.parent().unwrap_or(Path::new("."));
         if file.stage2.is_empty() {
             return Err(syntax("needs at least one [[stage2]] run".into()));
@@ -246,15 +250,35 @@ set = { "planner.variant" = "sparsedrive" }
     #[test]
     fn bad_files_name_the_problem() {
         let p = Path::new("p.toml");
-        let e = PipelineSpec::parse(p, "extends = \"base.toml\"\n").unwrap_err().to_string();
+        let e = PipelineSpec::parse(p, "extends = \"base.toml\"\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("stage1") && e.contains("momad train"), "{e}");
-        let e = PipelineSpec::parse(p, "stage1 = \"a.toml\"\nstage2 = []\n").unwrap_err().to_string();
+        let e = PipelineSpec::parse(p, "stage1 = \"a.toml\"\nstage2 = []\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("at least one"), "{e}");
         let dup = "stage1 = \"a.toml\"\n[[stage2]]\nname = \"m\"\nconfig = \"b.toml\"\n[[stage2]]\nname = \"m\"\nconfig = \"b.toml\"\n";
-        assert!(PipelineSpec::parse(p, dup).unwrap_err().to_string().contains("two stage-2 runs"));
+        assert!(
+            PipelineSpec::parse(p, dup)
+                .unwrap_err()
+                .to_string()
+                .contains("two stage-2 runs")
+        );
         let bad = "stage1 = \"a.toml\"\n[[stage2]]\nname = \"../x\"\nconfig = \"b.toml\"\n";
-        assert!(PipelineSpec::parse(p, bad).unwrap_err().to_string().contains("plain directory name"));
-        let unknown = "stage1 = \"a.toml\"\nsteps = 3\n[[stage2]]\nname = \"m\"\nconfig = \"b.toml\"\n";
-        assert!(PipelineSpec::parse(p, unknown).unwrap_err().to_string().contains("steps"));
+        assert!(
+            PipelineSpec::parse(p, bad)
+                .unwrap_err()
+                .to_string()
+                .contains("plain directory name")
+        );
+        let unknown =
+            "stage1 = \"a.toml\"\nsteps = 3\n[[stage2]]\nname = \"m\"\nconfig = \"b.toml\"\n";
+        assert!(
+            PipelineSpec::parse(p, unknown)
+                .unwrap_err()
+                .to_string()
+                .contains("steps")
+        );
     }
 }

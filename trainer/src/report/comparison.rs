@@ -35,7 +35,8 @@ pub fn compare(models: &[(&str, &EvalResults)]) -> String {
     }
     let mut out = String::new();
     for split in splits {
-        let rows: Vec<(&str, Option<&SplitResults>)> = models.iter().map(|(l, r)| (*l, r.split(split))).collect();
+        let rows: Vec<(&str, Option<&SplitResults>)> =
+            models.iter().map(|(l, r)| (*l, r.split(split))).collect();
         let samples: Vec<String> = rows
             .iter()
             .map(|(l, s)| {
@@ -48,16 +49,22 @@ pub fn compare(models: &[(&str, &EvalResults)]) -> String {
             .collect();
         let _ = writeln!(out, "### Split `{split}` ({})\n", samples.join(", "));
         for (protocol, tpc) in COMPARISON_TABLES {
-            let _ = writeln!(out, "**Planning, {} · {}**\n", protocol_label(protocol), tpc_label(tpc));
+            let _ = writeln!(
+                out,
+                "**Planning, {} · {}**\n",
+                protocol_label(protocol),
+                tpc_label(tpc)
+            );
             let _ = writeln!(
                 out,
                 "{}",
                 planning_table(&rows, protocol, tpc, &TABLE1_HORIZONS_S, true)
             );
         }
-        let long = rows
-            .iter()
-            .any(|(_, s)| s.and_then(|s| s.planning.as_ref()).is_some_and(|p| p.horizons() >= 6));
+        let long = rows.iter().any(|(_, s)| {
+            s.and_then(|s| s.planning.as_ref())
+                .is_some_and(|p| p.horizons() >= 6)
+        });
         if long {
             for (protocol, tpc) in COMPARISON_TABLES {
                 let _ = writeln!(
@@ -66,7 +73,11 @@ pub fn compare(models: &[(&str, &EvalResults)]) -> String {
                     protocol_label(protocol),
                     tpc_label(tpc)
                 );
-                let _ = writeln!(out, "{}", planning_table(&rows, protocol, tpc, &LONG_HORIZONS_S, false));
+                let _ = writeln!(
+                    out,
+                    "{}",
+                    planning_table(&rows, protocol, tpc, &LONG_HORIZONS_S, false)
+                );
             }
         }
         let _ = writeln!(out, "**Perception and motion (Table 3 layout)**\n");
@@ -153,10 +164,19 @@ mod tests {
             md.contains("### Split `turning` (SparseDrive: 40 samples, MomAD: not evaluated)"),
             "{md}"
         );
-        assert_eq!(md.matches("**Planning, VAD running mean · TPC paper**").count(), 2);
-        assert_eq!(md.matches("**Planning, UniAD per-horizon † · TPC paper**").count(), 2);
         assert_eq!(
-            md.matches("**Planning, VAD running mean · TPC released code**").count(),
+            md.matches("**Planning, VAD running mean · TPC paper**")
+                .count(),
+            2
+        );
+        assert_eq!(
+            md.matches("**Planning, UniAD per-horizon † · TPC paper**")
+                .count(),
+            2
+        );
+        assert_eq!(
+            md.matches("**Planning, VAD running mean · TPC released code**")
+                .count(),
             2
         );
         assert!(!md.contains("Long horizon"));
@@ -167,11 +187,21 @@ mod tests {
         // The turning split has no MomAD results: dashes, and a dashed Δ.
         let turning = &md[md.find("### Split `turning`").unwrap_or(0)..];
         assert!(turning.contains("| MomAD | – | – |"), "{turning}");
-        assert!(turning.contains("| Δ MomAD − SparseDrive | – |"), "{turning}");
+        assert!(
+            turning.contains("| Δ MomAD − SparseDrive | – |"),
+            "{turning}"
+        );
         // Every table row has as many cells as its header.
         for block in md.split("\n\n").filter(|b| b.starts_with("| Method")) {
-            let cols = block.lines().next().map(|l| l.matches('|').count()).unwrap_or(0);
-            assert!(block.lines().all(|l| l.matches('|').count() == cols), "{block}");
+            let cols = block
+                .lines()
+                .next()
+                .map(|l| l.matches('|').count())
+                .unwrap_or(0);
+            assert!(
+                block.lines().all(|l| l.matches('|').count() == cols),
+                "{block}"
+            );
         }
     }
 
@@ -181,7 +211,11 @@ mod tests {
         let b = results("momad", 12, 0.9);
         let c = results("momad-ns0", 12, 0.95);
         let md = compare(&[("A", &a), ("B", &b), ("C", &c)]);
-        assert_eq!(md.matches("**Long horizon, VAD running mean · TPC paper**").count(), 2);
+        assert_eq!(
+            md.matches("**Long horizon, VAD running mean · TPC paper**")
+                .count(),
+            2
+        );
         assert!(
             md.contains("| Method | L2 (m) 4s | L2 (m) 5s | L2 (m) 6s | Col. (%) 4s |"),
             "{md}"

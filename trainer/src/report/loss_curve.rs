@@ -6,7 +6,15 @@ use std::path::Path;
 use super::ReportError;
 
 /// Keys of a `metrics.jsonl` line that are not loss terms.
-const NON_TERM_KEYS: [&str; 7] = ["step", "loss", "lr", "grad_norm", "skipped", "samples", "samples_per_s"];
+const NON_TERM_KEYS: [&str; 7] = [
+    "step",
+    "loss",
+    "lr",
+    "grad_norm",
+    "skipped",
+    "samples",
+    "samples_per_s",
+];
 
 /// One logged step.
 #[derive(Debug, Clone, PartialEq)]
@@ -50,7 +58,9 @@ impl LossCurve {
         let mut by_step: BTreeMap<u64, LossPoint> = BTreeMap::new();
         let mut malformed_lines = 0;
         for line in text.lines().filter(|l| !l.trim().is_empty()) {
-            let Ok(serde_json::Value::Object(obj)) = serde_json::from_str::<serde_json::Value>(line) else {
+            let Ok(serde_json::Value::Object(obj)) =
+                serde_json::from_str::<serde_json::Value>(line)
+            else {
                 malformed_lines += 1;
                 continue;
             };
@@ -62,7 +72,10 @@ impl LossCurve {
                 .get("loss")
                 .and_then(serde_json::Value::as_f64)
                 .filter(|v| v.is_finite());
-            let skipped = obj.get("skipped").and_then(serde_json::Value::as_bool).unwrap_or(false);
+            let skipped = obj
+                .get("skipped")
+                .and_then(serde_json::Value::as_bool)
+                .unwrap_or(false);
             let mut groups: BTreeMap<String, f64> = BTreeMap::new();
             for (key, value) in &obj {
                 if !is_term_key(key) {
@@ -105,7 +118,11 @@ impl LossCurve {
 
     /// Term groups present in any point, sorted.
     pub fn group_names(&self) -> Vec<String> {
-        let mut names: Vec<String> = self.points.iter().flat_map(|p| p.groups.keys().cloned()).collect();
+        let mut names: Vec<String> = self
+            .points
+            .iter()
+            .flat_map(|p| p.groups.keys().cloned())
+            .collect();
         names.sort();
         names.dedup();
         names
@@ -113,12 +130,22 @@ impl LossCurve {
 
     /// Steps that were skipped.
     pub fn skipped_steps(&self) -> Vec<u64> {
-        self.points.iter().filter(|p| p.skipped).map(|p| p.step).collect()
+        self.points
+            .iter()
+            .filter(|p| p.skipped)
+            .map(|p| p.step)
+            .collect()
     }
 
     /// Mean of the finite losses of the last `n` logged steps (`None` without any).
     pub fn tail_mean(&self, n: usize) -> Option<f64> {
-        let tail: Vec<f64> = self.points.iter().rev().take(n).filter_map(|p| p.loss).collect();
+        let tail: Vec<f64> = self
+            .points
+            .iter()
+            .rev()
+            .take(n)
+            .filter_map(|p| p.loss)
+            .collect();
         (!tail.is_empty()).then(|| tail.iter().sum::<f64>() / tail.len() as f64)
     }
 
@@ -143,10 +170,16 @@ mod tests {
         assert_eq!(c.malformed_lines, 1);
         assert_eq!(c.points.len(), 2);
         assert_eq!(c.points[0].loss, Some(9.0), "the re-logged step 1 wins");
-        assert_eq!(c.points[0].groups, BTreeMap::from([("det".to_string(), 1.0)]));
+        assert_eq!(
+            c.points[0].groups,
+            BTreeMap::from([("det".to_string(), 1.0)])
+        );
         assert_eq!(c.points[1].loss, None);
         assert!(c.points[1].skipped);
-        assert_eq!(c.points[1].groups, BTreeMap::from([("map".to_string(), 3.0)]));
+        assert_eq!(
+            c.points[1].groups,
+            BTreeMap::from([("map".to_string(), 3.0)])
+        );
         assert_eq!(c.skipped_steps(), vec![2]);
         assert_eq!(c.tail_mean(5), Some(9.0));
 
@@ -155,7 +188,11 @@ mod tests {
         assert_eq!(g.get("det"), Some(&3.5));
         assert_eq!(g.get("map"), Some(&4.0));
         assert_eq!(g.get("plan"), Some(&0.5));
-        assert_eq!(g.len(), 3, "timings, lr and counters are not loss terms: {g:?}");
+        assert_eq!(
+            g.len(),
+            3,
+            "timings, lr and counters are not loss terms: {g:?}"
+        );
         assert_eq!(first.group_names(), vec!["det", "map", "plan"]);
     }
 
@@ -169,7 +206,8 @@ mod tests {
 
     #[test]
     fn missing_file_is_an_empty_curve() {
-        let c = LossCurve::read(Path::new("/nonexistent/metrics.jsonl")).unwrap_or_else(|e| panic!("{e}"));
+        let c = LossCurve::read(Path::new("/nonexistent/metrics.jsonl"))
+            .unwrap_or_else(|e| panic!("{e}"));
         assert!(c.points.is_empty());
         assert!(!c.has_loss());
         assert_eq!(c.tail_mean(10), None);

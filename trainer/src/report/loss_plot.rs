@@ -55,7 +55,11 @@ fn plot_err(path: &Path, e: impl std::fmt::Display) -> ReportError {
 /// # Errors
 /// [`ReportError::EmptyCurve`] when no step has a finite loss; [`ReportError::Plot`] when drawing
 /// or encoding fails; [`ReportError::Io`] when the file cannot be written.
-pub fn write_loss_png(curve: &LossCurve, path: &Path, font: Option<&ChartFont>) -> Result<LossPlot, ReportError> {
+pub fn write_loss_png(
+    curve: &LossCurve,
+    path: &Path,
+    font: Option<&ChartFont>,
+) -> Result<LossPlot, ReportError> {
     let png = render_loss_png(curve, path, font.is_some())?;
     std::fs::write(path, &png.0).map_err(|source| ReportError::Io {
         path: path.to_path_buf(),
@@ -66,7 +70,11 @@ pub fn write_loss_png(curve: &LossCurve, path: &Path, font: Option<&ChartFont>) 
 
 /// Renders the PNG bytes (see [`write_loss_png`]); `path` only names the chart in errors and in
 /// the returned [`LossPlot`].
-fn render_loss_png(curve: &LossCurve, path: &Path, text: bool) -> Result<(Vec<u8>, LossPlot), ReportError> {
+fn render_loss_png(
+    curve: &LossCurve,
+    path: &Path,
+    text: bool,
+) -> Result<(Vec<u8>, LossPlot), ReportError> {
     let total: Vec<(f64, f64)> = curve
         .points
         .iter()
@@ -95,11 +103,15 @@ fn render_loss_png(curve: &LossCurve, path: &Path, text: bool) -> Result<(Vec<u8
         .iter()
         .chain(series.iter().flat_map(|(_, s)| s.iter()))
         .map(|&(_, v)| v);
-    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    });
     let pad = if hi > lo { 0.05 * (hi - lo) } else { 1.0 };
     let (y0, y1) = (lo.min(0.0) - pad, hi + pad);
     let steps = curve.points.iter().map(|p| p.step as f64);
-    let (x_lo, x_hi) = steps.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| (lo.min(s), hi.max(s)));
+    let (x_lo, x_hi) = steps.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| {
+        (lo.min(s), hi.max(s))
+    });
     let (x0, x1) = if x_hi > x_lo {
         (x_lo, x_hi)
     } else {
@@ -139,28 +151,30 @@ fn render_loss_png(curve: &LossCurve, path: &Path, text: bool) -> Result<(Vec<u8
                 .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(1)))
                 .map_err(|e| plot_err(path, e))?;
             if text {
-                drawn
-                    .label(format!("{name} terms"))
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+                drawn.label(format!("{name} terms")).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+                });
             }
         }
         let drawn = chart
-            .draw_series(LineSeries::new(total.iter().copied(), TOTAL_COLOR.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                total.iter().copied(),
+                TOTAL_COLOR.stroke_width(2),
+            ))
             .map_err(|e| plot_err(path, e))?;
         if text {
-            drawn
-                .label("total loss")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], TOTAL_COLOR.stroke_width(3)));
+            drawn.label("total loss").legend(|(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], TOTAL_COLOR.stroke_width(3))
+            });
         }
         if !skipped.is_empty() {
             let marker_y = y0 + 0.5 * pad;
-            let drawn = chart
-                .draw_series(
-                    skipped
-                        .iter()
-                        .map(|&s| Cross::new((s as f64, marker_y), 5, SKIPPED_COLOR.stroke_width(2))),
-                )
-                .map_err(|e| plot_err(path, e))?;
+            let drawn =
+                chart
+                    .draw_series(skipped.iter().map(|&s| {
+                        Cross::new((s as f64, marker_y), 5, SKIPPED_COLOR.stroke_width(2))
+                    }))
+                    .map_err(|e| plot_err(path, e))?;
             if text {
                 drawn
                     .label("skipped step")
@@ -262,7 +276,8 @@ mod tests {
         let (plain, _) = render_loss_png(&curve(), &path, false).unwrap_or_else(|e| panic!("{e}"));
         let plain = decode(&plain);
         // Text is black anti-aliased glyphs: many more dark pixels than the text-free chart.
-        let dark = |img: &image::RgbImage| img.pixels().filter(|p| p.0.iter().all(|&c| c < 80)).count();
+        let dark =
+            |img: &image::RgbImage| img.pixels().filter(|p| p.0.iter().all(|&c| c < 80)).count();
         assert!(
             dark(&with_text) > dark(&plain) + 500,
             "{} vs {}",

@@ -52,7 +52,8 @@ pub fn load_run_config(run_dir: &Path) -> Result<ResolvedConfig, ReportError> {
         path: path.clone(),
         source,
     })?;
-    config::load_str(&path.display().to_string(), &text, &[]).map_err(|source| ReportError::Config { path, source })
+    config::load_str(&path.display().to_string(), &text, &[])
+        .map_err(|source| ReportError::Config { path, source })
 }
 
 /// How the loss chart came out.
@@ -74,7 +75,11 @@ enum ChartStatus {
 /// # Errors
 /// [`ReportError::Io`] when `metrics.jsonl` exists but cannot be read or the report cannot be
 /// written.
-pub fn write_report(run_dir: &Path, results: &EvalResults, config: &ResolvedConfig) -> Result<PathBuf, ReportError> {
+pub fn write_report(
+    run_dir: &Path,
+    results: &EvalResults,
+    config: &ResolvedConfig,
+) -> Result<PathBuf, ReportError> {
     let run = RunDir::new(run_dir);
     let curve = LossCurve::read(&run.metrics())?;
     let png = run_dir.join(LOSS_PNG_FILE);
@@ -107,12 +112,19 @@ fn value_text(v: &toml::Value) -> String {
     }
 }
 
-fn render(run_dir: &Path, r: &EvalResults, config: &ResolvedConfig, curve: &LossCurve, chart: &ChartStatus) -> String {
+fn render(
+    run_dir: &Path,
+    r: &EvalResults,
+    config: &ResolvedConfig,
+    curve: &LossCurve,
+    chart: &ChartStatus,
+) -> String {
     let name = run_dir
         .file_name()
         .map(|n| n.to_string_lossy().to_string())
         .unwrap_or_else(|| run_dir.display().to_string());
-    let cfg = toml::Value::try_from(&config.config).unwrap_or(toml::Value::Table(toml::Table::new()));
+    let cfg =
+        toml::Value::try_from(&config.config).unwrap_or(toml::Value::Table(toml::Table::new()));
     let mut out = String::new();
     let _ = writeln!(out, "# Run report: {name}\n");
     let _ = writeln!(out, "## What was trained\n");
@@ -128,7 +140,11 @@ fn render(run_dir: &Path, r: &EvalResults, config: &ResolvedConfig, curve: &Loss
         r.checkpoint_step
     );
     let (ws, b) = (config.config.train.world_size, config.config.train.batch);
-    let _ = writeln!(out, "| workers × batch slots | {ws} × {b} (global batch {}) |", ws * b);
+    let _ = writeln!(
+        out,
+        "| workers × batch slots | {ws} × {b} (global batch {}) |",
+        ws * b
+    );
     for key in KEY_CONFIG_VALUES {
         if let Some(v) = lookup(&cfg, key) {
             let _ = writeln!(out, "| `{key}` | {} |", value_text(v));
@@ -141,7 +157,11 @@ fn render(run_dir: &Path, r: &EvalResults, config: &ResolvedConfig, curve: &Loss
             }
         }
     }
-    let files: Vec<String> = config.files.iter().map(|f| format!("`{}`", f.display())).collect();
+    let files: Vec<String> = config
+        .files
+        .iter()
+        .map(|f| format!("`{}`", f.display()))
+        .collect();
     let _ = writeln!(out, "| config | {} |", files.join(" → "));
     if !config.sets.is_empty() {
         let sets: Vec<String> = config.sets.iter().map(|s| format!("`--set {s}`")).collect();
@@ -176,7 +196,10 @@ fn render_loss(out: &mut String, curve: &LossCurve, chart: &ChartStatus) {
             }
         }
         ChartStatus::NoLoss => {
-            let _ = writeln!(out, "No step with a finite loss in `metrics.jsonl`: no loss curve.\n");
+            let _ = writeln!(
+                out,
+                "No step with a finite loss in `metrics.jsonl`: no loss curve.\n"
+            );
         }
         ChartStatus::Failed(e) => {
             let _ = writeln!(out, "The loss curve could not be drawn: {e}\n");
@@ -323,7 +346,10 @@ pub(crate) mod tests {
             variant: variant.into(),
             horizon_s: steps / 2,
             checkpoint_step: 300,
-            splits: vec![split("val", steps, scale), split("turning", steps, scale * 1.2)],
+            splits: vec![
+                split("val", steps, scale),
+                split("turning", steps, scale * 1.2),
+            ],
         }
     }
 
@@ -398,7 +424,8 @@ pub(crate) mod tests {
             s.motion = None;
         }
         write_report(tmp.path(), &r, &resolved()).unwrap_or_else(|e| panic!("{e}"));
-        let md = std::fs::read_to_string(tmp.path().join(REPORT_FILE)).unwrap_or_else(|e| panic!("{e}"));
+        let md =
+            std::fs::read_to_string(tmp.path().join(REPORT_FILE)).unwrap_or_else(|e| panic!("{e}"));
         assert!(
             md.contains("No step with a finite loss in `metrics.jsonl`: no loss curve."),
             "{md}"
@@ -433,7 +460,8 @@ pub(crate) mod tests {
     fn run_config_round_trips() {
         let tmp = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
         let cfg = resolved();
-        std::fs::write(tmp.path().join("config.toml"), cfg.to_toml()).unwrap_or_else(|e| panic!("{e}"));
+        std::fs::write(tmp.path().join("config.toml"), cfg.to_toml())
+            .unwrap_or_else(|e| panic!("{e}"));
         let back = load_run_config(tmp.path()).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(back.config, cfg.config);
         assert!(matches!(

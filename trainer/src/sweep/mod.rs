@@ -24,7 +24,8 @@ pub use point_state::{EVAL_RESULTS_FILE, PointState, eval_results_path, read_eva
 pub use sweep_error::SweepError;
 pub use sweep_plan::{PlannedPoint, SweepPlan};
 pub use sweep_runner::{
-    FnRunner, Phase, PointAction, PointOutcome, PointRecord, PointRunner, SweepEvent, run_sweep, save_results,
+    FnRunner, Phase, PointAction, PointOutcome, PointRecord, PointRunner, SweepEvent, run_sweep,
+    save_results,
 };
 pub use sweep_spec::{GridAxis, SweepPoint, SweepSpec};
 pub use sweep_summary::{SUMMARY_CSV_FILE, SUMMARY_MD_FILE, SweepSummary, csv_field};

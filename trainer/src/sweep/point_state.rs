@@ -72,8 +72,8 @@ pub(crate) mod tests {
     /// Writes a complete checkpoint of `step` into `run_dir` (as the worker does: a `step-N`
     /// folder with `state.json`).
     pub(crate) fn fake_checkpoint(run_dir: &Path, step: u64) {
-        let dir =
-            momad_worker::checkpoint::checkpoints_dir(run_dir).join(momad_worker::checkpoint::step_dir_name(step));
+        let dir = momad_worker::checkpoint::checkpoints_dir(run_dir)
+            .join(momad_worker::checkpoint::step_dir_name(step));
         std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
         std::fs::write(dir.join("state.json"), "{}").unwrap_or_else(|e| panic!("{e}"));
     }
@@ -82,7 +82,8 @@ pub(crate) mod tests {
     pub(crate) fn fake_results(run_dir: &Path, results: &EvalResults) {
         let path = eval_results_path(run_dir);
         std::fs::create_dir_all(path.parent().unwrap_or(run_dir)).unwrap_or_else(|e| panic!("{e}"));
-        std::fs::write(path, serde_json::to_vec(results).unwrap_or_default()).unwrap_or_else(|e| panic!("{e}"));
+        std::fs::write(path, serde_json::to_vec(results).unwrap_or_default())
+            .unwrap_or_else(|e| panic!("{e}"));
     }
 
     #[test]
@@ -95,9 +96,15 @@ pub(crate) mod tests {
             .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(PointState::inspect(run, 20), PointState::Fresh);
         fake_checkpoint(run, 10);
-        assert_eq!(PointState::inspect(run, 20), PointState::Interrupted { step: 10 });
+        assert_eq!(
+            PointState::inspect(run, 20),
+            PointState::Interrupted { step: 10 }
+        );
         fake_checkpoint(run, 20);
-        assert_eq!(PointState::inspect(run, 20), PointState::Trained { step: 20 });
+        assert_eq!(
+            PointState::inspect(run, 20),
+            PointState::Trained { step: 20 }
+        );
         let path = eval_results_path(run);
         std::fs::create_dir_all(path.parent().unwrap_or(run)).unwrap_or_else(|e| panic!("{e}"));
         std::fs::write(&path, "{truncated").unwrap_or_else(|e| panic!("{e}"));

@@ -33,7 +33,9 @@ pub enum SweepError {
         message: String,
     },
     /// Two points got the same directory name.
-    #[error("{path}: points {first} and {second} both map to directory `{id}`; make the grid values distinguishable")]
+    #[error(
+        "{path}: points {first} and {second} both map to directory `{id}`; make the grid values distinguishable"
+    )]
     DuplicateId {
         /// The file.
         path: PathBuf,

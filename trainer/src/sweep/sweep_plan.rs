@@ -34,7 +34,11 @@ impl SweepPlan {
     /// # Errors
     /// [`SweepError::Point`] for the first point whose config does not resolve, naming the point
     /// and (through the loader's error) the key and value; nothing has been run or written.
-    pub fn resolve(spec: &SweepSpec, root: &Path, extra_sets: &[String]) -> Result<Self, SweepError> {
+    pub fn resolve(
+        spec: &SweepSpec,
+        root: &Path,
+        extra_sets: &[String],
+    ) -> Result<Self, SweepError> {
         let mut points = Vec::with_capacity(spec.len());
         for point in spec.points() {
             let sets: Vec<String> = point.sets.iter().chain(extra_sets).cloned().collect();
@@ -66,15 +70,20 @@ mod tests {
         // [set] keys go through the real loader on the tiny stage-1 config, so every one of the
         // 15 points names real keys with valid values.
         let configs = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../configs");
-        let shipped = SweepSpec::read(&configs.join("sweeps/noise-history.toml")).unwrap_or_else(|e| panic!("{e}"));
+        let shipped = SweepSpec::read(&configs.join("sweeps/noise-history.toml"))
+            .unwrap_or_else(|e| panic!("{e}"));
         let spec = SweepSpec {
             base: configs.join("synth-tiny/stage1.toml"),
             ..shipped
         };
-        let plan = SweepPlan::resolve(&spec, Path::new("runs/noise-history"), &[]).unwrap_or_else(|e| panic!("{e}"));
+        let plan = SweepPlan::resolve(&spec, Path::new("runs/noise-history"), &[])
+            .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(plan.points.len(), 15);
         let p = &plan.points[14];
-        assert_eq!(p.dir, Path::new("runs/noise-history/noise_scale=0.3,history_frames=3"));
+        assert_eq!(
+            p.dir,
+            Path::new("runs/noise-history/noise_scale=0.3,history_frames=3")
+        );
         assert_eq!(p.config.config.model.denoise.noise_scale, 0.3);
         assert_eq!(p.config.config.planner.history_frames, 3);
     }
@@ -84,12 +93,17 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
         let configs = tmp.path().join("configs");
         std::fs::create_dir_all(configs.join("sweeps")).unwrap_or_else(|e| panic!("{e}"));
-        std::fs::write(configs.join("base.toml"), "[train]\nstage = 1\nsteps = 50\n").unwrap_or_else(|e| panic!("{e}"));
+        std::fs::write(
+            configs.join("base.toml"),
+            "[train]\nstage = 1\nsteps = 50\n",
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
         let sweep = configs.join("sweeps/ns.toml");
         let text = "base = \"../base.toml\"\n[set]\n\"train.steps\" = 8\n[grid]\n\"model.denoise.noise_scale\" = [0.0, 0.2]\n\"train.seed\" = [1, 2]\n";
         let spec = SweepSpec::parse(&sweep, text).unwrap_or_else(|e| panic!("{e}"));
         let root = tmp.path().join("runs/ns");
-        let plan = SweepPlan::resolve(&spec, &root, &["train.world_size=1".into()]).unwrap_or_else(|e| panic!("{e}"));
+        let plan = SweepPlan::resolve(&spec, &root, &["train.world_size=1".into()])
+            .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(plan.points.len(), 4);
         let p = &plan.points[3];
         assert_eq!(p.dir, root.join("noise_scale=0.2,seed=2"));
@@ -102,8 +116,7 @@ mod tests {
         );
         assert!(!root.exists(), "resolving writes nothing");
 
-        let bad =
-            "base = \"../base.toml\"\n[grid]\n\"train.seed\" = [1]\n\"model.denoise.noise_scale\" = [0.1, -1.0]\n";
+        let bad = "base = \"../base.toml\"\n[grid]\n\"train.seed\" = [1]\n\"model.denoise.noise_scale\" = [0.1, -1.0]\n";
         let spec = SweepSpec::parse(&sweep, bad).unwrap_or_else(|e| panic!("{e}"));
         let e = SweepPlan::resolve(&spec, &root, &[])
             .err()
@@ -118,6 +131,9 @@ mod tests {
             .err()
             .map(|e| e.to_string())
             .unwrap_or_default();
-        assert!(e.contains("sweep point sed=1") && e.contains("train.sed"), "{e}");
+        assert!(
+            e.contains("sweep point sed=1") && e.contains("train.sed"),
+            "{e}"
+        );
     }
 }

@@ -178,7 +178,10 @@ pub fn run_sweep(
         } else {
             run_point(point, total, runner, progress)
         };
-        progress(&SweepEvent::Done { total, record: &record });
+        progress(&SweepEvent::Done {
+            total,
+            record: &record,
+        });
         records.push(record);
     }
     SweepSummary::new(&plan.spec, &plan.root, records)
@@ -270,7 +273,13 @@ fn run_point(
                     },
                 );
             }
-            PointState::Fresh => return record_of(point, action, PointOutcome::Incomplete { step: None, steps }),
+            PointState::Fresh => {
+                return record_of(
+                    point,
+                    action,
+                    PointOutcome::Incomplete { step: None, steps },
+                );
+            }
         }
     }
     let results = match runner.evaluate(point) {
@@ -302,7 +311,8 @@ pub fn save_results(run_dir: &Path, results: &EvalResults) -> Result<PathBuf, Sw
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent).map_err(|e| write_err(parent, e))?;
     }
-    let json = serde_json::to_vec_pretty(results).map_err(|e| write_err(&path, std::io::Error::other(e)))?;
+    let json = serde_json::to_vec_pretty(results)
+        .map_err(|e| write_err(&path, std::io::Error::other(e)))?;
     let tmp = path.with_extension("json.tmp");
     std::fs::write(&tmp, json).map_err(|e| write_err(&tmp, e))?;
     std::fs::rename(&tmp, &path).map_err(|e| write_err(&path, e))?;
@@ -345,7 +355,9 @@ mod tests {
     impl PointRunner for Fake {
         fn train(&mut self, point: &PlannedPoint, resume: bool) -> anyhow::Result<()> {
             let id = &point.point.id;
-            self.calls.borrow_mut().push(format!("train {id} resume={resume}"));
+            self.calls
+                .borrow_mut()
+                .push(format!("train {id} resume={resume}"));
             let run = crate::run_dir::RunDir::new(&point.dir);
             run.create()?;
             std::fs::write(run.config(), point.config.to_toml())?;
@@ -354,7 +366,11 @@ mod tests {
                 .map(|(s, _)| s)
                 .unwrap_or(0);
             assert_eq!(resume, start > 0, "resume exactly when a checkpoint exists");
-            let end = if self.crash.contains(id) { self.crash_at } else { steps };
+            let end = if self.crash.contains(id) {
+                self.crash_at
+            } else {
+                steps
+            };
             let mut step = start;
             while step < end {
                 step = (step + 4).min(end);
@@ -377,16 +393,23 @@ mod tests {
         }
 
         fn should_stop(&self) -> bool {
-            self.stop_after_points
-                .is_some_and(|n| self.calls.borrow().iter().filter(|c| c.starts_with("evaluate")).count() >= n)
+            self.stop_after_points.is_some_and(|n| {
+                self.calls
+                    .borrow()
+                    .iter()
+                    .filter(|c| c.starts_with("evaluate"))
+                    .count()
+                    >= n
+            })
         }
     }
 
     fn plan(tmp: &Path) -> SweepPlan {
-        std::fs::write(tmp.join("base.toml"), "[train]\nstage = 1\nsteps = 8\n").unwrap_or_else(|e| panic!("{e}"));
-        let text =
-            "base = \"base.toml\"\n[grid]\n\"model.denoise.noise_scale\" = [0.0, 0.1, 0.2]\n\"train.seed\" = [1, 2]\n";
-        let spec = SweepSpec::parse(&tmp.join("sweep.toml"), text).unwrap_or_else(|e| panic!("{e}"));
+        std::fs::write(tmp.join("base.toml"), "[train]\nstage = 1\nsteps = 8\n")
+            .unwrap_or_else(|e| panic!("{e}"));
+        let text = "base = \"base.toml\"\n[grid]\n\"model.denoise.noise_scale\" = [0.0, 0.1, 0.2]\n\"train.seed\" = [1, 2]\n";
+        let spec =
+            SweepSpec::parse(&tmp.join("sweep.toml"), text).unwrap_or_else(|e| panic!("{e}"));
         SweepPlan::resolve(&spec, &tmp.join("runs"), &[]).unwrap_or_else(|e| panic!("{e}"))
     }
 
@@ -404,7 +427,9 @@ mod tests {
         let mut events = Vec::new();
         let summary = run_sweep(&plan, &mut fake, &mut |e| {
             events.push(match e {
-                SweepEvent::Starting { point, action, .. } => format!("start {} {action:?}", point.point.id),
+                SweepEvent::Starting { point, action, .. } => {
+                    format!("start {} {action:?}", point.point.id)
+                }
                 SweepEvent::Done { record, .. } => format!("done {}", record.id),
             })
         });
@@ -413,7 +438,10 @@ mod tests {
         let r = &summary.records;
         assert!(matches!(&r[0].outcome, PointOutcome::Done(_)));
         assert_eq!(r[0].action, PointAction::Started);
-        assert!(r[0].dir.join("report.md").exists(), "a report per evaluated point");
+        assert!(
+            r[0].dir.join("report.md").exists(),
+            "a report per evaluated point"
+        );
         assert!(eval_results_path(&r[0].dir).exists());
         match &r[1].outcome {
             PointOutcome::Failed {
@@ -487,13 +515,18 @@ mod tests {
                 fake_checkpoint(&p.dir, 4);
                 Ok(())
             },
-            evaluate: |_p: &PlannedPoint| -> anyhow::Result<EvalResults> { anyhow::bail!("must not evaluate") },
+            evaluate: |_p: &PlannedPoint| -> anyhow::Result<EvalResults> {
+                anyhow::bail!("must not evaluate")
+            },
         };
         let mut stopper = Fake::new();
         stopper.stop_after_points = Some(2);
         let s = run_sweep(&plan, &mut stopper, &mut |_| {});
         assert_eq!(
-            s.records.iter().filter(|r| r.outcome == PointOutcome::NotRun).count(),
+            s.records
+                .iter()
+                .filter(|r| r.outcome == PointOutcome::NotRun)
+                .count(),
             4
         );
         assert!(s.markdown().contains("not run"));
@@ -512,7 +545,11 @@ mod tests {
         let p = &plan.points[3];
         let mut other = p.config.clone();
         other.config.train.lr *= 2.0;
-        std::fs::write(crate::run_dir::RunDir::new(&p.dir).config(), other.to_toml()).unwrap_or_else(|e| panic!("{e}"));
+        std::fs::write(
+            crate::run_dir::RunDir::new(&p.dir).config(),
+            other.to_toml(),
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
         let mut fake = Fake::new();
         let s = run_sweep(&plan, &mut fake, &mut |_| {});
         match &s.records[3].outcome {

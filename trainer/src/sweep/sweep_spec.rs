@@ -157,7 +157,8 @@ impl SweepSpec {
             key: key.into(),
             message,
         };
-        let file: SweepFile = toml::from_str(text).map_err(|e| syntax(e.to_string().trim_end().to_string()))?;
+        let file: SweepFile =
+            toml::from_str(text).map_err(|e| syntax(e.to_string().trim_end().to_string()))?;
         let check_key = |key: &str| -> Result<(), SweepError> {
             if key.is_empty() || key.split('.').any(str::is_empty) {
                 return Err(key_err(
@@ -206,7 +207,10 @@ impl SweepSpec {
         for ((key, spanned), name) in grid.into_iter().zip(names) {
             check_key(&key)?;
             if set.iter().any(|(k, _)| *k == key) {
-                return Err(key_err(&key, "is in both [set] and [grid]; keep it in one".into()));
+                return Err(key_err(
+                    &key,
+                    "is in both [set] and [grid]; keep it in one".into(),
+                ));
             }
             let line = line_of(text, spanned.span().start);
             let toml::Value::Array(values) = spanned.into_inner() else {
@@ -218,7 +222,10 @@ impl SweepSpec {
                 ));
             };
             if values.is_empty() {
-                return Err(key_err(&key, format!("line {line}: the axis has no values")));
+                return Err(key_err(
+                    &key,
+                    format!("line {line}: the axis has no values"),
+                ));
             }
             for (i, v) in values.iter().enumerate() {
                 round_trip(&key, v)?;
@@ -303,7 +310,9 @@ impl SweepSpec {
                     .grid
                     .iter()
                     .zip(&values)
-                    .map(|(axis, (_, v))| format!("{}={}", id_safe(&axis.name), id_safe(&value_label(v))))
+                    .map(|(axis, (_, v))| {
+                        format!("{}={}", id_safe(&axis.name), id_safe(&value_label(v)))
+                    })
                     .collect::<Vec<_>>()
                     .join(",");
                 let sets = self
@@ -391,7 +400,10 @@ base = "b.toml"
         let names: Vec<&str> = spec.grid.iter().map(|a| a.name.as_str()).collect();
         assert_eq!(names, ["det.num_layers", "map.num_layers", "variant"]);
         let p = &spec.points()[1];
-        assert_eq!(p.id, "det.num_layers=1,map.num_layers=3,variant=sparse_drive_x");
+        assert_eq!(
+            p.id,
+            "det.num_layers=1,map.num_layers=3,variant=sparse_drive_x"
+        );
         assert_eq!(p.sets[2], r#"planner.variant="sparse drive/x""#);
         assert_eq!(
             parse_set(&p.sets[2]).map(|(_, v)| v).ok(),
@@ -415,11 +427,20 @@ base = "b.toml"
             "{e}"
         );
         assert!(err("base = \"b\"\n[grid]\n\"a.b\" = []\n").contains("no values"));
-        assert!(err("base = \"b\"\n[grid]\nmodel.x = [1]\n").contains("`model`: line 3: a grid axis is an array"));
-        assert!(err("base = \"b\"\n[set]\ntrain.steps = 2\n[grid]\n\"a.b\" = [1]\n").contains("quote dotted keys"));
+        assert!(
+            err("base = \"b\"\n[grid]\nmodel.x = [1]\n")
+                .contains("`model`: line 3: a grid axis is an array")
+        );
+        assert!(
+            err("base = \"b\"\n[set]\ntrain.steps = 2\n[grid]\n\"a.b\" = [1]\n")
+                .contains("quote dotted keys")
+        );
         assert!(err("base = \"b\"\n[grid]\n\"a.b\" = [1, 2, 1]\n").contains("listed twice"));
         assert!(err("base = \"b\"\n[grid]\n\"a..b\" = [1]\n").contains("not a config key"));
-        assert!(err("base = \"b\"\n[set]\n\"a.b\" = 2\n[grid]\n\"a.b\" = [1]\n").contains("both [set] and [grid]"));
+        assert!(
+            err("base = \"b\"\n[set]\n\"a.b\" = 2\n[grid]\n\"a.b\" = [1]\n")
+                .contains("both [set] and [grid]")
+        );
         let e = err("base = \"b\"\n[grid]\n\"x.v\" = [\"a b\", \"a_b\"]\n");
         assert!(e.contains("both map to directory `v=a_b`"), "{e}");
         assert!(
@@ -431,14 +452,26 @@ base = "b.toml"
 
     #[test]
     fn the_shipped_noise_history_sweep() {
-        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../configs/sweeps/noise-history.toml");
+        let path =
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../configs/sweeps/noise-history.toml");
         let spec = SweepSpec::read(&path).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(spec.len(), 15);
         let keys: Vec<&str> = spec.grid.iter().map(|a| a.key.as_str()).collect();
-        assert_eq!(keys, ["model.denoise.noise_scale", "planner.history_frames"]);
-        let ns: Vec<f64> = spec.grid[0].values.iter().filter_map(toml::Value::as_float).collect();
+        assert_eq!(
+            keys,
+            ["model.denoise.noise_scale", "planner.history_frames"]
+        );
+        let ns: Vec<f64> = spec.grid[0]
+            .values
+            .iter()
+            .filter_map(toml::Value::as_float)
+            .collect();
         assert_eq!(ns, [0.0, 0.05, 0.1, 0.2, 0.3]);
-        let t: Vec<i64> = spec.grid[1].values.iter().filter_map(toml::Value::as_integer).collect();
+        let t: Vec<i64> = spec.grid[1]
+            .values
+            .iter()
+            .filter_map(toml::Value::as_integer)
+            .collect();
         assert_eq!(t, [1, 2, 3]);
         assert_eq!(spec.points()[7].id, "noise_scale=0.1,history_frames=2");
         assert!(spec.base.ends_with("synth-tiny/stage2.toml"));

@@ -47,12 +47,17 @@ pub fn summary_values(s: &SplitResults) -> [Option<f64>; 9] {
         s.motion
             .as_ref()
             .and_then(|m| m.class(MotionClass::Car))
+            // no true positive: the devkit-style 1.0 fill is not a distance
+            .filter(|c| c.num_tp > 0)
             .map(|c| c.min_ade),
         p.and_then(|p| p.l2.avg(Protocol::RunningMean)),
         p.and_then(|p| p.collision.avg(Protocol::RunningMean))
             .map(|v| 100.0 * v),
         p.and_then(|p| p.tpc_series(TpcVariant::Paper).avg(Protocol::RunningMean)),
-        p.and_then(|p| p.tpc_series(TpcVariant::Released).avg(Protocol::RunningMean)),
+        p.and_then(|p| {
+            p.tpc_series(TpcVariant::Released)
+                .avg(Protocol::RunningMean)
+        }),
     ]
 }
 
@@ -134,7 +139,9 @@ impl SweepSummary {
 
     /// The Markdown summary: a header with counts, one table per split, the failures.
     pub fn markdown(&self) -> String {
-        let count = |f: &dyn Fn(&PointOutcome) -> bool| self.records.iter().filter(|r| f(&r.outcome)).count();
+        let count = |f: &dyn Fn(&PointOutcome) -> bool| {
+            self.records.iter().filter(|r| f(&r.outcome)).count()
+        };
         let mut out = String::new();
         let _ = writeln!(out, "# Sweep `{}`\n", self.name);
         let _ = writeln!(
@@ -181,7 +188,10 @@ impl SweepSummary {
                 let values = split.and_then(|s| self.split_of(r, s)).map(summary_values);
                 for (i, (_, _, digits)) in SUMMARY_COLUMNS.iter().enumerate() {
                     let v = values.and_then(|v| v[i]);
-                    cells.push(v.map(|x| format!("{x:.digits$}")).unwrap_or_else(|| "–".into()));
+                    cells.push(
+                        v.map(|x| format!("{x:.digits$}"))
+                            .unwrap_or_else(|| "–".into()),
+                    );
                 }
                 let _ = writeln!(out, "| {} |", cells.join(" | "));
             }
@@ -229,7 +239,14 @@ impl SweepSummary {
         header.extend(SUMMARY_COLUMNS.iter().map(|c| c.1.to_string()));
         header.push("message".into());
         let mut out = String::new();
-        let line = |cells: Vec<String>| cells.iter().map(|c| csv_field(c)).collect::<Vec<_>>().join(",") + "\n";
+        let line = |cells: Vec<String>| {
+            cells
+                .iter()
+                .map(|c| csv_field(c))
+                .collect::<Vec<_>>()
+                .join(",")
+                + "\n"
+        };
         out.push_str(&line(header));
         let splits = self.splits();
         let splits: Vec<Option<&str>> = if splits.is_empty() {
@@ -244,7 +261,9 @@ impl SweepSummary {
                 cells.push(split.unwrap_or_default().to_string());
                 let (status, message) = match &r.outcome {
                     PointOutcome::Done(_) => ("ok", r.warnings.join("; ")),
-                    PointOutcome::Failed { phase, message } => ("failed", format!("{}: {message}", phase.name())),
+                    PointOutcome::Failed { phase, message } => {
+                        ("failed", format!("{}: {message}", phase.name()))
+                    }
                     PointOutcome::Incomplete { .. } => ("incomplete", Self::status(r)),
                     PointOutcome::NotRun => ("not_run", String::new()),
                 };
@@ -258,7 +277,12 @@ impl SweepSummary {
                 });
                 let values = split.and_then(|s| self.split_of(r, s)).map(summary_values);
                 for i in 0..SUMMARY_COLUMNS.len() {
-                    cells.push(values.and_then(|v| v[i]).map(|x| x.to_string()).unwrap_or_default());
+                    cells.push(
+                        values
+                            .and_then(|v| v[i])
+                            .map(|x| x.to_string())
+                            .unwrap_or_default(),
+                    );
                 }
                 cells.push(message);
                 out.push_str(&line(cells));
@@ -303,7 +327,11 @@ mod tests {
                 id: p.id,
                 values: p.values,
                 action: PointAction::Started,
-                outcome: PointOutcome::Done(Box::new(results("momad", 6, 1.0 + p.index as f64 / 10.0))),
+                outcome: PointOutcome::Done(Box::new(results(
+                    "momad",
+                    6,
+                    1.0 + p.index as f64 / 10.0,
+                ))),
                 warnings: vec![],
             })
             .collect();
@@ -327,11 +355,14 @@ mod tests {
             "{md}"
         );
         assert_eq!(
-            md.matches("| # | noise_scale | variant | status | det mAP | NDS | map mAP | AP_ped | minADE |")
-                .count(),
+            md.matches(
+                "| # | noise_scale | variant | status | det mAP | NDS | map mAP | AP_ped | minADE |"
+            )
+            .count(),
             2
         );
-        let val = &md[md.find("## Split `val`").unwrap_or(0)..md.find("## Split `turning`").unwrap_or(md.len())];
+        let val = &md[md.find("## Split `val`").unwrap_or(0)
+            ..md.find("## Split `turning`").unwrap_or(md.len())];
         assert_eq!(
             val.lines()
                 .filter(|l| l.starts_with("| ") && !l.starts_with("| #"))
@@ -343,12 +374,18 @@ mod tests {
             val.contains("| 1 | 0.0 | momad | trained | 0.400 | 0.500 | 55.0 | 50.0 | 0.61 |"),
             "{val}"
         );
-        assert!(val.contains("| 2 | 0.0 | a,\"b\" | **failed** (train) | – |"), "{val}");
+        assert!(
+            val.contains("| 2 | 0.0 | a,\"b\" | **failed** (train) | – |"),
+            "{val}"
+        );
         assert!(
             val.contains("| 3 | 0.1 | momad | resumed from step 20 | 0.480 |"),
             "{val}"
         );
-        assert!(val.contains("| 4 | 0.1 | a,\"b\" | done earlier |"), "{val}");
+        assert!(
+            val.contains("| 4 | 0.1 | a,\"b\" | done earlier |"),
+            "{val}"
+        );
         let turning = &md[md.find("## Split `turning`").unwrap_or(0)..];
         assert!(
             turning.contains("| 4 | 0.1 | a,\"b\" | done earlier | – | – |"),
@@ -428,7 +465,10 @@ mod tests {
         let mut s = summary();
         s.root = tmp.path().join("sweep");
         let (md, csv) = s.write().unwrap_or_else(|e| panic!("{e}"));
-        assert_eq!(std::fs::read_to_string(md).unwrap_or_default(), s.markdown());
+        assert_eq!(
+            std::fs::read_to_string(md).unwrap_or_default(),
+            s.markdown()
+        );
         assert_eq!(std::fs::read_to_string(csv).unwrap_or_default(), s.csv());
     }
 }

@@ -1,0 +1,237 @@
+//! Experiments end to end: `momad pipeline` (stage 1 → stage 2 `momad` and `sparsedrive` from it
+//! → evaluation → reports → comparison), re-running it (nothing retrained), `momad eval` with
+//! another world size (same predictions: temporal state is per scene) and an MCAP export,
+//! `momad sweep` (every point its own run, summary, resumable), `momad report compare`, and the
+//! stage-2 init errors.
+
+use std::path::Path;
+
+use crate::util::*;
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&read(p)).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// `--set` pairs for a 3-step run of every stage on the small dataset.
+fn quick_sets() -> Vec<String> {
+    let mut v = Vec::new();
+    for s in small_sets().into_iter().chain(
+        [
+            "train.steps=3",
+            "train.checkpoint_every=3",
+            "train.warmup_steps=1",
+        ]
+        .map(String::from),
+    ) {
+        v.push("--set".to_string());
+        v.push(s);
+    }
+    v
+}
+
+fn pipeline(root_dir: &Path) -> std::process::Output {
+    let mut args = vec![
+        "pipeline".to_string(),
+        "--config".into(),
+        "configs/synth-tiny/quickstart.toml".into(),
+        "--root".into(),
+        root_dir.display().to_string(),
+        "--no-progress".into(),
+    ];
+    args.extend(quick_sets());
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    run(&refs)
+}
+
+fn planning_l2(results: &serde_json::Value, split: &str) -> Vec<f64> {
+    let s = results["splits"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["split"] == split)
+        .unwrap_or_else(|| panic!("no split {split} in {results}"));
+    let steps: Vec<Option<f64>> = serde_json::from_value(s["planning"]["l2"]["per_step"].clone())
+        .unwrap_or_else(|e| panic!("planning.l2.per_step of {split}: {e}: {}", s["planning"]));
+    steps
+        .into_iter()
+        .map(|v| v.unwrap_or_else(|| panic!("a step of {split} without samples")))
+        .collect()
+}
+
+#[test]
+fn pipeline_eval_sweep_and_reports() {
+    let _g = heavy();
+    let root_dir = tmp_dir("pipeline");
+    let out = pipeline(&root_dir);
+    assert_success(&out, "momad pipeline");
+    let err = stderr(&out);
+    // stage 2 starts from the stage-1 checkpoint
+    for name in ["stage1", "momad", "sparsedrive"] {
+        assert!(
+            root_dir
+                .join(name)
+                .join("checkpoints/step-000003/model.safetensors")
+                .exists(),
+            "{name} has its final checkpoint\n{err}"
+        );
+    }
+    let log = read(&root_dir.join("momad/logs/rank-0.log"));
+    assert!(
+        log.contains("initialised from a checkpoint") && log.contains("stage1"),
+        "stage 2 names its stage-1 weights:\n{log}"
+    );
+    let cfg = read(&root_dir.join("sparsedrive/config.toml"));
+    assert!(cfg.contains("variant = \"sparsedrive\""), "{cfg}");
+    // every stage-2 run is evaluated and reported; the comparison has a row per variant
+    for name in ["momad", "sparsedrive"] {
+        let dir = root_dir.join(name);
+        let r = json(&dir.join("eval/results.json"));
+        assert_eq!(r["stage"], 2);
+        assert_eq!(r["variant"], name);
+        assert_eq!(r["checkpoint_step"], 3);
+        let l2 = planning_l2(&r, "val");
+        assert_eq!(l2.len(), 6, "3 s model: 6 steps");
+        assert!(l2.iter().all(|v| v.is_finite() && *v >= 0.0), "{l2:?}");
+        let splits: Vec<&str> = r["splits"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["split"].as_str().unwrap())
+            .collect();
+        assert_eq!(splits, ["val", "turning"]);
+        let report = read(&dir.join("report.md"));
+        assert!(
+            report.contains("L2 (m) 1s") && report.contains("loss.png"),
+            "{report}"
+        );
+        let png = std::fs::read(dir.join("loss.png")).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    }
+    let cmp = read(&root_dir.join("comparison.md"));
+    assert!(
+        cmp.contains("| momad |") && cmp.contains("| sparsedrive |") && cmp.contains("Split `val`"),
+        "{cmp}"
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("| sparsedrive |"));
+
+    // running it again retrains and re-evaluates nothing
+    let weights = final_weights(&root_dir.join("momad"));
+    let again = pipeline(&root_dir);
+    assert_success(&again, "momad pipeline (again)");
+    let err = stderr(&again);
+    assert_eq!(err.matches("already trained").count(), 3, "{err}");
+    assert_eq!(err.matches("already evaluated").count(), 2, "{err}");
+    assert_eq!(final_weights(&root_dir.join("momad")), weights);
+    assert_eq!(read(&root_dir.join("comparison.md")), cmp);
+
+    // eval with one worker instead of two: scenes are sharded whole and each slot's state starts
+    // at its scene, so the predictions (and metrics) are the same
+    let momad_dir = root_dir.join("momad");
+    let before = json(&momad_dir.join("eval/results.json"));
+    let mcap = root_dir.join("momad.mcap");
+    let out = run(&[
+        "eval",
+        momad_dir.to_str().unwrap(),
+        "--world-size",
+        "1",
+        "--split",
+        "val",
+        "--no-progress",
+        "--json",
+        "--mcap",
+        mcap.to_str().unwrap(),
+    ]);
+    assert_success(&out, "momad eval --world-size 1");
+    let after: serde_json::Value =
+        serde_json::from_slice(&out.stdout).expect("--json prints the results");
+    let (a, b) = (planning_l2(&before, "val"), planning_l2(&after, "val"));
+    for (x, y) in a.iter().zip(&b) {
+        assert!(
+            (x - y).abs() <= 1e-4 * x.abs().max(1.0),
+            "world size 2 {a:?} vs 1 {b:?}"
+        );
+    }
+    let bytes = std::fs::read(&mcap).unwrap();
+    assert_eq!(&bytes[..8], b"\x89MCAP0\r\n", "an MCAP file");
+
+    // report compare reads the stored results
+    let out = run(&[
+        "report",
+        "compare",
+        &format!("MomAD={}", momad_dir.display()),
+        &format!("SD={}", root_dir.join("sparsedrive").display()),
+    ]);
+    assert_success(&out, "momad report compare");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("| MomAD |") && text.contains("| SD |") && text.contains("Δ SD − MomAD"),
+        "{text}"
+    );
+
+    // a sweep over the history length from the same stage-1 run
+    let sweep_file = root_dir.join("sweep.toml");
+    std::fs::write(
+        &sweep_file,
+        format!(
+            "name = \"hist\"\nbase = \"{}\"\n[set]\n\"train.steps\" = 2\n\"train.checkpoint_every\" = 2\n[grid]\n\"planner.history_frames\" = [1, 3]\n",
+            root().join("configs/synth-tiny/stage2.toml").display()
+        ),
+    )
+    .unwrap();
+    let sweep_root = root_dir.join("sweep");
+    let mut args = vec![
+        "sweep".to_string(),
+        sweep_file.display().to_string(),
+        "--root".into(),
+        sweep_root.display().to_string(),
+        "--no-progress".into(),
+        "--set".into(),
+        format!("train.init_from={}", root_dir.join("stage1").display()),
+    ];
+    for s in small_sets() {
+        args.push("--set".into());
+        args.push(s);
+    }
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = run(&refs);
+    assert_success(&out, "momad sweep");
+    let csv = read(&sweep_root.join("summary.csv"));
+    assert_eq!(csv.lines().count(), 5, "header + 2 points × 2 splits:\n{csv}");
+    assert!(read(&sweep_root.join("summary.md")).contains("history_frames"));
+    for id in ["history_frames=1", "history_frames=3"] {
+        assert!(
+            sweep_root.join(id).join("eval/results.json").exists(),
+            "{id}"
+        );
+    }
+    let again = run(&refs);
+    assert_success(&again, "momad sweep (again)");
+    assert_eq!(
+        stderr(&again).matches("finished earlier; skipped").count(),
+        2,
+        "{}",
+        stderr(&again)
+    );
+
+    // stage 2 without a usable stage-1 run fails before training, naming the key
+    let bad = tmp_dir("stage2-no-init");
+    let mut args = vec![
+        "train".to_string(),
+        "--config".into(),
+        "configs/synth-tiny/stage2.toml".into(),
+        "--run-dir".into(),
+        bad.join("run").display().to_string(),
+        "--no-progress".into(),
+        "--set".into(),
+        format!("train.init_from={}", bad.join("nothing-here").display()),
+    ];
+    args.extend(quick_sets());
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = run(&refs);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("train.init_from"), "{}", stderr(&out));
+}
