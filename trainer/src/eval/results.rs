@@ -22,6 +22,11 @@ pub struct SplitResults {
     pub map: Option<MapMetrics>,
     /// Motion minADE / minFDE / MR / EPA (stage 2).
     pub motion: Option<MotionMetrics>,
+    /// Planning metrics of the constant-velocity reference planner (the ego status held for the
+    /// horizon; [`crate::metrics::constant_velocity`]) on the same samples: the yardstick a
+    /// learned planner has to beat.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub constant_velocity: Option<PlanningMetrics>,
 }
 
 /// Everything `momad eval` computed for one run.

@@ -17,7 +17,7 @@ use crate::coordinator::{TrainOptions, run_eval_workers};
 use crate::metrics::{
     DetectionConfig, DetectionPrediction, DetectionSample, MapLine, MapPrediction, MapSample,
     MotionConfig, MotionPrediction, MotionSample, evaluate_detection, evaluate_map,
-    evaluate_motion, evaluate_planning_samples,
+    evaluate_motion, evaluate_planning_samples, constant_velocity_plans,
 };
 use crate::run_dir::RunDir;
 
@@ -93,6 +93,8 @@ pub fn evaluate(
     }
     let world = opts.world_size.max(1).min(scenes.len().max(1));
     let eval_dir = run.eval();
+    std::fs::create_dir_all(run.logs())
+        .with_context(|| format!("cannot create {}", run.logs().display()))?;
     std::fs::create_dir_all(&eval_dir)
         .with_context(|| format!("cannot create {}", eval_dir.display()))?;
     let plan = EvalPlan {
@@ -202,6 +204,7 @@ fn split_metrics(
             detection: None,
             map: None,
             motion: None,
+            constant_velocity: None,
         });
     }
     let planning = if preds.iter().all(|p| p.plan.is_some()) {
@@ -226,6 +229,17 @@ fn split_metrics(
         )
     } else {
         None
+    };
+    let constant_velocity = match planning {
+        Some(_) => {
+            let steps = cfg.planner.ego_future_steps;
+            let plans = constant_velocity_plans(&sub, steps);
+            Some(
+                evaluate_planning_samples(&sub, &plans, steps)
+                    .with_context(|| format!("constant-velocity reference of split {split}"))?,
+            )
+        }
+        None => None,
     };
     let det_samples: Vec<DetectionSample> = sub
         .iter()
@@ -331,6 +345,7 @@ fn split_metrics(
         detection,
         map,
         motion,
+        constant_velocity,
     })
 }
 

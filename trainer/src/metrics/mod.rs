@@ -21,6 +21,7 @@
 
 pub mod collision;
 pub mod collision_gt;
+pub mod constant_velocity;
 pub mod detection;
 pub mod detection_results;
 pub mod devkit_curve;
@@ -35,6 +36,7 @@ pub mod planning;
 pub mod tpc;
 
 pub use collision::BevBox;
+pub use constant_velocity::{constant_velocity_plan, constant_velocity_plans};
 pub use collision_gt::{CollisionGt, collision_gt_from_samples};
 pub use detection::{
     BicycleRack, DetectionConfig, DetectionGtBox, DetectionMetrics, DetectionPrediction,

@@ -9,6 +9,9 @@ use super::paper_layout::{
 use crate::eval::{EvalResults, SplitResults};
 use crate::metrics::{PlanningMetrics, Protocol, TpcVariant, table3_header, table3_row};
 
+/// Row label of the constant-velocity reference planner.
+pub const CONSTANT_VELOCITY_LABEL: &str = "*reference: constant velocity (ego status)*";
+
 /// The planning tables of a comparison, in order: the VAD protocol with the paper's TPC (the
 /// paper's main rows), the UniAD protocol (its † rows), and the VAD protocol with the released
 /// code's TPC.
@@ -141,6 +144,14 @@ fn planning_table(
             _ => vec!["–".into(); columns],
         };
         let _ = writeln!(out, "| Δ {b_label} − {a_label} | {} |", cells.join(" | "));
+    }
+    // the constant-velocity yardstick, on the samples of the first model that has one
+    if let Some(cv) = rows
+        .iter()
+        .find_map(|(_, s)| s.and_then(|s| s.constant_velocity.as_ref()))
+    {
+        out.push_str(&cv.markdown_row(CONSTANT_VELOCITY_LABEL, protocol, tpc, horizons, with_avg));
+        out.push('\n');
     }
     out
 }

@@ -41,7 +41,7 @@ pub const PLANNING_LEGEND: &str = "*VAD running mean*: the value at τ s average
 current frame, on the overlapping steps (current k ↔ previous k + 1), within each scene. *TPC released \
 code*: index-aligned, untransformed, against the previous evaluated sample in list order, as MomAD's \
 released evaluator. L2 and Col. do not depend on the TPC variant. Col. is in %, L2 and TPC in m; \
-Avg is the mean of the 1, 2 and 3 s values.";
+Avg is the mean of the 1, 2 and 3 s values. *Reference: constant velocity*: the ego's current velocity (ego status) held for the horizon, no image seen; a planner that does not beat it has learned no more than the ego status.";
 
 /// Table 1 of one model: 1/2/3 s + Avg, one row per entry of [`PLANNING_ROWS`].
 pub fn table1_block(planning: &PlanningMetrics) -> String {

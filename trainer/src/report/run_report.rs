@@ -253,6 +253,13 @@ fn render_split(out: &mut String, r: &EvalResults, split: &SplitResults) {
             if let Some(long) = long_horizon_block(p) {
                 let _ = writeln!(out, "Long horizon (4–6 s):\n\n{long}\n");
             }
+            if let Some(cv) = &split.constant_velocity {
+                let _ = writeln!(
+                    out,
+                    "Reference, the constant-velocity planner (ego status held, no image) on the same samples:\n\n{}\n",
+                    table1_block(cv)
+                );
+            }
             let _ = writeln!(out, "{PLANNING_LEGEND}\n");
             let _ = writeln!(
                 out,
@@ -335,6 +342,7 @@ pub(crate) mod tests {
                     epa: 0.4,
                 }],
             }),
+            constant_velocity: None,
         }
     }
 
