@@ -200,7 +200,11 @@ fn pipeline_eval_sweep_and_reports() {
     let out = run(&refs);
     assert_success(&out, "momad sweep");
     let csv = read(&sweep_root.join("summary.csv"));
-    assert_eq!(csv.lines().count(), 5, "header + 2 points × 2 splits:\n{csv}");
+    assert_eq!(
+        csv.lines().count(),
+        5,
+        "header + 2 points × 2 splits:\n{csv}"
+    );
     assert!(read(&sweep_root.join("summary.md")).contains("history_frames"));
     for id in ["history_frames=1", "history_frames=3"] {
         assert!(
@@ -216,6 +220,33 @@ fn pipeline_eval_sweep_and_reports() {
         "{}",
         stderr(&again)
     );
+
+    // stage 2 is data-parallel exact too (global normalisers for motion and planning):
+    // world size 2 × batch 1 against world size 1 × batch 2, from the same stage-1 weights
+    let stage2 = |dir: &Path, ws: &str, batch: &str| {
+        let mut args = vec![
+            "train".to_string(),
+            "--config".into(),
+            "configs/synth-tiny/stage2.toml".into(),
+            "--run-dir".into(),
+            dir.display().to_string(),
+            "--no-progress".into(),
+            "--world-size".into(),
+            ws.into(),
+            "--set".into(),
+            format!("train.batch={batch}"),
+            "--set".into(),
+            format!("train.init_from={}", root_dir.join("stage1").display()),
+        ];
+        args.extend(quick_sets());
+        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+        run(&refs)
+    };
+    let (a, b) = (tmp_dir("stage2-eq-ws2"), tmp_dir("stage2-eq-ws1"));
+    assert_success(&stage2(&a.join("run"), "2", "1"), "stage 2 ws2 b1");
+    assert_success(&stage2(&b.join("run"), "1", "2"), "stage 2 ws1 b2");
+    assert!(metrics(&a.join("run"))[0]["planning_loss_reg_refined"].is_number());
+    assert_data_parallel_equivalent(&a.join("run"), &b.join("run"), 3);
 
     // stage 2 without a usable stage-1 run fails before training, naming the key
     let bad = tmp_dir("stage2-no-init");

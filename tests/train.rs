@@ -2,13 +2,6 @@
 
 use crate::util::*;
 
-fn loss_curve(run: &std::path::Path) -> Vec<f64> {
-    metrics(run)
-        .iter()
-        .map(|m| m["loss"].as_f64().unwrap())
-        .collect()
-}
-
 #[test]
 fn same_seed_gives_bit_identical_parameters_and_run_dir_is_complete() {
     let _g = heavy();
@@ -92,35 +85,5 @@ fn two_workers_match_one_worker_with_double_batch() {
         ),
         "ws1 b2",
     );
-    let (la, lb) = (loss_curve(&a), loss_curve(&b));
-    assert_eq!(la.len(), 4);
-    for (x, y) in la.iter().zip(&lb) {
-        assert!(
-            (x - y).abs() <= 1e-4 * x.abs().max(1.0),
-            "losses {la:?} vs {lb:?}"
-        );
-    }
-    let lr_sum: f64 = metrics(&a).iter().map(|m| m["lr"].as_f64().unwrap()).sum();
-    let (ta, tb) = (tensors(&final_weights(&a)), tensors(&final_weights(&b)));
-    assert_eq!(ta.keys().collect::<Vec<_>>(), tb.keys().collect::<Vec<_>>());
-    let mut outliers = 0usize;
-    let mut total = 0usize;
-    for (k, va) in &ta {
-        for (x, y) in va.iter().zip(&tb[k]) {
-            let d = (x - y).abs() as f64;
-            total += 1;
-            assert!(
-                d <= 2.0 * lr_sum,
-                "{k}: |Δ| = {d} exceeds the AdamW bound 2·Σlr = {}",
-                2.0 * lr_sum
-            );
-            if d > 1e-5 {
-                outliers += 1;
-            }
-        }
-    }
-    assert!(
-        (outliers as f64) < 1e-3 * total as f64,
-        "{outliers} of {total} parameters differ by more than 1e-5"
-    );
+    assert_data_parallel_equivalent(&a, &b, 4);
 }

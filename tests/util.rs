@@ -236,3 +236,47 @@ pub fn tensors(bytes: &[u8]) -> std::collections::BTreeMap<String, Vec<f32>> {
     }
     out
 }
+
+/// Asserts that runs `a` and `b` (same config and seed, `world_size = 2, batch = 1` against
+/// `world_size = 1, batch = 2`) agree: every step's loss to 1e-4 (relative), every parameter
+/// within the AdamW bound `2·Σ lr_t` (a parameter whose true gradient is zero can take lr-sized
+/// steps driven by rounding noise in either run), and all but 0.1 % of them to 1e-5.
+pub fn assert_data_parallel_equivalent(a: &Path, b: &Path, steps: usize) {
+    let loss = |run: &Path| -> Vec<f64> {
+        metrics(run)
+            .iter()
+            .map(|m| m["loss"].as_f64().unwrap())
+            .collect()
+    };
+    let (la, lb) = (loss(a), loss(b));
+    assert_eq!(la.len(), steps);
+    for (x, y) in la.iter().zip(&lb) {
+        assert!(
+            (x - y).abs() <= 1e-4 * x.abs().max(1.0),
+            "losses {la:?} vs {lb:?}"
+        );
+    }
+    let lr_sum: f64 = metrics(a).iter().map(|m| m["lr"].as_f64().unwrap()).sum();
+    let (ta, tb) = (tensors(&final_weights(a)), tensors(&final_weights(b)));
+    assert_eq!(ta.keys().collect::<Vec<_>>(), tb.keys().collect::<Vec<_>>());
+    let mut outliers = 0usize;
+    let mut total = 0usize;
+    for (k, va) in &ta {
+        for (x, y) in va.iter().zip(&tb[k]) {
+            let d = (x - y).abs() as f64;
+            total += 1;
+            assert!(
+                d <= 2.0 * lr_sum,
+                "{k}: |Δ| = {d} exceeds the AdamW bound 2·Σlr = {}",
+                2.0 * lr_sum
+            );
+            if d > 1e-5 {
+                outliers += 1;
+            }
+        }
+    }
+    assert!(
+        (outliers as f64) < 1e-3 * total as f64,
+        "{outliers} of {total} parameters differ by more than 1e-5"
+    );
+}

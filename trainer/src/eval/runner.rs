@@ -16,8 +16,8 @@ use crate::config::ResolvedConfig;
 use crate::coordinator::{TrainOptions, run_eval_workers};
 use crate::metrics::{
     DetectionConfig, DetectionPrediction, DetectionSample, MapLine, MapPrediction, MapSample,
-    MotionConfig, MotionPrediction, MotionSample, evaluate_detection, evaluate_map,
-    evaluate_motion, evaluate_planning_samples, constant_velocity_plans,
+    MotionConfig, MotionPrediction, MotionSample, constant_velocity_plans, evaluate_detection,
+    evaluate_map, evaluate_motion, evaluate_planning_samples,
 };
 use crate::run_dir::RunDir;
 

@@ -51,7 +51,11 @@ mod tests {
         status[6] = 4.0;
         let p = [constant_velocity_plan(&lidar2ego, &status, 6)];
         assert_eq!(p[0].len(), 6);
-        assert!(p[0][0][0].abs() < 1e-12 && (p[0][0][1] - 2.0).abs() < 1e-12, "{:?}", p[0][0]);
+        assert!(
+            p[0][0][0].abs() < 1e-12 && (p[0][0][1] - 2.0).abs() < 1e-12,
+            "{:?}",
+            p[0][0]
+        );
         assert!((p[0][5][1] - 12.0).abs() < 1e-12);
     }
 }

@@ -36,8 +36,8 @@ pub mod planning;
 pub mod tpc;
 
 pub use collision::BevBox;
-pub use constant_velocity::{constant_velocity_plan, constant_velocity_plans};
 pub use collision_gt::{CollisionGt, collision_gt_from_samples};
+pub use constant_velocity::{constant_velocity_plan, constant_velocity_plans};
 pub use detection::{
     BicycleRack, DetectionConfig, DetectionGtBox, DetectionMetrics, DetectionPrediction,
     DetectionSample, evaluate_detection,

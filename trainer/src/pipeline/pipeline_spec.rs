@@ -161,7 +161,8 @@ impl PipelineSpec {
             path: path.to_path_buf(),
             message,
         };
-        let table: toml::Table = toml::from_str(text).map_err(|e| syntax(e.message().to_string()))?;
+        let table: toml::Table =
+            toml::from_str(text).map_err(|e| syntax(e.message().to_string()))?;
         if !table.contains_key("stage1") {
             return Err(syntax(
                 "no `stage1` key: a pipeline file names its stage-1 config and its [[stage2]] runs \
@@ -169,7 +170,9 @@ impl PipelineSpec {
                     .into(),
             ));
         }
-        let file: PipelineFile = table.try_into().map_err(|e: toml::de::Error| syntax(e.message().to_string()))?;
+        let file: PipelineFile = table
+            .try_into()
+            .map_err(|e: toml::de::Error| syntax(e.message().to_string()))?;
         let dir = path.parent().unwrap_or(Path::new("."));
         if file.stage2.is_empty() {
             return Err(syntax("needs at least one [[stage2]] run".into()));
