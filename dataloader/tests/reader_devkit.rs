@@ -15,37 +15,15 @@ mod fixture;
 use std::path::{Path, PathBuf};
 use std::process::Command as Process;
 
+#[path = "../../tests/oracles/oracles.rs"]
+mod oracles;
+use oracles::{oracle_python, workspace};
+
 use glam::{DAffine3, DMat4};
 use momad_dataloader::assemble::{AssembleConfig, EgoStatusFallback, SampleAssembler};
 use momad_dataloader::nuscenes::Database;
 use momad_dataloader::sample::Sample;
 use serde_json::{Value, json};
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("dataloader/ has a parent")
-        .to_path_buf()
-}
-
-fn oracle_python() -> PathBuf {
-    if let Ok(p) = std::env::var("MOMAD_ORACLE_PYTHON") {
-        let p = PathBuf::from(p);
-        assert!(
-            p.exists(),
-            "MOMAD_ORACLE_PYTHON={} does not exist",
-            p.display()
-        );
-        return p;
-    }
-    let p = workspace().join("target/oracle-venv/bin/python");
-    assert!(
-        p.exists(),
-        "oracle python not found: set MOMAD_ORACLE_PYTHON or create {} (nuscenes-devkit 1.2.0, numpy, Pillow)",
-        p.display()
-    );
-    p
-}
 
 fn rows(a: &DAffine3) -> Vec<Vec<f64>> {
     let m = DMat4::from(*a);

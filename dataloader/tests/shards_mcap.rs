@@ -10,31 +10,16 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::Command;
 
+#[path = "../../tests/oracles/oracles.rs"]
+mod oracles;
+use oracles::{oracle, workspace};
+
 use momad_dataloader::assemble::{AssembleConfig, SampleAssembler};
 use momad_dataloader::image_pipeline::{ImageConfig, ImagePipeline};
 use momad_dataloader::nuscenes::Database;
 use momad_dataloader::shards::{self, ShardSource};
 use momad_dataloader::source::{FrameSource, TreeSource};
 use momad_dataloader::synth::{SynthConfig, generate};
-
-fn workspace() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
-
-fn oracle(var: &str, default: &str, what: &str) -> PathBuf {
-    let p = std::env::var(var)
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| workspace().join(default));
-    assert!(
-        p.exists(),
-        "{what} not found at {}: set {var} or run .ci/run's setup",
-        p.display()
-    );
-    p
-}
 
 #[test]
 fn shards_yield_identical_samples_and_validate_with_python_mcap() {

@@ -13,34 +13,12 @@
 use std::path::{Path, PathBuf};
 use std::process::Command as Process;
 
+#[path = "../../tests/oracles/oracles.rs"]
+mod oracles;
+use oracles::{oracle_python, workspace};
+
 use momad_dataloader::synth::{SynthConfig, generate};
 use serde_json::Value;
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("dataloader/ has a parent")
-        .to_path_buf()
-}
-
-fn oracle_python() -> PathBuf {
-    if let Ok(p) = std::env::var("MOMAD_ORACLE_PYTHON") {
-        let p = PathBuf::from(p);
-        assert!(
-            p.exists(),
-            "MOMAD_ORACLE_PYTHON={} does not exist",
-            p.display()
-        );
-        return p;
-    }
-    let p = workspace().join("target/oracle-venv/bin/python");
-    assert!(
-        p.exists(),
-        "oracle python not found: set MOMAD_ORACLE_PYTHON or create {} (nuscenes-devkit 1.2.0, numpy, Pillow)",
-        p.display()
-    );
-    p
-}
 
 #[test]
 fn devkit_accepts_the_synthetic_world() {

@@ -11,6 +11,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+#[path = "../../tests/oracles/oracles.rs"]
+mod oracles;
+use oracles::{oracle, workspace};
+
 use glam::{DAffine3, DQuat, DVec3};
 use momad_dataloader::assemble::{AssembleConfig, SampleAssembler};
 use momad_dataloader::classes::{CAMERAS, Command as DriveCommand};
@@ -30,25 +34,6 @@ const FRAMES: usize = 4;
 const PLAN_STEPS: usize = 6;
 const PLAN_MODES: usize = 6;
 const MOTION_MODES: usize = 6;
-
-fn workspace() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .map(Path::to_path_buf)
-        .unwrap_or_default()
-}
-
-fn oracle(var: &str, default: &str, what: &str) -> PathBuf {
-    let p = std::env::var(var)
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| workspace().join(default));
-    assert!(
-        p.exists(),
-        "{what} not found at {}: set {var} or run .ci/run's setup",
-        p.display()
-    );
-    p
-}
 
 /// Predictions that look like a decent model's: jittered GT boxes with forecasts fanned around
 /// the GT futures, the GT map with scores, and 3 commands × 6 plan modes around the GT ego future

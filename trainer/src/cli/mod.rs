@@ -97,6 +97,34 @@ pub(crate) fn model_preset(name: &str) -> Result<momad_model::ModelConfig, CliEr
     }
 }
 
+/// Options shared by the commands that run several trainings (`pipeline`, `sweep`).
+#[derive(Debug, clap::Args)]
+pub(crate) struct MultiRunArgs {
+    /// Root folder of the runs (default: runs/<name in the file>).
+    #[arg(long)]
+    pub root: Option<std::path::PathBuf>,
+    /// Override a config key in every run, applied last, e.g. --set train.steps=20 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Worker processes of every run (overrides train.world_size).
+    #[arg(long)]
+    pub world_size: Option<usize>,
+    /// Print a line every few seconds instead of progress bars.
+    #[arg(long)]
+    pub no_progress: bool,
+}
+
+impl MultiRunArgs {
+    /// The `--set` overrides, `--world-size` last.
+    pub fn all_sets(&self) -> Vec<String> {
+        let mut sets = self.sets.clone();
+        if let Some(n) = self.world_size {
+            sets.push(format!("train.world_size={n}"));
+        }
+        sets
+    }
+}
+
 /// An error with the exit code it maps to.
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {

@@ -20,18 +20,8 @@ pub struct PipelineArgs {
     /// Pipeline file (e.g. configs/synth-tiny/quickstart.toml).
     #[arg(long)]
     pub config: PathBuf,
-    /// Root folder of the pipeline's runs (default: runs/<pipeline name>).
-    #[arg(long)]
-    pub root: Option<PathBuf>,
-    /// Override a config key in every run, e.g. --set train.steps=20 (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub sets: Vec<String>,
-    /// Worker processes of every run (overrides train.world_size).
-    #[arg(long)]
-    pub world_size: Option<usize>,
-    /// Print a line every few seconds instead of progress bars.
-    #[arg(long)]
-    pub no_progress: bool,
+    #[command(flatten)]
+    pub runs: super::MultiRunArgs,
 }
 
 /// Trains `run` unless its final checkpoint exists; resumes it from an earlier checkpoint.
@@ -83,16 +73,17 @@ fn ensure_evaluated(run: &PlannedRun, progress: bool) -> Result<EvalResults, Cli
 /// Runs `momad pipeline`.
 pub fn run(args: PipelineArgs) -> Result<(), CliError> {
     let spec = PipelineSpec::read(&args.config).map_err(|e| CliError::Usage(e.into()))?;
-    let root = args.root.clone().unwrap_or_else(|| spec.default_root());
-    let mut sets = args.sets.clone();
-    if let Some(n) = args.world_size {
-        sets.push(format!("train.world_size={n}"));
-    }
+    let root = args
+        .runs
+        .root
+        .clone()
+        .unwrap_or_else(|| spec.default_root());
+    let sets = args.runs.all_sets();
     let plan = PipelinePlan::resolve(&spec, &root, &sets).map_err(|e| CliError::Usage(e.into()))?;
     for run in std::iter::once(&plan.stage1).chain(&plan.stage2) {
         run.check_dir().map_err(|e| CliError::Usage(e.into()))?;
     }
-    let progress = !args.no_progress;
+    let progress = !args.runs.no_progress;
     let t0 = std::time::Instant::now();
     ensure_trained(&plan.stage1, progress)?;
     let mut results = Vec::with_capacity(plan.stage2.len());

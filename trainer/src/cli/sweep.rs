@@ -20,18 +20,8 @@ use crate::sweep::{
 pub struct SweepArgs {
     /// Sweep file (e.g. configs/sweeps/noise-history.toml).
     pub file: PathBuf,
-    /// Root folder of the points' runs (default: runs/sweep-<name>).
-    #[arg(long)]
-    pub root: Option<PathBuf>,
-    /// Override a config key in every point, applied last (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub sets: Vec<String>,
-    /// Worker processes of every point (overrides train.world_size).
-    #[arg(long)]
-    pub world_size: Option<usize>,
-    /// Print a line every few seconds instead of progress bars.
-    #[arg(long)]
-    pub no_progress: bool,
+    #[command(flatten)]
+    pub runs: super::MultiRunArgs,
 }
 
 struct CliRunner {
@@ -76,11 +66,12 @@ impl PointRunner for CliRunner {
 /// Runs `momad sweep`.
 pub fn run(args: SweepArgs) -> Result<(), CliError> {
     let spec = SweepSpec::read(&args.file).map_err(|e| CliError::Usage(e.into()))?;
-    let root = args.root.clone().unwrap_or_else(|| spec.default_root());
-    let mut sets = args.sets.clone();
-    if let Some(n) = args.world_size {
-        sets.push(format!("train.world_size={n}"));
-    }
+    let root = args
+        .runs
+        .root
+        .clone()
+        .unwrap_or_else(|| spec.default_root());
+    let sets = args.runs.all_sets();
     let plan = SweepPlan::resolve(&spec, &root, &sets).map_err(|e| CliError::Usage(e.into()))?;
     eprintln!(
         "momad: sweep `{}`: {} points in {}",
@@ -89,7 +80,7 @@ pub fn run(args: SweepArgs) -> Result<(), CliError> {
         root.display()
     );
     let mut runner = CliRunner {
-        progress: !args.no_progress,
+        progress: !args.runs.no_progress,
         interrupted: false,
     };
     let mut on_event = |e: &SweepEvent| match e {

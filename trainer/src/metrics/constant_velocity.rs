@@ -44,7 +44,7 @@ mod tests {
     fn forward_speed_goes_along_lidar_y() {
         // nuScenes rig: lidar x right, y forward = ego (x forward, y left) turned by −90° about z
         let lidar2ego = DAffine3::from_rotation_translation(
-            DQuat::from_rotation_z(std::f64::consts::FRAC_PI_2),
+            DQuat::from_rotation_z(-std::f64::consts::FRAC_PI_2),
             DVec3::new(0.9, 0.0, 1.8),
         );
         let mut status = [0.0f32; 10];

@@ -8,41 +8,9 @@ pub mod devkit_tree;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// The Python interpreter of the oracle venv: `MOMAD_ORACLE_PYTHON`, else
-/// `<workspace>/target/oracle-venv/bin/python`. Panics (fails the test) when neither exists.
-pub fn oracle_python() -> PathBuf {
-    if let Ok(p) = std::env::var("MOMAD_ORACLE_PYTHON") {
-        let p = PathBuf::from(p);
-        assert!(
-            p.exists(),
-            "MOMAD_ORACLE_PYTHON={} does not exist",
-            p.display()
-        );
-        return p;
-    }
-    let p = workspace_root().join("target/oracle-venv/bin/python");
-    assert!(
-        p.exists(),
-        "no oracle Python: set MOMAD_ORACLE_PYTHON or create {} (a venv with nuscenes-devkit 1.2.0)",
-        p.display()
-    );
-    p
-}
-
-/// The workspace root (the trainer crate's parent).
-pub fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .map(Path::to_path_buf)
-        .unwrap_or_else(|| PathBuf::from("."))
-}
-
-/// An oracle script under `tests/oracles/`.
-pub fn oracle_script(name: &str) -> PathBuf {
-    let p = workspace_root().join("tests/oracles").join(name);
-    assert!(p.exists(), "oracle script {} is missing", p.display());
-    p
-}
+#[path = "../../../tests/oracles/oracles.rs"]
+mod oracles;
+pub use oracles::{oracle_python, oracle_script, workspace as workspace_root};
 
 /// Runs `python script args…`, panicking with its stderr when it fails.
 pub fn run_oracle(script: &str, args: &[&std::ffi::OsStr]) {
