@@ -11,12 +11,38 @@ pub fn workspace() -> PathBuf {
     crate_dir.parent().map(PathBuf::from).unwrap_or(crate_dir)
 }
 
-/// The path in environment variable `var`, else `<workspace>/<default>`; fails the test naming
-/// both when it does not exist.
+/// Runs `tests/oracles/setup.sh` (installs the venv and the Foxglove schemas under `target/`)
+/// once per test process, when a default oracle path is missing.
+fn install_oracles() {
+    static DONE: std::sync::Mutex<bool> = std::sync::Mutex::new(false);
+    let mut done = DONE.lock().unwrap_or_else(|e| e.into_inner());
+    if *done {
+        return;
+    }
+    *done = true;
+    let script = workspace().join("tests/oracles/setup.sh");
+    eprintln!("installing the test oracles with {}", script.display());
+    let status = std::process::Command::new("bash").arg(&script).status();
+    assert!(
+        status.as_ref().is_ok_and(|s| s.success()),
+        "{} failed ({status:?}); it needs python3 with venv, pip and npm with network access",
+        script.display()
+    );
+}
+
+/// The path in environment variable `var`, else `<workspace>/<default>` (installed by
+/// `tests/oracles/setup.sh` on first use); fails the test naming both when it does not exist.
 pub fn oracle(var: &str, default: &str, what: &str) -> PathBuf {
-    let p = std::env::var(var)
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| workspace().join(default));
+    let p = match std::env::var(var) {
+        Ok(v) => PathBuf::from(v),
+        Err(_) => {
+            let p = workspace().join(default);
+            if !p.exists() {
+                install_oracles();
+            }
+            p
+        }
+    };
     assert!(
         p.exists(),
         "{what} not found at {}: set {var} or run .ci/run's setup",
@@ -25,7 +51,8 @@ pub fn oracle(var: &str, default: &str, what: &str) -> PathBuf {
     p
 }
 
-/// The oracle venv's Python (`MOMAD_ORACLE_PYTHON`, else `target/oracle-venv/bin/python`).
+/// The oracle venv's Python (`MOMAD_ORACLE_PYTHON`, else `target/oracle-venv/bin/python`,
+/// installed on first use).
 pub fn oracle_python() -> PathBuf {
     oracle(
         "MOMAD_ORACLE_PYTHON",
