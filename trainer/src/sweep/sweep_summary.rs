@@ -196,6 +196,22 @@ impl SweepSummary {
                 let _ = writeln!(out, "| {} |", cells.join(" | "));
             }
             let _ = writeln!(out);
+            // the constant-velocity yardstick on the same samples (identical for every point)
+            let reference = split.and_then(|s| {
+                self.records
+                    .iter()
+                    .find_map(|r| self.split_of(r, s)?.constant_velocity.as_ref())
+            });
+            if let Some(cv) = reference {
+                let f = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.2}"));
+                let _ = writeln!(
+                    out,
+                    "Reference, constant velocity (ego status held, no image): L2 Avg {}, Col. Avg (%) {}, TPC Avg (paper) {}.\n",
+                    f(cv.l2.avg(Protocol::RunningMean)),
+                    f(cv.collision.avg(Protocol::RunningMean).map(|v| 100.0 * v)),
+                    f(cv.tpc_series(TpcVariant::Paper).avg(Protocol::RunningMean)),
+                );
+            }
         }
         let problems: Vec<&PointRecord> = self
             .records
