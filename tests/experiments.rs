@@ -1,8 +1,9 @@
 //! Experiments end to end: `momad pipeline` (stage 1 → stage 2 `momad` and `sparsedrive` from it
 //! → evaluation → reports → comparison), re-running it (nothing retrained), `momad eval` with
 //! another world size (same predictions: temporal state is per scene) and an MCAP export,
-//! `momad sweep` (every point its own run, summary, resumable), `momad report compare`, and the
-//! stage-2 init errors.
+//! `momad sweep` (every point its own run, summary, resumable), `momad report compare`, stage-2
+//! data-parallel equivalence, an interrupted pipeline resumed bit-identically, and the stage-2
+//! init errors.
 
 use std::path::Path;
 
@@ -247,6 +248,34 @@ fn pipeline_eval_sweep_and_reports() {
     assert_success(&stage2(&b.join("run"), "1", "2"), "stage 2 ws1 b2");
     assert!(metrics(&a.join("run"))[0]["planning_loss_reg_refined"].is_number());
     assert_data_parallel_equivalent(&a.join("run"), &b.join("run"), 3);
+
+    // an interrupted pipeline resumes: stage 1 stopped after 2 of its 3 steps, then the pipeline
+    // continues it and runs the rest; every run ends bit-identical to the uninterrupted pipeline
+    let root2 = tmp_dir("pipeline-resumed");
+    let mut args = vec![
+        "train".to_string(),
+        "--config".into(),
+        "configs/synth-tiny/stage1.toml".into(),
+        "--run-dir".into(),
+        root2.join("stage1").display().to_string(),
+        "--no-progress".into(),
+        "--stop-after".into(),
+        "2".into(),
+    ];
+    args.extend(quick_sets());
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    assert_success(&run(&refs), "stage 1, stopped after 2 steps");
+    let out = pipeline(&root2);
+    assert_success(&out, "momad pipeline (resumed)");
+    let err = stderr(&out);
+    assert!(err.contains("stage1: resuming from step 2 of 3"), "{err}");
+    for name in ["stage1", "momad", "sparsedrive"] {
+        assert_eq!(
+            final_weights(&root2.join(name)),
+            final_weights(&root_dir.join(name)),
+            "{name}: resumed pipeline ≡ uninterrupted pipeline"
+        );
+    }
 
     // stage 2 without a usable stage-1 run fails before training, naming the key
     let bad = tmp_dir("stage2-no-init");
