@@ -277,21 +277,32 @@ fn pipeline_eval_sweep_and_reports() {
         );
     }
 
-    // stage 2 without a usable stage-1 run fails before training, naming the key
+    // stage 2 without a usable stage-1 run fails before training, naming the key: a missing path
+    // (caught before any worker starts) and a folder without weights (reported by the workers)
     let bad = tmp_dir("stage2-no-init");
-    let mut args = vec![
-        "train".to_string(),
-        "--config".into(),
-        "configs/synth-tiny/stage2.toml".into(),
-        "--run-dir".into(),
-        bad.join("run").display().to_string(),
-        "--no-progress".into(),
-        "--set".into(),
-        format!("train.init_from={}", bad.join("nothing-here").display()),
-    ];
-    args.extend(quick_sets());
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let out = run(&refs);
-    assert!(!out.status.success());
-    assert!(stderr(&out).contains("train.init_from"), "{}", stderr(&out));
+    std::fs::create_dir_all(bad.join("empty")).unwrap();
+    for (init, expect) in [
+        ("nothing-here", "no such file or directory"),
+        ("empty", "not a weights file"),
+    ] {
+        let mut args = vec![
+            "train".to_string(),
+            "--config".into(),
+            "configs/synth-tiny/stage2.toml".into(),
+            "--run-dir".into(),
+            bad.join(format!("run-{init}")).display().to_string(),
+            "--no-progress".into(),
+            "--set".into(),
+            format!("train.init_from={}", bad.join(init).display()),
+        ];
+        args.extend(quick_sets());
+        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+        let out = run(&refs);
+        assert!(!out.status.success());
+        let err = stderr(&out);
+        assert!(
+            err.contains("train.init_from") && err.contains(expect),
+            "{err}"
+        );
+    }
 }

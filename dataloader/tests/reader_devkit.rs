@@ -12,7 +12,7 @@
 #[path = "../src/nuscenes/fixture.rs"]
 mod fixture;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command as Process;
 
 #[path = "../../tests/oracles/oracles.rs"]

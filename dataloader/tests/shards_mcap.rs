@@ -12,7 +12,7 @@ use std::process::Command;
 
 #[path = "../../tests/oracles/oracles.rs"]
 mod oracles;
-use oracles::{oracle, workspace};
+use oracles::{foxglove_schemas, oracle_python, workspace};
 
 use momad_dataloader::assemble::{AssembleConfig, SampleAssembler};
 use momad_dataloader::image_pipeline::{ImageConfig, ImagePipeline};
@@ -70,16 +70,8 @@ fn shards_yield_identical_samples_and_validate_with_python_mcap() {
         }
     }
 
-    let python = oracle(
-        "MOMAD_ORACLE_PYTHON",
-        "target/oracle-venv/bin/python",
-        "oracle python",
-    );
-    let schemas = oracle(
-        "MOMAD_FOXGLOVE_SCHEMAS",
-        "target/foxglove-schemas",
-        "Foxglove JSON schemas",
-    );
+    let python = oracle_python();
+    let schemas = foxglove_schemas();
     let mut files: Vec<PathBuf> = std::fs::read_dir(&out)
         .unwrap()
         .flatten()

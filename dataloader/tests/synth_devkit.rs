@@ -10,7 +10,6 @@
 //! Needs the oracle Python (`MOMAD_ORACLE_PYTHON`, else `<workspace>/target/oracle-venv/bin/python`)
 //! and fails with a clear message when neither exists.
 
-use std::path::{Path, PathBuf};
 use std::process::Command as Process;
 
 #[path = "../../tests/oracles/oracles.rs"]

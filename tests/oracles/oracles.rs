@@ -61,6 +61,16 @@ pub fn oracle_python() -> PathBuf {
     )
 }
 
+/// The official Foxglove JSON schemas (`MOMAD_FOXGLOVE_SCHEMAS`, else
+/// `target/foxglove-schemas`, installed on first use).
+pub fn foxglove_schemas() -> PathBuf {
+    oracle(
+        "MOMAD_FOXGLOVE_SCHEMAS",
+        "target/foxglove-schemas",
+        "the Foxglove JSON schemas (npm @foxglove/schemas 2.1.0)",
+    )
+}
+
 /// An oracle script under `tests/oracles/`.
 pub fn oracle_script(name: &str) -> PathBuf {
     let p = workspace().join("tests/oracles").join(name);

@@ -22,7 +22,10 @@ use crate::run_dir::RunDir;
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
     /// A worker process exited without finishing.
-    #[error("rank {rank} died ({cause}) at step {step}")]
+    #[error(
+        "rank {rank} died ({cause}) at step {step}{}",
+        last_error.as_deref().map(|e| format!("; its log {log} ends with the error: {e}")).unwrap_or_else(|| format!("; see {log}"))
+    )]
     Died {
         /// Rank.
         rank: usize,
@@ -30,6 +33,10 @@ pub enum TrainError {
         cause: String,
         /// Step it was in (1-based).
         step: u64,
+        /// Its log file.
+        log: String,
+        /// The last error line of its log, if any.
+        last_error: Option<String>,
     },
     /// A worker stopped sending heartbeats (stopped, hung, or too slow to start).
     #[error(
@@ -69,6 +76,16 @@ pub enum TrainError {
     /// Setup failed (run directory, processes, control plane).
     #[error("{0}")]
     Setup(String),
+}
+
+/// The message of the last `ERROR` line of a worker log, if any.
+fn last_error_line(log: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(log).ok()?;
+    text.lines().rev().find_map(|l| {
+        let (_, rest) = l.split_once(" ERROR ")?;
+        let msg = rest.split_once(": ").map_or(rest, |(_, m)| m);
+        Some(msg.trim().to_string())
+    })
 }
 
 /// How to run.
@@ -590,10 +607,13 @@ async fn supervise(
                             });
                         }
                     }
+                    let log = run.rank_log(c.rank);
                     return Attempt::Failed(TrainError::Died {
                         rank: c.rank,
                         cause: exit_cause(&status),
                         step: step_of[c.rank] + 1,
+                        last_error: last_error_line(&log),
+                        log: log.display().to_string(),
                     });
                 }
             }

@@ -8,12 +8,11 @@
 //! both installed by `.ci/run`; fails with a clear message when they are missing.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
 use std::process::Command;
 
 #[path = "../../tests/oracles/oracles.rs"]
 mod oracles;
-use oracles::{oracle, workspace};
+use oracles::{foxglove_schemas, oracle_python, workspace};
 
 use glam::{DAffine3, DQuat, DVec3};
 use momad_dataloader::assemble::{AssembleConfig, SampleAssembler};
@@ -207,16 +206,8 @@ fn export_validates_against_the_foxglove_schemas_and_is_deterministic() {
     assert_eq!(summary.messages, summary.topics.values().sum::<usize>());
 
     // The independent reader: CRCs, summary, every message against the official schemas.
-    let python = oracle(
-        "MOMAD_ORACLE_PYTHON",
-        "target/oracle-venv/bin/python",
-        "oracle python",
-    );
-    let schemas = oracle(
-        "MOMAD_FOXGLOVE_SCHEMAS",
-        "target/foxglove-schemas",
-        "Foxglove JSON schemas",
-    );
+    let python = oracle_python();
+    let schemas = foxglove_schemas();
     let mut cmd = Command::new(python);
     cmd.arg(workspace().join("tests/oracles/mcap_validate.py"))
         .arg(&schemas)

@@ -419,6 +419,16 @@ impl WorkerPort {
         send_json(&self.events, &self.job, "an event", ev)
     }
 
+    /// Sends a final event (`Failed`) and keeps the port open up to `linger` (or until a
+    /// command arrives), so the coordinator receives it before this process exits: a
+    /// subscriber that has not yet mapped a publisher's data segment loses samples published by
+    /// a process that is already gone.
+    pub fn send_final(&self, ev: &WorkerEvent, linger: Duration) {
+        if self.send(ev).is_ok() {
+            let _ = self.recv_timeout(linger);
+        }
+    }
+
     /// The next pending command, if any.
     pub fn try_recv(&self) -> Option<Command> {
         recv_json(&self.commands)

@@ -221,11 +221,14 @@ pub fn main_eval(args: &WorkerArgs, plan_file: &Path) -> ExitCode {
     ) {
         Ok(h) => h,
         Err(e) => {
-            let _ = port.send(&WorkerEvent::Failed {
-                rank,
-                step: 0,
-                message: e.to_string(),
-            });
+            port.send_final(
+                &WorkerEvent::Failed {
+                    rank,
+                    step: 0,
+                    message: e.to_string(),
+                },
+                crate::process::FAILURE_LINGER,
+            );
             return ExitCode::from(1);
         }
     };
@@ -249,11 +252,14 @@ pub fn main_eval(args: &WorkerArgs, plan_file: &Path) -> ExitCode {
         }
         Err(message) => {
             tracing::error!(rank, "{message}");
-            let _ = port.send(&WorkerEvent::Failed {
-                rank,
-                step: 0,
-                message,
-            });
+            port.send_final(
+                &WorkerEvent::Failed {
+                    rank,
+                    step: 0,
+                    message,
+                },
+                crate::process::FAILURE_LINGER,
+            );
             ExitCode::from(1)
         }
     }

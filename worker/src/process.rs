@@ -20,6 +20,9 @@ use crate::params::assign_deterministic_ids;
 use crate::plan::ShardPlan;
 use crate::runner::{self, WorkerContext, WorkerFailure};
 
+/// How long a failing worker keeps its control port open after reporting the failure.
+pub const FAILURE_LINGER: Duration = Duration::from_millis(500);
+
 /// File name of the anchor set in the run directory.
 pub const ANCHORS_FILE: &str = "anchors.json";
 
@@ -143,11 +146,14 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
     };
     let report = |step: u64, message: String| {
         tracing::error!(rank, step = step + 1, "{message}");
-        let _ = port.send(&WorkerEvent::Failed {
-            rank,
-            step,
-            message,
-        });
+        port.send_final(
+            &WorkerEvent::Failed {
+                rank,
+                step,
+                message,
+            },
+            FAILURE_LINGER,
+        );
         ExitCode::from(1)
     };
     let heartbeat = match Heartbeat::start(

@@ -224,6 +224,8 @@ fn init_logging() {
     let filter = EnvFilter::try_from_env("MOMAD_LOG").unwrap_or_else(|_| EnvFilter::new("warn"));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        // worker logs go to files: colour codes only on a terminal
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_writer(std::io::stderr)
         .try_init();
 }

@@ -110,6 +110,15 @@ pub(crate) fn ensure_data(cfg: &momad_dataloader::config::DataConfig) -> anyhow:
 /// Writes the run directory's inputs: `config.toml`, `worker.json`, `plan.json`.
 pub(crate) fn prepare_run(resolved: &ResolvedConfig, run_dir: &Path) -> anyhow::Result<ShardPlan> {
     let cfg = &resolved.config;
+    if let Some(init) = &cfg.train.init_from
+        && !init.exists()
+    {
+        anyhow::bail!(
+            "train.init_from = {}: no such file or directory (train the stage-1 run first, e.g. \
+             `momad train --config configs/synth-tiny/stage1.toml`, or run both stages with `momad pipeline`)",
+            init.display()
+        );
+    }
     ensure_data(&cfg.data)?;
     let source = momad_dataloader::source::open_split(&cfg.data, &cfg.data.train_split)
         .with_context(|| {

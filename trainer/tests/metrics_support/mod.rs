@@ -10,7 +10,7 @@ use std::process::Command;
 
 #[path = "../../../tests/oracles/oracles.rs"]
 mod oracles;
-pub use oracles::{oracle_python, oracle_script, workspace as workspace_root};
+pub use oracles::{oracle_python, oracle_script};
 
 /// Runs `python script args…`, panicking with its stderr when it fails.
 pub fn run_oracle(script: &str, args: &[&std::ffi::OsStr]) {
