@@ -93,3 +93,60 @@ fn pack_and_train_from_shards() {
         "shards yield identical training"
     );
 }
+
+/// Every file under `dir`, by relative path.
+fn tree_bytes(dir: &std::path::Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let mut out = std::collections::BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(dir).unwrap().to_string_lossy().into_owned();
+                out.insert(rel, std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    out
+}
+
+/// glibc picks its `sin`/`exp`/`atan2` at run time from the CPU (FMA and AVX2 variants on
+/// x86-64) and they differ in the last bit, so a world generated with them would depend on the
+/// machine. Switching those variants off with a glibc tunable plays "another CPU": the world must
+/// come out byte-identical. (Elsewhere than x86-64 glibc the tunable is ignored and this only
+/// repeats the run.)
+#[test]
+fn synth_is_byte_identical_without_fma() {
+    let dir = tmp_dir("data-portable");
+    let mut trees = Vec::new();
+    for (name, tunables) in [
+        ("default", None),
+        ("no-fma", Some("glibc.cpu.hwcaps=-AVX2,-FMA")),
+    ] {
+        let out_dir = dir.join(name);
+        let mut cmd = std::process::Command::new(momad());
+        cmd.args(["data", "synth", "--out"])
+            .arg(&out_dir)
+            .args(["--scenes", "2", "--frames-per-scene", "8", "--seed", "11"])
+            .args(["--image-size", "160x90"]);
+        match tunables {
+            Some(t) => cmd.env("GLIBC_TUNABLES", t),
+            None => cmd.env_remove("GLIBC_TUNABLES"),
+        };
+        let out = cmd.output().unwrap();
+        assert_success(&out, &format!("data synth ({name})"));
+        trees.push(tree_bytes(&out_dir));
+    }
+    let (a, b) = (&trees[0], &trees[1]);
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    let differing: Vec<&String> = a.keys().filter(|k| a[*k] != b[*k]).collect();
+    assert!(
+        differing.is_empty(),
+        "{} of {} files differ without FMA, e.g. {:?}",
+        differing.len(),
+        a.len(),
+        &differing[..differing.len().min(5)]
+    );
+}

@@ -222,8 +222,16 @@ fn pipeline_eval_sweep_and_reports() {
         stderr(&again)
     );
 
-    // stage 2 is data-parallel exact too (global normalisers for motion and planning):
-    // world size 2 × batch 1 against world size 1 × batch 2, from the same stage-1 weights
+    // stage 2 is data-parallel exact too (global normalisers for motion and planning, slot
+    // state carried frame to frame): world size 2 × batch 1 against world size 1 × batch 2, from
+    // the same stage-1 weights, every step's loss terms and gradient norm. The learning rate is
+    // negligible so that each step's gradient is taken at the same parameters: with a real one,
+    // AdamW's first step moves every parameter whose gradient is zero up to rounding by ±lr in a
+    // direction set by that rounding, and the near-tied discrete choices of a barely trained
+    // model (top-k agents for motion and planning, winner-take-all modes, matching) then go
+    // differently: measured, the step-2 loss agreed to 2e-6 while the gradient norm differed by
+    // 10 %; with the negligible one every term and the gradient norm agree to 2e-7 over all
+    // steps. The optimizer side of the equivalence is the stage-1 check in `train.rs`.
     let stage2 = |dir: &Path, ws: &str, batch: &str| {
         let mut args = vec![
             "train".to_string(),
@@ -238,6 +246,8 @@ fn pipeline_eval_sweep_and_reports() {
             format!("train.batch={batch}"),
             "--set".into(),
             format!("train.init_from={}", root_dir.join("stage1").display()),
+            "--set".into(),
+            "train.lr=1e-9".into(),
         ];
         args.extend(quick_sets());
         let refs: Vec<&str> = args.iter().map(String::as_str).collect();
@@ -247,7 +257,7 @@ fn pipeline_eval_sweep_and_reports() {
     assert_success(&stage2(&a.join("run"), "2", "1"), "stage 2 ws2 b1");
     assert_success(&stage2(&b.join("run"), "1", "2"), "stage 2 ws1 b2");
     assert!(metrics(&a.join("run"))[0]["planning_loss_reg_refined"].is_number());
-    assert_data_parallel_equivalent(&a.join("run"), &b.join("run"), 3);
+    assert_same_steps(&a.join("run"), &b.join("run"), 3);
 
     // an interrupted pipeline resumes: stage 1 stopped after 2 of its 3 steps, then the pipeline
     // continues it and runs the rest; every run ends bit-identical to the uninterrupted pipeline

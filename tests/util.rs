@@ -280,3 +280,30 @@ pub fn assert_data_parallel_equivalent(a: &Path, b: &Path, steps: usize) {
         "{outliers} of {total} parameters differ by more than 1e-5"
     );
 }
+
+/// Asserts that runs `a` and `b` computed the same thing at every step: the loss, every loss
+/// term and the global gradient norm agree to 1e-4 (relative). Meant for runs whose learning
+/// rate is negligible, so that every step's gradient is taken at (float-noise-)identical
+/// parameters; see the stage-2 equivalence check in `experiments.rs` for why.
+pub fn assert_same_steps(a: &Path, b: &Path, steps: usize) {
+    let (ma, mb) = (metrics(a), metrics(b));
+    assert_eq!(ma.len(), steps);
+    assert_eq!(mb.len(), steps);
+    for (x, y) in ma.iter().zip(&mb) {
+        let keys: Vec<&String> = x
+            .as_object()
+            .unwrap()
+            .keys()
+            .filter(|k| *k == "loss" || *k == "grad_norm" || k.contains("_loss_"))
+            .collect();
+        assert!(keys.len() > 10, "{keys:?}");
+        for k in keys {
+            let (p, q) = (x[k].as_f64().unwrap(), y[k].as_f64().unwrap());
+            assert!(
+                (p - q).abs() <= 1e-4 * p.abs().max(1.0),
+                "step {}: {k} {p} vs {q}",
+                x["step"]
+            );
+        }
+    }
+}

@@ -20,6 +20,7 @@
 //!   a scene without CAN bus files, [`EgoStatusFallback`].
 //! - Map: [`crate::map_vector::vectorize`] at `lidar2global`.
 
+use crate::portable_math::PortableMath;
 use std::collections::BTreeMap;
 
 use glam::{DAffine3, DMat3, DMat4, DQuat, DVec2, DVec3};
@@ -556,7 +557,7 @@ impl<'a> SampleAssembler<'a> {
 /// (`quaternion_yaw`) for rotations about z only and differs by O(tilt²) otherwise.
 pub fn pyquaternion_yaw(q: DQuat) -> f64 {
     let q = q.normalize();
-    (2.0 * (q.w * q.z - q.x * q.y)).atan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    (2.0 * (q.w * q.z - q.x * q.y)).patan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 }
 
 fn wrap_pi(a: f64) -> f64 {
@@ -569,7 +570,7 @@ fn wrap_pi(a: f64) -> f64 {
 
 /// The devkit's `make_2d_rotation_matrix` (row-major).
 fn rot2(angle: f64) -> [[f64; 2]; 2] {
-    [[angle.cos(), -angle.sin()], [angle.sin(), angle.cos()]]
+    [[angle.pcos(), -angle.psin()], [angle.psin(), angle.pcos()]]
 }
 
 fn mul2(m: &[[f64; 2]; 2], v: DVec2) -> DVec2 {
@@ -611,8 +612,8 @@ mod tests {
         let (e, _, yaw) = scene.ego(t_us);
         let (dx, dy) = (p[0] - e[0], p[1] - e[1]);
         let (xe, ye) = (
-            yaw.cos() * dx + yaw.sin() * dy,
-            -yaw.sin() * dx + yaw.cos() * dy,
+            yaw.pcos() * dx + yaw.psin() * dy,
+            -yaw.psin() * dx + yaw.pcos() * dy,
         );
         [
             -(ye - fixture::LIDAR_TRANSLATION[1]),
@@ -684,8 +685,8 @@ mod tests {
             let (e, _, yaw) = scene.ego(t);
             // future lidar origin in the global frame
             let g = [
-                e[0] + yaw.cos() * fixture::LIDAR_TRANSLATION[0],
-                e[1] + yaw.sin() * fixture::LIDAR_TRANSLATION[0],
+                e[0] + yaw.pcos() * fixture::LIDAR_TRANSLATION[0],
+                e[1] + yaw.psin() * fixture::LIDAR_TRANSLATION[0],
             ];
             let want = hand_lidar(&scene, scene.t0_us, g);
             assert!(
@@ -783,8 +784,8 @@ mod tests {
             );
             let gv = lead.global.velocity_xy.unwrap();
             assert!(
-                close(gv[0], 5.5 * scene.yaw0.cos(), 1e-9)
-                    && close(gv[1], 5.5 * scene.yaw0.sin(), 1e-9)
+                close(gv[0], 5.5 * scene.yaw0.pcos(), 1e-9)
+                    && close(gv[1], 5.5 * scene.yaw0.psin(), 1e-9)
             );
             // future: 2.75 m forward per step until the scene ends
             assert_eq!(lead.future.valid_prefix(), 4 - k);
@@ -856,7 +857,7 @@ mod tests {
         let v = asm.box_velocity(idx(4)).unwrap().unwrap();
         let yaw = 0.3f64;
         assert!(
-            close(v[0], 2.0 * yaw.cos(), 1e-9) && close(v[1], 2.0 * yaw.sin(), 1e-9),
+            close(v[0], 2.0 * yaw.pcos(), 1e-9) && close(v[1], 2.0 * yaw.psin(), 1e-9),
             "centred over 2.5 s ≤ 3 s: {v:?}"
         );
     }
@@ -890,8 +891,8 @@ mod tests {
         let (e, _, yaw) = scene.ego(t_cam);
         let (dx, dy) = (c[0] - e[0], c[1] - e[1]);
         let (xe, ye, ze) = (
-            yaw.cos() * dx + yaw.sin() * dy,
-            -yaw.sin() * dx + yaw.cos() * dy,
+            yaw.pcos() * dx + yaw.psin() * dy,
+            -yaw.psin() * dx + yaw.pcos() * dy,
             c[2],
         );
         let [tx, ty, tz] = fixture::CAMERAS[0].2;

@@ -1,6 +1,7 @@
 //! Rigid transforms, quaternion conversions and polyline helpers shared by the reader, the
 //! synthetic world and the MCAP shards. Conventions: `docs/frames.md`.
 
+use crate::portable_math::PortableMath;
 use glam::{DAffine3, DMat3, DMat4, DQuat, DVec2, DVec3};
 
 /// Quaternion from nuScenes' on-disk order `[w, x, y, z]`.
@@ -16,7 +17,7 @@ pub fn quat_to_wxyz(q: DQuat) -> [f64; 4] {
 
 /// Yaw-only rotation about +z as `[w, x, y, z]`.
 pub fn wxyz_from_yaw(yaw: f64) -> [f64; 4] {
-    [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()]
+    [(yaw / 2.0).pcos(), 0.0, 0.0, (yaw / 2.0).psin()]
 }
 
 /// Rigid transform from a nuScenes `translation` and `rotation` (`[w, x, y, z]`).
@@ -30,7 +31,7 @@ pub fn pose(translation: [f64; 3], rotation_wxyz: [f64; 4]) -> DAffine3 {
 /// Yaw of a rotation as the devkit's `quaternion_yaw`: the angle of `R · [1, 0, 0]` in the xy plane.
 pub fn yaw_of(m: &DMat3) -> f64 {
     let v = *m * DVec3::X;
-    v.y.atan2(v.x)
+    v.y.patan2(v.x)
 }
 
 /// Yaw of a quaternion (see [`yaw_of`]).

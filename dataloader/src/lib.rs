@@ -18,6 +18,7 @@ pub mod inspect;
 pub mod loader;
 pub mod map_vector;
 pub mod nuscenes;
+pub mod portable_math;
 pub mod prefetch;
 pub mod sample;
 pub mod shards;

@@ -17,6 +17,7 @@
 //! and merged end-to-start. Output is the raw clipped polylines, in SparseDrive class order
 //! (ped_crossing, divider, boundary) and map-file order within a class.
 
+use crate::portable_math::PortableMath;
 use geo::{
     BooleanOps, Coord, Intersects, LineString, MultiLineString, MultiPolygon, Orient, Polygon,
     Rect, Validation, Winding, orient::Direction, unary_union,
@@ -76,8 +77,8 @@ impl Patch {
         );
         Self {
             center,
-            cos: angle.cos(),
-            sin: angle.sin(),
+            cos: angle.pcos(),
+            sin: angle.psin(),
             half,
             search,
         }
@@ -435,7 +436,7 @@ mod tests {
         let scene = SceneSpec::new("scene-0001", "boston-seaport", 1, 0.0, 0.0);
         let map = map_of(|b| b.road(&scene));
         // Ego at u = -3: the crossing (u 25..29) lies at y ∈ [28, 32] and is cut at the patch edge y = 30.
-        let (c, s) = (scene.yaw0.cos(), scene.yaw0.sin());
+        let (c, s) = (scene.yaw0.pcos(), scene.yaw0.psin());
         let at = [scene.start[0] - 3.0 * c, scene.start[1] - 3.0 * s];
         let elems = vectorize(&map, &lidar_at(at, scene.yaw0), &MapVectorConfig::default());
         let peds = of(&elems, MapClass::PedCrossing);

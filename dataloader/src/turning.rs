@@ -130,6 +130,7 @@ mod tests {
     use crate::assemble::{AssembleConfig, SampleAssembler};
     use crate::nuscenes::Database;
     use crate::nuscenes::fixture::{SceneSpec, TreeSpec};
+    use crate::portable_math::PortableMath;
 
     fn samples(scenes: Vec<SceneSpec>) -> Vec<Sample> {
         let dir = tempfile::tempdir().unwrap();
@@ -170,7 +171,7 @@ mod tests {
         let s = samples(vec![straight, curve]);
         // by hand: the lidar origin (0.943 m ahead of the ego origin) on a circle of radius
         // r = v/ω is r(1 − cos ωt) + 0.943 sin ωt to the left, i.e. at lidar x = −that.
-        let x = |t: f64| -(20.0 * (1.0 - (0.25 * t).cos()) + 0.943 * (0.25 * t).sin());
+        let x = |t: f64| -(20.0 * (1.0 - (0.25 * t).pcos()) + 0.943 * (0.25 * t).psin());
         let first_curve = s.iter().find(|x| x.token == "scene-0002-sample-0").unwrap();
         let got = lateral_change(&first_curve.ego_future);
         assert!((got - (x(3.0) - x(0.5)).abs()).abs() < 1e-4, "{got}");

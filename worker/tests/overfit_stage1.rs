@@ -7,16 +7,12 @@
 //! probability ≥ 0.3) land on the ground-truth boxes (right class, within 1 m in BEV) for at least
 //! 75 % of them, and that few confident detections lie away from every GT box.
 
-use std::path::PathBuf;
+mod overfit_support;
 
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::activation::sigmoid;
-use momad_dataloader::assemble::{AssembleConfig, SampleAssembler};
-use momad_dataloader::image_pipeline::{AugConfig, ImageConfig, ImagePipeline, ProcessedImage};
-use momad_dataloader::nuscenes::database::Database;
-use momad_dataloader::sample::Sample;
-use momad_dataloader::synth::{SynthConfig, generate};
+use momad_dataloader::image_pipeline::{AugConfig, ImageConfig, ImagePipeline};
 use momad_model::host::to_f32;
 use momad_model::loss::stage_one_loss;
 use momad_model::{
@@ -24,6 +20,7 @@ use momad_model::{
 };
 use momad_worker::anchors::{AnchorSettings, compute_anchor_set};
 use momad_worker::batch::{det_targets, model_input, stage_one_targets};
+use overfit_support::{load_images, synthetic_frames};
 
 /// Frames of the scene used for training.
 const FRAMES: usize = 3;
@@ -33,47 +30,6 @@ const PASSES: usize = 100;
 const HIT_RADIUS_M: f64 = 1.0;
 /// A detection counts with at least this class probability.
 const SCORE_THRESHOLD: f32 = 0.3;
-
-struct TempDir(PathBuf);
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn synthetic_frames(name: &str) -> (TempDir, Vec<Sample>) {
-    let dir = TempDir(std::env::temp_dir().join(format!("momad-{name}-{}", std::process::id())));
-    let _ = std::fs::remove_dir_all(&dir.0);
-    let cfg = SynthConfig {
-        scenes: 1,
-        frames_per_scene: FRAMES + 1,
-        seed: 3,
-        ..SynthConfig::default()
-    };
-    generate(&cfg, &dir.0, &mut |_| {}).expect("synthetic world generates");
-    let db = Database::load(&dir.0, &cfg.version).expect("the reader loads the synthetic world");
-    let assembler = SampleAssembler::new(&db, AssembleConfig::default()).expect("assembler");
-    let mut samples = assembler.assemble_all().expect("samples assemble");
-    samples.truncate(FRAMES);
-    (dir, samples)
-}
-
-fn load_images(
-    root: &std::path::Path,
-    sample: &Sample,
-    pipeline: &ImagePipeline,
-) -> Vec<ProcessedImage> {
-    sample
-        .cameras
-        .iter()
-        .map(|cam| {
-            let bytes = std::fs::read(root.join(&cam.filename)).expect("camera JPEG exists");
-            let params = pipeline.eval_params(cam.width, cam.height);
-            pipeline.process(&bytes, &params).expect("JPEG decodes")
-        })
-        .collect()
-}
 
 /// Best class and its probability of prediction `i`.
 fn best_class(cls: &[f32], i: usize) -> (usize, f32) {
@@ -130,7 +86,7 @@ fn false_positive_count(
 
 #[test]
 fn tiny_stage1_overfits_synthetic_frames() {
-    let (dir, samples) = synthetic_frames("overfit");
+    let (dir, samples) = synthetic_frames("overfit", FRAMES, 1, 3);
     assert_eq!(
         samples.len(),
         FRAMES,
@@ -228,7 +184,7 @@ fn tiny_stage1_overfits_synthetic_frames() {
 /// (near) every GT centre when there are fewer GT boxes than anchors, and is deterministic.
 #[test]
 fn anchor_set_from_synthetic_samples() {
-    let (_dir, samples) = synthetic_frames("anchors");
+    let (_dir, samples) = synthetic_frames("anchors", FRAMES, 1, 3);
     let config = ModelConfig::default();
     let settings = AnchorSettings::default();
     let set = compute_anchor_set(&samples, &config, &settings);

@@ -9,69 +9,23 @@
 //! predicted frame by frame with the slot state flowing as in evaluation) falls well below its
 //! start, and that the refined planning and motion losses fall too.
 
-use std::path::PathBuf;
+mod overfit_support;
 
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
-use momad_dataloader::assemble::{AssembleConfig, SampleAssembler};
-use momad_dataloader::image_pipeline::{AugConfig, ImageConfig, ImagePipeline, ProcessedImage};
-use momad_dataloader::nuscenes::database::Database;
-use momad_dataloader::sample::Sample;
-use momad_dataloader::synth::{SynthConfig, generate};
+use momad_dataloader::image_pipeline::{AugConfig, ImageConfig, ImagePipeline};
 use momad_model::loss::stage_two_loss;
 use momad_model::{
     ModelConfig, ModelInput, MomadModel, MomadModelConfig, PerceptionConfig, PlannerConfig,
     PredictOptions, SlotState, StageTwoTargets,
 };
 use momad_worker::batch::{model_input, plan_commands, stage_two_targets};
+use overfit_support::{load_images, synthetic_frames};
 
 /// Frames of the scene used for training.
 const FRAMES: usize = 4;
 /// Passes over the frames.
 const PASSES: usize = 60;
-
-struct TempDir(PathBuf);
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-/// The first [`FRAMES`] samples of a one-scene synthetic world whose scene is long enough for
-/// them to have a full 6-step ego future.
-fn synthetic_frames(steps: usize) -> (TempDir, Vec<Sample>) {
-    let dir = TempDir(std::env::temp_dir().join(format!("momad-overfit2-{}", std::process::id())));
-    let _ = std::fs::remove_dir_all(&dir.0);
-    let cfg = SynthConfig {
-        scenes: 1,
-        frames_per_scene: FRAMES + steps,
-        seed: 5,
-        ..SynthConfig::default()
-    };
-    generate(&cfg, &dir.0, &mut |_| {}).expect("synthetic world generates");
-    let db = Database::load(&dir.0, &cfg.version).expect("the reader loads the synthetic world");
-    let assembler = SampleAssembler::new(&db, AssembleConfig::default()).expect("assembler");
-    let mut samples = assembler.assemble_all().expect("samples assemble");
-    samples.truncate(FRAMES);
-    (dir, samples)
-}
-
-fn load_images(
-    root: &std::path::Path,
-    sample: &Sample,
-    pipeline: &ImagePipeline,
-) -> Vec<ProcessedImage> {
-    sample
-        .cameras
-        .iter()
-        .map(|cam| {
-            let bytes = std::fs::read(root.join(&cam.filename)).expect("camera JPEG exists");
-            let params = pipeline.eval_params(cam.width, cam.height);
-            pipeline.process(&bytes, &params).expect("JPEG decodes")
-        })
-        .collect()
-}
 
 /// Mean over frames of the mean L2 (m) between the reported plan and the GT ego future over its
 /// valid steps, predicting the frames in order from a new group.
@@ -108,7 +62,7 @@ fn tiny_stage2_overfits_synthetic_frames() {
     let planner = PlannerConfig::default();
     config.validate().unwrap();
     planner.validate().unwrap();
-    let (dir, samples) = synthetic_frames(planner.ego_future_steps);
+    let (dir, samples) = synthetic_frames("overfit2", FRAMES, planner.ego_future_steps, 5);
     assert_eq!(samples.len(), FRAMES);
     let device = Device::flex().autodiff();
     device.seed(7);

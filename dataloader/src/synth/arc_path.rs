@@ -3,6 +3,7 @@
 //! expansion's `arcline_path_3` (piecewise constant curvature), so a lane's centreline is written
 //! exactly and the devkit's `discretize` reproduces it.
 
+use crate::portable_math::PortableMath;
 use glam::DVec2;
 
 use crate::geometry::wrap_angle;
@@ -35,12 +36,12 @@ impl Pose2 {
 
     /// Unit heading vector.
     pub fn dir(&self) -> DVec2 {
-        DVec2::new(self.yaw.cos(), self.yaw.sin())
+        DVec2::new(self.yaw.pcos(), self.yaw.psin())
     }
 
     /// Unit vector to the left of the heading.
     pub fn left(&self) -> DVec2 {
-        DVec2::new(-self.yaw.sin(), self.yaw.cos())
+        DVec2::new(-self.yaw.psin(), self.yaw.pcos())
     }
 
     /// The pose moved `d` metres to the left (negative: right), same heading.
@@ -73,11 +74,11 @@ impl ArcSeg {
             (s, 0.0)
         } else {
             (
-                th.sin() / self.kappa,
-                2.0 * (th / 2.0).sin().powi(2) / self.kappa,
+                th.psin() / self.kappa,
+                2.0 * (th / 2.0).psin().powi(2) / self.kappa,
             )
         };
-        let (c, sn) = (self.start.yaw.cos(), self.start.yaw.sin());
+        let (c, sn) = (self.start.yaw.pcos(), self.start.yaw.psin());
         Pose2 {
             x: self.start.x + c * lx - sn * ly,
             y: self.start.y + sn * lx + c * ly,
@@ -99,7 +100,7 @@ impl ArcSeg {
             return None;
         }
         let d = start.dir();
-        let phi = d.perp_dot(c).atan2(d.dot(c));
+        let phi = d.perp_dot(c).patan2(d.dot(c));
         if phi.abs() >= std::f64::consts::FRAC_PI_2 * 1.98 {
             return None;
         }
@@ -112,8 +113,8 @@ impl ArcSeg {
         }
         Some(Self {
             start,
-            kappa: 2.0 * phi.sin() / dist,
-            len: dist * phi / phi.sin(),
+            kappa: 2.0 * phi.psin() / dist,
+            len: dist * phi / phi.psin(),
         })
     }
 }

@@ -3,6 +3,7 @@
 //! Zoe sensors (800 Hz), Zoe vehicle info (100 Hz), the `meta` statistics and the baseline route.
 //! Keys are written in sorted order (VAD's 18-d `can_bus` vector depends on the pose key order).
 
+use crate::portable_math::PortableMath;
 use serde_json::{Map, Value, json};
 
 use super::track::{EgoState, SimOutput};
@@ -130,7 +131,7 @@ pub fn scene_files(
                     rpm(e.v * (1.0 - e.kappa * TRACK / 2.0)),
                     rpm(e.v * (1.0 + e.kappa * TRACK / 2.0)),
                 );
-                let front = rpm(e.v * (1.0 + (e.steer.tan()).powi(2)).sqrt());
+                let front = rpm(e.v * (1.0 + (e.steer.ptan()).powi(2)).sqrt());
                 let mut m = Map::new();
                 m.insert(
                     "FL_wheel_speed".into(),
@@ -275,7 +276,7 @@ mod tests {
             .unwrap_or(0.0);
         let t = (steer[100]["utime"].as_i64().unwrap_or(0) - 1_533_000_000_000_000) as f64 * 1e-6;
         let k = s.sim.ego_at(t).kappa;
-        assert!(((v / STEERING_RATIO).tan() / EGO_WHEELBASE - k).abs() < 1e-3);
+        assert!(((v / STEERING_RATIO).ptan() / EGO_WHEELBASE - k).abs() < 1e-3);
         let meta = get("meta");
         assert!(meta["zoesensors"]["message_freq"].as_f64().unwrap_or(0.0) > 790.0);
         assert!(get("route").as_array().is_some_and(|r| r.len() > 50));

@@ -3,6 +3,7 @@
 //! simulation step the steering angle and the acceleration are constant, so the motion is an exact
 //! arc and the pose at any instant follows in closed form.
 
+use crate::portable_math::PortableMath;
 use glam::DVec2;
 
 use super::arc_path::{ArcSeg, Pose2};
@@ -29,7 +30,7 @@ pub struct EgoDynamics {
 impl EgoDynamics {
     /// Curvature of the current steering angle.
     pub fn kappa(&self) -> f64 {
-        self.steer.tan() / EGO_WHEELBASE
+        self.steer.ptan() / EGO_WHEELBASE
     }
 
     /// Pure-pursuit lookahead distance for speed `v`.
@@ -51,10 +52,10 @@ impl EgoDynamics {
         let rel = target - self.pose.pos();
         let dist = rel.length().max(1e-3);
         let local = DVec2::new(rel.dot(self.pose.dir()), rel.dot(self.pose.left()));
-        let alpha = local.y.atan2(local.x);
-        let kappa_cmd = 2.0 * alpha.sin() / dist;
+        let alpha = local.y.patan2(local.x);
+        let kappa_cmd = 2.0 * alpha.psin() / dist;
         let steer_cmd = (kappa_cmd * EGO_WHEELBASE)
-            .atan()
+            .patan()
             .clamp(-MAX_STEER, MAX_STEER);
         let d = (steer_cmd - self.steer).clamp(-MAX_STEER_RATE * dt, MAX_STEER_RATE * dt);
         self.steer = (self.steer + d).clamp(-MAX_STEER, MAX_STEER);

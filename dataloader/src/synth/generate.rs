@@ -3,6 +3,7 @@
 //! can_bus/, splits.json). Work is parallel (rayon) but every file's bytes depend only on the
 //! config, never on scheduling.
 
+use crate::portable_math::PortableMath;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -164,7 +165,7 @@ enum JobResult {
 }
 
 fn lidar_pose(e: &EgoState) -> (DVec3, f64) {
-    let (s, c) = e.yaw.sin_cos();
+    let (s, c) = e.yaw.psin_cos();
     let t = LIDAR_TRANSLATION;
     (
         DVec3::new(e.x + c * t[0] - s * t[1], e.y + s * t[0] + c * t[1], t[2]),

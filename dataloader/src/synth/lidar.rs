@@ -5,6 +5,7 @@
 //! box's surface is dropped, so the devkit's `points_in_box` on the stored floats counts exactly
 //! what [`Scan::counts`] says.
 
+use crate::portable_math::PortableMath;
 use glam::{DVec2, DVec3};
 
 use super::obb::Obb;
@@ -79,7 +80,7 @@ pub fn scan(
     annotations: usize,
     salt: u64,
 ) -> Scan {
-    let (sy, cy) = yaw.sin_cos();
+    let (sy, cy) = yaw.psin_cos();
     let to_global = |v: DVec3| DVec3::new(cy * v.x - sy * v.y, sy * v.x + cy * v.y, v.z);
     let to_sensor = |v: DVec3| DVec3::new(cy * v.x + sy * v.y, -sy * v.x + cy * v.y, v.z);
     // Azimuth buckets of the targets in the sensor frame.
@@ -97,11 +98,11 @@ pub fn scan(
             }
             continue;
         }
-        let ac = c.y.atan2(c.x);
+        let ac = c.y.patan2(c.x);
         let (mut lo, mut hi) = (0.0f64, 0.0f64);
         for p in t.obb.footprint() {
             let q = to_sensor((p - origin.truncate()).extend(0.0)).truncate();
-            let d = crate::geometry::wrap_angle(q.y.atan2(q.x) - ac);
+            let d = crate::geometry::wrap_angle(q.y.patan2(q.x) - ac);
             lo = lo.min(d);
             hi = hi.max(d);
         }
@@ -124,7 +125,7 @@ pub fn scan(
                 continue;
             }
             let az = -std::f64::consts::PI + (k as f64 + 0.5) * step;
-            let ds = DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+            let ds = DVec3::new(el.pcos() * az.pcos(), el.pcos() * az.psin(), el.psin());
             let dg = to_global(ds);
             let mut best_t = MAX_RANGE;
             let mut best: Option<usize> = None;
@@ -223,7 +224,7 @@ pub fn scan(
 /// Points of `scan` inside `obb` (global frame) for a sensor at `origin` with heading `yaw`,
 /// inclusive bounds, as the devkit's `points_in_box` counts them.
 pub fn count_inside(scan: &Scan, origin: DVec3, yaw: f64, obb: &Obb) -> u32 {
-    let (sy, cy) = yaw.sin_cos();
+    let (sy, cy) = yaw.psin_cos();
     scan.points
         .iter()
         .filter(|p| {
@@ -290,7 +291,7 @@ mod tests {
         assert_eq!(s.to_bytes().len(), s.points.len() * 20);
         // No point sits within the ambiguity band of a box.
         for p in &s.points {
-            let (sn, cs) = yaw.sin_cos();
+            let (sn, cs) = yaw.psin_cos();
             let v = DVec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
             let g = origin + DVec3::new(cs * v.x - sn * v.y, sn * v.x + cs * v.y, v.z);
             for t in &targets {

@@ -3,6 +3,7 @@
 //! entry per lane and lane connector (the exact arcs of the town) and the lane connectivity.
 //! Also the fixed semantic-prior map hashes and canvas sizes of the four real locations.
 
+use crate::portable_math::PortableMath;
 use glam::DVec2;
 use serde_json::{Map, Value, json};
 
@@ -366,7 +367,7 @@ pub fn expansion_json(town: &Town) -> Value {
             let line = b.line(&[a, c]);
             let t = b.token("traffic_light");
             let mid = (a + c) / 2.0;
-            let yaw = (c - a).y.atan2((c - a).x);
+            let yaw = (c - a).y.patan2((c - a).x);
             let item = |color: &str, z: f64| json!({"color": color, "shape": "CIRCLE", "rel_pos": {"tx": 0.0, "ty": 0.0, "tz": z, "rx": 0.0, "ry": 0.0, "rz": 0.0}, "to_road_block_tokens": []});
             b.push(
                 "traffic_light",

@@ -2,6 +2,7 @@
 //! renderer, the lidar ray caster, the point counter and the collision checks all use this type, so
 //! what a sensor sees is exactly the annotated geometry.
 
+use crate::portable_math::PortableMath;
 use glam::{DVec2, DVec3};
 
 /// A box rotated about +z.
@@ -81,13 +82,13 @@ impl Obb {
     /// Global point → box frame.
     pub fn to_local(&self, p: DVec3) -> DVec3 {
         let d = p - self.center;
-        let (s, c) = self.yaw.sin_cos();
+        let (s, c) = self.yaw.psin_cos();
         DVec3::new(c * d.x + s * d.y, -s * d.x + c * d.y, d.z)
     }
 
     /// Box-frame vector → global (no translation).
     pub fn rotate_out(&self, v: DVec3) -> DVec3 {
-        let (s, c) = self.yaw.sin_cos();
+        let (s, c) = self.yaw.psin_cos();
         DVec3::new(c * v.x - s * v.y, s * v.x + c * v.y, v.z)
     }
 
@@ -134,7 +135,7 @@ impl Obb {
     /// `(t, face)`. `None` when the ray misses or starts inside.
     pub fn ray_hit(&self, o: DVec3, d: DVec3) -> Option<(f64, Face)> {
         let lo = self.to_local(o);
-        let (s, c) = self.yaw.sin_cos();
+        let (s, c) = self.yaw.psin_cos();
         let ld = DVec3::new(c * d.x + s * d.y, -s * d.x + c * d.y, d.z);
         let mut t_near = f64::NEG_INFINITY;
         let mut t_far = f64::INFINITY;
@@ -176,8 +177,8 @@ impl Obb {
         let (pa, pb) = (a.footprint(), b.footprint());
         for yaw in [a.yaw, b.yaw] {
             for axis in [
-                DVec2::new(yaw.cos(), yaw.sin()),
-                DVec2::new(-yaw.sin(), yaw.cos()),
+                DVec2::new(yaw.pcos(), yaw.psin()),
+                DVec2::new(-yaw.psin(), yaw.pcos()),
             ] {
                 let proj = |pts: &[DVec2; 4]| {
                     pts.iter()

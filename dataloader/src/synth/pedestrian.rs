@@ -2,6 +2,7 @@
 //! zebra crossings, keeping to the right of their walking direction so that opposite flows never
 //! touch, slowing for sharp turns and waiting at the kerb until it is safe to cross.
 
+use crate::portable_math::PortableMath;
 use glam::DVec2;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -119,7 +120,7 @@ pub fn pose_on(town: &Town, edge: usize, forward: bool, s: f64, lateral: f64) ->
     } else {
         wrap_angle(h + std::f64::consts::PI)
     };
-    let right = DVec2::new(h.sin(), -h.cos());
+    let right = DVec2::new(h.psin(), -h.pcos());
     let fade = (s / TAPER).min((len - s) / TAPER).clamp(0.0, 1.0);
     let fade = fade * fade * (3.0 - 2.0 * fade);
     (p + right * lateral * fade, h)

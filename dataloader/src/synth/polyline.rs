@@ -1,5 +1,6 @@
 //! Arc-length parameterised polylines (pedestrian paths, kerb curves) and small planar helpers.
 
+use crate::portable_math::PortableMath;
 use glam::DVec2;
 
 /// A polyline with cumulative arc lengths.
@@ -55,7 +56,7 @@ impl Polyline {
                     0.0
                 };
                 let d = b - a;
-                (a + d * t, d.y.atan2(d.x))
+                (a + d * t, d.y.patan2(d.x))
             }
         }
     }
@@ -88,7 +89,7 @@ impl Polyline {
         };
         let p = self.pts[i] + (self.pts[i + 1] - self.pts[i]) * t;
         let h = (tangent(i) * (1.0 - t) + tangent(i + 1) * t).normalize_or(dir(i));
-        (p, h.y.atan2(h.x))
+        (p, h.y.patan2(h.x))
     }
 
     /// The same polyline traversed the other way.

@@ -6,6 +6,7 @@
 //! wheels, lights, clothing, stripes) and lit by a per-scene sun; thin things (pedestrians,
 //! cyclists, cones) are cut to their silhouettes.
 
+use crate::portable_math::PortableMath;
 use glam::{DMat3, DVec2, DVec3};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -44,7 +45,7 @@ impl Lighting {
     pub fn random(rng: &mut ChaCha8Rng) -> Self {
         let az = rng.random_range(0.0..std::f64::consts::TAU);
         let el = rng.random_range(0.35..1.2f64);
-        let sun = DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+        let sun = DVec3::new(el.pcos() * az.pcos(), el.pcos() * az.psin(), el.psin());
         let overcast = rng.random_bool(0.3);
         let (ambient, diffuse) = if overcast {
             (rng.random_range(0.62..0.75), rng.random_range(0.15..0.3))
@@ -266,7 +267,7 @@ fn shade_sky(light: &Lighting, up: f64) -> [f32; 3] {
 }
 
 fn fog(c: [f32; 3], light: &Lighting, dist: f64) -> [f32; 3] {
-    let f = 1.0 - (-(dist as f32) / light.fog).exp();
+    let f = 1.0 - (-(dist as f32) / light.fog).pexp();
     std::array::from_fn(|k| c[k] + (light.horizon[k] - c[k]) * f)
 }
 
@@ -866,7 +867,8 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
             if a * a + b * b > 1.0 {
                 return None;
             }
-            let leaf = (((x * 5.3).sin() * (q.y * 4.7).cos() + (z * 6.1).sin()) * 0.5 + 0.5) as f32;
+            let leaf =
+                (((x * 5.3).psin() * (q.y * 4.7).pcos() + (z * 6.1).psin()) * 0.5 + 0.5) as f32;
             let mix = |k: usize| second[k] + (body[k] - second[k]) * leaf;
             [mix(0), mix(1), mix(2)]
         }

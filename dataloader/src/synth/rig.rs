@@ -136,13 +136,14 @@ pub fn lidar_rotation() -> DQuat {
 mod tests {
     use super::*;
     use crate::geometry::quat_yaw;
+    use crate::portable_math::PortableMath;
 
     #[test]
     fn camera_axes_point_where_the_channel_says() {
         for m in &CAMERAS {
             let q = camera_rotation(m);
             let axis = q * DVec3::Z;
-            let yaw = axis.y.atan2(axis.x).to_degrees();
+            let yaw = axis.y.patan2(axis.x).to_degrees();
             let d = (yaw - m.yaw_deg + 540.0).rem_euclid(360.0) - 180.0;
             assert!(d.abs() < 1e-9, "{}: {yaw}", m.channel);
             assert!((q * DVec3::Y).z < -0.99, "image y must point down");

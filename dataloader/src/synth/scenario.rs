@@ -4,6 +4,7 @@
 //! collision-free), and scene curation: a turn-focused scene is re-drawn a few times until its ego
 //! turns, as real datasets curate interesting drives.
 
+use crate::portable_math::PortableMath;
 use std::collections::BTreeSet;
 
 use glam::DVec2;
@@ -56,10 +57,10 @@ fn lateral_between(sim: &SimOutput, t0: f64, t1: f64) -> f64 {
     let e0 = sim.ego_at(t0);
     let e1 = sim.ego_at(t1);
     let mount = |e: &super::track::EgoState| {
-        DVec2::new(e.x, e.y) + DVec2::new(e.yaw.cos(), e.yaw.sin()) * LIDAR_MOUNT[0]
+        DVec2::new(e.x, e.y) + DVec2::new(e.yaw.pcos(), e.yaw.psin()) * LIDAR_MOUNT[0]
     };
     let d = mount(&e1) - mount(&e0);
-    let (s, c) = e0.yaw.sin_cos();
+    let (s, c) = e0.yaw.psin_cos();
     let ego_y = -s * d.x + c * d.y;
     -ego_y
 }
@@ -559,7 +560,7 @@ impl Spawner<'_> {
             }
             let s = self.rng.random_range(1.0..path.length() - 1.0);
             let (p, h) = path.at(s);
-            let out = DVec2::new(-h.sin(), h.cos()) * f64::from(side);
+            let out = DVec2::new(-h.psin(), h.pcos()) * f64::from(side);
             if k < count {
                 let kind = if self.rng.random_bool(0.1) {
                     AgentKind::Child
@@ -603,7 +604,7 @@ fn footprint_obb(fp: &[DVec2; 4]) -> super::obb::Obb {
     let c = (fp[0] + fp[1] + fp[2] + fp[3]) / 4.0;
     let ex = fp[0] - fp[3];
     let ey = fp[1] - fp[0];
-    let yaw = ex.y.atan2(ex.x);
+    let yaw = ex.y.patan2(ex.x);
     super::obb::Obb::standing(c, 0.0, [ex.length(), ey.length(), 1.0], yaw)
 }
 

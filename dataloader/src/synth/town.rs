@@ -5,6 +5,7 @@
 //! [`ArcPath`]s, so the map expansion, the simulation, the ground raster and the renderer all use
 //! the same geometry.
 
+use crate::portable_math::PortableMath;
 use glam::{DVec2, DVec3};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -376,7 +377,7 @@ struct RoadPlan {
 }
 
 fn turn_of(in_heading: f64, out_dir: DVec2) -> Turn {
-    let phi = wrap_angle(out_dir.y.atan2(out_dir.x) - in_heading);
+    let phi = wrap_angle(out_dir.y.patan2(out_dir.x) - in_heading);
     if phi > std::f64::consts::FRAC_PI_4 {
         Turn::Left
     } else if phi < -std::f64::consts::FRAC_PI_4 {
@@ -387,7 +388,7 @@ fn turn_of(in_heading: f64, out_dir: DVec2) -> Turn {
 }
 
 fn rot(v: DVec2, a: f64) -> DVec2 {
-    let (s, c) = a.sin_cos();
+    let (s, c) = a.psin_cos();
     DVec2::new(c * v.x - s * v.y, s * v.x + c * v.y)
 }
 
@@ -596,7 +597,7 @@ impl Town {
                         road: ri,
                         road_start: end == 0,
                         dir,
-                        angle: dir.y.atan2(dir.x),
+                        angle: dir.y.patan2(dir.x),
                         crossing: None,
                         stop_line: None,
                     });
@@ -667,8 +668,8 @@ impl Town {
                 let (Some(ua), Some(ub)) = (arm_a, arm_b) else {
                     return Err(format!("road {ri} lost an arm"));
                 };
-                let p0 = Pose2::new(centers[e.a] + ua * radii[e.a], ua.y.atan2(ua.x));
-                let p1 = Pose2::new(centers[e.b] + ub * radii[e.b], (-ub).y.atan2(-ub.x));
+                let p0 = Pose2::new(centers[e.a] + ua * radii[e.a], ua.y.patan2(ua.x));
+                let p1 = Pose2::new(centers[e.b] + ub * radii[e.b], (-ub).y.patan2(-ub.x));
                 let reach = hw(ri) + SIDEWALK_WIDTH + 26.0;
                 match ArcPath::biarc(p0, p1) {
                     Some(p) if p.max_curvature() * reach < 0.8 && p.length() > 30.0 => {
@@ -958,7 +959,7 @@ impl Town {
             let mut moves: Vec<(usize, usize, Turn)> = Vec::new();
             for (ai, a) in arms.iter().enumerate() {
                 let ins = incoming(a);
-                let in_heading = (-a.dir).y.atan2(-a.dir.x);
+                let in_heading = (-a.dir).y.patan2(-a.dir.x);
                 for (oi, o) in arms.iter().enumerate() {
                     if oi == ai {
                         continue;

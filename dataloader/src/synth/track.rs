@@ -1,6 +1,7 @@
 //! What the traffic simulation records: the ego's kinematic state and every agent's pose and speed
 //! at each simulation step, with interpolation to arbitrary sensor timestamps.
 
+use crate::portable_math::PortableMath;
 use glam::DVec2;
 
 use super::agent::{AgentKind, Look};
@@ -194,7 +195,7 @@ pub const EGO_WHEELBASE: f64 = 2.588;
 
 /// The ego's body box for a state.
 pub fn ego_obb(e: &EgoState) -> Obb {
-    let c = DVec2::new(e.x, e.y) + DVec2::new(e.yaw.cos(), e.yaw.sin()) * EGO_CENTER_AHEAD;
+    let c = DVec2::new(e.x, e.y) + DVec2::new(e.yaw.pcos(), e.yaw.psin()) * EGO_CENTER_AHEAD;
     Obb::standing(c, 0.0, EGO_SIZE, e.yaw)
 }
 
