@@ -315,4 +315,27 @@ fn pipeline_eval_sweep_and_reports() {
             "{err}"
         );
     }
+    // a stage-1 run of another shape: the error names the parameter and both shapes
+    let mut args = vec![
+        "train".to_string(),
+        "--config".into(),
+        "configs/synth-tiny/stage2.toml".into(),
+        "--run-dir".into(),
+        bad.join("run-wider").display().to_string(),
+        "--no-progress".into(),
+        "--set".into(),
+        format!("train.init_from={}", root_dir.join("stage1").display()),
+        "--set".into(),
+        "model.resnet.width_multiplier=0.5".into(),
+    ];
+    args.extend(quick_sets());
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = run(&refs);
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(
+        err.contains("parameter `perception.backbone.")
+            && err.contains("in the checkpoint but [32,"),
+        "{err}"
+    );
 }
