@@ -34,6 +34,25 @@ fn quick_sets() -> Vec<String> {
     v
 }
 
+/// `momad train` of the tiny stage-2 config into `run_dir`, initialised from `init_from`, with
+/// the quick settings and `extra` arguments.
+fn train_stage2(run_dir: &Path, init_from: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "train".to_string(),
+        "--config".into(),
+        "configs/synth-tiny/stage2.toml".into(),
+        "--run-dir".into(),
+        run_dir.display().to_string(),
+        "--no-progress".into(),
+        "--set".into(),
+        format!("train.init_from={}", init_from.display()),
+    ];
+    args.extend(extra.iter().map(|a| a.to_string()));
+    args.extend(quick_sets());
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    run(&refs)
+}
+
 fn pipeline(root_dir: &Path) -> std::process::Output {
     let mut args = vec![
         "pipeline".to_string(),
@@ -232,26 +251,18 @@ fn pipeline_eval_sweep_and_reports() {
     // differently: measured, the step-2 loss agreed to 2e-6 while the gradient norm differed by
     // 10 %; with the negligible one every term and the gradient norm agree to 2e-7 over all
     // steps. The optimizer side of the equivalence is the stage-1 check in `train.rs`.
+    let stage1 = root_dir.join("stage1");
     let stage2 = |dir: &Path, ws: &str, batch: &str| {
-        let mut args = vec![
-            "train".to_string(),
-            "--config".into(),
-            "configs/synth-tiny/stage2.toml".into(),
-            "--run-dir".into(),
-            dir.display().to_string(),
-            "--no-progress".into(),
-            "--world-size".into(),
-            ws.into(),
-            "--set".into(),
-            format!("train.batch={batch}"),
-            "--set".into(),
-            format!("train.init_from={}", root_dir.join("stage1").display()),
-            "--set".into(),
-            "train.lr=1e-9".into(),
+        let batch = format!("train.batch={batch}");
+        let extra = [
+            "--world-size",
+            ws,
+            "--set",
+            &batch,
+            "--set",
+            "train.lr=1e-9",
         ];
-        args.extend(quick_sets());
-        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-        run(&refs)
+        train_stage2(dir, &stage1, &extra)
     };
     let (a, b) = (tmp_dir("stage2-eq-ws2"), tmp_dir("stage2-eq-ws1"));
     assert_success(&stage2(&a.join("run"), "2", "1"), "stage 2 ws2 b1");
@@ -295,19 +306,7 @@ fn pipeline_eval_sweep_and_reports() {
         ("nothing-here", "no such file or directory"),
         ("empty", "not a weights file"),
     ] {
-        let mut args = vec![
-            "train".to_string(),
-            "--config".into(),
-            "configs/synth-tiny/stage2.toml".into(),
-            "--run-dir".into(),
-            bad.join(format!("run-{init}")).display().to_string(),
-            "--no-progress".into(),
-            "--set".into(),
-            format!("train.init_from={}", bad.join(init).display()),
-        ];
-        args.extend(quick_sets());
-        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-        let out = run(&refs);
+        let out = train_stage2(&bad.join(format!("run-{init}")), &bad.join(init), &[]);
         assert!(!out.status.success());
         let err = stderr(&out);
         assert!(
@@ -316,21 +315,11 @@ fn pipeline_eval_sweep_and_reports() {
         );
     }
     // a stage-1 run of another shape: the error names the parameter and both shapes
-    let mut args = vec![
-        "train".to_string(),
-        "--config".into(),
-        "configs/synth-tiny/stage2.toml".into(),
-        "--run-dir".into(),
-        bad.join("run-wider").display().to_string(),
-        "--no-progress".into(),
-        "--set".into(),
-        format!("train.init_from={}", root_dir.join("stage1").display()),
-        "--set".into(),
-        "model.resnet.width_multiplier=0.5".into(),
-    ];
-    args.extend(quick_sets());
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let out = run(&refs);
+    let out = train_stage2(
+        &bad.join("run-wider"),
+        &stage1,
+        &["--set", "model.resnet.width_multiplier=0.5"],
+    );
     assert!(!out.status.success());
     let err = stderr(&out);
     assert!(

@@ -17,13 +17,11 @@ use momad_model::{MomadModel, SlotState};
 use serde::{Deserialize, Serialize};
 
 use std::process::ExitCode;
-use std::time::Duration;
 
 use crate::batch;
 use crate::checkpoint::{self, MissingParams};
-use crate::collective::{DEFAULT_RUNTIME_DIR, job_config};
 use crate::config::WorkerConfig;
-use crate::control::{Heartbeat, WorkerEvent, WorkerPort};
+use crate::control::WorkerEvent;
 use crate::process::WorkerArgs;
 
 /// What the coordinator asks the evaluation workers to do (`<run>/eval/plan.json`).
@@ -199,38 +197,9 @@ pub fn main_eval(args: &WorkerArgs, plan_file: &Path) -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    let runtime = Path::new(DEFAULT_RUNTIME_DIR);
-    let (iox, port) = match job_config(runtime, &args.job_id).and_then(|c| {
-        WorkerPort::open(&c, &args.job_id, args.world_size, rank)
-            .map(|p| (c, p))
-            .map_err(|e| e.to_string())
-    }) {
-        Ok(x) => x,
-        Err(e) => {
-            tracing::error!(rank, "{e}");
-            return ExitCode::from(1);
-        }
-    };
-    let heartbeat = match Heartbeat::start(
-        &iox,
-        &args.job_id,
-        args.world_size,
-        rank,
-        Duration::from_secs_f64(cfg.comm.heartbeat_interval_s),
-        Duration::from_secs(5),
-    ) {
-        Ok(h) => h,
-        Err(e) => {
-            port.send_final(
-                &WorkerEvent::Failed {
-                    rank,
-                    step: 0,
-                    message: e.to_string(),
-                },
-                crate::process::FAILURE_LINGER,
-            );
-            return ExitCode::from(1);
-        }
+    let Some((port, heartbeat)) = crate::process::open_control(args, cfg.comm.heartbeat_interval_s)
+    else {
+        return ExitCode::from(1);
     };
     let _ = port.send(&WorkerEvent::Ready {
         rank,

@@ -119,6 +119,44 @@ pub fn read_inputs(run_dir: &Path) -> Result<(WorkerConfig, Option<AnchorSet>), 
     Ok((cfg, anchors))
 }
 
+/// The worker's control plane: its event port to the coordinator and its heartbeat. A failure is
+/// logged, and once the port exists also reported on it (the coordinator otherwise sees only the
+/// process exit); `None` then.
+pub(crate) fn open_control(
+    args: &WorkerArgs,
+    heartbeat_interval_s: f64,
+) -> Option<(WorkerPort, Heartbeat)> {
+    let rank = args.rank;
+    let iox = job_config(Path::new(DEFAULT_RUNTIME_DIR), &args.job_id)
+        .map_err(|e| tracing::error!(rank, "iceoryx2 config: {e}"))
+        .ok()?;
+    let port = WorkerPort::open(&iox, &args.job_id, args.world_size, rank)
+        .map_err(|e| tracing::error!(rank, "{e}"))
+        .ok()?;
+    match Heartbeat::start(
+        &iox,
+        &args.job_id,
+        args.world_size,
+        rank,
+        Duration::from_secs_f64(heartbeat_interval_s),
+        Duration::from_secs(5),
+    ) {
+        Ok(heartbeat) => Some((port, heartbeat)),
+        Err(e) => {
+            tracing::error!(rank, "{e}");
+            port.send_final(
+                &WorkerEvent::Failed {
+                    rank,
+                    step: 0,
+                    message: e.to_string(),
+                },
+                FAILURE_LINGER,
+            );
+            None
+        }
+    }
+}
+
 /// Runs a worker to the end; returns its exit code.
 pub fn main(args: &WorkerArgs) -> ExitCode {
     let rank = args.rank;
@@ -129,20 +167,8 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    let runtime = Path::new(DEFAULT_RUNTIME_DIR);
-    let iox = match job_config(runtime, &args.job_id) {
-        Ok(c) => c,
-        Err(e) => {
-            tracing::error!(rank, "iceoryx2 config: {e}");
-            return ExitCode::from(1);
-        }
-    };
-    let port = match WorkerPort::open(&iox, &args.job_id, args.world_size, rank) {
-        Ok(p) => p,
-        Err(e) => {
-            tracing::error!(rank, "{e}");
-            return ExitCode::from(1);
-        }
+    let Some((port, heartbeat)) = open_control(args, cfg.comm.heartbeat_interval_s) else {
+        return ExitCode::from(1);
     };
     let report = |step: u64, message: String| {
         tracing::error!(rank, step = step + 1, "{message}");
@@ -155,17 +181,6 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
             FAILURE_LINGER,
         );
         ExitCode::from(1)
-    };
-    let heartbeat = match Heartbeat::start(
-        &iox,
-        &args.job_id,
-        args.world_size,
-        rank,
-        Duration::from_secs_f64(cfg.comm.heartbeat_interval_s),
-        Duration::from_secs(5),
-    ) {
-        Ok(h) => h,
-        Err(e) => return report(0, e.to_string()),
     };
     let device = Device::flex().autodiff();
     let source: Arc<dyn momad_dataloader::source::FrameSource> =
