@@ -29,53 +29,37 @@ pub trait PortableMath: Sized {
     fn pexp(self) -> Self;
 }
 
-impl PortableMath for f64 {
-    fn psin(self) -> f64 {
-        libm::sin(self)
-    }
-    fn pcos(self) -> f64 {
-        libm::cos(self)
-    }
-    fn psin_cos(self) -> (f64, f64) {
-        libm::sincos(self)
-    }
-    fn ptan(self) -> f64 {
-        libm::tan(self)
-    }
-    fn patan(self) -> f64 {
-        libm::atan(self)
-    }
-    fn patan2(self, x: f64) -> f64 {
-        libm::atan2(self, x)
-    }
-    fn pexp(self) -> f64 {
-        libm::exp(self)
-    }
+/// Implements [`PortableMath`] for a float type with the named `libm` functions.
+macro_rules! portable_math {
+    ($t:ty: $sin:ident, $cos:ident, $sincos:ident, $tan:ident, $atan:ident, $atan2:ident, $exp:ident) => {
+        impl PortableMath for $t {
+            fn psin(self) -> $t {
+                libm::$sin(self)
+            }
+            fn pcos(self) -> $t {
+                libm::$cos(self)
+            }
+            fn psin_cos(self) -> ($t, $t) {
+                libm::$sincos(self)
+            }
+            fn ptan(self) -> $t {
+                libm::$tan(self)
+            }
+            fn patan(self) -> $t {
+                libm::$atan(self)
+            }
+            fn patan2(self, x: $t) -> $t {
+                libm::$atan2(self, x)
+            }
+            fn pexp(self) -> $t {
+                libm::$exp(self)
+            }
+        }
+    };
 }
 
-impl PortableMath for f32 {
-    fn psin(self) -> f32 {
-        libm::sinf(self)
-    }
-    fn pcos(self) -> f32 {
-        libm::cosf(self)
-    }
-    fn psin_cos(self) -> (f32, f32) {
-        libm::sincosf(self)
-    }
-    fn ptan(self) -> f32 {
-        libm::tanf(self)
-    }
-    fn patan(self) -> f32 {
-        libm::atanf(self)
-    }
-    fn patan2(self, x: f32) -> f32 {
-        libm::atan2f(self, x)
-    }
-    fn pexp(self) -> f32 {
-        libm::expf(self)
-    }
-}
+portable_math!(f64: sin, cos, sincos, tan, atan, atan2, exp);
+portable_math!(f32: sinf, cosf, sincosf, tanf, atanf, atan2f, expf);
 
 #[cfg(test)]
 mod tests {
