@@ -6,7 +6,9 @@
 //! - `faults`: dead, stopped and lost processes, restarts, concurrent jobs, non-finite steps;
 //! - `config_errors`: bad configs and arguments fail with messages naming the key;
 //! - `data`: dataset commands on good and broken trees;
-//! - `experiments`: pipeline, evaluation, sweeps, reports.
+//! - `experiments`: pipeline, evaluation, sweeps, reports;
+//! - `learning`: one synthetic scene is fitted by stage 1 and stage 2 (floors on AP, L2, speed
+//!   R², input-dependent plan selection).
 
 #[macro_use]
 mod util;
@@ -15,5 +17,6 @@ mod config_errors;
 mod data;
 mod experiments;
 mod faults;
+mod learning;
 mod resume;
 mod train;

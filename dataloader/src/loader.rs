@@ -39,6 +39,9 @@ pub struct LoadedFrame {
     pub images: Vec<ProcessedImage>,
     /// The augmentation used (identical for every camera of the frame).
     pub aug: AugParams,
+    /// Lidar points `[x, y, z]` (training only, when the source has them): the dense depth
+    /// targets.
+    pub lidar: Option<Vec<[f32; 3]>>,
 }
 
 /// Per-stage time of loading (seconds, summed over cameras).
@@ -104,11 +107,20 @@ pub fn load_frame(
         t.warp += lt.warp;
         images.push(img);
     }
+    let lidar = if train {
+        let t0 = Instant::now();
+        let points = source.lidar_points(f.frame)?;
+        t.read += t0.elapsed().as_secs_f64();
+        points
+    } else {
+        None
+    };
     Ok((
         LoadedFrame {
             frame: *f,
             images,
             aug,
+            lidar,
         },
         t,
     ))

@@ -27,6 +27,14 @@ pub enum SourceError {
         /// Number of samples.
         samples: usize,
     },
+    /// A lidar point cloud is malformed.
+    #[error("{path}: {reason}")]
+    Lidar {
+        /// The `.pcd.bin` file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
     /// A shard is malformed.
     #[error("shard {path}: {reason}")]
     Shard {
@@ -45,6 +53,37 @@ pub trait FrameSource: Send + Sync {
     fn jpeg(&self, sample: usize, camera: usize) -> Result<Vec<u8>, SourceError>;
     /// A short description for logs (`tree /data/synth` or `shards /data/shards`).
     fn describe(&self) -> String;
+    /// The lidar points `[x, y, z]` (lidar frame) of sample `sample`, or `None` when the source
+    /// carries no point clouds (MCAP shards): dense depth supervision then skips the sample.
+    fn lidar_points(&self, sample: usize) -> Result<Option<Vec<[f32; 3]>>, SourceError> {
+        let _ = sample;
+        Ok(None)
+    }
+}
+
+/// Floats per point of a nuScenes `.pcd.bin` (x, y, z, intensity, ring).
+pub const LIDAR_POINT_FLOATS: usize = 5;
+
+/// The `[x, y, z]` of every point of a nuScenes `.pcd.bin` (little-endian float32, 5 per point).
+///
+/// # Errors
+/// [`SourceError::Lidar`] when the length is not a whole number of points.
+pub fn parse_lidar(path: &std::path::Path, bytes: &[u8]) -> Result<Vec<[f32; 3]>, SourceError> {
+    let stride = 4 * LIDAR_POINT_FLOATS;
+    if !bytes.len().is_multiple_of(stride) {
+        return Err(SourceError::Lidar {
+            path: path.to_path_buf(),
+            reason: format!(
+                "{} bytes is not a whole number of {stride}-byte points",
+                bytes.len()
+            ),
+        });
+    }
+    let f = |c: &[u8]| f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+    Ok(bytes
+        .chunks_exact(stride)
+        .map(|p| [f(&p[0..4]), f(&p[4..8]), f(&p[8..12])])
+        .collect())
 }
 
 /// Sorts samples into the canonical order shared by every source.
@@ -100,6 +139,20 @@ impl FrameSource for TreeSource {
 
     fn describe(&self) -> String {
         format!("tree {}", self.root.display())
+    }
+
+    fn lidar_points(&self, sample: usize) -> Result<Option<Vec<[f32; 3]>>, SourceError> {
+        let s = self.samples.get(sample).ok_or(SourceError::OutOfRange {
+            sample,
+            camera: 0,
+            samples: self.samples.len(),
+        })?;
+        let path = self.root.join(&s.lidar_filename);
+        let bytes = std::fs::read(&path).map_err(|source| SourceError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        parse_lidar(&path, &bytes).map(Some)
     }
 }
 
@@ -177,4 +230,22 @@ pub fn open_split(
         });
     }
     Ok(source)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lidar_points_keep_xyz_and_reject_partial_points() {
+        let floats = [1.0f32, 2.0, 3.0, 9.0, 0.0, -4.0, 5.5, 6.0, 1.0, 2.0];
+        let bytes: Vec<u8> = floats.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let p = std::path::Path::new("x.pcd.bin");
+        assert_eq!(
+            parse_lidar(p, &bytes).unwrap(),
+            vec![[1.0, 2.0, 3.0], [-4.0, 5.5, 6.0]]
+        );
+        let e = parse_lidar(p, &bytes[..bytes.len() - 4]).unwrap_err();
+        assert!(e.to_string().contains("x.pcd.bin"), "{e}");
+    }
 }

@@ -174,8 +174,16 @@ pub fn synthetic_batch(
         frames,
         commands: vec![2; batch],
         noise_seeds: Some((0..batch as u64).map(|b| seed + b).collect()),
+        depth_focal: None,
     };
-    (input, StageOneTargets { det, map })
+    (
+        input,
+        StageOneTargets {
+            det,
+            map,
+            depth: Vec::new(),
+        },
+    )
 }
 
 /// Stage-2 targets for a [`synthetic_batch`]: every box moves straight along its heading at

@@ -132,6 +132,32 @@ pub struct DenoiseSection {
     pub targets: Vec<DenoiseTarget>,
 }
 
+/// `model.depth`: SparseDrive's auxiliary dense depth branch (training only, both stages): a
+/// 1×1 conv per FPN level predicting metric depth from lidar points projected into the cameras.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DepthSection {
+    /// Whether the branch exists and its loss is trained.
+    pub enabled: bool,
+    /// Finest FPN levels supervised (the reference's 3).
+    pub levels: usize,
+    /// Loss weight (the reference's 0.2).
+    pub weight: f64,
+    /// Depths are clipped to `[0.1, max_depth_m]` (m).
+    pub max_depth_m: f64,
+}
+
+impl Default for DepthSection {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            levels: 3,
+            weight: 0.2,
+            max_depth_m: 60.0,
+        }
+    }
+}
+
 /// `model.loss`: stage-1 loss weights (reference values by default).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -183,6 +209,8 @@ pub struct ModelConfig {
     pub map: MapSection,
     /// Robust instance denoising.
     pub denoise: DenoiseSection,
+    /// Dense depth supervision.
+    pub depth: DepthSection,
     /// Loss weights.
     pub loss: LossSection,
 }
@@ -280,6 +308,7 @@ impl ModelConfig {
                     noise_scale: 0.1,
                     targets: vec![DenoiseTarget::Det, DenoiseTarget::Map],
                 },
+                depth: DepthSection::default(),
                 loss: LossSection::default(),
             },
             Preset::Paper => Self {
@@ -326,6 +355,7 @@ impl ModelConfig {
                     noise_scale: 0.1,
                     targets: vec![DenoiseTarget::Det, DenoiseTarget::Map],
                 },
+                depth: DepthSection::default(),
                 loss: LossSection::default(),
             },
         }
@@ -481,6 +511,26 @@ impl ModelConfig {
             return err(
                 "denoise.noise_scale",
                 format!("must be ≥ 0, got {}", self.denoise.noise_scale),
+            );
+        }
+        let dp = &self.depth;
+        if dp.enabled && !(1..=self.num_levels()).contains(&dp.levels) {
+            return err(
+                "depth.levels",
+                format!(
+                    "must be in 1..={} (the FPN levels), got {}",
+                    self.num_levels(),
+                    dp.levels
+                ),
+            );
+        }
+        if !(dp.weight.is_finite() && dp.weight >= 0.0) {
+            return err("depth.weight", format!("must be ≥ 0, got {}", dp.weight));
+        }
+        if !(dp.max_depth_m.is_finite() && dp.max_depth_m > 0.1) {
+            return err(
+                "depth.max_depth_m",
+                format!("must be > 0.1, got {}", dp.max_depth_m),
             );
         }
         let l = &self.loss;

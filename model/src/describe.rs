@@ -178,7 +178,9 @@ mod tests {
         let map = count_trainable(&model.perception.map);
         let head = model.motion_planning.as_ref().unwrap();
         let planning = count_trainable(head);
-        assert_eq!(total, backbone + neck + det + map + planning);
+        let depth = count_trainable(model.perception.depth.as_ref().unwrap());
+        assert_eq!(depth, 3 * (64 + 1), "three 1×1 convs 64 → 1");
+        assert_eq!(total, backbone + neck + det + map + depth + planning);
         // MomAD's modules are registered and counted
         let mpi = count_trainable(head.interactor.as_ref().unwrap());
         let refined = count_trainable(head.refined_plan_head.as_ref().unwrap());

@@ -48,12 +48,12 @@ pub use frame_meta::FrameMeta;
 pub use model_input::ModelInput;
 pub use momad_model::{MomadModel, MomadModelConfig, MomadOutput};
 pub use perception::{Perception, PerceptionConfig, PerceptionOutput};
-pub use planner::{MpiFusion, PlannerConfig, PlannerVariant, TtmDistance};
+pub use planner::{MpiFusion, PlanAnchoring, PlannerConfig, PlannerVariant, TtmDistance};
 pub use prediction::{
     DetectedBox, FramePrediction, MapPolyline, MotionForecast, PlanPrediction, PredictOptions,
 };
 pub use stage_two_targets::{AgentFutures, EgoTarget, StageTwoCounts, StageTwoTargets};
-pub use targets::{DetTargets, MapTargets, NumPositives, StageOneTargets};
+pub use targets::{DepthTargets, DetTargets, MapTargets, NumPositives, StageOneTargets};
 pub use temporal::{InstanceBankState, MotionQueueState, PlanMemory, SlotState};
 
 /// Serialises tests that seed or draw from the backend's global RNG (flex has one per process,

@@ -17,6 +17,9 @@ pub struct ModelInput {
     pub commands: Vec<usize>,
     /// Per-slot seeds of the training noise (denoising); `None` means evaluation: no noise.
     pub noise_seeds: Option<Vec<u64>>,
+    /// Focal length `f_x` (input pixels, augmentation included) of every camera, `[B·N]`;
+    /// `Some` in training switches the dense depth branch on (`None`: not computed).
+    pub depth_focal: Option<Vec<f32>>,
 }
 
 impl ModelInput {

@@ -657,11 +657,13 @@ mod tests {
                 frames: vec![input.frames[slot]],
                 commands: vec![input.commands[slot]],
                 noise_seeds: input.noise_seeds.as_ref().map(|s| vec![s[slot]]),
+                depth_focal: None,
             };
             let t = crate::stage_two_targets::StageTwoTargets {
                 stage_one: crate::targets::StageOneTargets {
                     det: vec![targets.stage_one.det[slot].clone()],
                     map: vec![targets.stage_one.map[slot].clone()],
+                    depth: Vec::new(),
                 },
                 agents: vec![targets.agents[slot].clone()],
                 ego: vec![targets.ego[slot].clone()],

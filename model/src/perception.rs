@@ -10,8 +10,8 @@ use crate::config::ModelConfig;
 use crate::dfa::{CameraGeometry, FeatureMaps};
 use crate::error::{AnchorError, InputError};
 use crate::head::{
-    DetHead, DetHeadConfig, DetHeadInput, DetHeadOutput, MapHead, MapHeadConfig, MapHeadInput,
-    MapHeadOutput,
+    DenseDepthHead, DenseDepthHeadConfig, DetHead, DetHeadConfig, DetHeadInput, DetHeadOutput,
+    MapHead, MapHeadConfig, MapHeadInput, MapHeadOutput,
 };
 use crate::model_input::ModelInput;
 use crate::param_init::initialize_eagerly;
@@ -37,6 +37,8 @@ pub struct Perception {
     pub det: DetHead,
     /// Map head.
     pub map: MapHead,
+    /// Auxiliary dense depth branch (`model.depth.enabled`; training only).
+    pub depth: Option<DenseDepthHead>,
     first_stage: usize,
     num_cameras: usize,
     image_height: usize,
@@ -52,6 +54,8 @@ pub struct PerceptionOutput {
     pub map: MapHeadOutput,
     /// The packed FPN features (stage 2 reads the front camera's coarsest level).
     pub features: FeatureMaps,
+    /// Dense depth per supervised level `[B·N, 1, H_l, W_l]` (training with the branch on).
+    pub depth: Option<Vec<Tensor<4>>>,
 }
 
 impl PerceptionConfig {
@@ -98,6 +102,9 @@ impl PerceptionConfig {
                 anchors: self.anchors.map.data.clone(),
             }
             .init(device),
+            depth: m.depth.enabled.then(|| {
+                DenseDepthHeadConfig::new(m.embed_dims, m.depth.levels).init(device)
+            }),
             first_stage: m.fpn.first_stage,
             num_cameras: m.num_cameras,
             image_height: m.image_height,
@@ -214,7 +221,19 @@ impl Perception {
                 state
             })
             .collect();
-        Ok((PerceptionOutput { det, map, features }, new_states))
+        let depth = match (&self.depth, &input.depth_focal) {
+            (Some(head), Some(focal)) => Some(head.forward(&features.levels, focal)),
+            _ => None,
+        };
+        Ok((
+            PerceptionOutput {
+                det,
+                map,
+                features,
+                depth,
+            },
+            new_states,
+        ))
     }
 }
 

@@ -28,6 +28,14 @@ pub struct MapTargets {
     pub closed: Vec<bool>,
 }
 
+/// Dense depth targets of one slot: lidar points projected into every camera, per supervised
+/// FPN level, the nearest depth (m) per cell, `-1` where no point lands.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DepthTargets {
+    /// Per level, row-major `[N, H_l, W_l]`.
+    pub levels: Vec<Vec<f32>>,
+}
+
 /// Targets of a batch, one entry per slot.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct StageOneTargets {
@@ -35,6 +43,10 @@ pub struct StageOneTargets {
     pub det: Vec<DetTargets>,
     /// Map targets per slot.
     pub map: Vec<MapTargets>,
+    /// Dense depth targets per slot (empty, or `None` for a slot, when its source has no lidar:
+    /// that slot adds no depth loss).
+    #[serde(default)]
+    pub depth: Vec<Option<DepthTargets>>,
 }
 
 /// Positive counts used to normalise the losses (summed over all ranks for data parallelism).
@@ -44,6 +56,9 @@ pub struct NumPositives {
     pub det: f64,
     /// Matched map predictions per decoder layer.
     pub map: f64,
+    /// Samples of the (global) batch: the dense depth loss is a per-sample mean over them.
+    #[serde(default)]
+    pub samples: f64,
 }
 
 impl StageOneTargets {
@@ -61,6 +76,7 @@ impl StageOneTargets {
                 .iter()
                 .map(|t| t.labels.len().min(map_anchors))
                 .sum::<usize>() as f64,
+            samples: self.det.len() as f64,
         }
     }
 }

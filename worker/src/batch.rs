@@ -17,7 +17,7 @@ use momad_dataloader::image_pipeline::ProcessedImage;
 use momad_dataloader::sample::{GtBox, Sample};
 use momad_model::config::BOX_TARGET_DIMS;
 use momad_model::{
-    AgentFutures, DetTargets, EgoTarget, FrameMeta, MapTargets, ModelConfig, ModelInput,
+    AgentFutures, DepthTargets, DetTargets, EgoTarget, FrameMeta, MapTargets, ModelConfig, ModelInput,
     PlannerConfig, StageOneTargets, StageTwoTargets,
 };
 
@@ -103,7 +103,9 @@ pub fn augmented_projection(lidar2img: &[[f32; 4]; 4], affine: &[[f64; 3]; 3]) -
 }
 
 /// Builds the model input of a batch. `images[b][c]` is camera `c` of sample `b` (camera order of
-/// `Sample::cameras`), processed to the model's input size.
+/// `Sample::cameras`), processed to the model's input size. `planner` (stage 2) picks the driving
+/// command of each sample ([`plan_command`]: the 6 s command for 12-step models); without it the
+/// 3 s command is used.
 ///
 /// # Errors
 /// [`BatchError`] naming the sample and camera when counts or sizes do not fit the model.
@@ -112,6 +114,7 @@ pub fn model_input(
     images: &[Vec<ProcessedImage>],
     noise_seeds: Option<Vec<u64>>,
     config: &ModelConfig,
+    planner: Option<&PlannerConfig>,
     device: &Device,
 ) -> Result<ModelInput, BatchError> {
     if samples.len() != images.len() {
@@ -153,13 +156,87 @@ pub fn model_input(
             );
         }
     }
+    let depth_focal = noise_seeds.as_ref().map(|_| {
+        samples
+            .iter()
+            .zip(images)
+            .flat_map(|(s, imgs)| s.cameras.iter().zip(imgs).map(|(c, i)| focal_x(c, i)))
+            .collect()
+    });
     Ok(ModelInput {
         images: Tensor::from_data(TensorData::new(pixels, [b, n, 3, h, w]), device),
         projection: Tensor::from_data(TensorData::new(projection, [b, n, 4, 4]), device),
         frames: samples.iter().map(|s| frame_meta(s)).collect(),
-        commands: samples.iter().map(|s| s.command.index()).collect(),
+        commands: match planner {
+            Some(planner) => plan_commands(samples, planner),
+            None => samples.iter().map(|s| s.command.index()).collect(),
+        },
         noise_seeds,
+        depth_focal,
     })
+}
+
+/// Focal length `f_x` of a camera in input pixels: the intrinsic's scaled by the image affine.
+fn focal_x(camera: &momad_dataloader::sample::CameraInfo, image: &ProcessedImage) -> f32 {
+    let a = &image.affine;
+    (camera.intrinsic[0][0] * a[0][0].hypot(a[1][0])) as f32
+}
+
+/// Size `(H_l, W_l)` of the feature map at stride `2^log2_stride` for an `h × w` input: every
+/// stride-2 stage of the backbone rounds up (`⌈x / 2⌉`).
+pub fn level_size(h: usize, w: usize, log2_stride: usize) -> (usize, usize) {
+    (0..log2_stride).fold((h, w), |(h, w), _| (h.div_ceil(2), w.div_ceil(2)))
+}
+
+/// Dense depth targets of one sample (spec §5.3): its lidar `points` projected into every camera
+/// with the augmented projection (the image affine included), per supervised FPN level the
+/// nearest depth of the points landing in each cell, clipped to `[0.1, model.depth.max_depth_m]`,
+/// `-1` where none lands.
+pub fn depth_targets(
+    sample: &Sample,
+    images: &[ProcessedImage],
+    points: &[[f32; 3]],
+    config: &ModelConfig,
+) -> DepthTargets {
+    let (h, w) = (config.image_height, config.image_width);
+    let max = config.depth.max_depth_m as f32;
+    let sizes: Vec<(usize, usize, usize)> = (0..config.depth.levels)
+        .map(|l| {
+            let log2 = 2 + config.fpn.first_stage + l;
+            let (lh, lw) = level_size(h, w, log2);
+            (lh, lw, 1usize << log2)
+        })
+        .collect();
+    let n = sample.cameras.len();
+    let mut levels: Vec<Vec<f32>> = sizes
+        .iter()
+        .map(|(lh, lw, _)| vec![-1.0; n * lh * lw])
+        .collect();
+    for (c, (cam, img)) in sample.cameras.iter().zip(images).enumerate() {
+        let p = augmented_projection(&cam.lidar2img, &img.affine);
+        for q in points {
+            let row = |r: usize| p[r][0] * q[0] + p[r][1] * q[1] + p[r][2] * q[2] + p[r][3];
+            let depth = row(2);
+            if depth < 0.1 {
+                continue;
+            }
+            let (u, v) = (row(0) / depth, row(1) / depth);
+            if !(u >= 0.0 && v >= 0.0 && u < w as f32 && v < h as f32) {
+                continue;
+            }
+            let d = depth.min(max);
+            for ((lh, lw, stride), level) in sizes.iter().zip(levels.iter_mut()) {
+                let (x, y) = (u as usize / stride, v as usize / stride);
+                if x < *lw && y < *lh {
+                    let cell = &mut level[(c * lh + y) * lw + x];
+                    if *cell < 0.0 || d < *cell {
+                        *cell = d;
+                    }
+                }
+            }
+        }
+    }
+    DepthTargets { levels }
 }
 
 /// The 10-d regression target of a box.
@@ -239,6 +316,7 @@ pub fn stage_one_targets(samples: &[&Sample], config: &ModelConfig) -> StageOneT
     StageOneTargets {
         det: samples.iter().map(|s| det_targets(s, config)).collect(),
         map: samples.iter().map(|s| map_targets(s, config)).collect(),
+        depth: Vec::new(),
     }
 }
 

@@ -131,8 +131,16 @@ fn predict_frames(
             aug_seed: 0,
         };
         let (loaded, _) = load_frame(source, &pipeline, &f, false).map_err(|e| e.to_string())?;
-        let input = batch::model_input(&[sample], &[loaded.images], None, &cfg.model, device)
-            .map_err(|e| e.to_string())?;
+        let planner = (cfg.train.stage == 2).then_some(&cfg.planner);
+        let input = batch::model_input(
+            &[sample],
+            &[loaded.images],
+            None,
+            &cfg.model,
+            planner,
+            device,
+        )
+        .map_err(|e| e.to_string())?;
         let (mut preds, mut states) = model
             .predict(&input, std::slice::from_ref(&state), &opts)
             .map_err(|e| format!("{}: {e}", sample.token))?;

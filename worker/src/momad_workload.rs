@@ -122,22 +122,34 @@ impl Workload for MomadWorkload {
         }
         let samples_all = self.source.samples();
         let mine_samples: Vec<_> = mine.iter().map(|f| &samples_all[f.frame]).collect();
-        let images: Vec<_> = loaded.into_iter().map(|l| l.images).collect();
+        let (images, lidar): (Vec<_>, Vec<_>) =
+            loaded.into_iter().map(|l| (l.images, l.lidar)).unzip();
+        let depth: Vec<_> = if self.model_cfg.depth.enabled {
+            mine_samples
+                .iter()
+                .zip(&images)
+                .zip(&lidar)
+                .map(|((s, imgs), pts)| {
+                    pts.as_ref()
+                        .map(|p| batch::depth_targets(s, imgs, p, &self.model_cfg))
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
         let seeds = mine
             .iter()
             .map(|f| self.noise_seed(step, f.global_slot))
             .collect();
-        let mut input = batch::model_input(
+        let input = batch::model_input(
             &mine_samples,
             &images,
             Some(seeds),
             &self.model_cfg,
+            self.planner.as_ref(),
             &self.device,
         )
         .map_err(|e| e.to_string())?;
-        if let Some(planner) = &self.planner {
-            input.commands = batch::plan_commands(&mine_samples, planner);
-        }
         let out = model
             .forward(&input, &self.states)
             .map_err(|e| e.to_string())?;
@@ -148,7 +160,8 @@ impl Workload for MomadWorkload {
         );
         let (total, values) = match &self.planner {
             None => {
-                let targets = batch::stage_one_targets(&mine_samples, &self.model_cfg);
+                let mut targets = batch::stage_one_targets(&mine_samples, &self.model_cfg);
+                targets.depth = depth;
                 let global = batch::stage_one_targets(&all_samples, &self.model_cfg)
                     .num_positives(det_anchors, map_anchors);
                 let loss = stage_one_loss(&out.perception, &targets, &self.model_cfg, Some(global))
@@ -157,7 +170,8 @@ impl Workload for MomadWorkload {
                 (loss.total, values)
             }
             Some(planner) => {
-                let targets = batch::stage_two_targets(&mine_samples, &self.model_cfg, planner);
+                let mut targets = batch::stage_two_targets(&mine_samples, &self.model_cfg, planner);
+                targets.stage_one.depth = depth;
                 let global = batch::stage_two_targets(&all_samples, &self.model_cfg, planner)
                     .counts(det_anchors, map_anchors);
                 let loss = stage_two_loss(&out, &targets, &self.model_cfg, planner, Some(global))

@@ -110,6 +110,7 @@ fn tiny_stage1_overfits_synthetic_frames() {
                 &[images],
                 Some(vec![1000 + k as u64]),
                 &config,
+                None,
                 &device,
             )
             .expect("batch builds");

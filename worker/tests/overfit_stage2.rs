@@ -19,7 +19,7 @@ use momad_model::{
     ModelConfig, ModelInput, MomadModel, MomadModelConfig, PerceptionConfig, PlannerConfig,
     PredictOptions, SlotState, StageTwoTargets,
 };
-use momad_worker::batch::{model_input, plan_commands, stage_two_targets};
+use momad_worker::batch::{model_input, stage_two_targets};
 use overfit_support::{load_images, synthetic_frames};
 
 /// Frames of the scene used for training.
@@ -73,9 +73,8 @@ fn tiny_stage2_overfits_synthetic_frames() {
         .iter()
         .map(|s| {
             let images = load_images(&dir.0, s, &pipeline);
-            let mut input =
-                model_input(&[s], &[images], None, &config, &device).expect("batch builds");
-            input.commands = plan_commands(&[s], &planner);
+            let input = model_input(&[s], &[images], None, &config, Some(&planner), &device)
+                .expect("batch builds");
             (input, stage_two_targets(&[s], &config, &planner))
         })
         .collect();

@@ -2,8 +2,13 @@
 //! residual block fed Gaussian-noised instance features in training only:
 //!
 //! ```text
-//! y = x + dec(enc(attn(x + NS·ε·𝟙_train)))
+//! x̃ = x + NS·ε·𝟙_train
+//! y = x̃ + dec(enc(attn(x̃)))
 //! ```
+//!
+//! The residual carries the *noisy* features on (paper §3.3: the block learns to correct the
+//! perturbation, and the perturbation reaches the planner downstream, which is what the
+//! noise-level ablation varies).
 //!
 //! with single-head self-attention `softmax(QKᵀ/√D)·V`, an encoder `D → D/2 → D/4` and a decoder
 //! `D/4 → D/2 → D` (ReLU between, the paper's 256→128→64→128→256 scaled to D). There is no
@@ -114,11 +119,11 @@ impl InstanceDenoiser {
         };
         let q = self.query.forward(noisy.clone());
         let k = self.key.forward(noisy.clone());
-        let v = self.value.forward(noisy);
+        let v = self.value.forward(noisy.clone());
         let attn = softmax(q.matmul(k.swap_dims(1, 2)) / (d as f64).sqrt(), 2).matmul(v);
         let z = relu(self.enc2.forward(relu(self.enc1.forward(attn))));
         let y = self.dec2.forward(relu(self.dec1.forward(z)));
-        x + y
+        noisy + y
     }
 }
 
@@ -176,6 +181,28 @@ mod tests {
         // a slot's noise does not depend on its neighbour
         let t3 = to_f32(den.forward(x, Some(&[3, 99]), 0));
         assert_eq!(t1[..5 * 16], t3[..5 * 16]);
+    }
+
+    #[test]
+    fn training_noise_passes_through_the_residual() {
+        let _rng = crate::rng_lock();
+        let device = Device::flex();
+        device.seed(3);
+        let mut den = InstanceDenoiserConfig::new(16)
+            .with_noise_scale(0.3)
+            .init(&device);
+        // With the correction branch silenced the block is the identity on its (noisy) input.
+        den.dec2.weight = Param::from_tensor(Tensor::zeros([8, 16], &device));
+        den.dec2.bias = Some(Param::from_tensor(Tensor::zeros([16], &device)));
+        let x = Tensor::<3>::random([2, 5, 16], Distribution::Normal(0.0, 1.0), &device);
+        let xs = to_f32(x.clone());
+        let y = to_f32(den.forward(x.clone(), Some(&[3, 4]), 0));
+        let mut noise = gaussian_noise(3, 5 * 16);
+        noise.extend(gaussian_noise(4, 5 * 16));
+        for ((y, x), e) in y.iter().zip(&xs).zip(&noise) {
+            assert!((y - (x + 0.3 * e)).abs() < 1e-5, "{y} vs {x} + 0.3·{e}");
+        }
+        assert_eq!(to_f32(den.forward(x, None, 0)), xs);
     }
 
     #[test]

@@ -3,6 +3,7 @@
 pub mod box_encoder;
 pub mod box_refinement;
 pub mod decoupled_attention;
+pub mod dense_depth_head;
 pub mod det_head;
 pub mod map_head;
 pub mod polyline_encoder;
@@ -13,6 +14,7 @@ pub mod temporal_keys;
 pub use box_encoder::{BoxAnchorEncoder, BoxAnchorEncoderConfig};
 pub use box_refinement::{BoxPrediction, BoxRefinement, BoxRefinementConfig};
 pub use decoupled_attention::{DecoupledAttention, DecoupledAttentionConfig};
+pub use dense_depth_head::{DenseDepthHead, DenseDepthHeadConfig};
 pub use det_head::{DetHead, DetHeadConfig, DetHeadInput, DetHeadOutput, DetLayer};
 pub use map_head::{MapHead, MapHeadConfig, MapHeadInput, MapHeadOutput, MapLayer};
 pub use polyline_encoder::{PolylineAnchorEncoder, PolylineAnchorEncoderConfig};

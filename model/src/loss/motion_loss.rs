@@ -23,7 +23,8 @@ pub struct MotionLoss {
 }
 
 /// Index of the mode whose cumulative positions are closest to `target` (mean over steps of
-/// the masked L2 distances); ties keep the lower index.
+/// the masked L2 distances); ties keep the lower index. `pred_offsets` are per-step offsets
+/// `[modes, steps, 2]`.
 pub fn best_mode(
     pred_offsets: &[f32],
     modes: usize,
@@ -31,16 +32,34 @@ pub fn best_mode(
     target_cum: &[[f32; 2]],
     mask: &[bool],
 ) -> usize {
+    let mut positions = Vec::with_capacity(pred_offsets.len());
+    for mode in pred_offsets.chunks_exact(steps * 2) {
+        let mut p = [0.0f32; 2];
+        for o in mode.chunks_exact(2) {
+            p[0] += o[0];
+            p[1] += o[1];
+            positions.extend_from_slice(&p);
+        }
+    }
+    best_mode_of_positions(&positions, modes, steps, target_cum, mask)
+}
+
+/// [`best_mode`] over cumulative positions `[modes, steps, 2]` (e.g. fixed anchors).
+pub fn best_mode_of_positions(
+    positions: &[f32],
+    modes: usize,
+    steps: usize,
+    target_cum: &[[f32; 2]],
+    mask: &[bool],
+) -> usize {
     let mut best = (0usize, f64::INFINITY);
     for m in 0..modes {
-        let mut p = [0.0f64; 2];
         let mut sum = 0.0;
         for t in 0..steps {
             let o = (m * steps + t) * 2;
-            p[0] += pred_offsets[o] as f64;
-            p[1] += pred_offsets[o + 1] as f64;
             if mask[t] {
-                sum += (p[0] - target_cum[t][0] as f64).hypot(p[1] - target_cum[t][1] as f64);
+                sum += (positions[o] as f64 - target_cum[t][0] as f64)
+                    .hypot(positions[o + 1] as f64 - target_cum[t][1] as f64);
             }
         }
         let ade = sum / steps as f64;

@@ -1,5 +1,7 @@
 //! Planning loss (spec §5.5), for the base and the MPI plan heads: the modes of the GT command
-//! are selected; the positive is the mode with the smallest masked ADE of cumulative positions;
+//! are selected; the positive is the mode with the smallest masked ADE of cumulative positions
+//! — of the fixed anchors when the head regresses residuals to them
+//! ([`crate::PlanAnchoring::Residual`]), of the predicted candidates otherwise (the reference);
 //! focal classification over those modes, L1 on the positive mode's per-step offsets with the
 //! ego-future mask, and L1 on the ego status. All three are means over the batch (the
 //! reference has no `avg_factor` here): sums divided by `samples · modes`, `samples · T · 2` and
@@ -10,7 +12,7 @@
 use burn::prelude::*;
 
 use super::focal::sigmoid_focal;
-use super::motion_loss::{best_mode, cumsum};
+use super::motion_loss::{best_mode, best_mode_of_positions, cumsum};
 use crate::host::{from_f32, from_i64, to_f32};
 use crate::planner::{PlanHeadOutput, PlannerLossSection};
 use crate::stage_two_targets::EgoTarget;
@@ -50,8 +52,22 @@ pub fn planning_loss(
         let m: Vec<bool> = target.mask.iter().take(t).copied().collect();
         let cum = cumsum(&off);
         let start = target.command * modes;
-        let row = &reg_host[(slot * k + start) * t * 2..(slot * k + start + modes) * t * 2];
-        let mode = best_mode(row, modes, t, &cum, &m);
+        let mode = match &pred.anchor_positions {
+            Some(anchors) => best_mode_of_positions(
+                &anchors[start * t * 2..(start + modes) * t * 2],
+                modes,
+                t,
+                &cum,
+                &m,
+            ),
+            None => best_mode(
+                &reg_host[(slot * k + start) * t * 2..(slot * k + start + modes) * t * 2],
+                modes,
+                t,
+                &cum,
+                &m,
+            ),
+        };
         cls_index.extend((start..start + modes).map(|i| i as i64));
         onehot.extend((0..modes).map(|i| f32::from(u8::from(i == mode))));
         weight.push(f32::from(u8::from(m.iter().any(|v| *v))));
@@ -107,6 +123,7 @@ mod tests {
             cls: from_f32(vec![0.0, 0.0, 1.0, -1.0], [1, 4], &device),
             reg: from_f32(reg, [1, 4, 2, 2], &device),
             status: from_f32(vec![0.5; 10], [1, 10], &device),
+            anchor_positions: None,
         };
         let target = EgoTarget {
             offsets: vec![[0.0, 1.5], [0.0, 7.0]],
@@ -129,5 +146,41 @@ mod tests {
         // offsets (0,1) vs (0,1.5) at step 0, step 1 masked: 0.5 / (4 · 4)
         assert!((to_f32(out.reg)[0] - 0.5 / 16.0).abs() < 1e-7);
         assert!((to_f32(out.status)[0] - 10.0 * 0.5 / 40.0).abs() < 1e-7);
+    }
+
+    /// With residual anchoring the positive is the mode whose *anchor* is nearest the GT, even
+    /// when another mode's prediction is nearer.
+    #[test]
+    fn anchored_positive_follows_the_anchor() {
+        let device = Device::flex();
+        let w = PlannerLossSection::default();
+        let reg = vec![
+            9.0, 9.0, 9.0, 9.0, //
+            -9.0, 9.0, -9.0, 9.0, //
+            0.0, 1.0, 0.0, 1.0, //
+            3.0, 0.0, 3.0, 0.0,
+        ];
+        // cumulative anchors: candidate 2 far to the left, candidate 3 on the GT
+        let anchors = vec![
+            0.0, 0.0, 0.0, 0.0, //
+            0.0, 0.0, 0.0, 0.0, //
+            -20.0, 0.0, -40.0, 0.0, //
+            0.0, 1.5, 0.0, 3.0,
+        ];
+        let pred = PlanHeadOutput {
+            cls: from_f32(vec![0.0, 0.0, 1.0, -1.0], [1, 4], &device),
+            reg: from_f32(reg, [1, 4, 2, 2], &device),
+            status: from_f32(vec![0.5; 10], [1, 10], &device),
+            anchor_positions: Some(anchors),
+        };
+        let target = EgoTarget {
+            offsets: vec![[0.0, 1.5], [0.0, 7.0]],
+            mask: vec![true, false],
+            command: 1,
+            ego_status: vec![1.0; 10],
+        };
+        let out = planning_loss(&pred, &[target], 2, 4.0, &w);
+        // positive = candidate 3: offsets (3,0) vs (0,1.5) at step 0 → (3 + 1.5) / 16
+        assert!((to_f32(out.reg)[0] - 4.5 / 16.0).abs() < 1e-7);
     }
 }

@@ -4,6 +4,7 @@
 
 use burn::prelude::*;
 
+use super::depth_loss::depth_loss;
 use super::det_loss::det_layer_loss;
 use super::map_loss::map_layer_loss;
 use crate::config::ModelConfig;
@@ -100,6 +101,25 @@ pub fn stage_one_loss(
                 value,
             });
         }
+    }
+    if let Some(pred) = &output.depth
+        && config.depth.enabled
+    {
+        let samples = if npos.samples > 0.0 {
+            npos.samples
+        } else {
+            b as f64
+        };
+        terms.push(LossTerm {
+            name: "depth_loss".into(),
+            value: depth_loss(
+                pred,
+                &targets.depth,
+                samples,
+                config.depth.max_depth_m,
+                config.depth.weight,
+            )?,
+        });
     }
     let total = Tensor::cat(terms.iter().map(|t| t.value.clone()).collect(), 0).sum();
     Ok(StageOneLossOutput {

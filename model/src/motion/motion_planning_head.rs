@@ -9,8 +9,9 @@
 //!    the plan anchors (command-major, K = commands × modes), their endpoints through the sine
 //!    embedding and a [`ModeQueryEncoder`];
 //! 5. `num_layers` × [`MotionPlanningLayer`] over the agents and the ego;
-//! 6. refinement: motion trajectories and scores, the base plan trajectories, scores and ego
-//!    status;
+//! 6. refinement: motion trajectories and scores, the base plan trajectories (by default each
+//!    candidate is its anchor plus regressed residuals, [`PlanAnchoring::Residual`]), scores and
+//!    ego status;
 //! 7. MomAD: Topological Trajectory Matching picks `k*` among the base head's K candidates
 //!    against the previous selected plan moved into this frame; the interactor enriches the
 //!    selected query `Q*_t = plan_query[k*]` with the stored plan queries (paper Eq. 4–5); the
@@ -39,7 +40,7 @@ use crate::frame_meta::FrameMeta;
 use crate::head::{BoxAnchorEncoder, DetHeadOutput, MapHeadOutput};
 use crate::host::{from_f32, from_i64, to_f32};
 use crate::planner::collision_rescore::{agent_tracks, candidate_collisions, select_candidate};
-use crate::planner::planner_config::{PlannerConfig, PlannerVariant};
+use crate::planner::planner_config::{PlanAnchoring, PlannerConfig, PlannerVariant};
 use crate::planner::ttm::{match_trajectory, to_current_frame};
 use crate::planner::{
     MomentumPlanningInteractor, MomentumPlanningInteractorConfig, PlanHead, PlanHeadConfig,
@@ -90,6 +91,35 @@ struct HeadSettings {
     motion_ends: Vec<[f32; 2]>,
     /// Sine embedding of the plan anchor endpoints, `[K, D]`.
     plan_embedding: Vec<f32>,
+    /// Plan anchors over the T ego steps (`Some` for residual anchoring): per-step offsets and
+    /// cumulative positions, both `[K, T, 2]`.
+    plan_residual: Option<(Vec<f32>, Vec<f32>)>,
+}
+
+/// Plan anchors `[K, Ta, 2]` (cumulative) over `t` steps, as per-step offsets and cumulative
+/// positions `[K, t, 2]`: cut to `t`, or extended past `Ta` at the last step's offset (constant
+/// velocity).
+pub fn plan_anchor_steps(anchors: &[f32], k: usize, t: usize) -> (Vec<f32>, Vec<f32>) {
+    let ta = anchors.len() / (2 * k).max(1);
+    let (mut offsets, mut positions) = (Vec::with_capacity(k * t * 2), Vec::with_capacity(k * t * 2));
+    for mode in anchors.chunks_exact(ta * 2) {
+        let mut prev = [0.0f32; 2];
+        let mut last = [0.0f32; 2];
+        for step in 0..t {
+            let o = if step < ta {
+                let p = [mode[step * 2], mode[step * 2 + 1]];
+                let o = [p[0] - prev[0], p[1] - prev[1]];
+                last = o;
+                o
+            } else {
+                last
+            };
+            prev = [prev[0] + o[0], prev[1] + o[1]];
+            offsets.extend_from_slice(&o);
+            positions.extend_from_slice(&prev);
+        }
+    }
+    (offsets, positions)
 }
 
 /// The head.
@@ -225,6 +255,8 @@ impl MotionPlanningHeadConfig {
                 planner: p.clone(),
                 motion_ends: endpoints(&self.motion_anchors, motion_groups, p.agent_future_steps),
                 plan_embedding: sine_embedding(&plan_ends, d),
+                plan_residual: (p.plan_anchoring == PlanAnchoring::Residual)
+                    .then(|| plan_anchor_steps(&self.plan_anchors, k, p.ego_future_steps)),
             },
         }
     }
@@ -480,9 +512,14 @@ impl MotionPlanningHead {
                 .forward(from_f32(s.plan_embedding.clone(), [1, k, d], &device));
         let plan_query = plan_mode.expand([b, k, d]) + ego_fp.clone().expand([b, k, d]);
         let ego_status_input = ego_fp.reshape([b, d]);
-        let plan = self
-            .plan_head
-            .forward(plan_query.clone(), ego_status_input.clone());
+        let anchor = |out: PlanHeadOutput| match &s.plan_residual {
+            Some((offsets, positions)) => out.anchored(offsets, positions),
+            None => out,
+        };
+        let plan = anchor(
+            self.plan_head
+                .forward(plan_query.clone(), ego_status_input.clone()),
+        );
 
         // 6. MomAD: TTM, then the MPI and its plan head
         let base_cls = to_f32(plan.cls.clone().detach());
@@ -559,7 +596,7 @@ impl MotionPlanningHead {
                 );
                 let refined_query =
                     plan_query.clone() + enriched.clone().reshape([b, 1, d]).expand([b, k, d]);
-                let out = head.forward(refined_query, ego_status_input + enriched);
+                let out = anchor(head.forward(refined_query, ego_status_input + enriched));
                 (Some(out), Some(ks))
             }
             _ => (None, None),
@@ -675,5 +712,25 @@ impl MotionPlanningHead {
             queues,
             plan_memory: memory,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::plan_anchor_steps;
+
+    #[test]
+    fn plan_anchors_are_cut_or_extended_at_constant_velocity() {
+        // two modes of 2 cumulative steps
+        let anchors = [0.0, 1.0, 0.0, 3.0, 1.0, 1.0, 3.0, 2.0];
+        let (off, pos) = plan_anchor_steps(&anchors, 2, 2);
+        assert_eq!(off, [0.0, 1.0, 0.0, 2.0, 1.0, 1.0, 2.0, 1.0]);
+        assert_eq!(pos, anchors);
+        let (off, pos) = plan_anchor_steps(&anchors, 2, 3);
+        assert_eq!(&off[..6], &[0.0, 1.0, 0.0, 2.0, 0.0, 2.0]);
+        assert_eq!(&pos[..6], &[0.0, 1.0, 0.0, 3.0, 0.0, 5.0]);
+        assert_eq!(&pos[6..], &[1.0, 1.0, 3.0, 2.0, 5.0, 3.0]);
+        let (off, _) = plan_anchor_steps(&anchors, 2, 1);
+        assert_eq!(off, [0.0, 1.0, 1.0, 1.0]);
     }
 }

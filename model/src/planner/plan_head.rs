@@ -36,6 +36,22 @@ pub struct PlanHeadOutput {
     pub reg: Tensor<4>,
     /// Ego status `[B, 10]`.
     pub status: Tensor<2>,
+    /// Cumulative anchor positions `[K, T, 2]` (row-major) when `reg` is anchor + residual
+    /// ([`crate::PlanAnchoring::Residual`]): the loss picks its positive mode against these.
+    pub anchor_positions: Option<Vec<f32>>,
+}
+
+impl PlanHeadOutput {
+    /// The candidates as `anchor + residual`: adds the per-step anchor offsets `[K, T, 2]`
+    /// (broadcast over the batch) to `reg` and records the anchors' cumulative positions.
+    pub fn anchored(mut self, offsets: &[f32], positions: &[f32]) -> Self {
+        let [b, k, t, _] = self.reg.dims();
+        let device = self.reg.device();
+        let anchor = crate::host::from_f32(offsets.to_vec(), [1, k, t, 2], &device);
+        self.reg = self.reg + anchor.expand([b, k, t, 2]);
+        self.anchor_positions = Some(positions.to_vec());
+        self
+    }
 }
 
 /// The head.
@@ -82,6 +98,7 @@ impl PlanHead {
             cls,
             reg,
             status: self.status.forward(ego),
+            anchor_positions: None,
         }
     }
 }

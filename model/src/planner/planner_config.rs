@@ -43,6 +43,21 @@ pub enum MpiFusion {
     Add,
 }
 
+/// How plan candidates relate to the fixed plan anchors (k-means of the training split's ego
+/// futures per command).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlanAnchoring {
+    /// Every candidate is its anchor plus regressed per-step residuals, and the positive mode of
+    /// the classification and regression losses is the mode whose *anchor* is nearest to the GT
+    /// (masked ADE). Positives follow the data, not the head's own moving outputs, so one mode
+    /// cannot win every frame by regressing to the mean.
+    Residual,
+    /// SparseDrive's published head: free regression (anchors only enter the mode queries) and
+    /// the positive is the *predicted* candidate nearest to the GT.
+    Free,
+}
+
 /// `planner.loss`: motion and planning loss weights (reference values by default).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -81,6 +96,8 @@ pub struct PlannerConfig {
     pub ttm_distance: TtmDistance,
     /// MPI fusion.
     pub mpi: MpiFusion,
+    /// Plan candidates as residuals to the anchors (positives by anchor) or free (SparseDrive).
+    pub plan_anchoring: PlanAnchoring,
     /// The paper's `t`: the MPI sees `history_frames − 1` previous frames of plan queries and
     /// scores (1 = none, only zeros; 2 = the previous frame; 3 = the two previous frames).
     pub history_frames: usize,
@@ -130,6 +147,7 @@ impl PlannerConfig {
             variant: PlannerVariant::Momad,
             ttm_distance: TtmDistance::Hausdorff,
             mpi: MpiFusion::QueryMixer,
+            plan_anchoring: PlanAnchoring::Residual,
             history_frames: 2,
             collision_rescore: false,
             motion_modes: MOTION_MODES,
@@ -288,7 +306,10 @@ mod tests {
         assert_eq!(c.variant, PlannerVariant::Sparsedrive);
         assert_eq!(c.ttm_distance, TtmDistance::Euclidean);
         assert_eq!(c.mpi, MpiFusion::Add);
+        assert_eq!(c.plan_anchoring, PlanAnchoring::Residual);
         assert_eq!(c.history_frames, 3);
+        let f: PlannerConfig = toml::from_str("plan_anchoring = \"free\"\n").unwrap();
+        assert_eq!(f.plan_anchoring, PlanAnchoring::Free);
         assert_eq!(c.loss.plan_cls_weight, 0.25);
         assert_eq!(c.loss.plan_reg_weight, 1.0);
         assert_eq!(c.num_layers, PlannerConfig::default().num_layers);

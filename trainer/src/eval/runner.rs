@@ -9,15 +9,19 @@ use momad_dataloader::classes::{DetClass, MapClass};
 use momad_dataloader::sample::Sample;
 use momad_dataloader::source::FrameSource;
 use momad_model::prediction::FramePrediction;
+use momad_worker::batch::plan_command;
 use momad_worker::eval_worker::{EvalPlan, read_predictions};
 
 use super::results::{EvalResults, SplitResults};
 use crate::config::ResolvedConfig;
 use crate::coordinator::{TrainOptions, run_eval_workers};
 use crate::metrics::{
-    DetectionConfig, DetectionPrediction, DetectionSample, MapLine, MapPrediction, MapSample,
-    MotionConfig, MotionPrediction, MotionSample, constant_velocity_plans, evaluate_detection,
-    evaluate_map, evaluate_motion, evaluate_planning_samples,
+    BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, CommandMean, DISTANCE_BANDS_M, DetectionConfig,
+    DetectionPrediction, DetectionSample, MapLine, MapPrediction, MapSample, MotionConfig,
+    MotionPrediction, MotionSample, PlanDiagnostics, PlanningFrame, PlanningIntervals,
+    PlanningMetrics, ScenePlanningSums, bootstrap_intervals, constant_velocity_plans,
+    evaluate_detection, evaluate_detection_bands, evaluate_map, evaluate_motion, planning_frames,
+    planning_outcomes, scene_planning_sums,
 };
 use crate::run_dir::RunDir;
 
@@ -133,6 +137,11 @@ pub fn evaluate(
         })
         .collect::<anyhow::Result<_>>()?;
 
+    let command_mean = if predictions.iter().all(|p| p.plan.is_some()) {
+        fit_command_mean(cfg)
+    } else {
+        None
+    };
     let turning = momad_dataloader::turning::turning_scenes(&samples, cfg.data.turning_threshold_m);
     let mut splits = Vec::new();
     for split in &opts.splits {
@@ -143,7 +152,14 @@ pub fn evaluate(
                 .collect(),
             other => anyhow::bail!("unknown evaluation split `{other}`; allowed: val, turning"),
         };
-        splits.push(split_metrics(split, &samples, &predictions, &keep, cfg)?);
+        splits.push(split_metrics(
+            split,
+            &samples,
+            &predictions,
+            &keep,
+            cfg,
+            command_mean.as_ref(),
+        )?);
     }
     let results = EvalResults {
         run: run_dir.display().to_string(),
@@ -181,12 +197,55 @@ fn horizon_s(resolved: &ResolvedConfig) -> usize {
     resolved.config.planner.ego_future_steps / 2
 }
 
+/// The input-blind reference planner fitted on the training split (`None`, with a warning, when
+/// the split cannot be opened: the evaluation goes on without that row).
+fn fit_command_mean(cfg: &crate::config::JobConfig) -> Option<CommandMean> {
+    match momad_dataloader::source::open_split(&cfg.data, &cfg.data.train_split) {
+        Ok(train) => Some(CommandMean::fit(
+            train.samples(),
+            cfg.planner.ego_future_steps,
+            |s| plan_command(s, &cfg.planner),
+        )),
+        Err(e) => {
+            tracing::warn!(
+                "no input-blind reference: cannot open training split `{}`: {e}",
+                cfg.data.train_split
+            );
+            None
+        }
+    }
+}
+
+/// Planning metrics and per-scene totals of `plans` on `frames` (whose own plans are replaced).
+fn planning_of(
+    frames: &[PlanningFrame],
+    plans: Vec<Vec<[f64; 2]>>,
+    scene_of: &[&str],
+    steps: usize,
+) -> Result<(PlanningMetrics, Vec<ScenePlanningSums>), crate::metrics::MetricsError> {
+    let frames: Vec<PlanningFrame> = frames
+        .iter()
+        .zip(plans)
+        .map(|(f, plan)| PlanningFrame { plan, ..f.clone() })
+        .collect();
+    let outcomes = planning_outcomes(&frames, steps)?;
+    Ok((
+        PlanningMetrics::from_outcomes(&outcomes, steps),
+        scene_planning_sums(&outcomes, scene_of, steps),
+    ))
+}
+
+fn intervals(scenes: &[ScenePlanningSums]) -> Option<PlanningIntervals> {
+    bootstrap_intervals(scenes, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED)
+}
+
 fn split_metrics(
     split: &str,
     samples: &[Sample],
     predictions: &[FramePrediction],
     keep: &[usize],
     cfg: &crate::config::JobConfig,
+    command_mean: Option<&CommandMean>,
 ) -> anyhow::Result<SplitResults> {
     let sub: Vec<Sample> = keep.iter().map(|&i| samples[i].clone()).collect();
     let preds: Vec<&FramePrediction> = keep.iter().map(|&i| &predictions[i]).collect();
@@ -196,51 +255,56 @@ fn split_metrics(
         v.len()
     };
     if sub.is_empty() {
-        return Ok(SplitResults {
-            split: split.into(),
-            scenes: 0,
-            samples: 0,
-            planning: None,
-            detection: None,
-            map: None,
-            motion: None,
-            constant_velocity: None,
-        });
+        return Ok(SplitResults::empty(split));
     }
-    let planning = if preds.iter().all(|p| p.plan.is_some()) {
-        let plans: Vec<Vec<[f64; 2]>> = preds
+    let mut out = SplitResults {
+        scenes,
+        samples: sub.len(),
+        ..SplitResults::empty(split)
+    };
+    let plan_preds: Option<Vec<&momad_model::prediction::PlanPrediction>> =
+        preds.iter().map(|p| p.plan.as_ref()).collect();
+    if let Some(plan_preds) = plan_preds {
+        let steps = cfg.planner.ego_future_steps;
+        let scene_of: Vec<&str> = sub.iter().map(|s| s.scene_token.as_str()).collect();
+        let plans: Vec<Vec<[f64; 2]>> = plan_preds
             .iter()
-            .map(|p| {
-                p.plan
-                    .as_ref()
-                    .map(|pl| {
-                        pl.trajectory
-                            .iter()
-                            .map(|q| [q[0] as f64, q[1] as f64])
-                            .collect()
-                    })
-                    .unwrap_or_default()
+            .map(|pl| {
+                pl.trajectory
+                    .iter()
+                    .map(|q| [f64::from(q[0]), f64::from(q[1])])
+                    .collect()
             })
             .collect();
-        let steps = cfg.planner.ego_future_steps;
-        Some(
-            evaluate_planning_samples(&sub, &plans, steps)
-                .with_context(|| format!("planning metrics of split {split}"))?,
+        let frames = planning_frames(&sub, &plans, steps)
+            .with_context(|| format!("planning frames of split {split}"))?;
+        let (planning, scene_sums) = planning_of(&frames, plans, &scene_of, steps)
+            .with_context(|| format!("planning metrics of split {split}"))?;
+        let (cv, cv_scenes) = planning_of(
+            &frames,
+            constant_velocity_plans(&sub, steps),
+            &scene_of,
+            steps,
         )
-    } else {
-        None
-    };
-    let constant_velocity = match planning {
-        Some(_) => {
-            let steps = cfg.planner.ego_future_steps;
-            let plans = constant_velocity_plans(&sub, steps);
-            Some(
-                evaluate_planning_samples(&sub, &plans, steps)
-                    .with_context(|| format!("constant-velocity reference of split {split}"))?,
+        .with_context(|| format!("constant-velocity reference of split {split}"))?;
+        if let Some(mean) = command_mean {
+            let (blind, blind_scenes) = planning_of(
+                &frames,
+                mean.plans(&sub, |s| plan_command(s, &cfg.planner)),
+                &scene_of,
+                steps,
             )
+            .with_context(|| format!("input-blind reference of split {split}"))?;
+            out.input_blind = Some(blind);
+            out.input_blind_intervals = intervals(&blind_scenes);
         }
-        None => None,
-    };
+        out.planning = Some(planning);
+        out.planning_intervals = intervals(&scene_sums);
+        out.planning_scenes = scene_sums;
+        out.constant_velocity = Some(cv);
+        out.constant_velocity_intervals = intervals(&cv_scenes);
+        out.plan_diagnostics = Some(PlanDiagnostics::compute(&sub, &plan_preds, steps));
+    }
     let det_samples: Vec<DetectionSample> = sub
         .iter()
         .zip(&preds)
@@ -264,10 +328,13 @@ fn split_metrics(
             DetectionSample::from_sample(s, dets)
         })
         .collect();
-    let detection = Some(
+    out.detection = Some(
         evaluate_detection(&det_samples, &DetectionConfig::default())
             .with_context(|| format!("detection metrics of split {split}"))?,
     );
+    out.detection_bands =
+        evaluate_detection_bands(&det_samples, &DetectionConfig::default(), &DISTANCE_BANDS_M)
+            .with_context(|| format!("detection AP by distance of split {split}"))?;
     let map_samples: Vec<MapSample> = sub
         .iter()
         .zip(&preds)
@@ -291,9 +358,9 @@ fn split_metrics(
                 .collect(),
         })
         .collect();
-    let map =
+    out.map =
         Some(evaluate_map(&map_samples).with_context(|| format!("map metrics of split {split}"))?);
-    let motion = if preds
+    out.motion = if preds
         .iter()
         .any(|p| p.boxes.iter().any(|b| b.motion.is_some()))
     {
@@ -337,21 +404,97 @@ fn split_metrics(
     } else {
         None
     };
-    Ok(SplitResults {
-        split: split.into(),
-        scenes,
-        samples: sub.len(),
-        planning,
-        detection,
-        map,
-        motion,
-        constant_velocity,
-    })
+    Ok(out)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::metrics::Protocol;
+    use crate::metrics::test_samples::sample;
+    use momad_dataloader::classes::Command;
+    use momad_model::prediction::PlanPrediction;
+
+    /// Two scenes of 8 straight frames at 5 m/s; the planner's reported plan is offset sideways
+    /// by 0.5 m (scene a) or 1 m (scene b) while its straight mode 0 is the GT.
+    fn scenes_and_predictions() -> (Vec<Sample>, Vec<FramePrediction>) {
+        let gt: Vec<[f32; 2]> = vec![[0.0, 2.5]; 6];
+        let mut samples = Vec::new();
+        let mut preds = Vec::new();
+        for (scene, offset) in [("a", 0.5f32), ("b", 1.0)] {
+            for f in 0..8 {
+                samples.push(sample(scene, f, &gt, Command::Straight, 5.0));
+                let exact: Vec<[f32; 2]> = (1..=6).map(|k| [0.0, 2.5 * k as f32]).collect();
+                let shifted: Vec<[f32; 2]> = exact.iter().map(|p| [p[0] + offset, p[1]]).collect();
+                let candidates: Vec<Vec<[f32; 2]>> = (0..Command::COUNT)
+                    .flat_map(|_| [exact.clone(), shifted.clone()])
+                    .collect();
+                preds.push(FramePrediction {
+                    plan: Some(PlanPrediction {
+                        command: Command::Straight.index(),
+                        scores: vec![0.0; candidates.len()],
+                        candidates,
+                        selected_mode: 2 * Command::Straight.index() + 1,
+                        trajectory: shifted,
+                        ttm_index: None,
+                        ego_status: vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 4.0 + offset, 0.0, 0.0, 0.0],
+                    }),
+                    ..FramePrediction::default()
+                });
+            }
+        }
+        (samples, preds)
+    }
+
+    #[test]
+    fn split_metrics_have_references_intervals_and_diagnostics() {
+        let cfg = crate::config::load_str("t.toml", "[train]\nstage = 1\n", &[])
+            .unwrap_or_else(|e| panic!("{e}"))
+            .config;
+        assert_eq!(cfg.planner.ego_future_steps, 6);
+        let (samples, preds) = scenes_and_predictions();
+        let keep: Vec<usize> = (0..samples.len()).collect();
+        let mean = CommandMean::fit(&samples, 6, |s| plan_command(s, &cfg.planner));
+        let r = split_metrics("val", &samples, &preds, &keep, &cfg, Some(&mean))
+            .unwrap_or_else(|e| panic!("{e:#}"));
+        let p = Protocol::RunningMean;
+        let avg =
+            |m: &Option<PlanningMetrics>| m.as_ref().and_then(|m| m.l2.avg(p)).unwrap_or(f64::NAN);
+        assert!((avg(&r.planning) - 0.75).abs() < 1e-6);
+        // Every GT is the same straight line: the input-blind mean is exact, and so is the
+        // constant-velocity plan (5 m/s forward = lidar +y).
+        assert!(avg(&r.input_blind).abs() < 1e-6);
+        assert!(avg(&r.constant_velocity).abs() < 1e-6);
+        let i = r
+            .planning_intervals
+            .as_ref()
+            .and_then(|i| i.l2_avg)
+            .unwrap_or_else(|| panic!("interval"));
+        assert!(
+            i.low >= 0.5 - 1e-6
+                && i.high <= 1.0 + 1e-6
+                && i.low < i.estimate
+                && i.estimate < i.high,
+            "{i:?}"
+        );
+        assert_eq!(r.planning_scenes.len(), 2);
+        assert!(r.input_blind_intervals.is_some() && r.constant_velocity_intervals.is_some());
+        let d = r
+            .plan_diagnostics
+            .clone()
+            .unwrap_or_else(|| panic!("diagnostics"));
+        assert!(d.oracle_l2.avg(p).unwrap_or(f64::NAN).abs() < 1e-6);
+        assert!((d.selected_l2.avg(p).unwrap_or(f64::NAN) - 0.75).abs() < 1e-6);
+        assert_eq!(d.mode_histogram[Command::Straight.index()], vec![0, 16]);
+        // Predicted speed 4.5 / 5.0 against a constant GT 5.0: no R².
+        assert_eq!(d.speed_r2, None);
+        assert_eq!(r.detection_bands.len(), 3);
+        let back: SplitResults =
+            serde_json::from_str(&serde_json::to_string(&r).unwrap_or_default())
+                .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(back.planning_scenes, r.planning_scenes);
+        assert_eq!(back.plan_diagnostics, r.plan_diagnostics);
+    }
 
     #[test]
     fn scenes_are_sharded_contiguously_and_balanced() {

@@ -347,8 +347,13 @@ pub struct DetectionClassMetrics {
 /// Summary of the detection evaluation (the devkit's `metrics_summary.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DetectionMetrics {
-    /// Mean AP over all 10 classes.
+    /// Mean AP over all 10 classes (absent classes count 0, as the devkit).
     pub mean_ap: f64,
+    /// Mean AP over the classes with at least one GT box after filtering (`None` without any);
+    /// absent from results written before it existed ([`DetectionMetrics::mean_ap_over_present`]
+    /// recomputes it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mean_ap_present: Option<f64>,
     /// nuScenes detection score.
     pub nd_score: f64,
     /// Mean TP errors over classes (nanmean).
@@ -367,17 +372,25 @@ impl DetectionMetrics {
         self.classes.iter().find(|c| c.class == class)
     }
 
-    /// Header of the perception columns of the paper's Table 3 (`| det mAP | NDS |`).
+    /// Mean AP over the classes with GT boxes: the stored value, or computed from the per-class
+    /// results for older results.
+    pub fn mean_ap_over_present(&self) -> Option<f64> {
+        self.mean_ap_present
+            .or_else(|| mean_ap_over_present(&self.classes))
+    }
+
+    /// Header of the detection summary (`| mAP | mAP present | NDS | … |`).
     pub fn markdown_header() -> &'static str {
-        "| mAP | NDS | mATE | mASE | mAOE | mAVE | mAAE |\n|---|---|---|---|---|---|---|"
+        "| mAP | mAP present | NDS | mATE | mASE | mAOE | mAVE | mAAE |\n|---|---|---|---|---|---|---|---|"
     }
 
     /// One markdown row matching [`DetectionMetrics::markdown_header`].
     pub fn markdown_row(&self) -> String {
         let e = self.tp_errors;
         format!(
-            "| {:.3} | {:.3} | {} | {} | {} | {} | {} |",
+            "| {:.3} | {} | {:.3} | {} | {} | {} | {} | {} |",
             self.mean_ap,
+            fmt_opt(self.mean_ap_over_present()),
             self.nd_score,
             fmt_opt(e.trans_err),
             fmt_opt(e.scale_err),
@@ -411,6 +424,16 @@ impl fmt::Display for DetectionMetrics {
         }
         Ok(())
     }
+}
+
+/// Mean AP over the classes with at least one GT box (`None` without any).
+pub fn mean_ap_over_present(classes: &[DetectionClassMetrics]) -> Option<f64> {
+    let present: Vec<f64> = classes
+        .iter()
+        .filter(|c| c.num_gt > 0)
+        .map(|c| c.mean_ap)
+        .collect();
+    (!present.is_empty()).then(|| mean(&present))
 }
 
 fn fmt_opt(v: Option<f64>) -> String {
@@ -694,6 +717,7 @@ pub fn evaluate_detection(
         (cfg.mean_ap_weight * mean_ap + score_sum) / (cfg.mean_ap_weight + TP_METRIC_COUNT as f64);
     Ok(DetectionMetrics {
         mean_ap,
+        mean_ap_present: mean_ap_over_present(&classes),
         nd_score,
         tp_errors: TpErrors::from_array(tp_mean),
         tp_scores,
@@ -755,6 +779,11 @@ mod tests {
         let car = m.class(DetClass::Car).expect("car");
         assert!((car.mean_ap - 1.0).abs() < 1e-12);
         assert!((m.mean_ap - 0.1).abs() < 1e-12);
+        // Only cars have GT: the mean over present classes is the car AP.
+        assert_eq!(m.mean_ap_present, Some(car.mean_ap));
+        let mut old = m.clone();
+        old.mean_ap_present = None;
+        assert_eq!(old.mean_ap_over_present(), Some(car.mean_ap));
         assert_eq!(car.tp_errors.trans_err, Some(0.0));
         // Missing classes have error 1, cones and barriers NaN where forced.
         let cone = m.class(DetClass::TrafficCone).expect("cone");

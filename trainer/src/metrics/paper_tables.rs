@@ -10,11 +10,11 @@ use super::planning::PlanningMetrics;
 use super::tpc::TpcVariant;
 use momad_dataloader::classes::MapClass;
 
-/// Header of Table 3: detection mAP/NDS, tracking AMOTA, map mAP/AP_ped, motion mADE, planning
-/// Avg. L2/Col./TPC.
+/// Header of Table 3: detection mAP (the devkit's, and over the classes present), NDS, tracking
+/// AMOTA, map mAP/AP_ped, motion mADE, planning Avg. L2/Col./TPC.
 pub fn table3_header(label: &str) -> String {
     format!(
-        "| {label} | det mAP | NDS | AMOTA | map mAP | AP_ped | mADE | L2 Avg | Col. Avg (%) | TPC Avg |\n|---|---|---|---|---|---|---|---|---|---|"
+        "| {label} | det mAP | det mAP present | NDS | AMOTA | map mAP | AP_ped | mADE | L2 Avg | Col. Avg (%) | TPC Avg |\n|---|---|---|---|---|---|---|---|---|---|---|"
     )
 }
 
@@ -34,6 +34,7 @@ pub fn table3_row(
     let cells = [
         label.to_string(),
         f(detection.map(|d| d.mean_ap), 3),
+        f(detection.and_then(|d| d.mean_ap_over_present()), 3),
         f(detection.map(|d| d.nd_score), 3),
         dash(),
         f(map.map(|m| 100.0 * m.mean_ap), 1),
@@ -92,7 +93,10 @@ mod tests {
             Protocol::RunningMean,
             TpcVariant::Released,
         );
-        assert_eq!(row, "| MomAD | – | – | – | 55.9 | 50.0 | – | – | – | – |");
+        assert_eq!(
+            row,
+            "| MomAD | – | – | – | – | 55.9 | 50.0 | – | – | – | – |"
+        );
         let header = table3_header("Method");
         assert_eq!(
             header.lines().next().map(|l| l.matches('|').count()),

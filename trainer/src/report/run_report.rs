@@ -7,7 +7,10 @@ use super::ReportError;
 use super::chart_font::ChartFont;
 use super::loss_curve::LossCurve;
 use super::loss_plot::{LossPlot, write_loss_png};
-use super::paper_layout::{PLANNING_LEGEND, long_horizon_block, table1_block, table3_block};
+use super::paper_layout::{
+    CONSTANT_VELOCITY_LABEL, INPUT_BLIND_LABEL, PLANNING_LEGEND, long_horizon_block,
+    plan_diagnostics_block, table1_block, table3_block, yardstick_block,
+};
 use crate::config::{self, ResolvedConfig};
 use crate::eval::{EvalResults, SplitResults};
 use crate::run_dir::RunDir;
@@ -253,12 +256,18 @@ fn render_split(out: &mut String, r: &EvalResults, split: &SplitResults) {
             if let Some(long) = long_horizon_block(p) {
                 let _ = writeln!(out, "Long horizon (4–6 s):\n\n{long}\n");
             }
-            if let Some(cv) = &split.constant_velocity {
-                let _ = writeln!(
-                    out,
-                    "Reference, the constant-velocity planner (ego status held, no image) on the same samples:\n\n{}\n",
-                    table1_block(cv)
-                );
+            let _ = writeln!(
+                out,
+                "The planner against the references on the same samples:\n\n{}\n",
+                yardstick_block("planner (this run)", split)
+            );
+            for (label, reference) in [
+                (INPUT_BLIND_LABEL, &split.input_blind),
+                (CONSTANT_VELOCITY_LABEL, &split.constant_velocity),
+            ] {
+                if let Some(m) = reference {
+                    let _ = writeln!(out, "Reference, {label}:\n\n{}\n", table1_block(m));
+                }
             }
             let _ = writeln!(out, "{PLANNING_LEGEND}\n");
             let _ = writeln!(
@@ -278,6 +287,13 @@ fn render_split(out: &mut String, r: &EvalResults, split: &SplitResults) {
             let _ = writeln!(out, "No planning results (stage-{} model).", r.stage);
         }
     }
+    if let Some(d) = &split.plan_diagnostics {
+        let _ = writeln!(
+            out,
+            "\n### Plan diagnostics\n\n{}",
+            plan_diagnostics_block(d)
+        );
+    }
     let _ = writeln!(out, "\n### Perception and motion (Table 3 layout)\n");
     let _ = writeln!(out, "{}", table3_block(&r.variant, split));
     let _ = writeln!(
@@ -290,13 +306,21 @@ fn render_split(out: &mut String, r: &EvalResults, split: &SplitResults) {
 pub(crate) mod tests {
     use super::*;
     use crate::metrics::detection::{DetectionMetrics, TpErrors};
+    use crate::metrics::detection_band::BandClassAp;
     use crate::metrics::map_ap::{MapClassAp, MapMetrics};
     use crate::metrics::motion::{MotionClass, MotionClassMetrics, MotionMetrics};
-    use crate::report::paper_layout::tests::planning;
-    use momad_dataloader::classes::MapClass;
+    use crate::metrics::{
+        BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, DetectionBand, HorizonSeries, PlanDiagnostics,
+        bootstrap_intervals,
+    };
+    use crate::report::paper_layout::tests::{planning, planning_scenes};
+    use momad_dataloader::classes::{DetClass, MapClass};
 
     /// A split with every metric family, values shifted by `scale`.
     pub(crate) fn split(name: &str, steps: usize, scale: f64) -> SplitResults {
+        let scenes = planning_scenes(steps, scale);
+        let blind = planning_scenes(steps, 2.0);
+        let l2 = |v: f64| HorizonSeries::from_sums(&vec![v; steps], &vec![1; steps]);
         SplitResults {
             split: name.into(),
             scenes: 4,
@@ -304,6 +328,7 @@ pub(crate) mod tests {
             planning: Some(planning(steps, scale)),
             detection: Some(DetectionMetrics {
                 mean_ap: 0.4 * scale,
+                mean_ap_present: Some(0.8 * scale),
                 nd_score: 0.5 * scale,
                 tp_errors: TpErrors {
                     trans_err: Some(0.5),
@@ -342,7 +367,34 @@ pub(crate) mod tests {
                     epa: 0.4,
                 }],
             }),
-            constant_velocity: None,
+            constant_velocity: Some(planning(steps, 1.5)),
+            input_blind: Some(planning(steps, 2.0)),
+            planning_intervals: bootstrap_intervals(&scenes, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED),
+            input_blind_intervals: bootstrap_intervals(&blind, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED),
+            constant_velocity_intervals: None,
+            planning_scenes: scenes,
+            plan_diagnostics: Some(PlanDiagnostics {
+                n_l2_frames: 40,
+                selected_l2: l2(0.5 * scale),
+                oracle_l2: l2(0.25 * scale),
+                modes: 2,
+                mode_histogram: vec![vec![3, 1], vec![0, 0], vec![36, 0]],
+                distinct_modes: vec![2, 0, 1],
+                mode_entropy_bits: vec![Some(0.811), None, Some(0.0)],
+                speed_r2: Some(0.875),
+                n_speed_frames: 40,
+            }),
+            detection_bands: vec![DetectionBand {
+                min_m: 0.0,
+                max_m: 20.0,
+                mean_ap: 0.05,
+                mean_ap_present: Some(0.5),
+                classes: vec![BandClassAp {
+                    class: DetClass::Car,
+                    num_gt: 7,
+                    ap: 0.5,
+                }],
+            }],
         }
     }
 
@@ -412,9 +464,20 @@ pub(crate) mod tests {
             "| VAD running mean · TPC paper |",
             "| UniAD per-horizon † · TPC released code |",
             "Long horizon (4–6 s):",
-            "| Method | det mAP | NDS |",
-            "| momad | 0.400 | 0.500 | – | 55.0 | 50.0 | 0.61 |",
+            "| Method | det mAP | det mAP present | NDS |",
+            "| momad | 0.400 | 0.800 | 0.500 | – | 55.0 | 50.0 | 0.61 |",
             "| minADE car |",
+            "| planner (this run) | 0.",
+            "| input-blind (per-command mean of train GT) | ",
+            "| constant velocity (privileged: reads GT ego status) | ",
+            "Reference, input-blind (per-command mean of train GT):",
+            "95 % bootstrap intervals over 2 scenes (1000 resamples)",
+            "### Plan diagnostics",
+            "| oracle mode of the command | 0.25 | 0.25 | 0.25 | 0.25 |",
+            "| straight | 36 | 0 | 1 | 0.00 |",
+            "| left | 0 | 0 | 0 | – |",
+            "Forward-speed R² of the predicted ego status against the GT (`ego_status[6]`, 40 frames): 0.875.",
+            "| 0–20 m | 0.050 | 0.500 | 0.500 | – |",
         ] {
             assert!(md.contains(needle), "missing {needle:?} in\n{md}");
         }

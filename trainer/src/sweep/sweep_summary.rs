@@ -12,6 +12,7 @@ use super::{SweepError, SweepSpec};
 use crate::eval::SplitResults;
 use crate::metrics::motion::MotionClass;
 use crate::metrics::{Protocol, TpcVariant};
+use crate::report::paper_layout::{CONSTANT_VELOCITY_LABEL, INPUT_BLIND_LABEL};
 use momad_dataloader::classes::MapClass;
 
 /// File name of the Markdown summary in the sweep root.
@@ -20,8 +21,9 @@ pub const SUMMARY_MD_FILE: &str = "summary.md";
 pub const SUMMARY_CSV_FILE: &str = "summary.csv";
 
 /// The metric columns: (Markdown header, CSV header, decimals in Markdown).
-pub const SUMMARY_COLUMNS: [(&str, &str, usize); 9] = [
+pub const SUMMARY_COLUMNS: [(&str, &str, usize); 10] = [
     ("det mAP", "det_map", 3),
+    ("det mAP present", "det_map_present", 3),
     ("NDS", "nds", 3),
     ("map mAP", "map_map_pct", 1),
     ("AP_ped", "ap_ped_pct", 1),
@@ -34,10 +36,11 @@ pub const SUMMARY_COLUMNS: [(&str, &str, usize); 9] = [
 
 /// The [`SUMMARY_COLUMNS`] values of one split: map AP and collision rates in %, minADE of cars,
 /// planning under the VAD protocol (running mean).
-pub fn summary_values(s: &SplitResults) -> [Option<f64>; 9] {
+pub fn summary_values(s: &SplitResults) -> [Option<f64>; 10] {
     let p = s.planning.as_ref();
     [
         s.detection.as_ref().map(|d| d.mean_ap),
+        s.detection.as_ref().and_then(|d| d.mean_ap_over_present()),
         s.detection.as_ref().map(|d| d.nd_score),
         s.map.as_ref().map(|m| 100.0 * m.mean_ap),
         s.map
@@ -158,7 +161,9 @@ impl SweepSummary {
         let _ = writeln!(
             out,
             "Planning columns are the Avg of 1, 2 and 3 s under the VAD protocol (running mean), TPC as the paper \
-             defines it and as the released code computes it; map mAP and AP_ped in %; minADE of cars (m).\n"
+             defines it and as the released code computes it; map mAP and AP_ped in %; minADE of cars (m). \
+             det mAP is the devkit's (all 10 classes, absent ones 0), det mAP present the mean over the classes \
+             with GT boxes.\n"
         );
         let mut header = vec!["#".to_string()];
         header.extend(self.axes.iter().map(|a| a.name.clone()));
@@ -196,21 +201,35 @@ impl SweepSummary {
                 let _ = writeln!(out, "| {} |", cells.join(" | "));
             }
             let _ = writeln!(out);
-            // the constant-velocity yardstick on the same samples (identical for every point)
-            let reference = split.and_then(|s| {
-                self.records
-                    .iter()
-                    .find_map(|r| self.split_of(r, s)?.constant_velocity.as_ref())
-            });
-            if let Some(cv) = reference {
-                let f = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.2}"));
-                let _ = writeln!(
-                    out,
-                    "Reference, constant velocity (ego status held, no image): L2 Avg {}, Col. Avg (%) {}, TPC Avg (paper) {}.\n",
-                    f(cv.l2.avg(Protocol::RunningMean)),
-                    f(cv.collision.avg(Protocol::RunningMean).map(|v| 100.0 * v)),
-                    f(cv.tpc_series(TpcVariant::Paper).avg(Protocol::RunningMean)),
-                );
+            // the reference planners on the same samples (identical for every point)
+            let evaluated: Vec<&SplitResults> = split
+                .map(|s| {
+                    self.records
+                        .iter()
+                        .filter_map(|r| self.split_of(r, s))
+                        .collect()
+                })
+                .unwrap_or_default();
+            for (label, reference) in [
+                (
+                    INPUT_BLIND_LABEL,
+                    evaluated.iter().find_map(|s| s.input_blind.as_ref()),
+                ),
+                (
+                    CONSTANT_VELOCITY_LABEL,
+                    evaluated.iter().find_map(|s| s.constant_velocity.as_ref()),
+                ),
+            ] {
+                if let Some(m) = reference {
+                    let f = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.2}"));
+                    let _ = writeln!(
+                        out,
+                        "Reference, {label}: L2 Avg {}, Col. Avg (%) {}, TPC Avg (paper) {}.\n",
+                        f(m.l2.avg(Protocol::RunningMean)),
+                        f(m.collision.avg(Protocol::RunningMean).map(|v| 100.0 * v)),
+                        f(m.tpc_series(TpcVariant::Paper).avg(Protocol::RunningMean)),
+                    );
+                }
             }
         }
         let problems: Vec<&PointRecord> = self
@@ -372,7 +391,7 @@ mod tests {
         );
         assert_eq!(
             md.matches(
-                "| # | noise_scale | variant | status | det mAP | NDS | map mAP | AP_ped | minADE |"
+                "| # | noise_scale | variant | status | det mAP | det mAP present | NDS | map mAP | AP_ped | minADE |"
             )
             .count(),
             2
@@ -387,7 +406,9 @@ mod tests {
             "{val}"
         );
         assert!(
-            val.contains("| 1 | 0.0 | momad | trained | 0.400 | 0.500 | 55.0 | 50.0 | 0.61 |"),
+            val.contains(
+                "| 1 | 0.0 | momad | trained | 0.400 | 0.800 | 0.500 | 55.0 | 50.0 | 0.61 |"
+            ),
             "{val}"
         );
         assert!(
@@ -413,6 +434,15 @@ mod tests {
             ),
             "{md}"
         );
+        // Both references under every split's table, input-blind first.
+        let blind = md
+            .find("Reference, input-blind (per-command mean of train GT): L2 Avg 0.50,")
+            .unwrap_or(usize::MAX);
+        let cv = md
+            .find("Reference, constant velocity (privileged: reads GT ego status): L2 Avg 0.")
+            .unwrap_or(0);
+        assert!(blind < cv, "{md}");
+        assert_eq!(md.matches("Reference, input-blind").count(), 2);
     }
 
     #[test]
@@ -421,7 +451,7 @@ mod tests {
         let lines: Vec<&str> = csv.lines().collect();
         assert_eq!(
             lines[0],
-            "index,point,model.denoise.noise_scale,planner.variant,split,status,action,det_map,nds,map_map_pct,ap_ped_pct,min_ade,l2_avg,col_avg_pct,tpc_avg_paper,tpc_avg_released,message"
+            "index,point,model.denoise.noise_scale,planner.variant,split,status,action,det_map,det_map_present,nds,map_map_pct,ap_ped_pct,min_ade,l2_avg,col_avg_pct,tpc_avg_paper,tpc_avg_released,message"
         );
         // 4 points × 2 splits (+ header); the failure message spans two physical lines.
         let rows = parse_csv(&csv);
@@ -432,7 +462,8 @@ mod tests {
         assert_eq!(rows[1][7].parse::<f64>().ok(), Some(0.4));
         assert_eq!(rows[3][3], "a,\"b\"");
         assert_eq!(rows[3][5], "failed");
-        assert_eq!(rows[3][16], "train: worker 1 died | at step 3\nsee logs");
+        assert_eq!(rows[3][17], "train: worker 1 died | at step 3\nsee logs");
+        assert_eq!(rows[1][8].parse::<f64>().ok(), Some(0.8));
         assert_eq!(rows[3][7], "");
         assert_eq!(rows[5][6], "resumed:20");
         assert_eq!(rows[8][4], "turning");
