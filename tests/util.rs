@@ -30,30 +30,33 @@ pub fn tmp_dir(name: &str) -> PathBuf {
     d
 }
 
+/// A synthetic world of `scenes × frames` keyframes under `target/e2e-data/<name>`, generated
+/// unless a complete one is already there.
+pub fn synth_data(name: &str, scenes: usize, frames: usize) -> PathBuf {
+    let dir = root().join("target").join("e2e-data").join(name);
+    if !dir.join(".momad_synth").exists() || !dir.join("v1.0-mini").join("sample.json").exists() {
+        let _ = std::fs::remove_dir_all(&dir);
+        let (scenes, frames) = (scenes.to_string(), frames.to_string());
+        let out = run(&[
+            "data",
+            "synth",
+            "--out",
+            dir.to_str().unwrap(),
+            "--scenes",
+            &scenes,
+            "--frames-per-scene",
+            &frames,
+        ]);
+        assert_success(&out, "data synth");
+    }
+    dir
+}
+
 /// The small synthetic dataset shared by the training tests (6 scenes × 12 keyframes),
 /// generated on first use.
 pub fn small_data() -> PathBuf {
     static DATA: OnceLock<PathBuf> = OnceLock::new();
-    DATA.get_or_init(|| {
-        let dir = root().join("target").join("e2e-data").join("synth-small");
-        if !dir.join(".momad_synth").exists() || !dir.join("v1.0-mini").join("sample.json").exists()
-        {
-            let _ = std::fs::remove_dir_all(&dir);
-            let out = run(&[
-                "data",
-                "synth",
-                "--out",
-                dir.to_str().unwrap(),
-                "--scenes",
-                "6",
-                "--frames-per-scene",
-                "12",
-            ]);
-            assert_success(&out, "data synth");
-        }
-        dir
-    })
-    .clone()
+    DATA.get_or_init(|| synth_data("synth-small", 6, 12)).clone()
 }
 
 /// `--set` arguments that point a tiny synthetic config at [`small_data`], with fast supervision.

@@ -366,6 +366,7 @@ pub fn bench_aggregation(
                 key_points,
                 features: &maps,
                 cameras: &cameras,
+                dropout_seeds: None,
             })
         };
         let loss = out.powi_scalar(2).mean();

@@ -195,6 +195,9 @@ pub struct ModelConfig {
     /// Dropout of the attention layers. Non-zero values draw from Burn's global RNG, which makes
     /// runs depend on thread scheduling of that RNG; keep 0 for reproducible runs.
     pub attention_dropout: f64,
+    /// Dropout of the deformable aggregation's attention weights in training (SparseDrive's
+    /// `attn_drop` 0.15). Its masks are seeded per slot, so runs stay reproducible.
+    pub dfa_dropout: f64,
     /// Backbone normalisation.
     pub norm: NormKind,
     /// GroupNorm groups (the largest divisor of each layer's channels not above this is used).
@@ -271,6 +274,8 @@ impl ModelConfig {
                 embed_dims: 64,
                 num_heads: 4,
                 attention_dropout: 0.0,
+                // The tiny model underfits its data (train ≈ val mAP, README): no regularising dropout.
+                dfa_dropout: 0.0,
                 norm: NormKind::GroupNorm,
                 norm_groups: 8,
                 resnet: ResNetSection {
@@ -318,6 +323,7 @@ impl ModelConfig {
                 embed_dims: 256,
                 num_heads: 8,
                 attention_dropout: 0.0,
+                dfa_dropout: 0.15,
                 norm: NormKind::BatchNorm,
                 norm_groups: 32,
                 resnet: ResNetSection {
@@ -422,6 +428,12 @@ impl ModelConfig {
             return err(
                 "attention_dropout",
                 format!("must be in [0, 1), got {}", self.attention_dropout),
+            );
+        }
+        if !(0.0..1.0).contains(&self.dfa_dropout) {
+            return err(
+                "dfa_dropout",
+                format!("must be in [0, 1), got {}", self.dfa_dropout),
             );
         }
         if ![18, 34, 50].contains(&self.resnet.depth) {

@@ -62,6 +62,11 @@ pub fn run_eval(
     mut progress: impl FnMut(usize, usize),
 ) -> Result<usize, String> {
     let device = Device::flex();
+    // The dense depth branch only trains: inference builds the model without it, so checkpoints
+    // written with or without the branch load alike (its weights are unused here).
+    let mut inference = cfg.clone();
+    inference.model.depth.enabled = false;
+    let cfg = &inference;
     let model = crate::process::build_model(cfg, anchors, &device)?;
     let weights = plan.checkpoint.join("model.safetensors");
     let (model, _) = checkpoint::load_weights(model, &weights, MissingParams::Error)

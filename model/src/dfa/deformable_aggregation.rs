@@ -1,5 +1,9 @@
 //! The deformable feature aggregation layer (spec §2.4–2.5): camera-aware attention weights over
-//! (camera, level, point), sparse bilinear sampling, output projection and `cat` residual.
+//! (camera, level, point), sparse bilinear sampling, output projection and `cat` residual. In
+//! training, SparseDrive's attention dropout (`attn_drop`) zeroes weights with probability `p`
+//! and scales the rest by `1 / (1 − p)`; its mask comes from a ChaCha8 stream seeded per slot by
+//! the caller (never Burn's global RNG), so runs stay reproducible and independent of batch
+//! neighbours.
 //!
 //! Dimension legend: B batch, A anchors, P key points, N cameras, L levels, G groups (heads),
 //! D embedding.
@@ -24,6 +28,9 @@ pub struct DeformableAggregationConfig {
     pub num_levels: usize,
     /// Key points per instance P.
     pub num_points: usize,
+    /// Dropout probability of the attention weights in training.
+    #[config(default = 0.0)]
+    pub dropout: f64,
 }
 
 /// Camera geometry of a batch, shared by every aggregation layer of a forward pass.
@@ -48,6 +55,8 @@ pub struct DeformableAggregationInput<'a> {
     pub features: &'a FeatureMaps,
     /// Cameras.
     pub cameras: &'a CameraGeometry,
+    /// Per-slot seeds of the attention dropout mask; `None` (evaluation) disables dropout.
+    pub dropout_seeds: Option<Vec<u64>>,
 }
 
 /// One aggregation layer.
@@ -62,6 +71,7 @@ pub struct DeformableAggregation {
     num_groups: usize,
     num_levels: usize,
     num_points: usize,
+    dropout: f64,
 }
 
 impl DeformableAggregationConfig {
@@ -79,8 +89,22 @@ impl DeformableAggregationConfig {
             num_groups: self.num_groups,
             num_levels: self.num_levels,
             num_points: self.num_points,
+            dropout: self.dropout,
         }
     }
+}
+
+/// Keep-mask of dropout with probability `p`, already scaled by `1 / (1 − p)`: `count` values per
+/// seed, from a ChaCha8 stream.
+pub fn dropout_mask(seeds: &[u64], count: usize, p: f64) -> Vec<f32> {
+    use rand::{Rng, SeedableRng};
+    let keep = (1.0 / (1.0 - p)) as f32;
+    let mut out = Vec::with_capacity(seeds.len() * count);
+    for &seed in seeds {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        out.extend((0..count).map(|_| if rng.random::<f64>() < p { 0.0 } else { keep }));
+    }
+    out
 }
 
 impl DeformableAggregation {
@@ -114,11 +138,20 @@ impl DeformableAggregation {
     /// - input: see [`DeformableAggregationInput`]
     /// - output: `[B, A, 2D]` = `cat(output_proj(aggregated), instance_feature)`
     pub fn forward(&self, input: DeformableAggregationInput<'_>) -> Tensor<3> {
-        let weights = self.attention_weights(
+        let mut weights = self.attention_weights(
             input.instance_feature.clone(),
             input.anchor_embed,
             input.cameras.projection.clone(),
         );
+        if let Some(seeds) = &input.dropout_seeds
+            && self.dropout > 0.0
+        {
+            let dims = weights.dims();
+            let per_slot = dims[1..].iter().product();
+            let mask = dropout_mask(&seeds[..dims[0]], per_slot, self.dropout);
+            let mask = crate::host::from_f32(mask, dims, &weights.device());
+            weights = weights * mask;
+        }
         let uv = project_points(
             input.key_points,
             input.cameras.projection.clone(),
@@ -129,5 +162,24 @@ impl DeformableAggregation {
             vec![self.output_proj.forward(sampled), input.instance_feature],
             2,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::dropout_mask;
+
+    #[test]
+    fn dropout_mask_is_seeded_scaled_and_per_slot() {
+        let m = dropout_mask(&[3, 4], 20_000, 0.15);
+        assert_eq!(m, dropout_mask(&[3, 4], 20_000, 0.15));
+        assert_ne!(m[..20_000], m[20_000..], "slots draw their own masks");
+        assert_eq!(m[..20_000], dropout_mask(&[3], 20_000, 0.15)[..]);
+        let dropped = m.iter().filter(|v| **v == 0.0).count() as f64 / m.len() as f64;
+        assert!((dropped - 0.15).abs() < 0.01, "{dropped}");
+        let keep = 1.0 / 0.85f32;
+        assert!(m.iter().all(|v| *v == 0.0 || (*v - keep).abs() < 1e-6));
+        let mean = m.iter().map(|v| *v as f64).sum::<f64>() / m.len() as f64;
+        assert!((mean - 1.0).abs() < 0.02, "{mean}");
     }
 }

@@ -135,6 +135,7 @@ impl DetHeadConfig {
                     m.num_levels(),
                     m.det_key_points(),
                 )
+                .with_dropout(m.dfa_dropout)
                 .init(device),
                 ffn: AsymmetricFfnConfig::new(2 * d, m.det.ffn_dims, d).init(device),
                 ffn_norm: LayerNormConfig::new(d).init(device),
@@ -214,6 +215,12 @@ impl DetHead {
                 key_points,
                 features: input.features,
                 cameras: input.cameras,
+                dropout_seeds: input.noise_seeds.map(|seeds| {
+                    seeds
+                        .iter()
+                        .map(|s| s ^ (0x5DFA_0001 + i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
+                        .collect()
+                }),
             });
             feature = layer.ffn_norm.forward(layer.ffn.forward(aggregated));
             let pred =

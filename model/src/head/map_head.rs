@@ -137,6 +137,7 @@ impl MapHeadConfig {
                     m.num_levels(),
                     m.map_key_points(),
                 )
+                .with_dropout(m.dfa_dropout)
                 .init(device),
                 ffn: AsymmetricFfnConfig::new(2 * d, m.map.ffn_dims, d).init(device),
                 ffn_norm: LayerNormConfig::new(d).init(device),
@@ -214,6 +215,12 @@ impl MapHead {
                 key_points,
                 features: input.features,
                 cameras: input.cameras,
+                dropout_seeds: input.noise_seeds.map(|seeds| {
+                    seeds
+                        .iter()
+                        .map(|s| s ^ (0x5DFA_0002 + i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
+                        .collect()
+                }),
             });
             feature = layer.ffn_norm.forward(layer.ffn.forward(aggregated));
             let pred = layer

@@ -106,13 +106,10 @@ mod tests {
     use super::*;
     use crate::loss::focal::sigmoid_host;
 
-    /// One slot, 2 commands × 2 modes, 2 steps; GT command 1. Mode 0 of command 1 (candidate 2)
-    /// is the positive. Every term against hand computation, normalised by a global batch of 4.
-    #[test]
-    fn hand_computed_terms() {
+    /// One slot, 2 commands × 2 modes, 2 steps, GT command 1; candidates (offsets): 0, 1 far
+    /// away, 2 = (0,1),(0,1), 3 = (3,0),(3,0); `anchors` (cumulative) when residual.
+    fn fixture(anchors: Option<Vec<f32>>) -> (PlanHeadOutput, EgoTarget) {
         let device = Device::flex();
-        let w = PlannerLossSection::default();
-        // candidates (offsets): 0,1 far away; 2 = (0,1),(0,1); 3 = (3,0),(3,0)
         let reg = vec![
             9.0, 9.0, 9.0, 9.0, //
             -9.0, 9.0, -9.0, 9.0, //
@@ -123,7 +120,7 @@ mod tests {
             cls: from_f32(vec![0.0, 0.0, 1.0, -1.0], [1, 4], &device),
             reg: from_f32(reg, [1, 4, 2, 2], &device),
             status: from_f32(vec![0.5; 10], [1, 10], &device),
-            anchor_positions: None,
+            anchor_positions: anchors,
         };
         let target = EgoTarget {
             offsets: vec![[0.0, 1.5], [0.0, 7.0]],
@@ -131,6 +128,15 @@ mod tests {
             command: 1,
             ego_status: vec![1.0; 10],
         };
+        (pred, target)
+    }
+
+    /// Mode 0 of command 1 (candidate 2) is the positive. Every term against hand computation,
+    /// normalised by a global batch of 4.
+    #[test]
+    fn hand_computed_terms() {
+        let w = PlannerLossSection::default();
+        let (pred, target) = fixture(None);
         let out = planning_loss(&pred, &[target], 2, 4.0, &w);
         let focal = |x: f64, t: f64| {
             let p = sigmoid_host(x);
@@ -152,14 +158,7 @@ mod tests {
     /// when another mode's prediction is nearer.
     #[test]
     fn anchored_positive_follows_the_anchor() {
-        let device = Device::flex();
         let w = PlannerLossSection::default();
-        let reg = vec![
-            9.0, 9.0, 9.0, 9.0, //
-            -9.0, 9.0, -9.0, 9.0, //
-            0.0, 1.0, 0.0, 1.0, //
-            3.0, 0.0, 3.0, 0.0,
-        ];
         // cumulative anchors: candidate 2 far to the left, candidate 3 on the GT
         let anchors = vec![
             0.0, 0.0, 0.0, 0.0, //
@@ -167,18 +166,7 @@ mod tests {
             -20.0, 0.0, -40.0, 0.0, //
             0.0, 1.5, 0.0, 3.0,
         ];
-        let pred = PlanHeadOutput {
-            cls: from_f32(vec![0.0, 0.0, 1.0, -1.0], [1, 4], &device),
-            reg: from_f32(reg, [1, 4, 2, 2], &device),
-            status: from_f32(vec![0.5; 10], [1, 10], &device),
-            anchor_positions: Some(anchors),
-        };
-        let target = EgoTarget {
-            offsets: vec![[0.0, 1.5], [0.0, 7.0]],
-            mask: vec![true, false],
-            command: 1,
-            ego_status: vec![1.0; 10],
-        };
+        let (pred, target) = fixture(Some(anchors));
         let out = planning_loss(&pred, &[target], 2, 4.0, &w);
         // positive = candidate 3: offsets (3,0) vs (0,1.5) at step 0 → (3 + 1.5) / 16
         assert!((to_f32(out.reg)[0] - 4.5 / 16.0).abs() < 1e-7);
