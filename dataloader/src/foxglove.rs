@@ -126,6 +126,97 @@ pub struct CompressedImage {
     pub format: String,
 }
 
+/// `foxglove.PackedElementField`: one field of a [`PointCloud`] point.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PackedElementField {
+    /// Field name (`x`, `y`, `z`).
+    pub name: String,
+    /// Byte offset inside a point.
+    pub offset: u32,
+    /// Numeric type (7 = FLOAT32).
+    #[serde(rename = "type")]
+    pub field_type: u8,
+}
+
+/// `foxglove.PackedElementField` type of little-endian `f32`.
+pub const FLOAT32: u8 = 7;
+
+/// `foxglove.PointCloud` (JSON encoding: `data` is base64).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PointCloud {
+    /// Time.
+    pub timestamp: Time,
+    /// Frame of the points.
+    pub frame_id: String,
+    /// Origin of the points in `frame_id`.
+    pub pose: Pose,
+    /// Bytes per point.
+    pub point_stride: u32,
+    /// Fields of a point.
+    pub fields: Vec<PackedElementField>,
+    /// Base64 of the packed points.
+    pub data: String,
+}
+
+impl PointCloud {
+    /// `x, y, z` float32 points in `frame_id`, at its origin.
+    pub fn xyz(timestamp: Time, frame_id: &str, points: &[[f32; 3]]) -> Self {
+        use base64::Engine as _;
+        let bytes: Vec<u8> = points
+            .iter()
+            .flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes()))
+            .collect();
+        Self {
+            timestamp,
+            frame_id: frame_id.into(),
+            pose: Pose::from_affine(&glam::DAffine3::IDENTITY),
+            point_stride: 12,
+            fields: ["x", "y", "z"]
+                .iter()
+                .enumerate()
+                .map(|(i, n)| PackedElementField {
+                    name: (*n).into(),
+                    offset: 4 * i as u32,
+                    field_type: FLOAT32,
+                })
+                .collect(),
+            data: base64::engine::general_purpose::STANDARD.encode(bytes),
+        }
+    }
+
+    /// The `x, y, z` of every point, read through the fields and stride.
+    ///
+    /// # Errors
+    /// A message naming what is malformed (base64, fields, stride).
+    pub fn to_xyz(&self) -> Result<Vec<[f32; 3]>, String> {
+        use base64::Engine as _;
+        let bytes = base64::engine::general_purpose::STANDARD
+            .decode(&self.data)
+            .map_err(|e| format!("point data: {e}"))?;
+        let stride = self.point_stride as usize;
+        let offset = |name: &str| {
+            self.fields
+                .iter()
+                .find(|f| f.name == name && f.field_type == FLOAT32)
+                .map(|f| f.offset as usize)
+                .filter(|o| o + 4 <= stride)
+                .ok_or_else(|| format!("no float32 field `{name}` inside the {stride}-byte stride"))
+        };
+        let (ox, oy, oz) = (offset("x")?, offset("y")?, offset("z")?);
+        if stride == 0 || !bytes.len().is_multiple_of(stride) {
+            return Err(format!(
+                "{} bytes is not a whole number of {stride}-byte points",
+                bytes.len()
+            ));
+        }
+        let f = |p: &[u8], o: usize| f32::from_le_bytes([p[o], p[o + 1], p[o + 2], p[o + 3]]);
+        Ok(bytes
+            .chunks_exact(stride)
+            .map(|p| [f(p, ox), f(p, oy), f(p, oz)])
+            .collect())
+    }
+}
+
 /// `foxglove.CameraCalibration`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[allow(non_snake_case)]
@@ -291,7 +382,7 @@ pub struct PosesInFrame {
 
 /// The JSON Schema record body for a Foxglove type name (`foxglove.CompressedImage`, …).
 pub fn schema(name: &str) -> Vec<u8> {
-    let extra = if name == "foxglove.CompressedImage" {
+    let extra = if name == "foxglove.CompressedImage" || name == "foxglove.PointCloud" {
         r#","properties":{"data":{"type":"string","contentEncoding":"base64"}}"#
     } else {
         ""

@@ -6,8 +6,9 @@
 //! base_link` per keyframe, `base_link → CAM_* / LIDAR_TOP` once), `/CAM_*/image_rect_compressed`
 //! (`foxglove.CompressedImage`, the original JPEG bytes), `/CAM_*/camera_info`
 //! (`foxglove.CameraCalibration`), `/markers/annotations` (`foxglove.SceneUpdate`, one cube per
-//! box in `map`), `/pose` (`foxglove.PoseInFrame`, the ego pose in `map`), `/momad/sample`
-//! (`momad.Sample`). Keyframe messages are logged at the LIDAR_TOP keyframe time; each message's
+//! box in `map`), `/pose` (`foxglove.PoseInFrame`, the ego pose in `map`), `/LIDAR_TOP`
+//! (`foxglove.PointCloud`, the keyframe's `x, y, z` in `LIDAR_TOP`: the dense depth targets, so
+//! training from shards equals training from the tree), `/momad/sample` (`momad.Sample`). Keyframe messages are logged at the LIDAR_TOP keyframe time; each message's
 //! own `timestamp` is its sensor time (as nuscenes2mcap). A `scene-info` metadata record names the
 //! scene. Files are written with single-threaded compression so they are byte-identical across runs.
 
@@ -24,13 +25,17 @@ use mcap::{Compression, WriteOptions};
 use crate::classes::CAMERAS;
 use crate::foxglove::{
     self, CameraCalibration, Color, CompressedImage, CubePrimitive, FrameTransform, KeyValuePair,
-    Pose, PoseInFrame, Quaternion, SceneEntity, SceneUpdate, Time, Vector3,
+    PointCloud, Pose, PoseInFrame, Quaternion, SceneEntity, SceneUpdate, Time, Vector3,
 };
 use crate::sample::Sample;
 use crate::source::{FrameSource, SourceError, canonical_order};
 
 /// Topic of the assembled samples.
 pub const SAMPLE_TOPIC: &str = "/momad/sample";
+/// Topic of the lidar point clouds (`foxglove.PointCloud`, `x, y, z` in `LIDAR_TOP`).
+pub const LIDAR_TOPIC: &str = "/LIDAR_TOP";
+/// Frame (and key in a scene's data) of the lidar points.
+const LIDAR_FRAME: &str = "LIDAR_TOP";
 /// Schema name of [`SAMPLE_TOPIC`].
 pub const SAMPLE_SCHEMA: &str = "momad.Sample";
 /// File holding the shard folder's split definitions (`{split: [scene names]}`).
@@ -127,6 +132,7 @@ fn write_scene(source: &dyn FrameSource, idx: &[usize], path: &Path) -> Result<u
     let c_ann = channel(&mut w, "foxglove.SceneUpdate", "/markers/annotations")?;
     let c_pose = channel(&mut w, "foxglove.PoseInFrame", "/pose")?;
     let c_sample = channel(&mut w, SAMPLE_SCHEMA, SAMPLE_TOPIC)?;
+    let c_lidar = channel(&mut w, "foxglove.PointCloud", LIDAR_TOPIC)?;
     let mut c_img = Vec::new();
     let mut c_info = Vec::new();
     for cam in CAMERAS {
@@ -200,6 +206,10 @@ fn write_scene(source: &dyn FrameSource, idx: &[usize], path: &Path) -> Result<u
                 pose: ego,
             })?,
         )?;
+        if let Some(points) = source.lidar_points(i)? {
+            let cloud = PointCloud::xyz(Time::from_us(t), LIDAR_FRAME, &points);
+            write(&mut w, c_lidar, t, &json(&cloud)?)?;
+        }
         for (ci, cam) in s.cameras.iter().enumerate() {
             let ch = CAMERAS.iter().position(|c| *c == cam.channel).unwrap_or(ci);
             let bytes = source.jpeg(i, ci)?;
@@ -324,7 +334,8 @@ pub struct ShardSource {
     cache_scenes: usize,
 }
 
-/// JPEG bytes of one scene keyed by (camera channel, sensor timestamp µs).
+/// JPEG bytes of one scene keyed by (camera channel, sensor timestamp µs), and its lidar points
+/// keyed by (`LIDAR_TOP`, keyframe µs) as packed little-endian `x, y, z` floats.
 type SceneImages = HashMap<(String, i64), Vec<u8>>;
 
 impl ShardSource {
@@ -414,6 +425,20 @@ impl ShardSource {
         let mut imgs = SceneImages::new();
         for m in mcap::MessageStream::new(&bytes).map_err(|e| shard_err(path, e))? {
             let m = m.map_err(|e| shard_err(path, e))?;
+            if m.channel.topic == LIDAR_TOPIC {
+                let cloud: PointCloud =
+                    serde_json::from_slice(&m.data).map_err(|e| shard_err(path, e))?;
+                let points = cloud
+                    .to_xyz()
+                    .map_err(|e| shard_err(path, format!("{LIDAR_TOPIC}: {e}")))?;
+                let us = cloud.timestamp.sec as i64 * 1_000_000 + cloud.timestamp.nsec as i64 / 1000;
+                let bytes = points
+                    .iter()
+                    .flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes()))
+                    .collect();
+                imgs.insert((LIDAR_FRAME.to_string(), us), bytes);
+                continue;
+            }
             if !m.channel.topic.ends_with("/image_rect_compressed") {
                 continue;
             }
@@ -468,6 +493,28 @@ impl FrameSource for ShardSource {
     fn describe(&self) -> String {
         format!("shards {}", self.dir.display())
     }
+
+    /// The points of the shard's `/LIDAR_TOP` message at the keyframe; `None` for shards packed
+    /// without point clouds.
+    fn lidar_points(&self, sample: usize) -> Result<Option<Vec<[f32; 3]>>, SourceError> {
+        let s = self.samples.get(sample).ok_or(SourceError::OutOfRange {
+            sample,
+            camera: 0,
+            samples: self.samples.len(),
+        })?;
+        let data = self.scene_images(&s.scene_name)?;
+        Ok(data
+            .get(&(LIDAR_FRAME.to_string(), s.timestamp_us))
+            .map(|bytes| {
+                bytes
+                    .chunks_exact(12)
+                    .map(|p| {
+                        let f = |o: usize| f32::from_le_bytes([p[o], p[o + 1], p[o + 2], p[o + 3]]);
+                        [f(0), f(4), f(8)]
+                    })
+                    .collect()
+            }))
+    }
 }
 
 #[cfg(test)]
@@ -497,6 +544,15 @@ mod tests {
         fn describe(&self) -> String {
             "memory".into()
         }
+        fn lidar_points(&self, sample: usize) -> Result<Option<Vec<[f32; 3]>>, SourceError> {
+            Ok(Some(fake_lidar(sample)))
+        }
+    }
+
+    fn fake_lidar(sample: usize) -> Vec<[f32; 3]> {
+        (0..5)
+            .map(|i| [sample as f32, i as f32 * 0.5, -1.25 - i as f32])
+            .collect()
     }
 
     fn sample(scene: usize, k: usize) -> Sample {
@@ -601,6 +657,7 @@ mod tests {
                     "sample {i} camera {c}"
                 );
             }
+            assert_eq!(shards.lidar_points(i).unwrap(), Some(fake_lidar(i)));
         }
         let only = ShardSource::open(&dir, Some(&["scene-0002".to_string()])).unwrap();
         assert_eq!(only.samples(), &samples[3..]);

@@ -2,8 +2,9 @@
 //!
 //! 1. context: the top-k detections and map elements by confidence (features not detached);
 //! 2. the ego instance: [`EgoFeatureEncoder`] on CAM_FRONT's stride-32 level; the fixed ego
-//!    anchor with the previous predicted forward speed as `vy`, embedded by the detection
-//!    head's anchor encoder;
+//!    anchor with the previous predicted forward speed as `vy` (or, with
+//!    [`EgoVelocity::EgoMotion`], the pose displacement over the last frame), embedded by the
+//!    detection head's anchor encoder;
 //! 3. the instance memory queue ([`super::instance_queue`]);
 //! 4. mode queries: the k-means motion anchors of each agent's class rotated by its heading and
 //!    the plan anchors (command-major, K = commands × modes), their endpoints through the sine
@@ -40,7 +41,7 @@ use crate::frame_meta::FrameMeta;
 use crate::head::{BoxAnchorEncoder, DetHeadOutput, MapHeadOutput};
 use crate::host::{from_f32, from_i64, to_f32};
 use crate::planner::collision_rescore::{agent_tracks, candidate_collisions, select_candidate};
-use crate::planner::planner_config::{PlanAnchoring, PlannerConfig, PlannerVariant};
+use crate::planner::planner_config::{EgoVelocity, PlanAnchoring, PlannerConfig, PlannerVariant};
 use crate::planner::ttm::{match_trajectory, to_current_frame};
 use crate::planner::{
     MomentumPlanningInteractor, MomentumPlanningInteractorConfig, PlanHead, PlanHeadConfig,
@@ -67,8 +68,22 @@ pub const EGO_ANCHOR: [f32; BOX_STATE_DIMS] = [
 ];
 /// Index of the forward speed in the ego status.
 pub const EGO_STATUS_FORWARD_SPEED: usize = 6;
+/// Index of `vx` in a box state.
+pub const BOX_VX: usize = 8;
 /// Index of `vy` in a box state.
 pub const BOX_VY: usize = 9;
+
+/// The ego's velocity `(vx, vy)` (m/s, current lidar frame) over the last frame from the poses
+/// alone: the previous lidar origin moved into the current frame is `t`, so `v = −t / Δt`.
+/// `None` when the frames are not in time order.
+pub fn ego_motion_velocity(prev: &FrameMeta, cur: &FrameMeta) -> Option<[f32; 2]> {
+    let dt = (cur.timestamp_us - prev.timestamp_us) as f64 * 1e-6;
+    if dt <= 0.0 {
+        return None;
+    }
+    let m = crate::frame_meta::prev_to_current(prev, cur);
+    Some([(-m[0][3] / dt) as f32, (-m[1][3] / dt) as f32])
+}
 
 /// Configuration of a [`MotionPlanningHead`].
 #[derive(Debug, Clone)]
@@ -406,9 +421,21 @@ impl MotionPlanningHead {
             let mut anchor = EGO_ANCHOR;
             if continues[slot]
                 && let Some(prev) = &state.plan.previous
-                && let Some(v) = prev.ego_status.get(EGO_STATUS_FORWARD_SPEED)
             {
-                anchor[BOX_VY] = *v;
+                match p.ego_velocity {
+                    EgoVelocity::Predicted => {
+                        if let Some(v) = prev.ego_status.get(EGO_STATUS_FORWARD_SPEED) {
+                            anchor[BOX_VY] = *v;
+                        }
+                    }
+                    EgoVelocity::EgoMotion => {
+                        if let Some([vx, vy]) = ego_motion_velocity(&prev.frame, &input.frames[slot])
+                        {
+                            anchor[BOX_VX] = vx;
+                            anchor[BOX_VY] = vy;
+                        }
+                    }
+                }
             }
             ego_anchor_host.extend_from_slice(&anchor);
         }
@@ -717,7 +744,19 @@ impl MotionPlanningHead {
 
 #[cfg(test)]
 mod tests {
-    use super::plan_anchor_steps;
+    use super::{ego_motion_velocity, plan_anchor_steps};
+    use crate::frame_meta::FrameMeta;
+
+    #[test]
+    fn ego_motion_velocity_is_the_pose_displacement_over_time() {
+        // the lidar drives 4 m along its +y axis in 0.5 s, heading +y in the global frame
+        let prev = FrameMeta::identity(1_000_000);
+        let mut cur = FrameMeta::identity(1_500_000);
+        cur.lidar2global[1][3] = 4.0;
+        let v = ego_motion_velocity(&prev, &cur).unwrap();
+        assert!(v[0].abs() < 1e-6 && (v[1] - 8.0).abs() < 1e-5, "{v:?}");
+        assert!(ego_motion_velocity(&cur, &prev).is_none());
+    }
 
     #[test]
     fn plan_anchors_are_cut_or_extended_at_constant_velocity() {

@@ -58,6 +58,20 @@ pub enum PlanAnchoring {
     Free,
 }
 
+/// Where the velocity of the ego anchor (embedded into the ego instance's position and from
+/// there into every plan query) comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EgoVelocity {
+    /// The paper's setting (spec §1.6): `vy` is the previous frame's *predicted* forward speed,
+    /// the ego status never enters the network.
+    Predicted,
+    /// `(vx, vy)` is the ego's displacement over the last frame from the localisation poses the
+    /// instance bank already aligns with (`−t(prev → cur) / Δt`); no CAN-bus status. Not the
+    /// paper's setting: results with it are reported separately.
+    EgoMotion,
+}
+
 /// `planner.loss`: motion and planning loss weights (reference values by default).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -98,6 +112,8 @@ pub struct PlannerConfig {
     pub mpi: MpiFusion,
     /// Plan candidates as residuals to the anchors (positives by anchor) or free (SparseDrive).
     pub plan_anchoring: PlanAnchoring,
+    /// Velocity of the ego anchor: the previous prediction (paper) or the pose displacement.
+    pub ego_velocity: EgoVelocity,
     /// The paper's `t`: the MPI sees `history_frames − 1` previous frames of plan queries and
     /// scores (1 = none, only zeros; 2 = the previous frame; 3 = the two previous frames).
     pub history_frames: usize,
@@ -148,6 +164,7 @@ impl PlannerConfig {
             ttm_distance: TtmDistance::Hausdorff,
             mpi: MpiFusion::QueryMixer,
             plan_anchoring: PlanAnchoring::Residual,
+            ego_velocity: EgoVelocity::Predicted,
             history_frames: 2,
             collision_rescore: false,
             motion_modes: MOTION_MODES,
@@ -308,8 +325,11 @@ mod tests {
         assert_eq!(c.mpi, MpiFusion::Add);
         assert_eq!(c.plan_anchoring, PlanAnchoring::Residual);
         assert_eq!(c.history_frames, 3);
-        let f: PlannerConfig = toml::from_str("plan_anchoring = \"free\"\n").unwrap();
+        let f: PlannerConfig =
+            toml::from_str("plan_anchoring = \"free\"\nego_velocity = \"ego_motion\"\n").unwrap();
         assert_eq!(f.plan_anchoring, PlanAnchoring::Free);
+        assert_eq!(f.ego_velocity, EgoVelocity::EgoMotion);
+        assert_eq!(c.ego_velocity, EgoVelocity::Predicted);
         assert_eq!(c.loss.plan_cls_weight, 0.25);
         assert_eq!(c.loss.plan_reg_weight, 1.0);
         assert_eq!(c.num_layers, PlannerConfig::default().num_layers);
