@@ -78,7 +78,8 @@ fn class_ap(split: &serde_json::Value, name: &str) -> f64 {
 }
 
 fn num(v: &serde_json::Value, what: &str) -> f64 {
-    v.as_f64().unwrap_or_else(|| panic!("{what} is not a number: {v}"))
+    v.as_f64()
+        .unwrap_or_else(|| panic!("{what} is not a number: {v}"))
 }
 
 /// Per frame of the evaluation: `(command, selected mode, scores of the command's modes)`.
@@ -158,7 +159,10 @@ fn one_scene_is_fitted_by_both_stages() {
     // Here the input-blind per-command mean is fitted on the very frames it is scored on, so it
     // is no floor (measured: planner 0.22 m, input-blind 0.23 m); constant velocity is
     // (0.56 m): the planner must beat holding the GT speed, which it cannot read.
-    assert!(l2.is_finite() && blind.is_finite(), "L2 {l2} input-blind {blind}");
+    assert!(
+        l2.is_finite() && blind.is_finite(),
+        "L2 {l2} input-blind {blind}"
+    );
     assert!(l2 <= 0.7 * cv, "L2 {l2:.3} vs constant velocity {cv:.3}");
     assert!(r2 >= 0.2, "ego-speed R² {r2:.3}");
 

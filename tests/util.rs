@@ -56,7 +56,8 @@ pub fn synth_data(name: &str, scenes: usize, frames: usize) -> PathBuf {
 /// generated on first use.
 pub fn small_data() -> PathBuf {
     static DATA: OnceLock<PathBuf> = OnceLock::new();
-    DATA.get_or_init(|| synth_data("synth-small", 6, 12)).clone()
+    DATA.get_or_init(|| synth_data("synth-small", 6, 12))
+        .clone()
 }
 
 /// `--set` arguments that point a tiny synthetic config at [`small_data`], with fast supervision.

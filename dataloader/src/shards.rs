@@ -431,7 +431,8 @@ impl ShardSource {
                 let points = cloud
                     .to_xyz()
                     .map_err(|e| shard_err(path, format!("{LIDAR_TOPIC}: {e}")))?;
-                let us = cloud.timestamp.sec as i64 * 1_000_000 + cloud.timestamp.nsec as i64 / 1000;
+                let us =
+                    cloud.timestamp.sec as i64 * 1_000_000 + cloud.timestamp.nsec as i64 / 1000;
                 let bytes = points
                     .iter()
                     .flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes()))

@@ -48,7 +48,9 @@ pub use frame_meta::FrameMeta;
 pub use model_input::ModelInput;
 pub use momad_model::{MomadModel, MomadModelConfig, MomadOutput};
 pub use perception::{Perception, PerceptionConfig, PerceptionOutput};
-pub use planner::{EgoVelocity, MpiFusion, PlanAnchoring, PlannerConfig, PlannerVariant, TtmDistance};
+pub use planner::{
+    EgoVelocity, MpiFusion, PlanAnchoring, PlannerConfig, PlannerVariant, TtmDistance,
+};
 pub use prediction::{
     DetectedBox, FramePrediction, MapPolyline, MotionForecast, PlanPrediction, PredictOptions,
 };

@@ -102,9 +102,10 @@ impl PerceptionConfig {
                 anchors: self.anchors.map.data.clone(),
             }
             .init(device),
-            depth: m.depth.enabled.then(|| {
-                DenseDepthHeadConfig::new(m.embed_dims, m.depth.levels).init(device)
-            }),
+            depth: m
+                .depth
+                .enabled
+                .then(|| DenseDepthHeadConfig::new(m.embed_dims, m.depth.levels).init(device)),
             first_stage: m.fpn.first_stage,
             num_cameras: m.num_cameras,
             image_height: m.image_height,

@@ -17,8 +17,8 @@ use momad_dataloader::image_pipeline::ProcessedImage;
 use momad_dataloader::sample::{GtBox, Sample};
 use momad_model::config::BOX_TARGET_DIMS;
 use momad_model::{
-    AgentFutures, DepthTargets, DetTargets, EgoTarget, FrameMeta, MapTargets, ModelConfig, ModelInput,
-    PlannerConfig, StageOneTargets, StageTwoTargets,
+    AgentFutures, DepthTargets, DetTargets, EgoTarget, FrameMeta, MapTargets, ModelConfig,
+    ModelInput, PlannerConfig, StageOneTargets, StageTwoTargets,
 };
 
 /// Ego steps of the 3 s horizon.

@@ -24,8 +24,9 @@ use overfit_support::{load_images, synthetic_frames};
 
 /// Frames of the scene used for training.
 const FRAMES: usize = 3;
-/// Passes over the frames.
-const PASSES: usize = 100;
+/// Passes over the frames. Since the denoiser passes its training noise on (`x̃ + f(x̃)`), the
+/// fit takes longer: measured 42 of 88 GT boxes hit after 100 passes, all 88 after 160.
+const PASSES: usize = 160;
 /// A detection "lands" on a GT box within this BEV distance (m).
 const HIT_RADIUS_M: f64 = 1.0;
 /// A detection counts with at least this class probability.

@@ -27,9 +27,16 @@ fn model_input_carries_the_command_of_the_horizon() {
     for s in &samples {
         let images = load_images(&dir.0, s, &pipeline);
         let build = |planner: Option<&PlannerConfig>| {
-            model_input(&[s], std::slice::from_ref(&images), None, &config, planner, &device)
-                .unwrap()
-                .commands
+            model_input(
+                &[s],
+                std::slice::from_ref(&images),
+                None,
+                &config,
+                planner,
+                &device,
+            )
+            .unwrap()
+            .commands
         };
         assert_eq!(build(None), vec![s.command.index()]);
         assert_eq!(build(Some(&three)), vec![s.command.index()]);

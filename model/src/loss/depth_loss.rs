@@ -70,7 +70,8 @@ pub fn depth_loss(
             continue;
         }
         let p = p.clone().reshape([b, cells]).clamp(0.0, max_depth);
-        let err = (p - from_f32(gt, [b, cells], &device)).abs() * from_f32(mask, [b, cells], &device);
+        let err =
+            (p - from_f32(gt, [b, cells], &device)).abs() * from_f32(mask, [b, cells], &device);
         total = total + err.sum();
     }
     Ok(total * (weight / (levels as f64 * samples.max(1.0))))
@@ -108,7 +109,12 @@ mod tests {
         let v = to_f32(depth_loss(&pred, &[None, None], 2.0, 60.0, 0.2).unwrap())[0];
         assert_eq!(v, 0.0);
         // targets of another size are an error naming them
-        let bad = vec![Some(DepthTargets { levels: vec![vec![1.0; 3]] }), None];
+        let bad = vec![
+            Some(DepthTargets {
+                levels: vec![vec![1.0; 3]],
+            }),
+            None,
+        ];
         let e = depth_loss(&pred, &bad, 2.0, 60.0, 0.2).unwrap_err();
         assert!(e.to_string().contains("depth targets"), "{e}");
     }

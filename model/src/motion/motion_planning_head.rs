@@ -116,7 +116,8 @@ struct HeadSettings {
 /// velocity).
 pub fn plan_anchor_steps(anchors: &[f32], k: usize, t: usize) -> (Vec<f32>, Vec<f32>) {
     let ta = anchors.len() / (2 * k).max(1);
-    let (mut offsets, mut positions) = (Vec::with_capacity(k * t * 2), Vec::with_capacity(k * t * 2));
+    let (mut offsets, mut positions) =
+        (Vec::with_capacity(k * t * 2), Vec::with_capacity(k * t * 2));
     for mode in anchors.chunks_exact(ta * 2) {
         let mut prev = [0.0f32; 2];
         let mut last = [0.0f32; 2];
@@ -429,7 +430,8 @@ impl MotionPlanningHead {
                         }
                     }
                     EgoVelocity::EgoMotion => {
-                        if let Some([vx, vy]) = ego_motion_velocity(&prev.frame, &input.frames[slot])
+                        if let Some([vx, vy]) =
+                            ego_motion_velocity(&prev.frame, &input.frames[slot])
                         {
                             anchor[BOX_VX] = vx;
                             anchor[BOX_VY] = vy;

@@ -11,5 +11,6 @@ pub mod ttm;
 pub use mpi::{MomentumPlanningInteractor, MomentumPlanningInteractorConfig, PlanHistory};
 pub use plan_head::{EGO_STATUS_DIMS, PlanHead, PlanHeadConfig, PlanHeadOutput};
 pub use planner_config::{
-    EgoVelocity, MpiFusion, PlanAnchoring, PlannerConfig, PlannerLossSection, PlannerVariant, TtmDistance,
+    EgoVelocity, MpiFusion, PlanAnchoring, PlannerConfig, PlannerLossSection, PlannerVariant,
+    TtmDistance,
 };
