@@ -498,11 +498,7 @@ impl FrameSource for ShardSource {
     /// The points of the shard's `/LIDAR_TOP` message at the keyframe; `None` for shards packed
     /// without point clouds.
     fn lidar_points(&self, sample: usize) -> Result<Option<Vec<[f32; 3]>>, SourceError> {
-        let s = self.samples.get(sample).ok_or(SourceError::OutOfRange {
-            sample,
-            camera: 0,
-            samples: self.samples.len(),
-        })?;
+        let s = crate::source::sample_at(&self.samples, sample)?;
         let data = self.scene_images(&s.scene_name)?;
         Ok(data
             .get(&(LIDAR_FRAME.to_string(), s.timestamp_us))

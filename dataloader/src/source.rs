@@ -61,6 +61,15 @@ pub trait FrameSource: Send + Sync {
     }
 }
 
+/// Sample `sample` of `samples`, or [`SourceError::OutOfRange`].
+pub(crate) fn sample_at(samples: &[Sample], sample: usize) -> Result<&Sample, SourceError> {
+    samples.get(sample).ok_or(SourceError::OutOfRange {
+        sample,
+        camera: 0,
+        samples: samples.len(),
+    })
+}
+
 /// Floats per point of a nuScenes `.pcd.bin` (x, y, z, intensity, ring).
 pub const LIDAR_POINT_FLOATS: usize = 5;
 
@@ -142,11 +151,7 @@ impl FrameSource for TreeSource {
     }
 
     fn lidar_points(&self, sample: usize) -> Result<Option<Vec<[f32; 3]>>, SourceError> {
-        let s = self.samples.get(sample).ok_or(SourceError::OutOfRange {
-            sample,
-            camera: 0,
-            samples: self.samples.len(),
-        })?;
+        let s = sample_at(&self.samples, sample)?;
         let path = self.root.join(&s.lidar_filename);
         let bytes = std::fs::read(&path).map_err(|source| SourceError::Io {
             path: path.clone(),
