@@ -99,21 +99,6 @@ fn stopped_worker_is_detected_by_heartbeat() {
 }
 
 #[test]
-fn workers_exit_when_the_coordinator_is_killed() {
-    let _g = heavy();
-    let run_dir = tmp_dir("fault-coordinator");
-    let mut child = spawn_train(&run_dir, &["--set", "train.steps=400"]);
-    wait_steps(&run_dir, 2);
-    let (_, pids) = latest_spawn(&run_dir).expect("spawn event");
-    kill(child.id(), "KILL");
-    let _ = child.wait();
-    assert!(
-        wait_for(Duration::from_secs(15), || pids.iter().all(|p| !alive(*p))),
-        "workers still running 15 s after the coordinator died"
-    );
-}
-
-#[test]
 fn restart_from_checkpoint_finishes_with_undisturbed_parameters() {
     let _g = heavy();
     let clean = tmp_dir("fault-restart-clean");

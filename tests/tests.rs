@@ -4,6 +4,8 @@
 //! - `train`: multi-process training — determinism, world-size equivalence, run-dir contents;
 //! - `resume`: stop and resume continue bit-identically;
 //! - `faults`: dead, stopped and lost processes, restarts, concurrent jobs, non-finite steps;
+//! - `hardening`: PID 1 coordinators, coordinator death, agreed stops on signals, the step
+//!   watchdog, the run-directory lock, corrupt checkpoints;
 //! - `config_errors`: bad configs and arguments fail with messages naming the key;
 //! - `data`: dataset commands on good and broken trees;
 //! - `experiments`: pipeline, evaluation, sweeps, reports;
@@ -17,6 +19,7 @@ mod config_errors;
 mod data;
 mod experiments;
 mod faults;
+mod hardening;
 mod learning;
 mod resume;
 mod train;

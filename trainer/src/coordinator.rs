@@ -70,9 +70,43 @@ pub enum TrainError {
         /// Its log file.
         log: String,
     },
-    /// The run was interrupted by a signal (after the workers checkpointed, when they could).
-    #[error("interrupted by {0}; resume with `momad train --resume <run dir>`")]
-    Interrupted(&'static str),
+    /// The run was interrupted by a signal; the workers agreed on a step and checkpointed it
+    /// (exit code 130 for SIGINT, 143 for SIGTERM).
+    #[error(
+        "interrupted by {signal}{}; resume with `momad train --resume {}`",
+        checkpoint.as_ref().map(|c| format!(": checkpoint {} written", c.display())).unwrap_or_else(|| " before a checkpoint of this launch was written".into()),
+        run_dir.display()
+    )]
+    Interrupted {
+        /// `SIGINT` or `SIGTERM`.
+        signal: &'static str,
+        /// The checkpoint the stop wrote (`None` when stopped before the first step).
+        checkpoint: Option<PathBuf>,
+        /// The run directory.
+        run_dir: PathBuf,
+    },
+    /// No step finished within the step watchdog's limit (`comm.step_timeout_s`).
+    #[error(
+        "no step finished for {timeout_s:.0} s (comm.step_timeout_s): {}",
+        ranks.iter().map(|(rank, step, phase, log)| format!("rank {rank} is {phase} in step {step} (see {log})")).collect::<Vec<_>>().join("; ")
+    )]
+    StepTimeout {
+        /// The limit.
+        timeout_s: f64,
+        /// `(rank, 1-based step, phase, log)` of the ranks that are not waiting for a peer (every
+        /// rank when all are waiting).
+        ranks: Vec<(usize, u64, &'static str, String)>,
+    },
+    /// Another coordinator trains in this run directory.
+    #[error(
+        "run directory {dir} is in use by another `momad train` (pid {pid}); wait for it to end or use another --run-dir"
+    )]
+    Locked {
+        /// The run directory.
+        dir: PathBuf,
+        /// The pid written in its lock file (`?` when unreadable).
+        pid: String,
+    },
     /// Setup failed (run directory, processes, control plane).
     #[error("{0}")]
     Setup(String),
@@ -188,14 +222,121 @@ struct Child {
 enum Attempt {
     Finished(TrainOutcome),
     Failed(TrainError),
-    Interrupted(&'static str),
+    /// Stopped on a signal; `failure` when a worker failed during the stop (never restarted).
+    Interrupted {
+        signal: &'static str,
+        checkpoint: Option<PathBuf>,
+        failure: Option<TrainError>,
+    },
+}
+
+impl TrainError {
+    fn interrupted(
+        signal: &'static str,
+        checkpoint: Option<PathBuf>,
+        failure: Option<TrainError>,
+        run: &RunDir,
+    ) -> Self {
+        match failure {
+            Some(e) => e,
+            None => TrainError::Interrupted {
+                signal,
+                checkpoint,
+                run_dir: run.root().to_path_buf(),
+            },
+        }
+    }
+
+    /// The exit code of a run that ended with this error: 130 / 143 for SIGINT / SIGTERM (the
+    /// shell's convention), else 1.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            TrainError::Interrupted { signal: "SIGINT", .. } => 130,
+            TrainError::Interrupted { .. } => 143,
+            _ => 1,
+        }
+    }
+}
+
+/// The exclusive lock of a run directory (`RUN_DIR/.lock`, holding the owner's pid), released
+/// by the kernel when the coordinator exits, however it exits.
+pub struct RunLock {
+    _file: std::fs::File,
+}
+
+impl RunLock {
+    /// Takes the lock of `run` (creating the directory) or fails naming the pid that holds it.
+    /// Take it before writing anything into the run directory.
+    ///
+    /// # Errors
+    /// [`TrainError::Locked`], or [`TrainError::Setup`] when the lock file cannot be opened.
+    pub fn acquire(run: &RunDir) -> Result<Self, TrainError> {
+        std::fs::create_dir_all(run.root()).map_err(|e| {
+            TrainError::Setup(format!("cannot create run directory {}: {e}", run.root().display()))
+        })?;
+        let path = run.root().join(".lock");
+        let mut file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .read(true)
+            .write(true)
+            .open(&path)
+            .map_err(|e| TrainError::Setup(format!("cannot open {}: {e}", path.display())))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let pid = std::fs::read_to_string(&path)
+                    .ok()
+                    .map(|s| s.trim().to_string())
+                    .filter(|s| !s.is_empty())
+                    .unwrap_or_else(|| "?".into());
+                return Err(TrainError::Locked {
+                    dir: run.root().to_path_buf(),
+                    pid,
+                });
+            }
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(TrainError::Setup(format!("cannot lock {}: {e}", path.display())));
+            }
+        }
+        use std::io::{Seek, SeekFrom};
+        let written = file
+            .set_len(0)
+            .and_then(|()| file.seek(SeekFrom::Start(0)))
+            .and_then(|_| writeln!(file, "{}", std::process::id()));
+        written.map_err(|e| TrainError::Setup(format!("cannot write {}: {e}", path.display())))?;
+        Ok(Self { _file: file })
+    }
+}
+
+/// SIGINT and SIGTERM, caught from the moment a run's runtime exists until it returns (also
+/// between restarts), so a stop is never the signal's default action once workers may run.
+struct StopSignals {
+    int: tokio::signal::unix::Signal,
+    term: tokio::signal::unix::Signal,
+}
+
+impl StopSignals {
+    fn install(rt: &tokio::runtime::Runtime) -> Result<Self, TrainError> {
+        use tokio::signal::unix::{SignalKind, signal};
+        let _enter = rt.enter();
+        let err = |e: std::io::Error| TrainError::Setup(format!("cannot install signal handlers: {e}"));
+        Ok(Self {
+            int: signal(SignalKind::interrupt()).map_err(err)?,
+            term: signal(SignalKind::terminate()).map_err(err)?,
+        })
+    }
 }
 
 /// Trains: launches, supervises, restarts, and returns when all steps are done.
 ///
 /// # Errors
 /// [`TrainError`]: the first failure that could not be recovered.
-pub fn train(resolved: &ResolvedConfig, opts: &TrainOptions) -> Result<TrainOutcome, TrainError> {
+pub fn train(
+    resolved: &ResolvedConfig,
+    opts: &TrainOptions,
+    _lock: &RunLock,
+) -> Result<TrainOutcome, TrainError> {
     let cfg = &resolved.config;
     let run = RunDir::new(&opts.run_dir);
     run.create().map_err(|e| {
@@ -208,6 +349,7 @@ pub fn train(resolved: &ResolvedConfig, opts: &TrainOptions) -> Result<TrainOutc
         .enable_all()
         .build()
         .map_err(|e| TrainError::Setup(format!("cannot start the tokio runtime: {e}")))?;
+    let mut signals = StopSignals::install(&rt)?;
     let mut restarts = 0usize;
     let mut resume = opts.resume;
     loop {
@@ -217,6 +359,7 @@ pub fn train(resolved: &ResolvedConfig, opts: &TrainOptions) -> Result<TrainOutc
             &run,
             Mode::Train { resume },
             restarts,
+            &mut signals,
         ));
         match attempt {
             Attempt::Finished(mut out) => {
@@ -227,7 +370,19 @@ pub fn train(resolved: &ResolvedConfig, opts: &TrainOptions) -> Result<TrainOutc
                 );
                 return Ok(out);
             }
-            Attempt::Interrupted(sig) => return Err(TrainError::Interrupted(sig)),
+            Attempt::Interrupted {
+                signal,
+                checkpoint,
+                failure,
+            } => {
+                // A stop the user asked for is never restarted, even if a worker failed in it.
+                let e = TrainError::interrupted(signal, checkpoint, failure, &run);
+                append_line(
+                    &run.events(),
+                    &serde_json::json!({"event": "interrupted", "time_s": unix_s(), "signal": signal, "error": e.to_string()}),
+                );
+                return Err(e);
+            }
             Attempt::Failed(e) => {
                 append_line(
                     &run.events(),
@@ -269,6 +424,7 @@ pub fn run_eval_workers(
         .enable_all()
         .build()
         .map_err(|e| TrainError::Setup(format!("cannot start the tokio runtime: {e}")))?;
+    let mut signals = StopSignals::install(&rt)?;
     match rt.block_on(run_attempt(
         resolved,
         opts,
@@ -278,10 +434,15 @@ pub fn run_eval_workers(
             frames,
         },
         0,
+        &mut signals,
     )) {
         Attempt::Finished(_) => Ok(()),
         Attempt::Failed(e) => Err(e),
-        Attempt::Interrupted(sig) => Err(TrainError::Interrupted(sig)),
+        Attempt::Interrupted {
+            signal,
+            checkpoint,
+            failure,
+        } => Err(TrainError::interrupted(signal, checkpoint, failure, &run)),
     }
 }
 
@@ -291,6 +452,7 @@ async fn run_attempt(
     run: &RunDir,
     mode: Mode,
     restarts: usize,
+    signals: &mut StopSignals,
 ) -> Attempt {
     let cfg = &resolved.config;
     let world = cfg.train.world_size;
@@ -365,6 +527,7 @@ async fn run_attempt(
         if std::env::var_os("MOMAD_LOG").is_none() {
             cmd.env("MOMAD_LOG", "info");
         }
+        set_parent_death_signal(&mut cmd);
         match cmd.spawn() {
             Ok(proc) => children.push(Child {
                 rank,
@@ -387,11 +550,59 @@ async fn run_attempt(
         &run.events(),
         &serde_json::json!({"event": "spawned", "time_s": unix_s(), "job": job, "pids": pids}),
     );
-    let result = supervise(cfg, opts, run, &port, &mut children, &mode).await;
+    let mut stop_requested = None;
+    let result = supervise(
+        cfg,
+        opts,
+        run,
+        &port,
+        &mut children,
+        &mode,
+        &mut stop_requested,
+        signals,
+    )
+    .await;
+    // A failure while stopping on the user's request is reported, but never restarted.
+    let result = match (stop_requested, result) {
+        (Some((signal, _)), Attempt::Failed(e)) => Attempt::Interrupted {
+            signal,
+            checkpoint: None,
+            failure: Some(e),
+        },
+        (_, r) => r,
+    };
     kill_all(&mut children).await;
     drop(port);
     cleanup(&job);
     result
+}
+
+/// Makes the kernel send SIGTERM to the worker when the coordinator dies (Linux
+/// `PR_SET_PDEATHSIG`; the worker's heartbeat thread then leaves the job and exits at once). The
+/// signal follows the thread that spawned the child: the coordinator spawns from the thread that
+/// runs the whole supervision (a current-thread runtime), which lives as long as the job. A
+/// coordinator already gone when the child starts makes the spawn fail. Elsewhere the workers'
+/// parent-pid poll is the only check.
+fn set_parent_death_signal(cmd: &mut tokio::process::Command) {
+    #[cfg(target_os = "linux")]
+    {
+        let coordinator = std::process::id();
+        // SAFETY: the closure runs between fork and exec and only calls async-signal-safe
+        // functions (prctl, getppid), allocating nothing.
+        unsafe {
+            cmd.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                if libc::getppid() as u32 != coordinator {
+                    return Err(std::io::Error::other("the coordinator exited"));
+                }
+                Ok(())
+            });
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = cmd;
 }
 
 async fn kill_all(children: &mut [Child]) {
@@ -421,7 +632,7 @@ fn exit_cause(status: &std::process::ExitStatus) -> String {
     }
 }
 
-#[allow(clippy::too_many_lines)]
+#[allow(clippy::too_many_lines, clippy::too_many_arguments)]
 async fn supervise(
     cfg: &crate::config::JobConfig,
     opts: &TrainOptions,
@@ -429,8 +640,9 @@ async fn supervise(
     port: &CoordinatorPort,
     children: &mut [Child],
     mode: &Mode,
+    stop_requested: &mut Option<(&'static str, Instant)>,
+    signals: &mut StopSignals,
 ) -> Attempt {
-    use tokio::signal::unix::{SignalKind, signal};
     let world = children.len();
     let eval_frames = match mode {
         Mode::Eval { frames, .. } => Some(*frames),
@@ -454,13 +666,9 @@ async fn supervise(
     let mut start_step = 0u64;
     let mut skipped = 0u64;
     let mut last_ckpt: Option<PathBuf> = None;
-    let mut stop_requested: Option<(&'static str, Instant)> = None;
-    let (Ok(mut sigint), Ok(mut sigterm)) = (
-        signal(SignalKind::interrupt()),
-        signal(SignalKind::terminate()),
-    ) else {
-        return Attempt::Failed(TrainError::Setup("cannot install signal handlers".into()));
-    };
+    let mut phase_of = vec![momad_worker::control::Phase::Compute; world];
+    let mut last_progress = Instant::now();
+    let mut step_times: std::collections::VecDeque<f64> = std::collections::VecDeque::new();
     let bar = if opts.progress {
         let b = indicatif::ProgressBar::new(total);
         b.set_style(
@@ -480,8 +688,8 @@ async fn supervise(
     loop {
         tokio::select! {
             _ = tick.tick() => {}
-            _ = sigint.recv() => { let _ = port.send(Command::Stop); stop_requested.get_or_insert(("SIGINT", Instant::now())); }
-            _ = sigterm.recv() => { let _ = port.send(Command::Stop); stop_requested.get_or_insert(("SIGTERM", Instant::now())); }
+            _ = signals.int.recv() => request_stop(port, stop_requested, "SIGINT", bar.as_ref()),
+            _ = signals.term.recv() => request_stop(port, stop_requested, "SIGTERM", bar.as_ref()),
         }
         while let Some(ev) = port.try_recv() {
             match ev {
@@ -495,14 +703,31 @@ async fn supervise(
                     start_step = s;
                     step_of[rank] = s;
                 }
-                WorkerEvent::Heartbeat { rank, step } if rank < world => {
+                WorkerEvent::Heartbeat { rank, step, phase } if rank < world => {
                     last_seen[rank] = Instant::now();
                     step_of[rank] = step_of[rank].max(step);
+                    phase_of[rank] = phase;
+                }
+                WorkerEvent::Warning { rank, message } => {
+                    if let Some(b) = &bar {
+                        b.suspend(|| eprintln!("momad: warning (rank {rank}): {message}"));
+                    } else {
+                        eprintln!("momad: warning (rank {rank}): {message}");
+                    }
+                    append_line(
+                        &run.events(),
+                        &serde_json::json!({"event": "warning", "time_s": unix_s(), "rank": rank, "message": message}),
+                    );
                 }
                 WorkerEvent::Step { rank, report } if rank < world => {
                     last_seen[rank] = Instant::now();
                     step_of[rank] = report.step + 1;
+                    last_progress = Instant::now();
                     if rank == 0 {
+                        step_times.push_back(report.timings.step_ms / 1e3);
+                        if step_times.len() > 200 {
+                            step_times.pop_front();
+                        }
                         if report.skipped {
                             skipped += 1;
                         }
@@ -527,7 +752,10 @@ async fn supervise(
                         }
                     }
                 }
-                WorkerEvent::Checkpoint { dir, .. } => last_ckpt = Some(PathBuf::from(dir)),
+                WorkerEvent::Checkpoint { dir, .. } => {
+                    last_ckpt = Some(PathBuf::from(dir));
+                    last_progress = Instant::now();
+                }
                 WorkerEvent::Progress { rank, done: d, .. } if rank < world => {
                     last_seen[rank] = Instant::now();
                     frames_done[rank] = d;
@@ -565,11 +793,19 @@ async fn supervise(
             }
         }
         if !started && ready.iter().all(|r| *r) {
-            if let Err(e) = port.send(Command::Start) {
+            // A stop that came while workers were starting may have reached none of them (they
+            // subscribe late): repeat it instead of starting.
+            let cmd = if stop_requested.is_some() {
+                Command::Stop
+            } else {
+                Command::Start
+            };
+            if let Err(e) = port.send(cmd) {
                 return Attempt::Failed(TrainError::Setup(e.to_string()));
             }
             started = true;
             last_step_time = Instant::now();
+            last_progress = Instant::now();
             if let Some(b) = &bar {
                 b.set_position(start_step);
                 b.reset_eta();
@@ -619,13 +855,20 @@ async fn supervise(
             }
         }
         if children.iter().all(|c| c.exited.is_some()) {
-            if let Some((sig, _)) = stop_requested {
+            let hashes: Vec<u64> = done.iter().flatten().copied().collect();
+            // A stop that arrived after the last step changes nothing: the run finished.
+            if let Some((signal, _)) = *stop_requested
+                && hashes.len() < world
+            {
                 if let Some(b) = &bar {
                     b.abandon();
                 }
-                return Attempt::Interrupted(sig);
+                return Attempt::Interrupted {
+                    signal,
+                    checkpoint: last_ckpt,
+                    failure: None,
+                };
             }
-            let hashes: Vec<u64> = done.iter().flatten().copied().collect();
             if let Some(b) = &bar {
                 b.finish();
             }
@@ -668,6 +911,39 @@ async fn supervise(
                 });
             }
         } else {
+            let median = median_s(&step_times);
+            let step_timeout = cfg.comm.step_timeout(median);
+            if eval_frames.is_none()
+                && done.iter().any(Option::is_none)
+                && last_progress.elapsed().as_secs_f64() > step_timeout
+            {
+                if let Some(b) = &bar {
+                    b.abandon();
+                }
+                let pending: Vec<usize> = (0..world)
+                    .filter(|&r| done[r].is_none() && children[r].exited.is_none())
+                    .collect();
+                let busy: Vec<usize> = pending
+                    .iter()
+                    .copied()
+                    .filter(|&r| phase_of[r] != momad_worker::control::Phase::Collective)
+                    .collect();
+                let named = if busy.is_empty() { pending } else { busy };
+                return Attempt::Failed(TrainError::StepTimeout {
+                    timeout_s: step_timeout,
+                    ranks: named
+                        .into_iter()
+                        .map(|r| {
+                            (
+                                r,
+                                step_of[r] + 1,
+                                phase_of[r].describe(),
+                                run.rank_log(r).display().to_string(),
+                            )
+                        })
+                        .collect(),
+                });
+            }
             for rank in 0..world {
                 if children[rank].exited.is_none()
                     && done[rank].is_none()
@@ -684,12 +960,50 @@ async fn supervise(
                 }
             }
         }
-        if let Some((sig, at)) = stop_requested
+        if let Some((signal, at)) = *stop_requested
             && at.elapsed() > Duration::from_secs_f64(cfg.comm.collective_timeout_s + 30.0)
         {
-            return Attempt::Interrupted(sig);
+            return Attempt::Interrupted {
+                signal,
+                checkpoint: None,
+                failure: Some(TrainError::Setup(format!(
+                    "interrupted by {signal}, but the workers did not stop within {:.0} s; they were killed without a stop checkpoint",
+                    at.elapsed().as_secs_f64()
+                ))),
+            };
         }
     }
+}
+
+/// Forwards a stop request to the workers (once; they agree on the step in the all-reduce).
+fn request_stop(
+    port: &CoordinatorPort,
+    stop_requested: &mut Option<(&'static str, Instant)>,
+    signal: &'static str,
+    bar: Option<&indicatif::ProgressBar>,
+) {
+    if stop_requested.is_some() {
+        return;
+    }
+    *stop_requested = Some((signal, Instant::now()));
+    let msg = format!("momad: {signal}: stopping after the current step with a checkpoint");
+    match bar {
+        Some(b) => b.suspend(|| eprintln!("{msg}")),
+        None => eprintln!("{msg}"),
+    }
+    if let Err(e) = port.send(Command::Stop) {
+        eprintln!("momad: cannot send the stop command: {e}");
+    }
+}
+
+/// Median of the recent step times (s), `None` before the first.
+fn median_s(times: &std::collections::VecDeque<f64>) -> Option<f64> {
+    if times.is_empty() {
+        return None;
+    }
+    let mut v: Vec<f64> = times.iter().copied().collect();
+    v.sort_by(f64::total_cmp);
+    Some(v[v.len() / 2])
 }
 
 fn record_step(run: &RunDir, r: &StepReport, samples_per_s: f64) {

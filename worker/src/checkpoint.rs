@@ -4,8 +4,8 @@
 //!
 //! Layout of `<run>/checkpoints/step-000050/`: `model.safetensors`, `optimizer-backbone.bin`,
 //! `optimizer-rest.bin`, `state.json`, `slots/slot-00003.json` (one per global slot). A folder
-//! that exists under its final name is complete; `.tmp-*` folders are leftovers of an interrupted
-//! write and are ignored (and removed by the next checkpoint).
+//! that exists under its final name is complete; `.tmp-step-NNNNNN-<job>` folders are leftovers of an
+//! interrupted write and are ignored (and removed when the next checkpoint begins).
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -65,9 +65,10 @@ pub fn checkpoints_dir(run: &Path) -> PathBuf {
     run.join("checkpoints")
 }
 
-/// The temporary folder a checkpoint of `step` is written into before it is renamed.
-pub fn tmp_dir(run: &Path, step: u64) -> PathBuf {
-    checkpoints_dir(run).join(format!(".tmp-{}", step_dir_name(step)))
+/// The temporary folder job `job` writes the checkpoint of `step` into before it renames it
+/// (the job id keeps two writers apart even if the run-directory lock were bypassed).
+pub fn tmp_dir(run: &Path, step: u64, job: &str) -> PathBuf {
+    checkpoints_dir(run).join(format!(".tmp-{}-{job}", step_dir_name(step)))
 }
 
 /// Complete checkpoints of a run, oldest first, as `(step, folder)`.
@@ -94,15 +95,23 @@ pub fn latest(run: &Path) -> Option<(u64, PathBuf)> {
     list(run).pop()
 }
 
-/// Prepares an empty temporary folder for the checkpoint of `step` (removing a leftover one).
+/// Prepares an empty temporary folder for job `job`'s checkpoint of `step`, after removing every
+/// `.tmp-*` leftover of interrupted writes (the run directory is locked by one coordinator, so
+/// none of them is being written).
 ///
 /// # Errors
-/// When the folder cannot be created.
-pub fn begin(run: &Path, step: u64) -> Result<PathBuf, CheckpointError> {
-    let tmp = tmp_dir(run, step);
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+/// When a leftover cannot be removed or the folder cannot be created.
+pub fn begin(run: &Path, step: u64, job: &str) -> Result<PathBuf, CheckpointError> {
+    let dir = checkpoints_dir(run);
+    if let Ok(rd) = std::fs::read_dir(&dir) {
+        for e in rd.flatten() {
+            if e.file_name().to_string_lossy().starts_with(".tmp-") {
+                let p = e.path();
+                std::fs::remove_dir_all(&p).map_err(io(&p))?;
+            }
+        }
     }
+    let tmp = tmp_dir(run, step, job);
     std::fs::create_dir_all(tmp.join("slots")).map_err(io(&tmp))?;
     Ok(tmp)
 }
@@ -126,8 +135,8 @@ fn sync_dir(dir: &Path) -> Result<(), CheckpointError> {
 ///
 /// # Errors
 /// When a sync or the rename fails (the previous checkpoints are left as they were).
-pub fn finish(run: &Path, step: u64, keep: usize) -> Result<PathBuf, CheckpointError> {
-    let tmp = tmp_dir(run, step);
+pub fn finish(run: &Path, step: u64, job: &str, keep: usize) -> Result<PathBuf, CheckpointError> {
+    let tmp = tmp_dir(run, step, job);
     sync_dir(&tmp.join("slots"))?;
     sync_dir(&tmp)?;
     let dst = checkpoints_dir(run).join(step_dir_name(step));
@@ -476,19 +485,37 @@ mod tests {
     fn atomic_finish_and_keep_last_k() {
         let run = tmp("keep");
         for step in [10, 20, 30] {
-            let t = begin(&run, step).unwrap();
+            let t = begin(&run, step, "j1").unwrap();
             write_json(&t.join("state.json"), &step).unwrap();
             write_json(&slot_file(&t, 0), &"slot").unwrap();
-            finish(&run, step, 2).unwrap();
+            finish(&run, step, "j1", 2).unwrap();
         }
         let steps: Vec<u64> = list(&run).into_iter().map(|(s, _)| s).collect();
         assert_eq!(steps, vec![20, 30]);
         // An interrupted write (tmp folder only) is not a checkpoint.
-        let t = begin(&run, 40).unwrap();
+        let t = begin(&run, 40, "j1").unwrap();
         write_json(&t.join("state.json"), &40u64).unwrap();
         assert_eq!(latest(&run).map(|(s, _)| s), Some(30));
         let (_, dir) = latest(&run).unwrap();
         let v: u64 = read_json(&dir.join("state.json")).unwrap();
         assert_eq!(v, 30);
+    }
+
+    #[test]
+    fn temp_folders_carry_the_job_and_leftovers_are_swept_when_a_checkpoint_begins() {
+        let run = tmp("sweep");
+        let stale = begin(&run, 40, "jold").unwrap();
+        write_json(&stale.join("state.json"), &40u64).unwrap();
+        assert!(stale.ends_with(".tmp-step-000040-jold"), "{}", stale.display());
+        let other_step = tmp_dir(&run, 10, "jolder");
+        std::fs::create_dir_all(&other_step).unwrap();
+        let t = begin(&run, 40, "jnew").unwrap();
+        assert_ne!(t, stale);
+        assert!(t.ends_with(".tmp-step-000040-jnew"));
+        assert!(!stale.exists() && !other_step.exists(), "leftovers were not swept");
+        assert!(t.join("slots").is_dir());
+        write_json(&t.join("state.json"), &40u64).unwrap();
+        finish(&run, 40, "jnew", 3).unwrap();
+        assert_eq!(latest(&run).map(|(s, _)| s), Some(40));
     }
 }

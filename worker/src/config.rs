@@ -175,6 +175,20 @@ pub struct CommConfig {
     pub heartbeat_timeout_s: f64,
     /// Workers must report ready within this long after launch (s).
     pub startup_timeout_s: f64,
+    /// Step watchdog: the job fails, naming the rank that is not waiting for its peers, when no
+    /// step finishes for this long (s). 0 = automatic: `max(60 s, 20 × the median step time)`,
+    /// and 600 s until the first step of a launch has finished.
+    pub step_timeout_s: f64,
+}
+
+impl CommConfig {
+    /// The step watchdog's limit given the median step time so far (`None` before any step).
+    pub fn step_timeout(&self, median_step_s: Option<f64>) -> f64 {
+        if self.step_timeout_s > 0.0 {
+            return self.step_timeout_s;
+        }
+        median_step_s.map_or(600.0, |m| (20.0 * m).max(60.0))
+    }
 }
 
 impl Default for CommConfig {
@@ -184,6 +198,7 @@ impl Default for CommConfig {
             heartbeat_interval_s: 0.5,
             heartbeat_timeout_s: 10.0,
             startup_timeout_s: 600.0,
+            step_timeout_s: 0.0,
         }
     }
 }
@@ -203,6 +218,13 @@ impl CommConfig {
             if !(v > 0.0 && v.is_finite()) {
                 return Err(ConfigValueError::new(key, "must be > 0 seconds", v));
             }
+        }
+        if !(self.step_timeout_s >= 0.0 && self.step_timeout_s.is_finite()) {
+            return Err(ConfigValueError::new(
+                "comm.step_timeout_s",
+                "must be >= 0 seconds (0 = automatic)",
+                self.step_timeout_s,
+            ));
         }
         if self.heartbeat_timeout_s <= self.heartbeat_interval_s * 2.0 {
             return Err(ConfigValueError::new(

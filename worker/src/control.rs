@@ -9,7 +9,7 @@
 //! before it spawns the workers, so nothing a worker sends is lost.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -120,6 +120,17 @@ pub enum WorkerEvent {
         rank: usize,
         /// Step the worker is in.
         step: u64,
+        /// What the main thread is doing in that step.
+        #[serde(default)]
+        phase: Phase,
+    },
+    /// Something the user should see that does not stop the run (e.g. a checkpoint that could
+    /// not be loaded and was skipped); rank 0 sends it, the coordinator prints it.
+    Warning {
+        /// Rank.
+        rank: usize,
+        /// The warning, as a sentence.
+        message: String,
     },
     /// A finished step (rank 0 sends the loss terms; every rank sends its timings).
     Step {
@@ -164,13 +175,48 @@ pub enum WorkerEvent {
     },
 }
 
+/// What a worker's main thread is doing, as its heartbeat reports it: the coordinator's step
+/// watchdog names the ranks that are not waiting in a collective when a step takes too long.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u8)]
+pub enum Phase {
+    /// Loading, forward, backward, optimiser: the rank's own work.
+    #[default]
+    Compute = 0,
+    /// Waiting for the other ranks (all-reduce, barrier, parameter check).
+    Collective = 1,
+    /// Writing its part of a checkpoint.
+    Checkpoint = 2,
+}
+
+impl Phase {
+    fn from_u8(v: u8) -> Self {
+        match v {
+            1 => Phase::Collective,
+            2 => Phase::Checkpoint,
+            _ => Phase::Compute,
+        }
+    }
+
+    /// A few words for messages.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Phase::Compute => "computing",
+            Phase::Collective => "waiting in a collective",
+            Phase::Checkpoint => "writing a checkpoint",
+        }
+    }
+}
+
 /// Messages from the coordinator to workers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Command {
     /// Every rank is ready: begin stepping.
     Start,
-    /// Finish the current step, write a checkpoint and exit.
+    /// Stop at a step boundary agreed by all ranks (the request travels in the all-reduce),
+    /// write a checkpoint and exit.
     Stop,
 }
 
@@ -450,21 +496,45 @@ impl WorkerPort {
 }
 
 /// The heartbeat thread of a worker: sends `Heartbeat` every `interval` from its own iceoryx2
-/// node, and watches the coordinator (the parent process). When the parent is gone it sets
-/// [`Heartbeat::coordinator_gone`]; if the main thread has not exited `grace` later (it may be stuck
-/// in a long step or a collective), the process exits with status 3.
+/// node, and watches the coordinator (the parent process).
+///
+/// - The coordinator's death is seen at once: the coordinator spawns workers with
+///   `PR_SET_PDEATHSIG = SIGTERM` (Linux), and the parent pid changing is the portable fallback
+///   (polled every 20 ms). A coordinator that is PID 1 (a container without `--init`) is a normal
+///   parent. The worker then leaves the job ([`leave_job`](crate::collective::leave_job): the last
+///   rank out removes the job's shared-memory files) and exits with status 3, wherever its main
+///   thread is.
+/// - A SIGTERM while the coordinator is alive (a user's `kill`) exits with status 143, as the
+///   default action would.
+/// - Heartbeats that cannot be sent (the coordinator stopped reading) set
+///   [`Heartbeat::coordinator_gone`]; if that lasts `grace`, the process exits with status 3.
 pub struct Heartbeat {
     stop: Arc<AtomicBool>,
     gone: Arc<AtomicBool>,
     step: Arc<AtomicU64>,
+    phase: Arc<AtomicU8>,
     handle: Option<JoinHandle<()>>,
 }
 
+/// The SIGTERM flag of a worker process, registered before it creates any shared resource.
+///
+/// # Errors
+/// When the handler cannot be installed.
+pub fn register_sigterm() -> std::io::Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, flag.clone())?;
+    Ok(flag)
+}
+
+/// Exit status of a worker whose coordinator disappeared.
+pub const EXIT_COORDINATOR_GONE: i32 = 3;
+
 impl Heartbeat {
-    /// Starts the thread.
+    /// Starts the thread. `sigterm` is the flag from [`register_sigterm`].
     ///
     /// # Errors
     /// When its node or publisher cannot be created.
+    #[allow(clippy::too_many_arguments)]
     pub fn start(
         config: &Config,
         job: &str,
@@ -472,13 +542,15 @@ impl Heartbeat {
         rank: usize,
         interval: Duration,
         grace: Duration,
+        sigterm: Arc<AtomicBool>,
     ) -> Result<Self, ControlError> {
         let stop = Arc::new(AtomicBool::new(false));
         let gone = Arc::new(AtomicBool::new(false));
         let step = Arc::new(AtomicU64::new(0));
+        let phase = Arc::new(AtomicU8::new(Phase::Compute as u8));
         let parent = parent_pid();
         let (config, job_s) = (config.clone(), job.to_string());
-        let (stop2, gone2, step2) = (stop.clone(), gone.clone(), step.clone());
+        let (stop2, gone2, step2, phase2) = (stop.clone(), gone.clone(), step.clone(), phase.clone());
         let (tx, rx) = std::sync::mpsc::channel::<Result<(), ControlError>>();
         let handle = std::thread::Builder::new()
             .name(format!("momad-heartbeat-{rank}"))
@@ -499,23 +571,34 @@ impl Heartbeat {
                         return;
                     }
                 };
-                let mut gone_since: Option<Instant> = None;
+                let watch = ParentWatch {
+                    parent,
+                    sigterm,
+                    job: job_s.clone(),
+                    rank,
+                    world,
+                };
+                let mut unsent_since: Option<Instant> = None;
                 while !stop2.load(Ordering::Relaxed) {
+                    watch.check();
                     let ev = WorkerEvent::Heartbeat {
                         rank,
                         step: step2.load(Ordering::Relaxed),
+                        phase: Phase::from_u8(phase2.load(Ordering::Relaxed)),
                     };
-                    let parent_alive = parent_pid() == parent && parent != 1;
-                    if !parent_alive || send_json(&p, &job_s, "a heartbeat", &ev).is_err() {
+                    if send_json(&p, &job_s, "a heartbeat", &ev).is_err() {
                         gone2.store(true, Ordering::Relaxed);
-                        let since = *gone_since.get_or_insert_with(Instant::now);
+                        let since = *unsent_since.get_or_insert_with(Instant::now);
                         if since.elapsed() > grace {
-                            tracing::error!(rank, "the coordinator is gone; exiting");
-                            std::process::exit(3);
+                            tracing::error!(rank, "the coordinator stopped reading heartbeats; exiting");
+                            std::process::exit(EXIT_COORDINATOR_GONE);
                         }
+                    } else {
+                        unsent_since = None;
                     }
                     let t = Instant::now();
                     while t.elapsed() < interval && !stop2.load(Ordering::Relaxed) {
+                        watch.check();
                         std::thread::sleep(Duration::from_millis(20).min(interval));
                     }
                 }
@@ -526,6 +609,7 @@ impl Heartbeat {
                 stop,
                 gone,
                 step,
+                phase,
                 handle: Some(handle),
             }),
             Ok(Err(e)) => Err(e),
@@ -538,9 +622,50 @@ impl Heartbeat {
         self.step.store(step, Ordering::Relaxed);
     }
 
-    /// Whether the coordinator disappeared.
+    /// Tells the thread what the main thread is doing.
+    pub fn set_phase(&self, phase: Phase) {
+        self.phase.store(phase as u8, Ordering::Relaxed);
+    }
+
+    /// Whether the coordinator stopped reading.
     pub fn coordinator_gone(&self) -> bool {
         self.gone.load(Ordering::Relaxed)
+    }
+}
+
+/// The coordinator-death check of the heartbeat thread.
+struct ParentWatch {
+    parent: u32,
+    sigterm: Arc<AtomicBool>,
+    job: String,
+    rank: usize,
+    world: usize,
+}
+
+impl ParentWatch {
+    /// Exits the process when the coordinator died or a SIGTERM arrived.
+    fn check(&self) {
+        let term = self.sigterm.load(Ordering::Relaxed);
+        if !term && parent_pid() == self.parent {
+            return;
+        }
+        // The kernel reparents before it sends the parent-death signal; a SIGTERM with the
+        // parent still there is a user's.
+        let t = Instant::now();
+        while parent_pid() == self.parent && t.elapsed() < Duration::from_millis(100) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if parent_pid() == self.parent {
+            tracing::error!(rank = self.rank, "terminated by SIGTERM");
+            std::process::exit(128 + 15);
+        }
+        tracing::error!(rank = self.rank, "the coordinator is gone; leaving the job and exiting");
+        match crate::collective::leave_job(&self.job, self.rank, self.world) {
+            Ok(true) => tracing::info!(rank = self.rank, "last rank out: removed the job's shared-memory files"),
+            Ok(false) => {}
+            Err(e) => tracing::warn!(rank = self.rank, "could not leave the job cleanly: {e}"),
+        }
+        std::process::exit(EXIT_COORDINATOR_GONE);
     }
 }
 

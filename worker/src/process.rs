@@ -1,7 +1,7 @@
 //! The worker process (`momad worker …`, started by the coordinator): reads its inputs from the
 //! run directory, builds the model replica, joins the control plane and the collective, and runs
 //! the step loop. Exit codes: 0 finished or stopped, 1 failed (reported to the coordinator),
-//! 3 the coordinator disappeared.
+//! 3 the coordinator disappeared, 143 terminated by a user's SIGTERM.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -60,6 +60,14 @@ fn injected_faults() -> Vec<(u64, usize)> {
                 .collect()
         })
         .unwrap_or_default()
+}
+
+/// Test hook: `MOMAD_INJECT_HANG="step:rank"` (1-based step) makes that rank's main thread hang
+/// inside that step (the heartbeat thread keeps running), for the coordinator's step watchdog.
+fn injected_hang() -> Option<(u64, usize)> {
+    let v = std::env::var("MOMAD_INJECT_HANG").ok()?;
+    let (s, r) = v.split_once(':')?;
+    Some((s.trim().parse::<u64>().ok()?.checked_sub(1)?, r.trim().parse().ok()?))
 }
 
 /// Builds the model replica exactly as every rank does (seeded, deterministic parameter ids):
@@ -127,6 +135,11 @@ pub(crate) fn open_control(
     heartbeat_interval_s: f64,
 ) -> Option<(WorkerPort, Heartbeat)> {
     let rank = args.rank;
+    // Before any shared resource exists: a SIGTERM (the coordinator's death signal) must find
+    // the handler that leaves the job cleanly.
+    let sigterm = crate::control::register_sigterm()
+        .map_err(|e| tracing::error!(rank, "cannot install the SIGTERM handler: {e}"))
+        .ok()?;
     let iox = job_config(Path::new(DEFAULT_RUNTIME_DIR), &args.job_id)
         .map_err(|e| tracing::error!(rank, "iceoryx2 config: {e}"))
         .ok()?;
@@ -140,6 +153,7 @@ pub(crate) fn open_control(
         rank,
         Duration::from_secs_f64(heartbeat_interval_s),
         Duration::from_secs(5),
+        sigterm,
     ) {
         Ok(heartbeat) => Some((port, heartbeat)),
         Err(e) => {
@@ -214,6 +228,8 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
         resume: args.resume,
         inject_nonfinite: injected_faults(),
         stop_after: args.stop_after,
+        job_id: args.job_id.clone(),
+        inject_hang: injected_hang(),
     };
     let job = args.job_id.clone();
     let world = args.world_size;

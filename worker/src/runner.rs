@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::checkpoint::{self, MissingParams};
 use crate::collective::Collective;
 use crate::config::{CommConfig, TrainConfig};
-use crate::control::{Command, Heartbeat, StepReport, StepTimings, WorkerEvent, WorkerPort};
+use crate::control::{Command, Heartbeat, Phase, StepReport, StepTimings, WorkerEvent, WorkerPort};
 use crate::optim::{GroupedAdamW, clip_global_norm, learning_rate};
 use crate::params::{ParamLayout, params_hash};
 use crate::plan::ShardPlan;
@@ -86,14 +86,25 @@ pub struct WorkerContext<'a> {
     pub inject_nonfinite: Vec<(u64, usize)>,
     /// Stop (with a checkpoint) once this many steps are done, before `train.steps`.
     pub stop_after: Option<u64>,
+    /// iceoryx2 job id of this launch (names the checkpoint's temporary folder).
+    pub job_id: String,
+    /// Test hook: `(step, rank)` where the main thread hangs inside the step, for the
+    /// coordinator's step watchdog.
+    pub inject_hang: Option<(u64, usize)>,
 }
 
 /// Most named loss terms a workload may report per step.
 pub const MAX_TERMS: usize = 128;
 
 /// Number of floats after the gradients in the collective buffer: loss total, [`MAX_TERMS`]
-/// term slots, one non-finite flag per rank.
+/// term slots, one non-finite flag per rank, and the stop flag (non-zero when any rank received
+/// a stop command before this step's all-reduce, so every rank stops after the same step).
 pub fn tail_len(world: usize) -> usize {
+    1 + MAX_TERMS + world + 1
+}
+
+/// Index of the stop flag in the tail.
+fn stop_slot(world: usize) -> usize {
     1 + MAX_TERMS + world
 }
 
@@ -129,54 +140,8 @@ pub fn run<W: Workload, C: Collective>(
         seed: cfg.seed,
     };
     if ctx.resume {
-        if let Some((step, dir)) = checkpoint::latest(&ctx.run_dir) {
-            let saved: RunState = checkpoint::read_json(&dir.join("state.json"))
-                .map_err(|e| fail(step, e.to_string()))?;
-            if saved.world_size * saved.batch != world * ctx.plan.batch {
-                return Err(fail(
-                    step,
-                    format!(
-                        "checkpoint {} was written by {}×{} slots but this run has {}×{}",
-                        dir.display(),
-                        saved.world_size,
-                        saved.batch,
-                        world,
-                        ctx.plan.batch
-                    ),
-                ));
-            }
-            let (m, _) = checkpoint::load_weights(
-                model,
-                &dir.join("model.safetensors"),
-                MissingParams::Error,
-            )
-            .map_err(|e| fail(step, e.to_string()))?;
-            model = m;
-            let a = std::fs::read(dir.join("optimizer-backbone.bin"))
-                .map_err(|e| fail(step, format!("{}: {e}", dir.display())))?;
-            let b = std::fs::read(dir.join("optimizer-rest.bin"))
-                .map_err(|e| fail(step, format!("{}: {e}", dir.display())))?;
-            optim = optim.load_bytes(a, b).map_err(|e| {
-                fail(
-                    step,
-                    format!("checkpoint {}: optimizer state: {e}", dir.display()),
-                )
-            })?;
-            sampler
-                .restore(saved.stream.clone())
-                .map_err(|e| fail(step, e.to_string()))?;
-            workload.load_slots(&dir).map_err(|e| fail(step, e))?;
-            let h = params_hash(&model);
-            if h != saved.params_hash {
-                return Err(fail(
-                    step,
-                    format!(
-                        "checkpoint {}: parameters do not match their recorded hash",
-                        dir.display()
-                    ),
-                ));
-            }
-            state = saved;
+        if let Some(resumed) = resume(ctx, workload, &model, &mut sampler, port)? {
+            (model, optim, state) = resumed;
         }
     } else if let Some(init) = &cfg.init_from {
         let file = resolve_init(init).map_err(|e| fail(0, e))?;
@@ -215,18 +180,22 @@ pub fn run<W: Workload, C: Collective>(
     let samples_per_step = world * ctx.plan.batch;
     let mut flat = vec![0.0f32; layout.total()];
     let end = ctx.stop_after.map_or(cfg.steps, |s| s.min(cfg.steps));
+    let mut stop_requested = false;
     while state.step < end {
         let step = state.step;
         heartbeat.set_step(step);
-        match port.try_recv() {
-            Some(Command::Stop) => {
-                write_checkpoint(ctx, &mut coll, workload, &model, &optim, &state)?;
-                return Err(WorkerFailure::Stopped(step));
-            }
-            Some(Command::Start) | None => {}
+        heartbeat.set_phase(Phase::Compute);
+        while let Some(c) = port.try_recv() {
+            stop_requested |= c == Command::Stop;
         }
         if heartbeat.coordinator_gone() {
             return Err(WorkerFailure::CoordinatorGone);
+        }
+        if ctx.inject_hang == Some((step, rank)) {
+            tracing::warn!(rank, step = step + 1, "test hook: hanging inside the step");
+            loop {
+                std::thread::sleep(Duration::from_secs(3600));
+            }
         }
         let t_step = Instant::now();
         let frames = sampler.next_step();
@@ -268,9 +237,11 @@ pub fn run<W: Workload, C: Collective>(
             for r in 0..world {
                 t[1 + n_terms + r] = if r == rank && local_bad { 1.0 } else { 0.0 };
             }
+            t[stop_slot(world)] = f32::from(u8::from(stop_requested));
         }
         let flatten_ms = t_flat.elapsed().as_secs_f64() * 1e3;
         let t_ar = Instant::now();
+        heartbeat.set_phase(Phase::Collective);
         let reduced = coll
             .all_reduce(step, 1.0)
             .map_err(|e| fail(step, e.to_string()))?;
@@ -283,6 +254,8 @@ pub fn run<W: Workload, C: Collective>(
             .map_err(|e| fail(step, e.to_string()))?;
         drop(reduced);
         let allreduce_ms = t_ar.elapsed().as_secs_f64() * 1e3;
+        heartbeat.set_phase(Phase::Compute);
+        let stop_agreed = tail_vals[stop_slot(world)] != 0.0;
         let t_opt = Instant::now();
         let bad_ranks: Vec<usize> = (0..world)
             .filter(|r| tail_vals[1 + n_terms + r] != 0.0)
@@ -341,11 +314,14 @@ pub fn run<W: Workload, C: Collective>(
         port.send(&WorkerEvent::Step { rank, report })
             .map_err(|e| fail(step, e.to_string()))?;
         if cfg.param_hash_every > 0 && state.step % cfg.param_hash_every == 0 {
+            heartbeat.set_phase(Phase::Collective);
             coll.verify_identical_u64(step, params_hash(&model))
                 .map_err(|e| fail(step, format!("parameter check: {e}")))?;
         }
         let last = state.step == end;
-        if last || (cfg.checkpoint_every > 0 && state.step % cfg.checkpoint_every == 0) {
+        let periodic = cfg.checkpoint_every > 0 && state.step % cfg.checkpoint_every == 0;
+        if last || periodic || stop_agreed {
+            heartbeat.set_phase(Phase::Checkpoint);
             state.params_hash = params_hash(&model);
             let dir = write_checkpoint(ctx, &mut coll, workload, &model, &optim, &state)?;
             if rank == 0 {
@@ -356,6 +332,9 @@ pub fn run<W: Workload, C: Collective>(
                 .map_err(|e| fail(step, e.to_string()))?;
             }
         }
+        if stop_agreed && !last {
+            return Err(WorkerFailure::Stopped(state.step));
+        }
     }
     let h = params_hash(&model);
     port.send(&WorkerEvent::Done {
@@ -365,6 +344,104 @@ pub fn run<W: Workload, C: Collective>(
     })
     .map_err(|e| fail(state.step, e.to_string()))?;
     Ok(h)
+}
+
+/// Loads the newest usable checkpoint of the run: a checkpoint that cannot be read (a truncated
+/// weights file, a missing optimiser file, a hash mismatch) is skipped with a warning naming the
+/// file, and the next older one is tried. `Ok(None)` when the run has no checkpoint yet.
+///
+/// # Errors
+/// A checkpoint of another global batch (a config error, not damage), or no usable checkpoint
+/// while some exist.
+#[allow(clippy::type_complexity)]
+fn resume<W: Workload>(
+    ctx: &WorkerContext<'_>,
+    workload: &mut W,
+    model: &W::Model,
+    sampler: &mut StreamSampler,
+    port: &WorkerPort,
+) -> Result<Option<(W::Model, GroupedAdamW, RunState)>, WorkerFailure> {
+    let world = ctx.plan.world_size;
+    let candidates = checkpoint::list(&ctx.run_dir);
+    if candidates.is_empty() {
+        return Ok(None);
+    }
+    let prefixes = workload.backbone_prefixes();
+    let mut skipped = Vec::new();
+    for (step, dir) in candidates.into_iter().rev() {
+        let saved: Result<RunState, String> =
+            checkpoint::read_json(&dir.join("state.json")).map_err(|e| e.to_string());
+        if let Ok(saved) = &saved
+            && saved.world_size * saved.batch != world * ctx.plan.batch
+        {
+            return Err(fail(
+                step,
+                format!(
+                    "checkpoint {} was written by {}×{} slots but this run has {}×{}",
+                    dir.display(),
+                    saved.world_size,
+                    saved.batch,
+                    world,
+                    ctx.plan.batch
+                ),
+            ));
+        }
+        let loaded = saved.and_then(|saved| {
+            let (m, _) = checkpoint::load_weights(
+                model.clone(),
+                &dir.join("model.safetensors"),
+                MissingParams::Error,
+            )
+            .map_err(|e| e.to_string())?;
+            let read = |name: &str| {
+                let p = dir.join(name);
+                std::fs::read(&p).map_err(|e| format!("checkpoint {}: {e}", p.display()))
+            };
+            let (a, b) = (read("optimizer-backbone.bin")?, read("optimizer-rest.bin")?);
+            let o = GroupedAdamW::new(ctx.train, &prefixes).load_bytes(a, b).map_err(|e| {
+                format!("checkpoint {}: optimizer state: {e}", dir.display())
+            })?;
+            sampler
+                .restore(saved.stream.clone())
+                .map_err(|e| format!("checkpoint {}: sampler state: {e}", dir.display()))?;
+            workload.load_slots(&dir)?;
+            if params_hash(&m) != saved.params_hash {
+                return Err(format!(
+                    "checkpoint {}: parameters do not match their recorded hash",
+                    dir.display()
+                ));
+            }
+            Ok((m, o, saved))
+        });
+        match loaded {
+            Ok(x) => {
+                if !skipped.is_empty() && ctx.rank == 0 {
+                    let message = format!(
+                        "resuming from the checkpoint of step {step}; skipped newer unusable checkpoint(s): {}",
+                        skipped.join("; ")
+                    );
+                    tracing::warn!("{message}");
+                    let _ = port.send(&WorkerEvent::Warning {
+                        rank: ctx.rank,
+                        message,
+                    });
+                }
+                return Ok(Some(x));
+            }
+            Err(e) => {
+                tracing::warn!(rank = ctx.rank, "skipping checkpoint of step {step}: {e}");
+                skipped.push(e);
+            }
+        }
+    }
+    Err(fail(
+        0,
+        format!(
+            "no usable checkpoint in {}: {}",
+            checkpoint::checkpoints_dir(&ctx.run_dir).display(),
+            skipped.join("; ")
+        ),
+    ))
 }
 
 /// `init_from` may name a run directory (its newest checkpoint), a checkpoint folder or a
@@ -398,11 +475,12 @@ fn write_checkpoint<W: Workload, C: Collective>(
     let step = state.step;
     let barrier_id = |k: u64| (1u64 << 62) | (step << 2) | k;
     if ctx.rank == 0 {
-        checkpoint::begin(&ctx.run_dir, step).map_err(|e| fail(step, e.to_string()))?;
+        checkpoint::begin(&ctx.run_dir, step, &ctx.job_id)
+            .map_err(|e| fail(step, e.to_string()))?;
     }
     coll.barrier(barrier_id(0))
         .map_err(|e| fail(step, e.to_string()))?;
-    let tmp = checkpoint::tmp_dir(&ctx.run_dir, step);
+    let tmp = checkpoint::tmp_dir(&ctx.run_dir, step, &ctx.job_id);
     if ctx.rank == 0 {
         checkpoint::save_weights(model, &tmp.join("model.safetensors"))
             .map_err(|e| fail(step, e.to_string()))?;
@@ -422,7 +500,7 @@ fn write_checkpoint<W: Workload, C: Collective>(
     coll.barrier(barrier_id(1))
         .map_err(|e| fail(step, e.to_string()))?;
     let dst = if ctx.rank == 0 {
-        checkpoint::finish(&ctx.run_dir, step, ctx.train.keep_checkpoints)
+        checkpoint::finish(&ctx.run_dir, step, &ctx.job_id, ctx.train.keep_checkpoints)
             .map_err(|e| fail(step, e.to_string()))?
     } else {
         checkpoint::checkpoints_dir(&ctx.run_dir).join(checkpoint::step_dir_name(step))

@@ -1,5 +1,6 @@
 //! The `momad` command line: argument definitions and dispatch. Errors are printed once, at the
-//! top, as `momad: {err:#}`; exit codes are 0 (ok), 1 (the run failed), 2 (usage or config error).
+//! top, as `momad: {err:#}`; exit codes are 0 (ok), 1 (the run failed), 2 (usage or config error),
+//! 130 / 143 (training stopped by SIGINT / SIGTERM after writing its stop checkpoint).
 
 mod bench;
 mod data;
@@ -166,7 +167,12 @@ pub fn main() -> ExitCode {
         }
         Err(CliError::Failed(e)) => {
             eprintln!("momad: {e:#}");
-            ExitCode::from(1)
+            // A run stopped by SIGINT / SIGTERM (with its stop checkpoint) exits 130 / 143.
+            let code = e
+                .chain()
+                .find_map(|c| c.downcast_ref::<crate::coordinator::TrainError>())
+                .map_or(1, crate::coordinator::TrainError::exit_code);
+            ExitCode::from(code)
         }
     }
 }

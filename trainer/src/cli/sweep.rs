@@ -36,7 +36,7 @@ impl PointRunner for CliRunner {
             Err(CliError::Usage(e) | CliError::Failed(e)) => {
                 if matches!(
                     e.downcast_ref::<TrainError>(),
-                    Some(TrainError::Interrupted(_))
+                    Some(TrainError::Interrupted { .. })
                 ) {
                     self.interrupted = true;
                 }

@@ -206,6 +206,8 @@ pub(crate) fn train_resolved(
     progress: bool,
     stop_after: Option<u64>,
 ) -> Result<TrainOutcome, CliError> {
+    let lock = coordinator::RunLock::acquire(&RunDir::new(run_dir))
+        .map_err(|e| CliError::Failed(e.into()))?;
     prepare_run(resolved, run_dir)?;
     let exe = std::env::current_exe().context("cannot find the momad binary to start workers")?;
     let opts = TrainOptions {
@@ -215,5 +217,5 @@ pub(crate) fn train_resolved(
         progress,
         stop_after,
     };
-    coordinator::train(resolved, &opts).map_err(|e| CliError::Failed(e.into()))
+    coordinator::train(resolved, &opts, &lock).map_err(|e| CliError::Failed(e.into()))
 }

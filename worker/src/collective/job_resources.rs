@@ -121,6 +121,62 @@ pub fn cleanup_job_in(runtime_dir: &Path, job_id: &str) -> Result<CleanupReport,
     Ok(report)
 }
 
+/// Folder of a job's root directory where ranks that leave without their coordinator sign out.
+const LEFT_DIR: &str = "left";
+
+/// Signs rank `rank` out of job `job_id` (under [`DEFAULT_RUNTIME_DIR`]) when its coordinator
+/// died; the last of the `world` ranks to sign out removes the job's `/dev/shm` files and root
+/// directory. Returns whether this call removed them. Nobody else would: the coordinator that
+/// removes them after a normal end is gone, and the other ranks' nodes are still alive when
+/// each decides to leave, so [`cleanup_job`] would refuse.
+///
+/// # Errors
+/// A malformed job id, or a file that cannot be written or removed.
+pub fn leave_job(job_id: &str, rank: usize, world: usize) -> Result<bool, CollectiveError> {
+    leave_job_in(Path::new(DEFAULT_RUNTIME_DIR), job_id, rank, world)
+}
+
+/// [`leave_job`] under another runtime directory.
+///
+/// # Errors
+/// See [`leave_job`].
+pub fn leave_job_in(
+    runtime_dir: &Path,
+    job_id: &str,
+    rank: usize,
+    world: usize,
+) -> Result<bool, CollectiveError> {
+    validate_job_id(job_id).map_err(|reason| CollectiveError::InvalidJobId {
+        job_id: job_id.to_string(),
+        reason,
+    })?;
+    let root = job_root_dir(runtime_dir, job_id);
+    let left = root.join(LEFT_DIR);
+    let cleanup_err = |path: PathBuf, source| CollectiveError::Cleanup {
+        job_id: job_id.to_string(),
+        path,
+        source,
+    };
+    fs::create_dir_all(&left).map_err(|e| cleanup_err(left.clone(), e))?;
+    let mark = left.join(format!("rank-{rank}"));
+    fs::write(&mark, b"").map_err(|e| cleanup_err(mark.clone(), e))?;
+    let signed = fs::read_dir(&left)
+        .map_err(|e| cleanup_err(left.clone(), e))?
+        .filter_map(Result::ok)
+        .filter(|e| e.file_name().to_string_lossy().starts_with("rank-"))
+        .count();
+    if signed < world {
+        return Ok(false);
+    }
+    // Every rank has decided to exit: nothing maps the job's files any more on purpose.
+    remove_shm_files(Path::new(SHM_DIR), job_id)?;
+    match fs::remove_dir_all(&root) {
+        Ok(()) => Ok(true),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(true),
+        Err(source) => Err(cleanup_err(root, source)),
+    }
+}
+
 /// Removes the resources of abandoned jobs under `runtime_dir`: every job directory older than
 /// `grace` whose iceoryx2 nodes are all dead or gone (crashed coordinators, killed test runs).
 /// Returns the ids of the jobs it removed. A job that cannot be removed is skipped with a

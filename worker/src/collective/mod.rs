@@ -28,7 +28,7 @@ pub use error::{CollectiveError, CollectiveOp};
 pub use iceoryx::IceoryxCollective;
 pub use job_resources::{
     CleanupReport, STALE_JOB_GRACE, cleanup_job, cleanup_job_in, cleanup_stale_jobs, job_config,
-    job_shm_files,
+    job_shm_files, leave_job, leave_job_in,
 };
 pub use job_spec::{
     DEFAULT_CONNECT_TIMEOUT, DEFAULT_LIVENESS_INTERVAL, DEFAULT_RUNTIME_DIR, DEFAULT_SPIN,
