@@ -72,7 +72,7 @@ fn kill_9_of_a_worker_is_reported_and_everything_is_cleaned() {
         shm_files(&job)
     );
     assert!(
-        !std::path::Path::new("/tmp/momad-iox2").join(&job).exists(),
+        !iox_runtime_dir().join(&job).exists(),
         "runtime dir left"
     );
 }

@@ -177,7 +177,7 @@ fn coordinator_kill_9_takes_its_workers_and_their_shared_memory_down() {
     let gone = t.elapsed();
     assert!(
         wait_for(Duration::from_secs(10), || shm_files(&job).is_empty()
-            && !Path::new("/tmp/momad-iox2").join(&job).exists()),
+            && !iox_runtime_dir().join(&job).exists()),
         "the job's files are left 10 s after its coordinator died: {:?}",
         shm_files(&job)
     );
@@ -414,4 +414,85 @@ fn a_corrupt_newest_checkpoint_is_skipped_on_resume() {
     let err = stderr(&out);
     assert!(!out.status.success());
     assert!(err.contains("no usable checkpoint"), "{err}");
+}
+
+#[test]
+fn each_user_gets_a_private_iceoryx2_directory() {
+    let _g = heavy();
+    let uid = 4243u32;
+    let theirs = PathBuf::from(format!("/tmp/momad-iox2-{uid}"));
+    let _ = std::fs::remove_dir_all(&theirs);
+    let run_dir = PathBuf::from(format!("/tmp/momad-uid-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&run_dir);
+    std::fs::create_dir_all(&run_dir).unwrap();
+    let open = Command::new("chmod").arg("0777").arg(&run_dir).status().unwrap();
+    assert!(open.success());
+    let as_other_user = || {
+        let mut args: Vec<String> = [
+            format!("--reuid={uid}"),
+            format!("--regid={uid}"),
+            "--clear-groups".into(),
+            momad().display().to_string(),
+        ]
+        .to_vec();
+        args.extend(train_args(&run_dir.join("run"), &["--set", "train.steps=3"]));
+        let child = Command::new("setpriv")
+            .args(&args)
+            .env_remove("XDG_RUNTIME_DIR")
+            .current_dir(root())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        wait_bounded(child, Duration::from_secs(120)).0
+    };
+    // A directory another user (root here) planted where this user's jobs live is refused.
+    std::fs::create_dir_all(&theirs).unwrap();
+    let out = as_other_user();
+    let err = stderr(&out);
+    assert!(!out.status.success());
+    assert!(
+        err.contains(&format!("{} belongs to uid 0", theirs.display())),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&theirs).unwrap();
+    let _ = std::fs::remove_dir_all(run_dir.join("run"));
+    // With its own directory free, the second user trains beside root's jobs.
+    let out = as_other_user();
+    assert_success(&out, "momad train as a second user");
+    use std::os::unix::fs::MetadataExt;
+    let meta = std::fs::metadata(&theirs).unwrap();
+    assert_eq!((meta.uid(), meta.mode() & 0o777), (uid, 0o700));
+    std::fs::remove_dir_all(&run_dir).unwrap();
+    let _ = std::fs::remove_dir_all(&theirs);
+}
+
+#[test]
+fn a_too_small_dev_shm_is_an_error_naming_the_size_and_the_fix() {
+    let _g = heavy();
+    let run_dir = tmp_dir("small-shm");
+    let mut cmd = format!(
+        "mount -t tmpfs -o size=8m tmpfs /dev/shm && exec '{}'",
+        momad().display()
+    );
+    for a in train_args(&run_dir, &["--set", "train.steps=3"]) {
+        cmd.push_str(&format!(" '{a}'"));
+    }
+    let child = Command::new("unshare")
+        .args(["--mount", "sh", "-c", &cmd])
+        .current_dir(root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (out, _) = wait_bounded(child, Duration::from_secs(120));
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("/dev/shm has ")
+            && err.contains("MiB free, but this job's all-reduce segments need 58 MiB")
+            && err.contains("--shm-size="),
+        "{err}"
+    );
+    assert!(!err.contains("signal 7"), "a worker died of SIGBUS: {err}");
 }

@@ -457,8 +457,11 @@ async fn run_attempt(
     let cfg = &resolved.config;
     let world = cfg.train.world_size;
     let job = new_job_id();
-    let runtime_dir = Path::new(momad_worker::collective::DEFAULT_RUNTIME_DIR);
-    let iox = match momad_worker::collective::job_config(runtime_dir, &job) {
+    let runtime_dir = momad_worker::collective::default_runtime_dir();
+    if let Err(e) = momad_worker::collective::ensure_private_runtime_dir(&runtime_dir) {
+        return Attempt::Failed(TrainError::Setup(e));
+    }
+    let iox = match momad_worker::collective::job_config(&runtime_dir, &job) {
         Ok(c) => c,
         Err(e) => {
             return Attempt::Failed(TrainError::Setup(format!(

@@ -12,7 +12,7 @@ use burn::prelude::*;
 use momad_model::{AnchorSet, MomadModelConfig, PerceptionConfig};
 
 use crate::checkpoint;
-use crate::collective::{DEFAULT_RUNTIME_DIR, IceoryxCollective, JobSpec, job_config};
+use crate::collective::{IceoryxCollective, JobSpec, default_runtime_dir, job_config};
 use crate::config::{WORKER_CONFIG_FILE, WorkerConfig};
 use crate::control::{Heartbeat, WorkerEvent, WorkerPort};
 use crate::momad_workload::MomadWorkload;
@@ -140,7 +140,7 @@ pub(crate) fn open_control(
     let sigterm = crate::control::register_sigterm()
         .map_err(|e| tracing::error!(rank, "cannot install the SIGTERM handler: {e}"))
         .ok()?;
-    let iox = job_config(Path::new(DEFAULT_RUNTIME_DIR), &args.job_id)
+    let iox = job_config(&default_runtime_dir(), &args.job_id)
         .map_err(|e| tracing::error!(rank, "iceoryx2 config: {e}"))
         .ok()?;
     let port = WorkerPort::open(&iox, &args.job_id, args.world_size, rank)

@@ -13,7 +13,7 @@ use collective_support::{
 use momad_worker::collective::bench::{
     AllReduceBenchOptions, bench_rank_main, run_allreduce_bench,
 };
-use momad_worker::collective::{DEFAULT_RUNTIME_DIR, cleanup_job};
+use momad_worker::collective::{default_runtime_dir, cleanup_job};
 
 /// Entry point of the rank processes spawned by the tests in this file.
 #[test]
@@ -89,7 +89,7 @@ fn run_exact(world: usize, tag: &str, seed: u64) {
             Vec::<String>::new(),
             "cleanup_job must leave no /dev/shm files"
         );
-        assert!(!Path::new(DEFAULT_RUNTIME_DIR).join(&size_job).exists());
+        assert!(!default_runtime_dir().join(&size_job).exists());
     }
     std::fs::remove_dir_all(&dir).ok();
 }

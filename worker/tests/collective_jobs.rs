@@ -11,7 +11,7 @@ use collective_support::{
     assert_all_ok, rank_main, scratch_dir, shm_files, spawn_rank, unique_job, wait_exit,
     wait_for_line,
 };
-use momad_worker::collective::{DEFAULT_RUNTIME_DIR, cleanup_job, cleanup_stale_jobs};
+use momad_worker::collective::{default_runtime_dir, cleanup_job, cleanup_stale_jobs};
 
 /// Entry point of the rank processes spawned by the tests in this file.
 #[test]
@@ -55,7 +55,7 @@ fn two_jobs_with_different_ids_run_side_by_side() {
             let size_job = format!("{job}-s{size}");
             cleanup_job(&size_job).unwrap();
             assert_eq!(shm_files(&size_job), Vec::<String>::new());
-            assert!(!Path::new(DEFAULT_RUNTIME_DIR).join(&size_job).exists());
+            assert!(!default_runtime_dir().join(&size_job).exists());
         }
         std::fs::remove_dir_all(scratch_dir(job)).ok();
     }

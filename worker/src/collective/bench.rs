@@ -31,7 +31,7 @@ use super::Collective;
 use super::error::CollectiveError;
 use super::iceoryx::IceoryxCollective;
 use super::job_resources::cleanup_job_in;
-use super::job_spec::{DEFAULT_RUNTIME_DIR, DEFAULT_SPIN, JobSpec};
+use super::job_spec::{DEFAULT_SPIN, JobSpec, default_runtime_dir};
 
 /// The hidden subcommand the `momad` binary routes to [`bench_rank_main`].
 pub const RANK_SUBCOMMAND: &str = "__allreduce-bench-rank";
@@ -49,7 +49,7 @@ pub struct AllReduceBenchOptions {
     pub iterations: usize,
     /// Arguments placed between `exe` and the rank arguments (default `[RANK_SUBCOMMAND]`).
     pub rank_argv_prefix: Vec<String>,
-    /// Runtime directory of the benchmark jobs (default [`DEFAULT_RUNTIME_DIR`]).
+    /// Runtime directory of the benchmark jobs (default [`default_runtime_dir`]).
     pub runtime_dir: PathBuf,
     /// Watchdog per size: rank processes still running after this are killed (default 300 s).
     pub timeout: Duration,
@@ -66,7 +66,7 @@ impl Default for AllReduceBenchOptions {
             warmup: 3,
             iterations: 20,
             rank_argv_prefix: vec![RANK_SUBCOMMAND.to_string()],
-            runtime_dir: PathBuf::from(DEFAULT_RUNTIME_DIR),
+            runtime_dir: default_runtime_dir(),
             timeout: Duration::from_secs(300),
             spin: DEFAULT_SPIN,
         }

@@ -11,7 +11,7 @@ use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
 use super::error::CollectiveError;
-use super::job_spec::{DEFAULT_RUNTIME_DIR, job_root_dir, validate_job_id, validate_runtime_dir};
+use super::job_spec::{default_runtime_dir, job_root_dir, validate_job_id, validate_runtime_dir};
 
 /// Where POSIX shared memory lives on Linux; iceoryx2's segments are files here.
 pub(crate) const SHM_DIR: &str = "/dev/shm";
@@ -66,12 +66,12 @@ pub struct CleanupReport {
 }
 
 /// Removes every resource of job `job_id` under the default runtime directory
-/// ([`DEFAULT_RUNTIME_DIR`]): the coordinator calls it after all workers exited or died.
+/// ([`default_runtime_dir`]): the coordinator calls it after all workers exited or died.
 ///
 /// # Errors
 /// See [`cleanup_job_in`].
 pub fn cleanup_job(job_id: &str) -> Result<CleanupReport, CollectiveError> {
-    cleanup_job_in(Path::new(DEFAULT_RUNTIME_DIR), job_id)
+    cleanup_job_in(&default_runtime_dir(), job_id)
 }
 
 /// Removes every resource of job `job_id`: iceoryx2 first cleans the nodes of dead ranks, then
@@ -124,7 +124,7 @@ pub fn cleanup_job_in(runtime_dir: &Path, job_id: &str) -> Result<CleanupReport,
 /// Folder of a job's root directory where ranks that leave without their coordinator sign out.
 const LEFT_DIR: &str = "left";
 
-/// Signs rank `rank` out of job `job_id` (under [`DEFAULT_RUNTIME_DIR`]) when its coordinator
+/// Signs rank `rank` out of job `job_id` (under [`default_runtime_dir`]) when its coordinator
 /// died; the last of the `world` ranks to sign out removes the job's `/dev/shm` files and root
 /// directory. Returns whether this call removed them. Nobody else would: the coordinator that
 /// removes them after a normal end is gone, and the other ranks' nodes are still alive when
@@ -133,7 +133,7 @@ const LEFT_DIR: &str = "left";
 /// # Errors
 /// A malformed job id, or a file that cannot be written or removed.
 pub fn leave_job(job_id: &str, rank: usize, world: usize) -> Result<bool, CollectiveError> {
-    leave_job_in(Path::new(DEFAULT_RUNTIME_DIR), job_id, rank, world)
+    leave_job_in(&default_runtime_dir(), job_id, rank, world)
 }
 
 /// [`leave_job`] under another runtime directory.

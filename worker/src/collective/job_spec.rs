@@ -5,13 +5,72 @@ use std::time::Duration;
 
 use super::error::CollectiveError;
 
-/// Default directory under which every job gets its iceoryx2 root directory
-/// (`<runtime_dir>/<job_id>/`). Kept short on purpose: iceoryx2 places unix sockets there, and
-/// socket paths are limited to 107 bytes.
-pub const DEFAULT_RUNTIME_DIR: &str = "/tmp/momad-iox2";
+/// The per-user directory under which every job gets its iceoryx2 root directory
+/// (`<runtime_dir>/<job_id>/`): `$XDG_RUNTIME_DIR/momad-iox2` when `XDG_RUNTIME_DIR` is an
+/// absolute path short enough for socket paths, else `/tmp/momad-iox2-<uid>`. Kept short on
+/// purpose: iceoryx2 places unix sockets there, and socket paths are limited to 107 bytes. A
+/// shared directory would let one user's jobs fail at setup, or let a user who pre-creates it
+/// control every job's parent directory; [`ensure_private_runtime_dir`] makes sure it is this
+/// user's alone.
+pub fn default_runtime_dir() -> PathBuf {
+    if let Some(xdg) = std::env::var_os("XDG_RUNTIME_DIR").map(PathBuf::from)
+        && xdg.is_absolute()
+    {
+        let dir = xdg.join("momad-iox2");
+        if dir.to_str().is_some_and(|d| d.len() <= MAX_DEFAULT_RUNTIME_DIR_LEN) {
+            return dir;
+        }
+    }
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    let uid = unsafe { libc::geteuid() };
+    PathBuf::from(format!("/tmp/momad-iox2-{uid}"))
+}
+
+/// Creates the runtime directory `dir` (mode 0700) if it is missing, and checks that it is this
+/// user's: a real directory (not a symlink), owned by the effective uid; group and other access
+/// bits are removed. The error names the directory, its owner and the fix.
+///
+/// # Errors
+/// A directory that cannot be created, is not a directory, or belongs to someone else.
+pub fn ensure_private_runtime_dir(dir: &Path) -> Result<(), String> {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+    match std::fs::DirBuilder::new().mode(0o700).create(dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => {
+            return Err(format!(
+                "cannot create the iceoryx2 runtime directory {}: {e}",
+                dir.display()
+            ));
+        }
+    }
+    let meta = std::fs::symlink_metadata(dir)
+        .map_err(|e| format!("cannot inspect {}: {e}", dir.display()))?;
+    if !meta.file_type().is_dir() {
+        return Err(format!(
+            "the iceoryx2 runtime directory {} is not a directory (a symlink or file is in the way); remove it",
+            dir.display()
+        ));
+    }
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    let me = unsafe { libc::geteuid() };
+    if meta.uid() != me {
+        return Err(format!(
+            "the iceoryx2 runtime directory {} belongs to uid {}, not to you (uid {me});              another user created it: remove it, or set XDG_RUNTIME_DIR to a directory of yours",
+            dir.display(),
+            meta.uid()
+        ));
+    }
+    if meta.mode() & 0o077 != 0 {
+        std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))
+            .map_err(|e| format!("cannot make {} private (chmod 700): {e}", dir.display()))?;
+    }
+    Ok(())
+}
 
 /// Longest accepted job id. The combined limit of [`SOCKET_PATH_LIMIT`] is usually tighter:
-/// with the default runtime directory a job id may have at most 19 characters.
+/// with the default runtime directory a job id may have at least 16 characters (the
+/// coordinator's ids have at most 16).
 pub const MAX_JOB_ID_LEN: usize = 24;
 
 /// Longest accepted `runtime_dir` in bytes.
@@ -22,6 +81,9 @@ pub const MAX_RUNTIME_DIR_LEN: usize = 40;
 /// `<runtime_dir>/<job_id>/iox2_<job_id>_<listener id, up to 39 digits>.event`, so
 /// `len(runtime_dir) + 2 * len(job_id) + 53` must not exceed it.
 pub const SOCKET_PATH_LIMIT: usize = 107;
+
+/// Longest default runtime directory: it leaves room for job ids of 16 characters.
+const MAX_DEFAULT_RUNTIME_DIR_LEN: usize = SOCKET_PATH_LIMIT - SOCKET_PATH_OVERHEAD - 2 * 16;
 
 /// Bytes of the longest listener socket path beyond `runtime_dir` and twice the job id.
 const SOCKET_PATH_OVERHEAD: usize = 53;
@@ -43,7 +105,7 @@ pub const DEFAULT_LIVENESS_INTERVAL: Duration = Duration::from_millis(100);
 pub struct JobSpec {
     /// The job id: ASCII letters, digits or `-` (no `_`, so that the shared-memory prefix
     /// `iox2_<job_id>_` of one job is never a prefix of another job's), at most
-    /// [`MAX_JOB_ID_LEN`] and at most 19 characters with the default runtime directory (see
+    /// [`MAX_JOB_ID_LEN`] and, with the default runtime directory, at least 16 are allowed (see
     /// [`SOCKET_PATH_LIMIT`]).
     pub job_id: String,
     /// This rank, `0..world_size`.
@@ -62,7 +124,7 @@ pub struct JobSpec {
     pub spin: Duration,
     /// How often a blocked rank checks that its peers' iceoryx2 nodes are alive.
     pub liveness_interval: Duration,
-    /// Directory holding the per-job iceoryx2 root directories (default [`DEFAULT_RUNTIME_DIR`]).
+    /// Directory holding the per-job iceoryx2 root directories (default [`default_runtime_dir`]).
     pub runtime_dir: PathBuf,
 }
 
@@ -78,7 +140,7 @@ impl JobSpec {
             connect_timeout: DEFAULT_CONNECT_TIMEOUT,
             spin: DEFAULT_SPIN,
             liveness_interval: DEFAULT_LIVENESS_INTERVAL,
-            runtime_dir: PathBuf::from(DEFAULT_RUNTIME_DIR),
+            runtime_dir: default_runtime_dir(),
         }
     }
 
@@ -189,7 +251,7 @@ mod tests {
     #[test]
     fn a_default_spec_is_valid() {
         JobSpec::new("job-42", 1, 2, 10).validate().unwrap();
-        JobSpec::new("a".repeat(19), 1, 2, 10).validate().unwrap();
+        JobSpec::new("a".repeat(16), 1, 2, 10).validate().unwrap();
     }
 
     #[test]
@@ -199,7 +261,10 @@ mod tests {
             (JobSpec::new("", 0, 2, 10), "job_id must have 1 to"),
             (JobSpec::new("a".repeat(25), 0, 2, 10), "got 25"),
             (
-                JobSpec::new("a".repeat(20), 0, 2, 10),
+                JobSpec {
+                    runtime_dir: "/tmp/momad-iox2".into(),
+                    ..JobSpec::new("a".repeat(20), 0, 2, 10)
+                },
                 "use a job id of at most 19 characters",
             ),
             (
@@ -242,6 +307,51 @@ mod tests {
     #[test]
     fn root_dir_is_under_the_runtime_dir() {
         let spec = JobSpec::new("j7", 0, 1, 1);
-        assert_eq!(spec.root_dir(), PathBuf::from("/tmp/momad-iox2/j7"));
+        assert_eq!(spec.root_dir(), default_runtime_dir().join("j7"));
+    }
+
+    #[test]
+    fn the_default_runtime_dir_is_per_user_and_fits_socket_paths() {
+        let dir = default_runtime_dir();
+        validate_runtime_dir(&dir).unwrap();
+        let uid = unsafe { libc::geteuid() };
+        let text = dir.display().to_string();
+        assert!(
+            text.ends_with(&format!("momad-iox2-{uid}")) || std::env::var_os("XDG_RUNTIME_DIR").is_some(),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn runtime_dirs_are_private_and_foreign_ones_are_refused() {
+        use std::os::unix::fs::{MetadataExt, PermissionsExt};
+        let base = PathBuf::from(format!("/tmp/momad-rtdir-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&base);
+        std::fs::create_dir_all(&base).unwrap();
+        // Created private.
+        let fresh = base.join("fresh");
+        ensure_private_runtime_dir(&fresh).unwrap();
+        assert_eq!(std::fs::metadata(&fresh).unwrap().mode() & 0o777, 0o700);
+        // An own directory left open by an older version is tightened.
+        let open = base.join("open");
+        std::fs::create_dir(&open).unwrap();
+        std::fs::set_permissions(&open, std::fs::Permissions::from_mode(0o755)).unwrap();
+        ensure_private_runtime_dir(&open).unwrap();
+        assert_eq!(std::fs::metadata(&open).unwrap().mode() & 0o777, 0o700);
+        // A symlink (to a directory of ours) is refused.
+        let link = base.join("link");
+        std::os::unix::fs::symlink(&fresh, &link).unwrap();
+        let e = ensure_private_runtime_dir(&link).unwrap_err();
+        assert!(e.contains("not a directory"), "{e}");
+        // Another user's directory is refused, naming its owner (needs root to create one).
+        if unsafe { libc::geteuid() } == 0 {
+            let foreign = base.join("foreign");
+            std::fs::create_dir(&foreign).unwrap();
+            let c = std::ffi::CString::new(foreign.to_str().unwrap()).unwrap();
+            assert_eq!(unsafe { libc::chown(c.as_ptr(), 4242, 4242) }, 0);
+            let e = ensure_private_runtime_dir(&foreign).unwrap_err();
+            assert!(e.contains("belongs to uid 4242") && e.contains(foreign.to_str().unwrap()), "{e}");
+        }
+        std::fs::remove_dir_all(&base).unwrap();
     }
 }

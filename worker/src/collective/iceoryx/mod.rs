@@ -47,6 +47,7 @@
 
 mod job_ports;
 
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use iceoryx2::identifiers::UniqueNodeId;
@@ -58,11 +59,13 @@ use super::Collective;
 use super::chunk_layout::ChunkLayout;
 use super::error::{CollectiveError, CollectiveOp};
 use super::job_resources::{STALE_JOB_GRACE, cleanup_stale_jobs, job_config, node_name};
-use super::job_spec::JobSpec;
+use super::job_resources::SHM_DIR;
+use super::job_spec::{JobSpec, ensure_private_runtime_dir};
 use super::reduce_kernel::reduce_into;
 use super::reduced::Reduced;
 use job_ports::{
-    ControlMessage, ControlPublisher, ControlSubscriber, DataPublisher, DataSample, DataSampleMut,
+    ControlMessage, ControlPublisher, ControlSubscriber, DATA_SAMPLES_PREALLOCATED, DataPublisher,
+    DataSample, DataSampleMut,
     DataSubscriber, Ipc, JobServices, ServiceOpener, op_code, op_from_code,
 };
 
@@ -130,6 +133,8 @@ impl IceoryxCollective {
             action,
             detail,
         };
+        ensure_private_runtime_dir(&spec.runtime_dir)
+            .map_err(|e| setup("use its runtime directory".into(), e))?;
         let root = spec.root_dir();
         std::fs::create_dir_all(&root).map_err(|e| {
             setup(
@@ -150,6 +155,8 @@ impl IceoryxCollective {
             .map_err(|e| setup(format!("create its node {name:?}"), format!("{e:?}")))?;
 
         let layout = ChunkLayout::new(spec.n_floats, spec.world_size);
+        check_shm_space(Path::new(SHM_DIR), &layout, &spec)
+            .map_err(|e| setup("reserve its shared memory".into(), e))?;
         let opener = ServiceOpener {
             node: &node,
             spec: &spec,
@@ -555,6 +562,49 @@ impl Collective for IceoryxCollective {
     fn all_gather_u64(&mut self, step: u64, value: u64) -> Result<Vec<u64>, CollectiveError> {
         self.exchange(CollectiveOp::AllGather, step, value)
     }
+}
+
+/// Bytes of `/dev/shm` the whole job's data segments can touch: every rank publishes its
+/// gradients and its reduced chunk, each with 3 preallocated samples.
+pub fn job_shm_bytes(layout: &ChunkLayout, n_floats: usize, world: usize) -> u64 {
+    let per_rank = DATA_SAMPLES_PREALLOCATED * (n_floats + layout.max_chunk_len()) * 4;
+    (world * per_rank) as u64
+}
+
+/// Fails when the shared-memory filesystem has less free space than the job's segments need:
+/// they are sparse files, so a too-small `/dev/shm` (Docker's default is 64 MiB) would otherwise
+/// show up as a worker killed by SIGBUS the first time it touches a page.
+fn check_shm_space(dir: &Path, layout: &ChunkLayout, spec: &JobSpec) -> Result<(), String> {
+    let needed = job_shm_bytes(layout, spec.n_floats, spec.world_size);
+    let c = std::ffi::CString::new(dir.as_os_str().as_encoded_bytes())
+        .map_err(|e| format!("{}: {e}", dir.display()))?;
+    // SAFETY: `c` is a valid NUL-terminated path and `st` a properly sized out-parameter.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return Err(format!(
+            "cannot stat {}: {}",
+            dir.display(),
+            std::io::Error::last_os_error()
+        ));
+    }
+    let free = st.f_bavail as u64 * st.f_frsize as u64;
+    if free >= needed {
+        return Ok(());
+    }
+    let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
+    let suggest_gib = (needed as f64 * 1.5 / (1u64 << 30) as f64).ceil().max(1.0);
+    Err(format!(
+        "{} has {:.0} MiB free, but this job's all-reduce segments need {:.0} MiB ({} ranks × {} \
+         samples × ({} gradient + {} chunk floats) × 4 B); give it more space, e.g. `docker run \
+         --shm-size={suggest_gib:.0}g …` (or `--ipc=host`), or free /dev/shm",
+        dir.display(),
+        mib(free),
+        mib(needed),
+        spec.world_size,
+        DATA_SAMPLES_PREALLOCATED,
+        spec.n_floats,
+        layout.max_chunk_len(),
+    ))
 }
 
 #[cfg(test)]
