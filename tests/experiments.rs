@@ -53,6 +53,47 @@ fn train_stage2(run_dir: &Path, init_from: &Path, extra: &[&str]) -> std::proces
     run(&refs)
 }
 
+/// Every frame's prediction of the last evaluation in `eval_dir` (the `predictions-rank*.jsonl`
+/// its `plan.json` lists), by sample token.
+fn predictions(eval_dir: &Path) -> std::collections::BTreeMap<String, serde_json::Value> {
+    let plan = json(&eval_dir.join("plan.json"));
+    let mut out = std::collections::BTreeMap::new();
+    for file in plan["outputs"].as_array().expect("plan.json lists its outputs") {
+        let text = read(Path::new(file.as_str().unwrap()));
+        for line in text.lines() {
+            let v: serde_json::Value = serde_json::from_str(line).unwrap();
+            let token = v["token"].as_str().unwrap().to_string();
+            assert!(out.insert(token, v["prediction"].clone()).is_none(), "a frame twice");
+        }
+    }
+    out
+}
+
+/// Structural equality with numbers equal to 1e-4 (relative; the same float32 kernels run on a
+/// different thread count may reassociate sums).
+fn assert_json_close(a: &serde_json::Value, b: &serde_json::Value, at: &str) {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            assert!((x - y).abs() <= 1e-4 * x.abs().max(1.0), "{at}: {x} vs {y}");
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            assert_eq!(x.len(), y.len(), "{at}: lengths");
+            for (i, (p, q)) in x.iter().zip(y).enumerate() {
+                assert_json_close(p, q, &format!("{at}[{i}]"));
+            }
+        }
+        (Value::Object(x), Value::Object(y)) => {
+            assert_eq!(x.keys().collect::<Vec<_>>(), y.keys().collect::<Vec<_>>(), "{at}");
+            for (k, p) in x {
+                assert_json_close(p, &y[k], &format!("{at}.{k}"));
+            }
+        }
+        _ => assert_eq!(a, b, "{at}"),
+    }
+}
+
 fn pipeline(root_dir: &Path) -> std::process::Output {
     let mut args = vec![
         "pipeline".to_string(),
@@ -152,6 +193,8 @@ fn pipeline_eval_sweep_and_reports() {
     // at its scene, so the predictions (and metrics) are the same
     let momad_dir = root_dir.join("momad");
     let before = json(&momad_dir.join("eval/results.json"));
+    let predictions_ws2 = predictions(&momad_dir.join("eval"));
+    assert!(predictions_ws2.len() > 10, "{}", predictions_ws2.len());
     let mcap = root_dir.join("momad.mcap");
     let out = run(&[
         "eval",
@@ -174,6 +217,16 @@ fn pipeline_eval_sweep_and_reports() {
             (x - y).abs() <= 1e-4 * x.abs().max(1.0),
             "world size 2 {a:?} vs 1 {b:?}"
         );
+    }
+    // and the whole predictions agree frame by frame: every box, score, trajectory and plan
+    let predictions_ws1 = predictions(&momad_dir.join("eval"));
+    assert_eq!(
+        predictions_ws1.keys().collect::<Vec<_>>(),
+        predictions_ws2.keys().collect::<Vec<_>>(),
+        "the two evaluations predicted different frames"
+    );
+    for (token, p) in &predictions_ws2 {
+        assert_json_close(p, &predictions_ws1[token], token);
     }
     let bytes = std::fs::read(&mcap).unwrap();
     assert_eq!(&bytes[..8], b"\x89MCAP0\r\n", "an MCAP file");
@@ -269,6 +322,18 @@ fn pipeline_eval_sweep_and_reports() {
     assert_success(&stage2(&b.join("run"), "1", "2"), "stage 2 ws1 b2");
     assert!(metrics(&a.join("run"))[0]["planning_loss_reg_refined"].is_number());
     assert_same_steps(&a.join("run"), &b.join("run"), 3);
+    // One step at the config's own learning rate: the gradients are taken at identical
+    // parameters, so after AdamW every parameter but the zero-gradient ones agrees to 1e-5.
+    let one_step = |dir: &Path, ws: &str, batch: &str| {
+        let batch = format!("train.batch={batch}");
+        let extra = ["--world-size", ws, "--set", &batch, "--stop-after", "1"];
+        train_stage2(dir, &stage1, &extra)
+    };
+    let (a1, b1) = (tmp_dir("stage2-eq1-ws2"), tmp_dir("stage2-eq1-ws1"));
+    assert_success(&one_step(&a1.join("run"), "2", "1"), "stage 2 ws2 b1, 1 step");
+    assert_success(&one_step(&b1.join("run"), "1", "2"), "stage 2 ws1 b2, 1 step");
+    assert!(metrics(&a1.join("run"))[0]["lr"].as_f64().unwrap() > 1e-5);
+    assert_data_parallel_equivalent(&a1.join("run"), &b1.join("run"), 1);
 
     // an interrupted pipeline resumes: stage 1 stopped after 2 of its 3 steps, then the pipeline
     // continues it and runs the rest; every run ends bit-identical to the uninterrupted pipeline

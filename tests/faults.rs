@@ -158,11 +158,30 @@ fn non_finite_steps_are_skipped_by_all_ranks_and_too_many_stop_the_run() {
     let _g = heavy();
     let ok = tmp_dir("fault-nan-skip");
     let mut cmd = Command::new(momad());
-    cmd.args(train_args(&ok, &["--set", "train.steps=4"]))
-        .current_dir(root())
-        .env("MOMAD_INJECT_NONFINITE", "2:1");
+    cmd.args(train_args(
+        &ok,
+        &[
+            "--set",
+            "train.steps=4",
+            "--set",
+            "train.checkpoint_every=1",
+            "--set",
+            "train.keep_checkpoints=10",
+        ],
+    ))
+    .current_dir(root())
+    .env("MOMAD_INJECT_NONFINITE", "2:1");
     let out = cmd.output().unwrap();
     assert_success(&out, "one NaN step");
+    // The skipped step changed nothing: weights and both optimiser groups' moments are the
+    // bytes of the step before; the next step does change them.
+    let ckpt = |step: u64, file: &str| {
+        std::fs::read(ok.join(format!("checkpoints/step-{step:06}/{file}"))).unwrap()
+    };
+    for file in ["model.safetensors", "optimizer-backbone.bin", "optimizer-rest.bin"] {
+        assert!(ckpt(1, file) == ckpt(2, file), "{file} changed in the skipped step");
+        assert!(ckpt(2, file) != ckpt(3, file), "{file} did not change in step 3");
+    }
     let m = metrics(&ok);
     let skipped: Vec<bool> = m.iter().map(|l| l["skipped"].as_bool().unwrap()).collect();
     assert_eq!(

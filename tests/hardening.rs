@@ -28,27 +28,7 @@ fn spawn(args: &[String], envs: &[(&str, &str)]) -> std::process::Child {
 /// stderr, instead of hanging the suite.
 fn wait_bounded(child: std::process::Child, within: Duration) -> (std::process::Output, Duration) {
     let t = Instant::now();
-    let pid = child.id();
-    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let d2 = done.clone();
-    let watchdog = std::thread::spawn(move || {
-        while t.elapsed() < within {
-            if d2.load(std::sync::atomic::Ordering::Relaxed) {
-                return false;
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        kill(pid, "KILL");
-        true
-    });
-    let out = child.wait_with_output().unwrap();
-    done.store(true, std::sync::atomic::Ordering::Relaxed);
-    let killed = watchdog.join().unwrap();
-    assert!(
-        !killed,
-        "still running after {within:?}; stderr:\n{}",
-        stderr(&out)
-    );
+    let out = wait_with_watchdog(child, within, "(spawned)");
     (out, t.elapsed())
 }
 
@@ -495,4 +475,51 @@ fn a_too_small_dev_shm_is_an_error_naming_the_size_and_the_fix() {
         "{err}"
     );
     assert!(!err.contains("signal 7"), "a worker died of SIGBUS: {err}");
+}
+
+#[test]
+fn a_full_disk_while_checkpointing_names_the_file_and_keeps_the_previous_checkpoint() {
+    let _g = heavy();
+    let outside = tmp_dir("full-disk");
+    let small = outside.join("tmpfs");
+    std::fs::create_dir_all(&small).unwrap();
+    // One tiny checkpoint is about 20 MB (weights + two AdamW moments): the second does not fit.
+    let mut cmd = format!(
+        "mount -t tmpfs -o size=32m tmpfs '{}' && '{}'",
+        small.display(),
+        momad().display()
+    );
+    let run_dir = small.join("run");
+    for a in train_args(
+        &run_dir,
+        &["--set", "train.steps=8", "--set", "train.checkpoint_every=2"],
+    ) {
+        cmd.push_str(&format!(" '{a}'"));
+    }
+    let copy = outside.join("copy");
+    cmd.push_str(&format!(
+        "; rc=$?; cp -r '{}' '{}'; exit $rc",
+        run_dir.display(),
+        copy.display()
+    ));
+    let child = Command::new("unshare")
+        .args(["--mount", "sh", "-c", &cmd])
+        .current_dir(root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (out, _) = wait_bounded(child, Duration::from_secs(180));
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("No space left on device") && err.contains("/checkpoints/.tmp-step-000004-"),
+        "the error does not name the file: {err}"
+    );
+    assert_eq!(checkpoint_steps(&copy), vec![2], "{err}");
+    // The previous checkpoint is complete: the run resumes from it (on a disk with room; the
+    // half-written temporary folder is swept when the next checkpoint begins).
+    let out = run(&["train", "--resume", copy.to_str().unwrap(), "--no-progress", "--stop-after", "3"]);
+    assert_success(&out, "resume from the checkpoint written before the disk filled");
+    assert!(checkpoint_steps(&copy).contains(&3), "{:?}", checkpoint_steps(&copy));
 }

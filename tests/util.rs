@@ -73,11 +73,45 @@ pub fn small_sets() -> Vec<String> {
 
 /// Runs `momad args…` to completion.
 pub fn run(args: &[&str]) -> Output {
-    Command::new(momad())
+    let child = Command::new(momad())
         .args(args)
         .current_dir(root())
-        .output()
-        .expect("cannot run momad")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("cannot run momad");
+    wait_with_watchdog(child, RUN_LIMIT, &args.join(" "))
+}
+
+/// Longest any single `momad` command of the suite may run before it is killed and the test
+/// fails with its stderr (a hang must not run into CI's limit).
+pub const RUN_LIMIT: Duration = Duration::from_secs(15 * 60);
+
+/// Waits for `child`; past `limit` it is killed and the test fails with its stderr.
+pub fn wait_with_watchdog(child: std::process::Child, limit: Duration, what: &str) -> Output {
+    let pid = child.id();
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let d2 = done.clone();
+    let watchdog = std::thread::spawn(move || {
+        let t = Instant::now();
+        while t.elapsed() < limit {
+            if d2.load(std::sync::atomic::Ordering::Relaxed) {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        kill(pid, "KILL");
+        true
+    });
+    let out = child.wait_with_output().expect("wait for momad");
+    done.store(true, std::sync::atomic::Ordering::Relaxed);
+    let killed = watchdog.join().unwrap_or(true);
+    assert!(
+        !killed,
+        "`momad {what}` still running after {limit:?}; killed. stderr:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
 }
 
 /// `momad train` on the stage-1 tiny config, pointed at [`small_data`], in `run_dir`.
@@ -254,48 +288,52 @@ pub fn tensors(bytes: &[u8]) -> std::collections::BTreeMap<String, Vec<f32>> {
     out
 }
 
+/// Parameters whose true gradient is zero: an attention key's bias adds the same amount to every
+/// key's score for a query, which the softmax removes. Their gradient is rounding noise, so AdamW
+/// moves them by up to ±lr per step in a direction the summation order decides.
+pub fn zero_gradient_param(name: &str) -> bool {
+    name.ends_with(".key.bias")
+}
+
 /// Asserts that runs `a` and `b` (same config and seed, `world_size = 2, batch = 1` against
-/// `world_size = 1, batch = 2`) agree: every step's loss to 1e-4 (relative), every parameter
-/// within the AdamW bound `2·Σ lr_t` (a parameter whose true gradient is zero can take lr-sized
-/// steps driven by rounding noise in either run), and all but 0.1 % of them to 1e-5.
+/// `world_size = 1, batch = 2`) agree: every step's loss and gradient norm to 1e-4 (relative),
+/// the same parameters (names and counts), every parameter within 1e-5 except the
+/// [`zero_gradient_param`]s, which stay within the AdamW bound `2·Σ lr_t`.
 pub fn assert_data_parallel_equivalent(a: &Path, b: &Path, steps: usize) {
-    let loss = |run: &Path| -> Vec<f64> {
-        metrics(run)
-            .iter()
-            .map(|m| m["loss"].as_f64().unwrap())
-            .collect()
-    };
-    let (la, lb) = (loss(a), loss(b));
-    assert_eq!(la.len(), steps);
-    for (x, y) in la.iter().zip(&lb) {
-        assert!(
-            (x - y).abs() <= 1e-4 * x.abs().max(1.0),
-            "losses {la:?} vs {lb:?}"
-        );
-    }
-    let lr_sum: f64 = metrics(a).iter().map(|m| m["lr"].as_f64().unwrap()).sum();
-    let (ta, tb) = (tensors(&final_weights(a)), tensors(&final_weights(b)));
-    assert_eq!(ta.keys().collect::<Vec<_>>(), tb.keys().collect::<Vec<_>>());
-    let mut outliers = 0usize;
-    let mut total = 0usize;
-    for (k, va) in &ta {
-        for (x, y) in va.iter().zip(&tb[k]) {
-            let d = (x - y).abs() as f64;
-            total += 1;
+    let (ma, mb) = (metrics(a), metrics(b));
+    assert_eq!(ma.len(), steps);
+    assert_eq!(mb.len(), steps);
+    for (x, y) in ma.iter().zip(&mb) {
+        for k in ["loss", "grad_norm"] {
+            let (p, q) = (x[k].as_f64().unwrap(), y[k].as_f64().unwrap());
             assert!(
-                d <= 2.0 * lr_sum,
-                "{k}: |Δ| = {d} exceeds the AdamW bound 2·Σlr = {}",
-                2.0 * lr_sum
+                (p - q).abs() <= 1e-4 * p.abs().max(1.0),
+                "step {}: {k} {p} vs {q}",
+                x["step"]
             );
-            if d > 1e-5 {
-                outliers += 1;
-            }
         }
     }
-    assert!(
-        (outliers as f64) < 1e-3 * total as f64,
-        "{outliers} of {total} parameters differ by more than 1e-5"
-    );
+    let lr_sum: f64 = ma.iter().map(|m| m["lr"].as_f64().unwrap()).sum();
+    let (ta, tb) = (tensors(&final_weights(a)), tensors(&final_weights(b)));
+    assert_eq!(ta.keys().collect::<Vec<_>>(), tb.keys().collect::<Vec<_>>());
+    let count = |t: &std::collections::BTreeMap<String, Vec<f32>>| t.values().map(Vec::len).sum::<usize>();
+    assert_eq!(count(&ta), count(&tb), "parameter counts differ");
+    let mut excluded = 0usize;
+    for (k, va) in &ta {
+        let vb = &tb[k];
+        assert_eq!(va.len(), vb.len(), "{k}: sizes differ");
+        let bound = if zero_gradient_param(k) {
+            excluded += 1;
+            2.0 * lr_sum
+        } else {
+            1e-5
+        };
+        for (i, (x, y)) in va.iter().zip(vb).enumerate() {
+            let d = (x - y).abs() as f64;
+            assert!(d <= bound, "{k}[{i}]: |Δ| = {d:e} exceeds {bound:e}");
+        }
+    }
+    assert!(excluded > 0, "no zero-gradient parameter was recognised");
 }
 
 /// Asserts that runs `a` and `b` computed the same thing at every step: the loss, every loss

@@ -233,5 +233,9 @@ fn init_logging() {
         // worker logs go to files: colour codes only on a terminal
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_writer(std::io::stderr)
+        // A log that cannot be written (a worker's log on a full disk) must not turn into a
+        // panic from reporting that failure on the same stderr: the error that matters travels
+        // to the coordinator on the control plane.
+        .log_internal_errors(false)
         .try_init();
 }
