@@ -32,6 +32,30 @@ fn wait_bounded(child: std::process::Child, within: Duration) -> (std::process::
     (out, t.elapsed())
 }
 
+/// `momad train` (the small config plus `extra`) in a private mount namespace after the shell
+/// command `mount`, then `after` (the exit status stays train's).
+fn train_in_mount_namespace(
+    mount: &str,
+    run_dir: &Path,
+    extra: &[&str],
+    after: &str,
+) -> std::process::Output {
+    let mut cmd = format!("{mount} && '{}'", momad().display());
+    for a in train_args(run_dir, extra) {
+        cmd.push_str(&format!(" '{a}'"));
+    }
+    let after = if after.is_empty() { "true" } else { after };
+    cmd.push_str(&format!("; rc=$?; {after}; exit $rc"));
+    let child = Command::new("unshare")
+        .args(["--mount", "sh", "-c", &cmd])
+        .current_dir(root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_bounded(child, Duration::from_secs(180)).0
+}
+
 /// Host pids of live processes whose command line contains every one of `parts`.
 fn pids_with_args(parts: &[&str]) -> Vec<u32> {
     let mut out = Vec::new();
@@ -451,21 +475,12 @@ fn each_user_gets_a_private_iceoryx2_directory() {
 fn a_too_small_dev_shm_is_an_error_naming_the_size_and_the_fix() {
     let _g = heavy();
     let run_dir = tmp_dir("small-shm");
-    let mut cmd = format!(
-        "mount -t tmpfs -o size=8m tmpfs /dev/shm && exec '{}'",
-        momad().display()
+    let out = train_in_mount_namespace(
+        "mount -t tmpfs -o size=8m tmpfs /dev/shm",
+        &run_dir,
+        &["--set", "train.steps=3"],
+        "",
     );
-    for a in train_args(&run_dir, &["--set", "train.steps=3"]) {
-        cmd.push_str(&format!(" '{a}'"));
-    }
-    let child = Command::new("unshare")
-        .args(["--mount", "sh", "-c", &cmd])
-        .current_dir(root())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let (out, _) = wait_bounded(child, Duration::from_secs(120));
     let err = stderr(&out);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(
@@ -484,32 +499,14 @@ fn a_full_disk_while_checkpointing_names_the_file_and_keeps_the_previous_checkpo
     let small = outside.join("tmpfs");
     std::fs::create_dir_all(&small).unwrap();
     // One tiny checkpoint is about 20 MB (weights + two AdamW moments): the second does not fit.
-    let mut cmd = format!(
-        "mount -t tmpfs -o size=32m tmpfs '{}' && '{}'",
-        small.display(),
-        momad().display()
-    );
     let run_dir = small.join("run");
-    for a in train_args(
+    let copy = outside.join("copy");
+    let out = train_in_mount_namespace(
+        &format!("mount -t tmpfs -o size=32m tmpfs '{}'", small.display()),
         &run_dir,
         &["--set", "train.steps=8", "--set", "train.checkpoint_every=2"],
-    ) {
-        cmd.push_str(&format!(" '{a}'"));
-    }
-    let copy = outside.join("copy");
-    cmd.push_str(&format!(
-        "; rc=$?; cp -r '{}' '{}'; exit $rc",
-        run_dir.display(),
-        copy.display()
-    ));
-    let child = Command::new("unshare")
-        .args(["--mount", "sh", "-c", &cmd])
-        .current_dir(root())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let (out, _) = wait_bounded(child, Duration::from_secs(180));
+        &format!("cp -r '{}' '{}'", run_dir.display(), copy.display()),
+    );
     let err = stderr(&out);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(

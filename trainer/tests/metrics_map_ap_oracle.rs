@@ -6,7 +6,7 @@
 
 mod metrics_support;
 
-use metrics_support::{ScratchDir, run_oracle};
+use metrics_support::oracle_json;
 use momad_dataloader::classes::MapClass;
 use momad_trainer::metrics::map_ap::{MAP_INTERP_POINTS, chamfer_distance, resample_polyline};
 use momad_trainer::metrics::{MapLine, MapPrediction, MapSample, evaluate_map};
@@ -274,19 +274,7 @@ fn map_ap_matches_the_reference_definition() {
     let input = json!({
         "cases": cases.iter().map(|c| json!({"name": c.name, "samples": c.samples})).collect::<Vec<_>>(),
     });
-    let scratch = ScratchDir::new("metrics-map-ap-oracle");
-    let in_path = scratch.path().join("in.json");
-    let out_path = scratch.path().join("out.json");
-    std::fs::write(&in_path, input.to_string())
-        .unwrap_or_else(|e| panic!("cannot write {}: {e}", in_path.display()));
-    run_oracle(
-        "map_ap_oracle.py",
-        &[in_path.as_os_str(), out_path.as_os_str()],
-    );
-    let text = std::fs::read_to_string(&out_path)
-        .unwrap_or_else(|e| panic!("cannot read {}: {e}", out_path.display()));
-    let out: Value =
-        serde_json::from_str(&text).unwrap_or_else(|e| panic!("bad oracle output: {e}"));
+    let out: Value = oracle_json("map_ap_oracle.py", "metrics-map-ap-oracle", &input);
 
     // How often an AP lies strictly inside (0, 1), and how the random pairs spread over the
     // thresholds: the comparison must exercise partial matches and every threshold.

@@ -7,7 +7,7 @@
 
 mod metrics_support;
 
-use metrics_support::{ScratchDir, run_oracle};
+use metrics_support::oracle_json;
 use momad_dataloader::classes::DetClass;
 use momad_trainer::metrics::motion::{MotionClass, MotionClassMetrics};
 use momad_trainer::metrics::{
@@ -399,19 +399,7 @@ fn motion_metrics_match_the_reference_definition() {
     let input = json!({
         "cases": cases.iter().map(|c| json!({"name": c.name, "samples": c.samples})).collect::<Vec<_>>(),
     });
-    let scratch = ScratchDir::new("metrics-motion-oracle");
-    let in_path = scratch.path().join("in.json");
-    let out_path = scratch.path().join("out.json");
-    std::fs::write(&in_path, input.to_string())
-        .unwrap_or_else(|e| panic!("cannot write {}: {e}", in_path.display()));
-    run_oracle(
-        "motion_metrics_oracle.py",
-        &[in_path.as_os_str(), out_path.as_os_str()],
-    );
-    let text = std::fs::read_to_string(&out_path)
-        .unwrap_or_else(|e| panic!("cannot read {}: {e}", out_path.display()));
-    let out: Value =
-        serde_json::from_str(&text).unwrap_or_else(|e| panic!("bad oracle output: {e}"));
+    let out: Value = oracle_json("motion_metrics_oracle.py", "metrics-motion-oracle", &input);
 
     for (case, want) in cases.iter().zip(out["cases"].as_array().expect("cases")) {
         let name = case.name;

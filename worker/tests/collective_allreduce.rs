@@ -4,7 +4,6 @@
 
 mod collective_support;
 
-use std::path::Path;
 use std::time::Duration;
 
 use collective_support::{

@@ -4,7 +4,7 @@
 
 mod collective_support;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 
 use collective_support::{

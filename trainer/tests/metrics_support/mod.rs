@@ -27,6 +27,20 @@ pub fn run_oracle(script: &str, args: &[&std::ffi::OsStr]) {
     );
 }
 
+/// Runs an oracle that reads one JSON file and writes one (`script IN.json OUT.json`), in a
+/// scratch directory named `name`, and returns what it wrote.
+pub fn oracle_json(script: &str, name: &str, input: &serde_json::Value) -> serde_json::Value {
+    let scratch = ScratchDir::new(name);
+    let in_path = scratch.path().join("in.json");
+    let out_path = scratch.path().join("out.json");
+    std::fs::write(&in_path, input.to_string())
+        .unwrap_or_else(|e| panic!("cannot write {}: {e}", in_path.display()));
+    run_oracle(script, &[in_path.as_os_str(), out_path.as_os_str()]);
+    let text = std::fs::read_to_string(&out_path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", out_path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("bad output of the oracle {script}: {e}"))
+}
+
 /// A fresh scratch directory, removed on drop.
 pub struct ScratchDir(pub PathBuf);
 
