@@ -426,24 +426,49 @@ fn each_user_gets_a_private_iceoryx2_directory() {
     let uid = 4243u32;
     let theirs = PathBuf::from(format!("/tmp/momad-iox2-{uid}"));
     let _ = std::fs::remove_dir_all(&theirs);
-    let run_dir = PathBuf::from(format!("/tmp/momad-uid-test-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&run_dir);
-    std::fs::create_dir_all(&run_dir).unwrap();
-    let open = Command::new("chmod").arg("0777").arg(&run_dir).status().unwrap();
-    assert!(open.success());
+    // Everything the second user runs lives in a world-readable sandbox: the checkout itself may
+    // sit below a directory only root can enter (e.g. /root).
+    let sandbox = PathBuf::from(format!("/tmp/momad-uid-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&sandbox);
+    std::fs::create_dir_all(&sandbox).unwrap();
+    let sh = |cmd: &str| {
+        let st = Command::new("sh").args(["-c", cmd]).status().unwrap();
+        assert!(st.success(), "{cmd}");
+    };
+    sh(&format!(
+        "cp '{}' '{s}/momad' && cp -r '{}' '{s}/configs' && cp -r '{}' '{s}/data' && chmod -R a+rwX '{s}'",
+        momad().display(),
+        root().join("configs").display(),
+        small_data().display(),
+        s = sandbox.display()
+    ));
     let as_other_user = || {
         let mut args: Vec<String> = [
             format!("--reuid={uid}"),
             format!("--regid={uid}"),
             "--clear-groups".into(),
-            momad().display().to_string(),
+            sandbox.join("momad").display().to_string(),
+            "train".into(),
+            "--config".into(),
+            "configs/synth-tiny/stage1.toml".into(),
+            "--run-dir".into(),
+            sandbox.join("run").display().to_string(),
+            "--no-progress".into(),
         ]
         .to_vec();
-        args.extend(train_args(&run_dir.join("run"), &["--set", "train.steps=3"]));
+        for set in [
+            format!("data.root={}", sandbox.join("data").display()),
+            "data.synth.generate_if_missing=false".into(),
+            "comm.heartbeat_timeout_s=4".into(),
+            "train.steps=3".into(),
+        ] {
+            args.push("--set".into());
+            args.push(set);
+        }
         let child = Command::new("setpriv")
             .args(&args)
             .env_remove("XDG_RUNTIME_DIR")
-            .current_dir(root())
+            .current_dir(&sandbox)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
@@ -460,14 +485,14 @@ fn each_user_gets_a_private_iceoryx2_directory() {
         "{err}"
     );
     std::fs::remove_dir_all(&theirs).unwrap();
-    let _ = std::fs::remove_dir_all(run_dir.join("run"));
+    let _ = std::fs::remove_dir_all(sandbox.join("run"));
     // With its own directory free, the second user trains beside root's jobs.
     let out = as_other_user();
     assert_success(&out, "momad train as a second user");
     use std::os::unix::fs::MetadataExt;
     let meta = std::fs::metadata(&theirs).unwrap();
     assert_eq!((meta.uid(), meta.mode() & 0o777), (uid, 0o700));
-    std::fs::remove_dir_all(&run_dir).unwrap();
+    std::fs::remove_dir_all(&sandbox).unwrap();
     let _ = std::fs::remove_dir_all(&theirs);
 }
 

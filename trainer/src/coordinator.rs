@@ -691,8 +691,18 @@ async fn supervise(
     loop {
         tokio::select! {
             _ = tick.tick() => {}
-            _ = signals.int.recv() => request_stop(port, stop_requested, "SIGINT", bar.as_ref()),
-            _ = signals.term.recv() => request_stop(port, stop_requested, "SIGTERM", bar.as_ref()),
+            _ = signals.int.recv() => request_stop(port, stop_requested, "SIGINT", bar.as_ref(), eval_frames.is_some()),
+            _ = signals.term.recv() => request_stop(port, stop_requested, "SIGTERM", bar.as_ref(), eval_frames.is_some()),
+        }
+        if let (Some(_), Some((signal, _))) = (eval_frames, *stop_requested) {
+            // Evaluation has nothing to save: stop its workers now.
+            return Attempt::Interrupted {
+                signal,
+                checkpoint: None,
+                failure: Some(TrainError::Setup(format!(
+                    "evaluation interrupted by {signal}; its results were not written"
+                ))),
+            };
         }
         while let Some(ev) = port.try_recv() {
             match ev {
@@ -984,12 +994,17 @@ fn request_stop(
     stop_requested: &mut Option<(&'static str, Instant)>,
     signal: &'static str,
     bar: Option<&indicatif::ProgressBar>,
+    eval: bool,
 ) {
     if stop_requested.is_some() {
         return;
     }
     *stop_requested = Some((signal, Instant::now()));
-    let msg = format!("momad: {signal}: stopping after the current step with a checkpoint");
+    let msg = if eval {
+        format!("momad: {signal}: stopping the evaluation")
+    } else {
+        format!("momad: {signal}: stopping after the current step with a checkpoint")
+    };
     match bar {
         Some(b) => b.suspend(|| eprintln!("{msg}")),
         None => eprintln!("{msg}"),

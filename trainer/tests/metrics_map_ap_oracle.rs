@@ -6,7 +6,7 @@
 
 mod metrics_support;
 
-use metrics_support::oracle_json;
+use metrics_support::{gauss, oracle_json};
 use momad_dataloader::classes::MapClass;
 use momad_trainer::metrics::map_ap::{MAP_INTERP_POINTS, chamfer_distance, resample_polyline};
 use momad_trainer::metrics::{MapLine, MapPrediction, MapSample, evaluate_map};
@@ -23,12 +23,6 @@ const TOLERANCE: f64 = 1e-9;
 struct Case {
     name: &'static str,
     samples: Vec<MapSample>,
-}
-
-fn gauss(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
-    let u2: f64 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
 }
 
 fn class_of(i: usize) -> MapClass {

@@ -7,7 +7,7 @@
 
 mod metrics_support;
 
-use metrics_support::oracle_json;
+use metrics_support::{gauss, oracle_json};
 use momad_dataloader::classes::DetClass;
 use momad_trainer::metrics::motion::{MotionClass, MotionClassMetrics};
 use momad_trainer::metrics::{
@@ -28,12 +28,6 @@ const MODES: usize = 6;
 struct Case {
     name: &'static str,
     samples: Vec<MotionSample>,
-}
-
-fn gauss(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
-    let u2: f64 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
 }
 
 /// A smooth 12-step path from `start`.

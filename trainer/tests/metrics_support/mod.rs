@@ -41,6 +41,14 @@ pub fn oracle_json(script: &str, name: &str, input: &serde_json::Value) -> serde
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("bad output of the oracle {script}: {e}"))
 }
 
+/// A standard normal draw (Box–Muller), for random test cases.
+pub fn gauss(rng: &mut rand_chacha::ChaCha8Rng) -> f64 {
+    use rand::Rng;
+    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
 /// A fresh scratch directory, removed on drop.
 pub struct ScratchDir(pub PathBuf);
 
