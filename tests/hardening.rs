@@ -14,14 +14,24 @@ use rand_chacha::ChaCha8Rng;
 use crate::util::*;
 
 fn spawn(args: &[String], envs: &[(&str, &str)]) -> std::process::Child {
-    Command::new(momad())
-        .args(args)
+    let mut cmd = Command::new(momad());
+    cmd.args(args)
         .envs(envs.iter().copied())
         .current_dir(root())
         .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn momad")
+        .stderr(Stdio::piped());
+    // As in an interactive shell: a suite started in the background by a non-interactive shell
+    // inherits SIGINT ignored, and a signal before momad installs its handlers would be lost.
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        use std::os::unix::process::CommandExt;
+        cmd.pre_exec(|| {
+            libc::signal(libc::SIGINT, libc::SIG_DFL);
+            libc::signal(libc::SIGTERM, libc::SIG_DFL);
+            Ok(())
+        });
+    }
+    cmd.spawn().expect("spawn momad")
 }
 
 /// Waits for a child with a watchdog: past `within` it is killed and the test fails with its
