@@ -58,12 +58,18 @@ fn train_stage2(run_dir: &Path, init_from: &Path, extra: &[&str]) -> std::proces
 fn predictions(eval_dir: &Path) -> std::collections::BTreeMap<String, serde_json::Value> {
     let plan = json(&eval_dir.join("plan.json"));
     let mut out = std::collections::BTreeMap::new();
-    for file in plan["outputs"].as_array().expect("plan.json lists its outputs") {
+    for file in plan["outputs"]
+        .as_array()
+        .expect("plan.json lists its outputs")
+    {
         let text = read(Path::new(file.as_str().unwrap()));
         for line in text.lines() {
             let v: serde_json::Value = serde_json::from_str(line).unwrap();
             let token = v["token"].as_str().unwrap().to_string();
-            assert!(out.insert(token, v["prediction"].clone()).is_none(), "a frame twice");
+            assert!(
+                out.insert(token, v["prediction"].clone()).is_none(),
+                "a frame twice"
+            );
         }
     }
     out
@@ -85,7 +91,11 @@ fn assert_json_close(a: &serde_json::Value, b: &serde_json::Value, at: &str) {
             }
         }
         (Value::Object(x), Value::Object(y)) => {
-            assert_eq!(x.keys().collect::<Vec<_>>(), y.keys().collect::<Vec<_>>(), "{at}");
+            assert_eq!(
+                x.keys().collect::<Vec<_>>(),
+                y.keys().collect::<Vec<_>>(),
+                "{at}"
+            );
             for (k, p) in x {
                 assert_json_close(p, &y[k], &format!("{at}.{k}"));
             }
@@ -330,8 +340,14 @@ fn pipeline_eval_sweep_and_reports() {
         train_stage2(dir, &stage1, &extra)
     };
     let (a1, b1) = (tmp_dir("stage2-eq1-ws2"), tmp_dir("stage2-eq1-ws1"));
-    assert_success(&one_step(&a1.join("run"), "2", "1"), "stage 2 ws2 b1, 1 step");
-    assert_success(&one_step(&b1.join("run"), "1", "2"), "stage 2 ws1 b2, 1 step");
+    assert_success(
+        &one_step(&a1.join("run"), "2", "1"),
+        "stage 2 ws2 b1, 1 step",
+    );
+    assert_success(
+        &one_step(&b1.join("run"), "1", "2"),
+        "stage 2 ws1 b2, 1 step",
+    );
     assert!(metrics(&a1.join("run"))[0]["lr"].as_f64().unwrap() > 1e-5);
     assert_data_parallel_equivalent(&a1.join("run"), &b1.join("run"), 1);
 

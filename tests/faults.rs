@@ -71,10 +71,7 @@ fn kill_9_of_a_worker_is_reported_and_everything_is_cleaned() {
         "shared-memory files left: {:?}",
         shm_files(&job)
     );
-    assert!(
-        !iox_runtime_dir().join(&job).exists(),
-        "runtime dir left"
-    );
+    assert!(!iox_runtime_dir().join(&job).exists(), "runtime dir left");
 }
 
 #[test]
@@ -178,9 +175,19 @@ fn non_finite_steps_are_skipped_by_all_ranks_and_too_many_stop_the_run() {
     let ckpt = |step: u64, file: &str| {
         std::fs::read(ok.join(format!("checkpoints/step-{step:06}/{file}"))).unwrap()
     };
-    for file in ["model.safetensors", "optimizer-backbone.bin", "optimizer-rest.bin"] {
-        assert!(ckpt(1, file) == ckpt(2, file), "{file} changed in the skipped step");
-        assert!(ckpt(2, file) != ckpt(3, file), "{file} did not change in step 3");
+    for file in [
+        "model.safetensors",
+        "optimizer-backbone.bin",
+        "optimizer-rest.bin",
+    ] {
+        assert!(
+            ckpt(1, file) == ckpt(2, file),
+            "{file} changed in the skipped step"
+        );
+        assert!(
+            ckpt(2, file) != ckpt(3, file),
+            "{file} did not change in step 3"
+        );
     }
     let m = metrics(&ok);
     let skipped: Vec<bool> = m.iter().map(|l| l["skipped"].as_bool().unwrap()).collect();

@@ -96,13 +96,7 @@ fn checkpoint_steps(run_dir: &Path) -> Vec<u64> {
         .into_iter()
         .flatten()
         .flatten()
-        .filter_map(|e| {
-            e.file_name()
-                .to_str()?
-                .strip_prefix("step-")?
-                .parse()
-                .ok()
-        })
+        .filter_map(|e| e.file_name().to_str()?.strip_prefix("step-")?.parse().ok())
         .collect();
     v.sort();
     v
@@ -167,7 +161,9 @@ fn coordinator_as_pid_1_trains_and_its_death_takes_the_workers() {
     assert_eq!(workers.len(), 2, "{workers:?}");
     kill(coordinator, "KILL");
     assert!(
-        wait_for(Duration::from_secs(2), || workers.iter().all(|p| !alive(*p))),
+        wait_for(Duration::from_secs(2), || workers
+            .iter()
+            .all(|p| !alive(*p))),
         "workers still running 2 s after the PID-1 coordinator died"
     );
     let _ = child.wait();
@@ -178,9 +174,14 @@ fn coordinator_kill_9_takes_its_workers_and_their_shared_memory_down() {
     let _g = heavy();
     let run_dir = tmp_dir("coordinator-kill9");
     let mut child = spawn(&train_args(&run_dir, &["--set", "train.steps=400"]), &[]);
-    assert!(wait_for(Duration::from_secs(120), || metrics(&run_dir).len() >= 2));
+    assert!(wait_for(Duration::from_secs(120), || metrics(&run_dir)
+        .len()
+        >= 2));
     let (job, pids) = latest_spawn(&run_dir).expect("spawn event");
-    assert!(!shm_files(&job).is_empty(), "the job has no shm files to check");
+    assert!(
+        !shm_files(&job).is_empty(),
+        "the job has no shm files to check"
+    );
     kill(child.id(), "KILL");
     let _ = child.wait();
     let t = Instant::now();
@@ -242,7 +243,10 @@ fn stop_once(name: &str, signal: &str, delay: Duration, steps: u64) -> Option<u6
     }
     let code = if signal == "INT" { 130 } else { 143 };
     assert_eq!(out.status.code(), Some(code), "{name}: {err}");
-    assert!(err.contains(&format!("interrupted by SIG{signal}")), "{err}");
+    assert!(
+        err.contains(&format!("interrupted by SIG{signal}")),
+        "{err}"
+    );
     assert!(
         took < Duration::from_secs(20),
         "{name}: stopping took {took:?}"
@@ -270,7 +274,11 @@ fn sigint_and_sigterm_stop_every_rank_at_one_step_with_a_checkpoint() {
     let mut stopped_at = Vec::new();
     for i in 0..10 {
         // From before the workers are up to well into the run.
-        let delay = Duration::from_millis(if i == 0 { 50 } else { rng.random_range(200..9000) });
+        let delay = Duration::from_millis(if i == 0 {
+            50
+        } else {
+            rng.random_range(200..9000)
+        });
         let signal = if i % 3 == 2 { "TERM" } else { "INT" };
         stopped_at.push(stop_once(&format!("stop-{i}"), signal, delay, 400));
     }
@@ -339,14 +347,20 @@ fn a_hung_rank_is_named_by_the_step_watchdog() {
             "{err}"
         );
         if world == 2 {
-            assert!(!err.contains("rank 0 is"), "the waiting rank was blamed: {err}");
+            assert!(
+                !err.contains("rank 0 is"),
+                "the waiting rank was blamed: {err}"
+            );
         }
         assert!(
             t.elapsed() < Duration::from_secs(45),
             "the hang was noticed after {:?}",
             t.elapsed()
         );
-        assert!(workers_of(&run_dir).is_empty(), "a hung worker was left running");
+        assert!(
+            workers_of(&run_dir).is_empty(),
+            "a hung worker was left running"
+        );
     }
 }
 
@@ -355,11 +369,18 @@ fn a_second_coordinator_on_the_same_run_dir_is_refused() {
     let _g = heavy();
     let run_dir = tmp_dir("run-lock");
     let first = spawn(&train_args(&run_dir, &["--set", "train.steps=400"]), &[]);
-    assert!(wait_for(Duration::from_secs(120), || metrics(&run_dir).len() >= 1));
+    assert!(wait_for(Duration::from_secs(120), || metrics(&run_dir)
+        .len()
+        >= 1));
     let inputs = ["config.toml", "plan.json", "worker.json"]
         .map(|f| std::fs::read(run_dir.join(f)).unwrap());
     let t = Instant::now();
-    let second = run(&["train", "--resume", run_dir.to_str().unwrap(), "--no-progress"]);
+    let second = run(&[
+        "train",
+        "--resume",
+        run_dir.to_str().unwrap(),
+        "--no-progress",
+    ]);
     let err = stderr(&second);
     assert_eq!(second.status.code(), Some(1), "{err}");
     assert!(
@@ -370,7 +391,10 @@ fn a_second_coordinator_on_the_same_run_dir_is_refused() {
     assert!(t.elapsed() < Duration::from_secs(10), "{:?}", t.elapsed());
     let after = ["config.toml", "plan.json", "worker.json"]
         .map(|f| std::fs::read(run_dir.join(f)).unwrap());
-    assert!(inputs == after, "the refused coordinator rewrote the run's inputs");
+    assert!(
+        inputs == after,
+        "the refused coordinator rewrote the run's inputs"
+    );
     kill(first.id(), "INT");
     let (out, _) = wait_bounded(first, Duration::from_secs(60));
     assert_eq!(out.status.code(), Some(130), "{}", stderr(&out));
@@ -389,7 +413,12 @@ fn a_second_coordinator_on_the_same_run_dir_is_refused() {
 #[test]
 fn a_corrupt_newest_checkpoint_is_skipped_on_resume() {
     let _g = heavy();
-    let steps = ["--set", "train.steps=16", "--set", "train.checkpoint_every=4"];
+    let steps = [
+        "--set",
+        "train.steps=16",
+        "--set",
+        "train.checkpoint_every=4",
+    ];
     let clean = tmp_dir("corrupt-clean");
     assert_success(&train(&clean, &steps), "clean run");
     let run_dir = tmp_dir("corrupt-resume");
@@ -405,14 +434,22 @@ fn a_corrupt_newest_checkpoint_is_skipped_on_resume() {
         .unwrap()
         .set_len(len / 2)
         .unwrap();
-    let out = run(&["train", "--resume", run_dir.to_str().unwrap(), "--no-progress"]);
+    let out = run(&[
+        "train",
+        "--resume",
+        run_dir.to_str().unwrap(),
+        "--no-progress",
+    ]);
     assert_success(&out, "resume past a truncated checkpoint");
     let err = stderr(&out);
     assert!(
         err.contains("warning") && err.contains("step-000012/model.safetensors"),
         "no warning naming the bad file: {err}"
     );
-    assert!(err.contains("resuming from the checkpoint of step 8"), "{err}");
+    assert!(
+        err.contains("resuming from the checkpoint of step 8"),
+        "{err}"
+    );
     assert_eq!(
         final_weights(&run_dir),
         final_weights(&clean),
@@ -424,7 +461,12 @@ fn a_corrupt_newest_checkpoint_is_skipped_on_resume() {
         let f = run_dir.join(format!("checkpoints/step-{s:06}/model.safetensors"));
         std::fs::write(&f, b"not safetensors").unwrap();
     }
-    let out = run(&["train", "--resume", run_dir.to_str().unwrap(), "--no-progress"]);
+    let out = run(&[
+        "train",
+        "--resume",
+        run_dir.to_str().unwrap(),
+        "--no-progress",
+    ]);
     let err = stderr(&out);
     assert!(!out.status.success());
     assert!(err.contains("no usable checkpoint"), "{err}");
@@ -539,7 +581,12 @@ fn a_full_disk_while_checkpointing_names_the_file_and_keeps_the_previous_checkpo
     let out = train_in_mount_namespace(
         &format!("mount -t tmpfs -o size=32m tmpfs '{}'", small.display()),
         &run_dir,
-        &["--set", "train.steps=8", "--set", "train.checkpoint_every=2"],
+        &[
+            "--set",
+            "train.steps=8",
+            "--set",
+            "train.checkpoint_every=2",
+        ],
         &format!("cp -r '{}' '{}'", run_dir.display(), copy.display()),
     );
     let err = stderr(&out);
@@ -551,7 +598,21 @@ fn a_full_disk_while_checkpointing_names_the_file_and_keeps_the_previous_checkpo
     assert_eq!(checkpoint_steps(&copy), vec![2], "{err}");
     // The previous checkpoint is complete: the run resumes from it (on a disk with room; the
     // half-written temporary folder is swept when the next checkpoint begins).
-    let out = run(&["train", "--resume", copy.to_str().unwrap(), "--no-progress", "--stop-after", "3"]);
-    assert_success(&out, "resume from the checkpoint written before the disk filled");
-    assert!(checkpoint_steps(&copy).contains(&3), "{:?}", checkpoint_steps(&copy));
+    let out = run(&[
+        "train",
+        "--resume",
+        copy.to_str().unwrap(),
+        "--no-progress",
+        "--stop-after",
+        "3",
+    ]);
+    assert_success(
+        &out,
+        "resume from the checkpoint written before the disk filled",
+    );
+    assert!(
+        checkpoint_steps(&copy).contains(&3),
+        "{:?}",
+        checkpoint_steps(&copy)
+    );
 }

@@ -223,11 +223,16 @@ pub fn kill(pid: u32, sig: &str) {
 pub fn iox_runtime_dir() -> PathBuf {
     if let Some(xdg) = std::env::var_os("XDG_RUNTIME_DIR").map(PathBuf::from)
         && xdg.is_absolute()
-        && xdg.join("momad-iox2").to_str().is_some_and(|s| s.len() <= 22)
+        && xdg
+            .join("momad-iox2")
+            .to_str()
+            .is_some_and(|s| s.len() <= 22)
     {
         return xdg.join("momad-iox2");
     }
-    let uid = std::fs::metadata("/proc/self").map(|m| std::os::unix::fs::MetadataExt::uid(&m)).unwrap_or(0);
+    let uid = std::fs::metadata("/proc/self")
+        .map(|m| std::os::unix::fs::MetadataExt::uid(&m))
+        .unwrap_or(0);
     PathBuf::from(format!("/tmp/momad-iox2-{uid}"))
 }
 
@@ -316,7 +321,8 @@ pub fn assert_data_parallel_equivalent(a: &Path, b: &Path, steps: usize) {
     let lr_sum: f64 = ma.iter().map(|m| m["lr"].as_f64().unwrap()).sum();
     let (ta, tb) = (tensors(&final_weights(a)), tensors(&final_weights(b)));
     assert_eq!(ta.keys().collect::<Vec<_>>(), tb.keys().collect::<Vec<_>>());
-    let count = |t: &std::collections::BTreeMap<String, Vec<f32>>| t.values().map(Vec::len).sum::<usize>();
+    let count =
+        |t: &std::collections::BTreeMap<String, Vec<f32>>| t.values().map(Vec::len).sum::<usize>();
     assert_eq!(count(&ta), count(&tb), "parameter counts differ");
     let mut excluded = 0usize;
     for (k, va) in &ta {

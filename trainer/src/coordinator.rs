@@ -251,7 +251,9 @@ impl TrainError {
     /// shell's convention), else 1.
     pub fn exit_code(&self) -> u8 {
         match self {
-            TrainError::Interrupted { signal: "SIGINT", .. } => 130,
+            TrainError::Interrupted {
+                signal: "SIGINT", ..
+            } => 130,
             TrainError::Interrupted { .. } => 143,
             _ => 1,
         }
@@ -272,7 +274,10 @@ impl RunLock {
     /// [`TrainError::Locked`], or [`TrainError::Setup`] when the lock file cannot be opened.
     pub fn acquire(run: &RunDir) -> Result<Self, TrainError> {
         std::fs::create_dir_all(run.root()).map_err(|e| {
-            TrainError::Setup(format!("cannot create run directory {}: {e}", run.root().display()))
+            TrainError::Setup(format!(
+                "cannot create run directory {}: {e}",
+                run.root().display()
+            ))
         })?;
         let path = run.root().join(".lock");
         let mut file = std::fs::OpenOptions::new()
@@ -296,7 +301,10 @@ impl RunLock {
                 });
             }
             Err(std::fs::TryLockError::Error(e)) => {
-                return Err(TrainError::Setup(format!("cannot lock {}: {e}", path.display())));
+                return Err(TrainError::Setup(format!(
+                    "cannot lock {}: {e}",
+                    path.display()
+                )));
             }
         }
         use std::io::{Seek, SeekFrom};
@@ -320,7 +328,8 @@ impl StopSignals {
     fn install(rt: &tokio::runtime::Runtime) -> Result<Self, TrainError> {
         use tokio::signal::unix::{SignalKind, signal};
         let _enter = rt.enter();
-        let err = |e: std::io::Error| TrainError::Setup(format!("cannot install signal handlers: {e}"));
+        let err =
+            |e: std::io::Error| TrainError::Setup(format!("cannot install signal handlers: {e}"));
         Ok(Self {
             int: signal(SignalKind::interrupt()).map_err(err)?,
             term: signal(SignalKind::terminate()).map_err(err)?,

@@ -506,13 +506,20 @@ mod tests {
         let run = tmp("sweep");
         let stale = begin(&run, 40, "jold").unwrap();
         write_json(&stale.join("state.json"), &40u64).unwrap();
-        assert!(stale.ends_with(".tmp-step-000040-jold"), "{}", stale.display());
+        assert!(
+            stale.ends_with(".tmp-step-000040-jold"),
+            "{}",
+            stale.display()
+        );
         let other_step = tmp_dir(&run, 10, "jolder");
         std::fs::create_dir_all(&other_step).unwrap();
         let t = begin(&run, 40, "jnew").unwrap();
         assert_ne!(t, stale);
         assert!(t.ends_with(".tmp-step-000040-jnew"));
-        assert!(!stale.exists() && !other_step.exists(), "leftovers were not swept");
+        assert!(
+            !stale.exists() && !other_step.exists(),
+            "leftovers were not swept"
+        );
         assert!(t.join("slots").is_dir());
         write_json(&t.join("state.json"), &40u64).unwrap();
         finish(&run, 40, "jnew", 3).unwrap();

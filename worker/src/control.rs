@@ -9,7 +9,7 @@
 //! before it spawns the workers, so nothing a worker sends is lost.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -550,7 +550,8 @@ impl Heartbeat {
         let phase = Arc::new(AtomicU8::new(Phase::Compute as u8));
         let parent = parent_pid();
         let (config, job_s) = (config.clone(), job.to_string());
-        let (stop2, gone2, step2, phase2) = (stop.clone(), gone.clone(), step.clone(), phase.clone());
+        let (stop2, gone2, step2, phase2) =
+            (stop.clone(), gone.clone(), step.clone(), phase.clone());
         let (tx, rx) = std::sync::mpsc::channel::<Result<(), ControlError>>();
         let handle = std::thread::Builder::new()
             .name(format!("momad-heartbeat-{rank}"))
@@ -590,7 +591,10 @@ impl Heartbeat {
                         gone2.store(true, Ordering::Relaxed);
                         let since = *unsent_since.get_or_insert_with(Instant::now);
                         if since.elapsed() > grace {
-                            tracing::error!(rank, "the coordinator stopped reading heartbeats; exiting");
+                            tracing::error!(
+                                rank,
+                                "the coordinator stopped reading heartbeats; exiting"
+                            );
                             std::process::exit(EXIT_COORDINATOR_GONE);
                         }
                     } else {
@@ -659,9 +663,15 @@ impl ParentWatch {
             tracing::error!(rank = self.rank, "terminated by SIGTERM");
             std::process::exit(128 + 15);
         }
-        tracing::error!(rank = self.rank, "the coordinator is gone; leaving the job and exiting");
+        tracing::error!(
+            rank = self.rank,
+            "the coordinator is gone; leaving the job and exiting"
+        );
         match crate::collective::leave_job(&self.job, self.rank, self.world) {
-            Ok(true) => tracing::info!(rank = self.rank, "last rank out: removed the job's shared-memory files"),
+            Ok(true) => tracing::info!(
+                rank = self.rank,
+                "last rank out: removed the job's shared-memory files"
+            ),
             Ok(false) => {}
             Err(e) => tracing::warn!(rank = self.rank, "could not leave the job cleanly: {e}"),
         }

@@ -67,7 +67,10 @@ fn injected_faults() -> Vec<(u64, usize)> {
 fn injected_hang() -> Option<(u64, usize)> {
     let v = std::env::var("MOMAD_INJECT_HANG").ok()?;
     let (s, r) = v.split_once(':')?;
-    Some((s.trim().parse::<u64>().ok()?.checked_sub(1)?, r.trim().parse().ok()?))
+    Some((
+        s.trim().parse::<u64>().ok()?.checked_sub(1)?,
+        r.trim().parse().ok()?,
+    ))
 }
 
 /// Builds the model replica exactly as every rank does (seeded, deterministic parameter ids):

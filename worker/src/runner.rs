@@ -398,9 +398,9 @@ fn resume<W: Workload>(
                 std::fs::read(&p).map_err(|e| format!("checkpoint {}: {e}", p.display()))
             };
             let (a, b) = (read("optimizer-backbone.bin")?, read("optimizer-rest.bin")?);
-            let o = GroupedAdamW::new(ctx.train, &prefixes).load_bytes(a, b).map_err(|e| {
-                format!("checkpoint {}: optimizer state: {e}", dir.display())
-            })?;
+            let o = GroupedAdamW::new(ctx.train, &prefixes)
+                .load_bytes(a, b)
+                .map_err(|e| format!("checkpoint {}: optimizer state: {e}", dir.display()))?;
             sampler
                 .restore(saved.stream.clone())
                 .map_err(|e| format!("checkpoint {}: sampler state: {e}", dir.display()))?;

@@ -12,7 +12,7 @@ use collective_support::{
 use momad_worker::collective::bench::{
     AllReduceBenchOptions, bench_rank_main, run_allreduce_bench,
 };
-use momad_worker::collective::{default_runtime_dir, cleanup_job};
+use momad_worker::collective::{cleanup_job, default_runtime_dir};
 
 /// Entry point of the rank processes spawned by the tests in this file.
 #[test]

@@ -11,7 +11,7 @@ use collective_support::{
     assert_all_ok, rank_main, scratch_dir, shm_files, spawn_rank, unique_job, wait_exit,
     wait_for_line,
 };
-use momad_worker::collective::{default_runtime_dir, cleanup_job, cleanup_stale_jobs};
+use momad_worker::collective::{cleanup_job, cleanup_stale_jobs, default_runtime_dir};
 
 /// Entry point of the rank processes spawned by the tests in this file.
 #[test]

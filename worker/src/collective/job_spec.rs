@@ -17,7 +17,10 @@ pub fn default_runtime_dir() -> PathBuf {
         && xdg.is_absolute()
     {
         let dir = xdg.join("momad-iox2");
-        if dir.to_str().is_some_and(|d| d.len() <= MAX_DEFAULT_RUNTIME_DIR_LEN) {
+        if dir
+            .to_str()
+            .is_some_and(|d| d.len() <= MAX_DEFAULT_RUNTIME_DIR_LEN)
+        {
             return dir;
         }
     }
@@ -317,7 +320,8 @@ mod tests {
         let uid = unsafe { libc::geteuid() };
         let text = dir.display().to_string();
         assert!(
-            text.ends_with(&format!("momad-iox2-{uid}")) || std::env::var_os("XDG_RUNTIME_DIR").is_some(),
+            text.ends_with(&format!("momad-iox2-{uid}"))
+                || std::env::var_os("XDG_RUNTIME_DIR").is_some(),
             "{text}"
         );
     }
@@ -350,7 +354,10 @@ mod tests {
             let c = std::ffi::CString::new(foreign.to_str().unwrap()).unwrap();
             assert_eq!(unsafe { libc::chown(c.as_ptr(), 4242, 4242) }, 0);
             let e = ensure_private_runtime_dir(&foreign).unwrap_err();
-            assert!(e.contains("belongs to uid 4242") && e.contains(foreign.to_str().unwrap()), "{e}");
+            assert!(
+                e.contains("belongs to uid 4242") && e.contains(foreign.to_str().unwrap()),
+                "{e}"
+            );
         }
         std::fs::remove_dir_all(&base).unwrap();
     }

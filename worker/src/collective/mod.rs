@@ -31,8 +31,9 @@ pub use job_resources::{
     job_shm_files, leave_job, leave_job_in,
 };
 pub use job_spec::{
-    DEFAULT_CONNECT_TIMEOUT, DEFAULT_LIVENESS_INTERVAL, DEFAULT_SPIN,
-    DEFAULT_TIMEOUT, JobSpec, default_runtime_dir, ensure_private_runtime_dir, MAX_JOB_ID_LEN, MAX_RUNTIME_DIR_LEN, SOCKET_PATH_LIMIT,
+    DEFAULT_CONNECT_TIMEOUT, DEFAULT_LIVENESS_INTERVAL, DEFAULT_SPIN, DEFAULT_TIMEOUT, JobSpec,
+    MAX_JOB_ID_LEN, MAX_RUNTIME_DIR_LEN, SOCKET_PATH_LIMIT, default_runtime_dir,
+    ensure_private_runtime_dir,
 };
 pub use reduce_kernel::{STREAMING_MIN_FLOATS, reduce_into};
 pub use reduced::Reduced;

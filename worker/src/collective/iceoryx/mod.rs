@@ -58,15 +58,15 @@ use iceoryx2::prelude::*;
 use super::Collective;
 use super::chunk_layout::ChunkLayout;
 use super::error::{CollectiveError, CollectiveOp};
-use super::job_resources::{STALE_JOB_GRACE, cleanup_stale_jobs, job_config, node_name};
 use super::job_resources::SHM_DIR;
+use super::job_resources::{STALE_JOB_GRACE, cleanup_stale_jobs, job_config, node_name};
 use super::job_spec::{JobSpec, ensure_private_runtime_dir};
 use super::reduce_kernel::reduce_into;
 use super::reduced::Reduced;
 use job_ports::{
     ControlMessage, ControlPublisher, ControlSubscriber, DATA_SAMPLES_PREALLOCATED, DataPublisher,
-    DataSample, DataSampleMut,
-    DataSubscriber, Ipc, JobServices, ServiceOpener, op_code, op_from_code,
+    DataSample, DataSampleMut, DataSubscriber, Ipc, JobServices, ServiceOpener, op_code,
+    op_from_code,
 };
 
 /// The iceoryx2 implementation of [`Collective`] for the ranks of one job on one host.
