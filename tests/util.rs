@@ -218,22 +218,9 @@ pub fn kill(pid: u32, sig: &str) {
         .status();
 }
 
-/// The iceoryx2 runtime directory of this user's jobs (as `default_runtime_dir` in the worker
-/// crate computes it).
+/// The iceoryx2 runtime directory of this user's jobs.
 pub fn iox_runtime_dir() -> PathBuf {
-    if let Some(xdg) = std::env::var_os("XDG_RUNTIME_DIR").map(PathBuf::from)
-        && xdg.is_absolute()
-        && xdg
-            .join("momad-iox2")
-            .to_str()
-            .is_some_and(|s| s.len() <= 22)
-    {
-        return xdg.join("momad-iox2");
-    }
-    let uid = std::fs::metadata("/proc/self")
-        .map(|m| std::os::unix::fs::MetadataExt::uid(&m))
-        .unwrap_or(0);
-    PathBuf::from(format!("/tmp/momad-iox2-{uid}"))
+    momad_worker::collective::default_runtime_dir()
 }
 
 /// Files of a job left in `/dev/shm`.
