@@ -199,9 +199,18 @@ fn coordinator_kill_9_takes_its_workers_and_their_shared_memory_down() {
     eprintln!("workers gone {gone:?} after the coordinator's kill -9");
 }
 
-/// One run stopped by `signal` `delay` after its launch: it must exit within a few seconds with
-/// the signal's code and a checkpoint at the last step it reported, or have finished.
-fn stop_once(name: &str, signal: &str, delay: Duration, steps: u64) -> Option<u64> {
+/// When [`stop_once`] sends its signal.
+#[derive(Clone, Copy)]
+enum When {
+    /// This long after the launch (from before the workers are up to well into the run).
+    After(Duration),
+    /// As soon as `metrics.jsonl` holds this many steps (lands mid-run however fast the machine).
+    AtStep(usize),
+}
+
+/// One run stopped by `signal` at `when`: it must exit within a few seconds with the signal's
+/// code and a checkpoint at the last step it reported, or have finished.
+fn stop_once(name: &str, signal: &str, when: When, steps: u64) -> Option<u64> {
     let run_dir = tmp_dir(name);
     let child = spawn(
         &train_args(
@@ -218,7 +227,13 @@ fn stop_once(name: &str, signal: &str, delay: Duration, steps: u64) -> Option<u6
         &[],
     );
     let pid = child.id();
-    std::thread::sleep(delay);
+    match when {
+        When::After(delay) => std::thread::sleep(delay),
+        When::AtStep(n) => assert!(
+            wait_for(Duration::from_secs(180), || metrics(&run_dir).len() >= n),
+            "{name}: step {n} not reached"
+        ),
+    }
     kill(pid, signal);
     let t = Instant::now();
     let (out, _) = wait_bounded(child, Duration::from_secs(60));
@@ -280,7 +295,12 @@ fn sigint_and_sigterm_stop_every_rank_at_one_step_with_a_checkpoint() {
             rng.random_range(200..9000)
         });
         let signal = if i % 3 == 2 { "TERM" } else { "INT" };
-        stopped_at.push(stop_once(&format!("stop-{i}"), signal, delay, 400));
+        stopped_at.push(stop_once(
+            &format!("stop-{i}"),
+            signal,
+            When::After(delay),
+            400,
+        ));
     }
     eprintln!("stopped at steps {stopped_at:?}");
     assert!(
@@ -289,7 +309,8 @@ fn sigint_and_sigterm_stop_every_rank_at_one_step_with_a_checkpoint() {
     );
 
     // A stop checkpoint resumes like any other: stop at some step, resume, compare with an
-    // uninterrupted run.
+    // uninterrupted run. The signal goes out once step 3 is reported (a fixed delay landed
+    // before the first step or after the last one on a machine of another speed).
     let steps = 12u64;
     let clean = tmp_dir("stop-clean");
     assert_success(
@@ -299,8 +320,7 @@ fn sigint_and_sigterm_stop_every_rank_at_one_step_with_a_checkpoint() {
     let mut resumed_dir = None;
     for attempt in 0..5 {
         let name = format!("stop-resume-{attempt}");
-        let delay = Duration::from_millis(2500 + 700 * attempt);
-        if let Some(s) = stop_once(&name, "INT", delay, steps)
+        if let Some(s) = stop_once(&name, "INT", When::AtStep(3), steps)
             && s > 0
             && s < steps
         {

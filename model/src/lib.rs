@@ -49,7 +49,7 @@ pub use model_input::ModelInput;
 pub use momad_model::{MomadModel, MomadModelConfig, MomadOutput};
 pub use perception::{Perception, PerceptionConfig, PerceptionOutput};
 pub use planner::{
-    EgoVelocity, MpiFusion, PlanAnchoring, PlannerConfig, PlannerVariant, TtmDistance,
+    EgoVelocity, MpiFusion, PlanAnchoring, PlannerConfig, PlannerVariant, QueueValues, TtmDistance,
 };
 pub use prediction::{
     DetectedBox, FramePrediction, MapPolyline, MotionForecast, PlanPrediction, PredictOptions,

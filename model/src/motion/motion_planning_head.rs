@@ -30,7 +30,7 @@ use super::ego_encoder::{EgoFeatureEncoder, EgoFeatureEncoderConfig};
 use super::instance_queue::{QueueShape, advance, gather_history, padding_mask};
 use super::mode_query_encoder::{ModeQueryEncoder, ModeQueryEncoderConfig};
 use super::motion_planning_layer::{
-    MotionPlanningContext, MotionPlanningLayer, MotionPlanningLayerConfig,
+    MotionPlanningContext, MotionPlanningLayer, MotionPlanningLayerConfig, queue_values,
 };
 use super::motion_refinement::{MotionPrediction, MotionRefinement, MotionRefinementConfig};
 use super::sine_embedding::sine_embedding;
@@ -501,9 +501,11 @@ impl MotionPlanningHead {
         // 4. the instances and their context
         let mut feature = Tensor::cat(vec![det.instance_feature.clone(), ego_feature.clone()], 1);
         let pos = Tensor::cat(vec![det.anchor_embed.clone(), ego_pos.clone()], 1);
+        let queue_value = queue_values(p.queue_values, &queue_feature, &queue_pos);
         let context = MotionPlanningContext {
             queue_feature,
             queue_pos,
+            queue_value,
             queue_padding,
             agent_feature: Tensor::cat(vec![ctx_feature, ego_feature], 1),
             agent_pos: Tensor::cat(vec![ctx_pos, ego_pos], 1),

@@ -17,6 +17,18 @@ use burn::prelude::*;
 
 use crate::head::{DecoupledAttention, DecoupledAttentionConfig};
 use crate::nn::{AsymmetricFfn, AsymmetricFfnConfig};
+use crate::planner::QueueValues;
+
+/// The values of the `temp_gnn` attention for `kind`.
+///
+/// # Shapes
+/// - feature, pos: `[B·N, L, D]` → `[B·N, L, D]`
+pub fn queue_values(kind: QueueValues, feature: &Tensor<3>, pos: &Tensor<3>) -> Tensor<3> {
+    match kind {
+        QueueValues::Feature => feature.clone(),
+        QueueValues::FeatureAndAnchor => feature.clone() + pos.clone(),
+    }
+}
 
 /// Configuration of a [`MotionPlanningLayer`].
 #[derive(Config, Debug)]
@@ -39,6 +51,8 @@ pub struct MotionPlanningContext {
     pub queue_feature: Tensor<3>,
     /// Queue anchor embeddings `[B·N, L, D]`.
     pub queue_pos: Tensor<3>,
+    /// Queue attention values `[B·N, L, D]` (see [`crate::planner::QueueValues`]).
+    pub queue_value: Tensor<3>,
     /// Queue padding (`true` = ignored) `[B·N, L]`.
     pub queue_padding: Tensor<2, Bool>,
     /// Agent context features `[B, Kd + 1, D]`.
@@ -138,7 +152,7 @@ impl MotionPlanningLayer {
             pos.clone().reshape([b * n, 1, d]),
             context.queue_feature.clone(),
             context.queue_pos.clone(),
-            context.queue_feature.clone(),
+            context.queue_value.clone(),
             Some(context.queue_padding.clone()),
         )
         .reshape([b, n, d]);
@@ -164,5 +178,69 @@ impl MotionPlanningLayer {
             .context;
         let f = self.map_norm.forward(f + ctx);
         self.ffn_norm.forward(self.ffn.forward(f))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::host::to_f32;
+    use burn::tensor::Distribution;
+
+    fn context(device: &Device, kind: QueueValues, queue_pos: Tensor<3>) -> MotionPlanningContext {
+        let [bn, l, d] = queue_pos.dims();
+        let row = Tensor::<3>::random([bn, 1, d], Distribution::Normal(0.0, 1.0), device);
+        // every queue entry carries the same feature (an instance that looks alike each frame)
+        let queue_feature = row.repeat_dim(1, l);
+        let normal =
+            |shape: [usize; 3]| Tensor::<3>::random(shape, Distribution::Normal(0.0, 1.0), device);
+        MotionPlanningContext {
+            queue_value: queue_values(kind, &queue_feature, &queue_pos),
+            queue_feature,
+            queue_pos,
+            queue_padding: Tensor::<2, Int>::zeros([bn, l], device).equal_elem(1),
+            agent_feature: normal([1, 3, d]),
+            agent_pos: normal([1, 3, d]),
+            map_feature: normal([1, 2, d]),
+            map_pos: normal([1, 2, d]),
+        }
+    }
+
+    /// Where an instance's queue features are alike (the ego's front-camera feature frame to
+    /// frame), positions that enter only the keys cannot change the output: a convex
+    /// combination of equal values. This is why the published head cannot read the ego's speed
+    /// from its aligned queue, and what [`QueueValues::FeatureAndAnchor`] changes.
+    #[test]
+    fn queue_positions_reach_the_output_only_through_the_values() {
+        let _rng = crate::rng_lock();
+        let device = Device::flex();
+        let (n, l, d) = (2, 3, 16);
+        for kind in [QueueValues::Feature, QueueValues::FeatureAndAnchor] {
+            device.seed(3);
+            let layer = MotionPlanningLayerConfig::new(d, 4, 32).init(&device);
+            let feature = Tensor::<3>::random([1, n, d], Distribution::Normal(0.0, 1.0), &device);
+            let pos = Tensor::<3>::random([1, n, d], Distribution::Normal(0.0, 1.0), &device);
+            let pos_a = Tensor::<3>::random([n, l, d], Distribution::Normal(0.0, 1.0), &device);
+            let pos_b = Tensor::<3>::random([n, l, d], Distribution::Normal(0.0, 1.0), &device);
+            device.seed(4);
+            let ctx_a = context(&device, kind, pos_a);
+            device.seed(4);
+            let ctx_b = context(&device, kind, pos_b);
+            let out_a = to_f32(layer.forward(feature.clone(), pos.clone(), &ctx_a));
+            let out_b = to_f32(layer.forward(feature, pos, &ctx_b));
+            let diff = out_a
+                .iter()
+                .zip(&out_b)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f32, f32::max);
+            match kind {
+                QueueValues::Feature => {
+                    assert!(diff < 1e-5, "keys alone moved the output by {diff}")
+                }
+                QueueValues::FeatureAndAnchor => {
+                    assert!(diff > 1e-2, "positions did not reach the output: {diff}")
+                }
+            }
+        }
     }
 }

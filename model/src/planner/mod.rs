@@ -12,5 +12,5 @@ pub use mpi::{MomentumPlanningInteractor, MomentumPlanningInteractorConfig, Plan
 pub use plan_head::{EGO_STATUS_DIMS, PlanHead, PlanHeadConfig, PlanHeadOutput};
 pub use planner_config::{
     EgoVelocity, MpiFusion, PlanAnchoring, PlannerConfig, PlannerLossSection, PlannerVariant,
-    TtmDistance,
+    QueueValues, TtmDistance,
 };

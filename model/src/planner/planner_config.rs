@@ -72,6 +72,22 @@ pub enum EgoVelocity {
     EgoMotion,
 }
 
+/// What the values of the `temp_gnn` attention (every instance to its own memory queue) carry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QueueValues {
+    /// The published head (spec §1.6 step 6): the queue features only; the queue's anchors,
+    /// moved into the current frame by the ego motion, enter the keys alone, so their positions
+    /// (for the ego: where it was, i.e. its speed) reach the output only through attention
+    /// weights over near-identical features.
+    Feature,
+    /// Features plus the queue's anchor embeddings: the ego-motion-aligned past positions of
+    /// every instance (the ego's past positions give its speed) reach the plan and motion
+    /// queries directly. No input beyond the published model's (the poses the queue is
+    /// aligned with).
+    FeatureAndAnchor,
+}
+
 /// `planner.loss`: motion and planning loss weights (reference values by default).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -114,6 +130,8 @@ pub struct PlannerConfig {
     pub plan_anchoring: PlanAnchoring,
     /// Velocity of the ego anchor: the previous prediction (paper) or the pose displacement.
     pub ego_velocity: EgoVelocity,
+    /// What the memory-queue attention's values carry.
+    pub queue_values: QueueValues,
     /// The paper's `t`: the MPI sees `history_frames − 1` previous frames of plan queries and
     /// scores (1 = none, only zeros; 2 = the previous frame; 3 = the two previous frames).
     pub history_frames: usize,
@@ -165,6 +183,7 @@ impl PlannerConfig {
             mpi: MpiFusion::QueryMixer,
             plan_anchoring: PlanAnchoring::Residual,
             ego_velocity: EgoVelocity::Predicted,
+            queue_values: QueueValues::Feature,
             history_frames: 2,
             collision_rescore: false,
             motion_modes: MOTION_MODES,
