@@ -8,12 +8,14 @@
 //! | resolve every point before anything runs | [`SweepPlan::resolve`] |
 //! | run: skip finished, resume interrupted, start fresh; failures recorded | [`run_sweep`] with a [`PointRunner`] |
 //! | summarise | [`SweepSummary::markdown`], [`SweepSummary::csv`], [`SweepSummary::write`] |
+//! | aggregate over training seeds (`repeat = N` or a `train.seed` axis) | [`SeedSummary`] |
 //!
 //! A point is *finished* when its final checkpoint (`train.steps`) and `eval/results.json` are
 //! present, *interrupted* when it has checkpoints but not the final one, *fresh* otherwise
 //! ([`PointState`]). Nothing here prints; the CLI prints the summary.
 
 pub mod point_state;
+pub mod seed_summary;
 pub mod sweep_error;
 pub mod sweep_plan;
 pub mod sweep_runner;
@@ -21,6 +23,7 @@ pub mod sweep_spec;
 pub mod sweep_summary;
 
 pub use point_state::{EVAL_RESULTS_FILE, PointState, eval_results_path, read_eval_results};
+pub use seed_summary::{SeedStat, SeedSummary};
 pub use sweep_error::SweepError;
 pub use sweep_plan::{PlannedPoint, SweepPlan};
 pub use sweep_runner::{
@@ -28,4 +31,6 @@ pub use sweep_runner::{
     save_results,
 };
 pub use sweep_spec::{GridAxis, SweepPoint, SweepSpec};
-pub use sweep_summary::{SUMMARY_CSV_FILE, SUMMARY_MD_FILE, SweepSummary, csv_field};
+pub use sweep_summary::{
+    SUMMARY_CSV_FILE, SUMMARY_MD_FILE, SUMMARY_SEEDS_CSV_FILE, SweepSummary, csv_field,
+};

@@ -10,7 +10,14 @@
 //! [grid]                                  # any config keys; Cartesian product in file order
 //! "model.denoise.noise_scale" = [0.0, 0.05, 0.1, 0.2, 0.3]
 //! "planner.history_frames" = [1, 2, 3]
+//!
+//! repeat = 3                              # optional: every point with train.seed 0, 1, 2
 //! ```
+//!
+//! `repeat = N` is shorthand for a last (fastest) axis `"train.seed" = [0, …, N−1]`: the
+//! training seed (initialisation, sampler order, denoising noise) varies, the data does not
+//! (the synthetic world has its own `data.synth.seed`). A `train.seed` axis may also be given
+//! by hand; the summary then aggregates every metric over the seeds of each grid point.
 //!
 //! The first axis varies slowest. A point is the base config with the `[set]` overrides and then
 //! its grid values applied as `--set key=value` (so a point resolves exactly like
@@ -28,6 +35,8 @@ use crate::config::parse_set;
 
 /// Longest point id (a directory name).
 pub const MAX_ID_BYTES: usize = 255;
+/// The config key of the training seed (the axis `repeat` adds).
+pub const SEED_KEY: &str = "train.seed";
 
 /// One axis of the grid.
 #[derive(Debug, Clone, PartialEq)]
@@ -75,7 +84,9 @@ struct SweepFile {
     base: String,
     #[serde(default)]
     set: BTreeMap<String, toml::Spanned<toml::Value>>,
+    #[serde(default)]
     grid: BTreeMap<String, toml::Spanned<toml::Value>>,
+    repeat: Option<i64>,
 }
 
 /// The `--set` text of a value (TOML syntax, so strings stay strings).
@@ -196,13 +207,36 @@ impl SweepSpec {
         }
         let mut grid: Vec<(String, toml::Spanned<toml::Value>)> = file.grid.into_iter().collect();
         grid.sort_by_key(|(_, v)| v.span().start);
-        if grid.is_empty() {
+        if grid.is_empty() && file.repeat.is_none() {
             return Err(syntax(
-                "[grid] has no keys; give at least one `\"section.key\" = [values…]`".into(),
+                "[grid] has no keys; give at least one `\"section.key\" = [values…]` (or `repeat = N`)"
+                    .into(),
             ));
         }
-        let keys: Vec<String> = grid.iter().map(|(k, _)| k.clone()).collect();
-        let names = short_names(&keys);
+        let mut keys: Vec<String> = grid.iter().map(|(k, _)| k.clone()).collect();
+        let repeat = match file.repeat {
+            None => None,
+            Some(n) if !(1..=1000).contains(&n) => {
+                return Err(key_err(
+                    "repeat",
+                    format!("is {n}; give the number of seeds, 1 to 1000"),
+                ));
+            }
+            Some(_)
+                if keys.iter().any(|k| k == SEED_KEY) || set.iter().any(|(k, _)| k == SEED_KEY) =>
+            {
+                return Err(key_err(
+                    "repeat",
+                    format!("and `{SEED_KEY}` in [grid] or [set] both set the seed; keep one"),
+                ));
+            }
+            Some(n) => {
+                keys.push(SEED_KEY.to_string());
+                Some(n)
+            }
+        };
+        let mut names = short_names(&keys);
+        let names_tail = repeat.and_then(|_| names.pop());
         let mut axes = Vec::new();
         for ((key, spanned), name) in grid.into_iter().zip(names) {
             check_key(&key)?;
@@ -238,6 +272,13 @@ impl SweepSpec {
             }
             axes.push(GridAxis { key, name, values });
         }
+        if let (Some(n), Some(name)) = (repeat, names_tail) {
+            axes.push(GridAxis {
+                key: SEED_KEY.to_string(),
+                name,
+                values: (0..n).map(toml::Value::Integer).collect(),
+            });
+        }
         let name = match file.name {
             Some(n) if !n.trim().is_empty() => n,
             _ => path
@@ -272,6 +313,11 @@ impl SweepSpec {
             seen.insert(&p.id, p.index);
         }
         Ok(spec)
+    }
+
+    /// Index of the training-seed axis, if the grid has one (given or from `repeat`).
+    pub fn seed_axis(&self) -> Option<usize> {
+        self.grid.iter().position(|a| a.key == SEED_KEY)
     }
 
     /// The default run root of the sweep: `runs/sweep-<name>`.
@@ -338,6 +384,47 @@ mod tests {
 
     fn parse(text: &str) -> Result<SweepSpec, SweepError> {
         SweepSpec::parse(Path::new("configs/sweeps/test.toml"), text)
+    }
+
+    #[test]
+    fn repeat_adds_a_fastest_seed_axis() {
+        let spec = parse(
+            "base = \"b.toml\"\nrepeat = 3\n[grid]\n\"model.denoise.noise_scale\" = [0.0, 0.1]\n",
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(spec.len(), 6);
+        assert_eq!(spec.seed_axis(), Some(1));
+        let ids: Vec<String> = spec.points().into_iter().map(|p| p.id).collect();
+        assert_eq!(ids[0], "noise_scale=0.0,seed=0");
+        assert_eq!(ids[2], "noise_scale=0.0,seed=2");
+        assert_eq!(ids[3], "noise_scale=0.1,seed=0");
+        assert_eq!(
+            spec.points()[4].sets,
+            vec!["model.denoise.noise_scale=0.1", "train.seed=1"]
+        );
+        // repeat alone: the base config, three seeds
+        let alone = parse("base = \"b.toml\"\nrepeat = 2\n").unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(alone.len(), 2);
+        assert_eq!(alone.points()[1].id, "seed=1");
+        // a seed axis by hand is found too; both at once, or a bad count, is an error
+        let by_hand = parse("base = \"b.toml\"\n[grid]\n\"train.seed\" = [4, 5]\n")
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(by_hand.seed_axis(), Some(0));
+        for (bad, says) in [
+            (
+                "base = \"b.toml\"\nrepeat = 2\n[grid]\n\"train.seed\" = [1, 2]\n",
+                "both set the seed",
+            ),
+            (
+                "base = \"b.toml\"\nrepeat = 2\n[set]\n\"train.seed\" = 1\n",
+                "both set the seed",
+            ),
+            ("base = \"b.toml\"\nrepeat = 0\n", "is 0"),
+            ("base = \"b.toml\"\n", "or `repeat = N`"),
+        ] {
+            let e = parse(bad).err().map(|e| e.to_string()).unwrap_or_default();
+            assert!(e.contains(says), "{bad}: {e}");
+        }
     }
 
     #[test]

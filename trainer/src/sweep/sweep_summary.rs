@@ -6,8 +6,9 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use super::seed_summary::SeedSummary;
 use super::sweep_runner::{PointAction, PointOutcome, PointRecord};
-use super::sweep_spec::{GridAxis, value_label};
+use super::sweep_spec::{GridAxis, SEED_KEY, value_label};
 use super::{SweepError, SweepSpec};
 use crate::eval::SplitResults;
 use crate::metrics::motion::MotionClass;
@@ -19,6 +20,8 @@ use momad_dataloader::classes::MapClass;
 pub const SUMMARY_MD_FILE: &str = "summary.md";
 /// File name of the CSV summary in the sweep root.
 pub const SUMMARY_CSV_FILE: &str = "summary.csv";
+/// File name of the over-seeds CSV in the sweep root (sweeps with a seed axis).
+pub const SUMMARY_SEEDS_CSV_FILE: &str = "summary-seeds.csv";
 
 /// The metric columns: (Markdown header, CSV header, decimals in Markdown).
 pub const SUMMARY_COLUMNS: [(&str, &str, usize); 10] = [
@@ -104,6 +107,12 @@ impl SweepSummary {
             axes: spec.grid.clone(),
             records,
         }
+    }
+
+    /// The records grouped over the `train.seed` axis, if the grid has one.
+    pub fn seeds(&self) -> Option<SeedSummary<'_>> {
+        let axis = self.axes.iter().position(|a| a.key == SEED_KEY)?;
+        Some(SeedSummary::new(&self.axes, axis, &self.records))
     }
 
     /// Split names over all evaluated points, in first-seen order.
@@ -231,6 +240,9 @@ impl SweepSummary {
                     );
                 }
             }
+            if let (Some(seeds), Some(s)) = (self.seeds(), split) {
+                out.push_str(&seeds.markdown(s));
+            }
         }
         let problems: Vec<&PointRecord> = self
             .records
@@ -326,7 +338,8 @@ impl SweepSummary {
         out
     }
 
-    /// Writes `<root>/summary.md` and `<root>/summary.csv` (creating the root).
+    /// Writes `<root>/summary.md` and `<root>/summary.csv` (creating the root), and
+    /// `<root>/summary-seeds.csv` when the grid has a seed axis.
     ///
     /// # Errors
     /// [`SweepError::Write`] naming the file.
@@ -340,6 +353,10 @@ impl SweepSummary {
         std::fs::write(&md, self.markdown()).map_err(|e| err(&md, e))?;
         let csv = self.root.join(SUMMARY_CSV_FILE);
         std::fs::write(&csv, self.csv()).map_err(|e| err(&csv, e))?;
+        if let Some(seeds) = self.seeds() {
+            let path = self.root.join(SUMMARY_SEEDS_CSV_FILE);
+            std::fs::write(&path, seeds.csv(&self.splits())).map_err(|e| err(&path, e))?;
+        }
         Ok((md, csv))
     }
 }
@@ -495,6 +512,99 @@ mod tests {
             }
         }
         rows
+    }
+
+    /// Two noise levels × `repeat = 3`; the third seed of the second level failed.
+    fn seeded() -> SweepSummary {
+        let text =
+            "base = \"b.toml\"\nrepeat = 3\n[grid]\n\"model.denoise.noise_scale\" = [0.0, 0.1]\n";
+        let spec = SweepSpec::parse(Path::new("s/ns.toml"), text).unwrap_or_else(|e| panic!("{e}"));
+        let records = spec
+            .points()
+            .into_iter()
+            .map(|p| PointRecord {
+                index: p.index,
+                dir: PathBuf::from("runs").join(&p.id),
+                id: p.id,
+                values: p.values,
+                action: PointAction::Started,
+                // group 1: scales 1.0, 1.1, 1.2; group 2: 1.5, 1.6 (and a failure)
+                outcome: if p.index == 5 {
+                    PointOutcome::Failed {
+                        phase: Phase::Train,
+                        message: "died".into(),
+                    }
+                } else {
+                    let scale = 1.0 + 0.5 * (p.index / 3) as f64 + 0.1 * (p.index % 3) as f64;
+                    PointOutcome::Done(Box::new(results("momad", 6, scale)))
+                },
+                warnings: vec![],
+            })
+            .collect();
+        SweepSummary::new(&spec, Path::new("runs/ns"), records)
+    }
+
+    #[test]
+    fn seeds_are_aggregated_per_grid_point_and_compared_with_the_first() {
+        let s = seeded();
+        let seeds = s.seeds().unwrap_or_else(|| panic!("no seed axis"));
+        assert_eq!(seeds.groups.len(), 2);
+        assert_eq!(seeds.groups[1].members, vec![3, 4, 5]);
+        // L2 Avg per point, read back through the per-point summary
+        let l2 = |i: usize| {
+            s.split_of(&s.records[i], "val")
+                .map(summary_values)
+                .and_then(|v| v[6])
+                .unwrap_or(f64::NAN)
+        };
+        let stats = seeds.stats(&seeds.groups[0], "val");
+        let l2_stat = stats[2].unwrap_or_else(|| panic!("no L2"));
+        let want = (l2(0) + l2(1) + l2(2)) / 3.0;
+        assert_eq!(l2_stat.n, 3);
+        assert!((l2_stat.mean - want).abs() < 1e-12, "{l2_stat:?} vs {want}");
+        assert!(l2_stat.std > 0.0 && l2_stat.interval.is_some());
+        assert_eq!(
+            seeds.stats(&seeds.groups[1], "val")[2].map(|s| s.n),
+            Some(2)
+        );
+        // the reference has no difference; the other group is worse on every scene
+        assert!(seeds.versus_reference(0, "val").is_none());
+        let d = seeds
+            .versus_reference(1, "val")
+            .and_then(|p| p.l2_avg)
+            .unwrap_or_else(|| panic!("no paired difference"));
+        assert!(
+            d.estimate > 0.0 && d.low <= d.estimate && d.estimate <= d.high,
+            "{d:?}"
+        );
+        let md = s.markdown();
+        assert_eq!(md.matches("### Over seeds, split `").count(), 2, "{md}");
+        assert!(
+            md.contains("| # | noise_scale | seeds done | det mAP | map mAP | L2 Avg | Col. Avg (%) | TPC Avg (paper) | ΔL2 vs #1 |"),
+            "{md}"
+        );
+        let val = &md[md.find("### Over seeds, split `val`").unwrap_or(0)..];
+        assert!(val.contains("| 1 | 0.0 | 3 / 3 | "), "{val}");
+        assert!(val.contains("| 2 | 0.1 | 2 / 3 | "), "{val}");
+        assert!(val.contains(" | ref. | ref. | ref. |"), "{val}");
+        let csv = seeds.csv(&s.splits());
+        let rows = parse_csv(&csv);
+        assert_eq!(rows.len(), 1 + 4, "{csv}");
+        assert!(rows.iter().all(|r| r.len() == rows[0].len()));
+        assert_eq!(
+            rows[0][..5],
+            [
+                "group",
+                "model.denoise.noise_scale",
+                "split",
+                "seeds_done",
+                "seeds"
+            ]
+        );
+        assert_eq!(rows[3][..5], ["2", "0.1", "val", "2", "3"]);
+        // no seed axis, no seed table
+        assert!(summary().seeds().is_none());
+        assert!(!summary().markdown().contains("Over seeds"));
     }
 
     #[test]
