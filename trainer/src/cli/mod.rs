@@ -101,6 +101,17 @@ pub(crate) fn model_preset(name: &str) -> Result<momad_model::ModelConfig, CliEr
 /// Options shared by the commands that run several trainings (`pipeline`, `sweep`).
 #[derive(Debug, clap::Args)]
 pub(crate) struct MultiRunArgs {
+    /// The pipeline or sweep file (e.g. configs/synth-tiny/quickstart.toml); `--config FILE` is
+    /// the same.
+    #[arg(
+        value_name = "FILE",
+        required_unless_present = "config",
+        conflicts_with = "config"
+    )]
+    file: Option<std::path::PathBuf>,
+    /// The pipeline or sweep file, as `momad train --config` takes its config.
+    #[arg(long, value_name = "FILE")]
+    config: Option<std::path::PathBuf>,
     /// Root folder of the runs (default: runs/<name in the file>).
     #[arg(long)]
     pub root: Option<std::path::PathBuf>,
@@ -116,6 +127,14 @@ pub(crate) struct MultiRunArgs {
 }
 
 impl MultiRunArgs {
+    /// The pipeline or sweep file, given as `FILE` or `--config FILE`.
+    pub fn file(&self) -> &std::path::Path {
+        self.file
+            .as_deref()
+            .or(self.config.as_deref())
+            .unwrap_or(std::path::Path::new(""))
+    }
+
     /// The `--set` overrides, `--world-size` last.
     pub fn all_sets(&self) -> Vec<String> {
         let mut sets = self.sets.clone();
@@ -238,4 +257,37 @@ fn init_logging() {
         // to the coordinator on the control plane.
         .log_internal_errors(false)
         .try_init();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn file_of(args: &[&str]) -> Result<std::path::PathBuf, String> {
+        let cli = Cli::try_parse_from(args).map_err(|e| e.kind().to_string())?;
+        match cli.command {
+            Command::Pipeline(a) => Ok(a.runs.file().to_path_buf()),
+            Command::Sweep(a) => Ok(a.runs.file().to_path_buf()),
+            other => Err(format!("{other:?}")),
+        }
+    }
+
+    #[test]
+    fn pipeline_and_sweep_take_their_file_both_ways() {
+        for cmd in ["pipeline", "sweep"] {
+            for form in [vec![cmd, "f.toml"], vec![cmd, "--config", "f.toml"]] {
+                let args: Vec<&str> = std::iter::once("momad").chain(form.clone()).collect();
+                assert_eq!(
+                    file_of(&args).as_deref(),
+                    Ok(std::path::Path::new("f.toml")),
+                    "{form:?}"
+                );
+            }
+            assert!(file_of(&["momad", cmd]).is_err(), "{cmd} without a file");
+            assert!(
+                file_of(&["momad", cmd, "a.toml", "--config", "b.toml"]).is_err(),
+                "{cmd} with two files"
+            );
+        }
+    }
 }

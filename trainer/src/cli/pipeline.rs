@@ -2,8 +2,6 @@
 //! and reported, then `<root>/comparison.md`. Finished runs are skipped and interrupted ones
 //! resumed, so re-running the command after a crash or Ctrl-C continues where it stopped.
 
-use std::path::PathBuf;
-
 use anyhow::Context as _;
 
 use super::CliError;
@@ -17,9 +15,6 @@ use crate::sweep::{PointState, read_eval_results};
 /// Arguments of `momad pipeline`.
 #[derive(Debug, clap::Args)]
 pub struct PipelineArgs {
-    /// Pipeline file (e.g. configs/synth-tiny/quickstart.toml).
-    #[arg(long)]
-    pub config: PathBuf,
     #[command(flatten)]
     pub runs: super::MultiRunArgs,
 }
@@ -72,7 +67,7 @@ fn ensure_evaluated(run: &PlannedRun, progress: bool) -> Result<EvalResults, Cli
 
 /// Runs `momad pipeline`.
 pub fn run(args: PipelineArgs) -> Result<(), CliError> {
-    let spec = PipelineSpec::read(&args.config).map_err(|e| CliError::Usage(e.into()))?;
+    let spec = PipelineSpec::read(args.runs.file()).map_err(|e| CliError::Usage(e.into()))?;
     let root = args
         .runs
         .root

@@ -1,8 +1,6 @@
 //! `momad sweep`: every point of a sweep file as its own multi-process run, evaluated and
 //! reported; finished points skipped, interrupted ones resumed; `<root>/summary.md` and `.csv`.
 
-use std::path::PathBuf;
-
 use anyhow::Context as _;
 
 use super::CliError;
@@ -18,8 +16,6 @@ use crate::sweep::{
 /// Arguments of `momad sweep`.
 #[derive(Debug, clap::Args)]
 pub struct SweepArgs {
-    /// Sweep file (e.g. configs/sweeps/noise-history.toml).
-    pub file: PathBuf,
     #[command(flatten)]
     pub runs: super::MultiRunArgs,
 }
@@ -65,7 +61,7 @@ impl PointRunner for CliRunner {
 
 /// Runs `momad sweep`.
 pub fn run(args: SweepArgs) -> Result<(), CliError> {
-    let spec = SweepSpec::read(&args.file).map_err(|e| CliError::Usage(e.into()))?;
+    let spec = SweepSpec::read(args.runs.file()).map_err(|e| CliError::Usage(e.into()))?;
     let root = args
         .runs
         .root

@@ -89,6 +89,38 @@ mod tests {
     }
 
     #[test]
+    fn the_shipped_seed_studies_resolve_with_three_seeds_per_point() {
+        let configs = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../configs");
+        for (file, groups) in [
+            ("study-noise.toml", 5),
+            ("study-history.toml", 3),
+            ("study-planner.toml", 2),
+            ("study-components.toml", 4),
+        ] {
+            let spec = SweepSpec::read(&configs.join("sweeps").join(file))
+                .unwrap_or_else(|e| panic!("{file}: {e}"));
+            let plan = SweepPlan::resolve(&spec, Path::new("runs/study"), &[])
+                .unwrap_or_else(|e| panic!("{file}: {e}"));
+            assert_eq!(plan.points.len(), 3 * groups, "{file}");
+            let seeds: Vec<u64> = plan
+                .points
+                .iter()
+                .map(|p| p.config.config.train.seed)
+                .collect();
+            assert_eq!(seeds[..3], [0, 1, 2], "{file}");
+            for p in &plan.points {
+                let c = &p.config.config;
+                assert_eq!((c.train.stage, c.train.steps), (2, 3000), "{file}");
+                assert_eq!(
+                    c.train.init_from.as_deref(),
+                    Some(Path::new("runs/learn/stage1")),
+                    "{file}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn resolves_every_point_or_names_the_bad_one() {
         let tmp = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
         let configs = tmp.path().join("configs");
