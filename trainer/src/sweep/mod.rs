@@ -9,12 +9,15 @@
 //! | run: skip finished, resume interrupted, start fresh; failures recorded | [`run_sweep`] with a [`PointRunner`] |
 //! | summarise | [`SweepSummary::markdown`], [`SweepSummary::csv`], [`SweepSummary::write`] |
 //! | aggregate over training seeds (`repeat = N` or a `train.seed` axis) | [`SeedSummary`] |
+//! | judge the paper's claims, show its numbers (`[[claim]]`, `[[paper]]`) | [`judge`], [`claim`] |
 //!
 //! A point is *finished* when its final checkpoint (`train.steps`) and `eval/results.json` are
 //! present, *interrupted* when it has checkpoints but not the final one, *fresh* otherwise
 //! ([`PointState`]). Nothing here prints; the CLI prints the summary.
 
+pub mod claim;
 pub mod point_state;
+pub mod seed_plot;
 pub mod seed_summary;
 pub mod sweep_error;
 pub mod sweep_plan;
@@ -22,6 +25,7 @@ pub mod sweep_runner;
 pub mod sweep_spec;
 pub mod sweep_summary;
 
+pub use claim::{Claim, ClaimMetric, PaperRow, Verdict, judge};
 pub use point_state::{EVAL_RESULTS_FILE, PointState, eval_results_path, read_eval_results};
 pub use seed_summary::{SeedStat, SeedSummary};
 pub use sweep_error::SweepError;

@@ -14,6 +14,7 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
+use super::claim::{PaperRow, matches};
 use super::sweep_runner::{PointOutcome, PointRecord};
 use super::sweep_spec::{GridAxis, value_label};
 use super::sweep_summary::{SUMMARY_COLUMNS, csv_field, summary_values};
@@ -206,12 +207,9 @@ impl<'a> SeedSummary<'a> {
             .collect()
     }
 
-    /// The paired scene-bootstrap difference `group − reference` of the seed-pooled planning
-    /// Avg values on `split`; `None` for the reference itself or without common scenes.
-    pub fn versus_reference(&self, group: usize, split: &str) -> Option<PlanningIntervals> {
-        if group == 0 {
-            return None;
-        }
+    /// The paired scene-bootstrap difference `b − a` of the seed-pooled planning Avg values of
+    /// groups `a` and `b` on `split`; `None` without common scenes.
+    pub fn difference(&self, a: usize, b: usize, split: &str) -> Option<PlanningIntervals> {
         let pooled = |g: &SeedGroup| {
             pool_scenes(
                 self.split_results(g, split)
@@ -220,19 +218,38 @@ impl<'a> SeedSummary<'a> {
             )
         };
         paired_difference(
-            &pooled(self.groups.first()?),
-            &pooled(self.groups.get(group)?),
+            &pooled(self.groups.get(a)?),
+            &pooled(self.groups.get(b)?),
             BOOTSTRAP_RESAMPLES,
             BOOTSTRAP_SEED,
         )
+    }
+
+    /// The difference `group − reference` (the first group); `None` for the reference itself.
+    pub fn versus_reference(&self, group: usize, split: &str) -> Option<PlanningIntervals> {
+        if group == 0 {
+            return None;
+        }
+        self.difference(0, group, split)
+    }
+
+    /// The group's values as `name=value, …`.
+    pub fn label(&self, g: &SeedGroup) -> String {
+        self.axes
+            .iter()
+            .zip(&g.values)
+            .map(|(a, (_, v))| format!("{}={}", a.name, value_label(v)))
+            .collect::<Vec<_>>()
+            .join(", ")
     }
 
     fn group_label(&self, g: &SeedGroup) -> Vec<String> {
         g.values.iter().map(|(_, v)| value_label(v)).collect()
     }
 
-    /// The Markdown table of `split`.
-    pub fn markdown(&self, split: &str) -> String {
+    /// The Markdown table of `split`, with the paper's numbers of `paper` beside the groups
+    /// they name.
+    pub fn markdown(&self, split: &str, paper: &[PaperRow]) -> String {
         let mut out = String::new();
         let _ = writeln!(
             out,
@@ -249,6 +266,9 @@ impl<'a> SeedSummary<'a> {
                 .map(|&c| SUMMARY_COLUMNS[c].0.to_string()),
         );
         header.extend(["ΔL2 vs #1", "ΔCol. (%) vs #1", "ΔTPC vs #1"].map(String::from));
+        if !paper.is_empty() {
+            header.push("paper L2 / Col. (%) / TPC (nuScenes; direction only)".into());
+        }
         let _ = writeln!(out, "| {} |", header.join(" | "));
         let _ = writeln!(out, "|{}|", vec!["---"; header.len()].join("|"));
         for (gi, g) in self.groups.iter().enumerate() {
@@ -278,6 +298,25 @@ impl<'a> SeedSummary<'a> {
             cells.push(d(|p| p.l2_avg, 1.0));
             cells.push(d(|p| p.collision_avg, 100.0));
             cells.push(d(|p| p.tpc_avg, 1.0));
+            if !paper.is_empty() {
+                let f = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.2}"));
+                cells.push(
+                    paper
+                        .iter()
+                        .filter(|r| matches(g, &r.values))
+                        .map(|r| {
+                            format!(
+                                "{} / {} / {} ({})",
+                                f(r.l2),
+                                f(r.collision),
+                                f(r.tpc),
+                                r.source
+                            )
+                        })
+                        .collect::<Vec<_>>()
+                        .join("; "),
+                );
+            }
             let _ = writeln!(out, "| {} |", cells.join(" | "));
         }
         let _ = writeln!(out);

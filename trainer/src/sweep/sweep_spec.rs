@@ -31,6 +31,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use super::SweepError;
+use super::claim::{Claim, ClaimFile, PaperRow, check_selector};
 use crate::config::parse_set;
 
 /// Longest point id (a directory name).
@@ -62,6 +63,10 @@ pub struct SweepSpec {
     pub set: Vec<(String, toml::Value)>,
     /// The grid axes, in file order.
     pub grid: Vec<GridAxis>,
+    /// The paper's claims the sweep tests (`[[claim]]`, see [`super::claim`]).
+    pub claims: Vec<Claim>,
+    /// The paper's own numbers for grid points (`[[paper]]`).
+    pub paper: Vec<PaperRow>,
 }
 
 /// One point of the grid.
@@ -87,6 +92,10 @@ struct SweepFile {
     #[serde(default)]
     grid: BTreeMap<String, toml::Spanned<toml::Value>>,
     repeat: Option<i64>,
+    #[serde(default)]
+    claim: Vec<ClaimFile>,
+    #[serde(default)]
+    paper: Vec<PaperRow>,
 }
 
 /// The `--set` text of a value (TOML syntax, so strings stay strings).
@@ -279,6 +288,17 @@ impl SweepSpec {
                 values: (0..n).map(toml::Value::Integer).collect(),
             });
         }
+        let mut claims = Vec::with_capacity(file.claim.len());
+        for (i, c) in file.claim.into_iter().enumerate() {
+            claims.push(
+                c.check(&axes, SEED_KEY)
+                    .map_err(|m| key_err(&format!("claim {}", i + 1), m))?,
+            );
+        }
+        for (i, r) in file.paper.iter().enumerate() {
+            check_selector(&r.values, &axes, SEED_KEY)
+                .map_err(|m| key_err(&format!("paper {}", i + 1), m))?;
+        }
         let name = match file.name {
             Some(n) if !n.trim().is_empty() => n,
             _ => path
@@ -292,6 +312,8 @@ impl SweepSpec {
             base: path.parent().unwrap_or(Path::new(".")).join(&file.base),
             set: set.into_iter().map(|(k, v)| (k, v.into_inner())).collect(),
             grid: axes,
+            claims,
+            paper: file.paper,
         };
         let points = spec.points();
         let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
@@ -420,6 +442,18 @@ mod tests {
                 "both set the seed",
             ),
             ("base = \"b.toml\"\nrepeat = 0\n", "is 0"),
+            (
+                "base = \"b.toml\"\nrepeat = 2\n[[claim]]\ntext = \"t\"\nmetric = \"l2\"\nsplit = \"val\"\nbest = { \"train.lr\" = 1.0 }\n",
+                "`claim 1`: `train.lr` is not a grid axis",
+            ),
+            (
+                "base = \"b.toml\"\nrepeat = 2\n[grid]\n\"planner.history_frames\" = [1, 2]\n[[claim]]\ntext = \"t\"\nmetric = \"l2\"\nsplit = \"val\"\nlower = { \"planner.history_frames\" = 2 }\n",
+                "give either `best",
+            ),
+            (
+                "base = \"b.toml\"\nrepeat = 2\n[grid]\n\"planner.history_frames\" = [1, 2]\n[[paper]]\nsource = \"T8\"\nvalues = { \"planner.history_frames\" = 4 }\n",
+                "`paper 1`: `planner.history_frames` has no value 4",
+            ),
             ("base = \"b.toml\"\n", "or `repeat = N`"),
         ] {
             let e = parse(bad).err().map(|e| e.to_string()).unwrap_or_default();

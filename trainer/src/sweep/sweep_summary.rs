@@ -6,6 +6,8 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use super::claim::{Claim, PaperRow, judge};
+use super::seed_plot::{seed_png_file, write_seed_png};
 use super::seed_summary::SeedSummary;
 use super::sweep_runner::{PointAction, PointOutcome, PointRecord};
 use super::sweep_spec::{GridAxis, SEED_KEY, value_label};
@@ -80,6 +82,10 @@ pub struct SweepSummary {
     pub axes: Vec<GridAxis>,
     /// One record per point, in expansion order.
     pub records: Vec<PointRecord>,
+    /// The claims to judge.
+    pub claims: Vec<Claim>,
+    /// The paper's numbers.
+    pub paper: Vec<PaperRow>,
 }
 
 /// Quotes a CSV field when it holds a comma, quote, line break or edge whitespace (RFC 4180:
@@ -106,6 +112,8 @@ impl SweepSummary {
             root: root.to_path_buf(),
             axes: spec.grid.clone(),
             records,
+            claims: spec.claims.clone(),
+            paper: spec.paper.clone(),
         }
     }
 
@@ -241,8 +249,12 @@ impl SweepSummary {
                 }
             }
             if let (Some(seeds), Some(s)) = (self.seeds(), split) {
-                out.push_str(&seeds.markdown(s));
+                out.push_str(&seeds.markdown(s, &self.paper));
+                let _ = writeln!(out, "![over seeds, split {s}]({})\n", seed_png_file(s));
             }
+        }
+        if let Some(claims) = self.claims_markdown() {
+            out.push_str(&claims);
         }
         let problems: Vec<&PointRecord> = self
             .records
@@ -268,6 +280,44 @@ impl SweepSummary {
             }
         }
         out
+    }
+
+    /// The claims section: each claim, its verdict and the intervals it rests on; `None`
+    /// without claims.
+    pub fn claims_markdown(&self) -> Option<String> {
+        if self.claims.is_empty() {
+            return None;
+        }
+        let mut out = String::from(
+            "## The paper's claims on this data\n\nEach claim is judged by the paired scene bootstrap of the seed-pooled frames \
+             (other − claimed, 95 %): supported when every interval is above 0, contradicted when one is below, \
+             otherwise this sweep cannot tell.\n\n",
+        );
+        let seeds = self.seeds();
+        for c in &self.claims {
+            let j = seeds.as_ref().map(|s| judge(c, s));
+            let verdict = j
+                .as_ref()
+                .map_or("no seed axis".to_string(), |j| j.verdict.to_string());
+            let _ = write!(
+                out,
+                "- **{}** ({}, split `{}`): **{verdict}**",
+                md_cell(&c.text),
+                c.metric.name(),
+                c.split
+            );
+            if let Some(j) = j.filter(|j| !j.differences.is_empty()) {
+                let diffs: Vec<String> = j
+                    .differences
+                    .iter()
+                    .map(|(label, d)| format!("{label}: {}", d.text(1.0, 2)))
+                    .collect();
+                let _ = write!(out, "; other − claimed: {}", diffs.join("; "));
+            }
+            out.push('\n');
+        }
+        out.push('\n');
+        Some(out)
     }
 
     fn split_of<'a>(&self, r: &'a PointRecord, split: &str) -> Option<&'a SplitResults> {
@@ -338,8 +388,8 @@ impl SweepSummary {
         out
     }
 
-    /// Writes `<root>/summary.md` and `<root>/summary.csv` (creating the root), and
-    /// `<root>/summary-seeds.csv` when the grid has a seed axis.
+    /// Writes `<root>/summary.md` and `<root>/summary.csv` (creating the root), and with a seed
+    /// axis `<root>/summary-seeds.csv` and a chart per split (`summary-<split>.png`).
     ///
     /// # Errors
     /// [`SweepError::Write`] naming the file.
@@ -356,6 +406,11 @@ impl SweepSummary {
         if let Some(seeds) = self.seeds() {
             let path = self.root.join(SUMMARY_SEEDS_CSV_FILE);
             std::fs::write(&path, seeds.csv(&self.splits())).map_err(|e| err(&path, e))?;
+            for split in self.splits() {
+                let png = self.root.join(seed_png_file(&split));
+                write_seed_png(&seeds, &split, &png)
+                    .map_err(|e| err(&png, std::io::Error::other(e.to_string())))?;
+            }
         }
         Ok((md, csv))
     }
@@ -516,8 +571,11 @@ mod tests {
 
     /// Two noise levels × `repeat = 3`; the third seed of the second level failed.
     fn seeded() -> SweepSummary {
-        let text =
-            "base = \"b.toml\"\nrepeat = 3\n[grid]\n\"model.denoise.noise_scale\" = [0.0, 0.1]\n";
+        let text = "base = \"b.toml\"\nrepeat = 3\n[grid]\n\"model.denoise.noise_scale\" = [0.0, 0.1]\n\
+            [[claim]]\ntext = \"no noise is best\"\nmetric = \"l2\"\nsplit = \"val\"\nbest = { \"model.denoise.noise_scale\" = 0.0 }\n\
+            [[claim]]\ntext = \"noise lowers L2\"\nmetric = \"l2\"\nsplit = \"val\"\nlower = { \"model.denoise.noise_scale\" = 0.1 }\nthan = { \"model.denoise.noise_scale\" = 0.0 }\n\
+            [[claim]]\ntext = \"noise lowers L2 on a split nobody ran\"\nmetric = \"l2\"\nsplit = \"night\"\nbest = { \"model.denoise.noise_scale\" = 0.1 }\n\
+            [[paper]]\nsource = \"Table 7\"\nvalues = { \"model.denoise.noise_scale\" = 0.1 }\nl2 = 0.60\ncollision = 0.09\n";
         let spec = SweepSpec::parse(Path::new("s/ns.toml"), text).unwrap_or_else(|e| panic!("{e}"));
         let records = spec
             .points()
@@ -602,6 +660,40 @@ mod tests {
             ]
         );
         assert_eq!(rows[3][..5], ["2", "0.1", "val", "2", "3"]);
+        // the paper's numbers beside the group they name
+        assert!(
+            md.contains("| paper L2 / Col. (%) / TPC (nuScenes; direction only) |"),
+            "{md}"
+        );
+        assert!(val.contains("| 0.60 / 0.09 / – (Table 7) |"), "{val}");
+        // claims: the first group is lower on every scene, so "best" holds and the reverse is
+        // contradicted; a split without results cannot be judged
+        let claims = &md[md.find("## The paper's claims on this data").unwrap_or(0)..];
+        for needle in [
+            "- **no noise is best** (L2 Avg, split `val`): **supported**; other − claimed: noise_scale=0.1: ",
+            "- **noise lowers L2** (L2 Avg, split `val`): **contradicted**; other − claimed: noise_scale=0.0: -",
+            "- **noise lowers L2 on a split nobody ran** (L2 Avg, split `night`): **not evaluated**",
+        ] {
+            assert!(claims.contains(needle), "{needle}\n{claims}");
+        }
+        // the files: CSV over seeds and a chart per split, each point's mean and interval drawn
+        let tmp = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        let mut w = seeded();
+        w.root = tmp.path().join("sweep");
+        w.write().unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(
+            std::fs::read_to_string(w.root.join(SUMMARY_SEEDS_CSV_FILE)).unwrap_or_default(),
+            csv
+        );
+        for split in ["val", "turning"] {
+            let png = std::fs::read(w.root.join(seed_png_file(split))).unwrap_or_default();
+            assert_eq!(png.get(1..4), Some(&b"PNG"[..]), "{split}");
+            assert!(md.contains(&format!("]({})", seed_png_file(split))), "{md}");
+        }
+        let drawn = write_seed_png(&seeds, "val", &tmp.path().join("x.png"))
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(drawn.len(), 3, "L2, collision, TPC");
+        assert_eq!(drawn[0][0].map(|s| s.mean), Some(l2_stat.mean));
         // no seed axis, no seed table
         assert!(summary().seeds().is_none());
         assert!(!summary().markdown().contains("Over seeds"));
