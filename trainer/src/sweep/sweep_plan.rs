@@ -96,6 +96,7 @@ mod tests {
             ("study-history.toml", 3),
             ("study-planner.toml", 2),
             ("study-components.toml", 4),
+            ("study-denoiser.toml", 2),
         ] {
             let spec = SweepSpec::read(&configs.join("sweeps").join(file))
                 .unwrap_or_else(|e| panic!("{file}: {e}"));
