@@ -153,16 +153,40 @@ pub(crate) fn check_selector(
     Ok(())
 }
 
+/// Checks that `sel` picks one grid point (over seeds): every axis but the seed named.
+fn check_single(
+    sel: &Selector,
+    axes: &[GridAxis],
+    seed_key: &str,
+    what: &str,
+) -> Result<(), String> {
+    check_selector(sel, axes, seed_key)?;
+    let missing: Vec<&str> = axes
+        .iter()
+        .filter(|a| a.key != seed_key && !sel.contains_key(&a.key))
+        .map(|a| a.key.as_str())
+        .collect();
+    if missing.is_empty() {
+        Ok(())
+    } else {
+        Err(format!(
+            "`{what}` must pick one grid point; give a value for {}",
+            missing.join(", ")
+        ))
+    }
+}
+
 impl ClaimFile {
-    /// The claim, its selectors checked against `axes`.
+    /// The claim, its selectors checked against `axes`: `best` and `lower` pick one point,
+    /// `than` one or several (the claim is then "lower than each").
     pub(crate) fn check(self, axes: &[GridAxis], seed_key: &str) -> Result<Claim, String> {
         let kind = match (self.best, self.lower, self.than) {
             (Some(best), None, None) => {
-                check_selector(&best, axes, seed_key)?;
+                check_single(&best, axes, seed_key, "best")?;
                 ClaimKind::Best(best)
             }
             (None, Some(lower), Some(than)) => {
-                check_selector(&lower, axes, seed_key)?;
+                check_single(&lower, axes, seed_key, "lower")?;
                 check_selector(&than, axes, seed_key)?;
                 ClaimKind::Lower(lower, than)
             }
@@ -319,5 +343,38 @@ mod tests {
                 .contains("not a grid axis")
         );
         assert!(check_selector(&Selector::new(), &a, "train.seed").is_err());
+        // with two axes, `best` must name both; `than` may name one
+        let mut two = axes();
+        two.push(GridAxis {
+            key: "planner.mpi".into(),
+            name: "mpi".into(),
+            values: vec!["add".into(), "query_mixer".into()],
+        });
+        let claim = |best: Option<Selector>, lower: Option<Selector>, than: Option<Selector>| {
+            ClaimFile {
+                text: "t".into(),
+                metric: ClaimMetric::L2,
+                split: "val".into(),
+                best,
+                lower,
+                than,
+            }
+            .check(&two, "train.seed")
+        };
+        let e = claim(Some(sel(0.1)), None, None).unwrap_err();
+        assert!(
+            e.contains("`best` must pick one grid point; give a value for planner.mpi"),
+            "{e}"
+        );
+        let mut full = sel(0.1);
+        full.insert("planner.mpi".into(), "add".into());
+        assert!(claim(Some(full.clone()), None, None).is_ok());
+        assert!(claim(None, Some(full), Some(sel(0.0))).is_ok());
+        assert!(claim(None, Some(sel(0.1)), Some(sel(0.0))).is_err());
+        assert!(
+            claim(None, None, Some(sel(0.0)))
+                .unwrap_err()
+                .contains("give either")
+        );
     }
 }
