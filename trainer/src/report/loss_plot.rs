@@ -8,6 +8,7 @@ use plotters::prelude::*;
 
 use super::ReportError;
 use super::chart_font::{ChartFont, FONT_FAMILY};
+use super::chart_png::{encode_rgb_png, plot_err};
 use super::loss_curve::LossCurve;
 
 /// Width of the chart (px).
@@ -40,13 +41,6 @@ pub struct LossPlot {
     pub groups: Vec<String>,
     /// Skipped steps marked.
     pub skipped: usize,
-}
-
-fn plot_err(path: &Path, e: impl std::fmt::Display) -> ReportError {
-    ReportError::Plot {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    }
 }
 
 /// Draws `curve` into `path` (PNG, [`LOSS_PNG_WIDTH`] × [`LOSS_PNG_HEIGHT`]). With `font` the
@@ -193,11 +187,7 @@ fn render_loss_png(
         }
         root.present().map_err(|e| plot_err(path, e))?;
     }
-    let mut png = Vec::new();
-    image::RgbImage::from_raw(w, h, buf)
-        .ok_or_else(|| plot_err(path, "pixel buffer has the wrong size"))?
-        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .map_err(|e| plot_err(path, e))?;
+    let png = encode_rgb_png(buf, w, h, path)?;
     let plot = LossPlot {
         path: path.to_path_buf(),
         text,

@@ -11,6 +11,7 @@
 //! | [`paper_layout`] | Table 1 / long-horizon / Table 3 blocks of one split |
 
 pub mod chart_font;
+pub mod chart_png;
 pub mod comparison;
 pub mod loss_curve;
 pub mod loss_plot;

@@ -12,6 +12,7 @@ use super::seed_summary::{SEED_COLUMNS, SeedStat, SeedSummary};
 use super::sweep_summary::SUMMARY_COLUMNS;
 use crate::report::ReportError;
 use crate::report::chart_font::{ChartFont, FONT_FAMILY};
+use crate::report::chart_png::{encode_rgb_png, plot_err};
 
 /// Width of the chart (px).
 pub const SEED_PNG_WIDTH: u32 = 1200;
@@ -34,13 +35,6 @@ pub fn seed_png_file(split: &str) -> String {
         })
         .collect();
     format!("summary-{safe}.png")
-}
-
-fn plot_err(path: &Path, e: impl std::fmt::Display) -> ReportError {
-    ReportError::Plot {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    }
 }
 
 /// What was drawn: per panel, per group, the statistic (`None` where nothing was evaluated).
@@ -137,11 +131,7 @@ pub fn write_seed_png(
         }
         root.present().map_err(|e| plot_err(path, e))?;
     }
-    let mut png = Vec::new();
-    image::RgbImage::from_raw(w, h, buf)
-        .ok_or_else(|| plot_err(path, "pixel buffer has the wrong size"))?
-        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .map_err(|e| plot_err(path, e))?;
+    let png = encode_rgb_png(buf, w, h, path)?;
     std::fs::write(path, &png).map_err(|source| ReportError::Io {
         path: path.to_path_buf(),
         source,

@@ -17,7 +17,7 @@ use std::fmt::Write as _;
 use super::claim::{PaperRow, matches};
 use super::sweep_runner::{PointOutcome, PointRecord};
 use super::sweep_spec::{GridAxis, value_label};
-use super::sweep_summary::{SUMMARY_COLUMNS, csv_field, summary_values};
+use super::sweep_summary::{SUMMARY_COLUMNS, csv_line, summary_values};
 use crate::eval::SplitResults;
 use crate::metrics::{
     BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, Interval, PlanningIntervals, ScenePlanningSums,
@@ -336,14 +336,7 @@ impl<'a> SeedSummary<'a> {
         for name in ["l2_avg", "col_avg_pct", "tpc_avg_paper"] {
             header.extend(["", "_low", "_high"].map(|s| format!("delta_{name}{s}")));
         }
-        let line = |cells: Vec<String>| {
-            cells
-                .iter()
-                .map(|c| csv_field(c))
-                .collect::<Vec<_>>()
-                .join(",")
-                + "\n"
-        };
+        let line = |cells: Vec<String>| csv_line(&cells);
         let num = |v: Option<f64>| v.map(|x| x.to_string()).unwrap_or_default();
         let mut out = line(header);
         for (gi, g) in self.groups.iter().enumerate() {

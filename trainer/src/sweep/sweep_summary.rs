@@ -99,6 +99,16 @@ pub fn csv_field(s: &str) -> String {
     }
 }
 
+/// One CSV record: the fields quoted as needed, comma-separated, with its line break.
+pub fn csv_line(cells: &[String]) -> String {
+    cells
+        .iter()
+        .map(|c| csv_field(c))
+        .collect::<Vec<_>>()
+        .join(",")
+        + "\n"
+}
+
 fn md_cell(s: &str) -> String {
     s.replace('|', "\\|").replace(['\n', '\r'], " ")
 }
@@ -336,14 +346,7 @@ impl SweepSummary {
         header.extend(SUMMARY_COLUMNS.iter().map(|c| c.1.to_string()));
         header.push("message".into());
         let mut out = String::new();
-        let line = |cells: Vec<String>| {
-            cells
-                .iter()
-                .map(|c| csv_field(c))
-                .collect::<Vec<_>>()
-                .join(",")
-                + "\n"
-        };
+        let line = |cells: Vec<String>| csv_line(&cells);
         out.push_str(&line(header));
         let splits = self.splits();
         let splits: Vec<Option<&str>> = if splits.is_empty() {
@@ -422,26 +425,28 @@ mod tests {
     use crate::report::run_report::tests::results;
     use crate::sweep::sweep_runner::Phase;
 
-    fn summary() -> SweepSummary {
-        let text = "base = \"b.toml\"\n[grid]\n\"model.denoise.noise_scale\" = [0.0, 0.1]\n\"planner.variant\" = [\"momad\", \"a,\\\"b\\\"\"]\n";
-        let spec = SweepSpec::parse(Path::new("s/ns.toml"), text).unwrap_or_else(|e| panic!("{e}"));
-        let mut records: Vec<PointRecord> = spec
-            .points()
+    /// A started record of every point of `spec`, its outcome from `outcome(index)`.
+    fn records(spec: &SweepSpec, outcome: impl Fn(usize) -> PointOutcome) -> Vec<PointRecord> {
+        spec.points()
             .into_iter()
             .map(|p| PointRecord {
                 index: p.index,
                 dir: PathBuf::from("runs").join(&p.id),
+                outcome: outcome(p.index),
                 id: p.id,
                 values: p.values,
                 action: PointAction::Started,
-                outcome: PointOutcome::Done(Box::new(results(
-                    "momad",
-                    6,
-                    1.0 + p.index as f64 / 10.0,
-                ))),
                 warnings: vec![],
             })
-            .collect();
+            .collect()
+    }
+
+    fn summary() -> SweepSummary {
+        let text = "base = \"b.toml\"\n[grid]\n\"model.denoise.noise_scale\" = [0.0, 0.1]\n\"planner.variant\" = [\"momad\", \"a,\\\"b\\\"\"]\n";
+        let spec = SweepSpec::parse(Path::new("s/ns.toml"), text).unwrap_or_else(|e| panic!("{e}"));
+        let mut records = records(&spec, |i| {
+            PointOutcome::Done(Box::new(results("momad", 6, 1.0 + i as f64 / 10.0)))
+        });
         records[1].outcome = PointOutcome::Failed {
             phase: Phase::Train,
             message: "worker 1 died | at step 3\nsee logs".into(),
@@ -577,28 +582,18 @@ mod tests {
             [[claim]]\ntext = \"noise lowers L2 on a split nobody ran\"\nmetric = \"l2\"\nsplit = \"night\"\nbest = { \"model.denoise.noise_scale\" = 0.1 }\n\
             [[paper]]\nsource = \"Table 7\"\nvalues = { \"model.denoise.noise_scale\" = 0.1 }\nl2 = 0.60\ncollision = 0.09\n";
         let spec = SweepSpec::parse(Path::new("s/ns.toml"), text).unwrap_or_else(|e| panic!("{e}"));
-        let records = spec
-            .points()
-            .into_iter()
-            .map(|p| PointRecord {
-                index: p.index,
-                dir: PathBuf::from("runs").join(&p.id),
-                id: p.id,
-                values: p.values,
-                action: PointAction::Started,
-                // group 1: scales 1.0, 1.1, 1.2; group 2: 1.5, 1.6 (and a failure)
-                outcome: if p.index == 5 {
-                    PointOutcome::Failed {
-                        phase: Phase::Train,
-                        message: "died".into(),
-                    }
-                } else {
-                    let scale = 1.0 + 0.5 * (p.index / 3) as f64 + 0.1 * (p.index % 3) as f64;
-                    PointOutcome::Done(Box::new(results("momad", 6, scale)))
-                },
-                warnings: vec![],
-            })
-            .collect();
+        // group 1: scales 1.0, 1.1, 1.2; group 2: 1.5, 1.6 (and a failure)
+        let records = records(&spec, |i| {
+            if i == 5 {
+                PointOutcome::Failed {
+                    phase: Phase::Train,
+                    message: "died".into(),
+                }
+            } else {
+                let scale = 1.0 + 0.5 * (i / 3) as f64 + 0.1 * (i % 3) as f64;
+                PointOutcome::Done(Box::new(results("momad", 6, scale)))
+            }
+        });
         SweepSummary::new(&spec, Path::new("runs/ns"), records)
     }
 
