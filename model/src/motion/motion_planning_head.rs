@@ -7,8 +7,8 @@
 //!    detection head's anchor encoder;
 //! 3. the instance memory queue ([`super::instance_queue`]), its anchors moved into the
 //!    current frame; the `temp_gnn` values are the queue features, or with
-//!    [`crate::planner::QueueValues::FeatureAndAnchor`] features plus anchor embeddings (so the ego's aligned past
-//!    positions, i.e. its speed, reach the plan queries);
+//!    [`crate::planner::QueueValues::FeatureAndAnchor`] features plus anchor embeddings (so
+//!    the ego's aligned past positions, i.e. its speed, reach the plan queries);
 //! 4. mode queries: the k-means motion anchors of each agent's class rotated by its heading and
 //!    the plan anchors (command-major, K = commands × modes), their endpoints through the sine
 //!    embedding and a [`ModeQueryEncoder`];
