@@ -75,6 +75,8 @@ pub struct BenchReport {
     pub peak_rss_bytes: Option<u64>,
     /// Loss of every timed step (a sanity check that training moves).
     pub losses: Vec<f32>,
+    /// Inference (forward without autodiff, temporal state carried), median s/sample.
+    pub inference_s: f64,
 }
 
 /// Errors of a benchmark run.
@@ -486,7 +488,24 @@ pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport,
             }
         }
     }
+    // Inference: the trained replica without autodiff, on consecutive frames.
+    let plain = device.clone().inner();
+    let eval_model = model.valid();
+    let mut states = vec![SlotState::new_group(); b];
+    let mut infer = Vec::new();
+    for it in 0..config.warmup + config.reps {
+        let (input, _) = synthetic_batch(&config.model, b, it, config.seed, &plain);
+        plain.sync().ok();
+        let t0 = Instant::now();
+        let out = eval_model.forward(&input, &states)?;
+        plain.sync().ok();
+        if it >= config.warmup {
+            infer.push(t0.elapsed().as_secs_f64() / b as f64);
+        }
+        states = out.states;
+    }
     Ok(BenchReport {
+        inference_s: median(&mut infer),
         batch_size: b,
         parameters,
         forward_s: median(&mut fwd),

@@ -30,6 +30,7 @@ pub mod momad_model;
 pub mod motion;
 pub mod nn;
 pub mod param_init;
+pub mod parity;
 pub mod perception;
 pub mod planner;
 pub mod prediction;

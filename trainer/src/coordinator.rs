@@ -170,6 +170,7 @@ struct MetricsLine<'a> {
     backward_ms: f64,
     allreduce_ms: f64,
     optim_ms: f64,
+    host_copy_ms: f64,
     time_s: f64,
 }
 
@@ -347,6 +348,7 @@ pub fn train(
     _lock: &RunLock,
 ) -> Result<TrainOutcome, TrainError> {
     let cfg = &resolved.config;
+    probe_devices(&cfg.train)?;
     let run = RunDir::new(&opts.run_dir);
     run.create().map_err(|e| {
         TrainError::Setup(format!(
@@ -428,6 +430,7 @@ pub fn run_eval_workers(
     plan_file: &Path,
     frames: usize,
 ) -> Result<(), TrainError> {
+    probe_devices(&resolved.config.train)?;
     let run = RunDir::new(&opts.run_dir);
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -453,6 +456,24 @@ pub fn run_eval_workers(
             failure,
         } => Err(TrainError::interrupted(signal, checkpoint, failure, &run)),
     }
+}
+
+/// Checks, before any worker starts, that every rank's device exists and computes
+/// ([`momad_worker::backend_device::DeviceChoice::probe`]); flex always does.
+fn probe_devices(train: &momad_worker::config::TrainConfig) -> Result<(), TrainError> {
+    let device = train.device;
+    if device == momad_worker::backend_device::DeviceChoice::Flex {
+        return Ok(());
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    for rank in 0..train.world_size {
+        if seen.insert(device.gpu_index(rank, &train.gpus)) {
+            device
+                .probe(rank, &train.gpus)
+                .map_err(|e| TrainError::Setup(e.to_string()))?;
+        }
+    }
+    Ok(())
 }
 
 async fn run_attempt(
@@ -1053,6 +1074,7 @@ fn record_step(run: &RunDir, r: &StepReport, samples_per_s: f64) {
         backward_ms: r.timings.backward_ms,
         allreduce_ms: r.timings.allreduce_ms,
         optim_ms: r.timings.optim_ms,
+        host_copy_ms: r.timings.host_copy_ms,
         time_s: unix_s(),
     };
     append_line(&run.metrics(), &line);

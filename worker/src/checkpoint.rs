@@ -303,6 +303,23 @@ pub fn load_weights<M: Module>(
             .collect();
         file.insert(name, (view.shape().to_vec(), v));
     }
+    load_named(m, &file, missing, path)
+}
+
+/// Loads named host values (as [`named_params`] returns them) into `m` by module path, keeping
+/// parameter ids and each parameter's device: the one path by which weights cross backends.
+/// `origin` names the source in errors.
+///
+/// # Errors
+/// A shape mismatch (naming the parameter and both shapes) or, with [`MissingParams::Error`],
+/// a parameter `file` lacks.
+pub fn load_named<M: Module>(
+    m: M,
+    file: &BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+    missing: MissingParams,
+    origin: &Path,
+) -> Result<(M, LoadReport), CheckpointError> {
+    let path = origin;
     let model_params = named_params(&m);
     for (name, (shape, _)) in &model_params {
         match file.get(name) {
@@ -371,7 +388,7 @@ pub fn load_weights<M: Module>(
     }
     let mut loader = Loader {
         paths: Paths(Vec::new()),
-        file: &file,
+        file,
         loaded: 0,
     };
     let m = m.map(&mut loader);

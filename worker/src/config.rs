@@ -49,6 +49,12 @@ pub struct TrainConfig {
     /// Anchor file (`momad data kmeans`); when absent, k-means anchors are computed from the
     /// training split into the run directory.
     pub anchors: Option<PathBuf>,
+    /// Backend of every worker (training and evaluation): `"flex"` (CPU, default), `"wgpu"`,
+    /// `"tch-cpu"`, `"tch-cuda"`, `"cuda"`; all but flex need their cargo feature.
+    pub device: crate::backend_device::DeviceChoice,
+    /// GPUs of a GPU device: rank `r` uses `gpus[r mod len]`; empty = GPU `r mod n` of the `n`
+    /// visible ones.
+    pub gpus: Vec<usize>,
 }
 
 impl Default for TrainConfig {
@@ -73,6 +79,8 @@ impl Default for TrainConfig {
             param_hash_every: 10,
             init_from: None,
             anchors: None,
+            device: crate::backend_device::DeviceChoice::Flex,
+            gpus: Vec::new(),
         }
     }
 }
@@ -150,6 +158,17 @@ impl TrainConfig {
                 "train.max_consecutive_nonfinite",
                 "must be >= 1",
                 0,
+            ));
+        }
+        if !self.device.compiled() {
+            return Err(ConfigValueError::new(
+                "train.device",
+                &format!(
+                    "needs momad built with the `{}` cargo feature (this build has: {})",
+                    self.device.feature().unwrap_or("flex"),
+                    crate::backend_device::DeviceChoice::built()
+                ),
+                self.device,
             ));
         }
         if self.stage == 2 && self.init_from.is_none() {

@@ -34,6 +34,11 @@ pub struct StepTimings {
     pub allreduce_ms: f64,
     /// Clipping and the optimiser step.
     pub optim_ms: f64,
+    /// The gradient's device → host copy into the shared-memory send buffer plus the reduced
+    /// gradient's host → device copy (inside `backward_ms` and `optim_ms`; on flex both are
+    /// memory copies).
+    #[serde(default)]
+    pub host_copy_ms: f64,
     /// Whole step.
     pub step_ms: f64,
 }

@@ -61,7 +61,11 @@ pub fn run_eval(
     anchors: Option<&momad_model::AnchorSet>,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<usize, String> {
-    let device = Device::flex();
+    let device = cfg
+        .train
+        .device
+        .device(rank, &cfg.train.gpus)
+        .map_err(|e| e.to_string())?;
     // The dense depth branch only trains: inference builds the model without it, so checkpoints
     // written with or without the branch load alike (its weights are unused here).
     let mut inference = cfg.clone();

@@ -4,6 +4,7 @@
 #![warn(missing_docs)]
 
 pub mod anchors;
+pub mod backend_device;
 pub mod batch;
 pub mod checkpoint;
 pub mod collective;

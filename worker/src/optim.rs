@@ -4,7 +4,7 @@
 //! (two optimiser groups, each with its own state).
 
 use burn::module::Module;
-use burn::optim::{AdamWConfig, ModuleOptimizer};
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 
 use crate::config::TrainConfig;
@@ -96,10 +96,33 @@ impl GroupedAdamW {
         flat: &[f32],
         device: &Device,
     ) -> M {
-        let lr = learning_rate(cfg, step);
+        let grads = self.upload(layout, flat, device);
+        self.apply(cfg, step, model, grads)
+    }
+
+    /// Copies the reduced flat gradient host → device, split into the two groups
+    /// (`(backbone, rest)`): the one host-to-device copy of a step.
+    pub fn upload(
+        &self,
+        layout: &ParamLayout,
+        flat: &[f32],
+        device: &Device,
+    ) -> (GradientsParams, GradientsParams) {
         let inner = device.clone().inner();
         let bb = layout.unflatten(flat, &inner, |p| self.is_backbone(p));
         let rest = layout.unflatten(flat, &inner, |p| !self.is_backbone(p));
+        (bb, rest)
+    }
+
+    /// Applies [`Self::upload`]ed gradients with step `step`'s learning rates.
+    pub fn apply<M: Module>(
+        &mut self,
+        cfg: &TrainConfig,
+        step: u64,
+        model: M,
+        (bb, rest): (GradientsParams, GradientsParams),
+    ) -> M {
+        let lr = learning_rate(cfg, step);
         let model = if bb.is_empty() {
             model
         } else {

@@ -11,7 +11,8 @@ use std::time::Duration;
 use burn::prelude::*;
 use momad_model::{AnchorSet, MomadModelConfig, PerceptionConfig};
 
-use crate::checkpoint;
+use crate::backend_device::DeviceChoice;
+use crate::checkpoint::{self, MissingParams};
 use crate::collective::{IceoryxCollective, JobSpec, default_runtime_dir, job_config};
 use crate::config::{WORKER_CONFIG_FILE, WorkerConfig};
 use crate::control::{Heartbeat, WorkerEvent, WorkerPort};
@@ -84,17 +85,33 @@ pub fn build_model(
     anchors: Option<&AnchorSet>,
     device: &Device,
 ) -> Result<momad_model::MomadModel, String> {
-    device.seed(cfg.train.seed);
-    let perception =
-        PerceptionConfig::new(cfg.model.clone(), anchors).map_err(|e| e.to_string())?;
-    let planner = (cfg.train.stage == 2).then(|| cfg.planner.clone());
-    Ok(assign_deterministic_ids(
-        MomadModelConfig {
-            perception,
-            planner,
-        }
-        .init(device),
-    ))
+    let init = |device: &Device| -> Result<momad_model::MomadModel, String> {
+        device.seed(cfg.train.seed);
+        let perception =
+            PerceptionConfig::new(cfg.model.clone(), anchors).map_err(|e| e.to_string())?;
+        let planner = (cfg.train.stage == 2).then(|| cfg.planner.clone());
+        Ok(assign_deterministic_ids(
+            MomadModelConfig {
+                perception,
+                planner,
+            }
+            .init(device),
+        ))
+    };
+    if cfg.train.device == DeviceChoice::Flex {
+        return init(device);
+    }
+    // Other backends draw other random numbers: initialise on flex and copy the values over, so
+    // that one seed gives the same initial weights on every backend.
+    let host = checkpoint::named_params(&init(&Device::flex())?);
+    let (model, _) = checkpoint::load_named(
+        init(device)?,
+        &host,
+        MissingParams::Error,
+        Path::new("the flex initialisation"),
+    )
+    .map_err(|e| e.to_string())?;
+    Ok(model)
 }
 
 pub(crate) fn setup(
@@ -199,7 +216,10 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
         );
         ExitCode::from(1)
     };
-    let device = Device::flex().autodiff();
+    let device = match cfg.train.device.device(rank, &cfg.train.gpus) {
+        Ok(d) => d.autodiff(),
+        Err(e) => return report(0, e.to_string()),
+    };
     let source: Arc<dyn momad_dataloader::source::FrameSource> =
         match momad_dataloader::source::open_split(&cfg.data, &cfg.data.train_split) {
             Ok(s) => Arc::from(s),

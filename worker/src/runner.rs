@@ -38,6 +38,9 @@ pub struct RunState {
     pub batch: usize,
     /// Training seed.
     pub seed: u64,
+    /// Backend that wrote it (checkpoints load on any backend; older ones were all flex).
+    #[serde(default)]
+    pub device: crate::backend_device::DeviceChoice,
 }
 
 /// How a worker ended.
@@ -138,10 +141,21 @@ pub fn run<W: Workload, C: Collective>(
         world_size: world,
         batch: ctx.plan.batch,
         seed: cfg.seed,
+        device: cfg.device,
     };
     if ctx.resume {
         if let Some(resumed) = resume(ctx, workload, &model, &mut sampler, port)? {
             (model, optim, state) = resumed;
+            if state.device != cfg.device && rank == 0 {
+                let message = format!(
+                    "resuming on {} from a checkpoint of step {} written on {}: the weights and \
+                     optimiser state are the same values, the arithmetic from here on is {}'s",
+                    cfg.device, state.step, state.device, cfg.device
+                );
+                tracing::warn!("{message}");
+                let _ = port.send(&WorkerEvent::Warning { rank, message });
+            }
+            state.device = cfg.device;
         }
     } else if let Some(init) = &cfg.init_from {
         let file = resolve_init(init).map_err(|e| fail(0, e))?;
@@ -262,6 +276,7 @@ pub fn run<W: Workload, C: Collective>(
             .collect();
         let lr = learning_rate(cfg, step);
         let mut grad_norm = f64::NAN;
+        let mut upload_ms = 0.0;
         let skipped = !bad_ranks.is_empty() || flat.iter().any(|v| !v.is_finite());
         if skipped {
             state.nonfinite_streak += 1;
@@ -284,7 +299,10 @@ pub fn run<W: Workload, C: Collective>(
         } else {
             state.nonfinite_streak = 0;
             grad_norm = clip_global_norm(&mut flat, cfg.grad_clip);
-            model = optim.step(cfg, step, model, &layout, &flat, &ctx.device);
+            let t_up = Instant::now();
+            let grads = optim.upload(&layout, &flat, &ctx.device);
+            upload_ms = t_up.elapsed().as_secs_f64() * 1e3;
+            model = optim.apply(cfg, step, model, grads);
         }
         let optim_ms = t_opt.elapsed().as_secs_f64() * 1e3;
         state.step = step + 1;
@@ -308,6 +326,7 @@ pub fn run<W: Workload, C: Collective>(
                 backward_ms: pass.backward_ms + flatten_ms,
                 allreduce_ms,
                 optim_ms,
+                host_copy_ms: flatten_ms + upload_ms,
                 step_ms: t_step.elapsed().as_secs_f64() * 1e3,
             },
         };

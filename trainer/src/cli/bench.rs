@@ -49,6 +49,21 @@ pub enum BenchCommand {
         /// Recompute memory-bound activations in the backward pass.
         #[arg(long)]
         gradient_checkpointing: bool,
+        /// Backends to measure one after the other, comma-separated (`flex`, `wgpu`, `tch-cpu`,
+        /// `tch-cuda`, `cuda`; all but flex need their cargo feature).
+        #[arg(long, value_delimiter = ',', default_value = "flex")]
+        device: Vec<String>,
+        /// JSON output.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Numerical parity of other backends against flex on the tiny stage-1 and stage-2 models:
+    /// forward outputs, loss terms, gradients and 3 AdamW steps (tolerances in
+    /// `momad_model::parity`); exits non-zero when a bound does not hold.
+    Parity {
+        /// Backends to compare with flex, comma-separated (`tch-cpu`, `wgpu`, `cuda`, …).
+        #[arg(long, value_delimiter = ',', required = true)]
+        device: Vec<String>,
         /// JSON output.
         #[arg(long)]
         json: bool,
@@ -166,8 +181,20 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
             batch,
             reps,
             gradient_checkpointing,
+            device,
             json,
         } => {
+            use momad_worker::backend_device::DeviceChoice;
+            let devices = device
+                .iter()
+                .map(|d| {
+                    DeviceChoice::parse(d)
+                        .map_err(|e| CliError::Usage(anyhow::anyhow!("--device: {e}")))
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            for d in &devices {
+                d.probe(0, &[]).map_err(|e| CliError::Usage(e.into()))?;
+            }
             let model = super::model_preset(&p)?;
             let cfg = momad_model::BenchConfig {
                 model,
@@ -178,30 +205,98 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
                 seed: 0,
                 gradient_checkpointing,
             };
-            let device = burn::prelude::Device::flex().autodiff();
-            let r = momad_model::bench_model(&cfg, &device).map_err(anyhow::Error::from)?;
-            if json {
-                let mut v = serde_json::to_value(&r).map_err(anyhow::Error::from)?;
-                v["bench"] = "model".into();
-                v["preset"] = p.clone().into();
-                v["stage"] = stage.into();
-                println!("{v}");
-            } else {
+            let mut steps = Vec::new();
+            for d in devices {
+                let device = d.device(0, &[]).map_err(anyhow::Error::from)?.autodiff();
+                let r = momad_model::bench_model(&cfg, &device).map_err(anyhow::Error::from)?;
+                steps.push((d, r.step_s));
+                if json {
+                    let mut v = serde_json::to_value(&r).map_err(anyhow::Error::from)?;
+                    v["bench"] = "model".into();
+                    v["preset"] = p.clone().into();
+                    v["stage"] = stage.into();
+                    v["device"] = d.name().into();
+                    println!("{v}");
+                } else {
+                    println!(
+                        "model {p} stage {stage} on {d}, batch {batch}, {} parameters: per sample forward {:.3} s, loss {:.3} s, backward {:.3} s, optimiser {:.3} s, step {:.3} s; inference {:.3} s/frame ({:.1} frames/s); peak host memory {} per sample (RSS high-water {})",
+                        r.parameters,
+                        r.forward_s,
+                        r.loss_s,
+                        r.backward_s,
+                        r.optimizer_s,
+                        r.step_s,
+                        r.inference_s,
+                        1.0 / r.inference_s,
+                        r.peak_bytes_per_sample
+                            .map(mib)
+                            .unwrap_or_else(|| "n/a".into()),
+                        r.peak_rss_bytes.map(mib).unwrap_or_else(|| "n/a".into()),
+                    );
+                }
+            }
+            if let [(first, base), rest @ ..] = steps.as_slice()
+                && !rest.is_empty()
+                && !json
+            {
+                let ratios: Vec<String> = rest
+                    .iter()
+                    .map(|(d, s)| format!("{d} {:.2}×", base / s))
+                    .collect();
                 println!(
-                    "model {p} stage {stage}, batch {batch}, {} parameters: per sample forward {:.3} s, loss {:.3} s, backward {:.3} s, optimiser {:.3} s, step {:.3} s; peak memory {} per sample (RSS high-water {})",
-                    r.parameters,
-                    r.forward_s,
-                    r.loss_s,
-                    r.backward_s,
-                    r.optimizer_s,
-                    r.step_s,
-                    r.peak_bytes_per_sample
-                        .map(mib)
-                        .unwrap_or_else(|| "n/a".into()),
-                    r.peak_rss_bytes.map(mib).unwrap_or_else(|| "n/a".into()),
+                    "speed relative to {first} (step time {first} / device): {}",
+                    ratios.join(", ")
                 );
             }
             Ok(())
+        }
+        BenchCommand::Parity { device, json } => {
+            use momad_worker::backend_device::DeviceChoice;
+            let mut failures = Vec::new();
+            for name in &device {
+                let d = DeviceChoice::parse(name)
+                    .map_err(|e| CliError::Usage(anyhow::anyhow!("--device: {e}")))?;
+                d.probe(0, &[]).map_err(|e| CliError::Usage(e.into()))?;
+                let dev = d.device(0, &[]).map_err(anyhow::Error::from)?;
+                let t0 = std::time::Instant::now();
+                let stages = [
+                    momad_model::parity::stage_parity(&dev, false),
+                    momad_model::parity::stage_parity(&dev, true),
+                ];
+                let training = momad_model::parity::training_parity(&dev, 3);
+                let mut violations: Vec<String> =
+                    stages.iter().flat_map(|s| s.violations()).collect();
+                violations.extend(training.violations());
+                if json {
+                    let v = serde_json::json!({
+                        "bench": "parity",
+                        "device": d.name(),
+                        "stages": stages,
+                        "training": training,
+                        "violations": violations,
+                        "seconds": t0.elapsed().as_secs_f64(),
+                    });
+                    println!("{v}");
+                } else {
+                    for s in &stages {
+                        println!("parity {d} vs flex, {}", s.summary());
+                    }
+                    println!("parity {d} vs flex, {}", training.summary());
+                    for v in &violations {
+                        println!("parity {d} vs flex: FAILED {v}");
+                    }
+                }
+                failures.extend(violations.into_iter().map(|v| format!("{d}: {v}")));
+            }
+            if failures.is_empty() {
+                Ok(())
+            } else {
+                Err(CliError::Failed(anyhow::anyhow!(
+                    "{} parity bound(s) do not hold: {}",
+                    failures.len(),
+                    failures.join("; ")
+                )))
+            }
         }
         BenchCommand::Allreduce {
             world_size,
@@ -282,6 +377,7 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
                     "backward_ms": col("backward_ms"),
                     "allreduce_ms": ar,
                     "optim_ms": col("optim_ms"),
+                    "host_copy_ms": col("host_copy_ms"),
                     "allreduce_share": ar / step,
                     "samples_per_s": samples / (step / 1e3),
                 });
@@ -289,12 +385,13 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
                     println!("{record}");
                 } else {
                     println!(
-                        "train world_size {ws}: step {step:.1} ms (data wait {:.1}, forward {:.1}, backward {:.1}, all-reduce+sync {ar:.1} = {:.1}%, optimiser {:.1}); {:.2} samples/s",
+                        "train world_size {ws}: step {step:.1} ms (data wait {:.1}, forward {:.1}, backward {:.1}, all-reduce+sync {ar:.1} = {:.1}%, optimiser {:.1}; gradient copies device↔host {:.1}); {:.2} samples/s",
                         col("data_wait_ms"),
                         col("forward_ms"),
                         col("backward_ms"),
                         100.0 * ar / step,
                         col("optim_ms"),
+                        col("host_copy_ms"),
                         samples / (step / 1e3)
                     );
                 }
