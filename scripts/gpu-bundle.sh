@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Builds what scripts/gpu-check.sh needs on a GPU machine without a Rust toolchain into
 # target/gpu-bundle (must stay under 64 MiB to travel): a stripped release `momad` with the
-# `cuda` and `wgpu` features and the Vulkan loader (Debian's libvulkan1, unpacked into
+# `wgpu` feature (MOMAD_GPU_FEATURES=wgpu,cuda adds Burn's CUDA backend where the build machine can
+# download cubecl-cuda's LLVM bundle from GitHub; this project's cannot) and the Vulkan loader (Debian's libvulkan1, unpacked into
 # gpu-libs/). The configs and the script come from the working tree.
 #
 #   scripts/gpu-bundle.sh    # then, on the GPU machine: MOMAD_BIN=target/gpu-bundle/momad \
@@ -12,7 +13,7 @@ out=target/gpu-bundle
 mkdir -p "$out"
 t0=$SECONDS
 CARGO_PROFILE_RELEASE_DEBUG=0 CARGO_PROFILE_RELEASE_STRIP=symbols \
-    CARGO_TARGET_DIR=target/gpu-build cargo build --release --features cuda,wgpu --bin momad
+    CARGO_TARGET_DIR=target/gpu-build cargo build --release --features "${MOMAD_GPU_FEATURES:-wgpu}" --bin momad
 echo "gpu-bundle: build $((SECONDS - t0)) s"
 cp target/gpu-build/release/momad "$out/momad"
 if [[ ! -e $out/gpu-libs/libvulkan.so.1 ]]; then

@@ -3,24 +3,27 @@
 # about 8 minutes and writes JSON results into $OUT (default target/gpu-check).
 #
 # Prepare it on a build machine with scripts/gpu-bundle.sh (target/gpu-bundle: a stripped release
-# binary with the `cuda` and `wgpu` features and the Vulkan loader); the configs and this script
-# are in the working tree. On the GPU machine, from a copy of the tree carrying target/gpu-bundle:
+# binary with the `wgpu` feature — and `cuda` where the build machine can fetch cubecl-cuda's LLVM
+# bundle, MOMAD_GPU_FEATURES=wgpu,cuda — and the Vulkan loader); the configs and this script are in
+# the working tree. On the GPU machine, from a copy of the tree carrying target/gpu-bundle:
 #
-#   OUT=/some/dir scripts/gpu-check.sh
+#   OUT=/some/dir scripts/gpu-check.sh       # GPU_DEVICES=wgpu (default) or wgpu,cuda
 #
-# Steps (each under its own time limit; a failed step is recorded and the next one still runs):
-#   1. probe: which of cuda and wgpu compute at all (`momad bench parity` probes first);
-#   2. parity: tiny stage-1 / stage-2 forward, loss terms, gradients and 3 AdamW steps of cuda
-#      and wgpu against flex (`momad bench parity --device cuda,wgpu --json`);
-#   3. speed: the paper preset's training step per sample and its forward time on cuda and wgpu
-#      (`momad bench model --preset paper --stage 2 --device cuda,wgpu --json`);
-#   4. a 2-worker stage-1 training run sharing the one GPU on a small synthetic world generated
+# Steps (each under its own time limit, 450 s in all; a failed step is recorded and the next one
+# still runs):
+#   1. parity: tiny stage-1 / stage-2 forward, loss terms, gradients and 3 AdamW steps of each GPU
+#      device against flex (`momad bench parity --device $GPU_DEVICES --json`; it probes first);
+#   2. speed: the paper preset's training step per sample and inference frames/s on each, and the
+#      tiny preset's beside flex (`momad bench model --device …`);
+#   3. a 2-worker stage-1 training run sharing the one GPU on a small synthetic world generated
 #      here (`momad data synth`), 40 steps, with its metrics.jsonl.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 
 BIN=${MOMAD_BIN:-target/gpu-bundle/momad}
 OUT=${OUT:-target/gpu-check}
+DEVICES=${GPU_DEVICES:-wgpu}
+TRAIN_DEVICE=${DEVICES%%,*}
 mkdir -p "$OUT"
 # The bundled Vulkan loader (libvulkan.so.1), if any; the NVIDIA driver provides the ICD.
 libs=$(cd "$(dirname "$BIN")" && pwd)/gpu-libs
@@ -47,17 +50,17 @@ step() {
     "$BIN" --version
 } > "$OUT/machine.txt" 2>&1
 
-step parity 150 "$BIN" bench parity --device cuda,wgpu --json
-step bench-paper 180 "$BIN" bench model --preset paper --stage 2 --reps 3 --device cuda,wgpu --json
-step bench-tiny 60 "$BIN" bench model --preset tiny --stage 2 --reps 5 --device flex,cuda,wgpu --json
+step parity 120 "$BIN" bench parity --device "$DEVICES" --json
+step bench-paper 150 "$BIN" bench model --preset paper --stage 2 --reps 3 --device "$DEVICES" --json
+step bench-tiny 45 "$BIN" bench model --preset tiny --stage 2 --reps 5 --device "flex,$DEVICES" --json
 
 data=$OUT/synth
 rm -rf "$data"
-step synth 60 "$BIN" data synth --out "$data" --scenes 4 --frames-per-scene 20 --image-size 320x180
-step train-cuda-ws2 120 "$BIN" train --config configs/synth-tiny/stage1.toml \
-    --run-dir "$OUT/train-cuda-ws2" --no-progress \
+step synth 45 "$BIN" data synth --out "$data" --scenes 4 --frames-per-scene 20 --image-size 320x180
+step train-gpu-ws2 90 "$BIN" train --config configs/synth-tiny/stage1.toml \
+    --run-dir "$OUT/train-gpu-ws2" --no-progress \
     --set data.root="$data" --set train.steps=40 --set train.checkpoint_every=0 \
-    --set train.device=cuda --set train.world_size=2
-cp "$OUT/train-cuda-ws2/metrics.jsonl" "$OUT/train-cuda-ws2-metrics.jsonl" 2>/dev/null
-rm -rf "$data" "$OUT/train-cuda-ws2/checkpoints"
+    --set train.device="$TRAIN_DEVICE" --set train.world_size=2
+cp "$OUT/train-gpu-ws2/metrics.jsonl" "$OUT/train-gpu-ws2-metrics.jsonl" 2>/dev/null
+rm -rf "$data" "$OUT/train-gpu-ws2/checkpoints"
 echo "gpu-check: done in $((SECONDS - start)) s" | tee -a "$summary"

@@ -84,3 +84,44 @@ fn existing_run_dir_is_not_overwritten() {
         "nothing already written is lost"
     );
 }
+
+/// A backend this build lacks is refused before anything runs: exit 2, the key and the cargo
+/// feature named, no run directory written.
+#[cfg(not(feature = "wgpu"))]
+#[test]
+fn device_not_compiled_in_names_the_feature_before_any_worker_starts() {
+    let dir = tmp_dir("cfg-device");
+    let run_dir = dir.join("run");
+    let out = run(&[
+        "train",
+        "--config",
+        "configs/synth-tiny/stage1.toml",
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+        "--set",
+        "train.device=wgpu",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(
+        err.contains("train.device") && err.contains("`wgpu` cargo feature"),
+        "{err}"
+    );
+    assert!(!run_dir.exists(), "a run directory was written");
+    let out = run(&["bench", "model", "--device", "flex,wgpu"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("`wgpu` cargo feature"),
+        "{}",
+        stderr(&out)
+    );
+    let out = run(&[
+        "train",
+        "--config",
+        "configs/synth-tiny/stage1.toml",
+        "--set",
+        "train.device=gpu",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("train.device"), "{}", stderr(&out));
+}

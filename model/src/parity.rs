@@ -1,6 +1,6 @@
 //! Backend parity: the tiny stage-1 and stage-2 models compute the same forward outputs, loss
 //! terms, gradients and 3-step AdamW trajectory on another backend as on flex, from the same
-//! weights (initialised on flex and copied) and inputs. Used by `tests/backend_parity.rs`
+//! weights (initialised on flex and copied) and inputs. Used by `worker/tests/backend_parity.rs`
 //! (LibTorch on CPU, in CI) and by `momad bench parity --device …` (GPU machines).
 //!
 //! # Tolerances
@@ -530,5 +530,17 @@ mod tests {
         );
         let changed = stage_parity_perturbed(&Device::flex(), false, Some(0));
         assert!(!changed.violations().is_empty(), "{}", changed.summary());
+    }
+
+    /// Two flex runs of the 3-step training comparison agree exactly (the comparison itself is
+    /// deterministic and sees the steps: tensors moved, losses recorded).
+    #[test]
+    fn flex_training_matches_itself() {
+        let _rng = crate::rng_lock();
+        let same = training_parity(&Device::flex(), 3);
+        assert!(same.violations().is_empty(), "{:#?}", same.violations());
+        assert_eq!(same.update_difference, 0.0, "{}", same.summary());
+        assert_eq!(same.flex_losses, same.other_losses);
+        assert_eq!(same.flex_losses.len(), 3);
     }
 }

@@ -175,6 +175,12 @@ impl DeviceChoice {
         match self {
             DeviceChoice::Flex => Device::flex(),
             #[cfg(feature = "wgpu")]
+            // One adapter (or a CPU one such as lavapipe, which is not a discrete GPU): the
+            // default adapter; several: the discrete GPU of the rank's index.
+            DeviceChoice::Wgpu if index == 0 && gpu_count() <= 1 => {
+                Device::wgpu(Default::default())
+            }
+            #[cfg(feature = "wgpu")]
             DeviceChoice::Wgpu => Device::wgpu(burn::tensor::DeviceKind::DiscreteGpu(index)),
             #[cfg(feature = "tch")]
             DeviceChoice::TchCpu => Device::libtorch(),

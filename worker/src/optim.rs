@@ -109,9 +109,7 @@ impl GroupedAdamW {
         device: &Device,
     ) -> (GradientsParams, GradientsParams) {
         let inner = device.clone().inner();
-        let bb = layout.unflatten(flat, &inner, |p| self.is_backbone(p));
-        let rest = layout.unflatten(flat, &inner, |p| !self.is_backbone(p));
-        (bb, rest)
+        layout.unflatten_split(flat, &inner, |p| self.is_backbone(p))
     }
 
     /// Applies [`Self::upload`]ed gradients with step `step`'s learning rates.

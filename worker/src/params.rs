@@ -136,7 +136,8 @@ impl ParamLayout {
 
     /// Copies the gradients of `grads` into `out[..total]` in layout order (missing gradients —
     /// parameters that did not take part in this step — become zeros). The gradients are removed
-    /// from `grads`.
+    /// from `grads`. They are concatenated on their device first, so a GPU backend makes one
+    /// device → host transfer per step, not one per parameter.
     pub fn flatten_into(&self, grads: &mut GradientsParams, out: &mut [f32]) {
         assert!(
             out.len() >= self.total,
@@ -144,22 +145,70 @@ impl ParamLayout {
             out.len(),
             self.total
         );
+        let got: Vec<Option<Tensor<1>>> = self
+            .entries
+            .iter()
+            .map(|e| {
+                let n = e.len();
+                match e.shape.len() {
+                    1 => grads.remove::<1>(e.id),
+                    2 => grads.remove::<2>(e.id).map(|g| g.reshape([n])),
+                    3 => grads.remove::<3>(e.id).map(|g| g.reshape([n])),
+                    4 => grads.remove::<4>(e.id).map(|g| g.reshape([n])),
+                    5 => grads.remove::<5>(e.id).map(|g| g.reshape([n])),
+                    6 => grads.remove::<6>(e.id).map(|g| g.reshape([n])),
+                    r => panic!("parameter {} has unsupported rank {r}", e.path),
+                }
+            })
+            .collect();
+        let out = &mut out[..self.total];
+        let Some(device) = got.iter().flatten().next().map(Tensor::device) else {
+            out.fill(0.0);
+            return;
+        };
+        let parts: Vec<Tensor<1>> = self
+            .entries
+            .iter()
+            .zip(got)
+            .map(|(e, g)| g.unwrap_or_else(|| Tensor::zeros([e.len()], &device)))
+            .collect();
+        let flat = Tensor::cat(parts, 0)
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("f32 gradients");
+        out.copy_from_slice(&flat);
+    }
+
+    /// Builds gradients from a flat buffer, on the plain (non-autodiff) `device`, split into
+    /// those whose path satisfies `first` and the rest. The buffer is uploaded once and sliced on
+    /// the device (one host → device transfer per step).
+    pub fn unflatten_split(
+        &self,
+        flat: &[f32],
+        device: &Device,
+        first: impl Fn(&str) -> bool,
+    ) -> (GradientsParams, GradientsParams) {
+        let all = Tensor::<1>::from_data(
+            TensorData::new(flat[..self.total].to_vec(), [self.total]),
+            device,
+        );
+        let (mut a, mut b) = (GradientsParams::new(), GradientsParams::new());
         for e in &self.entries {
-            let dst = &mut out[e.offset..e.offset + e.len()];
-            let got = match e.shape.len() {
-                1 => grads.remove::<1>(e.id).map(|g| g.into_data()),
-                2 => grads.remove::<2>(e.id).map(|g| g.into_data()),
-                3 => grads.remove::<3>(e.id).map(|g| g.into_data()),
-                4 => grads.remove::<4>(e.id).map(|g| g.into_data()),
-                5 => grads.remove::<5>(e.id).map(|g| g.into_data()),
-                6 => grads.remove::<6>(e.id).map(|g| g.into_data()),
+            let g = if first(&e.path) { &mut a } else { &mut b };
+            let t = all.clone().slice(e.offset..e.offset + e.len());
+            let s = &e.shape;
+            match s.len() {
+                1 => g.register::<1>(e.id, t),
+                2 => g.register::<2>(e.id, t.reshape([s[0], s[1]])),
+                3 => g.register::<3>(e.id, t.reshape([s[0], s[1], s[2]])),
+                4 => g.register::<4>(e.id, t.reshape([s[0], s[1], s[2], s[3]])),
+                5 => g.register::<5>(e.id, t.reshape([s[0], s[1], s[2], s[3], s[4]])),
+                6 => g.register::<6>(e.id, t.reshape([s[0], s[1], s[2], s[3], s[4], s[5]])),
                 r => panic!("parameter {} has unsupported rank {r}", e.path),
-            };
-            match got.and_then(|d| d.convert::<f32>().try_into_vec::<f32>().ok()) {
-                Some(v) => dst.copy_from_slice(&v),
-                None => dst.fill(0.0),
             }
         }
+        (a, b)
     }
 
     /// Builds gradients from a flat buffer for the parameters whose path satisfies `keep`, on the
@@ -170,21 +219,7 @@ impl ParamLayout {
         device: &Device,
         keep: impl Fn(&str) -> bool,
     ) -> GradientsParams {
-        let mut g = GradientsParams::new();
-        for e in self.entries.iter().filter(|e| keep(&e.path)) {
-            let data =
-                TensorData::new(flat[e.offset..e.offset + e.len()].to_vec(), e.shape.clone());
-            match e.shape.len() {
-                1 => g.register::<1>(e.id, Tensor::from_data(data, device)),
-                2 => g.register::<2>(e.id, Tensor::from_data(data, device)),
-                3 => g.register::<3>(e.id, Tensor::from_data(data, device)),
-                4 => g.register::<4>(e.id, Tensor::from_data(data, device)),
-                5 => g.register::<5>(e.id, Tensor::from_data(data, device)),
-                6 => g.register::<6>(e.id, Tensor::from_data(data, device)),
-                r => panic!("parameter {} has unsupported rank {r}", e.path),
-            }
-        }
-        g
+        self.unflatten_split(flat, device, keep).0
     }
 }
 

@@ -3,7 +3,7 @@
 //! steps, within the tolerances justified there.
 //!
 //! `scripts/install-libtorch.sh && source target/libtorch/env.sh &&
-//! cargo test --release -p momad-model --features tch --test backend_parity`
+//! cargo test --release -p momad-worker --features tch --test backend_parity`
 #![cfg(feature = "tch")]
 
 use burn::prelude::*;
