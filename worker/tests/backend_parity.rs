@@ -14,8 +14,16 @@ fn libtorch() -> Device {
     Device::libtorch()
 }
 
+/// The comparisons seed flex's process-wide RNG (weights, synthetic inputs): run them one at a
+/// time, so each sees the same draws whatever the test harness's thread count.
+fn rng_lock() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 #[test]
 fn stage_one_forward_losses_and_gradients_match_flex() {
+    let _rng = rng_lock();
     let r = stage_parity(&libtorch(), false);
     eprintln!("{}", r.summary());
     assert!(r.violations().is_empty(), "{:#?}", r.violations());
@@ -23,6 +31,7 @@ fn stage_one_forward_losses_and_gradients_match_flex() {
 
 #[test]
 fn stage_two_forward_losses_and_gradients_match_flex() {
+    let _rng = rng_lock();
     let r = stage_parity(&libtorch(), true);
     eprintln!("{}", r.summary());
     assert!(r.violations().is_empty(), "{:#?}", r.violations());
@@ -30,6 +39,7 @@ fn stage_two_forward_losses_and_gradients_match_flex() {
 
 #[test]
 fn three_training_steps_stay_with_flex() {
+    let _rng = rng_lock();
     let r = training_parity(&libtorch(), 3);
     eprintln!("{}", r.summary());
     assert!(r.violations().is_empty(), "{:#?}", r.violations());
