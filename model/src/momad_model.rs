@@ -171,26 +171,7 @@ mod tests {
     use burn::module::{ModuleVisitor, Param};
     use burn::optim::{AdamWConfig, GradientsParams};
 
-    fn small() -> (ModelConfig, PlannerConfig) {
-        let mut m = ModelConfig {
-            image_height: 32,
-            image_width: 88,
-            ..ModelConfig::default()
-        };
-        m.det.num_anchors = 24;
-        m.det.num_temporal = 8;
-        m.map.num_anchors = 8;
-        m.map.num_temporal = 3;
-        let p = PlannerConfig {
-            num_det_context: 6,
-            num_map_context: 4,
-            queue_length: 3,
-            num_layers: 1,
-            ffn_dims: 64,
-            ..PlannerConfig::default()
-        };
-        (m, p)
-    }
+    use crate::parity::small;
 
     fn build(m: &ModelConfig, p: Option<&PlannerConfig>, device: &Device, seed: u64) -> MomadModel {
         device.seed(seed);

@@ -181,7 +181,9 @@ impl TrainingParity {
     }
 }
 
-fn small() -> (ModelConfig, PlannerConfig) {
+/// The tiny model shrunk further (32 × 88 input, fewer anchors, one planner layer): the model
+/// the parity comparisons and the model's own unit tests run.
+pub(crate) fn small() -> (ModelConfig, PlannerConfig) {
     let mut m = ModelConfig {
         image_height: 32,
         image_width: 88,
