@@ -212,7 +212,8 @@ impl ParamLayout {
     }
 
     /// Builds gradients from a flat buffer for the parameters whose path satisfies `keep`, on the
-    /// plain (non-autodiff) `device`.
+    /// plain (non-autodiff) `device` (the tests' one-group form of [`Self::unflatten_split`]).
+    #[cfg(test)]
     pub fn unflatten(
         &self,
         flat: &[f32],
