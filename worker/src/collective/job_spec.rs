@@ -30,8 +30,8 @@ pub fn default_runtime_dir() -> PathBuf {
 }
 
 /// Creates the runtime directory `dir` (mode 0700) if it is missing, and checks that it is this
-/// user's: a real directory (not a symlink), owned by the effective uid; group and other access
-/// bits are removed. The error names the directory, its owner and the fix.
+/// user's: a real directory (not a symlink), owned by the effective uid; its mode is set to
+/// exactly 0700 (whatever the umask). The error names the directory, its owner and the fix.
 ///
 /// # Errors
 /// A directory that cannot be created, is not a directory, or belongs to someone else.
@@ -59,12 +59,16 @@ pub fn ensure_private_runtime_dir(dir: &Path) -> Result<(), String> {
     let me = unsafe { libc::geteuid() };
     if meta.uid() != me {
         return Err(format!(
-            "the iceoryx2 runtime directory {} belongs to uid {}, not to you (uid {me});              another user created it: remove it, or set XDG_RUNTIME_DIR to a directory of yours",
+            "the iceoryx2 runtime directory {} belongs to uid {}, not to you (uid {me}); \
+             another user created it: remove it, or set XDG_RUNTIME_DIR to a directory of yours",
             dir.display(),
             meta.uid()
         ));
     }
-    if meta.mode() & 0o077 != 0 {
+    // Exactly 0700, whatever the umask did at creation: iceoryx2 sets the process umask to 0177
+    // for a moment while it creates a socket (`unix_datagram_socket.rs`), so a directory made by
+    // another thread at that moment comes out 0600, without the owner's search bit.
+    if meta.mode() & 0o777 != 0o700 {
         std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))
             .map_err(|e| format!("cannot make {} private (chmod 700): {e}", dir.display()))?;
     }
@@ -342,6 +346,13 @@ mod tests {
         std::fs::set_permissions(&open, std::fs::Permissions::from_mode(0o755)).unwrap();
         ensure_private_runtime_dir(&open).unwrap();
         assert_eq!(std::fs::metadata(&open).unwrap().mode() & 0o777, 0o700);
+        // One that lost the owner's search bit (made while iceoryx2's umask 0177 was in force on
+        // another thread) gets it back.
+        let no_search = base.join("no-search");
+        std::fs::create_dir(&no_search).unwrap();
+        std::fs::set_permissions(&no_search, std::fs::Permissions::from_mode(0o600)).unwrap();
+        ensure_private_runtime_dir(&no_search).unwrap();
+        assert_eq!(std::fs::metadata(&no_search).unwrap().mode() & 0o777, 0o700);
         // A symlink (to a directory of ours) is refused.
         let link = base.join("link");
         std::os::unix::fs::symlink(&fresh, &link).unwrap();
