@@ -307,6 +307,35 @@ struct Loaded {
 /// Token → index of one table (first occurrence).
 type Index<'a> = HashMap<&'a str, usize>;
 
+/// The token index of every table of a tree.
+struct Indexes<'t> {
+    attribute: Index<'t>,
+    calibrated_sensor: Index<'t>,
+    category: Index<'t>,
+    ego_pose: Index<'t>,
+    instance: Index<'t>,
+    log: Index<'t>,
+    sample: Index<'t>,
+    sample_annotation: Index<'t>,
+    sample_data: Index<'t>,
+    scene: Index<'t>,
+    sensor: Index<'t>,
+    visibility: Index<'t>,
+}
+
+/// The channel and modality of a sample_data record, through calibrated_sensor → sensor.
+fn channel_of<'t>(
+    t: &'t Loaded,
+    ix: &Indexes<'_>,
+    sd: &tables::SampleData,
+) -> Option<(&'t str, Modality)> {
+    let cs = &t.calibrated_sensor[*ix
+        .calibrated_sensor
+        .get(sd.calibrated_sensor_token.as_str())?];
+    let s = &t.sensor[*ix.sensor.get(cs.sensor_token.as_str())?];
+    Some((s.channel.as_str(), s.modality))
+}
+
 struct Checker<'a> {
     root: &'a Path,
     version: &'a str,
@@ -497,7 +526,21 @@ impl Checker<'_> {
     }
 
     fn check_tables(&mut self, t: &Loaded, options: &CheckOptions) {
-        use TableName as N;
+        let ix = self.index_tables(t);
+        self.check_foreign_keys(t, &ix);
+        self.check_chains(t, &ix);
+        self.check_keyframes(t, &ix);
+        self.check_rotations(t);
+        self.check_intrinsics(t, &ix);
+        if options.files {
+            self.check_files(t, &ix, options);
+        }
+        self.check_maps(t);
+        self.check_can_bus(t);
+    }
+
+    /// The token index of every table (a duplicate token is reported here).
+    fn index_tables<'t>(&mut self, t: &'t Loaded) -> Indexes<'t> {
         let attribute = self.index(&t.attribute);
         let calibrated_sensor = self.index(&t.calibrated_sensor);
         let category = self.index(&t.category);
@@ -511,7 +554,39 @@ impl Checker<'_> {
         let scene = self.index(&t.scene);
         let sensor = self.index(&t.sensor);
         let visibility = self.index(&t.visibility);
+        Indexes {
+            attribute,
+            calibrated_sensor,
+            category,
+            ego_pose,
+            instance,
+            log,
+            sample,
+            sample_annotation,
+            sample_data,
+            scene,
+            sensor,
+            visibility,
+        }
+    }
 
+    /// Every foreign key names an existing record.
+    fn check_foreign_keys(&mut self, t: &Loaded, ix: &Indexes<'_>) {
+        use TableName as N;
+        let Indexes {
+            attribute,
+            calibrated_sensor,
+            category,
+            ego_pose,
+            instance,
+            log,
+            sample,
+            sample_annotation,
+            scene,
+            sensor,
+            visibility,
+            ..
+        } = ix;
         // foreign keys
         for r in &t.calibrated_sensor {
             self.fk(
@@ -667,16 +742,17 @@ impl Checker<'_> {
                 self.fk(N::Map, &r.token, "log_tokens", l, N::Log, &log, false);
             }
         }
+    }
 
-        // channel of each sample_data, through calibrated_sensor → sensor
-        let channel_of = |sd: &tables::SampleData| -> Option<(&str, Modality)> {
-            let cs = &t.calibrated_sensor
-                [*calibrated_sensor.get(sd.calibrated_sensor_token.as_str())?];
-            let s = &t.sensor[*sensor.get(cs.sensor_token.as_str())?];
-            Some((s.channel.as_str(), s.modality))
-        };
-
-        // chains
+    /// The prev/next chains of samples, sample_data and annotations, and each scene's samples.
+    fn check_chains(&mut self, t: &Loaded, ix: &Indexes<'_>) {
+        let channel_of = |sd: &tables::SampleData| channel_of(t, ix, sd);
+        let Indexes {
+            sample,
+            sample_annotation,
+            sample_data,
+            ..
+        } = ix;
         self.chains(
             &t.sample,
             &sample,
@@ -707,8 +783,13 @@ impl Checker<'_> {
         for sc in &t.scene {
             self.scene_chain(sc, &t.sample, &sample);
         }
+    }
 
-        // keyframes per sample and channel
+    /// One keyframe per sample and channel.
+    fn check_keyframes(&mut self, t: &Loaded, ix: &Indexes<'_>) {
+        use TableName as N;
+        let channel_of = |sd: &tables::SampleData| channel_of(t, ix, sd);
+        let Indexes { sample, .. } = ix;
         let mut keyframes: BTreeMap<(usize, &str), Vec<&str>> = BTreeMap::new();
         for sd in t.sample_data.iter().filter(|sd| sd.is_key_frame) {
             if let (Some(&s), Some((ch, _))) =
@@ -744,8 +825,11 @@ impl Checker<'_> {
                 }
             }
         }
+    }
 
-        // rotations
+    /// Rotations are unit quaternions.
+    fn check_rotations(&mut self, t: &Loaded) {
+        use TableName as N;
         let mut rotation = |table: TableName, token: &str, q: &[f64; 4]| {
             let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
             if !norm.is_finite() || (norm - 1.0).abs() > 1e-3 {
@@ -762,10 +846,14 @@ impl Checker<'_> {
         for r in &t.sample_annotation {
             rotation(N::SampleAnnotation, &r.token, &r.rotation);
         }
+    }
 
-        // camera intrinsics
+    /// Cameras have intrinsics.
+    fn check_intrinsics(&mut self, t: &Loaded, ix: &Indexes<'_>) {
+        use TableName as N;
         for cs in &t.calibrated_sensor {
-            let is_camera = sensor
+            let is_camera = ix
+                .sensor
                 .get(cs.sensor_token.as_str())
                 .is_some_and(|&s| t.sensor[s].modality == Modality::Camera);
             if is_camera && cs.intrinsic().is_none() {
@@ -773,22 +861,26 @@ impl Checker<'_> {
                 self.push(file, Some(&cs.token), ProblemKind::MissingIntrinsic);
             }
         }
+    }
 
-        if options.files {
-            let jobs: Vec<(&tables::SampleData, Option<(&str, Modality)>)> = t
-                .sample_data
-                .iter()
-                .map(|sd| (sd, channel_of(sd)))
-                .collect();
-            let root = self.root;
-            let found: Vec<Vec<Problem>> = jobs
-                .par_iter()
-                .map(|(sd, ch)| check_file(root, sd, *ch, options.decode_images))
-                .collect();
-            self.problems.extend(found.into_iter().flatten());
-        }
+    /// Every sample_data file exists (and decodes, with `options.decode_images`), in parallel.
+    fn check_files(&mut self, t: &Loaded, ix: &Indexes<'_>, options: &CheckOptions) {
+        let jobs: Vec<(&tables::SampleData, Option<(&str, Modality)>)> = t
+            .sample_data
+            .iter()
+            .map(|sd| (sd, channel_of(t, ix, sd)))
+            .collect();
+        let root = self.root;
+        let found: Vec<Vec<Problem>> = jobs
+            .par_iter()
+            .map(|(sd, ch)| check_file(root, sd, *ch, options.decode_images))
+            .collect();
+        self.problems.extend(found.into_iter().flatten());
+    }
 
-        // maps
+    /// Map masks and expansions exist and parse; every log has a map.
+    fn check_maps(&mut self, t: &Loaded) {
+        use TableName as N;
         let covered: HashSet<&str> = t
             .map
             .iter()
@@ -832,8 +924,10 @@ impl Checker<'_> {
                 );
             }
         }
+    }
 
-        // CAN bus files that exist must parse
+    /// CAN bus files that exist parse.
+    fn check_can_bus(&mut self, t: &Loaded) {
         for sc in &t.scene {
             if let Err(e) = CanBusScene::load(self.root, &sc.name) {
                 let path = match &e {

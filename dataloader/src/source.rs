@@ -1,5 +1,6 @@
 //! Where samples and camera JPEGs come from: a nuScenes tree on disk ([`TreeSource`]) or a folder
-//! of MCAP scene shards ([`crate::shards::ShardSource`]). Both yield the same [`Sample`]s in the
+//! of MCAP scene shards ([`crate::shards::ShardSource`]; [`crate::split_source::open_split`]
+//! opens either). Both yield the same [`Sample`]s in the
 //! same canonical order (scene name, then frame index) and the same JPEG bytes.
 
 use std::path::{Path, PathBuf};
@@ -159,82 +160,6 @@ impl FrameSource for TreeSource {
         })?;
         parse_lidar(&path, &bytes).map(Some)
     }
-}
-
-/// Failure to open a split.
-#[derive(Debug, thiserror::Error)]
-pub enum OpenError {
-    /// The nuScenes tree could not be loaded.
-    #[error(transparent)]
-    Database(#[from] crate::nuscenes::database::DatabaseError),
-    /// A sample could not be assembled.
-    #[error(transparent)]
-    Assemble(#[from] crate::assemble::AssembleError),
-    /// The shard folder could not be read.
-    #[error(transparent)]
-    Source(#[from] SourceError),
-    /// The shard folder does not define the split.
-    #[error("{dir}: split `{split}` is not in its splits.json (known: {known})")]
-    UnknownShardSplit {
-        /// The shard folder.
-        dir: PathBuf,
-        /// The split asked for.
-        split: String,
-        /// The splits it has.
-        known: String,
-    },
-    /// The split has no samples.
-    #[error("split `{split}` of {root} has no samples")]
-    EmptySplit {
-        /// The split.
-        split: String,
-        /// The dataroot or shard folder.
-        root: PathBuf,
-    },
-}
-
-/// Opens split `split` of the dataset `cfg` describes (a tree is assembled, shards are read).
-///
-/// # Errors
-/// See [`OpenError`]; every variant names the file, split or token.
-pub fn open_split(
-    cfg: &crate::config::DataConfig,
-    split: &str,
-) -> Result<Box<dyn FrameSource>, OpenError> {
-    let source: Box<dyn FrameSource> = match cfg.source {
-        crate::config::SourceKind::Tree => {
-            let db = crate::nuscenes::database::Database::load(&cfg.root, &cfg.version)?;
-            let assembler = crate::assemble::SampleAssembler::new(
-                &db,
-                crate::assemble::AssembleConfig::default(),
-            )?;
-            let samples = assembler.assemble_split(split)?;
-            Box::new(TreeSource::new(&cfg.root, samples))
-        }
-        crate::config::SourceKind::Shards => {
-            let probe = crate::shards::ShardSource::open(&cfg.root, Some(&[]))?;
-            let Some(scenes) = probe.splits().get(split).cloned() else {
-                return Err(OpenError::UnknownShardSplit {
-                    dir: cfg.root.clone(),
-                    split: split.into(),
-                    known: probe
-                        .splits()
-                        .keys()
-                        .cloned()
-                        .collect::<Vec<_>>()
-                        .join(", "),
-                });
-            };
-            Box::new(crate::shards::ShardSource::open(&cfg.root, Some(&scenes))?)
-        }
-    };
-    if source.samples().is_empty() {
-        return Err(OpenError::EmptySplit {
-            split: split.into(),
-            root: cfg.root.clone(),
-        });
-    }
-    Ok(source)
 }
 
 #[cfg(test)]

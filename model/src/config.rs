@@ -90,6 +90,13 @@ pub struct DetSection {
     pub gt_radius_m: f64,
 }
 
+impl DetSection {
+    /// Key points per box (7 fixed + learnable).
+    pub fn key_points(&self) -> usize {
+        7 + self.num_learnable_points
+    }
+}
+
 /// `model.map`: the online mapping head and its instance bank.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -118,6 +125,13 @@ pub struct MapSection {
     pub confidence_decay: f64,
     /// Largest |Δt| (s) for which cached instances are merged.
     pub max_time_interval_s: f64,
+}
+
+impl MapSection {
+    /// Key points per polyline (points × learnable offsets × heights).
+    pub fn key_points(&self) -> usize {
+        self.num_points * self.num_learnable_points * self.heights.len()
+    }
 }
 
 /// `model.denoise`: robust instance denoising (paper §3.3), training-time Gaussian noise.
@@ -374,12 +388,12 @@ impl ModelConfig {
 
     /// Key points per detection box (7 fixed + learnable).
     pub fn det_key_points(&self) -> usize {
-        7 + self.det.num_learnable_points
+        self.det.key_points()
     }
 
     /// Key points per map polyline (points × learnable offsets × heights).
     pub fn map_key_points(&self) -> usize {
-        self.map.num_points * self.map.num_learnable_points * self.map.heights.len()
+        self.map.key_points()
     }
 
     /// Checks ranges and cross-field invariants.

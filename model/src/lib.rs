@@ -27,6 +27,7 @@ pub mod kmeans;
 pub mod loss;
 pub mod model_input;
 pub mod momad_model;
+pub mod momad_output;
 pub mod motion;
 pub mod nn;
 pub mod param_init;
@@ -49,6 +50,7 @@ pub use frame_meta::FrameMeta;
 pub use model_input::ModelInput;
 pub use momad_model::{MomadModel, MomadModelConfig, MomadOutput};
 pub use perception::{Perception, PerceptionConfig, PerceptionOutput};
+pub use planner::PlanMemory;
 pub use planner::{
     EgoVelocity, MpiFusion, PlanAnchoring, PlannerConfig, PlannerVariant, QueueValues, TtmDistance,
 };
@@ -57,7 +59,7 @@ pub use prediction::{
 };
 pub use stage_two_targets::{AgentFutures, EgoTarget, StageTwoCounts, StageTwoTargets};
 pub use targets::{DepthTargets, DetTargets, MapTargets, NumPositives, StageOneTargets};
-pub use temporal::{InstanceBankState, MotionQueueState, PlanMemory, SlotState};
+pub use temporal::{InstanceBankState, MotionQueueState, SlotState};
 
 /// Serialises tests that seed or draw from the backend's global RNG (flex has one per process,
 /// and the test harness runs tests in parallel threads).

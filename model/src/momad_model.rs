@@ -7,11 +7,10 @@ use burn::prelude::*;
 use crate::anchor_set::AnchorSet;
 use crate::error::InputError;
 use crate::model_input::ModelInput;
-use crate::motion::{
-    MotionPlanningHead, MotionPlanningHeadConfig, MotionPlanningInput, MotionPlanningOutput,
-};
+pub use crate::momad_output::MomadOutput;
+use crate::motion::{MotionPlanningHead, MotionPlanningHeadConfig, MotionPlanningInput};
 use crate::param_init::initialize_eagerly;
-use crate::perception::{Perception, PerceptionConfig, PerceptionOutput};
+use crate::perception::{Perception, PerceptionConfig};
 use crate::planner::PlannerConfig;
 use crate::prediction::{FramePrediction, PredictOptions, decode_frames};
 use crate::temporal::SlotState;
@@ -32,17 +31,6 @@ pub struct MomadModel {
     pub perception: Perception,
     /// Motion prediction and planning (stage 2).
     pub motion_planning: Option<MotionPlanningHead>,
-}
-
-/// Outputs of [`MomadModel::forward`].
-#[derive(Debug, Clone)]
-pub struct MomadOutput {
-    /// Perception outputs.
-    pub perception: PerceptionOutput,
-    /// Motion and planning outputs (stage 2).
-    pub motion_planning: Option<MotionPlanningOutput>,
-    /// New temporal state per slot (detached host data).
-    pub states: Vec<SlotState>,
 }
 
 impl MomadModelConfig {
@@ -83,7 +71,7 @@ impl MomadModel {
     ///
     /// # Shapes
     /// - input: see [`ModelInput`]
-    /// - output: see [`PerceptionOutput`] and [`MotionPlanningOutput`]
+    /// - output: see [`crate::PerceptionOutput`] and [`crate::motion::MotionPlanningOutput`]
     ///
     /// # Errors
     /// [`InputError`] when shapes, commands or per-slot states do not fit the model.

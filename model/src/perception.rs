@@ -6,12 +6,12 @@ use burn::prelude::*;
 
 use crate::anchor_set::AnchorSet;
 use crate::backbone::{Fpn, FpnConfig, ResNet, ResNetConfig};
-use crate::config::ModelConfig;
+use crate::config::{DenoiseTarget, ModelConfig};
 use crate::dfa::{CameraGeometry, FeatureMaps};
 use crate::error::{AnchorError, InputError};
 use crate::head::{
     DenseDepthHead, DenseDepthHeadConfig, DetHead, DetHeadConfig, DetHeadInput, DetHeadOutput,
-    MapHead, MapHeadConfig, MapHeadInput, MapHeadOutput,
+    MapHead, MapHeadConfig, MapHeadInput, MapHeadOutput, SparseHeadCommon,
 };
 use crate::model_input::ModelInput;
 use crate::param_init::initialize_eagerly;
@@ -93,12 +93,14 @@ impl PerceptionConfig {
             backbone: resnet.init(device),
             neck: FpnConfig::new(channels, m.embed_dims).init(device),
             det: DetHeadConfig {
-                model: m.clone(),
+                common: SparseHeadCommon::from_model(m, DenoiseTarget::Det),
+                det: m.det.clone(),
                 anchors: self.anchors.det.data.clone(),
             }
             .init(device),
             map: MapHeadConfig {
-                model: m.clone(),
+                common: SparseHeadCommon::from_model(m, DenoiseTarget::Map),
+                map: m.map.clone(),
                 anchors: self.anchors.map.data.clone(),
             }
             .init(device),

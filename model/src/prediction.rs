@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{BOX_STATE_DIMS, NUM_DET_CLASSES, NUM_MAP_CLASSES};
 use crate::host::to_f32;
-use crate::momad_model::MomadOutput;
+use crate::momad_output::MomadOutput;
 use crate::temporal::instance_bank::top_k;
 
 /// Map elements kept per frame (the reference map decoder's `num_output`).

@@ -5,10 +5,13 @@
 
 use std::path::PathBuf;
 
-/// The workspace root (the including crate's parent folder).
+/// The workspace root (the nearest folder above the including crate that holds `tests/oracles`).
 pub fn workspace() -> PathBuf {
     let crate_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    crate_dir.parent().map(PathBuf::from).unwrap_or(crate_dir)
+    crate_dir
+        .ancestors()
+        .find(|d| d.join("tests/oracles/oracles.rs").is_file())
+        .map_or(crate_dir.clone(), PathBuf::from)
 }
 
 /// Runs `tests/oracles/setup.sh` (installs the venv and the Foxglove schemas under `target/`)

@@ -12,11 +12,14 @@ use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use momad_worker::control::{Command, CoordinatorPort, StepReport, WorkerEvent};
+use momad_worker::control::{Command, CoordinatorPort, StepReport};
 use serde::Serialize;
 
 use crate::config::ResolvedConfig;
 use crate::run_dir::RunDir;
+
+mod supervisor;
+use supervisor::{StopRequest, Supervisor};
 
 /// Why a training run stopped.
 #[derive(Debug, thiserror::Error)]
@@ -665,7 +668,9 @@ fn exit_cause(status: &std::process::ExitStatus) -> String {
     }
 }
 
-#[allow(clippy::too_many_lines, clippy::too_many_arguments)]
+/// Watches one launch's workers until it ends: each tick takes the signals and worker events,
+/// then runs the [`Supervisor`]'s checks in order.
+#[allow(clippy::too_many_arguments)]
 async fn supervise(
     cfg: &crate::config::JobConfig,
     opts: &TrainOptions,
@@ -673,58 +678,19 @@ async fn supervise(
     port: &CoordinatorPort,
     children: &mut [Child],
     mode: &Mode,
-    stop_requested: &mut Option<(&'static str, Instant)>,
+    stop_requested: &mut StopRequest,
     signals: &mut StopSignals,
 ) -> Attempt {
-    let world = children.len();
-    let eval_frames = match mode {
-        Mode::Eval { frames, .. } => Some(*frames),
-        Mode::Train { .. } => None,
-    };
-    let total = match eval_frames {
-        Some(f) => f as u64,
-        None => opts
-            .stop_after
-            .map_or(cfg.train.steps, |s| s.min(cfg.train.steps)),
-    };
-    let mut frames_done = vec![0usize; world];
-    let hb_timeout = Duration::from_secs_f64(cfg.comm.heartbeat_timeout_s);
-    let start_timeout = Duration::from_secs_f64(cfg.comm.startup_timeout_s);
-    let launched = Instant::now();
-    let mut ready = vec![false; world];
-    let mut done: Vec<Option<u64>> = vec![None; world];
-    let mut last_seen = vec![Instant::now(); world];
-    let mut step_of = vec![0u64; world];
-    let mut started = false;
-    let mut start_step = 0u64;
-    let mut skipped = 0u64;
-    let mut last_ckpt: Option<PathBuf> = None;
-    let mut phase_of = vec![momad_worker::control::Phase::Compute; world];
-    let mut last_progress = Instant::now();
-    let mut step_times: std::collections::VecDeque<f64> = std::collections::VecDeque::new();
-    let bar = if opts.progress {
-        let b = indicatif::ProgressBar::new(total);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{spinner} step {pos}/{len} [{bar:30}] loss {msg} · {per_sec} · ETA {eta}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        Some(b)
-    } else {
-        None
-    };
-    let mut last_line = Instant::now();
-    let mut last_step_time = Instant::now();
+    let mut s = Supervisor::new(cfg, opts, run, port, children.len(), mode);
+    let eval = s.eval_frames.is_some();
     let mut tick = tokio::time::interval(Duration::from_millis(10));
     loop {
         tokio::select! {
             _ = tick.tick() => {}
-            _ = signals.int.recv() => request_stop(port, stop_requested, "SIGINT", bar.as_ref(), eval_frames.is_some()),
-            _ = signals.term.recv() => request_stop(port, stop_requested, "SIGTERM", bar.as_ref(), eval_frames.is_some()),
+            _ = signals.int.recv() => request_stop(port, stop_requested, "SIGINT", s.bar.as_ref(), eval),
+            _ = signals.term.recv() => request_stop(port, stop_requested, "SIGTERM", s.bar.as_ref(), eval),
         }
-        if let (Some(_), Some((signal, _))) = (eval_frames, *stop_requested) {
+        if let (true, Some((signal, _))) = (eval, *stop_requested) {
             // Evaluation has nothing to save: stop its workers now.
             return Attempt::Interrupted {
                 signal,
@@ -735,285 +701,20 @@ async fn supervise(
             };
         }
         while let Some(ev) = port.try_recv() {
-            match ev {
-                WorkerEvent::Ready {
-                    rank,
-                    start_step: s,
-                    ..
-                } if rank < world => {
-                    ready[rank] = true;
-                    last_seen[rank] = Instant::now();
-                    start_step = s;
-                    step_of[rank] = s;
-                }
-                WorkerEvent::Heartbeat { rank, step, phase } if rank < world => {
-                    last_seen[rank] = Instant::now();
-                    step_of[rank] = step_of[rank].max(step);
-                    phase_of[rank] = phase;
-                }
-                WorkerEvent::Warning { rank, message } => {
-                    if let Some(b) = &bar {
-                        b.suspend(|| eprintln!("momad: warning (rank {rank}): {message}"));
-                    } else {
-                        eprintln!("momad: warning (rank {rank}): {message}");
-                    }
-                    append_line(
-                        &run.events(),
-                        &serde_json::json!({"event": "warning", "time_s": unix_s(), "rank": rank, "message": message}),
-                    );
-                }
-                WorkerEvent::Step { rank, report } if rank < world => {
-                    last_seen[rank] = Instant::now();
-                    step_of[rank] = report.step + 1;
-                    last_progress = Instant::now();
-                    if rank == 0 {
-                        step_times.push_back(report.timings.step_ms / 1e3);
-                        if step_times.len() > 200 {
-                            step_times.pop_front();
-                        }
-                        if report.skipped {
-                            skipped += 1;
-                        }
-                        let dt = last_step_time.elapsed().as_secs_f64().max(1e-9);
-                        last_step_time = Instant::now();
-                        record_step(run, &report, report.samples as f64 / dt);
-                        if let Some(b) = &bar {
-                            b.set_position(report.step + 1);
-                            b.set_message(format!("{:.4}", report.loss));
-                        } else if last_line.elapsed() > Duration::from_secs(5)
-                            || report.step + 1 == total
-                        {
-                            last_line = Instant::now();
-                            eprintln!(
-                                "momad: step {}/{} loss {:.4} lr {:.2e} {:.1} samples/s",
-                                report.step + 1,
-                                total,
-                                report.loss,
-                                report.lr,
-                                report.samples as f64 / dt
-                            );
-                        }
-                    }
-                }
-                WorkerEvent::Checkpoint { dir, .. } => {
-                    last_ckpt = Some(PathBuf::from(dir));
-                    last_progress = Instant::now();
-                }
-                WorkerEvent::Progress { rank, done: d, .. } if rank < world => {
-                    last_seen[rank] = Instant::now();
-                    frames_done[rank] = d;
-                    let sum: usize = frames_done.iter().sum();
-                    if let Some(b) = &bar {
-                        b.set_position(sum as u64);
-                    } else if last_line.elapsed() > Duration::from_secs(5) {
-                        last_line = Instant::now();
-                        eprintln!("momad: evaluated {sum}/{total} frames");
-                    }
-                }
-                WorkerEvent::Failed {
-                    rank,
-                    step,
-                    message,
-                } => {
-                    if let Some(b) = &bar {
-                        b.abandon();
-                    }
-                    return Attempt::Failed(TrainError::Failed {
-                        rank,
-                        step: step + 1,
-                        message,
-                    });
-                }
-                WorkerEvent::Done {
-                    rank,
-                    step,
-                    params_hash,
-                } if rank < world => {
-                    done[rank] = Some(params_hash);
-                    step_of[rank] = step;
-                }
-                _ => {}
+            if let Some(end) = s.on_event(ev) {
+                return end;
             }
         }
-        if !started && ready.iter().all(|r| *r) {
-            // A stop that came while workers were starting may have reached none of them (they
-            // subscribe late): repeat it instead of starting.
-            let cmd = if stop_requested.is_some() {
-                Command::Stop
-            } else {
-                Command::Start
-            };
-            if let Err(e) = port.send(cmd) {
-                return Attempt::Failed(TrainError::Setup(e.to_string()));
-            }
-            started = true;
-            last_step_time = Instant::now();
-            last_progress = Instant::now();
-            if let Some(b) = &bar {
-                b.set_position(start_step);
-                b.reset_eta();
-            }
-            for t in last_seen.iter_mut() {
-                *t = Instant::now();
-            }
-        }
-        for c in children.iter_mut() {
-            if c.exited.is_some() {
-                continue;
-            }
-            if let Ok(Some(status)) = c.proc.try_wait() {
-                c.exited = Some(status);
-                let finished = done[c.rank].is_some() && status.success();
-                let stopping = stop_requested.is_some() && status.success();
-                if !finished && !stopping {
-                    if let Some(b) = &bar {
-                        b.abandon();
-                    }
-                    // A peer that reported a failure explains this exit better; give it a moment.
-                    tokio::time::sleep(Duration::from_millis(300)).await;
-                    while let Some(ev) = port.try_recv() {
-                        if let WorkerEvent::Failed {
-                            rank,
-                            step,
-                            message,
-                        } = ev
-                            && rank == c.rank
-                        {
-                            return Attempt::Failed(TrainError::Failed {
-                                rank,
-                                step: step + 1,
-                                message,
-                            });
-                        }
-                    }
-                    let log = run.rank_log(c.rank);
-                    return Attempt::Failed(TrainError::Died {
-                        rank: c.rank,
-                        cause: exit_cause(&status),
-                        step: step_of[c.rank] + 1,
-                        last_error: last_error_line(&log),
-                        log: log.display().to_string(),
-                    });
-                }
-            }
-        }
-        if children.iter().all(|c| c.exited.is_some()) {
-            let hashes: Vec<u64> = done.iter().flatten().copied().collect();
-            // A stop that arrived after the last step changes nothing: the run finished.
-            if let Some((signal, _)) = *stop_requested
-                && hashes.len() < world
-            {
-                if let Some(b) = &bar {
-                    b.abandon();
-                }
-                return Attempt::Interrupted {
-                    signal,
-                    checkpoint: last_ckpt,
-                    failure: None,
-                };
-            }
-            if let Some(b) = &bar {
-                b.finish();
-            }
-            if eval_frames.is_some() {
-                if hashes.len() == world {
-                    return Attempt::Finished(TrainOutcome {
-                        steps: total,
-                        params_hash: 0,
-                        restarts: 0,
-                        skipped_steps: 0,
-                        checkpoint: None,
-                    });
-                }
-                return Attempt::Failed(TrainError::Setup(
-                    "an evaluation worker exited without finishing".into(),
-                ));
-            }
-            if hashes.len() == world && hashes.iter().all(|h| *h == hashes[0]) {
-                return Attempt::Finished(TrainOutcome {
-                    steps: total,
-                    params_hash: hashes[0],
-                    restarts: 0,
-                    skipped_steps: skipped,
-                    checkpoint: last_ckpt
-                        .or_else(|| momad_worker::checkpoint::latest(run.root()).map(|(_, p)| p)),
-                });
-            }
-            return Attempt::Failed(TrainError::Setup(format!(
-                "ranks finished with different parameter hashes: {hashes:x?}"
-            )));
-        }
-        if !started {
-            if launched.elapsed() > start_timeout
-                && let Some(rank) = ready.iter().position(|r| !r)
-            {
-                return Attempt::Failed(TrainError::StartTimeout {
-                    rank,
-                    timeout_s: start_timeout.as_secs_f64(),
-                    log: run.rank_log(rank).display().to_string(),
-                });
-            }
-        } else {
-            let median = median_s(&step_times);
-            let step_timeout = cfg.comm.step_timeout(median);
-            if eval_frames.is_none()
-                && done.iter().any(Option::is_none)
-                && last_progress.elapsed().as_secs_f64() > step_timeout
-            {
-                if let Some(b) = &bar {
-                    b.abandon();
-                }
-                let pending: Vec<usize> = (0..world)
-                    .filter(|&r| done[r].is_none() && children[r].exited.is_none())
-                    .collect();
-                let busy: Vec<usize> = pending
-                    .iter()
-                    .copied()
-                    .filter(|&r| phase_of[r] != momad_worker::control::Phase::Collective)
-                    .collect();
-                let named = if busy.is_empty() { pending } else { busy };
-                return Attempt::Failed(TrainError::StepTimeout {
-                    timeout_s: step_timeout,
-                    ranks: named
-                        .into_iter()
-                        .map(|r| {
-                            (
-                                r,
-                                step_of[r] + 1,
-                                phase_of[r].describe(),
-                                run.rank_log(r).display().to_string(),
-                            )
-                        })
-                        .collect(),
-                });
-            }
-            for rank in 0..world {
-                if children[rank].exited.is_none()
-                    && done[rank].is_none()
-                    && last_seen[rank].elapsed() > hb_timeout
-                {
-                    if let Some(b) = &bar {
-                        b.abandon();
-                    }
-                    return Attempt::Failed(TrainError::Hung {
-                        rank,
-                        silent_s: last_seen[rank].elapsed().as_secs_f64(),
-                        step: step_of[rank] + 1,
-                    });
-                }
-            }
-        }
-        if let Some((signal, at)) = *stop_requested
-            && at.elapsed() > Duration::from_secs_f64(cfg.comm.collective_timeout_s + 30.0)
+        let end = match s.start_when_ready(*stop_requested) {
+            Some(end) => Some(end),
+            None => s.check_children(children, *stop_requested).await,
+        };
+        if let Some(end) = end
+            .or_else(|| s.outcome_when_all_exited(children, *stop_requested))
+            .or_else(|| s.check_health(children))
+            .or_else(|| s.check_stop_deadline(*stop_requested))
         {
-            return Attempt::Interrupted {
-                signal,
-                checkpoint: None,
-                failure: Some(TrainError::Setup(format!(
-                    "interrupted by {signal}, but the workers did not stop within {:.0} s; they were killed without a stop checkpoint",
-                    at.elapsed().as_secs_f64()
-                ))),
-            };
+            return end;
         }
     }
 }
@@ -1021,7 +722,7 @@ async fn supervise(
 /// Forwards a stop request to the workers (once; they agree on the step in the all-reduce).
 fn request_stop(
     port: &CoordinatorPort,
-    stop_requested: &mut Option<(&'static str, Instant)>,
+    stop_requested: &mut StopRequest,
     signal: &'static str,
     bar: Option<&indicatif::ProgressBar>,
     eval: bool,

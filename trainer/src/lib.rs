@@ -10,5 +10,7 @@ pub mod eval;
 pub mod metrics;
 pub mod pipeline;
 pub mod report;
-pub mod run_dir;
 pub mod sweep;
+
+/// The run-directory layout (owned by the worker crate, which reads and writes it too).
+pub use momad_worker::run_dir;

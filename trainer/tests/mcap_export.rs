@@ -20,10 +20,10 @@ use momad_dataloader::classes::{CAMERAS, Command as DriveCommand};
 use momad_dataloader::nuscenes::Database;
 use momad_dataloader::sample::Sample;
 use momad_dataloader::source::{FrameSource, TreeSource};
-use momad_dataloader::synth::{SynthConfig, generate};
 use momad_model::prediction::{
     DetectedBox, FramePrediction, MapPolyline, MotionForecast, PlanPrediction,
 };
+use momad_synth::{SynthConfig, generate};
 use momad_trainer::eval::mcap_export::{ExportError, export_mcap, topics};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -16,6 +16,8 @@ use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::prelude::*;
 use safetensors::tensor::{Dtype, TensorView};
 
+use crate::run_dir::RunDir;
+
 /// Checkpoint errors; each names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
@@ -60,9 +62,9 @@ pub fn step_dir_name(step: u64) -> String {
     format!("step-{step:06}")
 }
 
-/// `<run>/checkpoints`.
+/// `<run>/checkpoints` ([`RunDir::checkpoints`]).
 pub fn checkpoints_dir(run: &Path) -> PathBuf {
-    run.join("checkpoints")
+    RunDir::new(run).checkpoints()
 }
 
 /// The temporary folder job `job` writes the checkpoint of `step` into before it renames it

@@ -315,6 +315,3 @@ pub struct WorkerConfig {
     #[serde(default)]
     pub planner: momad_model::PlannerConfig,
 }
-
-/// File name of [`WorkerConfig`] in the run directory.
-pub const WORKER_CONFIG_FILE: &str = "worker.json";

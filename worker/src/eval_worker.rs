@@ -23,6 +23,7 @@ use crate::checkpoint::{self, MissingParams};
 use crate::config::WorkerConfig;
 use crate::control::WorkerEvent;
 use crate::process::WorkerArgs;
+use crate::worker_error::WorkerError;
 
 /// What the coordinator asks the evaluation workers to do (`<run>/eval/plan.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -60,12 +61,8 @@ pub fn run_eval(
     rank: usize,
     anchors: Option<&momad_model::AnchorSet>,
     mut progress: impl FnMut(usize, usize),
-) -> Result<usize, String> {
-    let device = cfg
-        .train
-        .device
-        .device(rank, &cfg.train.gpus)
-        .map_err(|e| e.to_string())?;
+) -> Result<usize, WorkerError> {
+    let device = cfg.train.device.device(rank, &cfg.train.gpus)?;
     // The dense depth branch only trains: inference builds the model without it, so checkpoints
     // written with or without the branch load alike (its weights are unused here).
     let mut inference = cfg.clone();
@@ -73,11 +70,14 @@ pub fn run_eval(
     let cfg = &inference;
     let model = crate::process::build_model(cfg, anchors, &device)?;
     let weights = plan.checkpoint.join("model.safetensors");
-    let (model, _) = checkpoint::load_weights(model, &weights, MissingParams::Error)
-        .map_err(|e| e.to_string())?;
+    let (model, _) = checkpoint::load_weights(model, &weights, MissingParams::Error)?;
     let source: Arc<dyn FrameSource> = Arc::from(
-        momad_dataloader::source::open_split(&cfg.data, &plan.split)
-            .map_err(|e| format!("cannot open split {}: {e}", plan.split))?,
+        momad_dataloader::split_source::open_split(&cfg.data, &plan.split).map_err(|source| {
+            WorkerError::OpenSplit {
+                split: plan.split.clone(),
+                source,
+            }
+        })?,
     );
     let mine = plan.scenes.get(rank).cloned().unwrap_or_default();
     let frames: Vec<usize> = (0..source.samples().len())
@@ -86,7 +86,7 @@ pub fn run_eval(
     let out_path = plan
         .outputs
         .get(rank)
-        .ok_or_else(|| format!("no output file for rank {rank}"))?;
+        .ok_or(WorkerError::NoOutputFile { rank })?;
     predict_frames(
         cfg,
         &model,
@@ -109,15 +109,14 @@ fn predict_frames(
     out_path: &Path,
     device: &Device,
     progress: &mut impl FnMut(usize, usize),
-) -> Result<usize, String> {
+) -> Result<usize, WorkerError> {
     let pipeline = ImagePipeline::new(ImageConfig::new(
         cfg.model.image_width as u32,
         cfg.model.image_height as u32,
     ));
     let tmp = out_path.with_extension("jsonl.partial");
-    let mut out = std::io::BufWriter::new(
-        std::fs::File::create(&tmp).map_err(|e| format!("{}: {e}", tmp.display()))?,
-    );
+    let mut out =
+        std::io::BufWriter::new(std::fs::File::create(&tmp).map_err(WorkerError::io(&tmp))?);
     let opts = momad_model::prediction::PredictOptions {
         max_boxes: plan.max_boxes,
         collision_rescore: plan.collision_rescore,
@@ -139,7 +138,11 @@ fn predict_frames(
             new_group: false,
             aug_seed: 0,
         };
-        let (loaded, _) = load_frame(source, &pipeline, &f, false).map_err(|e| e.to_string())?;
+        let (loaded, _) =
+            load_frame(source, &pipeline, &f, false).map_err(|source| WorkerError::Load {
+                context: format!("sample {}", sample.token),
+                source,
+            })?;
         let planner = (cfg.train.stage == 2).then_some(&cfg.planner);
         let input = batch::model_input(
             &[sample],
@@ -148,33 +151,40 @@ fn predict_frames(
             &cfg.model,
             planner,
             device,
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         let (mut preds, mut states) = model
             .predict(&input, std::slice::from_ref(&state), &opts)
-            .map_err(|e| format!("{}: {e}", sample.token))?;
-        state = states.pop().ok_or("the model returned no state")?;
-        let prediction = preds.pop().ok_or("the model returned no prediction")?;
+            .map_err(|source| WorkerError::Sample {
+                token: sample.token.clone(),
+                source,
+            })?;
+        state = states.pop().ok_or(WorkerError::MissingOutput("state"))?;
+        let prediction = preds
+            .pop()
+            .ok_or(WorkerError::MissingOutput("prediction"))?;
         if let Some(what) = prediction.first_non_finite() {
-            return Err(format!(
-                "sample {} (scene {}): the prediction has a non-finite value in {what}; the checkpoint {} has diverged weights",
-                sample.token,
-                sample.scene_name,
-                plan.checkpoint.display()
-            ));
+            return Err(WorkerError::NonFinitePrediction {
+                token: sample.token.clone(),
+                scene: sample.scene_name.clone(),
+                what,
+                checkpoint: plan.checkpoint.clone(),
+            });
         }
         let line = PredictionLine {
             token: sample.token.clone(),
             prediction,
         };
-        serde_json::to_writer(&mut out, &line).map_err(|e| e.to_string())?;
-        out.write_all(b"\n")
-            .map_err(|e| format!("{}: {e}", tmp.display()))?;
+        serde_json::to_writer(&mut out, &line).map_err(|source| WorkerError::Json {
+            path: tmp.clone(),
+            line: k + 1,
+            source,
+        })?;
+        out.write_all(b"\n").map_err(WorkerError::io(&tmp))?;
         progress(k + 1, frames.len());
     }
-    out.flush().map_err(|e| format!("{}: {e}", tmp.display()))?;
+    out.flush().map_err(WorkerError::io(&tmp))?;
     drop(out);
-    std::fs::rename(&tmp, out_path).map_err(|e| format!("{}: {e}", out_path.display()))?;
+    std::fs::rename(&tmp, out_path).map_err(WorkerError::io(out_path))?;
     Ok(frames.len())
 }
 
@@ -184,13 +194,17 @@ fn predict_frames(
 /// A missing or malformed file, naming it and the line.
 pub fn read_predictions(
     plan: &EvalPlan,
-) -> Result<std::collections::HashMap<String, FramePrediction>, String> {
+) -> Result<std::collections::HashMap<String, FramePrediction>, WorkerError> {
     let mut out = std::collections::HashMap::new();
     for p in &plan.outputs {
-        let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+        let text = std::fs::read_to_string(p).map_err(WorkerError::io(p))?;
         for (n, l) in text.lines().enumerate() {
             let line: PredictionLine =
-                serde_json::from_str(l).map_err(|e| format!("{}:{}: {e}", p.display(), n + 1))?;
+                serde_json::from_str(l).map_err(|source| WorkerError::Json {
+                    path: p.clone(),
+                    line: n + 1,
+                    source,
+                })?;
             out.insert(line.token, line.prediction);
         }
     }
@@ -236,7 +250,8 @@ pub fn main_eval(args: &WorkerArgs, plan_file: &Path) -> ExitCode {
             });
             ExitCode::SUCCESS
         }
-        Err(message) => {
+        Err(e) => {
+            let message = e.to_string();
             tracing::error!(rank, "{message}");
             port.send_final(
                 &WorkerEvent::Failed {

@@ -16,5 +16,7 @@ pub mod optim;
 pub mod params;
 pub mod plan;
 pub mod process;
+pub mod run_dir;
 pub mod runner;
+pub mod worker_error;
 pub mod workload;

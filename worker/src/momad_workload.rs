@@ -19,6 +19,7 @@ use momad_model::{ModelConfig, MomadModel, PlannerConfig, SlotState};
 
 use crate::batch;
 use crate::checkpoint;
+use crate::worker_error::WorkerError;
 use crate::workload::{LocalLoss, PassTimings, Workload};
 
 /// The MomAD workload of one rank.
@@ -98,19 +99,22 @@ impl Workload for MomadWorkload {
         step: u64,
         all: &[SlotFrame],
         mine: &[SlotFrame],
-    ) -> Result<(GradientsParams, LocalLoss, PassTimings), String> {
+    ) -> Result<(GradientsParams, LocalLoss, PassTimings), WorkerError> {
         let t0 = Instant::now();
-        let prefetch = self.prefetch.as_mut().ok_or("the loader was not started")?;
+        let prefetch = self
+            .prefetch
+            .as_mut()
+            .ok_or(WorkerError::LoaderNotStarted)?;
         let loaded = prefetch
             .next()
-            .ok_or("the loader stopped early")?
-            .map_err(|e| format!("loading step {}: {e}", step + 1))?;
+            .ok_or(WorkerError::LoaderStopped)?
+            .map_err(|source| WorkerError::Load {
+                context: format!("loading step {}", step + 1),
+                source,
+            })?;
         for (l, f) in loaded.iter().zip(mine) {
             if l.frame != *f {
-                return Err(format!(
-                    "the loader is out of step with the sampler at step {}",
-                    step + 1
-                ));
+                return Err(WorkerError::LoaderOutOfStep { step: step + 1 });
             }
         }
         let data_wait_ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -148,11 +152,8 @@ impl Workload for MomadWorkload {
             &self.model_cfg,
             self.planner.as_ref(),
             &self.device,
-        )
-        .map_err(|e| e.to_string())?;
-        let out = model
-            .forward(&input, &self.states)
-            .map_err(|e| e.to_string())?;
+        )?;
+        let out = model.forward(&input, &self.states)?;
         let all_samples: Vec<_> = all.iter().map(|f| &samples_all[f.frame]).collect();
         let (det_anchors, map_anchors) = (
             self.model_cfg.det.num_anchors,
@@ -164,8 +165,8 @@ impl Workload for MomadWorkload {
                 targets.depth = depth;
                 let global = batch::stage_one_targets(&all_samples, &self.model_cfg)
                     .num_positives(det_anchors, map_anchors);
-                let loss = stage_one_loss(&out.perception, &targets, &self.model_cfg, Some(global))
-                    .map_err(|e| e.to_string())?;
+                let loss =
+                    stage_one_loss(&out.perception, &targets, &self.model_cfg, Some(global))?;
                 let values = loss.values();
                 (loss.total, values)
             }
@@ -174,8 +175,7 @@ impl Workload for MomadWorkload {
                 targets.stage_one.depth = depth;
                 let global = batch::stage_two_targets(&all_samples, &self.model_cfg, planner)
                     .counts(det_anchors, map_anchors);
-                let loss = stage_two_loss(&out, &targets, &self.model_cfg, planner, Some(global))
-                    .map_err(|e| e.to_string())?;
+                let loss = stage_two_loss(&out, &targets, &self.model_cfg, planner, Some(global))?;
                 let values = loss.values();
                 (loss.total, values)
             }
@@ -202,18 +202,16 @@ impl Workload for MomadWorkload {
         ))
     }
 
-    fn save_slots(&self, dir: &Path) -> Result<(), String> {
+    fn save_slots(&self, dir: &Path) -> Result<(), WorkerError> {
         for (state, slot) in self.states.iter().zip(self.slots.clone()) {
-            checkpoint::write_json(&checkpoint::slot_file(dir, slot), state)
-                .map_err(|e| e.to_string())?;
+            checkpoint::write_json(&checkpoint::slot_file(dir, slot), state)?;
         }
         Ok(())
     }
 
-    fn load_slots(&mut self, dir: &Path) -> Result<(), String> {
+    fn load_slots(&mut self, dir: &Path) -> Result<(), WorkerError> {
         for (state, slot) in self.states.iter_mut().zip(self.slots.clone()) {
-            *state = checkpoint::read_json(&checkpoint::slot_file(dir, slot))
-                .map_err(|e| e.to_string())?;
+            *state = checkpoint::read_json(&checkpoint::slot_file(dir, slot))?;
         }
         Ok(())
     }

@@ -9,6 +9,7 @@ use burn::prelude::*;
 
 use crate::config::TrainConfig;
 use crate::params::ParamLayout;
+use crate::worker_error::WorkerError;
 
 /// Learning rate at `step` (0-based) of a run of `total` steps.
 ///
@@ -133,9 +134,10 @@ impl GroupedAdamW {
     ///
     /// # Errors
     /// When Burn cannot serialise the records.
-    pub fn to_bytes(&self) -> Result<(Vec<u8>, Vec<u8>), String> {
-        let a = self.backbone.into_bytes().map_err(|e| format!("{e:?}"))?;
-        let b = self.rest.into_bytes().map_err(|e| format!("{e:?}"))?;
+    pub fn to_bytes(&self) -> Result<(Vec<u8>, Vec<u8>), WorkerError> {
+        let state = |e| WorkerError::OptimizerState(format!("{e:?}"));
+        let a = self.backbone.into_bytes().map_err(state)?;
+        let b = self.rest.into_bytes().map_err(state)?;
         Ok((a.to_vec(), b.to_vec()))
     }
 
@@ -143,15 +145,15 @@ impl GroupedAdamW {
     ///
     /// # Errors
     /// When the bytes are not an optimiser record.
-    pub fn load_bytes(self, backbone: Vec<u8>, rest: Vec<u8>) -> Result<Self, String> {
+    pub fn load_bytes(self, backbone: Vec<u8>, rest: Vec<u8>) -> Result<Self, WorkerError> {
         let backbone = self
             .backbone
             .from_bytes(burn::tensor::Bytes::from_bytes_vec(backbone))
-            .map_err(|e| format!("backbone group: {e:?}"))?;
+            .map_err(|e| WorkerError::OptimizerState(format!("backbone group: {e:?}")))?;
         let rest = self
             .rest
             .from_bytes(burn::tensor::Bytes::from_bytes_vec(rest))
-            .map_err(|e| format!("other parameters: {e:?}"))?;
+            .map_err(|e| WorkerError::OptimizerState(format!("other parameters: {e:?}")))?;
         Ok(Self {
             backbone_prefixes: self.backbone_prefixes,
             backbone,

@@ -10,8 +10,7 @@ use momad_dataloader::stream::{
 };
 use serde::{Deserialize, Serialize};
 
-/// File name of the plan inside the run directory.
-pub const PLAN_FILE: &str = "plan.json";
+use crate::worker_error::WorkerError;
 
 /// Everything a worker needs to know about the data assignment.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -76,21 +75,21 @@ impl ShardPlan {
     /// Checks that `samples` are the planned ones, in the planned order.
     ///
     /// # Errors
-    /// A message naming the first differing index.
-    pub fn check_samples(&self, samples: &[Sample]) -> Result<(), String> {
+    /// [`WorkerError::PlanSamples`] naming the first differing index.
+    pub fn check_samples(&self, samples: &[Sample]) -> Result<(), WorkerError> {
         if samples.len() != self.sample_tokens.len() {
-            return Err(format!(
+            return Err(WorkerError::PlanSamples(format!(
                 "the training split has {} samples but the plan has {}",
                 samples.len(),
                 self.sample_tokens.len()
-            ));
+            )));
         }
         for (i, (s, t)) in samples.iter().zip(&self.sample_tokens).enumerate() {
             if &s.token != t {
-                return Err(format!(
+                return Err(WorkerError::PlanSamples(format!(
                     "sample {i} is {} but the plan expects {t}",
                     s.token
-                ));
+                )));
             }
         }
         Ok(())
@@ -101,7 +100,7 @@ impl ShardPlan {
     /// # Errors
     /// Write errors, naming the file.
     pub fn save(&self, dir: &Path) -> Result<(), crate::checkpoint::CheckpointError> {
-        crate::checkpoint::write_json(&dir.join(PLAN_FILE), self)
+        crate::checkpoint::write_json(&crate::run_dir::RunDir::new(dir).plan(), self)
     }
 
     /// Reads a plan written by [`ShardPlan::save`].
@@ -109,6 +108,6 @@ impl ShardPlan {
     /// # Errors
     /// Missing or malformed file, naming it.
     pub fn load(dir: &Path) -> Result<Self, crate::checkpoint::CheckpointError> {
-        crate::checkpoint::read_json(&dir.join(PLAN_FILE))
+        crate::checkpoint::read_json(&crate::run_dir::RunDir::new(dir).plan())
     }
 }

@@ -14,18 +14,17 @@ use momad_model::{AnchorSet, MomadModelConfig, PerceptionConfig};
 use crate::backend_device::DeviceChoice;
 use crate::checkpoint::{self, MissingParams};
 use crate::collective::{IceoryxCollective, JobSpec, default_runtime_dir, job_config};
-use crate::config::{WORKER_CONFIG_FILE, WorkerConfig};
+use crate::config::WorkerConfig;
 use crate::control::{Heartbeat, WorkerEvent, WorkerPort};
 use crate::momad_workload::MomadWorkload;
 use crate::params::assign_deterministic_ids;
 use crate::plan::ShardPlan;
+use crate::run_dir::RunDir;
 use crate::runner::{self, WorkerContext, WorkerFailure};
+use crate::worker_error::WorkerError;
 
 /// How long a failing worker keeps its control port open after reporting the failure.
 pub const FAILURE_LINGER: Duration = Duration::from_millis(500);
-
-/// File name of the anchor set in the run directory.
-pub const ANCHORS_FILE: &str = "anchors.json";
 
 /// Command-line arguments of a worker.
 #[derive(Debug, Clone)]
@@ -79,16 +78,15 @@ fn injected_hang() -> Option<(u64, usize)> {
 /// `[planner]` for stage 2.
 ///
 /// # Errors
-/// A bad anchor set.
+/// A bad anchor set; on a backend other than flex, the copy of the flex initialisation.
 pub fn build_model(
     cfg: &WorkerConfig,
     anchors: Option<&AnchorSet>,
     device: &Device,
-) -> Result<momad_model::MomadModel, String> {
-    let init = |device: &Device| -> Result<momad_model::MomadModel, String> {
+) -> Result<momad_model::MomadModel, WorkerError> {
+    let init = |device: &Device| -> Result<momad_model::MomadModel, WorkerError> {
         device.seed(cfg.train.seed);
-        let perception =
-            PerceptionConfig::new(cfg.model.clone(), anchors).map_err(|e| e.to_string())?;
+        let perception = PerceptionConfig::new(cfg.model.clone(), anchors)?;
         let planner = (cfg.train.stage == 2).then(|| cfg.planner.clone());
         Ok(assign_deterministic_ids(
             MomadModelConfig {
@@ -109,21 +107,20 @@ pub fn build_model(
         &host,
         MissingParams::Error,
         Path::new("the flex initialisation"),
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     Ok(model)
 }
 
 pub(crate) fn setup(
     args: &WorkerArgs,
-) -> Result<(WorkerConfig, ShardPlan, Option<AnchorSet>), String> {
+) -> Result<(WorkerConfig, ShardPlan, Option<AnchorSet>), WorkerError> {
     let (cfg, anchors) = read_inputs(&args.run_dir)?;
-    let plan = ShardPlan::load(&args.run_dir).map_err(|e| e.to_string())?;
+    let plan = ShardPlan::load(&args.run_dir)?;
     if plan.world_size != args.world_size {
-        return Err(format!(
-            "plan.json is for {} workers but this job has {}",
-            plan.world_size, args.world_size
-        ));
+        return Err(WorkerError::PlanWorldSize {
+            plan: plan.world_size,
+            job: args.world_size,
+        });
     }
     Ok((cfg, plan, anchors))
 }
@@ -132,15 +129,12 @@ pub(crate) fn setup(
 ///
 /// # Errors
 /// A missing or malformed file, naming it.
-pub fn read_inputs(run_dir: &Path) -> Result<(WorkerConfig, Option<AnchorSet>), String> {
-    let cfg: WorkerConfig =
-        checkpoint::read_json(&run_dir.join(WORKER_CONFIG_FILE)).map_err(|e| e.to_string())?;
-    let anchors_path = run_dir.join(ANCHORS_FILE);
+pub fn read_inputs(run_dir: &Path) -> Result<(WorkerConfig, Option<AnchorSet>), WorkerError> {
+    let run = RunDir::new(run_dir);
+    let cfg: WorkerConfig = checkpoint::read_json(&run.worker_config())?;
+    let anchors_path = run.anchors();
     let anchors = if anchors_path.exists() {
-        Some(
-            AnchorSet::read(&anchors_path)
-                .map_err(|e| format!("{}: {e}", anchors_path.display()))?,
-        )
+        Some(AnchorSet::read(&anchors_path)?)
     } else {
         None
     };
@@ -221,16 +215,22 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
         Err(e) => return report(0, e.to_string()),
     };
     let source: Arc<dyn momad_dataloader::source::FrameSource> =
-        match momad_dataloader::source::open_split(&cfg.data, &cfg.data.train_split) {
+        match momad_dataloader::split_source::open_split(&cfg.data, &cfg.data.train_split) {
             Ok(s) => Arc::from(s),
-            Err(e) => return report(0, format!("cannot open the training split: {e}")),
+            Err(source) => {
+                let e = WorkerError::OpenSplit {
+                    split: format!("{} (training)", cfg.data.train_split),
+                    source,
+                };
+                return report(0, e.to_string());
+            }
         };
     if let Err(e) = plan.check_samples(source.samples()) {
-        return report(0, e);
+        return report(0, e.to_string());
     }
     let model = match build_model(&cfg, anchors.as_ref(), &device) {
         Ok(m) => m,
-        Err(e) => return report(0, e),
+        Err(e) => return report(0, e.to_string()),
     };
     let mut workload = MomadWorkload::new(
         cfg.model.clone(),
@@ -261,7 +261,7 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
         let mut spec = JobSpec::new(job, rank, world, n_floats);
         spec.timeout = timeout;
         spec.connect_timeout = timeout.max(Duration::from_secs(60));
-        IceoryxCollective::connect(spec).map_err(|e| e.to_string())
+        IceoryxCollective::connect(spec)
     };
     let result = runner::run(&ctx, &mut workload, model, connect, &port, &heartbeat);
     drop(workload);
@@ -278,6 +278,6 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
             tracing::error!(rank, "the coordinator is gone; exiting");
             ExitCode::from(3)
         }
-        Err(WorkerFailure::Failed { step, message }) => report(step, message),
+        Err(WorkerFailure::Failed { step, error }) => report(step, error.to_string()),
     }
 }

@@ -11,12 +11,13 @@ use momad_dataloader::stream::{StreamSampler, StreamState};
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{self, MissingParams};
-use crate::collective::Collective;
+use crate::collective::{Collective, CollectiveError};
 use crate::config::{CommConfig, TrainConfig};
 use crate::control::{Command, Heartbeat, Phase, StepReport, StepTimings, WorkerEvent, WorkerPort};
 use crate::optim::{GroupedAdamW, clip_global_norm, learning_rate};
 use crate::params::{ParamLayout, params_hash};
 use crate::plan::ShardPlan;
+use crate::worker_error::WorkerError;
 use crate::workload::Workload;
 
 /// The run state stored in `state.json` of a checkpoint.
@@ -52,20 +53,20 @@ pub enum WorkerFailure {
     /// The coordinator disappeared.
     #[error("the coordinator is gone")]
     CoordinatorGone,
-    /// Anything else, as a sentence naming what failed.
-    #[error("{message}")]
+    /// Anything else.
+    #[error("{error}")]
     Failed {
         /// Step it happened at (0-based index).
         step: u64,
         /// What happened.
-        message: String,
+        error: WorkerError,
     },
 }
 
-fn fail(step: u64, message: impl Into<String>) -> WorkerFailure {
+fn fail(step: u64, error: impl Into<WorkerError>) -> WorkerFailure {
     WorkerFailure::Failed {
         step,
-        message: message.into(),
+        error: error.into(),
     }
 }
 
@@ -121,50 +122,18 @@ fn stop_slot(world: usize) -> usize {
 pub fn run<W: Workload, C: Collective>(
     ctx: &WorkerContext<'_>,
     workload: &mut W,
-    mut model: W::Model,
-    connect: impl FnOnce(usize) -> Result<C, String>,
+    model: W::Model,
+    connect: impl FnOnce(usize) -> Result<C, CollectiveError>,
     port: &WorkerPort,
     heartbeat: &Heartbeat,
 ) -> Result<u64, WorkerFailure> {
     let cfg = ctx.train;
     let world = ctx.plan.world_size;
     let rank = ctx.rank;
-    let mut sampler: StreamSampler = ctx.plan.sampler().map_err(|e| fail(0, e.to_string()))?;
+    let mut sampler: StreamSampler = ctx.plan.sampler().map_err(|e| fail(0, e))?;
     let layout = ParamLayout::of(&model);
-    let mut optim = GroupedAdamW::new(cfg, &workload.backbone_prefixes());
-    let mut state = RunState {
-        step: 0,
-        stream: sampler.state().clone(),
-        nonfinite_streak: 0,
-        skipped_total: 0,
-        params_hash: 0,
-        world_size: world,
-        batch: ctx.plan.batch,
-        seed: cfg.seed,
-        device: cfg.device,
-    };
-    if ctx.resume {
-        if let Some(resumed) = resume(ctx, workload, &model, &mut sampler, port)? {
-            (model, optim, state) = resumed;
-            if state.device != cfg.device && rank == 0 {
-                let message = format!(
-                    "resuming on {} from a checkpoint of step {} written on {}: the weights and \
-                     optimiser state are the same values, the arithmetic from here on is {}'s",
-                    cfg.device, state.step, state.device, cfg.device
-                );
-                tracing::warn!("{message}");
-                let _ = port.send(&WorkerEvent::Warning { rank, message });
-            }
-            state.device = cfg.device;
-        }
-    } else if let Some(init) = &cfg.init_from {
-        let file = resolve_init(init).map_err(|e| fail(0, e))?;
-        let (m, report) = checkpoint::load_weights(model, &file, MissingParams::KeepInitial)
-            .map_err(|e| fail(0, e.to_string()))?;
-        model = m;
-        tracing::info!(loaded = report.loaded, missing = report.missing.len(), unused = report.unused.len(), file = %file.display(), "initialised from a checkpoint");
-    }
-
+    let (mut model, mut optim, mut state) =
+        starting_point(ctx, workload, model, &mut sampler, port)?;
     let n_terms = MAX_TERMS;
     let tail = tail_len(world);
     let total_floats = layout.total() + tail;
@@ -174,20 +143,8 @@ pub fn run<W: Workload, C: Collective>(
         params: layout.total(),
         start_step: state.step,
     })
-    .map_err(|e| fail(state.step, e.to_string()))?;
-    let startup = Duration::from_secs_f64(ctx.comm.startup_timeout_s);
-    let t_wait = Instant::now();
-    loop {
-        match port.recv_timeout(Duration::from_millis(100)) {
-            Some(Command::Start) => break,
-            Some(Command::Stop) => return Err(WorkerFailure::Stopped(state.step)),
-            None if heartbeat.coordinator_gone() => return Err(WorkerFailure::CoordinatorGone),
-            None if t_wait.elapsed() > startup => {
-                return Err(fail(state.step, "no start command from the coordinator"));
-            }
-            None => {}
-        }
-    }
+    .map_err(|e| fail(state.step, e))?;
+    wait_for_start(ctx, port, heartbeat, state.step)?;
 
     workload.begin(&sampler);
     let slots = ctx.plan.slots_of(rank);
@@ -220,10 +177,10 @@ pub fn run<W: Workload, C: Collective>(
         if loss.terms.len() > MAX_TERMS {
             return Err(fail(
                 step,
-                format!(
-                    "the model reports {} loss terms; at most {MAX_TERMS} fit the collective",
-                    loss.terms.len()
-                ),
+                WorkerError::TooManyLossTerms {
+                    terms: loss.terms.len(),
+                    max: MAX_TERMS,
+                },
             ));
         }
         let t_flat = Instant::now();
@@ -232,7 +189,7 @@ pub fn run<W: Workload, C: Collective>(
             .iter()
             .any(|&(s, r)| s == step && r == rank);
         {
-            let buf = coll.send_buffer().map_err(|e| fail(step, e.to_string()))?;
+            let buf = coll.send_buffer().map_err(|e| fail(step, e))?;
             layout.flatten_into(&mut grads, &mut buf[..layout.total()]);
             let local_bad = injected
                 || !loss.total.is_finite()
@@ -256,16 +213,14 @@ pub fn run<W: Workload, C: Collective>(
         let flatten_ms = t_flat.elapsed().as_secs_f64() * 1e3;
         let t_ar = Instant::now();
         heartbeat.set_phase(Phase::Collective);
-        let reduced = coll
-            .all_reduce(step, 1.0)
-            .map_err(|e| fail(step, e.to_string()))?;
+        let reduced = coll.all_reduce(step, 1.0).map_err(|e| fail(step, e))?;
         let mut tail_vals = vec![0.0f32; tail];
         reduced
             .copy_range_to(layout.total(), &mut tail_vals)
-            .map_err(|e| fail(step, e.to_string()))?;
+            .map_err(|e| fail(step, e))?;
         reduced
             .copy_range_to(0, &mut flat)
-            .map_err(|e| fail(step, e.to_string()))?;
+            .map_err(|e| fail(step, e))?;
         drop(reduced);
         let allreduce_ms = t_ar.elapsed().as_secs_f64() * 1e3;
         heartbeat.set_phase(Phase::Compute);
@@ -290,10 +245,10 @@ pub fn run<W: Workload, C: Collective>(
             if state.nonfinite_streak >= cfg.max_consecutive_nonfinite {
                 return Err(fail(
                     step,
-                    format!(
-                        "{} consecutive steps had a non-finite loss or gradient (last on rank(s) {:?}); lower train.lr or check the data",
-                        state.nonfinite_streak, bad_ranks
-                    ),
+                    WorkerError::NonFiniteStreak {
+                        streak: state.nonfinite_streak,
+                        ranks: bad_ranks,
+                    },
                 ));
             }
         } else {
@@ -331,11 +286,11 @@ pub fn run<W: Workload, C: Collective>(
             },
         };
         port.send(&WorkerEvent::Step { rank, report })
-            .map_err(|e| fail(step, e.to_string()))?;
+            .map_err(|e| fail(step, e))?;
         if cfg.param_hash_every > 0 && state.step % cfg.param_hash_every == 0 {
             heartbeat.set_phase(Phase::Collective);
             coll.verify_identical_u64(step, params_hash(&model))
-                .map_err(|e| fail(step, format!("parameter check: {e}")))?;
+                .map_err(|e| fail(step, WorkerError::ParameterCheck(e)))?;
         }
         let last = state.step == end;
         let periodic = cfg.checkpoint_every > 0 && state.step % cfg.checkpoint_every == 0;
@@ -348,7 +303,7 @@ pub fn run<W: Workload, C: Collective>(
                     step: state.step,
                     dir: dir.display().to_string(),
                 })
-                .map_err(|e| fail(step, e.to_string()))?;
+                .map_err(|e| fail(step, e))?;
             }
         }
         if stop_agreed && !last {
@@ -361,8 +316,80 @@ pub fn run<W: Workload, C: Collective>(
         step: state.step,
         params_hash: h,
     })
-    .map_err(|e| fail(state.step, e.to_string()))?;
+    .map_err(|e| fail(state.step, e))?;
     Ok(h)
+}
+
+/// Where this launch starts: the newest usable checkpoint when resuming, else fresh weights
+/// (or `train.init_from`'s), a new optimiser and step 0.
+#[allow(clippy::type_complexity)]
+fn starting_point<W: Workload>(
+    ctx: &WorkerContext<'_>,
+    workload: &mut W,
+    mut model: W::Model,
+    sampler: &mut StreamSampler,
+    port: &WorkerPort,
+) -> Result<(W::Model, GroupedAdamW, RunState), WorkerFailure> {
+    let cfg = ctx.train;
+    let (world, rank) = (ctx.plan.world_size, ctx.rank);
+    let mut optim = GroupedAdamW::new(cfg, &workload.backbone_prefixes());
+    let mut state = RunState {
+        step: 0,
+        stream: sampler.state().clone(),
+        nonfinite_streak: 0,
+        skipped_total: 0,
+        params_hash: 0,
+        world_size: world,
+        batch: ctx.plan.batch,
+        seed: cfg.seed,
+        device: cfg.device,
+    };
+    if ctx.resume {
+        if let Some(resumed) = resume(ctx, workload, &model, sampler, port)? {
+            (model, optim, state) = resumed;
+            if state.device != cfg.device && rank == 0 {
+                let message = format!(
+                    "resuming on {} from a checkpoint of step {} written on {}: the weights and \
+                     optimiser state are the same values, the arithmetic from here on is {}'s",
+                    cfg.device, state.step, state.device, cfg.device
+                );
+                tracing::warn!("{message}");
+                let _ = port.send(&WorkerEvent::Warning { rank, message });
+            }
+            state.device = cfg.device;
+        }
+    } else if let Some(init) = &cfg.init_from {
+        let file = resolve_init(init).map_err(|e| fail(0, e))?;
+        let (m, report) = checkpoint::load_weights(model, &file, MissingParams::KeepInitial)
+            .map_err(|e| fail(0, e))?;
+        model = m;
+        tracing::info!(loaded = report.loaded, missing = report.missing.len(), unused = report.unused.len(), file = %file.display(), "initialised from a checkpoint");
+    }
+
+    Ok((model, optim, state))
+}
+
+/// Waits for the coordinator's start command (every rank is connected by then).
+fn wait_for_start(
+    ctx: &WorkerContext<'_>,
+    port: &WorkerPort,
+    heartbeat: &Heartbeat,
+    step: u64,
+) -> Result<(), WorkerFailure> {
+    let startup = Duration::from_secs_f64(ctx.comm.startup_timeout_s);
+    let t_wait = Instant::now();
+    loop {
+        match port.recv_timeout(Duration::from_millis(100)) {
+            Some(Command::Start) => break,
+            Some(Command::Stop) => return Err(WorkerFailure::Stopped(step)),
+            None if heartbeat.coordinator_gone() => return Err(WorkerFailure::CoordinatorGone),
+            None if t_wait.elapsed() > startup => {
+                return Err(fail(step, WorkerError::NoStartCommand));
+            }
+            None => {}
+        }
+    }
+    Ok(())
 }
 
 /// Loads the newest usable checkpoint of the run: a checkpoint that cannot be read (a truncated
@@ -388,46 +415,47 @@ fn resume<W: Workload>(
     let prefixes = workload.backbone_prefixes();
     let mut skipped = Vec::new();
     for (step, dir) in candidates.into_iter().rev() {
-        let saved: Result<RunState, String> =
-            checkpoint::read_json(&dir.join("state.json")).map_err(|e| e.to_string());
+        let saved: Result<RunState, WorkerError> =
+            checkpoint::read_json(&dir.join("state.json")).map_err(WorkerError::from);
         if let Ok(saved) = &saved
             && saved.world_size * saved.batch != world * ctx.plan.batch
         {
             return Err(fail(
                 step,
-                format!(
-                    "checkpoint {} was written by {}×{} slots but this run has {}×{}",
-                    dir.display(),
-                    saved.world_size,
-                    saved.batch,
+                WorkerError::CheckpointBatch {
+                    dir: dir.clone(),
+                    saved_world: saved.world_size,
+                    saved_batch: saved.batch,
                     world,
-                    ctx.plan.batch
-                ),
+                    batch: ctx.plan.batch,
+                },
             ));
         }
+        let part = |what: String| WorkerError::CheckpointPart {
+            dir: dir.clone(),
+            what,
+        };
         let loaded = saved.and_then(|saved| {
             let (m, _) = checkpoint::load_weights(
                 model.clone(),
                 &dir.join("model.safetensors"),
                 MissingParams::Error,
-            )
-            .map_err(|e| e.to_string())?;
+            )?;
             let read = |name: &str| {
                 let p = dir.join(name);
-                std::fs::read(&p).map_err(|e| format!("checkpoint {}: {e}", p.display()))
+                std::fs::read(&p).map_err(WorkerError::io(p))
             };
             let (a, b) = (read("optimizer-backbone.bin")?, read("optimizer-rest.bin")?);
             let o = GroupedAdamW::new(ctx.train, &prefixes)
                 .load_bytes(a, b)
-                .map_err(|e| format!("checkpoint {}: optimizer state: {e}", dir.display()))?;
+                .map_err(|e| part(e.to_string()))?;
             sampler
                 .restore(saved.stream.clone())
-                .map_err(|e| format!("checkpoint {}: sampler state: {e}", dir.display()))?;
+                .map_err(|e| part(format!("sampler state: {e}")))?;
             workload.load_slots(&dir)?;
             if params_hash(&m) != saved.params_hash {
-                return Err(format!(
-                    "checkpoint {}: parameters do not match their recorded hash",
-                    dir.display()
+                return Err(part(
+                    "parameters do not match their recorded hash".to_string(),
                 ));
             }
             Ok((m, o, saved))
@@ -449,23 +477,22 @@ fn resume<W: Workload>(
             }
             Err(e) => {
                 tracing::warn!(rank = ctx.rank, "skipping checkpoint of step {step}: {e}");
-                skipped.push(e);
+                skipped.push(e.to_string());
             }
         }
     }
     Err(fail(
         0,
-        format!(
-            "no usable checkpoint in {}: {}",
-            checkpoint::checkpoints_dir(&ctx.run_dir).display(),
-            skipped.join("; ")
-        ),
+        WorkerError::NoUsableCheckpoint {
+            dir: checkpoint::checkpoints_dir(&ctx.run_dir),
+            skipped,
+        },
     ))
 }
 
 /// `init_from` may name a run directory (its newest checkpoint), a checkpoint folder or a
 /// weights file.
-fn resolve_init(p: &Path) -> Result<PathBuf, String> {
+fn resolve_init(p: &Path) -> Result<PathBuf, WorkerError> {
     if p.is_file() {
         return Ok(p.to_path_buf());
     }
@@ -475,10 +502,9 @@ fn resolve_init(p: &Path) -> Result<PathBuf, String> {
     if let Some((_, dir)) = checkpoint::latest(p) {
         return Ok(dir.join("model.safetensors"));
     }
-    Err(format!(
-        "train.init_from = {}: not a weights file, checkpoint folder or run directory with checkpoints",
-        p.display()
-    ))
+    Err(WorkerError::InitFrom {
+        path: p.to_path_buf(),
+    })
 }
 
 /// Writes a checkpoint: rank 0 prepares the folder and writes weights, optimiser and run state;
@@ -494,37 +520,29 @@ fn write_checkpoint<W: Workload, C: Collective>(
     let step = state.step;
     let barrier_id = |k: u64| (1u64 << 62) | (step << 2) | k;
     if ctx.rank == 0 {
-        checkpoint::begin(&ctx.run_dir, step, &ctx.job_id)
-            .map_err(|e| fail(step, e.to_string()))?;
+        checkpoint::begin(&ctx.run_dir, step, &ctx.job_id).map_err(|e| fail(step, e))?;
     }
-    coll.barrier(barrier_id(0))
-        .map_err(|e| fail(step, e.to_string()))?;
+    coll.barrier(barrier_id(0)).map_err(|e| fail(step, e))?;
     let tmp = checkpoint::tmp_dir(&ctx.run_dir, step, &ctx.job_id);
     if ctx.rank == 0 {
         checkpoint::save_weights(model, &tmp.join("model.safetensors"))
-            .map_err(|e| fail(step, e.to_string()))?;
-        let (a, b) = optim
-            .to_bytes()
-            .map_err(|e| fail(step, format!("optimizer state: {e}")))?;
+            .map_err(|e| fail(step, e))?;
+        let (a, b) = optim.to_bytes().map_err(|e| fail(step, e))?;
         checkpoint::write_synced(&tmp.join("optimizer-backbone.bin"), &a)
-            .map_err(|e| fail(step, e.to_string()))?;
-        checkpoint::write_synced(&tmp.join("optimizer-rest.bin"), &b)
-            .map_err(|e| fail(step, e.to_string()))?;
+            .map_err(|e| fail(step, e))?;
+        checkpoint::write_synced(&tmp.join("optimizer-rest.bin"), &b).map_err(|e| fail(step, e))?;
         let mut st = state.clone();
         st.params_hash = params_hash(model);
-        checkpoint::write_json(&tmp.join("state.json"), &st)
-            .map_err(|e| fail(step, e.to_string()))?;
+        checkpoint::write_json(&tmp.join("state.json"), &st).map_err(|e| fail(step, e))?;
     }
     workload.save_slots(&tmp).map_err(|e| fail(step, e))?;
-    coll.barrier(barrier_id(1))
-        .map_err(|e| fail(step, e.to_string()))?;
+    coll.barrier(barrier_id(1)).map_err(|e| fail(step, e))?;
     let dst = if ctx.rank == 0 {
         checkpoint::finish(&ctx.run_dir, step, &ctx.job_id, ctx.train.keep_checkpoints)
-            .map_err(|e| fail(step, e.to_string()))?
+            .map_err(|e| fail(step, e))?
     } else {
         checkpoint::checkpoints_dir(&ctx.run_dir).join(checkpoint::step_dir_name(step))
     };
-    coll.barrier(barrier_id(2))
-        .map_err(|e| fail(step, e.to_string()))?;
+    coll.barrier(barrier_id(2)).map_err(|e| fail(step, e))?;
     Ok(dst)
 }

@@ -9,6 +9,8 @@ use burn::module::Module;
 use burn::optim::GradientsParams;
 use momad_dataloader::stream::SlotFrame;
 
+use crate::worker_error::WorkerError;
+
 /// Loss values of one step on one rank.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct LocalLoss {
@@ -48,24 +50,24 @@ pub trait Workload {
     /// temporal state of slots whose frame starts a new group.
     ///
     /// # Errors
-    /// A message naming the frame or input that failed.
+    /// A [`WorkerError`] naming the frame or input that failed.
     fn forward_backward(
         &mut self,
         model: &Self::Model,
         step: u64,
         all: &[SlotFrame],
         mine: &[SlotFrame],
-    ) -> Result<(GradientsParams, LocalLoss, PassTimings), String>;
+    ) -> Result<(GradientsParams, LocalLoss, PassTimings), WorkerError>;
 
     /// Writes the temporal state of this rank's slots into `dir` (one file per global slot).
     ///
     /// # Errors
     /// Write errors, naming the file.
-    fn save_slots(&self, dir: &Path) -> Result<(), String>;
+    fn save_slots(&self, dir: &Path) -> Result<(), WorkerError>;
 
     /// Restores the temporal state of this rank's slots from `dir`.
     ///
     /// # Errors
     /// Missing or malformed files, naming them.
-    fn load_slots(&mut self, dir: &Path) -> Result<(), String>;
+    fn load_slots(&mut self, dir: &Path) -> Result<(), WorkerError>;
 }

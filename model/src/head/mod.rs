@@ -1,4 +1,4 @@
-//! Detection and map heads and their layers.
+//! Detection and map heads (one sparse decoder, two layer kinds) and their layers.
 
 pub mod box_encoder;
 pub mod box_refinement;
@@ -9,6 +9,7 @@ pub mod map_head;
 pub mod polyline_encoder;
 pub mod polyline_refinement;
 pub mod positional_attention;
+pub mod sparse_head;
 pub mod temporal_keys;
 
 pub use box_encoder::{BoxAnchorEncoder, BoxAnchorEncoderConfig};
@@ -20,3 +21,7 @@ pub use map_head::{MapHead, MapHeadConfig, MapHeadInput, MapHeadOutput, MapLayer
 pub use polyline_encoder::{PolylineAnchorEncoder, PolylineAnchorEncoderConfig};
 pub use polyline_refinement::{PolylinePrediction, PolylineRefinement, PolylineRefinementConfig};
 pub use positional_attention::{PositionalAttention, PositionalAttentionConfig};
+pub use sparse_head::{
+    AnchorEncoder, SparseHead, SparseHeadCommon, SparseHeadInput, SparseHeadOutput, SparseLayer,
+    SparsePrediction,
+};

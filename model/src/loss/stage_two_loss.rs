@@ -15,7 +15,7 @@ use super::stage_one_loss::{LossTerm, stage_one_loss};
 use crate::config::ModelConfig;
 use crate::error::InputError;
 use crate::host::to_f32;
-use crate::momad_model::MomadOutput;
+use crate::momad_output::MomadOutput;
 use crate::planner::PlannerConfig;
 use crate::stage_two_targets::{StageTwoCounts, StageTwoTargets};
 

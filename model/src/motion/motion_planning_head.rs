@@ -50,9 +50,10 @@ use crate::planner::{
     MomentumPlanningInteractor, MomentumPlanningInteractorConfig, PlanHead, PlanHeadConfig,
     PlanHeadOutput, PlanHistory,
 };
+use crate::planner::{PlanMemory, PlanQueries, PreviousPlan, pack_plan_history};
 use crate::prediction::PlanPrediction;
 use crate::temporal::instance_bank::top_k;
-use crate::temporal::{MotionQueueState, PlanMemory, PlanQueries, PreviousPlan, SlotState};
+use crate::temporal::{MotionQueueState, SlotState};
 
 /// The fixed ego anchor `[x, y, z, ln l, ln w, ln h, sin, cos, vx, vy, vz]`: at the lidar,
 /// heading +y, the reference's 4.08 × 1.73 × 1.56 m box (`vy` is set per frame).
@@ -322,10 +323,173 @@ fn gather_rows(x: Tensor<3>, index: Vec<i64>, k: usize) -> Tensor<3> {
     x.gather(1, from_i64(index, [b, k, 1], &device).expand([b, k, d]))
 }
 
+/// The top-k detections and map elements the instances attend to (`gnn` and `cross_gnn`), with
+/// the last detection layer's boxes, confidences and classes on the host.
+struct PlanningContext {
+    /// Last-layer boxes `[B·A, 11]`.
+    det_boxes: Vec<f32>,
+    /// Max-class confidence `[B·A]`.
+    det_conf: Vec<f32>,
+    /// Arg-max class `[B·A]`.
+    det_label: Vec<usize>,
+    /// Top-k detection features and positional embeddings `[B, kd, D]`.
+    ctx_feature: Tensor<3>,
+    ctx_pos: Tensor<3>,
+    /// Top-k map features and positional embeddings `[B, km, D]`.
+    map_feature: Tensor<3>,
+    map_pos: Tensor<3>,
+}
+
+/// Selects the planning context (spec §1.6 step 1).
+///
+/// # Errors
+/// [`InputError::Shape`] without a detection or map decoder layer.
+fn select_context(
+    det: &DetHeadOutput,
+    map: &MapHeadOutput,
+    p: &PlannerConfig,
+) -> Result<PlanningContext, InputError> {
+    let (Some(last), Some(map_last)) = (det.layers.last(), map.layers.last()) else {
+        return Err(InputError::Shape {
+            what: "decoder layers",
+            expected: "≥ 1 det and map layer".into(),
+            got: "none".into(),
+        });
+    };
+    let [b, a, _] = det.instance_feature.dims();
+    let det_cls = to_f32(last.cls.clone().detach());
+    let det_boxes = to_f32(last.boxes.clone().detach());
+    let (det_conf, det_label) = confidence_and_class(&det_cls, NUM_DET_CLASSES);
+    let kd = p.num_det_context.min(a);
+    let det_index: Vec<i64> = (0..b)
+        .flat_map(|slot| top_k(&det_conf[slot * a..(slot + 1) * a], kd))
+        .map(|i| i as i64)
+        .collect();
+    let ctx_feature = gather_rows(det.instance_feature.clone(), det_index.clone(), kd);
+    let ctx_pos = gather_rows(det.anchor_embed.clone(), det_index, kd);
+    let am = map.instance_feature.dims()[1];
+    let (map_conf, _) =
+        confidence_and_class(&to_f32(map_last.cls.clone().detach()), NUM_MAP_CLASSES);
+    let km = p.num_map_context.min(am);
+    let map_index: Vec<i64> = (0..b)
+        .flat_map(|slot| top_k(&map_conf[slot * am..(slot + 1) * am], km))
+        .map(|i| i as i64)
+        .collect();
+    let map_feature = gather_rows(map.instance_feature.clone(), map_index.clone(), km);
+    let map_pos = gather_rows(map.anchor_embed.clone(), map_index, km);
+    Ok(PlanningContext {
+        det_boxes,
+        det_conf,
+        det_label,
+        ctx_feature,
+        ctx_pos,
+        map_feature,
+        map_pos,
+    })
+}
+
+/// The ego anchor of every slot, row-major `[B, 11]`: [`EGO_ANCHOR`] with the velocity the
+/// configured source gives (the previous frame's predicted forward speed, or the pose
+/// displacement), where the slot continues its sequence.
+fn ego_anchors(
+    ego_velocity: EgoVelocity,
+    states: &[SlotState],
+    continues: &[bool],
+    frames: &[FrameMeta],
+) -> Vec<f32> {
+    let mut ego_anchor_host = Vec::with_capacity(states.len() * BOX_STATE_DIMS);
+    for (slot, state) in states.iter().enumerate() {
+        let mut anchor = EGO_ANCHOR;
+        if continues[slot]
+            && let Some(prev) = &state.plan.previous
+        {
+            match ego_velocity {
+                EgoVelocity::Predicted => {
+                    if let Some(v) = prev.ego_status.get(EGO_STATUS_FORWARD_SPEED) {
+                        anchor[BOX_VY] = *v;
+                    }
+                }
+                EgoVelocity::EgoMotion => {
+                    if let Some([vx, vy]) = ego_motion_velocity(&prev.frame, &frames[slot]) {
+                        anchor[BOX_VX] = vx;
+                        anchor[BOX_VY] = vy;
+                    }
+                }
+            }
+        }
+        ego_anchor_host.extend_from_slice(&anchor);
+    }
+    ego_anchor_host
+}
+
 impl MotionPlanningHead {
     /// The planner section the head was built with.
     pub fn planner(&self) -> &PlannerConfig {
         &self.settings.planner
+    }
+
+    /// MomAD (paper §3): TTM matches each slot's candidates to its previous plan, the Momentum
+    /// Planning Interactor enriches the matched plan query with the plan memory, and the refined
+    /// plan head predicts again. `(None, None)` without the interactor (SparseDrive).
+    ///
+    /// # Shapes
+    /// - plan_query `[B, K, D]`, ego_status_input `[B, D]`, base_candidates `B·K × [T][x, y]`
+    ///
+    /// # Errors
+    /// [`InputError`] when a slot's plan memory does not fit the model.
+    fn momad_branch(
+        &self,
+        input: &MotionPlanningInput<'_>,
+        continues: &[bool],
+        plan_query: &Tensor<3>,
+        ego_status_input: Tensor<2>,
+        base_candidates: &[Vec<[f32; 2]>],
+        anchor: &dyn Fn(PlanHeadOutput) -> PlanHeadOutput,
+    ) -> Result<(Option<PlanHeadOutput>, Option<Vec<usize>>), InputError> {
+        let (Some(mpi), Some(head)) = (&self.interactor, &self.refined_plan_head) else {
+            return Ok((None, None));
+        };
+        let p = &self.settings.planner;
+        let [b, k, d] = plan_query.dims();
+        let t = p.ego_future_steps;
+        let device = plan_query.device();
+        let mut ks = Vec::with_capacity(b);
+        for (slot, state) in input.states.iter().enumerate() {
+            let reference = match (&state.plan.previous, continues[slot]) {
+                (Some(prev), true) => {
+                    to_current_frame(&prev.trajectory, &prev.frame, &input.frames[slot])
+                }
+                _ => vec![[0.0; 2]; t],
+            };
+            ks.push(match_trajectory(
+                &base_candidates[slot * k..(slot + 1) * k],
+                &reference,
+                p.ttm_distance,
+            ));
+        }
+        let selected = gather_rows(
+            plan_query.clone(),
+            ks.iter().map(|v| *v as i64).collect(),
+            1,
+        )
+        .reshape([b, d]);
+        let memories: Vec<&PlanMemory> = input.states.iter().map(|st| &st.plan).collect();
+        let packed = pack_plan_history(&memories, continues, &ks, p.stored_plan_frames(), (k, d))?;
+        let f = packed.frames;
+        let history = PlanHistory {
+            queries: from_f32(packed.queries, [b, f, k, d], &device),
+            scores: from_f32(packed.scores, [b, f, k], &device),
+            present: from_f32(packed.present, [b, f], &device),
+        };
+        let enriched = mpi.forward(
+            selected,
+            &history,
+            from_f32(packed.previous_selected, [b, d], &device),
+        );
+        let refined_query =
+            plan_query.clone() + enriched.clone().reshape([b, 1, d]).expand([b, k, d]);
+        let out = anchor(head.forward(refined_query, ego_status_input + enriched));
+        Ok((Some(out), Some(ks)))
     }
 
     /// Runs the head.
@@ -373,7 +537,7 @@ impl MotionPlanningHead {
                 got: c.to_string(),
             });
         }
-        let (Some(last), Some(map_last)) = (det.layers.last(), input.map.layers.last()) else {
+        let (Some(last), Some(_)) = (det.layers.last(), input.map.layers.last()) else {
             return Err(InputError::Shape {
                 what: "decoder layers",
                 expected: "≥ 1 det and map layer".into(),
@@ -382,26 +546,8 @@ impl MotionPlanningHead {
         };
 
         // 1. context
-        let det_cls = to_f32(last.cls.clone().detach());
-        let det_boxes = to_f32(last.boxes.clone().detach());
-        let (det_conf, det_label) = confidence_and_class(&det_cls, NUM_DET_CLASSES);
-        let kd = p.num_det_context.min(a);
-        let det_index: Vec<i64> = (0..b)
-            .flat_map(|slot| top_k(&det_conf[slot * a..(slot + 1) * a], kd))
-            .map(|i| i as i64)
-            .collect();
-        let ctx_feature = gather_rows(det.instance_feature.clone(), det_index.clone(), kd);
-        let ctx_pos = gather_rows(det.anchor_embed.clone(), det_index, kd);
-        let am = input.map.instance_feature.dims()[1];
-        let (map_conf, _) =
-            confidence_and_class(&to_f32(map_last.cls.clone().detach()), NUM_MAP_CLASSES);
-        let km = p.num_map_context.min(am);
-        let map_index: Vec<i64> = (0..b)
-            .flat_map(|slot| top_k(&map_conf[slot * am..(slot + 1) * am], km))
-            .map(|i| i as i64)
-            .collect();
-        let map_feature = gather_rows(input.map.instance_feature.clone(), map_index.clone(), km);
-        let map_pos = gather_rows(input.map.anchor_embed.clone(), map_index, km);
+        let cx = select_context(det, input.map, p)?;
+        let (det_boxes, det_conf) = (&cx.det_boxes, &cx.det_conf);
 
         // 2. the ego instance
         let Some(level) = input.features.levels.last() else {
@@ -420,30 +566,7 @@ impl MotionPlanningHead {
             .reshape([b, c, h, w]);
         let ego_feature = self.ego_encoder.forward(front).reshape([b, 1, d]);
         let continues: Vec<bool> = det.temporal_mask.clone();
-        let mut ego_anchor_host = Vec::with_capacity(b * BOX_STATE_DIMS);
-        for (slot, state) in input.states.iter().enumerate() {
-            let mut anchor = EGO_ANCHOR;
-            if continues[slot]
-                && let Some(prev) = &state.plan.previous
-            {
-                match p.ego_velocity {
-                    EgoVelocity::Predicted => {
-                        if let Some(v) = prev.ego_status.get(EGO_STATUS_FORWARD_SPEED) {
-                            anchor[BOX_VY] = *v;
-                        }
-                    }
-                    EgoVelocity::EgoMotion => {
-                        if let Some([vx, vy]) =
-                            ego_motion_velocity(&prev.frame, &input.frames[slot])
-                        {
-                            anchor[BOX_VX] = vx;
-                            anchor[BOX_VY] = vy;
-                        }
-                    }
-                }
-            }
-            ego_anchor_host.extend_from_slice(&anchor);
-        }
+        let ego_anchor_host = ego_anchors(p.ego_velocity, input.states, &continues, input.frames);
         let ego_anchor = from_f32(ego_anchor_host.clone(), [b, 1, BOX_STATE_DIMS], &device);
         let ego_pos = input.anchor_encoder.forward(ego_anchor.clone());
 
@@ -510,10 +633,10 @@ impl MotionPlanningHead {
             queue_pos,
             queue_value,
             queue_padding,
-            agent_feature: Tensor::cat(vec![ctx_feature, ego_feature], 1),
-            agent_pos: Tensor::cat(vec![ctx_pos, ego_pos], 1),
-            map_feature,
-            map_pos,
+            agent_feature: Tensor::cat(vec![cx.ctx_feature, ego_feature], 1),
+            agent_pos: Tensor::cat(vec![cx.ctx_pos, ego_pos], 1),
+            map_feature: cx.map_feature,
+            map_pos: cx.map_pos,
         };
         for layer in &self.layers {
             feature = layer.forward(feature, pos.clone(), &context);
@@ -529,7 +652,7 @@ impl MotionPlanningHead {
             let yaw = bx[6].atan2(bx[7]);
             let (cy, sy) = (yaw.cos(), yaw.sin());
             for mode in 0..m {
-                let e = s.motion_ends[det_label[i] * m + mode];
+                let e = s.motion_ends[cx.det_label[i] * m + mode];
                 motion_ends.push([cy * e[0] - sy * e[1], sy * e[0] + cy * e[1]]);
             }
         }
@@ -560,81 +683,14 @@ impl MotionPlanningHead {
         let base_candidates = cumulative(&to_f32(plan.reg.clone().detach()), t);
         let plan_query_host = to_f32(plan_query.clone().detach());
         let stored = p.stored_plan_frames();
-        let (refined_plan, ttm_index) = match (&self.interactor, &self.refined_plan_head) {
-            (Some(mpi), Some(head)) => {
-                let mut ks = Vec::with_capacity(b);
-                for (slot, state) in input.states.iter().enumerate() {
-                    let reference = match (&state.plan.previous, continues[slot]) {
-                        (Some(prev), true) => {
-                            to_current_frame(&prev.trajectory, &prev.frame, &input.frames[slot])
-                        }
-                        _ => vec![[0.0; 2]; t],
-                    };
-                    ks.push(match_trajectory(
-                        &base_candidates[slot * k..(slot + 1) * k],
-                        &reference,
-                        p.ttm_distance,
-                    ));
-                }
-                let selected = gather_rows(
-                    plan_query.clone(),
-                    ks.iter().map(|v| *v as i64).collect(),
-                    1,
-                )
-                .reshape([b, d]);
-                let frames_used = stored.max(1);
-                let mut queries = vec![0.0f32; b * frames_used * k * d];
-                let mut scores = vec![0.0f32; b * frames_used * k];
-                let mut present = vec![0.0f32; b * frames_used];
-                let mut previous_selected = vec![0.0f32; b * d];
-                for (slot, state) in input.states.iter().enumerate() {
-                    let avail: &[PlanQueries] = if continues[slot] {
-                        &state.plan.frames
-                    } else {
-                        &[]
-                    };
-                    let used = &avail[avail.len().saturating_sub(stored)..];
-                    for (j, fr) in used.iter().enumerate() {
-                        if fr.queries.len() != k * d || fr.scores.len() != k {
-                            return Err(InputError::Shape {
-                                what: "plan memory",
-                                expected: format!("slot {slot}: [{k}, {d}] queries, {k} scores"),
-                                got: format!(
-                                    "{} queries, {} scores",
-                                    fr.queries.len(),
-                                    fr.scores.len()
-                                ),
-                            });
-                        }
-                        let at = frames_used - used.len() + j;
-                        let q0 = (slot * frames_used + at) * k * d;
-                        queries[q0..q0 + k * d].copy_from_slice(&fr.queries);
-                        let s0 = (slot * frames_used + at) * k;
-                        scores[s0..s0 + k].copy_from_slice(&fr.scores);
-                        present[slot * frames_used + at] = 1.0;
-                    }
-                    if let Some(newest) = used.last() {
-                        previous_selected[slot * d..(slot + 1) * d]
-                            .copy_from_slice(&newest.queries[ks[slot] * d..(ks[slot] + 1) * d]);
-                    }
-                }
-                let history = PlanHistory {
-                    queries: from_f32(queries, [b, frames_used, k, d], &device),
-                    scores: from_f32(scores, [b, frames_used, k], &device),
-                    present: from_f32(present, [b, frames_used], &device),
-                };
-                let enriched = mpi.forward(
-                    selected,
-                    &history,
-                    from_f32(previous_selected, [b, d], &device),
-                );
-                let refined_query =
-                    plan_query.clone() + enriched.clone().reshape([b, 1, d]).expand([b, k, d]);
-                let out = anchor(head.forward(refined_query, ego_status_input + enriched));
-                (Some(out), Some(ks))
-            }
-            _ => (None, None),
-        };
+        let (refined_plan, ttm_index) = self.momad_branch(
+            &input,
+            &continues,
+            &plan_query,
+            ego_status_input,
+            &base_candidates,
+            &anchor,
+        )?;
 
         // 7. selection of the reported plan
         let reported = refined_plan.as_ref().unwrap_or(&plan);

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::instance_bank_state::InstanceBankState;
 use super::motion_queue_state::MotionQueueState;
-use super::plan_memory::PlanMemory;
+use crate::planner::PlanMemory;
 
 /// Everything the model carries between consecutive frames of one slot: the perception instance
 /// banks and, in stage 2, the motion instance queue and the plan memory (previous plan queries,

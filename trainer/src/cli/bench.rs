@@ -141,7 +141,7 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
                 ..Default::default()
             };
             let source: Arc<dyn momad_dataloader::source::FrameSource> = Arc::from(
-                momad_dataloader::source::open_split(&data, &split)
+                momad_dataloader::split_source::open_split(&data, &split)
                     .with_context(|| format!("cannot open {}", dir.display()))?,
             );
             let pipeline = momad_dataloader::image_pipeline::ImagePipeline::new(

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 use clap::Subcommand;
-use momad_dataloader::synth::{SynthConfig, SynthProgress};
+use momad_synth::{SynthConfig, SynthProgress};
 
 use super::CliError;
 
@@ -169,9 +169,9 @@ pub(crate) fn stage_bar() -> impl FnMut(&str, usize, usize) {
 pub(crate) fn synth(
     cfg: &SynthConfig,
     out: &std::path::Path,
-) -> anyhow::Result<momad_dataloader::synth::SynthSummary> {
+) -> anyhow::Result<momad_synth::SynthSummary> {
     let mut bar = stage_bar();
-    let summary = momad_dataloader::synth::generate(cfg, out, &mut |p: SynthProgress| {
+    let summary = momad_synth::generate(cfg, out, &mut |p: SynthProgress| {
         bar(p.stage, p.done, p.total)
     })
     .with_context(|| format!("cannot generate the synthetic dataset in {}", out.display()))?;

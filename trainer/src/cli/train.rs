@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
-use momad_worker::config::{WORKER_CONFIG_FILE, WorkerConfig};
+use momad_worker::config::WorkerConfig;
 use momad_worker::plan::ShardPlan;
 
 use super::CliError;
@@ -93,7 +93,7 @@ pub(crate) fn ensure_data(cfg: &momad_dataloader::config::DataConfig) -> anyhow:
         "momad: {} is missing; generating the synthetic dataset there",
         cfg.root.display()
     );
-    let synth = momad_dataloader::synth::SynthConfig {
+    let synth = momad_synth::SynthConfig {
         scenes: s.scenes,
         frames_per_scene: s.frames_per_scene,
         seed: s.seed,
@@ -101,7 +101,7 @@ pub(crate) fn ensure_data(cfg: &momad_dataloader::config::DataConfig) -> anyhow:
         image_height: s.image_height,
         version: cfg.version.clone(),
         locations: s.locations,
-        ..momad_dataloader::synth::SynthConfig::default()
+        ..momad_synth::SynthConfig::default()
     };
     super::data::synth(&synth, &cfg.root)?;
     Ok(())
@@ -120,7 +120,7 @@ pub(crate) fn prepare_run(resolved: &ResolvedConfig, run_dir: &Path) -> anyhow::
         );
     }
     ensure_data(&cfg.data)?;
-    let source = momad_dataloader::source::open_split(&cfg.data, &cfg.data.train_split)
+    let source = momad_dataloader::split_source::open_split(&cfg.data, &cfg.data.train_split)
         .with_context(|| {
             format!(
                 "cannot open training split `{}` of {}",
@@ -148,9 +148,9 @@ pub(crate) fn prepare_run(resolved: &ResolvedConfig, run_dir: &Path) -> anyhow::
         comm: cfg.comm.clone(),
         planner: cfg.planner.clone(),
     };
-    momad_worker::checkpoint::write_json(&run_dir.join(WORKER_CONFIG_FILE), &wc)?;
+    momad_worker::checkpoint::write_json(&RunDir::new(run_dir).worker_config(), &wc)?;
     plan.save(run_dir)?;
-    let anchors_path = run_dir.join(momad_worker::process::ANCHORS_FILE);
+    let anchors_path = RunDir::new(run_dir).anchors();
     let anchors = match &cfg.train.anchors {
         Some(p) => momad_model::AnchorSet::read(p)
             .with_context(|| format!("train.anchors = {}", p.display()))?,

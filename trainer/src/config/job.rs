@@ -44,6 +44,17 @@ impl EvalConfig {
     }
 }
 
+/// An invalid value of a resolved config; both kinds name the full key.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InvalidConfig {
+    /// A `[data]`, `[train]`, `[comm]` or `[eval]` value.
+    #[error(transparent)]
+    Value(#[from] ConfigValueError),
+    /// A `[model]` or `[planner]` value, or a planner that does not fit the model.
+    #[error(transparent)]
+    Model(#[from] momad_model::ConfigError),
+}
+
 /// A whole experiment.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
@@ -72,17 +83,15 @@ impl JobConfig {
     ///
     /// # Errors
     /// The first invalid value, naming its full key.
-    pub fn validate(&self) -> Result<(), String> {
-        self.data.validate().map_err(|e| e.to_string())?;
-        self.model.validate().map_err(|e| e.to_string())?;
-        self.train.validate().map_err(|e| e.to_string())?;
-        self.comm.validate().map_err(|e| e.to_string())?;
-        self.eval.validate().map_err(|e| e.to_string())?;
-        self.planner.validate().map_err(|e| e.to_string())?;
+    pub fn validate(&self) -> Result<(), InvalidConfig> {
+        self.data.validate()?;
+        self.model.validate()?;
+        self.train.validate()?;
+        self.comm.validate()?;
+        self.eval.validate()?;
+        self.planner.validate()?;
         if self.train.stage == 2 {
-            self.planner
-                .check_fits(&self.model)
-                .map_err(|e| e.to_string())?;
+            self.planner.check_fits(&self.model)?;
         }
         Ok(())
     }

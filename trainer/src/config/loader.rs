@@ -47,7 +47,7 @@ pub enum ConfigError {
     BadSet(String),
     /// A value out of range (names the key).
     #[error("invalid config: {0}")]
-    Invalid(String),
+    Invalid(#[from] super::job::InvalidConfig),
 }
 
 /// A resolved config and where it came from.

@@ -8,5 +8,5 @@
 mod job;
 mod loader;
 
-pub use job::{EvalConfig, JobConfig};
+pub use job::{EvalConfig, InvalidConfig, JobConfig};
 pub use loader::{ConfigError, ResolvedConfig, load, load_str, parse_set};

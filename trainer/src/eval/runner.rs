@@ -85,7 +85,7 @@ pub fn evaluate(
             )
         })?,
     };
-    let source = momad_dataloader::source::open_split(&cfg.data, &cfg.data.val_split)
+    let source = momad_dataloader::split_source::open_split(&cfg.data, &cfg.data.val_split)
         .with_context(|| format!("cannot open validation split `{}`", cfg.data.val_split))?;
     let samples: Vec<Sample> = source.samples().to_vec();
     let mut scenes: Vec<(String, usize)> = Vec::new();
@@ -126,7 +126,7 @@ pub fn evaluate(
         stop_after: None,
     };
     run_eval_workers(&eval_cfg, &topts, &plan_file, samples.len()).map_err(anyhow::Error::from)?;
-    let by_token = read_predictions(&plan).map_err(anyhow::Error::msg)?;
+    let by_token = read_predictions(&plan)?;
     let predictions: Vec<FramePrediction> = samples
         .iter()
         .map(|s| {
@@ -200,7 +200,7 @@ fn horizon_s(resolved: &ResolvedConfig) -> usize {
 /// The input-blind reference planner fitted on the training split (`None`, with a warning, when
 /// the split cannot be opened: the evaluation goes on without that row).
 fn fit_command_mean(cfg: &crate::config::JobConfig) -> Option<CommandMean> {
-    match momad_dataloader::source::open_split(&cfg.data, &cfg.data.train_split) {
+    match momad_dataloader::split_source::open_split(&cfg.data, &cfg.data.train_split) {
         Ok(train) => Some(CommandMean::fit(
             train.samples(),
             cfg.planner.ego_future_steps,

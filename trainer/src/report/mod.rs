@@ -24,4 +24,4 @@ pub use comparison::compare;
 pub use loss_curve::{LossCurve, LossPoint};
 pub use loss_plot::{LossPlot, write_loss_png};
 pub use report_error::ReportError;
-pub use run_report::{LOSS_PNG_FILE, REPORT_FILE, load_run_config, write_report};
+pub use run_report::{load_run_config, write_report};

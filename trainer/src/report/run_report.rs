@@ -15,11 +15,6 @@ use crate::config::{self, ResolvedConfig};
 use crate::eval::{EvalResults, SplitResults};
 use crate::run_dir::RunDir;
 
-/// File name of the report inside the run directory.
-pub const REPORT_FILE: &str = "report.md";
-/// File name of the loss-curve chart inside the run directory.
-pub const LOSS_PNG_FILE: &str = "loss.png";
-
 /// Config keys the report lists under "what was trained" when the config has them (every scalar
 /// of a `[planner]` section is listed as well).
 pub const KEY_CONFIG_VALUES: [&str; 20] = [
@@ -85,7 +80,7 @@ pub fn write_report(
 ) -> Result<PathBuf, ReportError> {
     let run = RunDir::new(run_dir);
     let curve = LossCurve::read(&run.metrics())?;
-    let png = run_dir.join(LOSS_PNG_FILE);
+    let png = run.loss_png();
     let chart = if curve.has_loss() {
         match write_loss_png(&curve, &png, ChartFont::system()) {
             Ok(plot) => ChartStatus::Drawn(plot),
@@ -95,7 +90,7 @@ pub fn write_report(
         ChartStatus::NoLoss
     };
     let text = render(run_dir, results, config, &curve, &chart);
-    let path = run_dir.join(REPORT_FILE);
+    let path = run.report();
     std::fs::write(&path, text).map_err(|source| ReportError::Io {
         path: path.clone(),
         source,
@@ -186,7 +181,7 @@ fn render(
 fn render_loss(out: &mut String, curve: &LossCurve, chart: &ChartStatus) {
     match chart {
         ChartStatus::Drawn(plot) => {
-            let _ = writeln!(out, "![training loss]({LOSS_PNG_FILE})\n");
+            let _ = writeln!(out, "![training loss]({})\n", RunDir::LOSS_PNG);
             if !plot.text {
                 let _ = writeln!(
                     out,
@@ -443,9 +438,9 @@ pub(crate) mod tests {
         std::fs::write(run.join("metrics.jsonl"), log).unwrap_or_else(|e| panic!("{e}"));
         let r = results("momad", 12, 1.0);
         let path = write_report(&run, &r, &resolved()).unwrap_or_else(|e| panic!("{e}"));
-        assert_eq!(path, run.join(REPORT_FILE));
+        assert_eq!(path, run.join(RunDir::REPORT));
         let md = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{e}"));
-        let png = std::fs::read(run.join(LOSS_PNG_FILE)).unwrap_or_else(|e| panic!("{e}"));
+        let png = std::fs::read(run.join(RunDir::LOSS_PNG)).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(&png[1..4], b"PNG");
         for needle in [
             "# Run report: my-run",
@@ -495,15 +490,15 @@ pub(crate) mod tests {
             s.motion = None;
         }
         write_report(tmp.path(), &r, &resolved()).unwrap_or_else(|e| panic!("{e}"));
-        let md =
-            std::fs::read_to_string(tmp.path().join(REPORT_FILE)).unwrap_or_else(|e| panic!("{e}"));
+        let md = std::fs::read_to_string(tmp.path().join(RunDir::REPORT))
+            .unwrap_or_else(|e| panic!("{e}"));
         assert!(
             md.contains("No step with a finite loss in `metrics.jsonl`: no loss curve."),
             "{md}"
         );
         assert!(md.contains("No planning results (stage-1 model)."));
         assert!(!md.contains("Long horizon"));
-        assert!(!tmp.path().join(LOSS_PNG_FILE).exists());
+        assert!(!tmp.path().join(RunDir::LOSS_PNG).exists());
     }
 
     #[test]

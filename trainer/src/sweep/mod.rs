@@ -16,6 +16,7 @@
 //! ([`PointState`]). Nothing here prints; the CLI prints the summary.
 
 pub mod claim;
+pub mod point_record;
 pub mod point_state;
 pub mod seed_plot;
 pub mod seed_summary;
@@ -26,14 +27,12 @@ pub mod sweep_spec;
 pub mod sweep_summary;
 
 pub use claim::{Claim, ClaimMetric, PaperRow, Verdict, judge};
-pub use point_state::{EVAL_RESULTS_FILE, PointState, eval_results_path, read_eval_results};
+pub use point_record::{Phase, PointAction, PointOutcome, PointRecord};
+pub use point_state::{PointState, eval_results_path, read_eval_results};
 pub use seed_summary::{SeedStat, SeedSummary};
 pub use sweep_error::SweepError;
 pub use sweep_plan::{PlannedPoint, SweepPlan};
-pub use sweep_runner::{
-    FnRunner, Phase, PointAction, PointOutcome, PointRecord, PointRunner, SweepEvent, run_sweep,
-    save_results,
-};
+pub use sweep_runner::{FnRunner, PointRunner, SweepEvent, run_sweep, save_results};
 pub use sweep_spec::{GridAxis, SweepPoint, SweepSpec};
 pub use sweep_summary::{
     SUMMARY_CSV_FILE, SUMMARY_MD_FILE, SUMMARY_SEEDS_CSV_FILE, SweepSummary, csv_field,

@@ -5,12 +5,9 @@ use std::path::{Path, PathBuf};
 use crate::eval::EvalResults;
 use crate::run_dir::RunDir;
 
-/// File name of the evaluation results inside `<run>/eval/` (what `momad eval` writes).
-pub const EVAL_RESULTS_FILE: &str = "results.json";
-
 /// `<run>/eval/results.json`.
 pub fn eval_results_path(run_dir: &Path) -> PathBuf {
-    RunDir::new(run_dir).eval().join(EVAL_RESULTS_FILE)
+    RunDir::new(run_dir).eval_results()
 }
 
 /// Reads `<run>/eval/results.json`; `None` when it is missing or does not parse.

@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use super::claim::{PaperRow, matches};
-use super::sweep_runner::{PointOutcome, PointRecord};
+use super::point_record::{PointOutcome, PointRecord};
 use super::sweep_spec::{GridAxis, value_label};
 use super::sweep_summary::{SUMMARY_COLUMNS, csv_line, summary_values};
 use crate::eval::SplitResults;

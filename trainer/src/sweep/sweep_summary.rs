@@ -7,9 +7,9 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::claim::{Claim, PaperRow, judge};
+use super::point_record::{PointAction, PointOutcome, PointRecord};
 use super::seed_plot::{seed_png_file, write_seed_png};
 use super::seed_summary::SeedSummary;
-use super::sweep_runner::{PointAction, PointOutcome, PointRecord};
 use super::sweep_spec::{GridAxis, SEED_KEY, value_label};
 use super::{SweepError, SweepSpec};
 use crate::eval::SplitResults;
@@ -423,7 +423,7 @@ impl SweepSummary {
 mod tests {
     use super::*;
     use crate::report::run_report::tests::results;
-    use crate::sweep::sweep_runner::Phase;
+    use crate::sweep::point_record::Phase;
 
     /// A started record of every point of `spec`, its outcome from `outcome(index)`.
     fn records(spec: &SweepSpec, outcome: impl Fn(usize) -> PointOutcome) -> Vec<PointRecord> {

@@ -7,7 +7,7 @@ use momad_dataloader::assemble::{AssembleConfig, SampleAssembler};
 use momad_dataloader::image_pipeline::{ImagePipeline, ProcessedImage};
 use momad_dataloader::nuscenes::database::Database;
 use momad_dataloader::sample::Sample;
-use momad_dataloader::synth::{SynthConfig, generate};
+use momad_synth::{SynthConfig, generate};
 
 /// A directory removed when dropped.
 pub struct TempDir(pub PathBuf);

@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::error::SynthError;
-use crate::classes::LOCATIONS;
+use momad_dataloader::classes::LOCATIONS;
 
 /// What to generate. Every field has a default ([`SynthConfig::default`]); [`SynthConfig::validate`]
 /// checks the ranges.

@@ -6,8 +6,8 @@
 //! wheels, lights, clothing, stripes) and lit by a per-scene sun; thin things (pedestrians,
 //! cyclists, cones) are cut to their silhouettes.
 
-use crate::portable_math::PortableMath;
 use glam::{DMat3, DVec2, DVec3};
+use momad_dataloader::portable_math::PortableMath;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -895,7 +895,7 @@ pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]>
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::agent::{AgentKind, Look};
+    use crate::agent::{AgentKind, Look};
     use rand::SeedableRng;
 
     fn view_along_x() -> View {

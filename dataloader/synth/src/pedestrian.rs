@@ -2,14 +2,14 @@
 //! zebra crossings, keeping to the right of their walking direction so that opposite flows never
 //! touch, slowing for sharp turns and waiting at the kerb until it is safe to cross.
 
-use crate::portable_math::PortableMath;
 use glam::DVec2;
+use momad_dataloader::portable_math::PortableMath;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::town::{PedEdgeKind, Town};
 use super::track::{AgentSpec, AgentState};
-use crate::geometry::wrap_angle;
+use momad_dataloader::geometry::wrap_angle;
 
 /// Largest heading change rate of a walker's body (rad/s).
 const YAW_RATE: f64 = 4.0;

@@ -3,10 +3,10 @@
 //! expansion's `arcline_path_3` (piecewise constant curvature), so a lane's centreline is written
 //! exactly and the devkit's `discretize` reproduces it.
 
-use crate::portable_math::PortableMath;
 use glam::DVec2;
+use momad_dataloader::portable_math::PortableMath;
 
-use crate::geometry::wrap_angle;
+use momad_dataloader::geometry::wrap_angle;
 
 /// A planar pose: position (m) and heading (rad, from +x towards +y).
 #[derive(Debug, Clone, Copy, PartialEq)]

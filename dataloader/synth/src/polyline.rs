@@ -1,7 +1,7 @@
 //! Arc-length parameterised polylines (pedestrian paths, kerb curves) and small planar helpers.
 
-use crate::portable_math::PortableMath;
 use glam::DVec2;
+use momad_dataloader::portable_math::PortableMath;
 
 /// A polyline with cumulative arc lengths.
 #[derive(Debug, Clone, PartialEq)]

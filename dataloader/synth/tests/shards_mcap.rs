@@ -10,7 +10,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::Command;
 
-#[path = "../../tests/oracles/oracles.rs"]
+#[path = "../../../tests/oracles/oracles.rs"]
 mod oracles;
 use oracles::{foxglove_schemas, oracle_python, workspace};
 
@@ -19,7 +19,7 @@ use momad_dataloader::image_pipeline::{ImageConfig, ImagePipeline};
 use momad_dataloader::nuscenes::Database;
 use momad_dataloader::shards::{self, ShardSource};
 use momad_dataloader::source::{FrameSource, TreeSource};
-use momad_dataloader::synth::{SynthConfig, generate};
+use momad_synth::{SynthConfig, generate};
 
 #[test]
 fn shards_yield_identical_samples_and_validate_with_python_mcap() {

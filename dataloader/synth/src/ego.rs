@@ -3,8 +3,8 @@
 //! simulation step the steering angle and the acceleration are constant, so the motion is an exact
 //! arc and the pose at any instant follows in closed form.
 
-use crate::portable_math::PortableMath;
 use glam::DVec2;
+use momad_dataloader::portable_math::PortableMath;
 
 use super::arc_path::{ArcSeg, Pose2};
 use super::track::EGO_WHEELBASE;
@@ -86,7 +86,7 @@ impl EgoDynamics {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::arc_path::ArcPath;
+    use crate::arc_path::ArcPath;
 
     #[test]
     fn pure_pursuit_tracks_a_turn() {

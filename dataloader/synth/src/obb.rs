@@ -2,8 +2,8 @@
 //! renderer, the lidar ray caster, the point counter and the collision checks all use this type, so
 //! what a sensor sees is exactly the annotated geometry.
 
-use crate::portable_math::PortableMath;
 use glam::{DVec2, DVec3};
+use momad_dataloader::portable_math::PortableMath;
 
 /// A box rotated about +z.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,4 +1,4 @@
-//! Oracle test: the synthetic nuScenes world (`momad_dataloader::synth`) loaded by the official
+//! Oracle test: the synthetic nuScenes world (`momad_synth`) loaded by the official
 //! nuscenes-devkit 1.2.0 (`tests/oracles/devkit_synth_check.py`).
 //!
 //! Generates 4 scenes × 12 keyframes in 2 locations (one lidar sweep between keyframes) and lets
@@ -12,11 +12,11 @@
 
 use std::process::Command as Process;
 
-#[path = "../../tests/oracles/oracles.rs"]
+#[path = "../../../tests/oracles/oracles.rs"]
 mod oracles;
 use oracles::{oracle_python, workspace};
 
-use momad_dataloader::synth::{SynthConfig, generate};
+use momad_synth::{SynthConfig, generate};
 use serde_json::Value;
 
 #[test]

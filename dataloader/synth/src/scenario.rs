@@ -4,7 +4,7 @@
 //! collision-free), and scene curation: a turn-focused scene is re-drawn a few times until its ego
 //! turns, as real datasets curate interesting drives.
 
-use crate::portable_math::PortableMath;
+use momad_dataloader::portable_math::PortableMath;
 use std::collections::BTreeSet;
 
 use glam::DVec2;
@@ -17,7 +17,7 @@ use super::seed::stream;
 use super::town::{LANE_WIDTH, LaneKind, PedEdgeKind, SIDEWALK_WIDTH, Town};
 use super::track::{AgentSpec, AgentState, SIM_DT, SimOutput, ego_obb};
 use super::traffic::{EgoSetup, SceneSetup, StaticSetup, VehicleSetup, WalkerSetup, simulate};
-use crate::classes::Command;
+use momad_dataloader::classes::Command;
 
 /// Seconds simulated before the first keyframe, so that traffic is in motion.
 pub const WARMUP_S: f64 = 6.0;
@@ -847,7 +847,7 @@ pub fn build_scene(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::track::{AgentTrack, EGO_SIZE};
+    use crate::track::{AgentTrack, EGO_SIZE};
 
     fn scene(index: usize, frames: usize) -> (Town, Scene) {
         let town = Town::build("boston-seaport", 11).expect("town");

@@ -5,8 +5,8 @@
 //! [`ArcPath`]s, so the map expansion, the simulation, the ground raster and the renderer all use
 //! the same geometry.
 
-use crate::portable_math::PortableMath;
 use glam::{DVec2, DVec3};
+use momad_dataloader::portable_math::PortableMath;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -17,7 +17,7 @@ use super::polyline::{Polyline, line_intersection, quad_bezier};
 use super::raster::{GroundRaster, Material};
 use super::seed::stream;
 use super::signal::SignalPlan;
-use crate::geometry::wrap_angle;
+use momad_dataloader::geometry::wrap_angle;
 
 /// Lane width (m).
 pub const LANE_WIDTH: f64 = 3.5;

@@ -135,8 +135,8 @@ pub fn lidar_rotation() -> DQuat {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::quat_yaw;
-    use crate::portable_math::PortableMath;
+    use momad_dataloader::geometry::quat_yaw;
+    use momad_dataloader::portable_math::PortableMath;
 
     #[test]
     fn camera_axes_point_where_the_channel_says() {

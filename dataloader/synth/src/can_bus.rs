@@ -3,11 +3,11 @@
 //! Zoe sensors (800 Hz), Zoe vehicle info (100 Hz), the `meta` statistics and the baseline route.
 //! Keys are written in sorted order (VAD's 18-d `can_bus` vector depends on the pose key order).
 
-use crate::portable_math::PortableMath;
+use momad_dataloader::portable_math::PortableMath;
 use serde_json::{Map, Value, json};
 
 use super::track::{EgoState, SimOutput};
-use crate::geometry::wxyz_from_yaw;
+use momad_dataloader::geometry::wxyz_from_yaw;
 
 /// Steering-wheel to road-wheel ratio of the Zoe.
 pub const STEERING_RATIO: f64 = 15.0;
@@ -232,9 +232,9 @@ pub fn scene_files(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::scenario::build_scene;
-    use crate::synth::town::Town;
-    use crate::synth::track::EGO_WHEELBASE;
+    use crate::scenario::build_scene;
+    use crate::town::Town;
+    use crate::track::EGO_WHEELBASE;
 
     #[test]
     fn messages_follow_the_ego() {

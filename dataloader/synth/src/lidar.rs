@@ -5,8 +5,8 @@
 //! box's surface is dropped, so the devkit's `points_in_box` on the stored floats counts exactly
 //! what [`Scan::counts`] says.
 
-use crate::portable_math::PortableMath;
 use glam::{DVec2, DVec3};
+use momad_dataloader::portable_math::PortableMath;
 
 use super::obb::Obb;
 use super::raster::{GroundRaster, Material};
@@ -102,7 +102,7 @@ pub fn scan(
         let (mut lo, mut hi) = (0.0f64, 0.0f64);
         for p in t.obb.footprint() {
             let q = to_sensor((p - origin.truncate()).extend(0.0)).truncate();
-            let d = crate::geometry::wrap_angle(q.y.patan2(q.x) - ac);
+            let d = momad_dataloader::geometry::wrap_angle(q.y.patan2(q.x) - ac);
             lo = lo.min(d);
             hi = hi.max(d);
         }

@@ -1,12 +1,12 @@
 //! What the traffic simulation records: the ego's kinematic state and every agent's pose and speed
 //! at each simulation step, with interpolation to arbitrary sensor timestamps.
 
-use crate::portable_math::PortableMath;
 use glam::DVec2;
+use momad_dataloader::portable_math::PortableMath;
 
 use super::agent::{AgentKind, Look};
 use super::obb::Obb;
-use crate::geometry::wrap_angle;
+use momad_dataloader::geometry::wrap_angle;
 
 /// Simulation step (s): 20 Hz.
 pub const SIM_DT: f64 = 0.05;
@@ -202,7 +202,7 @@ pub fn ego_obb(e: &EgoState) -> Obb {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::agent::LookStyle;
+    use crate::agent::LookStyle;
 
     #[test]
     fn interpolation_between_steps() {

@@ -3,8 +3,8 @@
 //! entry per lane and lane connector (the exact arcs of the town) and the lane connectivity.
 //! Also the fixed semantic-prior map hashes and canvas sizes of the four real locations.
 
-use crate::portable_math::PortableMath;
 use glam::DVec2;
+use momad_dataloader::portable_math::PortableMath;
 use serde_json::{Map, Value, json};
 
 use super::arc_path::ArcPath;
