@@ -442,6 +442,457 @@ fn shuffle<T>(v: &mut [T], rng: &mut ChaCha8Rng) {
     }
 }
 
+/// The road graph: junction centres on a jittered grid, its edges with some removed (T
+/// junctions) while the graph stays connected, C- or S-shaped bends on long edges, and each road's
+/// plan (lanes, shoulder, speed limit, parking).
+fn road_graph(rng: &mut ChaCha8Rng) -> (Vec<DVec2>, Vec<GraphEdge>, Vec<RoadPlan>) {
+    let nx: usize = rng.random_range(4..=5);
+    let ny: usize = rng.random_range(3..=4);
+    let span = 360.0;
+    let (sx, sy) = (span / (nx - 1) as f64, span / (ny - 1) as f64);
+    let origin = DVec2::new(70.0, 70.0);
+    let mut centers = Vec::new();
+    for j in 0..ny {
+        for i in 0..nx {
+            let jit = DVec2::new(
+                rng.random_range(-0.08..0.08) * sx,
+                rng.random_range(-0.08..0.08) * sy,
+            );
+            centers.push(origin + DVec2::new(i as f64 * sx, j as f64 * sy) + jit);
+        }
+    }
+    let mut edges = Vec::new();
+    for j in 0..ny {
+        for i in 0..nx {
+            let v = j * nx + i;
+            if i + 1 < nx {
+                edges.push(GraphEdge {
+                    a: v,
+                    b: v + 1,
+                    bend: [0.0; 2],
+                });
+            }
+            if j + 1 < ny {
+                edges.push(GraphEdge {
+                    a: v,
+                    b: v + nx,
+                    bend: [0.0; 2],
+                });
+            }
+        }
+    }
+    let mut order: Vec<usize> = (0..edges.len()).collect();
+    shuffle(&mut order, rng);
+    let mut removed = vec![false; edges.len()];
+    for &e in &order {
+        if !rng.random_bool(0.22) {
+            continue;
+        }
+        let deg = |v: usize, removed: &[bool]| {
+            edges
+                .iter()
+                .enumerate()
+                .filter(|(i, g)| !removed[*i] && (g.a == v || g.b == v))
+                .count()
+        };
+        if deg(edges[e].a, &removed) < 3 || deg(edges[e].b, &removed) < 3 {
+            continue;
+        }
+        let live: Vec<GraphEdge> = edges
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| !removed[*i] && *i != e)
+            .map(|(_, g)| GraphEdge {
+                a: g.a,
+                b: g.b,
+                bend: g.bend,
+            })
+            .collect();
+        if connected(centers.len(), &live, usize::MAX) {
+            removed[e] = true;
+        }
+    }
+    let mut edges: Vec<GraphEdge> = edges
+        .into_iter()
+        .enumerate()
+        .filter(|(i, _)| !removed[*i])
+        .map(|(_, g)| g)
+        .collect();
+    // Curved roads: C (symmetric) or S shapes.
+    for e in edges.iter_mut() {
+        let len = centers[e.a].distance(centers[e.b]);
+        if len > 85.0 && rng.random_bool(0.32) {
+            let beta = rng.random_range(0.14..0.27) * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+            let s_shape = rng.random_bool(0.4);
+            e.bend = [beta, if s_shape { beta } else { -beta }];
+        }
+    }
+    let plans: Vec<RoadPlan> = edges
+        .iter()
+        .map(|_| {
+            let lanes_per_dir = if rng.random_bool(0.35) { 2 } else { 1 };
+            let shoulder = if rng.random_bool(0.55) {
+                SHOULDER_WIDTH
+            } else {
+                0.0
+            };
+            let r: f64 = rng.random();
+            let speed_limit = if r < 0.2 {
+                8.33
+            } else if r < 0.65 {
+                11.11
+            } else {
+                13.89
+            };
+            let parking = [
+                shoulder > 0.0 && rng.random_bool(0.75),
+                shoulder > 0.0 && rng.random_bool(0.75),
+            ];
+            RoadPlan {
+                lanes_per_dir,
+                shoulder,
+                speed_limit,
+                parking,
+            }
+        })
+        .collect();
+    (centers, edges, plans)
+}
+
+/// The arms of every junction (sorted by angle), its radius and every road's reference line;
+/// bends that leave arms too close or a road too short or too curved are straightened and the
+/// fit repeated.
+///
+/// # Errors
+/// A message naming the junction or road when no fit is found.
+#[allow(clippy::type_complexity)]
+fn fit_junctions(
+    centers: &[DVec2],
+    edges: &mut [GraphEdge],
+    plans: &[RoadPlan],
+) -> Result<(Vec<Vec<Arm>>, Vec<f64>, Vec<ArcPath>), String> {
+    let n_j = centers.len();
+    let mut junction_arms: Vec<Vec<Arm>>;
+    let mut radii: Vec<f64>;
+    let mut references: Vec<ArcPath>;
+    let mut iteration = 0;
+    loop {
+        iteration += 1;
+        if iteration > 12 {
+            return Err("road layout did not converge".into());
+        }
+        junction_arms = vec![Vec::new(); n_j];
+        for (ri, e) in edges.iter().enumerate() {
+            for (end, (v, w)) in [(e.a, e.b), (e.b, e.a)].into_iter().enumerate() {
+                let base = (centers[w] - centers[v]).normalize();
+                let dir = rot(base, e.bend[end]);
+                junction_arms[v].push(Arm {
+                    road: ri,
+                    road_start: end == 0,
+                    dir,
+                    angle: dir.y.patan2(dir.x),
+                    crossing: None,
+                    stop_line: None,
+                });
+            }
+        }
+        for arms in junction_arms.iter_mut() {
+            arms.sort_by(|a, b| a.angle.total_cmp(&b.angle));
+        }
+        // Arms closer than ~60° are not allowed: straighten the bends at that junction.
+        let mut changed = false;
+        for (v, arms) in junction_arms.iter().enumerate() {
+            let n = arms.len();
+            for i in 0..n {
+                let gap =
+                    (arms[(i + 1) % n].angle - arms[i].angle).rem_euclid(std::f64::consts::TAU);
+                let gap = if n == 1 { std::f64::consts::TAU } else { gap };
+                if gap < 1.05 {
+                    for r in [arms[i].road, arms[(i + 1) % n].road] {
+                        if edges[r].bend != [0.0, 0.0] {
+                            edges[r].bend = [0.0, 0.0];
+                            changed = true;
+                        }
+                    }
+                    if !changed {
+                        return Err(format!("junction {v} has arms {gap:.2} rad apart"));
+                    }
+                }
+            }
+        }
+        if changed {
+            continue;
+        }
+        let hw = |r: usize| plans[r].lanes_per_dir as f64 * LANE_WIDTH + plans[r].shoulder;
+        radii = vec![0.0; n_j];
+        for (v, arms) in junction_arms.iter().enumerate() {
+            let n = arms.len();
+            let mut r = arms.iter().map(|a| hw(a.road)).fold(0.0, f64::max) + 4.0;
+            for i in 0..n {
+                let (a, b) = (&arms[i], &arms[(i + 1) % n]);
+                let gap = (b.angle - a.angle).rem_euclid(std::f64::consts::TAU);
+                if gap >= std::f64::consts::PI - 0.2 {
+                    continue;
+                }
+                // Where the outer sidewalk edges of the two arms meet, measured along each arm.
+                let (da, db) = (hw(a.road) + SIDEWALK_WIDTH, hw(b.road) + SIDEWALK_WIDTH);
+                if let Some((t, s)) =
+                    line_intersection(perp(a.dir) * da, a.dir, -perp(b.dir) * db, b.dir)
+                {
+                    r = r.max(t + 4.0).max(s + 4.0);
+                }
+            }
+            if r > 34.0 {
+                return Err(format!("junction {v} needs radius {r:.1} m"));
+            }
+            radii[v] = r;
+        }
+        references = Vec::with_capacity(edges.len());
+        let mut bad = Vec::new();
+        for (ri, e) in edges.iter().enumerate() {
+            let arm_a = junction_arms[e.a]
+                .iter()
+                .find(|a| a.road == ri && a.road_start)
+                .map(|a| a.dir);
+            let arm_b = junction_arms[e.b]
+                .iter()
+                .find(|a| a.road == ri && !a.road_start)
+                .map(|a| a.dir);
+            let (Some(ua), Some(ub)) = (arm_a, arm_b) else {
+                return Err(format!("road {ri} lost an arm"));
+            };
+            let p0 = Pose2::new(centers[e.a] + ua * radii[e.a], ua.y.patan2(ua.x));
+            let p1 = Pose2::new(centers[e.b] + ub * radii[e.b], (-ub).y.patan2(-ub.x));
+            let reach = hw(ri) + SIDEWALK_WIDTH + 26.0;
+            match ArcPath::biarc(p0, p1) {
+                Some(p) if p.max_curvature() * reach < 0.8 && p.length() > 30.0 => {
+                    references.push(p)
+                }
+                _ => {
+                    bad.push(ri);
+                    references.push(ArcPath::straight(p0, 1.0));
+                }
+            }
+        }
+        if bad.is_empty() {
+            break;
+        }
+        for ri in bad {
+            if edges[ri].bend == [0.0, 0.0] {
+                return Err(format!(
+                    "road {ri} too short or too curved even when straight"
+                ));
+            }
+            edges[ri].bend = [0.0, 0.0];
+        }
+    }
+    Ok((junction_arms, radii, references))
+}
+
+/// The sidewalks (one band per road side) and the pedestrian network: a node where each sidewalk
+/// meets a junction arm or a mid-block crossing, sidewalk edges between them, corner edges round
+/// each junction and an edge over every crossing (recorded as the crossing's `ped_edge`).
+///
+/// # Errors
+/// A message when an offset fails or a crossing has no nodes.
+#[allow(clippy::type_complexity)]
+fn pedestrian_network(
+    junctions: &[Junction],
+    roads: &[Road],
+    mid_crossings: &[(usize, f64)],
+    crossings: &mut [Crossing],
+) -> Result<(Vec<((usize, i8), Vec<DVec2>)>, Vec<PedNode>, Vec<PedEdge>), String> {
+    let mut sidewalks = Vec::new();
+    let mut ped_nodes: Vec<PedNode> = Vec::new();
+    let mut ped_edges: Vec<PedEdge> = Vec::new();
+    // Node per (junction, arm, side): side +1 = left of the outward arm direction.
+    let mut arm_node = std::collections::BTreeMap::new();
+    let node_s = CROSSING_OFFSET + CROSSING_DEPTH / 2.0;
+    for (ji, j) in junctions.iter().enumerate() {
+        for (ai, a) in j.arms.iter().enumerate() {
+            let road = &roads[a.road];
+            let len = road.reference.length();
+            let s = if a.road_start { node_s } else { len - node_s };
+            let pose = road.reference.at(s);
+            for side in [1i8, -1] {
+                // Left of the outward direction is left of the reference only at the road start.
+                let ref_side = if a.road_start { side } else { -side };
+                let pos = pose
+                    .shifted(f64::from(ref_side) * (road.half_width + PED_LINE))
+                    .pos();
+                arm_node.insert((ji, ai, side), ped_nodes.len());
+                ped_nodes.push(PedNode {
+                    pos,
+                    edges: Vec::new(),
+                });
+            }
+        }
+    }
+    let add_edge = |nodes: &mut Vec<PedNode>,
+                    edges: &mut Vec<PedEdge>,
+                    a: usize,
+                    b: usize,
+                    pts: Vec<DVec2>,
+                    kind| {
+        let id = edges.len();
+        edges.push(PedEdge {
+            path: Polyline::new(pts),
+            nodes: [a, b],
+            kind,
+        });
+        nodes[a].edges.push(id);
+        nodes[b].edges.push(id);
+        id
+    };
+    for (ri, road) in roads.iter().enumerate() {
+        let len = road.reference.length();
+        for side in [1i8, -1] {
+            let d = f64::from(side) * road.half_width;
+            let band = if side > 0 {
+                road.reference
+                    .band(d, d + f64::from(side) * SIDEWALK_WIDTH, 2.0)
+            } else {
+                road.reference
+                    .band(d + f64::from(side) * SIDEWALK_WIDTH, d, 2.0)
+            };
+            sidewalks.push(((ri, side), band.ok_or("sidewalk offset failed")?));
+            let line = road
+                .reference
+                .offset(f64::from(side) * (road.half_width + PED_LINE))
+                .ok_or("ped offset failed")?;
+            // Start node: arm at the road start, side = ref side. End node: arm at the road end, mirrored side.
+            let start = arm_node
+                .get(&(road.junctions[0], road.arms[0], side))
+                .copied()
+                .ok_or("missing ped node")?;
+            let end = arm_node
+                .get(&(road.junctions[1], road.arms[1], -side))
+                .copied()
+                .ok_or("missing ped node")?;
+            let mut cuts: Vec<f64> = mid_crossings
+                .iter()
+                .filter(|(r, _)| *r == ri)
+                .map(|(_, s)| *s)
+                .collect();
+            cuts.sort_by(f64::total_cmp);
+            let mut prev_node = start;
+            let mut prev_s = node_s;
+            for (k, &sc) in cuts.iter().enumerate() {
+                let node = ped_nodes.len();
+                ped_nodes.push(PedNode {
+                    pos: road
+                        .reference
+                        .at(sc)
+                        .shifted(f64::from(side) * (road.half_width + PED_LINE))
+                        .pos(),
+                    edges: Vec::new(),
+                });
+                arm_node.insert((usize::MAX - ri, k, side), node);
+                let pts = sample_between(
+                    &line,
+                    &road.reference,
+                    prev_s,
+                    sc,
+                    f64::from(side) * (road.half_width + PED_LINE),
+                );
+                add_edge(
+                    &mut ped_nodes,
+                    &mut ped_edges,
+                    prev_node,
+                    node,
+                    pts,
+                    PedEdgeKind::Sidewalk { road: ri, side },
+                );
+                prev_node = node;
+                prev_s = sc;
+            }
+            let pts = sample_between(
+                &line,
+                &road.reference,
+                prev_s,
+                len - node_s,
+                f64::from(side) * (road.half_width + PED_LINE),
+            );
+            add_edge(
+                &mut ped_nodes,
+                &mut ped_edges,
+                prev_node,
+                end,
+                pts,
+                PedEdgeKind::Sidewalk { road: ri, side },
+            );
+        }
+    }
+    for (ji, j) in junctions.iter().enumerate() {
+        let n = j.arms.len();
+        for i in 0..n {
+            let (a, b) = (&j.arms[i], &j.arms[(i + 1) % n]);
+            let (hwa, hwb) = (
+                roads[a.road].half_width + PED_LINE,
+                roads[b.road].half_width + PED_LINE,
+            );
+            let pa = j.center + a.dir * j.radius + perp(a.dir) * hwa;
+            let pb = j.center + b.dir * j.radius - perp(b.dir) * hwb;
+            let na = arm_node[&(ji, i, 1)];
+            let nb = arm_node[&(ji, (i + 1) % n, -1)];
+            let mut pts = vec![ped_nodes[na].pos];
+            pts.extend(corner_curve(pa, a.dir, pb, b.dir));
+            pts.push(ped_nodes[nb].pos);
+            add_edge(
+                &mut ped_nodes,
+                &mut ped_edges,
+                na,
+                nb,
+                pts,
+                PedEdgeKind::Corner,
+            );
+        }
+        for (ai, a) in j.arms.iter().enumerate() {
+            if let Some(c) = a.crossing {
+                let (na, nb) = (arm_node[&(ji, ai, -1)], arm_node[&(ji, ai, 1)]);
+                let pts = vec![ped_nodes[na].pos, ped_nodes[nb].pos];
+                let e = add_edge(
+                    &mut ped_nodes,
+                    &mut ped_edges,
+                    na,
+                    nb,
+                    pts,
+                    PedEdgeKind::Crossing(c),
+                );
+                crossings[c].ped_edge = e;
+            }
+        }
+    }
+    for (ri, road) in roads.iter().enumerate() {
+        let mut cuts: Vec<(f64, usize)> = road
+            .crossings
+            .iter()
+            .filter(|&&c| crossings[c].junction_arm.is_none())
+            .map(|&c| (crossings[c].s_ref[0] + CROSSING_DEPTH / 2.0, c))
+            .collect();
+        cuts.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for (k, (_, c)) in cuts.iter().enumerate() {
+            let (Some(&nr), Some(&nl)) = (
+                arm_node.get(&(usize::MAX - ri, k, -1)),
+                arm_node.get(&(usize::MAX - ri, k, 1)),
+            ) else {
+                return Err("mid-block crossing without nodes".into());
+            };
+            let pts = vec![ped_nodes[nr].pos, ped_nodes[nl].pos];
+            let e = add_edge(
+                &mut ped_nodes,
+                &mut ped_edges,
+                nr,
+                nl,
+                pts,
+                PedEdgeKind::Crossing(*c),
+            );
+            crossings[*c].ped_edge = e;
+        }
+    }
+    Ok((sidewalks, ped_nodes, ped_edges))
+}
+
 impl Town {
     /// Builds the town of `location` for the dataset `seed`. Retries a few layouts when one fails a
     /// geometric check.
@@ -465,234 +916,10 @@ impl Town {
 
     fn try_build(location: &str, rng: &mut ChaCha8Rng) -> Result<Self, String> {
         // --- road graph: a jittered grid with some edges removed (T junctions, bends) ---
-        let nx: usize = rng.random_range(4..=5);
-        let ny: usize = rng.random_range(3..=4);
-        let span = 360.0;
-        let (sx, sy) = (span / (nx - 1) as f64, span / (ny - 1) as f64);
-        let origin = DVec2::new(70.0, 70.0);
-        let mut centers = Vec::new();
-        for j in 0..ny {
-            for i in 0..nx {
-                let jit = DVec2::new(
-                    rng.random_range(-0.08..0.08) * sx,
-                    rng.random_range(-0.08..0.08) * sy,
-                );
-                centers.push(origin + DVec2::new(i as f64 * sx, j as f64 * sy) + jit);
-            }
-        }
-        let mut edges = Vec::new();
-        for j in 0..ny {
-            for i in 0..nx {
-                let v = j * nx + i;
-                if i + 1 < nx {
-                    edges.push(GraphEdge {
-                        a: v,
-                        b: v + 1,
-                        bend: [0.0; 2],
-                    });
-                }
-                if j + 1 < ny {
-                    edges.push(GraphEdge {
-                        a: v,
-                        b: v + nx,
-                        bend: [0.0; 2],
-                    });
-                }
-            }
-        }
-        let mut order: Vec<usize> = (0..edges.len()).collect();
-        shuffle(&mut order, rng);
-        let mut removed = vec![false; edges.len()];
-        for &e in &order {
-            if !rng.random_bool(0.22) {
-                continue;
-            }
-            let deg = |v: usize, removed: &[bool]| {
-                edges
-                    .iter()
-                    .enumerate()
-                    .filter(|(i, g)| !removed[*i] && (g.a == v || g.b == v))
-                    .count()
-            };
-            if deg(edges[e].a, &removed) < 3 || deg(edges[e].b, &removed) < 3 {
-                continue;
-            }
-            let live: Vec<GraphEdge> = edges
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| !removed[*i] && *i != e)
-                .map(|(_, g)| GraphEdge {
-                    a: g.a,
-                    b: g.b,
-                    bend: g.bend,
-                })
-                .collect();
-            if connected(centers.len(), &live, usize::MAX) {
-                removed[e] = true;
-            }
-        }
-        let mut edges: Vec<GraphEdge> = edges
-            .into_iter()
-            .enumerate()
-            .filter(|(i, _)| !removed[*i])
-            .map(|(_, g)| g)
-            .collect();
-        // Curved roads: C (symmetric) or S shapes.
-        for e in edges.iter_mut() {
-            let len = centers[e.a].distance(centers[e.b]);
-            if len > 85.0 && rng.random_bool(0.32) {
-                let beta =
-                    rng.random_range(0.14..0.27) * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-                let s_shape = rng.random_bool(0.4);
-                e.bend = [beta, if s_shape { beta } else { -beta }];
-            }
-        }
-        let plans: Vec<RoadPlan> = edges
-            .iter()
-            .map(|_| {
-                let lanes_per_dir = if rng.random_bool(0.35) { 2 } else { 1 };
-                let shoulder = if rng.random_bool(0.55) {
-                    SHOULDER_WIDTH
-                } else {
-                    0.0
-                };
-                let r: f64 = rng.random();
-                let speed_limit = if r < 0.2 {
-                    8.33
-                } else if r < 0.65 {
-                    11.11
-                } else {
-                    13.89
-                };
-                let parking = [
-                    shoulder > 0.0 && rng.random_bool(0.75),
-                    shoulder > 0.0 && rng.random_bool(0.75),
-                ];
-                RoadPlan {
-                    lanes_per_dir,
-                    shoulder,
-                    speed_limit,
-                    parking,
-                }
-            })
-            .collect();
+        let (centers, mut edges, plans) = road_graph(rng);
 
         // --- arms, radii and reference lines; bends that do not fit are straightened ---
-        let n_j = centers.len();
-        let mut junction_arms: Vec<Vec<Arm>>;
-        let mut radii: Vec<f64>;
-        let mut references: Vec<ArcPath>;
-        let mut iteration = 0;
-        loop {
-            iteration += 1;
-            if iteration > 12 {
-                return Err("road layout did not converge".into());
-            }
-            junction_arms = vec![Vec::new(); n_j];
-            for (ri, e) in edges.iter().enumerate() {
-                for (end, (v, w)) in [(e.a, e.b), (e.b, e.a)].into_iter().enumerate() {
-                    let base = (centers[w] - centers[v]).normalize();
-                    let dir = rot(base, e.bend[end]);
-                    junction_arms[v].push(Arm {
-                        road: ri,
-                        road_start: end == 0,
-                        dir,
-                        angle: dir.y.patan2(dir.x),
-                        crossing: None,
-                        stop_line: None,
-                    });
-                }
-            }
-            for arms in junction_arms.iter_mut() {
-                arms.sort_by(|a, b| a.angle.total_cmp(&b.angle));
-            }
-            // Arms closer than ~60° are not allowed: straighten the bends at that junction.
-            let mut changed = false;
-            for (v, arms) in junction_arms.iter().enumerate() {
-                let n = arms.len();
-                for i in 0..n {
-                    let gap =
-                        (arms[(i + 1) % n].angle - arms[i].angle).rem_euclid(std::f64::consts::TAU);
-                    let gap = if n == 1 { std::f64::consts::TAU } else { gap };
-                    if gap < 1.05 {
-                        for r in [arms[i].road, arms[(i + 1) % n].road] {
-                            if edges[r].bend != [0.0, 0.0] {
-                                edges[r].bend = [0.0, 0.0];
-                                changed = true;
-                            }
-                        }
-                        if !changed {
-                            return Err(format!("junction {v} has arms {gap:.2} rad apart"));
-                        }
-                    }
-                }
-            }
-            if changed {
-                continue;
-            }
-            let hw = |r: usize| plans[r].lanes_per_dir as f64 * LANE_WIDTH + plans[r].shoulder;
-            radii = vec![0.0; n_j];
-            for (v, arms) in junction_arms.iter().enumerate() {
-                let n = arms.len();
-                let mut r = arms.iter().map(|a| hw(a.road)).fold(0.0, f64::max) + 4.0;
-                for i in 0..n {
-                    let (a, b) = (&arms[i], &arms[(i + 1) % n]);
-                    let gap = (b.angle - a.angle).rem_euclid(std::f64::consts::TAU);
-                    if gap >= std::f64::consts::PI - 0.2 {
-                        continue;
-                    }
-                    // Where the outer sidewalk edges of the two arms meet, measured along each arm.
-                    let (da, db) = (hw(a.road) + SIDEWALK_WIDTH, hw(b.road) + SIDEWALK_WIDTH);
-                    if let Some((t, s)) =
-                        line_intersection(perp(a.dir) * da, a.dir, -perp(b.dir) * db, b.dir)
-                    {
-                        r = r.max(t + 4.0).max(s + 4.0);
-                    }
-                }
-                if r > 34.0 {
-                    return Err(format!("junction {v} needs radius {r:.1} m"));
-                }
-                radii[v] = r;
-            }
-            references = Vec::with_capacity(edges.len());
-            let mut bad = Vec::new();
-            for (ri, e) in edges.iter().enumerate() {
-                let arm_a = junction_arms[e.a]
-                    .iter()
-                    .find(|a| a.road == ri && a.road_start)
-                    .map(|a| a.dir);
-                let arm_b = junction_arms[e.b]
-                    .iter()
-                    .find(|a| a.road == ri && !a.road_start)
-                    .map(|a| a.dir);
-                let (Some(ua), Some(ub)) = (arm_a, arm_b) else {
-                    return Err(format!("road {ri} lost an arm"));
-                };
-                let p0 = Pose2::new(centers[e.a] + ua * radii[e.a], ua.y.patan2(ua.x));
-                let p1 = Pose2::new(centers[e.b] + ub * radii[e.b], (-ub).y.patan2(-ub.x));
-                let reach = hw(ri) + SIDEWALK_WIDTH + 26.0;
-                match ArcPath::biarc(p0, p1) {
-                    Some(p) if p.max_curvature() * reach < 0.8 && p.length() > 30.0 => {
-                        references.push(p)
-                    }
-                    _ => {
-                        bad.push(ri);
-                        references.push(ArcPath::straight(p0, 1.0));
-                    }
-                }
-            }
-            if bad.is_empty() {
-                break;
-            }
-            for ri in bad {
-                if edges[ri].bend == [0.0, 0.0] {
-                    return Err(format!(
-                        "road {ri} too short or too curved even when straight"
-                    ));
-                }
-                edges[ri].bend = [0.0, 0.0];
-            }
-        }
+        let (junction_arms, radii, references) = fit_junctions(&centers, &mut edges, &plans)?;
 
         // --- roads and their lanes ---
         let mut roads = Vec::new();
@@ -1088,194 +1315,8 @@ impl Town {
         }
 
         // --- sidewalks and the pedestrian network ---
-        let mut sidewalks = Vec::new();
-        let mut ped_nodes: Vec<PedNode> = Vec::new();
-        let mut ped_edges: Vec<PedEdge> = Vec::new();
-        // Node per (junction, arm, side): side +1 = left of the outward arm direction.
-        let mut arm_node = std::collections::BTreeMap::new();
-        let node_s = CROSSING_OFFSET + CROSSING_DEPTH / 2.0;
-        for (ji, j) in junctions.iter().enumerate() {
-            for (ai, a) in j.arms.iter().enumerate() {
-                let road = &roads[a.road];
-                let len = road.reference.length();
-                let s = if a.road_start { node_s } else { len - node_s };
-                let pose = road.reference.at(s);
-                for side in [1i8, -1] {
-                    // Left of the outward direction is left of the reference only at the road start.
-                    let ref_side = if a.road_start { side } else { -side };
-                    let pos = pose
-                        .shifted(f64::from(ref_side) * (road.half_width + PED_LINE))
-                        .pos();
-                    arm_node.insert((ji, ai, side), ped_nodes.len());
-                    ped_nodes.push(PedNode {
-                        pos,
-                        edges: Vec::new(),
-                    });
-                }
-            }
-        }
-        let add_edge = |nodes: &mut Vec<PedNode>,
-                        edges: &mut Vec<PedEdge>,
-                        a: usize,
-                        b: usize,
-                        pts: Vec<DVec2>,
-                        kind| {
-            let id = edges.len();
-            edges.push(PedEdge {
-                path: Polyline::new(pts),
-                nodes: [a, b],
-                kind,
-            });
-            nodes[a].edges.push(id);
-            nodes[b].edges.push(id);
-            id
-        };
-        for (ri, road) in roads.iter().enumerate() {
-            let len = road.reference.length();
-            for side in [1i8, -1] {
-                let d = f64::from(side) * road.half_width;
-                let band = if side > 0 {
-                    road.reference
-                        .band(d, d + f64::from(side) * SIDEWALK_WIDTH, 2.0)
-                } else {
-                    road.reference
-                        .band(d + f64::from(side) * SIDEWALK_WIDTH, d, 2.0)
-                };
-                sidewalks.push(((ri, side), band.ok_or("sidewalk offset failed")?));
-                let line = road
-                    .reference
-                    .offset(f64::from(side) * (road.half_width + PED_LINE))
-                    .ok_or("ped offset failed")?;
-                // Start node: arm at the road start, side = ref side. End node: arm at the road end, mirrored side.
-                let start = arm_node
-                    .get(&(road.junctions[0], road.arms[0], side))
-                    .copied()
-                    .ok_or("missing ped node")?;
-                let end = arm_node
-                    .get(&(road.junctions[1], road.arms[1], -side))
-                    .copied()
-                    .ok_or("missing ped node")?;
-                let mut cuts: Vec<f64> = mid_crossings
-                    .iter()
-                    .filter(|(r, _)| *r == ri)
-                    .map(|(_, s)| *s)
-                    .collect();
-                cuts.sort_by(f64::total_cmp);
-                let mut prev_node = start;
-                let mut prev_s = node_s;
-                for (k, &sc) in cuts.iter().enumerate() {
-                    let node = ped_nodes.len();
-                    ped_nodes.push(PedNode {
-                        pos: road
-                            .reference
-                            .at(sc)
-                            .shifted(f64::from(side) * (road.half_width + PED_LINE))
-                            .pos(),
-                        edges: Vec::new(),
-                    });
-                    arm_node.insert((usize::MAX - ri, k, side), node);
-                    let pts = sample_between(
-                        &line,
-                        &road.reference,
-                        prev_s,
-                        sc,
-                        f64::from(side) * (road.half_width + PED_LINE),
-                    );
-                    add_edge(
-                        &mut ped_nodes,
-                        &mut ped_edges,
-                        prev_node,
-                        node,
-                        pts,
-                        PedEdgeKind::Sidewalk { road: ri, side },
-                    );
-                    prev_node = node;
-                    prev_s = sc;
-                }
-                let pts = sample_between(
-                    &line,
-                    &road.reference,
-                    prev_s,
-                    len - node_s,
-                    f64::from(side) * (road.half_width + PED_LINE),
-                );
-                add_edge(
-                    &mut ped_nodes,
-                    &mut ped_edges,
-                    prev_node,
-                    end,
-                    pts,
-                    PedEdgeKind::Sidewalk { road: ri, side },
-                );
-            }
-        }
-        for (ji, j) in junctions.iter().enumerate() {
-            let n = j.arms.len();
-            for i in 0..n {
-                let (a, b) = (&j.arms[i], &j.arms[(i + 1) % n]);
-                let (hwa, hwb) = (
-                    roads[a.road].half_width + PED_LINE,
-                    roads[b.road].half_width + PED_LINE,
-                );
-                let pa = j.center + a.dir * j.radius + perp(a.dir) * hwa;
-                let pb = j.center + b.dir * j.radius - perp(b.dir) * hwb;
-                let na = arm_node[&(ji, i, 1)];
-                let nb = arm_node[&(ji, (i + 1) % n, -1)];
-                let mut pts = vec![ped_nodes[na].pos];
-                pts.extend(corner_curve(pa, a.dir, pb, b.dir));
-                pts.push(ped_nodes[nb].pos);
-                add_edge(
-                    &mut ped_nodes,
-                    &mut ped_edges,
-                    na,
-                    nb,
-                    pts,
-                    PedEdgeKind::Corner,
-                );
-            }
-            for (ai, a) in j.arms.iter().enumerate() {
-                if let Some(c) = a.crossing {
-                    let (na, nb) = (arm_node[&(ji, ai, -1)], arm_node[&(ji, ai, 1)]);
-                    let pts = vec![ped_nodes[na].pos, ped_nodes[nb].pos];
-                    let e = add_edge(
-                        &mut ped_nodes,
-                        &mut ped_edges,
-                        na,
-                        nb,
-                        pts,
-                        PedEdgeKind::Crossing(c),
-                    );
-                    crossings[c].ped_edge = e;
-                }
-            }
-        }
-        for (ri, road) in roads.iter().enumerate() {
-            let mut cuts: Vec<(f64, usize)> = road
-                .crossings
-                .iter()
-                .filter(|&&c| crossings[c].junction_arm.is_none())
-                .map(|&c| (crossings[c].s_ref[0] + CROSSING_DEPTH / 2.0, c))
-                .collect();
-            cuts.sort_by(|a, b| a.0.total_cmp(&b.0));
-            for (k, (_, c)) in cuts.iter().enumerate() {
-                let (Some(&nr), Some(&nl)) = (
-                    arm_node.get(&(usize::MAX - ri, k, -1)),
-                    arm_node.get(&(usize::MAX - ri, k, 1)),
-                ) else {
-                    return Err("mid-block crossing without nodes".into());
-                };
-                let pts = vec![ped_nodes[nr].pos, ped_nodes[nl].pos];
-                let e = add_edge(
-                    &mut ped_nodes,
-                    &mut ped_edges,
-                    nr,
-                    nl,
-                    pts,
-                    PedEdgeKind::Crossing(*c),
-                );
-                crossings[*c].ped_edge = e;
-            }
-        }
+        let (sidewalks, ped_nodes, ped_edges) =
+            pedestrian_network(&junctions, &roads, &mid_crossings, &mut crossings)?;
 
         // --- ground raster ---
         let mut max = DVec2::ZERO;
