@@ -41,7 +41,9 @@ use crate::config::{BOX_STATE_DIMS, ModelConfig, NUM_DET_CLASSES, NUM_MAP_CLASSE
 use crate::dfa::FeatureMaps;
 use crate::error::InputError;
 use crate::frame_meta::FrameMeta;
-use crate::head::{BoxAnchorEncoder, DetHeadOutput, MapHeadOutput};
+use crate::head::{
+    BoxAnchorEncoder, BoxPrediction, DetHeadOutput, MapHeadOutput, PolylinePrediction,
+};
 use crate::host::{from_f32, from_i64, to_f32};
 use crate::planner::collision_rescore::{agent_tracks, candidate_collisions, select_candidate};
 use crate::planner::planner_config::{EgoVelocity, PlanAnchoring, PlannerConfig, PlannerVariant};
@@ -340,22 +342,13 @@ struct PlanningContext {
     map_pos: Tensor<3>,
 }
 
-/// Selects the planning context (spec §1.6 step 1).
-///
-/// # Errors
-/// [`InputError::Shape`] without a detection or map decoder layer.
+/// Selects the planning context (spec §1.6 step 1) from the last detection and map decoder
+/// layers (`last`, `map_last`).
 fn select_context(
-    det: &DetHeadOutput,
-    map: &MapHeadOutput,
+    (det, last): (&DetHeadOutput, &BoxPrediction),
+    (map, map_last): (&MapHeadOutput, &PolylinePrediction),
     p: &PlannerConfig,
-) -> Result<PlanningContext, InputError> {
-    let (Some(last), Some(map_last)) = (det.layers.last(), map.layers.last()) else {
-        return Err(InputError::Shape {
-            what: "decoder layers",
-            expected: "≥ 1 det and map layer".into(),
-            got: "none".into(),
-        });
-    };
+) -> PlanningContext {
     let [b, a, _] = det.instance_feature.dims();
     let det_cls = to_f32(last.cls.clone().detach());
     let det_boxes = to_f32(last.boxes.clone().detach());
@@ -377,7 +370,7 @@ fn select_context(
         .collect();
     let map_feature = gather_rows(map.instance_feature.clone(), map_index.clone(), km);
     let map_pos = gather_rows(map.anchor_embed.clone(), map_index, km);
-    Ok(PlanningContext {
+    PlanningContext {
         det_boxes,
         det_conf,
         det_label,
@@ -385,7 +378,7 @@ fn select_context(
         ctx_pos,
         map_feature,
         map_pos,
-    })
+    }
 }
 
 /// The ego anchor of every slot, row-major `[B, 11]`: [`EGO_ANCHOR`] with the velocity the
@@ -537,7 +530,7 @@ impl MotionPlanningHead {
                 got: c.to_string(),
             });
         }
-        let (Some(last), Some(_)) = (det.layers.last(), input.map.layers.last()) else {
+        let (Some(last), Some(map_last)) = (det.layers.last(), input.map.layers.last()) else {
             return Err(InputError::Shape {
                 what: "decoder layers",
                 expected: "≥ 1 det and map layer".into(),
@@ -546,7 +539,7 @@ impl MotionPlanningHead {
         };
 
         // 1. context
-        let cx = select_context(det, input.map, p)?;
+        let cx = select_context((det, last), (input.map, map_last), p);
         let (det_boxes, det_conf) = (&cx.det_boxes, &cx.det_conf);
 
         // 2. the ego instance
