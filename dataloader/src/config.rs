@@ -61,7 +61,8 @@ pub struct DataConfig {
     pub source: SourceKind,
     /// nuScenes version folder (`v1.0-mini`, `v1.0-trainval`, `v1.0-test`).
     pub version: String,
-    /// Training split (official name or a key of `<version>/splits.json`).
+    /// Training split (official name or a key of `<version>/splits.json`); `name[:n]` takes its
+    /// first `n` scenes.
     pub train_split: String,
     /// Validation split.
     pub val_split: String,

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use crate::assemble::{AssembleConfig, AssembleError, SampleAssembler};
 use crate::config::{DataConfig, SourceKind};
 use crate::nuscenes::database::{Database, DatabaseError};
+use crate::nuscenes::splits::{SplitError, parse_slice, take_scenes};
 use crate::shards::ShardSource;
 use crate::source::{FrameSource, SourceError, TreeSource};
 
@@ -31,6 +32,9 @@ pub enum OpenError {
         /// The splits it has.
         known: String,
     },
+    /// A `name[:n]` slice that does not parse or is too long.
+    #[error(transparent)]
+    Split(#[from] SplitError),
     /// The split has no samples.
     #[error("split `{split}` of {root} has no samples")]
     EmptySplit {
@@ -41,7 +45,8 @@ pub enum OpenError {
     },
 }
 
-/// Opens split `split` of the dataset `cfg` describes (a tree is assembled, shards are read).
+/// Opens split `split` of the dataset `cfg` describes (a tree is assembled, shards are read);
+/// `split` may be sliced as `name[:n]`, its first `n` scenes.
 ///
 /// # Errors
 /// See [`OpenError`]; every variant names the file, split or token.
@@ -55,10 +60,11 @@ pub fn open_split(cfg: &DataConfig, split: &str) -> Result<Box<dyn FrameSource>,
         }
         SourceKind::Shards => {
             let probe = ShardSource::open(&cfg.root, Some(&[]))?;
-            let Some(scenes) = probe.splits().get(split).cloned() else {
+            let (name, first) = parse_slice(split)?;
+            let Some(scenes) = probe.splits().get(name).cloned() else {
                 return Err(OpenError::UnknownShardSplit {
                     dir: cfg.root.clone(),
-                    split: split.into(),
+                    split: name.into(),
                     known: probe
                         .splits()
                         .keys()
@@ -67,6 +73,7 @@ pub fn open_split(cfg: &DataConfig, split: &str) -> Result<Box<dyn FrameSource>,
                         .join(", "),
                 });
             };
+            let scenes = take_scenes(split, name, scenes, first)?;
             Box::new(ShardSource::open(&cfg.root, Some(&scenes))?)
         }
     };

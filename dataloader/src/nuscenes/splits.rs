@@ -6,6 +6,8 @@
 //!   need a version ending in `trainval`, `mini_*` one ending in `mini`, `test` one ending in `test`.
 //! - Any other name is a custom split read from `<root>/<version>/splits.json`
 //!   (`{"name": ["scene-0001", …]}`); official names always win over a custom entry of that name.
+//! - `name[:n]` is the first `n` scenes of split `name` in its listed order (e.g.
+//!   `synth_train[:9]`, to trade scenes for passes at a fixed budget).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -45,6 +47,24 @@ pub enum SplitError {
         /// The custom names it does have.
         available: Vec<String>,
     },
+    /// A `name[:n]` slice that does not parse, or asks for 0 scenes.
+    #[error("split {spec:?}: {reason} (write `name` or `name[:n]`, n ≥ 1: the first n scenes)")]
+    BadSlice {
+        /// The split as written.
+        spec: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A `name[:n]` slice asks for more scenes than the split has.
+    #[error("split {spec:?}: {split:?} has only {available} scenes")]
+    SliceTooLong {
+        /// The split as written.
+        spec: String,
+        /// The split sliced.
+        split: String,
+        /// Its scene count.
+        available: usize,
+    },
     /// `splits.json` could not be read or is not `{name: [scene names]}`.
     #[error("{}: {message}", path.display())]
     InvalidFile {
@@ -76,6 +96,57 @@ pub fn official_split(split: &str) -> Option<&'static [&'static str]> {
 /// Whether `split` is one of the seven official names.
 pub fn is_official(split: &str) -> bool {
     official_split(split).is_some()
+}
+
+/// Splits `spec` into the split name and the optional `[:n]` scene count.
+///
+/// # Errors
+/// [`SplitError::BadSlice`] for a bracket that is not `[:n]` with `n ≥ 1`.
+pub fn parse_slice(spec: &str) -> Result<(&str, Option<usize>), SplitError> {
+    let Some(open) = spec.find('[') else {
+        return Ok((spec, None));
+    };
+    let bad = |reason: &str| SplitError::BadSlice {
+        spec: spec.to_owned(),
+        reason: reason.to_owned(),
+    };
+    let inner = spec[open + 1..]
+        .strip_suffix(']')
+        .ok_or_else(|| bad("the slice must end the name with `]`"))?;
+    let count = inner
+        .strip_prefix(':')
+        .ok_or_else(|| bad("only a leading slice `[:n]` is supported"))?;
+    let n: usize = count
+        .parse()
+        .map_err(|_| bad(&format!("{count:?} is not a scene count")))?;
+    if n == 0 {
+        return Err(bad("a slice of 0 scenes is empty"));
+    }
+    Ok((&spec[..open], Some(n)))
+}
+
+/// The first `first` scenes of `scenes` (all of them for `None`), `spec` naming the split in
+/// errors.
+///
+/// # Errors
+/// [`SplitError::SliceTooLong`] when `scenes` has fewer than `first`.
+pub fn take_scenes(
+    spec: &str,
+    split: &str,
+    mut scenes: Vec<String>,
+    first: Option<usize>,
+) -> Result<Vec<String>, SplitError> {
+    if let Some(n) = first {
+        if n > scenes.len() {
+            return Err(SplitError::SliceTooLong {
+                spec: spec.to_owned(),
+                split: split.to_owned(),
+                available: scenes.len(),
+            });
+        }
+        scenes.truncate(n);
+    }
+    Ok(scenes)
 }
 
 /// The official splits plus the custom ones of one version folder.
@@ -132,8 +203,14 @@ impl Splits {
         })
     }
 
-    /// The scene names of `split` (official, with the version check, or custom).
-    pub fn scenes(&self, split: &str) -> Result<Vec<String>, SplitError> {
+    /// The scene names of `spec`: a split (official, with the version check, or custom),
+    /// optionally sliced as `name[:n]` (its first `n` scenes).
+    pub fn scenes(&self, spec: &str) -> Result<Vec<String>, SplitError> {
+        let (split, first) = parse_slice(spec)?;
+        take_scenes(spec, split, self.whole(split)?, first)
+    }
+
+    fn whole(&self, split: &str) -> Result<Vec<String>, SplitError> {
         if let Some(scenes) = official_split(split) {
             let needs = required_version_suffix(split).unwrap_or_default();
             if !self.version.ends_with(needs) {
@@ -287,5 +364,33 @@ mod tests {
         .unwrap();
         let err = Splits::load(dir.path(), "v1.0-mini").unwrap_err();
         assert!(err.to_string().contains("list of scene names"), "{err}");
+    }
+
+    #[test]
+    fn a_slice_is_the_first_scenes_of_a_split() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(dir.path().join("v1.0-mini")).unwrap();
+        std::fs::write(
+            dir.path().join("v1.0-mini/splits.json"),
+            r#"{"t":["scene-0009","scene-0002","scene-0005"]}"#,
+        )
+        .unwrap();
+        let s = Splits::load(dir.path(), "v1.0-mini").unwrap();
+        assert_eq!(s.scenes("t[:2]").unwrap(), vec!["scene-0009", "scene-0002"]);
+        assert_eq!(s.scenes("t[:3]").unwrap(), s.scenes("t").unwrap());
+        assert_eq!(
+            s.scenes("mini_train[:1]").unwrap(),
+            vec![official_split("mini_train").unwrap()[0]]
+        );
+        let long = s.scenes("t[:4]").unwrap_err();
+        assert!(
+            matches!(long, SplitError::SliceTooLong { available: 3, .. }),
+            "{long}"
+        );
+        for bad in ["t[:0]", "t[1:]", "t[:x]", "t[:2", "t[:2]x"] {
+            let err = s.scenes(bad).unwrap_err();
+            assert!(matches!(err, SplitError::BadSlice { .. }), "{bad}: {err}");
+            assert!(err.to_string().contains(bad), "{err}");
+        }
     }
 }

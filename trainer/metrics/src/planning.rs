@@ -419,7 +419,7 @@ mod tests {
     use glam::{DQuat, DVec3};
 
     use super::*;
-    use crate::metrics::collision::BevBox;
+    use crate::collision::BevBox;
 
     const STEPS: usize = 6;
 

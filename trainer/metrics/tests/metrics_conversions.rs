@@ -7,10 +7,8 @@ use glam::{DAffine3, DQuat, DVec3};
 use momad_dataloader::classes::{Command, DetClass, MapClass};
 use momad_dataloader::geometry::wxyz_from_yaw;
 use momad_dataloader::sample::{GlobalBox, GtBox, MapElement, Sample, Trajectory};
-use momad_trainer::metrics::greedy_matching::quaternion_yaw;
-use momad_trainer::metrics::{
-    DetectionPrediction, DetectionSample, MapLine, MotionGt, MotionSample,
-};
+use momad_metrics::greedy_matching::quaternion_yaw;
+use momad_metrics::{DetectionPrediction, DetectionSample, MapLine, MotionGt, MotionSample};
 
 fn sample_with(boxes: Vec<GtBox>, map: Vec<MapElement>) -> Sample {
     Sample {

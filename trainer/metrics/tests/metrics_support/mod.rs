@@ -8,7 +8,7 @@ pub mod devkit_tree;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-#[path = "../../../tests/oracles/oracles.rs"]
+#[path = "../../../../tests/oracles/oracles.rs"]
 mod oracles;
 pub use oracles::{oracle_python, oracle_script};
 

@@ -1,5 +1,6 @@
-//! Evaluation metrics: plain functions over trajectories and boxes, with serde-serialisable
-//! results and markdown rows in the MomAD paper's table layout. No Burn types.
+//! `momad-metrics`: the evaluation metrics of momad — plain functions over trajectories and
+//! boxes, with serde-serialisable results and markdown rows in the MomAD paper's table layout.
+//! No Burn types; the trainer re-exports this crate as `momad_trainer::metrics`.
 //!
 //! | family | module | what it reproduces |
 //! |---|---|---|
@@ -20,6 +21,8 @@
 //! - **Map AP** ([`map_ap`]): nearest-GT-only matching with an inclusive threshold and mmdet's
 //!   `'area'` AP over the precision envelope, as SparseDrive/MapTR.
 
+#![warn(missing_docs)]
+
 pub mod collision;
 pub mod collision_gt;
 pub mod command_mean;
@@ -38,8 +41,8 @@ pub mod paper_tables;
 pub mod plan_diagnostics;
 pub mod planning;
 pub mod scene_bootstrap;
-#[cfg(test)]
-pub(crate) mod test_samples;
+#[cfg(any(test, feature = "testkit"))]
+pub mod test_samples;
 pub mod tpc;
 
 pub use collision::BevBox;

@@ -7,7 +7,7 @@ use std::f64::consts::FRAC_PI_2;
 use glam::{DAffine3, DQuat, DVec3};
 use momad_dataloader::classes::{Command, DetClass};
 use momad_dataloader::sample::{GlobalBox, GtBox, Sample, Trajectory};
-use momad_trainer::metrics::{
+use momad_metrics::{
     Protocol, collision_gt_from_samples, evaluate_planning_samples, planning_frames,
     planning_outcomes,
 };

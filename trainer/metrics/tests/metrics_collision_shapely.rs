@@ -5,8 +5,8 @@
 mod metrics_support;
 
 use metrics_support::{ScratchDir, run_oracle};
-use momad_trainer::metrics::BevBox;
-use momad_trainer::metrics::collision::trajectory_collisions;
+use momad_metrics::BevBox;
+use momad_metrics::collision::trajectory_collisions;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};

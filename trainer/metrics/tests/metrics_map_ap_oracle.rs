@@ -8,8 +8,8 @@ mod metrics_support;
 
 use metrics_support::{gauss, oracle_json};
 use momad_dataloader::classes::MapClass;
-use momad_trainer::metrics::map_ap::{MAP_INTERP_POINTS, chamfer_distance, resample_polyline};
-use momad_trainer::metrics::{MapLine, MapPrediction, MapSample, evaluate_map};
+use momad_metrics::map_ap::{MAP_INTERP_POINTS, chamfer_distance, resample_polyline};
+use momad_metrics::{MapLine, MapPrediction, MapSample, evaluate_map};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};

@@ -192,8 +192,8 @@ impl PlanDiagnostics {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::Protocol;
-    use crate::metrics::test_samples::sample;
+    use crate::Protocol;
+    use crate::test_samples::sample;
 
     /// A plan with 2 modes per command: mode 0 goes straight `d` per step, mode 1 `d` per step
     /// to the right of it; `selected` indexes the candidates.

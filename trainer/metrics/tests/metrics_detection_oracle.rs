@@ -1,5 +1,5 @@
 //! Detection mAP/NDS against the official nuScenes devkit 1.2.0: the same predictions are
-//! evaluated by `momad_trainer::metrics::evaluate_detection` and by the devkit (through
+//! evaluated by `momad_metrics::evaluate_detection` and by the devkit (through
 //! `tests/oracles/devkit_detection_eval.py`) on a devkit-loadable tree written by this test, and
 //! every number — mAP, NDS, the five mean TP errors, each class's AP per threshold and TP errors —
 //! must agree to 1e-6.
@@ -13,8 +13,8 @@ use std::io::BufWriter;
 use metrics_support::devkit_tree::{DevkitTree, SPLIT, VERSION};
 use metrics_support::{ScratchDir, run_oracle};
 use momad_dataloader::classes::DetClass;
-use momad_trainer::metrics::detection::DEVKIT_CLASS_ORDER;
-use momad_trainer::metrics::{
+use momad_metrics::detection::DEVKIT_CLASS_ORDER;
+use momad_metrics::{
     DetectionConfig, DetectionMetrics, DetectionPrediction, DetectionResultsMeta, DetectionSample,
     evaluate_detection, write_detection_results,
 };
@@ -39,7 +39,7 @@ fn yaw_of(q: &[f64; 4]) -> f64 {
 }
 
 /// A prediction equal to a GT box.
-fn copy_of(g: &momad_trainer::metrics::DetectionGtBox, score: f64) -> DetectionPrediction {
+fn copy_of(g: &momad_metrics::DetectionGtBox, score: f64) -> DetectionPrediction {
     DetectionPrediction {
         class: g.class,
         translation: g.translation,
@@ -234,7 +234,7 @@ fn compare(name: &str, ours: &DetectionMetrics, devkit: &Value) -> f64 {
         Some(ours.nd_score),
         num(&devkit["nd_score"]),
     );
-    let metric = |e: &momad_trainer::metrics::detection::TpErrors, m: &str| match m {
+    let metric = |e: &momad_metrics::detection::TpErrors, m: &str| match m {
         "trans_err" => e.trans_err,
         "scale_err" => e.scale_err,
         "orient_err" => e.orient_err,

@@ -1,4 +1,5 @@
-//! Hand-built [`Sample`]s for unit tests of the planning yardsticks and diagnostics.
+//! Hand-built [`Sample`]s for unit tests of the planning yardsticks and diagnostics (also the
+//! trainer's, through the `testkit` feature).
 
 use glam::{DAffine3, DQuat, DVec3};
 use momad_dataloader::classes::Command;
@@ -6,7 +7,7 @@ use momad_dataloader::sample::{Sample, Trajectory};
 
 /// A sample of `scene` at `frame` with the given per-step ego offsets (all valid), command (3 s
 /// and 6 s alike) and forward speed (`ego_status[6]`); the nuScenes lidar → ego rotation, no boxes.
-pub(crate) fn sample(
+pub fn sample(
     scene: &str,
     frame: usize,
     offsets: &[[f32; 2]],

@@ -270,7 +270,7 @@ pub fn paired_difference(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::PlanningMetrics;
+    use crate::PlanningMetrics;
 
     const STEPS: usize = 6;
 

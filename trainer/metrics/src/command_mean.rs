@@ -87,7 +87,7 @@ impl CommandMean {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::test_samples::sample;
+    use crate::test_samples::sample;
 
     #[test]
     fn means_per_command_over_valid_prefixes() {

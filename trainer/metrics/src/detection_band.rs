@@ -113,7 +113,7 @@ pub fn evaluate_detection_bands(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::detection::{DetectionGtBox, DetectionPrediction};
+    use crate::detection::{DetectionGtBox, DetectionPrediction};
 
     fn gt(x: f64) -> DetectionGtBox {
         DetectionGtBox {

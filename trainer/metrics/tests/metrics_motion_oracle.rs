@@ -9,10 +9,8 @@ mod metrics_support;
 
 use metrics_support::{gauss, oracle_json};
 use momad_dataloader::classes::DetClass;
-use momad_trainer::metrics::motion::{MotionClass, MotionClassMetrics};
-use momad_trainer::metrics::{
-    MotionConfig, MotionGt, MotionPrediction, MotionSample, evaluate_motion,
-};
+use momad_metrics::motion::{MotionClass, MotionClassMetrics};
+use momad_metrics::{MotionConfig, MotionGt, MotionPrediction, MotionSample, evaluate_motion};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};

@@ -66,7 +66,7 @@ pub fn table3_row(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::map_ap::MapClassAp;
+    use crate::map_ap::MapClassAp;
 
     #[test]
     fn row_has_one_cell_per_column() {

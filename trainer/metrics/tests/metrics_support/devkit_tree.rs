@@ -11,7 +11,7 @@ use std::f64::consts::PI;
 use std::path::Path;
 
 use momad_dataloader::classes::{ATTRIBUTES, CATEGORIES, DetClass};
-use momad_trainer::metrics::{BicycleRack, DetectionGtBox, DetectionSample};
+use momad_metrics::{BicycleRack, DetectionGtBox, DetectionSample};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};
