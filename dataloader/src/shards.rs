@@ -14,19 +14,17 @@
 
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 use base64::Engine as _;
-use mcap::records::{MessageHeader, Metadata};
-use mcap::{Compression, WriteOptions};
 
 use crate::classes::CAMERAS;
 use crate::foxglove::{
-    self, CameraCalibration, Color, CompressedImage, CubePrimitive, FrameTransform, KeyValuePair,
+    CameraCalibration, Color, CompressedImage, CubePrimitive, FrameTransform, KeyValuePair,
     PointCloud, Pose, PoseInFrame, Quaternion, SceneEntity, SceneUpdate, Time, Vector3,
 };
+use crate::foxglove_writer::FoxgloveWriter;
 use crate::sample::Sample;
 use crate::source::{FrameSource, SourceError, canonical_order};
 
@@ -110,63 +108,28 @@ fn write_scene(source: &dyn FrameSource, idx: &[usize], path: &Path) -> Result<u
         path: path.to_path_buf(),
         source: e,
     })?;
-    let mut w = WriteOptions::new()
-        .compression(Some(Compression::Zstd))
-        .compression_threads(0)
-        .chunk_size(Some(1 << 20))
-        .profile("")
-        .library(concat!("momad/", env!("CARGO_PKG_VERSION")))
-        .create(BufWriter::new(file))
-        .map_err(err)?;
-    let none = BTreeMap::new();
-    let channel = |w: &mut mcap::Writer<BufWriter<File>>,
-                   schema: &str,
-                   topic: &str|
-     -> Result<u16, SourceError> {
-        let sid = w
-            .add_schema(schema, "jsonschema", &foxglove::schema(schema))
-            .map_err(err)?;
-        w.add_channel(sid, topic, "json", &none).map_err(err)
-    };
-    let c_tf = channel(&mut w, "foxglove.FrameTransform", "/tf")?;
-    let c_ann = channel(&mut w, "foxglove.SceneUpdate", "/markers/annotations")?;
-    let c_pose = channel(&mut w, "foxglove.PoseInFrame", "/pose")?;
-    let c_sample = channel(&mut w, SAMPLE_SCHEMA, SAMPLE_TOPIC)?;
-    let c_lidar = channel(&mut w, "foxglove.PointCloud", LIDAR_TOPIC)?;
+    let mut w = FoxgloveWriter::new(file).map_err(err)?;
+    let mut channel = |schema: &str, topic: &str| w.channel(schema, topic).map_err(err);
+    let c_tf = channel("foxglove.FrameTransform", "/tf")?;
+    let c_ann = channel("foxglove.SceneUpdate", "/markers/annotations")?;
+    let c_pose = channel("foxglove.PoseInFrame", "/pose")?;
+    let c_sample = channel(SAMPLE_SCHEMA, SAMPLE_TOPIC)?;
+    let c_lidar = channel("foxglove.PointCloud", LIDAR_TOPIC)?;
     let mut c_img = Vec::new();
     let mut c_info = Vec::new();
     for cam in CAMERAS {
         c_img.push(channel(
-            &mut w,
             "foxglove.CompressedImage",
             &format!("/{cam}/image_rect_compressed"),
         )?);
         c_info.push(channel(
-            &mut w,
             "foxglove.CameraCalibration",
             &format!("/{cam}/camera_info"),
         )?);
     }
     let samples = source.samples();
-    let mut seq = 0u32;
-    let mut write = |w: &mut mcap::Writer<BufWriter<File>>,
-                     ch: u16,
-                     log_us: i64,
-                     data: &[u8]|
-     -> Result<(), SourceError> {
-        let t = log_us.max(0) as u64 * 1000;
-        w.write_to_known_channel(
-            &MessageHeader {
-                channel_id: ch,
-                sequence: seq,
-                log_time: t,
-                publish_time: t,
-            },
-            data,
-        )
-        .map_err(err)?;
-        seq += 1;
-        Ok(())
+    let write = |w: &mut FoxgloveWriter, ch: u16, log_us: i64, data: &[u8]| {
+        w.write(ch, log_us, data).map_err(err)
     };
     let json = |v: &dyn erased::Json| v.to_json().map_err(|e| shard_err(path, e));
     for (k, &i) in idx.iter().enumerate() {
@@ -287,18 +250,19 @@ fn write_scene(source: &dyn FrameSource, idx: &[usize], path: &Path) -> Result<u
         write(&mut w, c_sample, t, &json(s)?)?;
     }
     let first = &samples[idx[0]];
-    let meta = Metadata {
-        name: "scene-info".into(),
-        metadata: BTreeMap::from([
+    w.metadata(
+        "scene-info",
+        BTreeMap::from([
             ("name".to_string(), first.scene_name.clone()),
             ("scene_token".to_string(), first.scene_token.clone()),
             ("location".to_string(), first.location.clone()),
             ("samples".to_string(), idx.len().to_string()),
         ]),
-    };
-    w.write_metadata(&meta).map_err(err)?;
+    )
+    .map_err(err)?;
+    let messages = w.messages();
     w.finish().map_err(err)?;
-    Ok(seq as usize)
+    Ok(messages)
 }
 
 mod erased {

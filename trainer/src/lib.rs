@@ -9,6 +9,7 @@ pub mod coordinator;
 pub mod eval;
 pub mod pipeline;
 pub mod report;
+pub mod run_inputs;
 pub mod sweep;
 
 /// The run-directory layout (owned by the worker crate, which reads and writes it too).

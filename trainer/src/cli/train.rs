@@ -4,13 +4,14 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
-use momad_worker::config::WorkerConfig;
+use momad_synth::SynthProgress;
 use momad_worker::plan::ShardPlan;
 
 use super::CliError;
 use crate::config::{self, ResolvedConfig};
 use crate::coordinator::{self, TrainOptions, TrainOutcome};
 use crate::run_dir::RunDir;
+use crate::run_inputs;
 
 /// Arguments of `momad train`.
 #[derive(Debug, clap::Args)]
@@ -83,92 +84,26 @@ pub(crate) fn resolve(args: &TrainArgs) -> Result<(ResolvedConfig, PathBuf), Cli
     Ok((resolved, run_dir))
 }
 
-/// Generates the synthetic dataset when the config asks for it and it is missing.
-pub(crate) fn ensure_data(cfg: &momad_dataloader::config::DataConfig) -> anyhow::Result<()> {
-    if cfg.root.exists() || !cfg.synth.generate_if_missing {
-        return Ok(());
-    }
-    let s = &cfg.synth;
-    eprintln!(
-        "momad: {} is missing; generating the synthetic dataset there",
-        cfg.root.display()
-    );
-    let synth = momad_synth::SynthConfig {
-        scenes: s.scenes,
-        frames_per_scene: s.frames_per_scene,
-        seed: s.seed,
-        image_width: s.image_width,
-        image_height: s.image_height,
-        version: cfg.version.clone(),
-        locations: s.locations,
-        ..momad_synth::SynthConfig::default()
-    };
-    super::data::synth(&synth, &cfg.root)?;
-    Ok(())
-}
-
-/// Writes the run directory's inputs: `config.toml`, `worker.json`, `plan.json`.
+/// Writes the run directory's inputs ([`crate::run_inputs::prepare_run`]), with a progress bar
+/// while the synthetic dataset is generated.
 pub(crate) fn prepare_run(resolved: &ResolvedConfig, run_dir: &Path) -> anyhow::Result<ShardPlan> {
-    let cfg = &resolved.config;
-    if let Some(init) = &cfg.train.init_from
-        && !init.exists()
-    {
-        anyhow::bail!(
-            "train.init_from = {}: no such file or directory (train the stage-1 run first, e.g. \
-             `momad train --config configs/synth-tiny/stage1.toml`, or run both stages with `momad pipeline`)",
-            init.display()
+    let data = &resolved.config.data;
+    let generating = !data.root.exists() && data.synth.generate_if_missing;
+    if generating {
+        eprintln!(
+            "momad: {} is missing; generating the synthetic dataset there",
+            data.root.display()
         );
     }
-    ensure_data(&cfg.data)?;
-    let source = momad_dataloader::split_source::open_split(&cfg.data, &cfg.data.train_split)
-        .with_context(|| {
-            format!(
-                "cannot open training split `{}` of {}",
-                cfg.data.train_split,
-                cfg.data.root.display()
-            )
-        })?;
-    let plan = ShardPlan::new(
-        source.samples(),
-        cfg.train.world_size,
-        cfg.train.batch,
-        cfg.train.seed,
-        cfg.data.sequences_per_scene,
-    )
-    .context("cannot plan the training streams")?;
-    let run = RunDir::new(run_dir);
-    run.create()
-        .with_context(|| format!("cannot create run directory {}", run_dir.display()))?;
-    std::fs::write(run.config(), resolved.to_toml())
-        .with_context(|| format!("cannot write {}", run.config().display()))?;
-    let wc = WorkerConfig {
-        data: cfg.data.clone(),
-        model: cfg.model.clone(),
-        train: cfg.train.clone(),
-        comm: cfg.comm.clone(),
-        planner: cfg.planner.clone(),
-    };
-    momad_worker::checkpoint::write_json(&RunDir::new(run_dir).worker_config(), &wc)?;
-    plan.save(run_dir)?;
-    let anchors_path = RunDir::new(run_dir).anchors();
-    let anchors = match &cfg.train.anchors {
-        Some(p) => momad_model::AnchorSet::read(p)
-            .with_context(|| format!("train.anchors = {}", p.display()))?,
-        None => momad_worker::anchors::compute_anchor_set(
-            source.samples(),
-            &cfg.model,
-            &momad_worker::anchors::AnchorSettings {
-                seed: cfg.train.seed,
-                ..Default::default()
-            },
-        ),
-    };
-    anchors
-        .check_fits(&cfg.model)
-        .context("the anchor set does not fit the model")?;
-    anchors
-        .write(&anchors_path)
-        .with_context(|| format!("cannot write {}", anchors_path.display()))?;
+    let mut bar = generating.then(super::data::stage_bar);
+    let plan = run_inputs::prepare_run(resolved, run_dir, &mut |p: SynthProgress| {
+        if let Some(bar) = bar.as_mut() {
+            bar(p.stage, p.done, p.total);
+        }
+    })?;
+    if let Some(mut bar) = bar {
+        bar("done", 0, 0);
+    }
     Ok(plan)
 }
 

@@ -24,19 +24,17 @@
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use base64::Engine as _;
 use glam::DQuat;
-use mcap::records::{MessageHeader, Metadata};
-use mcap::{Compression, WriteOptions};
 use momad_dataloader::classes::{CAMERAS, DetClass, MapClass};
 use momad_dataloader::foxglove::{
-    self, CameraCalibration, Color, CompressedImage, CubePrimitive, FrameTransform, KeyValuePair,
+    CameraCalibration, Color, CompressedImage, CubePrimitive, FrameTransform, KeyValuePair,
     LinePrimitive, Point3, Pose, PoseInFrame, PosesInFrame, Quaternion, SceneEntity,
     SceneEntityDeletion, SceneUpdate, Time, Vector3,
 };
+use momad_dataloader::foxglove_writer::FoxgloveWriter;
 use momad_dataloader::sample::Sample;
 use momad_dataloader::source::{FrameSource, SourceError};
 use momad_model::prediction::{FramePrediction, PlanPrediction};
@@ -312,11 +310,10 @@ fn path_poses(pts: &[[f32; 2]], z: f64) -> Vec<Pose> {
 
 /// Writes the MCAP; see the module docs for the topics.
 struct Export<'a> {
-    w: mcap::Writer<BufWriter<File>>,
+    w: FoxgloveWriter,
     path: &'a Path,
     channels: BTreeMap<String, u16>,
     counts: BTreeMap<String, usize>,
-    seq: u32,
 }
 
 impl<'a> Export<'a> {
@@ -325,23 +322,15 @@ impl<'a> Export<'a> {
             path: path.to_path_buf(),
             source,
         })?;
-        let w = WriteOptions::new()
-            .compression(Some(Compression::Zstd))
-            .compression_threads(0)
-            .chunk_size(Some(1 << 20))
-            .profile("")
-            .library(concat!("momad/", env!("CARGO_PKG_VERSION")))
-            .create(BufWriter::new(file))
-            .map_err(|source| ExportError::Mcap {
-                path: path.to_path_buf(),
-                source,
-            })?;
+        let w = FoxgloveWriter::new(file).map_err(|source| ExportError::Mcap {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Ok(Self {
             w,
             path,
             channels: BTreeMap::new(),
             counts: BTreeMap::new(),
-            seq: 0,
         })
     }
 
@@ -353,13 +342,9 @@ impl<'a> Export<'a> {
     }
 
     fn channel(&mut self, schema: &str, topic: &str) -> Result<(), ExportError> {
-        let sid = self
-            .w
-            .add_schema(schema, "jsonschema", &foxglove::schema(schema))
-            .map_err(|e| self.mcap_err(e))?;
         let cid = self
             .w
-            .add_channel(sid, topic, "json", &BTreeMap::new())
+            .channel(schema, topic)
             .map_err(|e| self.mcap_err(e))?;
         self.channels.insert(topic.to_string(), cid);
         self.counts.insert(topic.to_string(), 0);
@@ -378,17 +363,9 @@ impl<'a> Export<'a> {
             source,
         })?;
         let channel_id = self.channels.get(topic).copied().unwrap_or_default();
-        let t = log_us.max(0) as u64 * 1000;
-        let header = MessageHeader {
-            channel_id,
-            sequence: self.seq,
-            log_time: t,
-            publish_time: t,
-        };
         self.w
-            .write_to_known_channel(&header, &data)
+            .write(channel_id, log_us, &data)
             .map_err(|e| self.mcap_err(e))?;
-        self.seq += 1;
         *self.counts.entry(topic.to_string()).or_default() += 1;
         Ok(())
     }
@@ -769,22 +746,30 @@ fn write_file(
             },
         )?;
     }
-    let meta = Metadata {
-        name: "momad-export".into(),
-        metadata: BTreeMap::from([
-            ("frames".to_string(), samples.len().to_string()),
-            ("scenes".to_string(), scenes.join(",")),
-            ("skipped_non_finite".to_string(), skipped.to_string()),
-        ]),
-    };
-    x.w.write_metadata(&meta).map_err(|e| x.mcap_err(e))?;
-    x.w.finish().map_err(|e| x.mcap_err(e))?;
+    let meta = BTreeMap::from([
+        ("frames".to_string(), samples.len().to_string()),
+        ("scenes".to_string(), scenes.join(",")),
+        ("skipped_non_finite".to_string(), skipped.to_string()),
+    ]);
+    x.w.metadata("momad-export", meta)
+        .map_err(|e| x.mcap_err(e))?;
+    let messages = x.w.messages();
+    let Export {
+        w,
+        path: _,
+        channels: _,
+        counts,
+    } = x;
+    w.finish().map_err(|source| ExportError::Mcap {
+        path: path.to_path_buf(),
+        source,
+    })?;
     Ok(ExportSummary {
         path: path.to_path_buf(),
         frames: samples.len(),
         scenes: scenes.len(),
-        messages: x.seq as usize,
-        topics: x.counts,
+        messages,
+        topics: counts,
         skipped_non_finite: skipped,
         bytes: 0,
     })
