@@ -893,6 +893,461 @@ fn pedestrian_network(
     Ok((sidewalks, ped_nodes, ped_edges))
 }
 
+/// The roads of the graph and their lanes (`lanes_per_dir` per direction, offset from each
+/// road's travel reference).
+fn roads_and_lanes(
+    edges: &[GraphEdge],
+    plans: &[RoadPlan],
+    junction_arms: &[Vec<Arm>],
+    references: &[ArcPath],
+) -> Result<(Vec<Road>, Vec<Lane>), String> {
+    let mut roads = Vec::new();
+    let mut lanes: Vec<Lane> = Vec::new();
+    for (ri, e) in edges.iter().enumerate() {
+        let p = &plans[ri];
+        let arm_a = junction_arms[e.a]
+            .iter()
+            .position(|a| a.road == ri && a.road_start)
+            .unwrap_or(0);
+        let arm_b = junction_arms[e.b]
+            .iter()
+            .position(|a| a.road == ri && !a.road_start)
+            .unwrap_or(0);
+        let mut road = Road {
+            junctions: [e.a, e.b],
+            arms: [arm_a, arm_b],
+            reference: references[ri].clone(),
+            lanes_per_dir: p.lanes_per_dir,
+            shoulder: p.shoulder,
+            half_width: p.lanes_per_dir as f64 * LANE_WIDTH + p.shoulder,
+            speed_limit: p.speed_limit,
+            lanes: [Vec::new(), Vec::new()],
+            parking: p.parking,
+            crossings: Vec::new(),
+        };
+        for dir in 0..2 {
+            let travel = road.travel_reference(dir);
+            for k in 0..p.lanes_per_dir {
+                let center = travel
+                    .offset(-(k as f64 + 0.5) * LANE_WIDTH)
+                    .ok_or("lane offset failed")?;
+                road.lanes[dir].push(lanes.len());
+                lanes.push(Lane {
+                    kind: LaneKind::Road {
+                        road: ri,
+                        dir,
+                        index: k,
+                    },
+                    center,
+                    speed_limit: p.speed_limit,
+                    next: Vec::new(),
+                    prev: Vec::new(),
+                    stop: None,
+                    crossings: Vec::new(),
+                    conflicts: Vec::new(),
+                    siblings: Vec::new(),
+                });
+            }
+        }
+        roads.push(road);
+    }
+    Ok((roads, lanes))
+}
+
+/// The junctions, each with its control: none where fewer than three arms meet, else traffic
+/// signals (70 %: opposite arms share a phase; at a T the pair closest to opposite, the stem
+/// alone) or an all-way stop.
+fn junction_control(
+    junction_arms: &[Vec<Arm>],
+    centers: &[DVec2],
+    radii: &[f64],
+    rng: &mut ChaCha8Rng,
+) -> Vec<Junction> {
+    let mut junctions: Vec<Junction> = Vec::new();
+    for (v, arms) in junction_arms.iter().enumerate() {
+        let is_intersection = arms.len() >= 3;
+        let control = if !is_intersection {
+            Control::None
+        } else if rng.random_bool(0.7) {
+            let n = arms.len();
+            let phases = if n == 4 {
+                vec![vec![0, 2], vec![1, 3]]
+            } else {
+                // The pair closest to opposite goes together, the stem alone.
+                let mut best = (0, 1, f64::INFINITY);
+                for i in 0..n {
+                    for j in i + 1..n {
+                        let dev = (wrap_angle(arms[i].angle - arms[j].angle).abs()
+                            - std::f64::consts::PI)
+                            .abs();
+                        if dev < best.2 {
+                            best = (i, j, dev);
+                        }
+                    }
+                }
+                let stem: Vec<usize> = (0..n).filter(|&k| k != best.0 && k != best.1).collect();
+                vec![vec![best.0, best.1], stem]
+            };
+            let green = phases.iter().map(|_| rng.random_range(9.0..15.0)).collect();
+            let plan = SignalPlan {
+                phases,
+                green,
+                amber: 3.0,
+                all_red: 2.0,
+                offset: 0.0,
+            };
+            let cycle = plan.cycle();
+            Control::Signal(SignalPlan {
+                offset: rng.random_range(0.0..cycle),
+                ..plan
+            })
+        } else {
+            Control::AllWayStop
+        };
+        junctions.push(Junction {
+            center: centers[v],
+            radius: radii[v],
+            arms: arms.clone(),
+            polygon: Vec::new(),
+            kerbs: Vec::new(),
+            corner_walkways: Vec::new(),
+            is_intersection,
+            control,
+            connectors: Vec::new(),
+        });
+    }
+    junctions
+}
+
+/// Zebra crossings (80 % of intersection arms, and some mid-block ones on long roads) and stop
+/// lines, with each lane's stop point and crossing intervals; also returns the mid-block
+/// crossings as `(road, arc length)` for the pedestrian network.
+#[allow(clippy::type_complexity)]
+fn crossings_and_stop_lines(
+    junctions: &mut [Junction],
+    roads: &mut [Road],
+    lanes: &mut [Lane],
+    rng: &mut ChaCha8Rng,
+) -> (Vec<Crossing>, Vec<StopLine>, Vec<(usize, f64)>) {
+    let mut crossings: Vec<Crossing> = Vec::new();
+    let mut stop_lines: Vec<StopLine> = Vec::new();
+    let mut mid_crossings: Vec<(usize, f64)> = Vec::new();
+    let band_quad = |road: &Road, s0: f64, s1: f64, d0: f64, d1: f64| -> [DVec2; 4] {
+        let (a, b) = (road.reference.at(s0), road.reference.at(s1));
+        [
+            a.shifted(d0).pos(),
+            b.shifted(d0).pos(),
+            b.shifted(d1).pos(),
+            a.shifted(d1).pos(),
+        ]
+    };
+    // Indexed: each junction's arms are updated while the roads and lanes are read.
+    #[allow(clippy::needless_range_loop)]
+    for ji in 0..junctions.len() {
+        if !junctions[ji].is_intersection {
+            continue;
+        }
+        for ai in 0..junctions[ji].arms.len() {
+            let arm = junctions[ji].arms[ai].clone();
+            let road = &roads[arm.road];
+            let len = road.reference.length();
+            let has_crossing = rng.random_bool(0.8);
+            // Arc lengths measured from this arm's end into the road.
+            let along = |d: f64| if arm.road_start { d } else { len - d };
+            if has_crossing {
+                let (s0, s1) = (
+                    along(CROSSING_OFFSET),
+                    along(CROSSING_OFFSET + CROSSING_DEPTH),
+                );
+                let (lo, hi) = (s0.min(s1), s0.max(s1));
+                let id = crossings.len();
+                crossings.push(Crossing {
+                    polygon: band_quad(road, lo, hi, -road.half_width, road.half_width),
+                    road: arm.road,
+                    s_ref: [lo, hi],
+                    junction_arm: Some((ji, ai)),
+                    ped_edge: usize::MAX,
+                });
+                junctions[ji].arms[ai].crossing = Some(id);
+            }
+            let g = if has_crossing {
+                CROSSING_OFFSET + CROSSING_DEPTH + STOP_LINE_GAP
+            } else {
+                STOP_LINE_GAP
+            };
+            let (s0, s1) = (along(g), along(g + STOP_LINE_DEPTH));
+            let (lo, hi) = (s0.min(s1), s0.max(s1));
+            // Incoming lanes run towards this junction: along the reference if the road ends here.
+            let dir_in = if arm.road_start { 1 } else { 0 };
+            let width = road.lanes_per_dir as f64 * LANE_WIDTH;
+            let (d0, d1) = if dir_in == 0 {
+                (-width, 0.0)
+            } else {
+                (0.0, width)
+            };
+            let kind = match junctions[ji].control {
+                Control::Signal(_) => StopLineKind::TrafficLight,
+                _ => StopLineKind::StopSign,
+            };
+            let id = stop_lines.len();
+            stop_lines.push(StopLine {
+                polygon: band_quad(road, lo, hi, d0, d1),
+                road: arm.road,
+                dir: dir_in,
+                kind,
+                crossing: junctions[ji].arms[ai].crossing,
+                junction_arm: Some((ji, ai)),
+            });
+            junctions[ji].arms[ai].stop_line = Some(id);
+            let stop_ref = along(g + STOP_LINE_DEPTH);
+            for &l in &roads[arm.road].lanes[dir_in] {
+                let LaneKind::Road { index, .. } = lanes[l].kind else {
+                    continue;
+                };
+                let travel = roads[arm.road].travel_reference(dir_in);
+                let s = travel.offset_length(
+                    roads[arm.road].travel_s(dir_in, stop_ref),
+                    -(index as f64 + 0.5) * LANE_WIDTH,
+                );
+                lanes[l].stop = Some(StopPoint {
+                    s,
+                    junction: ji,
+                    arm: ai,
+                });
+            }
+        }
+    }
+    for (ri, road) in roads.iter().enumerate() {
+        let len = road.reference.length();
+        if len > 70.0 && rng.random_bool(0.3) {
+            let sc = len / 2.0 + rng.random_range(-5.0..5.0);
+            let (lo, hi) = (sc - CROSSING_DEPTH / 2.0, sc + CROSSING_DEPTH / 2.0);
+            let id = crossings.len();
+            crossings.push(Crossing {
+                polygon: band_quad(road, lo, hi, -road.half_width, road.half_width),
+                road: ri,
+                s_ref: [lo, hi],
+                junction_arm: None,
+                ped_edge: usize::MAX,
+            });
+            mid_crossings.push((ri, sc));
+            let width = road.lanes_per_dir as f64 * LANE_WIDTH;
+            stop_lines.push(StopLine {
+                polygon: band_quad(road, lo - 2.0 - STOP_LINE_DEPTH, lo - 2.0, -width, 0.0),
+                road: ri,
+                dir: 0,
+                kind: StopLineKind::PedCrossing,
+                crossing: Some(id),
+                junction_arm: None,
+            });
+            stop_lines.push(StopLine {
+                polygon: band_quad(road, hi + 2.0, hi + 2.0 + STOP_LINE_DEPTH, 0.0, width),
+                road: ri,
+                dir: 1,
+                kind: StopLineKind::PedCrossing,
+                crossing: Some(id),
+                junction_arm: None,
+            });
+        }
+    }
+    for (ci, c) in crossings.iter().enumerate() {
+        roads[c.road].crossings.push(ci);
+    }
+    for (ci, c) in crossings.iter().enumerate() {
+        let road = &roads[c.road];
+        for dir in 0..2 {
+            for &l in &road.lanes[dir] {
+                let LaneKind::Road { index, .. } = lanes[l].kind else {
+                    continue;
+                };
+                let travel = road.travel_reference(dir);
+                let d = -(index as f64 + 0.5) * LANE_WIDTH;
+                let a = travel.offset_length(road.travel_s(dir, c.s_ref[0]), d);
+                let b = travel.offset_length(road.travel_s(dir, c.s_ref[1]), d);
+                lanes[l].crossings.push(LaneCrossing {
+                    crossing: ci,
+                    s0: a.min(b),
+                    s1: a.max(b),
+                });
+            }
+        }
+    }
+    for l in lanes.iter_mut() {
+        l.crossings.sort_by(|a, b| a.s0.total_cmp(&b.s0));
+    }
+    (crossings, stop_lines, mid_crossings)
+}
+
+/// The connector lanes through every junction (biarcs from incoming to outgoing lanes, too
+/// sharp ones dropped) with their siblings and conflicts.
+///
+/// # Errors
+/// A lane left without a successor or predecessor.
+fn connect_junctions(
+    junctions: &mut [Junction],
+    roads: &[Road],
+    lanes: &mut Vec<Lane>,
+) -> Result<(), String> {
+    // Indexed: each junction is updated while the lanes and roads are read.
+    #[allow(clippy::needless_range_loop)]
+    for ji in 0..junctions.len() {
+        let arms = junctions[ji].arms.clone();
+        let incoming = |a: &Arm| roads[a.road].lanes[if a.road_start { 1 } else { 0 }].clone();
+        let outgoing = |a: &Arm| roads[a.road].lanes[if a.road_start { 0 } else { 1 }].clone();
+        let mut moves: Vec<(usize, usize, Turn)> = Vec::new();
+        for (ai, a) in arms.iter().enumerate() {
+            let ins = incoming(a);
+            let in_heading = (-a.dir).y.patan2(-a.dir.x);
+            for (oi, o) in arms.iter().enumerate() {
+                if oi == ai {
+                    continue;
+                }
+                let outs = outgoing(o);
+                let turn = if junctions[ji].is_intersection {
+                    turn_of(in_heading, o.dir)
+                } else {
+                    Turn::Straight
+                };
+                let (n_in, n_out) = (ins.len(), outs.len());
+                match turn {
+                    Turn::Left => moves.push((ins[0], outs[0], turn)),
+                    Turn::Right => moves.push((ins[n_in - 1], outs[n_out - 1], turn)),
+                    Turn::Straight => {
+                        for k in 0..n_in {
+                            moves.push((ins[k], outs[k.min(n_out - 1)], turn));
+                        }
+                        for &o in outs.iter().skip(n_in) {
+                            moves.push((ins[n_in - 1], o, turn));
+                        }
+                    }
+                }
+            }
+        }
+        // A straight-through lane that has an unusable movement falls back to every movement.
+        let mut made = Vec::new();
+        for (from, to, turn) in moves {
+            let p = ArcPath::biarc(lanes[from].center.end(), lanes[to].center.start());
+            let Some(p) = p.filter(|p| p.max_curvature() < 1.0 / 3.5) else {
+                continue;
+            };
+            let id = lanes.len();
+            lanes.push(Lane {
+                kind: LaneKind::Connector {
+                    junction: ji,
+                    from,
+                    to,
+                    turn,
+                },
+                center: p,
+                speed_limit: lanes[from].speed_limit.min(lanes[to].speed_limit),
+                next: vec![to],
+                prev: vec![from],
+                stop: None,
+                crossings: Vec::new(),
+                conflicts: Vec::new(),
+                siblings: Vec::new(),
+            });
+            lanes[from].next.push(id);
+            lanes[to].prev.push(id);
+            made.push(id);
+        }
+        for &a in &made {
+            for &b in &made {
+                if a == b {
+                    continue;
+                }
+                let (
+                    LaneKind::Connector {
+                        from: fa, to: ta, ..
+                    },
+                    LaneKind::Connector {
+                        from: fb, to: tb, ..
+                    },
+                ) = (lanes[a].kind, lanes[b].kind)
+                else {
+                    continue;
+                };
+                if fa == fb {
+                    lanes[a].siblings.push(b);
+                } else if ta == tb
+                    || lanes[a].center.min_distance(&lanes[b].center, 0.5) < CONFLICT_DISTANCE
+                {
+                    lanes[a].conflicts.push(b);
+                }
+            }
+        }
+        junctions[ji].connectors = made;
+    }
+    if let Some((i, _)) = lanes
+        .iter()
+        .enumerate()
+        .find(|(_, l)| l.next.is_empty() || l.prev.is_empty())
+    {
+        return Err(format!("lane {i} is a dead end"));
+    }
+    Ok(())
+}
+
+/// Each junction's polygon, kerb curves and corner walkways.
+fn shape_junctions(junctions: &mut [Junction], roads: &[Road]) {
+    for j in junctions.iter_mut() {
+        let n = j.arms.len();
+        // The boundary runs along each kerb curve; the arm ends close it between curves. Arm-end
+        // points come from the road reference exactly as the road bands compute them, so the
+        // polygons share those vertices bit for bit.
+        let edge_point = |a: &Arm, left: f64| {
+            let r = &roads[a.road].reference;
+            if a.road_start {
+                r.start().shifted(left).pos()
+            } else {
+                r.end().shifted(-left).pos()
+            }
+        };
+        let mut poly = Vec::new();
+        let mut kerbs = Vec::new();
+        let mut walks = Vec::new();
+        for i in 0..n {
+            let (a, b) = (&j.arms[i], &j.arms[(i + 1) % n]);
+            let (u, v) = (a.dir, b.dir);
+            let (hw, hw2) = (roads[a.road].half_width, roads[b.road].half_width);
+            let kerb = corner_curve(edge_point(a, hw), u, edge_point(b, -hw2), v);
+            let outer = corner_curve(
+                edge_point(a, hw + SIDEWALK_WIDTH),
+                u,
+                edge_point(b, -(hw2 + SIDEWALK_WIDTH)),
+                v,
+            );
+            poly.extend(kerb.iter().copied());
+            let mut w = kerb.clone();
+            w.extend(outer.iter().rev().copied());
+            walks.push(w);
+            kerbs.push(kerb);
+        }
+        j.polygon = poly;
+        j.kerbs = kerbs;
+        j.corner_walkways = walks;
+    }
+}
+
+/// The far corner of everything walkable (the ground raster adds a margin).
+fn walkable_extent(sidewalks: &[((usize, i8), Vec<DVec2>)], junctions: &[Junction]) -> DVec2 {
+    let mut max = DVec2::ZERO;
+    let mut grow = |pts: &[DVec2]| {
+        for p in pts {
+            max = max.max(*p);
+        }
+    };
+    for (_, w) in sidewalks {
+        grow(w);
+    }
+    for j in junctions {
+        for w in &j.corner_walkways {
+            grow(w);
+        }
+    }
+    max
+}
+
 impl Town {
     /// Builds the town of `location` for the dataset `seed`. Retries a few layouts when one fails a
     /// geometric check.
@@ -922,417 +1377,27 @@ impl Town {
         let (junction_arms, radii, references) = fit_junctions(&centers, &mut edges, &plans)?;
 
         // --- roads and their lanes ---
-        let mut roads = Vec::new();
-        let mut lanes: Vec<Lane> = Vec::new();
-        for (ri, e) in edges.iter().enumerate() {
-            let p = &plans[ri];
-            let arm_a = junction_arms[e.a]
-                .iter()
-                .position(|a| a.road == ri && a.road_start)
-                .unwrap_or(0);
-            let arm_b = junction_arms[e.b]
-                .iter()
-                .position(|a| a.road == ri && !a.road_start)
-                .unwrap_or(0);
-            let mut road = Road {
-                junctions: [e.a, e.b],
-                arms: [arm_a, arm_b],
-                reference: references[ri].clone(),
-                lanes_per_dir: p.lanes_per_dir,
-                shoulder: p.shoulder,
-                half_width: p.lanes_per_dir as f64 * LANE_WIDTH + p.shoulder,
-                speed_limit: p.speed_limit,
-                lanes: [Vec::new(), Vec::new()],
-                parking: p.parking,
-                crossings: Vec::new(),
-            };
-            for dir in 0..2 {
-                let travel = road.travel_reference(dir);
-                for k in 0..p.lanes_per_dir {
-                    let center = travel
-                        .offset(-(k as f64 + 0.5) * LANE_WIDTH)
-                        .ok_or("lane offset failed")?;
-                    road.lanes[dir].push(lanes.len());
-                    lanes.push(Lane {
-                        kind: LaneKind::Road {
-                            road: ri,
-                            dir,
-                            index: k,
-                        },
-                        center,
-                        speed_limit: p.speed_limit,
-                        next: Vec::new(),
-                        prev: Vec::new(),
-                        stop: None,
-                        crossings: Vec::new(),
-                        conflicts: Vec::new(),
-                        siblings: Vec::new(),
-                    });
-                }
-            }
-            roads.push(road);
-        }
+        let (mut roads, mut lanes) = roads_and_lanes(&edges, &plans, &junction_arms, &references)?;
 
         // --- junction control ---
-        let mut junctions: Vec<Junction> = Vec::new();
-        for (v, arms) in junction_arms.iter().enumerate() {
-            let is_intersection = arms.len() >= 3;
-            let control = if !is_intersection {
-                Control::None
-            } else if rng.random_bool(0.7) {
-                let n = arms.len();
-                let phases = if n == 4 {
-                    vec![vec![0, 2], vec![1, 3]]
-                } else {
-                    // The pair closest to opposite goes together, the stem alone.
-                    let mut best = (0, 1, f64::INFINITY);
-                    for i in 0..n {
-                        for j in i + 1..n {
-                            let dev = (wrap_angle(arms[i].angle - arms[j].angle).abs()
-                                - std::f64::consts::PI)
-                                .abs();
-                            if dev < best.2 {
-                                best = (i, j, dev);
-                            }
-                        }
-                    }
-                    let stem: Vec<usize> = (0..n).filter(|&k| k != best.0 && k != best.1).collect();
-                    vec![vec![best.0, best.1], stem]
-                };
-                let green = phases.iter().map(|_| rng.random_range(9.0..15.0)).collect();
-                let plan = SignalPlan {
-                    phases,
-                    green,
-                    amber: 3.0,
-                    all_red: 2.0,
-                    offset: 0.0,
-                };
-                let cycle = plan.cycle();
-                Control::Signal(SignalPlan {
-                    offset: rng.random_range(0.0..cycle),
-                    ..plan
-                })
-            } else {
-                Control::AllWayStop
-            };
-            junctions.push(Junction {
-                center: centers[v],
-                radius: radii[v],
-                arms: arms.clone(),
-                polygon: Vec::new(),
-                kerbs: Vec::new(),
-                corner_walkways: Vec::new(),
-                is_intersection,
-                control,
-                connectors: Vec::new(),
-            });
-        }
+        let mut junctions = junction_control(&junction_arms, &centers, &radii, rng);
 
         // --- crossings and stop lines ---
-        let mut crossings: Vec<Crossing> = Vec::new();
-        let mut stop_lines: Vec<StopLine> = Vec::new();
-        let mut mid_crossings: Vec<(usize, f64)> = Vec::new();
-        let band_quad = |road: &Road, s0: f64, s1: f64, d0: f64, d1: f64| -> [DVec2; 4] {
-            let (a, b) = (road.reference.at(s0), road.reference.at(s1));
-            [
-                a.shifted(d0).pos(),
-                b.shifted(d0).pos(),
-                b.shifted(d1).pos(),
-                a.shifted(d1).pos(),
-            ]
-        };
-        // Indexed: each junction's arms are updated while the roads and lanes are read.
-        #[allow(clippy::needless_range_loop)]
-        for ji in 0..junctions.len() {
-            if !junctions[ji].is_intersection {
-                continue;
-            }
-            for ai in 0..junctions[ji].arms.len() {
-                let arm = junctions[ji].arms[ai].clone();
-                let road = &roads[arm.road];
-                let len = road.reference.length();
-                let has_crossing = rng.random_bool(0.8);
-                // Arc lengths measured from this arm's end into the road.
-                let along = |d: f64| if arm.road_start { d } else { len - d };
-                if has_crossing {
-                    let (s0, s1) = (
-                        along(CROSSING_OFFSET),
-                        along(CROSSING_OFFSET + CROSSING_DEPTH),
-                    );
-                    let (lo, hi) = (s0.min(s1), s0.max(s1));
-                    let id = crossings.len();
-                    crossings.push(Crossing {
-                        polygon: band_quad(road, lo, hi, -road.half_width, road.half_width),
-                        road: arm.road,
-                        s_ref: [lo, hi],
-                        junction_arm: Some((ji, ai)),
-                        ped_edge: usize::MAX,
-                    });
-                    junctions[ji].arms[ai].crossing = Some(id);
-                }
-                let g = if has_crossing {
-                    CROSSING_OFFSET + CROSSING_DEPTH + STOP_LINE_GAP
-                } else {
-                    STOP_LINE_GAP
-                };
-                let (s0, s1) = (along(g), along(g + STOP_LINE_DEPTH));
-                let (lo, hi) = (s0.min(s1), s0.max(s1));
-                // Incoming lanes run towards this junction: along the reference if the road ends here.
-                let dir_in = if arm.road_start { 1 } else { 0 };
-                let width = road.lanes_per_dir as f64 * LANE_WIDTH;
-                let (d0, d1) = if dir_in == 0 {
-                    (-width, 0.0)
-                } else {
-                    (0.0, width)
-                };
-                let kind = match junctions[ji].control {
-                    Control::Signal(_) => StopLineKind::TrafficLight,
-                    _ => StopLineKind::StopSign,
-                };
-                let id = stop_lines.len();
-                stop_lines.push(StopLine {
-                    polygon: band_quad(road, lo, hi, d0, d1),
-                    road: arm.road,
-                    dir: dir_in,
-                    kind,
-                    crossing: junctions[ji].arms[ai].crossing,
-                    junction_arm: Some((ji, ai)),
-                });
-                junctions[ji].arms[ai].stop_line = Some(id);
-                let stop_ref = along(g + STOP_LINE_DEPTH);
-                for &l in &roads[arm.road].lanes[dir_in] {
-                    let LaneKind::Road { index, .. } = lanes[l].kind else {
-                        continue;
-                    };
-                    let travel = roads[arm.road].travel_reference(dir_in);
-                    let s = travel.offset_length(
-                        roads[arm.road].travel_s(dir_in, stop_ref),
-                        -(index as f64 + 0.5) * LANE_WIDTH,
-                    );
-                    lanes[l].stop = Some(StopPoint {
-                        s,
-                        junction: ji,
-                        arm: ai,
-                    });
-                }
-            }
-        }
-        for (ri, road) in roads.iter().enumerate() {
-            let len = road.reference.length();
-            if len > 70.0 && rng.random_bool(0.3) {
-                let sc = len / 2.0 + rng.random_range(-5.0..5.0);
-                let (lo, hi) = (sc - CROSSING_DEPTH / 2.0, sc + CROSSING_DEPTH / 2.0);
-                let id = crossings.len();
-                crossings.push(Crossing {
-                    polygon: band_quad(road, lo, hi, -road.half_width, road.half_width),
-                    road: ri,
-                    s_ref: [lo, hi],
-                    junction_arm: None,
-                    ped_edge: usize::MAX,
-                });
-                mid_crossings.push((ri, sc));
-                let width = road.lanes_per_dir as f64 * LANE_WIDTH;
-                stop_lines.push(StopLine {
-                    polygon: band_quad(road, lo - 2.0 - STOP_LINE_DEPTH, lo - 2.0, -width, 0.0),
-                    road: ri,
-                    dir: 0,
-                    kind: StopLineKind::PedCrossing,
-                    crossing: Some(id),
-                    junction_arm: None,
-                });
-                stop_lines.push(StopLine {
-                    polygon: band_quad(road, hi + 2.0, hi + 2.0 + STOP_LINE_DEPTH, 0.0, width),
-                    road: ri,
-                    dir: 1,
-                    kind: StopLineKind::PedCrossing,
-                    crossing: Some(id),
-                    junction_arm: None,
-                });
-            }
-        }
-        for (ci, c) in crossings.iter().enumerate() {
-            roads[c.road].crossings.push(ci);
-        }
-        for (ci, c) in crossings.iter().enumerate() {
-            let road = &roads[c.road];
-            for dir in 0..2 {
-                for &l in &road.lanes[dir] {
-                    let LaneKind::Road { index, .. } = lanes[l].kind else {
-                        continue;
-                    };
-                    let travel = road.travel_reference(dir);
-                    let d = -(index as f64 + 0.5) * LANE_WIDTH;
-                    let a = travel.offset_length(road.travel_s(dir, c.s_ref[0]), d);
-                    let b = travel.offset_length(road.travel_s(dir, c.s_ref[1]), d);
-                    lanes[l].crossings.push(LaneCrossing {
-                        crossing: ci,
-                        s0: a.min(b),
-                        s1: a.max(b),
-                    });
-                }
-            }
-        }
-        for l in lanes.iter_mut() {
-            l.crossings.sort_by(|a, b| a.s0.total_cmp(&b.s0));
-        }
+        let (mut crossings, stop_lines, mid_crossings) =
+            crossings_and_stop_lines(&mut junctions, &mut roads, &mut lanes, rng);
 
         // --- connectors ---
-        // Indexed: each junction is updated while the lanes and roads are read.
-        #[allow(clippy::needless_range_loop)]
-        for ji in 0..junctions.len() {
-            let arms = junctions[ji].arms.clone();
-            let incoming = |a: &Arm| roads[a.road].lanes[if a.road_start { 1 } else { 0 }].clone();
-            let outgoing = |a: &Arm| roads[a.road].lanes[if a.road_start { 0 } else { 1 }].clone();
-            let mut moves: Vec<(usize, usize, Turn)> = Vec::new();
-            for (ai, a) in arms.iter().enumerate() {
-                let ins = incoming(a);
-                let in_heading = (-a.dir).y.patan2(-a.dir.x);
-                for (oi, o) in arms.iter().enumerate() {
-                    if oi == ai {
-                        continue;
-                    }
-                    let outs = outgoing(o);
-                    let turn = if junctions[ji].is_intersection {
-                        turn_of(in_heading, o.dir)
-                    } else {
-                        Turn::Straight
-                    };
-                    let (n_in, n_out) = (ins.len(), outs.len());
-                    match turn {
-                        Turn::Left => moves.push((ins[0], outs[0], turn)),
-                        Turn::Right => moves.push((ins[n_in - 1], outs[n_out - 1], turn)),
-                        Turn::Straight => {
-                            for k in 0..n_in {
-                                moves.push((ins[k], outs[k.min(n_out - 1)], turn));
-                            }
-                            for &o in outs.iter().skip(n_in) {
-                                moves.push((ins[n_in - 1], o, turn));
-                            }
-                        }
-                    }
-                }
-            }
-            // A straight-through lane that has an unusable movement falls back to every movement.
-            let mut made = Vec::new();
-            for (from, to, turn) in moves {
-                let p = ArcPath::biarc(lanes[from].center.end(), lanes[to].center.start());
-                let Some(p) = p.filter(|p| p.max_curvature() < 1.0 / 3.5) else {
-                    continue;
-                };
-                let id = lanes.len();
-                lanes.push(Lane {
-                    kind: LaneKind::Connector {
-                        junction: ji,
-                        from,
-                        to,
-                        turn,
-                    },
-                    center: p,
-                    speed_limit: lanes[from].speed_limit.min(lanes[to].speed_limit),
-                    next: vec![to],
-                    prev: vec![from],
-                    stop: None,
-                    crossings: Vec::new(),
-                    conflicts: Vec::new(),
-                    siblings: Vec::new(),
-                });
-                lanes[from].next.push(id);
-                lanes[to].prev.push(id);
-                made.push(id);
-            }
-            for &a in &made {
-                for &b in &made {
-                    if a == b {
-                        continue;
-                    }
-                    let (
-                        LaneKind::Connector {
-                            from: fa, to: ta, ..
-                        },
-                        LaneKind::Connector {
-                            from: fb, to: tb, ..
-                        },
-                    ) = (lanes[a].kind, lanes[b].kind)
-                    else {
-                        continue;
-                    };
-                    if fa == fb {
-                        lanes[a].siblings.push(b);
-                    } else if ta == tb
-                        || lanes[a].center.min_distance(&lanes[b].center, 0.5) < CONFLICT_DISTANCE
-                    {
-                        lanes[a].conflicts.push(b);
-                    }
-                }
-            }
-            junctions[ji].connectors = made;
-        }
-        if let Some((i, _)) = lanes
-            .iter()
-            .enumerate()
-            .find(|(_, l)| l.next.is_empty() || l.prev.is_empty())
-        {
-            return Err(format!("lane {i} is a dead end"));
-        }
+        connect_junctions(&mut junctions, &roads, &mut lanes)?;
 
         // --- junction polygons, kerbs, corner walkways ---
-        for j in junctions.iter_mut() {
-            let n = j.arms.len();
-            // The boundary runs along each kerb curve; the arm ends close it between curves. Arm-end
-            // points come from the road reference exactly as the road bands compute them, so the
-            // polygons share those vertices bit for bit.
-            let edge_point = |a: &Arm, left: f64| {
-                let r = &roads[a.road].reference;
-                if a.road_start {
-                    r.start().shifted(left).pos()
-                } else {
-                    r.end().shifted(-left).pos()
-                }
-            };
-            let mut poly = Vec::new();
-            let mut kerbs = Vec::new();
-            let mut walks = Vec::new();
-            for i in 0..n {
-                let (a, b) = (&j.arms[i], &j.arms[(i + 1) % n]);
-                let (u, v) = (a.dir, b.dir);
-                let (hw, hw2) = (roads[a.road].half_width, roads[b.road].half_width);
-                let kerb = corner_curve(edge_point(a, hw), u, edge_point(b, -hw2), v);
-                let outer = corner_curve(
-                    edge_point(a, hw + SIDEWALK_WIDTH),
-                    u,
-                    edge_point(b, -(hw2 + SIDEWALK_WIDTH)),
-                    v,
-                );
-                poly.extend(kerb.iter().copied());
-                let mut w = kerb.clone();
-                w.extend(outer.iter().rev().copied());
-                walks.push(w);
-                kerbs.push(kerb);
-            }
-            j.polygon = poly;
-            j.kerbs = kerbs;
-            j.corner_walkways = walks;
-        }
+        shape_junctions(&mut junctions, &roads);
 
         // --- sidewalks and the pedestrian network ---
         let (sidewalks, ped_nodes, ped_edges) =
             pedestrian_network(&junctions, &roads, &mid_crossings, &mut crossings)?;
 
         // --- ground raster ---
-        let mut max = DVec2::ZERO;
-        let mut grow = |pts: &[DVec2]| {
-            for p in pts {
-                max = max.max(*p);
-            }
-        };
-        for (_, w) in &sidewalks {
-            grow(w);
-        }
-        for j in &junctions {
-            for w in &j.corner_walkways {
-                grow(w);
-            }
-        }
+        let max = walkable_extent(&sidewalks, &junctions);
         let extent = max + DVec2::splat(40.0);
         let yellow_centre = location.starts_with("boston");
         let mut town = Town {
