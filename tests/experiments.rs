@@ -134,6 +134,7 @@ fn planning_l2(results: &serde_json::Value, split: &str) -> Vec<f64> {
 }
 
 #[test]
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn pipeline_eval_sweep_and_reports() {
     let _g = heavy();
     let root_dir = tmp_dir("pipeline");

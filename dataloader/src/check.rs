@@ -571,6 +571,7 @@ impl Checker<'_> {
     }
 
     /// Every foreign key names an existing record.
+    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     fn check_foreign_keys(&mut self, t: &Loaded, ix: &Indexes<'_>) {
         use TableName as N;
         let Indexes {

@@ -102,6 +102,7 @@ pub fn pack(
     Ok(summary)
 }
 
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn write_scene(source: &dyn FrameSource, idx: &[usize], path: &Path) -> Result<usize, SourceError> {
     let err = |e: mcap::McapError| shard_err(path, e);
     let file = File::create(path).map_err(|e| SourceError::Io {

@@ -261,6 +261,7 @@ pub struct AggregationReport {
 /// projection back) of the given head at the config's sizes, with random features, the
 /// synthetic rig and the default anchors, on an autodiff version of `device`. With `dense` the
 /// dense reference is measured too (it materialises `A·P·N·L·D` values several times).
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn bench_aggregation(
     config: &ModelConfig,
     head: AggregationHead,
@@ -412,6 +413,7 @@ fn median(v: &mut [f64]) -> f64 {
 ///
 /// # Errors
 /// [`BenchError`] for an unknown stage, an invalid config, or an input the model rejects.
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport, BenchError> {
     let planner = match config.stage {
         1 => None,

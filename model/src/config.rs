@@ -401,6 +401,7 @@ impl ModelConfig {
     /// # Errors
     ///
     /// [`ConfigError`] naming the full key (`model.det.num_anchors`) and the bad value.
+    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     pub fn validate(&self) -> Result<(), ConfigError> {
         let err = |key: &str, msg: String| Err(ConfigError::new(format!("model.{key}"), msg));
         let positive = [

@@ -472,6 +472,7 @@ mod tests {
     /// The released code re-creates its MPI at every forward, so it never trains. Here every MPI
     /// parameter gets a gradient from the refined planning loss and moves with the optimizer.
     #[test]
+    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     fn mpi_parameters_receive_gradients_and_change() {
         let _rng = crate::rng_lock();
         let (m, p) = small();

@@ -162,6 +162,7 @@ impl FramePrediction {
 }
 
 /// Decodes a forward pass (any device; values are read back to the host).
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn decode_frames(output: &MomadOutput, opts: &PredictOptions) -> Vec<FramePrediction> {
     let det = &output.perception.det;
     let map = &output.perception.map;

@@ -479,6 +479,7 @@ fn probe_devices(train: &momad_worker::config::TrainConfig) -> Result<(), TrainE
     Ok(())
 }
 
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 async fn run_attempt(
     resolved: &ResolvedConfig,
     opts: &TrainOptions,

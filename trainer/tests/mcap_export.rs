@@ -37,6 +37,7 @@ const MOTION_MODES: usize = 6;
 /// Predictions that look like a decent model's: jittered GT boxes with forecasts fanned around
 /// the GT futures, the GT map with scores, and 3 commands × 6 plan modes around the GT ego future
 /// (scored by closeness to it, the best of the sample's command selected).
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn fabricate(samples: &[Sample], rng: &mut ChaCha8Rng) -> Vec<FramePrediction> {
     samples
         .iter()
@@ -142,6 +143,7 @@ fn fabricate(samples: &[Sample], rng: &mut ChaCha8Rng) -> Vec<FramePrediction> {
 }
 
 #[test]
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn export_validates_against_the_foxglove_schemas_and_is_deterministic() {
     let tmp = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
     let tree = tmp.path().join("tree");

@@ -277,6 +277,7 @@ impl Database {
     }
 
     /// Builds the database from tables already read.
+    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     pub fn from_tables(root: &Path, version: &str, t: Tables) -> Result<Self, DatabaseError> {
         let attribute = Table::new(t.attribute)?;
         let calibrated_sensor = Table::new(t.calibrated_sensor)?;

@@ -505,6 +505,7 @@ impl<'a> Writer<'a> {
         Ok(())
     }
 
+    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     fn scene(&mut self, s: &SceneSpec, log: &str) -> std::io::Result<()> {
         let n = s.n_samples;
         let sample_tok = |k: usize| format!("{}-sample-{k}", s.name);

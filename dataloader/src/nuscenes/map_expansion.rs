@@ -264,6 +264,7 @@ impl MapExpansion {
     }
 
     /// Reads a map expansion file.
+    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     pub fn read(path: &Path, location: &str) -> Result<Self, MapExpansionError> {
         let file = File::open(path).map_err(|source| MapExpansionError::Io {
             path: path.to_path_buf(),

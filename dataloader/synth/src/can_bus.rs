@@ -28,6 +28,7 @@ fn r6a<const N: usize>(v: [f64; N]) -> [f64; N] {
 /// The message files of one scene: `(file name, JSON bytes)`.
 ///
 /// `t0_us` is the time of the first keyframe, `t_start`/`t_end` the covered scene-time interval (s).
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn scene_files(
     scene: &str,
     sim: &SimOutput,

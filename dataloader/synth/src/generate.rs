@@ -614,6 +614,7 @@ fn scenery(town: &Town) -> Vec<(Solid, Target)> {
 
 /// Runs every sensor job of a scene in parallel, writing each lidar sweep and camera JPEG, and
 /// returns what each saw of the annotated agents.
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn capture(
     ctx: &SceneContext<'_>,
     plan: &Plan,

@@ -72,6 +72,7 @@ fn ground_intensity(m: Material) -> f32 {
 
 /// Casts one sweep from a sensor at `origin` (global) whose x axis has heading `yaw` (z up).
 /// `annotations` is the number of annotated targets (the length of [`Scan::counts`]).
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn scan(
     origin: DVec3,
     yaw: f64,

@@ -149,6 +149,7 @@ fn arcline(path: &ArcPath) -> Value {
 }
 
 /// The map expansion JSON of `town`.
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn expansion_json(town: &Town) -> Value {
     let mut layers = Map::new();
     for l in POLYGON_LAYERS.iter().chain(LINE_LAYERS.iter()) {

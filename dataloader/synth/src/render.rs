@@ -272,6 +272,7 @@ fn fog(c: [f32; 3], light: &Lighting, dist: f64) -> [f32; 3] {
 }
 
 /// Renders one image.
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn render(
     view: &View,
     ground: &GroundTexture<'_>,
@@ -535,6 +536,7 @@ fn scale(c: [f32; 3], f: f32) -> [f32; 3] {
 
 /// The colour of a box surface point, or `None` where the thing's silhouette leaves the box
 /// empty. `q` is in the box frame, `half` the half extents.
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]> {
     let (l, w, h) = (half.x * 2.0, half.y * 2.0, half.z * 2.0);
     let fx = q.x / l; // −0.5 … 0.5, front positive

@@ -445,6 +445,7 @@ fn shuffle<T>(v: &mut [T], rng: &mut ChaCha8Rng) {
 /// The road graph: junction centres on a jittered grid, its edges with some removed (T
 /// junctions) while the graph stays connected, C- or S-shaped bends on long edges, and each road's
 /// plan (lanes, shoulder, speed limit, parking).
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn road_graph(rng: &mut ChaCha8Rng) -> (Vec<DVec2>, Vec<GraphEdge>, Vec<RoadPlan>) {
     let nx: usize = rng.random_range(4..=5);
     let ny: usize = rng.random_range(3..=4);
@@ -566,6 +567,7 @@ fn road_graph(rng: &mut ChaCha8Rng) -> (Vec<DVec2>, Vec<GraphEdge>, Vec<RoadPlan
 /// # Errors
 /// A message naming the junction or road when no fit is found.
 #[allow(clippy::type_complexity)]
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn fit_junctions(
     centers: &[DVec2],
     edges: &mut [GraphEdge],
@@ -696,6 +698,7 @@ fn fit_junctions(
 /// # Errors
 /// A message when an offset fails or a crossing has no nodes.
 #[allow(clippy::type_complexity)]
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn pedestrian_network(
     junctions: &[Junction],
     roads: &[Road],
@@ -1023,6 +1026,7 @@ fn junction_control(
 /// lines, with each lane's stop point and crossing intervals; also returns the mid-block
 /// crossings as `(road, arc length)` for the pedestrian network.
 #[allow(clippy::type_complexity)]
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn crossings_and_stop_lines(
     junctions: &mut [Junction],
     roads: &mut [Road],

@@ -298,6 +298,7 @@ struct Sim<'a> {
 }
 
 /// Runs a scene. Agents whose id is in `excluded` are left out entirely.
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn simulate(town: &Town, setup: &SceneSetup, excluded: &BTreeSet<usize>) -> SimOutput {
     let ego_spec = AgentSpec {
         id: usize::MAX,
@@ -696,6 +697,7 @@ impl Sim<'_> {
         }
     }
 
+    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     fn may_enter(&self, i: usize, k: usize, dist: f64) -> bool {
         let town = self.town;
         let me = &self.veh[i];

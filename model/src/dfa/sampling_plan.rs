@@ -321,6 +321,7 @@ mod tests {
     /// Central finite differences of `Σ out ⊙ R` for a fixed random `R`, compared with autodiff,
     /// with respect to features, sampling locations and weights.
     #[test]
+    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     fn gradients_match_finite_differences() {
         let _rng = crate::rng_lock();
         let device = Device::flex().autodiff();

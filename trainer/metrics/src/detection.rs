@@ -570,6 +570,7 @@ struct FilteredSample<'a> {
 /// A duplicated sample token, more than `max_boxes_per_sample` predictions in a sample, a
 /// non-finite translation/size/rotation or NaN score, a non-positive size, or an unknown attribute
 /// name (all of which the devkit asserts on).
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn evaluate_detection(
     samples: &[DetectionSample],
     cfg: &DetectionConfig,

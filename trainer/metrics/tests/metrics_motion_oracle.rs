@@ -216,6 +216,7 @@ fn best_mode_case() -> Vec<MotionSample> {
     )]
 }
 
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn cases() -> Vec<Case> {
     let mut rng = ChaCha8Rng::seed_from_u64(31);
     let random = (0..120)
@@ -386,6 +387,7 @@ fn class_of<'a>(out: &'a Value, case: &str, class: &str) -> &'a Value {
 }
 
 #[test]
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn motion_metrics_match_the_reference_definition() {
     let cases = cases();
     let input = json!({

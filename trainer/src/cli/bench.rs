@@ -118,6 +118,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Runs a benchmark.
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
     match cmd {
         BenchCommand::Loader {

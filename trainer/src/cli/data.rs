@@ -180,6 +180,7 @@ pub(crate) fn synth(
 }
 
 /// Runs a dataset subcommand.
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn run(cmd: DataCommand) -> Result<(), CliError> {
     match cmd {
         DataCommand::Synth {

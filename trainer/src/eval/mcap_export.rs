@@ -452,6 +452,7 @@ pub fn export_mcap_with(
     Ok(summary)
 }
 
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn write_file(
     path: &Path,
     samples: &[Sample],

@@ -69,6 +69,7 @@ pub fn shard_scenes(scenes: &[(String, usize)], n: usize) -> Vec<Vec<String>> {
 ///
 /// # Errors
 /// Missing checkpoints or data, worker failures, metric errors — each naming what failed.
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn evaluate(
     run_dir: &Path,
     resolved: &ResolvedConfig,
@@ -239,6 +240,7 @@ fn intervals(scenes: &[ScenePlanningSums]) -> Option<PlanningIntervals> {
     bootstrap_intervals(scenes, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED)
 }
 
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn split_metrics(
     split: &str,
     samples: &[Sample],

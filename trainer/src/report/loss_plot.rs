@@ -64,6 +64,7 @@ pub fn write_loss_png(
 
 /// Renders the PNG bytes (see [`write_loss_png`]); `path` only names the chart in errors and in
 /// the returned [`LossPlot`].
+#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn render_loss_png(
     curve: &LossCurve,
     path: &Path,

@@ -167,6 +167,7 @@ impl SweepSpec {
     /// [`SweepError::Syntax`] for bad TOML, unknown top-level keys or a missing `base`/`[grid]`;
     /// [`SweepError::Key`] for an empty key or axis, a non-array axis, a repeated value, a key
     /// both in `[set]` and `[grid]`; [`SweepError::DuplicateId`] when two points get the same id.
+    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     pub fn parse(path: &Path, text: &str) -> Result<Self, SweepError> {
         let syntax = |message: String| SweepError::Syntax {
             path: path.to_path_buf(),

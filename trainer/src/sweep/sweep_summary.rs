@@ -168,6 +168,7 @@ impl SweepSummary {
     }
 
     /// The Markdown summary: a header with counts, one table per split, the failures.
+    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     pub fn markdown(&self) -> String {
         let count = |f: &dyn Fn(&PointOutcome) -> bool| {
             self.records.iter().filter(|r| f(&r.outcome)).count()

@@ -165,6 +165,7 @@ fn attribute_for(category: &str, speed: f64, rng: &mut ChaCha8Rng) -> Option<&'s
 
 impl DevkitTree {
     /// Generates the world from a seed.
+    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     pub fn generate(seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut samples = Vec::new();
@@ -421,6 +422,7 @@ impl DevkitTree {
     }
 
     /// Writes the tree under `root`.
+    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     pub fn write(&self, root: &Path) -> std::io::Result<()> {
         let tables = root.join(VERSION);
         std::fs::create_dir_all(&tables)?;
