@@ -1,8 +1,9 @@
 //! The data plane: collectives between the worker processes of one job.
 //!
 //! [`Collective`] is the interface the training step uses; [`IceoryxCollective`] implements it
-//! over iceoryx2 shared memory on one host. An inter-host engine (MPI, NCCL) would be another
-//! implementation of the same trait.
+//! over iceoryx2 shared memory on one host. Between hosts, [`InterHost`] sums one local rank's
+//! chunk over the hosts in host order (`MpiInterHost` with the `mpi` feature); wiring it into
+//! the all-reduce and the multi-host launcher is designed in `docs/multi_host.md`, not built yet.
 //!
 //! One collective per step carries everything the ranks must agree on: the worker writes its
 //! flattened gradients, a tail of loss terms and a non-finite flag into the send buffer
@@ -16,8 +17,11 @@
 mod chunk_layout;
 mod error;
 mod iceoryx;
+mod inter_host;
 mod job_resources;
 mod job_spec;
+#[cfg(feature = "mpi")]
+mod mpi_inter_host;
 mod reduce_kernel;
 mod reduced;
 
@@ -26,6 +30,7 @@ pub mod bench;
 pub use chunk_layout::{CHUNK_ALIGN_FLOATS, ChunkLayout};
 pub use error::{CollectiveError, CollectiveOp};
 pub use iceoryx::IceoryxCollective;
+pub use inter_host::{HostPieces, InterHost, SingleHost, host_order_sum};
 pub use job_resources::{
     CleanupReport, STALE_JOB_GRACE, cleanup_job, cleanup_job_in, cleanup_stale_jobs, job_config,
     job_shm_files, leave_job, leave_job_in,
@@ -35,7 +40,9 @@ pub use job_spec::{
     MAX_JOB_ID_LEN, MAX_RUNTIME_DIR_LEN, SOCKET_PATH_LIMIT, default_runtime_dir,
     ensure_private_runtime_dir,
 };
-pub use reduce_kernel::{STREAMING_MIN_FLOATS, reduce_into};
+#[cfg(feature = "mpi")]
+pub use mpi_inter_host::MpiInterHost;
+pub use reduce_kernel::{STREAMING_MIN_FLOATS, reduce_into, reduce_into_slice};
 pub use reduced::Reduced;
 
 /// Collective operations among the `world_size` ranks of one job.

@@ -57,6 +57,17 @@ pub fn reduce_into(out: &mut [MaybeUninit<f32>], inputs: &[&[f32]], scale: f32) 
     }
 }
 
+/// [`reduce_into`] for an initialised output.
+///
+/// # Panics
+/// As [`reduce_into`].
+pub fn reduce_into_slice(out: &mut [f32], inputs: &[&[f32]], scale: f32) {
+    // SAFETY: `MaybeUninit<f32>` has the layout of `f32`, and `reduce_into` only writes
+    // initialised `f32` values, so `out` stays a valid `[f32]`.
+    let out = unsafe { &mut *(std::ptr::from_mut::<[f32]>(out) as *mut [MaybeUninit<f32>]) };
+    reduce_into(out, inputs, scale);
+}
+
 /// `out[i] = acc[i] * scale`, with non-temporal stores when `streaming` (x86-64 only).
 #[inline]
 fn store_scaled(out: &mut [MaybeUninit<f32>], acc: &[f32], scale: f32, streaming: bool) {

@@ -1,0 +1,78 @@
+//! Checks `MpiInterHost` under `mpirun` (run by `worker/tests/mpi_inter_host.rs`): every MPI
+//! process plays local rank `rank % L` of host `rank / L` (`L` = `MOMAD_LOCAL_SIZE`, default 1),
+//! the world is split by local rank into per-local-rank communicators ordered by host, and
+//! several steps of chunks — lengths 1, 7, 1000 and 100 003, values whose sum depends on the
+//! order of the additions — are reduced over the hosts. Each result must equal, bit for bit, the
+//! host-order sum that every process computes for itself. Prints one line per process
+//! (`rank R host H local L ok HASH`) and exits non-zero on any difference.
+
+use std::process::ExitCode;
+
+use momad_worker::collective::{InterHost, MpiInterHost, host_order_sum};
+use mpi::topology::Color;
+use mpi::traits::Communicator;
+
+/// The chunk local rank `local` of host `host` contributes at `step`.
+fn chunk(step: u64, host: usize, local: usize, len: usize) -> Vec<f32> {
+    (0..len)
+        .map(|i| {
+            let sign = if (host + i) % 2 == 0 { 1.0 } else { -1.0 };
+            sign * 1.0e7 + (host * 131 + local * 17 + i * 7 + step as usize) as f32 * 0.37
+        })
+        .collect()
+}
+
+fn main() -> ExitCode {
+    let Some(universe) = mpi::initialize() else {
+        eprintln!("MPI is already initialised");
+        return ExitCode::FAILURE;
+    };
+    let world = universe.world();
+    let rank = world.rank() as usize;
+    let size = world.size() as usize;
+    let local_size: usize = std::env::var("MOMAD_LOCAL_SIZE")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1);
+    if local_size == 0 || size % local_size != 0 {
+        eprintln!("{size} processes cannot be split into hosts of {local_size}");
+        return ExitCode::FAILURE;
+    }
+    let (host, local, hosts) = (rank / local_size, rank % local_size, size / local_size);
+    let Some(comm) = world.split_by_color(Color::with_value(local as i32)) else {
+        eprintln!("rank {rank}: split by local rank failed");
+        return ExitCode::FAILURE;
+    };
+    let mut inter = MpiInterHost::new(comm, rank);
+    if inter.host() != host || inter.hosts() != hosts {
+        eprintln!(
+            "rank {rank}: the split communicator puts it at host {} of {}, expected {host} of {hosts}",
+            inter.host(),
+            inter.hosts()
+        );
+        return ExitCode::FAILURE;
+    }
+    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+    for (step, len) in [(0u64, 1usize), (1, 7), (2, 1000), (3, 100_003)] {
+        let mut mine = chunk(step, host, local, len);
+        if let Err(e) = inter.reduce_chunk(step, &mut mine, 0.125) {
+            eprintln!("rank {rank}: {e}");
+            return ExitCode::FAILURE;
+        }
+        let all: Vec<Vec<f32>> = (0..hosts).map(|h| chunk(step, h, local, len)).collect();
+        let refs: Vec<&[f32]> = all.iter().map(Vec::as_slice).collect();
+        let expect = host_order_sum(&refs, 0.125);
+        if let Some(i) = (0..len).find(|&i| mine[i].to_bits() != expect[i].to_bits()) {
+            eprintln!(
+                "rank {rank}: step {step}, element {i}: {} but the host-order sum is {}",
+                mine[i], expect[i]
+            );
+            return ExitCode::FAILURE;
+        }
+        for x in &mine {
+            hash = (hash ^ u64::from(x.to_bits())).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    println!("rank {rank} host {host} local {local} ok {hash:016x}");
+    ExitCode::SUCCESS
+}
