@@ -91,6 +91,12 @@ pub enum RunInputsError {
     },
 }
 
+/// Whether [`ensure_data`] will generate the synthetic dataset: `cfg.root` is missing and
+/// `data.synth.generate_if_missing` is on.
+pub fn needs_generation(cfg: &DataConfig) -> bool {
+    !cfg.root.exists() && cfg.synth.generate_if_missing
+}
+
 /// Generates the synthetic dataset into `cfg.root` when it is missing and
 /// `data.synth.generate_if_missing` is on; `progress` sees the generator's stages. Returns what
 /// was generated, `None` when nothing had to be.
@@ -101,7 +107,7 @@ pub fn ensure_data(
     cfg: &DataConfig,
     progress: &mut dyn FnMut(SynthProgress),
 ) -> Result<Option<SynthSummary>, RunInputsError> {
-    if cfg.root.exists() || !cfg.synth.generate_if_missing {
+    if !needs_generation(cfg) {
         return Ok(None);
     }
     let s = &cfg.synth;

@@ -88,7 +88,7 @@ pub(crate) fn resolve(args: &TrainArgs) -> Result<(ResolvedConfig, PathBuf), Cli
 /// while the synthetic dataset is generated.
 pub(crate) fn prepare_run(resolved: &ResolvedConfig, run_dir: &Path) -> anyhow::Result<ShardPlan> {
     let data = &resolved.config.data;
-    let generating = !data.root.exists() && data.synth.generate_if_missing;
+    let generating = run_inputs::needs_generation(data);
     if generating {
         eprintln!(
             "momad: {} is missing; generating the synthetic dataset there",
