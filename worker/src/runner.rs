@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use burn::optim::GradientsParams;
 use burn::prelude::*;
 use momad_dataloader::stream::{StreamSampler, StreamState};
 use serde::{Deserialize, Serialize};
@@ -18,7 +19,7 @@ use crate::optim::{GroupedAdamW, clip_global_norm, learning_rate};
 use crate::params::{ParamLayout, params_hash};
 use crate::plan::ShardPlan;
 use crate::worker_error::WorkerError;
-use crate::workload::Workload;
+use crate::workload::{LocalLoss, Workload};
 
 /// The run state stored in `state.json` of a checkpoint.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -112,13 +113,14 @@ fn stop_slot(world: usize) -> usize {
     1 + MAX_TERMS + world
 }
 
-/// Runs the training loop to the end (or until stopped/failed).
+/// Runs the training loop to the end (or until stopped/failed): per step, the controls, the
+/// local forward/backward, one all-reduce, the update ([`apply_update`]), the report, then the
+/// parameter check and checkpoint ([`end_of_step`]).
 ///
 /// `connect` is called once with the buffer length to join the collective.
 ///
 /// # Errors
 /// [`WorkerFailure`]: the reason, to report to the coordinator.
-#[allow(clippy::too_many_arguments, clippy::too_many_lines)]
 pub fn run<W: Workload, C: Collective>(
     ctx: &WorkerContext<'_>,
     workload: &mut W,
@@ -134,10 +136,7 @@ pub fn run<W: Workload, C: Collective>(
     let layout = ParamLayout::of(&model);
     let (mut model, mut optim, mut state) =
         starting_point(ctx, workload, model, &mut sampler, port)?;
-    let n_terms = MAX_TERMS;
-    let tail = tail_len(world);
-    let total_floats = layout.total() + tail;
-    let mut coll = connect(total_floats).map_err(|e| fail(state.step, e))?;
+    let mut coll = connect(layout.total() + tail_len(world)).map_err(|e| fail(state.step, e))?;
     port.send(&WorkerEvent::Ready {
         rank,
         params: layout.total(),
@@ -148,31 +147,16 @@ pub fn run<W: Workload, C: Collective>(
 
     workload.begin(&sampler);
     let slots = ctx.plan.slots_of(rank);
-    let samples_per_step = world * ctx.plan.batch;
     let mut flat = vec![0.0f32; layout.total()];
     let end = ctx.stop_after.map_or(cfg.steps, |s| s.min(cfg.steps));
     let mut stop_requested = false;
     while state.step < end {
         let step = state.step;
-        heartbeat.set_step(step);
-        heartbeat.set_phase(Phase::Compute);
-        while let Some(c) = port.try_recv() {
-            stop_requested |= c == Command::Stop;
-        }
-        if heartbeat.coordinator_gone() {
-            return Err(WorkerFailure::CoordinatorGone);
-        }
-        if ctx.inject_hang == Some((step, rank)) {
-            tracing::warn!(rank, step = step + 1, "test hook: hanging inside the step");
-            loop {
-                std::thread::sleep(Duration::from_secs(3600));
-            }
-        }
+        poll_controls(ctx, port, heartbeat, step, &mut stop_requested)?;
         let t_step = Instant::now();
         let frames = sampler.next_step();
-        let mine = &frames[slots.clone()];
         let (mut grads, loss, pass) = workload
-            .forward_backward(&model, step, &frames, mine)
+            .forward_backward(&model, step, &frames, &frames[slots.clone()])
             .map_err(|e| fail(step, e))?;
         if loss.terms.len() > MAX_TERMS {
             return Err(fail(
@@ -184,131 +168,56 @@ pub fn run<W: Workload, C: Collective>(
             ));
         }
         let t_flat = Instant::now();
-        let injected = ctx
-            .inject_nonfinite
-            .iter()
-            .any(|&(s, r)| s == step && r == rank);
-        {
-            let buf = coll.send_buffer().map_err(|e| fail(step, e))?;
-            layout.flatten_into(&mut grads, &mut buf[..layout.total()]);
-            let local_bad = injected
-                || !loss.total.is_finite()
-                || loss.terms.iter().any(|(_, v)| !v.is_finite())
-                || buf[..layout.total()].iter().any(|v| !v.is_finite());
-            let t = &mut buf[layout.total()..];
-            t[0] = if injected {
-                f32::NAN
-            } else {
-                loss.total as f32
-            };
-            t[1..1 + n_terms].fill(0.0);
-            for (i, (_, v)) in loss.terms.iter().enumerate() {
-                t[1 + i] = *v as f32;
-            }
-            for r in 0..world {
-                t[1 + n_terms + r] = if r == rank && local_bad { 1.0 } else { 0.0 };
-            }
-            t[stop_slot(world)] = f32::from(u8::from(stop_requested));
-        }
+        let buf = coll.send_buffer().map_err(|e| fail(step, e))?;
+        let flags = LocalFlags {
+            rank,
+            world,
+            injected: ctx.inject_nonfinite.contains(&(step, rank)),
+            stop_requested,
+        };
+        fill_send_buffer(buf, &layout, &mut grads, &loss, flags);
         let flatten_ms = t_flat.elapsed().as_secs_f64() * 1e3;
         let t_ar = Instant::now();
         heartbeat.set_phase(Phase::Collective);
-        let reduced = coll.all_reduce(step, 1.0).map_err(|e| fail(step, e))?;
-        let mut tail_vals = vec![0.0f32; tail];
-        reduced
-            .copy_range_to(layout.total(), &mut tail_vals)
-            .map_err(|e| fail(step, e))?;
-        reduced
-            .copy_range_to(0, &mut flat)
-            .map_err(|e| fail(step, e))?;
-        drop(reduced);
+        let tail = exchange(&mut coll, &layout, step, &mut flat, world)?;
         let allreduce_ms = t_ar.elapsed().as_secs_f64() * 1e3;
         heartbeat.set_phase(Phase::Compute);
-        let stop_agreed = tail_vals[stop_slot(world)] != 0.0;
         let t_opt = Instant::now();
-        let bad_ranks: Vec<usize> = (0..world)
-            .filter(|r| tail_vals[1 + n_terms + r] != 0.0)
-            .collect();
-        let lr = learning_rate(cfg, step);
-        let mut grad_norm = f64::NAN;
-        let mut upload_ms = 0.0;
-        let skipped = !bad_ranks.is_empty() || flat.iter().any(|v| !v.is_finite());
-        if skipped {
-            state.nonfinite_streak += 1;
-            state.skipped_total += 1;
-            tracing::warn!(
-                step,
-                ?bad_ranks,
-                streak = state.nonfinite_streak,
-                "skipping a step with non-finite loss or gradients"
-            );
-            if state.nonfinite_streak >= cfg.max_consecutive_nonfinite {
-                return Err(fail(
-                    step,
-                    WorkerError::NonFiniteStreak {
-                        streak: state.nonfinite_streak,
-                        ranks: bad_ranks,
-                    },
-                ));
-            }
-        } else {
-            state.nonfinite_streak = 0;
-            grad_norm = clip_global_norm(&mut flat, cfg.grad_clip);
-            let t_up = Instant::now();
-            let grads = optim.upload(&layout, &flat, &ctx.device);
-            upload_ms = t_up.elapsed().as_secs_f64() * 1e3;
-            model = optim.apply(cfg, step, model, grads);
-        }
+        let (updated, update) = apply_update(
+            ctx, step, model, &mut optim, &layout, &mut flat, &tail, &mut state,
+        )?;
+        model = updated;
         let optim_ms = t_opt.elapsed().as_secs_f64() * 1e3;
         state.step = step + 1;
         state.stream = sampler.state().clone();
-        let report = StepReport {
-            step,
-            loss: tail_vals[0] as f64,
-            terms: loss
-                .terms
-                .iter()
-                .map(|(k, _)| k.clone())
-                .zip(tail_vals[1..1 + n_terms].iter().map(|v| *v as f64))
-                .collect(),
-            lr,
-            grad_norm,
-            skipped,
-            samples: samples_per_step,
-            timings: StepTimings {
-                data_wait_ms: pass.data_wait_ms,
-                forward_ms: pass.forward_ms,
-                backward_ms: pass.backward_ms + flatten_ms,
-                allreduce_ms,
-                optim_ms,
-                host_copy_ms: flatten_ms + upload_ms,
-                step_ms: t_step.elapsed().as_secs_f64() * 1e3,
-            },
+        let timings = StepTimings {
+            data_wait_ms: pass.data_wait_ms,
+            forward_ms: pass.forward_ms,
+            backward_ms: pass.backward_ms + flatten_ms,
+            allreduce_ms,
+            optim_ms,
+            host_copy_ms: flatten_ms + update.upload_ms,
+            step_ms: t_step.elapsed().as_secs_f64() * 1e3,
         };
+        let report = step_report(step, &loss, &tail, &update, world * ctx.plan.batch, timings);
         port.send(&WorkerEvent::Step { rank, report })
             .map_err(|e| fail(step, e))?;
-        if cfg.param_hash_every > 0 && state.step % cfg.param_hash_every == 0 {
-            heartbeat.set_phase(Phase::Collective);
-            coll.verify_identical_u64(step, params_hash(&model))
-                .map_err(|e| fail(step, WorkerError::ParameterCheck(e)))?;
-        }
-        let last = state.step == end;
-        let periodic = cfg.checkpoint_every > 0 && state.step % cfg.checkpoint_every == 0;
-        if last || periodic || stop_agreed {
-            heartbeat.set_phase(Phase::Checkpoint);
-            state.params_hash = params_hash(&model);
-            let dir = write_checkpoint(ctx, &mut coll, workload, &model, &optim, &state)?;
-            if rank == 0 {
-                port.send(&WorkerEvent::Checkpoint {
-                    step: state.step,
-                    dir: dir.display().to_string(),
-                })
-                .map_err(|e| fail(step, e))?;
-            }
-        }
-        if stop_agreed && !last {
-            return Err(WorkerFailure::Stopped(state.step));
-        }
+        let stop_agreed = tail[stop_slot(world)] != 0.0;
+        let saved = SavedState {
+            model: &model,
+            optim: &optim,
+            state: &mut state,
+        };
+        end_of_step(
+            ctx,
+            &mut coll,
+            workload,
+            saved,
+            port,
+            heartbeat,
+            end,
+            stop_agreed,
+        )?;
     }
     let h = params_hash(&model);
     port.send(&WorkerEvent::Done {
@@ -318,6 +227,242 @@ pub fn run<W: Workload, C: Collective>(
     })
     .map_err(|e| fail(state.step, e))?;
     Ok(h)
+}
+
+/// Start of a step: marks it on the heartbeat, takes the coordinator's commands (a stop is
+/// agreed with the other ranks through the next all-reduce) and runs the hang test hook.
+///
+/// # Errors
+/// [`WorkerFailure::CoordinatorGone`] when the coordinator disappeared.
+fn poll_controls(
+    ctx: &WorkerContext<'_>,
+    port: &WorkerPort,
+    heartbeat: &Heartbeat,
+    step: u64,
+    stop_requested: &mut bool,
+) -> Result<(), WorkerFailure> {
+    heartbeat.set_step(step);
+    heartbeat.set_phase(Phase::Compute);
+    while let Some(c) = port.try_recv() {
+        *stop_requested |= c == Command::Stop;
+    }
+    if heartbeat.coordinator_gone() {
+        return Err(WorkerFailure::CoordinatorGone);
+    }
+    if ctx.inject_hang == Some((step, ctx.rank)) {
+        tracing::warn!(
+            rank = ctx.rank,
+            step = step + 1,
+            "test hook: hanging inside the step"
+        );
+        loop {
+            std::thread::sleep(Duration::from_secs(3600));
+        }
+    }
+    Ok(())
+}
+
+/// What this rank adds to the tail of the all-reduce besides its loss.
+#[derive(Debug, Clone, Copy)]
+struct LocalFlags {
+    rank: usize,
+    world: usize,
+    /// Test hook: this rank's loss is replaced by NaN.
+    injected: bool,
+    /// The coordinator asked to stop.
+    stop_requested: bool,
+}
+
+/// Writes this rank's part of the all-reduce: the flattened gradients, then the tail (loss
+/// total, terms, one non-finite flag per rank, the stop flag; see [`tail_len`]).
+fn fill_send_buffer(
+    buf: &mut [f32],
+    layout: &ParamLayout,
+    grads: &mut GradientsParams,
+    loss: &LocalLoss,
+    flags: LocalFlags,
+) {
+    let LocalFlags {
+        rank,
+        world,
+        injected,
+        stop_requested,
+    } = flags;
+    let (grad_buf, t) = buf.split_at_mut(layout.total());
+    layout.flatten_into(grads, grad_buf);
+    let local_bad = injected
+        || !loss.total.is_finite()
+        || loss.terms.iter().any(|(_, v)| !v.is_finite())
+        || grad_buf.iter().any(|v| !v.is_finite());
+    t[0] = if injected {
+        f32::NAN
+    } else {
+        loss.total as f32
+    };
+    t[1..=MAX_TERMS].fill(0.0);
+    for (i, (_, v)) in loss.terms.iter().enumerate() {
+        t[1 + i] = *v as f32;
+    }
+    for r in 0..world {
+        t[1 + MAX_TERMS + r] = if r == rank && local_bad { 1.0 } else { 0.0 };
+    }
+    t[stop_slot(world)] = f32::from(u8::from(stop_requested));
+}
+
+/// The all-reduce: the summed gradients into `flat`, the summed tail returned.
+fn exchange<C: Collective>(
+    coll: &mut C,
+    layout: &ParamLayout,
+    step: u64,
+    flat: &mut [f32],
+    world: usize,
+) -> Result<Vec<f32>, WorkerFailure> {
+    let reduced = coll.all_reduce(step, 1.0).map_err(|e| fail(step, e))?;
+    let mut tail = vec![0.0f32; tail_len(world)];
+    reduced
+        .copy_range_to(layout.total(), &mut tail)
+        .map_err(|e| fail(step, e))?;
+    reduced.copy_range_to(0, flat).map_err(|e| fail(step, e))?;
+    Ok(tail)
+}
+
+/// The report of a step: the global loss and terms from the reduced tail.
+fn step_report(
+    step: u64,
+    loss: &LocalLoss,
+    tail: &[f32],
+    update: &Update,
+    samples: usize,
+    timings: StepTimings,
+) -> StepReport {
+    StepReport {
+        step,
+        loss: f64::from(tail[0]),
+        terms: loss
+            .terms
+            .iter()
+            .map(|(k, _)| k.clone())
+            .zip(tail[1..=MAX_TERMS].iter().map(|v| f64::from(*v)))
+            .collect(),
+        lr: update.lr,
+        grad_norm: update.grad_norm,
+        skipped: update.skipped,
+        samples,
+        timings,
+    }
+}
+
+/// What [`apply_update`] did.
+struct Update {
+    lr: f64,
+    /// Global gradient norm before clipping (NaN when skipped).
+    grad_norm: f64,
+    upload_ms: f64,
+    skipped: bool,
+}
+
+/// Skips the step when any rank flagged a non-finite value (failing after
+/// `train.max_consecutive_nonfinite` in a row), else clips the reduced gradients and applies
+/// the AdamW step.
+#[allow(clippy::too_many_arguments)]
+fn apply_update<M: Module + Clone>(
+    ctx: &WorkerContext<'_>,
+    step: u64,
+    model: M,
+    optim: &mut GroupedAdamW,
+    layout: &ParamLayout,
+    flat: &mut [f32],
+    tail: &[f32],
+    state: &mut RunState,
+) -> Result<(M, Update), WorkerFailure> {
+    let cfg = ctx.train;
+    let world = ctx.plan.world_size;
+    let bad_ranks: Vec<usize> = (0..world)
+        .filter(|r| tail[1 + MAX_TERMS + r] != 0.0)
+        .collect();
+    let mut update = Update {
+        lr: learning_rate(cfg, step),
+        grad_norm: f64::NAN,
+        upload_ms: 0.0,
+        skipped: !bad_ranks.is_empty() || flat.iter().any(|v| !v.is_finite()),
+    };
+    if update.skipped {
+        state.nonfinite_streak += 1;
+        state.skipped_total += 1;
+        tracing::warn!(
+            step,
+            ?bad_ranks,
+            streak = state.nonfinite_streak,
+            "skipping a step with non-finite loss or gradients"
+        );
+        if state.nonfinite_streak >= cfg.max_consecutive_nonfinite {
+            return Err(fail(
+                step,
+                WorkerError::NonFiniteStreak {
+                    streak: state.nonfinite_streak,
+                    ranks: bad_ranks,
+                },
+            ));
+        }
+        return Ok((model, update));
+    }
+    state.nonfinite_streak = 0;
+    update.grad_norm = clip_global_norm(flat, cfg.grad_clip);
+    let t_up = Instant::now();
+    let grads = optim.upload(layout, flat, &ctx.device);
+    update.upload_ms = t_up.elapsed().as_secs_f64() * 1e3;
+    Ok((optim.apply(cfg, step, model, grads), update))
+}
+
+/// The model, optimiser and run state a checkpoint stores.
+struct SavedState<'a, M> {
+    model: &'a M,
+    optim: &'a GroupedAdamW,
+    state: &'a mut RunState,
+}
+
+/// End of a step: the periodic cross-rank parameter check, then a checkpoint at the last
+/// step, every `train.checkpoint_every` steps and on an agreed stop.
+///
+/// # Errors
+/// [`WorkerFailure::Stopped`] after the checkpoint of an agreed stop before the end.
+#[allow(clippy::too_many_arguments)]
+fn end_of_step<W: Workload, C: Collective>(
+    ctx: &WorkerContext<'_>,
+    coll: &mut C,
+    workload: &W,
+    saved: SavedState<'_, W::Model>,
+    port: &WorkerPort,
+    heartbeat: &Heartbeat,
+    end: u64,
+    stop_agreed: bool,
+) -> Result<(), WorkerFailure> {
+    let cfg = ctx.train;
+    let done = saved.state.step;
+    let step = done - 1;
+    if cfg.param_hash_every > 0 && done % cfg.param_hash_every == 0 {
+        heartbeat.set_phase(Phase::Collective);
+        coll.verify_identical_u64(step, params_hash(saved.model))
+            .map_err(|e| fail(step, WorkerError::ParameterCheck(e)))?;
+    }
+    let last = done == end;
+    let periodic = cfg.checkpoint_every > 0 && done % cfg.checkpoint_every == 0;
+    if last || periodic || stop_agreed {
+        heartbeat.set_phase(Phase::Checkpoint);
+        saved.state.params_hash = params_hash(saved.model);
+        let dir = write_checkpoint(ctx, coll, workload, saved.model, saved.optim, saved.state)?;
+        if ctx.rank == 0 {
+            port.send(&WorkerEvent::Checkpoint {
+                step: done,
+                dir: dir.display().to_string(),
+            })
+            .map_err(|e| fail(step, e))?;
+        }
+    }
+    if stop_agreed && !last {
+        return Err(WorkerFailure::Stopped(done));
+    }
+    Ok(())
 }
 
 /// Where this launch starts: the newest usable checkpoint when resuming, else fresh weights

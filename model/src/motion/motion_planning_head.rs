@@ -30,7 +30,7 @@
 use burn::prelude::*;
 
 use super::ego_encoder::{EgoFeatureEncoder, EgoFeatureEncoderConfig};
-use super::instance_queue::{QueueShape, advance, gather_history, padding_mask};
+use super::instance_queue::{QueueHistory, QueueShape, advance, gather_history, padding_mask};
 use super::mode_query_encoder::{ModeQueryEncoder, ModeQueryEncoderConfig};
 use super::motion_planning_layer::{
     MotionPlanningContext, MotionPlanningLayer, MotionPlanningLayerConfig, queue_values,
@@ -328,12 +328,8 @@ fn gather_rows(x: Tensor<3>, index: Vec<i64>, k: usize) -> Tensor<3> {
 /// The top-k detections and map elements the instances attend to (`gnn` and `cross_gnn`), with
 /// the last detection layer's boxes, confidences and classes on the host.
 struct PlanningContext {
-    /// Last-layer boxes `[B·A, 11]`.
-    det_boxes: Vec<f32>,
-    /// Max-class confidence `[B·A]`.
-    det_conf: Vec<f32>,
-    /// Arg-max class `[B·A]`.
-    det_label: Vec<usize>,
+    /// The last detection layer on the host.
+    det: DetContextHost,
     /// Top-k detection features and positional embeddings `[B, kd, D]`.
     ctx_feature: Tensor<3>,
     ctx_pos: Tensor<3>,
@@ -371,9 +367,11 @@ fn select_context(
     let map_feature = gather_rows(map.instance_feature.clone(), map_index.clone(), km);
     let map_pos = gather_rows(map.anchor_embed.clone(), map_index, km);
     PlanningContext {
-        det_boxes,
-        det_conf,
-        det_label,
+        det: DetContextHost {
+            boxes: det_boxes,
+            conf: det_conf,
+            label: det_label,
+        },
         ctx_feature,
         ctx_pos,
         map_feature,
@@ -413,6 +411,220 @@ fn ego_anchors(
         ego_anchor_host.extend_from_slice(&anchor);
     }
     ego_anchor_host
+}
+
+/// The last detection layer of every slot on the host.
+struct DetContextHost {
+    /// Boxes `[B·A, 11]`.
+    boxes: Vec<f32>,
+    /// Max-class confidence `[B·A]`.
+    conf: Vec<f32>,
+    /// Arg-max class `[B·A]`.
+    label: Vec<usize>,
+}
+
+/// Checks the batch against the model and returns the last detection and map decoder layers.
+fn check_input<'a>(
+    input: &MotionPlanningInput<'a>,
+    num_commands: usize,
+) -> Result<(&'a BoxPrediction, &'a PolylinePrediction), InputError> {
+    let b = input.frames.len();
+    if input.commands.len() != b || input.states.len() != b {
+        return Err(InputError::Shape {
+            what: "commands and states",
+            expected: b.to_string(),
+            got: format!(
+                "{} commands, {} states",
+                input.commands.len(),
+                input.states.len()
+            ),
+        });
+    }
+    if let Some(c) = input.commands.iter().find(|c| **c >= num_commands) {
+        return Err(InputError::Shape {
+            what: "command",
+            expected: format!("< {num_commands}"),
+            got: c.to_string(),
+        });
+    }
+    let (Some(last), Some(map_last)) = (input.det.layers.last(), input.map.layers.last()) else {
+        return Err(InputError::Shape {
+            what: "decoder layers",
+            expected: "≥ 1 det and map layer".into(),
+            got: "none".into(),
+        });
+    };
+    Ok((last, map_last))
+}
+
+/// The ego instance of step 2.
+struct EgoInstance {
+    /// Ego feature `[B, 1, D]`.
+    feature: Tensor<3>,
+    /// Ego anchors on the host `[B·11]`.
+    anchor_host: Vec<f32>,
+    /// Ego anchors `[B, 1, 11]`.
+    anchor: Tensor<3>,
+    /// Their embedding `[B, 1, D]`.
+    pos: Tensor<3>,
+}
+
+/// The instance memory queue of step 3: the stored history and the attention inputs.
+struct QueueInputs {
+    /// The stored entries moved into the current frame.
+    history: QueueHistory,
+    /// Features `[B·N, L, D]` (history, then the current detached features).
+    feature: Tensor<3>,
+    /// Anchor embeddings `[B·N, L, D]`.
+    pos: Tensor<3>,
+    /// True where an entry is padding `[B·N, L]`.
+    padding: Tensor<2, Bool>,
+}
+
+/// Step 3: the queue of every instance (the detections' tracked history and the ego's) with
+/// the current frame appended.
+fn memory_queue(
+    input: &MotionPlanningInput<'_>,
+    last: &BoxPrediction,
+    ego: &EgoInstance,
+    continues: &[bool],
+    shape: QueueShape,
+    tracking_threshold: f32,
+) -> Result<QueueInputs, InputError> {
+    let det = input.det;
+    let b = input.frames.len();
+    let (n, d) = (shape.rows(), shape.dims);
+    let device = det.instance_feature.device();
+    let (hq, l) = (shape.history, shape.length());
+    let queue_states: Vec<Option<&MotionQueueState>> = input
+        .states
+        .iter()
+        .map(|st| st.motion_queue.as_ref())
+        .collect();
+    let history = gather_history(
+        &queue_states,
+        &det.instance_ids,
+        continues,
+        input.frames,
+        shape,
+        tracking_threshold,
+    )?;
+    let current_feature = Tensor::cat(
+        vec![
+            det.instance_feature.clone().detach(),
+            ego.feature.clone().detach(),
+        ],
+        1,
+    );
+    let current_anchor = Tensor::cat(vec![last.boxes.clone().detach(), ego.anchor.clone()], 1);
+    let feature = Tensor::cat(
+        vec![
+            from_f32(history.features.clone(), [b, n, hq, d], &device),
+            current_feature.reshape([b, n, 1, d]),
+        ],
+        2,
+    )
+    .reshape([b * n, l, d]);
+    let queue_anchor = Tensor::cat(
+        vec![
+            from_f32(history.anchors.clone(), [b, n, hq, BOX_STATE_DIMS], &device),
+            current_anchor.reshape([b, n, 1, BOX_STATE_DIMS]),
+        ],
+        2,
+    )
+    .reshape([b, n * l, BOX_STATE_DIMS]);
+    let pos = input
+        .anchor_encoder
+        .forward(queue_anchor)
+        .reshape([b * n, l, d]);
+    let padding: Vec<f32> = padding_mask(&history.period, l)
+        .into_iter()
+        .map(|m| f32::from(u8::from(m)))
+        .collect();
+    let padding = from_f32(padding, [b * n, l], &device).equal_elem(1.0);
+    Ok(QueueInputs {
+        history,
+        feature,
+        pos,
+        padding,
+    })
+}
+
+/// The refined queries of step 5.
+struct RefinedQueries {
+    /// Motion trajectories and scores.
+    motion: MotionPrediction,
+    /// Plan queries `[B, K, D]`.
+    plan_query: Tensor<3>,
+    /// The plan heads' ego-status input `[B, D]`.
+    ego_status_input: Tensor<2>,
+}
+
+/// The base plan head on the host: logits `[B·K]`, candidates `B·K × [T][x, y]`, queries
+/// `[B·K·D]` (what the plan memory stores).
+struct BasePlan {
+    cls: Vec<f32>,
+    candidates: Vec<Vec<[f32; 2]>>,
+    query: Vec<f32>,
+}
+
+/// What step 7 reads besides the input.
+struct SlotInputs<'a> {
+    det: &'a DetContextHost,
+    continues: &'a [bool],
+    ego_anchor: &'a [f32],
+    history: &'a QueueHistory,
+    shape: QueueShape,
+    /// Decoded instance features `[B·N·D]`.
+    refined_feature: Vec<f32>,
+    motion: &'a MotionPrediction,
+    /// The reported head (MPI head for momad, else the base head).
+    reported: &'a PlanHeadOutput,
+    /// Whether `reported` is the MPI head.
+    refined: bool,
+    ttm_index: Option<&'a [usize]>,
+}
+
+/// A slot's plan memory after this frame: the newest `stored` frames of plan queries (MomAD
+/// only, i.e. `refined`; a sequence start, `!continues`, drops the older ones) and the plan
+/// just selected, the next frame's TTM reference.
+fn next_plan_memory(
+    memory: &PlanMemory,
+    (refined, continues): (bool, bool),
+    stored: usize,
+    current: PlanQueries,
+    previous: PreviousPlan,
+) -> PlanMemory {
+    let mut frames = Vec::new();
+    if refined && stored > 0 {
+        if continues {
+            frames.clone_from(&memory.frames);
+        }
+        frames.push(current);
+    }
+    let excess = frames.len().saturating_sub(stored);
+    frames.drain(..excess);
+    PlanMemory {
+        frames,
+        previous: Some(previous),
+    }
+}
+
+/// What step 7 gives per slot.
+struct SlotOutputs {
+    plans: Vec<PlanPrediction>,
+    queues: Vec<MotionQueueState>,
+    memory: Vec<PlanMemory>,
+}
+
+impl HeadSettings {
+    /// Plan head outputs as anchor + residual when the plan anchoring is residual.
+    fn anchored(&self, out: PlanHeadOutput) -> PlanHeadOutput {
+        match &self.plan_residual {
+            Some((offsets, positions)) => out.anchored(offsets, positions),
+            None => out,
+        }
+    }
 }
 
 impl MotionPlanningHead {
@@ -485,7 +697,9 @@ impl MotionPlanningHead {
         Ok((Some(out), Some(ks)))
     }
 
-    /// Runs the head.
+    /// Runs the head: context, ego instance, memory queue, decoder layers, mode queries and
+    /// refinement, MomAD's branch, then the per-slot selection and next temporal state (the
+    /// numbered steps of the module docs).
     ///
     /// # Shapes
     /// - input: det `instance_feature`/`anchor_embed` `[B, A, D]`, map `[B, Am, D]`
@@ -494,55 +708,124 @@ impl MotionPlanningHead {
     ///
     /// # Errors
     /// [`InputError`] when commands or stored states do not fit the batch or the model.
-    #[allow(clippy::too_many_lines)]
     pub fn forward(
         &self,
         input: MotionPlanningInput<'_>,
     ) -> Result<MotionPlanningOutput, InputError> {
-        let s = &self.settings;
-        let p = &s.planner;
+        let p = &self.settings.planner;
         let det = input.det;
-        let b = input.frames.len();
-        let [_, a, d] = det.instance_feature.dims();
-        let n = a + 1;
-        let device = det.instance_feature.device();
-        let (k, m, tm, t) = (
-            p.num_plan_candidates(),
-            p.motion_modes,
-            p.agent_future_steps,
-            p.ego_future_steps,
-        );
-        if input.commands.len() != b || input.states.len() != b {
-            return Err(InputError::Shape {
-                what: "commands and states",
-                expected: b.to_string(),
-                got: format!(
-                    "{} commands, {} states",
-                    input.commands.len(),
-                    input.states.len()
-                ),
-            });
-        }
-        if let Some(c) = input.commands.iter().find(|c| **c >= p.num_commands) {
-            return Err(InputError::Shape {
-                what: "command",
-                expected: format!("< {}", p.num_commands),
-                got: c.to_string(),
-            });
-        }
-        let (Some(last), Some(map_last)) = (det.layers.last(), input.map.layers.last()) else {
-            return Err(InputError::Shape {
-                what: "decoder layers",
-                expected: "≥ 1 det and map layer".into(),
-                got: "none".into(),
-            });
-        };
+        let [b, a, d] = det.instance_feature.dims();
+        let (last, map_last) = check_input(&input, p.num_commands)?;
 
         // 1. context
-        let cx = select_context((det, last), (input.map, map_last), p);
-        let (det_boxes, det_conf) = (&cx.det_boxes, &cx.det_conf);
+        let PlanningContext {
+            det: det_host,
+            ctx_feature,
+            ctx_pos,
+            map_feature,
+            map_pos,
+        } = select_context((det, last), (input.map, map_last), p);
 
         // 2. the ego instance
+        let continues: Vec<bool> = det.temporal_mask.clone();
+        let ego = self.ego_instance(&input, &continues)?;
+
+        // 3. the instance memory queue
+        let shape = QueueShape {
+            agents: a,
+            dims: d,
+            history: p.queue_length - 1,
+        };
+        let queue = memory_queue(
+            &input,
+            last,
+            &ego,
+            &continues,
+            shape,
+            p.tracking_threshold as f32,
+        )?;
+
+        // 4. the instances and their context
+        let mut feature = Tensor::cat(vec![det.instance_feature.clone(), ego.feature.clone()], 1);
+        let pos = Tensor::cat(vec![det.anchor_embed.clone(), ego.pos.clone()], 1);
+        let queue_value = queue_values(p.queue_values, &queue.feature, &queue.pos);
+        let context = MotionPlanningContext {
+            queue_feature: queue.feature,
+            queue_pos: queue.pos,
+            queue_value,
+            queue_padding: queue.padding,
+            agent_feature: Tensor::cat(vec![ctx_feature, ego.feature.clone()], 1),
+            agent_pos: Tensor::cat(vec![ctx_pos, ego.pos.clone()], 1),
+            map_feature,
+            map_pos,
+        };
+        for layer in &self.layers {
+            feature = layer.forward(feature, pos.clone(), &context);
+        }
+
+        // 5. mode queries and refinement
+        let heads = self.mode_queries_and_refinement(feature.clone() + pos, &det_host, b);
+        let anchor = |out: PlanHeadOutput| self.settings.anchored(out);
+        let plan = anchor(
+            self.plan_head
+                .forward(heads.plan_query.clone(), heads.ego_status_input.clone()),
+        );
+
+        // 6. MomAD: TTM, then the MPI and its plan head
+        let base = BasePlan {
+            cls: to_f32(plan.cls.clone().detach()),
+            candidates: cumulative(&to_f32(plan.reg.clone().detach()), p.ego_future_steps),
+            query: to_f32(heads.plan_query.clone().detach()),
+        };
+        let (refined_plan, ttm_index) = self.momad_branch(
+            &input,
+            &continues,
+            &heads.plan_query,
+            heads.ego_status_input,
+            &base.candidates,
+            &anchor,
+        )?;
+
+        // 7. selection of the reported plan and the next temporal state
+        let slots = self.slot_outputs(
+            &input,
+            SlotInputs {
+                det: &det_host,
+                continues: &continues,
+                ego_anchor: &ego.anchor_host,
+                history: &queue.history,
+                shape,
+                refined_feature: to_f32(feature.detach()),
+                motion: &heads.motion,
+                reported: refined_plan.as_ref().unwrap_or(&plan),
+                refined: refined_plan.is_some(),
+                ttm_index: ttm_index.as_deref(),
+            },
+            base,
+        );
+        Ok(MotionPlanningOutput {
+            motion: heads.motion,
+            plan,
+            refined_plan,
+            ttm_index,
+            plans: slots.plans,
+            queues: slots.queues,
+            plan_memory: slots.memory,
+        })
+    }
+
+    /// Step 2: the ego instance from CAM_FRONT's last level and the ego anchor.
+    ///
+    /// # Shapes
+    /// - feature, pos `[B, 1, D]`; anchor_host `[B·11]`
+    fn ego_instance(
+        &self,
+        input: &MotionPlanningInput<'_>,
+        continues: &[bool],
+    ) -> Result<EgoInstance, InputError> {
+        let b = input.frames.len();
+        let d = input.det.instance_feature.dims()[2];
+        let device = input.det.instance_feature.device();
         let Some(level) = input.features.levels.last() else {
             return Err(InputError::Shape {
                 what: "feature levels",
@@ -557,95 +840,46 @@ impl MotionPlanningHead {
             .reshape([b, cams, c, h, w])
             .slice([0..b, 0..1, 0..c, 0..h, 0..w])
             .reshape([b, c, h, w]);
-        let ego_feature = self.ego_encoder.forward(front).reshape([b, 1, d]);
-        let continues: Vec<bool> = det.temporal_mask.clone();
-        let ego_anchor_host = ego_anchors(p.ego_velocity, input.states, &continues, input.frames);
-        let ego_anchor = from_f32(ego_anchor_host.clone(), [b, 1, BOX_STATE_DIMS], &device);
-        let ego_pos = input.anchor_encoder.forward(ego_anchor.clone());
-
-        // 3. the instance memory queue
-        let shape = QueueShape {
-            agents: a,
-            dims: d,
-            history: p.queue_length - 1,
-        };
-        let (hq, l) = (shape.history, shape.length());
-        let queue_states: Vec<Option<&MotionQueueState>> = input
-            .states
-            .iter()
-            .map(|st| st.motion_queue.as_ref())
-            .collect();
-        let history = gather_history(
-            &queue_states,
-            &det.instance_ids,
-            &continues,
+        let feature = self.ego_encoder.forward(front).reshape([b, 1, d]);
+        let anchor_host = ego_anchors(
+            self.settings.planner.ego_velocity,
+            input.states,
+            continues,
             input.frames,
-            shape,
-            p.tracking_threshold as f32,
-        )?;
-        let current_feature = Tensor::cat(
-            vec![
-                det.instance_feature.clone().detach(),
-                ego_feature.clone().detach(),
-            ],
-            1,
         );
-        let current_anchor = Tensor::cat(vec![last.boxes.clone().detach(), ego_anchor], 1);
-        let queue_feature = Tensor::cat(
-            vec![
-                from_f32(history.features.clone(), [b, n, hq, d], &device),
-                current_feature.reshape([b, n, 1, d]),
-            ],
-            2,
-        )
-        .reshape([b * n, l, d]);
-        let queue_anchor = Tensor::cat(
-            vec![
-                from_f32(history.anchors.clone(), [b, n, hq, BOX_STATE_DIMS], &device),
-                current_anchor.reshape([b, n, 1, BOX_STATE_DIMS]),
-            ],
-            2,
-        )
-        .reshape([b, n * l, BOX_STATE_DIMS]);
-        let queue_pos = input
-            .anchor_encoder
-            .forward(queue_anchor)
-            .reshape([b * n, l, d]);
-        let padding: Vec<f32> = padding_mask(&history.period, l)
-            .into_iter()
-            .map(|m| f32::from(u8::from(m)))
-            .collect();
-        let queue_padding = from_f32(padding, [b * n, l], &device).equal_elem(1.0);
+        let anchor = from_f32(anchor_host.clone(), [b, 1, BOX_STATE_DIMS], &device);
+        let pos = input.anchor_encoder.forward(anchor.clone());
+        Ok(EgoInstance {
+            feature,
+            anchor_host,
+            anchor,
+            pos,
+        })
+    }
 
-        // 4. the instances and their context
-        let mut feature = Tensor::cat(vec![det.instance_feature.clone(), ego_feature.clone()], 1);
-        let pos = Tensor::cat(vec![det.anchor_embed.clone(), ego_pos.clone()], 1);
-        let queue_value = queue_values(p.queue_values, &queue_feature, &queue_pos);
-        let context = MotionPlanningContext {
-            queue_feature,
-            queue_pos,
-            queue_value,
-            queue_padding,
-            agent_feature: Tensor::cat(vec![cx.ctx_feature, ego_feature], 1),
-            agent_pos: Tensor::cat(vec![cx.ctx_pos, ego_pos], 1),
-            map_feature: cx.map_feature,
-            map_pos: cx.map_pos,
-        };
-        for layer in &self.layers {
-            feature = layer.forward(feature, pos.clone(), &context);
-        }
-
-        // 5. mode queries and refinement
-        let fp = feature.clone() + pos;
+    /// Step 5: motion mode queries refined into trajectories, and the plan queries with the
+    /// ego-status input of the plan heads, from the decoded `fp = feature + pos` `[B, N, D]`.
+    fn mode_queries_and_refinement(
+        &self,
+        fp: Tensor<3>,
+        det: &DetContextHost,
+        b: usize,
+    ) -> RefinedQueries {
+        let s = &self.settings;
+        let p = &s.planner;
+        let [_, n, d] = fp.dims();
+        let a = n - 1;
+        let device = fp.device();
+        let (k, m) = (p.num_plan_candidates(), p.motion_modes);
         let agents_fp = fp.clone().slice([0..b, 0..a, 0..d]);
         let ego_fp = fp.slice([0..b, a..n, 0..d]);
         let mut motion_ends = Vec::with_capacity(b * a * m);
         for i in 0..b * a {
-            let bx = &det_boxes[i * BOX_STATE_DIMS..(i + 1) * BOX_STATE_DIMS];
+            let bx = &det.boxes[i * BOX_STATE_DIMS..(i + 1) * BOX_STATE_DIMS];
             let yaw = bx[6].atan2(bx[7]);
             let (cy, sy) = (yaw.cos(), yaw.sin());
             for mode in 0..m {
-                let e = s.motion_ends[cx.det_label[i] * m + mode];
+                let e = s.motion_ends[det.label[i] * m + mode];
                 motion_ends.push([cy * e[0] - sy * e[1], sy * e[0] + cy * e[1]]);
             }
         }
@@ -661,54 +895,54 @@ impl MotionPlanningHead {
             self.plan_query
                 .forward(from_f32(s.plan_embedding.clone(), [1, k, d], &device));
         let plan_query = plan_mode.expand([b, k, d]) + ego_fp.clone().expand([b, k, d]);
-        let ego_status_input = ego_fp.reshape([b, d]);
-        let anchor = |out: PlanHeadOutput| match &s.plan_residual {
-            Some((offsets, positions)) => out.anchored(offsets, positions),
-            None => out,
-        };
-        let plan = anchor(
-            self.plan_head
-                .forward(plan_query.clone(), ego_status_input.clone()),
+        RefinedQueries {
+            motion,
+            plan_query,
+            ego_status_input: ego_fp.reshape([b, d]),
+        }
+    }
+
+    /// Step 7: every slot's reported plan (its command's best candidate, optionally
+    /// collision-rescored), its motion queue after this frame and its plan memory.
+    fn slot_outputs(
+        &self,
+        input: &MotionPlanningInput<'_>,
+        si: SlotInputs<'_>,
+        base: BasePlan,
+    ) -> SlotOutputs {
+        let p = &self.settings.planner;
+        let b = input.frames.len();
+        let [_, a, d] = input.det.instance_feature.dims();
+        let (n, hq) = (a + 1, si.shape.history);
+        let (k, m, tm, t) = (
+            p.num_plan_candidates(),
+            p.motion_modes,
+            p.agent_future_steps,
+            p.ego_future_steps,
         );
-
-        // 6. MomAD: TTM, then the MPI and its plan head
-        let base_cls = to_f32(plan.cls.clone().detach());
-        let base_candidates = cumulative(&to_f32(plan.reg.clone().detach()), t);
-        let plan_query_host = to_f32(plan_query.clone().detach());
+        let (det_boxes, det_conf) = (&si.det.boxes, &si.det.conf);
         let stored = p.stored_plan_frames();
-        let (refined_plan, ttm_index) = self.momad_branch(
-            &input,
-            &continues,
-            &plan_query,
-            ego_status_input,
-            &base_candidates,
-            &anchor,
-        )?;
-
-        // 7. selection of the reported plan
-        let reported = refined_plan.as_ref().unwrap_or(&plan);
-        let (rep_cls, rep_candidates) = if refined_plan.is_some() {
+        let (rep_cls, rep_candidates) = if si.refined {
             (
-                to_f32(reported.cls.clone().detach()),
-                cumulative(&to_f32(reported.reg.clone().detach()), t),
+                to_f32(si.reported.cls.clone().detach()),
+                cumulative(&to_f32(si.reported.reg.clone().detach()), t),
             )
         } else {
-            (base_cls.clone(), base_candidates)
+            (base.cls.clone(), base.candidates)
         };
-        let rep_status = to_f32(reported.status.clone().detach());
-        let rescore = if input.collision_rescore {
-            Some((
-                to_f32(motion.cls.clone().detach()),
-                to_f32(motion.reg.clone().detach()),
-            ))
-        } else {
-            None
+        let rep_status = to_f32(si.reported.status.clone().detach());
+        let rescore = input.collision_rescore.then(|| {
+            (
+                to_f32(si.motion.cls.clone().detach()),
+                to_f32(si.motion.reg.clone().detach()),
+            )
+        });
+        let det_feature = to_f32(input.det.instance_feature.clone().detach());
+        let mut out = SlotOutputs {
+            plans: Vec::with_capacity(b),
+            queues: Vec::with_capacity(b),
+            memory: Vec::with_capacity(b),
         };
-        let refined_feature = to_f32(feature.detach());
-        let det_feature = to_f32(det.instance_feature.clone().detach());
-        let mut plans = Vec::with_capacity(b);
-        let mut queues = Vec::with_capacity(b);
-        let mut memory = Vec::with_capacity(b);
         let status_dims = rep_status.len() / b.max(1);
         for slot in 0..b {
             let logits = &rep_cls[slot * k..(slot + 1) * k];
@@ -729,72 +963,53 @@ impl MotionPlanningHead {
             let mode = select_candidate(logits, command, p.plan_modes, collisions.as_deref());
             let ego_status = rep_status[slot * status_dims..(slot + 1) * status_dims].to_vec();
             let trajectory = candidates[mode].clone();
-            plans.push(PlanPrediction {
+            out.plans.push(PlanPrediction {
                 command,
                 candidates,
                 scores: logits.iter().map(|x| 1.0 / (1.0 + (-x).exp())).collect(),
                 selected_mode: mode,
                 trajectory: trajectory.clone(),
-                ttm_index: ttm_index.as_ref().map(|ks| ks[slot]),
+                ttm_index: si.ttm_index.map(|ks| ks[slot]),
                 ego_status: ego_status.clone(),
             });
 
             // the queue after this frame; the ego's newest entry is its refined feature
             let mut cur_f = det_feature[slot * a * d..(slot + 1) * a * d].to_vec();
-            cur_f.extend_from_slice(&refined_feature[(slot * n + a) * d..(slot * n + n) * d]);
+            cur_f.extend_from_slice(&si.refined_feature[(slot * n + a) * d..(slot * n + n) * d]);
             let mut cur_a =
                 det_boxes[slot * a * BOX_STATE_DIMS..(slot + 1) * a * BOX_STATE_DIMS].to_vec();
             cur_a.extend_from_slice(
-                &ego_anchor_host[slot * BOX_STATE_DIMS..(slot + 1) * BOX_STATE_DIMS],
+                &si.ego_anchor[slot * BOX_STATE_DIMS..(slot + 1) * BOX_STATE_DIMS],
             );
-            queues.push(advance(
-                shape,
+            let h = si.history;
+            out.queues.push(advance(
+                si.shape,
                 input.frames[slot],
-                &det.instance_ids[slot],
+                &input.det.instance_ids[slot],
                 &det_conf[slot * a..(slot + 1) * a],
-                &history.features[slot * n * hq * d..(slot + 1) * n * hq * d],
-                &history.anchors
-                    [slot * n * hq * BOX_STATE_DIMS..(slot + 1) * n * hq * BOX_STATE_DIMS],
-                &history.period[slot * n..(slot + 1) * n],
+                &h.features[slot * n * hq * d..(slot + 1) * n * hq * d],
+                &h.anchors[slot * n * hq * BOX_STATE_DIMS..(slot + 1) * n * hq * BOX_STATE_DIMS],
+                &h.period[slot * n..(slot + 1) * n],
                 &cur_f,
                 &cur_a,
             ));
 
-            let mut frames: Vec<PlanQueries> = if refined_plan.is_some() && stored > 0 {
-                let state = &input.states[slot];
-                let mut f = if continues[slot] {
-                    state.plan.frames.clone()
-                } else {
-                    Vec::new()
-                };
-                f.push(PlanQueries {
-                    queries: plan_query_host[slot * k * d..(slot + 1) * k * d].to_vec(),
-                    scores: base_cls[slot * k..(slot + 1) * k].to_vec(),
-                });
-                f
-            } else {
-                Vec::new()
-            };
-            let excess = frames.len().saturating_sub(stored);
-            frames.drain(..excess);
-            memory.push(PlanMemory {
-                frames,
-                previous: Some(PreviousPlan {
+            out.memory.push(next_plan_memory(
+                &input.states[slot].plan,
+                (si.refined, si.continues[slot]),
+                stored,
+                PlanQueries {
+                    queries: base.query[slot * k * d..(slot + 1) * k * d].to_vec(),
+                    scores: base.cls[slot * k..(slot + 1) * k].to_vec(),
+                },
+                PreviousPlan {
                     frame: input.frames[slot],
                     trajectory,
                     ego_status,
-                }),
-            });
+                },
+            ));
         }
-        Ok(MotionPlanningOutput {
-            motion,
-            plan,
-            refined_plan,
-            ttm_index,
-            plans,
-            queues,
-            plan_memory: memory,
-        })
+        out
     }
 }
 
