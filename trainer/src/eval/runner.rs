@@ -179,7 +179,14 @@ pub fn evaluate(
     })
 }
 
+/// The step of a checkpoint folder: from its `state.json` (so a copied or renamed folder keeps
+/// its step), else from its `step-NNNNNN` name, else 0.
 fn checkpoint_step(dir: &Path) -> u64 {
+    if let Ok(state) = momad_worker::checkpoint::read_json::<momad_worker::runner::RunState>(
+        &dir.join("state.json"),
+    ) {
+        return state.step;
+    }
     dir.file_name()
         .and_then(|n| n.to_str())
         .and_then(|n| n.strip_prefix("step-"))
@@ -416,6 +423,23 @@ mod tests {
     use crate::metrics::test_samples::sample;
     use momad_dataloader::classes::Command;
     use momad_model::prediction::PlanPrediction;
+
+    #[test]
+    fn checkpoint_step_reads_the_state_then_the_folder_name() {
+        let tmp = tempfile::tempdir().unwrap();
+        let named = tmp.path().join("step-000420");
+        std::fs::create_dir(&named).unwrap();
+        assert_eq!(checkpoint_step(&named), 420);
+        let copied = tmp.path().join("copy-of-a-checkpoint");
+        std::fs::create_dir(&copied).unwrap();
+        assert_eq!(checkpoint_step(&copied), 0);
+        // a `state.json` as `momad train` writes it
+        let state = r#"{"step":1000,"stream":{"step":1000,"epoch":0,"cursor":4,"slots":[]},
+            "nonfinite_streak":0,"skipped_total":0,"params_hash":1,"world_size":2,"batch":1,
+            "seed":0,"device":"flex"}"#;
+        std::fs::write(copied.join("state.json"), state).unwrap();
+        assert_eq!(checkpoint_step(&copied), 1000);
+    }
 
     /// Two scenes of 8 straight frames at 5 m/s; the planner's reported plan is offset sideways
     /// by 0.5 m (scene a) or 1 m (scene b) while its straight mode 0 is the GT.
