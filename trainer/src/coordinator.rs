@@ -493,7 +493,7 @@ async fn run_attempt(
     let job = new_job_id();
     let runtime_dir = momad_worker::collective::default_runtime_dir();
     if let Err(e) = momad_worker::collective::ensure_private_runtime_dir(&runtime_dir) {
-        return Attempt::Failed(TrainError::Setup(e));
+        return Attempt::Failed(TrainError::Setup(e.to_string()));
     }
     let iox = match momad_worker::collective::job_config(&runtime_dir, &job) {
         Ok(c) => c,

@@ -69,6 +69,19 @@ pub enum DeviceError {
     },
 }
 
+/// A `train.device` / `--device` name that is not one of [`DeviceChoice::ALL`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown device {name:?} (one of {})", accepted_names())]
+pub struct UnknownDevice {
+    /// The name given.
+    pub name: String,
+}
+
+fn accepted_names() -> String {
+    let names: Vec<&str> = DeviceChoice::ALL.iter().map(|d| d.name()).collect();
+    names.join(", ")
+}
+
 impl DeviceChoice {
     /// Every device kind, in the order of the docs.
     pub const ALL: [DeviceChoice; 5] = [
@@ -94,13 +107,12 @@ impl DeviceChoice {
     ///
     /// # Errors
     /// The unknown name and the accepted ones.
-    pub fn parse(name: &str) -> Result<Self, String> {
+    pub fn parse(name: &str) -> Result<Self, UnknownDevice> {
         Self::ALL
             .into_iter()
             .find(|d| d.name() == name.trim())
-            .ok_or_else(|| {
-                let names: Vec<&str> = Self::ALL.iter().map(|d| d.name()).collect();
-                format!("unknown device {name:?} (one of {})", names.join(", "))
+            .ok_or_else(|| UnknownDevice {
+                name: name.to_string(),
             })
     }
 
@@ -268,7 +280,12 @@ mod tests {
             assert_eq!(DeviceChoice::parse(d.name()).unwrap(), d);
         }
         let e = DeviceChoice::parse("gpu").unwrap_err();
-        assert!(e.contains("flex, wgpu, tch-cpu, tch-cuda, cuda"), "{e}");
+        assert_eq!(e.name, "gpu");
+        assert!(
+            e.to_string()
+                .contains("flex, wgpu, tch-cpu, tch-cuda, cuda"),
+            "{e}"
+        );
     }
 
     #[test]

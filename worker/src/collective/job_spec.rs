@@ -29,48 +29,104 @@ pub fn default_runtime_dir() -> PathBuf {
     PathBuf::from(format!("/tmp/momad-iox2-{uid}"))
 }
 
+/// Why the iceoryx2 runtime directory cannot be used; each names the directory and the fix.
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeDirError {
+    /// It could not be created.
+    #[error("cannot create the iceoryx2 runtime directory {}: {source}", dir.display())]
+    Create {
+        /// The directory.
+        dir: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// Its metadata could not be read.
+    #[error("cannot inspect {}: {source}", dir.display())]
+    Inspect {
+        /// The directory.
+        dir: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A symlink or a file is in its place.
+    #[error(
+        "the iceoryx2 runtime directory {} is not a directory (a symlink or file is in the way); remove it",
+        dir.display()
+    )]
+    NotADirectory {
+        /// The directory.
+        dir: PathBuf,
+    },
+    /// Another user owns it.
+    #[error(
+        "the iceoryx2 runtime directory {} belongs to uid {owner}, not to you (uid {me}); another \
+         user created it: remove it, or set XDG_RUNTIME_DIR to a directory of yours",
+        dir.display()
+    )]
+    Foreign {
+        /// The directory.
+        dir: PathBuf,
+        /// Its owner.
+        owner: u32,
+        /// The effective uid of this process.
+        me: u32,
+    },
+    /// Its mode could not be set to 0700.
+    #[error("cannot make {} private (chmod 700): {source}", dir.display())]
+    Chmod {
+        /// The directory.
+        dir: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+}
+
 /// Creates the runtime directory `dir` (mode 0700) if it is missing, and checks that it is this
 /// user's: a real directory (not a symlink), owned by the effective uid; its mode is set to
-/// exactly 0700 (whatever the umask). The error names the directory, its owner and the fix.
+/// exactly 0700 (whatever the umask).
 ///
 /// # Errors
-/// A directory that cannot be created, is not a directory, or belongs to someone else.
-pub fn ensure_private_runtime_dir(dir: &Path) -> Result<(), String> {
+/// [`RuntimeDirError`]: a directory that cannot be created, is not a directory, or belongs to
+/// someone else.
+pub fn ensure_private_runtime_dir(dir: &Path) -> Result<(), RuntimeDirError> {
     use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+    let dir_buf = || dir.to_path_buf();
     match std::fs::DirBuilder::new().mode(0o700).create(dir) {
         Ok(()) => {}
         Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
-        Err(e) => {
-            return Err(format!(
-                "cannot create the iceoryx2 runtime directory {}: {e}",
-                dir.display()
-            ));
+        Err(source) => {
+            return Err(RuntimeDirError::Create {
+                dir: dir_buf(),
+                source,
+            });
         }
     }
-    let meta = std::fs::symlink_metadata(dir)
-        .map_err(|e| format!("cannot inspect {}: {e}", dir.display()))?;
+    let meta = std::fs::symlink_metadata(dir).map_err(|source| RuntimeDirError::Inspect {
+        dir: dir_buf(),
+        source,
+    })?;
     if !meta.file_type().is_dir() {
-        return Err(format!(
-            "the iceoryx2 runtime directory {} is not a directory (a symlink or file is in the way); remove it",
-            dir.display()
-        ));
+        return Err(RuntimeDirError::NotADirectory { dir: dir_buf() });
     }
     // SAFETY: geteuid has no preconditions and cannot fail.
     let me = unsafe { libc::geteuid() };
     if meta.uid() != me {
-        return Err(format!(
-            "the iceoryx2 runtime directory {} belongs to uid {}, not to you (uid {me}); \
-             another user created it: remove it, or set XDG_RUNTIME_DIR to a directory of yours",
-            dir.display(),
-            meta.uid()
-        ));
+        return Err(RuntimeDirError::Foreign {
+            dir: dir_buf(),
+            owner: meta.uid(),
+            me,
+        });
     }
     // Exactly 0700, whatever the umask did at creation: iceoryx2 sets the process umask to 0177
     // for a moment while it creates a socket (`unix_datagram_socket.rs`), so a directory made by
     // another thread at that moment comes out 0600, without the owner's search bit.
     if meta.mode() & 0o777 != 0o700 {
-        std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))
-            .map_err(|e| format!("cannot make {} private (chmod 700): {e}", dir.display()))?;
+        std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700)).map_err(
+            |source| RuntimeDirError::Chmod {
+                dir: dir_buf(),
+                source,
+            },
+        )?;
     }
     Ok(())
 }
@@ -357,14 +413,17 @@ mod tests {
         let link = base.join("link");
         std::os::unix::fs::symlink(&fresh, &link).unwrap();
         let e = ensure_private_runtime_dir(&link).unwrap_err();
-        assert!(e.contains("not a directory"), "{e}");
+        assert!(matches!(e, RuntimeDirError::NotADirectory { .. }), "{e}");
+        assert!(e.to_string().contains("not a directory"), "{e}");
         // Another user's directory is refused, naming its owner (needs root to create one).
         if unsafe { libc::geteuid() } == 0 {
             let foreign = base.join("foreign");
             std::fs::create_dir(&foreign).unwrap();
             let c = std::ffi::CString::new(foreign.to_str().unwrap()).unwrap();
             assert_eq!(unsafe { libc::chown(c.as_ptr(), 4242, 4242) }, 0);
-            let e = ensure_private_runtime_dir(&foreign).unwrap_err();
+            let e = ensure_private_runtime_dir(&foreign)
+                .unwrap_err()
+                .to_string();
             assert!(
                 e.contains("belongs to uid 4242") && e.contains(foreign.to_str().unwrap()),
                 "{e}"

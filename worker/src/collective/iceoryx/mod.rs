@@ -134,7 +134,7 @@ impl IceoryxCollective {
             detail,
         };
         ensure_private_runtime_dir(&spec.runtime_dir)
-            .map_err(|e| setup("use its runtime directory".into(), e))?;
+            .map_err(|e| setup("use its runtime directory".into(), e.to_string()))?;
         let root = spec.root_dir();
         std::fs::create_dir_all(&root).map_err(|e| {
             setup(
