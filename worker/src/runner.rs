@@ -365,7 +365,7 @@ struct Update {
 /// `train.max_consecutive_nonfinite` in a row), else clips the reduced gradients and applies
 /// the AdamW step.
 #[allow(clippy::too_many_arguments)]
-fn apply_update<M: Module + Clone>(
+fn apply_update<M: Module>(
     ctx: &WorkerContext<'_>,
     step: u64,
     model: M,

@@ -727,8 +727,8 @@ impl MotionPlanningHead {
         } = select_context((det, last), (input.map, map_last), p);
 
         // 2. the ego instance
-        let continues: Vec<bool> = det.temporal_mask.clone();
-        let ego = self.ego_instance(&input, &continues)?;
+        let continues: &[bool] = &det.temporal_mask;
+        let ego = self.ego_instance(&input, continues)?;
 
         // 3. the instance memory queue
         let shape = QueueShape {
@@ -740,7 +740,7 @@ impl MotionPlanningHead {
             &input,
             last,
             &ego,
-            &continues,
+            continues,
             shape,
             p.tracking_threshold as f32,
         )?;
@@ -779,7 +779,7 @@ impl MotionPlanningHead {
         };
         let (refined_plan, ttm_index) = self.momad_branch(
             &input,
-            &continues,
+            continues,
             &heads.plan_query,
             heads.ego_status_input,
             &base.candidates,
@@ -791,7 +791,7 @@ impl MotionPlanningHead {
             &input,
             SlotInputs {
                 det: &det_host,
-                continues: &continues,
+                continues,
                 ego_anchor: &ego.anchor_host,
                 history: &queue.history,
                 shape,
