@@ -390,18 +390,30 @@ struct RankArgs {
     out: PathBuf,
 }
 
-fn parse_rank_args(args: &[String]) -> Result<RankArgs, String> {
-    let value = |key: &str| -> Result<&String, String> {
+/// Why the arguments of a rank process are unusable.
+#[derive(Debug, PartialEq, Eq, thiserror::Error)]
+enum RankArgsError {
+    #[error("missing {0}")]
+    Missing(&'static str),
+    #[error("{0} needs a value")]
+    NoValue(&'static str),
+    #[error("{key} must be a non-negative integer, got {text:?}")]
+    NotANumber { key: &'static str, text: String },
+}
+
+fn parse_rank_args(args: &[String]) -> Result<RankArgs, RankArgsError> {
+    let value = |key: &'static str| -> Result<&String, RankArgsError> {
         let pos = args
             .iter()
             .position(|a| a == key)
-            .ok_or_else(|| format!("missing {key}"))?;
-        args.get(pos + 1)
-            .ok_or_else(|| format!("{key} needs a value"))
+            .ok_or(RankArgsError::Missing(key))?;
+        args.get(pos + 1).ok_or(RankArgsError::NoValue(key))
     };
-    fn number(key: &str, text: &str) -> Result<usize, String> {
-        text.parse()
-            .map_err(|_| format!("{key} must be a non-negative integer, got {text:?}"))
+    fn number(key: &'static str, text: &str) -> Result<usize, RankArgsError> {
+        text.parse().map_err(|_| RankArgsError::NotANumber {
+            key,
+            text: text.to_string(),
+        })
     }
     let job_id = value("--job-id")?.clone();
     let rank = number("--rank", value("--rank")?)?;
@@ -436,7 +448,10 @@ fn parse_rank_args(args: &[String]) -> Result<RankArgs, String> {
 pub fn bench_rank_main(args: &[String]) -> ExitCode {
     let parsed = match parse_rank_args(args) {
         Ok(parsed) => parsed,
-        Err(_) => return ExitCode::from(2),
+        Err(e) => {
+            eprintln!("allreduce bench rank: {e}");
+            return ExitCode::from(2);
+        }
     };
     let rank = parsed.spec.rank;
     let report = match bench_rank(&parsed) {
@@ -581,7 +596,8 @@ mod tests {
         assert_eq!(parsed.spec.spin, DEFAULT_SPIN);
         assert_eq!(parsed.out, PathBuf::from("/tmp/x.json"));
         let err = parse_rank_args(&args[2..]).unwrap_err();
-        assert_eq!(err, "missing --job-id");
+        assert_eq!(err, RankArgsError::Missing("--job-id"));
+        assert_eq!(err.to_string(), "missing --job-id");
     }
 
     #[test]

@@ -5,6 +5,8 @@ use std::fmt;
 use std::path::PathBuf;
 use std::time::Duration;
 
+use super::job_spec::SpecError;
+
 /// The collective operation that was running when an error occurred.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CollectiveOp {
@@ -57,7 +59,7 @@ pub enum CollectiveError {
         /// The rank whose spec is invalid.
         rank: usize,
         /// What is wrong, naming the field and the value.
-        reason: String,
+        reason: SpecError,
     },
 
     /// [`cleanup_job`](super::cleanup_job) was given a job id (or runtime directory) that no
@@ -67,7 +69,7 @@ pub enum CollectiveError {
         /// The job id as given.
         job_id: String,
         /// What is wrong with it.
-        reason: String,
+        reason: SpecError,
     },
 
     /// iceoryx2 refused to create or open one of this rank's resources (node, service, port),

@@ -11,7 +11,9 @@ use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
 use super::error::CollectiveError;
-use super::job_spec::{default_runtime_dir, job_root_dir, validate_job_id, validate_runtime_dir};
+use super::job_spec::{
+    SpecError, default_runtime_dir, job_root_dir, validate_job_id, validate_runtime_dir,
+};
 
 /// Where POSIX shared memory lives on Linux; iceoryx2's segments are files here.
 pub(crate) const SHM_DIR: &str = "/dev/shm";
@@ -38,14 +40,22 @@ pub(crate) fn service_name(job_id: &str, kind: &str, rank: usize) -> String {
 /// The iceoryx2 config that isolates one job: its own file prefix and root directory, and
 /// dead-node cleanup on node creation and service open (so restarting a crashed job under the
 /// same id needs no manual step) but not on node destruction.
-pub fn job_config(runtime_dir: &Path, job_id: &str) -> Result<Config, String> {
+///
+/// # Errors
+/// [`SpecError::IceoryxName`] when iceoryx2 rejects the prefix or root path they make.
+pub fn job_config(runtime_dir: &Path, job_id: &str) -> Result<Config, SpecError> {
+    let invalid = |what, value: &str, e: &dyn std::fmt::Debug| SpecError::IceoryxName {
+        what,
+        value: value.to_string(),
+        detail: format!("{e:?}"),
+    };
     let mut config = Config::default();
     let prefix = shm_prefix(job_id);
-    config.global.prefix = FileName::new(prefix.as_bytes())
-        .map_err(|e| format!("invalid iceoryx2 prefix {prefix:?}: {e:?}"))?;
+    config.global.prefix =
+        FileName::new(prefix.as_bytes()).map_err(|e| invalid("prefix", &prefix, &e))?;
     let root = format!("{}/", job_root_dir(runtime_dir, job_id).display());
     let root_path = iceoryx2::prelude::Path::new(root.as_bytes())
-        .map_err(|e| format!("invalid iceoryx2 root path {root:?}: {e:?}"))?;
+        .map_err(|e| invalid("root path", &root, &e))?;
     config.global.set_root_path(&root_path);
     // A rank that exits must not remove the nodes of dead peers: the survivors would then see
     // the dead rank as gone instead of dead. Dead nodes are removed when a node of the job is
@@ -84,7 +94,7 @@ pub fn cleanup_job(job_id: &str) -> Result<CleanupReport, CollectiveError> {
 /// [`CollectiveError::JobStillRunning`] if a rank of the job is still alive (stopped processes
 /// count as alive), [`CollectiveError::Cleanup`] if a file cannot be removed.
 pub fn cleanup_job_in(runtime_dir: &Path, job_id: &str) -> Result<CleanupReport, CollectiveError> {
-    let invalid = |reason: String| CollectiveError::InvalidJobId {
+    let invalid = |reason: SpecError| CollectiveError::InvalidJobId {
         job_id: job_id.to_string(),
         reason,
     };

@@ -217,22 +217,25 @@ impl JobSpec {
     /// # Errors
     /// [`CollectiveError::InvalidSpec`] naming the field and its value.
     pub fn validate(&self) -> Result<(), CollectiveError> {
-        let invalid = |reason: String| CollectiveError::InvalidSpec {
+        self.check().map_err(|reason| CollectiveError::InvalidSpec {
             rank: self.rank,
             reason,
-        };
-        validate_job_id(&self.job_id).map_err(invalid)?;
+        })
+    }
+
+    fn check(&self) -> Result<(), SpecError> {
+        validate_job_id(&self.job_id)?;
         if self.world_size == 0 {
-            return Err(invalid("world_size must be at least 1, got 0".into()));
+            return Err(SpecError::ZeroWorldSize);
         }
         if self.rank >= self.world_size {
-            return Err(invalid(format!(
-                "rank must be below world_size {}, got {}",
-                self.world_size, self.rank
-            )));
+            return Err(SpecError::RankOutOfRange {
+                rank: self.rank,
+                world_size: self.world_size,
+            });
         }
         if self.n_floats == 0 {
-            return Err(invalid("n_floats must be at least 1, got 0".into()));
+            return Err(SpecError::EmptyBuffer);
         }
         for (name, value) in [
             ("timeout", self.timeout),
@@ -240,24 +243,97 @@ impl JobSpec {
             ("liveness_interval", self.liveness_interval),
         ] {
             if value.is_zero() {
-                return Err(invalid(format!("{name} must be positive, got 0")));
+                return Err(SpecError::ZeroDuration(name));
             }
         }
-        validate_runtime_dir(&self.runtime_dir).map_err(invalid)?;
+        validate_runtime_dir(&self.runtime_dir)?;
         let dir_len = self.runtime_dir.as_os_str().len();
         let socket_len = dir_len + 2 * self.job_id.len() + SOCKET_PATH_OVERHEAD;
         if socket_len > SOCKET_PATH_LIMIT {
-            let max_id = SOCKET_PATH_LIMIT.saturating_sub(dir_len + SOCKET_PATH_OVERHEAD) / 2;
-            return Err(invalid(format!(
-                "job_id {:?} is too long for runtime_dir {:?}: iceoryx2's listener sockets would \
-                 need {socket_len} bytes of path, the limit is {SOCKET_PATH_LIMIT}; use a job id of \
-                 at most {max_id} characters or a shorter runtime_dir",
-                self.job_id,
-                self.runtime_dir.display()
-            )));
+            return Err(SpecError::SocketPathTooLong {
+                job_id: self.job_id.clone(),
+                runtime_dir: self.runtime_dir.clone(),
+                socket_len,
+                max_id: SOCKET_PATH_LIMIT.saturating_sub(dir_len + SOCKET_PATH_OVERHEAD) / 2,
+            });
         }
         Ok(())
     }
+}
+
+/// Why a [`JobSpec`], a job id or a runtime directory cannot describe a job; each names the
+/// field and its value.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SpecError {
+    /// The job id is empty or longer than [`MAX_JOB_ID_LEN`].
+    #[error("job_id must have 1 to {MAX_JOB_ID_LEN} characters, got {} ({job_id:?})", job_id.len())]
+    JobIdLength {
+        /// The job id as given.
+        job_id: String,
+    },
+    /// The job id has a character other than ASCII letters, digits and `-`.
+    #[error("job_id may contain only ASCII letters, digits and '-', got {bad:?} in {job_id:?}")]
+    JobIdChar {
+        /// The job id as given.
+        job_id: String,
+        /// The first offending character.
+        bad: char,
+    },
+    /// `world_size` is 0.
+    #[error("world_size must be at least 1, got 0")]
+    ZeroWorldSize,
+    /// `rank` is not below `world_size`.
+    #[error("rank must be below world_size {world_size}, got {rank}")]
+    RankOutOfRange {
+        /// The rank as given.
+        rank: usize,
+        /// The world size.
+        world_size: usize,
+    },
+    /// `n_floats` is 0.
+    #[error("n_floats must be at least 1, got 0")]
+    EmptyBuffer,
+    /// A timeout or interval (named) is zero.
+    #[error("{0} must be positive, got 0")]
+    ZeroDuration(&'static str),
+    /// The runtime directory is not valid UTF-8.
+    #[error("runtime_dir must be valid UTF-8, got {}", .0.display())]
+    RuntimeDirNotUtf8(PathBuf),
+    /// The runtime directory is relative.
+    #[error("runtime_dir must be an absolute path, got {0:?}")]
+    RuntimeDirRelative(PathBuf),
+    /// The runtime directory is longer than [`MAX_RUNTIME_DIR_LEN`].
+    #[error(
+        "runtime_dir must have at most {MAX_RUNTIME_DIR_LEN} bytes (iceoryx2 puts unix sockets \
+         under it), got {} ({:?})", .0.as_os_str().len(), .0
+    )]
+    RuntimeDirTooLong(PathBuf),
+    /// The job id and runtime directory together make iceoryx2 socket paths over the limit.
+    #[error(
+        "job_id {job_id:?} is too long for runtime_dir {}: iceoryx2's listener sockets would \
+         need {socket_len} bytes of path, the limit is {SOCKET_PATH_LIMIT}; use a job id of at \
+         most {max_id} characters or a shorter runtime_dir", runtime_dir.display()
+    )]
+    SocketPathTooLong {
+        /// The job id.
+        job_id: String,
+        /// The runtime directory.
+        runtime_dir: PathBuf,
+        /// The socket path length they need.
+        socket_len: usize,
+        /// The longest job id that would fit this directory.
+        max_id: usize,
+    },
+    /// iceoryx2 rejects a name derived from the job id or runtime directory.
+    #[error("invalid iceoryx2 {what} {value:?}: {detail}")]
+    IceoryxName {
+        /// Which name: "prefix" or "root path".
+        what: &'static str,
+        /// The name.
+        value: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
 }
 
 /// `<runtime_dir>/<job_id>/`.
@@ -266,43 +342,34 @@ pub(crate) fn job_root_dir(runtime_dir: &Path, job_id: &str) -> PathBuf {
 }
 
 /// Checks a job id; the error names the problem.
-pub(crate) fn validate_job_id(job_id: &str) -> Result<(), String> {
+pub(crate) fn validate_job_id(job_id: &str) -> Result<(), SpecError> {
     if job_id.is_empty() || job_id.len() > MAX_JOB_ID_LEN {
-        return Err(format!(
-            "job_id must have 1 to {MAX_JOB_ID_LEN} characters, got {} ({job_id:?})",
-            job_id.len()
-        ));
+        return Err(SpecError::JobIdLength {
+            job_id: job_id.to_string(),
+        });
     }
     if let Some(bad) = job_id
         .chars()
         .find(|c| !(c.is_ascii_alphanumeric() || *c == '-'))
     {
-        return Err(format!(
-            "job_id may contain only ASCII letters, digits and '-', got {bad:?} in {job_id:?}"
-        ));
+        return Err(SpecError::JobIdChar {
+            job_id: job_id.to_string(),
+            bad,
+        });
     }
     Ok(())
 }
 
 /// Checks that a runtime directory is absolute, UTF-8 and short enough for socket paths.
-pub(crate) fn validate_runtime_dir(dir: &Path) -> Result<(), String> {
+pub(crate) fn validate_runtime_dir(dir: &Path) -> Result<(), SpecError> {
     let Some(text) = dir.to_str() else {
-        return Err(format!(
-            "runtime_dir must be valid UTF-8, got {}",
-            dir.display()
-        ));
+        return Err(SpecError::RuntimeDirNotUtf8(dir.to_path_buf()));
     };
     if !dir.is_absolute() {
-        return Err(format!(
-            "runtime_dir must be an absolute path, got {text:?}"
-        ));
+        return Err(SpecError::RuntimeDirRelative(dir.to_path_buf()));
     }
     if text.len() > MAX_RUNTIME_DIR_LEN {
-        return Err(format!(
-            "runtime_dir must have at most {MAX_RUNTIME_DIR_LEN} bytes (iceoryx2 puts unix \
-             sockets under it), got {} ({text:?})",
-            text.len()
-        ));
+        return Err(SpecError::RuntimeDirTooLong(dir.to_path_buf()));
     }
     Ok(())
 }

@@ -37,8 +37,8 @@ pub use job_resources::{
 };
 pub use job_spec::{
     DEFAULT_CONNECT_TIMEOUT, DEFAULT_LIVENESS_INTERVAL, DEFAULT_SPIN, DEFAULT_TIMEOUT, JobSpec,
-    MAX_JOB_ID_LEN, MAX_RUNTIME_DIR_LEN, RuntimeDirError, SOCKET_PATH_LIMIT, default_runtime_dir,
-    ensure_private_runtime_dir,
+    MAX_JOB_ID_LEN, MAX_RUNTIME_DIR_LEN, RuntimeDirError, SOCKET_PATH_LIMIT, SpecError,
+    default_runtime_dir, ensure_private_runtime_dir,
 };
 #[cfg(feature = "mpi")]
 pub use mpi_inter_host::MpiInterHost;

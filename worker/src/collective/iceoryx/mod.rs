@@ -46,6 +46,7 @@
 //! once every rank is gone.
 
 mod job_ports;
+mod shm_space;
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -64,10 +65,10 @@ use super::job_spec::{JobSpec, ensure_private_runtime_dir};
 use super::reduce_kernel::reduce_into;
 use super::reduced::Reduced;
 use job_ports::{
-    ControlMessage, ControlPublisher, ControlSubscriber, DATA_SAMPLES_PREALLOCATED, DataPublisher,
-    DataSample, DataSampleMut, DataSubscriber, Ipc, JobServices, ServiceOpener, op_code,
-    op_from_code,
+    ControlMessage, ControlPublisher, ControlSubscriber, DataPublisher, DataSample, DataSampleMut,
+    DataSubscriber, Ipc, JobServices, ServiceOpener, op_code, op_from_code,
 };
+use shm_space::check_shm_space;
 
 /// The iceoryx2 implementation of [`Collective`] for the ranks of one job on one host.
 /// See the module documentation for the protocol.
@@ -142,8 +143,12 @@ impl IceoryxCollective {
                 e.to_string(),
             )
         })?;
-        let config = job_config(&spec.runtime_dir, &spec.job_id)
-            .map_err(|e| setup("build its config".into(), e))?;
+        let config = job_config(&spec.runtime_dir, &spec.job_id).map_err(|reason| {
+            CollectiveError::InvalidSpec {
+                rank: spec.rank,
+                reason,
+            }
+        })?;
         let name = node_name(&spec.job_id, spec.rank);
         let node_label = NodeName::new(&name)
             .map_err(|e| setup(format!("name its node {name:?}"), format!("{e:?}")))?;
@@ -156,7 +161,7 @@ impl IceoryxCollective {
 
         let layout = ChunkLayout::new(spec.n_floats, spec.world_size);
         check_shm_space(Path::new(SHM_DIR), &layout, &spec)
-            .map_err(|e| setup("reserve its shared memory".into(), e))?;
+            .map_err(|e| setup("reserve its shared memory".into(), e.to_string()))?;
         let opener = ServiceOpener {
             node: &node,
             spec: &spec,
@@ -562,49 +567,6 @@ impl Collective for IceoryxCollective {
     fn all_gather_u64(&mut self, step: u64, value: u64) -> Result<Vec<u64>, CollectiveError> {
         self.exchange(CollectiveOp::AllGather, step, value)
     }
-}
-
-/// Bytes of `/dev/shm` the whole job's data segments can touch: every rank publishes its
-/// gradients and its reduced chunk, each with 3 preallocated samples.
-pub fn job_shm_bytes(layout: &ChunkLayout, n_floats: usize, world: usize) -> u64 {
-    let per_rank = DATA_SAMPLES_PREALLOCATED * (n_floats + layout.max_chunk_len()) * 4;
-    (world * per_rank) as u64
-}
-
-/// Fails when the shared-memory filesystem has less free space than the job's segments need:
-/// they are sparse files, so a too-small `/dev/shm` (Docker's default is 64 MiB) would otherwise
-/// show up as a worker killed by SIGBUS the first time it touches a page.
-fn check_shm_space(dir: &Path, layout: &ChunkLayout, spec: &JobSpec) -> Result<(), String> {
-    let needed = job_shm_bytes(layout, spec.n_floats, spec.world_size);
-    let c = std::ffi::CString::new(dir.as_os_str().as_encoded_bytes())
-        .map_err(|e| format!("{}: {e}", dir.display()))?;
-    // SAFETY: `c` is a valid NUL-terminated path and `st` a properly sized out-parameter.
-    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
-    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
-        return Err(format!(
-            "cannot stat {}: {}",
-            dir.display(),
-            std::io::Error::last_os_error()
-        ));
-    }
-    let free = st.f_bavail as u64 * st.f_frsize as u64;
-    if free >= needed {
-        return Ok(());
-    }
-    let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
-    let suggest_gib = (needed as f64 * 1.5 / (1u64 << 30) as f64).ceil().max(1.0);
-    Err(format!(
-        "{} has {:.0} MiB free, but this job's all-reduce segments need {:.0} MiB ({} ranks × {} \
-         samples × ({} gradient + {} chunk floats) × 4 B); give it more space, e.g. `docker run \
-         --shm-size={suggest_gib:.0}g …` (or `--ipc=host`), or free /dev/shm",
-        dir.display(),
-        mib(free),
-        mib(needed),
-        spec.world_size,
-        DATA_SAMPLES_PREALLOCATED,
-        spec.n_floats,
-        layout.max_chunk_len(),
-    ))
 }
 
 #[cfg(test)]
