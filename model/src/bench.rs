@@ -184,6 +184,7 @@ pub fn synthetic_batch(
             det,
             map,
             depth: Vec::new(),
+            center: Vec::new(),
         },
     )
 }

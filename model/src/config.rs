@@ -172,6 +172,32 @@ impl Default for DepthSection {
     }
 }
 
+/// `model.center`: an auxiliary dense 2D centre heatmap (training only, both stages; not part of
+/// SparseDrive or MomAD): per supervised FPN level a small conv head predicts, for every class,
+/// a Gaussian heatmap around the projected centres of the GT boxes (CenterNet's target and
+/// penalty-reduced focal loss). Dense per-pixel object supervision of the backbone and FPN, which
+/// the sparse heads otherwise train only through the few matched queries. Off by default.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CenterSection {
+    /// Whether the head exists and its loss is trained.
+    pub enabled: bool,
+    /// Finest FPN levels supervised.
+    pub levels: usize,
+    /// Loss weight.
+    pub weight: f64,
+}
+
+impl Default for CenterSection {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            levels: 1,
+            weight: 1.0,
+        }
+    }
+}
+
 /// `model.loss`: stage-1 loss weights (reference values by default).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -228,6 +254,8 @@ pub struct ModelConfig {
     pub denoise: DenoiseSection,
     /// Dense depth supervision.
     pub depth: DepthSection,
+    /// Auxiliary 2D centre heatmap supervision.
+    pub center: CenterSection,
     /// Loss weights.
     pub loss: LossSection,
 }
@@ -328,6 +356,7 @@ impl ModelConfig {
                     targets: vec![DenoiseTarget::Det, DenoiseTarget::Map],
                 },
                 depth: DepthSection::default(),
+                center: CenterSection::default(),
                 loss: LossSection::default(),
             },
             Preset::Paper => Self {
@@ -376,6 +405,7 @@ impl ModelConfig {
                     targets: vec![DenoiseTarget::Det, DenoiseTarget::Map],
                 },
                 depth: DepthSection::default(),
+                center: CenterSection::default(),
                 loss: LossSection::default(),
             },
         }
@@ -559,6 +589,20 @@ impl ModelConfig {
                 "depth.max_depth_m",
                 format!("must be > 0.1, got {}", dp.max_depth_m),
             );
+        }
+        let ct = &self.center;
+        if ct.enabled && !(1..=self.num_levels()).contains(&ct.levels) {
+            return err(
+                "center.levels",
+                format!(
+                    "must be in 1..={} (the FPN levels), got {}",
+                    self.num_levels(),
+                    ct.levels
+                ),
+            );
+        }
+        if !(ct.weight.is_finite() && ct.weight >= 0.0) {
+            return err("center.weight", format!("must be ≥ 0, got {}", ct.weight));
         }
         let l = &self.loss;
         for (key, v) in [

@@ -58,7 +58,9 @@ pub use prediction::{
     DetectedBox, FramePrediction, MapPolyline, MotionForecast, PlanPrediction, PredictOptions,
 };
 pub use stage_two_targets::{AgentFutures, EgoTarget, StageTwoCounts, StageTwoTargets};
-pub use targets::{DepthTargets, DetTargets, MapTargets, NumPositives, StageOneTargets};
+pub use targets::{
+    CenterTargets, DepthTargets, DetTargets, MapTargets, NumPositives, StageOneTargets,
+};
 pub use temporal::{InstanceBankState, MotionQueueState, SlotState};
 
 /// Serialises tests that seed or draw from the backend's global RNG (flex has one per process,

@@ -634,6 +634,7 @@ mod tests {
                     det: vec![targets.stage_one.det[slot].clone()],
                     map: vec![targets.stage_one.map[slot].clone()],
                     depth: Vec::new(),
+                    center: Vec::new(),
                 },
                 agents: vec![targets.agents[slot].clone()],
                 ego: vec![targets.ego[slot].clone()],

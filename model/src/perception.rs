@@ -10,8 +10,9 @@ use crate::config::{DenoiseTarget, ModelConfig};
 use crate::dfa::{CameraGeometry, FeatureMaps};
 use crate::error::{AnchorError, InputError};
 use crate::head::{
-    DenseDepthHead, DenseDepthHeadConfig, DetHead, DetHeadConfig, DetHeadInput, DetHeadOutput,
-    MapHead, MapHeadConfig, MapHeadInput, MapHeadOutput, SparseHeadCommon,
+    CenterHeatmapHead, CenterHeatmapHeadConfig, DenseDepthHead, DenseDepthHeadConfig, DetHead,
+    DetHeadConfig, DetHeadInput, DetHeadOutput, MapHead, MapHeadConfig, MapHeadInput,
+    MapHeadOutput, SparseHeadCommon,
 };
 use crate::model_input::ModelInput;
 use crate::param_init::initialize_eagerly;
@@ -39,6 +40,8 @@ pub struct Perception {
     pub map: MapHead,
     /// Auxiliary dense depth branch (`model.depth.enabled`; training only).
     pub depth: Option<DenseDepthHead>,
+    /// Auxiliary centre heatmap branch (`model.center.enabled`; training only).
+    pub center: Option<CenterHeatmapHead>,
     first_stage: usize,
     num_cameras: usize,
     image_height: usize,
@@ -56,6 +59,9 @@ pub struct PerceptionOutput {
     pub features: FeatureMaps,
     /// Dense depth per supervised level `[B·N, 1, H_l, W_l]` (training with the branch on).
     pub depth: Option<Vec<Tensor<4>>>,
+    /// Centre heatmap logits per supervised level `[B·N, 10, H_l, W_l]` (training with the
+    /// branch on).
+    pub center: Option<Vec<Tensor<4>>>,
 }
 
 impl PerceptionConfig {
@@ -108,6 +114,10 @@ impl PerceptionConfig {
                 .depth
                 .enabled
                 .then(|| DenseDepthHeadConfig::new(m.embed_dims, m.depth.levels).init(device)),
+            center: m
+                .center
+                .enabled
+                .then(|| CenterHeatmapHeadConfig::new(m.embed_dims, m.center.levels).init(device)),
             first_stage: m.fpn.first_stage,
             num_cameras: m.num_cameras,
             image_height: m.image_height,
@@ -228,12 +238,17 @@ impl Perception {
             (Some(head), Some(focal)) => Some(head.forward(&features.levels, focal)),
             _ => None,
         };
+        let center = match (&self.center, &input.noise_seeds) {
+            (Some(head), Some(_)) => Some(head.forward(&features.levels)),
+            _ => None,
+        };
         Ok((
             PerceptionOutput {
                 det,
                 map,
                 features,
                 depth,
+                center,
             },
             new_states,
         ))

@@ -36,6 +36,17 @@ pub struct DepthTargets {
     pub levels: Vec<Vec<f32>>,
 }
 
+/// Centre heatmap targets of one slot (`model.center`): the GT boxes' centres projected into
+/// every camera, per supervised FPN level a Gaussian per class around each centre's cell (1 at
+/// the cell, overlapping Gaussians merged by maximum).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CenterTargets {
+    /// Per level, row-major `[N, C, H_l, W_l]`.
+    pub levels: Vec<Vec<f32>>,
+    /// Per level, the centres that landed in a camera (the loss normaliser).
+    pub centres: Vec<usize>,
+}
+
 /// Targets of a batch, one entry per slot.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct StageOneTargets {
@@ -47,6 +58,9 @@ pub struct StageOneTargets {
     /// that slot adds no depth loss).
     #[serde(default)]
     pub depth: Vec<Option<DepthTargets>>,
+    /// Centre heatmap targets per slot (empty when `model.center` is off).
+    #[serde(default)]
+    pub center: Vec<CenterTargets>,
 }
 
 /// Positive counts used to normalise the losses (summed over all ranks for data parallelism).

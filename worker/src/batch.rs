@@ -177,7 +177,10 @@ pub fn model_input(
 }
 
 /// Focal length `f_x` of a camera in input pixels: the intrinsic's scaled by the image affine.
-fn focal_x(camera: &momad_dataloader::sample::CameraInfo, image: &ProcessedImage) -> f32 {
+pub(crate) fn focal_x(
+    camera: &momad_dataloader::sample::CameraInfo,
+    image: &ProcessedImage,
+) -> f32 {
     let a = &image.affine;
     (camera.intrinsic[0][0] * a[0][0].hypot(a[1][0])) as f32
 }
@@ -317,6 +320,7 @@ pub fn stage_one_targets(samples: &[&Sample], config: &ModelConfig) -> StageOneT
         det: samples.iter().map(|s| det_targets(s, config)).collect(),
         map: samples.iter().map(|s| map_targets(s, config)).collect(),
         depth: Vec::new(),
+        center: Vec::new(),
     }
 }
 

@@ -6,6 +6,7 @@
 pub mod anchors;
 pub mod backend_device;
 pub mod batch;
+pub mod center_targets;
 pub mod checkpoint;
 pub mod collective;
 pub mod config;

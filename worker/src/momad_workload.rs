@@ -18,6 +18,7 @@ use momad_model::loss::{stage_one_loss, stage_two_loss};
 use momad_model::{ModelConfig, MomadModel, PlannerConfig, SlotState};
 
 use crate::batch;
+use crate::center_targets::center_targets;
 use crate::checkpoint;
 use crate::worker_error::WorkerError;
 use crate::workload::{LocalLoss, PassTimings, Workload};
@@ -72,6 +73,24 @@ impl MomadWorkload {
             ^ 0xd6e8_feb8_6659_fd93;
         z = (z ^ (z >> 31)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
         z ^ (z >> 29)
+    }
+
+    /// Centre heatmap targets of this rank's slots (none when `model.center` is off).
+    fn center_targets(
+        &self,
+        samples: &[&momad_dataloader::sample::Sample],
+        images: &[Vec<momad_dataloader::image_pipeline::ProcessedImage>],
+        det: &[momad_model::DetTargets],
+    ) -> Vec<momad_model::CenterTargets> {
+        if !self.model_cfg.center.enabled {
+            return Vec::new();
+        }
+        samples
+            .iter()
+            .zip(images)
+            .zip(det)
+            .map(|((s, imgs), d)| center_targets(s, imgs, d, &self.model_cfg))
+            .collect()
     }
 }
 
@@ -163,6 +182,7 @@ impl Workload for MomadWorkload {
             None => {
                 let mut targets = batch::stage_one_targets(&mine_samples, &self.model_cfg);
                 targets.depth = depth;
+                targets.center = self.center_targets(&mine_samples, &images, &targets.det);
                 let global = batch::stage_one_targets(&all_samples, &self.model_cfg)
                     .num_positives(det_anchors, map_anchors);
                 let loss =
@@ -173,6 +193,8 @@ impl Workload for MomadWorkload {
             Some(planner) => {
                 let mut targets = batch::stage_two_targets(&mine_samples, &self.model_cfg, planner);
                 targets.stage_one.depth = depth;
+                targets.stage_one.center =
+                    self.center_targets(&mine_samples, &images, &targets.stage_one.det);
                 let global = batch::stage_two_targets(&all_samples, &self.model_cfg, planner)
                     .counts(det_anchors, map_anchors);
                 let loss = stage_two_loss(&out, &targets, &self.model_cfg, planner, Some(global))?;

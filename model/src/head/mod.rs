@@ -2,6 +2,7 @@
 
 pub mod box_encoder;
 pub mod box_refinement;
+pub mod center_heatmap_head;
 pub mod decoupled_attention;
 pub mod dense_depth_head;
 pub mod det_head;
@@ -14,6 +15,7 @@ pub mod temporal_keys;
 
 pub use box_encoder::{BoxAnchorEncoder, BoxAnchorEncoderConfig};
 pub use box_refinement::{BoxPrediction, BoxRefinement, BoxRefinementConfig};
+pub use center_heatmap_head::{CenterHeatmapHead, CenterHeatmapHeadConfig};
 pub use decoupled_attention::{DecoupledAttention, DecoupledAttentionConfig};
 pub use dense_depth_head::{DenseDepthHead, DenseDepthHeadConfig};
 pub use det_head::{DetHead, DetHeadConfig, DetHeadInput, DetHeadOutput, DetLayer};

@@ -1,5 +1,6 @@
 //! Matching and losses.
 
+pub mod center_loss;
 pub mod depth_loss;
 pub mod det_loss;
 pub mod focal;

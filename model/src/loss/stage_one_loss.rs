@@ -1,9 +1,10 @@
 //! The stage-1 loss (spec §1.7, §5.1–5.2): per decoder layer `det_loss_{cls,box,cns,yns}_l` and
-//! `map_loss_{cls,line}_l`, every term reported by name, and their sum. Depth supervision is not
-//! implemented.
+//! `map_loss_{cls,line}_l`, every term reported by name, and their sum; then the auxiliary dense terms
+//! (`depth_loss`, `center_loss`) when their branches are on.
 
 use burn::prelude::*;
 
+use super::center_loss::center_loss;
 use super::depth_loss::depth_loss;
 use super::det_loss::det_layer_loss;
 use super::map_loss::map_layer_loss;
@@ -27,7 +28,7 @@ pub struct LossTerm {
 pub struct StageOneLossOutput {
     /// Sum of all terms `[1]`; call `backward` on it.
     pub total: Tensor<1>,
-    /// Every term, det layers first, then map layers.
+    /// Every term, det layers first, then map layers, then the dense terms.
     pub terms: Vec<LossTerm>,
     /// The normalisers used.
     pub num_positives: NumPositives,
@@ -102,14 +103,14 @@ pub fn stage_one_loss(
             });
         }
     }
+    let samples = if npos.samples > 0.0 {
+        npos.samples
+    } else {
+        b as f64
+    };
     if let Some(pred) = &output.depth
         && config.depth.enabled
     {
-        let samples = if npos.samples > 0.0 {
-            npos.samples
-        } else {
-            b as f64
-        };
         terms.push(LossTerm {
             name: "depth_loss".into(),
             value: depth_loss(
@@ -119,6 +120,15 @@ pub fn stage_one_loss(
                 config.depth.max_depth_m,
                 config.depth.weight,
             )?,
+        });
+    }
+    if let Some(pred) = &output.center
+        && config.center.enabled
+        && !targets.center.is_empty()
+    {
+        terms.push(LossTerm {
+            name: "center_loss".into(),
+            value: center_loss(pred, &targets.center, samples, config.center.weight)?,
         });
     }
     let total = Tensor::cat(terms.iter().map(|t| t.value.clone()).collect(), 0).sum();
