@@ -131,6 +131,10 @@ pub struct MapElement {
     pub closed: bool,
 }
 
+/// Index of the forward speed (`vel[0]`, ego frame x) in [`Sample::ego_status`]; the model's
+/// predicted ego status has the same layout.
+pub const EGO_STATUS_FORWARD_SPEED: usize = 6;
+
 /// One annotated keyframe, assembled.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
@@ -167,7 +171,8 @@ pub struct Sample {
     pub command: Command,
     /// Driving command from the 6 s future.
     pub command_6s: Command,
-    /// `accel[3], rotation_rate[3], vel[3], steering` (ego frame).
+    /// `accel[3], rotation_rate[3], vel[3], steering` (ego frame); the forward speed is at
+    /// [`EGO_STATUS_FORWARD_SPEED`].
     pub ego_status: [f32; 10],
     /// Vectorised map elements in the ROI.
     pub map: Vec<MapElement>,

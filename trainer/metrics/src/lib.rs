@@ -64,7 +64,7 @@ pub use motion::{
     MotionConfig, MotionGt, MotionMetrics, MotionPrediction, MotionSample, evaluate_motion,
 };
 pub use paper_tables::{table3_header, table3_row};
-pub use plan_diagnostics::PlanDiagnostics;
+pub use plan_diagnostics::{PlanChoice, PlanDiagnostics};
 pub use planning::{
     PlanningFrame, PlanningMetrics, PlanningOutcome, evaluate_planning, evaluate_planning_samples,
     planning_frames, planning_outcomes,

@@ -6,16 +6,33 @@
 //! - **mode histogram**: how often each (command, mode) candidate was selected, over all frames,
 //!   with the number of distinct modes and the entropy (bits) per command — a planner that always
 //!   picks one mode has entropy 0;
-//! - **speed R²**: the predicted ego forward speed against the GT one, both `ego_status[6]` (ego
-//!   frame x forward, `docs/frames.md`), `1 − SS_res / SS_tot` over all frames.
+//! - **speed R²**: the predicted ego forward speed against the GT one
+//!   (`ego_status[EGO_STATUS_FORWARD_SPEED]`, ego frame x forward, `docs/frames.md`),
+//!   `1 − SS_res / SS_tot` over all frames.
+//!
+//! The plans come as [`PlanChoice`]s, a view of what the model predicted, so this crate does not
+//! depend on the model.
 
 use momad_dataloader::classes::Command;
-use momad_dataloader::sample::Sample;
-use momad_model::motion::motion_planning_head::EGO_STATUS_FORWARD_SPEED;
-use momad_model::prediction::PlanPrediction;
+use momad_dataloader::sample::{EGO_STATUS_FORWARD_SPEED, Sample};
 use serde::{Deserialize, Serialize};
 
 use super::horizon_series::HorizonSeries;
+
+/// What the diagnostics read of one frame's plan.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanChoice<'a> {
+    /// Driving command the plan was selected for (`Command::index`).
+    pub command: usize,
+    /// All candidates (commands × modes, command-major), cumulative positions.
+    pub candidates: &'a [Vec<[f32; 2]>],
+    /// Index of the reported candidate.
+    pub selected_mode: usize,
+    /// The reported plan (cumulative positions).
+    pub trajectory: &'a [[f32; 2]],
+    /// Predicted ego forward speed (m/s), when the model predicts the ego status.
+    pub forward_speed: Option<f32>,
+}
 
 /// The plan diagnostics of one evaluation split.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -55,7 +72,7 @@ fn to_f64(t: &[[f32; 2]]) -> Vec<[f64; 2]> {
 }
 
 /// Modes per command of `plan` (0 when the candidates do not split evenly into commands).
-pub fn modes_per_command(plan: &PlanPrediction) -> usize {
+pub fn modes_per_command(plan: &PlanChoice<'_>) -> usize {
     let n = plan.candidates.len();
     if n.is_multiple_of(Command::COUNT) {
         n / Command::COUNT
@@ -66,7 +83,7 @@ pub fn modes_per_command(plan: &PlanPrediction) -> usize {
 
 /// Index (into `plan.candidates`) of the candidate of `plan.command` with the smallest mean L2 to
 /// `gt` over the first `steps` steps; `None` without such a candidate of `steps` steps.
-pub fn oracle_candidate(plan: &PlanPrediction, gt: &[[f64; 2]], steps: usize) -> Option<usize> {
+pub fn oracle_candidate(plan: &PlanChoice<'_>, gt: &[[f64; 2]], steps: usize) -> Option<usize> {
     let modes = modes_per_command(plan);
     let first = plan.command.checked_mul(modes)?;
     (first..first + modes)
@@ -84,7 +101,7 @@ pub fn oracle_candidate(plan: &PlanPrediction, gt: &[[f64; 2]], steps: usize) ->
 
 /// `[command][mode]` counts of the reported candidates (`selected_mode`, command-major), with
 /// `modes` modes per command; out-of-range selections are not counted.
-pub fn mode_histogram(plans: &[&PlanPrediction], modes: usize) -> Vec<Vec<usize>> {
+pub fn mode_histogram(plans: &[PlanChoice<'_>], modes: usize) -> Vec<Vec<usize>> {
     let mut h = vec![vec![0usize; modes]; Command::COUNT];
     if modes == 0 {
         return h;
@@ -135,13 +152,13 @@ pub fn r_squared(pred: &[f64], truth: &[f64]) -> Option<f64> {
 
 impl PlanDiagnostics {
     /// The diagnostics of `plans` for `samples` (same order) over `steps` steps.
-    pub fn compute(samples: &[Sample], plans: &[&PlanPrediction], steps: usize) -> Self {
+    pub fn compute(samples: &[Sample], plans: &[PlanChoice<'_>], steps: usize) -> Self {
         let mut selected_sums = vec![0.0; steps];
         let mut oracle_sums = vec![0.0; steps];
         let mut n_l2 = 0usize;
         let (mut pred_speed, mut gt_speed) = (Vec::new(), Vec::new());
         for (s, p) in samples.iter().zip(plans) {
-            if let Some(&v) = p.ego_status.get(EGO_STATUS_FORWARD_SPEED)
+            if let Some(v) = p.forward_speed
                 && v.is_finite()
             {
                 pred_speed.push(f64::from(v));
@@ -195,27 +212,44 @@ mod tests {
     use crate::Protocol;
     use crate::test_samples::sample;
 
+    /// An owned plan for the tests; [`Plan::view`] is the [`PlanChoice`].
+    struct Plan {
+        command: usize,
+        candidates: Vec<Vec<[f32; 2]>>,
+        selected: usize,
+        speed: f32,
+    }
+
+    impl Plan {
+        fn view(&self) -> PlanChoice<'_> {
+            PlanChoice {
+                command: self.command,
+                candidates: &self.candidates,
+                selected_mode: self.selected,
+                trajectory: &self.candidates[self.selected],
+                forward_speed: Some(self.speed),
+            }
+        }
+    }
+
+    fn views(plans: &[Plan]) -> Vec<PlanChoice<'_>> {
+        plans.iter().map(Plan::view).collect()
+    }
+
     /// A plan with 2 modes per command: mode 0 goes straight `d` per step, mode 1 `d` per step
     /// to the right of it; `selected` indexes the candidates.
-    fn plan(command: usize, selected: usize, speed: f32) -> PlanPrediction {
+    fn plan(command: usize, selected: usize, speed: f32) -> Plan {
         let line = |dx: f32, dy: f32| -> Vec<[f32; 2]> {
             (1..=2).map(|k| [dx * k as f32, dy * k as f32]).collect()
         };
         let candidates: Vec<Vec<[f32; 2]>> = (0..Command::COUNT)
             .flat_map(|_| [line(0.0, 1.0), line(1.0, 1.0)])
             .collect();
-        PlanPrediction {
+        Plan {
             command,
-            trajectory: candidates[selected].clone(),
-            scores: vec![0.0; candidates.len()],
             candidates,
-            selected_mode: selected,
-            ttm_index: None,
-            ego_status: {
-                let mut v = vec![0.0; 10];
-                v[6] = speed;
-                v
-            },
+            selected,
+            speed,
         }
     }
 
@@ -226,10 +260,10 @@ mod tests {
         let s = sample("s", 0, &[[0.0, 1.0], [0.0, 1.0]], Command::Straight, 2.0);
         let p = plan(straight, 2 * straight + 1, 2.0);
         assert_eq!(
-            oracle_candidate(&p, &[[0.0, 1.0], [0.0, 2.0]], 2),
+            oracle_candidate(&p.view(), &[[0.0, 1.0], [0.0, 2.0]], 2),
             Some(2 * straight)
         );
-        let d = PlanDiagnostics::compute(&[s], &[&p], 2);
+        let d = PlanDiagnostics::compute(&[s], &[p.view()], 2);
         assert_eq!(d.n_l2_frames, 1);
         // Selected L2 per step 1, 2 → running mean at 1 s 1.5; the oracle is exact.
         assert_eq!(d.selected_l2.value(Protocol::RunningMean, 1), Some(1.5));
@@ -241,7 +275,7 @@ mod tests {
         let mut s = sample("s", 0, &[[0.0, 1.0], [0.0, 1.0]], Command::Straight, 2.0);
         s.ego_future.mask[1] = false;
         let p = plan(2, 5, 2.0);
-        let d = PlanDiagnostics::compute(&[s], &[&p], 2);
+        let d = PlanDiagnostics::compute(&[s], &[p.view()], 2);
         assert_eq!(d.n_l2_frames, 0);
         assert_eq!(d.oracle_l2.avg(Protocol::RunningMean), None);
         assert_eq!(d.mode_histogram[2], vec![0, 1]);
@@ -255,7 +289,7 @@ mod tests {
             plan(0, 1, 0.0),
             plan(2, 4, 0.0),
         ];
-        let refs: Vec<&PlanPrediction> = plans.iter().collect();
+        let refs = views(&plans);
         let h = mode_histogram(&refs, 2);
         assert_eq!(h, vec![vec![1, 2], vec![0, 0], vec![1, 0]]);
         assert_eq!(entropy_bits(&[1, 1]), Some(1.0));
@@ -293,13 +327,13 @@ mod tests {
             .enumerate()
             .map(|(i, &v)| sample("s", i, &[[0.0, 1.0], [0.0, 1.0]], Command::Straight, v))
             .collect();
-        let exact: Vec<PlanPrediction> = [1.0, 3.0, 5.0].iter().map(|&v| plan(2, 4, v)).collect();
-        let refs: Vec<&PlanPrediction> = exact.iter().collect();
+        let exact: Vec<Plan> = [1.0, 3.0, 5.0].iter().map(|&v| plan(2, 4, v)).collect();
+        let refs = views(&exact);
         let d = PlanDiagnostics::compute(&samples, &refs, 2);
         assert_eq!(d.speed_r2, Some(1.0));
         assert_eq!(d.n_speed_frames, 3);
-        let flat: Vec<PlanPrediction> = (0..3).map(|_| plan(2, 4, 3.0)).collect();
-        let refs: Vec<&PlanPrediction> = flat.iter().collect();
+        let flat: Vec<Plan> = (0..3).map(|_| plan(2, 4, 3.0)).collect();
+        let refs = views(&flat);
         assert_eq!(
             PlanDiagnostics::compute(&samples, &refs, 2).speed_r2,
             Some(0.0)

@@ -8,6 +8,7 @@ use anyhow::Context as _;
 use momad_dataloader::classes::{DetClass, MapClass};
 use momad_dataloader::sample::Sample;
 use momad_dataloader::source::FrameSource;
+use momad_model::motion::motion_planning_head::EGO_STATUS_FORWARD_SPEED;
 use momad_model::prediction::FramePrediction;
 use momad_worker::batch::plan_command;
 use momad_worker::eval_worker::{EvalPlan, read_predictions};
@@ -18,7 +19,7 @@ use crate::coordinator::{TrainOptions, run_eval_workers};
 use crate::metrics::{
     BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, CommandMean, DISTANCE_BANDS_M, DetectionConfig,
     DetectionPrediction, DetectionSample, MapLine, MapPrediction, MapSample, MotionConfig,
-    MotionPrediction, MotionSample, PlanDiagnostics, PlanningFrame, PlanningIntervals,
+    MotionPrediction, MotionSample, PlanChoice, PlanDiagnostics, PlanningFrame, PlanningIntervals,
     PlanningMetrics, ScenePlanningSums, bootstrap_intervals, constant_velocity_plans,
     evaluate_detection, evaluate_detection_bands, evaluate_map, evaluate_motion, planning_frames,
     planning_outcomes, scene_planning_sums,
@@ -312,7 +313,8 @@ fn split_metrics(
         out.planning_scenes = scene_sums;
         out.constant_velocity = Some(cv);
         out.constant_velocity_intervals = intervals(&cv_scenes);
-        out.plan_diagnostics = Some(PlanDiagnostics::compute(&sub, &plan_preds, steps));
+        let choices: Vec<PlanChoice<'_>> = plan_preds.iter().map(|p| plan_choice(p)).collect();
+        out.plan_diagnostics = Some(PlanDiagnostics::compute(&sub, &choices, steps));
     }
     let det_samples: Vec<DetectionSample> = sub
         .iter()
@@ -416,6 +418,17 @@ fn split_metrics(
     Ok(out)
 }
 
+/// The plan diagnostics' view of a predicted plan.
+fn plan_choice(p: &momad_model::prediction::PlanPrediction) -> PlanChoice<'_> {
+    PlanChoice {
+        command: p.command,
+        candidates: &p.candidates,
+        selected_mode: p.selected_mode,
+        trajectory: &p.trajectory,
+        forward_speed: p.ego_status.get(EGO_STATUS_FORWARD_SPEED).copied(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -423,6 +436,14 @@ mod tests {
     use crate::metrics::test_samples::sample;
     use momad_dataloader::classes::Command;
     use momad_model::prediction::PlanPrediction;
+
+    #[test]
+    fn the_predicted_and_the_gt_ego_status_share_the_speed_index() {
+        assert_eq!(
+            EGO_STATUS_FORWARD_SPEED,
+            momad_dataloader::sample::EGO_STATUS_FORWARD_SPEED
+        );
+    }
 
     #[test]
     fn checkpoint_step_reads_the_state_then_the_folder_name() {
