@@ -431,9 +431,16 @@ impl ModelConfig {
     /// # Errors
     ///
     /// [`ConfigError`] naming the full key (`model.det.num_anchors`) and the bad value.
-    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let err = |key: &str, msg: String| Err(ConfigError::new(format!("model.{key}"), msg));
+        self.check_sizes()?;
+        self.check_backbone()?;
+        self.check_heads()?;
+        self.check_dense_branches()?;
+        self.check_loss()
+    }
+
+    /// Widths and counts are positive and the embedding splits into heads and groups of 8; dropouts are in [0, 1).
+    fn check_sizes(&self) -> Result<(), ConfigError> {
         let positive = [
             ("num_cameras", self.num_cameras),
             ("image_height", self.image_height),
@@ -451,11 +458,11 @@ impl ModelConfig {
         ];
         for (key, v) in positive {
             if v == 0 {
-                return err(key, "must be ≥ 1, got 0".into());
+                return invalid(key, "must be ≥ 1, got 0".into());
             }
         }
         if !self.embed_dims.is_multiple_of(self.num_heads) {
-            return err(
+            return invalid(
                 "embed_dims",
                 format!(
                     "must be divisible by num_heads, got {} % {} ≠ 0",
@@ -464,42 +471,52 @@ impl ModelConfig {
             );
         }
         if !self.embed_dims.is_multiple_of(8) {
-            return err(
+            return invalid(
                 "embed_dims",
                 format!("must be a multiple of 8, got {}", self.embed_dims),
             );
         }
         if !(0.0..1.0).contains(&self.attention_dropout) {
-            return err(
+            return invalid(
                 "attention_dropout",
                 format!("must be in [0, 1), got {}", self.attention_dropout),
             );
         }
         if !(0.0..1.0).contains(&self.dfa_dropout) {
-            return err(
+            return invalid(
                 "dfa_dropout",
                 format!("must be in [0, 1), got {}", self.dfa_dropout),
             );
         }
+        Ok(())
+    }
+
+    /// ResNet depth and width, FPN levels.
+    fn check_backbone(&self) -> Result<(), ConfigError> {
         if ![18, 34, 50].contains(&self.resnet.depth) {
-            return err(
+            return invalid(
                 "resnet.depth",
                 format!("must be 18, 34 or 50, got {}", self.resnet.depth),
             );
         }
         let w = self.resnet.width_multiplier;
         if !(w.is_finite() && w > 0.0 && w <= 4.0) || (64.0 * w).round() < 4.0 {
-            return err(
+            return invalid(
                 "resnet.width_multiplier",
                 format!("must be in [1/16, 4], got {w}"),
             );
         }
         if self.fpn.first_stage > 3 {
-            return err(
+            return invalid(
                 "fpn.first_stage",
                 format!("must be in 0..=3, got {}", self.fpn.first_stage),
             );
         }
+        Ok(())
+    }
+
+    /// Detection and map heads: anchors, layers, decay, time limits, map geometry, denoising.
+    fn check_heads(&self) -> Result<(), ConfigError> {
         for (prefix, anchors, temporal, layers, single) in [
             (
                 "det",
@@ -517,13 +534,13 @@ impl ModelConfig {
             ),
         ] {
             if anchors < temporal {
-                return err(
+                return invalid(
                     &format!("{prefix}.num_anchors"),
                     format!("must be ≥ num_temporal, got {anchors} < {temporal}"),
                 );
             }
             if single == 0 || single > layers {
-                return err(
+                return invalid(
                     &format!("{prefix}.num_single_frame_layers"),
                     format!("must be in 1..=num_layers ({layers}), got {single}"),
                 );
@@ -534,7 +551,7 @@ impl ModelConfig {
             ("map.confidence_decay", self.map.confidence_decay),
         ] {
             if !(0.0..=1.0).contains(&v) {
-                return err(key, format!("must be in [0, 1], got {v}"));
+                return invalid(key, format!("must be in [0, 1], got {v}"));
             }
         }
         for (key, v) in [
@@ -543,36 +560,41 @@ impl ModelConfig {
             ("det.gt_radius_m", self.det.gt_radius_m),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return err(key, format!("must be a positive number, got {v}"));
+                return invalid(key, format!("must be a positive number, got {v}"));
             }
         }
         if self.map.num_points < 2 {
-            return err(
+            return invalid(
                 "map.num_points",
                 format!("must be ≥ 2, got {}", self.map.num_points),
             );
         }
         if self.map.heights.is_empty() {
-            return err(
+            return invalid(
                 "map.heights",
                 "must list at least one height, got []".into(),
             );
         }
         if self.map.roi.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-            return err(
+            return invalid(
                 "map.roi",
                 format!("must be two positive extents, got {:?}", self.map.roi),
             );
         }
         if !(self.denoise.noise_scale.is_finite() && self.denoise.noise_scale >= 0.0) {
-            return err(
+            return invalid(
                 "denoise.noise_scale",
                 format!("must be ≥ 0, got {}", self.denoise.noise_scale),
             );
         }
+        Ok(())
+    }
+
+    /// The auxiliary dense branches (depth, centre heatmap).
+    fn check_dense_branches(&self) -> Result<(), ConfigError> {
         let dp = &self.depth;
         if dp.enabled && !(1..=self.num_levels()).contains(&dp.levels) {
-            return err(
+            return invalid(
                 "depth.levels",
                 format!(
                     "must be in 1..={} (the FPN levels), got {}",
@@ -582,17 +604,17 @@ impl ModelConfig {
             );
         }
         if !(dp.weight.is_finite() && dp.weight >= 0.0) {
-            return err("depth.weight", format!("must be ≥ 0, got {}", dp.weight));
+            return invalid("depth.weight", format!("must be ≥ 0, got {}", dp.weight));
         }
         if !(dp.max_depth_m.is_finite() && dp.max_depth_m > 0.1) {
-            return err(
+            return invalid(
                 "depth.max_depth_m",
                 format!("must be > 0.1, got {}", dp.max_depth_m),
             );
         }
         let ct = &self.center;
         if ct.enabled && !(1..=self.num_levels()).contains(&ct.levels) {
-            return err(
+            return invalid(
                 "center.levels",
                 format!(
                     "must be in 1..={} (the FPN levels), got {}",
@@ -602,8 +624,13 @@ impl ModelConfig {
             );
         }
         if !(ct.weight.is_finite() && ct.weight >= 0.0) {
-            return err("center.weight", format!("must be ≥ 0, got {}", ct.weight));
+            return invalid("center.weight", format!("must be ≥ 0, got {}", ct.weight));
         }
+        Ok(())
+    }
+
+    /// Loss weights and the regression gate.
+    fn check_loss(&self) -> Result<(), ConfigError> {
         let l = &self.loss;
         for (key, v) in [
             ("loss.det_cls_weight", l.det_cls_weight),
@@ -614,17 +641,22 @@ impl ModelConfig {
             ("loss.map_line_weight", l.map_line_weight),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return err(key, format!("must be ≥ 0, got {v}"));
+                return invalid(key, format!("must be ≥ 0, got {v}"));
             }
         }
         if !(0.0..1.0).contains(&l.cls_threshold_to_reg) {
-            return err(
+            return invalid(
                 "loss.cls_threshold_to_reg",
                 format!("must be in [0, 1), got {}", l.cls_threshold_to_reg),
             );
         }
         Ok(())
     }
+}
+
+/// The error of an invalid `model.<key>`.
+fn invalid(key: &str, msg: String) -> Result<(), ConfigError> {
+    Err(ConfigError::new(format!("model.{key}"), msg))
 }
 
 #[cfg(test)]

@@ -75,6 +75,28 @@ impl MomadWorkload {
         z ^ (z >> 29)
     }
 
+    /// Dense depth targets of this rank's slots (none when `model.depth` is off; `None` for a
+    /// slot without lidar).
+    fn depth_targets(
+        &self,
+        samples: &[&momad_dataloader::sample::Sample],
+        images: &[Vec<momad_dataloader::image_pipeline::ProcessedImage>],
+        lidar: &[Option<Vec<[f32; 3]>>],
+    ) -> Vec<Option<momad_model::DepthTargets>> {
+        if !self.model_cfg.depth.enabled {
+            return Vec::new();
+        }
+        samples
+            .iter()
+            .zip(images)
+            .zip(lidar)
+            .map(|((s, imgs), pts)| {
+                pts.as_ref()
+                    .map(|p| batch::depth_targets(s, imgs, p, &self.model_cfg))
+            })
+            .collect()
+    }
+
     /// Centre heatmap targets of this rank's slots (none when `model.center` is off).
     fn center_targets(
         &self,
@@ -147,19 +169,7 @@ impl Workload for MomadWorkload {
         let mine_samples: Vec<_> = mine.iter().map(|f| &samples_all[f.frame]).collect();
         let (images, lidar): (Vec<_>, Vec<_>) =
             loaded.into_iter().map(|l| (l.images, l.lidar)).unzip();
-        let depth: Vec<_> = if self.model_cfg.depth.enabled {
-            mine_samples
-                .iter()
-                .zip(&images)
-                .zip(&lidar)
-                .map(|((s, imgs), pts)| {
-                    pts.as_ref()
-                        .map(|p| batch::depth_targets(s, imgs, p, &self.model_cfg))
-                })
-                .collect()
-        } else {
-            Vec::new()
-        };
+        let depth = self.depth_targets(&mine_samples, &images, &lidar);
         let seeds = mine
             .iter()
             .map(|f| self.noise_seed(step, f.global_slot))

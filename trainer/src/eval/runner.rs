@@ -248,7 +248,7 @@ fn intervals(scenes: &[ScenePlanningSums]) -> Option<PlanningIntervals> {
     bootstrap_intervals(scenes, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED)
 }
 
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
+/// Every metric of one split: the frames `keep` of `samples` and their predictions.
 fn split_metrics(
     split: &str,
     samples: &[Sample],
@@ -275,50 +275,91 @@ fn split_metrics(
     let plan_preds: Option<Vec<&momad_model::prediction::PlanPrediction>> =
         preds.iter().map(|p| p.plan.as_ref()).collect();
     if let Some(plan_preds) = plan_preds {
-        let steps = cfg.planner.ego_future_steps;
-        let scene_of: Vec<&str> = sub.iter().map(|s| s.scene_token.as_str()).collect();
-        let plans: Vec<Vec<[f64; 2]>> = plan_preds
-            .iter()
-            .map(|pl| {
-                pl.trajectory
-                    .iter()
-                    .map(|q| [f64::from(q[0]), f64::from(q[1])])
-                    .collect()
-            })
-            .collect();
-        let frames = planning_frames(&sub, &plans, steps)
-            .with_context(|| format!("planning frames of split {split}"))?;
-        let (planning, scene_sums) = planning_of(&frames, plans, &scene_of, steps)
-            .with_context(|| format!("planning metrics of split {split}"))?;
-        let (cv, cv_scenes) = planning_of(
+        planning_results(&mut out, split, &sub, &plan_preds, cfg, command_mean)?;
+    }
+    let det_samples = detection_samples(&sub, &preds);
+    out.detection = Some(
+        evaluate_detection(&det_samples, &DetectionConfig::default())
+            .with_context(|| format!("detection metrics of split {split}"))?,
+    );
+    out.detection_bands =
+        evaluate_detection_bands(&det_samples, &DetectionConfig::default(), &DISTANCE_BANDS_M)
+            .with_context(|| format!("detection AP by distance of split {split}"))?;
+    let map_samples = map_samples(&sub, &preds);
+    out.map =
+        Some(evaluate_map(&map_samples).with_context(|| format!("map metrics of split {split}"))?);
+    out.motion = if preds
+        .iter()
+        .any(|p| p.boxes.iter().any(|b| b.motion.is_some()))
+    {
+        let ms = motion_samples(&sub, &preds);
+        Some(
+            evaluate_motion(&ms, &MotionConfig::default())
+                .with_context(|| format!("motion metrics of split {split}"))?,
+        )
+    } else {
+        None
+    };
+    Ok(out)
+}
+
+/// The planning rows of one split: the model's plans, the constant-velocity and (with
+/// `command_mean`) input-blind references, their scene intervals and the plan diagnostics.
+fn planning_results(
+    out: &mut SplitResults,
+    split: &str,
+    sub: &[Sample],
+    plan_preds: &[&momad_model::prediction::PlanPrediction],
+    cfg: &crate::config::JobConfig,
+    command_mean: Option<&CommandMean>,
+) -> anyhow::Result<()> {
+    let steps = cfg.planner.ego_future_steps;
+    let scene_of: Vec<&str> = sub.iter().map(|s| s.scene_token.as_str()).collect();
+    let plans: Vec<Vec<[f64; 2]>> = plan_preds
+        .iter()
+        .map(|pl| {
+            pl.trajectory
+                .iter()
+                .map(|q| [f64::from(q[0]), f64::from(q[1])])
+                .collect()
+        })
+        .collect();
+    let frames = planning_frames(sub, &plans, steps)
+        .with_context(|| format!("planning frames of split {split}"))?;
+    let (planning, scene_sums) = planning_of(&frames, plans, &scene_of, steps)
+        .with_context(|| format!("planning metrics of split {split}"))?;
+    let (cv, cv_scenes) = planning_of(
+        &frames,
+        constant_velocity_plans(sub, steps),
+        &scene_of,
+        steps,
+    )
+    .with_context(|| format!("constant-velocity reference of split {split}"))?;
+    if let Some(mean) = command_mean {
+        let (blind, blind_scenes) = planning_of(
             &frames,
-            constant_velocity_plans(&sub, steps),
+            mean.plans(sub, |s| plan_command(s, &cfg.planner)),
             &scene_of,
             steps,
         )
-        .with_context(|| format!("constant-velocity reference of split {split}"))?;
-        if let Some(mean) = command_mean {
-            let (blind, blind_scenes) = planning_of(
-                &frames,
-                mean.plans(&sub, |s| plan_command(s, &cfg.planner)),
-                &scene_of,
-                steps,
-            )
-            .with_context(|| format!("input-blind reference of split {split}"))?;
-            out.input_blind = Some(blind);
-            out.input_blind_intervals = intervals(&blind_scenes);
-        }
-        out.planning = Some(planning);
-        out.planning_intervals = intervals(&scene_sums);
-        out.planning_scenes = scene_sums;
-        out.constant_velocity = Some(cv);
-        out.constant_velocity_intervals = intervals(&cv_scenes);
-        let choices: Vec<PlanChoice<'_>> = plan_preds.iter().map(|p| plan_choice(p)).collect();
-        out.plan_diagnostics = Some(PlanDiagnostics::compute(&sub, &choices, steps));
+        .with_context(|| format!("input-blind reference of split {split}"))?;
+        out.input_blind = Some(blind);
+        out.input_blind_intervals = intervals(&blind_scenes);
     }
-    let det_samples: Vec<DetectionSample> = sub
-        .iter()
-        .zip(&preds)
+    out.planning = Some(planning);
+    out.planning_intervals = intervals(&scene_sums);
+    out.planning_scenes = scene_sums;
+    out.constant_velocity = Some(cv);
+    out.constant_velocity_intervals = intervals(&cv_scenes);
+    let choices: Vec<PlanChoice<'_>> = plan_preds.iter().map(|p| plan_choice(p)).collect();
+    out.plan_diagnostics = Some(PlanDiagnostics::compute(sub, &choices, steps));
+    Ok(())
+}
+
+/// Detection samples (GT and predicted boxes, global frame) of one split.
+fn detection_samples(sub: &[Sample], preds: &[&FramePrediction]) -> Vec<DetectionSample> {
+    sub.iter()
+        .zip(preds)
         .map(|(s, p)| {
             let dets = p
                 .boxes
@@ -338,17 +379,13 @@ fn split_metrics(
                 .collect();
             DetectionSample::from_sample(s, dets)
         })
-        .collect();
-    out.detection = Some(
-        evaluate_detection(&det_samples, &DetectionConfig::default())
-            .with_context(|| format!("detection metrics of split {split}"))?,
-    );
-    out.detection_bands =
-        evaluate_detection_bands(&det_samples, &DetectionConfig::default(), &DISTANCE_BANDS_M)
-            .with_context(|| format!("detection AP by distance of split {split}"))?;
-    let map_samples: Vec<MapSample> = sub
-        .iter()
-        .zip(&preds)
+        .collect()
+}
+
+/// Map samples (GT and predicted polylines) of one split.
+fn map_samples(sub: &[Sample], preds: &[&FramePrediction]) -> Vec<MapSample> {
+    sub.iter()
+        .zip(preds)
         .map(|(s, p)| MapSample {
             token: s.token.clone(),
             gt: s.map.iter().map(MapLine::from_element).collect(),
@@ -368,54 +405,41 @@ fn split_metrics(
                 })
                 .collect(),
         })
-        .collect();
-    out.map =
-        Some(evaluate_map(&map_samples).with_context(|| format!("map metrics of split {split}"))?);
-    out.motion = if preds
-        .iter()
-        .any(|p| p.boxes.iter().any(|b| b.motion.is_some()))
-    {
-        let ms: Vec<MotionSample> = sub
-            .iter()
-            .zip(&preds)
-            .map(|(s, p)| {
-                let l2g = s.lidar2global();
-                let mp = p
-                    .boxes
-                    .iter()
-                    .filter_map(|b| {
-                        let class = DetClass::from_index(b.label)?;
-                        let m = b.motion.as_ref()?;
-                        let g = l2g.transform_point3(glam::DVec3::new(
-                            b.center[0] as f64,
-                            b.center[1] as f64,
-                            b.center[2] as f64,
-                        ));
-                        Some(MotionPrediction {
-                            class,
-                            translation: g.to_array(),
-                            score: f64::from(b.score),
-                            modes: m
-                                .modes
-                                .iter()
-                                .map(|mode| {
-                                    mode.iter().map(|q| [q[0] as f64, q[1] as f64]).collect()
-                                })
-                                .collect(),
-                        })
+        .collect()
+}
+
+/// Motion samples (GT futures and predicted modes, global frame) of one split.
+fn motion_samples(sub: &[Sample], preds: &[&FramePrediction]) -> Vec<MotionSample> {
+    sub.iter()
+        .zip(preds)
+        .map(|(s, p)| {
+            let l2g = s.lidar2global();
+            let mp = p
+                .boxes
+                .iter()
+                .filter_map(|b| {
+                    let class = DetClass::from_index(b.label)?;
+                    let m = b.motion.as_ref()?;
+                    let g = l2g.transform_point3(glam::DVec3::new(
+                        b.center[0] as f64,
+                        b.center[1] as f64,
+                        b.center[2] as f64,
+                    ));
+                    Some(MotionPrediction {
+                        class,
+                        translation: g.to_array(),
+                        score: f64::from(b.score),
+                        modes: m
+                            .modes
+                            .iter()
+                            .map(|mode| mode.iter().map(|q| [q[0] as f64, q[1] as f64]).collect())
+                            .collect(),
                     })
-                    .collect();
-                MotionSample::from_sample(s, mp)
-            })
-            .collect();
-        Some(
-            evaluate_motion(&ms, &MotionConfig::default())
-                .with_context(|| format!("motion metrics of split {split}"))?,
-        )
-    } else {
-        None
-    };
-    Ok(out)
+                })
+                .collect();
+            MotionSample::from_sample(s, mp)
+        })
+        .collect()
 }
 
 /// The plan diagnostics' view of a predicted plan.
