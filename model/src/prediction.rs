@@ -161,8 +161,77 @@ impl FramePrediction {
     }
 }
 
+/// Motion outputs of the last layer read back to the host.
+struct HostMotion {
+    /// Mode logits `[B·A·M]`.
+    cls: Vec<f32>,
+    /// Per-step offsets `[B·A·M·T·2]`.
+    reg: Vec<f32>,
+    modes: usize,
+    steps: usize,
+}
+
+impl HostMotion {
+    /// The forecast of instance `row` (`slot · A + i`) whose box is `bx`: cumulative positions
+    /// from the box centre.
+    fn forecast(&self, row: usize, bx: &[f32]) -> MotionForecast {
+        let (m, tm) = (self.modes, self.steps);
+        MotionForecast {
+            modes: (0..m)
+                .map(|mode| {
+                    let base = (row * m + mode) * tm * 2;
+                    let mut p = [bx[0], bx[1]];
+                    (0..tm)
+                        .map(|t| {
+                            p[0] += self.reg[base + 2 * t];
+                            p[1] += self.reg[base + 2 * t + 1];
+                            p
+                        })
+                        .collect()
+                })
+                .collect(),
+            scores: self.cls[row * m..(row + 1) * m]
+                .iter()
+                .map(|x| sigmoid(*x))
+                .collect(),
+        }
+    }
+}
+
+/// Map outputs of the last layer read back to the host.
+struct HostMap {
+    /// Logits `[B·A_m·3]`.
+    cls: Vec<f32>,
+    /// Points `[B·A_m·2P]`.
+    points: Vec<f32>,
+    anchors: usize,
+    points_per_line: usize,
+}
+
+impl HostMap {
+    /// The best [`MAP_OUTPUTS`] polylines of `slot`.
+    fn polylines(&self, slot: usize) -> Vec<MapPolyline> {
+        let (am, np, c) = (self.anchors, self.points_per_line, NUM_MAP_CLASSES);
+        let probs: Vec<f32> = self.cls[slot * am * c..(slot + 1) * am * c]
+            .iter()
+            .map(|x| sigmoid(*x))
+            .collect();
+        top_k(&probs, MAP_OUTPUTS.min(am * c))
+            .into_iter()
+            .map(|j| {
+                let i = j / c;
+                let row = &self.points[(slot * am + i) * 2 * np..(slot * am + i + 1) * 2 * np];
+                MapPolyline {
+                    label: j % c,
+                    score: probs[j],
+                    points: row.chunks_exact(2).map(|q| [q[0], q[1]]).collect(),
+                }
+            })
+            .collect()
+    }
+}
+
 /// Decodes a forward pass (any device; values are read back to the host).
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn decode_frames(output: &MomadOutput, opts: &PredictOptions) -> Vec<FramePrediction> {
     let det = &output.perception.det;
     let map = &output.perception.map;
@@ -174,22 +243,22 @@ pub fn decode_frames(output: &MomadOutput, opts: &PredictOptions) -> Vec<FramePr
     let quality = to_f32(last.quality.clone().detach());
     let boxes = to_f32(last.boxes.clone().detach());
     let motion = output.motion_planning.as_ref().map(|mp| {
-        let [_, _, m, tm, _] = mp.motion.reg.dims();
-        (
-            to_f32(mp.motion.cls.clone().detach()),
-            to_f32(mp.motion.reg.clone().detach()),
-            m,
-            tm,
-        )
+        let [_, _, modes, steps, _] = mp.motion.reg.dims();
+        HostMotion {
+            cls: to_f32(mp.motion.cls.clone().detach()),
+            reg: to_f32(mp.motion.reg.clone().detach()),
+            modes,
+            steps,
+        }
     });
     let map_out = map.layers.last().map(|l| {
-        let [_, am, two_p] = l.points.dims();
-        (
-            to_f32(l.cls.clone().detach()),
-            to_f32(l.points.clone().detach()),
-            am,
-            two_p / 2,
-        )
+        let [_, anchors, two_p] = l.points.dims();
+        HostMap {
+            cls: to_f32(l.cls.clone().detach()),
+            points: to_f32(l.points.clone().detach()),
+            anchors,
+            points_per_line: two_p / 2,
+        }
     });
     (0..b)
         .map(|slot| {
@@ -204,30 +273,8 @@ pub fn decode_frames(output: &MomadOutput, opts: &PredictOptions) -> Vec<FramePr
                 .into_iter()
                 .map(|j| {
                     let (i, label) = (j / c, j % c);
-                    let bx = &boxes
-                        [(slot * a + i) * BOX_STATE_DIMS..(slot * a + i + 1) * BOX_STATE_DIMS];
-                    let forecast = motion.as_ref().map(|(mc, mr, m, tm)| {
-                        let row = slot * a + i;
-                        MotionForecast {
-                            modes: (0..*m)
-                                .map(|mode| {
-                                    let base = (row * m + mode) * tm * 2;
-                                    let mut p = [bx[0], bx[1]];
-                                    (0..*tm)
-                                        .map(|t| {
-                                            p[0] += mr[base + 2 * t];
-                                            p[1] += mr[base + 2 * t + 1];
-                                            p
-                                        })
-                                        .collect()
-                                })
-                                .collect(),
-                            scores: mc[row * m..(row + 1) * m]
-                                .iter()
-                                .map(|x| sigmoid(*x))
-                                .collect(),
-                        }
-                    });
+                    let row = slot * a + i;
+                    let bx = &boxes[row * BOX_STATE_DIMS..(row + 1) * BOX_STATE_DIMS];
                     DetectedBox {
                         center: [bx[0], bx[1], bx[2]],
                         size_lwh: [size(bx[3]), size(bx[4]), size(bx[5])],
@@ -240,35 +287,16 @@ pub fn decode_frames(output: &MomadOutput, opts: &PredictOptions) -> Vec<FramePr
                             .get(slot)
                             .and_then(|ids| ids.get(i))
                             .map_or(0, |id| (*id).max(0) as u64),
-                        motion: forecast,
+                        motion: motion.as_ref().map(|m| m.forecast(row, bx)),
                     }
                 })
                 .collect();
-            let map_elements = map_out
-                .as_ref()
-                .map(|(mcls, pts, am, np)| {
-                    let c = NUM_MAP_CLASSES;
-                    let probs: Vec<f32> = mcls[slot * am * c..(slot + 1) * am * c]
-                        .iter()
-                        .map(|x| sigmoid(*x))
-                        .collect();
-                    top_k(&probs, MAP_OUTPUTS.min(am * c))
-                        .into_iter()
-                        .map(|j| {
-                            let i = j / c;
-                            let row = &pts[(slot * am + i) * 2 * np..(slot * am + i + 1) * 2 * np];
-                            MapPolyline {
-                                label: j % c,
-                                score: probs[j],
-                                points: row.chunks_exact(2).map(|q| [q[0], q[1]]).collect(),
-                            }
-                        })
-                        .collect()
-                })
-                .unwrap_or_default();
             FramePrediction {
                 boxes: boxes_out,
-                map: map_elements,
+                map: map_out
+                    .as_ref()
+                    .map(|m| m.polylines(slot))
+                    .unwrap_or_default(),
                 plan: output
                     .motion_planning
                     .as_ref()
