@@ -479,7 +479,69 @@ fn probe_devices(train: &momad_worker::config::TrainConfig) -> Result<(), TrainE
     Ok(())
 }
 
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
+/// The coordinator's side of a new job: the private runtime directory, the job's iceoryx2
+/// config and the coordinator's port.
+fn open_job(job: &str, world: usize) -> Result<CoordinatorPort, TrainError> {
+    let runtime_dir = momad_worker::collective::default_runtime_dir();
+    momad_worker::collective::ensure_private_runtime_dir(&runtime_dir)
+        .map_err(|e| TrainError::Setup(e.to_string()))?;
+    let iox = momad_worker::collective::job_config(&runtime_dir, job)
+        .map_err(|e| TrainError::Setup(format!("iceoryx2 config of job {job}: {e}")))?;
+    CoordinatorPort::create(&iox, job, world).map_err(|e| TrainError::Setup(e.to_string()))
+}
+
+/// The command that starts worker `rank` of `job` (its stderr appended to `log`).
+fn worker_command(
+    opts: &TrainOptions,
+    run: &RunDir,
+    rank: usize,
+    world: usize,
+    job: &str,
+    mode: &Mode,
+    log: std::fs::File,
+) -> tokio::process::Command {
+    let mut cmd = tokio::process::Command::new(&opts.exe);
+    cmd.arg("worker")
+        .arg("--run-dir")
+        .arg(run.root())
+        .arg("--rank")
+        .arg(rank.to_string())
+        .arg("--world-size")
+        .arg(world.to_string())
+        .arg("--job-id")
+        .arg(job)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::from(log))
+        .kill_on_drop(true)
+        .process_group(0);
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // Workers share the machine's cores; more compute threads than cores only slows them.
+        let cores = std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1);
+        cmd.env("RAYON_NUM_THREADS", (cores / world).max(1).to_string());
+    }
+    match mode {
+        Mode::Train { resume } => {
+            if *resume {
+                cmd.arg("--resume");
+            }
+            if let Some(n) = opts.stop_after {
+                cmd.arg("--stop-after").arg(n.to_string());
+            }
+        }
+        Mode::Eval { plan, .. } => {
+            cmd.arg("--eval").arg(plan);
+        }
+    }
+    if std::env::var_os("MOMAD_LOG").is_none() {
+        cmd.env("MOMAD_LOG", "info");
+    }
+    set_parent_death_signal(&mut cmd);
+    cmd
+}
+
 async fn run_attempt(
     resolved: &ResolvedConfig,
     opts: &TrainOptions,
@@ -491,21 +553,9 @@ async fn run_attempt(
     let cfg = &resolved.config;
     let world = cfg.train.world_size;
     let job = new_job_id();
-    let runtime_dir = momad_worker::collective::default_runtime_dir();
-    if let Err(e) = momad_worker::collective::ensure_private_runtime_dir(&runtime_dir) {
-        return Attempt::Failed(TrainError::Setup(e.to_string()));
-    }
-    let iox = match momad_worker::collective::job_config(&runtime_dir, &job) {
-        Ok(c) => c,
-        Err(e) => {
-            return Attempt::Failed(TrainError::Setup(format!(
-                "iceoryx2 config of job {job}: {e}"
-            )));
-        }
-    };
-    let port = match CoordinatorPort::create(&iox, &job, world) {
+    let port = match open_job(&job, world) {
         Ok(p) => p,
-        Err(e) => return Attempt::Failed(TrainError::Setup(e.to_string())),
+        Err(e) => return Attempt::Failed(e),
     };
     append_line(
         &run.events(),
@@ -526,45 +576,7 @@ async fn run_attempt(
                 )));
             }
         };
-        let mut cmd = tokio::process::Command::new(&opts.exe);
-        cmd.arg("worker")
-            .arg("--run-dir")
-            .arg(run.root())
-            .arg("--rank")
-            .arg(rank.to_string())
-            .arg("--world-size")
-            .arg(world.to_string())
-            .arg("--job-id")
-            .arg(&job)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::from(log))
-            .kill_on_drop(true)
-            .process_group(0);
-        if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-            // Workers share the machine's cores; more compute threads than cores only slows them.
-            let cores = std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1);
-            cmd.env("RAYON_NUM_THREADS", (cores / world).max(1).to_string());
-        }
-        match &mode {
-            Mode::Train { resume } => {
-                if *resume {
-                    cmd.arg("--resume");
-                }
-                if let Some(n) = opts.stop_after {
-                    cmd.arg("--stop-after").arg(n.to_string());
-                }
-            }
-            Mode::Eval { plan, .. } => {
-                cmd.arg("--eval").arg(plan);
-            }
-        }
-        if std::env::var_os("MOMAD_LOG").is_none() {
-            cmd.env("MOMAD_LOG", "info");
-        }
-        set_parent_death_signal(&mut cmd);
+        let mut cmd = worker_command(opts, run, rank, world, &job, &mode, log);
         match cmd.spawn() {
             Ok(proc) => children.push(Child {
                 rank,

@@ -70,7 +70,6 @@ pub fn shard_scenes(scenes: &[(String, usize)], n: usize) -> Vec<Vec<String>> {
 ///
 /// # Errors
 /// Missing checkpoints or data, worker failures, metric errors — each naming what failed.
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn evaluate(
     run_dir: &Path,
     resolved: &ResolvedConfig,
@@ -90,54 +89,7 @@ pub fn evaluate(
     let source = momad_dataloader::split_source::open_split(&cfg.data, &cfg.data.val_split)
         .with_context(|| format!("cannot open validation split `{}`", cfg.data.val_split))?;
     let samples: Vec<Sample> = source.samples().to_vec();
-    let mut scenes: Vec<(String, usize)> = Vec::new();
-    for s in &samples {
-        match scenes.last_mut() {
-            Some((n, c)) if *n == s.scene_name => *c += 1,
-            _ => scenes.push((s.scene_name.clone(), 1)),
-        }
-    }
-    let world = opts.world_size.max(1).min(scenes.len().max(1));
-    let eval_dir = run.eval();
-    std::fs::create_dir_all(run.logs())
-        .with_context(|| format!("cannot create {}", run.logs().display()))?;
-    std::fs::create_dir_all(&eval_dir)
-        .with_context(|| format!("cannot create {}", eval_dir.display()))?;
-    let plan = EvalPlan {
-        split: cfg.data.val_split.clone(),
-        checkpoint: checkpoint.clone(),
-        scenes: shard_scenes(&scenes, world),
-        outputs: (0..world)
-            .map(|r| eval_dir.join(format!("predictions-rank{r}.jsonl")))
-            .collect(),
-        max_boxes: 300,
-        collision_rescore: cfg.eval.collision_rescore,
-    };
-    for p in &plan.outputs {
-        let _ = std::fs::remove_file(p);
-    }
-    let plan_file = eval_dir.join("plan.json");
-    momad_worker::checkpoint::write_json(&plan_file, &plan)?;
-    let mut eval_cfg = resolved.clone();
-    eval_cfg.config.train.world_size = world;
-    let topts = TrainOptions {
-        exe: opts.exe.clone(),
-        run_dir: run_dir.to_path_buf(),
-        resume: false,
-        progress: opts.progress,
-        stop_after: None,
-    };
-    run_eval_workers(&eval_cfg, &topts, &plan_file, samples.len()).map_err(anyhow::Error::from)?;
-    let by_token = read_predictions(&plan)?;
-    let predictions: Vec<FramePrediction> = samples
-        .iter()
-        .map(|s| {
-            by_token
-                .get(&s.token)
-                .cloned()
-                .with_context(|| format!("no prediction for sample {}", s.token))
-        })
-        .collect::<anyhow::Result<_>>()?;
+    let predictions = predict(&run, resolved, opts, &checkpoint, &samples)?;
 
     let command_mean = if predictions.iter().all(|p| p.plan.is_some()) {
         fit_command_mean(cfg)
@@ -171,13 +123,73 @@ pub fn evaluate(
         checkpoint_step: step,
         splits,
     };
-    momad_worker::checkpoint::write_json(&eval_dir.join("results.json"), &results)?;
+    momad_worker::checkpoint::write_json(&run.eval().join("results.json"), &results)?;
     Ok(Evaluation {
         results,
         samples,
         predictions,
         source,
     })
+}
+
+/// Runs the evaluation workers on `checkpoint` over `samples` (sharded by scene) and returns
+/// their predictions in sample order.
+fn predict(
+    run: &RunDir,
+    resolved: &ResolvedConfig,
+    opts: &EvalOptions,
+    checkpoint: &Path,
+    samples: &[Sample],
+) -> anyhow::Result<Vec<FramePrediction>> {
+    let cfg = &resolved.config;
+    let mut scenes: Vec<(String, usize)> = Vec::new();
+    for s in samples {
+        match scenes.last_mut() {
+            Some((n, c)) if *n == s.scene_name => *c += 1,
+            _ => scenes.push((s.scene_name.clone(), 1)),
+        }
+    }
+    let world = opts.world_size.max(1).min(scenes.len().max(1));
+    let eval_dir = run.eval();
+    std::fs::create_dir_all(run.logs())
+        .with_context(|| format!("cannot create {}", run.logs().display()))?;
+    std::fs::create_dir_all(&eval_dir)
+        .with_context(|| format!("cannot create {}", eval_dir.display()))?;
+    let plan = EvalPlan {
+        split: cfg.data.val_split.clone(),
+        checkpoint: checkpoint.to_path_buf(),
+        scenes: shard_scenes(&scenes, world),
+        outputs: (0..world)
+            .map(|r| eval_dir.join(format!("predictions-rank{r}.jsonl")))
+            .collect(),
+        max_boxes: 300,
+        collision_rescore: cfg.eval.collision_rescore,
+    };
+    for p in &plan.outputs {
+        let _ = std::fs::remove_file(p);
+    }
+    let plan_file = eval_dir.join("plan.json");
+    momad_worker::checkpoint::write_json(&plan_file, &plan)?;
+    let mut eval_cfg = resolved.clone();
+    eval_cfg.config.train.world_size = world;
+    let topts = TrainOptions {
+        exe: opts.exe.clone(),
+        run_dir: run.root().to_path_buf(),
+        resume: false,
+        progress: opts.progress,
+        stop_after: None,
+    };
+    run_eval_workers(&eval_cfg, &topts, &plan_file, samples.len()).map_err(anyhow::Error::from)?;
+    let by_token = read_predictions(&plan)?;
+    samples
+        .iter()
+        .map(|s| {
+            by_token
+                .get(&s.token)
+                .cloned()
+                .with_context(|| format!("no prediction for sample {}", s.token))
+        })
+        .collect()
 }
 
 /// The step of a checkpoint folder: from its `state.json` (so a copied or renamed folder keeps
