@@ -180,7 +180,6 @@ pub(crate) fn synth(
 }
 
 /// Runs a dataset subcommand.
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn run(cmd: DataCommand) -> Result<(), CliError> {
     match cmd {
         DataCommand::Synth {
@@ -236,26 +235,7 @@ pub fn run(cmd: DataCommand) -> Result<(), CliError> {
             dir,
             version,
             no_decode,
-        } => {
-            let opts = momad_dataloader::check::CheckOptions {
-                decode_images: !no_decode,
-                ..Default::default()
-            };
-            let problems = momad_dataloader::check::check_tree_with(&dir, &version, &opts);
-            for p in &problems {
-                println!("{p}");
-            }
-            if problems.is_empty() {
-                println!("{} ({version}): no problems found", dir.display());
-                Ok(())
-            } else {
-                Err(CliError::Failed(anyhow::anyhow!(
-                    "{} problem(s) in {}",
-                    problems.len(),
-                    dir.display()
-                )))
-            }
-        }
+        } => check(dir, version, no_decode),
         DataCommand::Turning {
             dir,
             version,
@@ -284,67 +264,106 @@ pub fn run(cmd: DataCommand) -> Result<(), CliError> {
             split,
             preset,
             seed,
-        } => {
-            let model = super::model_preset(&preset)?;
-            let db = open_db(&dir, &version)?;
-            let samples = assemble(&db, Some(&split))?;
-            let settings = momad_worker::anchors::AnchorSettings {
-                seed,
-                ..Default::default()
-            };
-            let set = momad_worker::anchors::compute_anchor_set(&samples, &model, &settings);
-            set.write(&out).map_err(anyhow::Error::from)?;
-            println!(
-                "wrote anchors for {} training samples to {}: det {:?}, map {:?}, motion {:?}, plan {:?}",
-                samples.len(),
-                out.display(),
-                set.det.shape,
-                set.map.shape,
-                set.motion.shape,
-                set.plan.shape
-            );
-            Ok(())
-        }
+        } => kmeans(dir, out, version, split, preset, seed),
         DataCommand::Pack {
             dir,
             out,
             version,
             split,
-        } => {
-            let db = open_db(&dir, &version)?;
-            let samples = assemble(&db, split.as_deref())?;
-            let splits = momad_dataloader::nuscenes::Splits::load(&dir, &version)
-                .map_err(anyhow::Error::from)?;
-            let mut table = std::collections::BTreeMap::new();
-            let present: std::collections::BTreeSet<&str> =
-                db.scene.rows().iter().map(|s| s.name.as_str()).collect();
-            for name in splits.names() {
-                if let Ok(scenes) = splits.scenes(&name) {
-                    let scenes: Vec<String> = scenes
-                        .into_iter()
-                        .filter(|s| present.contains(s.as_str()))
-                        .collect();
-                    if !scenes.is_empty() {
-                        table.insert(name, scenes);
-                    }
-                }
+        } => pack(dir, out, version, split),
+    }
+}
+
+/// `momad data check`: every problem of the tree, one per line.
+fn check(dir: PathBuf, version: String, no_decode: bool) -> Result<(), CliError> {
+    let opts = momad_dataloader::check::CheckOptions {
+        decode_images: !no_decode,
+        ..Default::default()
+    };
+    let problems = momad_dataloader::check::check_tree_with(&dir, &version, &opts);
+    for p in &problems {
+        println!("{p}");
+    }
+    if problems.is_empty() {
+        println!("{} ({version}): no problems found", dir.display());
+        Ok(())
+    } else {
+        Err(CliError::Failed(anyhow::anyhow!(
+            "{} problem(s) in {}",
+            problems.len(),
+            dir.display()
+        )))
+    }
+}
+
+/// `momad data kmeans`: the anchor set of a training split.
+fn kmeans(
+    dir: PathBuf,
+    out: PathBuf,
+    version: String,
+    split: String,
+    preset: String,
+    seed: u64,
+) -> Result<(), CliError> {
+    let model = super::model_preset(&preset)?;
+    let db = open_db(&dir, &version)?;
+    let samples = assemble(&db, Some(&split))?;
+    let settings = momad_worker::anchors::AnchorSettings {
+        seed,
+        ..Default::default()
+    };
+    let set = momad_worker::anchors::compute_anchor_set(&samples, &model, &settings);
+    set.write(&out).map_err(anyhow::Error::from)?;
+    println!(
+        "wrote anchors for {} training samples to {}: det {:?}, map {:?}, motion {:?}, plan {:?}",
+        samples.len(),
+        out.display(),
+        set.det.shape,
+        set.map.shape,
+        set.motion.shape,
+        set.plan.shape
+    );
+    Ok(())
+}
+
+/// `momad data pack`: the tree as MCAP scene shards.
+fn pack(
+    dir: PathBuf,
+    out: PathBuf,
+    version: String,
+    split: Option<String>,
+) -> Result<(), CliError> {
+    let db = open_db(&dir, &version)?;
+    let samples = assemble(&db, split.as_deref())?;
+    let splits =
+        momad_dataloader::nuscenes::Splits::load(&dir, &version).map_err(anyhow::Error::from)?;
+    let mut table = std::collections::BTreeMap::new();
+    let present: std::collections::BTreeSet<&str> =
+        db.scene.rows().iter().map(|s| s.name.as_str()).collect();
+    for name in splits.names() {
+        if let Ok(scenes) = splits.scenes(&name) {
+            let scenes: Vec<String> = scenes
+                .into_iter()
+                .filter(|s| present.contains(s.as_str()))
+                .collect();
+            if !scenes.is_empty() {
+                table.insert(name, scenes);
             }
-            let source = momad_dataloader::source::TreeSource::new(&dir, samples);
-            let mut bar = stage_bar();
-            let summary = momad_dataloader::shards::pack(&source, &table, &out, &mut |d, t| {
-                bar("pack", d, t)
-            })
-            .map_err(anyhow::Error::from)?;
-            bar("done", 0, 0);
-            println!(
-                "packed {} samples of {} scenes into {} ({} messages, {:.1} MB)",
-                summary.samples,
-                summary.files,
-                out.display(),
-                summary.messages,
-                summary.bytes as f64 / 1e6
-            );
-            Ok(())
         }
     }
+    let source = momad_dataloader::source::TreeSource::new(&dir, samples);
+    let mut bar = stage_bar();
+    let summary =
+        momad_dataloader::shards::pack(&source, &table, &out, &mut |d, t| bar("pack", d, t))
+            .map_err(anyhow::Error::from)?;
+    bar("done", 0, 0);
+    println!(
+        "packed {} samples of {} scenes into {} ({} messages, {:.1} MB)",
+        summary.samples,
+        summary.files,
+        out.display(),
+        summary.messages,
+        summary.bytes as f64 / 1e6
+    );
+    Ok(())
 }
