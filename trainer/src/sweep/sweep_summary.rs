@@ -168,7 +168,6 @@ impl SweepSummary {
     }
 
     /// The Markdown summary: a header with counts, one table per split, the failures.
-    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     pub fn markdown(&self) -> String {
         let count = |f: &dyn Fn(&PointOutcome) -> bool| {
             self.records.iter().filter(|r| f(&r.outcome)).count()
@@ -204,69 +203,81 @@ impl SweepSummary {
             splits.iter().map(|s| Some(s.as_str())).collect()
         };
         for split in tables {
-            match split {
-                Some(s) => {
-                    let _ = writeln!(out, "## Split `{s}`\n");
-                }
-                None => {
-                    let _ = writeln!(out, "## No point was evaluated\n");
-                }
-            }
-            let _ = writeln!(out, "| {} |", header.join(" | "));
-            let _ = writeln!(out, "|{}|", vec!["---"; header.len()].join("|"));
-            for r in &self.records {
-                let mut cells = vec![(r.index + 1).to_string()];
-                cells.extend(r.values.iter().map(|(_, v)| md_cell(&value_label(v))));
-                cells.push(Self::status(r));
-                let values = split.and_then(|s| self.split_of(r, s)).map(summary_values);
-                for (i, (_, _, digits)) in SUMMARY_COLUMNS.iter().enumerate() {
-                    let v = values.and_then(|v| v[i]);
-                    cells.push(
-                        v.map(|x| format!("{x:.digits$}"))
-                            .unwrap_or_else(|| "–".into()),
-                    );
-                }
-                let _ = writeln!(out, "| {} |", cells.join(" | "));
-            }
-            let _ = writeln!(out);
-            // the reference planners on the same samples (identical for every point)
-            let evaluated: Vec<&SplitResults> = split
-                .map(|s| {
-                    self.records
-                        .iter()
-                        .filter_map(|r| self.split_of(r, s))
-                        .collect()
-                })
-                .unwrap_or_default();
-            for (label, reference) in [
-                (
-                    INPUT_BLIND_LABEL,
-                    evaluated.iter().find_map(|s| s.input_blind.as_ref()),
-                ),
-                (
-                    CONSTANT_VELOCITY_LABEL,
-                    evaluated.iter().find_map(|s| s.constant_velocity.as_ref()),
-                ),
-            ] {
-                if let Some(m) = reference {
-                    let f = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.2}"));
-                    let _ = writeln!(
-                        out,
-                        "Reference, {label}: L2 Avg {}, Col. Avg (%) {}, TPC Avg (paper) {}.\n",
-                        f(m.l2.avg(Protocol::RunningMean)),
-                        f(m.collision.avg(Protocol::RunningMean).map(|v| 100.0 * v)),
-                        f(m.tpc_series(TpcVariant::Paper).avg(Protocol::RunningMean)),
-                    );
-                }
-            }
-            if let (Some(seeds), Some(s)) = (self.seeds(), split) {
-                out.push_str(&seeds.markdown(s, &self.paper));
-                let _ = writeln!(out, "![over seeds, split {s}]({})\n", seed_png_file(s));
-            }
+            self.write_split(&mut out, split, &header);
         }
         if let Some(claims) = self.claims_markdown() {
             out.push_str(&claims);
         }
+        self.write_problems(&mut out);
+        out
+    }
+
+    /// One split's table (`None`: the table of a sweep with no evaluated point), its reference
+    /// planners and, with a seed axis, the seed aggregate.
+    fn write_split(&self, out: &mut String, split: Option<&str>, header: &[String]) {
+        match split {
+            Some(s) => {
+                let _ = writeln!(out, "## Split `{s}`\n");
+            }
+            None => {
+                let _ = writeln!(out, "## No point was evaluated\n");
+            }
+        }
+        let _ = writeln!(out, "| {} |", header.join(" | "));
+        let _ = writeln!(out, "|{}|", vec!["---"; header.len()].join("|"));
+        for r in &self.records {
+            let mut cells = vec![(r.index + 1).to_string()];
+            cells.extend(r.values.iter().map(|(_, v)| md_cell(&value_label(v))));
+            cells.push(Self::status(r));
+            let values = split.and_then(|s| self.split_of(r, s)).map(summary_values);
+            for (i, (_, _, digits)) in SUMMARY_COLUMNS.iter().enumerate() {
+                let v = values.and_then(|v| v[i]);
+                cells.push(
+                    v.map(|x| format!("{x:.digits$}"))
+                        .unwrap_or_else(|| "–".into()),
+                );
+            }
+            let _ = writeln!(out, "| {} |", cells.join(" | "));
+        }
+        let _ = writeln!(out);
+        // the reference planners on the same samples (identical for every point)
+        let evaluated: Vec<&SplitResults> = split
+            .map(|s| {
+                self.records
+                    .iter()
+                    .filter_map(|r| self.split_of(r, s))
+                    .collect()
+            })
+            .unwrap_or_default();
+        for (label, reference) in [
+            (
+                INPUT_BLIND_LABEL,
+                evaluated.iter().find_map(|s| s.input_blind.as_ref()),
+            ),
+            (
+                CONSTANT_VELOCITY_LABEL,
+                evaluated.iter().find_map(|s| s.constant_velocity.as_ref()),
+            ),
+        ] {
+            if let Some(m) = reference {
+                let f = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.2}"));
+                let _ = writeln!(
+                    out,
+                    "Reference, {label}: L2 Avg {}, Col. Avg (%) {}, TPC Avg (paper) {}.\n",
+                    f(m.l2.avg(Protocol::RunningMean)),
+                    f(m.collision.avg(Protocol::RunningMean).map(|v| 100.0 * v)),
+                    f(m.tpc_series(TpcVariant::Paper).avg(Protocol::RunningMean)),
+                );
+            }
+        }
+        if let (Some(seeds), Some(s)) = (self.seeds(), split) {
+            out.push_str(&seeds.markdown(s, &self.paper));
+            let _ = writeln!(out, "![over seeds, split {s}]({})\n", seed_png_file(s));
+        }
+    }
+
+    /// The failed points and the warnings.
+    fn write_problems(&self, out: &mut String) {
         let problems: Vec<&PointRecord> = self
             .records
             .iter()
@@ -290,7 +301,6 @@ impl SweepSummary {
                 }
             }
         }
-        out
     }
 
     /// The claims section: each claim, its verdict and the intervals it rests on; `None`
