@@ -593,19 +593,7 @@ impl ModelConfig {
     /// The auxiliary dense branches (depth, centre heatmap).
     fn check_dense_branches(&self) -> Result<(), ConfigError> {
         let dp = &self.depth;
-        if dp.enabled && !(1..=self.num_levels()).contains(&dp.levels) {
-            return invalid(
-                "depth.levels",
-                format!(
-                    "must be in 1..={} (the FPN levels), got {}",
-                    self.num_levels(),
-                    dp.levels
-                ),
-            );
-        }
-        if !(dp.weight.is_finite() && dp.weight >= 0.0) {
-            return invalid("depth.weight", format!("must be ≥ 0, got {}", dp.weight));
-        }
+        self.check_dense_branch("depth", dp.enabled, dp.levels, dp.weight)?;
         if !(dp.max_depth_m.is_finite() && dp.max_depth_m > 0.1) {
             return invalid(
                 "depth.max_depth_m",
@@ -613,18 +601,31 @@ impl ModelConfig {
             );
         }
         let ct = &self.center;
-        if ct.enabled && !(1..=self.num_levels()).contains(&ct.levels) {
+        self.check_dense_branch("center", ct.enabled, ct.levels, ct.weight)
+    }
+
+    /// A dense branch's supervised levels (when enabled) and loss weight.
+    fn check_dense_branch(
+        &self,
+        section: &str,
+        enabled: bool,
+        levels: usize,
+        weight: f64,
+    ) -> Result<(), ConfigError> {
+        if enabled && !(1..=self.num_levels()).contains(&levels) {
             return invalid(
-                "center.levels",
+                &format!("{section}.levels"),
                 format!(
-                    "must be in 1..={} (the FPN levels), got {}",
-                    self.num_levels(),
-                    ct.levels
+                    "must be in 1..={} (the FPN levels), got {levels}",
+                    self.num_levels()
                 ),
             );
         }
-        if !(ct.weight.is_finite() && ct.weight >= 0.0) {
-            return invalid("center.weight", format!("must be ≥ 0, got {}", ct.weight));
+        if !(weight.is_finite() && weight >= 0.0) {
+            return invalid(
+                &format!("{section}.weight"),
+                format!("must be ≥ 0, got {weight}"),
+            );
         }
         Ok(())
     }

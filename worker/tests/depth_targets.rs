@@ -15,10 +15,36 @@ use momad_dataloader::source::{FrameSource, TreeSource};
 use momad_model::config::NUM_DET_CLASSES;
 use momad_model::loss::center_loss::center_loss;
 use momad_model::loss::stage_one_loss;
-use momad_model::{ModelConfig, PerceptionConfig, SlotState};
+use momad_model::{ModelConfig, Perception, PerceptionConfig, PerceptionOutput, SlotState};
 use momad_worker::batch::{augmented_projection, depth_targets, model_input, stage_one_targets};
 use momad_worker::center_targets::center_targets;
 use overfit_support::{load_images, synthetic_frames};
+
+/// A freshly initialised perception (seed 3) and its training forward pass on one sample.
+fn training_forward(
+    config: &ModelConfig,
+    sample: &momad_dataloader::sample::Sample,
+    images: &[momad_dataloader::image_pipeline::ProcessedImage],
+) -> (Perception, PerceptionOutput) {
+    let device = Device::flex().autodiff();
+    device.seed(3);
+    let perception = PerceptionConfig::new(config.clone(), None)
+        .unwrap()
+        .init(&device);
+    let input = model_input(
+        &[sample],
+        &[images.to_vec()],
+        Some(vec![1]),
+        config,
+        None,
+        &device,
+    )
+    .unwrap();
+    let (out, _) = perception
+        .forward(&input, &[SlotState::new_group()])
+        .unwrap();
+    (perception, out)
+}
 
 #[test]
 fn depth_targets_fit_the_model_and_train_it() {
@@ -40,23 +66,7 @@ fn depth_targets_fit_the_model_and_train_it() {
     assert_eq!(t.levels.len(), config.depth.levels);
 
     // the sizes are those of the model's FPN levels
-    let device = Device::flex().autodiff();
-    device.seed(3);
-    let perception = PerceptionConfig::new(config.clone(), None)
-        .unwrap()
-        .init(&device);
-    let input = model_input(
-        &[sample],
-        std::slice::from_ref(&images),
-        Some(vec![1]),
-        &config,
-        None,
-        &device,
-    )
-    .unwrap();
-    let (out, _) = perception
-        .forward(&input, &[SlotState::new_group()])
-        .unwrap();
+    let (perception, out) = training_forward(&config, sample, &images);
     let depth = out.depth.as_ref().expect("training runs the depth branch");
     for (l, (pred, target)) in depth.iter().zip(&t.levels).enumerate() {
         let [bn, one, h, w] = pred.dims();
@@ -161,23 +171,7 @@ fn center_targets_peak_at_the_projected_box_centres_and_train_the_backbone() {
     }
 
     // the head's outputs have the targets' sizes, and the loss reaches the backbone
-    let device = Device::flex().autodiff();
-    device.seed(3);
-    let perception = PerceptionConfig::new(config.clone(), None)
-        .unwrap()
-        .init(&device);
-    let input = model_input(
-        &[sample],
-        std::slice::from_ref(&images),
-        Some(vec![1]),
-        &config,
-        None,
-        &device,
-    )
-    .unwrap();
-    let (out, _) = perception
-        .forward(&input, &[SlotState::new_group()])
-        .unwrap();
+    let (perception, out) = training_forward(&config, sample, &images);
     let pred = out
         .center
         .as_ref()
