@@ -62,14 +62,11 @@ pub fn write_loss_png(
     Ok(png.1)
 }
 
-/// Renders the PNG bytes (see [`write_loss_png`]); `path` only names the chart in errors and in
-/// the returned [`LossPlot`].
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
-fn render_loss_png(
-    curve: &LossCurve,
-    path: &Path,
-    text: bool,
-) -> Result<(Vec<u8>, LossPlot), ReportError> {
+/// One line per term group.
+type Series = Vec<(String, Vec<(f64, f64)>)>;
+
+/// The total loss and the per-group series of `curve` as `(step, value)` points.
+fn curve_series(curve: &LossCurve, path: &Path) -> Result<(Vec<(f64, f64)>, Series), ReportError> {
     let total: Vec<(f64, f64)> = curve
         .points
         .iter()
@@ -92,8 +89,16 @@ fn render_loss_png(
             (g.clone(), pts)
         })
         .collect();
-    let skipped = curve.skipped_steps();
+    Ok((total, series))
+}
 
+/// `(x0, x1, y0, y1, pad)`: the chart's ranges over every point (y from 0 or below, padded by
+/// 5 %; one step widened by ±1).
+fn axis_ranges(
+    curve: &LossCurve,
+    total: &[(f64, f64)],
+    series: &Series,
+) -> (f64, f64, f64, f64, f64) {
     let values = total
         .iter()
         .chain(series.iter().flat_map(|(_, s)| s.iter()))
@@ -112,6 +117,20 @@ fn render_loss_png(
     } else {
         (x_lo - 1.0, x_hi + 1.0)
     };
+    (x0, x1, y0, y1, pad)
+}
+
+/// Renders the PNG bytes (see [`write_loss_png`]); `path` only names the chart in errors and in
+/// the returned [`LossPlot`].
+fn render_loss_png(
+    curve: &LossCurve,
+    path: &Path,
+    text: bool,
+) -> Result<(Vec<u8>, LossPlot), ReportError> {
+    let (total, series) = curve_series(curve, path)?;
+    let skipped = curve.skipped_steps();
+
+    let (x0, x1, y0, y1, pad) = axis_ranges(curve, &total, &series);
 
     let (w, h) = (LOSS_PNG_WIDTH, LOSS_PNG_HEIGHT);
     let mut buf = vec![0u8; (w * h * 3) as usize];
@@ -193,7 +212,7 @@ fn render_loss_png(
         path: path.to_path_buf(),
         text,
         points: total.len(),
-        groups,
+        groups: series.into_iter().map(|(g, _)| g).collect(),
         skipped: skipped.len(),
     };
     Ok((png, plot))
