@@ -191,6 +191,35 @@ pub fn level_size(h: usize, w: usize, log2_stride: usize) -> (usize, usize) {
     (0..log2_stride).fold((h, w), |(h, w), _| (h.div_ceil(2), w.div_ceil(2)))
 }
 
+/// `(H_l, W_l, stride)` of the `levels` finest FPN levels of the model's input.
+pub(crate) fn dense_levels(config: &ModelConfig, levels: usize) -> Vec<(usize, usize, usize)> {
+    (0..levels)
+        .map(|l| {
+            let log2 = 2 + config.fpn.first_stage + l;
+            let (lh, lw) = level_size(config.image_height, config.image_width, log2);
+            (lh, lw, 1usize << log2)
+        })
+        .collect()
+}
+
+/// A lidar-frame point through an augmented projection: `(u, v, z)` in input pixels and metres,
+/// `None` when it is nearer than `min_z` or outside the model's input image.
+pub(crate) fn project_into_image(
+    p: &[[f32; 4]; 4],
+    q: &[f32; 3],
+    min_z: f32,
+    config: &ModelConfig,
+) -> Option<(f32, f32, f32)> {
+    let row = |r: usize| p[r][0] * q[0] + p[r][1] * q[1] + p[r][2] * q[2] + p[r][3];
+    let z = row(2);
+    if z < min_z {
+        return None;
+    }
+    let (u, v) = (row(0) / z, row(1) / z);
+    let (h, w) = (config.image_height as f32, config.image_width as f32);
+    (u >= 0.0 && v >= 0.0 && u < w && v < h).then_some((u, v, z))
+}
+
 /// Dense depth targets of one sample (spec §5.3): its lidar `points` projected into every camera
 /// with the augmented projection (the image affine included), per supervised FPN level the
 /// nearest depth of the points landing in each cell, clipped to `[0.1, model.depth.max_depth_m]`,
@@ -201,15 +230,8 @@ pub fn depth_targets(
     points: &[[f32; 3]],
     config: &ModelConfig,
 ) -> DepthTargets {
-    let (h, w) = (config.image_height, config.image_width);
     let max = config.depth.max_depth_m as f32;
-    let sizes: Vec<(usize, usize, usize)> = (0..config.depth.levels)
-        .map(|l| {
-            let log2 = 2 + config.fpn.first_stage + l;
-            let (lh, lw) = level_size(h, w, log2);
-            (lh, lw, 1usize << log2)
-        })
-        .collect();
+    let sizes = dense_levels(config, config.depth.levels);
     let n = sample.cameras.len();
     let mut levels: Vec<Vec<f32>> = sizes
         .iter()
@@ -218,15 +240,9 @@ pub fn depth_targets(
     for (c, (cam, img)) in sample.cameras.iter().zip(images).enumerate() {
         let p = augmented_projection(&cam.lidar2img, &img.affine);
         for q in points {
-            let row = |r: usize| p[r][0] * q[0] + p[r][1] * q[1] + p[r][2] * q[2] + p[r][3];
-            let depth = row(2);
-            if depth < 0.1 {
+            let Some((u, v, depth)) = project_into_image(&p, q, 0.1, config) else {
                 continue;
-            }
-            let (u, v) = (row(0) / depth, row(1) / depth);
-            if !(u >= 0.0 && v >= 0.0 && u < w as f32 && v < h as f32) {
-                continue;
-            }
+            };
             let d = depth.min(max);
             for ((lh, lw, stride), level) in sizes.iter().zip(levels.iter_mut()) {
                 let (x, y) = (u as usize / stride, v as usize / stride);

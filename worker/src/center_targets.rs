@@ -10,7 +10,7 @@ use momad_dataloader::sample::Sample;
 use momad_model::config::NUM_DET_CLASSES;
 use momad_model::{CenterTargets, DetTargets, ModelConfig};
 
-use crate::batch::{augmented_projection, focal_x, level_size};
+use crate::batch::{augmented_projection, dense_levels, focal_x, project_into_image};
 
 /// Nearest depth (m) at which a centre is drawn.
 const MIN_DEPTH_M: f32 = 0.5;
@@ -22,15 +22,8 @@ pub fn center_targets(
     det: &DetTargets,
     config: &ModelConfig,
 ) -> CenterTargets {
-    let (h, w) = (config.image_height, config.image_width);
     let n = sample.cameras.len();
-    let sizes: Vec<(usize, usize, f32)> = (0..config.center.levels)
-        .map(|l| {
-            let log2 = 2 + config.fpn.first_stage + l;
-            let (lh, lw) = level_size(h, w, log2);
-            (lh, lw, (1usize << log2) as f32)
-        })
-        .collect();
+    let sizes = dense_levels(config, config.center.levels);
     let mut levels: Vec<Vec<f32>> = sizes
         .iter()
         .map(|(lh, lw, _)| vec![0.0; n * NUM_DET_CLASSES * lh * lw])
@@ -40,19 +33,15 @@ pub fn center_targets(
         let p = augmented_projection(&cam.lidar2img, &img.affine);
         let focal = focal_x(cam, img);
         for (b, &label) in det.boxes.iter().zip(&det.labels) {
-            let row = |r: usize| p[r][0] * b[0] + p[r][1] * b[1] + p[r][2] * b[2] + p[r][3];
-            let z = row(2);
-            if z < MIN_DEPTH_M {
+            let centre = [b[0], b[1], b[2]];
+            let Some((u, v, z)) = project_into_image(&p, &centre, MIN_DEPTH_M, config) else {
                 continue;
-            }
-            let (u, v) = (row(0) / z, row(1) / z);
-            if !(u >= 0.0 && v >= 0.0 && u < w as f32 && v < h as f32) {
-                continue;
-            }
+            };
             let (length, width, height) = (b[3].exp(), b[4].exp(), b[5].exp());
             let extent_px = (focal * length.max(width) / z).min(focal * height / z);
             for (l, ((lh, lw, stride), level)) in sizes.iter().zip(levels.iter_mut()).enumerate() {
                 let plane = &mut level[(c * NUM_DET_CLASSES + label) * lh * lw..][..lh * lw];
+                let stride = *stride as f32;
                 splat(plane, *lw, *lh, u / stride, v / stride, extent_px / stride);
                 centres[l] += 1;
             }
