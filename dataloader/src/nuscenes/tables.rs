@@ -176,7 +176,7 @@ pub struct Category {
     #[serde(default)]
     pub description: String,
     /// lidarseg class index (optional in v1.0; mandatory once lidarseg/panoptic exist).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub index: Option<u32>,
 }
 record!(Category, Category);
@@ -186,12 +186,12 @@ record!(Category, Category);
 pub struct EgoPose {
     /// Unique token.
     pub token: String,
-    /// Ego origin in the global frame (m).
-    pub translation: [f64; 3],
-    /// Ego → global rotation `[w, x, y, z]`.
-    pub rotation: [f64; 4],
     /// Unix time (µs).
     pub timestamp: i64,
+    /// Ego → global rotation `[w, x, y, z]`.
+    pub rotation: [f64; 4],
+    /// Ego origin in the global frame (m).
+    pub translation: [f64; 3],
 }
 record!(EgoPose, EgoPose);
 
@@ -230,10 +230,10 @@ record!(Log, Log);
 /// `map`: the semantic-prior raster of a location.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Map {
-    /// Unique token (the PNG's hash in the real data).
-    pub token: String,
     /// Map category (`semantic_prior`).
     pub category: String,
+    /// Unique token (the PNG's hash in the real data).
+    pub token: String,
     /// PNG path relative to the dataroot.
     pub filename: String,
     /// Logs that use this map; every log must be listed by some map.
@@ -322,11 +322,6 @@ record!(SampleData, SampleData);
 pub struct Scene {
     /// Unique token.
     pub token: String,
-    /// Scene name (`scene-0061`); the official splits are lists of these.
-    pub name: String,
-    /// Free-text description.
-    #[serde(default)]
-    pub description: String,
     /// The log the scene was cut from.
     pub log_token: String,
     /// Number of samples (not validated by the devkit).
@@ -335,6 +330,11 @@ pub struct Scene {
     pub first_sample_token: String,
     /// Tail of the sample chain.
     pub last_sample_token: String,
+    /// Scene name (`scene-0061`); the official splits are lists of these.
+    pub name: String,
+    /// Free-text description.
+    #[serde(default)]
+    pub description: String,
 }
 record!(Scene, Scene);
 
@@ -593,6 +593,41 @@ impl Tables {
             ..small
         })
     }
+
+    /// The 13 tables as the files of a version folder, in [`TableName`] order: JSON arrays with
+    /// the devkit's field names and nuScenes' field order, one-space indentation, a final
+    /// newline (the layout of the real v1.0 tables).
+    ///
+    /// # Errors
+    /// The table whose records did not encode (serde's error; not expected for these types).
+    pub fn to_json(&self) -> Result<Vec<(TableName, Vec<u8>)>, (TableName, serde_json::Error)> {
+        fn enc<T: Serialize>(
+            name: TableName,
+            rows: &[T],
+        ) -> Result<(TableName, Vec<u8>), (TableName, serde_json::Error)> {
+            let mut out = Vec::new();
+            let fmt = serde_json::ser::PrettyFormatter::with_indent(b" ");
+            let mut ser = serde_json::Serializer::with_formatter(&mut out, fmt);
+            rows.serialize(&mut ser).map_err(|e| (name, e))?;
+            out.push(b'\n');
+            Ok((name, out))
+        }
+        Ok(vec![
+            enc(TableName::Attribute, &self.attribute)?,
+            enc(TableName::CalibratedSensor, &self.calibrated_sensor)?,
+            enc(TableName::Category, &self.category)?,
+            enc(TableName::EgoPose, &self.ego_pose)?,
+            enc(TableName::Instance, &self.instance)?,
+            enc(TableName::Log, &self.log)?,
+            enc(TableName::Map, &self.map)?,
+            enc(TableName::Sample, &self.sample)?,
+            enc(TableName::SampleAnnotation, &self.sample_annotation)?,
+            enc(TableName::SampleData, &self.sample_data)?,
+            enc(TableName::Scene, &self.scene)?,
+            enc(TableName::Sensor, &self.sensor)?,
+            enc(TableName::Visibility, &self.visibility)?,
+        ])
+    }
 }
 
 #[cfg(test)]
@@ -705,6 +740,47 @@ mod tests {
         assert_eq!(bad, [(1, Some("2")), (3, None)]);
         let good = write(dir.path(), "ok.json", r#"[{"token":"1","level":"v0-40"}]"#);
         assert_eq!(read_table_all::<Visibility>(&good).unwrap().1.len(), 0);
+    }
+
+    #[test]
+    fn to_json_writes_what_read_reads_without_derived_fields() {
+        let mut t = Tables::default();
+        t.sample.push(Sample {
+            token: "a".into(),
+            timestamp: 5,
+            prev: String::new(),
+            next: "b".into(),
+            scene_token: "s".into(),
+        });
+        t.category.push(Category {
+            token: "c".into(),
+            name: "vehicle.car".into(),
+            description: String::new(),
+            index: None,
+        });
+        let files = t.to_json().unwrap();
+        assert_eq!(files.len(), 13);
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("v")).unwrap();
+        for (name, bytes) in &files {
+            std::fs::write(name.path(dir.path(), "v"), bytes).unwrap();
+        }
+        let back = Tables::read(dir.path(), "v").unwrap();
+        assert_eq!(back.sample, t.sample);
+        assert_eq!(back.category, t.category);
+        let sample = &files
+            .iter()
+            .find(|(n, _)| *n == TableName::Sample)
+            .unwrap()
+            .1;
+        let v: serde_json::Value = serde_json::from_slice(sample).unwrap();
+        assert!(v[0].get("data").is_none() && v[0].get("anns").is_none());
+        let category = &files
+            .iter()
+            .find(|(n, _)| *n == TableName::Category)
+            .unwrap()
+            .1;
+        assert!(!String::from_utf8_lossy(category).contains("index"));
     }
 
     #[test]

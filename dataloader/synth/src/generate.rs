@@ -25,12 +25,12 @@ use super::rig::{CAMERAS, Intrinsics, LIDAR_TRANSLATION, camera_rotation, lidar_
 use super::scenario::{self, KEYFRAME_S, Scene, has_turning_sample, lidar_lateral};
 use super::seed::{stream, sub_seed};
 use super::summary::{SynthProgress, SynthSummary};
-use super::tables::{self, Tables};
 use super::token::token;
 use super::town::Town;
 use super::track::{AgentTrack, EgoState, SimOutput};
 use momad_dataloader::classes::{ATTRIBUTES, CATEGORIES, Command, DetClass, LOCATIONS};
 use momad_dataloader::geometry::{quat_to_wxyz, wxyz_from_yaw};
+use momad_dataloader::nuscenes::tables::{self, Modality, Tables};
 
 /// Agents within this distance of LIDAR_TOP (xy) are annotated at a keyframe (m).
 pub const ANNOTATION_RADIUS: f64 = 60.0;
@@ -415,19 +415,20 @@ fn static_tables() -> Tables {
             token: token(&format!("category/{name}")),
             name: name.to_string(),
             description: format!("synthetic {name}"),
+            index: None,
         });
     }
     for m in &CAMERAS {
         t.sensor.push(tables::Sensor {
             token: token(&format!("sensor/{}", m.channel)),
             channel: m.channel.into(),
-            modality: "camera".into(),
+            modality: Modality::Camera,
         });
     }
     t.sensor.push(tables::Sensor {
         token: token("sensor/LIDAR_TOP"),
         channel: "LIDAR_TOP".into(),
-        modality: "lidar".into(),
+        modality: Modality::Lidar,
     });
     t
 }
@@ -796,7 +797,7 @@ fn scene_tables(
     t.scene.push(tables::Scene {
         token: scene_token,
         log_token,
-        nbr_samples: frames,
+        nbr_samples: frames as u32,
         first_sample_token: sample_tokens[0].clone(),
         last_sample_token: sample_tokens[frames - 1].clone(),
         name: plan.name.clone(),
@@ -841,7 +842,7 @@ fn push_calibration(plan: &Plan, intrinsics: &[Intrinsics], t: &mut Tables) {
             sensor_token: token(&format!("sensor/{}", m.channel)),
             translation: m.translation,
             rotation: quat_to_wxyz(camera_rotation(m)),
-            camera_intrinsic: intrinsics[c].matrix().to_vec(),
+            camera_intrinsic: intrinsics[c].matrix().iter().map(|r| r.to_vec()).collect(),
         });
     }
     t.calibrated_sensor.push(tables::CalibratedSensor {
@@ -980,7 +981,7 @@ fn push_annotations(
             t.instance.push(tables::Instance {
                 token: inst.clone(),
                 category_token: token(&format!("category/{category}")),
-                nbr_annotations: run.len(),
+                nbr_annotations: run.len() as u32,
                 first_annotation_token: ann[0].clone(),
                 last_annotation_token: ann[ann.len() - 1].clone(),
             });
@@ -1051,10 +1052,10 @@ fn write_tables_and_splits(
     });
     let version = &cfg.version;
     for (name, bytes) in t.to_json().map_err(|(name, e)| SynthError::Json {
-        path: out.join(version).join(format!("{name}.json")),
+        path: name.path(out, version),
         source: e,
     })? {
-        output.write(&format!("{version}/{name}.json"), &bytes)?;
+        output.write(&format!("{version}/{}", name.file_name()), &bytes)?;
     }
     let names: Vec<String> = plans.iter().map(|p| p.name.clone()).collect();
     let turning: Vec<bool> = scenes

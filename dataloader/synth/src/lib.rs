@@ -10,7 +10,7 @@
 //!   reservations, yielding), [`pedestrian`], [`ego`] (kinematic bicycle + pure pursuit),
 //!   [`scenario`] (spawning, curation, collision removal), [`track`] (recorded states);
 //! - sensors: [`rig`] (calibration), [`render`] (cameras), [`lidar`];
-//! - files: [`tables`], [`map_expansion`], [`can_bus`], [`output`] (marker, atomic completion),
+//! - files: the 13 tables (`momad_dataloader::nuscenes::tables`, the reader's records), [`map_expansion`], [`can_bus`], [`output`] (marker, atomic completion),
 //!   [`token`], [`seed`] (per-stream RNGs).
 //!
 //! The generator's contract is `../shared/docs/reference/nuscenes_and_mcap_formats.md` §1–8; frame
@@ -36,7 +36,6 @@ pub mod scenario;
 pub mod seed;
 pub mod signal;
 pub mod summary;
-pub mod tables;
 pub mod token;
 pub mod town;
 pub mod track;
