@@ -581,7 +581,7 @@ fn mul2(m: &[[f64; 2]; 2], v: DVec2) -> DVec2 {
 mod tests {
     use super::*;
     use crate::classes::MapClass;
-    use crate::nuscenes::fixture::{self, ObjSpec, SceneSpec, TreeSpec};
+    use momad_testkit::fixture::{self, ObjSpec, SceneSpec, TreeSpec};
     use std::path::Path;
 
     fn write(spec: &TreeSpec) -> tempfile::TempDir {

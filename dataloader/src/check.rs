@@ -1058,7 +1058,7 @@ fn check_file(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nuscenes::fixture::TreeSpec;
+    use momad_testkit::fixture::TreeSpec;
 
     fn tree() -> tempfile::TempDir {
         let dir = tempfile::tempdir().unwrap();

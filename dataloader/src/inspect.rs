@@ -226,7 +226,7 @@ impl fmt::Display for DatasetStats {
 mod tests {
     use super::*;
     use crate::assemble::{AssembleConfig, SampleAssembler};
-    use crate::nuscenes::fixture::TreeSpec;
+    use momad_testkit::fixture::TreeSpec;
 
     #[test]
     fn counts_splits_classes_commands_and_prints_a_table() {

@@ -337,7 +337,7 @@ fn push_element(out: &mut Vec<MapElement>, class: MapClass, line: LineString<f64
 mod tests {
     use super::*;
     use crate::geometry::pose;
-    use crate::nuscenes::fixture::{self, MapBuilder, SceneSpec};
+    use momad_testkit::fixture::{self, MapBuilder, SceneSpec};
 
     /// A map expansion holding the fixture road of `scene`, plus extra records.
     fn map_of(build: impl FnOnce(&mut MapBuilder)) -> MapExpansion {

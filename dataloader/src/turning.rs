@@ -129,8 +129,8 @@ mod tests {
     use super::*;
     use crate::assemble::{AssembleConfig, SampleAssembler};
     use crate::nuscenes::Database;
-    use crate::nuscenes::fixture::{SceneSpec, TreeSpec};
     use crate::portable_math::PortableMath;
+    use momad_testkit::fixture::{SceneSpec, TreeSpec};
 
     fn samples(scenes: Vec<SceneSpec>) -> Vec<Sample> {
         let dir = tempfile::tempdir().unwrap();

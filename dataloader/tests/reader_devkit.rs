@@ -1,7 +1,7 @@
 //! Oracle test: our sample assembly against nuscenes-devkit 1.2.0 and a restatement of
 //! SparseDrive's converter (`tests/oracles/devkit_reader_check.py`) on the same tree.
 //!
-//! The tree is written by the shared test fixture (`src/nuscenes/fixture.rs`): three scenes with
+//! The tree is written by the shared test fixture (`momad_testkit::fixture`): three scenes with
 //! moving boxes, camera time offsets, a tilted LIDAR_TOP, lidar sweeps, CAN bus for two scenes,
 //! map expansions with roads and crossings, and one instance with a 2 s gap in its annotation
 //! chain. The oracle recomputes every field with the devkit and asserts agreement to ~1e-5.
@@ -9,14 +9,12 @@
 //! Needs the oracle Python (`MOMAD_ORACLE_PYTHON`, else `<workspace>/target/oracle-venv/bin/python`)
 //! and fails with a clear message when neither exists.
 
-#[path = "../src/nuscenes/fixture.rs"]
-mod fixture;
+use momad_testkit::fixture;
 
 use std::path::Path;
 use std::process::Command as Process;
 
-#[path = "../../tests/oracles/oracles.rs"]
-mod oracles;
+use momad_testkit::oracles;
 use oracles::{oracle_python, workspace};
 
 use glam::{DAffine3, DMat4};

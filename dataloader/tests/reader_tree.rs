@@ -1,8 +1,7 @@
 //! End-to-end use of the reader's public API on fixture trees of each version folder: check →
 //! load → splits → assemble → Turning split file → inspect table.
 
-#[path = "../src/nuscenes/fixture.rs"]
-mod fixture;
+use momad_testkit::fixture;
 
 use momad_dataloader::assemble::{AssembleConfig, SampleAssembler};
 use momad_dataloader::check::check_tree;

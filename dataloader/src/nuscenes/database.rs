@@ -626,7 +626,7 @@ fn walk_scene(sample: &Table<Sample>, sc: &Scene) -> Result<Vec<usize>, Database
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nuscenes::fixture::{SceneSpec, TreeSpec};
+    use momad_testkit::fixture::{SceneSpec, TreeSpec};
 
     fn tree() -> (tempfile::TempDir, TreeSpec) {
         let dir = tempfile::tempdir().unwrap();

@@ -12,9 +12,6 @@ pub mod official_splits;
 pub mod splits;
 pub mod tables;
 
-#[cfg(test)]
-pub(crate) mod fixture;
-
 pub use can_bus::{CanBusError, CanBusScene};
 pub use database::{Database, DatabaseError, Table};
 pub use map_expansion::{LineLayer, MapExpansion, MapExpansionError, PolygonLayer};

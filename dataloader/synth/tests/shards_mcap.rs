@@ -10,8 +10,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::Command;
 
-#[path = "../../../tests/oracles/oracles.rs"]
-mod oracles;
+use momad_testkit::oracles;
 use oracles::{foxglove_schemas, oracle_python, workspace};
 
 use momad_dataloader::assemble::{AssembleConfig, SampleAssembler};

@@ -12,8 +12,7 @@
 
 use std::process::Command as Process;
 
-#[path = "../../../tests/oracles/oracles.rs"]
-mod oracles;
+use momad_testkit::oracles;
 use oracles::{oracle_python, workspace};
 
 use momad_synth::{SynthConfig, generate};

@@ -10,11 +10,16 @@
 use std::f64::consts::PI;
 use std::path::Path;
 
-use momad_dataloader::classes::{ATTRIBUTES, CATEGORIES, DetClass};
+use momad_dataloader::classes::DetClass;
+use momad_dataloader::nuscenes::tables::{
+    CalibratedSensor, EgoPose, Instance, Log, Map, Modality, Sample, SampleAnnotation, SampleData,
+    Scene,
+};
 use momad_metrics::{BicycleRack, DetectionGtBox, DetectionSample};
+use momad_testkit::TreeBuilder;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde_json::{Value, json};
+use serde_json::json;
 
 /// Table folder name.
 pub const VERSION: &str = "v1.0-momad";
@@ -422,99 +427,59 @@ impl DevkitTree {
     }
 
     /// Writes the tree under `root`.
-    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     pub fn write(&self, root: &Path) -> std::io::Result<()> {
-        let tables = root.join(VERSION);
-        std::fs::create_dir_all(&tables)?;
+        let mut tree = TreeBuilder::new();
+        self.push_vehicle_and_scenes(&mut tree);
+        self.push_keyframes(&mut tree);
+        self.push_annotations(&mut tree);
         std::fs::create_dir_all(root.join("maps"))?;
-        let write = |name: &str, v: Value| -> std::io::Result<()> {
-            let text = serde_json::to_string(&v).map_err(std::io::Error::other)?;
-            std::fs::write(tables.join(format!("{name}.json")), text)
-        };
-        let cat_token = |name: &str| {
-            format!(
-                "cat-{}",
-                CATEGORIES
-                    .iter()
-                    .position(|c| *c == name)
-                    .unwrap_or(usize::MAX)
-            )
-        };
-        let attr_token = |name: &str| {
-            format!(
-                "attr-{}",
-                ATTRIBUTES
-                    .iter()
-                    .position(|c| *c == name)
-                    .unwrap_or(usize::MAX)
-            )
-        };
-        write(
-            "category",
-            Value::Array(
-                CATEGORIES
-                    .iter()
-                    .map(|c| json!({"token": cat_token(c), "name": c, "description": ""}))
-                    .collect(),
-            ),
-        )?;
-        write(
-            "attribute",
-            Value::Array(
-                ATTRIBUTES
-                    .iter()
-                    .map(|a| json!({"token": attr_token(a), "name": a, "description": ""}))
-                    .collect(),
-            ),
-        )?;
-        write(
-            "visibility",
-            Value::Array(
-                ["v0-40", "v40-60", "v60-80", "v80-100"]
-                    .iter()
-                    .enumerate()
-                    .map(|(i, l)| json!({"token": (i + 1).to_string(), "level": l, "description": ""}))
-                    .collect(),
-            ),
-        )?;
-        write(
-            "sensor",
-            json!([{"token": "sensor-lidar", "channel": "LIDAR_TOP", "modality": "lidar"}]),
-        )?;
-        let lidar_rot = yaw_quat(-PI / 2.0);
-        write(
-            "calibrated_sensor",
-            Value::Array(
-                (0..SCENES)
-                    .map(|s| json!({"token": format!("cs-{s}"), "sensor_token": "sensor-lidar", "translation": [0.94, 0.0, 1.84], "rotation": lidar_rot, "camera_intrinsic": []}))
-                    .collect(),
-            ),
-        )?;
-        write(
-            "log",
-            Value::Array(
-                (0..SCENES)
-                    .map(|s| json!({"token": format!("log-{s}"), "logfile": format!("n015-2018-07-2{s}-11-22-45+0800"), "vehicle": "n015", "date_captured": "2018-07-24", "location": "singapore-onenorth"}))
-                    .collect(),
-            ),
-        )?;
-        let map_token = "53992ee3023e5494b90c316c183be829";
-        write(
-            "map",
-            json!([{"token": map_token, "category": "semantic_prior", "filename": format!("maps/{map_token}.png"), "log_tokens": (0..SCENES).map(|s| format!("log-{s}")).collect::<Vec<_>>()}]),
-        )?;
-        std::fs::write(root.join("maps").join(format!("{map_token}.png")), PNG_1X1)?;
-        write(
-            "scene",
-            Value::Array(
-                (0..SCENES)
-                    .map(|s| {
-                        json!({"token": format!("scene-tok-{s}"), "name": format!("scene-{:04}", s + 1), "description": "", "log_token": format!("log-{s}"),
-                               "nbr_samples": FRAMES, "first_sample_token": format!("sample-{s}-0"), "last_sample_token": format!("sample-{s}-{}", FRAMES - 1)})
-                    })
-                    .collect(),
-            ),
-        )?;
+        std::fs::write(root.join("maps").join(format!("{MAP_TOKEN}.png")), PNG_1X1)?;
+        tree.write(root, VERSION)?;
+        let scene_names: Vec<String> = (0..SCENES).map(scene_name).collect();
+        let splits =
+            serde_json::to_vec(&json!({ SPLIT: scene_names })).map_err(std::io::Error::other)?;
+        std::fs::write(root.join(VERSION).join("splits.json"), splits)
+    }
+
+    /// The lidar, its calibration, the logs, the map and the scenes (one log each).
+    fn push_vehicle_and_scenes(&self, tree: &mut TreeBuilder) {
+        let lidar = tree.add_sensor("LIDAR_TOP", Modality::Lidar);
+        let t = &mut tree.tables;
+        for s in 0..SCENES {
+            t.calibrated_sensor.push(CalibratedSensor {
+                token: format!("cs-{s}"),
+                sensor_token: lidar.clone(),
+                translation: [0.94, 0.0, 1.84],
+                rotation: yaw_quat(-PI / 2.0),
+                camera_intrinsic: Vec::new(),
+            });
+            t.log.push(Log {
+                token: format!("log-{s}"),
+                logfile: format!("n015-2018-07-2{s}-11-22-45+0800"),
+                vehicle: "n015".into(),
+                date_captured: "2018-07-24".into(),
+                location: "singapore-onenorth".into(),
+            });
+            t.scene.push(Scene {
+                token: format!("scene-tok-{s}"),
+                log_token: format!("log-{s}"),
+                nbr_samples: FRAMES as u32,
+                first_sample_token: format!("sample-{s}-0"),
+                last_sample_token: format!("sample-{s}-{}", FRAMES - 1),
+                name: scene_name(s),
+                description: String::new(),
+            });
+        }
+        t.map.push(Map {
+            category: "semantic_prior".into(),
+            token: MAP_TOKEN.into(),
+            filename: format!("maps/{MAP_TOKEN}.png"),
+            log_tokens: (0..SCENES).map(|s| format!("log-{s}")).collect(),
+        });
+    }
+
+    /// The samples with their LIDAR_TOP keyframe sample_data and ego poses.
+    fn push_keyframes(&self, tree: &mut TreeBuilder) {
         let chain = |s: &TreeSample, prefix: &str, d: isize| -> String {
             let f = s.frame as isize + d;
             if f < 0 || f >= FRAMES as isize {
@@ -523,76 +488,89 @@ impl DevkitTree {
                 format!("{prefix}-{}-{f}", s.scene)
             }
         };
-        write(
-            "sample",
-            Value::Array(
-                self.samples
-                    .iter()
-                    .map(|s| json!({"token": s.token, "timestamp": s.timestamp, "prev": chain(s, "sample", -1), "next": chain(s, "sample", 1), "scene_token": format!("scene-tok-{}", s.scene)}))
-                    .collect(),
-            ),
-        )?;
-        write(
-            "sample_data",
-            Value::Array(
-                self.samples
-                    .iter()
-                    .map(|s| {
-                        json!({"token": format!("sd-{}-{}", s.scene, s.frame), "sample_token": s.token, "ego_pose_token": format!("sd-{}-{}", s.scene, s.frame),
-                               "calibrated_sensor_token": format!("cs-{}", s.scene), "timestamp": s.timestamp, "fileformat": "pcd", "is_key_frame": true,
-                               "height": 0, "width": 0, "filename": format!("samples/LIDAR_TOP/n015__LIDAR_TOP__{}.pcd.bin", s.timestamp),
-                               "prev": chain(s, "sd", -1), "next": chain(s, "sd", 1)})
-                    })
-                    .collect(),
-            ),
-        )?;
-        write(
-            "ego_pose",
-            Value::Array(
-                self.samples
-                    .iter()
-                    .map(|s| json!({"token": format!("sd-{}-{}", s.scene, s.frame), "timestamp": s.timestamp, "rotation": yaw_quat(s.ego_yaw), "translation": s.ego_translation}))
-                    .collect(),
-            ),
-        )?;
-        write(
-            "instance",
-            Value::Array(
-                self.instances
-                    .iter()
-                    .enumerate()
-                    .map(|(i, cat)| {
-                        let anns: Vec<&TreeAnnotation> = self.annotations.iter().filter(|a| a.instance == i).collect();
-                        json!({"token": format!("inst-{i}"), "category_token": cat_token(cat), "nbr_annotations": anns.len(),
-                               "first_annotation_token": anns.first().map(|a| a.token.clone()).unwrap_or_default(),
-                               "last_annotation_token": anns.last().map(|a| a.token.clone()).unwrap_or_default()})
-                    })
-                    .collect(),
-            ),
-        )?;
+        let t = &mut tree.tables;
+        for s in &self.samples {
+            let sd = format!("sd-{}-{}", s.scene, s.frame);
+            t.sample.push(Sample {
+                token: s.token.clone(),
+                timestamp: s.timestamp,
+                prev: chain(s, "sample", -1),
+                next: chain(s, "sample", 1),
+                scene_token: format!("scene-tok-{}", s.scene),
+            });
+            t.sample_data.push(SampleData {
+                token: sd.clone(),
+                sample_token: s.token.clone(),
+                ego_pose_token: sd.clone(),
+                calibrated_sensor_token: format!("cs-{}", s.scene),
+                timestamp: s.timestamp,
+                fileformat: "pcd".into(),
+                is_key_frame: true,
+                height: 0,
+                width: 0,
+                filename: format!("samples/LIDAR_TOP/n015__LIDAR_TOP__{}.pcd.bin", s.timestamp),
+                prev: chain(s, "sd", -1),
+                next: chain(s, "sd", 1),
+            });
+            t.ego_pose.push(EgoPose {
+                token: sd,
+                timestamp: s.timestamp,
+                rotation: yaw_quat(s.ego_yaw),
+                translation: s.ego_translation,
+            });
+        }
+    }
+
+    /// The instances and their annotations.
+    fn push_annotations(&self, tree: &mut TreeBuilder) {
+        let t = &mut tree.tables;
+        for (i, cat) in self.instances.iter().enumerate() {
+            let anns: Vec<&TreeAnnotation> = self
+                .annotations
+                .iter()
+                .filter(|a| a.instance == i)
+                .collect();
+            t.instance.push(Instance {
+                token: format!("inst-{i}"),
+                category_token: TreeBuilder::category_token(cat),
+                nbr_annotations: anns.len() as u32,
+                first_annotation_token: anns.first().map(|a| a.token.clone()).unwrap_or_default(),
+                last_annotation_token: anns.last().map(|a| a.token.clone()).unwrap_or_default(),
+            });
+        }
         let tok = |i: Option<usize>| {
             i.map(|i| self.annotations[i].token.clone())
                 .unwrap_or_default()
         };
-        write(
-            "sample_annotation",
-            Value::Array(
-                self.annotations
-                    .iter()
-                    .map(|a| {
-                        json!({"token": a.token, "sample_token": self.samples[a.sample].token, "instance_token": format!("inst-{}", a.instance),
-                               "visibility_token": "4", "attribute_tokens": a.attribute.map(|n| vec![attr_token(n)]).unwrap_or_default(),
-                               "translation": a.translation, "size": a.size_wlh, "rotation": a.rotation_wxyz, "prev": tok(a.prev), "next": tok(a.next),
-                               "num_lidar_pts": a.num_lidar_pts, "num_radar_pts": a.num_radar_pts})
-                    })
-                    .collect(),
-            ),
-        )?;
-        let scene_names: Vec<String> = (0..SCENES).map(|s| format!("scene-{:04}", s + 1)).collect();
-        write("splits", json!({ SPLIT: scene_names }))?;
-        Ok(())
+        for a in &self.annotations {
+            t.sample_annotation.push(SampleAnnotation {
+                token: a.token.clone(),
+                sample_token: self.samples[a.sample].token.clone(),
+                instance_token: format!("inst-{}", a.instance),
+                visibility_token: "4".into(),
+                attribute_tokens: a
+                    .attribute
+                    .map(|n| vec![TreeBuilder::attribute_token(n)])
+                    .unwrap_or_default(),
+                translation: a.translation,
+                size: a.size_wlh,
+                rotation: a.rotation_wxyz,
+                prev: tok(a.prev),
+                next: tok(a.next),
+                num_lidar_pts: a.num_lidar_pts,
+                num_radar_pts: a.num_radar_pts,
+            });
+        }
     }
 }
+
+/// The name of scene `s`.
+fn scene_name(s: usize) -> String {
+    format!("scene-{:04}", s + 1)
+}
+
+/// The semantic-prior map's token (the PNG only has to exist).
+const MAP_TOKEN: &str = "53992ee3023e5494b90c316c183be829";
 
 /// A valid 1×1 grayscale PNG.
 const PNG_1X1: &[u8] = &[

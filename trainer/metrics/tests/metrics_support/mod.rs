@@ -8,8 +8,7 @@ pub mod devkit_tree;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-#[path = "../../../../tests/oracles/oracles.rs"]
-mod oracles;
+use momad_testkit::oracles;
 pub use oracles::{oracle_python, oracle_script};
 
 /// Runs `python script args…`, panicking with its stderr when it fails.

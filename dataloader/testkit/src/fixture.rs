@@ -1,15 +1,17 @@
 //! Test fixture: writes tiny, devkit-loadable nuScenes v1.0 trees from a programmatic spec
-//! (analytic ego and object motion, so tests can hand-compute every expected value).
-//!
-//! Shared by the unit tests (`crate::nuscenes::fixture`) and the integration tests
-//! (`#[path = "../src/nuscenes/fixture.rs"] mod fixture;`), so it uses only std, serde_json and
-//! image — never this crate's own types.
-#![allow(dead_code)]
+//! (analytic ego and object motion, so tests can hand-compute every expected value), as the
+//! reader's typed records through [`TreeBuilder`].
 
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::path::Path;
 
+use momad_dataloader::nuscenes::tables::{
+    CalibratedSensor, EgoPose, Instance, Log, Map, Modality, Sample, SampleAnnotation, SampleData,
+    Scene,
+};
 use serde_json::{Value, json};
+
+use crate::{TreeBuilder, chain_links};
 
 /// Camera channels with optical-axis yaw in the ego frame (deg), mount point and keyframe time
 /// offset after the sample time (µs), like nuScenes.
@@ -30,42 +32,6 @@ pub const LOCATIONS: [&str; 4] = [
     "singapore-queenstown",
     "boston-seaport",
 ];
-const CATEGORIES: [&str; 23] = [
-    "animal",
-    "human.pedestrian.adult",
-    "human.pedestrian.child",
-    "human.pedestrian.construction_worker",
-    "human.pedestrian.personal_mobility",
-    "human.pedestrian.police_officer",
-    "human.pedestrian.stroller",
-    "human.pedestrian.wheelchair",
-    "movable_object.barrier",
-    "movable_object.debris",
-    "movable_object.pushable_pullable",
-    "movable_object.trafficcone",
-    "static_object.bicycle_rack",
-    "vehicle.bicycle",
-    "vehicle.bus.bendy",
-    "vehicle.bus.rigid",
-    "vehicle.car",
-    "vehicle.construction",
-    "vehicle.emergency.ambulance",
-    "vehicle.emergency.police",
-    "vehicle.motorcycle",
-    "vehicle.trailer",
-    "vehicle.truck",
-];
-const ATTRIBUTES: [&str; 8] = [
-    "vehicle.moving",
-    "vehicle.stopped",
-    "vehicle.parked",
-    "cycle.with_rider",
-    "cycle.without_rider",
-    "pedestrian.sitting_lying_down",
-    "pedestrian.standing",
-    "pedestrian.moving",
-];
-
 /// Whole-tree spec.
 #[derive(Debug, Clone)]
 pub struct TreeSpec {
@@ -378,7 +344,7 @@ const Q_CAM0: [f64; 4] = [0.5, -0.5, 0.5, -0.5];
 struct Writer<'a> {
     spec: &'a TreeSpec,
     root: &'a Path,
-    t: std::collections::BTreeMap<&'static str, Vec<Value>>,
+    tree: TreeBuilder,
 }
 
 fn write_json(path: &Path, v: &Value) -> std::io::Result<()> {
@@ -391,72 +357,43 @@ fn write_json(path: &Path, v: &Value) -> std::io::Result<()> {
     )
 }
 
+/// One file of a sample_data chain.
+struct ChannelEntry {
+    /// µs.
+    timestamp: i64,
+    /// Keyframe (`samples/`) or sweep (`sweeps/`).
+    key: bool,
+    /// Index of the sample it belongs to.
+    sample: usize,
+}
+
 impl<'a> Writer<'a> {
     fn new(spec: &'a TreeSpec, root: &'a Path) -> Self {
-        let t = [
-            "attribute",
-            "calibrated_sensor",
-            "category",
-            "ego_pose",
-            "instance",
-            "log",
-            "map",
-            "sample",
-            "sample_annotation",
-            "sample_data",
-            "scene",
-            "sensor",
-            "visibility",
-        ]
-        .into_iter()
-        .map(|n| (n, Vec::new()))
-        .collect();
-        Self { spec, root, t }
-    }
-
-    fn push(&mut self, table: &'static str, v: Value) {
-        self.t.entry(table).or_default().push(v);
+        Self {
+            spec,
+            root,
+            tree: TreeBuilder::new(),
+        }
     }
 
     fn write(mut self) -> std::io::Result<()> {
         std::fs::create_dir_all(self.root)?;
-        for c in CATEGORIES {
-            self.push(
-                "category",
-                json!({"token": format!("cat-{c}"), "name": c, "description": format!("fixture {c}")}),
-            );
-        }
-        for a in ATTRIBUTES {
-            self.push(
-                "attribute",
-                json!({"token": format!("attr-{a}"), "name": a, "description": a}),
-            );
-        }
-        for (i, l) in ["v0-40", "v40-60", "v60-80", "v80-100"].iter().enumerate() {
-            self.push(
-                "visibility",
-                json!({"token": (i + 1).to_string(), "level": l, "description": l}),
-            );
-        }
         for (ch, ..) in CAMERAS {
-            self.push(
-                "sensor",
-                json!({"token": format!("sensor-{ch}"), "channel": ch, "modality": "camera"}),
-            );
+            self.tree.add_sensor(ch, Modality::Camera);
         }
-        self.push(
-            "sensor",
-            json!({"token": "sensor-LIDAR_TOP", "channel": "LIDAR_TOP", "modality": "lidar"}),
-        );
+        self.tree.add_sensor("LIDAR_TOP", Modality::Lidar);
         let mut logs_by_location: std::collections::BTreeMap<String, Vec<String>> =
             Default::default();
         let scenes = self.spec.scenes.clone();
         for s in &scenes {
             let log = format!("log-{}", s.name);
-            self.push(
-                "log",
-                json!({"token": log, "logfile": s.logfile, "vehicle": "n015", "date_captured": "2018-07-24", "location": s.location}),
-            );
+            self.tree.tables.log.push(Log {
+                token: log.clone(),
+                logfile: s.logfile.clone(),
+                vehicle: "n015".into(),
+                date_captured: "2018-07-24".into(),
+                location: s.location.clone(),
+            });
             logs_by_location
                 .entry(s.location.clone())
                 .or_default()
@@ -473,10 +410,12 @@ impl<'a> Writer<'a> {
             std::fs::create_dir_all(self.root.join("maps"))?;
             img.save(self.root.join(&filename))
                 .map_err(std::io::Error::other)?;
-            self.push(
-                "map",
-                json!({"token": token, "log_tokens": logs, "category": "semantic_prior", "filename": filename}),
-            );
+            self.tree.tables.map.push(Map {
+                category: "semantic_prior".into(),
+                token,
+                filename,
+                log_tokens: logs.clone(),
+            });
         }
         for loc in LOCATIONS {
             let mut m = MapBuilder::default();
@@ -488,63 +427,81 @@ impl<'a> Writer<'a> {
                 &m.to_json(),
             )?;
         }
-        let version_dir = self.root.join(&self.spec.version);
-        for (name, rows) in std::mem::take(&mut self.t) {
-            write_json(
-                &version_dir.join(format!("{name}.json")),
-                &Value::Array(rows),
-            )?;
-        }
+        self.tree.write(self.root, &self.spec.version)?;
         if self.spec.splits_json {
             let names: Vec<&str> = scenes.iter().map(|s| s.name.as_str()).collect();
             write_json(
-                &version_dir.join("splits.json"),
+                &self.root.join(&self.spec.version).join("splits.json"),
                 &json!({"synth_all": names}),
             )?;
         }
         Ok(())
     }
 
-    #[allow(clippy::too_many_lines)] // long: to be split into named steps
+    /// The scene record, its samples, the calibrations, the sample_data chains (with their
+    /// files) and the annotations.
     fn scene(&mut self, s: &SceneSpec, log: &str) -> std::io::Result<()> {
         let n = s.n_samples;
-        let sample_tok = |k: usize| format!("{}-sample-{k}", s.name);
+        let samples: Vec<String> = (0..n).map(|k| format!("{}-sample-{k}", s.name)).collect();
         let scene_tok = format!("{}-scene", s.name);
-        self.push(
-            "scene",
-            json!({"token": scene_tok, "name": s.name, "description": "fixture scene", "log_token": log,
-                   "nbr_samples": n, "first_sample_token": sample_tok(0), "last_sample_token": sample_tok(n - 1)}),
-        );
+        let t = &mut self.tree.tables;
+        t.scene.push(Scene {
+            token: scene_tok.clone(),
+            log_token: log.to_string(),
+            nbr_samples: n as u32,
+            first_sample_token: samples[0].clone(),
+            last_sample_token: samples[n - 1].clone(),
+            name: s.name.clone(),
+            description: "fixture scene".into(),
+        });
         for k in 0..n {
-            self.push(
-                "sample",
-                json!({"token": sample_tok(k), "timestamp": s.sample_time(k), "scene_token": scene_tok,
-                       "prev": if k > 0 { sample_tok(k - 1) } else { String::new() },
-                       "next": if k + 1 < n { sample_tok(k + 1) } else { String::new() }}),
-            );
+            let (prev, next) = chain_links(&samples, k);
+            t.sample.push(Sample {
+                token: samples[k].clone(),
+                timestamp: s.sample_time(k),
+                prev,
+                next,
+                scene_token: scene_tok.clone(),
+            });
         }
+        self.calibrations(s);
+        self.sample_data(s, &samples)?;
+        self.annotations(s, &samples);
+        Ok(())
+    }
+
+    /// One calibrated sensor per channel of the scene's vehicle.
+    fn calibrations(&mut self, s: &SceneSpec) {
         let (w, h) = self.spec.image_size;
         let f = self.spec.focal;
-        // calibrations
+        let t = &mut self.tree.tables;
         for (ch, yaw_deg, trans, _) in CAMERAS {
-            let q = q_mul(q_yaw(yaw_deg.to_radians()), Q_CAM0);
-            let k = [
-                [f, 0.0, w as f64 / 2.0],
-                [0.0, f, h as f64 / 2.0],
-                [0.0, 0.0, 1.0],
-            ];
-            self.push(
-                "calibrated_sensor",
-                json!({"token": format!("cs-{}-{ch}", s.name), "sensor_token": format!("sensor-{ch}"),
-                       "translation": trans, "rotation": q, "camera_intrinsic": k}),
-            );
+            t.calibrated_sensor.push(CalibratedSensor {
+                token: format!("cs-{}-{ch}", s.name),
+                sensor_token: TreeBuilder::sensor_token(ch),
+                translation: trans,
+                rotation: q_mul(q_yaw(yaw_deg.to_radians()), Q_CAM0),
+                camera_intrinsic: vec![
+                    vec![f, 0.0, f64::from(w) / 2.0],
+                    vec![0.0, f, f64::from(h) / 2.0],
+                    vec![0.0, 0.0, 1.0],
+                ],
+            });
         }
-        self.push(
-            "calibrated_sensor",
-            json!({"token": format!("cs-{}-LIDAR_TOP", s.name), "sensor_token": "sensor-LIDAR_TOP",
-                   "translation": LIDAR_TRANSLATION, "rotation": self.spec.lidar_rotation(), "camera_intrinsic": []}),
-        );
-        // sample_data timelines, one chain per channel
+        t.calibrated_sensor.push(CalibratedSensor {
+            token: format!("cs-{}-LIDAR_TOP", s.name),
+            sensor_token: TreeBuilder::sensor_token("LIDAR_TOP"),
+            translation: LIDAR_TRANSLATION,
+            rotation: self.spec.lidar_rotation(),
+            camera_intrinsic: Vec::new(),
+        });
+    }
+
+    /// The sample_data timelines, one chain per channel (keyframes and sweeps), their ego poses
+    /// and files.
+    fn sample_data(&mut self, s: &SceneSpec, samples: &[String]) -> std::io::Result<()> {
+        let n = s.n_samples;
+        let (w, h) = self.spec.image_size;
         let mut channels: Vec<(&str, bool, i64, usize)> =
             CAMERAS.iter().map(|c| (c.0, true, c.3, 1)).collect();
         channels.push(("LIDAR_TOP", false, 0, self.spec.lidar_sweeps));
@@ -554,43 +511,58 @@ impl<'a> Writer<'a> {
             .flat_map(f32::to_le_bytes)
             .collect();
         for (ch, is_cam, offset, sweeps) in channels {
-            let mut entries: Vec<(i64, bool, usize)> = Vec::new();
+            let mut entries: Vec<ChannelEntry> = Vec::new();
             for k in 0..n {
-                entries.push((s.sample_time(k) + offset, true, k));
+                entries.push(ChannelEntry {
+                    timestamp: s.sample_time(k) + offset,
+                    key: true,
+                    sample: k,
+                });
                 if k + 1 < n {
                     for j in 1..=sweeps {
-                        entries.push((
-                            s.sample_time(k) + offset + (j as i64 * 500_000) / (sweeps as i64 + 1),
-                            false,
-                            k + 1,
-                        ));
+                        entries.push(ChannelEntry {
+                            timestamp: s.sample_time(k)
+                                + offset
+                                + (j as i64 * 500_000) / (sweeps as i64 + 1),
+                            key: false,
+                            sample: k + 1,
+                        });
                     }
                 }
             }
-            entries.sort();
+            entries.sort_by_key(|e| (e.timestamp, e.key, e.sample));
             let toks: Vec<String> = entries
                 .iter()
-                .map(|(ts, ..)| format!("sd-{}-{ch}-{ts}", s.name))
+                .map(|e| format!("sd-{}-{ch}-{}", s.name, e.timestamp))
                 .collect();
-            for (i, &(ts, key, k)) in entries.iter().enumerate() {
-                let folder = if key { "samples" } else { "sweeps" };
+            for (i, e) in entries.iter().enumerate() {
+                let ts = e.timestamp;
+                let folder = if e.key { "samples" } else { "sweeps" };
                 let ext = if is_cam { "jpg" } else { "pcd.bin" };
                 let filename = format!("{folder}/{ch}/{}__{ch}__{ts}.{ext}", s.logfile);
                 let (p, q, _) = s.ego(ts);
-                self.push(
-                    "ego_pose",
-                    json!({"token": toks[i], "timestamp": ts, "rotation": q, "translation": p}),
-                );
-                self.push(
-                    "sample_data",
-                    json!({"token": toks[i], "sample_token": sample_tok(k), "ego_pose_token": toks[i],
-                           "calibrated_sensor_token": format!("cs-{}-{ch}", s.name), "timestamp": ts,
-                           "fileformat": if is_cam { "jpg" } else { "pcd" }, "is_key_frame": key,
-                           "height": if is_cam { h } else { 0 }, "width": if is_cam { w } else { 0 },
-                           "filename": filename,
-                           "prev": if i > 0 { toks[i - 1].clone() } else { String::new() },
-                           "next": if i + 1 < toks.len() { toks[i + 1].clone() } else { String::new() }}),
-                );
+                let (prev, next) = chain_links(&toks, i);
+                let t = &mut self.tree.tables;
+                t.ego_pose.push(EgoPose {
+                    token: toks[i].clone(),
+                    timestamp: ts,
+                    rotation: q,
+                    translation: p,
+                });
+                t.sample_data.push(SampleData {
+                    token: toks[i].clone(),
+                    sample_token: samples[e.sample].clone(),
+                    ego_pose_token: toks[i].clone(),
+                    calibrated_sensor_token: format!("cs-{}-{ch}", s.name),
+                    timestamp: ts,
+                    fileformat: if is_cam { "jpg" } else { "pcd" }.into(),
+                    is_key_frame: e.key,
+                    height: if is_cam { h } else { 0 },
+                    width: if is_cam { w } else { 0 },
+                    filename: filename.clone(),
+                    prev,
+                    next,
+                });
                 let path = self.root.join(&filename);
                 if let Some(d) = path.parent() {
                     std::fs::create_dir_all(d)?;
@@ -598,34 +570,52 @@ impl<'a> Writer<'a> {
                 std::fs::write(&path, if is_cam { &jpeg } else { &lidar_bytes })?;
             }
         }
-        // instances and annotations
+        Ok(())
+    }
+
+    /// The instances and their annotation chains over the samples they are annotated in.
+    fn annotations(&mut self, s: &SceneSpec, samples: &[String]) {
+        let t = &mut self.tree.tables;
         for o in &s.objects {
             let range = s.annotated(o);
             if range.is_empty() {
                 continue;
             }
             let inst = format!("inst-{}-{}", s.name, o.name);
-            let ann = |k: usize| format!("ann-{}-{}-{k}", s.name, o.name);
-            self.push(
-                "instance",
-                json!({"token": inst, "category_token": format!("cat-{}", o.category), "nbr_annotations": range.len(),
-                       "first_annotation_token": ann(range.start), "last_annotation_token": ann(range.end - 1)}),
-            );
-            for k in range.clone() {
-                let (c, q) = s.object_state(o, s.sample_time(k));
-                let attrs: Vec<String> = o.attribute.iter().map(|a| format!("attr-{a}")).collect();
-                self.push(
-                    "sample_annotation",
-                    json!({"token": ann(k), "sample_token": sample_tok(k), "instance_token": inst,
-                           "visibility_token": "4", "attribute_tokens": attrs, "translation": c, "size": o.wlh,
-                           "rotation": q,
-                           "prev": if k > range.start { ann(k - 1) } else { String::new() },
-                           "next": if k + 1 < range.end { ann(k + 1) } else { String::new() },
-                           "num_lidar_pts": o.lidar_pts, "num_radar_pts": o.radar_pts}),
-                );
+            let anns: Vec<String> = range
+                .clone()
+                .map(|k| format!("ann-{}-{}-{k}", s.name, o.name))
+                .collect();
+            t.instance.push(Instance {
+                token: inst.clone(),
+                category_token: TreeBuilder::category_token(&o.category),
+                nbr_annotations: anns.len() as u32,
+                first_annotation_token: anns[0].clone(),
+                last_annotation_token: anns[anns.len() - 1].clone(),
+            });
+            for (i, k) in range.enumerate() {
+                let (translation, rotation) = s.object_state(o, s.sample_time(k));
+                let (prev, next) = chain_links(&anns, i);
+                t.sample_annotation.push(SampleAnnotation {
+                    token: anns[i].clone(),
+                    sample_token: samples[k].clone(),
+                    instance_token: inst.clone(),
+                    visibility_token: "4".into(),
+                    attribute_tokens: o
+                        .attribute
+                        .iter()
+                        .map(|a| TreeBuilder::attribute_token(a))
+                        .collect(),
+                    translation,
+                    size: o.wlh,
+                    rotation,
+                    prev,
+                    next,
+                    num_lidar_pts: o.lidar_pts,
+                    num_radar_pts: o.radar_pts,
+                });
             }
         }
-        Ok(())
     }
 
     fn can_bus(&self, s: &SceneSpec) -> std::io::Result<()> {

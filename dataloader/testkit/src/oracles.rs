@@ -1,16 +1,14 @@
 //! Where the tests find their oracles (the Python venv `.ci/run` installs, the Foxglove schemas,
-//! the scripts in `tests/oracles/`). Included by the crates' integration tests with
-//! `#[path = "../../tests/oracles/oracles.rs"] mod oracles;`.
-#![allow(dead_code)]
+//! the scripts in `tests/oracles/`).
 
 use std::path::PathBuf;
 
-/// The workspace root (the nearest folder above the including crate that holds `tests/oracles`).
+/// The workspace root (the nearest folder above this crate that holds `tests/oracles`).
 pub fn workspace() -> PathBuf {
     let crate_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     crate_dir
         .ancestors()
-        .find(|d| d.join("tests/oracles/oracles.rs").is_file())
+        .find(|d| d.join("tests/oracles/setup.sh").is_file())
         .map_or(crate_dir.clone(), PathBuf::from)
 }
 
