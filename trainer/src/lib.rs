@@ -10,6 +10,7 @@ pub mod eval;
 pub mod pipeline;
 pub mod report;
 pub mod run_inputs;
+pub mod run_queue;
 pub mod sweep;
 
 /// The run-directory layout (owned by the worker crate, which reads and writes it too).

@@ -3,6 +3,7 @@
 //! 130 / 143 (training stopped by SIGINT / SIGTERM after writing its stop checkpoint).
 
 mod bench;
+mod cli_executor;
 mod data;
 mod eval;
 mod pipeline;

@@ -5,12 +5,11 @@
 use anyhow::Context as _;
 
 use super::CliError;
-use super::eval::{default_splits, evaluate_run};
-use super::train::train_resolved;
+use super::cli_executor::CliExecutor;
 use crate::eval::EvalResults;
-use crate::pipeline::{COMPARISON_FILE, PipelinePlan, PipelineSpec, PlannedRun};
+use crate::pipeline::{COMPARISON_FILE, PipelinePlan, PipelineSpec};
 use crate::report::compare;
-use crate::sweep::{PointState, read_eval_results};
+use crate::run_queue::{Phase, PlannedRun, RunAction, RunOutcome, run_once};
 
 /// Arguments of `momad pipeline`.
 #[derive(Debug, clap::Args)]
@@ -19,50 +18,67 @@ pub struct PipelineArgs {
     pub runs: super::MultiRunArgs,
 }
 
-/// Trains `run` unless its final checkpoint exists; resumes it from an earlier checkpoint.
-pub(crate) fn ensure_trained(run: &PlannedRun, progress: bool) -> Result<(), CliError> {
-    run.check_dir().map_err(|e| CliError::Usage(e.into()))?;
+/// Brings `run` to its end through the shared run queue ([`run_once`]): skipped when finished,
+/// resumed when interrupted; with `evaluate`, evaluated and reported. Any outcome but the end
+/// is an error naming the run (the pipeline stops there: stage 2 needs stage 1).
+fn ensure_run(
+    run: &PlannedRun,
+    evaluate: bool,
+    executor: &mut CliExecutor,
+) -> Result<Option<EvalResults>, CliError> {
     let steps = run.config.config.train.steps;
-    let resume = match PointState::inspect(&run.dir, steps) {
-        PointState::Fresh => false,
-        PointState::Interrupted { step } => {
-            eprintln!("momad: {}: resuming from step {step} of {steps}", run.name);
-            true
-        }
-        PointState::Trained { .. } | PointState::Finished { .. } => {
+    let result = run_once(run, evaluate, executor, &mut |action, _| match action {
+        RunAction::AlreadyFinished | RunAction::Evaluated => {
             eprintln!("momad: {}: already trained ({steps} steps)", run.name);
-            return Ok(());
+            if evaluate && *action == RunAction::AlreadyFinished {
+                eprintln!("momad: {}: already evaluated", run.name);
+            }
         }
-    };
-    if !resume {
-        eprintln!(
+        RunAction::Resumed { from_step } => {
+            eprintln!(
+                "momad: {}: resuming from step {from_step} of {steps}",
+                run.name
+            );
+        }
+        RunAction::Started => eprintln!(
             "momad: {}: training {steps} steps in {}",
             run.name,
             run.dir.display()
-        );
+        ),
+        RunAction::NotRun => {}
+    });
+    for w in &result.warnings {
+        eprintln!("momad: {}: warning: {w}", run.name);
     }
-    let outcome = train_resolved(&run.config, &run.dir, resume, progress, None)?;
-    eprintln!(
-        "momad: {}: trained {} steps ({} skipped, {} restarts)",
-        run.name, outcome.steps, outcome.skipped_steps, outcome.restarts
-    );
-    Ok(())
-}
-
-fn ensure_evaluated(run: &PlannedRun, progress: bool) -> Result<EvalResults, CliError> {
-    if let PointState::Finished { results, .. } =
-        PointState::inspect(&run.dir, run.config.config.train.steps)
-    {
-        eprintln!("momad: {}: already evaluated", run.name);
-        return Ok(*results);
+    match result.outcome {
+        RunOutcome::Done(results) => Ok(Some(*results)),
+        RunOutcome::Trained => Ok(None),
+        _ if executor.interrupted.is_some() => {
+            let e = executor.interrupted.take().expect("checked above");
+            Err(CliError::Failed(e.context(format!(
+                "pipeline run `{}` interrupted; run the same command again to resume",
+                run.name
+            ))))
+        }
+        RunOutcome::Failed {
+            phase: Phase::Check,
+            message,
+        } => Err(CliError::Usage(anyhow::anyhow!("{message}"))),
+        RunOutcome::Failed { phase, message } => Err(CliError::Failed(anyhow::anyhow!(
+            "pipeline run `{}`: {} failed: {message}",
+            run.name,
+            phase.name()
+        ))),
+        RunOutcome::Incomplete { step, steps } => Err(CliError::Failed(anyhow::anyhow!(
+            "pipeline run `{}` stopped at checkpoint {} of {steps}; run the same command again to continue",
+            run.name,
+            step.map_or("none".into(), |s| s.to_string())
+        ))),
+        RunOutcome::NotRun => Err(CliError::Failed(anyhow::anyhow!(
+            "pipeline run `{}` was not run",
+            run.name
+        ))),
     }
-    eprintln!("momad: {}: evaluating", run.name);
-    let splits = default_splits(&run.config);
-    let world = Some(run.config.config.train.world_size);
-    let results = evaluate_run(&run.dir, &run.config, splits, world, None, progress, None)
-        .with_context(|| format!("evaluating pipeline run `{}`", run.name))?;
-    debug_assert!(read_eval_results(&run.dir).is_some());
-    Ok(results)
 }
 
 /// Runs `momad pipeline`.
@@ -78,13 +94,16 @@ pub fn run(args: PipelineArgs) -> Result<(), CliError> {
     for run in std::iter::once(&plan.stage1).chain(&plan.stage2) {
         run.check_dir().map_err(|e| CliError::Usage(e.into()))?;
     }
-    let progress = !args.runs.no_progress;
+    let mut executor = CliExecutor::new(!args.runs.no_progress);
     let t0 = std::time::Instant::now();
-    ensure_trained(&plan.stage1, progress)?;
+    ensure_run(&plan.stage1, false, &mut executor)?;
     let mut results = Vec::with_capacity(plan.stage2.len());
     for run in &plan.stage2 {
-        ensure_trained(run, progress)?;
-        results.push((run.name.as_str(), ensure_evaluated(run, progress)?));
+        let evaluated = ensure_run(run, true, &mut executor)?;
+        results.push((
+            run.name.as_str(),
+            evaluated.expect("an evaluated run ends Done"),
+        ));
     }
     let rows: Vec<(&str, &EvalResults)> = results.iter().map(|(n, r)| (*n, r)).collect();
     let mut text = format!(

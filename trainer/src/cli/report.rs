@@ -6,7 +6,7 @@ use anyhow::Context as _;
 
 use super::CliError;
 use crate::report::{compare, load_run_config, write_report};
-use crate::sweep::read_eval_results;
+use crate::run_queue::read_eval_results;
 
 /// `momad report …`.
 #[derive(Debug, clap::Subcommand)]

@@ -4,59 +4,15 @@
 use anyhow::Context as _;
 
 use super::CliError;
-use super::eval::{default_splits, evaluate_run};
-use super::train::train_resolved;
-use crate::coordinator::TrainError;
-use crate::eval::EvalResults;
-use crate::sweep::{
-    PlannedPoint, PointAction, PointOutcome, PointRunner, SweepEvent, SweepPlan, SweepSpec,
-    run_sweep,
-};
+use super::cli_executor::CliExecutor;
+use crate::run_queue::{RunAction, RunOutcome};
+use crate::sweep::{SweepEvent, SweepPlan, SweepSpec, run_sweep};
 
 /// Arguments of `momad sweep`.
 #[derive(Debug, clap::Args)]
 pub struct SweepArgs {
     #[command(flatten)]
     pub runs: super::MultiRunArgs,
-}
-
-struct CliRunner {
-    progress: bool,
-    interrupted: bool,
-}
-
-impl PointRunner for CliRunner {
-    fn train(&mut self, point: &PlannedPoint, resume: bool) -> anyhow::Result<()> {
-        match train_resolved(&point.config, &point.dir, resume, self.progress, None) {
-            Ok(_) => Ok(()),
-            Err(CliError::Usage(e) | CliError::Failed(e)) => {
-                if matches!(
-                    e.downcast_ref::<TrainError>(),
-                    Some(TrainError::Interrupted { .. })
-                ) {
-                    self.interrupted = true;
-                }
-                Err(e)
-            }
-        }
-    }
-
-    fn evaluate(&mut self, point: &PlannedPoint) -> anyhow::Result<EvalResults> {
-        let splits = default_splits(&point.config);
-        evaluate_run(
-            &point.dir,
-            &point.config,
-            splits,
-            None,
-            None,
-            self.progress,
-            None,
-        )
-    }
-
-    fn should_stop(&self) -> bool {
-        self.interrupted
-    }
 }
 
 /// Runs `momad sweep`.
@@ -75,10 +31,7 @@ pub fn run(args: SweepArgs) -> Result<(), CliError> {
         plan.points.len(),
         root.display()
     );
-    let mut runner = CliRunner {
-        progress: !args.runs.no_progress,
-        interrupted: false,
-    };
+    let mut executor = CliExecutor::new(!args.runs.no_progress);
     let mut on_event = |e: &SweepEvent| match e {
         SweepEvent::Starting {
             point,
@@ -86,11 +39,11 @@ pub fn run(args: SweepArgs) -> Result<(), CliError> {
             action,
         } => {
             let what = match action {
-                PointAction::AlreadyFinished => "finished earlier; skipped".to_string(),
-                PointAction::Evaluated => "trained earlier; evaluating".to_string(),
-                PointAction::Resumed { from_step } => format!("resuming from step {from_step}"),
-                PointAction::Started => "training".to_string(),
-                PointAction::NotRun => "not run".to_string(),
+                RunAction::AlreadyFinished => "finished earlier; skipped".to_string(),
+                RunAction::Evaluated => "trained earlier; evaluating".to_string(),
+                RunAction::Resumed { from_step } => format!("resuming from step {from_step}"),
+                RunAction::Started => "training".to_string(),
+                RunAction::NotRun => "not run".to_string(),
             };
             eprintln!(
                 "momad: [{}/{total}] {}: {what}",
@@ -100,15 +53,16 @@ pub fn run(args: SweepArgs) -> Result<(), CliError> {
         }
         SweepEvent::Done { total, record } => {
             let how = match &record.outcome {
-                PointOutcome::Done(_) => "done".to_string(),
-                PointOutcome::Failed { phase, message } => {
+                RunOutcome::Done(_) => "done".to_string(),
+                RunOutcome::Failed { phase, message } => {
                     format!("FAILED ({}): {message}", phase.name())
                 }
-                PointOutcome::Incomplete { step, steps } => format!(
+                RunOutcome::Incomplete { step, steps } => format!(
                     "incomplete (checkpoint {} of {steps})",
                     step.map_or("none".into(), |s| s.to_string())
                 ),
-                PointOutcome::NotRun => "not run".to_string(),
+                RunOutcome::Trained => "trained, not evaluated".to_string(),
+                RunOutcome::NotRun => "not run".to_string(),
             };
             eprintln!("momad: [{}/{total}] {}: {how}", record.index + 1, record.id);
             for w in &record.warnings {
@@ -116,18 +70,18 @@ pub fn run(args: SweepArgs) -> Result<(), CliError> {
             }
         }
     };
-    let summary = run_sweep(&plan, &mut runner, &mut on_event);
+    let summary = run_sweep(&plan, &mut executor, &mut on_event);
     let (md, csv) = summary.write().context("cannot write the sweep summary")?;
     println!("{}", summary.markdown());
     eprintln!("momad: summary in {} and {}", md.display(), csv.display());
     let failed = summary
         .records
         .iter()
-        .filter(|r| !matches!(r.outcome, PointOutcome::Done(_)))
+        .filter(|r| !matches!(r.outcome, RunOutcome::Done(_)))
         .count();
-    if runner.interrupted {
-        return Err(CliError::Failed(anyhow::anyhow!(
-            "interrupted; run the same command again to resume the sweep"
+    if let Some(e) = executor.interrupted.take() {
+        return Err(CliError::Failed(e.context(
+            "interrupted; run the same command again to resume the sweep",
         )));
     }
     if failed > 0 {

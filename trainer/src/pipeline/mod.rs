@@ -10,5 +10,5 @@
 pub mod pipeline_plan;
 pub mod pipeline_spec;
 
-pub use pipeline_plan::{COMPARISON_FILE, PipelinePlan, PlannedRun};
+pub use pipeline_plan::{COMPARISON_FILE, PipelinePlan};
 pub use pipeline_spec::{PipelineError, PipelineSpec, StageTwoRun};

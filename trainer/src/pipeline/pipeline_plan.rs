@@ -5,42 +5,11 @@ use std::path::{Path, PathBuf};
 
 use super::pipeline_spec::STAGE1_DIR;
 use super::{PipelineError, PipelineSpec};
-use crate::config::{self, ResolvedConfig};
-use crate::report::load_run_config;
-use crate::run_dir::RunDir;
+use crate::config;
+use crate::run_queue::PlannedRun;
 
 /// File name of the comparison of the stage-2 runs in the pipeline root.
 pub const COMPARISON_FILE: &str = "comparison.md";
-
-/// One run of a pipeline with its resolved config and directory.
-#[derive(Debug, Clone)]
-pub struct PlannedRun {
-    /// `stage1` or the stage-2 run's name.
-    pub name: String,
-    /// Its directory, `<root>/<name>`.
-    pub dir: PathBuf,
-    /// The resolved config.
-    pub config: ResolvedConfig,
-}
-
-impl PlannedRun {
-    /// Checks that `dir` holds no run, or a run of exactly this config.
-    ///
-    /// # Errors
-    /// [`PipelineError::ConfigChanged`].
-    pub fn check_dir(&self) -> Result<(), PipelineError> {
-        if !RunDir::new(&self.dir).config().exists() {
-            return Ok(());
-        }
-        match load_run_config(&self.dir) {
-            Ok(stored) if stored.config == self.config.config => Ok(()),
-            _ => Err(PipelineError::ConfigChanged {
-                run: self.name.clone(),
-                dir: self.dir.clone(),
-            }),
-        }
-    }
-}
 
 /// A pipeline ready to run.
 #[derive(Debug, Clone)]

@@ -73,17 +73,6 @@ pub enum PipelineError {
         /// The stage it needs.
         expected: u8,
     },
-    /// A run directory holds a run of a different config than the pipeline now gives it.
-    #[error(
-        "pipeline run `{run}`: {dir} was trained with a different config than the pipeline now gives it; \
-         restore the pipeline file, use another --root, or move that directory away"
-    )]
-    ConfigChanged {
-        /// The run name.
-        run: String,
-        /// Its directory.
-        dir: PathBuf,
-    },
 }
 
 /// One stage-2 run of a pipeline.

@@ -6,18 +6,16 @@
 //! |---|---|
 //! | read the sweep file | [`SweepSpec::read`] (format in [`sweep_spec`]) |
 //! | resolve every point before anything runs | [`SweepPlan::resolve`] |
-//! | run: skip finished, resume interrupted, start fresh; failures recorded | [`run_sweep`] with a [`PointRunner`] |
+//! | run: skip finished, resume interrupted, start fresh; failures recorded | [`run_sweep`] with a [`crate::run_queue::RunExecutor`] (the engine `momad pipeline` shares) |
 //! | summarise | [`SweepSummary::markdown`], [`SweepSummary::csv`], [`SweepSummary::write`] |
 //! | aggregate over training seeds (`repeat = N` or a `train.seed` axis) | [`SeedSummary`] |
 //! | judge the paper's claims, show its numbers (`[[claim]]`, `[[paper]]`) | [`judge`], [`claim`] |
 //!
-//! A point is *finished* when its final checkpoint (`train.steps`) and `eval/results.json` are
-//! present, *interrupted* when it has checkpoints but not the final one, *fresh* otherwise
-//! ([`PointState`]). Nothing here prints; the CLI prints the summary.
+//! A point is a [`crate::run_queue::PlannedRun`] named by its id; how far it got is its
+//! [`crate::run_queue::RunState`]. Nothing here prints; the CLI prints the summary.
 
 pub mod claim;
 pub mod point_record;
-pub mod point_state;
 pub mod seed_plot;
 pub mod seed_summary;
 pub mod sweep_error;
@@ -27,12 +25,11 @@ pub mod sweep_spec;
 pub mod sweep_summary;
 
 pub use claim::{Claim, ClaimMetric, PaperRow, Verdict, judge};
-pub use point_record::{Phase, PointAction, PointOutcome, PointRecord};
-pub use point_state::{PointState, eval_results_path, read_eval_results};
+pub use point_record::PointRecord;
 pub use seed_summary::{SeedStat, SeedSummary};
 pub use sweep_error::SweepError;
 pub use sweep_plan::{PlannedPoint, SweepPlan};
-pub use sweep_runner::{FnRunner, PointRunner, SweepEvent, run_sweep, save_results};
+pub use sweep_runner::{SweepEvent, run_sweep};
 pub use sweep_spec::{GridAxis, SweepPoint, SweepSpec};
 pub use sweep_summary::{
     SUMMARY_CSV_FILE, SUMMARY_MD_FILE, SUMMARY_SEEDS_CSV_FILE, SweepSummary, csv_field,

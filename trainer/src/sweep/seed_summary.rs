@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use super::claim::{PaperRow, matches};
-use super::point_record::{PointOutcome, PointRecord};
+use super::point_record::PointRecord;
 use super::sweep_spec::{GridAxis, value_label};
 use super::sweep_summary::{SUMMARY_COLUMNS, csv_line, summary_values};
 use crate::eval::SplitResults;
@@ -23,6 +23,7 @@ use crate::metrics::{
     BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, Interval, PlanningIntervals, ScenePlanningSums,
     paired_difference,
 };
+use crate::run_queue::RunOutcome;
 
 /// The [`SUMMARY_COLUMNS`] aggregated over seeds: det mAP, map mAP, L2, collision, paper TPC.
 pub const SEED_COLUMNS: [usize; 5] = [0, 3, 6, 7, 8];
@@ -188,7 +189,7 @@ impl<'a> SeedSummary<'a> {
             .members
             .iter()
             .filter_map(|&i| match &self.records[i].outcome {
-                PointOutcome::Done(res) => res.split(split),
+                RunOutcome::Done(res) => res.split(split),
                 _ => None,
             })
             .collect()

@@ -54,17 +54,6 @@ pub enum SweepError {
         /// The loader's error, naming the key.
         source: crate::config::ConfigError,
     },
-    /// A point directory holds checkpoints of a different config than the sweep now gives it.
-    #[error(
-        "sweep point {id}: {dir} was trained with a different config than the sweep file now gives it; \
-         restore the sweep file, or move that directory away to retrain the point"
-    )]
-    ConfigChanged {
-        /// The point id.
-        id: String,
-        /// The point directory.
-        dir: PathBuf,
-    },
     /// A summary or results file could not be written.
     #[error("{path}: {source}")]
     Write {

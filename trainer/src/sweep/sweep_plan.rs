@@ -3,17 +3,17 @@
 use std::path::{Path, PathBuf};
 
 use super::{SweepError, SweepPoint, SweepSpec};
-use crate::config::{self, ResolvedConfig};
+use crate::config;
+use crate::run_queue::PlannedRun;
 
-/// A point with its resolved config and run directory.
+/// A point with its run: named by the point id, in `<root>/<id>`, with the resolved config (base
+/// + `[set]` + grid values + extra overrides).
 #[derive(Debug, Clone)]
 pub struct PlannedPoint {
     /// The grid point.
     pub point: SweepPoint,
-    /// Its run directory, `<root>/<id>`.
-    pub dir: PathBuf,
-    /// The resolved config (base + `[set]` + grid values + extra overrides).
-    pub config: ResolvedConfig,
+    /// Its run.
+    pub run: PlannedRun,
 }
 
 /// A sweep ready to run: the spec, the root folder and every point resolved.
@@ -47,9 +47,12 @@ impl SweepPlan {
                 source,
             })?;
             points.push(PlannedPoint {
-                dir: root.join(&point.id),
+                run: PlannedRun {
+                    name: point.id.clone(),
+                    dir: root.join(&point.id),
+                    config,
+                },
                 point,
-                config,
             });
         }
         Ok(Self {
@@ -81,11 +84,11 @@ mod tests {
         assert_eq!(plan.points.len(), 15);
         let p = &plan.points[14];
         assert_eq!(
-            p.dir,
+            p.run.dir,
             Path::new("runs/noise-history/noise_scale=0.3,history_frames=3")
         );
-        assert_eq!(p.config.config.model.denoise.noise_scale, 0.3);
-        assert_eq!(p.config.config.planner.history_frames, 3);
+        assert_eq!(p.run.config.config.model.denoise.noise_scale, 0.3);
+        assert_eq!(p.run.config.config.planner.history_frames, 3);
     }
 
     #[test]
@@ -106,11 +109,11 @@ mod tests {
             let seeds: Vec<u64> = plan
                 .points
                 .iter()
-                .map(|p| p.config.config.train.seed)
+                .map(|p| p.run.config.config.train.seed)
                 .collect();
             assert_eq!(seeds[..3], [0, 1, 2], "{file}");
             for p in &plan.points {
-                let c = &p.config.config;
+                let c = &p.run.config.config;
                 assert_eq!((c.train.stage, c.train.steps), (2, 3000), "{file}");
                 assert_eq!(
                     c.train.init_from.as_deref(),
@@ -139,12 +142,15 @@ mod tests {
             .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(plan.points.len(), 4);
         let p = &plan.points[3];
-        assert_eq!(p.dir, root.join("noise_scale=0.2,seed=2"));
-        assert_eq!(p.config.config.model.denoise.noise_scale, 0.2);
-        assert_eq!(p.config.config.train.seed, 2);
-        assert_eq!(p.config.config.train.steps, 8, "[set] overrides the base");
+        assert_eq!(p.run.dir, root.join("noise_scale=0.2,seed=2"));
+        assert_eq!(p.run.config.config.model.denoise.noise_scale, 0.2);
+        assert_eq!(p.run.config.config.train.seed, 2);
         assert_eq!(
-            p.config.config.train.world_size, 1,
+            p.run.config.config.train.steps, 8,
+            "[set] overrides the base"
+        );
+        assert_eq!(
+            p.run.config.config.train.world_size, 1,
             "extra overrides apply to every point"
         );
         assert!(!root.exists(), "resolving writes nothing");

@@ -1,62 +1,12 @@
-//! [`run_sweep`]: runs the points of a [`SweepPlan`] one after another, skipping finished ones,
-//! resuming interrupted ones and starting the rest, through a [`PointRunner`] that knows how to
-//! train and evaluate one point (the CLI's multi-process training and evaluation; fakes in tests).
-//! A failing point is recorded and the sweep goes on with the next one.
+//! [`run_sweep`]: runs the points of a [`SweepPlan`] one after another through
+//! [`run_once`] (skipping finished ones, resuming interrupted ones, starting the rest) with a
+//! [`RunExecutor`] that knows how to train and evaluate one run. A failing point is recorded and
+//! the sweep goes on with the next one.
 
-use std::path::{Path, PathBuf};
-
-use super::point_record::{Phase, PointAction, PointOutcome, PointRecord};
-use super::point_state::{PointState, eval_results_path};
+use super::point_record::PointRecord;
 use super::sweep_summary::SweepSummary;
-use super::{PlannedPoint, SweepError, SweepPlan};
-use crate::eval::EvalResults;
-use crate::report::{load_run_config, write_report};
-
-/// Trains and evaluates single sweep points.
-pub trait PointRunner {
-    /// Trains `point` in `point.dir` with `point.config`; with `resume`, continues from the newest
-    /// checkpoint there (`momad train --resume` semantics), else starts from step 0. Returning
-    /// `Ok` without the final checkpoint (e.g. a `--stop-after`) leaves the point incomplete.
-    ///
-    /// # Errors
-    /// Any training failure; it is recorded for this point and the sweep continues.
-    fn train(&mut self, point: &PlannedPoint, resume: bool) -> anyhow::Result<()>;
-
-    /// Evaluates the final checkpoint of `point` (the runner stores the results as
-    /// `<dir>/eval/results.json` and writes `<dir>/report.md`).
-    ///
-    /// # Errors
-    /// Any evaluation failure; it is recorded for this point and the sweep continues.
-    fn evaluate(&mut self, point: &PlannedPoint) -> anyhow::Result<EvalResults>;
-
-    /// Checked before each point: `true` stops the sweep (e.g. after Ctrl-C); the remaining
-    /// points are recorded as not run.
-    fn should_stop(&self) -> bool {
-        false
-    }
-}
-
-/// A [`PointRunner`] made of two closures.
-pub struct FnRunner<T, E> {
-    /// `train(point, resume)`.
-    pub train: T,
-    /// `evaluate(point)`.
-    pub evaluate: E,
-}
-
-impl<T, E> PointRunner for FnRunner<T, E>
-where
-    T: FnMut(&PlannedPoint, bool) -> anyhow::Result<()>,
-    E: FnMut(&PlannedPoint) -> anyhow::Result<EvalResults>,
-{
-    fn train(&mut self, point: &PlannedPoint, resume: bool) -> anyhow::Result<()> {
-        (self.train)(point, resume)
-    }
-
-    fn evaluate(&mut self, point: &PlannedPoint) -> anyhow::Result<EvalResults> {
-        (self.evaluate)(point)
-    }
-}
+use super::{PlannedPoint, SweepPlan};
+use crate::run_queue::{RunAction, RunExecutor, RunOutcome, RunResult, run_once};
 
 /// Progress of [`run_sweep`], for the CLI to print.
 #[derive(Debug)]
@@ -68,7 +18,7 @@ pub enum SweepEvent<'a> {
         /// Points in the sweep.
         total: usize,
         /// What will be done.
-        action: &'a PointAction,
+        action: &'a RunAction,
     },
     /// A point ended.
     Done {
@@ -79,20 +29,39 @@ pub enum SweepEvent<'a> {
     },
 }
 
-/// Runs every point of `plan` with `runner`, reporting through `progress`, and returns the
+/// Runs every point of `plan` with `executor`, reporting through `progress`, and returns the
 /// summary (write it with [`SweepSummary::write`]). Never stops on a failing point.
 pub fn run_sweep(
     plan: &SweepPlan,
-    runner: &mut dyn PointRunner,
+    executor: &mut dyn RunExecutor,
     progress: &mut dyn FnMut(&SweepEvent),
 ) -> SweepSummary {
     let total = plan.points.len();
     let mut records = Vec::with_capacity(total);
     for point in &plan.points {
-        let record = if runner.should_stop() {
-            record_of(point, PointAction::NotRun, PointOutcome::NotRun)
+        let result = if executor.should_stop() {
+            RunResult {
+                action: RunAction::NotRun,
+                outcome: RunOutcome::NotRun,
+                warnings: Vec::new(),
+            }
         } else {
-            run_point(point, total, runner, progress)
+            run_once(&point.run, true, executor, &mut |action, _| {
+                progress(&SweepEvent::Starting {
+                    point,
+                    total,
+                    action,
+                });
+            })
+        };
+        let record = PointRecord {
+            index: point.point.index,
+            id: point.point.id.clone(),
+            values: point.point.values.clone(),
+            dir: point.run.dir.clone(),
+            action: result.action,
+            outcome: result.outcome,
+            warnings: result.warnings,
         };
         progress(&SweepEvent::Done {
             total,
@@ -103,147 +72,19 @@ pub fn run_sweep(
     SweepSummary::new(&plan.spec, &plan.root, records)
 }
 
-fn record_of(point: &PlannedPoint, action: PointAction, outcome: PointOutcome) -> PointRecord {
-    PointRecord {
-        index: point.point.index,
-        id: point.point.id.clone(),
-        values: point.point.values.clone(),
-        dir: point.dir.clone(),
-        action,
-        outcome,
-        warnings: Vec::new(),
-    }
-}
-
-fn failed(phase: Phase, e: impl std::fmt::Display) -> PointOutcome {
-    PointOutcome::Failed {
-        phase,
-        message: e.to_string(),
-    }
-}
-
-/// Whether the directory's checkpoints belong to the point's current config.
-fn check_config(point: &PlannedPoint) -> Result<(), String> {
-    if !crate::run_dir::RunDir::new(&point.dir).config().exists() {
-        return Ok(());
-    }
-    match load_run_config(&point.dir) {
-        Ok(stored) if stored.config == point.config.config => Ok(()),
-        Ok(_) => Err(SweepError::ConfigChanged {
-            id: point.point.id.clone(),
-            dir: point.dir.clone(),
-        }
-        .to_string()),
-        Err(e) => Err(e.to_string()),
-    }
-}
-
-fn run_point(
-    point: &PlannedPoint,
-    total: usize,
-    runner: &mut dyn PointRunner,
-    progress: &mut dyn FnMut(&SweepEvent),
-) -> PointRecord {
-    let steps = point.config.config.train.steps;
-    let state = PointState::inspect(&point.dir, steps);
-    let action = match &state {
-        PointState::Finished { .. } => PointAction::AlreadyFinished,
-        PointState::Trained { .. } => PointAction::Evaluated,
-        PointState::Interrupted { step } => PointAction::Resumed { from_step: *step },
-        PointState::Fresh => PointAction::Started,
-    };
-    if state.has_checkpoints()
-        && let Err(message) = check_config(point)
-    {
-        return record_of(
-            point,
-            PointAction::NotRun,
-            PointOutcome::Failed {
-                phase: Phase::Check,
-                message,
-            },
-        );
-    }
-    progress(&SweepEvent::Starting {
-        point,
-        total,
-        action: &action,
-    });
-    if let PointState::Finished { results, .. } = state {
-        return record_of(point, action, PointOutcome::Done(results));
-    }
-    if matches!(action, PointAction::Resumed { .. } | PointAction::Started) {
-        let resume = matches!(action, PointAction::Resumed { .. });
-        if let Err(e) = runner.train(point, resume) {
-            return record_of(point, action, failed(Phase::Train, format!("{e:#}")));
-        }
-        match PointState::inspect(&point.dir, steps) {
-            PointState::Trained { .. } | PointState::Finished { .. } => {}
-            PointState::Interrupted { step } => {
-                return record_of(
-                    point,
-                    action,
-                    PointOutcome::Incomplete {
-                        step: Some(step),
-                        steps,
-                    },
-                );
-            }
-            PointState::Fresh => {
-                return record_of(
-                    point,
-                    action,
-                    PointOutcome::Incomplete { step: None, steps },
-                );
-            }
-        }
-    }
-    let results = match runner.evaluate(point) {
-        Ok(r) => r,
-        Err(e) => return record_of(point, action, failed(Phase::Evaluate, format!("{e:#}"))),
-    };
-    if let Err(e) = save_results(&point.dir, &results) {
-        return record_of(point, action, failed(Phase::Save, e));
-    }
-    let mut record = record_of(point, action, PointOutcome::Done(Box::new(results)));
-    if let PointOutcome::Done(results) = &record.outcome
-        && let Err(e) = write_report(&point.dir, results, &point.config)
-    {
-        record.warnings.push(format!("report not written: {e}"));
-    }
-    record
-}
-
-/// Writes `results` to `<run>/eval/results.json` atomically (temporary file, then rename).
-///
-/// # Errors
-/// [`SweepError::Write`] naming the file.
-pub fn save_results(run_dir: &Path, results: &EvalResults) -> Result<PathBuf, SweepError> {
-    let path = eval_results_path(run_dir);
-    let write_err = |path: &Path, source| SweepError::Write {
-        path: path.to_path_buf(),
-        source,
-    };
-    if let Some(parent) = path.parent() {
-        std::fs::create_dir_all(parent).map_err(|e| write_err(parent, e))?;
-    }
-    let json = serde_json::to_vec_pretty(results)
-        .map_err(|e| write_err(&path, std::io::Error::other(e)))?;
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, json).map_err(|e| write_err(&tmp, e))?;
-    std::fs::rename(&tmp, &path).map_err(|e| write_err(&path, e))?;
-    Ok(path)
-}
-
 #[cfg(test)]
 mod tests {
     use std::cell::RefCell;
     use std::collections::BTreeSet;
 
+    use std::path::Path;
+
     use super::*;
+    use crate::eval::EvalResults;
     use crate::report::run_report::tests::results;
+    use crate::run_queue::run_state::tests::fake_checkpoint;
+    use crate::run_queue::{FnExecutor, Phase, PlannedRun, eval_results_path};
     use crate::sweep::SweepSpec;
-    use crate::sweep::point_state::tests::fake_checkpoint;
 
     /// A fake training/evaluation: training writes the run's config and checkpoints every
     /// `checkpoint_every` steps up to the end (or up to `crash_at` for points listed in `crash`),
@@ -268,9 +109,9 @@ mod tests {
         }
     }
 
-    impl PointRunner for Fake {
-        fn train(&mut self, point: &PlannedPoint, resume: bool) -> anyhow::Result<()> {
-            let id = &point.point.id;
+    impl RunExecutor for Fake {
+        fn train(&mut self, point: &PlannedRun, resume: bool) -> anyhow::Result<()> {
+            let id = &point.name;
             self.calls
                 .borrow_mut()
                 .push(format!("train {id} resume={resume}"));
@@ -298,8 +139,8 @@ mod tests {
             Ok(())
         }
 
-        fn evaluate(&mut self, point: &PlannedPoint) -> anyhow::Result<EvalResults> {
-            let id = &point.point.id;
+        fn evaluate(&mut self, point: &PlannedRun) -> anyhow::Result<EvalResults> {
+            let id = &point.name;
             self.calls.borrow_mut().push(format!("evaluate {id}"));
             if self.eval_fail.contains(id) {
                 return Err(anyhow::anyhow!("no val split").context("cannot evaluate"));
@@ -352,22 +193,22 @@ mod tests {
         assert_eq!(events.len(), 12);
         assert_eq!(summary.records.len(), 6);
         let r = &summary.records;
-        assert!(matches!(&r[0].outcome, PointOutcome::Done(_)));
-        assert_eq!(r[0].action, PointAction::Started);
+        assert!(matches!(&r[0].outcome, RunOutcome::Done(_)));
+        assert_eq!(r[0].action, RunAction::Started);
         assert!(
             r[0].dir.join("report.md").exists(),
             "a report per evaluated point"
         );
         assert!(eval_results_path(&r[0].dir).exists());
         match &r[1].outcome {
-            PointOutcome::Failed {
+            RunOutcome::Failed {
                 phase: Phase::Train,
                 message,
             } => assert!(message.contains("worker 1 died at step 5"), "{message}"),
             other => panic!("{other:?}"),
         }
         match &r[4].outcome {
-            PointOutcome::Failed {
+            RunOutcome::Failed {
                 phase: Phase::Evaluate,
                 message,
             } => {
@@ -379,7 +220,7 @@ mod tests {
             r.iter()
                 .enumerate()
                 .filter(|(i, _)| ![1, 4].contains(i))
-                .all(|(_, r)| matches!(r.outcome, PointOutcome::Done(_)))
+                .all(|(_, r)| matches!(r.outcome, RunOutcome::Done(_)))
         );
         let md = summary.markdown();
         assert!(
@@ -400,19 +241,19 @@ mod tests {
                 format!("evaluate {}", ids(&plan, 4))
             ]
         );
-        let actions: Vec<PointAction> = summary.records.iter().map(|r| r.action.clone()).collect();
-        assert_eq!(actions[0], PointAction::AlreadyFinished);
-        assert_eq!(actions[1], PointAction::Resumed { from_step: 4 });
-        assert_eq!(actions[4], PointAction::Evaluated);
+        let actions: Vec<RunAction> = summary.records.iter().map(|r| r.action.clone()).collect();
+        assert_eq!(actions[0], RunAction::AlreadyFinished);
+        assert_eq!(actions[1], RunAction::Resumed { from_step: 4 });
+        assert_eq!(actions[4], RunAction::Evaluated);
         assert!(
             summary
                 .records
                 .iter()
-                .all(|r| matches!(r.outcome, PointOutcome::Done(_)))
+                .all(|r| matches!(r.outcome, RunOutcome::Done(_)))
         );
         // Finished points keep their stored results.
         match &summary.records[2].outcome {
-            PointOutcome::Done(r) => assert_eq!(**r, results("momad", 6, 1.1)),
+            RunOutcome::Done(r) => assert_eq!(**r, results("momad", 6, 1.1)),
             other => panic!("{other:?}"),
         }
         // A third run does nothing at all.
@@ -426,12 +267,12 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
         let plan = plan(tmp.path());
         // Training that returns Ok without the final checkpoint leaves the point incomplete.
-        let mut short = FnRunner {
-            train: |p: &PlannedPoint, _resume: bool| {
+        let mut short = FnExecutor {
+            train: |p: &PlannedRun, _resume: bool| {
                 fake_checkpoint(&p.dir, 4);
                 Ok(())
             },
-            evaluate: |_p: &PlannedPoint| -> anyhow::Result<EvalResults> {
+            evaluate: |_p: &PlannedRun| -> anyhow::Result<EvalResults> {
                 anyhow::bail!("must not evaluate")
             },
         };
@@ -441,7 +282,7 @@ mod tests {
         assert_eq!(
             s.records
                 .iter()
-                .filter(|r| r.outcome == PointOutcome::NotRun)
+                .filter(|r| r.outcome == RunOutcome::NotRun)
                 .count(),
             4
         );
@@ -449,27 +290,27 @@ mod tests {
         let s = run_sweep(&plan, &mut short, &mut |_| {});
         assert_eq!(
             s.records[2].outcome,
-            PointOutcome::Incomplete {
+            RunOutcome::Incomplete {
                 step: Some(4),
                 steps: 8
             }
         );
-        assert_eq!(s.records[2].action, PointAction::Started);
-        assert!(matches!(s.records[0].outcome, PointOutcome::Done(_)));
+        assert_eq!(s.records[2].action, RunAction::Started);
+        assert!(matches!(s.records[0].outcome, RunOutcome::Done(_)));
 
         // A point directory trained with another config is not resumed.
         let p = &plan.points[3];
-        let mut other = p.config.clone();
+        let mut other = p.run.config.clone();
         other.config.train.lr *= 2.0;
         std::fs::write(
-            crate::run_dir::RunDir::new(&p.dir).config(),
+            crate::run_dir::RunDir::new(&p.run.dir).config(),
             other.to_toml(),
         )
         .unwrap_or_else(|e| panic!("{e}"));
         let mut fake = Fake::new();
         let s = run_sweep(&plan, &mut fake, &mut |_| {});
         match &s.records[3].outcome {
-            PointOutcome::Failed {
+            RunOutcome::Failed {
                 phase: Phase::Check,
                 message,
             } => assert!(message.contains("different config"), "{message}"),

@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::claim::{Claim, PaperRow, judge};
-use super::point_record::{PointAction, PointOutcome, PointRecord};
+use super::point_record::PointRecord;
 use super::seed_plot::{seed_png_file, write_seed_png};
 use super::seed_summary::SeedSummary;
 use super::sweep_spec::{GridAxis, SEED_KEY, value_label};
@@ -16,6 +16,7 @@ use crate::eval::SplitResults;
 use crate::metrics::motion::MotionClass;
 use crate::metrics::{Protocol, TpcVariant};
 use crate::report::paper_layout::{CONSTANT_VELOCITY_LABEL, INPUT_BLIND_LABEL};
+use crate::run_queue::{RunAction, RunOutcome};
 use momad_dataloader::classes::MapClass;
 
 /// File name of the Markdown summary in the sweep root.
@@ -137,7 +138,7 @@ impl SweepSummary {
     pub fn splits(&self) -> Vec<String> {
         let mut out: Vec<String> = Vec::new();
         for r in &self.records {
-            if let PointOutcome::Done(res) = &r.outcome {
+            if let RunOutcome::Done(res) = &r.outcome {
                 for s in &res.splits {
                     if !out.contains(&s.split) {
                         out.push(s.split.clone());
@@ -150,28 +151,28 @@ impl SweepSummary {
 
     fn status(r: &PointRecord) -> String {
         match &r.outcome {
-            PointOutcome::Done(_) => match &r.action {
-                PointAction::AlreadyFinished => "done earlier".into(),
-                PointAction::Evaluated => "evaluated".into(),
-                PointAction::Resumed { from_step } => format!("resumed from step {from_step}"),
-                PointAction::Started | PointAction::NotRun => "trained".into(),
+            RunOutcome::Done(_) => match &r.action {
+                RunAction::AlreadyFinished => "done earlier".into(),
+                RunAction::Evaluated => "evaluated".into(),
+                RunAction::Resumed { from_step } => format!("resumed from step {from_step}"),
+                RunAction::Started | RunAction::NotRun => "trained".into(),
             },
-            PointOutcome::Failed { phase, .. } => format!("**failed** ({})", phase.name()),
-            PointOutcome::Incomplete { step, steps } => {
+            RunOutcome::Failed { phase, .. } => format!("**failed** ({})", phase.name()),
+            RunOutcome::Incomplete { step, steps } => {
                 format!(
                     "incomplete (step {} of {steps})",
                     step.map(|s| s.to_string()).unwrap_or_else(|| "0".into())
                 )
             }
-            PointOutcome::NotRun => "not run".into(),
+            RunOutcome::Trained => "trained, not evaluated".into(),
+            RunOutcome::NotRun => "not run".into(),
         }
     }
 
     /// The Markdown summary: a header with counts, one table per split, the failures.
     pub fn markdown(&self) -> String {
-        let count = |f: &dyn Fn(&PointOutcome) -> bool| {
-            self.records.iter().filter(|r| f(&r.outcome)).count()
-        };
+        let count =
+            |f: &dyn Fn(&RunOutcome) -> bool| self.records.iter().filter(|r| f(&r.outcome)).count();
         let mut out = String::new();
         let _ = writeln!(out, "# Sweep `{}`\n", self.name);
         let _ = writeln!(
@@ -179,10 +180,10 @@ impl SweepSummary {
             "Base config `{}`; {} points: {} done, {} failed, {} incomplete, {} not run. Runs in `{}`.\n",
             self.base.display(),
             self.records.len(),
-            count(&|o| matches!(o, PointOutcome::Done(_))),
-            count(&|o| matches!(o, PointOutcome::Failed { .. })),
-            count(&|o| matches!(o, PointOutcome::Incomplete { .. })),
-            count(&|o| matches!(o, PointOutcome::NotRun)),
+            count(&|o| matches!(o, RunOutcome::Done(_))),
+            count(&|o| matches!(o, RunOutcome::Failed { .. })),
+            count(&|o| matches!(o, RunOutcome::Incomplete { .. })),
+            count(&|o| matches!(o, RunOutcome::NotRun)),
             self.root.display()
         );
         let _ = writeln!(
@@ -281,12 +282,12 @@ impl SweepSummary {
         let problems: Vec<&PointRecord> = self
             .records
             .iter()
-            .filter(|r| matches!(r.outcome, PointOutcome::Failed { .. }) || !r.warnings.is_empty())
+            .filter(|r| matches!(r.outcome, RunOutcome::Failed { .. }) || !r.warnings.is_empty())
             .collect();
         if !problems.is_empty() {
             let _ = writeln!(out, "## Problems\n");
             for r in problems {
-                if let PointOutcome::Failed { phase, message } = &r.outcome {
+                if let RunOutcome::Failed { phase, message } = &r.outcome {
                     let _ = writeln!(
                         out,
                         "- point {} `{}` failed ({}): {}",
@@ -343,7 +344,7 @@ impl SweepSummary {
 
     fn split_of<'a>(&self, r: &'a PointRecord, split: &str) -> Option<&'a SplitResults> {
         match &r.outcome {
-            PointOutcome::Done(res) => res.split(split),
+            RunOutcome::Done(res) => res.split(split),
             _ => None,
         }
     }
@@ -371,20 +372,22 @@ impl SweepSummary {
                 cells.extend(r.values.iter().map(|(_, v)| value_label(v)));
                 cells.push(split.unwrap_or_default().to_string());
                 let (status, message) = match &r.outcome {
-                    PointOutcome::Done(_) => ("ok", r.warnings.join("; ")),
-                    PointOutcome::Failed { phase, message } => {
+                    RunOutcome::Done(_) => ("ok", r.warnings.join("; ")),
+                    RunOutcome::Failed { phase, message } => {
                         ("failed", format!("{}: {message}", phase.name()))
                     }
-                    PointOutcome::Incomplete { .. } => ("incomplete", Self::status(r)),
-                    PointOutcome::NotRun => ("not_run", String::new()),
+                    RunOutcome::Incomplete { .. } | RunOutcome::Trained => {
+                        ("incomplete", Self::status(r))
+                    }
+                    RunOutcome::NotRun => ("not_run", String::new()),
                 };
                 cells.push(status.into());
                 cells.push(match &r.action {
-                    PointAction::AlreadyFinished => "skipped".into(),
-                    PointAction::Evaluated => "evaluated".into(),
-                    PointAction::Resumed { from_step } => format!("resumed:{from_step}"),
-                    PointAction::Started => "started".into(),
-                    PointAction::NotRun => "none".into(),
+                    RunAction::AlreadyFinished => "skipped".into(),
+                    RunAction::Evaluated => "evaluated".into(),
+                    RunAction::Resumed { from_step } => format!("resumed:{from_step}"),
+                    RunAction::Started => "started".into(),
+                    RunAction::NotRun => "none".into(),
                 });
                 let values = split.and_then(|s| self.split_of(r, s)).map(summary_values);
                 for i in 0..SUMMARY_COLUMNS.len() {
@@ -434,10 +437,10 @@ impl SweepSummary {
 mod tests {
     use super::*;
     use crate::report::run_report::tests::results;
-    use crate::sweep::point_record::Phase;
+    use crate::run_queue::Phase;
 
     /// A started record of every point of `spec`, its outcome from `outcome(index)`.
-    fn records(spec: &SweepSpec, outcome: impl Fn(usize) -> PointOutcome) -> Vec<PointRecord> {
+    fn records(spec: &SweepSpec, outcome: impl Fn(usize) -> RunOutcome) -> Vec<PointRecord> {
         spec.points()
             .into_iter()
             .map(|p| PointRecord {
@@ -446,7 +449,7 @@ mod tests {
                 outcome: outcome(p.index),
                 id: p.id,
                 values: p.values,
-                action: PointAction::Started,
+                action: RunAction::Started,
                 warnings: vec![],
             })
             .collect()
@@ -456,15 +459,15 @@ mod tests {
         let text = "base = \"b.toml\"\n[grid]\n\"model.denoise.noise_scale\" = [0.0, 0.1]\n\"planner.variant\" = [\"momad\", \"a,\\\"b\\\"\"]\n";
         let spec = SweepSpec::parse(Path::new("s/ns.toml"), text).unwrap_or_else(|e| panic!("{e}"));
         let mut records = records(&spec, |i| {
-            PointOutcome::Done(Box::new(results("momad", 6, 1.0 + i as f64 / 10.0)))
+            RunOutcome::Done(Box::new(results("momad", 6, 1.0 + i as f64 / 10.0)))
         });
-        records[1].outcome = PointOutcome::Failed {
+        records[1].outcome = RunOutcome::Failed {
             phase: Phase::Train,
             message: "worker 1 died | at step 3\nsee logs".into(),
         };
-        records[2].action = PointAction::Resumed { from_step: 20 };
-        records[3].action = PointAction::AlreadyFinished;
-        if let PointOutcome::Done(r) = &mut records[3].outcome {
+        records[2].action = RunAction::Resumed { from_step: 20 };
+        records[3].action = RunAction::AlreadyFinished;
+        if let RunOutcome::Done(r) = &mut records[3].outcome {
             r.splits.retain(|s| s.split == "val");
         }
         SweepSummary::new(&spec, Path::new("runs/ns"), records)
@@ -596,13 +599,13 @@ mod tests {
         // group 1: scales 1.0, 1.1, 1.2; group 2: 1.5, 1.6 (and a failure)
         let records = records(&spec, |i| {
             if i == 5 {
-                PointOutcome::Failed {
+                RunOutcome::Failed {
                     phase: Phase::Train,
                     message: "died".into(),
                 }
             } else {
                 let scale = 1.0 + 0.5 * (i / 3) as f64 + 0.1 * (i % 3) as f64;
-                PointOutcome::Done(Box::new(results("momad", 6, scale)))
+                RunOutcome::Done(Box::new(results("momad", 6, scale)))
             }
         });
         SweepSummary::new(&spec, Path::new("runs/ns"), records)

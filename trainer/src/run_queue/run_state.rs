@@ -1,4 +1,5 @@
-//! [`PointState`]: how far a sweep point's run directory got, read from disk.
+//! [`RunState`]: how far a named run's directory got (a pipeline run or a sweep point), read
+//! from disk.
 
 use std::path::{Path, PathBuf};
 
@@ -16,9 +17,9 @@ pub fn read_eval_results(run_dir: &Path) -> Option<EvalResults> {
     serde_json::from_slice(&bytes).ok()
 }
 
-/// How far a point got.
+/// How far a run got.
 #[derive(Debug, Clone, PartialEq)]
-pub enum PointState {
+pub enum RunState {
     /// No complete checkpoint: train from the start.
     Fresh,
     /// Checkpoints, but not the final one: resume from `step`.
@@ -40,25 +41,25 @@ pub enum PointState {
     },
 }
 
-impl PointState {
-    /// Inspects `run_dir` of a point that trains for `steps` steps.
+impl RunState {
+    /// Inspects `run_dir` of a run that trains for `steps` steps.
     pub fn inspect(run_dir: &Path, steps: u64) -> Self {
         match momad_worker::checkpoint::latest(run_dir) {
-            None => PointState::Fresh,
-            Some((step, _)) if step < steps => PointState::Interrupted { step },
+            None => RunState::Fresh,
+            Some((step, _)) if step < steps => RunState::Interrupted { step },
             Some((step, _)) => match read_eval_results(run_dir) {
-                Some(results) => PointState::Finished {
+                Some(results) => RunState::Finished {
                     step,
                     results: Box::new(results),
                 },
-                None => PointState::Trained { step },
+                None => RunState::Trained { step },
             },
         }
     }
 
     /// Whether the directory holds checkpoints.
     pub fn has_checkpoints(&self) -> bool {
-        !matches!(self, PointState::Fresh)
+        !matches!(self, RunState::Fresh)
     }
 }
 
@@ -87,34 +88,31 @@ pub(crate) mod tests {
     fn states_from_disk() {
         let tmp = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
         let run = tmp.path();
-        assert_eq!(PointState::inspect(run, 20), PointState::Fresh);
+        assert_eq!(RunState::inspect(run, 20), RunState::Fresh);
         // A half-written checkpoint (no state.json) does not count.
         std::fs::create_dir_all(momad_worker::checkpoint::checkpoints_dir(run).join("step-000010"))
             .unwrap_or_else(|e| panic!("{e}"));
-        assert_eq!(PointState::inspect(run, 20), PointState::Fresh);
+        assert_eq!(RunState::inspect(run, 20), RunState::Fresh);
         fake_checkpoint(run, 10);
         assert_eq!(
-            PointState::inspect(run, 20),
-            PointState::Interrupted { step: 10 }
+            RunState::inspect(run, 20),
+            RunState::Interrupted { step: 10 }
         );
         fake_checkpoint(run, 20);
-        assert_eq!(
-            PointState::inspect(run, 20),
-            PointState::Trained { step: 20 }
-        );
+        assert_eq!(RunState::inspect(run, 20), RunState::Trained { step: 20 });
         let path = eval_results_path(run);
         std::fs::create_dir_all(path.parent().unwrap_or(run)).unwrap_or_else(|e| panic!("{e}"));
         std::fs::write(&path, "{truncated").unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(
-            PointState::inspect(run, 20),
-            PointState::Trained { step: 20 },
+            RunState::inspect(run, 20),
+            RunState::Trained { step: 20 },
             "unreadable results: evaluate again"
         );
         let r = crate::report::run_report::tests::results("momad", 6, 1.0);
         fake_results(run, &r);
         assert_eq!(
-            PointState::inspect(run, 20),
-            PointState::Finished {
+            RunState::inspect(run, 20),
+            RunState::Finished {
                 step: 20,
                 results: Box::new(r)
             }
