@@ -9,7 +9,7 @@ use serde_json::{Map, Value, json};
 
 use super::arc_path::ArcPath;
 use super::token::uuid_token;
-use super::town::{Control, LANE_WIDTH, LaneKind, StopLineKind, Town, marking_spans};
+use super::town::{Control, LANE_WIDTH, LaneKind, Road, StopLineKind, Town, marking_spans};
 
 /// Semantic-prior PNG names (`maps/<hash>.png`), hard-coded in the devkit's `BitMap`.
 pub const MAP_HASHES: [(&str, &str); 4] = [
@@ -148,8 +148,18 @@ fn arcline(path: &ArcPath) -> Value {
     Value::Array(segs)
 }
 
-/// The map expansion JSON of `town`.
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
+/// The tokens the road layers hand to the later layers.
+struct RoadTokens {
+    /// Polygons of the drivable area.
+    drivable_polys: Vec<String>,
+    /// The road segment of each road.
+    road_segment: Vec<String>,
+    /// The two road blocks (one per direction) of each road.
+    road_blocks: Vec<[String; 2]>,
+}
+
+/// The map expansion JSON of `town`: every layer in the order its tokens are drawn (roads,
+/// junctions and walkways, lanes, crossings and stop lines), then the file assembled.
 pub fn expansion_json(town: &Town) -> Value {
     let mut layers = Map::new();
     for l in POLYGON_LAYERS.iter().chain(LINE_LAYERS.iter()) {
@@ -164,11 +174,37 @@ pub fn expansion_json(town: &Town) -> Value {
         layers,
     };
     let drivable = b.token("drivable_area");
-    let mut drivable_polys = Vec::new();
     let lane_tokens: Vec<String> = (0..town.lanes.len()).map(|_| b.token("lane")).collect();
+    let mut roads = road_layers(&mut b, town, &drivable);
+    junction_layers(&mut b, town, &drivable, &mut roads);
+    let (arclines, connectivity) = lane_layers(&mut b, town, &lane_tokens);
+    crossing_and_stop_layers(&mut b, town, &roads);
+    let mut out = Map::new();
+    out.insert("version".into(), json!("1.3"));
+    out.insert(
+        "canvas_edge".into(),
+        json!(canvas_edge(&town.location).unwrap_or([2000.0, 2000.0])),
+    );
+    out.insert("node".into(), Value::Array(std::mem::take(&mut b.nodes)));
+    out.insert("line".into(), Value::Array(std::mem::take(&mut b.lines)));
+    out.insert(
+        "polygon".into(),
+        Value::Array(std::mem::take(&mut b.polygons)),
+    );
+    for (k, v) in std::mem::take(&mut b.layers) {
+        out.insert(k, v);
+    }
+    out.insert("arcline_path_3".into(), Value::Object(arclines));
+    out.insert("connectivity".into(), Value::Object(connectivity));
+    Value::Object(out)
+}
+
+/// The road segments and road blocks of every road with its markings; returns the drivable
+/// polygons, the segment token of each road and its two blocks.
+fn road_layers(b: &mut Builder, town: &Town, drivable: &str) -> RoadTokens {
+    let mut drivable_polys = Vec::new();
     let mut road_segment = Vec::new();
     let mut road_blocks: Vec<[String; 2]> = Vec::new();
-
     for road in &town.roads {
         let band = road
             .reference
@@ -192,42 +228,57 @@ pub fn expansion_json(town: &Town) -> Value {
             *block = t;
         }
         road_blocks.push(blocks);
-        // Centre line and lane dividers where they are painted.
-        for (s0, s1) in marking_spans(road, &town.crossings) {
-            let pts = |d: f64| -> Vec<DVec2> {
-                let n = ((s1 - s0) / 2.0).ceil().max(1.0) as usize;
-                (0..=n)
-                    .map(|i| {
-                        road.reference
-                            .at(s0 + (s1 - s0) * i as f64 / n as f64)
-                            .shifted(d)
-                            .pos()
-                    })
-                    .collect()
-            };
-            let line = b.line(&pts(0.0));
-            let t = b.token("road_divider");
-            b.push(
-                "road_divider",
-                json!({"token": t, "line_token": line, "road_segment_token": seg}),
-            );
-            for k in 1..road.lanes_per_dir {
-                for side in [1.0, -1.0] {
-                    let p = pts(side * k as f64 * LANE_WIDTH);
-                    let (line, nodes) = b.line_nodes(&p);
-                    let t = b.token("lane_divider");
-                    let segs: Vec<Value> = nodes
-                        .iter()
-                        .map(|n| json!({"node_token": n, "segment_type": "DOUBLE_DASHED_WHITE"}))
-                        .collect();
-                    b.push(
-                        "lane_divider",
-                        json!({"token": t, "line_token": line, "lane_divider_segments": segs}),
-                    );
-                }
+        road_markings(b, town, road, &seg);
+    }
+    RoadTokens {
+        drivable_polys,
+        road_segment,
+        road_blocks,
+    }
+}
+
+/// The painted centre line and lane dividers of `road` (segment `seg`) outside its crossings.
+fn road_markings(b: &mut Builder, town: &Town, road: &Road, seg: &str) {
+    for (s0, s1) in marking_spans(road, &town.crossings) {
+        let pts = |d: f64| -> Vec<DVec2> {
+            let n = ((s1 - s0) / 2.0).ceil().max(1.0) as usize;
+            (0..=n)
+                .map(|i| {
+                    road.reference
+                        .at(s0 + (s1 - s0) * i as f64 / n as f64)
+                        .shifted(d)
+                        .pos()
+                })
+                .collect()
+        };
+        let line = b.line(&pts(0.0));
+        let t = b.token("road_divider");
+        b.push(
+            "road_divider",
+            json!({"token": t, "line_token": line, "road_segment_token": seg}),
+        );
+        for k in 1..road.lanes_per_dir {
+            for side in [1.0, -1.0] {
+                let p = pts(side * k as f64 * LANE_WIDTH);
+                let (line, nodes) = b.line_nodes(&p);
+                let t = b.token("lane_divider");
+                let segs: Vec<Value> = nodes
+                    .iter()
+                    .map(|n| json!({"node_token": n, "segment_type": "DOUBLE_DASHED_WHITE"}))
+                    .collect();
+                b.push(
+                    "lane_divider",
+                    json!({"token": t, "line_token": line, "lane_divider_segments": segs}),
+                );
             }
         }
     }
+}
+
+/// The junction segments with their corner walkways, the drivable area over every drivable
+/// polygon, and the sidewalks.
+fn junction_layers(b: &mut Builder, town: &Town, drivable: &str, roads: &mut RoadTokens) {
+    let drivable_polys = &mut roads.drivable_polys;
     for j in &town.junctions {
         let poly = b.polygon(&j.polygon);
         drivable_polys.push(poly.clone());
@@ -248,8 +299,14 @@ pub fn expansion_json(town: &Town) -> Value {
         let t = b.token("walkway");
         b.push("walkway", json!({"token": t, "polygon_token": poly}));
     }
+}
 
-    // Lanes and connectors.
+/// The lanes and lane connectors with their arcline paths and connectivity.
+fn lane_layers(
+    b: &mut Builder,
+    town: &Town,
+    lane_tokens: &[String],
+) -> (Map<String, Value>, Map<String, Value>) {
     let mut arclines = Map::new();
     let mut connectivity = Map::new();
     for (li, lane) in town.lanes.iter().enumerate() {
@@ -344,7 +401,12 @@ pub fn expansion_json(town: &Town) -> Value {
         connectivity.insert(token, json!({"incoming": incoming, "outgoing": outgoing}));
     }
 
-    // Crossings, stop lines, traffic lights.
+    (arclines, connectivity)
+}
+
+/// The crossings, the stop lines and their traffic lights.
+fn crossing_and_stop_layers(b: &mut Builder, town: &Town, roads: &RoadTokens) {
+    let (road_segment, road_blocks) = (&roads.road_segment, &roads.road_blocks);
     let mut crossing_tokens = Vec::new();
     for c in &town.crossings {
         let poly = b.polygon(&c.polygon);
@@ -397,25 +459,6 @@ pub fn expansion_json(town: &Town) -> Value {
         let t = b.token("stop_line");
         b.push("stop_line", json!({"token": t, "polygon_token": poly, "stop_line_type": kind, "ped_crossing_tokens": peds, "traffic_light_tokens": lights, "road_block_token": block}));
     }
-
-    let mut out = Map::new();
-    out.insert("version".into(), json!("1.3"));
-    out.insert(
-        "canvas_edge".into(),
-        json!(canvas_edge(&town.location).unwrap_or([2000.0, 2000.0])),
-    );
-    out.insert("node".into(), Value::Array(std::mem::take(&mut b.nodes)));
-    out.insert("line".into(), Value::Array(std::mem::take(&mut b.lines)));
-    out.insert(
-        "polygon".into(),
-        Value::Array(std::mem::take(&mut b.polygons)),
-    );
-    for (k, v) in std::mem::take(&mut b.layers) {
-        out.insert(k, v);
-    }
-    out.insert("arcline_path_3".into(), Value::Object(arclines));
-    out.insert("connectivity".into(), Value::Object(connectivity));
-    Value::Object(out)
 }
 
 #[cfg(test)]

@@ -536,361 +536,577 @@ fn scale(c: [f32; 3], f: f32) -> [f32; 3] {
 
 /// The colour of a box surface point, or `None` where the thing's silhouette leaves the box
 /// empty. `q` is in the box frame, `half` the half extents.
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn paint(look: &Look, face: Face, q: DVec3, half: DVec3) -> Option<[f32; 3]> {
     let (l, w, h) = (half.x * 2.0, half.y * 2.0, half.z * 2.0);
-    let fx = q.x / l; // −0.5 … 0.5, front positive
-    let fy = q.y / w;
     let z = q.z + half.z; // height above the box bottom
-    let fz = z / h;
-    let x = q.x;
-    let body = look.primary;
-    let second = look.secondary;
-    let side = matches!(face, Face::Left | Face::Right);
-    let wheel = |wx: f64, radius: f64| (x - wx).powi(2) + (z - radius).powi(2) < radius * radius;
-    let rim =
-        |wx: f64, radius: f64| (x - wx).powi(2) + (z - radius).powi(2) < (radius * 0.45).powi(2);
-    Some(match look.style {
-        LookStyle::Car => match face {
-            Face::Top => {
-                if !(-0.36..=0.22).contains(&fx) {
-                    scale(body, 0.92)
-                } else if !(-0.28..=0.12).contains(&fx) {
-                    GLASS
-                } else {
-                    scale(body, 0.95)
-                }
-            }
-            Face::Front => {
-                if fz < 0.18 {
-                    [0.12, 0.12, 0.12]
-                } else if (0.3..0.45).contains(&fz) && fy.abs() > 0.3 {
-                    [0.95, 0.95, 0.88]
-                } else if (0.25..0.42).contains(&fz) && fy.abs() < 0.2 {
-                    [0.08, 0.08, 0.09]
-                } else if (0.57..0.92).contains(&fz) && fy.abs() < 0.44 {
-                    GLASS
-                } else {
-                    body
-                }
-            }
-            Face::Back => {
-                if fz < 0.16 {
-                    [0.12, 0.12, 0.12]
-                } else if (0.35..0.5).contains(&fz) && fy.abs() > 0.28 {
-                    [0.72, 0.05, 0.05]
-                } else if (0.22..0.32).contains(&fz) && fy.abs() < 0.12 {
-                    [0.85, 0.85, 0.8]
-                } else if (0.58..0.88).contains(&fz) && fy.abs() < 0.42 {
-                    GLASS
-                } else {
-                    body
-                }
-            }
-            Face::Left | Face::Right => {
-                let (wf, wr, r) = (half.x - 0.85, -half.x + 0.8, 0.33);
-                if wheel(wf, r) || wheel(wr, r) {
-                    if rim(wf, r) || rim(wr, r) {
-                        [0.5, 0.5, 0.52]
-                    } else {
-                        TYRE
-                    }
-                } else if fz < 0.12 {
-                    [0.08, 0.08, 0.08]
-                } else if (0.56..0.9).contains(&fz) && fx.abs() < 0.36 && (fx - 0.02).abs() > 0.025
-                {
-                    GLASS
-                } else {
-                    body
-                }
-            }
-            Face::Bottom => [0.05, 0.05, 0.05],
-        },
-        LookStyle::Truck => {
-            let cab = x > half.x - 2.2;
-            let colour = if cab { body } else { second };
-            match face {
-                Face::Top => scale(colour, 0.9),
-                Face::Front => {
-                    if (0.5..0.8).contains(&fz) && fy.abs() < 0.45 {
-                        GLASS
-                    } else if (0.15..0.25).contains(&fz) && fy.abs() > 0.35 {
-                        [0.95, 0.95, 0.88]
-                    } else if fz < 0.3 && fy.abs() < 0.3 {
-                        [0.1, 0.1, 0.1]
-                    } else {
-                        body
-                    }
-                }
-                Face::Back => {
-                    if fy.abs() < 0.01 || fz < 0.1 {
-                        [0.15, 0.15, 0.15]
-                    } else if fz < 0.2 && fy.abs() > 0.35 {
-                        [0.72, 0.05, 0.05]
-                    } else {
-                        second
-                    }
-                }
-                Face::Left | Face::Right => {
-                    let r = 0.48;
-                    if wheel(half.x - 1.1, r) || wheel(-half.x + 1.3, r) || wheel(-half.x + 2.4, r)
-                    {
-                        TYRE
-                    } else if z < 0.55 {
-                        [0.1, 0.1, 0.1]
-                    } else if cab && (0.55..0.82).contains(&fz) && x > half.x - 1.6 {
-                        GLASS
-                    } else if !cab && (0.42..0.5).contains(&fz) {
-                        scale(body, 0.8)
-                    } else {
-                        colour
-                    }
-                }
-                Face::Bottom => TYRE,
+    let s = Surface {
+        fx: q.x / l, // −0.5 … 0.5, front positive
+        fy: q.y / w,
+        fz: z / h,
+        z,
+        x: q.x,
+        q,
+        body: look.primary,
+        second: look.secondary,
+        side: matches!(face, Face::Left | Face::Right),
+        half,
+        l,
+        h,
+        style: look.style,
+    };
+    match look.style {
+        LookStyle::Car => paint_car(&s, face),
+        LookStyle::Truck => paint_truck(&s, face),
+        LookStyle::Bus => paint_bus(&s, face),
+        LookStyle::Trailer => paint_trailer(&s, face),
+        LookStyle::Construction => paint_construction(&s, face),
+        LookStyle::Rider => paint_rider(&s, face),
+        LookStyle::Person | LookStyle::Worker => paint_person(&s, face),
+        LookStyle::Barrier => paint_barrier(&s, face),
+        LookStyle::Cone => paint_cone(&s, face),
+        LookStyle::Trunk => paint_trunk(&s, face),
+        LookStyle::Canopy => paint_canopy(&s, face),
+        LookStyle::Building => paint_building(&s, face),
+    }
+}
+
+/// A point on a box face in the box's own terms, shared by the per-style painters.
+#[derive(Debug, Clone, Copy)]
+struct Surface {
+    /// Along the length, −0.5 … 0.5, front positive.
+    fx: f64,
+    /// Across the width, −0.5 … 0.5.
+    fy: f64,
+    /// Height fraction, 0 … 1.
+    fz: f64,
+    /// Height above the box bottom (m).
+    z: f64,
+    /// Along the length (m), front positive.
+    x: f64,
+    /// The point in the box frame (m).
+    q: DVec3,
+    /// Primary colour.
+    body: [f32; 3],
+    /// Secondary colour.
+    second: [f32; 3],
+    /// A side face (left or right).
+    side: bool,
+    /// Half extents (m).
+    half: DVec3,
+    /// Length (m).
+    l: f64,
+    /// Height (m).
+    h: f64,
+    /// The painting style.
+    style: LookStyle,
+}
+
+impl Surface {
+    /// Inside a wheel of `radius` centred `wx` along the length, resting on the ground.
+    fn wheel(&self, wx: f64, radius: f64) -> bool {
+        (self.x - wx).powi(2) + (self.z - radius).powi(2) < radius * radius
+    }
+
+    /// Inside the rim of that wheel.
+    fn rim(&self, wx: f64, radius: f64) -> bool {
+        (self.x - wx).powi(2) + (self.z - radius).powi(2) < (radius * 0.45).powi(2)
+    }
+}
+
+/// The colour of a Car surface point (`None`: outside its silhouette).
+fn paint_car(s: &Surface, face: Face) -> Option<[f32; 3]> {
+    let Surface {
+        fx,
+        fy,
+        fz,
+        body,
+        half,
+        ..
+    } = *s;
+    let wheel = |wx: f64, radius: f64| s.wheel(wx, radius);
+    let rim = |wx: f64, radius: f64| s.rim(wx, radius);
+    Some(match face {
+        Face::Top => {
+            if !(-0.36..=0.22).contains(&fx) {
+                scale(body, 0.92)
+            } else if !(-0.28..=0.12).contains(&fx) {
+                GLASS
+            } else {
+                scale(body, 0.95)
             }
         }
-        LookStyle::Bus => match face {
-            Face::Top => scale(body, 0.85),
+        Face::Front => {
+            if fz < 0.18 {
+                [0.12, 0.12, 0.12]
+            } else if (0.3..0.45).contains(&fz) && fy.abs() > 0.3 {
+                [0.95, 0.95, 0.88]
+            } else if (0.25..0.42).contains(&fz) && fy.abs() < 0.2 {
+                [0.08, 0.08, 0.09]
+            } else if (0.57..0.92).contains(&fz) && fy.abs() < 0.44 {
+                GLASS
+            } else {
+                body
+            }
+        }
+        Face::Back => {
+            if fz < 0.16 {
+                [0.12, 0.12, 0.12]
+            } else if (0.35..0.5).contains(&fz) && fy.abs() > 0.28 {
+                [0.72, 0.05, 0.05]
+            } else if (0.22..0.32).contains(&fz) && fy.abs() < 0.12 {
+                [0.85, 0.85, 0.8]
+            } else if (0.58..0.88).contains(&fz) && fy.abs() < 0.42 {
+                GLASS
+            } else {
+                body
+            }
+        }
+        Face::Left | Face::Right => {
+            let (wf, wr, r) = (half.x - 0.85, -half.x + 0.8, 0.33);
+            if wheel(wf, r) || wheel(wr, r) {
+                if rim(wf, r) || rim(wr, r) {
+                    [0.5, 0.5, 0.52]
+                } else {
+                    TYRE
+                }
+            } else if fz < 0.12 {
+                [0.08, 0.08, 0.08]
+            } else if (0.56..0.9).contains(&fz) && fx.abs() < 0.36 && (fx - 0.02).abs() > 0.025 {
+                GLASS
+            } else {
+                body
+            }
+        }
+        Face::Bottom => [0.05, 0.05, 0.05],
+    })
+}
+
+/// The colour of a Truck surface point (`None`: outside its silhouette).
+fn paint_truck(s: &Surface, face: Face) -> Option<[f32; 3]> {
+    let Surface {
+        fy,
+        fz,
+        z,
+        x,
+        body,
+        second,
+        half,
+        ..
+    } = *s;
+    let wheel = |wx: f64, radius: f64| s.wheel(wx, radius);
+    Some({
+        let cab = x > half.x - 2.2;
+        let colour = if cab { body } else { second };
+        match face {
+            Face::Top => scale(colour, 0.9),
             Face::Front => {
-                if fz > 0.92 && fy.abs() < 0.35 {
-                    [1.0, 0.62, 0.1]
-                } else if (0.3..0.9).contains(&fz) && fy.abs() < 0.46 {
+                if (0.5..0.8).contains(&fz) && fy.abs() < 0.45 {
                     GLASS
-                } else if (0.1..0.18).contains(&fz) && fy.abs() > 0.33 {
+                } else if (0.15..0.25).contains(&fz) && fy.abs() > 0.35 {
                     [0.95, 0.95, 0.88]
+                } else if fz < 0.3 && fy.abs() < 0.3 {
+                    [0.1, 0.1, 0.1]
                 } else {
                     body
                 }
             }
             Face::Back => {
-                if (0.6..0.88).contains(&fz) && fy.abs() < 0.42 {
-                    GLASS
-                } else if (0.12..0.22).contains(&fz) && fy.abs() > 0.32 {
+                if fy.abs() < 0.01 || fz < 0.1 {
+                    [0.15, 0.15, 0.15]
+                } else if fz < 0.2 && fy.abs() > 0.35 {
                     [0.72, 0.05, 0.05]
                 } else {
-                    body
-                }
-            }
-            Face::Left | Face::Right => {
-                let r = 0.5;
-                if wheel(half.x - 2.4, r) || wheel(-half.x + 2.8, r) {
-                    TYRE
-                } else if (0.44..0.86).contains(&fz)
-                    && wrap(x + half.x, 1.35) > 0.14
-                    && x < half.x - 0.4
-                {
-                    GLASS
-                } else if (0.16..0.24).contains(&fz) {
-                    second
-                } else {
-                    body
-                }
-            }
-            Face::Bottom => TYRE,
-        },
-        LookStyle::Trailer => match face {
-            Face::Left | Face::Right => {
-                let r = 0.45;
-                if wheel(-half.x + 1.0, r) || wheel(-half.x + 2.1, r) {
-                    TYRE
-                } else if z < 0.9 {
-                    [0.12, 0.12, 0.12]
-                } else {
-                    body
-                }
-            }
-            Face::Back if fy.abs() < 0.012 => [0.15, 0.15, 0.15],
-            Face::Bottom => TYRE,
-            _ => {
-                if z < 0.9 {
-                    [0.12, 0.12, 0.12]
-                } else {
-                    body
-                }
-            }
-        },
-        LookStyle::Construction => match face {
-            Face::Left | Face::Right => {
-                let r = 0.62;
-                if wheel(half.x - 1.2, r) || wheel(-half.x + 1.3, r) {
-                    TYRE
-                } else if (0.28..0.38).contains(&fz) {
-                    if wrap(((x + z) / 0.35).floor(), 2.0) < 1.0 {
-                        second
-                    } else {
-                        body
-                    }
-                } else if fz > 0.6 && x > half.x - 2.0 {
-                    GLASS
-                } else {
-                    body
-                }
-            }
-            Face::Front if fz > 0.55 && fy.abs() < 0.42 => GLASS,
-            Face::Bottom => TYRE,
-            _ => body,
-        },
-        LookStyle::Rider => {
-            // Wheels and frame below, rider above; empty elsewhere.
-            let lower = fz < 0.42;
-            if side {
-                let r = (0.42 * h).min(l * 0.22);
-                let (wf, wr) = (half.x - r, -half.x + r);
-                let ring = |wx: f64| {
-                    let d = ((x - wx).powi(2) + (z - r).powi(2)).sqrt();
-                    d < r && d > r * 0.72
-                };
-                if lower {
-                    if ring(wf) || ring(wr) {
-                        TYRE
-                    } else if ((z - r).abs() < 0.05 && x.abs() < half.x - r)
-                        || (x.abs() < 0.08 && z < 0.42 * h)
-                    {
-                        scale(second, 0.6)
-                    } else {
-                        return None;
-                    }
-                } else if fx.abs() > 0.22 {
-                    return None;
-                } else if fz > 0.86 {
-                    HAIR
-                } else if fz > 0.62 {
-                    body
-                } else {
                     second
                 }
-            } else if face == Face::Top {
-                if fx.abs() < 0.15 && fy.abs() < 0.3 {
-                    HAIR
+            }
+            Face::Left | Face::Right => {
+                let r = 0.48;
+                if wheel(half.x - 1.1, r) || wheel(-half.x + 1.3, r) || wheel(-half.x + 2.4, r) {
+                    TYRE
+                } else if z < 0.55 {
+                    [0.1, 0.1, 0.1]
+                } else if cab && (0.55..0.82).contains(&fz) && x > half.x - 1.6 {
+                    GLASS
+                } else if !cab && (0.42..0.5).contains(&fz) {
+                    scale(body, 0.8)
                 } else {
-                    return None;
+                    colour
                 }
-            } else if lower {
-                if fy.abs() < 0.12 { TYRE } else { return None }
-            } else if fz > 0.86 {
-                if fy.abs() < 0.2 {
-                    if face == Face::Front { SKIN } else { HAIR }
-                } else {
-                    return None;
-                }
-            } else if fz > 0.62 {
+            }
+            Face::Bottom => TYRE,
+        }
+    })
+}
+
+/// The colour of a Bus surface point (`None`: outside its silhouette).
+fn paint_bus(s: &Surface, face: Face) -> Option<[f32; 3]> {
+    let Surface {
+        fy,
+        fz,
+        x,
+        body,
+        second,
+        half,
+        ..
+    } = *s;
+    let wheel = |wx: f64, radius: f64| s.wheel(wx, radius);
+    Some(match face {
+        Face::Top => scale(body, 0.85),
+        Face::Front => {
+            if fz > 0.92 && fy.abs() < 0.35 {
+                [1.0, 0.62, 0.1]
+            } else if (0.3..0.9).contains(&fz) && fy.abs() < 0.46 {
+                GLASS
+            } else if (0.1..0.18).contains(&fz) && fy.abs() > 0.33 {
+                [0.95, 0.95, 0.88]
+            } else {
                 body
-            } else if fy.abs() < 0.3 {
+            }
+        }
+        Face::Back => {
+            if (0.6..0.88).contains(&fz) && fy.abs() < 0.42 {
+                GLASS
+            } else if (0.12..0.22).contains(&fz) && fy.abs() > 0.32 {
+                [0.72, 0.05, 0.05]
+            } else {
+                body
+            }
+        }
+        Face::Left | Face::Right => {
+            let r = 0.5;
+            if wheel(half.x - 2.4, r) || wheel(-half.x + 2.8, r) {
+                TYRE
+            } else if (0.44..0.86).contains(&fz)
+                && wrap(x + half.x, 1.35) > 0.14
+                && x < half.x - 0.4
+            {
+                GLASS
+            } else if (0.16..0.24).contains(&fz) {
                 second
             } else {
-                return None;
+                body
             }
         }
-        LookStyle::Person | LookStyle::Worker => {
-            // Silhouette in the face plane: legs, torso with arms, a narrower head.
-            let lat = if side { fx } else { fy };
-            let vest = look.style == LookStyle::Worker;
-            if face == Face::Top {
-                if fx * fx + fy * fy < 0.09 {
-                    HAIR
-                } else {
-                    return None;
-                }
-            } else if fz < 0.47 {
-                if lat.abs() > 0.4 || (!side && lat.abs() < 0.04) {
-                    return None;
-                }
-                if fz < 0.04 {
-                    [0.06, 0.06, 0.06]
-                } else {
-                    second
-                }
-            } else if fz < 0.83 {
-                if vest && ((0.62..0.66).contains(&fz) || (0.72..0.76).contains(&fz)) {
-                    [0.92, 0.92, 0.85]
-                } else {
-                    body
-                }
-            } else if lat.abs() < 0.24 {
-                if fz > 0.93 || (face != Face::Front && fz > 0.86) {
-                    if vest { [0.95, 0.85, 0.1] } else { HAIR }
-                } else {
-                    SKIN
-                }
+        Face::Bottom => TYRE,
+    })
+}
+
+/// The colour of a Trailer surface point (`None`: outside its silhouette).
+fn paint_trailer(s: &Surface, face: Face) -> Option<[f32; 3]> {
+    let Surface {
+        fy, z, body, half, ..
+    } = *s;
+    let wheel = |wx: f64, radius: f64| s.wheel(wx, radius);
+    Some(match face {
+        Face::Left | Face::Right => {
+            let r = 0.45;
+            if wheel(-half.x + 1.0, r) || wheel(-half.x + 2.1, r) {
+                TYRE
+            } else if z < 0.9 {
+                [0.12, 0.12, 0.12]
             } else {
-                return None;
+                body
             }
         }
-        LookStyle::Barrier => match face {
-            Face::Front | Face::Back => {
-                if wrap(((q.y + z) / 0.3).floor(), 2.0) < 1.0 {
-                    body
-                } else {
-                    second
-                }
-            }
-            Face::Top => second,
-            _ => scale(second, 0.9),
-        },
-        LookStyle::Cone => {
-            if fz < 0.07 {
-                if face == Face::Top {
-                    return None;
-                } else {
-                    [0.08, 0.08, 0.08]
-                }
+        Face::Back if fy.abs() < 0.012 => [0.15, 0.15, 0.15],
+        Face::Bottom => TYRE,
+        _ => {
+            if z < 0.9 {
+                [0.12, 0.12, 0.12]
             } else {
-                let lat = if side { fx } else { fy };
-                let radius = 0.5 * (1.0 - 0.8 * fz);
-                if face == Face::Top {
-                    if fx.abs() < 0.1 && fy.abs() < 0.1 {
-                        body
-                    } else {
-                        return None;
-                    }
-                } else if lat.abs() > radius {
-                    return None;
-                } else if (0.45..0.62).contains(&fz) || (0.7..0.78).contains(&fz) {
+                body
+            }
+        }
+    })
+}
+
+/// The colour of a Construction surface point (`None`: outside its silhouette).
+fn paint_construction(s: &Surface, face: Face) -> Option<[f32; 3]> {
+    let Surface {
+        fy,
+        fz,
+        z,
+        x,
+        body,
+        second,
+        half,
+        ..
+    } = *s;
+    let wheel = |wx: f64, radius: f64| s.wheel(wx, radius);
+    Some(match face {
+        Face::Left | Face::Right => {
+            let r = 0.62;
+            if wheel(half.x - 1.2, r) || wheel(-half.x + 1.3, r) {
+                TYRE
+            } else if (0.28..0.38).contains(&fz) {
+                if wrap(((x + z) / 0.35).floor(), 2.0) < 1.0 {
                     second
                 } else {
                     body
                 }
+            } else if fz > 0.6 && x > half.x - 2.0 {
+                GLASS
+            } else {
+                body
             }
         }
-        LookStyle::Trunk => {
-            if face == Face::Top {
-                return None;
-            }
-            let streak = wrap(if side { x } else { q.y } * 31.0 + z * 0.7, 1.0) < 0.4;
-            if streak { second } else { body }
-        }
-        LookStyle::Canopy => {
-            // A rounded crown: an ellipse in every face plane, leafy light and dark patches.
-            let (a, b) = match face {
-                Face::Top | Face::Bottom => (fx * 2.0, fy * 2.0),
-                Face::Left | Face::Right => (fx * 2.0, fz * 2.0 - 1.0),
-                Face::Front | Face::Back => (fy * 2.0, fz * 2.0 - 1.0),
+        Face::Front if fz > 0.55 && fy.abs() < 0.42 => GLASS,
+        Face::Bottom => TYRE,
+        _ => body,
+    })
+}
+
+/// The colour of a Rider surface point (`None`: outside its silhouette).
+fn paint_rider(s: &Surface, face: Face) -> Option<[f32; 3]> {
+    let Surface {
+        fx,
+        fy,
+        fz,
+        z,
+        x,
+        body,
+        second,
+        side,
+        half,
+        l,
+        h,
+        ..
+    } = *s;
+    Some({
+        // Wheels and frame below, rider above; empty elsewhere.
+        let lower = fz < 0.42;
+        if side {
+            let r = (0.42 * h).min(l * 0.22);
+            let (wf, wr) = (half.x - r, -half.x + r);
+            let ring = |wx: f64| {
+                let d = ((x - wx).powi(2) + (z - r).powi(2)).sqrt();
+                d < r && d > r * 0.72
             };
-            if a * a + b * b > 1.0 {
+            if lower {
+                if ring(wf) || ring(wr) {
+                    TYRE
+                } else if ((z - r).abs() < 0.05 && x.abs() < half.x - r)
+                    || (x.abs() < 0.08 && z < 0.42 * h)
+                {
+                    scale(second, 0.6)
+                } else {
+                    return None;
+                }
+            } else if fx.abs() > 0.22 {
+                return None;
+            } else if fz > 0.86 {
+                HAIR
+            } else if fz > 0.62 {
+                body
+            } else {
+                second
+            }
+        } else if face == Face::Top {
+            if fx.abs() < 0.15 && fy.abs() < 0.3 {
+                HAIR
+            } else {
                 return None;
             }
-            let leaf =
-                (((x * 5.3).psin() * (q.y * 4.7).pcos() + (z * 6.1).psin()) * 0.5 + 0.5) as f32;
-            let mix = |k: usize| second[k] + (body[k] - second[k]) * leaf;
-            [mix(0), mix(1), mix(2)]
-        }
-        LookStyle::Building => match face {
-            Face::Top => [0.35, 0.35, 0.36],
-            Face::Bottom => [0.2, 0.2, 0.2],
-            _ => {
-                let along = if side { x + half.x } else { q.y + half.y };
-                let floor = wrap(z, 3.2);
-                let col = wrap(along, 2.6);
-                let window = floor > 1.0 && floor < 2.4 && col > 0.6 && col < 2.0 && z > 0.8;
-                if window {
-                    second
-                } else if z < 0.8 {
-                    scale(body, 0.75)
-                } else {
-                    body
-                }
+        } else if lower {
+            if fy.abs() < 0.12 { TYRE } else { return None }
+        } else if fz > 0.86 {
+            if fy.abs() < 0.2 {
+                if face == Face::Front { SKIN } else { HAIR }
+            } else {
+                return None;
             }
-        },
+        } else if fz > 0.62 {
+            body
+        } else if fy.abs() < 0.3 {
+            second
+        } else {
+            return None;
+        }
+    })
+}
+
+/// The colour of a Person | Worker surface point (`None`: outside its silhouette).
+fn paint_person(s: &Surface, face: Face) -> Option<[f32; 3]> {
+    let Surface {
+        fx,
+        fy,
+        fz,
+        body,
+        second,
+        side,
+        style,
+        ..
+    } = *s;
+    Some({
+        // Silhouette in the face plane: legs, torso with arms, a narrower head.
+        let lat = if side { fx } else { fy };
+        let vest = style == LookStyle::Worker;
+        if face == Face::Top {
+            if fx * fx + fy * fy < 0.09 {
+                HAIR
+            } else {
+                return None;
+            }
+        } else if fz < 0.47 {
+            if lat.abs() > 0.4 || (!side && lat.abs() < 0.04) {
+                return None;
+            }
+            if fz < 0.04 {
+                [0.06, 0.06, 0.06]
+            } else {
+                second
+            }
+        } else if fz < 0.83 {
+            if vest && ((0.62..0.66).contains(&fz) || (0.72..0.76).contains(&fz)) {
+                [0.92, 0.92, 0.85]
+            } else {
+                body
+            }
+        } else if lat.abs() < 0.24 {
+            if fz > 0.93 || (face != Face::Front && fz > 0.86) {
+                if vest { [0.95, 0.85, 0.1] } else { HAIR }
+            } else {
+                SKIN
+            }
+        } else {
+            return None;
+        }
+    })
+}
+
+/// The colour of a Barrier surface point (`None`: outside its silhouette).
+fn paint_barrier(s: &Surface, face: Face) -> Option<[f32; 3]> {
+    let Surface {
+        z, q, body, second, ..
+    } = *s;
+    Some(match face {
+        Face::Front | Face::Back => {
+            if wrap(((q.y + z) / 0.3).floor(), 2.0) < 1.0 {
+                body
+            } else {
+                second
+            }
+        }
+        Face::Top => second,
+        _ => scale(second, 0.9),
+    })
+}
+
+/// The colour of a Cone surface point (`None`: outside its silhouette).
+fn paint_cone(s: &Surface, face: Face) -> Option<[f32; 3]> {
+    let Surface {
+        fx,
+        fy,
+        fz,
+        body,
+        second,
+        side,
+        ..
+    } = *s;
+    Some({
+        if fz < 0.07 {
+            if face == Face::Top {
+                return None;
+            } else {
+                [0.08, 0.08, 0.08]
+            }
+        } else {
+            let lat = if side { fx } else { fy };
+            let radius = 0.5 * (1.0 - 0.8 * fz);
+            if face == Face::Top {
+                if fx.abs() < 0.1 && fy.abs() < 0.1 {
+                    body
+                } else {
+                    return None;
+                }
+            } else if lat.abs() > radius {
+                return None;
+            } else if (0.45..0.62).contains(&fz) || (0.7..0.78).contains(&fz) {
+                second
+            } else {
+                body
+            }
+        }
+    })
+}
+
+/// The colour of a Trunk surface point (`None`: outside its silhouette).
+fn paint_trunk(s: &Surface, face: Face) -> Option<[f32; 3]> {
+    let Surface {
+        z,
+        x,
+        q,
+        body,
+        second,
+        side,
+        ..
+    } = *s;
+    Some({
+        if face == Face::Top {
+            return None;
+        }
+        let streak = wrap(if side { x } else { q.y } * 31.0 + z * 0.7, 1.0) < 0.4;
+        if streak { second } else { body }
+    })
+}
+
+/// The colour of a Canopy surface point (`None`: outside its silhouette).
+fn paint_canopy(s: &Surface, face: Face) -> Option<[f32; 3]> {
+    let Surface {
+        fx,
+        fy,
+        fz,
+        z,
+        x,
+        q,
+        body,
+        second,
+        ..
+    } = *s;
+    Some({
+        // A rounded crown: an ellipse in every face plane, leafy light and dark patches.
+        let (a, b) = match face {
+            Face::Top | Face::Bottom => (fx * 2.0, fy * 2.0),
+            Face::Left | Face::Right => (fx * 2.0, fz * 2.0 - 1.0),
+            Face::Front | Face::Back => (fy * 2.0, fz * 2.0 - 1.0),
+        };
+        if a * a + b * b > 1.0 {
+            return None;
+        }
+        let leaf = (((x * 5.3).psin() * (q.y * 4.7).pcos() + (z * 6.1).psin()) * 0.5 + 0.5) as f32;
+        let mix = |k: usize| second[k] + (body[k] - second[k]) * leaf;
+        [mix(0), mix(1), mix(2)]
+    })
+}
+
+/// The colour of a Building surface point (`None`: outside its silhouette).
+fn paint_building(s: &Surface, face: Face) -> Option<[f32; 3]> {
+    let Surface {
+        z,
+        x,
+        q,
+        body,
+        second,
+        side,
+        half,
+        ..
+    } = *s;
+    Some(match face {
+        Face::Top => [0.35, 0.35, 0.36],
+        Face::Bottom => [0.2, 0.2, 0.2],
+        _ => {
+            let along = if side { x + half.x } else { q.y + half.y };
+            let floor = wrap(z, 3.2);
+            let col = wrap(along, 2.6);
+            let window = floor > 1.0 && floor < 2.4 && col > 0.6 && col < 2.0 && z > 0.8;
+            if window {
+                second
+            } else if z < 0.8 {
+                scale(body, 0.75)
+            } else {
+                body
+            }
+        }
     })
 }
 
