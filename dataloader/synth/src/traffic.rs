@@ -298,103 +298,20 @@ struct Sim<'a> {
 }
 
 /// Runs a scene. Agents whose id is in `excluded` are left out entirely.
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn simulate(town: &Town, setup: &SceneSetup, excluded: &BTreeSet<usize>) -> SimOutput {
-    let ego_spec = AgentSpec {
-        id: usize::MAX,
-        kind: super::agent::AgentKind::Car,
-        size: EGO_SIZE,
-        look: super::agent::Look::for_agent(
-            super::agent::AgentKind::Car,
-            &mut ChaCha8Rng::seed_from_u64(0),
-        ),
-        parked: false,
-    };
-    let e = &setup.ego;
-    let mut veh = vec![Vehicle {
-        spec: ego_spec,
-        driver: Driver::ego(),
-        len: EGO_SIZE[0],
-        route: if e.route.first() == Some(&e.lane) {
-            e.route.clone()
-        } else {
-            vec![e.lane]
-        },
-        start: {
-            let mut acc = 0.0;
-            let route = if e.route.first() == Some(&e.lane) {
-                e.route.clone()
-            } else {
-                vec![e.lane]
-            };
-            route
-                .iter()
-                .map(|&l| {
-                    let s0 = acc;
-                    acc += town.lanes[l].center.length();
-                    s0
-                })
-                .collect()
-        },
-        cur: 0,
-        s: e.s_axle + EGO_CENTER_AHEAD,
-        v: e.v,
-        a: 0.0,
-        committed: Vec::new(),
-        wait_since: None,
-        rng: ChaCha8Rng::seed_from_u64(e.seed),
-        turn_bias: e.turn_bias,
-        rider: false,
-        ego: Some(EgoDynamics {
-            pose: town.lane_pose(e.lane, e.s_axle, 0.0),
-            steer: 0.0,
-            route_s: e.s_axle,
-            odometer: 0.0,
-        }),
-    }];
-    for v in setup
-        .vehicles
-        .iter()
-        .filter(|v| !excluded.contains(&v.spec.id))
-    {
-        veh.push(Vehicle {
-            spec: v.spec,
-            driver: v.driver,
-            len: v.spec.size[0],
-            route: vec![v.lane],
-            start: vec![0.0],
-            cur: 0,
-            s: v.s,
-            v: v.v,
-            a: 0.0,
-            committed: Vec::new(),
-            wait_since: None,
-            rng: ChaCha8Rng::seed_from_u64(v.seed),
-            turn_bias: v.turn_bias,
-            rider: v.spec.kind == super::agent::AgentKind::Bicycle,
-            ego: None,
-        });
-    }
+    let mut veh = vec![ego_vehicle(town, setup)];
+    veh.extend(
+        setup
+            .vehicles
+            .iter()
+            .filter(|v| !excluded.contains(&v.spec.id))
+            .map(scene_vehicle),
+    );
     let walkers: Vec<Walker> = setup
         .walkers
         .iter()
         .filter(|w| !excluded.contains(&w.spec.id))
-        .map(|w| {
-            let (_, h) = super::pedestrian::pose_on(town, w.edge, w.forward, w.s, w.lateral);
-            Walker {
-                spec: w.spec,
-                edge: w.edge,
-                forward: w.forward,
-                s: w.s,
-                v: w.speed * 0.8,
-                v_des: w.speed,
-                lateral: w.lateral,
-                next: None,
-                on_crossing: None,
-                yaw: h,
-                rng: ChaCha8Rng::seed_from_u64(w.seed),
-            }
-        })
+        .map(|w| scene_walker(town, w))
         .collect();
     let mut sim = Sim {
         town,
@@ -420,6 +337,122 @@ pub fn simulate(town: &Town, setup: &SceneSetup, excluded: &BTreeSet<usize>) -> 
             sim.step();
         }
     }
+    let agents = agent_tracks(&sim, tracks, setup, excluded);
+    let ego = &sim.veh[0];
+    let total = ego.route_len(town);
+    let ego_route = (0..=(total.floor() as usize))
+        .map(|s| {
+            let p = ego.route_pose(town, s as f64);
+            [p.x, p.y]
+        })
+        .collect();
+    SimOutput {
+        t_begin: setup.t_begin,
+        ego: ego_states,
+        agents,
+        forced_entries: sim.forced,
+        ego_route,
+    }
+}
+
+/// The ego vehicle at the scene's start: on its route (or its start lane alone), with the
+/// kinematic dynamics.
+fn ego_vehicle(town: &Town, setup: &SceneSetup) -> Vehicle {
+    let ego_spec = AgentSpec {
+        id: usize::MAX,
+        kind: super::agent::AgentKind::Car,
+        size: EGO_SIZE,
+        look: super::agent::Look::for_agent(
+            super::agent::AgentKind::Car,
+            &mut ChaCha8Rng::seed_from_u64(0),
+        ),
+        parked: false,
+    };
+    let e = &setup.ego;
+    let route = if e.route.first() == Some(&e.lane) {
+        e.route.clone()
+    } else {
+        vec![e.lane]
+    };
+    let mut acc = 0.0;
+    let start = route
+        .iter()
+        .map(|&l| {
+            let s0 = acc;
+            acc += town.lanes[l].center.length();
+            s0
+        })
+        .collect();
+    Vehicle {
+        spec: ego_spec,
+        driver: Driver::ego(),
+        len: EGO_SIZE[0],
+        route,
+        start,
+        cur: 0,
+        s: e.s_axle + EGO_CENTER_AHEAD,
+        v: e.v,
+        a: 0.0,
+        committed: Vec::new(),
+        wait_since: None,
+        rng: ChaCha8Rng::seed_from_u64(e.seed),
+        turn_bias: e.turn_bias,
+        rider: false,
+        ego: Some(EgoDynamics {
+            pose: town.lane_pose(e.lane, e.s_axle, 0.0),
+            steer: 0.0,
+            route_s: e.s_axle,
+            odometer: 0.0,
+        }),
+    }
+}
+
+/// A vehicle of the scene setup at its start.
+fn scene_vehicle(v: &VehicleSetup) -> Vehicle {
+    Vehicle {
+        spec: v.spec,
+        driver: v.driver,
+        len: v.spec.size[0],
+        route: vec![v.lane],
+        start: vec![0.0],
+        cur: 0,
+        s: v.s,
+        v: v.v,
+        a: 0.0,
+        committed: Vec::new(),
+        wait_since: None,
+        rng: ChaCha8Rng::seed_from_u64(v.seed),
+        turn_bias: v.turn_bias,
+        rider: v.spec.kind == super::agent::AgentKind::Bicycle,
+        ego: None,
+    }
+}
+
+/// A pedestrian of the scene setup at its start.
+fn scene_walker(town: &Town, w: &WalkerSetup) -> Walker {
+    let (_, h) = super::pedestrian::pose_on(town, w.edge, w.forward, w.s, w.lateral);
+    Walker {
+        spec: w.spec,
+        edge: w.edge,
+        forward: w.forward,
+        s: w.s,
+        v: w.speed * 0.8,
+        v_des: w.speed,
+        lateral: w.lateral,
+        next: None,
+        on_crossing: None,
+        yaw: h,
+        rng: ChaCha8Rng::seed_from_u64(w.seed),
+    }
+}
+
+/// The recorded tracks of the vehicles and pedestrians, then the statics, ordered by agent id.
+fn agent_tracks(
+    sim: &Sim<'_>,
+    tracks: Vec<Vec<AgentState>>,
+    setup: &SceneSetup,
+    excluded: &BTreeSet<usize>,
+) -> Vec<AgentTrack> {
     let mut agents: Vec<AgentTrack> = Vec::new();
     for (i, states) in tracks.into_iter().enumerate() {
         let spec = if i + 1 < sim.veh.len() {
@@ -440,21 +473,7 @@ pub fn simulate(town: &Town, setup: &SceneSetup, excluded: &BTreeSet<usize>) -> 
         });
     }
     agents.sort_by_key(|a| a.spec.id);
-    let ego = &sim.veh[0];
-    let total = ego.route_len(town);
-    let ego_route = (0..=(total.floor() as usize))
-        .map(|s| {
-            let p = ego.route_pose(town, s as f64);
-            [p.x, p.y]
-        })
-        .collect();
-    SimOutput {
-        t_begin: setup.t_begin,
-        ego: ego_states,
-        agents,
-        forced_entries: sim.forced,
-        ego_route,
-    }
+    agents
 }
 
 impl Sim<'_> {
@@ -697,7 +716,9 @@ impl Sim<'_> {
         }
     }
 
-    #[allow(clippy::too_many_lines)] // long: to be split into named steps
+    /// Whether vehicle `i` may enter the junction lane `route[k]`, `dist` ahead: its control
+    /// (signal, all-way stop) lets it go, no conflicting lane is reserved, a left turn has no
+    /// oncoming vehicle to yield to, there is room on the way out and the crossings are clear.
     fn may_enter(&self, i: usize, k: usize, dist: f64) -> bool {
         let town = self.town;
         let me = &self.veh[i];
@@ -707,21 +728,36 @@ impl Sim<'_> {
             return true;
         };
         let from = me.route[k - 1];
+        let out = lane.next.first().copied().unwrap_or(c);
+        self.control_allows(i, from, c, j, dist)
+            && !lane
+                .conflicts
+                .iter()
+                .any(|&x| self.reservations[x].iter().any(|&o| o != i))
+            && !self.left_turn_must_yield(i, c, j)
+            && self.room_behind(i, c, out)
+            && self.crossings_clear(from, out)
+    }
+
+    /// The junction's control for vehicle `i` coming from lane `from` onto `c`, `dist` ahead: a
+    /// signal it can pass (green long enough, or too close to stop), or its turn at an all-way
+    /// stop (first come, first served among conflicting movements).
+    fn control_allows(&self, i: usize, from: usize, c: usize, j: usize, dist: f64) -> bool {
+        let town = self.town;
+        let me = &self.veh[i];
+        let lane = &town.lanes[c];
         let arm = town.lanes[from].stop.map(|s| s.arm);
         match &town.junctions[j].control {
             Control::Signal(plan) => {
                 let Some(arm) = arm else { return false };
                 let (state, left) = plan.state(arm, self.t);
                 let can_stop = me.v * me.v / (2.0 * 3.0) < dist.max(0.0);
-                let ok = match state {
+                match state {
                     SignalState::Green => {
                         left + plan.amber >= dist.max(0.0) / me.v.max(2.0) || !can_stop
                     }
                     SignalState::Amber => !can_stop,
                     SignalState::Red => false,
-                };
-                if !ok {
-                    return false;
                 }
             }
             Control::AllWayStop => {
@@ -731,7 +767,6 @@ impl Sim<'_> {
                 if self.t - since < 1.0 {
                     return false;
                 }
-                // First come, first served among vehicles waiting on conflicting movements.
                 for (o, other) in self.veh.iter().enumerate() {
                     if o == i {
                         continue;
@@ -748,43 +783,52 @@ impl Sim<'_> {
                         }
                     }
                 }
+                true
             }
-            Control::None => {}
+            Control::None => true,
+        }
+    }
+
+    /// Whether vehicle `i`'s left turn onto `c` at signalised junction `j` must yield to an
+    /// oncoming vehicle about to enter with right of way.
+    fn left_turn_must_yield(&self, i: usize, c: usize, j: usize) -> bool {
+        let town = self.town;
+        let lane = &town.lanes[c];
+        let Control::Signal(plan) = &town.junctions[j].control else {
+            return false;
+        };
+        if lane.turn() != Turn::Left {
+            return false;
         }
         for &x in &lane.conflicts {
-            if self.reservations[x].iter().any(|&o| o != i) {
-                return false;
+            if town.lanes[x].turn() == Turn::Left {
+                continue;
             }
-        }
-        // Left turns yield to oncoming vehicles about to enter with right of way.
-        if lane.turn() == Turn::Left
-            && let Control::Signal(plan) = &town.junctions[j].control
-        {
-            for &x in &lane.conflicts {
-                if town.lanes[x].turn() == Turn::Left {
+            for (o, other) in self.veh.iter().enumerate() {
+                if o == i || other.committed.contains(&x) {
                     continue;
                 }
-                for (o, other) in self.veh.iter().enumerate() {
-                    if o == i || other.committed.contains(&x) {
-                        continue;
-                    }
-                    let Some((ok, od)) = self.next_connector(o) else {
-                        continue;
-                    };
-                    if other.route[ok] != x || od > (other.v * 4.5).max(12.0) {
-                        continue;
-                    }
-                    let oarm = town.lanes[other.route[ok - 1]].stop.map(|s| s.arm);
-                    if let Some(oa) = oarm
-                        && plan.state(oa, self.t).0 != SignalState::Red
-                    {
-                        return false;
-                    }
+                let Some((ok, od)) = self.next_connector(o) else {
+                    continue;
+                };
+                if other.route[ok] != x || od > (other.v * 4.5).max(12.0) {
+                    continue;
+                }
+                let oarm = town.lanes[other.route[ok - 1]].stop.map(|s| s.arm);
+                if let Some(oa) = oarm
+                    && plan.state(oa, self.t).0 != SignalState::Red
+                {
+                    return true;
                 }
             }
         }
-        // Room behind the last vehicle on the way out.
-        let out = lane.next.first().copied().unwrap_or(c);
+        false
+    }
+
+    /// Room for vehicle `i` behind the last slow vehicle on `c` and on the way out `out`.
+    fn room_behind(&self, i: usize, c: usize, out: usize) -> bool {
+        let me = &self.veh[i];
+        let lane = &self.town.lanes[c];
         for &l in [c, out].iter() {
             for &(s, o) in &self.occ[l] {
                 if o == i {
@@ -798,7 +842,13 @@ impl Sim<'_> {
                 }
             }
         }
-        // Nobody on the zebra crossings between the stop line and the way out.
+        true
+    }
+
+    /// Nobody on the zebra crossings between the stop line (end of `from`) and the way out
+    /// (start of `out`).
+    fn crossings_clear(&self, from: usize, out: usize) -> bool {
+        let town = self.town;
         for &l in [from, out].iter() {
             for lc in &town.lanes[l].crossings {
                 let near = if l == from {
