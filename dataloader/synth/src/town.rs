@@ -445,10 +445,19 @@ fn shuffle<T>(v: &mut [T], rng: &mut ChaCha8Rng) {
 /// The road graph: junction centres on a jittered grid, its edges with some removed (T
 /// junctions) while the graph stays connected, C- or S-shaped bends on long edges, and each road's
 /// plan (lanes, shoulder, speed limit, parking).
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn road_graph(rng: &mut ChaCha8Rng) -> (Vec<DVec2>, Vec<GraphEdge>, Vec<RoadPlan>) {
     let nx: usize = rng.random_range(4..=5);
     let ny: usize = rng.random_range(3..=4);
+    let centers = grid_nodes(nx, ny, rng);
+    let edges = thin_edges(grid_edges(nx, ny), &centers, rng);
+    let edges = bend_edges(edges, &centers, rng);
+    let plans: Vec<RoadPlan> = edges.iter().map(|_| road_plan(rng)).collect();
+    (centers, edges, plans)
+}
+
+/// The `nx × ny` grid of junction centres over a 360 m square, each jittered by up to 8 % of
+/// the spacing.
+fn grid_nodes(nx: usize, ny: usize, rng: &mut ChaCha8Rng) -> Vec<DVec2> {
     let span = 360.0;
     let (sx, sy) = (span / (nx - 1) as f64, span / (ny - 1) as f64);
     let origin = DVec2::new(70.0, 70.0);
@@ -462,6 +471,11 @@ fn road_graph(rng: &mut ChaCha8Rng) -> (Vec<DVec2>, Vec<GraphEdge>, Vec<RoadPlan
             centers.push(origin + DVec2::new(i as f64 * sx, j as f64 * sy) + jit);
         }
     }
+    centers
+}
+
+/// Every edge of the grid (right and up neighbours), straight.
+fn grid_edges(nx: usize, ny: usize) -> Vec<GraphEdge> {
     let mut edges = Vec::new();
     for j in 0..ny {
         for i in 0..nx {
@@ -482,6 +496,12 @@ fn road_graph(rng: &mut ChaCha8Rng) -> (Vec<DVec2>, Vec<GraphEdge>, Vec<RoadPlan
             }
         }
     }
+    edges
+}
+
+/// Removes edges in random order (each with probability 0.22) where both ends keep at least two
+/// edges (no dead end or plain bend is made) and the graph stays connected.
+fn thin_edges(edges: Vec<GraphEdge>, centers: &[DVec2], rng: &mut ChaCha8Rng) -> Vec<GraphEdge> {
     let mut order: Vec<usize> = (0..edges.len()).collect();
     shuffle(&mut order, rng);
     let mut removed = vec![false; edges.len()];
@@ -513,13 +533,20 @@ fn road_graph(rng: &mut ChaCha8Rng) -> (Vec<DVec2>, Vec<GraphEdge>, Vec<RoadPlan
             removed[e] = true;
         }
     }
-    let mut edges: Vec<GraphEdge> = edges
+    edges
         .into_iter()
         .enumerate()
         .filter(|(i, _)| !removed[*i])
         .map(|(_, g)| g)
-        .collect();
-    // Curved roads: C (symmetric) or S shapes.
+        .collect()
+}
+
+/// Curved roads: a C (symmetric) or S bend on some edges longer than 85 m.
+fn bend_edges(
+    mut edges: Vec<GraphEdge>,
+    centers: &[DVec2],
+    rng: &mut ChaCha8Rng,
+) -> Vec<GraphEdge> {
     for e in edges.iter_mut() {
         let len = centers[e.a].distance(centers[e.b]);
         if len > 85.0 && rng.random_bool(0.32) {
@@ -528,36 +555,35 @@ fn road_graph(rng: &mut ChaCha8Rng) -> (Vec<DVec2>, Vec<GraphEdge>, Vec<RoadPlan
             e.bend = [beta, if s_shape { beta } else { -beta }];
         }
     }
-    let plans: Vec<RoadPlan> = edges
-        .iter()
-        .map(|_| {
-            let lanes_per_dir = if rng.random_bool(0.35) { 2 } else { 1 };
-            let shoulder = if rng.random_bool(0.55) {
-                SHOULDER_WIDTH
-            } else {
-                0.0
-            };
-            let r: f64 = rng.random();
-            let speed_limit = if r < 0.2 {
-                8.33
-            } else if r < 0.65 {
-                11.11
-            } else {
-                13.89
-            };
-            let parking = [
-                shoulder > 0.0 && rng.random_bool(0.75),
-                shoulder > 0.0 && rng.random_bool(0.75),
-            ];
-            RoadPlan {
-                lanes_per_dir,
-                shoulder,
-                speed_limit,
-                parking,
-            }
-        })
-        .collect();
-    (centers, edges, plans)
+    edges
+}
+
+/// One road's plan: lanes per direction, shoulder, speed limit and kerbside parking.
+fn road_plan(rng: &mut ChaCha8Rng) -> RoadPlan {
+    let lanes_per_dir = if rng.random_bool(0.35) { 2 } else { 1 };
+    let shoulder = if rng.random_bool(0.55) {
+        SHOULDER_WIDTH
+    } else {
+        0.0
+    };
+    let r: f64 = rng.random();
+    let speed_limit = if r < 0.2 {
+        8.33
+    } else if r < 0.65 {
+        11.11
+    } else {
+        13.89
+    };
+    let parking = [
+        shoulder > 0.0 && rng.random_bool(0.75),
+        shoulder > 0.0 && rng.random_bool(0.75),
+    ];
+    RoadPlan {
+        lanes_per_dir,
+        shoulder,
+        speed_limit,
+        parking,
+    }
 }
 
 /// The arms of every junction (sorted by angle), its radius and every road's reference line;
@@ -691,6 +717,30 @@ fn fit_junctions(
     Ok((junction_arms, radii, references))
 }
 
+/// The pedestrian graph being built, with the node of every (junction, arm, side) and of every
+/// mid-block crossing end (keyed `(usize::MAX − road, k, side)`).
+struct PedGraph {
+    nodes: Vec<PedNode>,
+    edges: Vec<PedEdge>,
+    /// Node per (junction, arm, side): side +1 = left of the outward arm direction.
+    arm_node: std::collections::BTreeMap<(usize, usize, i8), usize>,
+}
+
+impl PedGraph {
+    /// Adds an edge along `pts` between nodes `a` and `b`; returns its index.
+    fn add_edge(&mut self, a: usize, b: usize, pts: Vec<DVec2>, kind: PedEdgeKind) -> usize {
+        let id = self.edges.len();
+        self.edges.push(PedEdge {
+            path: Polyline::new(pts),
+            nodes: [a, b],
+            kind,
+        });
+        self.nodes[a].edges.push(id);
+        self.nodes[b].edges.push(id);
+        id
+    }
+}
+
 /// The sidewalks (one band per road side) and the pedestrian network: a node where each sidewalk
 /// meets a junction arm or a mid-block crossing, sidewalk edges between them, corner edges round
 /// each junction and an edge over every crossing (recorded as the crossing's `ped_edge`).
@@ -698,18 +748,26 @@ fn fit_junctions(
 /// # Errors
 /// A message when an offset fails or a crossing has no nodes.
 #[allow(clippy::type_complexity)]
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn pedestrian_network(
     junctions: &[Junction],
     roads: &[Road],
     mid_crossings: &[(usize, f64)],
     crossings: &mut [Crossing],
 ) -> Result<(Vec<((usize, i8), Vec<DVec2>)>, Vec<PedNode>, Vec<PedEdge>), String> {
-    let mut sidewalks = Vec::new();
-    let mut ped_nodes: Vec<PedNode> = Vec::new();
-    let mut ped_edges: Vec<PedEdge> = Vec::new();
-    // Node per (junction, arm, side): side +1 = left of the outward arm direction.
-    let mut arm_node = std::collections::BTreeMap::new();
+    let mut g = PedGraph {
+        nodes: Vec::new(),
+        edges: Vec::new(),
+        arm_node: std::collections::BTreeMap::new(),
+    };
+    arm_nodes(&mut g, junctions, roads);
+    let sidewalks = sidewalk_edges(&mut g, roads, mid_crossings)?;
+    junction_edges(&mut g, junctions, roads, crossings);
+    mid_block_edges(&mut g, roads, crossings)?;
+    Ok((sidewalks, g.nodes, g.edges))
+}
+
+/// A node on each side of every junction arm, just beyond its crossing.
+fn arm_nodes(g: &mut PedGraph, junctions: &[Junction], roads: &[Road]) {
     let node_s = CROSSING_OFFSET + CROSSING_DEPTH / 2.0;
     for (ji, j) in junctions.iter().enumerate() {
         for (ai, a) in j.arms.iter().enumerate() {
@@ -723,30 +781,26 @@ fn pedestrian_network(
                 let pos = pose
                     .shifted(f64::from(ref_side) * (road.half_width + PED_LINE))
                     .pos();
-                arm_node.insert((ji, ai, side), ped_nodes.len());
-                ped_nodes.push(PedNode {
+                g.arm_node.insert((ji, ai, side), g.nodes.len());
+                g.nodes.push(PedNode {
                     pos,
                     edges: Vec::new(),
                 });
             }
         }
     }
-    let add_edge = |nodes: &mut Vec<PedNode>,
-                    edges: &mut Vec<PedEdge>,
-                    a: usize,
-                    b: usize,
-                    pts: Vec<DVec2>,
-                    kind| {
-        let id = edges.len();
-        edges.push(PedEdge {
-            path: Polyline::new(pts),
-            nodes: [a, b],
-            kind,
-        });
-        nodes[a].edges.push(id);
-        nodes[b].edges.push(id);
-        id
-    };
+}
+
+/// The sidewalk bands and the sidewalk edges of every road side, cut at its mid-block
+/// crossings (each cut a new node).
+#[allow(clippy::type_complexity)]
+fn sidewalk_edges(
+    g: &mut PedGraph,
+    roads: &[Road],
+    mid_crossings: &[(usize, f64)],
+) -> Result<Vec<((usize, i8), Vec<DVec2>)>, String> {
+    let node_s = CROSSING_OFFSET + CROSSING_DEPTH / 2.0;
+    let mut sidewalks = Vec::new();
     for (ri, road) in roads.iter().enumerate() {
         let len = road.reference.length();
         for side in [1i8, -1] {
@@ -764,11 +818,13 @@ fn pedestrian_network(
                 .offset(f64::from(side) * (road.half_width + PED_LINE))
                 .ok_or("ped offset failed")?;
             // Start node: arm at the road start, side = ref side. End node: arm at the road end, mirrored side.
-            let start = arm_node
+            let start = g
+                .arm_node
                 .get(&(road.junctions[0], road.arms[0], side))
                 .copied()
                 .ok_or("missing ped node")?;
-            let end = arm_node
+            let end = g
+                .arm_node
                 .get(&(road.junctions[1], road.arms[1], -side))
                 .copied()
                 .ok_or("missing ped node")?;
@@ -781,8 +837,8 @@ fn pedestrian_network(
             let mut prev_node = start;
             let mut prev_s = node_s;
             for (k, &sc) in cuts.iter().enumerate() {
-                let node = ped_nodes.len();
-                ped_nodes.push(PedNode {
+                let node = g.nodes.len();
+                g.nodes.push(PedNode {
                     pos: road
                         .reference
                         .at(sc)
@@ -790,7 +846,7 @@ fn pedestrian_network(
                         .pos(),
                     edges: Vec::new(),
                 });
-                arm_node.insert((usize::MAX - ri, k, side), node);
+                g.arm_node.insert((usize::MAX - ri, k, side), node);
                 let pts = sample_between(
                     &line,
                     &road.reference,
@@ -798,9 +854,7 @@ fn pedestrian_network(
                     sc,
                     f64::from(side) * (road.half_width + PED_LINE),
                 );
-                add_edge(
-                    &mut ped_nodes,
-                    &mut ped_edges,
+                g.add_edge(
                     prev_node,
                     node,
                     pts,
@@ -816,9 +870,7 @@ fn pedestrian_network(
                 len - node_s,
                 f64::from(side) * (road.half_width + PED_LINE),
             );
-            add_edge(
-                &mut ped_nodes,
-                &mut ped_edges,
+            g.add_edge(
                 prev_node,
                 end,
                 pts,
@@ -826,6 +878,16 @@ fn pedestrian_network(
             );
         }
     }
+    Ok(sidewalks)
+}
+
+/// The corner edges round every junction and an edge over each arm's crossing.
+fn junction_edges(
+    g: &mut PedGraph,
+    junctions: &[Junction],
+    roads: &[Road],
+    crossings: &mut [Crossing],
+) {
     for (ji, j) in junctions.iter().enumerate() {
         let n = j.arms.len();
         for i in 0..n {
@@ -836,36 +898,30 @@ fn pedestrian_network(
             );
             let pa = j.center + a.dir * j.radius + perp(a.dir) * hwa;
             let pb = j.center + b.dir * j.radius - perp(b.dir) * hwb;
-            let na = arm_node[&(ji, i, 1)];
-            let nb = arm_node[&(ji, (i + 1) % n, -1)];
-            let mut pts = vec![ped_nodes[na].pos];
+            let na = g.arm_node[&(ji, i, 1)];
+            let nb = g.arm_node[&(ji, (i + 1) % n, -1)];
+            let mut pts = vec![g.nodes[na].pos];
             pts.extend(corner_curve(pa, a.dir, pb, b.dir));
-            pts.push(ped_nodes[nb].pos);
-            add_edge(
-                &mut ped_nodes,
-                &mut ped_edges,
-                na,
-                nb,
-                pts,
-                PedEdgeKind::Corner,
-            );
+            pts.push(g.nodes[nb].pos);
+            g.add_edge(na, nb, pts, PedEdgeKind::Corner);
         }
         for (ai, a) in j.arms.iter().enumerate() {
             if let Some(c) = a.crossing {
-                let (na, nb) = (arm_node[&(ji, ai, -1)], arm_node[&(ji, ai, 1)]);
-                let pts = vec![ped_nodes[na].pos, ped_nodes[nb].pos];
-                let e = add_edge(
-                    &mut ped_nodes,
-                    &mut ped_edges,
-                    na,
-                    nb,
-                    pts,
-                    PedEdgeKind::Crossing(c),
-                );
+                let (na, nb) = (g.arm_node[&(ji, ai, -1)], g.arm_node[&(ji, ai, 1)]);
+                let pts = vec![g.nodes[na].pos, g.nodes[nb].pos];
+                let e = g.add_edge(na, nb, pts, PedEdgeKind::Crossing(c));
                 crossings[c].ped_edge = e;
             }
         }
     }
+}
+
+/// An edge over every mid-block crossing between the nodes its cut made.
+fn mid_block_edges(
+    g: &mut PedGraph,
+    roads: &[Road],
+    crossings: &mut [Crossing],
+) -> Result<(), String> {
     for (ri, road) in roads.iter().enumerate() {
         let mut cuts: Vec<(f64, usize)> = road
             .crossings
@@ -876,24 +932,17 @@ fn pedestrian_network(
         cuts.sort_by(|a, b| a.0.total_cmp(&b.0));
         for (k, (_, c)) in cuts.iter().enumerate() {
             let (Some(&nr), Some(&nl)) = (
-                arm_node.get(&(usize::MAX - ri, k, -1)),
-                arm_node.get(&(usize::MAX - ri, k, 1)),
+                g.arm_node.get(&(usize::MAX - ri, k, -1)),
+                g.arm_node.get(&(usize::MAX - ri, k, 1)),
             ) else {
                 return Err("mid-block crossing without nodes".into());
             };
-            let pts = vec![ped_nodes[nr].pos, ped_nodes[nl].pos];
-            let e = add_edge(
-                &mut ped_nodes,
-                &mut ped_edges,
-                nr,
-                nl,
-                pts,
-                PedEdgeKind::Crossing(*c),
-            );
+            let pts = vec![g.nodes[nr].pos, g.nodes[nl].pos];
+            let e = g.add_edge(nr, nl, pts, PedEdgeKind::Crossing(*c));
             crossings[*c].ped_edge = e;
         }
     }
-    Ok((sidewalks, ped_nodes, ped_edges))
+    Ok(())
 }
 
 /// The roads of the graph and their lanes (`lanes_per_dir` per direction, offset from each
