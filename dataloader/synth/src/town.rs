@@ -1071,11 +1071,21 @@ fn junction_control(
     junctions
 }
 
+/// The quadrilateral of `road` between arc lengths `s0`, `s1` and lateral offsets `d0`, `d1`.
+fn band_quad(road: &Road, s0: f64, s1: f64, d0: f64, d1: f64) -> [DVec2; 4] {
+    let (a, b) = (road.reference.at(s0), road.reference.at(s1));
+    [
+        a.shifted(d0).pos(),
+        b.shifted(d0).pos(),
+        b.shifted(d1).pos(),
+        a.shifted(d1).pos(),
+    ]
+}
+
 /// Zebra crossings (80 % of intersection arms, and some mid-block ones on long roads) and stop
 /// lines, with each lane's stop point and crossing intervals; also returns the mid-block
 /// crossings as `(road, arc length)` for the pedestrian network.
 #[allow(clippy::type_complexity)]
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn crossings_and_stop_lines(
     junctions: &mut [Junction],
     roads: &mut [Road],
@@ -1084,92 +1094,133 @@ fn crossings_and_stop_lines(
 ) -> (Vec<Crossing>, Vec<StopLine>, Vec<(usize, f64)>) {
     let mut crossings: Vec<Crossing> = Vec::new();
     let mut stop_lines: Vec<StopLine> = Vec::new();
-    let mut mid_crossings: Vec<(usize, f64)> = Vec::new();
-    let band_quad = |road: &Road, s0: f64, s1: f64, d0: f64, d1: f64| -> [DVec2; 4] {
-        let (a, b) = (road.reference.at(s0), road.reference.at(s1));
-        [
-            a.shifted(d0).pos(),
-            b.shifted(d0).pos(),
-            b.shifted(d1).pos(),
-            a.shifted(d1).pos(),
-        ]
-    };
     // Indexed: each junction's arms are updated while the roads and lanes are read.
-    #[allow(clippy::needless_range_loop)]
     for ji in 0..junctions.len() {
         if !junctions[ji].is_intersection {
             continue;
         }
         for ai in 0..junctions[ji].arms.len() {
-            let arm = junctions[ji].arms[ai].clone();
-            let road = &roads[arm.road];
-            let len = road.reference.length();
             let has_crossing = rng.random_bool(0.8);
-            // Arc lengths measured from this arm's end into the road.
-            let along = |d: f64| if arm.road_start { d } else { len - d };
             if has_crossing {
-                let (s0, s1) = (
-                    along(CROSSING_OFFSET),
-                    along(CROSSING_OFFSET + CROSSING_DEPTH),
-                );
-                let (lo, hi) = (s0.min(s1), s0.max(s1));
-                let id = crossings.len();
-                crossings.push(Crossing {
-                    polygon: band_quad(road, lo, hi, -road.half_width, road.half_width),
-                    road: arm.road,
-                    s_ref: [lo, hi],
-                    junction_arm: Some((ji, ai)),
-                    ped_edge: usize::MAX,
-                });
-                junctions[ji].arms[ai].crossing = Some(id);
+                arm_crossing(junctions, (ji, ai), roads, &mut crossings);
             }
-            let g = if has_crossing {
-                CROSSING_OFFSET + CROSSING_DEPTH + STOP_LINE_GAP
-            } else {
-                STOP_LINE_GAP
-            };
-            let (s0, s1) = (along(g), along(g + STOP_LINE_DEPTH));
-            let (lo, hi) = (s0.min(s1), s0.max(s1));
-            // Incoming lanes run towards this junction: along the reference if the road ends here.
-            let dir_in = if arm.road_start { 1 } else { 0 };
-            let width = road.lanes_per_dir as f64 * LANE_WIDTH;
-            let (d0, d1) = if dir_in == 0 {
-                (-width, 0.0)
-            } else {
-                (0.0, width)
-            };
-            let kind = match junctions[ji].control {
-                Control::Signal(_) => StopLineKind::TrafficLight,
-                _ => StopLineKind::StopSign,
-            };
-            let id = stop_lines.len();
-            stop_lines.push(StopLine {
-                polygon: band_quad(road, lo, hi, d0, d1),
-                road: arm.road,
-                dir: dir_in,
-                kind,
-                crossing: junctions[ji].arms[ai].crossing,
-                junction_arm: Some((ji, ai)),
-            });
-            junctions[ji].arms[ai].stop_line = Some(id);
-            let stop_ref = along(g + STOP_LINE_DEPTH);
-            for &l in &roads[arm.road].lanes[dir_in] {
-                let LaneKind::Road { index, .. } = lanes[l].kind else {
-                    continue;
-                };
-                let travel = roads[arm.road].travel_reference(dir_in);
-                let s = travel.offset_length(
-                    roads[arm.road].travel_s(dir_in, stop_ref),
-                    -(index as f64 + 0.5) * LANE_WIDTH,
-                );
-                lanes[l].stop = Some(StopPoint {
-                    s,
-                    junction: ji,
-                    arm: ai,
-                });
-            }
+            arm_stop_line(
+                junctions,
+                (ji, ai),
+                roads,
+                lanes,
+                &mut stop_lines,
+                has_crossing,
+            );
         }
     }
+    let mid_crossings = mid_block_crossings(roads, &mut crossings, &mut stop_lines, rng);
+    for (ci, c) in crossings.iter().enumerate() {
+        roads[c.road].crossings.push(ci);
+    }
+    lane_crossings(&crossings, roads, lanes);
+    (crossings, stop_lines, mid_crossings)
+}
+
+/// The zebra crossing of junction arm `(ji, ai)`, just beyond the junction.
+fn arm_crossing(
+    junctions: &mut [Junction],
+    (ji, ai): (usize, usize),
+    roads: &[Road],
+    crossings: &mut Vec<Crossing>,
+) {
+    let arm = &junctions[ji].arms[ai];
+    let road = &roads[arm.road];
+    let len = road.reference.length();
+    // Arc lengths measured from this arm's end into the road.
+    let along = |d: f64| if arm.road_start { d } else { len - d };
+    let (s0, s1) = (
+        along(CROSSING_OFFSET),
+        along(CROSSING_OFFSET + CROSSING_DEPTH),
+    );
+    let (lo, hi) = (s0.min(s1), s0.max(s1));
+    let id = crossings.len();
+    crossings.push(Crossing {
+        polygon: band_quad(road, lo, hi, -road.half_width, road.half_width),
+        road: arm.road,
+        s_ref: [lo, hi],
+        junction_arm: Some((ji, ai)),
+        ped_edge: usize::MAX,
+    });
+    junctions[ji].arms[ai].crossing = Some(id);
+}
+
+/// The stop line of junction arm `(ji, ai)` over its incoming lanes (behind its crossing, if
+/// any), and each incoming lane's stop point.
+fn arm_stop_line(
+    junctions: &mut [Junction],
+    (ji, ai): (usize, usize),
+    roads: &[Road],
+    lanes: &mut [Lane],
+    stop_lines: &mut Vec<StopLine>,
+    has_crossing: bool,
+) {
+    let arm = junctions[ji].arms[ai].clone();
+    let road = &roads[arm.road];
+    let len = road.reference.length();
+    // Arc lengths measured from this arm's end into the road.
+    let along = |d: f64| if arm.road_start { d } else { len - d };
+    let g = if has_crossing {
+        CROSSING_OFFSET + CROSSING_DEPTH + STOP_LINE_GAP
+    } else {
+        STOP_LINE_GAP
+    };
+    let (s0, s1) = (along(g), along(g + STOP_LINE_DEPTH));
+    let (lo, hi) = (s0.min(s1), s0.max(s1));
+    // Incoming lanes run towards this junction: along the reference if the road ends here.
+    let dir_in = if arm.road_start { 1 } else { 0 };
+    let width = road.lanes_per_dir as f64 * LANE_WIDTH;
+    let (d0, d1) = if dir_in == 0 {
+        (-width, 0.0)
+    } else {
+        (0.0, width)
+    };
+    let kind = match junctions[ji].control {
+        Control::Signal(_) => StopLineKind::TrafficLight,
+        _ => StopLineKind::StopSign,
+    };
+    let id = stop_lines.len();
+    stop_lines.push(StopLine {
+        polygon: band_quad(road, lo, hi, d0, d1),
+        road: arm.road,
+        dir: dir_in,
+        kind,
+        crossing: junctions[ji].arms[ai].crossing,
+        junction_arm: Some((ji, ai)),
+    });
+    junctions[ji].arms[ai].stop_line = Some(id);
+    let stop_ref = along(g + STOP_LINE_DEPTH);
+    for &l in &roads[arm.road].lanes[dir_in] {
+        let LaneKind::Road { index, .. } = lanes[l].kind else {
+            continue;
+        };
+        let travel = roads[arm.road].travel_reference(dir_in);
+        let s = travel.offset_length(
+            roads[arm.road].travel_s(dir_in, stop_ref),
+            -(index as f64 + 0.5) * LANE_WIDTH,
+        );
+        lanes[l].stop = Some(StopPoint {
+            s,
+            junction: ji,
+            arm: ai,
+        });
+    }
+}
+
+/// Mid-block zebra crossings on some long roads (with a stop line for each direction);
+/// returns them as `(road, arc length)`.
+fn mid_block_crossings(
+    roads: &[Road],
+    crossings: &mut Vec<Crossing>,
+    stop_lines: &mut Vec<StopLine>,
+    rng: &mut ChaCha8Rng,
+) -> Vec<(usize, f64)> {
+    let mut mid_crossings: Vec<(usize, f64)> = Vec::new();
     for (ri, road) in roads.iter().enumerate() {
         let len = road.reference.length();
         if len > 70.0 && rng.random_bool(0.3) {
@@ -1203,9 +1254,11 @@ fn crossings_and_stop_lines(
             });
         }
     }
-    for (ci, c) in crossings.iter().enumerate() {
-        roads[c.road].crossings.push(ci);
-    }
+    mid_crossings
+}
+
+/// Every road lane's crossing intervals, in travel order.
+fn lane_crossings(crossings: &[Crossing], roads: &[Road], lanes: &mut [Lane]) {
     for (ci, c) in crossings.iter().enumerate() {
         let road = &roads[c.road];
         for dir in 0..2 {
@@ -1228,7 +1281,6 @@ fn crossings_and_stop_lines(
     for l in lanes.iter_mut() {
         l.crossings.sort_by(|a, b| a.s0.total_cmp(&b.s0));
     }
-    (crossings, stop_lines, mid_crossings)
 }
 
 /// The connector lanes through every junction (biarcs from incoming to outgoing lanes, too
