@@ -593,117 +593,25 @@ fn road_plan(rng: &mut ChaCha8Rng) -> RoadPlan {
 /// # Errors
 /// A message naming the junction or road when no fit is found.
 #[allow(clippy::type_complexity)]
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn fit_junctions(
     centers: &[DVec2],
     edges: &mut [GraphEdge],
     plans: &[RoadPlan],
 ) -> Result<(Vec<Vec<Arm>>, Vec<f64>, Vec<ArcPath>), String> {
-    let n_j = centers.len();
-    let mut junction_arms: Vec<Vec<Arm>>;
-    let mut radii: Vec<f64>;
-    let mut references: Vec<ArcPath>;
     let mut iteration = 0;
     loop {
         iteration += 1;
         if iteration > 12 {
             return Err("road layout did not converge".into());
         }
-        junction_arms = vec![Vec::new(); n_j];
-        for (ri, e) in edges.iter().enumerate() {
-            for (end, (v, w)) in [(e.a, e.b), (e.b, e.a)].into_iter().enumerate() {
-                let base = (centers[w] - centers[v]).normalize();
-                let dir = rot(base, e.bend[end]);
-                junction_arms[v].push(Arm {
-                    road: ri,
-                    road_start: end == 0,
-                    dir,
-                    angle: dir.y.patan2(dir.x),
-                    crossing: None,
-                    stop_line: None,
-                });
-            }
-        }
-        for arms in junction_arms.iter_mut() {
-            arms.sort_by(|a, b| a.angle.total_cmp(&b.angle));
-        }
-        // Arms closer than ~60° are not allowed: straighten the bends at that junction.
-        let mut changed = false;
-        for (v, arms) in junction_arms.iter().enumerate() {
-            let n = arms.len();
-            for i in 0..n {
-                let gap =
-                    (arms[(i + 1) % n].angle - arms[i].angle).rem_euclid(std::f64::consts::TAU);
-                let gap = if n == 1 { std::f64::consts::TAU } else { gap };
-                if gap < 1.05 {
-                    for r in [arms[i].road, arms[(i + 1) % n].road] {
-                        if edges[r].bend != [0.0, 0.0] {
-                            edges[r].bend = [0.0, 0.0];
-                            changed = true;
-                        }
-                    }
-                    if !changed {
-                        return Err(format!("junction {v} has arms {gap:.2} rad apart"));
-                    }
-                }
-            }
-        }
-        if changed {
+        let junction_arms = junction_arms(centers, edges);
+        if straighten_close_arms(&junction_arms, edges)? {
             continue;
         }
-        let hw = |r: usize| plans[r].lanes_per_dir as f64 * LANE_WIDTH + plans[r].shoulder;
-        radii = vec![0.0; n_j];
-        for (v, arms) in junction_arms.iter().enumerate() {
-            let n = arms.len();
-            let mut r = arms.iter().map(|a| hw(a.road)).fold(0.0, f64::max) + 4.0;
-            for i in 0..n {
-                let (a, b) = (&arms[i], &arms[(i + 1) % n]);
-                let gap = (b.angle - a.angle).rem_euclid(std::f64::consts::TAU);
-                if gap >= std::f64::consts::PI - 0.2 {
-                    continue;
-                }
-                // Where the outer sidewalk edges of the two arms meet, measured along each arm.
-                let (da, db) = (hw(a.road) + SIDEWALK_WIDTH, hw(b.road) + SIDEWALK_WIDTH);
-                if let Some((t, s)) =
-                    line_intersection(perp(a.dir) * da, a.dir, -perp(b.dir) * db, b.dir)
-                {
-                    r = r.max(t + 4.0).max(s + 4.0);
-                }
-            }
-            if r > 34.0 {
-                return Err(format!("junction {v} needs radius {r:.1} m"));
-            }
-            radii[v] = r;
-        }
-        references = Vec::with_capacity(edges.len());
-        let mut bad = Vec::new();
-        for (ri, e) in edges.iter().enumerate() {
-            let arm_a = junction_arms[e.a]
-                .iter()
-                .find(|a| a.road == ri && a.road_start)
-                .map(|a| a.dir);
-            let arm_b = junction_arms[e.b]
-                .iter()
-                .find(|a| a.road == ri && !a.road_start)
-                .map(|a| a.dir);
-            let (Some(ua), Some(ub)) = (arm_a, arm_b) else {
-                return Err(format!("road {ri} lost an arm"));
-            };
-            let p0 = Pose2::new(centers[e.a] + ua * radii[e.a], ua.y.patan2(ua.x));
-            let p1 = Pose2::new(centers[e.b] + ub * radii[e.b], (-ub).y.patan2(-ub.x));
-            let reach = hw(ri) + SIDEWALK_WIDTH + 26.0;
-            match ArcPath::biarc(p0, p1) {
-                Some(p) if p.max_curvature() * reach < 0.8 && p.length() > 30.0 => {
-                    references.push(p)
-                }
-                _ => {
-                    bad.push(ri);
-                    references.push(ArcPath::straight(p0, 1.0));
-                }
-            }
-        }
+        let radii = junction_radii(&junction_arms, plans)?;
+        let (references, bad) = road_references(centers, edges, plans, &junction_arms, &radii)?;
         if bad.is_empty() {
-            break;
+            return Ok((junction_arms, radii, references));
         }
         for ri in bad {
             if edges[ri].bend == [0.0, 0.0] {
@@ -714,7 +622,139 @@ fn fit_junctions(
             edges[ri].bend = [0.0, 0.0];
         }
     }
-    Ok((junction_arms, radii, references))
+}
+
+/// Half the carriageway of road `r`: its lanes and shoulder (m).
+fn road_half_width(plans: &[RoadPlan], r: usize) -> f64 {
+    plans[r].lanes_per_dir as f64 * LANE_WIDTH + plans[r].shoulder
+}
+
+/// The arms of every junction, one per road end (its direction bent by the road's bend), sorted
+/// by angle.
+fn junction_arms(centers: &[DVec2], edges: &[GraphEdge]) -> Vec<Vec<Arm>> {
+    let mut junction_arms = vec![Vec::new(); centers.len()];
+    for (ri, e) in edges.iter().enumerate() {
+        for (end, (v, w)) in [(e.a, e.b), (e.b, e.a)].into_iter().enumerate() {
+            let base = (centers[w] - centers[v]).normalize();
+            let dir = rot(base, e.bend[end]);
+            junction_arms[v].push(Arm {
+                road: ri,
+                road_start: end == 0,
+                dir,
+                angle: dir.y.patan2(dir.x),
+                crossing: None,
+                stop_line: None,
+            });
+        }
+    }
+    for arms in junction_arms.iter_mut() {
+        arms.sort_by(|a, b| a.angle.total_cmp(&b.angle));
+    }
+    junction_arms
+}
+
+/// Arms closer than ~60° are not allowed: straightens the bends at such a junction. Returns
+/// whether a bend changed (the fit is then repeated).
+///
+/// # Errors
+/// A junction whose close arms are both straight already.
+fn straighten_close_arms(
+    junction_arms: &[Vec<Arm>],
+    edges: &mut [GraphEdge],
+) -> Result<bool, String> {
+    let mut changed = false;
+    for (v, arms) in junction_arms.iter().enumerate() {
+        let n = arms.len();
+        for i in 0..n {
+            let gap = (arms[(i + 1) % n].angle - arms[i].angle).rem_euclid(std::f64::consts::TAU);
+            let gap = if n == 1 { std::f64::consts::TAU } else { gap };
+            if gap < 1.05 {
+                for r in [arms[i].road, arms[(i + 1) % n].road] {
+                    if edges[r].bend != [0.0, 0.0] {
+                        edges[r].bend = [0.0, 0.0];
+                        changed = true;
+                    }
+                }
+                if !changed {
+                    return Err(format!("junction {v} has arms {gap:.2} rad apart"));
+                }
+            }
+        }
+    }
+    Ok(changed)
+}
+
+/// Each junction's radius: enough for its widest arm, and for the outer sidewalk edges of
+/// neighbouring arms to meet inside it.
+///
+/// # Errors
+/// A junction that would need more than 34 m.
+fn junction_radii(junction_arms: &[Vec<Arm>], plans: &[RoadPlan]) -> Result<Vec<f64>, String> {
+    let hw = |r: usize| road_half_width(plans, r);
+    let mut radii = vec![0.0; junction_arms.len()];
+    for (v, arms) in junction_arms.iter().enumerate() {
+        let n = arms.len();
+        let mut r = arms.iter().map(|a| hw(a.road)).fold(0.0, f64::max) + 4.0;
+        for i in 0..n {
+            let (a, b) = (&arms[i], &arms[(i + 1) % n]);
+            let gap = (b.angle - a.angle).rem_euclid(std::f64::consts::TAU);
+            if gap >= std::f64::consts::PI - 0.2 {
+                continue;
+            }
+            // Where the outer sidewalk edges of the two arms meet, measured along each arm.
+            let (da, db) = (hw(a.road) + SIDEWALK_WIDTH, hw(b.road) + SIDEWALK_WIDTH);
+            if let Some((t, s)) =
+                line_intersection(perp(a.dir) * da, a.dir, -perp(b.dir) * db, b.dir)
+            {
+                r = r.max(t + 4.0).max(s + 4.0);
+            }
+        }
+        if r > 34.0 {
+            return Err(format!("junction {v} needs radius {r:.1} m"));
+        }
+        radii[v] = r;
+    }
+    Ok(radii)
+}
+
+/// Every road's reference line, a biarc between its two junction edges; returns the roads
+/// whose biarc is too short or too curved (given a placeholder) for straightening.
+///
+/// # Errors
+/// A road that lost one of its arms.
+fn road_references(
+    centers: &[DVec2],
+    edges: &[GraphEdge],
+    plans: &[RoadPlan],
+    junction_arms: &[Vec<Arm>],
+    radii: &[f64],
+) -> Result<(Vec<ArcPath>, Vec<usize>), String> {
+    let mut references = Vec::with_capacity(edges.len());
+    let mut bad = Vec::new();
+    for (ri, e) in edges.iter().enumerate() {
+        let arm_a = junction_arms[e.a]
+            .iter()
+            .find(|a| a.road == ri && a.road_start)
+            .map(|a| a.dir);
+        let arm_b = junction_arms[e.b]
+            .iter()
+            .find(|a| a.road == ri && !a.road_start)
+            .map(|a| a.dir);
+        let (Some(ua), Some(ub)) = (arm_a, arm_b) else {
+            return Err(format!("road {ri} lost an arm"));
+        };
+        let p0 = Pose2::new(centers[e.a] + ua * radii[e.a], ua.y.patan2(ua.x));
+        let p1 = Pose2::new(centers[e.b] + ub * radii[e.b], (-ub).y.patan2(-ub.x));
+        let reach = road_half_width(plans, ri) + SIDEWALK_WIDTH + 26.0;
+        match ArcPath::biarc(p0, p1) {
+            Some(p) if p.max_curvature() * reach < 0.8 && p.length() > 30.0 => references.push(p),
+            _ => {
+                bad.push(ri);
+                references.push(ArcPath::straight(p0, 1.0));
+            }
+        }
+    }
+    Ok((references, bad))
 }
 
 /// The pedestrian graph being built, with the node of every (junction, arm, side) and of every
