@@ -70,9 +70,30 @@ fn ground_intensity(m: Material) -> f32 {
     }
 }
 
+/// The sensor's pose: its origin (global) and the sine and cosine of its heading.
+#[derive(Debug, Clone, Copy)]
+struct SensorFrame {
+    origin: DVec3,
+    sy: f64,
+    cy: f64,
+}
+
+impl SensorFrame {
+    /// A sensor-frame direction in the global frame.
+    fn to_global(&self, v: DVec3) -> DVec3 {
+        let (sy, cy) = (self.sy, self.cy);
+        DVec3::new(cy * v.x - sy * v.y, sy * v.x + cy * v.y, v.z)
+    }
+
+    /// A global direction in the sensor frame.
+    fn to_sensor(&self, v: DVec3) -> DVec3 {
+        let (sy, cy) = (self.sy, self.cy);
+        DVec3::new(cy * v.x + sy * v.y, -sy * v.x + cy * v.y, v.z)
+    }
+}
+
 /// Casts one sweep from a sensor at `origin` (global) whose x axis has heading `yaw` (z up).
 /// `annotations` is the number of annotated targets (the length of [`Scan::counts`]).
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn scan(
     origin: DVec3,
     yaw: f64,
@@ -82,13 +103,18 @@ pub fn scan(
     salt: u64,
 ) -> Scan {
     let (sy, cy) = yaw.psin_cos();
-    let to_global = |v: DVec3| DVec3::new(cy * v.x - sy * v.y, sy * v.x + cy * v.y, v.z);
-    let to_sensor = |v: DVec3| DVec3::new(cy * v.x + sy * v.y, -sy * v.x + cy * v.y, v.z);
-    // Azimuth buckets of the targets in the sensor frame.
+    let f = SensorFrame { origin, sy, cy };
+    let buckets = azimuth_buckets(&f, targets);
+    let points = cast_rays(&f, &buckets, targets, raster, salt);
+    count_points(&f, targets, points, annotations)
+}
+
+/// The targets each azimuth step's rays may meet (every step for a target around the sensor).
+fn azimuth_buckets(f: &SensorFrame, targets: &[Target]) -> Vec<Vec<usize>> {
     let step = std::f64::consts::TAU / AZIMUTH_STEPS as f64;
     let mut buckets: Vec<Vec<usize>> = vec![Vec::new(); AZIMUTH_STEPS];
     for (ti, t) in targets.iter().enumerate() {
-        let c = to_sensor(t.obb.center - origin).truncate();
+        let c = f.to_sensor(t.obb.center - f.origin).truncate();
         let reach = t.obb.half.truncate().length();
         if c.length() - reach > MAX_RANGE {
             continue;
@@ -102,7 +128,9 @@ pub fn scan(
         let ac = c.y.patan2(c.x);
         let (mut lo, mut hi) = (0.0f64, 0.0f64);
         for p in t.obb.footprint() {
-            let q = to_sensor((p - origin.truncate()).extend(0.0)).truncate();
+            let q = f
+                .to_sensor((p - f.origin.truncate()).extend(0.0))
+                .truncate();
             let d = momad_dataloader::geometry::wrap_angle(q.y.patan2(q.x) - ac);
             lo = lo.min(d);
             hi = hi.max(d);
@@ -115,6 +143,19 @@ pub fn scan(
             buckets[k.rem_euclid(AZIMUTH_STEPS as i64) as usize].push(ti);
         }
     }
+    buckets
+}
+
+/// Every beam × azimuth ray (a few dropped at random) against the ground and the targets of its
+/// bucket: the nearest hit within range as `[x, y, z, intensity, ring]` in the sensor frame.
+fn cast_rays(
+    f: &SensorFrame,
+    buckets: &[Vec<usize>],
+    targets: &[Target],
+    raster: &GroundRaster,
+    salt: u64,
+) -> Vec<[f32; 5]> {
+    let step = std::f64::consts::TAU / AZIMUTH_STEPS as f64;
     let mut points = Vec::new();
     for ring in 0..BEAMS {
         let el = (MIN_ELEVATION_DEG
@@ -127,19 +168,19 @@ pub fn scan(
             }
             let az = -std::f64::consts::PI + (k as f64 + 0.5) * step;
             let ds = DVec3::new(el.pcos() * az.pcos(), el.pcos() * az.psin(), el.psin());
-            let dg = to_global(ds);
+            let dg = f.to_global(ds);
             let mut best_t = MAX_RANGE;
             let mut best: Option<usize> = None;
             let mut ground = false;
             if dg.z < -1e-9 {
-                let t = -origin.z / dg.z;
+                let t = -f.origin.z / dg.z;
                 if t < best_t {
                     best_t = t;
                     ground = true;
                 }
             }
             for &ti in bucket {
-                if let Some((t, _)) = targets[ti].obb.ray_hit(origin, dg)
+                if let Some((t, _)) = targets[ti].obb.ray_hit(f.origin, dg)
                     && t < best_t
                 {
                     best_t = t;
@@ -150,7 +191,7 @@ pub fn scan(
             let noise = lattice_noise(ray_id, 29, salt);
             let (pg, intensity) = if let Some(ti) = best {
                 let t = &targets[ti];
-                let local = t.obb.to_local(origin + dg * best_t);
+                let local = t.obb.to_local(f.origin + dg * best_t);
                 let h = t.obb.half - DVec3::splat(INSET);
                 let inside = local.clamp(-h, h);
                 (
@@ -158,7 +199,7 @@ pub fn scan(
                     (t.intensity + 20.0 * (noise - 0.5)).clamp(1.0, 255.0),
                 )
             } else if ground {
-                let p = origin + dg * best_t;
+                let p = f.origin + dg * best_t;
                 let p = DVec3::new(p.x, p.y, 0.0);
                 (
                     p,
@@ -169,7 +210,7 @@ pub fn scan(
             } else {
                 continue;
             };
-            let ps = to_sensor(pg - origin);
+            let ps = f.to_sensor(pg - f.origin);
             points.push([
                 ps.x as f32,
                 ps.y as f32,
@@ -179,7 +220,17 @@ pub fn scan(
             ]);
         }
     }
-    // Count points per annotated box from the stored floats; drop ambiguous ones.
+    points
+}
+
+/// Counts the points per annotated box from the stored floats, dropping ambiguous ones (too
+/// close to a box surface to say whether inside).
+fn count_points(
+    f: &SensorFrame,
+    targets: &[Target],
+    points: Vec<[f32; 5]>,
+    annotations: usize,
+) -> Scan {
     let annotated: Vec<(usize, &Target)> = targets
         .iter()
         .filter_map(|t| t.annotation.map(|a| (a, t)))
@@ -187,8 +238,8 @@ pub fn scan(
     let mut counts = vec![0u32; annotations];
     let mut kept = Vec::with_capacity(points.len());
     for p in points {
-        let g = origin
-            + to_global(DVec3::new(
+        let g = f.origin
+            + f.to_global(DVec3::new(
                 f64::from(p[0]),
                 f64::from(p[1]),
                 f64::from(p[2]),

@@ -271,8 +271,29 @@ fn fog(c: [f32; 3], light: &Lighting, dist: f64) -> [f32; 3] {
     std::array::from_fn(|k| c[k] + (light.horizon[k] - c[k]) * f)
 }
 
-/// Renders one image.
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
+/// The pixel buffers of one image being drawn.
+struct Canvas {
+    /// Linear colour per pixel.
+    color: Vec<[f32; 3]>,
+    /// Ray parameter of the nearest surface (`∞`: none yet).
+    depth: Vec<f64>,
+    /// The solid drawn at each pixel (`u32::MAX`: none).
+    owner: Vec<u32>,
+    /// Whether the pixel shows the ground.
+    is_ground: Vec<bool>,
+}
+
+/// The camera ray direction through the centre of pixel `(px, py)`, camera frame, `z = 1`.
+fn pixel_ray(view: &View, px: usize, py: usize) -> DVec3 {
+    DVec3::new(
+        (px as f64 + 0.5 - view.cx) / view.fx,
+        (py as f64 + 0.5 - view.cy) / view.fy,
+        1.0,
+    )
+}
+
+/// Renders one image: the solids (depth-tested), then the ground and sky where none was drawn,
+/// soft shadows on the ground, and the 8-bit image with a little lattice noise.
 pub fn render(
     view: &View,
     ground: &GroundTexture<'_>,
@@ -281,14 +302,49 @@ pub fn render(
     salt: u64,
 ) -> Frame {
     let (w, h) = (view.width, view.height);
-    let mut color = vec![[0.0f32; 3]; w * h];
-    let mut depth = vec![f64::INFINITY; w * h];
-    let mut owner = vec![u32::MAX; w * h];
+    let mut canvas = Canvas {
+        color: vec![[0.0f32; 3]; w * h],
+        depth: vec![f64::INFINITY; w * h],
+        owner: vec![u32::MAX; w * h],
+        is_ground: vec![false; w * h],
+    };
+    let silhouette = draw_solids(view, solids, light, &mut canvas);
+    draw_ground_and_sky(view, ground, light, &mut canvas);
+    draw_shadows(view, solids, light, &mut canvas);
+    let mut visible = vec![0u32; solids.len()];
+    for &o in &canvas.owner {
+        if o != u32::MAX {
+            visible[o as usize] += 1;
+        }
+    }
+    let mut coverage = Vec::new();
+    for (si, covered) in silhouette {
+        if let Some(t) = solids[si].target {
+            coverage.push((t, covered, visible[si]));
+        }
+    }
+    let mut rgb = vec![0u8; w * h * 3];
+    for (i, px) in canvas.color.iter().enumerate() {
+        let n = (lattice_noise((i % w) as i64, (i / w) as i64, salt) - 0.5) * 0.025;
+        for k in 0..3 {
+            rgb[i * 3 + k] = ((px[k] * light.exposure + n) * 255.0 + 0.5).clamp(0.0, 255.0) as u8;
+        }
+    }
+    Frame { rgb, coverage }
+}
+
+/// Draws every solid's visible faces, depth-tested; returns `(solid, pixels its faces covered)`
+/// for the solids that covered any.
+fn draw_solids(
+    view: &View,
+    solids: &[Solid],
+    light: &Lighting,
+    canvas: &mut Canvas,
+) -> Vec<(usize, u32)> {
+    let w = view.width;
     let r = view.rotation;
     let rt = r.transpose();
     let c = view.center;
-    let ground_light = light.ambient + light.diffuse * light.sun.z.max(0.0) as f32;
-    // Solids.
     let mut silhouette: Vec<(usize, u32)> = Vec::new();
     for (si, s) in solids.iter().enumerate() {
         let corners = s.obb.corners();
@@ -314,11 +370,7 @@ pub fn render(
                 + light.diffuse * n_w.dot(light.sun).max(0.0) as f32
                 + if face == Face::Top { 0.06 } else { 0.0 };
             raster_polygon(view, &clipped, |px, py| {
-                let dc = DVec3::new(
-                    (px as f64 + 0.5 - view.cx) / view.fx,
-                    (py as f64 + 0.5 - view.cy) / view.fy,
-                    1.0,
-                );
+                let dc = pixel_ray(view, px, py);
                 let den = n_c.dot(dc);
                 if den.abs() < 1e-12 {
                     return;
@@ -334,10 +386,10 @@ pub fn render(
                 };
                 covered += 1;
                 let i = py * w + px;
-                if t < depth[i] {
-                    depth[i] = t;
-                    owner[i] = si as u32;
-                    color[i] = fog(base.map(|v| v * lit), light, t * dc.length());
+                if t < canvas.depth[i] {
+                    canvas.depth[i] = t;
+                    canvas.owner[i] = si as u32;
+                    canvas.color[i] = fog(base.map(|v| v * lit), light, t * dc.length());
                 }
             });
         }
@@ -345,20 +397,28 @@ pub fn render(
             silhouette.push((si, covered));
         }
     }
-    let mut is_ground = vec![false; w * h];
-    // Ground and sky where no solid was drawn. A ray that reaches the ground has passed every
-    // solid it could meet (solids stand above the ground), so the ground never hides a solid.
+    silhouette
+}
+
+/// Ground and sky where no solid was drawn. A ray that reaches the ground has passed every
+/// solid it could meet (solids stand above the ground), so the ground never hides a solid.
+fn draw_ground_and_sky(
+    view: &View,
+    ground: &GroundTexture<'_>,
+    light: &Lighting,
+    canvas: &mut Canvas,
+) {
+    let (w, h) = (view.width, view.height);
+    let r = view.rotation;
+    let c = view.center;
+    let ground_light = light.ambient + light.diffuse * light.sun.z.max(0.0) as f32;
     for py in 0..h {
         for px in 0..w {
-            let dc = DVec3::new(
-                (px as f64 + 0.5 - view.cx) / view.fx,
-                (py as f64 + 0.5 - view.cy) / view.fy,
-                1.0,
-            );
+            let dc = pixel_ray(view, px, py);
             let dw = r * dc;
             let len = dw.length();
             let i = py * w + px;
-            if owner[i] != u32::MAX {
+            if canvas.owner[i] != u32::MAX {
                 continue;
             }
             if dw.z < -1e-9 {
@@ -369,17 +429,24 @@ pub fn render(
                     let grazing = (-dw.z / len).max(0.02);
                     let footprint = dist / view.fx.min(view.fy) / grazing.sqrt();
                     let g = ground.sample(p.truncate(), footprint);
-                    color[i] = fog(g.map(|v| v * ground_light), light, dist);
-                    depth[i] = t;
-                    is_ground[i] = true;
+                    canvas.color[i] = fog(g.map(|v| v * ground_light), light, dist);
+                    canvas.depth[i] = t;
+                    canvas.is_ground[i] = true;
                     continue;
                 }
             }
-            color[i] = shade_sky(light, dw.z / len);
+            canvas.color[i] = shade_sky(light, dw.z / len);
         }
     }
-    // Soft shadows on the ground.
-    let mut shadowed = vec![false; w * h];
+}
+
+/// Soft shadows on the ground: each solid's footprint swept away from the sun (at most 25 m
+/// of height), each ground pixel darkened once.
+fn draw_shadows(view: &View, solids: &[Solid], light: &Lighting, canvas: &mut Canvas) {
+    let w = view.width;
+    let rt = view.rotation.transpose();
+    let c = view.center;
+    let mut shadowed = vec![false; canvas.color.len()];
     let sun_h = light.sun.truncate() / light.sun.z.max(0.25);
     for s in solids {
         let fp = s.obb.footprint();
@@ -399,32 +466,12 @@ pub fn render(
         let strength = 0.45 * light.diffuse / (light.ambient + light.diffuse);
         raster_polygon(view, &clipped, |px, py| {
             let i = py * w + px;
-            if is_ground[i] && !shadowed[i] {
+            if canvas.is_ground[i] && !shadowed[i] {
                 shadowed[i] = true;
-                color[i] = color[i].map(|v| v * (1.0 - strength));
+                canvas.color[i] = canvas.color[i].map(|v| v * (1.0 - strength));
             }
         });
     }
-    let mut visible = vec![0u32; solids.len()];
-    for &o in &owner {
-        if o != u32::MAX {
-            visible[o as usize] += 1;
-        }
-    }
-    let mut coverage = Vec::new();
-    for (si, covered) in silhouette {
-        if let Some(t) = solids[si].target {
-            coverage.push((t, covered, visible[si]));
-        }
-    }
-    let mut rgb = vec![0u8; w * h * 3];
-    for (i, px) in color.iter().enumerate() {
-        let n = (lattice_noise((i % w) as i64, (i / w) as i64, salt) - 0.5) * 0.025;
-        for k in 0..3 {
-            rgb[i * 3 + k] = ((px[k] * light.exposure + n) * 255.0 + 0.5).clamp(0.0, 255.0) as u8;
-        }
-    }
-    Frame { rgb, coverage }
 }
 
 /// Clips a planar polygon (camera coordinates) to `z ≥ NEAR` (Sutherland–Hodgman).
