@@ -28,7 +28,6 @@ fn r6a<const N: usize>(v: [f64; N]) -> [f64; N] {
 /// The message files of one scene: `(file name, JSON bytes)`.
 ///
 /// `t0_us` is the time of the first keyframe, `t_start`/`t_end` the covered scene-time interval (s).
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn scene_files(
     scene: &str,
     sim: &SimOutput,
@@ -74,114 +73,16 @@ pub fn scene_files(
             .map(|(u, e)| json!({"utime": u, "value": r6(e.steer * STEERING_RATIO)}))
             .collect(),
     ));
-    let rpm = |v: f64| v / (std::f64::consts::TAU * WHEEL_RADIUS) * 60.0;
-    let vm: Vec<Value> = times(2.0)
+    let vm = times(2.0)
         .iter()
-        .map(|(u, e)| {
-            let braking = e.a < -0.3;
-            let (l, r) = (
-                rpm(e.v * (1.0 - e.kappa * TRACK / 2.0)),
-                rpm(e.v * (1.0 + e.kappa * TRACK / 2.0)),
-            );
-            let mut m = Map::new();
-            m.insert(
-                "available_distance".into(),
-                json!((120.0 - e.odometer / 1000.0).round() as i64),
-            );
-            m.insert("battery_level".into(), json!(80));
-            m.insert(
-                "brake".into(),
-                json!(if braking {
-                    (-e.a * 20.0).round() as i64
-                } else {
-                    0
-                }),
-            );
-            m.insert("brake_switch".into(), json!(if braking { 2 } else { 1 }));
-            m.insert("gear_position".into(), json!(7));
-            m.insert("left_signal".into(), json!(i64::from(e.indicator > 0)));
-            m.insert("rear_left_rpm".into(), json!(r6(l)));
-            m.insert("rear_right_rpm".into(), json!(r6(r)));
-            m.insert("right_signal".into(), json!(i64::from(e.indicator < 0)));
-            m.insert(
-                "steering".into(),
-                json!(r6((e.steer * STEERING_RATIO).to_degrees())),
-            );
-            m.insert("steering_speed".into(), json!(0));
-            m.insert(
-                "throttle".into(),
-                json!(if e.a > 0.05 {
-                    (e.a * 200.0).round() as i64
-                } else {
-                    0
-                }),
-            );
-            m.insert("utime".into(), json!(u));
-            m.insert("vehicle_speed".into(), json!(r6(e.v * 3.6)));
-            m.insert("yaw_rate".into(), json!(r6(e.yaw_rate().to_degrees())));
-            Value::Object(m)
-        })
+        .map(|(u, e)| vehicle_monitor(*u, e))
         .collect();
     messages.push(("vehicle_monitor", vm));
-    messages.push((
-        "zoe_veh_info",
-        times(100.0)
-            .iter()
-            .map(|(u, e)| {
-                let (l, r) = (
-                    rpm(e.v * (1.0 - e.kappa * TRACK / 2.0)),
-                    rpm(e.v * (1.0 + e.kappa * TRACK / 2.0)),
-                );
-                let front = rpm(e.v * (1.0 + (e.steer.ptan()).powi(2)).sqrt());
-                let mut m = Map::new();
-                m.insert(
-                    "FL_wheel_speed".into(),
-                    json!(r6(front * (l / rpm(e.v).max(1e-9)).min(2.0))),
-                );
-                m.insert(
-                    "FR_wheel_speed".into(),
-                    json!(r6(front * (r / rpm(e.v).max(1e-9)).min(2.0))),
-                );
-                m.insert("RL_wheel_speed".into(), json!(r6(l)));
-                m.insert("RR_wheel_speed".into(), json!(r6(r)));
-                m.insert("left_solar".into(), json!(0));
-                m.insert("longitudinal_accel".into(), json!(r6(e.a)));
-                m.insert("meanEffTorque".into(), json!(r6(e.a.max(0.0) * 60.0)));
-                m.insert("odom".into(), json!(r6(e.odometer)));
-                m.insert("odom_speed".into(), json!(r6(e.v * 3.6)));
-                m.insert(
-                    "pedal_cc".into(),
-                    json!(if e.a > 0.05 {
-                        (e.a * 200.0).round() as i64
-                    } else {
-                        0
-                    }),
-                );
-                m.insert(
-                    "regen".into(),
-                    json!(if e.a < -0.3 {
-                        (-e.a * 10.0).round() as i64
-                    } else {
-                        0
-                    }),
-                );
-                m.insert("requestedTorqueAfterProc".into(), json!(r6(e.a * 60.0)));
-                m.insert("right_solar".into(), json!(0));
-                m.insert(
-                    "steer_corrected".into(),
-                    json!(r6((e.steer * STEERING_RATIO).to_degrees())),
-                );
-                m.insert("steer_offset_can".into(), json!(-12.6));
-                m.insert(
-                    "steer_raw".into(),
-                    json!(r6((e.steer * STEERING_RATIO).to_degrees() + 12.6)),
-                );
-                m.insert("transversal_accel".into(), json!(r6(e.lateral_accel())));
-                m.insert("utime".into(), json!(u));
-                Value::Object(m)
-            })
-            .collect(),
-    ));
+    let info = times(100.0)
+        .iter()
+        .map(|(u, e)| zoe_veh_info(*u, e))
+        .collect();
+    messages.push(("zoe_veh_info", info));
     messages.push((
         "zoesensors",
         times(800.0)
@@ -191,26 +92,8 @@ pub fn scene_files(
             })
             .collect(),
     ));
-    let mut meta = Map::new();
-    for (name, rows) in &messages {
-        let first = rows.first().and_then(|r| r["utime"].as_i64()).unwrap_or(0);
-        let last = rows.last().and_then(|r| r["utime"].as_i64()).unwrap_or(0);
-        let span = (last - first) as f64 * 1e-6;
-        meta.insert(
-            (*name).to_string(),
-            json!({"message_count": rows.len(), "message_freq": if span > 0.0 { rows.len() as f64 / span } else { 0.0 }, "timespan": span, "var_stats": {}}),
-        );
-    }
-    // Baseline route: the planned path from 10 m before the covered interval to 50 m after it.
-    let s0 = sim.ego_at(t_start).route_s - 10.0;
-    let s1 = sim.ego_at(t_end).route_s + 50.0;
-    let route: Vec<Value> = sim
-        .ego_route
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| (*i as f64) >= s0 && (*i as f64) <= s1)
-        .map(|(_, p)| json!([r6(p[0]), r6(p[1])]))
-        .collect();
+    let meta = meta_of(&messages);
+    let route = baseline_route(sim, t_start, t_end);
     let mut files = Vec::new();
     for (name, rows) in messages {
         files.push((
@@ -228,6 +111,139 @@ pub fn scene_files(
     ));
     files.sort_by(|a, b| a.0.cmp(&b.0));
     Ok(files)
+}
+
+/// Wheel revolutions per minute at speed `v` (m/s).
+fn rpm(v: f64) -> f64 {
+    v / (std::f64::consts::TAU * WHEEL_RADIUS) * 60.0
+}
+
+/// One `vehicle_monitor` message (2 Hz) at `u` µs.
+fn vehicle_monitor(u: i64, e: &EgoState) -> Value {
+    let braking = e.a < -0.3;
+    let (l, r) = (
+        rpm(e.v * (1.0 - e.kappa * TRACK / 2.0)),
+        rpm(e.v * (1.0 + e.kappa * TRACK / 2.0)),
+    );
+    let mut m = Map::new();
+    m.insert(
+        "available_distance".into(),
+        json!((120.0 - e.odometer / 1000.0).round() as i64),
+    );
+    m.insert("battery_level".into(), json!(80));
+    m.insert(
+        "brake".into(),
+        json!(if braking {
+            (-e.a * 20.0).round() as i64
+        } else {
+            0
+        }),
+    );
+    m.insert("brake_switch".into(), json!(if braking { 2 } else { 1 }));
+    m.insert("gear_position".into(), json!(7));
+    m.insert("left_signal".into(), json!(i64::from(e.indicator > 0)));
+    m.insert("rear_left_rpm".into(), json!(r6(l)));
+    m.insert("rear_right_rpm".into(), json!(r6(r)));
+    m.insert("right_signal".into(), json!(i64::from(e.indicator < 0)));
+    m.insert(
+        "steering".into(),
+        json!(r6((e.steer * STEERING_RATIO).to_degrees())),
+    );
+    m.insert("steering_speed".into(), json!(0));
+    m.insert(
+        "throttle".into(),
+        json!(if e.a > 0.05 {
+            (e.a * 200.0).round() as i64
+        } else {
+            0
+        }),
+    );
+    m.insert("utime".into(), json!(u));
+    m.insert("vehicle_speed".into(), json!(r6(e.v * 3.6)));
+    m.insert("yaw_rate".into(), json!(r6(e.yaw_rate().to_degrees())));
+    Value::Object(m)
+}
+
+/// One `zoe_veh_info` message (100 Hz) at `u` µs.
+fn zoe_veh_info(u: i64, e: &EgoState) -> Value {
+    let (l, r) = (
+        rpm(e.v * (1.0 - e.kappa * TRACK / 2.0)),
+        rpm(e.v * (1.0 + e.kappa * TRACK / 2.0)),
+    );
+    let front = rpm(e.v * (1.0 + (e.steer.ptan()).powi(2)).sqrt());
+    let mut m = Map::new();
+    m.insert(
+        "FL_wheel_speed".into(),
+        json!(r6(front * (l / rpm(e.v).max(1e-9)).min(2.0))),
+    );
+    m.insert(
+        "FR_wheel_speed".into(),
+        json!(r6(front * (r / rpm(e.v).max(1e-9)).min(2.0))),
+    );
+    m.insert("RL_wheel_speed".into(), json!(r6(l)));
+    m.insert("RR_wheel_speed".into(), json!(r6(r)));
+    m.insert("left_solar".into(), json!(0));
+    m.insert("longitudinal_accel".into(), json!(r6(e.a)));
+    m.insert("meanEffTorque".into(), json!(r6(e.a.max(0.0) * 60.0)));
+    m.insert("odom".into(), json!(r6(e.odometer)));
+    m.insert("odom_speed".into(), json!(r6(e.v * 3.6)));
+    m.insert(
+        "pedal_cc".into(),
+        json!(if e.a > 0.05 {
+            (e.a * 200.0).round() as i64
+        } else {
+            0
+        }),
+    );
+    m.insert(
+        "regen".into(),
+        json!(if e.a < -0.3 {
+            (-e.a * 10.0).round() as i64
+        } else {
+            0
+        }),
+    );
+    m.insert("requestedTorqueAfterProc".into(), json!(r6(e.a * 60.0)));
+    m.insert("right_solar".into(), json!(0));
+    m.insert(
+        "steer_corrected".into(),
+        json!(r6((e.steer * STEERING_RATIO).to_degrees())),
+    );
+    m.insert("steer_offset_can".into(), json!(-12.6));
+    m.insert(
+        "steer_raw".into(),
+        json!(r6((e.steer * STEERING_RATIO).to_degrees() + 12.6)),
+    );
+    m.insert("transversal_accel".into(), json!(r6(e.lateral_accel())));
+    m.insert("utime".into(), json!(u));
+    Value::Object(m)
+}
+
+/// `<scene>_meta.json`: count, frequency and time span of every message type.
+fn meta_of(messages: &[(&str, Vec<Value>)]) -> Map<String, Value> {
+    let mut meta = Map::new();
+    for (name, rows) in messages {
+        let first = rows.first().and_then(|r| r["utime"].as_i64()).unwrap_or(0);
+        let last = rows.last().and_then(|r| r["utime"].as_i64()).unwrap_or(0);
+        let span = (last - first) as f64 * 1e-6;
+        meta.insert(
+            (*name).to_string(),
+            json!({"message_count": rows.len(), "message_freq": if span > 0.0 { rows.len() as f64 / span } else { 0.0 }, "timespan": span, "var_stats": {}}),
+        );
+    }
+    meta
+}
+
+/// The baseline route: the planned path from 10 m before the covered interval to 50 m after it.
+fn baseline_route(sim: &SimOutput, t_start: f64, t_end: f64) -> Vec<Value> {
+    let s0 = sim.ego_at(t_start).route_s - 10.0;
+    let s1 = sim.ego_at(t_end).route_s + 50.0;
+    sim.ego_route
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| (*i as f64) >= s0 && (*i as f64) <= s1)
+        .map(|(_, p)| json!([r6(p[0]), r6(p[1])]))
+        .collect()
 }
 
 #[cfg(test)]

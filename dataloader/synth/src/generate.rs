@@ -615,7 +615,6 @@ fn scenery(town: &Town) -> Vec<(Solid, Target)> {
 
 /// Runs every sensor job of a scene in parallel, writing each lidar sweep and camera JPEG, and
 /// returns what each saw of the annotated agents.
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn capture(
     ctx: &SceneContext<'_>,
     plan: &Plan,
@@ -624,118 +623,152 @@ fn capture(
     buildings: &[(Solid, Target)],
     jobs: &[Job],
 ) -> Result<Vec<JobResult>, SynthError> {
-    let (cfg, out, output, town, texture) = (ctx.cfg, ctx.out, ctx.output, ctx.town, ctx.texture);
-    let intrinsics = ctx.intrinsics;
-    let (w, h) = (cfg.image_width, cfg.image_height);
-    let scene_t = |u: i64| (u - plan.t0_us) as f64 / 1e6;
+    let scene = SceneCapture {
+        ctx,
+        plan,
+        sim,
+        slots,
+        buildings,
+    };
     jobs.par_iter()
-        .map(|job| -> Result<JobResult, SynthError> {
-            match *job {
-                Job::Lidar { key, t_us } => {
-                    let tt = scene_t(t_us);
-                    let ego = sim.ego_at(tt);
-                    let (origin, yaw) = lidar_pose(&ego);
-                    let mut targets: Vec<Target> = Vec::new();
-                    let slot_of =
-                        |ai: usize| key.and_then(|k| slots[k].iter().position(|s| s.agent == ai));
-                    for (ai, a) in sim.agents.iter().enumerate() {
-                        let obb = match key {
-                            Some(k) => match slot_of(ai) {
-                                Some(si) => slots[k][si].obb,
-                                None => a.obb_at(sim.t_begin, tt),
-                            },
-                            None => a.obb_at(sim.t_begin, tt),
-                        };
-                        if (obb.center - origin).truncate().length() < lidar::MAX_RANGE + 15.0 {
-                            targets.push(Target {
-                                obb,
-                                intensity: intensity_of(a.spec.kind),
-                                annotation: slot_of(ai),
-                            });
-                        }
-                    }
-                    targets.extend(
-                        buildings
-                            .iter()
-                            .filter(|(_, b)| {
-                                (b.obb.center - origin).truncate().length()
-                                    < lidar::MAX_RANGE + 40.0
-                            })
-                            .map(|(_, b)| *b),
-                    );
-                    let n_ann = key.map_or(0, |k| slots[k].len());
-                    let scan = lidar::scan(
-                        origin,
-                        yaw,
-                        &targets,
-                        &town.raster,
-                        n_ann,
-                        sub_seed(cfg.seed, &plan.name, t_us as u64),
-                    );
-                    let folder = if key.is_some() { "samples" } else { "sweeps" };
-                    output.write(
-                        &channel_path(folder, "LIDAR_TOP", &plan.logfile, t_us, "pcd.bin"),
-                        &scan.to_bytes(),
-                    )?;
-                    Ok(JobResult::Lidar(scan.counts))
-                }
-                Job::Camera { key, cam, t_us } => {
-                    let tt = scene_t(t_us);
-                    let ego = sim.ego_at(tt);
-                    let mount = &CAMERAS[cam];
-                    let k = &intrinsics[cam];
-                    let ego_rot = DMat3::from_rotation_z(ego.yaw);
-                    let center = DVec3::new(ego.x, ego.y, 0.0)
-                        + ego_rot * DVec3::from_array(mount.translation);
-                    let view = View {
-                        fx: k.fx,
-                        fy: k.fy,
-                        cx: k.cx,
-                        cy: k.cy,
-                        width: w as usize,
-                        height: h as usize,
-                        rotation: ego_rot * DMat3::from_quat(camera_rotation(mount)),
-                        center,
-                    };
-                    let mut solids: Vec<Solid> = Vec::new();
-                    for (ai, a) in sim.agents.iter().enumerate() {
-                        let obb = a.obb_at(sim.t_begin, tt);
-                        if (obb.center - center).truncate().length() < 110.0 {
-                            let target = slots[key].iter().position(|s| s.agent == ai);
-                            solids.push(Solid {
-                                obb,
-                                look: a.spec.look,
-                                target,
-                            });
-                        }
-                    }
-                    solids.extend(
-                        buildings
-                            .iter()
-                            .filter(|(b, _)| (b.obb.center - center).truncate().length() < 220.0)
-                            .map(|(b, _)| *b),
-                    );
-                    let frame = render::render(
-                        &view,
-                        texture,
-                        &solids,
-                        &plan.lighting,
-                        sub_seed(cfg.seed, &plan.name, t_us as u64),
-                    );
-                    let path = channel_path("samples", mount.channel, &plan.logfile, t_us, "jpg");
-                    let mut jpeg = Vec::new();
-                    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, cfg.jpeg_quality)
-                        .encode(&frame.rgb, w, h, image::ExtendedColorType::Rgb8)
-                        .map_err(|e| SynthError::Image {
-                            path: out.join(&path),
-                            source: e,
-                        })?;
-                    output.write(&path, &jpeg)?;
-                    Ok(JobResult::Camera(frame.coverage))
-                }
-            }
+        .map(|job| match *job {
+            Job::Lidar { key, t_us } => scene.lidar(key, t_us),
+            Job::Camera { key, cam, t_us } => scene.camera(key, cam, t_us),
         })
         .collect::<Result<_, _>>()
+}
+
+/// What every sensor job of one scene reads.
+struct SceneCapture<'a> {
+    ctx: &'a SceneContext<'a>,
+    plan: &'a Plan,
+    sim: &'a SimOutput,
+    /// The annotated agents of each keyframe.
+    slots: &'a [Vec<Slot>],
+    buildings: &'a [(Solid, Target)],
+}
+
+impl SceneCapture<'_> {
+    /// Scene time (s) of `u` µs.
+    fn scene_t(&self, u: i64) -> f64 {
+        (u - self.plan.t0_us) as f64 / 1e6
+    }
+
+    /// One lidar sweep at `t_us` (keyframe `key`: annotated boxes are the keyframe's), written as
+    /// `.pcd.bin`; returns the points per annotated box.
+    fn lidar(&self, key: Option<usize>, t_us: i64) -> Result<JobResult, SynthError> {
+        let (cfg, output, town) = (self.ctx.cfg, self.ctx.output, self.ctx.town);
+        let (plan, sim, slots, buildings) = (self.plan, self.sim, self.slots, self.buildings);
+        let tt = self.scene_t(t_us);
+        let ego = sim.ego_at(tt);
+        let (origin, yaw) = lidar_pose(&ego);
+        let mut targets: Vec<Target> = Vec::new();
+        let slot_of = |ai: usize| key.and_then(|k| slots[k].iter().position(|s| s.agent == ai));
+        for (ai, a) in sim.agents.iter().enumerate() {
+            let obb = match key {
+                Some(k) => match slot_of(ai) {
+                    Some(si) => slots[k][si].obb,
+                    None => a.obb_at(sim.t_begin, tt),
+                },
+                None => a.obb_at(sim.t_begin, tt),
+            };
+            if (obb.center - origin).truncate().length() < lidar::MAX_RANGE + 15.0 {
+                targets.push(Target {
+                    obb,
+                    intensity: intensity_of(a.spec.kind),
+                    annotation: slot_of(ai),
+                });
+            }
+        }
+        targets.extend(
+            buildings
+                .iter()
+                .filter(|(_, b)| {
+                    (b.obb.center - origin).truncate().length() < lidar::MAX_RANGE + 40.0
+                })
+                .map(|(_, b)| *b),
+        );
+        let n_ann = key.map_or(0, |k| slots[k].len());
+        let scan = lidar::scan(
+            origin,
+            yaw,
+            &targets,
+            &town.raster,
+            n_ann,
+            sub_seed(cfg.seed, &plan.name, t_us as u64),
+        );
+        let folder = if key.is_some() { "samples" } else { "sweeps" };
+        output.write(
+            &channel_path(folder, "LIDAR_TOP", &plan.logfile, t_us, "pcd.bin"),
+            &scan.to_bytes(),
+        )?;
+        Ok(JobResult::Lidar(scan.counts))
+    }
+
+    /// One camera image of keyframe `key` from camera `cam` at `t_us`, written as JPEG; returns
+    /// the annotated agents' coverage.
+    fn camera(&self, key: usize, cam: usize, t_us: i64) -> Result<JobResult, SynthError> {
+        let (cfg, out, output, texture) = (
+            self.ctx.cfg,
+            self.ctx.out,
+            self.ctx.output,
+            self.ctx.texture,
+        );
+        let (plan, sim, slots, buildings) = (self.plan, self.sim, self.slots, self.buildings);
+        let intrinsics = self.ctx.intrinsics;
+        let (w, h) = (cfg.image_width, cfg.image_height);
+        let tt = self.scene_t(t_us);
+        let ego = sim.ego_at(tt);
+        let mount = &CAMERAS[cam];
+        let k = &intrinsics[cam];
+        let ego_rot = DMat3::from_rotation_z(ego.yaw);
+        let center = DVec3::new(ego.x, ego.y, 0.0) + ego_rot * DVec3::from_array(mount.translation);
+        let view = View {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            width: w as usize,
+            height: h as usize,
+            rotation: ego_rot * DMat3::from_quat(camera_rotation(mount)),
+            center,
+        };
+        let mut solids: Vec<Solid> = Vec::new();
+        for (ai, a) in sim.agents.iter().enumerate() {
+            let obb = a.obb_at(sim.t_begin, tt);
+            if (obb.center - center).truncate().length() < 110.0 {
+                let target = slots[key].iter().position(|s| s.agent == ai);
+                solids.push(Solid {
+                    obb,
+                    look: a.spec.look,
+                    target,
+                });
+            }
+        }
+        solids.extend(
+            buildings
+                .iter()
+                .filter(|(b, _)| (b.obb.center - center).truncate().length() < 220.0)
+                .map(|(b, _)| *b),
+        );
+        let frame = render::render(
+            &view,
+            texture,
+            &solids,
+            &plan.lighting,
+            sub_seed(cfg.seed, &plan.name, t_us as u64),
+        );
+        let path = channel_path("samples", mount.channel, &plan.logfile, t_us, "jpg");
+        let mut jpeg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, cfg.jpeg_quality)
+            .encode(&frame.rgb, w, h, image::ExtendedColorType::Rgb8)
+            .map_err(|e| SynthError::Image {
+                path: out.join(&path),
+                source: e,
+            })?;
+        output.write(&path, &jpeg)?;
+        Ok(JobResult::Camera(frame.coverage))
+    }
 }
 
 /// Per-keyframe lidar point counts and camera visibility of the annotated agents.
