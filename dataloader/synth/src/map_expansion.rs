@@ -4,6 +4,7 @@
 //! Also the fixed semantic-prior map hashes and canvas sizes of the four real locations.
 
 use glam::DVec2;
+use momad_dataloader::nuscenes::{LineLayer, PolygonLayer};
 use momad_dataloader::portable_math::PortableMath;
 use serde_json::{Map, Value, json};
 
@@ -46,18 +47,13 @@ pub fn canvas_edge(location: &str) -> Option<[f64; 2]> {
         .map(|(_, c)| *c)
 }
 
-const POLYGON_LAYERS: [&str; 9] = [
-    "drivable_area",
-    "road_segment",
-    "road_block",
-    "lane",
-    "ped_crossing",
-    "walkway",
-    "stop_line",
-    "carpark_area",
-    "lane_connector",
-];
-const LINE_LAYERS: [&str; 3] = ["road_divider", "lane_divider", "traffic_light"];
+/// Every layer key of the expansion: the reader's polygon and line layers.
+fn layer_names() -> impl Iterator<Item = &'static str> {
+    PolygonLayer::ALL
+        .iter()
+        .map(|l| l.name())
+        .chain(LineLayer::ALL.iter().map(|l| l.name()))
+}
 
 struct Builder {
     location: String,
@@ -162,8 +158,8 @@ struct RoadTokens {
 /// junctions and walkways, lanes, crossings and stop lines), then the file assembled.
 pub fn expansion_json(town: &Town) -> Value {
     let mut layers = Map::new();
-    for l in POLYGON_LAYERS.iter().chain(LINE_LAYERS.iter()) {
-        layers.insert((*l).to_string(), Value::Array(Vec::new()));
+    for l in layer_names() {
+        layers.insert(l.to_string(), Value::Array(Vec::new()));
     }
     let mut b = Builder {
         location: town.location.clone(),
@@ -470,11 +466,10 @@ mod tests {
         let town = Town::build("singapore-hollandvillage", 2).expect("town");
         let m = expansion_json(&town);
         for key in ["node", "line", "polygon", "arcline_path_3", "connectivity"]
-            .iter()
-            .chain(POLYGON_LAYERS.iter())
-            .chain(LINE_LAYERS.iter())
+            .into_iter()
+            .chain(layer_names())
         {
-            assert!(m.get(*key).is_some(), "{key} missing");
+            assert!(m.get(key).is_some(), "{key} missing");
         }
         assert_eq!(m["version"], "1.3");
         let lanes = m["lane"].as_array().map_or(0, |v| v.len());

@@ -9,6 +9,7 @@ use momad_dataloader::nuscenes::tables::{
     CalibratedSensor, EgoPose, Instance, Log, Map, Modality, Sample, SampleAnnotation, SampleData,
     Scene,
 };
+use momad_dataloader::nuscenes::{LineLayer, PolygonLayer};
 use serde_json::{Value, json};
 
 use crate::{TreeBuilder, chain_links};
@@ -786,23 +787,11 @@ impl MapBuilder {
         let mut m = serde_json::Map::new();
         m.insert("version".into(), json!("1.3"));
         m.insert("canvas_edge".into(), json!([3000.0, 3000.0]));
-        for k in [
-            "node",
-            "line",
-            "polygon",
-            "drivable_area",
-            "road_segment",
-            "road_block",
-            "lane",
-            "ped_crossing",
-            "walkway",
-            "stop_line",
-            "carpark_area",
-            "road_divider",
-            "lane_divider",
-            "traffic_light",
-            "lane_connector",
-        ] {
+        let layers = PolygonLayer::ALL
+            .iter()
+            .map(|l| l.name())
+            .chain(LineLayer::ALL.iter().map(|l| l.name()));
+        for k in ["node", "line", "polygon"].into_iter().chain(layers) {
             m.insert(
                 k.into(),
                 Value::Array(self.layers.get(k).cloned().unwrap_or_default()),

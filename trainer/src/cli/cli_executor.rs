@@ -1,10 +1,10 @@
 //! [`CliExecutor`]: the [`RunExecutor`] of `momad pipeline` and `momad sweep` — multi-process
 //! training (`momad train` semantics) and evaluation on the run's default splits (`momad eval`
-//! semantics, report included). A run stopped by SIGINT / SIGTERM stops the queue; its error is
+//! semantics; the run queue writes the report). A run stopped by SIGINT / SIGTERM stops the queue; its error is
 //! kept so the command exits with the signal's code.
 
 use super::CliError;
-use super::eval::{default_splits, evaluate_run};
+use super::eval::{default_splits, evaluate_with_workers};
 use super::train::train_resolved;
 use crate::coordinator::TrainError;
 use crate::eval::EvalResults;
@@ -56,15 +56,8 @@ impl RunExecutor for CliExecutor {
     fn evaluate(&mut self, run: &PlannedRun) -> anyhow::Result<EvalResults> {
         eprintln!("momad: {}: evaluating", run.name);
         let splits = default_splits(&run.config);
-        evaluate_run(
-            &run.dir,
-            &run.config,
-            splits,
-            None,
-            None,
-            self.progress,
-            None,
-        )
+        let ev = evaluate_with_workers(&run.dir, &run.config, splits, None, None, self.progress)?;
+        Ok(ev.results)
     }
 
     fn should_stop(&self) -> bool {

@@ -7,7 +7,7 @@ use anyhow::Context as _;
 
 use super::CliError;
 use crate::config::ResolvedConfig;
-use crate::eval::{EvalOptions, EvalResults, evaluate};
+use crate::eval::{EvalOptions, EvalResults, Evaluation, evaluate};
 use crate::report::{compare, load_run_config, write_report};
 
 /// Arguments of `momad eval`.
@@ -45,7 +45,28 @@ pub(crate) fn default_splits(resolved: &ResolvedConfig) -> Vec<String> {
     s
 }
 
-/// Evaluates a trained run and writes its report (used by `eval`, `pipeline` and `sweep`).
+/// Evaluates a trained run with worker processes (`<run>/eval/results.json`), without the
+/// report: `momad pipeline` and `momad sweep` write it in their run queue.
+pub(crate) fn evaluate_with_workers(
+    run_dir: &Path,
+    resolved: &ResolvedConfig,
+    splits: Vec<String>,
+    world_size: Option<usize>,
+    checkpoint: Option<PathBuf>,
+    progress: bool,
+) -> anyhow::Result<Evaluation> {
+    let exe = std::env::current_exe().context("cannot find the momad binary to start workers")?;
+    let opts = EvalOptions {
+        exe,
+        world_size: world_size.unwrap_or(resolved.config.train.world_size),
+        checkpoint,
+        splits,
+        progress,
+    };
+    evaluate(run_dir, resolved, &opts)
+}
+
+/// Evaluates a trained run and writes its report (`momad eval`).
 pub(crate) fn evaluate_run(
     run_dir: &Path,
     resolved: &ResolvedConfig,
@@ -55,15 +76,7 @@ pub(crate) fn evaluate_run(
     progress: bool,
     mcap: Option<&Path>,
 ) -> anyhow::Result<EvalResults> {
-    let exe = std::env::current_exe().context("cannot find the momad binary to start workers")?;
-    let opts = EvalOptions {
-        exe,
-        world_size: world_size.unwrap_or(resolved.config.train.world_size),
-        checkpoint,
-        splits,
-        progress,
-    };
-    let ev = evaluate(run_dir, resolved, &opts)?;
+    let ev = evaluate_with_workers(run_dir, resolved, splits, world_size, checkpoint, progress)?;
     let report = write_report(run_dir, &ev.results, resolved)
         .with_context(|| format!("cannot write the report of {}", run_dir.display()))?;
     eprintln!("momad: report written to {}", report.display());

@@ -14,8 +14,8 @@ pub trait RunExecutor {
     /// Any training failure; it is recorded for this run.
     fn train(&mut self, run: &PlannedRun, resume: bool) -> anyhow::Result<()>;
 
-    /// Evaluates the final checkpoint of `run` (the executor writes `<dir>/report.md`; the
-    /// results are stored by [`super::run_once`] as `<dir>/eval/results.json`).
+    /// Evaluates the final checkpoint of `run`; [`super::run_once`] stores the results as
+    /// `<dir>/eval/results.json` and writes `<dir>/report.md`.
     ///
     /// # Errors
     /// Any evaluation failure; it is recorded for this run.
