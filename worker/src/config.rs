@@ -10,7 +10,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrainConfig {
-    /// 1 = perception (detection + map), 2 = joint (perception + motion + planning).
+    /// 1 = perception (detection + map), 2 = joint (perception + motion + planning); read
+    /// through [`Stage`](crate::stage::Stage).
     pub stage: u8,
     /// Optimiser steps to run.
     pub steps: u64,
@@ -91,18 +92,12 @@ impl TrainConfig {
         self.world_size * self.batch
     }
 
-    /// Checks value ranges.
+    /// Checks value ranges (`train.stage` and `train.init_from` are checked together with
+    /// `[planner]` by [`Stage::resolve`](crate::stage::Stage::resolve)).
     ///
     /// # Errors
     /// The first out-of-range value, naming its full key.
     pub fn validate(&self) -> Result<(), ConfigValueError> {
-        if !(1..=2).contains(&self.stage) {
-            return Err(ConfigValueError::new(
-                "train.stage",
-                "must be 1 or 2",
-                self.stage,
-            ));
-        }
         if self.steps == 0 {
             return Err(ConfigValueError::new("train.steps", "must be >= 1", 0));
         }
@@ -169,13 +164,6 @@ impl TrainConfig {
                     crate::backend_device::DeviceChoice::built()
                 ),
                 self.device,
-            ));
-        }
-        if self.stage == 2 && self.init_from.is_none() {
-            return Err(ConfigValueError::new(
-                "train.init_from",
-                "must name the stage-1 run or checkpoint directory when train.stage = 2",
-                "nothing",
             ));
         }
         Ok(())
@@ -281,7 +269,7 @@ mod tests {
             ..TrainConfig::default()
         };
         assert!(
-            c.validate()
+            crate::stage::Stage::resolve(&c, &momad_model::PlannerConfig::default())
                 .unwrap_err()
                 .to_string()
                 .starts_with("train.init_from must name")
@@ -314,4 +302,15 @@ pub struct WorkerConfig {
     /// `[planner]` (read when `train.stage = 2`).
     #[serde(default)]
     pub planner: momad_model::PlannerConfig,
+}
+
+impl WorkerConfig {
+    /// What this run trains.
+    ///
+    /// # Errors
+    /// `train.stage` other than 1 or 2, or stage 2 without `train.init_from` (the coordinator
+    /// validated the config, so a worker only sees this for a hand-edited `worker.json`).
+    pub fn stage(&self) -> Result<crate::stage::Stage<'_>, ConfigValueError> {
+        crate::stage::Stage::resolve(&self.train, &self.planner)
+    }
 }

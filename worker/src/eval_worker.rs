@@ -143,7 +143,7 @@ fn predict_frames(
                 context: format!("sample {}", sample.token),
                 source,
             })?;
-        let planner = (cfg.train.stage == 2).then_some(&cfg.planner);
+        let planner = cfg.stage()?.planner();
         let input = batch::model_input(
             &[sample],
             &[loaded.images],

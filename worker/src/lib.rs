@@ -19,5 +19,6 @@ pub mod plan;
 pub mod process;
 pub mod run_dir;
 pub mod runner;
+pub mod stage;
 pub mod worker_error;
 pub mod workload;

@@ -87,7 +87,7 @@ pub fn build_model(
     let init = |device: &Device| -> Result<momad_model::MomadModel, WorkerError> {
         device.seed(cfg.train.seed);
         let perception = PerceptionConfig::new(cfg.model.clone(), anchors)?;
-        let planner = (cfg.train.stage == 2).then(|| cfg.planner.clone());
+        let planner = cfg.stage()?.planner().cloned();
         Ok(assign_deterministic_ids(
             MomadModelConfig {
                 perception,
@@ -232,9 +232,13 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
         Ok(m) => m,
         Err(e) => return report(0, e.to_string()),
     };
+    let planner = match cfg.stage() {
+        Ok(stage) => stage.planner().cloned(),
+        Err(e) => return report(0, WorkerError::from(e).to_string()),
+    };
     let mut workload = MomadWorkload::new(
         cfg.model.clone(),
-        (cfg.train.stage == 2).then(|| cfg.planner.clone()),
+        planner,
         &cfg.data,
         source,
         plan.slots_of(rank),

@@ -42,6 +42,9 @@ pub enum WorkerError {
     /// The configured device is unusable.
     #[error(transparent)]
     Device(#[from] DeviceError),
+    /// `worker.json` holds a value the coordinator would have refused.
+    #[error("worker.json: {0}")]
+    Config(#[from] momad_dataloader::config::ConfigValueError),
     /// The data split could not be opened.
     #[error("cannot open split {split}: {source}")]
     OpenSplit {

@@ -25,7 +25,8 @@ pub struct PipelinePlan {
 }
 
 impl PipelinePlan {
-    /// Resolves every run of `spec` under `root`; `extra_sets` apply to every run, last.
+    /// Resolves every run of `spec` under `root`; `extra_sets` apply to every run, last (those
+    /// of `planner.*` keys to the stage-2 runs only).
     ///
     /// # Errors
     /// [`PipelineError::Config`] for the first run whose config does not resolve;
@@ -63,7 +64,13 @@ impl PipelinePlan {
                 .cloned()
                 .collect()
         };
-        let stage1 = run(STAGE1_DIR, &spec.stage1, shared(&[]), 1)?;
+        // Stage 1 trains no planner (a `planner.*` value there is refused): the shared
+        // `planner.*` overrides are for the stage-2 runs.
+        let stage1_sets = shared(&[])
+            .into_iter()
+            .filter(|s| !is_planner_set(s))
+            .collect();
+        let stage1 = run(STAGE1_DIR, &spec.stage1, stage1_sets, 1)?;
         let init = format!(
             "train.init_from={}",
             toml::Value::from(stage1_dir.display().to_string())
@@ -86,6 +93,11 @@ impl PipelinePlan {
     }
 }
 
+/// Whether `set` (`key=value`) overrides a `[planner]` key.
+fn is_planner_set(set: &str) -> bool {
+    config::parse_set(set).is_ok_and(|(key, _)| key == "planner" || key.starts_with("planner."))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -97,8 +109,8 @@ mod tests {
     #[test]
     fn the_quickstart_resolves_with_init_from_and_variants() {
         let spec = PipelineSpec::read(&configs_dir().join("quickstart.toml")).unwrap();
-        let plan =
-            PipelinePlan::resolve(&spec, Path::new("runs/qs"), &["train.steps=7".into()]).unwrap();
+        let sets = ["train.steps=7".into(), "planner.history_frames=3".into()];
+        let plan = PipelinePlan::resolve(&spec, Path::new("runs/qs"), &sets).unwrap();
         assert_eq!(plan.stage1.config.config.train.stage, 1);
         assert_eq!(plan.stage1.config.config.train.steps, 7);
         let names: Vec<&str> = plan.stage2.iter().map(|r| r.name.as_str()).collect();
@@ -109,6 +121,7 @@ mod tests {
                 Some(Path::new("runs/qs/stage1"))
             );
             assert_eq!(r.config.config.train.steps, 7);
+            assert_eq!(r.config.config.planner.history_frames, 3);
             assert_eq!(r.dir, Path::new("runs/qs").join(&r.name));
         }
         assert_eq!(

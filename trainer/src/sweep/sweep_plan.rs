@@ -69,14 +69,14 @@ mod tests {
 
     #[test]
     fn the_shipped_grid_resolves_on_the_tiny_configs() {
-        // The shipped sweep's base (stage 2) is checked by its own test; here its grid and
-        // [set] keys go through the real loader on the tiny stage-1 config, so every one of the
-        // 15 points names real keys with valid values.
+        // The shipped sweep's base is checked by its own test; here its grid and [set] keys go
+        // through the real loader on the tiny stage-2 config, so every one of the 15 points
+        // names real keys with valid values (a stage-1 base would refuse the planner keys).
         let configs = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../configs");
         let shipped = SweepSpec::read(&configs.join("sweeps/noise-history.toml"))
             .unwrap_or_else(|e| panic!("{e}"));
         let spec = SweepSpec {
-            base: configs.join("synth-tiny/stage1.toml"),
+            base: configs.join("synth-tiny/stage2.toml"),
             ..shipped
         };
         let plan = SweepPlan::resolve(&spec, Path::new("runs/noise-history"), &[])
