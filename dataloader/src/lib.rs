@@ -13,6 +13,7 @@ pub mod check;
 pub mod classes;
 pub mod config;
 pub mod foxglove;
+pub mod foxglove_frame;
 pub mod foxglove_writer;
 pub mod geometry;
 pub mod image_pipeline;

@@ -21,9 +21,10 @@ use base64::Engine as _;
 
 use crate::classes::CAMERAS;
 use crate::foxglove::{
-    CameraCalibration, Color, CompressedImage, CubePrimitive, FrameTransform, KeyValuePair,
-    PointCloud, Pose, PoseInFrame, Quaternion, SceneEntity, SceneUpdate, Time, Vector3,
+    Color, CompressedImage, CubePrimitive, KeyValuePair, PointCloud, Pose, Quaternion, SceneEntity,
+    SceneUpdate, Time, Vector3,
 };
+use crate::foxglove_frame::{self, LIDAR_FRAME};
 use crate::foxglove_writer::FoxgloveWriter;
 use crate::sample::Sample;
 use crate::source::{FrameSource, SourceError, canonical_order};
@@ -32,8 +33,6 @@ use crate::source::{FrameSource, SourceError, canonical_order};
 pub const SAMPLE_TOPIC: &str = "/momad/sample";
 /// Topic of the lidar point clouds (`foxglove.PointCloud`, `x, y, z` in `LIDAR_TOP`).
 pub const LIDAR_TOPIC: &str = "/LIDAR_TOP";
-/// Frame (and key in a scene's data) of the lidar points.
-const LIDAR_FRAME: &str = "LIDAR_TOP";
 /// Schema name of [`SAMPLE_TOPIC`].
 pub const SAMPLE_SCHEMA: &str = "momad.Sample";
 /// File holding the shard folder's split definitions (`{split: [scene names]}`).
@@ -102,108 +101,108 @@ pub fn pack(
     Ok(summary)
 }
 
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn write_scene(source: &dyn FrameSource, idx: &[usize], path: &Path) -> Result<usize, SourceError> {
-    let err = |e: mcap::McapError| shard_err(path, e);
-    let file = File::create(path).map_err(|e| SourceError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
-    let mut w = FoxgloveWriter::new(file).map_err(err)?;
-    let mut channel = |schema: &str, topic: &str| w.channel(schema, topic).map_err(err);
-    let c_tf = channel("foxglove.FrameTransform", "/tf")?;
-    let c_ann = channel("foxglove.SceneUpdate", "/markers/annotations")?;
-    let c_pose = channel("foxglove.PoseInFrame", "/pose")?;
-    let c_sample = channel(SAMPLE_SCHEMA, SAMPLE_TOPIC)?;
-    let c_lidar = channel("foxglove.PointCloud", LIDAR_TOPIC)?;
-    let mut c_img = Vec::new();
-    let mut c_info = Vec::new();
-    for cam in CAMERAS {
-        c_img.push(channel(
-            "foxglove.CompressedImage",
-            &format!("/{cam}/image_rect_compressed"),
-        )?);
-        c_info.push(channel(
-            "foxglove.CameraCalibration",
-            &format!("/{cam}/camera_info"),
-        )?);
-    }
     let samples = source.samples();
-    let write = |w: &mut FoxgloveWriter, ch: u16, log_us: i64, data: &[u8]| {
-        w.write(ch, log_us, data).map_err(err)
-    };
-    let json = |v: &dyn erased::Json| v.to_json().map_err(|e| shard_err(path, e));
+    let mut shard = SceneShard::create(path)?;
     for (k, &i) in idx.iter().enumerate() {
-        let s = &samples[i];
-        let t = s.timestamp_us;
-        if k == 0 {
-            let static_tf = std::iter::once(("LIDAR_TOP".to_string(), s.lidar2ego))
-                .chain(s.cameras.iter().map(|c| (c.channel.clone(), c.cam2ego)));
-            for (child, a) in static_tf {
-                let p = Pose::from_affine(&a);
-                let tf = FrameTransform {
-                    timestamp: Time::from_us(t),
-                    parent_frame_id: "base_link".into(),
-                    child_frame_id: child,
-                    translation: p.position,
-                    rotation: p.orientation,
-                };
-                write(&mut w, c_tf, t, &json(&tf)?)?;
-            }
+        shard.frame(source, i, k == 0)?;
+    }
+    shard.finish(&samples[idx[0]], idx.len())
+}
+
+/// One scene's shard being written: its writer and channel ids.
+struct SceneShard<'a> {
+    path: &'a Path,
+    w: FoxgloveWriter,
+    tf: u16,
+    annotations: u16,
+    pose: u16,
+    sample: u16,
+    lidar: u16,
+    /// Image and calibration channels, in [`CAMERAS`] order.
+    cameras: Vec<(u16, u16)>,
+}
+
+impl<'a> SceneShard<'a> {
+    /// Creates the file and registers every topic.
+    fn create(path: &'a Path) -> Result<Self, SourceError> {
+        let file = File::create(path).map_err(|e| SourceError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+        let mut w = FoxgloveWriter::new(file).map_err(|e| shard_err(path, e))?;
+        let mut channel =
+            |schema: &str, topic: &str| w.channel(schema, topic).map_err(|e| shard_err(path, e));
+        let tf = channel("foxglove.FrameTransform", "/tf")?;
+        let annotations = channel("foxglove.SceneUpdate", "/markers/annotations")?;
+        let pose = channel("foxglove.PoseInFrame", "/pose")?;
+        let sample = channel(SAMPLE_SCHEMA, SAMPLE_TOPIC)?;
+        let lidar = channel("foxglove.PointCloud", LIDAR_TOPIC)?;
+        let mut cameras = Vec::new();
+        for cam in CAMERAS {
+            cameras.push((
+                channel(
+                    "foxglove.CompressedImage",
+                    &format!("/{cam}/image_rect_compressed"),
+                )?,
+                channel("foxglove.CameraCalibration", &format!("/{cam}/camera_info"))?,
+            ));
         }
-        let ego = Pose::from_affine(&s.ego2global);
-        let tf = FrameTransform {
-            timestamp: Time::from_us(t),
-            parent_frame_id: "map".into(),
-            child_frame_id: "base_link".into(),
-            translation: ego.position,
-            rotation: ego.orientation,
-        };
-        write(&mut w, c_tf, t, &json(&tf)?)?;
-        write(
-            &mut w,
-            c_pose,
-            t,
-            &json(&PoseInFrame {
-                timestamp: Time::from_us(t),
-                frame_id: "map".into(),
-                pose: ego,
-            })?,
-        )?;
+        Ok(Self {
+            path,
+            w,
+            tf,
+            annotations,
+            pose,
+            sample,
+            lidar,
+            cameras,
+        })
+    }
+
+    fn write(
+        &mut self,
+        channel: u16,
+        log_us: i64,
+        msg: &dyn erased::Json,
+    ) -> Result<(), SourceError> {
+        let data = msg.to_json().map_err(|e| shard_err(self.path, e))?;
+        self.w
+            .write(channel, log_us, &data)
+            .map_err(|e| shard_err(self.path, e))
+    }
+
+    /// Every message of sample `i`; `first` adds the static sensor transforms.
+    fn frame(
+        &mut self,
+        source: &dyn FrameSource,
+        i: usize,
+        first: bool,
+    ) -> Result<(), SourceError> {
+        let s = &source.samples()[i];
+        let t = s.timestamp_us;
+        for tf in foxglove_frame::transforms(s, first) {
+            self.write(self.tf, t, &tf)?;
+        }
+        self.write(self.pose, t, &foxglove_frame::ego_pose(s))?;
         if let Some(points) = source.lidar_points(i)? {
             let cloud = PointCloud::xyz(Time::from_us(t), LIDAR_FRAME, &points);
-            write(&mut w, c_lidar, t, &json(&cloud)?)?;
+            self.write(self.lidar, t, &cloud)?;
         }
         for (ci, cam) in s.cameras.iter().enumerate() {
             let ch = CAMERAS.iter().position(|c| *c == cam.channel).unwrap_or(ci);
+            let (image, info) = self.cameras[ch];
             let bytes = source.jpeg(i, ci)?;
-            let img = CompressedImage {
-                timestamp: Time::from_us(cam.timestamp_us),
-                frame_id: cam.channel.clone(),
-                data: base64::engine::general_purpose::STANDARD.encode(&bytes),
-                format: "jpeg".into(),
-            };
-            write(&mut w, c_img[ch], t, &json(&img)?)?;
-            let k3 = cam.intrinsic;
-            let info = CameraCalibration {
-                timestamp: Time::from_us(cam.timestamp_us),
-                frame_id: cam.channel.clone(),
-                width: cam.width,
-                height: cam.height,
-                distortion_model: String::new(),
-                D: Vec::new(),
-                K: [
-                    k3[0][0], k3[0][1], k3[0][2], k3[1][0], k3[1][1], k3[1][2], k3[2][0], k3[2][1],
-                    k3[2][2],
-                ],
-                R: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                P: [
-                    k3[0][0], k3[0][1], k3[0][2], 0.0, k3[1][0], k3[1][1], k3[1][2], 0.0, k3[2][0],
-                    k3[2][1], k3[2][2], 0.0,
-                ],
-            };
-            write(&mut w, c_info[ch], t, &json(&info)?)?;
+            self.write(image, t, &foxglove_frame::camera_image(cam, &bytes))?;
+            self.write(info, t, &foxglove_frame::camera_calibration(cam))?;
         }
+        self.annotations(s)?;
+        self.write(self.sample, t, s)
+    }
+
+    /// The GT boxes as cubes in the `map` frame, half a second each.
+    fn annotations(&mut self, s: &Sample) -> Result<(), SourceError> {
+        let t = s.timestamp_us;
         let mut entities = Vec::new();
         for b in &s.boxes {
             let g = &b.global;
@@ -239,31 +238,34 @@ fn write_scene(source: &dyn FrameSource, idx: &[usize], path: &Path) -> Result<u
             });
             entities.push(e);
         }
-        write(
-            &mut w,
-            c_ann,
+        self.write(
+            self.annotations,
             t,
-            &json(&SceneUpdate {
+            &SceneUpdate {
                 deletions: Vec::new(),
                 entities,
-            })?,
-        )?;
-        write(&mut w, c_sample, t, &json(s)?)?;
+            },
+        )
     }
-    let first = &samples[idx[0]];
-    w.metadata(
-        "scene-info",
-        BTreeMap::from([
-            ("name".to_string(), first.scene_name.clone()),
-            ("scene_token".to_string(), first.scene_token.clone()),
-            ("location".to_string(), first.location.clone()),
-            ("samples".to_string(), idx.len().to_string()),
-        ]),
-    )
-    .map_err(err)?;
-    let messages = w.messages();
-    w.finish().map_err(err)?;
-    Ok(messages)
+
+    /// The scene's metadata and the MCAP summary; returns the message count.
+    fn finish(mut self, first: &Sample, samples: usize) -> Result<usize, SourceError> {
+        let path = self.path;
+        self.w
+            .metadata(
+                "scene-info",
+                BTreeMap::from([
+                    ("name".to_string(), first.scene_name.clone()),
+                    ("scene_token".to_string(), first.scene_token.clone()),
+                    ("location".to_string(), first.location.clone()),
+                    ("samples".to_string(), samples.to_string()),
+                ]),
+            )
+            .map_err(|e| shard_err(path, e))?;
+        let messages = self.w.messages();
+        self.w.finish().map_err(|e| shard_err(path, e))?;
+        Ok(messages)
+    }
 }
 
 mod erased {

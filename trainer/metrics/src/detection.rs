@@ -570,133 +570,16 @@ struct FilteredSample<'a> {
 /// A duplicated sample token, more than `max_boxes_per_sample` predictions in a sample, a
 /// non-finite translation/size/rotation or NaN score, a non-positive size, or an unknown attribute
 /// name (all of which the devkit asserts on).
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn evaluate_detection(
     samples: &[DetectionSample],
     cfg: &DetectionConfig,
 ) -> Result<DetectionMetrics, MetricsError> {
-    let mut seen = BTreeSet::new();
-    for s in samples {
-        if !seen.insert(s.token.as_str()) {
-            return Err(MetricsError::DuplicateSample {
-                token: s.token.clone(),
-            });
-        }
-        if s.predictions.len() > cfg.max_boxes_per_sample {
-            return Err(MetricsError::TooManyBoxes {
-                token: s.token.clone(),
-                count: s.predictions.len(),
-                max: cfg.max_boxes_per_sample,
-            });
-        }
-        for p in &s.predictions {
-            validate_prediction(&s.token, p)?;
-        }
-        for g in &s.gt {
-            validate_gt(&s.token, g)?;
-        }
-    }
-
-    let range = |c: DetClass| cfg.class_range[c.index()];
-    let filtered: Vec<FilteredSample<'_>> = samples
+    validate_samples(samples, cfg)?;
+    let filtered = filter_samples(samples, cfg);
+    let classes: Vec<DetectionClassMetrics> = DEVKIT_CLASS_ORDER
         .iter()
-        .map(|s| FilteredSample {
-            gt: s
-                .gt
-                .iter()
-                .filter(|g| ego_distance(&g.translation, &s.ego_translation) < range(g.class))
-                .filter(|g| g.num_pts != 0)
-                .filter(|g| !in_bicycle_rack(g.class, &g.translation, &s.bicycle_racks))
-                .collect(),
-            preds: s
-                .predictions
-                .iter()
-                .filter(|p| ego_distance(&p.translation, &s.ego_translation) < range(p.class))
-                .filter(|p| !in_bicycle_rack(p.class, &p.translation, &s.bicycle_racks))
-                .collect(),
-        })
+        .map(|&class| evaluate_class(class, &filtered, cfg))
         .collect();
-
-    let mut classes = Vec::with_capacity(DEVKIT_CLASS_ORDER.len());
-    for class in DEVKIT_CLASS_ORDER {
-        // Class-filtered views, flattened in sample order then list order.
-        let gts: Vec<Vec<&DetectionGtBox>> = filtered
-            .iter()
-            .map(|f| f.gt.iter().copied().filter(|g| g.class == class).collect())
-            .collect();
-        let gt_xyz: Vec<Vec<[f64; 3]>> = gts
-            .iter()
-            .map(|v| v.iter().map(|g| g.translation).collect())
-            .collect();
-        let npos: usize = gts.iter().map(Vec::len).sum();
-        let mut preds: Vec<(usize, &DetectionPrediction)> = Vec::new();
-        for (si, f) in filtered.iter().enumerate() {
-            preds.extend(
-                f.preds
-                    .iter()
-                    .filter(|p| p.class == class)
-                    .map(|p| (si, *p)),
-            );
-        }
-        let scores: Vec<f64> = preds.iter().map(|(_, p)| p.score).collect();
-        let order = score_order(&scores);
-        let match_preds: Vec<MatchPred> = preds
-            .iter()
-            .map(|(si, p)| MatchPred {
-                sample: *si,
-                translation: p.translation,
-            })
-            .collect();
-
-        let curve_at = |th: f64| -> DevkitCurve {
-            let matched = greedy_match(&order, &match_preds, &gt_xyz, th);
-            let records: Vec<MatchRecord> = order
-                .iter()
-                .zip(&matched)
-                .map(|(&pi, m)| {
-                    let (si, pred) = preds[pi];
-                    MatchRecord {
-                        score: pred.score,
-                        errors: m.map(|gi| match_errors(class, gts[si][gi], pred)),
-                    }
-                })
-                .collect();
-            DevkitCurve::from_matches(&records, npos, TP_METRIC_COUNT)
-        };
-
-        let ap: Vec<ThresholdAp> = cfg
-            .dist_ths
-            .iter()
-            .map(|&th| ThresholdAp {
-                dist_th: th,
-                ap: curve_at(th).average_precision(cfg.min_recall, cfg.min_precision),
-            })
-            .collect();
-        let tp_curve = curve_at(cfg.dist_th_tp);
-        let mut errs = [0.0; TP_METRIC_COUNT];
-        for (m, e) in errs.iter_mut().enumerate() {
-            let forced_nan = match class {
-                DetClass::TrafficCone => matches!(m, ATTR | VEL | ORIENT),
-                DetClass::Barrier => matches!(m, ATTR | VEL),
-                _ => false,
-            };
-            *e = if forced_nan {
-                f64::NAN
-            } else {
-                tp_curve.tp_error(cfg.min_recall, m)
-            };
-        }
-        let aps: Vec<f64> = ap.iter().map(|a| a.ap).collect();
-        classes.push(DetectionClassMetrics {
-            class,
-            num_gt: npos,
-            num_pred: preds.len(),
-            mean_ap: mean(&aps),
-            ap,
-            tp_errors: TpErrors::from_array(errs),
-        });
-    }
-
     let class_means: Vec<f64> = classes.iter().map(|c| c.mean_ap).collect();
     let mean_ap = mean(&class_means);
     let mut tp_mean = [0.0; TP_METRIC_COUNT];
@@ -725,6 +608,147 @@ pub fn evaluate_detection(
         classes,
         num_samples: samples.len(),
     })
+}
+
+/// The devkit's input assertions: unique sample tokens, at most `max_boxes_per_sample`
+/// predictions, finite and valid boxes.
+fn validate_samples(
+    samples: &[DetectionSample],
+    cfg: &DetectionConfig,
+) -> Result<(), MetricsError> {
+    let mut seen = BTreeSet::new();
+    for s in samples {
+        if !seen.insert(s.token.as_str()) {
+            return Err(MetricsError::DuplicateSample {
+                token: s.token.clone(),
+            });
+        }
+        if s.predictions.len() > cfg.max_boxes_per_sample {
+            return Err(MetricsError::TooManyBoxes {
+                token: s.token.clone(),
+                count: s.predictions.len(),
+                max: cfg.max_boxes_per_sample,
+            });
+        }
+        for p in &s.predictions {
+            validate_prediction(&s.token, p)?;
+        }
+        for g in &s.gt {
+            validate_gt(&s.token, g)?;
+        }
+    }
+    Ok(())
+}
+
+/// The boxes the devkit evaluates: within the class range of the ego, GT with lidar points, none
+/// inside a bicycle rack.
+fn filter_samples<'a>(
+    samples: &'a [DetectionSample],
+    cfg: &DetectionConfig,
+) -> Vec<FilteredSample<'a>> {
+    let range = |c: DetClass| cfg.class_range[c.index()];
+    samples
+        .iter()
+        .map(|s| FilteredSample {
+            gt: s
+                .gt
+                .iter()
+                .filter(|g| ego_distance(&g.translation, &s.ego_translation) < range(g.class))
+                .filter(|g| g.num_pts != 0)
+                .filter(|g| !in_bicycle_rack(g.class, &g.translation, &s.bicycle_racks))
+                .collect(),
+            preds: s
+                .predictions
+                .iter()
+                .filter(|p| ego_distance(&p.translation, &s.ego_translation) < range(p.class))
+                .filter(|p| !in_bicycle_rack(p.class, &p.translation, &s.bicycle_racks))
+                .collect(),
+        })
+        .collect()
+}
+
+/// AP per distance threshold and the TP errors of one class.
+fn evaluate_class(
+    class: DetClass,
+    filtered: &[FilteredSample<'_>],
+    cfg: &DetectionConfig,
+) -> DetectionClassMetrics {
+    // Class-filtered views, flattened in sample order then list order.
+    let gts: Vec<Vec<&DetectionGtBox>> = filtered
+        .iter()
+        .map(|f| f.gt.iter().copied().filter(|g| g.class == class).collect())
+        .collect();
+    let gt_xyz: Vec<Vec<[f64; 3]>> = gts
+        .iter()
+        .map(|v| v.iter().map(|g| g.translation).collect())
+        .collect();
+    let npos: usize = gts.iter().map(Vec::len).sum();
+    let mut preds: Vec<(usize, &DetectionPrediction)> = Vec::new();
+    for (si, f) in filtered.iter().enumerate() {
+        preds.extend(
+            f.preds
+                .iter()
+                .filter(|p| p.class == class)
+                .map(|p| (si, *p)),
+        );
+    }
+    let scores: Vec<f64> = preds.iter().map(|(_, p)| p.score).collect();
+    let order = score_order(&scores);
+    let match_preds: Vec<MatchPred> = preds
+        .iter()
+        .map(|(si, p)| MatchPred {
+            sample: *si,
+            translation: p.translation,
+        })
+        .collect();
+
+    let curve_at = |th: f64| -> DevkitCurve {
+        let matched = greedy_match(&order, &match_preds, &gt_xyz, th);
+        let records: Vec<MatchRecord> = order
+            .iter()
+            .zip(&matched)
+            .map(|(&pi, m)| {
+                let (si, pred) = preds[pi];
+                MatchRecord {
+                    score: pred.score,
+                    errors: m.map(|gi| match_errors(class, gts[si][gi], pred)),
+                }
+            })
+            .collect();
+        DevkitCurve::from_matches(&records, npos, TP_METRIC_COUNT)
+    };
+
+    let ap: Vec<ThresholdAp> = cfg
+        .dist_ths
+        .iter()
+        .map(|&th| ThresholdAp {
+            dist_th: th,
+            ap: curve_at(th).average_precision(cfg.min_recall, cfg.min_precision),
+        })
+        .collect();
+    let tp_curve = curve_at(cfg.dist_th_tp);
+    let mut errs = [0.0; TP_METRIC_COUNT];
+    for (m, e) in errs.iter_mut().enumerate() {
+        let forced_nan = match class {
+            DetClass::TrafficCone => matches!(m, ATTR | VEL | ORIENT),
+            DetClass::Barrier => matches!(m, ATTR | VEL),
+            _ => false,
+        };
+        *e = if forced_nan {
+            f64::NAN
+        } else {
+            tp_curve.tp_error(cfg.min_recall, m)
+        };
+    }
+    let aps: Vec<f64> = ap.iter().map(|a| a.ap).collect();
+    DetectionClassMetrics {
+        class,
+        num_gt: npos,
+        num_pred: preds.len(),
+        mean_ap: mean(&aps),
+        ap,
+        tp_errors: TpErrors::from_array(errs),
+    }
 }
 
 #[cfg(test)]

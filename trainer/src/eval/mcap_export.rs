@@ -26,21 +26,19 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-use base64::Engine as _;
 use glam::DQuat;
 use momad_dataloader::classes::{CAMERAS, DetClass, MapClass};
 use momad_dataloader::foxglove::{
-    CameraCalibration, Color, CompressedImage, CubePrimitive, FrameTransform, KeyValuePair,
-    LinePrimitive, Point3, Pose, PoseInFrame, PosesInFrame, Quaternion, SceneEntity,
-    SceneEntityDeletion, SceneUpdate, Time, Vector3,
+    Color, CubePrimitive, KeyValuePair, LinePrimitive, Point3, Pose, PosesInFrame, Quaternion,
+    SceneEntity, SceneEntityDeletion, SceneUpdate, Time, Vector3,
 };
+use momad_dataloader::foxglove_frame;
 use momad_dataloader::foxglove_writer::FoxgloveWriter;
 use momad_dataloader::sample::Sample;
 use momad_dataloader::source::{FrameSource, SourceError};
 use momad_model::prediction::{FramePrediction, PlanPrediction};
 
-/// Frame id of per-sample markers.
-pub const LIDAR_FRAME: &str = "LIDAR_TOP";
+pub use momad_dataloader::foxglove_frame::LIDAR_FRAME;
 
 /// Topic names.
 pub mod topics {
@@ -452,7 +450,6 @@ pub fn export_mcap_with(
     Ok(summary)
 }
 
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 fn write_file(
     path: &Path,
     samples: &[Sample],
@@ -462,290 +459,26 @@ fn write_file(
     opts: &ExportOptions,
 ) -> Result<ExportSummary, ExportError> {
     let mut x = Export::new(path)?;
-    x.channel("foxglove.FrameTransform", topics::TF)?;
-    x.channel("foxglove.PoseInFrame", topics::POSE)?;
-    for cam in CAMERAS {
-        x.channel("foxglove.CompressedImage", &topics::image(cam))?;
-        x.channel("foxglove.CameraCalibration", &topics::camera_info(cam))?;
-    }
-    for topic in [
-        topics::GT_BOXES,
-        topics::DETECTIONS,
-        topics::MOTION,
-        topics::MAP_GT,
-        topics::MAP_PRED,
-        topics::CANDIDATES,
-    ] {
-        x.channel("foxglove.SceneUpdate", topic)?;
-    }
-    x.channel("foxglove.PosesInFrame", topics::SELECTED)?;
-    x.channel("foxglove.PosesInFrame", topics::GT_PLAN)?;
-
+    x.open_channels()?;
     let mut skipped = 0usize;
     let mut scenes: Vec<String> = Vec::new();
     for (k, (s, pred)) in samples.iter().zip(predictions).enumerate() {
-        let t_us = s.timestamp_us;
-        let t = Time::from_us(t_us);
         let new_scene = k == 0 || samples[k - 1].scene_token != s.scene_token;
         if new_scene {
             scenes.push(s.scene_name.clone());
-            let statics = std::iter::once((LIDAR_FRAME.to_string(), s.lidar2ego))
-                .chain(s.cameras.iter().map(|c| (c.channel.clone(), c.cam2ego)));
-            for (child, a) in statics {
-                let p = Pose::from_affine(&a);
-                let tf = FrameTransform {
-                    timestamp: t,
-                    parent_frame_id: "base_link".into(),
-                    child_frame_id: child,
-                    translation: p.position,
-                    rotation: p.orientation,
-                };
-                x.write(topics::TF, t_us, &tf)?;
-            }
         }
-        let ego = Pose::from_affine(&s.ego2global);
-        let tf = FrameTransform {
-            timestamp: t,
-            parent_frame_id: "map".into(),
-            child_frame_id: "base_link".into(),
-            translation: ego.position,
-            rotation: ego.orientation,
-        };
-        x.write(topics::TF, t_us, &tf)?;
-        x.write(
-            topics::POSE,
-            t_us,
-            &PoseInFrame {
-                timestamp: t,
-                frame_id: "map".into(),
-                pose: ego,
-            },
-        )?;
-
-        for (ci, cam) in s.cameras.iter().enumerate() {
-            let channel = if CAMERAS.contains(&cam.channel.as_str()) {
-                cam.channel.as_str()
-            } else {
-                continue;
-            };
-            let bytes = source
-                .jpeg(source_index[k], ci)
-                .map_err(|source| ExportError::Image {
-                    token: s.token.clone(),
-                    camera: cam.channel.clone(),
-                    source,
-                })?;
-            let cam_t = Time::from_us(cam.timestamp_us);
-            let img = CompressedImage {
-                timestamp: cam_t,
-                frame_id: cam.channel.clone(),
-                data: base64::engine::general_purpose::STANDARD.encode(&bytes),
-                format: "jpeg".into(),
-            };
-            x.write(&topics::image(channel), t_us, &img)?;
-            let k3 = cam.intrinsic;
-            let info = CameraCalibration {
-                timestamp: cam_t,
-                frame_id: cam.channel.clone(),
-                width: cam.width,
-                height: cam.height,
-                distortion_model: String::new(),
-                D: Vec::new(),
-                K: [
-                    k3[0][0], k3[0][1], k3[0][2], k3[1][0], k3[1][1], k3[1][2], k3[2][0], k3[2][1],
-                    k3[2][2],
-                ],
-                R: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                P: [
-                    k3[0][0], k3[0][1], k3[0][2], 0.0, k3[1][0], k3[1][1], k3[1][2], 0.0, k3[2][0],
-                    k3[2][1], k3[2][2], 0.0,
-                ],
-            };
-            x.write(&topics::camera_info(channel), t_us, &info)?;
-        }
-
+        x.poses(s, new_scene)?;
+        x.cameras(s, |ci| source.jpeg(source_index[k], ci))?;
         let ground = -s.lidar2ego.translation.z;
-        let entity = |id: String| SceneEntity::new(t, LIDAR_FRAME, id);
-
-        // Ground truth: boxes and map.
-        let gt_boxes: Vec<SceneEntity> = s
-            .boxes
-            .iter()
-            .map(|b| {
-                let mut e = entity(format!(
-                    "gt-{}",
-                    b.instance_token.chars().take(8).collect::<String>()
-                ));
-                e.metadata = vec![
-                    kv("category", &b.category),
-                    kv("instance", &b.instance_token),
-                ];
-                let c = b
-                    .label
-                    .map_or(color(0.6, 0.6, 0.6, 1.0), |l| det_color(l.index()));
-                e.cubes.push(CubePrimitive {
-                    pose: yaw_pose(b.center[0], b.center[1], b.center[2], f64::from(b.yaw)),
-                    size: Vector3 {
-                        x: f64::from(b.size_lwh[0]),
-                        y: f64::from(b.size_lwh[1]),
-                        z: f64::from(b.size_lwh[2]),
-                    },
-                    color: Color { a: 0.35, ..c },
-                });
-                e
-            })
-            .collect();
-        x.scene_update(topics::GT_BOXES, s, gt_boxes)?;
-        let map_gt: Vec<SceneEntity> = s
-            .map
-            .iter()
-            .enumerate()
-            .map(|(i, m)| {
-                let mut e = entity(format!("map-gt-{i}"));
-                e.metadata = vec![kv("class", m.class.name())];
-                e.lines.push(line_strip(
-                    path_points(None, &m.points, ground),
-                    map_color(m.class.index()),
-                    0.15,
-                ));
-                e
-            })
-            .collect();
-        x.scene_update(topics::MAP_GT, s, map_gt)?;
-
-        // Predictions: boxes, their forecasts, map.
-        let mut detections = Vec::new();
-        let mut motion = Vec::new();
-        for (i, b) in pred.boxes.iter().enumerate() {
-            if b.score < opts.box_score_threshold {
-                continue;
-            }
-            let box_ok = finite(
-                b.center
-                    .into_iter()
-                    .chain(b.size_lwh)
-                    .chain([b.yaw, b.score])
-                    .chain(b.velocity),
-            );
-            if !box_ok {
-                skipped += 1;
-                continue;
-            }
-            let mut e = entity(format!("det-{i}"));
-            e.metadata = vec![
-                kv("class", det_name(b.label)),
-                kv("score", format!("{:.3}", b.score)),
-                kv("instance_id", b.instance_id),
-                kv(
-                    "velocity",
-                    format!("{:.2},{:.2}", b.velocity[0], b.velocity[1]),
-                ),
-            ];
-            e.cubes.push(CubePrimitive {
-                pose: yaw_pose(
-                    f64::from(b.center[0]),
-                    f64::from(b.center[1]),
-                    f64::from(b.center[2]),
-                    f64::from(b.yaw),
-                ),
-                size: Vector3 {
-                    x: f64::from(b.size_lwh[0]),
-                    y: f64::from(b.size_lwh[1]),
-                    z: f64::from(b.size_lwh[2]),
-                },
-                color: Color {
-                    a: 0.25 + 0.6 * f64::from(b.score.clamp(0.0, 1.0)),
-                    ..det_color(b.label)
-                },
-            });
-            detections.push(e);
-            let Some(f) = &b.motion else { continue };
-            let best = f.scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let mut m = entity(format!("motion-{i}"));
-            m.metadata = vec![
-                kv("class", det_name(b.label)),
-                kv("score", format!("{:.3}", b.score)),
-            ];
-            let start = Some([f64::from(b.center[0]), f64::from(b.center[1])]);
-            for (mode, pts) in f.modes.iter().enumerate() {
-                let score = f.scores.get(mode).copied().unwrap_or(0.0);
-                if !finite(pts.iter().flatten().copied().chain([score])) {
-                    skipped += 1;
-                    continue;
-                }
-                let top = score >= best;
-                let c = Color {
-                    a: if top {
-                        0.95
-                    } else {
-                        0.2 + 0.5 * f64::from(score.clamp(0.0, 1.0))
-                    },
-                    ..det_color(b.label)
-                };
-                m.lines.push(line_strip(
-                    path_points(start, pts, f64::from(b.center[2])),
-                    c,
-                    if top { 0.12 } else { 0.06 },
-                ));
-            }
-            if !m.lines.is_empty() {
-                motion.push(m);
-            }
-        }
+        let t = Time::from_us(s.timestamp_us);
+        x.scene_update(topics::GT_BOXES, s, gt_box_entities(s, t))?;
+        x.scene_update(topics::MAP_GT, s, map_gt_entities(s, t, ground))?;
+        let (detections, motion) = detection_entities(pred, t, opts, &mut skipped);
         x.scene_update(topics::DETECTIONS, s, detections)?;
         x.scene_update(topics::MOTION, s, motion)?;
-        let mut map_pred = Vec::new();
-        for (i, m) in pred.map.iter().enumerate() {
-            if m.score < opts.map_score_threshold {
-                continue;
-            }
-            if !finite(m.points.iter().flatten().copied().chain([m.score])) {
-                skipped += 1;
-                continue;
-            }
-            let mut e = entity(format!("map-pred-{i}"));
-            e.metadata = vec![
-                kv("class", map_name(m.label)),
-                kv("score", format!("{:.3}", m.score)),
-            ];
-            let c = Color {
-                a: 0.25 + 0.7 * f64::from(m.score.clamp(0.0, 1.0)),
-                ..map_color(m.label)
-            };
-            e.lines
-                .push(line_strip(path_points(None, &m.points, ground), c, 0.1));
-            map_pred.push(e);
-        }
+        let map_pred = map_pred_entities(pred, t, ground, opts, &mut skipped);
         x.scene_update(topics::MAP_PRED, s, map_pred)?;
-
-        // Planning.
-        let (candidates, selected) = match &pred.plan {
-            Some(plan) => plan_markers(plan, t, ground, &mut skipped),
-            None => (Vec::new(), None),
-        };
-        x.scene_update(topics::CANDIDATES, s, candidates)?;
-        if let Some(poses) = selected {
-            x.write(
-                topics::SELECTED,
-                t_us,
-                &PosesInFrame {
-                    timestamp: t,
-                    frame_id: LIDAR_FRAME.into(),
-                    poses,
-                },
-            )?;
-        }
-        let gt_future = s.ego_future.positions();
-        let valid = s.ego_future.valid_prefix();
-        x.write(
-            topics::GT_PLAN,
-            t_us,
-            &PosesInFrame {
-                timestamp: t,
-                frame_id: LIDAR_FRAME.into(),
-                poses: path_poses(&gt_future[..valid], ground),
-            },
-        )?;
+        x.planning(s, pred, ground, &mut skipped)?;
     }
     let meta = BTreeMap::from([
         ("frames".to_string(), samples.len().to_string()),
@@ -774,6 +507,282 @@ fn write_file(
         skipped_non_finite: skipped,
         bytes: 0,
     })
+}
+
+impl Export<'_> {
+    /// Every topic's channel, in the order the module docs list them.
+    fn open_channels(&mut self) -> Result<(), ExportError> {
+        self.channel("foxglove.FrameTransform", topics::TF)?;
+        self.channel("foxglove.PoseInFrame", topics::POSE)?;
+        for cam in CAMERAS {
+            self.channel("foxglove.CompressedImage", &topics::image(cam))?;
+            self.channel("foxglove.CameraCalibration", &topics::camera_info(cam))?;
+        }
+        for topic in [
+            topics::GT_BOXES,
+            topics::DETECTIONS,
+            topics::MOTION,
+            topics::MAP_GT,
+            topics::MAP_PRED,
+            topics::CANDIDATES,
+        ] {
+            self.channel("foxglove.SceneUpdate", topic)?;
+        }
+        self.channel("foxglove.PosesInFrame", topics::SELECTED)?;
+        self.channel("foxglove.PosesInFrame", topics::GT_PLAN)?;
+        Ok(())
+    }
+
+    /// The frame's transforms (the sensors' static ones at a scene's first frame) and ego pose.
+    fn poses(&mut self, s: &Sample, new_scene: bool) -> Result<(), ExportError> {
+        for tf in foxglove_frame::transforms(s, new_scene) {
+            self.write(topics::TF, s.timestamp_us, &tf)?;
+        }
+        self.write(topics::POSE, s.timestamp_us, &foxglove_frame::ego_pose(s))
+    }
+
+    /// The frame's images and calibrations; `jpeg(ci)` reads camera `ci`'s JPEG.
+    fn cameras(
+        &mut self,
+        s: &Sample,
+        jpeg: impl Fn(usize) -> Result<Vec<u8>, SourceError>,
+    ) -> Result<(), ExportError> {
+        for (ci, cam) in s.cameras.iter().enumerate() {
+            let channel = if CAMERAS.contains(&cam.channel.as_str()) {
+                cam.channel.as_str()
+            } else {
+                continue;
+            };
+            let bytes = jpeg(ci).map_err(|source| ExportError::Image {
+                token: s.token.clone(),
+                camera: cam.channel.clone(),
+                source,
+            })?;
+            let image = foxglove_frame::camera_image(cam, &bytes);
+            self.write(&topics::image(channel), s.timestamp_us, &image)?;
+            let info = foxglove_frame::camera_calibration(cam);
+            self.write(&topics::camera_info(channel), s.timestamp_us, &info)?;
+        }
+        Ok(())
+    }
+
+    /// The candidate plans, the selected plan and the GT plan.
+    fn planning(
+        &mut self,
+        s: &Sample,
+        pred: &FramePrediction,
+        ground: f64,
+        skipped: &mut usize,
+    ) -> Result<(), ExportError> {
+        let t_us = s.timestamp_us;
+        let t = Time::from_us(t_us);
+        let (candidates, selected) = match &pred.plan {
+            Some(plan) => plan_markers(plan, t, ground, skipped),
+            None => (Vec::new(), None),
+        };
+        self.scene_update(topics::CANDIDATES, s, candidates)?;
+        if let Some(poses) = selected {
+            self.write(
+                topics::SELECTED,
+                t_us,
+                &PosesInFrame {
+                    timestamp: t,
+                    frame_id: LIDAR_FRAME.into(),
+                    poses,
+                },
+            )?;
+        }
+        let gt_future = s.ego_future.positions();
+        let valid = s.ego_future.valid_prefix();
+        self.write(
+            topics::GT_PLAN,
+            t_us,
+            &PosesInFrame {
+                timestamp: t,
+                frame_id: LIDAR_FRAME.into(),
+                poses: path_poses(&gt_future[..valid], ground),
+            },
+        )?;
+        Ok(())
+    }
+}
+
+fn entity(t: Time, id: String) -> SceneEntity {
+    SceneEntity::new(t, LIDAR_FRAME, id)
+}
+
+/// The GT boxes of a frame.
+fn gt_box_entities(s: &Sample, t: Time) -> Vec<SceneEntity> {
+    s.boxes
+        .iter()
+        .map(|b| {
+            let mut e = entity(
+                t,
+                format!(
+                    "gt-{}",
+                    b.instance_token.chars().take(8).collect::<String>()
+                ),
+            );
+            e.metadata = vec![
+                kv("category", &b.category),
+                kv("instance", &b.instance_token),
+            ];
+            let c = b
+                .label
+                .map_or(color(0.6, 0.6, 0.6, 1.0), |l| det_color(l.index()));
+            e.cubes.push(CubePrimitive {
+                pose: yaw_pose(b.center[0], b.center[1], b.center[2], f64::from(b.yaw)),
+                size: Vector3 {
+                    x: f64::from(b.size_lwh[0]),
+                    y: f64::from(b.size_lwh[1]),
+                    z: f64::from(b.size_lwh[2]),
+                },
+                color: Color { a: 0.35, ..c },
+            });
+            e
+        })
+        .collect()
+}
+
+/// The GT map elements of a frame.
+fn map_gt_entities(s: &Sample, t: Time, ground: f64) -> Vec<SceneEntity> {
+    s.map
+        .iter()
+        .enumerate()
+        .map(|(i, m)| {
+            let mut e = entity(t, format!("map-gt-{i}"));
+            e.metadata = vec![kv("class", m.class.name())];
+            e.lines.push(line_strip(
+                path_points(None, &m.points, ground),
+                map_color(m.class.index()),
+                0.15,
+            ));
+            e
+        })
+        .collect()
+}
+
+/// The detected boxes above the score threshold and their motion forecasts; non-finite ones
+/// are counted in `skipped`.
+fn detection_entities(
+    pred: &FramePrediction,
+    t: Time,
+    opts: &ExportOptions,
+    skipped: &mut usize,
+) -> (Vec<SceneEntity>, Vec<SceneEntity>) {
+    let mut detections = Vec::new();
+    let mut motion = Vec::new();
+    for (i, b) in pred.boxes.iter().enumerate() {
+        if b.score < opts.box_score_threshold {
+            continue;
+        }
+        let box_ok = finite(
+            b.center
+                .into_iter()
+                .chain(b.size_lwh)
+                .chain([b.yaw, b.score])
+                .chain(b.velocity),
+        );
+        if !box_ok {
+            *skipped += 1;
+            continue;
+        }
+        let mut e = entity(t, format!("det-{i}"));
+        e.metadata = vec![
+            kv("class", det_name(b.label)),
+            kv("score", format!("{:.3}", b.score)),
+            kv("instance_id", b.instance_id),
+            kv(
+                "velocity",
+                format!("{:.2},{:.2}", b.velocity[0], b.velocity[1]),
+            ),
+        ];
+        e.cubes.push(CubePrimitive {
+            pose: yaw_pose(
+                f64::from(b.center[0]),
+                f64::from(b.center[1]),
+                f64::from(b.center[2]),
+                f64::from(b.yaw),
+            ),
+            size: Vector3 {
+                x: f64::from(b.size_lwh[0]),
+                y: f64::from(b.size_lwh[1]),
+                z: f64::from(b.size_lwh[2]),
+            },
+            color: Color {
+                a: 0.25 + 0.6 * f64::from(b.score.clamp(0.0, 1.0)),
+                ..det_color(b.label)
+            },
+        });
+        detections.push(e);
+        let Some(f) = &b.motion else { continue };
+        let best = f.scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let mut m = entity(t, format!("motion-{i}"));
+        m.metadata = vec![
+            kv("class", det_name(b.label)),
+            kv("score", format!("{:.3}", b.score)),
+        ];
+        let start = Some([f64::from(b.center[0]), f64::from(b.center[1])]);
+        for (mode, pts) in f.modes.iter().enumerate() {
+            let score = f.scores.get(mode).copied().unwrap_or(0.0);
+            if !finite(pts.iter().flatten().copied().chain([score])) {
+                *skipped += 1;
+                continue;
+            }
+            let top = score >= best;
+            let c = Color {
+                a: if top {
+                    0.95
+                } else {
+                    0.2 + 0.5 * f64::from(score.clamp(0.0, 1.0))
+                },
+                ..det_color(b.label)
+            };
+            m.lines.push(line_strip(
+                path_points(start, pts, f64::from(b.center[2])),
+                c,
+                if top { 0.12 } else { 0.06 },
+            ));
+        }
+        if !m.lines.is_empty() {
+            motion.push(m);
+        }
+    }
+    (detections, motion)
+}
+
+/// The predicted map elements above the score threshold; non-finite ones are counted in
+/// `skipped`.
+fn map_pred_entities(
+    pred: &FramePrediction,
+    t: Time,
+    ground: f64,
+    opts: &ExportOptions,
+    skipped: &mut usize,
+) -> Vec<SceneEntity> {
+    let mut map_pred = Vec::new();
+    for (i, m) in pred.map.iter().enumerate() {
+        if m.score < opts.map_score_threshold {
+            continue;
+        }
+        if !finite(m.points.iter().flatten().copied().chain([m.score])) {
+            *skipped += 1;
+            continue;
+        }
+        let mut e = entity(t, format!("map-pred-{i}"));
+        e.metadata = vec![
+            kv("class", map_name(m.label)),
+            kv("score", format!("{:.3}", m.score)),
+        ];
+        let c = Color {
+            a: 0.25 + 0.7 * f64::from(m.score.clamp(0.0, 1.0)),
+            ..map_color(m.label)
+        };
+        e.lines
+            .push(line_strip(path_points(None, &m.points, ground), c, 0.1));
+        map_pred.push(e);
+    }
+    map_pred
 }
 
 /// The candidate line strips (coloured by score, min–max over the frame) and the selected plan's

@@ -167,120 +167,29 @@ impl SweepSpec {
     /// [`SweepError::Syntax`] for bad TOML, unknown top-level keys or a missing `base`/`[grid]`;
     /// [`SweepError::Key`] for an empty key or axis, a non-array axis, a repeated value, a key
     /// both in `[set]` and `[grid]`; [`SweepError::DuplicateId`] when two points get the same id.
-    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     pub fn parse(path: &Path, text: &str) -> Result<Self, SweepError> {
-        let syntax = |message: String| SweepError::Syntax {
-            path: path.to_path_buf(),
-            message,
-        };
-        let key_err = |key: &str, message: String| SweepError::Key {
-            path: path.to_path_buf(),
-            key: key.into(),
-            message,
-        };
+        let cx = ParseContext { path, text };
         let file: SweepFile =
-            toml::from_str(text).map_err(|e| syntax(e.to_string().trim_end().to_string()))?;
-        let check_key = |key: &str| -> Result<(), SweepError> {
-            if key.is_empty() || key.split('.').any(str::is_empty) {
-                return Err(key_err(
-                    key,
-                    "not a config key (expected dotted parts like `train.steps`)".into(),
-                ));
-            }
-            Ok(())
-        };
-        let round_trip = |key: &str, v: &toml::Value| -> Result<(), SweepError> {
-            let arg = format!("{key}={}", value_text(v));
-            match parse_set(&arg) {
-                Ok((_, back)) if back == *v => Ok(()),
-                _ => Err(key_err(
-                    key,
-                    format!("value {} cannot be passed as an override", value_text(v)),
-                )),
-            }
-        };
-
-        let mut set: Vec<(String, toml::Spanned<toml::Value>)> = file.set.into_iter().collect();
-        set.sort_by_key(|(_, v)| v.span().start);
-        for (key, v) in &set {
-            check_key(key)?;
-            if v.get_ref().is_table() {
-                return Err(key_err(
-                    key,
-                    format!(
-                        "line {}: [set] values are plain values; quote dotted keys, e.g. `\"train.steps\" = 20`",
-                        line_of(text, v.span().start)
-                    ),
-                ));
-            }
-            round_trip(key, v.get_ref())?;
-        }
+            toml::from_str(text).map_err(|e| cx.syntax(e.to_string().trim_end().to_string()))?;
+        let set = cx.set_values(file.set)?;
         let mut grid: Vec<(String, toml::Spanned<toml::Value>)> = file.grid.into_iter().collect();
         grid.sort_by_key(|(_, v)| v.span().start);
         if grid.is_empty() && file.repeat.is_none() {
-            return Err(syntax(
+            return Err(cx.syntax(
                 "[grid] has no keys; give at least one `\"section.key\" = [values…]` (or `repeat = N`)"
                     .into(),
             ));
         }
         let mut keys: Vec<String> = grid.iter().map(|(k, _)| k.clone()).collect();
-        let repeat = match file.repeat {
-            None => None,
-            Some(n) if !(1..=1000).contains(&n) => {
-                return Err(key_err(
-                    "repeat",
-                    format!("is {n}; give the number of seeds, 1 to 1000"),
-                ));
-            }
-            Some(_)
-                if keys.iter().any(|k| k == SEED_KEY) || set.iter().any(|(k, _)| k == SEED_KEY) =>
-            {
-                return Err(key_err(
-                    "repeat",
-                    format!("and `{SEED_KEY}` in [grid] or [set] both set the seed; keep one"),
-                ));
-            }
-            Some(n) => {
-                keys.push(SEED_KEY.to_string());
-                Some(n)
-            }
-        };
+        let repeat = cx.repeat(file.repeat, &keys, &set)?;
+        if repeat.is_some() {
+            keys.push(SEED_KEY.to_string());
+        }
         let mut names = short_names(&keys);
         let names_tail = repeat.and_then(|_| names.pop());
         let mut axes = Vec::new();
         for ((key, spanned), name) in grid.into_iter().zip(names) {
-            check_key(&key)?;
-            if set.iter().any(|(k, _)| *k == key) {
-                return Err(key_err(
-                    &key,
-                    "is in both [set] and [grid]; keep it in one".into(),
-                ));
-            }
-            let line = line_of(text, spanned.span().start);
-            let toml::Value::Array(values) = spanned.into_inner() else {
-                return Err(key_err(
-                    &key,
-                    format!(
-                        "line {line}: a grid axis is an array of values; quote dotted keys, e.g. `\"{key}.x\" = [1, 2]`"
-                    ),
-                ));
-            };
-            if values.is_empty() {
-                return Err(key_err(
-                    &key,
-                    format!("line {line}: the axis has no values"),
-                ));
-            }
-            for (i, v) in values.iter().enumerate() {
-                round_trip(&key, v)?;
-                if values[..i].contains(v) {
-                    return Err(key_err(
-                        &key,
-                        format!("line {line}: value {} is listed twice", value_text(v)),
-                    ));
-                }
-            }
-            axes.push(GridAxis { key, name, values });
+            axes.push(cx.grid_axis(key, spanned, name, &set)?);
         }
         if let (Some(n), Some(name)) = (repeat, names_tail) {
             axes.push(GridAxis {
@@ -293,12 +202,12 @@ impl SweepSpec {
         for (i, c) in file.claim.into_iter().enumerate() {
             claims.push(
                 c.check(&axes, SEED_KEY)
-                    .map_err(|m| key_err(&format!("claim {}", i + 1), m))?,
+                    .map_err(|m| cx.key_err(&format!("claim {}", i + 1), m))?,
             );
         }
         for (i, r) in file.paper.iter().enumerate() {
             check_selector(&r.values, &axes, SEED_KEY)
-                .map_err(|m| key_err(&format!("paper {}", i + 1), m))?;
+                .map_err(|m| cx.key_err(&format!("paper {}", i + 1), m))?;
         }
         let name = match file.name {
             Some(n) if !n.trim().is_empty() => n,
@@ -316,25 +225,7 @@ impl SweepSpec {
             claims,
             paper: file.paper,
         };
-        let points = spec.points();
-        let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
-        for p in &points {
-            if p.id.len() > MAX_ID_BYTES {
-                return Err(syntax(format!(
-                    "point id `{}` is longer than {MAX_ID_BYTES} bytes",
-                    p.id
-                )));
-            }
-            if let Some(&first) = seen.get(p.id.as_str()) {
-                return Err(SweepError::DuplicateId {
-                    path: path.to_path_buf(),
-                    id: p.id.clone(),
-                    first,
-                    second: p.index,
-                });
-            }
-            seen.insert(&p.id, p.index);
-        }
+        cx.check_ids(&spec.points())?;
         Ok(spec)
     }
 
@@ -398,6 +289,162 @@ impl SweepSpec {
                 }
             })
             .collect()
+    }
+}
+
+/// The file being parsed by [`SweepSpec::parse`], for its checks and messages.
+struct ParseContext<'a> {
+    path: &'a Path,
+    text: &'a str,
+}
+
+type SpannedValues = Vec<(String, toml::Spanned<toml::Value>)>;
+
+impl ParseContext<'_> {
+    fn syntax(&self, message: String) -> SweepError {
+        SweepError::Syntax {
+            path: self.path.to_path_buf(),
+            message,
+        }
+    }
+
+    fn key_err(&self, key: &str, message: String) -> SweepError {
+        SweepError::Key {
+            path: self.path.to_path_buf(),
+            key: key.into(),
+            message,
+        }
+    }
+
+    fn check_key(&self, key: &str) -> Result<(), SweepError> {
+        if key.is_empty() || key.split('.').any(str::is_empty) {
+            return Err(self.key_err(
+                key,
+                "not a config key (expected dotted parts like `train.steps`)".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// `v` survives being written as `key=value` and read back as an override.
+    fn round_trip(&self, key: &str, v: &toml::Value) -> Result<(), SweepError> {
+        let arg = format!("{key}={}", value_text(v));
+        match parse_set(&arg) {
+            Ok((_, back)) if back == *v => Ok(()),
+            _ => Err(self.key_err(
+                key,
+                format!("value {} cannot be passed as an override", value_text(v)),
+            )),
+        }
+    }
+
+    /// The `[set]` values in file order, each a plain value that round-trips.
+    fn set_values(
+        &self,
+        set: BTreeMap<String, toml::Spanned<toml::Value>>,
+    ) -> Result<SpannedValues, SweepError> {
+        let mut set: SpannedValues = set.into_iter().collect();
+        set.sort_by_key(|(_, v)| v.span().start);
+        for (key, v) in &set {
+            self.check_key(key)?;
+            if v.get_ref().is_table() {
+                return Err(self.key_err(
+                    key,
+                    format!(
+                        "line {}: [set] values are plain values; quote dotted keys, e.g. `\"train.steps\" = 20`",
+                        line_of(self.text, v.span().start)
+                    ),
+                ));
+            }
+            self.round_trip(key, v.get_ref())?;
+        }
+        Ok(set)
+    }
+
+    /// `repeat = N`, checked: 1 to 1000, and the seed not also set by `[grid]` or `[set]`.
+    fn repeat(
+        &self,
+        repeat: Option<i64>,
+        grid_keys: &[String],
+        set: &SpannedValues,
+    ) -> Result<Option<i64>, SweepError> {
+        match repeat {
+            None => Ok(None),
+            Some(n) if !(1..=1000).contains(&n) => Err(self.key_err(
+                "repeat",
+                format!("is {n}; give the number of seeds, 1 to 1000"),
+            )),
+            Some(_)
+                if grid_keys.iter().any(|k| k == SEED_KEY)
+                    || set.iter().any(|(k, _)| k == SEED_KEY) =>
+            {
+                Err(self.key_err(
+                    "repeat",
+                    format!("and `{SEED_KEY}` in [grid] or [set] both set the seed; keep one"),
+                ))
+            }
+            Some(n) => Ok(Some(n)),
+        }
+    }
+
+    /// One `[grid]` axis: a non-empty array of distinct values that round-trip, for a key not
+    /// also in `[set]`.
+    fn grid_axis(
+        &self,
+        key: String,
+        spanned: toml::Spanned<toml::Value>,
+        name: String,
+        set: &SpannedValues,
+    ) -> Result<GridAxis, SweepError> {
+        self.check_key(&key)?;
+        if set.iter().any(|(k, _)| *k == key) {
+            return Err(self.key_err(&key, "is in both [set] and [grid]; keep it in one".into()));
+        }
+        let line = line_of(self.text, spanned.span().start);
+        let toml::Value::Array(values) = spanned.into_inner() else {
+            return Err(self.key_err(
+                &key,
+                format!(
+                    "line {line}: a grid axis is an array of values; quote dotted keys, e.g. `\"{key}.x\" = [1, 2]`"
+                ),
+            ));
+        };
+        if values.is_empty() {
+            return Err(self.key_err(&key, format!("line {line}: the axis has no values")));
+        }
+        for (i, v) in values.iter().enumerate() {
+            self.round_trip(&key, v)?;
+            if values[..i].contains(v) {
+                return Err(self.key_err(
+                    &key,
+                    format!("line {line}: value {} is listed twice", value_text(v)),
+                ));
+            }
+        }
+        Ok(GridAxis { key, name, values })
+    }
+
+    /// Every point id fits and is unique.
+    fn check_ids(&self, points: &[SweepPoint]) -> Result<(), SweepError> {
+        let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
+        for p in points {
+            if p.id.len() > MAX_ID_BYTES {
+                return Err(self.syntax(format!(
+                    "point id `{}` is longer than {MAX_ID_BYTES} bytes",
+                    p.id
+                )));
+            }
+            if let Some(&first) = seen.get(p.id.as_str()) {
+                return Err(SweepError::DuplicateId {
+                    path: self.path.to_path_buf(),
+                    id: p.id.clone(),
+                    first,
+                    second: p.index,
+                });
+            }
+            seen.insert(&p.id, p.index);
+        }
+        Ok(())
     }
 }
 
