@@ -276,8 +276,8 @@ impl Database {
         Self::from_tables(root, version, tables)
     }
 
-    /// Builds the database from tables already read.
-    #[allow(clippy::too_many_lines)] // long: to be split into named steps
+    /// Builds the database from tables already read, resolving every foreign key (the first
+    /// broken one is the error).
     pub fn from_tables(root: &Path, version: &str, t: Tables) -> Result<Self, DatabaseError> {
         let attribute = Table::new(t.attribute)?;
         let calibrated_sensor = Table::new(t.calibrated_sensor)?;
@@ -293,139 +293,23 @@ impl Database {
         let sensor = Table::new(t.sensor)?;
         let visibility = Table::new(t.visibility)?;
 
-        use TableName as N;
-        // calibrated_sensor → sensor
-        let calib_sensor = calibrated_sensor
-            .rows()
-            .iter()
-            .map(|c| {
-                sensor.resolve(
-                    N::CalibratedSensor,
-                    &c.token,
-                    "sensor_token",
-                    &c.sensor_token,
-                )
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        // sample_data → calibrated_sensor, ego_pose, sample (+ prev/next); keyframes into sample.data
-        let mut sample_keyframes = vec![BTreeMap::new(); sample.len()];
-        let mut sample_data_sensor = Vec::with_capacity(sample_data.len());
-        let mut sample_data_ego_pose = Vec::with_capacity(sample_data.len());
-        let mut sample_data_calib = Vec::with_capacity(sample_data.len());
-        for (i, sd) in sample_data.rows().iter().enumerate() {
-            let c = calibrated_sensor.resolve(
-                N::SampleData,
-                &sd.token,
-                "calibrated_sensor_token",
-                &sd.calibrated_sensor_token,
-            )?;
-            let e = ego_pose.resolve(
-                N::SampleData,
-                &sd.token,
-                "ego_pose_token",
-                &sd.ego_pose_token,
-            )?;
-            let s = sample.resolve(N::SampleData, &sd.token, "sample_token", &sd.sample_token)?;
-            sample_data.resolve_opt(N::SampleData, &sd.token, "prev", &sd.prev)?;
-            sample_data.resolve_opt(N::SampleData, &sd.token, "next", &sd.next)?;
-            sample_data_calib.push(c);
-            sample_data_ego_pose.push(e);
-            sample_data_sensor.push(calib_sensor[c]);
-            if sd.is_key_frame {
-                sample_keyframes[s].insert(sensor[calib_sensor[c]].channel.clone(), i);
-            }
-        }
-        // instance → category
-        let instance_category = instance
-            .rows()
-            .iter()
-            .map(|r| category.resolve(N::Instance, &r.token, "category_token", &r.category_token))
-            .collect::<Result<Vec<_>, _>>()?;
-        for r in instance.rows() {
-            sample_annotation.resolve_opt(
-                N::Instance,
-                &r.token,
-                "first_annotation_token",
-                &r.first_annotation_token,
-            )?;
-            sample_annotation.resolve_opt(
-                N::Instance,
-                &r.token,
-                "last_annotation_token",
-                &r.last_annotation_token,
-            )?;
-        }
-        // sample_annotation → sample, instance, attribute, visibility (+ prev/next)
-        let mut sample_anns = vec![Vec::new(); sample.len()];
-        let mut annotation_category = Vec::with_capacity(sample_annotation.len());
-        for (i, a) in sample_annotation.rows().iter().enumerate() {
-            let s = sample.resolve(
-                N::SampleAnnotation,
-                &a.token,
-                "sample_token",
-                &a.sample_token,
-            )?;
-            let inst = instance.resolve(
-                N::SampleAnnotation,
-                &a.token,
-                "instance_token",
-                &a.instance_token,
-            )?;
-            for at in &a.attribute_tokens {
-                attribute.resolve(N::SampleAnnotation, &a.token, "attribute_tokens", at)?;
-            }
-            visibility.resolve_opt(
-                N::SampleAnnotation,
-                &a.token,
-                "visibility_token",
-                &a.visibility_token,
-            )?;
-            sample_annotation.resolve_opt(N::SampleAnnotation, &a.token, "prev", &a.prev)?;
-            sample_annotation.resolve_opt(N::SampleAnnotation, &a.token, "next", &a.next)?;
-            sample_anns[s].push(i);
-            annotation_category.push(instance_category[inst]);
-        }
-        // log → map
-        let mut log_map = vec![usize::MAX; log.len()];
-        for (mi, m) in map.rows().iter().enumerate() {
-            for lt in &m.log_tokens {
-                let li = log.resolve(N::Map, &m.token, "log_tokens", lt)?;
-                log_map[li] = mi;
-            }
-        }
-        if let Some(li) = log_map.iter().position(|m| *m == usize::MAX) {
-            return Err(DatabaseError::LogWithoutMap {
-                log: log[li].token.clone(),
-                location: log[li].location.clone(),
-            });
-        }
-        // scene → log, and each scene's sample chain
-        let mut sample_scene = vec![usize::MAX; sample.len()];
-        let mut sample_frame = vec![0; sample.len()];
-        let mut scene_samples = Vec::with_capacity(scene.len());
-        let mut scene_by_name = HashMap::with_capacity(scene.len());
-        let mut scene_log = Vec::with_capacity(scene.len());
-        for (si, sc) in scene.rows().iter().enumerate() {
-            scene_log.push(log.resolve(N::Scene, &sc.token, "log_token", &sc.log_token)?);
-            let chain = walk_scene(&sample, sc)?;
-            for (k, &s) in chain.iter().enumerate() {
-                sample_scene[s] = si;
-                sample_frame[s] = k;
-            }
-            scene_samples.push(chain);
-            scene_by_name.entry(sc.name.clone()).or_insert(si);
-        }
-        for (i, s) in sample.rows().iter().enumerate() {
-            let sc = scene.resolve(N::Sample, &s.token, "scene_token", &s.scene_token)?;
-            if sample_scene[i] != sc {
-                return Err(DatabaseError::BrokenSceneChain {
-                    scene: scene[sc].token.clone(),
-                    name: scene[sc].name.clone(),
-                    sample: s.token.clone(),
-                    reason: "sample is not reachable from the scene's first_sample_token".into(),
-                });
-            }
-        }
+        let sd = SampleDataLinks::resolve(
+            &calibrated_sensor,
+            &sensor,
+            &ego_pose,
+            &sample,
+            &sample_data,
+        )?;
+        let anns = AnnotationLinks::resolve(
+            &instance,
+            &category,
+            &sample,
+            &sample_annotation,
+            &attribute,
+            &visibility,
+        )?;
+        let log_map = log_maps(&log, &map)?;
+        let chains = SceneChains::resolve(&scene, &sample, &log)?;
         Ok(Self {
             root: root.to_path_buf(),
             version: version.to_owned(),
@@ -442,17 +326,17 @@ impl Database {
             scene,
             sensor,
             visibility,
-            sample_keyframes,
-            sample_anns,
-            sample_scene,
-            sample_frame,
-            scene_samples,
-            scene_by_name,
-            scene_log,
-            sample_data_sensor,
-            sample_data_ego_pose,
-            sample_data_calib,
-            annotation_category,
+            sample_keyframes: sd.keyframes,
+            sample_anns: anns.sample_anns,
+            sample_scene: chains.sample_scene,
+            sample_frame: chains.sample_frame,
+            scene_samples: chains.scene_samples,
+            scene_by_name: chains.scene_by_name,
+            scene_log: chains.scene_log,
+            sample_data_sensor: sd.sensor,
+            sample_data_ego_pose: sd.ego_pose,
+            sample_data_calib: sd.calib,
+            annotation_category: anns.category,
             log_map,
         })
     }
@@ -561,6 +445,223 @@ impl Database {
         v.sort();
         v.dedup();
         v
+    }
+}
+
+/// `sample_data` → calibrated sensor, sensor, ego pose and sample; each sample's keyframes.
+struct SampleDataLinks {
+    keyframes: Vec<BTreeMap<String, usize>>,
+    sensor: Vec<usize>,
+    ego_pose: Vec<usize>,
+    calib: Vec<usize>,
+}
+
+impl SampleDataLinks {
+    fn resolve(
+        calibrated_sensor: &Table<CalibratedSensor>,
+        sensor: &Table<Sensor>,
+        ego_pose: &Table<EgoPose>,
+        sample: &Table<Sample>,
+        sample_data: &Table<SampleData>,
+    ) -> Result<Self, DatabaseError> {
+        use TableName as N;
+        // calibrated_sensor → sensor
+        let calib_sensor = calibrated_sensor
+            .rows()
+            .iter()
+            .map(|c| {
+                sensor.resolve(
+                    N::CalibratedSensor,
+                    &c.token,
+                    "sensor_token",
+                    &c.sensor_token,
+                )
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        // sample_data → calibrated_sensor, ego_pose, sample (+ prev/next); keyframes into sample.data
+        let mut sample_keyframes = vec![BTreeMap::new(); sample.len()];
+        let mut sample_data_sensor = Vec::with_capacity(sample_data.len());
+        let mut sample_data_ego_pose = Vec::with_capacity(sample_data.len());
+        let mut sample_data_calib = Vec::with_capacity(sample_data.len());
+        for (i, sd) in sample_data.rows().iter().enumerate() {
+            let c = calibrated_sensor.resolve(
+                N::SampleData,
+                &sd.token,
+                "calibrated_sensor_token",
+                &sd.calibrated_sensor_token,
+            )?;
+            let e = ego_pose.resolve(
+                N::SampleData,
+                &sd.token,
+                "ego_pose_token",
+                &sd.ego_pose_token,
+            )?;
+            let s = sample.resolve(N::SampleData, &sd.token, "sample_token", &sd.sample_token)?;
+            sample_data.resolve_opt(N::SampleData, &sd.token, "prev", &sd.prev)?;
+            sample_data.resolve_opt(N::SampleData, &sd.token, "next", &sd.next)?;
+            sample_data_calib.push(c);
+            sample_data_ego_pose.push(e);
+            sample_data_sensor.push(calib_sensor[c]);
+            if sd.is_key_frame {
+                sample_keyframes[s].insert(sensor[calib_sensor[c]].channel.clone(), i);
+            }
+        }
+        Ok(Self {
+            keyframes: sample_keyframes,
+            sensor: sample_data_sensor,
+            ego_pose: sample_data_ego_pose,
+            calib: sample_data_calib,
+        })
+    }
+}
+
+/// `instance` → category (and its annotation pointers); `sample_annotation` → sample, instance,
+/// attributes, visibility.
+struct AnnotationLinks {
+    /// Annotation indices of each sample, in table order.
+    sample_anns: Vec<Vec<usize>>,
+    /// Category of each annotation.
+    category: Vec<usize>,
+}
+
+impl AnnotationLinks {
+    fn resolve(
+        instance: &Table<Instance>,
+        category: &Table<Category>,
+        sample: &Table<Sample>,
+        sample_annotation: &Table<SampleAnnotation>,
+        attribute: &Table<Attribute>,
+        visibility: &Table<Visibility>,
+    ) -> Result<Self, DatabaseError> {
+        use TableName as N;
+        // instance → category
+        let instance_category = instance
+            .rows()
+            .iter()
+            .map(|r| category.resolve(N::Instance, &r.token, "category_token", &r.category_token))
+            .collect::<Result<Vec<_>, _>>()?;
+        for r in instance.rows() {
+            sample_annotation.resolve_opt(
+                N::Instance,
+                &r.token,
+                "first_annotation_token",
+                &r.first_annotation_token,
+            )?;
+            sample_annotation.resolve_opt(
+                N::Instance,
+                &r.token,
+                "last_annotation_token",
+                &r.last_annotation_token,
+            )?;
+        }
+        // sample_annotation → sample, instance, attribute, visibility (+ prev/next)
+        let mut sample_anns = vec![Vec::new(); sample.len()];
+        let mut annotation_category = Vec::with_capacity(sample_annotation.len());
+        for (i, a) in sample_annotation.rows().iter().enumerate() {
+            let s = sample.resolve(
+                N::SampleAnnotation,
+                &a.token,
+                "sample_token",
+                &a.sample_token,
+            )?;
+            let inst = instance.resolve(
+                N::SampleAnnotation,
+                &a.token,
+                "instance_token",
+                &a.instance_token,
+            )?;
+            for at in &a.attribute_tokens {
+                attribute.resolve(N::SampleAnnotation, &a.token, "attribute_tokens", at)?;
+            }
+            visibility.resolve_opt(
+                N::SampleAnnotation,
+                &a.token,
+                "visibility_token",
+                &a.visibility_token,
+            )?;
+            sample_annotation.resolve_opt(N::SampleAnnotation, &a.token, "prev", &a.prev)?;
+            sample_annotation.resolve_opt(N::SampleAnnotation, &a.token, "next", &a.next)?;
+            sample_anns[s].push(i);
+            annotation_category.push(instance_category[inst]);
+        }
+        Ok(Self {
+            sample_anns,
+            category: annotation_category,
+        })
+    }
+}
+
+/// The map of every log; a log without one is an error.
+fn log_maps(log: &Table<Log>, map: &Table<Map>) -> Result<Vec<usize>, DatabaseError> {
+    use TableName as N;
+    // log → map
+    let mut log_map = vec![usize::MAX; log.len()];
+    for (mi, m) in map.rows().iter().enumerate() {
+        for lt in &m.log_tokens {
+            let li = log.resolve(N::Map, &m.token, "log_tokens", lt)?;
+            log_map[li] = mi;
+        }
+    }
+    if let Some(li) = log_map.iter().position(|m| *m == usize::MAX) {
+        return Err(DatabaseError::LogWithoutMap {
+            log: log[li].token.clone(),
+            location: log[li].location.clone(),
+        });
+    }
+    Ok(log_map)
+}
+
+/// Each scene's log and sample chain, and where every sample sits in it; a sample outside its
+/// scene's chain is an error.
+struct SceneChains {
+    sample_scene: Vec<usize>,
+    sample_frame: Vec<usize>,
+    scene_samples: Vec<Vec<usize>>,
+    scene_by_name: HashMap<String, usize>,
+    scene_log: Vec<usize>,
+}
+
+impl SceneChains {
+    fn resolve(
+        scene: &Table<Scene>,
+        sample: &Table<Sample>,
+        log: &Table<Log>,
+    ) -> Result<Self, DatabaseError> {
+        use TableName as N;
+        // scene → log, and each scene's sample chain
+        let mut sample_scene = vec![usize::MAX; sample.len()];
+        let mut sample_frame = vec![0; sample.len()];
+        let mut scene_samples = Vec::with_capacity(scene.len());
+        let mut scene_by_name = HashMap::with_capacity(scene.len());
+        let mut scene_log = Vec::with_capacity(scene.len());
+        for (si, sc) in scene.rows().iter().enumerate() {
+            scene_log.push(log.resolve(N::Scene, &sc.token, "log_token", &sc.log_token)?);
+            let chain = walk_scene(sample, sc)?;
+            for (k, &s) in chain.iter().enumerate() {
+                sample_scene[s] = si;
+                sample_frame[s] = k;
+            }
+            scene_samples.push(chain);
+            scene_by_name.entry(sc.name.clone()).or_insert(si);
+        }
+        for (i, s) in sample.rows().iter().enumerate() {
+            let sc = scene.resolve(N::Sample, &s.token, "scene_token", &s.scene_token)?;
+            if sample_scene[i] != sc {
+                return Err(DatabaseError::BrokenSceneChain {
+                    scene: scene[sc].token.clone(),
+                    name: scene[sc].name.clone(),
+                    sample: s.token.clone(),
+                    reason: "sample is not reachable from the scene's first_sample_token".into(),
+                });
+            }
+        }
+        Ok(Self {
+            sample_scene,
+            sample_frame,
+            scene_samples,
+            scene_by_name,
+            scene_log,
+        })
     }
 }
 
