@@ -264,154 +264,35 @@ impl MapExpansion {
     }
 
     /// Reads a map expansion file.
-    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     pub fn read(path: &Path, location: &str) -> Result<Self, MapExpansionError> {
-        let file = File::open(path).map_err(|source| MapExpansionError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let raw: RawMap = serde_json::from_reader(BufReader::with_capacity(1 << 20, file))
-            .map_err(|e| MapExpansionError::Json {
-                path: path.to_path_buf(),
-                message: e.to_string(),
-            })?;
-        if raw.version.as_str() < "1.3" {
-            return Err(MapExpansionError::OutdatedVersion {
-                path: path.to_path_buf(),
-                found: raw.version,
-            });
-        }
-        let bad =
-            |layer: &'static str, token: &str, message: String| MapExpansionError::BadRecord {
-                path: path.to_path_buf(),
-                layer,
-                token: token.to_owned(),
-                message,
-            };
-        let nodes: HashMap<&str, Coord<f64>> = raw
-            .node
-            .iter()
-            .map(|n| (n.token.as_str(), Coord { x: n.x, y: n.y }))
-            .collect();
-        let coords = |layer: &'static str,
-                      owner: &str,
-                      tokens: &[String]|
-         -> Result<Vec<Coord<f64>>, MapExpansionError> {
-            tokens
-                .iter()
-                .map(|t| {
-                    nodes
-                        .get(t.as_str())
-                        .copied()
-                        .ok_or_else(|| bad(layer, owner, format!("missing node {t:?}")))
-                })
-                .collect()
-        };
-        let mut lines_by_token: HashMap<&str, LineString<f64>> =
-            HashMap::with_capacity(raw.line.len());
-        for l in &raw.line {
-            let c = coords("line", &l.token, &l.node_tokens)?;
-            if c.len() < 2 {
-                return Err(bad(
-                    "line",
-                    &l.token,
-                    format!("{} node(s), need at least 2", c.len()),
-                ));
-            }
-            lines_by_token.insert(&l.token, LineString::new(c));
-        }
-        let mut polygons_by_token: HashMap<&str, Polygon<f64>> =
-            HashMap::with_capacity(raw.polygon.len());
-        for p in &raw.polygon {
-            let ext = coords("polygon", &p.token, &p.exterior_node_tokens)?;
-            if ext.len() < 3 {
-                return Err(bad(
-                    "polygon",
-                    &p.token,
-                    format!("{} exterior node(s), need at least 3", ext.len()),
-                ));
-            }
-            let holes = p
-                .holes
-                .iter()
-                .map(|h| coords("polygon", &p.token, &h.node_tokens).map(LineString::new))
-                .collect::<Result<Vec<_>, _>>()?;
-            polygons_by_token.insert(&p.token, Polygon::new(LineString::new(ext), holes));
-        }
-        let polygon_of =
-            |layer: PolygonLayer, owner: &str, pt: &str| -> Result<MapPolygon, MapExpansionError> {
-                let polygon = polygons_by_token
-                    .get(pt)
-                    .cloned()
-                    .ok_or_else(|| bad(layer.name(), owner, format!("missing polygon {pt:?}")))?;
-                let bbox = polygon
-                    .exterior()
-                    .bounding_rect()
-                    .ok_or_else(|| bad(layer.name(), owner, "empty polygon".into()))?;
-                Ok(MapPolygon {
-                    token: owner.to_owned(),
-                    polygon,
-                    bbox,
-                })
-            };
-        let simple = |layer: PolygonLayer,
-                      recs: &[PolygonRecord]|
-         -> Result<Vec<MapPolygon>, MapExpansionError> {
-            recs.iter()
-                .map(|r| polygon_of(layer, &r.token, &r.polygon_token))
-                .collect()
-        };
+        let raw = read_raw(path)?;
+        let g = Geometry::build(path, &raw)?;
         let mut drivable = Vec::new();
         for r in &raw.drivable_area {
             for pt in &r.polygon_tokens {
-                drivable.push(polygon_of(PolygonLayer::DrivableArea, &r.token, pt)?);
+                drivable.push(g.polygon_of(PolygonLayer::DrivableArea, &r.token, pt)?);
             }
         }
         let lanes = raw
             .lane
             .iter()
-            .map(|r| polygon_of(PolygonLayer::Lane, &r.token, &r.polygon_token))
+            .map(|r| g.polygon_of(PolygonLayer::Lane, &r.token, &r.polygon_token))
             .collect::<Result<Vec<_>, _>>()?;
         let polygons = [
             drivable,
-            simple(PolygonLayer::RoadSegment, &raw.road_segment)?,
-            simple(PolygonLayer::RoadBlock, &raw.road_block)?,
+            g.simple(PolygonLayer::RoadSegment, &raw.road_segment)?,
+            g.simple(PolygonLayer::RoadBlock, &raw.road_block)?,
             lanes,
-            simple(PolygonLayer::PedCrossing, &raw.ped_crossing)?,
-            simple(PolygonLayer::Walkway, &raw.walkway)?,
-            simple(PolygonLayer::StopLine, &raw.stop_line)?,
-            simple(PolygonLayer::CarparkArea, &raw.carpark_area)?,
-            simple(PolygonLayer::LaneConnector, &raw.lane_connector)?,
+            g.simple(PolygonLayer::PedCrossing, &raw.ped_crossing)?,
+            g.simple(PolygonLayer::Walkway, &raw.walkway)?,
+            g.simple(PolygonLayer::StopLine, &raw.stop_line)?,
+            g.simple(PolygonLayer::CarparkArea, &raw.carpark_area)?,
+            g.simple(PolygonLayer::LaneConnector, &raw.lane_connector)?,
         ];
-        let line_layer =
-            |layer: LineLayer, recs: &[LineRecord]| -> Result<Vec<MapLine>, MapExpansionError> {
-                recs.iter()
-                    .map(|r| {
-                        let line = lines_by_token
-                            .get(r.line_token.as_str())
-                            .cloned()
-                            .ok_or_else(|| {
-                                bad(
-                                    layer.name(),
-                                    &r.token,
-                                    format!("missing line {:?}", r.line_token),
-                                )
-                            })?;
-                        let bbox = line
-                            .bounding_rect()
-                            .ok_or_else(|| bad(layer.name(), &r.token, "empty line".into()))?;
-                        Ok(MapLine {
-                            token: r.token.clone(),
-                            line,
-                            bbox,
-                        })
-                    })
-                    .collect()
-            };
         let lines = [
-            line_layer(LineLayer::RoadDivider, &raw.road_divider)?,
-            line_layer(LineLayer::LaneDivider, &raw.lane_divider)?,
-            line_layer(LineLayer::TrafficLight, &raw.traffic_light)?,
+            g.line_layer(LineLayer::RoadDivider, &raw.road_divider)?,
+            g.line_layer(LineLayer::LaneDivider, &raw.lane_divider)?,
+            g.line_layer(LineLayer::TrafficLight, &raw.traffic_light)?,
         ];
         Ok(Self {
             location: location.to_owned(),
@@ -430,6 +311,174 @@ impl MapExpansion {
     /// The lines of a layer, in file order.
     pub fn lines(&self, layer: LineLayer) -> &[MapLine] {
         &self.lines[layer as usize]
+    }
+}
+
+/// The file parsed, version 1.3 or later.
+fn read_raw(path: &Path) -> Result<RawMap, MapExpansionError> {
+    let file = File::open(path).map_err(|source| MapExpansionError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let raw: RawMap =
+        serde_json::from_reader(BufReader::with_capacity(1 << 20, file)).map_err(|e| {
+            MapExpansionError::Json {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            }
+        })?;
+    if raw.version.as_str() < "1.3" {
+        return Err(MapExpansionError::OutdatedVersion {
+            path: path.to_path_buf(),
+            found: raw.version,
+        });
+    }
+    Ok(raw)
+}
+
+/// A file's nodes, lines and polygons by token, from which the layers' records are resolved.
+struct Geometry<'a> {
+    path: &'a Path,
+    lines_by_token: HashMap<&'a str, LineString<f64>>,
+    polygons_by_token: HashMap<&'a str, Polygon<f64>>,
+}
+
+impl<'a> Geometry<'a> {
+    /// Every line (at least 2 nodes) and polygon (at least 3 exterior nodes) of `raw`.
+    fn build(path: &'a Path, raw: &'a RawMap) -> Result<Self, MapExpansionError> {
+        let nodes: HashMap<&str, Coord<f64>> = raw
+            .node
+            .iter()
+            .map(|n| (n.token.as_str(), Coord { x: n.x, y: n.y }))
+            .collect();
+        let coords = |layer: &'static str,
+                      owner: &str,
+                      tokens: &[String]|
+         -> Result<Vec<Coord<f64>>, MapExpansionError> {
+            tokens
+                .iter()
+                .map(|t| {
+                    nodes
+                        .get(t.as_str())
+                        .copied()
+                        .ok_or_else(|| bad(path, layer, owner, format!("missing node {t:?}")))
+                })
+                .collect()
+        };
+        let mut lines_by_token = HashMap::with_capacity(raw.line.len());
+        for l in &raw.line {
+            let c = coords("line", &l.token, &l.node_tokens)?;
+            if c.len() < 2 {
+                return Err(bad(
+                    path,
+                    "line",
+                    &l.token,
+                    format!("{} node(s), need at least 2", c.len()),
+                ));
+            }
+            lines_by_token.insert(l.token.as_str(), LineString::new(c));
+        }
+        let mut polygons_by_token = HashMap::with_capacity(raw.polygon.len());
+        for p in &raw.polygon {
+            let ext = coords("polygon", &p.token, &p.exterior_node_tokens)?;
+            if ext.len() < 3 {
+                return Err(bad(
+                    path,
+                    "polygon",
+                    &p.token,
+                    format!("{} exterior node(s), need at least 3", ext.len()),
+                ));
+            }
+            let holes = p
+                .holes
+                .iter()
+                .map(|h| coords("polygon", &p.token, &h.node_tokens).map(LineString::new))
+                .collect::<Result<Vec<_>, _>>()?;
+            polygons_by_token.insert(p.token.as_str(), Polygon::new(LineString::new(ext), holes));
+        }
+        Ok(Self {
+            path,
+            lines_by_token,
+            polygons_by_token,
+        })
+    }
+
+    /// The record `owner` of `layer` pointing at polygon `pt`.
+    fn polygon_of(
+        &self,
+        layer: PolygonLayer,
+        owner: &str,
+        pt: &str,
+    ) -> Result<MapPolygon, MapExpansionError> {
+        let polygon = self.polygons_by_token.get(pt).cloned().ok_or_else(|| {
+            bad(
+                self.path,
+                layer.name(),
+                owner,
+                format!("missing polygon {pt:?}"),
+            )
+        })?;
+        let bbox = polygon
+            .exterior()
+            .bounding_rect()
+            .ok_or_else(|| bad(self.path, layer.name(), owner, "empty polygon".into()))?;
+        Ok(MapPolygon {
+            token: owner.to_owned(),
+            polygon,
+            bbox,
+        })
+    }
+
+    /// A layer whose records each point at one polygon.
+    fn simple(
+        &self,
+        layer: PolygonLayer,
+        recs: &[PolygonRecord],
+    ) -> Result<Vec<MapPolygon>, MapExpansionError> {
+        recs.iter()
+            .map(|r| self.polygon_of(layer, &r.token, &r.polygon_token))
+            .collect()
+    }
+
+    /// A layer whose records each point at one line.
+    fn line_layer(
+        &self,
+        layer: LineLayer,
+        recs: &[LineRecord],
+    ) -> Result<Vec<MapLine>, MapExpansionError> {
+        recs.iter()
+            .map(|r| {
+                let line = self
+                    .lines_by_token
+                    .get(r.line_token.as_str())
+                    .cloned()
+                    .ok_or_else(|| {
+                        bad(
+                            self.path,
+                            layer.name(),
+                            &r.token,
+                            format!("missing line {:?}", r.line_token),
+                        )
+                    })?;
+                let bbox = line
+                    .bounding_rect()
+                    .ok_or_else(|| bad(self.path, layer.name(), &r.token, "empty line".into()))?;
+                Ok(MapLine {
+                    token: r.token.clone(),
+                    line,
+                    bbox,
+                })
+            })
+            .collect()
+    }
+}
+
+fn bad(path: &Path, layer: &'static str, token: &str, message: String) -> MapExpansionError {
+    MapExpansionError::BadRecord {
+        path: path.to_path_buf(),
+        layer,
+        token: token.to_owned(),
+        message,
     }
 }
 
