@@ -570,25 +570,24 @@ impl Checker<'_> {
         }
     }
 
-    /// Every foreign key names an existing record.
-    #[allow(clippy::too_many_lines)] // long: to be split into named steps
+    /// Every foreign key names an existing record (problems in table order).
     fn check_foreign_keys(&mut self, t: &Loaded, ix: &Indexes<'_>) {
+        self.check_sensor_instance_scene_keys(t, ix);
+        self.check_sample_keys(t, ix);
+        self.check_annotation_and_map_keys(t, ix);
+    }
+
+    /// `calibrated_sensor`, `instance` and `scene` keys.
+    fn check_sensor_instance_scene_keys(&mut self, t: &Loaded, ix: &Indexes<'_>) {
         use TableName as N;
         let Indexes {
-            attribute,
-            calibrated_sensor,
+            sensor,
             category,
-            ego_pose,
-            instance,
+            sample_annotation,
             log,
             sample,
-            sample_annotation,
-            scene,
-            sensor,
-            visibility,
             ..
         } = ix;
-        // foreign keys
         for r in &t.calibrated_sensor {
             self.fk(
                 N::CalibratedSensor,
@@ -658,6 +657,18 @@ impl Checker<'_> {
                 false,
             );
         }
+    }
+
+    /// `sample` and `sample_data` keys.
+    fn check_sample_keys(&mut self, t: &Loaded, ix: &Indexes<'_>) {
+        use TableName as N;
+        let Indexes {
+            sample,
+            scene,
+            ego_pose,
+            calibrated_sensor,
+            ..
+        } = ix;
         for r in &t.sample {
             self.fk(
                 N::Sample,
@@ -698,6 +709,19 @@ impl Checker<'_> {
                 false,
             );
         }
+    }
+
+    /// `sample_annotation` and `map` keys.
+    fn check_annotation_and_map_keys(&mut self, t: &Loaded, ix: &Indexes<'_>) {
+        use TableName as N;
+        let Indexes {
+            sample,
+            instance,
+            attribute,
+            visibility,
+            log,
+            ..
+        } = ix;
         for r in &t.sample_annotation {
             self.fk(
                 N::SampleAnnotation,
