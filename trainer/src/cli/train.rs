@@ -54,7 +54,7 @@ pub(crate) fn resolve(args: &TrainArgs) -> Result<(ResolvedConfig, PathBuf), Cli
                 dir.display()
             )
         })?;
-        let resolved = config::load_str(&run.config().display().to_string(), &text, &sets)
+        let resolved = config::load_run_str(&run.config().display().to_string(), &text, &sets)
             .map_err(|e| CliError::Usage(e.into()))?;
         return Ok((resolved, dir.clone()));
     }

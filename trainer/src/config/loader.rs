@@ -62,7 +62,8 @@ pub struct ResolvedConfig {
 }
 
 impl ResolvedConfig {
-    /// The resolved config as TOML (what goes into the run directory).
+    /// The resolved config as TOML (what goes into the run directory; a stage-1 config without
+    /// its unused `[planner]`).
     pub fn to_toml(&self) -> String {
         let mut header = String::from("# Resolved by momad from:\n");
         for f in &self.files {
@@ -71,9 +72,17 @@ impl ResolvedConfig {
         for s in &self.sets {
             header.push_str(&format!("#   --set {s}\n"));
         }
-        header
-            + &toml::to_string_pretty(&self.config)
-                .unwrap_or_else(|e| format!("# cannot serialise: {e}\n"))
+        let body = match toml::Table::try_from(&self.config) {
+            Ok(mut t) => {
+                // Stage 1 trains no planner: its run directory carries no [planner].
+                if self.config.train.stage == 1 {
+                    t.remove("planner");
+                }
+                toml::to_string_pretty(&t)
+            }
+            Err(e) => Err(e),
+        };
+        header + &body.unwrap_or_else(|e| format!("# cannot serialise: {e}\n"))
     }
 }
 
@@ -132,7 +141,38 @@ pub fn load(path: &Path, sets: &[String]) -> Result<ResolvedConfig, ConfigError>
 /// # Errors
 /// See [`ConfigError`].
 pub fn load_str(name: &str, text: &str, sets: &[String]) -> Result<ResolvedConfig, ConfigError> {
+    let t = check_file(Path::new(name), text)?;
+    finish_str(name, t, sets)
+}
+
+/// Like [`load_str`] for a run directory's `config.toml` (`momad eval`, reports, `--resume`): a
+/// stage-1 run's `[planner]` is dropped, because builds before stage-1 configs refused one
+/// wrote it with the planner defaults of their day, and the run must load whatever today's
+/// defaults are.
+///
+/// # Errors
+/// See [`ConfigError`].
+pub fn load_run_str(
+    name: &str,
+    text: &str,
+    sets: &[String],
+) -> Result<ResolvedConfig, ConfigError> {
     let mut t = check_file(Path::new(name), text)?;
+    let stage = t
+        .get("train")
+        .and_then(|v| v.get("stage"))
+        .and_then(toml::Value::as_integer);
+    if stage.unwrap_or(1) == 1 {
+        t.remove("planner");
+    }
+    finish_str(name, t, sets)
+}
+
+fn finish_str(
+    name: &str,
+    mut t: toml::Table,
+    sets: &[String],
+) -> Result<ResolvedConfig, ConfigError> {
     if t.remove("extends").is_some() {
         return Err(ConfigError::Key {
             origin: name.into(),
@@ -401,6 +441,33 @@ mod tests {
         // The resolved TOML reloads to the same config.
         let again = load_str("resolved.toml", &r.to_toml(), &[]).unwrap();
         assert_eq!(again.config, r.config);
+    }
+
+    #[test]
+    fn a_stage_one_run_directory_carries_no_planner_and_old_ones_still_load() {
+        let r = load_str("s1.toml", "[train]\nstage = 1", &[]).unwrap();
+        let text = r.to_toml();
+        assert!(!text.contains("[planner]"), "{text}");
+        assert_eq!(
+            load_run_str("config.toml", &text, &[]).unwrap().config,
+            r.config
+        );
+        // A build before the stage-1 check wrote the planner's defaults of its day.
+        let old = format!("{text}\n[planner]\nhistory_frames = 3\n");
+        assert!(load_str("config.toml", &old, &[]).is_err());
+        assert_eq!(
+            load_run_str("config.toml", &old, &[]).unwrap().config,
+            r.config
+        );
+        // A stage-2 run keeps its planner.
+        let s2 = load_str(
+            "s2.toml",
+            "[train]\nstage = 2\ninit_from = \"s1\"\n[planner]\nhistory_frames = 3",
+            &[],
+        )
+        .unwrap();
+        let back = load_run_str("config.toml", &s2.to_toml(), &[]).unwrap();
+        assert_eq!(back.config.planner.history_frames, 3);
     }
 
     #[test]

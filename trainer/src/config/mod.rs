@@ -9,4 +9,4 @@ mod job;
 mod loader;
 
 pub use job::{EvalConfig, InvalidConfig, JobConfig};
-pub use loader::{ConfigError, ResolvedConfig, load, load_str, parse_set};
+pub use loader::{ConfigError, ResolvedConfig, load, load_run_str, load_str, parse_set};

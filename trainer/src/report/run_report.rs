@@ -50,7 +50,7 @@ pub fn load_run_config(run_dir: &Path) -> Result<ResolvedConfig, ReportError> {
         path: path.clone(),
         source,
     })?;
-    config::load_str(&path.display().to_string(), &text, &[])
+    config::load_run_str(&path.display().to_string(), &text, &[])
         .map_err(|source| ReportError::Config { path, source })
 }
 
