@@ -3,9 +3,10 @@
 # against flex — forward outputs, loss terms, gradients and 3 AdamW steps
 # of the tiny stage-1 and stage-2 models (worker/tests/backend_parity.rs), and checkpoints and
 # seeded initial weights across backends (worker/tests/backend_checkpoint.rs) — and, with the `mpi`
-# feature, the inter-host leg of the hierarchical all-reduce over real MPI
-# (worker/tests/mpi_inter_host.rs: `mpirun` on this machine, OpenMPI over TCP on loopback, 3 hosts
-# x 1 and 2 hosts x 2 local ranks, every process the host-order sum bit for bit).
+# feature, the hierarchical all-reduce over real MPI (worker/tests/mpi_inter_host.rs: `mpirun` on
+# this machine, OpenMPI over TCP on loopback; the inter-host leg alone as 3 hosts x 1 and 2 hosts
+# x 2 local ranks, and the whole all-reduce — one shm job per simulated host, MPI between them —
+# as 2 x 1, 3 x 1 and 2 x 2; every process the per-host, host-order sum bit for bit).
 # The `cuda` backend is not built here: cubecl-cuda 0.11's build script downloads an LLVM bundle
 # from GitHub (tracel-llvm-bundler), which this project's machines cannot reach; see the README's
 # Backends section.

@@ -133,14 +133,10 @@ fn planning_l2(results: &serde_json::Value, split: &str) -> Vec<f64> {
         .collect()
 }
 
-#[test]
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
-fn pipeline_eval_sweep_and_reports() {
-    let _g = heavy();
-    let root_dir = tmp_dir("pipeline");
-    let out = pipeline(&root_dir);
-    assert_success(&out, "momad pipeline");
-    let err = stderr(&out);
+/// The first pipeline's outputs: every run's final checkpoint, stage 2 initialised from stage 1,
+/// every stage-2 run evaluated and reported, and a comparison with a row per variant (returned).
+fn check_pipeline_outputs(root_dir: &Path, out: &std::process::Output) -> String {
+    let err = stderr(out);
     // stage 2 starts from the stage-1 checkpoint
     for name in ["stage1", "momad", "sparsedrive"] {
         assert!(
@@ -189,19 +185,24 @@ fn pipeline_eval_sweep_and_reports() {
         "{cmp}"
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("| sparsedrive |"));
+    cmp
+}
 
-    // running it again retrains and re-evaluates nothing
+/// Running the pipeline again retrains and re-evaluates nothing.
+fn check_rerun_changes_nothing(root_dir: &Path, cmp: &str) {
     let weights = final_weights(&root_dir.join("momad"));
-    let again = pipeline(&root_dir);
+    let again = pipeline(root_dir);
     assert_success(&again, "momad pipeline (again)");
     let err = stderr(&again);
     assert_eq!(err.matches("already trained").count(), 3, "{err}");
     assert_eq!(err.matches("already evaluated").count(), 2, "{err}");
     assert_eq!(final_weights(&root_dir.join("momad")), weights);
     assert_eq!(read(&root_dir.join("comparison.md")), cmp);
+}
 
-    // eval with one worker instead of two: scenes are sharded whole and each slot's state starts
-    // at its scene, so the predictions (and metrics) are the same
+/// `momad eval` with one worker instead of two: scenes are sharded whole and each slot's state
+/// starts at its scene, so the predictions (and metrics) are the same; and the MCAP export.
+fn check_eval_world_size_1_and_mcap(root_dir: &Path) {
     let momad_dir = root_dir.join("momad");
     let before = json(&momad_dir.join("eval/results.json"));
     let predictions_ws2 = predictions(&momad_dir.join("eval"));
@@ -241,8 +242,11 @@ fn pipeline_eval_sweep_and_reports() {
     }
     let bytes = std::fs::read(&mcap).unwrap();
     assert_eq!(&bytes[..8], b"\x89MCAP0\r\n", "an MCAP file");
+}
 
-    // report compare reads the stored results
+/// `momad report compare` reads the stored results.
+fn check_report_compare(root_dir: &Path) {
+    let momad_dir = root_dir.join("momad");
     let out = run(&[
         "report",
         "compare",
@@ -255,8 +259,11 @@ fn pipeline_eval_sweep_and_reports() {
         text.contains("| MomAD |") && text.contains("| SD |") && text.contains("Δ SD − MomAD"),
         "{text}"
     );
+}
 
-    // a sweep over the history length from the same stage-1 run
+/// A sweep over the history length from the same stage-1 run: every point its own run, a
+/// summary, and a re-run that skips the finished points.
+fn check_sweep(root_dir: &Path) {
     let sweep_file = root_dir.join("sweep.toml");
     std::fs::write(
         &sweep_file,
@@ -304,17 +311,19 @@ fn pipeline_eval_sweep_and_reports() {
         "{}",
         stderr(&again)
     );
+}
 
-    // stage 2 is data-parallel exact too (global normalisers for motion and planning, slot
-    // state carried frame to frame): world size 2 × batch 1 against world size 1 × batch 2, from
-    // the same stage-1 weights, every step's loss terms and gradient norm. The learning rate is
-    // negligible so that each step's gradient is taken at the same parameters: with a real one,
-    // AdamW's first step moves every parameter whose gradient is zero up to rounding by ±lr in a
-    // direction set by that rounding, and the near-tied discrete choices of a barely trained
-    // model (top-k agents for motion and planning, winner-take-all modes, matching) then go
-    // differently: measured, the step-2 loss agreed to 2e-6 while the gradient norm differed by
-    // 10 %; with the negligible one every term and the gradient norm agree to 2e-7 over all
-    // steps. The optimizer side of the equivalence is the stage-1 check in `train.rs`.
+/// Stage 2 is data-parallel exact too (global normalisers for motion and planning, slot
+/// state carried frame to frame): world size 2 × batch 1 against world size 1 × batch 2, from
+/// the same stage-1 weights, every step's loss terms and gradient norm. The learning rate is
+/// negligible so that each step's gradient is taken at the same parameters: with a real one,
+/// AdamW's first step moves every parameter whose gradient is zero up to rounding by ±lr in a
+/// direction set by that rounding, and the near-tied discrete choices of a barely trained
+/// model (top-k agents for motion and planning, winner-take-all modes, matching) then go
+/// differently: measured, the step-2 loss agreed to 2e-6 while the gradient norm differed by
+/// 10 %; with the negligible one every term and the gradient norm agree to 2e-7 over all
+/// steps. The optimizer side of the equivalence is the stage-1 check in `train.rs`.
+fn check_stage2_data_parallel(root_dir: &Path) {
     let stage1 = root_dir.join("stage1");
     let stage2 = |dir: &Path, ws: &str, batch: &str| {
         let batch = format!("train.batch={batch}");
@@ -351,9 +360,11 @@ fn pipeline_eval_sweep_and_reports() {
     );
     assert!(metrics(&a1.join("run"))[0]["lr"].as_f64().unwrap() > 1e-5);
     assert_data_parallel_equivalent(&a1.join("run"), &b1.join("run"), 1);
+}
 
-    // an interrupted pipeline resumes: stage 1 stopped after 2 of its 3 steps, then the pipeline
-    // continues it and runs the rest; every run ends bit-identical to the uninterrupted pipeline
+/// An interrupted pipeline resumes: stage 1 stopped after 2 of its 3 steps, then the pipeline
+/// continues it and runs the rest; every run ends bit-identical to the uninterrupted pipeline.
+fn check_interrupted_pipeline_resumes(root_dir: &Path) {
     let root2 = tmp_dir("pipeline-resumed");
     let mut args = vec![
         "train".to_string(),
@@ -379,9 +390,13 @@ fn pipeline_eval_sweep_and_reports() {
             "{name}: resumed pipeline ≡ uninterrupted pipeline"
         );
     }
+}
 
-    // stage 2 without a usable stage-1 run fails before training, naming the key: a missing path
-    // (caught before any worker starts) and a folder without weights (reported by the workers)
+/// Stage 2 without a usable stage-1 run fails before training, naming the key: a missing path
+/// (caught before any worker starts) and a folder without weights (reported by the workers);
+/// and from a stage-1 run of another shape, the error names the parameter and both shapes.
+fn check_stage2_init_errors(root_dir: &Path) {
+    let stage1 = root_dir.join("stage1");
     let bad = tmp_dir("stage2-no-init");
     std::fs::create_dir_all(bad.join("empty")).unwrap();
     for (init, expect) in [
@@ -409,4 +424,20 @@ fn pipeline_eval_sweep_and_reports() {
             && err.contains("in the checkpoint but [32,"),
         "{err}"
     );
+}
+
+#[test]
+fn pipeline_eval_sweep_and_reports() {
+    let _g = heavy();
+    let root_dir = tmp_dir("pipeline");
+    let out = pipeline(&root_dir);
+    assert_success(&out, "momad pipeline");
+    let cmp = check_pipeline_outputs(&root_dir, &out);
+    check_rerun_changes_nothing(&root_dir, &cmp);
+    check_eval_world_size_1_and_mcap(&root_dir);
+    check_report_compare(&root_dir);
+    check_sweep(&root_dir);
+    check_stage2_data_parallel(&root_dir);
+    check_interrupted_pipeline_resumes(&root_dir);
+    check_stage2_init_errors(&root_dir);
 }

@@ -262,7 +262,6 @@ pub struct AggregationReport {
 /// projection back) of the given head at the config's sizes, with random features, the
 /// synthetic rig and the default anchors, on an autodiff version of `device`. With `dense` the
 /// dense reference is measured too (it materialises `A·P·N·L·D` values several times).
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn bench_aggregation(
     config: &ModelConfig,
     head: AggregationHead,
@@ -270,90 +269,173 @@ pub fn bench_aggregation(
     dense: bool,
     device: &Device,
 ) -> AggregationReport {
-    use crate::anchor_set::AnchorSet;
-    use crate::dfa::{
-        BoxKeyPointsConfig, CameraGeometry, DeformableAggregationConfig, FeatureMaps,
-        PolylineKeyPointsConfig, aggregate_dense, project_points,
-    };
     let device = device.clone().autodiff();
     device.seed(0);
-    let (n, d) = (config.num_cameras, config.embed_dims);
-    let levels: Vec<(usize, usize)> = (config.fpn.first_stage..4)
-        .map(|s| {
-            let stride = 4usize << s;
-            (
-                config.image_height.div_ceil(stride),
-                config.image_width.div_ceil(stride),
-            )
-        })
-        .collect();
-    let anchors = AnchorSet::default_for(config);
-    let (a, anchor, points) = match head {
-        AggregationHead::Det => (
-            config.det.num_anchors,
-            anchors.det.data,
-            config.det_key_points(),
-        ),
-        AggregationHead::Map => (
-            config.map.num_anchors,
-            anchors.map.data,
-            config.map_key_points(),
-        ),
-    };
-    let s = anchor.len() / a;
-    let rig = surround_projections(n, config.image_width, config.image_height);
-    let cameras = CameraGeometry {
-        projection: Tensor::from_data(
-            TensorData::new(
-                rig.iter()
-                    .flatten()
-                    .flatten()
-                    .copied()
-                    .collect::<Vec<f32>>(),
-                [1, n, 4, 4],
-            ),
-            &device,
-        ),
-        image_wh: [config.image_width as f32, config.image_height as f32],
-    };
-    let dfa =
-        DeformableAggregationConfig::new(d, config.num_heads, levels.len(), points).init(&device);
-    let box_kp = BoxKeyPointsConfig::new(d, config.det.num_learnable_points).init(&device);
-    let line_kp = PolylineKeyPointsConfig::new(
-        d,
-        config.map.num_points,
-        config.map.num_learnable_points,
-        config.map.heights.clone(),
-        config.map.ground_height,
-    )
-    .init(&device);
+    let layer = AggregationLayer::new(config, head, &device);
     let (mut fwd, mut bwd) = (Vec::new(), Vec::new());
     let (mut peak, mut dense_peak) = (None::<u64>, None::<u64>);
     let mut entries = 0;
     for rep in 0..reps.max(1) + usize::from(dense) {
         let use_dense = dense && rep == reps.max(1);
-        let maps = levels
+        let m = layer.measure(use_dense, &device);
+        if use_dense {
+            dense_peak = m.rise;
+        } else {
+            entries = m.entries;
+            fwd.push(m.forward_s);
+            bwd.push(m.backward_s);
+            if let Some(r) = m.rise {
+                peak = Some(peak.map_or(r, |p| p.max(r)));
+            }
+        }
+    }
+    let (n, d) = (config.num_cameras, config.embed_dims);
+    let l = layer.levels.len() as u64;
+    AggregationReport {
+        entries,
+        dense_elements: (layer.anchors * layer.points * n * d) as u64 * l,
+        gathered_elements: entries as u64 * l * 4 * d as u64,
+        forward_s: median(&mut fwd),
+        backward_s: median(&mut bwd),
+        peak_bytes: peak,
+        dense_peak_bytes: dense_peak,
+    }
+}
+
+/// One deformable-aggregation layer of a head with its inputs' geometry, as
+/// [`bench_aggregation`] measures it.
+struct AggregationLayer {
+    head: AggregationHead,
+    /// `(H, W)` of every FPN level.
+    levels: Vec<(usize, usize)>,
+    /// Anchors A, key points P per anchor, cameras N, embedding D.
+    anchors: usize,
+    points: usize,
+    cameras_n: usize,
+    dims: usize,
+    /// The default anchors, `A · S` values.
+    anchor: Vec<f32>,
+    cameras: crate::dfa::CameraGeometry,
+    dfa: crate::dfa::DeformableAggregation,
+    box_kp: crate::dfa::BoxKeyPoints,
+    line_kp: crate::dfa::PolylineKeyPoints,
+}
+
+/// Figures of one forward + backward of an [`AggregationLayer`].
+struct AggregationRep {
+    forward_s: f64,
+    backward_s: f64,
+    /// Peak RSS rise (bytes), `None` off Linux.
+    rise: Option<u64>,
+    /// Sampling-plan entries (0 for the dense reference).
+    entries: usize,
+}
+
+impl AggregationLayer {
+    fn new(config: &ModelConfig, head: AggregationHead, device: &Device) -> Self {
+        use crate::anchor_set::AnchorSet;
+        use crate::dfa::{
+            BoxKeyPointsConfig, CameraGeometry, DeformableAggregationConfig,
+            PolylineKeyPointsConfig,
+        };
+        let (n, d) = (config.num_cameras, config.embed_dims);
+        let levels: Vec<(usize, usize)> = (config.fpn.first_stage..4)
+            .map(|s| {
+                let stride = 4usize << s;
+                (
+                    config.image_height.div_ceil(stride),
+                    config.image_width.div_ceil(stride),
+                )
+            })
+            .collect();
+        let anchors = AnchorSet::default_for(config);
+        let (a, anchor, points) = match head {
+            AggregationHead::Det => (
+                config.det.num_anchors,
+                anchors.det.data,
+                config.det_key_points(),
+            ),
+            AggregationHead::Map => (
+                config.map.num_anchors,
+                anchors.map.data,
+                config.map_key_points(),
+            ),
+        };
+        let rig = surround_projections(n, config.image_width, config.image_height);
+        let cameras = CameraGeometry {
+            projection: Tensor::from_data(
+                TensorData::new(
+                    rig.iter()
+                        .flatten()
+                        .flatten()
+                        .copied()
+                        .collect::<Vec<f32>>(),
+                    [1, n, 4, 4],
+                ),
+                device,
+            ),
+            image_wh: [config.image_width as f32, config.image_height as f32],
+        };
+        let dfa = DeformableAggregationConfig::new(d, config.num_heads, levels.len(), points)
+            .init(device);
+        let box_kp = BoxKeyPointsConfig::new(d, config.det.num_learnable_points).init(device);
+        let line_kp = PolylineKeyPointsConfig::new(
+            d,
+            config.map.num_points,
+            config.map.num_learnable_points,
+            config.map.heights.clone(),
+            config.map.ground_height,
+        )
+        .init(device);
+        Self {
+            head,
+            levels,
+            anchors: a,
+            points,
+            cameras_n: n,
+            dims: d,
+            anchor,
+            cameras,
+            dfa,
+            box_kp,
+            line_kp,
+        }
+    }
+
+    /// One forward + backward on fresh random features (the dense reference with `dense`).
+    fn measure(&self, dense: bool, device: &Device) -> AggregationRep {
+        use crate::dfa::{FeatureMaps, aggregate_dense, project_points};
+        let (n, d, a, points) = (self.cameras_n, self.dims, self.anchors, self.points);
+        let s = self.anchor.len() / a;
+        let maps = self
+            .levels
             .iter()
             .map(|&(h, w)| {
-                Tensor::<4>::random([n, d, h, w], Distribution::Normal(0.0, 1.0), &device)
+                Tensor::<4>::random([n, d, h, w], Distribution::Normal(0.0, 1.0), device)
                     .require_grad()
             })
             .collect();
         let maps = FeatureMaps::new(maps, 1, n);
         let feature =
-            Tensor::<3>::random([1, a, d], Distribution::Normal(0.0, 1.0), &device).require_grad();
-        let anchor_t = Tensor::<3>::from_data(TensorData::new(anchor.clone(), [1, a, s]), &device)
-            .require_grad();
+            Tensor::<3>::random([1, a, d], Distribution::Normal(0.0, 1.0), device).require_grad();
+        let anchor_t =
+            Tensor::<3>::from_data(TensorData::new(self.anchor.clone(), [1, a, s]), device)
+                .require_grad();
         let before = status_kib("VmRSS:");
         let can_peak = reset_peak();
+        let mut entries = 0;
         let t0 = Instant::now();
-        let key_points = match head {
-            AggregationHead::Det => box_kp.forward(anchor_t.clone(), feature.clone()),
-            AggregationHead::Map => line_kp.forward(anchor_t.clone(), feature.clone()),
+        let key_points = match self.head {
+            AggregationHead::Det => self.box_kp.forward(anchor_t.clone(), feature.clone()),
+            AggregationHead::Map => self.line_kp.forward(anchor_t.clone(), feature.clone()),
         };
-        let out = if use_dense {
-            let weights =
-                dfa.attention_weights(feature.clone(), feature.clone(), cameras.projection.clone());
+        let cameras = &self.cameras;
+        let out = if dense {
+            let weights = self.dfa.attention_weights(
+                feature.clone(),
+                feature.clone(),
+                cameras.projection.clone(),
+            );
             let uv = project_points(key_points, cameras.projection.clone(), cameras.image_wh);
             aggregate_dense(&maps, uv, weights)
         } else {
@@ -364,12 +446,12 @@ pub fn bench_aggregation(
             );
             let host = crate::host::to_f32(uv.detach());
             entries = crate::dfa::SamplingPlan::new(&host, 1, a, points, &maps).len();
-            dfa.forward(crate::dfa::DeformableAggregationInput {
+            self.dfa.forward(crate::dfa::DeformableAggregationInput {
                 instance_feature: feature.clone(),
                 anchor_embed: feature.clone(),
                 key_points,
                 features: &maps,
-                cameras: &cameras,
+                cameras,
                 dropout_seeds: None,
             })
         };
@@ -383,25 +465,12 @@ pub fn bench_aggregation(
             (true, Some(h), Some(b)) => Some(h.saturating_sub(b) * 1024),
             _ => None,
         };
-        if use_dense {
-            dense_peak = rise;
-        } else {
-            fwd.push(t1.duration_since(t0).as_secs_f64());
-            bwd.push(t2.duration_since(t1).as_secs_f64());
-            if let Some(r) = rise {
-                peak = Some(peak.map_or(r, |p| p.max(r)));
-            }
+        AggregationRep {
+            forward_s: t1.duration_since(t0).as_secs_f64(),
+            backward_s: t2.duration_since(t1).as_secs_f64(),
+            rise,
+            entries,
         }
-    }
-    let l = levels.len() as u64;
-    AggregationReport {
-        entries,
-        dense_elements: (a * points * n * d) as u64 * l,
-        gathered_elements: entries as u64 * l * 4 * d as u64,
-        forward_s: median(&mut fwd),
-        backward_s: median(&mut bwd),
-        peak_bytes: peak,
-        dense_peak_bytes: dense_peak,
     }
 }
 
@@ -414,7 +483,6 @@ fn median(v: &mut [f64]) -> f64 {
 ///
 /// # Errors
 /// [`BenchError`] for an unknown stage, an invalid config, or an input the model rejects.
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
 pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport, BenchError> {
     let planner = match config.stage {
         1 => None,
@@ -436,22 +504,66 @@ pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport,
         Ok(p) => p,
         Err(e) => unreachable!("default anchors always fit their config: {e}"),
     };
-    let mut model = MomadModelConfig {
+    let model = MomadModelConfig {
         perception,
         planner: planner.clone(),
     }
     .init(&device);
     let parameters = count_trainable(&model);
+    let (model, training) = timed_training(config, planner.as_ref(), model, &device)?;
+    let mut infer = timed_inference(config, &model, &device)?;
+    let StepTimes {
+        mut fwd,
+        mut loss_t,
+        mut bwd,
+        mut opt,
+        mut step,
+        peak,
+        peak_abs,
+        losses,
+    } = training;
+    Ok(BenchReport {
+        inference_s: median(&mut infer),
+        batch_size: config.batch_size.max(1),
+        parameters,
+        forward_s: median(&mut fwd),
+        loss_s: median(&mut loss_t),
+        backward_s: median(&mut bwd),
+        optimizer_s: median(&mut opt),
+        step_s: median(&mut step),
+        peak_bytes_per_sample: peak,
+        peak_rss_bytes: peak_abs,
+        losses,
+    })
+}
+
+/// Per-sample times (s) of every timed training step, by phase, and the memory peaks.
+#[derive(Default)]
+struct StepTimes {
+    fwd: Vec<f64>,
+    loss_t: Vec<f64>,
+    bwd: Vec<f64>,
+    opt: Vec<f64>,
+    step: Vec<f64>,
+    peak: Option<u64>,
+    peak_abs: Option<u64>,
+    losses: Vec<f32>,
+}
+
+/// `warmup + reps` AdamW steps of `model` on synthetic batches on the autodiff `device`, the
+/// last `reps` timed; returns the trained model and the times.
+fn timed_training(
+    config: &BenchConfig,
+    planner: Option<&PlannerConfig>,
+    mut model: crate::momad_model::MomadModel,
+    device: &Device,
+) -> Result<(crate::momad_model::MomadModel, StepTimes), BenchError> {
     let mut optim = AdamWConfig::new().with_weight_decay(1e-3).init();
     let b = config.batch_size.max(1);
     let mut states = vec![SlotState::new_group(); b];
-    let (mut fwd, mut loss_t, mut bwd, mut opt, mut step) =
-        (vec![], vec![], vec![], vec![], vec![]);
-    let mut peak = None::<u64>;
-    let mut peak_abs = None::<u64>;
-    let mut losses = Vec::new();
+    let mut t = StepTimes::default();
     for it in 0..config.warmup + config.reps {
-        let (input, targets) = synthetic_batch(&config.model, b, it, config.seed, &device);
+        let (input, targets) = synthetic_batch(&config.model, b, it, config.seed, device);
         let timed = it >= config.warmup;
         let rss_before = status_kib("VmRSS:");
         let can_peak = timed && reset_peak();
@@ -459,7 +571,7 @@ pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport,
         let out = model.forward(&input, &states)?;
         device.sync().ok();
         let t1 = Instant::now();
-        let loss = match &planner {
+        let loss = match planner {
             None => stage_one_loss(&out.perception, &targets, &config.model, None)?.total,
             Some(p) => {
                 let targets = synthetic_stage_two_targets(targets, p);
@@ -478,20 +590,30 @@ pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport,
         states = out.states;
         if timed {
             let per = |a: Instant, z: Instant| z.duration_since(a).as_secs_f64() / b as f64;
-            fwd.push(per(t0, t1));
-            loss_t.push(per(t1, t2));
-            bwd.push(per(t2, t3));
-            opt.push(per(t3, t4));
-            step.push(per(t0, t4));
-            losses.push(crate::host::to_f32(loss.detach())[0]);
+            t.fwd.push(per(t0, t1));
+            t.loss_t.push(per(t1, t2));
+            t.bwd.push(per(t2, t3));
+            t.opt.push(per(t3, t4));
+            t.step.push(per(t0, t4));
+            t.losses.push(crate::host::to_f32(loss.detach())[0]);
             if can_peak && let (Some(hwm), Some(before)) = (status_kib("VmHWM:"), rss_before) {
                 let rise = hwm.saturating_sub(before) * 1024 / b as u64;
-                peak = Some(peak.map_or(rise, |p| p.max(rise)));
-                peak_abs = Some(peak_abs.map_or(hwm * 1024, |p| p.max(hwm * 1024)));
+                t.peak = Some(t.peak.map_or(rise, |p| p.max(rise)));
+                t.peak_abs = Some(t.peak_abs.map_or(hwm * 1024, |p| p.max(hwm * 1024)));
             }
         }
     }
-    // Inference: the trained replica without autodiff, on consecutive frames.
+    Ok((model, t))
+}
+
+/// Per-sample inference times (s): the trained replica without autodiff, on consecutive
+/// frames with the temporal state carried, the last `reps` of `warmup + reps` timed.
+fn timed_inference(
+    config: &BenchConfig,
+    model: &crate::momad_model::MomadModel,
+    device: &Device,
+) -> Result<Vec<f64>, BenchError> {
+    let b = config.batch_size.max(1);
     let plain = device.clone().inner();
     let eval_model = model.valid();
     let mut states = vec![SlotState::new_group(); b];
@@ -507,17 +629,75 @@ pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport,
         }
         states = out.states;
     }
-    Ok(BenchReport {
-        inference_s: median(&mut infer),
-        batch_size: b,
-        parameters,
-        forward_s: median(&mut fwd),
-        loss_s: median(&mut loss_t),
-        backward_s: median(&mut bwd),
-        optimizer_s: median(&mut opt),
-        step_s: median(&mut step),
-        peak_bytes_per_sample: peak,
-        peak_rss_bytes: peak_abs,
-        losses,
-    })
+    Ok(infer)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Preset;
+
+    #[test]
+    fn the_aggregation_bench_counts_what_it_samples() {
+        let _rng = crate::rng_lock();
+        let config = ModelConfig::preset(Preset::Tiny);
+        let r = bench_aggregation(&config, AggregationHead::Det, 1, true, &Device::flex());
+        let (a, p, n, d) = (
+            config.det.num_anchors,
+            config.det_key_points(),
+            config.num_cameras,
+            config.embed_dims,
+        );
+        let l = config.num_levels();
+        assert_eq!(r.dense_elements, (a * p * n * d * l) as u64);
+        assert!(
+            r.entries > 0 && r.entries <= a * p * n,
+            "{} sampled (anchor, point, camera) entries of {}",
+            r.entries,
+            a * p * n
+        );
+        assert_eq!(r.gathered_elements, (r.entries * l * 4 * d) as u64);
+        assert!(r.forward_s > 0.0 && r.backward_s > 0.0, "{r:?}");
+        if cfg!(target_os = "linux") {
+            assert!(
+                r.peak_bytes.is_some() && r.dense_peak_bytes.is_some(),
+                "{r:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_model_bench_times_every_phase_of_real_steps() {
+        let _rng = crate::rng_lock();
+        let config = BenchConfig {
+            model: ModelConfig::preset(Preset::Tiny),
+            stage: 2,
+            batch_size: 1,
+            warmup: 1,
+            reps: 2,
+            seed: 3,
+            gradient_checkpointing: false,
+        };
+        let r = bench_model(&config, &Device::flex()).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(r.losses.len(), 2, "one loss per timed step");
+        assert!(
+            r.losses.iter().all(|l| l.is_finite() && *l > 0.0),
+            "{:?}",
+            r.losses
+        );
+        assert_ne!(r.losses[0], r.losses[1], "the optimizer moves the model");
+        let phases = r.forward_s + r.loss_s + r.backward_s + r.optimizer_s;
+        assert!(
+            r.forward_s > 0.0 && r.backward_s > 0.0 && r.inference_s > 0.0,
+            "{r:?}"
+        );
+        // medians of the phases need not add up to the median step, but they are of its size
+        assert!(r.step_s > 0.3 * phases && r.step_s < 3.0 * phases, "{r:?}");
+        assert!(r.parameters > 0);
+        let stage_three = BenchConfig { stage: 3, ..config };
+        assert!(matches!(
+            bench_model(&stage_three, &Device::flex()),
+            Err(BenchError::Stage(3))
+        ));
+    }
 }

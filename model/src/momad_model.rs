@@ -469,50 +469,18 @@ mod tests {
         c.0
     }
 
-    /// The released code re-creates its MPI at every forward, so it never trains. Here every MPI
-    /// parameter gets a gradient from the refined planning loss and moves with the optimizer.
-    #[test]
-    #[allow(clippy::too_many_lines)] // long: to be split into named steps
-    fn mpi_parameters_receive_gradients_and_change() {
-        let _rng = crate::rng_lock();
-        let (m, p) = small();
-        let p = PlannerConfig {
-            history_frames: 3,
-            ..p
-        };
-        let device = Device::flex().autodiff();
-        let model = build(&m, Some(&p), &device, 21);
-        let inputs = frames(&m, 3, 1, &device);
-        let runs = stream(&model, &inputs[..2]);
-        let (input, targets) = inputs[2].clone();
-        let out = model.forward(&input, &runs[1].1).unwrap();
-        let targets = synthetic_stage_two_targets(targets, &p);
-        let loss = stage_two_loss(&out, &targets, &m, &p, None).unwrap();
-        let names: Vec<&str> = loss.terms.iter().map(|t| t.name.as_str()).collect();
-        let n1 = 4 * m.det.num_layers + 2 * m.map.num_layers;
-        assert_eq!(
-            &names[n1..],
-            &[
-                "motion_loss_cls",
-                "motion_loss_reg",
-                "planning_loss_cls",
-                "planning_loss_reg",
-                "planning_loss_status",
-                "planning_loss_cls_refined",
-                "planning_loss_reg_refined",
-                "planning_loss_status_refined"
-            ]
-        );
-        let v = loss.values();
-        let sum: f32 = v[1..].iter().map(|(_, x)| x).sum();
-        assert!((v[0].1 - sum).abs() < 1e-4 * sum.abs().max(1.0));
-        assert!(v[n1 + 1..].iter().all(|(_, x)| *x > 0.0), "{v:?}");
-        let grads = loss.total.backward();
+    /// The gradient norm of one weight of every part of the planner that the MPI test expects
+    /// to train: the interactor, the refined plan head, motion, the ego encoder, the temporal
+    /// attention, and perception through the planner's context.
+    fn planner_grad_norms(
+        model: &MomadModel,
+        grads: &burn::tensor::Gradients,
+    ) -> Vec<(&'static str, f32)> {
         let head = model.motion_planning.as_ref().unwrap();
         let mpi = head.interactor.as_ref().unwrap();
         let lstm = mpi.lstm.as_ref().unwrap();
         let attn = mpi.attention.as_ref().unwrap();
-        let checks = [
+        vec![
             (
                 "mpi mlp",
                 grad_norm(&mpi.query_mlp.as_ref().unwrap().weight, &grads),
@@ -576,10 +544,58 @@ mod tests {
                 "perception det (through the context)",
                 grad_norm(&model.perception.det.layers[0].refine.reg_fc.weight, &grads),
             ),
-        ];
+        ]
+    }
+
+    /// The released code re-creates its MPI at every forward, so it never trains. Here every MPI
+    /// parameter gets a gradient from the refined planning loss and moves with the optimizer.
+    #[test]
+    fn mpi_parameters_receive_gradients_and_change() {
+        let _rng = crate::rng_lock();
+        let (m, p) = small();
+        let p = PlannerConfig {
+            history_frames: 3,
+            ..p
+        };
+        let device = Device::flex().autodiff();
+        let model = build(&m, Some(&p), &device, 21);
+        let inputs = frames(&m, 3, 1, &device);
+        let runs = stream(&model, &inputs[..2]);
+        let (input, targets) = inputs[2].clone();
+        let out = model.forward(&input, &runs[1].1).unwrap();
+        let targets = synthetic_stage_two_targets(targets, &p);
+        let loss = stage_two_loss(&out, &targets, &m, &p, None).unwrap();
+        let names: Vec<&str> = loss.terms.iter().map(|t| t.name.as_str()).collect();
+        let n1 = 4 * m.det.num_layers + 2 * m.map.num_layers;
+        assert_eq!(
+            &names[n1..],
+            &[
+                "motion_loss_cls",
+                "motion_loss_reg",
+                "planning_loss_cls",
+                "planning_loss_reg",
+                "planning_loss_status",
+                "planning_loss_cls_refined",
+                "planning_loss_reg_refined",
+                "planning_loss_status_refined"
+            ]
+        );
+        let v = loss.values();
+        let sum: f32 = v[1..].iter().map(|(_, x)| x).sum();
+        assert!((v[0].1 - sum).abs() < 1e-4 * sum.abs().max(1.0));
+        assert!(v[n1 + 1..].iter().all(|(_, x)| *x > 0.0), "{v:?}");
+        let grads = loss.total.backward();
+        let checks = planner_grad_norms(&model, &grads);
         for (name, g) in checks {
             assert!(g > 0.0, "{name} has no gradient");
         }
+        let mpi = model
+            .motion_planning
+            .as_ref()
+            .unwrap()
+            .interactor
+            .as_ref()
+            .unwrap();
         let before = params(mpi);
         let grads = GradientsParams::from_grads(grads, &model);
         let mut optim = AdamWConfig::new().init();

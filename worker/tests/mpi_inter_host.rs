@@ -1,8 +1,14 @@
-//! The inter-host leg of the hierarchical all-reduce over real MPI: `mpirun` on this machine
-//! (OpenMPI over TCP on loopback) runs `src/bin/mpi_inter_host_check.rs` as 3 hosts × 1 local
-//! rank and as 2 hosts × 2 local ranks; every process must get the host-order sum bit for bit,
-//! and processes of the same local rank the same bits. Needs the `mpi` feature and OpenMPI
-//! (`openmpi-bin libopenmpi-dev libclang-dev` on Debian).
+//! The hierarchical all-reduce over real MPI: `mpirun` on this machine (OpenMPI over TCP on
+//! loopback) runs
+//! - `src/bin/mpi_inter_host_check.rs` (the inter-host leg alone) as 3 hosts × 1 local rank and
+//!   as 2 hosts × 2 local ranks: every process must get the host-order sum bit for bit, and
+//!   processes of the same local rank the same bits;
+//! - `src/bin/mpi_hierarchical_check.rs` (the whole all-reduce: one iceoryx2 shared-memory job
+//!   per simulated host, MPI between them) as 2 × 1, 3 × 1 and 2 × 2: every process must get
+//!   the per-host, host-order sum bit for bit, the same bits everywhere, the all-gather in global
+//!   rank order and a divergent rank named.
+//!
+//! Needs the `mpi` feature and OpenMPI (`openmpi-bin libopenmpi-dev libclang-dev` on Debian).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -13,7 +19,22 @@ fn check_binary() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_mpi_inter_host_check"))
 }
 
+/// The whole-all-reduce check binary (`src/bin/mpi_hierarchical_check.rs`).
+fn hierarchical_binary() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_mpi_hierarchical_check"))
+}
+
 fn run(processes: usize, local_size: usize) -> Vec<(usize, usize, String)> {
+    run_binary(&check_binary(), processes, local_size)
+}
+
+/// Runs `binary` under `mpirun` as `processes / local_size` hosts; returns the
+/// `(rank, local rank, hash)` every process reported.
+fn run_binary(
+    binary: &std::path::Path,
+    processes: usize,
+    local_size: usize,
+) -> Vec<(usize, usize, String)> {
     let out = Command::new("mpirun")
         .args([
             "--allow-run-as-root",
@@ -24,7 +45,7 @@ fn run(processes: usize, local_size: usize) -> Vec<(usize, usize, String)> {
         ])
         .args(["-x", &format!("MOMAD_LOCAL_SIZE={local_size}")])
         .args(["-np", &processes.to_string()])
-        .arg(check_binary())
+        .arg(binary)
         .env("MOMAD_LOCAL_SIZE", local_size.to_string())
         .output()
         .expect("cannot start mpirun (install openmpi-bin)");
@@ -63,5 +84,17 @@ fn hosts_get_the_host_order_sum_bit_for_bit() {
                 "local rank {local}: the hosts disagree: {hashes:?}"
             );
         }
+    }
+}
+
+#[test]
+fn the_hierarchical_all_reduce_is_the_per_host_host_order_sum_on_every_process() {
+    for (processes, local_size) in [(2, 1), (3, 1), (4, 2)] {
+        let lines = run_binary(&hierarchical_binary(), processes, local_size);
+        let hashes: Vec<&String> = lines.iter().map(|(_, _, h)| h).collect();
+        assert!(
+            hashes.windows(2).all(|w| w[0] == w[1]),
+            "{processes} processes in hosts of {local_size}: the ranks disagree: {lines:?}"
+        );
     }
 }

@@ -318,10 +318,20 @@ mod tests {
         assert_eq!(v, 0.0);
     }
 
+    /// `(f(x + eps·e_idx) − f(x − eps·e_idx)) / 2 eps` for the flat values `base`.
+    fn central_difference(base: &[f32], idx: usize, eps: f32, f: impl Fn(Vec<f32>) -> f64) -> f64 {
+        let mut fd = [0.0f64; 2];
+        for (k, sign) in [1.0f32, -1.0].iter().enumerate() {
+            let mut v = base.to_vec();
+            v[idx] += sign * eps;
+            fd[k] = f(v);
+        }
+        (fd[0] - fd[1]) / (2.0 * eps as f64)
+    }
+
     /// Central finite differences of `Σ out ⊙ R` for a fixed random `R`, compared with autodiff,
     /// with respect to features, sampling locations and weights.
     #[test]
-    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     fn gradients_match_finite_differences() {
         let _rng = crate::rng_lock();
         let device = Device::flex().autodiff();
@@ -380,21 +390,17 @@ mod tests {
             .unwrap();
         let base0: Vec<f32> = plain(&levels[0]).into_data().try_into_vec::<f32>().unwrap();
         for idx in (0..base0.len()).step_by(7) {
-            let mut fd = [0.0f64; 2];
-            for (k, sign) in [1.0f32, -1.0].iter().enumerate() {
-                let mut v = base0.clone();
-                v[idx] += sign * eps;
+            let num = central_difference(&base0, idx, eps, |v| {
                 let l0 = Tensor::<4>::from_data(
                     TensorData::new(v, levels[0].dims()),
                     &device.clone().inner(),
                 );
-                fd[k] = objective(
+                objective(
                     vec![l0, plain(&levels[1])],
                     uv.clone().inner(),
                     w.clone().inner(),
-                );
-            }
-            let num = (fd[0] - fd[1]) / (2.0 * eps as f64);
+                )
+            });
             assert!(
                 (num - g0[idx] as f64).abs() < 2e-3,
                 "feature {idx}: fd {num} vs {}",
@@ -411,17 +417,13 @@ mod tests {
         let eps_uv = 1e-3f32;
         let mut nonzero = 0;
         for idx in 0..uv_host.len() {
-            let mut fd = [0.0f64; 2];
-            for (k, sign) in [1.0f32, -1.0].iter().enumerate() {
-                let mut v = uv_host.clone();
-                v[idx] += sign * eps_uv;
+            let num = central_difference(&uv_host, idx, eps_uv, |v| {
                 let t = Tensor::<5>::from_data(
                     TensorData::new(v, [b, a, p, n, 2]),
                     &device.clone().inner(),
                 );
-                fd[k] = objective(levels.iter().map(plain).collect(), t, w.clone().inner());
-            }
-            let num = (fd[0] - fd[1]) / (2.0 * eps_uv as f64);
+                objective(levels.iter().map(plain).collect(), t, w.clone().inner())
+            });
             let tol = 2e-2 * num.abs().max(1.0);
             assert!(
                 (num - guv[idx] as f64).abs() < tol,
@@ -443,15 +445,11 @@ mod tests {
             .unwrap();
         let base_w: Vec<f32> = w.clone().inner().into_data().try_into_vec::<f32>().unwrap();
         for idx in 0..base_w.len() {
-            let mut fd = [0.0f64; 2];
-            for (k, sign) in [1.0f32, -1.0].iter().enumerate() {
-                let mut v = base_w.clone();
-                v[idx] += sign * eps;
+            let num = central_difference(&base_w, idx, eps, |v| {
                 let t =
                     Tensor::<6>::from_data(TensorData::new(v, w.dims()), &device.clone().inner());
-                fd[k] = objective(levels.iter().map(plain).collect(), uv.clone().inner(), t);
-            }
-            let num = (fd[0] - fd[1]) / (2.0 * eps as f64);
+                objective(levels.iter().map(plain).collect(), uv.clone().inner(), t)
+            });
             assert!(
                 (num - gw[idx] as f64).abs() < 2e-3,
                 "weight {idx}: fd {num} vs {}",

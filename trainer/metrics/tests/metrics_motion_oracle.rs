@@ -216,8 +216,9 @@ fn best_mode_case() -> Vec<MotionSample> {
     )]
 }
 
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
-fn cases() -> Vec<Case> {
+/// 120 random samples with uniform scores, then 40 whose scores tie often, drawn in that order
+/// from one seeded stream.
+fn random_cases() -> [Case; 2] {
     let mut rng = ChaCha8Rng::seed_from_u64(31);
     let random = (0..120)
         .map(|i| random_sample(&mut rng, i, &mut |r| r.random_range(0.0..1.0)))
@@ -229,10 +230,7 @@ fn cases() -> Vec<Case> {
             })
         })
         .collect();
-    let car = DetClass::Car;
-    let ped = DetClass::Pedestrian;
-    let exact = |x: f64| vec![straight(x, 0.0)];
-    vec![
+    [
         Case {
             name: "random",
             samples: random,
@@ -241,10 +239,19 @@ fn cases() -> Vec<Case> {
             name: "random_tied_scores",
             samples: tied,
         },
-        Case {
-            name: "best_mode_differs",
-            samples: best_mode_case(),
-        },
+    ]
+}
+
+/// A single mode exactly on the path of `walker(_, x, STEPS)`.
+fn exact(x: f64) -> Vec<Vec<[f64; 2]>> {
+    vec![straight(x, 0.0)]
+}
+
+/// Matching and error thresholds: tied scores, a centre exactly at the match distance, and
+/// errors exactly at the miss and EPA thresholds.
+fn matching_threshold_cases() -> Vec<Case> {
+    let car = DetClass::Car;
+    vec![
         Case {
             // Equal scores near one GT: the devkit takes the later index first, so the far,
             // 2 m-off prediction is the match and the exact one the FP; in EPA's pass the far one
@@ -282,46 +289,58 @@ fn cases() -> Vec<Case> {
                 )],
             )],
         },
-        Case {
-            // Score exactly 0.2 is kept, just below is dropped; a car-class bicycle at 45 m is
-            // in (50 m range), a car exactly at 50 m and a pedestrian at 40 m are out, and so is
-            // a GT without points.
-            name: "filters_at_thresholds",
-            samples: vec![MotionSample {
-                token: "a".into(),
-                ego_translation: [100.5, -20.25, 0.0],
-                gt: vec![
-                    MotionGt {
-                        translation: [145.5, -20.25, 0.0],
-                        ..walker(DetClass::Bicycle, 145.5, STEPS)
-                    },
-                    MotionGt {
-                        translation: [150.5, -20.25, 0.0],
-                        ..walker(car, 150.5, STEPS)
-                    },
-                    MotionGt {
-                        translation: [100.5, 19.75, 0.0],
-                        ..walker(ped, 100.5, STEPS)
-                    },
-                    MotionGt {
-                        translation: [110.5, -20.25, 0.0],
-                        num_pts: 0,
-                        ..walker(car, 110.5, STEPS)
-                    },
-                    MotionGt {
-                        translation: [120.5, -20.25, 0.0],
-                        ..walker(car, 120.5, STEPS)
-                    },
-                ],
-                predictions: vec![
-                    forecast(car, [145.5, -20.25], 0.2, exact(145.5)),
-                    forecast(car, [150.5, -20.25], 0.9, exact(150.5)),
-                    forecast(ped, [100.5, 19.75], 0.9, exact(100.5)),
-                    forecast(car, [110.5, -20.25], 0.9, exact(110.5)),
-                    forecast(car, [120.5, -20.25], 0.2 - 1e-12, exact(120.5)),
-                ],
-            }],
-        },
+    ]
+}
+
+/// Score exactly 0.2 is kept, just below is dropped; a car-class bicycle at 45 m is in (50 m
+/// range), a car exactly at 50 m and a pedestrian at 40 m are out, and so is a GT without points.
+fn filters_at_thresholds_case() -> Case {
+    let car = DetClass::Car;
+    let ped = DetClass::Pedestrian;
+    Case {
+        name: "filters_at_thresholds",
+        samples: vec![MotionSample {
+            token: "a".into(),
+            ego_translation: [100.5, -20.25, 0.0],
+            gt: vec![
+                MotionGt {
+                    translation: [145.5, -20.25, 0.0],
+                    ..walker(DetClass::Bicycle, 145.5, STEPS)
+                },
+                MotionGt {
+                    translation: [150.5, -20.25, 0.0],
+                    ..walker(car, 150.5, STEPS)
+                },
+                MotionGt {
+                    translation: [100.5, 19.75, 0.0],
+                    ..walker(ped, 100.5, STEPS)
+                },
+                MotionGt {
+                    translation: [110.5, -20.25, 0.0],
+                    num_pts: 0,
+                    ..walker(car, 110.5, STEPS)
+                },
+                MotionGt {
+                    translation: [120.5, -20.25, 0.0],
+                    ..walker(car, 120.5, STEPS)
+                },
+            ],
+            predictions: vec![
+                forecast(car, [145.5, -20.25], 0.2, exact(145.5)),
+                forecast(car, [150.5, -20.25], 0.9, exact(150.5)),
+                forecast(ped, [100.5, 19.75], 0.9, exact(100.5)),
+                forecast(car, [110.5, -20.25], 0.9, exact(110.5)),
+                forecast(car, [120.5, -20.25], 0.2 - 1e-12, exact(120.5)),
+            ],
+        }],
+    }
+}
+
+/// Short or missing futures, a class without GT, no predictions, and no match.
+fn degenerate_cases() -> Vec<Case> {
+    let car = DetClass::Car;
+    let ped = DetClass::Pedestrian;
+    vec![
         Case {
             // Matched GTs with no future (errors 0, no EPA hit) and with 5 valid steps.
             name: "short_futures",
@@ -369,6 +388,19 @@ fn cases() -> Vec<Case> {
     ]
 }
 
+/// Every case, in the order the oracle reports them: the random ones, then the edge cases.
+fn cases() -> Vec<Case> {
+    let mut cases = Vec::from(random_cases());
+    cases.push(Case {
+        name: "best_mode_differs",
+        samples: best_mode_case(),
+    });
+    cases.extend(matching_threshold_cases());
+    cases.push(filters_at_thresholds_case());
+    cases.extend(degenerate_cases());
+    cases
+}
+
 fn assert_close(what: &str, got: f64, want: f64) {
     assert!(
         (got - want).abs() <= TOLERANCE * want.abs().max(1.0),
@@ -386,15 +418,8 @@ fn class_of<'a>(out: &'a Value, case: &str, class: &str) -> &'a Value {
     &c["classes"][class]
 }
 
-#[test]
-#[allow(clippy::too_many_lines)] // long: to be split into named steps
-fn motion_metrics_match_the_reference_definition() {
-    let cases = cases();
-    let input = json!({
-        "cases": cases.iter().map(|c| json!({"name": c.name, "samples": c.samples})).collect::<Vec<_>>(),
-    });
-    let out: Value = oracle_json("motion_metrics_oracle.py", "metrics-motion-oracle", &input);
-
+/// Every case's per-class counts and metrics agree between `evaluate_motion` and the oracle.
+fn check_agreement(cases: &[Case], out: &Value) {
     for (case, want) in cases.iter().zip(out["cases"].as_array().expect("cases")) {
         let name = case.name;
         assert_eq!(want["name"], name, "oracle case order");
@@ -425,10 +450,21 @@ fn motion_metrics_match_the_reference_definition() {
             }
         }
     }
+}
 
-    // The random cases must tell "min over modes per metric" from "errors of the best-ADE mode":
-    // many of their matches have another best mode for FDE and for the worst step, and recall is
-    // above the 0.1 the TP reduction starts at.
+/// What the random case's matches show: how many there are, in how many the best FDE mode and
+/// the best max mode differ from the best ADE mode, and how many miss.
+struct RandomMatches {
+    matches: usize,
+    fde_differs: usize,
+    max_differs: usize,
+    misses: usize,
+}
+
+/// The random cases must tell "min over modes per metric" from "errors of the best-ADE mode":
+/// many of their matches have another best mode for FDE and for the worst step, and recall is
+/// above the 0.1 the TP reduction starts at.
+fn check_random_discriminates(out: &Value) -> RandomMatches {
     let random = &out["cases"][0];
     let matches = random["matches"].as_array().expect("matches");
     let differs = |key: &str| {
@@ -450,14 +486,22 @@ fn motion_metrics_match_the_reference_definition() {
         matches.len()
     );
     for class in ["car", "pedestrian"] {
-        let c = class_of(&out, "random", class);
+        let c = class_of(out, "random", class);
         let recall = c["num_tp"].as_f64().expect("tp") / c["num_gt"].as_f64().expect("gt");
         assert!(recall > 0.3, "{class}: recall {recall}");
     }
+    RandomMatches {
+        matches: matches.len(),
+        fde_differs,
+        max_differs,
+        misses,
+    }
+}
 
-    // The edge cases' values, so that the oracle's own reading is pinned too.
+/// The edge cases' values, so that the oracle's own reading is pinned too.
+fn check_edge_case_values(out: &Value) {
     let metrics = |case: &str, class: &str| -> [f64; 4] {
-        let c = class_of(&out, case, class);
+        let c = class_of(out, case, class);
         ["min_ade", "min_fde", "miss_rate", "epa"].map(|k| c[k].as_f64().expect("metric"))
     };
     for class in ["car", "pedestrian"] {
@@ -476,13 +520,13 @@ fn motion_metrics_match_the_reference_definition() {
         [1.0, 1.0, 1.0, -0.5]
     );
     assert_eq!(metrics("errors_at_thresholds", "car"), [2.0, 2.0, 0.0, 0.0]);
-    let filters = class_of(&out, "filters_at_thresholds", "car");
+    let filters = class_of(out, "filters_at_thresholds", "car");
     assert_eq!(
         (filters["num_gt"].as_u64(), filters["num_pred"].as_u64()),
         (Some(2), Some(2))
     );
     assert_eq!(
-        class_of(&out, "filters_at_thresholds", "pedestrian")["num_gt"].as_u64(),
+        class_of(out, "filters_at_thresholds", "pedestrian")["num_gt"].as_u64(),
         Some(0)
     );
     // Two matches (scores 0.9, 0.8): errors (0, 0, 0), then (0.5, 0.5, 0) over 5 steps; the EPA
@@ -494,9 +538,26 @@ fn motion_metrics_match_the_reference_definition() {
     );
     assert_eq!(metrics("no_predictions", "car"), [1.0, 1.0, 1.0, 0.0]);
     assert_eq!(metrics("no_match", "car"), [1.0, 1.0, 1.0, -0.5]);
+}
+
+#[test]
+fn motion_metrics_match_the_reference_definition() {
+    let cases = cases();
+    let input = json!({
+        "cases": cases.iter().map(|c| json!({"name": c.name, "samples": c.samples})).collect::<Vec<_>>(),
+    });
+    let out: Value = oracle_json("motion_metrics_oracle.py", "metrics-motion-oracle", &input);
+
+    check_agreement(&cases, &out);
+    let RandomMatches {
+        matches,
+        fde_differs,
+        max_differs,
+        misses,
+    } = check_random_discriminates(&out);
+    check_edge_case_values(&out);
     eprintln!(
-        "motion oracle agreement on {} cases; random: {} matches, best FDE mode ≠ best ADE mode in {fde_differs}, best max mode in {max_differs}, {misses} misses",
-        cases.len(),
-        matches.len()
+        "motion oracle agreement on {} cases; random: {matches} matches, best FDE mode ≠ best ADE mode in {fde_differs}, best max mode in {max_differs}, {misses} misses",
+        cases.len()
     );
 }

@@ -68,11 +68,16 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
-    /// All-reduce time and bandwidth over iceoryx2 shared memory, next to a memcpy.
+    /// All-reduce time and bandwidth over iceoryx2 shared memory, next to a memcpy; with
+    /// `--hosts H`, the hierarchical all-reduce across H simulated hosts (MPI between them)
+    /// against `MPI_Allreduce` over the same processes (needs the `mpi_allreduce_bench` binary).
     Allreduce {
-        /// Ranks (processes).
+        /// Ranks (processes); per host with `--hosts`.
         #[arg(long, default_value_t = 2)]
         world_size: usize,
+        /// Simulated hosts (MPI processes under `mpirun`, TCP on loopback); 1 = this host only.
+        #[arg(long, default_value_t = 1)]
+        hosts: usize,
         /// Buffer sizes in MiB.
         #[arg(long, value_delimiter = ',', default_values_t = [1usize, 64, 256])]
         mib: Vec<usize>,
@@ -140,6 +145,14 @@ pub fn run(cmd: BenchCommand) -> Result<(), CliError> {
         BenchCommand::Parity { device, json } => bench_parity(device, json),
         BenchCommand::Allreduce {
             world_size,
+            hosts,
+            mib: sizes,
+            iterations,
+            json,
+        } if hosts != 1 => super::bench_hosts::run(hosts, world_size, &sizes, iterations, json),
+        BenchCommand::Allreduce {
+            world_size,
+            hosts: _,
             mib: sizes,
             iterations,
             json,
@@ -398,8 +411,9 @@ fn bench_train(
             .join(format!("train-ws{ws}"));
         let _ = std::fs::remove_dir_all(&run_dir);
         super::train::train_resolved(&resolved, &run_dir, false, false, None)?;
-        let lines: Vec<serde_json::Value> = std::fs::read_to_string(run_dir.join("metrics.jsonl"))
-            .map_err(anyhow::Error::from)?
+        let metrics = momad_worker::run_dir::RunDir::new(&run_dir).metrics();
+        let lines: Vec<serde_json::Value> = std::fs::read_to_string(&metrics)
+            .with_context(|| format!("cannot read {}", metrics.display()))?
             .lines()
             .filter_map(|l| serde_json::from_str(l).ok())
             .skip(2)

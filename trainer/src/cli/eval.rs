@@ -45,8 +45,9 @@ pub(crate) fn default_splits(resolved: &ResolvedConfig) -> Vec<String> {
     s
 }
 
-/// Evaluates a trained run with worker processes (`<run>/eval/results.json`), without the
-/// report: `momad pipeline` and `momad sweep` write it in their run queue.
+/// Evaluates a trained run with worker processes, writing neither `<run>/eval/results.json` nor
+/// the report: `momad eval` ([`evaluate_run`]) and the run queue of `momad pipeline` and
+/// `momad sweep` (`run_queue::save_results`) each write them once.
 pub(crate) fn evaluate_with_workers(
     run_dir: &Path,
     resolved: &ResolvedConfig,
@@ -77,6 +78,7 @@ pub(crate) fn evaluate_run(
     mcap: Option<&Path>,
 ) -> anyhow::Result<EvalResults> {
     let ev = evaluate_with_workers(run_dir, resolved, splits, world_size, checkpoint, progress)?;
+    crate::run_queue::save_results(run_dir, &ev.results)?;
     let report = write_report(run_dir, &ev.results, resolved)
         .with_context(|| format!("cannot write the report of {}", run_dir.display()))?;
     eprintln!("momad: report written to {}", report.display());

@@ -3,6 +3,7 @@
 //! 130 / 143 (training stopped by SIGINT / SIGTERM after writing its stop checkpoint).
 
 mod bench;
+mod bench_hosts;
 mod cli_executor;
 mod data;
 mod eval;

@@ -66,7 +66,8 @@ pub fn shard_scenes(scenes: &[(String, usize)], n: usize) -> Vec<Vec<String>> {
     out
 }
 
-/// Runs the evaluation of the run in `run_dir`.
+/// Runs the evaluation of the run in `run_dir`. Writes only the workers' plan and predictions
+/// under `<run>/eval/`; the caller saves the results (`run_queue::save_results`).
 ///
 /// # Errors
 /// Missing checkpoints or data, worker failures, metric errors — each naming what failed.
@@ -123,7 +124,6 @@ pub fn evaluate(
         checkpoint_step: step,
         splits,
     };
-    momad_worker::checkpoint::write_json(&run.eval().join("results.json"), &results)?;
     Ok(Evaluation {
         results,
         samples,

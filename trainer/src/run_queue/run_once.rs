@@ -112,7 +112,8 @@ pub fn run_once(
     result
 }
 
-/// Writes `results` to `<run>/eval/results.json` atomically (temporary file, then rename).
+/// Writes `results` to `<run>/eval/results.json` atomically (a synced temporary file, then a
+/// rename), so an interrupted write leaves the previous results as they were.
 ///
 /// # Errors
 /// [`SweepError::Write`] naming the file.
@@ -128,7 +129,12 @@ pub fn save_results(run_dir: &Path, results: &EvalResults) -> Result<PathBuf, Sw
     let json = serde_json::to_vec_pretty(results)
         .map_err(|e| write_err(&path, std::io::Error::other(e)))?;
     let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, json).map_err(|e| write_err(&tmp, e))?;
+    std::fs::File::create(&tmp)
+        .and_then(|mut f| {
+            std::io::Write::write_all(&mut f, &json)?;
+            f.sync_all()
+        })
+        .map_err(|e| write_err(&tmp, e))?;
     std::fs::rename(&tmp, &path).map_err(|e| write_err(&path, e))?;
     Ok(path)
 }

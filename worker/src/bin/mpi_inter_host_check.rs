@@ -3,7 +3,8 @@
 //! the world is split by local rank into per-local-rank communicators ordered by host, and
 //! several steps of chunks — lengths 1, 7, 1000 and 100 003, values whose sum depends on the
 //! order of the additions — are reduced over the hosts. Each result must equal, bit for bit, the
-//! host-order sum that every process computes for itself. Prints one line per process
+//! host-order sum that every process computes for itself; then an all-gather of two values per
+//! host must return every host's values in host order. Prints one line per process
 //! (`rank R host H local L ok HASH`) and exits non-zero on any difference.
 
 use std::process::ExitCode;
@@ -71,6 +72,23 @@ fn main() -> ExitCode {
         }
         for x in &mine {
             hash = (hash ^ u64::from(x.to_bits())).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    // The all-gather of the hierarchical barrier: every host's values, host-major.
+    let values = [rank as u64, 1000 + host as u64];
+    match inter.all_gather_u64(4, &values) {
+        Ok(got) => {
+            let expect: Vec<u64> = (0..hosts)
+                .flat_map(|h| [(h * local_size + local) as u64, 1000 + h as u64])
+                .collect();
+            if got != expect {
+                eprintln!("rank {rank}: all-gather gave {got:?}, expected {expect:?}");
+                return ExitCode::FAILURE;
+            }
+        }
+        Err(e) => {
+            eprintln!("rank {rank}: {e}");
+            return ExitCode::FAILURE;
         }
     }
     println!("rank {rank} host {host} local {local} ok {hash:016x}");

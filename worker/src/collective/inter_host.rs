@@ -3,7 +3,10 @@
 //! Inside a host, local rank `l` reduces chunk `l` of the host's buffers over shared memory;
 //! between hosts, the chunk `l` of every host is summed **in host order** and scaled, so that the
 //! result is bit-identical on every host and in every rerun. [`SingleHost`] is the one-host case;
-//! the MPI implementation (feature `mpi`) is `MpiInterHost`.
+//! the MPI implementation (feature `mpi`) is `MpiInterHost`. An
+//! [`IceoryxCollective`](super::IceoryxCollective) joined with
+//! [`connect_across_hosts`](super::IceoryxCollective::connect_across_hosts) runs its leg between
+//! the shared-memory reduce-scatter and the all-gather.
 //!
 //! The layout both use ([`HostPieces`]): a chunk of `n` floats is cut into `H` pieces of
 //! `ceil(n / H)` floats (the last padded with zeros); host `j` finishes piece `j` (the sum of the
@@ -35,6 +38,14 @@ pub trait InterHost {
         chunk: &mut [f32],
         scale: f32,
     ) -> Result<(), CollectiveError>;
+
+    /// Gathers `values` (this host's values, one per local rank) from every host; returns them
+    /// host-major (`H · values.len()` values, identical on every host). Every host must call it
+    /// with the same `step` and number of values.
+    ///
+    /// # Errors
+    /// As [`reduce_chunk`](Self::reduce_chunk).
+    fn all_gather_u64(&mut self, step: u64, values: &[u64]) -> Result<Vec<u64>, CollectiveError>;
 }
 
 /// One host: the chunk is already the sum; only the scale is applied.
@@ -60,6 +71,10 @@ impl InterHost for SingleHost {
             *x *= scale;
         }
         Ok(())
+    }
+
+    fn all_gather_u64(&mut self, _step: u64, values: &[u64]) -> Result<Vec<u64>, CollectiveError> {
+        Ok(values.to_vec())
     }
 }
 

@@ -290,6 +290,14 @@ pub enum SpecError {
         /// The world size.
         world_size: usize,
     },
+    /// The leg between hosts names a host outside `0..hosts`.
+    #[error("the host must be below the number of hosts {hosts}, got {host}")]
+    HostOutOfRange {
+        /// The host as given.
+        host: usize,
+        /// The number of hosts.
+        hosts: usize,
+    },
     /// `n_floats` is 0.
     #[error("n_floats must be at least 1, got 0")]
     EmptyBuffer,

@@ -2,8 +2,10 @@
 //!
 //! [`Collective`] is the interface the training step uses; [`IceoryxCollective`] implements it
 //! over iceoryx2 shared memory on one host. Between hosts, [`InterHost`] sums one local rank's
-//! chunk over the hosts in host order (`MpiInterHost` with the `mpi` feature); wiring it into
-//! the all-reduce and the multi-host launcher is designed in `docs/multi_host.md`, not built yet.
+//! chunk over the hosts in host order (`MpiInterHost` with the `mpi` feature), and
+//! [`IceoryxCollective::connect_across_hosts`] runs it inside the all-reduce; the agents that
+//! carry it between worker processes and the multi-host launcher are designed in
+//! `docs/multi_host.md`, not built yet.
 //!
 //! One collective per step carries everything the ranks must agree on: the worker writes its
 //! flattened gradients, a tail of loss terms and a non-finite flag into the send buffer
@@ -24,6 +26,8 @@ mod job_spec;
 mod mpi_inter_host;
 mod reduce_kernel;
 mod reduced;
+#[cfg(test)]
+mod thread_hosts;
 
 pub mod bench;
 

@@ -5,7 +5,8 @@
 //! different steps or with different layouts fail instead of summing the wrong buffers), an
 //! `MPI_Alltoall` that sends piece `j` of the padded chunk to host `j`, the host-order sum of the
 //! `H` pieces received ([`HostPieces::finish_piece`], the same kernel as the shared-memory
-//! reduce), and an `MPI_Allgather` of the finished pieces. `MPI_Allreduce` is not used: its
+//! reduce), and an `MPI_Allgather` of the finished pieces. [`InterHost::all_gather_u64`] is the
+//! same agreement followed by one `MPI_Allgather`. `MPI_Allreduce` is not used: its
 //! order of additions is unspecified.
 //!
 //! MPI errors are fatal (the default error handler aborts the job), which is what the
@@ -22,6 +23,12 @@ pub struct MpiInterHost {
     comm: SimpleCommunicator,
     /// Global rank of this process, for error messages.
     rank: usize,
+    /// Buffers of the exchange, kept between calls (a fresh 100 MB `Vec` per step costs its
+    /// page faults every time).
+    padded: Vec<f32>,
+    received: Vec<f32>,
+    finished: Vec<f32>,
+    gathered: Vec<f32>,
 }
 
 impl std::fmt::Debug for MpiInterHost {
@@ -38,7 +45,14 @@ impl MpiInterHost {
     /// Uses `comm`, whose ranks are the hosts in host order (e.g. the world split by local
     /// rank); `rank` is this process's global rank, named in errors.
     pub fn new(comm: SimpleCommunicator, rank: usize) -> Self {
-        Self { comm, rank }
+        Self {
+            comm,
+            rank,
+            padded: Vec::new(),
+            received: Vec::new(),
+            finished: Vec::new(),
+            gathered: Vec::new(),
+        }
     }
 }
 
@@ -58,9 +72,53 @@ impl InterHost for MpiInterHost {
         scale: f32,
     ) -> Result<(), CollectiveError> {
         let hosts = self.hosts();
-        let mut agreed = vec![0u64; 2 * hosts];
+        self.agree(CollectiveOp::AllReduce, step, chunk.len(), "floats")?;
+        let layout = HostPieces::new(chunk.len(), hosts);
+        let exact = layout.padded() == layout.len;
+        self.received.resize(layout.padded(), 0.0);
+        self.finished.resize(layout.piece, 0.0);
+        if exact {
+            // No padding: send from and gather into the chunk itself.
+            self.comm.all_to_all_into(&*chunk, &mut self.received[..]);
+        } else {
+            self.padded.resize(layout.padded(), 0.0);
+            self.padded[..layout.len].copy_from_slice(chunk);
+            self.padded[layout.len..].fill(0.0);
+            self.comm
+                .all_to_all_into(&self.padded[..], &mut self.received[..]);
+        }
+        layout.finish_piece(&self.received, scale, &mut self.finished);
+        if exact {
+            self.comm.all_gather_into(&self.finished[..], chunk);
+        } else {
+            self.gathered.resize(layout.padded(), 0.0);
+            self.comm
+                .all_gather_into(&self.finished[..], &mut self.gathered[..]);
+            chunk.copy_from_slice(&self.gathered[..layout.len]);
+        }
+        Ok(())
+    }
+
+    fn all_gather_u64(&mut self, step: u64, values: &[u64]) -> Result<Vec<u64>, CollectiveError> {
+        self.agree(CollectiveOp::AllGather, step, values.len(), "values")?;
+        let mut gathered = vec![0u64; self.hosts() * values.len()];
+        self.comm.all_gather_into(values, &mut gathered[..]);
+        Ok(gathered)
+    }
+}
+
+impl MpiInterHost {
+    /// All-gathers `(step, len)` and fails unless every host is in `step` with `len` `unit`s.
+    fn agree(
+        &self,
+        op: CollectiveOp,
+        step: u64,
+        len: usize,
+        unit: &str,
+    ) -> Result<(), CollectiveError> {
+        let mut agreed = vec![0u64; 2 * self.hosts()];
         self.comm
-            .all_gather_into(&[step, chunk.len() as u64][..], &mut agreed[..]);
+            .all_gather_into(&[step, len as u64][..], &mut agreed[..]);
         for (h, pair) in agreed.chunks_exact(2).enumerate() {
             if pair[0] != step {
                 return Err(CollectiveError::StepMismatch {
@@ -68,33 +126,23 @@ impl InterHost for MpiInterHost {
                     observer: self.host(),
                     step,
                     peer_step: pair[0],
-                    op: CollectiveOp::AllReduce,
+                    op,
                 });
             }
-            if pair[1] != chunk.len() as u64 {
+            if pair[1] != len as u64 {
                 return Err(CollectiveError::Transport {
                     rank: self.rank,
                     step,
-                    op: CollectiveOp::AllReduce,
-                    action: "agree on the chunk length with the other hosts",
+                    op,
+                    action: "agree on the message length with the other hosts",
                     detail: format!(
-                        "host {h} has {} floats, host {} has {}",
+                        "host {h} has {} {unit}, host {} has {len}",
                         pair[1],
                         self.host(),
-                        chunk.len()
                     ),
                 });
             }
         }
-        let layout = HostPieces::new(chunk.len(), hosts);
-        let padded = layout.pad(chunk);
-        let mut received = vec![0.0f32; layout.padded()];
-        self.comm.all_to_all_into(&padded[..], &mut received[..]);
-        let mut mine = vec![0.0f32; layout.piece];
-        layout.finish_piece(&received, scale, &mut mine);
-        let mut gathered = vec![0.0f32; layout.padded()];
-        self.comm.all_gather_into(&mine[..], &mut gathered[..]);
-        chunk.copy_from_slice(&gathered[..layout.len]);
         Ok(())
     }
 }

@@ -168,187 +168,213 @@ fn attribute_for(category: &str, speed: f64, rng: &mut ChaCha8Rng) -> Option<&'s
     }
 }
 
+/// The keyframes: per scene a straight ego drive at 5 m/s from a fixed start and heading.
+fn keyframes() -> Vec<TreeSample> {
+    let mut samples = Vec::new();
+    for scene in 0..SCENES {
+        let (start, yaw): ([f64; 2], f64) = if scene == 0 {
+            ([600.25, 1200.5], 0.0)
+        } else {
+            ([1650.0, 2100.0], 0.7)
+        };
+        for frame in 0..FRAMES {
+            let d = 2.5 * frame as f64;
+            samples.push(TreeSample {
+                token: format!("sample-{scene}-{frame}"),
+                scene,
+                frame,
+                timestamp: 1_533_000_000_000_000
+                    + scene as i64 * 100_000_000
+                    + frame as i64 * 500_000,
+                ego_translation: [start[0] + d * yaw.cos(), start[1] + d * yaw.sin(), 0.0],
+                ego_yaw: yaw,
+            });
+        }
+    }
+    samples
+}
+
+/// Instances of every category in each scene: random frame spans (single frames, 2 s gaps,
+/// chains), placements around the ego, headings and speeds.
+fn random_instances(samples: &[TreeSample], rng: &mut ChaCha8Rng) -> Vec<InstanceSpec> {
+    let ego = |scene: usize, frame: usize| samples[scene * FRAMES + frame].ego_translation;
+    let mut specs: Vec<InstanceSpec> = Vec::new();
+    let population: [(&'static str, usize); 15] = [
+        ("vehicle.car", 8),
+        ("vehicle.truck", 3),
+        ("vehicle.bus.rigid", 2),
+        ("vehicle.trailer", 2),
+        ("vehicle.construction", 2),
+        ("human.pedestrian.adult", 6),
+        ("human.pedestrian.child", 1),
+        ("vehicle.motorcycle", 2),
+        ("vehicle.bicycle", 2),
+        ("movable_object.trafficcone", 4),
+        ("movable_object.barrier", 4),
+        ("animal", 1),
+        ("vehicle.emergency.police", 1),
+        ("movable_object.debris", 1),
+        ("static_object.bicycle_rack", 1),
+    ];
+    for scene in 0..SCENES {
+        let heading = samples[scene * FRAMES].ego_yaw;
+        for &(category, count) in &population {
+            for _ in 0..count {
+                let r: f64 = rng.random();
+                let frames: Vec<usize> = if r < 0.15 {
+                    vec![rng.random_range(0..FRAMES)]
+                } else if r < 0.25 {
+                    let a = rng.random_range(0..2);
+                    vec![a, a + 4]
+                } else {
+                    let a = rng.random_range(0..FRAMES - 1);
+                    let b = rng.random_range(a + 1..FRAMES);
+                    (a..=b).collect()
+                };
+                let along = rng.random_range(-20.0..65.0);
+                let across = rng.random_range(-45.0..45.0);
+                let e = ego(scene, frames[0]);
+                let (s, c) = f64::sin_cos(heading);
+                let start = [
+                    e[0] + c * along - s * across,
+                    e[1] + s * along + c * across,
+                    rng.random_range(0.3..1.5),
+                ];
+                let yaw = rng.random_range(-PI..PI);
+                let top = max_speed(category);
+                let speed = if top == 0.0 || rng.random::<f64>() < 0.3 {
+                    0.0
+                } else {
+                    rng.random_range(0.0..top)
+                };
+                specs.push(InstanceSpec {
+                    category,
+                    scene,
+                    frames,
+                    start,
+                    velocity: [speed * yaw.cos(), speed * yaw.sin()],
+                    yaw,
+                    size_wlh: size_of(category),
+                    fixed_points: None,
+                });
+            }
+        }
+    }
+    specs
+}
+
+/// Appends static instances in scene 0 at exact range boundaries (ego yaw 0, exactly
+/// representable coordinates), and a bicycle rack with two bicycles inside and a motorcycle just
+/// outside.
+fn push_boundary_instances(samples: &[TreeSample], specs: &mut Vec<InstanceSpec>) {
+    let at = |frame: usize, dx: f64, dy: f64| {
+        let e = samples[frame].ego_translation; // scene 0's keyframe `frame`
+        [e[0] + dx, e[1] + dy, 0.8]
+    };
+    let fixed =
+        |category: &'static str, frames: Vec<usize>, start: [f64; 3], yaw: f64| InstanceSpec {
+            category,
+            scene: 0,
+            frames,
+            start,
+            velocity: [0.0, 0.0],
+            yaw,
+            size_wlh: size_of(category),
+            fixed_points: Some((12, 0)),
+        };
+    specs.push(fixed("vehicle.car", vec![2], at(2, 30.0, 40.0), 0.3)); // exactly 50 m: dropped
+    specs.push(fixed("vehicle.car", vec![2], at(2, 29.75, 40.0), 1.0)); // just inside
+    specs.push(fixed(
+        "human.pedestrian.adult",
+        vec![3],
+        at(3, 24.0, -32.0),
+        0.0,
+    )); // exactly 40 m
+    specs.push(fixed(
+        "movable_object.barrier",
+        vec![1],
+        at(1, -18.0, 24.0),
+        0.5,
+    )); // exactly 30 m
+    // A bicycle rack with two bicycles inside and a motorcycle just outside, all static.
+    let all: Vec<usize> = (0..FRAMES).collect();
+    specs.push(fixed(
+        "static_object.bicycle_rack",
+        all.clone(),
+        at(0, 10.0, 6.0),
+        0.0,
+    ));
+    specs.push(fixed("vehicle.bicycle", all.clone(), at(0, 10.5, 6.2), 0.1));
+    specs.push(fixed("vehicle.bicycle", all.clone(), at(0, 9.2, 5.5), -0.1));
+    specs.push(fixed("vehicle.motorcycle", all, at(0, 10.0, 8.0), 0.0));
+}
+
+/// The annotations of every instance, chained per instance in frame order, with point counts
+/// (random unless fixed) and attributes; and the category of each instance.
+fn annotate(
+    specs: &[InstanceSpec],
+    rng: &mut ChaCha8Rng,
+) -> (Vec<TreeAnnotation>, Vec<&'static str>) {
+    let mut annotations = Vec::new();
+    let mut instances = Vec::new();
+    for (inst, spec) in specs.iter().enumerate() {
+        instances.push(spec.category);
+        let first_ann = annotations.len();
+        let speed = (spec.velocity[0].powi(2) + spec.velocity[1].powi(2)).sqrt();
+        for (i, &frame) in spec.frames.iter().enumerate() {
+            let dt = 0.5 * (frame - spec.frames[0]) as f64;
+            let (num_lidar_pts, num_radar_pts) = spec.fixed_points.unwrap_or_else(|| {
+                let lidar = if rng.random::<f64>() < 0.12 {
+                    0
+                } else {
+                    rng.random_range(1..60)
+                };
+                let radar = if rng.random::<f64>() < 0.6 {
+                    0
+                } else {
+                    rng.random_range(1..10)
+                };
+                (lidar, radar)
+            });
+            annotations.push(TreeAnnotation {
+                token: format!("ann-{inst}-{frame}"),
+                sample: spec.scene * FRAMES + frame,
+                instance: inst,
+                category: spec.category,
+                translation: [
+                    spec.start[0] + spec.velocity[0] * dt,
+                    spec.start[1] + spec.velocity[1] * dt,
+                    spec.start[2],
+                ],
+                size_wlh: spec.size_wlh,
+                rotation_wxyz: yaw_quat(spec.yaw),
+                attribute: attribute_for(spec.category, speed, rng),
+                num_lidar_pts,
+                num_radar_pts,
+                prev: if i == 0 {
+                    None
+                } else {
+                    Some(first_ann + i - 1)
+                },
+                next: if i + 1 == spec.frames.len() {
+                    None
+                } else {
+                    Some(first_ann + i + 1)
+                },
+            });
+        }
+    }
+    (annotations, instances)
+}
+
 impl DevkitTree {
     /// Generates the world from a seed.
-    #[allow(clippy::too_many_lines)] // long: to be split into named steps
     pub fn generate(seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut samples = Vec::new();
-        for scene in 0..SCENES {
-            let (start, yaw): ([f64; 2], f64) = if scene == 0 {
-                ([600.25, 1200.5], 0.0)
-            } else {
-                ([1650.0, 2100.0], 0.7)
-            };
-            for frame in 0..FRAMES {
-                let d = 2.5 * frame as f64;
-                samples.push(TreeSample {
-                    token: format!("sample-{scene}-{frame}"),
-                    scene,
-                    frame,
-                    timestamp: 1_533_000_000_000_000
-                        + scene as i64 * 100_000_000
-                        + frame as i64 * 500_000,
-                    ego_translation: [start[0] + d * yaw.cos(), start[1] + d * yaw.sin(), 0.0],
-                    ego_yaw: yaw,
-                });
-            }
-        }
-        let ego = |scene: usize, frame: usize| samples[scene * FRAMES + frame].ego_translation;
-
-        let mut specs: Vec<InstanceSpec> = Vec::new();
-        let population: [(&'static str, usize); 15] = [
-            ("vehicle.car", 8),
-            ("vehicle.truck", 3),
-            ("vehicle.bus.rigid", 2),
-            ("vehicle.trailer", 2),
-            ("vehicle.construction", 2),
-            ("human.pedestrian.adult", 6),
-            ("human.pedestrian.child", 1),
-            ("vehicle.motorcycle", 2),
-            ("vehicle.bicycle", 2),
-            ("movable_object.trafficcone", 4),
-            ("movable_object.barrier", 4),
-            ("animal", 1),
-            ("vehicle.emergency.police", 1),
-            ("movable_object.debris", 1),
-            ("static_object.bicycle_rack", 1),
-        ];
-        for scene in 0..SCENES {
-            let heading = samples[scene * FRAMES].ego_yaw;
-            for &(category, count) in &population {
-                for _ in 0..count {
-                    let r: f64 = rng.random();
-                    let frames: Vec<usize> = if r < 0.15 {
-                        vec![rng.random_range(0..FRAMES)]
-                    } else if r < 0.25 {
-                        let a = rng.random_range(0..2);
-                        vec![a, a + 4]
-                    } else {
-                        let a = rng.random_range(0..FRAMES - 1);
-                        let b = rng.random_range(a + 1..FRAMES);
-                        (a..=b).collect()
-                    };
-                    let along = rng.random_range(-20.0..65.0);
-                    let across = rng.random_range(-45.0..45.0);
-                    let e = ego(scene, frames[0]);
-                    let (s, c) = f64::sin_cos(heading);
-                    let start = [
-                        e[0] + c * along - s * across,
-                        e[1] + s * along + c * across,
-                        rng.random_range(0.3..1.5),
-                    ];
-                    let yaw = rng.random_range(-PI..PI);
-                    let top = max_speed(category);
-                    let speed = if top == 0.0 || rng.random::<f64>() < 0.3 {
-                        0.0
-                    } else {
-                        rng.random_range(0.0..top)
-                    };
-                    specs.push(InstanceSpec {
-                        category,
-                        scene,
-                        frames,
-                        start,
-                        velocity: [speed * yaw.cos(), speed * yaw.sin()],
-                        yaw,
-                        size_wlh: size_of(category),
-                        fixed_points: None,
-                    });
-                }
-            }
-        }
-        // Exact range boundaries in scene 0 (ego yaw 0, exactly representable coordinates).
-        let at = |frame: usize, dx: f64, dy: f64| {
-            let e = ego(0, frame);
-            [e[0] + dx, e[1] + dy, 0.8]
-        };
-        let fixed =
-            |category: &'static str, frames: Vec<usize>, start: [f64; 3], yaw: f64| InstanceSpec {
-                category,
-                scene: 0,
-                frames,
-                start,
-                velocity: [0.0, 0.0],
-                yaw,
-                size_wlh: size_of(category),
-                fixed_points: Some((12, 0)),
-            };
-        specs.push(fixed("vehicle.car", vec![2], at(2, 30.0, 40.0), 0.3)); // exactly 50 m: dropped
-        specs.push(fixed("vehicle.car", vec![2], at(2, 29.75, 40.0), 1.0)); // just inside
-        specs.push(fixed(
-            "human.pedestrian.adult",
-            vec![3],
-            at(3, 24.0, -32.0),
-            0.0,
-        )); // exactly 40 m
-        specs.push(fixed(
-            "movable_object.barrier",
-            vec![1],
-            at(1, -18.0, 24.0),
-            0.5,
-        )); // exactly 30 m
-        // A bicycle rack with two bicycles inside and a motorcycle just outside, all static.
-        let all: Vec<usize> = (0..FRAMES).collect();
-        specs.push(fixed(
-            "static_object.bicycle_rack",
-            all.clone(),
-            at(0, 10.0, 6.0),
-            0.0,
-        ));
-        specs.push(fixed("vehicle.bicycle", all.clone(), at(0, 10.5, 6.2), 0.1));
-        specs.push(fixed("vehicle.bicycle", all.clone(), at(0, 9.2, 5.5), -0.1));
-        specs.push(fixed("vehicle.motorcycle", all, at(0, 10.0, 8.0), 0.0));
-
-        let mut annotations = Vec::new();
-        let mut instances = Vec::new();
-        for (inst, spec) in specs.iter().enumerate() {
-            instances.push(spec.category);
-            let first_ann = annotations.len();
-            let speed = (spec.velocity[0].powi(2) + spec.velocity[1].powi(2)).sqrt();
-            for (i, &frame) in spec.frames.iter().enumerate() {
-                let dt = 0.5 * (frame - spec.frames[0]) as f64;
-                let (num_lidar_pts, num_radar_pts) = spec.fixed_points.unwrap_or_else(|| {
-                    let lidar = if rng.random::<f64>() < 0.12 {
-                        0
-                    } else {
-                        rng.random_range(1..60)
-                    };
-                    let radar = if rng.random::<f64>() < 0.6 {
-                        0
-                    } else {
-                        rng.random_range(1..10)
-                    };
-                    (lidar, radar)
-                });
-                annotations.push(TreeAnnotation {
-                    token: format!("ann-{inst}-{frame}"),
-                    sample: spec.scene * FRAMES + frame,
-                    instance: inst,
-                    category: spec.category,
-                    translation: [
-                        spec.start[0] + spec.velocity[0] * dt,
-                        spec.start[1] + spec.velocity[1] * dt,
-                        spec.start[2],
-                    ],
-                    size_wlh: spec.size_wlh,
-                    rotation_wxyz: yaw_quat(spec.yaw),
-                    attribute: attribute_for(spec.category, speed, &mut rng),
-                    num_lidar_pts,
-                    num_radar_pts,
-                    prev: if i == 0 {
-                        None
-                    } else {
-                        Some(first_ann + i - 1)
-                    },
-                    next: if i + 1 == spec.frames.len() {
-                        None
-                    } else {
-                        Some(first_ann + i + 1)
-                    },
-                });
-            }
-        }
+        let samples = keyframes();
+        let mut specs = random_instances(&samples, &mut rng);
+        push_boundary_instances(&samples, &mut specs);
+        let (annotations, instances) = annotate(&specs, &mut rng);
         Self {
             samples,
             annotations,

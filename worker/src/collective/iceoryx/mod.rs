@@ -59,6 +59,7 @@ use iceoryx2::prelude::*;
 use super::Collective;
 use super::chunk_layout::ChunkLayout;
 use super::error::{CollectiveError, CollectiveOp};
+use super::inter_host::{InterHost, SingleHost};
 use super::job_resources::SHM_DIR;
 use super::job_resources::{STALE_JOB_GRACE, cleanup_stale_jobs, job_config, node_name};
 use super::job_spec::{JobSpec, ensure_private_runtime_dir};
@@ -91,6 +92,8 @@ pub struct IceoryxCollective {
     config: Config,
     spec: JobSpec,
     layout: ChunkLayout,
+    /// The leg between hosts ([`SingleHost`] on one host).
+    inter_host: Box<dyn InterHost>,
     /// The message of the first failed collective; later calls fail with `Unusable`.
     failure: Option<String>,
     /// Step of the last collective, for error messages from `send_buffer`.
@@ -121,6 +124,38 @@ impl IceoryxCollective {
     /// [`CollectiveError::ShapeMismatch`] (ranks disagree on `world_size`/`n_floats`),
     /// [`CollectiveError::RendezvousTimeout`] naming the ranks that never appeared.
     pub fn connect(spec: JobSpec) -> Result<Self, CollectiveError> {
+        Self::connect_across_hosts(spec, Box::new(SingleHost))
+    }
+
+    /// Joins the job of this host described by `spec` (its ranks are the host's local ranks) as
+    /// one host of a hierarchical all-reduce over `inter_host.hosts()` hosts of
+    /// `spec.world_size` ranks each (`docs/multi_host.md`): local rank `l` sums chunk `l` of the
+    /// host's buffers over shared memory, `inter_host` sums that chunk over the hosts in host
+    /// order and scales it, and every local rank reads the result in place. Barriers and
+    /// all-gathers span every host; [`Collective::rank`] and [`Collective::world_size`] are the
+    /// global ones, `host · spec.world_size + spec.rank` and `hosts · spec.world_size`.
+    ///
+    /// With one host ([`SingleHost`]) this is [`connect`](Self::connect), bit for bit. With
+    /// `H` hosts of one rank each the result is that of one host with `H` ranks, bit for bit;
+    /// with several ranks per host the additions are associated per host, so it equals a
+    /// one-host run within float reassociation.
+    ///
+    /// # Errors
+    /// As [`connect`](Self::connect), and [`CollectiveError::InvalidSpec`] when `inter_host`
+    /// names a host outside `0..hosts`.
+    pub fn connect_across_hosts(
+        spec: JobSpec,
+        inter_host: Box<dyn InterHost>,
+    ) -> Result<Self, CollectiveError> {
+        if inter_host.hosts() == 0 || inter_host.host() >= inter_host.hosts() {
+            return Err(CollectiveError::InvalidSpec {
+                rank: spec.rank,
+                reason: super::job_spec::SpecError::HostOutOfRange {
+                    host: inter_host.host(),
+                    hosts: inter_host.hosts(),
+                },
+            });
+        }
         spec.validate()?;
         set_log_level_from_env_or(LogLevel::Error);
         if spec.rank == 0
@@ -188,6 +223,7 @@ impl IceoryxCollective {
             config,
             layout,
             spec,
+            inter_host,
             failure: None,
             last_step: None,
         })
@@ -427,6 +463,9 @@ impl IceoryxCollective {
             self.receive_data(&self.grad_subs[s], s, step, n_floats, op)
         })?;
         let chunk = self.layout.chunk(rank);
+        // Across hosts the local sum is not scaled: the leg between hosts scales the total once.
+        let hierarchical = self.inter_host.hosts() > 1;
+        let local_scale = if hierarchical { 1.0 } else { scale };
         let mut out = self
             .red_pub
             .loan_slice_uninit(chunk.len())
@@ -436,7 +475,7 @@ impl IceoryxCollective {
                 .iter()
                 .map(|sample| &sample.payload()[chunk.clone()])
                 .collect();
-            reduce_into(out.payload_mut(), &views, scale);
+            reduce_into(out.payload_mut(), &views, local_scale);
         }
         // SAFETY: reduce_into wrote every element of the payload.
         let mut out = unsafe { out.assume_init() };
@@ -444,6 +483,10 @@ impl IceoryxCollective {
         // Release the inputs before publishing: a peer that receives this chunk may reuse its
         // buffer sample right away.
         drop(inputs);
+        if hierarchical {
+            self.inter_host
+                .reduce_chunk(step, out.payload_mut(), scale)?;
+        }
         out.send()
             .map_err(|e| self.transport(op, step, "send its reduced chunk", e))?;
         self.notify_peers();
@@ -466,7 +509,13 @@ impl IceoryxCollective {
         self.ensure_usable(op, step)?;
         self.reduced.clear();
         self.last_step = Some(step);
-        let result = self.exchange_inner(op, step, value);
+        let result = self.exchange_inner(op, step, value).and_then(|local| {
+            if self.inter_host.hosts() > 1 {
+                self.inter_host.all_gather_u64(step, &local)
+            } else {
+                Ok(local)
+            }
+        });
         self.remember(result)
     }
 
@@ -520,11 +569,11 @@ impl IceoryxCollective {
 
 impl Collective for IceoryxCollective {
     fn rank(&self) -> usize {
-        self.spec.rank
+        self.inter_host.host() * self.spec.world_size + self.spec.rank
     }
 
     fn world_size(&self) -> usize {
-        self.spec.world_size
+        self.inter_host.hosts() * self.spec.world_size
     }
 
     fn n_floats(&self) -> usize {
@@ -793,6 +842,146 @@ mod tests {
             assert!(same, "every rank must hold the same bits");
         }
         crate::collective::cleanup_job(&job).unwrap();
+    }
+
+    /// Runs `body(global rank, collective)` on one thread per rank of `hosts` simulated hosts
+    /// of `local` ranks each (one shm job per host, [`ThreadHosts`] between them).
+    fn on_hosts<T: Send + 'static>(
+        tag: &str,
+        hosts: usize,
+        local: usize,
+        n: usize,
+        body: impl Fn(usize, &mut IceoryxCollective) -> T + Send + Sync + 'static,
+    ) -> Vec<T> {
+        use crate::collective::thread_hosts::ThreadHosts;
+        let jobs: Vec<String> = (0..hosts).map(|_| unique_job(tag)).collect();
+        let mut ends: Vec<Vec<ThreadHosts>> =
+            (0..local).map(|_| ThreadHosts::group(hosts)).collect();
+        let body = std::sync::Arc::new(body);
+        let mut handles = Vec::new();
+        for (h, job) in jobs.iter().enumerate() {
+            for (l, group) in ends.iter_mut().enumerate() {
+                let end = group.remove(0);
+                assert_eq!(end.host(), h);
+                let (job, body) = (job.clone(), body.clone());
+                handles.push(std::thread::spawn(move || {
+                    let mut coll = IceoryxCollective::connect_across_hosts(
+                        spec(&job, l, local, n),
+                        Box::new(end),
+                    )
+                    .unwrap();
+                    body(h * local + l, &mut coll)
+                }));
+            }
+        }
+        let results = handles.into_iter().map(|h| h.join().unwrap()).collect();
+        for job in &jobs {
+            crate::collective::cleanup_job(job).unwrap();
+        }
+        results
+    }
+
+    /// Inputs whose sums depend on the order of the additions: rank 0 is large (ulp 8), the
+    /// others are small.
+    fn skewed(rank: usize, step: u64, i: usize) -> f32 {
+        if rank == 0 {
+            1.0e8 + (i % 3) as f32 * 8.0
+        } else {
+            ((i * 7 + rank * 13 + step as usize) % 101) as f32 * 0.37 - 3.3
+        }
+    }
+
+    #[test]
+    fn hosts_of_one_rank_equal_one_host_of_as_many_ranks_bit_for_bit() {
+        let n = 1000;
+        let run = |hosts: usize, local: usize| {
+            on_hosts("h1", hosts, local, n, move |g, coll| {
+                assert_eq!((coll.rank(), coll.world_size()), (g, hosts * local));
+                let mut out = Vec::new();
+                for step in 0..3u64 {
+                    let buf = coll.send_buffer().unwrap();
+                    for (i, x) in buf.iter_mut().enumerate() {
+                        *x = skewed(g, step, i);
+                    }
+                    out.push(coll.all_reduce(step, 0.25).unwrap().to_vec());
+                }
+                let gathered = coll.all_gather_u64(3, 10 + g as u64).unwrap();
+                coll.barrier(4).unwrap();
+                (out, gathered)
+            })
+        };
+        let across = run(3, 1);
+        let one_host = run(1, 3);
+        for (rank, (got, gathered)) in across.iter().enumerate() {
+            assert_eq!(
+                gathered,
+                &vec![10, 11, 12],
+                "rank {rank} gathers in global rank order"
+            );
+            let same = got.iter().flatten().map(|x| x.to_bits()).eq(one_host[0]
+                .0
+                .iter()
+                .flatten()
+                .map(|x| x.to_bits()));
+            assert!(
+                same,
+                "rank {rank}: 3 hosts × 1 must equal 1 host × 3 bit for bit"
+            );
+        }
+    }
+
+    #[test]
+    fn two_hosts_of_two_ranks_add_per_host_then_in_host_order() {
+        let n = 700;
+        let results = on_hosts("h2", 2, 2, n, move |g, coll| {
+            let buf = coll.send_buffer().unwrap();
+            for (i, x) in buf.iter_mut().enumerate() {
+                *x = skewed(g, 0, i);
+            }
+            let reduced = coll.all_reduce(0, 0.5).unwrap().to_vec();
+            // rank 3 disagrees: verification names it from every host
+            let err = coll.verify_identical_u64(1, u64::from(g == 3)).unwrap_err();
+            assert!(
+                matches!(&err, CollectiveError::Diverged { differing, .. } if *differing == vec![3]),
+                "{err}"
+            );
+            reduced
+        });
+        let x = |r: usize, i: usize| skewed(r, 0, i);
+        let mut reassociated = 0;
+        for (i, _) in results[0].iter().enumerate() {
+            let per_host = ((x(0, i) + x(1, i)) + (x(2, i) + x(3, i))) * 0.5;
+            let flat = (((x(0, i) + x(1, i)) + x(2, i)) + x(3, i)) * 0.5;
+            for (rank, r) in results.iter().enumerate() {
+                assert_eq!(r[i].to_bits(), per_host.to_bits(), "rank {rank} index {i}");
+            }
+            assert!(
+                (per_host - flat).abs() <= 8.0,
+                "index {i}: {per_host} vs {flat}"
+            );
+            reassociated += usize::from(per_host.to_bits() != flat.to_bits());
+        }
+        assert!(
+            reassociated > 0,
+            "the inputs must make the association visible"
+        );
+    }
+
+    #[test]
+    fn a_host_outside_the_hosts_is_refused() {
+        use crate::collective::thread_hosts::ThreadHosts;
+        let mut end = ThreadHosts::group(1).remove(0);
+        end.host_override(3);
+        let err = IceoryxCollective::connect_across_hosts(
+            spec(&unique_job("bad"), 0, 1, 4),
+            Box::new(end),
+        )
+        .unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("host must be below the number of hosts 1, got 3"),
+            "{err}"
+        );
     }
 
     #[test]
