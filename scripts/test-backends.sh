@@ -6,7 +6,9 @@
 # feature, the hierarchical all-reduce over real MPI (worker/tests/mpi_inter_host.rs: `mpirun` on
 # this machine, OpenMPI over TCP on loopback; the inter-host leg alone as 3 hosts x 1 and 2 hosts
 # x 2 local ranks, and the whole all-reduce — one shm job per simulated host, MPI between them —
-# as 2 x 1, 3 x 1 and 2 x 2; every process the per-host, host-order sum bit for bit).
+# as 2 x 1, 3 x 1 and 2 x 2, and through one MPI_THREAD_MULTIPLE agent per host whose bridge
+# threads serve worker threads, 2 x 1 and 2 x 2; every worker the per-host, host-order sum bit
+# for bit).
 # The `cuda` backend is not built here: cubecl-cuda 0.11's build script downloads an LLVM bundle
 # from GitHub (tracel-llvm-bundler), which this project's machines cannot reach; see the README's
 # Backends section.

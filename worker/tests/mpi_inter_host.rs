@@ -6,7 +6,9 @@
 //! - `src/bin/mpi_hierarchical_check.rs` (the whole all-reduce: one iceoryx2 shared-memory job
 //!   per simulated host, MPI between them) as 2 × 1, 3 × 1 and 2 × 2: every process must get
 //!   the per-host, host-order sum bit for bit, the same bits everywhere, the all-gather in global
-//!   rank order and a divergent rank named.
+//!   rank order and a divergent rank named; and the same with the production process model
+//!   (`MOMAD_AGENTS=1`: one MPI process per host running `MPI_THREAD_MULTIPLE` bridge threads
+//!   for worker threads that reach MPI only through them) as 2 × 1 and 2 × 2.
 //!
 //! Needs the `mpi` feature and OpenMPI (`openmpi-bin libopenmpi-dev libclang-dev` on Debian).
 
@@ -35,6 +37,19 @@ fn run_binary(
     processes: usize,
     local_size: usize,
 ) -> Vec<(usize, usize, String)> {
+    run_mode(binary, processes, local_size, false)
+}
+
+/// As [`run_binary`]; with `agents`, every MPI process is the agent of one host with
+/// `local_size` worker threads (`MOMAD_AGENTS=1`), so `processes` is the number of hosts and
+/// `processes · local_size` workers report.
+fn run_mode(
+    binary: &std::path::Path,
+    processes: usize,
+    local_size: usize,
+    agents: bool,
+) -> Vec<(usize, usize, String)> {
+    let agents_flag = if agents { "1" } else { "0" };
     let out = Command::new("mpirun")
         .args([
             "--allow-run-as-root",
@@ -44,9 +59,11 @@ fn run_binary(
             "self,tcp",
         ])
         .args(["-x", &format!("MOMAD_LOCAL_SIZE={local_size}")])
+        .args(["-x", &format!("MOMAD_AGENTS={agents_flag}")])
         .args(["-np", &processes.to_string()])
         .arg(binary)
         .env("MOMAD_LOCAL_SIZE", local_size.to_string())
+        .env("MOMAD_AGENTS", agents_flag)
         .output()
         .expect("cannot start mpirun (install openmpi-bin)");
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -65,7 +82,12 @@ fn run_binary(
             Some((w[1].parse().ok()?, w[5].parse().ok()?, w[7].to_string()))
         })
         .collect();
-    assert_eq!(lines.len(), processes, "every process reports: {stdout}");
+    let workers = if agents {
+        processes * local_size
+    } else {
+        processes
+    };
+    assert_eq!(lines.len(), workers, "every worker reports: {stdout}");
     lines
 }
 
@@ -95,6 +117,18 @@ fn the_hierarchical_all_reduce_is_the_per_host_host_order_sum_on_every_process()
         assert!(
             hashes.windows(2).all(|w| w[0] == w[1]),
             "{processes} processes in hosts of {local_size}: the ranks disagree: {lines:?}"
+        );
+    }
+}
+
+#[test]
+fn workers_reach_the_other_hosts_through_their_agents_bridges() {
+    for (hosts, local_size) in [(2, 1), (2, 2)] {
+        let lines = run_mode(&hierarchical_binary(), hosts, local_size, true);
+        let hashes: Vec<&String> = lines.iter().map(|(_, _, h)| h).collect();
+        assert!(
+            hashes.windows(2).all(|w| w[0] == w[1]),
+            "{hosts} agents × {local_size} workers: the ranks disagree: {lines:?}"
         );
     }
 }

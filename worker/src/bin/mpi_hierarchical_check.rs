@@ -7,12 +7,19 @@
 //! all-reduce must equal, bit for bit on every process, `(Σ_h (Σ_l x[h·L + l])) · scale` added
 //! left to right (the local ranks of a host first, then the hosts in order). Prints one line per
 //! process (`rank R host H local L ok HASH`) and exits non-zero on any difference.
+//!
+//! With `MOMAD_AGENTS=1` every MPI process is instead the agent of one host, as in the
+//! multi-host process model: MPI runs with `MPI_THREAD_MULTIPLE`, the agent runs `L` bridge
+//! threads (each `serve_bridge` with an MPI leg on its own duplicate of the world) and `L`
+//! worker threads that are not MPI users: they reach the other hosts only through their bridge
+//! (`BridgeInterHost`). The same checks hold, and one line is printed per worker.
 
 use std::process::ExitCode;
 use std::time::Duration;
 
 use momad_worker::collective::{
-    Collective, CollectiveError, IceoryxCollective, JobSpec, MpiInterHost, cleanup_job,
+    BridgeInterHost, ChunkLayout, Collective, CollectiveError, IceoryxCollective, JobSpec,
+    MpiInterHost, cleanup_job, serve_bridge,
 };
 use mpi::topology::Color;
 use mpi::traits::{Communicator, CommunicatorCollectives, Root};
@@ -89,7 +96,112 @@ fn run(
     Ok(hash)
 }
 
+/// The spec of a job of this check: long timeouts (the ranks share two cores).
+fn check_spec(job: &str, rank: usize, world: usize, n: usize) -> JobSpec {
+    JobSpec {
+        timeout: Duration::from_secs(60),
+        connect_timeout: Duration::from_secs(60),
+        ..JobSpec::new(job, rank, world, n)
+    }
+}
+
+/// One agent per MPI process: `local_size` bridge threads and as many worker threads.
+fn agent_main(local_size: usize) -> ExitCode {
+    let Some((universe, threading)) = mpi::initialize_with_threading(mpi::Threading::Multiple)
+    else {
+        eprintln!("MPI is already initialised");
+        return ExitCode::FAILURE;
+    };
+    let world = universe.world();
+    let (host, hosts) = (world.rank() as usize, world.size() as usize);
+    if threading != mpi::Threading::Multiple {
+        eprintln!("host {host}: MPI provides {threading:?}, the agents need Multiple");
+        return ExitCode::FAILURE;
+    }
+    let mut base = u64::from(std::process::id());
+    world.process_at_rank(0).broadcast_into(&mut base);
+    let job = format!("ma{base}-h{host}");
+    let layout = ChunkLayout::new(N, local_size);
+    let mut bridges = Vec::new();
+    for l in 0..local_size {
+        let pair = check_spec(&format!("ma{base}-x{host}{l}"), 0, 2, layout.chunk(l).len());
+        // Duplicated here, in the same order on every agent (a collective call).
+        let Some(mut leg) = MpiInterHost::for_threads(world.duplicate(), host * local_size + l)
+        else {
+            eprintln!("host {host}: MPI_THREAD_MULTIPLE is not in effect");
+            return ExitCode::FAILURE;
+        };
+        bridges.push(std::thread::spawn(move || {
+            serve_bridge(&pair, &mut *leg).map_err(|e| e.to_string())
+        }));
+    }
+    let workers: Vec<_> = (0..local_size)
+        .map(|l| {
+            let (job, base) = (job.clone(), base);
+            std::thread::spawn(move || {
+                let global = host * local_size + l;
+                let pair = check_spec(
+                    &format!("ma{base}-x{host}{l}"),
+                    0,
+                    2,
+                    ChunkLayout::new(N, local_size).chunk(l).len(),
+                );
+                BridgeInterHost::connect(&pair, host, hosts)
+                    .and_then(|leg| {
+                        IceoryxCollective::connect_across_hosts(
+                            check_spec(&job, l, local_size, N),
+                            Box::new(leg),
+                        )
+                    })
+                    .map_err(|e| e.to_string())
+                    .and_then(|mut coll| run(&mut coll, hosts, local_size, global))
+            })
+        })
+        .collect();
+    let mut status = ExitCode::SUCCESS;
+    for (l, w) in workers.into_iter().enumerate() {
+        let global = host * local_size + l;
+        match w.join() {
+            Ok(Ok(hash)) => println!("rank {global} host {host} local {l} ok {hash:016x}"),
+            Ok(Err(e)) => {
+                eprintln!("rank {global} (host {host}, local rank {l}): {e}");
+                status = ExitCode::FAILURE;
+            }
+            Err(_) => {
+                eprintln!("rank {global}: worker thread panicked");
+                status = ExitCode::FAILURE;
+            }
+        }
+    }
+    for (l, b) in bridges.into_iter().enumerate() {
+        match b.join() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => {
+                eprintln!("host {host}, bridge {l}: {e}");
+                status = ExitCode::FAILURE;
+            }
+            Err(_) => {
+                eprintln!("host {host}, bridge {l}: panicked");
+                status = ExitCode::FAILURE;
+            }
+        }
+    }
+    world.barrier();
+    let _ = cleanup_job(&job);
+    for l in 0..local_size {
+        let _ = cleanup_job(&format!("ma{base}-x{host}{l}"));
+    }
+    status
+}
+
 fn main() -> ExitCode {
+    let local_size: usize = std::env::var("MOMAD_LOCAL_SIZE")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1);
+    if std::env::var("MOMAD_AGENTS").as_deref() == Ok("1") {
+        return agent_main(local_size.max(1));
+    }
     let Some(universe) = mpi::initialize() else {
         eprintln!("MPI is already initialised");
         return ExitCode::FAILURE;
@@ -97,10 +209,6 @@ fn main() -> ExitCode {
     let world = universe.world();
     let rank = world.rank() as usize;
     let size = world.size() as usize;
-    let local_size: usize = std::env::var("MOMAD_LOCAL_SIZE")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(1);
     if local_size == 0 || size % local_size != 0 {
         eprintln!("{size} processes cannot be split into hosts of {local_size}");
         return ExitCode::FAILURE;
@@ -114,11 +222,7 @@ fn main() -> ExitCode {
         eprintln!("rank {rank}: split by local rank failed");
         return ExitCode::FAILURE;
     };
-    let spec = JobSpec {
-        timeout: Duration::from_secs(60),
-        connect_timeout: Duration::from_secs(60),
-        ..JobSpec::new(&job, local, local_size, N)
-    };
+    let spec = check_spec(&job, local, local_size, N);
     let result =
         IceoryxCollective::connect_across_hosts(spec, Box::new(MpiInterHost::new(comm, rank)))
             .map_err(|e| e.to_string())

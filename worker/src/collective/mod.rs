@@ -3,9 +3,9 @@
 //! [`Collective`] is the interface the training step uses; [`IceoryxCollective`] implements it
 //! over iceoryx2 shared memory on one host. Between hosts, [`InterHost`] sums one local rank's
 //! chunk over the hosts in host order (`MpiInterHost` with the `mpi` feature), and
-//! [`IceoryxCollective::connect_across_hosts`] runs it inside the all-reduce; the agents that
-//! carry it between worker processes and the multi-host launcher are designed in
-//! `docs/multi_host.md`, not built yet.
+//! [`IceoryxCollective::connect_across_hosts`] runs it inside the all-reduce; a worker process
+//! reaches the agent that holds MPI through [`BridgeInterHost`] / [`serve_bridge`]. The
+//! multi-host launcher is designed in `docs/multi_host.md`, not built yet.
 //!
 //! One collective per step carries everything the ranks must agree on: the worker writes its
 //! flattened gradients, a tail of loss terms and a non-finite flag into the send buffer
@@ -16,6 +16,7 @@
 //! This module does not own processes, signals or the optimizer: the coordinator starts the
 //! ranks, calls [`cleanup_job`] after they are gone, and decides what to do with an error.
 
+mod bridge;
 mod chunk_layout;
 mod error;
 mod iceoryx;
@@ -31,6 +32,7 @@ mod thread_hosts;
 
 pub mod bench;
 
+pub use bridge::{BridgeInterHost, serve_bridge};
 pub use chunk_layout::{CHUNK_ALIGN_FLOATS, ChunkLayout};
 pub use error::{CollectiveError, CollectiveOp};
 pub use iceoryx::IceoryxCollective;
@@ -45,7 +47,7 @@ pub use job_spec::{
     default_runtime_dir, ensure_private_runtime_dir,
 };
 #[cfg(feature = "mpi")]
-pub use mpi_inter_host::MpiInterHost;
+pub use mpi_inter_host::{MpiInterHost, ThreadedMpiInterHost};
 pub use reduce_kernel::{STREAMING_MIN_FLOATS, reduce_into, reduce_into_slice};
 pub use reduced::Reduced;
 

@@ -41,7 +41,66 @@ impl std::fmt::Debug for MpiInterHost {
     }
 }
 
+/// An [`MpiInterHost`] that may move to another thread: the bridge threads of an agent each own
+/// one (`docs/multi_host.md`). Made only by [`MpiInterHost::for_threads`], which requires MPI
+/// initialised with `MPI_THREAD_MULTIPLE`.
+pub struct ThreadedMpiInterHost(MpiInterHost);
+
+// SAFETY: an MPI communicator handle may be used from any thread, by one thread at a time, when
+// MPI runs with MPI_THREAD_MULTIPLE (MPI 4.1 §11.6); `for_threads` checks that level, and the
+// wrapper is `!Sync`, so one thread at a time uses it.
+unsafe impl Send for ThreadedMpiInterHost {}
+
+impl std::ops::Deref for ThreadedMpiInterHost {
+    type Target = MpiInterHost;
+    fn deref(&self) -> &MpiInterHost {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for ThreadedMpiInterHost {
+    fn deref_mut(&mut self) -> &mut MpiInterHost {
+        &mut self.0
+    }
+}
+
+impl std::fmt::Debug for ThreadedMpiInterHost {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+impl InterHost for ThreadedMpiInterHost {
+    fn host(&self) -> usize {
+        self.0.host()
+    }
+
+    fn hosts(&self) -> usize {
+        self.0.hosts()
+    }
+
+    fn reduce_chunk(
+        &mut self,
+        step: u64,
+        chunk: &mut [f32],
+        scale: f32,
+    ) -> Result<(), CollectiveError> {
+        self.0.reduce_chunk(step, chunk, scale)
+    }
+
+    fn all_gather_u64(&mut self, step: u64, values: &[u64]) -> Result<Vec<u64>, CollectiveError> {
+        self.0.all_gather_u64(step, values)
+    }
+}
+
 impl MpiInterHost {
+    /// [`new`](Self::new) for use on another thread, or `None` unless MPI runs with
+    /// `MPI_THREAD_MULTIPLE` (`mpi::initialize_with_threading(Threading::Multiple)`).
+    pub fn for_threads(comm: SimpleCommunicator, rank: usize) -> Option<ThreadedMpiInterHost> {
+        (mpi::environment::threading_support() == mpi::Threading::Multiple)
+            .then(|| ThreadedMpiInterHost(Self::new(comm, rank)))
+    }
+
     /// Uses `comm`, whose ranks are the hosts in host order (e.g. the world split by local
     /// rank); `rank` is this process's global rank, named in errors.
     pub fn new(comm: SimpleCommunicator, rank: usize) -> Self {
