@@ -318,6 +318,13 @@ mod tests {
         assert_eq!(v, 0.0);
     }
 
+    /// Sampling locations of the finite-difference test: well inside (0.1, 0.9) and away from
+    /// pixel centres, so ±eps never crosses a bilinear cell boundary.
+    const FD_LOCATIONS: [f32; 16] = [
+        0.23, 0.61, 0.37, 0.82, 0.44, 0.18, 0.71, 0.56, 0.29, 0.67, 0.52, 0.33, 0.78, 0.41, 0.15,
+        0.86,
+    ];
+
     /// `(f(x + eps·e_idx) − f(x − eps·e_idx)) / 2 eps` for the flat values `base`.
     fn central_difference(base: &[f32], idx: usize, eps: f32, f: impl Fn(Vec<f32>) -> f64) -> f64 {
         let mut fd = [0.0f64; 2];
@@ -327,6 +334,31 @@ mod tests {
             fd[k] = f(v);
         }
         (fd[0] - fd[1]) / (2.0 * eps as f64)
+    }
+
+    /// Asserts that the autodiff gradient `grad` of the flat values `base` matches central
+    /// differences of `f` at `indices` within `tol(difference)`; returns how many differences
+    /// exceed 1e-3 in magnitude.
+    fn check_against_fd(
+        what: &str,
+        grad: &[f32],
+        base: &[f32],
+        indices: impl Iterator<Item = usize>,
+        eps: f32,
+        tol: impl Fn(f64) -> f64,
+        f: impl Fn(Vec<f32>) -> f64,
+    ) -> usize {
+        let mut nonzero = 0;
+        for idx in indices {
+            let num = central_difference(base, idx, eps, &f);
+            assert!(
+                (num - grad[idx] as f64).abs() < tol(num),
+                "{what} {idx}: fd {num} vs {}",
+                grad[idx]
+            );
+            nonzero += usize::from(num.abs() > 1e-3);
+        }
+        nonzero
     }
 
     /// Central finite differences of `Σ out ⊙ R` for a fixed random `R`, compared with autodiff,
@@ -345,14 +377,7 @@ mod tests {
                     .require_grad()
             })
             .collect();
-        // Locations well inside (0.1, 0.9) and away from pixel centres so ±eps never crosses a
-        // bilinear cell boundary.
-        let mut uv_host = Vec::new();
-        let vals = [
-            0.23f32, 0.61, 0.37, 0.82, 0.44, 0.18, 0.71, 0.56, 0.29, 0.67, 0.52, 0.33, 0.78, 0.41,
-            0.15, 0.86,
-        ];
-        uv_host.extend_from_slice(&vals[..b * a * p * n * 2]);
+        let uv_host = FD_LOCATIONS[..b * a * p * n * 2].to_vec();
         let uv = Tensor::<5>::from_data(TensorData::new(uv_host.clone(), [b, a, p, n, 2]), &device)
             .require_grad();
         let w = Tensor::<6>::random(
@@ -380,33 +405,26 @@ mod tests {
         let grads = loss.backward();
 
         let plain = |t: &Tensor<4>| t.clone().inner();
+        let host = |t: Tensor<4>| t.into_data().try_into_vec::<f32>().unwrap();
+        let inner = device.clone().inner();
         let eps = 1e-2f32;
-        // d/d features: every element of level 0, a few of level 1.
-        let g0: Vec<f32> = levels[0]
-            .grad(&grads)
-            .unwrap()
-            .into_data()
-            .try_into_vec::<f32>()
-            .unwrap();
-        let base0: Vec<f32> = plain(&levels[0]).into_data().try_into_vec::<f32>().unwrap();
-        for idx in (0..base0.len()).step_by(7) {
-            let num = central_difference(&base0, idx, eps, |v| {
-                let l0 = Tensor::<4>::from_data(
-                    TensorData::new(v, levels[0].dims()),
-                    &device.clone().inner(),
-                );
+        // d/d features: every 7th element of level 0.
+        check_against_fd(
+            "feature",
+            &host(levels[0].grad(&grads).unwrap()),
+            &host(plain(&levels[0])),
+            (0..levels[0].dims().iter().product::<usize>()).step_by(7),
+            eps,
+            |_| 2e-3,
+            |v| {
+                let l0 = Tensor::<4>::from_data(TensorData::new(v, levels[0].dims()), &inner);
                 objective(
                     vec![l0, plain(&levels[1])],
                     uv.clone().inner(),
                     w.clone().inner(),
                 )
-            });
-            assert!(
-                (num - g0[idx] as f64).abs() < 2e-3,
-                "feature {idx}: fd {num} vs {}",
-                g0[idx]
-            );
-        }
+            },
+        );
         // d/d uv.
         let guv: Vec<f32> = uv
             .grad(&grads)
@@ -414,24 +432,18 @@ mod tests {
             .into_data()
             .try_into_vec::<f32>()
             .unwrap();
-        let eps_uv = 1e-3f32;
-        let mut nonzero = 0;
-        for idx in 0..uv_host.len() {
-            let num = central_difference(&uv_host, idx, eps_uv, |v| {
-                let t = Tensor::<5>::from_data(
-                    TensorData::new(v, [b, a, p, n, 2]),
-                    &device.clone().inner(),
-                );
+        let nonzero = check_against_fd(
+            "uv",
+            &guv,
+            &uv_host,
+            0..uv_host.len(),
+            1e-3,
+            |num| 2e-2 * num.abs().max(1.0),
+            |v| {
+                let t = Tensor::<5>::from_data(TensorData::new(v, [b, a, p, n, 2]), &inner);
                 objective(levels.iter().map(plain).collect(), t, w.clone().inner())
-            });
-            let tol = 2e-2 * num.abs().max(1.0);
-            assert!(
-                (num - guv[idx] as f64).abs() < tol,
-                "uv {idx}: fd {num} vs {}",
-                guv[idx]
-            );
-            nonzero += usize::from(num.abs() > 1e-3);
-        }
+            },
+        );
         assert!(
             nonzero > uv_host.len() / 2,
             "location gradients are mostly zero"
@@ -444,17 +456,17 @@ mod tests {
             .try_into_vec::<f32>()
             .unwrap();
         let base_w: Vec<f32> = w.clone().inner().into_data().try_into_vec::<f32>().unwrap();
-        for idx in 0..base_w.len() {
-            let num = central_difference(&base_w, idx, eps, |v| {
-                let t =
-                    Tensor::<6>::from_data(TensorData::new(v, w.dims()), &device.clone().inner());
+        check_against_fd(
+            "weight",
+            &gw,
+            &base_w,
+            0..base_w.len(),
+            eps,
+            |_| 2e-3,
+            |v| {
+                let t = Tensor::<6>::from_data(TensorData::new(v, w.dims()), &inner);
                 objective(levels.iter().map(plain).collect(), uv.clone().inner(), t)
-            });
-            assert!(
-                (num - gw[idx] as f64).abs() < 2e-3,
-                "weight {idx}: fd {num} vs {}",
-                gw[idx]
-            );
-        }
+            },
+        );
     }
 }
