@@ -18,10 +18,13 @@
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use momad_worker::collective::{Collective, IceoryxCollective, JobSpec, MpiInterHost, cleanup_job};
+use momad_worker::collective::{
+    Collective, IceoryxCollective, JobSpec, MpiInterHost, SimulatedHosts, agreed_job_stem,
+    cleanup_job,
+};
 use mpi::collective::SystemOperation;
 use mpi::topology::{Color, SimpleCommunicator};
-use mpi::traits::{Communicator, CommunicatorCollectives, Root};
+use mpi::traits::{Communicator, CommunicatorCollectives};
 
 /// Benchmark settings from the command line.
 struct Args {
@@ -116,25 +119,22 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    let Some(universe) = mpi::initialize() else {
-        eprintln!("MPI is already initialised");
-        return ExitCode::FAILURE;
+    let (universe, me) = match SimulatedHosts::init() {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::FAILURE;
+        }
     };
     let world = universe.world();
-    let rank = world.rank() as usize;
-    let size = world.size() as usize;
-    let local_size: usize = std::env::var("MOMAD_LOCAL_SIZE")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(1);
-    if local_size == 0 || size % local_size != 0 {
-        eprintln!("{size} processes cannot be split into hosts of {local_size}");
-        return ExitCode::FAILURE;
-    }
-    let (host, local, hosts) = (rank / local_size, rank % local_size, size / local_size);
-    let mut base = u64::from(std::process::id());
-    world.process_at_rank(0).broadcast_into(&mut base);
-    let job = format!("mb{base}-h{host}");
+    let SimulatedHosts {
+        rank,
+        host,
+        local,
+        hosts,
+        local_size,
+    } = me;
+    let job = format!("{}-h{host}", agreed_job_stem(&world, "mb"));
     let mut status = ExitCode::SUCCESS;
     for &mib in &args.sizes_mib {
         let floats = mib << 18;

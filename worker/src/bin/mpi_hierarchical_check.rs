@@ -19,10 +19,10 @@ use std::time::Duration;
 
 use momad_worker::collective::{
     BridgeInterHost, ChunkLayout, Collective, CollectiveError, IceoryxCollective, JobSpec,
-    MpiInterHost, cleanup_job, serve_bridge,
+    MpiInterHost, SimulatedHosts, agreed_job_stem, cleanup_job, serve_bridge,
 };
 use mpi::topology::Color;
-use mpi::traits::{Communicator, CommunicatorCollectives, Root};
+use mpi::traits::{Communicator, CommunicatorCollectives};
 
 const N: usize = 100_003;
 const SCALE: f32 = 0.125;
@@ -118,13 +118,12 @@ fn agent_main(local_size: usize) -> ExitCode {
         eprintln!("host {host}: MPI provides {threading:?}, the agents need Multiple");
         return ExitCode::FAILURE;
     }
-    let mut base = u64::from(std::process::id());
-    world.process_at_rank(0).broadcast_into(&mut base);
-    let job = format!("ma{base}-h{host}");
+    let stem = agreed_job_stem(&world, "ma");
+    let job = format!("{stem}-h{host}");
     let layout = ChunkLayout::new(N, local_size);
     let mut bridges = Vec::new();
     for l in 0..local_size {
-        let pair = check_spec(&format!("ma{base}-x{host}{l}"), 0, 2, layout.chunk(l).len());
+        let pair = check_spec(&format!("{stem}-x{host}{l}"), 0, 2, layout.chunk(l).len());
         // Duplicated here, in the same order on every agent (a collective call).
         let Some(mut leg) = MpiInterHost::for_threads(world.duplicate(), host * local_size + l)
         else {
@@ -137,11 +136,11 @@ fn agent_main(local_size: usize) -> ExitCode {
     }
     let workers: Vec<_> = (0..local_size)
         .map(|l| {
-            let (job, base) = (job.clone(), base);
+            let (job, stem) = (job.clone(), stem.clone());
             std::thread::spawn(move || {
                 let global = host * local_size + l;
                 let pair = check_spec(
-                    &format!("ma{base}-x{host}{l}"),
+                    &format!("{stem}-x{host}{l}"),
                     0,
                     2,
                     ChunkLayout::new(N, local_size).chunk(l).len(),
@@ -189,35 +188,32 @@ fn agent_main(local_size: usize) -> ExitCode {
     world.barrier();
     let _ = cleanup_job(&job);
     for l in 0..local_size {
-        let _ = cleanup_job(&format!("ma{base}-x{host}{l}"));
+        let _ = cleanup_job(&format!("{stem}-x{host}{l}"));
     }
     status
 }
 
 fn main() -> ExitCode {
-    let local_size: usize = std::env::var("MOMAD_LOCAL_SIZE")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(1);
     if std::env::var("MOMAD_AGENTS").as_deref() == Ok("1") {
-        return agent_main(local_size.max(1));
+        return agent_main(SimulatedHosts::local_size_from_env().max(1));
     }
-    let Some(universe) = mpi::initialize() else {
-        eprintln!("MPI is already initialised");
-        return ExitCode::FAILURE;
+    let (universe, me) = match SimulatedHosts::init() {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::FAILURE;
+        }
     };
     let world = universe.world();
-    let rank = world.rank() as usize;
-    let size = world.size() as usize;
-    if local_size == 0 || size % local_size != 0 {
-        eprintln!("{size} processes cannot be split into hosts of {local_size}");
-        return ExitCode::FAILURE;
-    }
-    let (host, local, hosts) = (rank / local_size, rank % local_size, size / local_size);
-    // One job id per simulated host, from rank 0's pid (agreed over MPI).
-    let mut base = u64::from(std::process::id());
-    world.process_at_rank(0).broadcast_into(&mut base);
-    let job = format!("mh{base}-h{host}");
+    let SimulatedHosts {
+        rank,
+        host,
+        local,
+        hosts,
+        local_size,
+    } = me;
+    // One job id per simulated host (one shm job each).
+    let job = format!("{}-h{host}", agreed_job_stem(&world, "mh"));
     let Some(comm) = world.split_by_color(Color::with_value(local as i32)) else {
         eprintln!("rank {rank}: split by local rank failed");
         return ExitCode::FAILURE;

@@ -9,7 +9,7 @@
 
 use std::process::ExitCode;
 
-use momad_worker::collective::{InterHost, MpiInterHost, host_order_sum};
+use momad_worker::collective::{InterHost, MpiInterHost, SimulatedHosts, host_order_sum};
 use mpi::topology::Color;
 use mpi::traits::Communicator;
 
@@ -24,22 +24,21 @@ fn chunk(step: u64, host: usize, local: usize, len: usize) -> Vec<f32> {
 }
 
 fn main() -> ExitCode {
-    let Some(universe) = mpi::initialize() else {
-        eprintln!("MPI is already initialised");
-        return ExitCode::FAILURE;
+    let (universe, me) = match SimulatedHosts::init() {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::FAILURE;
+        }
     };
     let world = universe.world();
-    let rank = world.rank() as usize;
-    let size = world.size() as usize;
-    let local_size: usize = std::env::var("MOMAD_LOCAL_SIZE")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(1);
-    if local_size == 0 || size % local_size != 0 {
-        eprintln!("{size} processes cannot be split into hosts of {local_size}");
-        return ExitCode::FAILURE;
-    }
-    let (host, local, hosts) = (rank / local_size, rank % local_size, size / local_size);
+    let SimulatedHosts {
+        rank,
+        host,
+        local,
+        hosts,
+        local_size,
+    } = me;
     let Some(comm) = world.split_by_color(Color::with_value(local as i32)) else {
         eprintln!("rank {rank}: split by local rank failed");
         return ExitCode::FAILURE;

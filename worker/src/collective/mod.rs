@@ -27,6 +27,8 @@ mod job_spec;
 mod mpi_inter_host;
 mod reduce_kernel;
 mod reduced;
+#[cfg(feature = "mpi")]
+mod simulated_hosts;
 #[cfg(test)]
 mod thread_hosts;
 
@@ -50,6 +52,8 @@ pub use job_spec::{
 pub use mpi_inter_host::{MpiInterHost, ThreadedMpiInterHost};
 pub use reduce_kernel::{STREAMING_MIN_FLOATS, reduce_into, reduce_into_slice};
 pub use reduced::Reduced;
+#[cfg(feature = "mpi")]
+pub use simulated_hosts::{SimulatedHosts, agreed_job_stem};
 
 /// Collective operations among the `world_size` ranks of one job.
 ///
