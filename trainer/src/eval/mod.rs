@@ -4,6 +4,7 @@
 pub mod mcap_export;
 pub mod results;
 pub mod runner;
+pub mod worker_agreement;
 
 pub use results::{EvalResults, SplitResults};
 pub use runner::{EvalOptions, Evaluation, evaluate, shard_scenes};

@@ -78,6 +78,7 @@ pub fn evaluate(
 ) -> anyhow::Result<Evaluation> {
     let cfg = &resolved.config;
     let run = RunDir::new(run_dir);
+    super::worker_agreement::check_worker_agreement(run_dir, resolved)?;
     let (step, checkpoint) = match &opts.checkpoint {
         Some(c) => (checkpoint_step(c), c.clone()),
         None => momad_worker::checkpoint::latest(run_dir).with_context(|| {
