@@ -510,30 +510,20 @@ pub fn bench_model(config: &BenchConfig, device: &Device) -> Result<BenchReport,
     }
     .init(&device);
     let parameters = count_trainable(&model);
-    let (model, training) = timed_training(config, planner.as_ref(), model, &device)?;
+    let (model, mut t) = timed_training(config, planner.as_ref(), model, &device)?;
     let mut infer = timed_inference(config, &model, &device)?;
-    let StepTimes {
-        mut fwd,
-        mut loss_t,
-        mut bwd,
-        mut opt,
-        mut step,
-        peak,
-        peak_abs,
-        losses,
-    } = training;
     Ok(BenchReport {
         inference_s: median(&mut infer),
         batch_size: config.batch_size.max(1),
         parameters,
-        forward_s: median(&mut fwd),
-        loss_s: median(&mut loss_t),
-        backward_s: median(&mut bwd),
-        optimizer_s: median(&mut opt),
-        step_s: median(&mut step),
-        peak_bytes_per_sample: peak,
-        peak_rss_bytes: peak_abs,
-        losses,
+        forward_s: median(&mut t.fwd),
+        loss_s: median(&mut t.loss_t),
+        backward_s: median(&mut t.bwd),
+        optimizer_s: median(&mut t.opt),
+        step_s: median(&mut t.step),
+        peak_bytes_per_sample: t.peak,
+        peak_rss_bytes: t.peak_abs,
+        losses: t.losses,
     })
 }
 

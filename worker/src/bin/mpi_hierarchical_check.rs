@@ -121,9 +121,12 @@ fn agent_main(local_size: usize) -> ExitCode {
     let stem = agreed_job_stem(&world, "ma");
     let job = format!("{stem}-h{host}");
     let layout = ChunkLayout::new(N, local_size);
+    // The bridge job of each local rank: its worker and its bridge join it.
+    let pairs: Vec<JobSpec> = (0..local_size)
+        .map(|l| check_spec(&format!("{stem}-x{host}{l}"), 0, 2, layout.chunk(l).len()))
+        .collect();
     let mut bridges = Vec::new();
-    for l in 0..local_size {
-        let pair = check_spec(&format!("{stem}-x{host}{l}"), 0, 2, layout.chunk(l).len());
+    for (l, pair) in pairs.iter().cloned().enumerate() {
         // Duplicated here, in the same order on every agent (a collective call).
         let Some(mut leg) = MpiInterHost::for_threads(world.duplicate(), host * local_size + l)
         else {
@@ -134,17 +137,14 @@ fn agent_main(local_size: usize) -> ExitCode {
             serve_bridge(&pair, &mut *leg).map_err(|e| e.to_string())
         }));
     }
-    let workers: Vec<_> = (0..local_size)
-        .map(|l| {
-            let (job, stem) = (job.clone(), stem.clone());
+    let workers: Vec<_> = pairs
+        .iter()
+        .cloned()
+        .enumerate()
+        .map(|(l, pair)| {
+            let job = job.clone();
             std::thread::spawn(move || {
                 let global = host * local_size + l;
-                let pair = check_spec(
-                    &format!("{stem}-x{host}{l}"),
-                    0,
-                    2,
-                    ChunkLayout::new(N, local_size).chunk(l).len(),
-                );
                 BridgeInterHost::connect(&pair, host, hosts)
                     .and_then(|leg| {
                         IceoryxCollective::connect_across_hosts(
@@ -187,8 +187,8 @@ fn agent_main(local_size: usize) -> ExitCode {
     }
     world.barrier();
     let _ = cleanup_job(&job);
-    for l in 0..local_size {
-        let _ = cleanup_job(&format!("{stem}-x{host}{l}"));
+    for pair in &pairs {
+        let _ = cleanup_job(&pair.job_id);
     }
     status
 }

@@ -80,7 +80,7 @@ impl BridgeInterHost {
         self.seq
     }
 
-    /// Sends the call's header and returns the next sequence number.
+    /// Sends the call's header: the outer step, then the operation and its argument.
     fn header(&mut self, step: u64, op: u64, arg: u64) -> Result<(), CollectiveError> {
         let s = self.next();
         self.job.all_gather_u64(s, step)?;
