@@ -8,7 +8,9 @@
 # x 2 local ranks, and the whole all-reduce — one shm job per simulated host, MPI between them —
 # as 2 x 1, 3 x 1 and 2 x 2, and through one MPI_THREAD_MULTIPLE agent per host whose bridge
 # threads serve worker threads, 2 x 1 and 2 x 2; every worker the per-host, host-order sum bit
-# for bit).
+# for bit); and `momad train --launcher mpi` end to end (tests/mpi_launcher.rs: 2 hosts x 1 equal
+# 1 host x 2 bit for bit, 2 x 2 match 1 x 4, a worker killed on one host stops both, resume, a
+# config mismatch refused).
 # The `cuda` backend is not built here: cubecl-cuda 0.11's build script downloads an LLVM bundle
 # from GitHub (tracel-llvm-bundler), which this project's machines cannot reach; see the README's
 # Backends section.
@@ -22,7 +24,11 @@ scripts/install-libtorch.sh
 scripts/install-mpi.sh
 # shellcheck source=/dev/null
 source target/libtorch/env.sh
-# One cargo invocation, one feature resolution: the three test files share one build of the stack
-# (a separate `--features mpi` invocation would compile burn a second time).
-cargo test --release -p momad-worker --features tch,mpi --test backend_checkpoint --test backend_parity \
+# One package set and feature list for every cargo call below, so they share one feature
+# resolution and one build of the stack (another set, e.g. `-p momad-worker` alone, resolves burn's
+# features differently and compiles burn a second time, ~9 min here).
+stack=(-p momad-worker -p momad --features tch,mpi)
+cargo test --release "${stack[@]}" --test backend_checkpoint --test backend_parity \
     --test mpi_inter_host -- --nocapture
+# `momad train --launcher mpi` as simulated hosts (tests/mpi_launcher.rs).
+cargo test --release "${stack[@]}" --test integration -- mpi_launcher --nocapture

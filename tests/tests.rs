@@ -10,7 +10,10 @@
 //! - `data`: dataset commands on good and broken trees;
 //! - `experiments`: pipeline, evaluation, sweeps, reports;
 //! - `learning`: one synthetic scene is fitted by stage 1 and stage 2 (floors on AP, L2, speed
-//!   R², input-dependent plan selection).
+//!   R², input-dependent plan selection);
+//! - `mpi_launcher` (feature `mpi`, run by `scripts/test-backends.sh`): `momad train --launcher
+//!   mpi` as simulated hosts under `mpirun` — equivalence with one host, a killed worker, resume,
+//!   mismatched configs.
 
 #[macro_use]
 mod util;
@@ -21,5 +24,7 @@ mod experiments;
 mod faults;
 mod hardening;
 mod learning;
+#[cfg(feature = "mpi")]
+mod mpi_launcher;
 mod resume;
 mod train;

@@ -138,6 +138,22 @@ pub struct TrainOptions {
     pub progress: bool,
     /// Stop with a checkpoint after this many steps (the schedule still spans `train.steps`).
     pub stop_after: Option<u64>,
+    /// This coordinator's place in a job of several hosts (`momad train --launcher mpi`);
+    /// `None` on one host.
+    pub host: Option<HostPlacement>,
+}
+
+/// The workers of one host in a job of several: host `host` of `hosts` starts the
+/// `world_size / hosts` consecutive global ranks from `host · world_size / hosts` in its own
+/// shared-memory job `job_id` (agreed between the hosts before any worker starts).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct HostPlacement {
+    /// This host, `0..hosts`.
+    pub host: usize,
+    /// Hosts of the job.
+    pub hosts: usize,
+    /// The iceoryx2 job id of this host's workers.
+    pub job_id: String,
 }
 
 /// What a finished run reports.
@@ -264,7 +280,8 @@ impl TrainError {
     }
 }
 
-/// The exclusive lock of a run directory (`RUN_DIR/.lock`, holding the owner's pid), released
+/// The exclusive lock of a run directory (`RUN_DIR/.lock`, or one per host of a multi-host
+/// job: [`RunDir::lock_file`]; holding the owner's pid), released
 /// by the kernel when the coordinator exits, however it exits.
 pub struct RunLock {
     _file: std::fs::File,
@@ -283,7 +300,7 @@ impl RunLock {
                 run.root().display()
             ))
         })?;
-        let path = run.root().join(".lock");
+        let path = run.lock_file();
         let mut file = std::fs::OpenOptions::new()
             .create(true)
             .truncate(false)
@@ -352,7 +369,14 @@ pub fn train(
 ) -> Result<TrainOutcome, TrainError> {
     let cfg = &resolved.config;
     probe_devices(&cfg.train)?;
-    let run = RunDir::new(&opts.run_dir);
+    let run = RunDir::for_host(&opts.run_dir, opts.host.as_ref().map_or(0, |h| h.host));
+    // Across hosts a failure ends the job (the agents abort it); restarting every host from one
+    // checkpoint is not built.
+    let max_restarts = if opts.host.is_some() {
+        0
+    } else {
+        cfg.train.max_restarts
+    };
     run.create().map_err(|e| {
         TrainError::Setup(format!(
             "cannot create run directory {}: {e}",
@@ -402,7 +426,7 @@ pub fn train(
                     &run.events(),
                     &serde_json::json!({"event": "failed", "time_s": unix_s(), "error": e.to_string(), "restarts": restarts}),
                 );
-                if restarts >= cfg.train.max_restarts || matches!(e, TrainError::Setup(_)) {
+                if restarts >= max_restarts || matches!(e, TrainError::Setup(_)) {
                     return Err(e);
                 }
                 restarts += 1;
@@ -520,7 +544,14 @@ fn worker_command(
         let cores = std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1);
-        cmd.env("RAYON_NUM_THREADS", (cores / world).max(1).to_string());
+        let local = opts.host.as_ref().map_or(world, |h| world / h.hosts);
+        cmd.env("RAYON_NUM_THREADS", (cores / local).max(1).to_string());
+    }
+    if let Some(h) = &opts.host {
+        cmd.arg("--hosts")
+            .arg(h.hosts.to_string())
+            .arg("--host")
+            .arg(h.host.to_string());
     }
     match mode {
         Mode::Train { resume } => {
@@ -552,8 +583,14 @@ async fn run_attempt(
 ) -> Attempt {
     let cfg = &resolved.config;
     let world = cfg.train.world_size;
-    let job = new_job_id();
-    let port = match open_job(&job, world) {
+    let (job, first, local) = match &opts.host {
+        Some(h) => {
+            let local = world / h.hosts;
+            (h.job_id.clone(), h.host * local, local)
+        }
+        None => (new_job_id(), 0, world),
+    };
+    let port = match open_job(&job, local) {
         Ok(p) => p,
         Err(e) => return Attempt::Failed(e),
     };
@@ -561,8 +598,8 @@ async fn run_attempt(
         &run.events(),
         &serde_json::json!({"event": "launch", "time_s": unix_s(), "job": job, "world_size": world, "resume": matches!(mode, Mode::Train { resume: true }), "eval": matches!(mode, Mode::Eval { .. }), "restarts": restarts}),
     );
-    let mut children = Vec::with_capacity(world);
-    for rank in 0..world {
+    let mut children = Vec::with_capacity(local);
+    for rank in first..first + local {
         let log = match std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -694,7 +731,8 @@ async fn supervise(
     stop_requested: &mut StopRequest,
     signals: &mut StopSignals,
 ) -> Attempt {
-    let mut s = Supervisor::new(cfg, opts, run, port, children.len(), mode);
+    let first = children.first().map_or(0, |c| c.rank);
+    let mut s = Supervisor::new(cfg, opts, run, port, (first, children.len()), mode);
     let eval = s.eval_frames.is_some();
     let mut tick = tokio::time::interval(Duration::from_millis(10));
     loop {

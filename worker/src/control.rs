@@ -535,7 +535,9 @@ pub fn register_sigterm() -> std::io::Result<Arc<AtomicBool>> {
 pub const EXIT_COORDINATOR_GONE: i32 = 3;
 
 impl Heartbeat {
-    /// Starts the thread. `sigterm` is the flag from [`register_sigterm`].
+    /// Starts the thread. `sigterm` is the flag from [`register_sigterm`]. `rank` names the
+    /// worker in its events (its global rank), `local_rank` is its rank in the host's job of
+    /// `world` workers (the same on one host).
     ///
     /// # Errors
     /// When its node or publisher cannot be created.
@@ -545,6 +547,7 @@ impl Heartbeat {
         job: &str,
         world: usize,
         rank: usize,
+        local_rank: usize,
         interval: Duration,
         grace: Duration,
         sigterm: Arc<AtomicBool>,
@@ -582,6 +585,7 @@ impl Heartbeat {
                     sigterm,
                     job: job_s.clone(),
                     rank,
+                    local_rank,
                     world,
                 };
                 let mut unsent_since: Option<Instant> = None;
@@ -648,6 +652,8 @@ struct ParentWatch {
     sigterm: Arc<AtomicBool>,
     job: String,
     rank: usize,
+    /// Rank in the host's job (what [`crate::collective::leave_job`] counts).
+    local_rank: usize,
     world: usize,
 }
 
@@ -672,7 +678,7 @@ impl ParentWatch {
             rank = self.rank,
             "the coordinator is gone; leaving the job and exiting"
         );
-        match crate::collective::leave_job(&self.job, self.rank, self.world) {
+        match crate::collective::leave_job(&self.job, self.local_rank, self.world) {
             Ok(true) => tracing::info!(
                 rank = self.rank,
                 "last rank out: removed the job's shared-memory files"

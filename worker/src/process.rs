@@ -13,7 +13,10 @@ use momad_model::{AnchorSet, MomadModelConfig, PerceptionConfig};
 
 use crate::backend_device::DeviceChoice;
 use crate::checkpoint::{self, MissingParams};
-use crate::collective::{IceoryxCollective, JobSpec, default_runtime_dir, job_config};
+use crate::collective::{
+    BridgeInterHost, ChunkLayout, CollectiveError, IceoryxCollective, JobSpec, bridge_job_id,
+    default_runtime_dir, job_config, launch_id,
+};
 use crate::config::WorkerConfig;
 use crate::control::{Heartbeat, WorkerEvent, WorkerPort};
 use crate::momad_workload::MomadWorkload;
@@ -31,16 +34,72 @@ pub const FAILURE_LINGER: Duration = Duration::from_millis(500);
 pub struct WorkerArgs {
     /// Run directory (holds `worker.json`, `plan.json`, `anchors.json`).
     pub run_dir: PathBuf,
-    /// Rank.
+    /// Rank (global: among the workers of every host).
     pub rank: usize,
-    /// Workers in the job.
+    /// Workers in the job (on every host).
     pub world_size: usize,
-    /// iceoryx2 job id.
+    /// iceoryx2 job id of this host's workers.
     pub job_id: String,
+    /// Hosts of the job (1 on one host; `momad train --launcher mpi` runs more): each holds
+    /// `world_size / hosts` workers, and host `h` the ranks `h · L ..` of them.
+    pub hosts: usize,
+    /// This worker's host, `0..hosts`.
+    pub host: usize,
     /// Resume from the newest checkpoint.
     pub resume: bool,
     /// Stop (with a checkpoint) after this many steps.
     pub stop_after: Option<u64>,
+}
+
+impl WorkerArgs {
+    /// Workers on each host.
+    pub fn local_size(&self) -> usize {
+        self.world_size / self.hosts.max(1)
+    }
+
+    /// This worker's rank among its host's workers (its rank in the host's shared-memory job).
+    pub fn local_rank(&self) -> usize {
+        self.rank.saturating_sub(self.host * self.local_size())
+    }
+
+    /// Checks that the hosts split the job evenly and that this rank is on its host.
+    ///
+    /// # Errors
+    /// [`WorkerError::Placement`] naming the numbers.
+    pub fn check_placement(&self) -> Result<(), WorkerError> {
+        let l = self.local_size();
+        let ok = self.hosts >= 1
+            && self.host < self.hosts
+            && self.world_size % self.hosts == 0
+            && (self.host * l..(self.host + 1) * l).contains(&self.rank);
+        if ok {
+            Ok(())
+        } else {
+            Err(WorkerError::Placement {
+                rank: self.rank,
+                world: self.world_size,
+                host: self.host,
+                hosts: self.hosts,
+            })
+        }
+    }
+}
+
+/// Length of the job's all-reduce for `cfg`'s model at `world` workers: the flattened
+/// parameters and the tail of loss terms and flags. The multi-host agent sizes its bridges with
+/// it before any worker starts (the model is built on flex: the layout is the same on every
+/// backend).
+///
+/// # Errors
+/// When the model cannot be built from `cfg`.
+pub fn collective_floats(
+    cfg: &WorkerConfig,
+    anchors: Option<&AnchorSet>,
+    world: usize,
+) -> Result<usize, WorkerError> {
+    // With autodiff, as the workers build it: the layout holds the trainable parameters.
+    let model = build_model(cfg, anchors, &Device::flex().autodiff())?;
+    Ok(crate::params::ParamLayout::of(&model).total() + runner::tail_len(world))
 }
 
 /// Test hook: `MOMAD_INJECT_NONFINITE="step:rank,step:rank"` (1-based steps) replaces the local
@@ -114,6 +173,7 @@ pub fn build_model(
 pub(crate) fn setup(
     args: &WorkerArgs,
 ) -> Result<(WorkerConfig, ShardPlan, Option<AnchorSet>), WorkerError> {
+    args.check_placement()?;
     let (cfg, anchors) = read_inputs(&args.run_dir)?;
     let plan = ShardPlan::load(&args.run_dir)?;
     if plan.world_size != args.world_size {
@@ -157,14 +217,15 @@ pub(crate) fn open_control(
     let iox = job_config(&default_runtime_dir(), &args.job_id)
         .map_err(|e| tracing::error!(rank, "iceoryx2 config: {e}"))
         .ok()?;
-    let port = WorkerPort::open(&iox, &args.job_id, args.world_size, rank)
+    let port = WorkerPort::open(&iox, &args.job_id, args.local_size(), rank)
         .map_err(|e| tracing::error!(rank, "{e}"))
         .ok()?;
     match Heartbeat::start(
         &iox,
         &args.job_id,
-        args.world_size,
+        args.local_size(),
         rank,
+        args.local_rank(),
         Duration::from_secs_f64(heartbeat_interval_s),
         Duration::from_secs(5),
         sigterm,
@@ -182,6 +243,33 @@ pub(crate) fn open_control(
             );
             None
         }
+    }
+}
+
+/// How the training loop joins the all-reduce: this host's shared-memory job, and with several
+/// hosts the bridge to the agent that runs the leg between hosts
+/// ([`crate::collective::BridgeInterHost`]).
+fn connect_collective(
+    args: &WorkerArgs,
+    timeout_s: f64,
+) -> impl FnOnce(usize) -> Result<IceoryxCollective, CollectiveError> {
+    let (job, local, local_size) = (args.job_id.clone(), args.local_rank(), args.local_size());
+    let (host, hosts) = (args.host, args.hosts);
+    let timeout = Duration::from_secs_f64(timeout_s);
+    move |n_floats: usize| {
+        let with_timeouts = |mut spec: JobSpec| {
+            spec.timeout = timeout;
+            spec.connect_timeout = timeout.max(Duration::from_secs(60));
+            spec
+        };
+        let spec = with_timeouts(JobSpec::new(job.clone(), local, local_size, n_floats));
+        if hosts <= 1 {
+            return IceoryxCollective::connect(spec);
+        }
+        let chunk = ChunkLayout::new(n_floats, local_size).chunk(local).len();
+        let pair = with_timeouts(JobSpec::new(bridge_job_id(&job, local), 0, 2, chunk));
+        let leg = BridgeInterHost::connect(&pair, host, hosts)?;
+        IceoryxCollective::connect_across_hosts(spec, Box::new(leg))
     }
 }
 
@@ -255,18 +343,14 @@ pub fn main(args: &WorkerArgs) -> ExitCode {
         resume: args.resume,
         inject_nonfinite: injected_faults(),
         stop_after: args.stop_after,
-        job_id: args.job_id.clone(),
+        job_id: if args.hosts > 1 {
+            launch_id(&args.job_id, args.host).to_string()
+        } else {
+            args.job_id.clone()
+        },
         inject_hang: injected_hang(),
     };
-    let job = args.job_id.clone();
-    let world = args.world_size;
-    let timeout = Duration::from_secs_f64(cfg.comm.collective_timeout_s);
-    let connect = move |n_floats: usize| {
-        let mut spec = JobSpec::new(job, rank, world, n_floats);
-        spec.timeout = timeout;
-        spec.connect_timeout = timeout.max(Duration::from_secs(60));
-        IceoryxCollective::connect(spec)
-    };
+    let connect = connect_collective(args, cfg.comm.collective_timeout_s);
     let result = runner::run(&ctx, &mut workload, model, connect, &port, &heartbeat);
     drop(workload);
     match result {

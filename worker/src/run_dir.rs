@@ -8,7 +8,8 @@
 //! | `plan.json` | the shard plan ([`crate::plan::ShardPlan`]) | coordinator |
 //! | `anchors.json` | the anchor set, when the model needs one | coordinator |
 //! | `metrics.jsonl` | one JSON object per step (`step`, `loss`, every loss term, `lr`, timings…) | coordinator |
-//! | `events.jsonl` | launches, failures, restarts, the final result | coordinator |
+//! | `events.jsonl` | launches, failures, restarts, the final result | coordinator (of host 0 across hosts) |
+//! | `logs/host-H-events.jsonl` | the same, of host H > 0 of a multi-host job | its coordinator |
 //! | `logs/rank-R.log` | each worker's log (stderr) | worker |
 //! | `checkpoints/step-NNNNNN/` | checkpoints (see [`crate::checkpoint`]) | workers |
 //! | `eval/` | evaluation plan, predictions and `results.json` | `momad eval` |
@@ -20,6 +21,8 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunDir {
     root: PathBuf,
+    /// The host whose coordinator writes through this value (0 on one host).
+    host: usize,
 }
 
 impl RunDir {
@@ -32,7 +35,16 @@ impl RunDir {
 
     /// A run directory at `root` (not created).
     pub fn new(root: impl Into<PathBuf>) -> Self {
-        Self { root: root.into() }
+        Self::for_host(root, 0)
+    }
+
+    /// A run directory at `root` as the coordinator of host `host` of a multi-host job sees
+    /// it: the same files, except that a host other than 0 keeps its own events file.
+    pub fn for_host(root: impl Into<PathBuf>, host: usize) -> Self {
+        Self {
+            root: root.into(),
+            host,
+        }
     }
 
     /// The directory.
@@ -65,9 +77,22 @@ impl RunDir {
         self.root.join("metrics.jsonl")
     }
 
-    /// `events.jsonl`.
+    /// `events.jsonl` (`logs/host-H-events.jsonl` for host H > 0).
     pub fn events(&self) -> PathBuf {
-        self.root.join("events.jsonl")
+        if self.host == 0 {
+            self.root.join("events.jsonl")
+        } else {
+            self.logs().join(format!("host-{}-events.jsonl", self.host))
+        }
+    }
+
+    /// The lock file of the coordinator (`.lock`; `.lock-host-H` for host H > 0).
+    pub fn lock_file(&self) -> PathBuf {
+        if self.host == 0 {
+            self.root.join(".lock")
+        } else {
+            self.root.join(format!(".lock-host-{}", self.host))
+        }
     }
 
     /// `logs/`.

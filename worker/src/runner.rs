@@ -91,7 +91,7 @@ pub struct WorkerContext<'a> {
     pub inject_nonfinite: Vec<(u64, usize)>,
     /// Stop (with a checkpoint) once this many steps are done, before `train.steps`.
     pub stop_after: Option<u64>,
-    /// iceoryx2 job id of this launch (names the checkpoint's temporary folder).
+    /// Id of this launch, the same on every host (names the checkpoint's temporary folder).
     pub job_id: String,
     /// Test hook: `(step, rank)` where the main thread hangs inside the step, for the
     /// coordinator's step watchdog.

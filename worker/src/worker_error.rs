@@ -95,6 +95,21 @@ pub enum WorkerError {
         /// 1-based step.
         step: u64,
     },
+    /// The hosts of a multi-host job do not split it evenly, or the rank is not on its host.
+    #[error(
+        "rank {rank} of {world} workers cannot be on host {host} of {hosts}: each host holds \
+         world / hosts consecutive ranks"
+    )]
+    Placement {
+        /// Global rank.
+        rank: usize,
+        /// Workers of the job.
+        world: usize,
+        /// The worker's host.
+        host: usize,
+        /// Hosts of the job.
+        hosts: usize,
+    },
     /// `plan.json` was made for another world size.
     #[error("plan.json is for {plan} workers but this job has {job}")]
     PlanWorldSize {

@@ -11,6 +11,8 @@ mod pipeline;
 mod report;
 mod sweep;
 mod train;
+#[cfg(feature = "mpi")]
+mod train_mpi;
 
 use std::process::ExitCode;
 
@@ -57,15 +59,21 @@ enum Command {
         /// Run directory.
         #[arg(long)]
         run_dir: std::path::PathBuf,
-        /// Rank.
+        /// Rank (global).
         #[arg(long)]
         rank: usize,
-        /// Workers in the job.
+        /// Workers in the job (on every host).
         #[arg(long)]
         world_size: usize,
-        /// iceoryx2 job id.
+        /// iceoryx2 job id of this host's workers.
         #[arg(long)]
         job_id: String,
+        /// Hosts of the job (`momad train --launcher mpi`).
+        #[arg(long, default_value_t = 1)]
+        hosts: usize,
+        /// This worker's host.
+        #[arg(long, default_value_t = 0)]
+        host: usize,
         /// Resume from the newest checkpoint.
         #[arg(long)]
         resume: bool,
@@ -217,6 +225,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
             rank,
             world_size,
             job_id,
+            hosts,
+            host,
             resume,
             stop_after,
             eval,
@@ -226,6 +236,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 rank,
                 world_size,
                 job_id,
+                hosts,
+                host,
                 resume,
                 stop_after,
             };

@@ -13,6 +13,17 @@ use crate::coordinator::{self, TrainOptions, TrainOutcome};
 use crate::run_dir::RunDir;
 use crate::run_inputs;
 
+/// How `momad train` starts its workers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Launcher {
+    /// Every worker on this machine (the default).
+    #[default]
+    Local,
+    /// One agent per host under `mpirun -np HOSTS` or `srun --ntasks-per-node=1`, each starting
+    /// `train.world_size / HOSTS` workers (build feature `mpi`; `docs/multi_host.md`).
+    Mpi,
+}
+
 /// Arguments of `momad train`.
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
@@ -38,6 +49,10 @@ pub struct TrainArgs {
     /// learning-rate schedule still spans train.steps.
     #[arg(long, value_name = "STEPS")]
     pub stop_after: Option<u64>,
+    /// How the workers are started: `local` (this machine) or `mpi` (one agent per host under
+    /// mpirun/srun; train.world_size counts the workers of every host).
+    #[arg(long, value_enum, default_value_t = Launcher::Local)]
+    pub launcher: Launcher,
 }
 
 /// Resolves the config of a new or resumed run and its directory.
@@ -110,13 +125,29 @@ pub(crate) fn prepare_run(resolved: &ResolvedConfig, run_dir: &Path) -> anyhow::
 /// Runs `momad train`.
 pub fn run(args: TrainArgs) -> Result<(), CliError> {
     let (resolved, run_dir) = resolve(&args)?;
-    let outcome = train_resolved(
-        &resolved,
-        &run_dir,
-        args.resume.is_some(),
-        !args.no_progress,
-        args.stop_after,
-    )?;
+    let resume = args.resume.is_some();
+    let outcome = match args.launcher {
+        Launcher::Local => train_resolved(
+            &resolved,
+            &run_dir,
+            resume,
+            !args.no_progress,
+            args.stop_after,
+        )?,
+        Launcher::Mpi => {
+            let agent = train_mpi(
+                &resolved,
+                &run_dir,
+                resume,
+                !args.no_progress,
+                args.stop_after,
+            )?;
+            if agent.host != 0 {
+                return Ok(());
+            }
+            agent.outcome
+        }
+    };
     println!(
         "trained {} steps in {} ({} restarts, {} skipped); parameters {:016x}; checkpoint {}",
         outcome.steps,
@@ -131,6 +162,30 @@ pub fn run(args: TrainArgs) -> Result<(), CliError> {
             .unwrap_or_else(|| "-".into())
     );
     Ok(())
+}
+
+#[cfg(feature = "mpi")]
+use super::train_mpi::train_across_hosts as train_mpi;
+
+/// Without the `mpi` feature: the error that says how to get it.
+#[cfg(not(feature = "mpi"))]
+fn train_mpi(
+    _: &ResolvedConfig,
+    _: &Path,
+    _: bool,
+    _: bool,
+    _: Option<u64>,
+) -> Result<AgentOutcome, CliError> {
+    Err(CliError::Usage(anyhow::anyhow!(
+        "--launcher mpi needs a momad built with the `mpi` feature: install OpenMPI \
+         (scripts/install-mpi.sh) and build with `cargo build --release --features mpi`"
+    )))
+}
+
+/// What one agent of `--launcher mpi` got: the outcome (the same on every host) and its host.
+pub(crate) struct AgentOutcome {
+    pub outcome: TrainOutcome,
+    pub host: usize,
 }
 
 /// Prepares and trains (used by `train`, `pipeline` and `sweep`).
@@ -151,6 +206,7 @@ pub(crate) fn train_resolved(
         resume,
         progress,
         stop_after,
+        host: None,
     };
     coordinator::train(resolved, &opts, &lock).map_err(|e| CliError::Failed(e.into()))
 }

@@ -23,7 +23,10 @@ pub(super) struct Supervisor<'a> {
     cfg: &'a JobConfig,
     run: &'a RunDir,
     port: &'a CoordinatorPort,
+    /// Workers of this launch (this host's).
     world: usize,
+    /// Global rank of the first of them (0 on one host): events name global ranks.
+    first: usize,
     /// Frames to evaluate over all ranks; `None` in training.
     pub(super) eval_frames: Option<usize>,
     /// Steps (training) or frames (evaluation) of this launch.
@@ -52,13 +55,13 @@ pub(super) struct Supervisor<'a> {
 }
 
 impl<'a> Supervisor<'a> {
-    /// A supervisor for `world` freshly launched workers.
+    /// A supervisor for `world` freshly launched workers, global ranks `first..first + world`.
     pub(super) fn new(
         cfg: &'a JobConfig,
         opts: &TrainOptions,
         run: &'a RunDir,
         port: &'a CoordinatorPort,
-        world: usize,
+        (first, world): (usize, usize),
         mode: &Mode,
     ) -> Self {
         let eval_frames = match mode {
@@ -87,6 +90,7 @@ impl<'a> Supervisor<'a> {
             run,
             port,
             world,
+            first,
             eval_frames,
             total,
             hb_timeout: Duration::from_secs_f64(cfg.comm.heartbeat_timeout_s),
@@ -116,6 +120,12 @@ impl<'a> Supervisor<'a> {
         }
     }
 
+    /// The index of global rank `rank` among this launch's workers (`world` or more when it is
+    /// not one of them).
+    fn local(&self, rank: usize) -> usize {
+        rank.checked_sub(self.first).unwrap_or(usize::MAX)
+    }
+
     /// Takes in one worker event; `Some` ends the launch (a worker reported a failure).
     pub(super) fn on_event(&mut self, ev: WorkerEvent) -> Option<Attempt> {
         let world = self.world;
@@ -124,16 +134,18 @@ impl<'a> Supervisor<'a> {
                 rank,
                 start_step: s,
                 ..
-            } if rank < world => {
-                self.ready[rank] = true;
-                self.last_seen[rank] = Instant::now();
+            } if self.local(rank) < world => {
+                let i = self.local(rank);
+                self.ready[i] = true;
+                self.last_seen[i] = Instant::now();
                 self.start_step = s;
-                self.step_of[rank] = s;
+                self.step_of[i] = s;
             }
-            WorkerEvent::Heartbeat { rank, step, phase } if rank < world => {
-                self.last_seen[rank] = Instant::now();
-                self.step_of[rank] = self.step_of[rank].max(step);
-                self.phase_of[rank] = phase;
+            WorkerEvent::Heartbeat { rank, step, phase } if self.local(rank) < world => {
+                let i = self.local(rank);
+                self.last_seen[i] = Instant::now();
+                self.step_of[i] = self.step_of[i].max(step);
+                self.phase_of[i] = phase;
             }
             WorkerEvent::Warning { rank, message } => {
                 if let Some(b) = &self.bar {
@@ -146,21 +158,23 @@ impl<'a> Supervisor<'a> {
                     &serde_json::json!({"event": "warning", "time_s": unix_s(), "rank": rank, "message": message}),
                 );
             }
-            WorkerEvent::Step { rank, report } if rank < world => {
-                self.last_seen[rank] = Instant::now();
-                self.step_of[rank] = report.step + 1;
+            WorkerEvent::Step { rank, report } if self.local(rank) < world => {
+                let i = self.local(rank);
+                self.last_seen[i] = Instant::now();
+                self.step_of[i] = report.step + 1;
                 self.last_progress = Instant::now();
-                if rank == 0 {
-                    self.on_rank0_step(&report);
+                if i == 0 {
+                    self.on_first_rank_step(&report, rank == 0);
                 }
             }
             WorkerEvent::Checkpoint { dir, .. } => {
                 self.last_ckpt = Some(PathBuf::from(dir));
                 self.last_progress = Instant::now();
             }
-            WorkerEvent::Progress { rank, done: d, .. } if rank < world => {
-                self.last_seen[rank] = Instant::now();
-                self.frames_done[rank] = d;
+            WorkerEvent::Progress { rank, done: d, .. } if self.local(rank) < world => {
+                let i = self.local(rank);
+                self.last_seen[i] = Instant::now();
+                self.frames_done[i] = d;
                 let sum: usize = self.frames_done.iter().sum();
                 if let Some(b) = &self.bar {
                     b.set_position(sum as u64);
@@ -185,17 +199,19 @@ impl<'a> Supervisor<'a> {
                 rank,
                 step,
                 params_hash,
-            } if rank < world => {
-                self.done[rank] = Some(params_hash);
-                self.step_of[rank] = step;
+            } if self.local(rank) < world => {
+                let i = self.local(rank);
+                self.done[i] = Some(params_hash);
+                self.step_of[i] = step;
             }
             _ => {}
         }
         None
     }
 
-    /// Records rank 0's step in `metrics.jsonl` and shows progress.
-    fn on_rank0_step(&mut self, report: &StepReport) {
+    /// The step of this launch's first rank: its timing, progress, and (`record`: global rank
+    /// 0) its line in `metrics.jsonl`.
+    fn on_first_rank_step(&mut self, report: &StepReport, record: bool) {
         self.step_times.push_back(report.timings.step_ms / 1e3);
         if self.step_times.len() > 200 {
             self.step_times.pop_front();
@@ -205,11 +221,14 @@ impl<'a> Supervisor<'a> {
         }
         let dt = self.last_step_time.elapsed().as_secs_f64().max(1e-9);
         self.last_step_time = Instant::now();
-        record_step(self.run, report, report.samples as f64 / dt);
+        if record {
+            record_step(self.run, report, report.samples as f64 / dt);
+        }
         if let Some(b) = &self.bar {
             b.set_position(report.step + 1);
             b.set_message(format!("{:.4}", report.loss));
-        } else if self.last_line.elapsed() > Duration::from_secs(5) || report.step + 1 == self.total
+        } else if record
+            && (self.last_line.elapsed() > Duration::from_secs(5) || report.step + 1 == self.total)
         {
             self.last_line = Instant::now();
             eprintln!(
@@ -265,7 +284,7 @@ impl<'a> Supervisor<'a> {
                 continue;
             };
             c.exited = Some(status);
-            let finished = self.done[c.rank].is_some() && status.success();
+            let finished = self.done[self.local(c.rank)].is_some() && status.success();
             let stopping = stop_requested.is_some() && status.success();
             if finished || stopping {
                 continue;
@@ -292,7 +311,7 @@ impl<'a> Supervisor<'a> {
             return Some(Attempt::Failed(TrainError::Died {
                 rank: c.rank,
                 cause: exit_cause(&status),
-                step: self.step_of[c.rank] + 1,
+                step: self.step_of[self.local(c.rank)] + 1,
                 last_error: last_error_line(&log),
                 log: log.display().to_string(),
             }));
@@ -360,8 +379,9 @@ impl<'a> Supervisor<'a> {
     pub(super) fn check_health(&self, children: &[Child]) -> Option<Attempt> {
         if !self.started {
             if self.launched.elapsed() > self.start_timeout
-                && let Some(rank) = self.ready.iter().position(|r| !r)
+                && let Some(i) = self.ready.iter().position(|r| !r)
             {
+                let rank = self.first + i;
                 return Some(Attempt::Failed(TrainError::StartTimeout {
                     rank,
                     timeout_s: self.start_timeout.as_secs_f64(),
@@ -373,16 +393,16 @@ impl<'a> Supervisor<'a> {
         if let Some(a) = self.check_step_timeout(children) {
             return Some(a);
         }
-        for rank in 0..self.world {
-            if children[rank].exited.is_none()
-                && self.done[rank].is_none()
-                && self.last_seen[rank].elapsed() > self.hb_timeout
+        for i in 0..self.world {
+            if children[i].exited.is_none()
+                && self.done[i].is_none()
+                && self.last_seen[i].elapsed() > self.hb_timeout
             {
                 self.abandon_bar();
                 return Some(Attempt::Failed(TrainError::Hung {
-                    rank,
-                    silent_s: self.last_seen[rank].elapsed().as_secs_f64(),
-                    step: self.step_of[rank] + 1,
+                    rank: self.first + i,
+                    silent_s: self.last_seen[i].elapsed().as_secs_f64(),
+                    step: self.step_of[i] + 1,
                 }));
             }
         }
@@ -415,10 +435,10 @@ impl<'a> Supervisor<'a> {
                 .into_iter()
                 .map(|r| {
                     (
-                        r,
+                        self.first + r,
                         self.step_of[r] + 1,
                         self.phase_of[r].describe(),
-                        self.run.rank_log(r).display().to_string(),
+                        self.run.rank_log(self.first + r).display().to_string(),
                     )
                 })
                 .collect(),

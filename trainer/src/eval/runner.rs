@@ -179,6 +179,7 @@ fn predict(
         resume: false,
         progress: opts.progress,
         stop_after: None,
+        host: None,
     };
     run_eval_workers(&eval_cfg, &topts, &plan_file, samples.len()).map_err(anyhow::Error::from)?;
     let by_token = read_predictions(&plan)?;

@@ -23,6 +23,25 @@ use super::iceoryx::IceoryxCollective;
 use super::inter_host::InterHost;
 use super::job_spec::JobSpec;
 
+/// The shared-memory job of host `host` in a multi-host launch whose agents agreed on `stem`.
+pub fn host_job_id(stem: &str, host: usize) -> String {
+    format!("{stem}h{host}")
+}
+
+/// The launch's agreed stem from the job id of host `host` ([`host_job_id`]'s inverse): what
+/// every host of the launch names alike (the checkpoints' temporary folder).
+pub fn launch_id(host_job: &str, host: usize) -> &str {
+    host_job
+        .strip_suffix(&format!("h{host}"))
+        .unwrap_or(host_job)
+}
+
+/// The id of the bridge job of local rank `local` in the host job `job` (the agent and the
+/// worker derive it alike).
+pub fn bridge_job_id(job: &str, local: usize) -> String {
+    format!("{job}x{local}")
+}
+
 /// Rank of the worker in the bridge job.
 const WORKER: usize = 0;
 /// Rank of the bridge in the bridge job.

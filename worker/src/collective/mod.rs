@@ -4,8 +4,8 @@
 //! over iceoryx2 shared memory on one host. Between hosts, [`InterHost`] sums one local rank's
 //! chunk over the hosts in host order (`MpiInterHost` with the `mpi` feature), and
 //! [`IceoryxCollective::connect_across_hosts`] runs it inside the all-reduce; a worker process
-//! reaches the agent that holds MPI through [`BridgeInterHost`] / [`serve_bridge`]. The
-//! multi-host launcher is designed in `docs/multi_host.md`, not built yet.
+//! reaches the agent that holds MPI through [`BridgeInterHost`] / [`serve_bridge`]; the agents
+//! are `momad train --launcher mpi` (`docs/multi_host.md`).
 //!
 //! One collective per step carries everything the ranks must agree on: the worker writes its
 //! flattened gradients, a tail of loss terms and a non-finite flag into the send buffer
@@ -34,7 +34,7 @@ mod thread_hosts;
 
 pub mod bench;
 
-pub use bridge::{BridgeInterHost, serve_bridge};
+pub use bridge::{BridgeInterHost, bridge_job_id, host_job_id, launch_id, serve_bridge};
 pub use chunk_layout::{CHUNK_ALIGN_FLOATS, ChunkLayout};
 pub use error::{CollectiveError, CollectiveOp};
 pub use iceoryx::IceoryxCollective;
