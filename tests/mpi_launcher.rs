@@ -10,6 +10,8 @@
 //! - a worker killed with SIGKILL on host 1 stops every host, naming host and rank, with no
 //!   process left; `--resume` on both hosts then finishes the run with the parameters of an
 //!   uninterrupted single-host run;
+//! - an agent killed with SIGKILL ends the job (OpenMPI stops the other agents) with no worker
+//!   left on either host;
 //! - hosts started with different configs are refused before anything is written.
 
 use std::path::Path;
@@ -187,4 +189,41 @@ fn hosts_with_different_configs_are_refused_naming_the_host() {
         "{err}"
     );
     assert!(!run_dir.exists(), "nothing may be written on a mismatch");
+}
+
+#[test]
+fn an_agent_killed_on_one_host_ends_the_job_with_no_process_left() {
+    let _g = heavy();
+    let multi = tmp_dir("mpi-agent-kill");
+    let steps = ["--set", "train.steps=300", "--world-size", "2"];
+    let child = train_on_hosts(2, &multi, &steps)
+        .spawn()
+        .expect("cannot start mpirun (install openmpi-bin)");
+    assert!(
+        wait_for(Duration::from_secs(120), || metrics(&multi).len() >= 3),
+        "the 2-host run made no progress"
+    );
+    let workers: Vec<u32> = latest_spawn(&multi)
+        .expect("host 0 spawned no worker")
+        .1
+        .into_iter()
+        .chain(host1_worker_pids(&multi))
+        .collect();
+    // Host 1's agent: the parent of its worker.
+    let stat = std::fs::read_to_string(format!("/proc/{}/stat", workers[1])).unwrap();
+    let agent: u32 = stat
+        .rsplit(") ")
+        .next()
+        .and_then(|rest| rest.split_whitespace().nth(1))
+        .and_then(|p| p.parse().ok())
+        .expect("parent pid of host 1's worker");
+    kill(agent, "KILL");
+    let out = wait_with_watchdog(child, Duration::from_secs(120), "2 hosts, agent killed");
+    assert!(!out.status.success(), "the job must fail");
+    assert!(
+        wait_for(Duration::from_secs(20), || workers
+            .iter()
+            .all(|p| !alive(*p))),
+        "a worker outlived its agent's job"
+    );
 }
