@@ -10,6 +10,8 @@
 //! - a worker killed with SIGKILL on host 1 stops every host, naming host and rank, with no
 //!   process left; `--resume` on both hosts then finishes the run with the parameters of an
 //!   uninterrupted single-host run;
+//! - `scripts/mpi-train.sh --restarts 1` restarts every host from the shared checkpoint after a
+//!   killed worker and ends with the uninterrupted run's parameters;
 //! - an agent killed with SIGKILL ends the job (OpenMPI stops the other agents) with no worker
 //!   left on either host;
 //! - hosts started with different configs are refused before anything is written.
@@ -225,5 +227,59 @@ fn an_agent_killed_on_one_host_ends_the_job_with_no_process_left() {
             .iter()
             .all(|p| !alive(*p))),
         "a worker outlived its agent's job"
+    );
+}
+
+#[test]
+fn the_restart_script_resumes_every_host_after_a_killed_worker() {
+    let _g = heavy();
+    let reference = tmp_dir("mpi-script-ref");
+    let multi = tmp_dir("mpi-script");
+    let steps = [
+        "--set",
+        "train.steps=30",
+        "--set",
+        "train.checkpoint_every=4",
+        "--world-size",
+        "2",
+    ];
+    assert_success(&train(&reference, &steps), "uninterrupted reference");
+    let mut cmd = Command::new("bash");
+    cmd.arg(root().join("scripts/mpi-train.sh"))
+        .args(["--restarts", "1", "--momad"])
+        .arg(momad())
+        .args([
+            "--allow-run-as-root",
+            "--oversubscribe",
+            "--mca",
+            "btl",
+            "self,tcp",
+            "-np",
+            "2",
+            "--",
+        ])
+        // `train_args` starts with the subcommand, which the script adds itself.
+        .args(&train_args(&multi, &steps)[1..])
+        .current_dir(root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let child = cmd.spawn().expect("cannot run scripts/mpi-train.sh");
+    assert!(
+        wait_for(Duration::from_secs(120), || metrics(&multi).len() >= 6),
+        "the 2-host run made no progress"
+    );
+    kill(host1_worker_pids(&multi)[0], "KILL");
+    let out = wait_with_watchdog(child, Duration::from_secs(300), "mpi-train.sh");
+    assert_success(&out, "mpi-train.sh with one restart");
+    assert!(
+        stderr(&out).contains("restarting every host from"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(
+        final_weights(&reference),
+        final_weights(&multi),
+        "restarted on every host from the shared checkpoint, the run must end with the \
+         uninterrupted run's parameters"
     );
 }
