@@ -12,6 +12,8 @@
 //!   uninterrupted single-host run;
 //! - `scripts/mpi-train.sh --restarts 1` restarts every host from the shared checkpoint after a
 //!   killed worker and ends with the uninterrupted run's parameters;
+//! - a worker hung on host 1 stops every host, host 1 naming it (the other host's workers wait
+//!   in the collective, and their coordinator gives it twice the step timeout to do so);
 //! - an agent killed with SIGKILL ends the job (OpenMPI stops the other agents) with no worker
 //!   left on either host;
 //! - hosts started with different configs are refused before anything is written.
@@ -281,5 +283,43 @@ fn the_restart_script_resumes_every_host_after_a_killed_worker() {
         final_weights(&multi),
         "restarted on every host from the shared checkpoint, the run must end with the \
          uninterrupted run's parameters"
+    );
+}
+
+#[test]
+fn a_hung_worker_on_one_host_stops_every_host_naming_it() {
+    let _g = heavy();
+    let multi = tmp_dir("mpi-hang");
+    let steps = [
+        "--set",
+        "train.steps=100",
+        "--set",
+        "comm.step_timeout_s=6",
+        "--world-size",
+        "2",
+    ];
+    // The worker's test hook: global rank 1 (host 1's) hangs inside step 5.
+    let mut cmd = train_on_hosts(2, &multi, &steps);
+    // (mpirun's processes on this machine inherit its environment.)
+    cmd.env("MOMAD_INJECT_HANG", "5:1");
+    let out = output(&mut cmd, "2 hosts, rank 1 hung");
+    let err = stderr(&out);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("host 1 of 2: no step finished")
+            && err.contains("rank 1 is computing in step 5"),
+        "host 1 names its hung rank: {err}"
+    );
+    let workers: Vec<u32> = latest_spawn(&multi)
+        .expect("host 0 spawned no worker")
+        .1
+        .into_iter()
+        .chain(host1_worker_pids(&multi))
+        .collect();
+    assert!(
+        wait_for(Duration::from_secs(20), || workers
+            .iter()
+            .all(|p| !alive(*p))),
+        "a worker outlived the job"
     );
 }

@@ -27,6 +27,8 @@ pub(super) struct Supervisor<'a> {
     world: usize,
     /// Global rank of the first of them (0 on one host): events name global ranks.
     first: usize,
+    /// Whether other hosts take part (`momad train --launcher mpi`).
+    multi_host: bool,
     /// Frames to evaluate over all ranks; `None` in training.
     pub(super) eval_frames: Option<usize>,
     /// Steps (training) or frames (evaluation) of this launch.
@@ -91,6 +93,7 @@ impl<'a> Supervisor<'a> {
             port,
             world,
             first,
+            multi_host: opts.host.as_ref().is_some_and(|h| h.hosts > 1),
             eval_frames,
             total,
             hb_timeout: Duration::from_secs_f64(cfg.comm.heartbeat_timeout_s),
@@ -412,14 +415,13 @@ impl<'a> Supervisor<'a> {
     /// No step finished for longer than the step timeout: names the pending ranks that are not
     /// waiting in the collective (the ones holding the others up), else all pending ones.
     fn check_step_timeout(&self, children: &[Child]) -> Option<Attempt> {
-        let step_timeout = self.cfg.comm.step_timeout(median_s(&self.step_times));
+        let mut step_timeout = self.cfg.comm.step_timeout(median_s(&self.step_times));
         if self.eval_frames.is_some()
             || self.done.iter().all(Option::is_some)
             || self.last_progress.elapsed().as_secs_f64() <= step_timeout
         {
             return None;
         }
-        self.abandon_bar();
         let pending: Vec<usize> = (0..self.world)
             .filter(|&r| self.done[r].is_none() && children[r].exited.is_none())
             .collect();
@@ -428,6 +430,15 @@ impl<'a> Supervisor<'a> {
             .copied()
             .filter(|&r| self.phase_of[r] != Phase::Collective)
             .collect();
+        // With other hosts, workers that all wait in the collective are held up by another
+        // host: give that host's coordinator time to name its rank first (it aborts the job).
+        if self.multi_host && busy.is_empty() {
+            step_timeout *= 2.0;
+            if self.last_progress.elapsed().as_secs_f64() <= step_timeout {
+                return None;
+            }
+        }
+        self.abandon_bar();
         let named = if busy.is_empty() { pending } else { busy };
         Some(Attempt::Failed(TrainError::StepTimeout {
             timeout_s: step_timeout,
