@@ -9,8 +9,9 @@
 # as 2 x 1, 3 x 1 and 2 x 2, and through one MPI_THREAD_MULTIPLE agent per host whose bridge
 # threads serve worker threads, 2 x 1 and 2 x 2; every worker the per-host, host-order sum bit
 # for bit); and `momad train --launcher mpi` end to end (tests/mpi_launcher.rs: 2 hosts x 1 equal
-# 1 host x 2 bit for bit, 2 x 2 match 1 x 4, a worker or an agent killed on one host stops both,
-# resume, scripts/mpi-train.sh's restart, a config mismatch refused).
+# 1 host x 2 bit for bit, 2 x 2 match 1 x 4; a worker killed or hung, or an agent killed or
+# stopped, on one host stops both; resume; scripts/mpi-train.sh's restart; a config mismatch
+# refused).
 # The `cuda` backend is not built here: cubecl-cuda 0.11's build script downloads an LLVM bundle
 # from GitHub (tracel-llvm-bundler), which this project's machines cannot reach; see the README's
 # Backends section.

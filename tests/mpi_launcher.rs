@@ -14,6 +14,8 @@
 //!   killed worker and ends with the uninterrupted run's parameters;
 //! - a worker hung on host 1 stops every host, host 1 naming it (the other host's workers wait
 //!   in the collective, and their coordinator gives it twice the step timeout to do so);
+//! - an agent stopped with SIGSTOP on host 1 (alive, silent): host 0, whose workers wait in the
+//!   collective, ends the job after twice the step timeout;
 //! - an agent killed with SIGKILL ends the job (OpenMPI stops the other agents) with no worker
 //!   left on either host;
 //! - hosts started with different configs are refused before anything is written.
@@ -214,14 +216,7 @@ fn an_agent_killed_on_one_host_ends_the_job_with_no_process_left() {
         .chain(host1_worker_pids(&multi))
         .collect();
     // Host 1's agent: the parent of its worker.
-    let stat = std::fs::read_to_string(format!("/proc/{}/stat", workers[1])).unwrap();
-    let agent: u32 = stat
-        .rsplit(") ")
-        .next()
-        .and_then(|rest| rest.split_whitespace().nth(1))
-        .and_then(|p| p.parse().ok())
-        .expect("parent pid of host 1's worker");
-    kill(agent, "KILL");
+    kill(parent_pid(workers[1]), "KILL");
     let out = wait_with_watchdog(child, Duration::from_secs(120), "2 hosts, agent killed");
     assert!(!out.status.success(), "the job must fail");
     assert!(
@@ -322,4 +317,56 @@ fn a_hung_worker_on_one_host_stops_every_host_naming_it() {
             .all(|p| !alive(*p))),
         "a worker outlived the job"
     );
+}
+
+#[test]
+fn a_stopped_agent_on_one_host_ends_the_job_from_the_other_host() {
+    let _g = heavy();
+    let multi = tmp_dir("mpi-agent-stop");
+    let steps = [
+        "--set",
+        "train.steps=300",
+        "--set",
+        "comm.step_timeout_s=6",
+        "--world-size",
+        "2",
+    ];
+    let child = train_on_hosts(2, &multi, &steps)
+        .spawn()
+        .expect("cannot start mpirun (install openmpi-bin)");
+    assert!(
+        wait_for(Duration::from_secs(120), || metrics(&multi).len() >= 3),
+        "the 2-host run made no progress"
+    );
+    let workers: Vec<u32> = latest_spawn(&multi)
+        .expect("host 0 spawned no worker")
+        .1
+        .into_iter()
+        .chain(host1_worker_pids(&multi))
+        .collect();
+    // Host 1's agent stops answering (SIGSTOP: alive, but neither supervising nor bridging).
+    kill(parent_pid(workers[1]), "STOP");
+    let out = wait_with_watchdog(child, Duration::from_secs(120), "2 hosts, agent stopped");
+    let err = stderr(&out);
+    assert!(!out.status.success(), "the job must fail: {err}");
+    assert!(
+        err.contains("host 0 of 2: no step finished") && err.contains("rank 0 is waiting"),
+        "host 0 reports that it waits for another host: {err}"
+    );
+    assert!(
+        wait_for(Duration::from_secs(20), || workers
+            .iter()
+            .all(|p| !alive(*p))),
+        "a worker outlived the job"
+    );
+}
+
+/// The parent of process `pid` (from `/proc/PID/stat`).
+fn parent_pid(pid: u32) -> u32 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    stat.rsplit(") ")
+        .next()
+        .and_then(|rest| rest.split_whitespace().nth(1))
+        .and_then(|p| p.parse().ok())
+        .expect("parent pid")
 }
