@@ -76,6 +76,25 @@ fn host1_worker_pids(run_dir: &Path) -> Vec<u32> {
         .collect()
 }
 
+/// Starts `momad train --launcher mpi` on 2 hosts and waits for 3 steps; the `mpirun` child and
+/// the worker pids of host 0 then host 1.
+fn running_on_two_hosts(multi: &Path, steps: &[&str]) -> (std::process::Child, Vec<u32>) {
+    let child = train_on_hosts(2, multi, steps)
+        .spawn()
+        .expect("cannot start mpirun (install openmpi-bin)");
+    assert!(
+        wait_for(Duration::from_secs(120), || metrics(multi).len() >= 3),
+        "the 2-host run made no progress"
+    );
+    let workers = latest_spawn(multi)
+        .expect("host 0 spawned no worker")
+        .1
+        .into_iter()
+        .chain(host1_worker_pids(multi))
+        .collect();
+    (child, workers)
+}
+
 #[test]
 fn two_hosts_of_one_worker_give_one_host_of_two_bit_for_bit() {
     let _g = heavy();
@@ -202,19 +221,7 @@ fn an_agent_killed_on_one_host_ends_the_job_with_no_process_left() {
     let _g = heavy();
     let multi = tmp_dir("mpi-agent-kill");
     let steps = ["--set", "train.steps=300", "--world-size", "2"];
-    let child = train_on_hosts(2, &multi, &steps)
-        .spawn()
-        .expect("cannot start mpirun (install openmpi-bin)");
-    assert!(
-        wait_for(Duration::from_secs(120), || metrics(&multi).len() >= 3),
-        "the 2-host run made no progress"
-    );
-    let workers: Vec<u32> = latest_spawn(&multi)
-        .expect("host 0 spawned no worker")
-        .1
-        .into_iter()
-        .chain(host1_worker_pids(&multi))
-        .collect();
+    let (child, workers) = running_on_two_hosts(&multi, &steps);
     // Host 1's agent: the parent of its worker.
     kill(parent_pid(workers[1]), "KILL");
     let out = wait_with_watchdog(child, Duration::from_secs(120), "2 hosts, agent killed");
@@ -331,19 +338,7 @@ fn a_stopped_agent_on_one_host_ends_the_job_from_the_other_host() {
         "--world-size",
         "2",
     ];
-    let child = train_on_hosts(2, &multi, &steps)
-        .spawn()
-        .expect("cannot start mpirun (install openmpi-bin)");
-    assert!(
-        wait_for(Duration::from_secs(120), || metrics(&multi).len() >= 3),
-        "the 2-host run made no progress"
-    );
-    let workers: Vec<u32> = latest_spawn(&multi)
-        .expect("host 0 spawned no worker")
-        .1
-        .into_iter()
-        .chain(host1_worker_pids(&multi))
-        .collect();
+    let (child, workers) = running_on_two_hosts(&multi, &steps);
     // Host 1's agent stops answering (SIGSTOP: alive, but neither supervising nor bridging).
     kill(parent_pid(workers[1]), "STOP");
     let out = wait_with_watchdog(child, Duration::from_secs(120), "2 hosts, agent stopped");
