@@ -98,28 +98,8 @@ impl Default for DataConfig {
     }
 }
 
-/// A config value outside its allowed range.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{key} {rule}, got {value}")]
-pub struct ConfigValueError {
-    /// Full key (`data.prefetch`).
-    pub key: String,
-    /// What is allowed (`must be >= 1`).
-    pub rule: String,
-    /// The offending value.
-    pub value: String,
-}
-
-impl ConfigValueError {
-    /// A new error.
-    pub fn new(key: &str, rule: &str, value: impl ToString) -> Self {
-        Self {
-            key: key.into(),
-            rule: rule.into(),
-            value: value.to_string(),
-        }
-    }
-}
+/// A config value outside its allowed range (the one value error of every config section).
+pub use momad_config_error::ConfigValueError;
 
 impl DataConfig {
     /// Checks value ranges.

@@ -87,7 +87,7 @@ pub enum BenchError {
     Stage(u32),
     /// The config is invalid.
     #[error(transparent)]
-    Config(#[from] crate::error::ConfigError),
+    Config(#[from] crate::error::ConfigValueError),
     /// The model rejected the synthetic batch.
     #[error(transparent)]
     Input(#[from] InputError),

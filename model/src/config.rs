@@ -6,7 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::ConfigError;
+use crate::error::ConfigValueError;
 
 /// Number of detection classes (nuScenes detection taxonomy).
 pub const NUM_DET_CLASSES: usize = 10;
@@ -430,8 +430,8 @@ impl ModelConfig {
     ///
     /// # Errors
     ///
-    /// [`ConfigError`] naming the full key (`model.det.num_anchors`) and the bad value.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    /// [`ConfigValueError`] naming the full key (`model.det.num_anchors`) and the bad value.
+    pub fn validate(&self) -> Result<(), ConfigValueError> {
         self.check_sizes()?;
         self.check_backbone()?;
         self.check_heads()?;
@@ -440,7 +440,7 @@ impl ModelConfig {
     }
 
     /// Widths and counts are positive and the embedding splits into heads and groups of 8; dropouts are in [0, 1).
-    fn check_sizes(&self) -> Result<(), ConfigError> {
+    fn check_sizes(&self) -> Result<(), ConfigValueError> {
         let positive = [
             ("num_cameras", self.num_cameras),
             ("image_height", self.image_height),
@@ -458,65 +458,49 @@ impl ModelConfig {
         ];
         for (key, v) in positive {
             if v == 0 {
-                return invalid(key, "must be ≥ 1, got 0".into());
+                return invalid(key, "must be ≥ 1", "0");
             }
         }
         if !self.embed_dims.is_multiple_of(self.num_heads) {
             return invalid(
                 "embed_dims",
-                format!(
-                    "must be divisible by num_heads, got {} % {} ≠ 0",
-                    self.embed_dims, self.num_heads
-                ),
+                "must be divisible by num_heads",
+                format!("{} % {} ≠ 0", self.embed_dims, self.num_heads),
             );
         }
         if !self.embed_dims.is_multiple_of(8) {
-            return invalid(
-                "embed_dims",
-                format!("must be a multiple of 8, got {}", self.embed_dims),
-            );
+            return invalid("embed_dims", "must be a multiple of 8", self.embed_dims);
         }
         if !(0.0..1.0).contains(&self.attention_dropout) {
             return invalid(
                 "attention_dropout",
-                format!("must be in [0, 1), got {}", self.attention_dropout),
+                "must be in [0, 1)",
+                self.attention_dropout,
             );
         }
         if !(0.0..1.0).contains(&self.dfa_dropout) {
-            return invalid(
-                "dfa_dropout",
-                format!("must be in [0, 1), got {}", self.dfa_dropout),
-            );
+            return invalid("dfa_dropout", "must be in [0, 1)", self.dfa_dropout);
         }
         Ok(())
     }
 
     /// ResNet depth and width, FPN levels.
-    fn check_backbone(&self) -> Result<(), ConfigError> {
+    fn check_backbone(&self) -> Result<(), ConfigValueError> {
         if ![18, 34, 50].contains(&self.resnet.depth) {
-            return invalid(
-                "resnet.depth",
-                format!("must be 18, 34 or 50, got {}", self.resnet.depth),
-            );
+            return invalid("resnet.depth", "must be 18, 34 or 50", self.resnet.depth);
         }
         let w = self.resnet.width_multiplier;
         if !(w.is_finite() && w > 0.0 && w <= 4.0) || (64.0 * w).round() < 4.0 {
-            return invalid(
-                "resnet.width_multiplier",
-                format!("must be in [1/16, 4], got {w}"),
-            );
+            return invalid("resnet.width_multiplier", "must be in [1/16, 4]", w);
         }
         if self.fpn.first_stage > 3 {
-            return invalid(
-                "fpn.first_stage",
-                format!("must be in 0..=3, got {}", self.fpn.first_stage),
-            );
+            return invalid("fpn.first_stage", "must be in 0..=3", self.fpn.first_stage);
         }
         Ok(())
     }
 
     /// Detection and map heads: anchors, layers, decay, time limits, map geometry, denoising.
-    fn check_heads(&self) -> Result<(), ConfigError> {
+    fn check_heads(&self) -> Result<(), ConfigValueError> {
         for (prefix, anchors, temporal, layers, single) in [
             (
                 "det",
@@ -536,13 +520,15 @@ impl ModelConfig {
             if anchors < temporal {
                 return invalid(
                     &format!("{prefix}.num_anchors"),
-                    format!("must be ≥ num_temporal, got {anchors} < {temporal}"),
+                    "must be ≥ num_temporal",
+                    format!("{anchors} < {temporal}"),
                 );
             }
             if single == 0 || single > layers {
                 return invalid(
                     &format!("{prefix}.num_single_frame_layers"),
-                    format!("must be in 1..=num_layers ({layers}), got {single}"),
+                    format!("must be in 1..=num_layers ({layers})"),
+                    single,
                 );
             }
         }
@@ -551,7 +537,7 @@ impl ModelConfig {
             ("map.confidence_decay", self.map.confidence_decay),
         ] {
             if !(0.0..=1.0).contains(&v) {
-                return invalid(key, format!("must be in [0, 1], got {v}"));
+                return invalid(key, "must be in [0, 1]", v);
             }
         }
         for (key, v) in [
@@ -560,45 +546,38 @@ impl ModelConfig {
             ("det.gt_radius_m", self.det.gt_radius_m),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return invalid(key, format!("must be a positive number, got {v}"));
+                return invalid(key, "must be a positive number", v);
             }
         }
         if self.map.num_points < 2 {
-            return invalid(
-                "map.num_points",
-                format!("must be ≥ 2, got {}", self.map.num_points),
-            );
+            return invalid("map.num_points", "must be ≥ 2", self.map.num_points);
         }
         if self.map.heights.is_empty() {
-            return invalid(
-                "map.heights",
-                "must list at least one height, got []".into(),
-            );
+            return invalid("map.heights", "must list at least one height", "[]");
         }
         if self.map.roi.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
             return invalid(
                 "map.roi",
-                format!("must be two positive extents, got {:?}", self.map.roi),
+                "must be two positive extents",
+                format!("{:?}", self.map.roi),
             );
         }
         if !(self.denoise.noise_scale.is_finite() && self.denoise.noise_scale >= 0.0) {
             return invalid(
                 "denoise.noise_scale",
-                format!("must be ≥ 0, got {}", self.denoise.noise_scale),
+                "must be ≥ 0",
+                self.denoise.noise_scale,
             );
         }
         Ok(())
     }
 
     /// The auxiliary dense branches (depth, centre heatmap).
-    fn check_dense_branches(&self) -> Result<(), ConfigError> {
+    fn check_dense_branches(&self) -> Result<(), ConfigValueError> {
         let dp = &self.depth;
         self.check_dense_branch("depth", dp.enabled, dp.levels, dp.weight)?;
         if !(dp.max_depth_m.is_finite() && dp.max_depth_m > 0.1) {
-            return invalid(
-                "depth.max_depth_m",
-                format!("must be > 0.1, got {}", dp.max_depth_m),
-            );
+            return invalid("depth.max_depth_m", "must be > 0.1", dp.max_depth_m);
         }
         let ct = &self.center;
         self.check_dense_branch("center", ct.enabled, ct.levels, ct.weight)
@@ -611,27 +590,22 @@ impl ModelConfig {
         enabled: bool,
         levels: usize,
         weight: f64,
-    ) -> Result<(), ConfigError> {
+    ) -> Result<(), ConfigValueError> {
         if enabled && !(1..=self.num_levels()).contains(&levels) {
             return invalid(
                 &format!("{section}.levels"),
-                format!(
-                    "must be in 1..={} (the FPN levels), got {levels}",
-                    self.num_levels()
-                ),
+                format!("must be in 1..={} (the FPN levels)", self.num_levels()),
+                levels,
             );
         }
         if !(weight.is_finite() && weight >= 0.0) {
-            return invalid(
-                &format!("{section}.weight"),
-                format!("must be ≥ 0, got {weight}"),
-            );
+            return invalid(&format!("{section}.weight"), "must be ≥ 0", weight);
         }
         Ok(())
     }
 
     /// Loss weights and the regression gate.
-    fn check_loss(&self) -> Result<(), ConfigError> {
+    fn check_loss(&self) -> Result<(), ConfigValueError> {
         let l = &self.loss;
         for (key, v) in [
             ("loss.det_cls_weight", l.det_cls_weight),
@@ -642,13 +616,14 @@ impl ModelConfig {
             ("loss.map_line_weight", l.map_line_weight),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return invalid(key, format!("must be ≥ 0, got {v}"));
+                return invalid(key, "must be ≥ 0", v);
             }
         }
         if !(0.0..1.0).contains(&l.cls_threshold_to_reg) {
             return invalid(
                 "loss.cls_threshold_to_reg",
-                format!("must be in [0, 1), got {}", l.cls_threshold_to_reg),
+                "must be in [0, 1)",
+                l.cls_threshold_to_reg,
             );
         }
         Ok(())
@@ -656,8 +631,12 @@ impl ModelConfig {
 }
 
 /// The error of an invalid `model.<key>`.
-fn invalid(key: &str, msg: String) -> Result<(), ConfigError> {
-    Err(ConfigError::new(format!("model.{key}"), msg))
+fn invalid(
+    key: &str,
+    rule: impl Into<String>,
+    value: impl ToString,
+) -> Result<(), ConfigValueError> {
+    Err(ConfigValueError::new(format!("model.{key}"), rule, value))
 }
 
 #[cfg(test)]

@@ -2,25 +2,8 @@
 
 use std::path::PathBuf;
 
-/// An out-of-range or inconsistent `[model]` setting.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{key} {message}")]
-pub struct ConfigError {
-    /// Full key, e.g. `model.det.num_anchors`.
-    pub key: String,
-    /// What is wrong, with the bad value.
-    pub message: String,
-}
-
-impl ConfigError {
-    /// A new error for `key`.
-    pub fn new(key: impl Into<String>, message: impl Into<String>) -> Self {
-        Self {
-            key: key.into(),
-            message: message.into(),
-        }
-    }
-}
+/// An out-of-range `[model]` or `[planner]` value (the one value error of every config section).
+pub use momad_config_error::ConfigValueError;
 
 /// Errors reading, writing or applying an anchor file.
 #[derive(Debug, thiserror::Error)]

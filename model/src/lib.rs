@@ -45,7 +45,7 @@ pub use bench::{
 };
 pub use config::{DenoiseTarget, ModelConfig, NormKind, Preset};
 pub use describe::describe;
-pub use error::{AnchorError, ConfigError, InputError};
+pub use error::{AnchorError, ConfigValueError, InputError};
 pub use frame_meta::FrameMeta;
 pub use model_input::ModelInput;
 pub use momad_model::{MomadModel, MomadModelConfig, MomadOutput};

@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use super::error::SynthError;
 use momad_dataloader::classes::LOCATIONS;
+use momad_dataloader::config::ConfigValueError;
 
 /// What to generate. Every field has a default ([`SynthConfig::default`]); [`SynthConfig::validate`]
 /// checks the ranges.
@@ -56,66 +57,51 @@ impl SynthConfig {
     /// # Errors
     /// [`SynthError::InvalidConfig`] naming the first bad field.
     pub fn validate(&self) -> Result<(), SynthError> {
-        let bad = |field: &'static str, message: String| {
-            Err(SynthError::InvalidConfig { field, message })
-        };
         if self.scenes == 0 || self.scenes > 9000 {
-            return bad(
-                "scenes",
-                format!("must be in 1..=9000, got {}", self.scenes),
-            );
+            return invalid("scenes", "must be in 1..=9000", self.scenes);
         }
         if self.frames_per_scene < 2 || self.frames_per_scene > 400 {
-            return bad(
+            return invalid(
                 "frames_per_scene",
-                format!("must be in 2..=400, got {}", self.frames_per_scene),
+                "must be in 2..=400",
+                self.frames_per_scene,
             );
         }
         if self.image_width < 32 || self.image_width > 4096 {
-            return bad(
-                "image_width",
-                format!("must be in 32..=4096, got {}", self.image_width),
-            );
+            return invalid("image_width", "must be in 32..=4096", self.image_width);
         }
         if self.image_height < 18 || self.image_height > 4096 {
-            return bad(
-                "image_height",
-                format!("must be in 18..=4096, got {}", self.image_height),
-            );
+            return invalid("image_height", "must be in 18..=4096", self.image_height);
         }
         let v = &self.version;
         if v.is_empty() || v.contains(['/', '\\']) || v == "." || v == ".." {
-            return bad(
+            return invalid(
                 "version",
-                format!("must be a plain folder name like v1.0-mini, got {v:?}"),
+                "must be a plain folder name like v1.0-mini",
+                format!("{v:?}"),
             );
         }
         if !(2..=LOCATIONS.len()).contains(&self.locations) {
-            return bad(
-                "locations",
-                format!("must be in 2..=4, got {}", self.locations),
-            );
+            return invalid("locations", "must be in 2..=4", self.locations);
         }
         if self.lidar_sweeps > 9 {
-            return bad(
-                "lidar_sweeps",
-                format!("must be in 0..=9, got {}", self.lidar_sweeps),
-            );
+            return invalid("lidar_sweeps", "must be in 0..=9", self.lidar_sweeps);
         }
         if !(0.0..1.0).contains(&self.val_fraction) {
-            return bad(
-                "val_fraction",
-                format!("must be in [0, 1), got {}", self.val_fraction),
-            );
+            return invalid("val_fraction", "must be in [0, 1)", self.val_fraction);
         }
         if self.jpeg_quality == 0 || self.jpeg_quality > 100 {
-            return bad(
-                "jpeg_quality",
-                format!("must be in 1..=100, got {}", self.jpeg_quality),
-            );
+            return invalid("jpeg_quality", "must be in 1..=100", self.jpeg_quality);
         }
         Ok(())
     }
+}
+
+/// The error of an invalid setting `key`.
+fn invalid(key: &str, rule: &str, value: impl ToString) -> Result<(), SynthError> {
+    Err(SynthError::InvalidConfig(ConfigValueError::new(
+        key, rule, value,
+    )))
 }
 
 #[cfg(test)]
@@ -178,7 +164,7 @@ mod tests {
         ];
         for (cfg, field) in cases {
             match cfg.validate() {
-                Err(SynthError::InvalidConfig { field: f, .. }) => assert_eq!(f, field),
+                Err(SynthError::InvalidConfig(e)) => assert_eq!(e.key, field),
                 other => panic!("{field}: {other:?}"),
             }
         }

@@ -7,13 +7,10 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum SynthError {
     /// A configuration value is out of range. Fix the value; retrying does not help.
-    #[error("synth config: {field} {message}")]
-    InvalidConfig {
-        /// Field name (`scenes`, `image_width`, …).
-        field: &'static str,
-        /// What is wrong, with the value.
-        message: String,
-    },
+    /// Its key is the setting's name (`scenes`, `image_width`, …; `data.synth.<name>` in a job
+    /// config, `--<name>` of `momad data synth`). Not a `#[source]`: the message carries it.
+    #[error("synth config: {0}")]
+    InvalidConfig(momad_dataloader::config::ConfigValueError),
     /// The output directory exists, is not empty and was not created by this generator.
     #[error(
         "refusing to write into {path}: the directory is not empty and has no .momad_synth marker (choose an empty or new directory)"

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::anchor_set::{MOTION_MODES, MOTION_STEPS, PLAN_COMMANDS, PLAN_MODES};
 use crate::config::{ModelConfig, Preset};
-use crate::error::ConfigError;
+use crate::error::ConfigValueError;
 
 /// Which planner reports the plan.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -224,14 +224,10 @@ impl PlannerConfig {
     /// Checks ranges.
     ///
     /// # Errors
-    /// [`ConfigError`] naming the full key (`planner.history_frames`) and the bad value.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        let err = |key: &str, msg: String| Err(ConfigError::new(format!("planner.{key}"), msg));
+    /// [`ConfigValueError`] naming the full key (`planner.history_frames`) and the bad value.
+    pub fn validate(&self) -> Result<(), ConfigValueError> {
         if !(1..=3).contains(&self.history_frames) {
-            return err(
-                "history_frames",
-                format!("must be 1, 2 or 3, got {}", self.history_frames),
-            );
+            return invalid("history_frames", "must be 1, 2 or 3", self.history_frames);
         }
         for (key, v, fixed) in [
             ("motion_modes", self.motion_modes, MOTION_MODES),
@@ -240,17 +236,11 @@ impl PlannerConfig {
             ("agent_future_steps", self.agent_future_steps, MOTION_STEPS),
         ] {
             if v != fixed {
-                return err(
-                    key,
-                    format!("must be {fixed} (the anchor file's shape), got {v}"),
-                );
+                return invalid(key, format!("must be {fixed} (the anchor file's shape)"), v);
             }
         }
         if ![6, 12].contains(&self.ego_future_steps) {
-            return err(
-                "ego_future_steps",
-                format!("must be 6 or 12, got {}", self.ego_future_steps),
-            );
+            return invalid("ego_future_steps", "must be 6 or 12", self.ego_future_steps);
         }
         for (key, v) in [
             ("num_det_context", self.num_det_context),
@@ -260,13 +250,14 @@ impl PlannerConfig {
             ("ffn_dims", self.ffn_dims),
         ] {
             if v == 0 {
-                return err(key, "must be ≥ 1, got 0".into());
+                return invalid(key, "must be ≥ 1", "0");
             }
         }
         if !(0.0..1.0).contains(&self.tracking_threshold) {
-            return err(
+            return invalid(
                 "tracking_threshold",
-                format!("must be in [0, 1), got {}", self.tracking_threshold),
+                "must be in [0, 1)",
+                self.tracking_threshold,
             );
         }
         let l = &self.loss;
@@ -278,7 +269,7 @@ impl PlannerConfig {
             ("loss.plan_status_weight", l.plan_status_weight),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return err(key, format!("must be ≥ 0, got {v}"));
+                return invalid(key, "must be ≥ 0", v);
             }
         }
         Ok(())
@@ -287,28 +278,39 @@ impl PlannerConfig {
     /// Checks the sizes that depend on the model section (stage 2 only).
     ///
     /// # Errors
-    /// [`ConfigError`] naming the planner key and both numbers.
-    pub fn check_fits(&self, model: &ModelConfig) -> Result<(), ConfigError> {
+    /// [`ConfigValueError`] naming the planner key and both numbers.
+    pub fn check_fits(&self, model: &ModelConfig) -> Result<(), ConfigValueError> {
         if self.num_det_context > model.det.num_anchors {
-            return Err(ConfigError::new(
+            return Err(ConfigValueError::new(
                 "planner.num_det_context",
                 format!(
-                    "must be ≤ model.det.num_anchors ({}), got {}",
-                    model.det.num_anchors, self.num_det_context
+                    "must be ≤ model.det.num_anchors ({})",
+                    model.det.num_anchors
                 ),
+                self.num_det_context,
             ));
         }
         if self.num_map_context > model.map.num_anchors {
-            return Err(ConfigError::new(
+            return Err(ConfigValueError::new(
                 "planner.num_map_context",
                 format!(
-                    "must be ≤ model.map.num_anchors ({}), got {}",
-                    model.map.num_anchors, self.num_map_context
+                    "must be ≤ model.map.num_anchors ({})",
+                    model.map.num_anchors
                 ),
+                self.num_map_context,
             ));
         }
         Ok(())
     }
+}
+
+/// The error of an invalid `planner.<key>`.
+fn invalid(
+    key: &str,
+    rule: impl Into<String>,
+    value: impl ToString,
+) -> Result<(), ConfigValueError> {
+    Err(ConfigValueError::new(format!("planner.{key}"), rule, value))
 }
 
 #[cfg(test)]

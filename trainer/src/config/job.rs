@@ -45,17 +45,6 @@ impl EvalConfig {
     }
 }
 
-/// An invalid value of a resolved config; both kinds name the full key.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum InvalidConfig {
-    /// A `[data]`, `[train]`, `[comm]` or `[eval]` value.
-    #[error(transparent)]
-    Value(#[from] ConfigValueError),
-    /// A `[model]` or `[planner]` value, or a planner that does not fit the model.
-    #[error(transparent)]
-    Model(#[from] momad_model::ConfigError),
-}
-
 /// A whole experiment.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
@@ -84,7 +73,7 @@ impl JobConfig {
     ///
     /// # Errors
     /// The first invalid value, naming its full key.
-    pub fn validate(&self) -> Result<(), InvalidConfig> {
+    pub fn validate(&self) -> Result<(), ConfigValueError> {
         self.data.validate()?;
         self.model.validate()?;
         self.train.validate()?;
@@ -102,8 +91,7 @@ impl JobConfig {
                         "is set, but train.stage = 1 does not train a planner (remove it, or \
                          set train.stage = 2)",
                         value,
-                    )
-                    .into());
+                    ));
                 }
             }
         }

@@ -45,9 +45,10 @@ pub enum ConfigError {
     /// A `--set` argument is not `key=value`.
     #[error("--set {0}: expected key=value, e.g. --set train.steps=20")]
     BadSet(String),
-    /// A value out of range (names the key).
+    /// A value out of range (names the key). Not a `#[source]`: the message already carries it,
+    /// and `momad: {err:#}` would print it twice.
     #[error("invalid config: {0}")]
-    Invalid(#[from] super::job::InvalidConfig),
+    Invalid(momad_dataloader::config::ConfigValueError),
 }
 
 /// A resolved config and where it came from.
@@ -400,6 +401,17 @@ fn line_of(text: &str, byte: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_bad_value_is_named_once_in_the_printed_chain() {
+        let err = load_str("t.toml", "", &["model.map.num_points=1".into()]).unwrap_err();
+        assert!(matches!(&err, ConfigError::Invalid(e) if e.key == "model.map.num_points"));
+        let printed = format!("{:#}", anyhow::Error::from(err));
+        assert_eq!(
+            printed,
+            "invalid config: model.map.num_points must be ≥ 2, got 1"
+        );
+    }
 
     fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
         let p = dir.join(name);

@@ -8,5 +8,5 @@
 mod job;
 mod loader;
 
-pub use job::{EvalConfig, InvalidConfig, JobConfig};
+pub use job::{EvalConfig, JobConfig};
 pub use loader::{ConfigError, ResolvedConfig, load, load_run_str, load_str, parse_set};
