@@ -53,7 +53,7 @@ pub use mpi_inter_host::{MpiInterHost, ThreadedMpiInterHost};
 pub use reduce_kernel::{STREAMING_MIN_FLOATS, reduce_into, reduce_into_slice};
 pub use reduced::Reduced;
 #[cfg(feature = "mpi")]
-pub use simulated_hosts::{SimulatedHosts, agreed_job_stem};
+pub use simulated_hosts::{SimulatedHosts, SimulatedHostsError, agreed_job_stem};
 
 /// Collective operations among the `world_size` ranks of one job.
 ///

@@ -5,6 +5,22 @@ use mpi::environment::Universe;
 use mpi::topology::SimpleCommunicator;
 use mpi::traits::{Communicator, Root};
 
+/// Why the processes of an `mpirun` could not be placed on simulated hosts.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SimulatedHostsError {
+    /// `mpi::initialize` found MPI initialised already.
+    #[error("MPI is already initialised")]
+    AlreadyInitialised,
+    /// The world does not divide into hosts of `MOMAD_LOCAL_SIZE` ranks.
+    #[error("{processes} processes cannot be split into hosts of {local_size} (MOMAD_LOCAL_SIZE)")]
+    Split {
+        /// Processes in the world.
+        processes: usize,
+        /// Ranks per host asked for.
+        local_size: usize,
+    },
+}
+
 /// The place of this MPI process among `hosts` simulated hosts of `local_size` ranks each:
 /// process `r` is local rank `r % L` of host `r / L`, with `L` from `MOMAD_LOCAL_SIZE`
 /// (default 1).
@@ -26,9 +42,9 @@ impl SimulatedHosts {
     /// Initialises MPI (single-threaded) and places this process.
     ///
     /// # Errors
-    /// A message when MPI was initialised already or the processes do not split into hosts.
-    pub fn init() -> Result<(Universe, Self), String> {
-        let universe = mpi::initialize().ok_or("MPI is already initialised")?;
+    /// MPI was initialised already, or the processes do not split into hosts.
+    pub fn init() -> Result<(Universe, Self), SimulatedHostsError> {
+        let universe = mpi::initialize().ok_or(SimulatedHostsError::AlreadyInitialised)?;
         let me = Self::of(&universe.world())?;
         Ok((universe, me))
     }
@@ -45,14 +61,15 @@ impl SimulatedHosts {
     /// host.
     ///
     /// # Errors
-    /// A message when the world's size is not a multiple of the local size.
-    pub fn of(world: &SimpleCommunicator) -> Result<Self, String> {
+    /// [`SimulatedHostsError::Split`] when the world's size is not a multiple of the local size.
+    pub fn of(world: &SimpleCommunicator) -> Result<Self, SimulatedHostsError> {
         let (rank, size) = (world.rank() as usize, world.size() as usize);
         let local_size = Self::local_size_from_env();
         if local_size == 0 || size % local_size != 0 {
-            return Err(format!(
-                "{size} processes cannot be split into hosts of {local_size}"
-            ));
+            return Err(SimulatedHostsError::Split {
+                processes: size,
+                local_size,
+            });
         }
         Ok(Self {
             rank,
