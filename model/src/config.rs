@@ -636,7 +636,21 @@ fn invalid(
     rule: impl Into<String>,
     value: impl ToString,
 ) -> Result<(), ConfigValueError> {
-    Err(ConfigValueError::new(format!("model.{key}"), rule, value))
+    invalid_in("model", key, rule, value)
+}
+
+/// The error of one bad value of a model-crate config section, naming `{section}.{key}`.
+pub(crate) fn invalid_in(
+    section: &str,
+    key: &str,
+    rule: impl Into<String>,
+    value: impl ToString,
+) -> Result<(), ConfigValueError> {
+    Err(ConfigValueError::new(
+        format!("{section}.{key}"),
+        rule,
+        value,
+    ))
 }
 
 #[cfg(test)]

@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::anchor_set::{MOTION_MODES, MOTION_STEPS, PLAN_COMMANDS, PLAN_MODES};
-use crate::config::{ModelConfig, Preset};
+use crate::config::{ModelConfig, Preset, invalid_in};
 use crate::error::ConfigValueError;
 
 /// Which planner reports the plan.
@@ -227,7 +227,12 @@ impl PlannerConfig {
     /// [`ConfigValueError`] naming the full key (`planner.history_frames`) and the bad value.
     pub fn validate(&self) -> Result<(), ConfigValueError> {
         if !(1..=3).contains(&self.history_frames) {
-            return invalid("history_frames", "must be 1, 2 or 3", self.history_frames);
+            return invalid_in(
+                "planner",
+                "history_frames",
+                "must be 1, 2 or 3",
+                self.history_frames,
+            );
         }
         for (key, v, fixed) in [
             ("motion_modes", self.motion_modes, MOTION_MODES),
@@ -236,11 +241,21 @@ impl PlannerConfig {
             ("agent_future_steps", self.agent_future_steps, MOTION_STEPS),
         ] {
             if v != fixed {
-                return invalid(key, format!("must be {fixed} (the anchor file's shape)"), v);
+                return invalid_in(
+                    "planner",
+                    key,
+                    format!("must be {fixed} (the anchor file's shape)"),
+                    v,
+                );
             }
         }
         if ![6, 12].contains(&self.ego_future_steps) {
-            return invalid("ego_future_steps", "must be 6 or 12", self.ego_future_steps);
+            return invalid_in(
+                "planner",
+                "ego_future_steps",
+                "must be 6 or 12",
+                self.ego_future_steps,
+            );
         }
         for (key, v) in [
             ("num_det_context", self.num_det_context),
@@ -250,11 +265,12 @@ impl PlannerConfig {
             ("ffn_dims", self.ffn_dims),
         ] {
             if v == 0 {
-                return invalid(key, "must be ≥ 1", "0");
+                return invalid_in("planner", key, "must be ≥ 1", "0");
             }
         }
         if !(0.0..1.0).contains(&self.tracking_threshold) {
-            return invalid(
+            return invalid_in(
+                "planner",
                 "tracking_threshold",
                 "must be in [0, 1)",
                 self.tracking_threshold,
@@ -269,7 +285,7 @@ impl PlannerConfig {
             ("loss.plan_status_weight", l.plan_status_weight),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return invalid(key, "must be ≥ 0", v);
+                return invalid_in("planner", key, "must be ≥ 0", v);
             }
         }
         Ok(())
@@ -302,15 +318,6 @@ impl PlannerConfig {
         }
         Ok(())
     }
-}
-
-/// The error of an invalid `planner.<key>`.
-fn invalid(
-    key: &str,
-    rule: impl Into<String>,
-    value: impl ToString,
-) -> Result<(), ConfigValueError> {
-    Err(ConfigValueError::new(format!("planner.{key}"), rule, value))
 }
 
 #[cfg(test)]
