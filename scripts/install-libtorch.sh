@@ -36,11 +36,12 @@ EOF
     if [[ ! -x $dir/venv/bin/pip ]]; then
         python3 -m venv "$dir/venv"
     fi
-    "$dir/venv/bin/pip" download --quiet --no-deps --only-binary=:all: --require-hashes \
-        --python-version 3.11 --implementation cp --abi cp311 \
-        --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
-        --platform manylinux2014_x86_64 \
-        -r "$req" -d "$wheels"
+    scripts/retry.sh "the LibTorch wheels (pip)" \
+        "$dir/venv/bin/pip" download --quiet --no-deps --only-binary=:all: --require-hashes \
+            --python-version 3.11 --implementation cp --abi cp311 \
+            --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
+            --platform manylinux2014_x86_64 \
+            -r "$req" -d "$wheels"
     rm -rf "$root"
     mkdir -p "$root"
     "$dir/venv/bin/python" - "$wheels" "$root" <<'EOF'

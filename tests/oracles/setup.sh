@@ -7,12 +7,15 @@ cd "$(dirname "$0")/../.."
 
 if ! target/oracle-venv/bin/python -c 'import nuscenes, mcap, jsonschema' 2>/dev/null; then
   python3 -m venv target/oracle-venv
-  target/oracle-venv/bin/pip install --quiet --disable-pip-version-check \
+  scripts/retry.sh "nuscenes-devkit, mcap and jsonschema (pip)" \
+    target/oracle-venv/bin/pip install --quiet --disable-pip-version-check \
     nuscenes-devkit==1.2.0 mcap==1.6.0 jsonschema
 fi
 
 if [ ! -f target/foxglove-schemas/CompressedImage.json ]; then
   mkdir -p target/npm
-  (cd target/npm && npm pack --silent @foxglove/schemas@2.1.0 >/dev/null && tar xzf foxglove-schemas-2.1.0.tgz)
+  scripts/retry.sh "@foxglove/schemas (npm)" \
+    bash -c 'cd target/npm && npm pack --silent @foxglove/schemas@2.1.0 >/dev/null'
+  (cd target/npm && tar xzf foxglove-schemas-2.1.0.tgz)
   node tests/oracles/export_foxglove_schemas.js target/npm/package/dist/jsonschema/index.js target/foxglove-schemas
 fi
