@@ -22,7 +22,8 @@ pub struct EvalArgs {
     /// Worker processes (default: train.world_size of the run).
     #[arg(long)]
     pub world_size: Option<usize>,
-    /// Checkpoint folder to evaluate (default: the newest of the run).
+    /// Checkpoint folder to evaluate: a path, or one inside the run directory
+    /// (`checkpoints/step-002000`). Default: the newest of the run.
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
     /// Also write the validation frames with GT, predictions and plans to this MCAP file.

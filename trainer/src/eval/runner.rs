@@ -80,7 +80,10 @@ pub fn evaluate(
     let run = RunDir::new(run_dir);
     super::worker_agreement::check_worker_agreement(run_dir, resolved)?;
     let (step, checkpoint) = match &opts.checkpoint {
-        Some(c) => (checkpoint_step(c), c.clone()),
+        Some(c) => {
+            let c = resolve_checkpoint(run_dir, c)?;
+            (checkpoint_step(&c), c)
+        }
         None => momad_worker::checkpoint::latest(run_dir).with_context(|| {
             format!(
                 "{} has no checkpoint to evaluate (train first)",
@@ -192,6 +195,41 @@ fn predict(
                 .with_context(|| format!("no prediction for sample {}", s.token))
         })
         .collect()
+}
+
+/// The checkpoint folder `--checkpoint` names: the path as given, or, when it is relative and
+/// not there, the same path inside the run directory (`--checkpoint checkpoints/step-002000`).
+///
+/// # Errors
+/// When neither holds a `model.safetensors`, naming both and listing the run's checkpoints.
+fn resolve_checkpoint(run_dir: &Path, given: &Path) -> anyhow::Result<PathBuf> {
+    let has_model = |dir: &Path| dir.join("model.safetensors").is_file();
+    if has_model(given) {
+        return Ok(given.to_path_buf());
+    }
+    let inside = run_dir.join(given);
+    if given.is_relative() && has_model(&inside) {
+        return Ok(inside);
+    }
+    let names: Vec<String> = momad_worker::checkpoint::list(run_dir)
+        .iter()
+        .filter_map(|(_, dir)| Some(dir.strip_prefix(run_dir).ok()?.display().to_string()))
+        .collect();
+    let known = if names.is_empty() {
+        "it has none".to_string()
+    } else {
+        format!("it has {}", names.join(", "))
+    };
+    anyhow::bail!(
+        "checkpoint {}: no model.safetensors there{} ({} is the run directory; {known})",
+        given.display(),
+        if given.is_relative() {
+            format!(" nor in {}", inside.display())
+        } else {
+            String::new()
+        },
+        run_dir.display()
+    )
 }
 
 /// The step of a checkpoint folder: from its `state.json` (so a copied or renamed folder keeps
@@ -481,6 +519,30 @@ mod tests {
             EGO_STATUS_FORWARD_SPEED,
             momad_dataloader::sample::EGO_STATUS_FORWARD_SPEED
         );
+    }
+
+    #[test]
+    fn a_relative_checkpoint_is_found_in_the_run_directory_and_a_missing_one_is_named() {
+        let tmp = tempfile::tempdir().unwrap();
+        let run = tmp.path().join("run");
+        let ck = run.join("checkpoints").join("step-002000");
+        std::fs::create_dir_all(&ck).unwrap();
+        std::fs::write(ck.join("model.safetensors"), b"").unwrap();
+        std::fs::write(ck.join("state.json"), b"{}").unwrap();
+        // relative to the run directory (the current directory does not hold it)
+        let rel = Path::new("checkpoints/step-002000");
+        assert_eq!(resolve_checkpoint(&run, rel).unwrap(), ck);
+        // a path that exists as given wins
+        assert_eq!(resolve_checkpoint(&run, &ck).unwrap(), ck);
+        let err = resolve_checkpoint(&run, Path::new("checkpoints/step-004000"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("checkpoints/step-004000"), "{err}");
+        assert!(err.contains("it has checkpoints/step-002000"), "{err}");
+        let err = resolve_checkpoint(&tmp.path().join("empty"), &ck.with_file_name("nope"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("it has none"), "{err}");
     }
 
     #[test]
