@@ -156,6 +156,11 @@ pub fn finish(run: &Path, step: u64, job: &str, keep: usize) -> Result<PathBuf, 
     Ok(dst)
 }
 
+/// The model weights file of a checkpoint folder.
+pub fn weights_file(dir: &Path) -> PathBuf {
+    dir.join("model.safetensors")
+}
+
 /// Path of global slot `slot`'s temporal-state file inside a checkpoint folder.
 pub fn slot_file(dir: &Path, slot: usize) -> PathBuf {
     dir.join("slots").join(format!("slot-{slot:05}.json"))

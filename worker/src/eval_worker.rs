@@ -69,7 +69,7 @@ pub fn run_eval(
     inference.model.depth.enabled = false;
     let cfg = &inference;
     let model = crate::process::build_model(cfg, anchors, &device)?;
-    let weights = plan.checkpoint.join("model.safetensors");
+    let weights = checkpoint::weights_file(&plan.checkpoint);
     let (model, _) = checkpoint::load_weights(model, &weights, MissingParams::Error)?;
     let source: Arc<dyn FrameSource> = Arc::from(
         momad_dataloader::split_source::open_split(&cfg.data, &plan.split).map_err(|source| {

@@ -583,7 +583,7 @@ fn resume<W: Workload>(
         let loaded = saved.and_then(|saved| {
             let (m, _) = checkpoint::load_weights(
                 model.clone(),
-                &dir.join("model.safetensors"),
+                &checkpoint::weights_file(&dir),
                 MissingParams::Error,
             )?;
             let read = |name: &str| {
@@ -641,11 +641,11 @@ fn resolve_init(p: &Path) -> Result<PathBuf, WorkerError> {
     if p.is_file() {
         return Ok(p.to_path_buf());
     }
-    if p.join("model.safetensors").is_file() {
-        return Ok(p.join("model.safetensors"));
+    if checkpoint::weights_file(p).is_file() {
+        return Ok(checkpoint::weights_file(p));
     }
     if let Some((_, dir)) = checkpoint::latest(p) {
-        return Ok(dir.join("model.safetensors"));
+        return Ok(checkpoint::weights_file(&dir));
     }
     Err(WorkerError::InitFrom {
         path: p.to_path_buf(),
@@ -670,7 +670,7 @@ fn write_checkpoint<W: Workload, C: Collective>(
     coll.barrier(barrier_id(0)).map_err(|e| fail(step, e))?;
     let tmp = checkpoint::tmp_dir(&ctx.run_dir, step, &ctx.job_id);
     if ctx.rank == 0 {
-        checkpoint::save_weights(model, &tmp.join("model.safetensors"))
+        checkpoint::save_weights(model, &checkpoint::weights_file(&tmp))
             .map_err(|e| fail(step, e))?;
         let (a, b) = optim.to_bytes().map_err(|e| fail(step, e))?;
         checkpoint::write_synced(&tmp.join("optimizer-backbone.bin"), &a)

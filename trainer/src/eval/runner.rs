@@ -203,7 +203,7 @@ fn predict(
 /// # Errors
 /// When neither holds a `model.safetensors`, naming both and listing the run's checkpoints.
 fn resolve_checkpoint(run_dir: &Path, given: &Path) -> anyhow::Result<PathBuf> {
-    let has_model = |dir: &Path| dir.join("model.safetensors").is_file();
+    let has_model = |dir: &Path| momad_worker::checkpoint::weights_file(dir).is_file();
     if has_model(given) {
         return Ok(given.to_path_buf());
     }
@@ -211,6 +211,11 @@ fn resolve_checkpoint(run_dir: &Path, given: &Path) -> anyhow::Result<PathBuf> {
     if given.is_relative() && has_model(&inside) {
         return Ok(inside);
     }
+    let tried = if given.is_relative() {
+        format!(" nor in {}", inside.display())
+    } else {
+        String::new()
+    };
     let names: Vec<String> = momad_worker::checkpoint::list(run_dir)
         .iter()
         .filter_map(|(_, dir)| Some(dir.strip_prefix(run_dir).ok()?.display().to_string()))
@@ -221,13 +226,8 @@ fn resolve_checkpoint(run_dir: &Path, given: &Path) -> anyhow::Result<PathBuf> {
         format!("it has {}", names.join(", "))
     };
     anyhow::bail!(
-        "checkpoint {}: no model.safetensors there{} ({} is the run directory; {known})",
+        "checkpoint {}: no model.safetensors there{tried} ({} is the run directory; {known})",
         given.display(),
-        if given.is_relative() {
-            format!(" nor in {}", inside.display())
-        } else {
-            String::new()
-        },
         run_dir.display()
     )
 }
